@@ -1,0 +1,139 @@
+"""Policies behind one small interface: random, fixed-rule, learned (greedy Q) and to-goal.
+
+A policy sees the 8 state variables of :mod:`agent.mdp` once per decision and returns an action
+index; ``reset`` starts a new episode. Randomness only through the Generator passed to ``act``.
+
+Fixed-rule (the paper's Algorithm 2), as evade reads it
+    1. If the enemy is closer than ``near`` (100 m): attack if more than ``cooldown`` (10)
+       decision steps have passed since the last attack (or none was made yet), else fly to the
+       goal (a0).
+    2. Otherwise, if the enemy lies within ``cone`` (2.5°) of f's flying direction (its heading
+       ψ_f): if the enemy is on the right side (relative bearing > 0), *increase* the flying
+       angle (a3, turn right), else decrease it (a4) — as printed. ``turn="away"`` flips this
+       (turn away from the side the enemy is on); the ablation in docs/reproduction.md measures
+       both.
+    3. Otherwise fly to the goal (a0).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from numba import njit
+
+from agent.mdp import ATTACK, LEFT, N_ACTIONS, RIGHT, TO_GOAL, wrap180
+from agent.sarsa import SarsaLearner, argmax_random_tie, q_values_into
+from agent.tiles import TileCoder
+
+P_RANDOM, P_FIXED_RULE, P_LEARNED, P_TO_GOAL = range(4)
+POLICY_IDS = {"random": P_RANDOM, "fixed-rule": P_FIXED_RULE, "learned": P_LEARNED,
+              "to-goal": P_TO_GOAL}
+
+
+@njit(cache=True)
+def fixed_rule_action(obs: np.ndarray, steps_since_attack: int, relative_bearings: bool,
+                      near: float, cooldown: int, cone: float, turn_sign: float) -> int:
+    """Algorithm 2 on the 8 state variables. ``turn_sign`` +1 as printed, −1 to turn away."""
+    if obs[6] < near:
+        return ATTACK if steps_since_attack > cooldown else TO_GOAL
+    rel = wrap180(obs[7] if relative_bearings else obs[7] - obs[1])
+    if abs(rel) < cone:
+        right = rel > 0.0
+        if turn_sign < 0.0:
+            right = not right
+        return RIGHT if right else LEFT
+    return TO_GOAL
+
+
+@njit(cache=True)
+def random_action(rng: np.random.Generator) -> int:
+    """Uniform over the 6 actions with one draw."""
+    return int(rng.random() * N_ACTIONS)
+
+
+class Policy(Protocol):
+    """What every decision module offers."""
+
+    name: str
+
+    def reset(self) -> None:
+        """Start a new episode."""
+        ...
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> int:
+        """The action (0..5) for the 8 state variables ``obs``."""
+        ...
+
+
+class RandomPolicy:
+    """Uniform over the 6 actions."""
+
+    name = "random"
+
+    def reset(self) -> None:
+        """Nothing to reset."""
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> int:
+        """One uniform draw."""
+        return random_action(rng)
+
+
+class ToGoalPolicy:
+    """Always a0: fly straight at the goal at the desired speed (a control)."""
+
+    name = "to-goal"
+
+    def reset(self) -> None:
+        """Nothing to reset."""
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> int:
+        """Always TO_GOAL."""
+        return TO_GOAL
+
+
+class FixedRulePolicy:
+    """Algorithm 2 (see the module docstring)."""
+
+    name = "fixed-rule"
+
+    def __init__(self, *, relative_bearings: bool = False, near: float = 100.0,
+                 cooldown: int = 10, cone: float = 2.5, turn: str = "as_printed") -> None:
+        if turn not in ("as_printed", "away"):
+            raise ValueError(f"fixed-rule turn must be 'as_printed' or 'away', not {turn!r}")
+        self.relative_bearings = relative_bearings
+        self.near, self.cooldown, self.cone = near, cooldown, cone
+        self.turn_sign = 1.0 if turn == "as_printed" else -1.0
+        self.steps_since_attack = 1 << 30
+
+    def reset(self) -> None:
+        """No attack made yet."""
+        self.steps_since_attack = 1 << 30
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> int:
+        """Algorithm 2; counts decision steps since the last attack."""
+        self.steps_since_attack += 1
+        a = int(fixed_rule_action(obs, self.steps_since_attack, self.relative_bearings,
+                                  self.near, self.cooldown, self.cone, self.turn_sign))
+        if a == ATTACK:
+            self.steps_since_attack = 0
+        return a
+
+
+class LearnedPolicy:
+    """Greedy over Q (random ties), no learning."""
+
+    name = "learned"
+
+    def __init__(self, coder: TileCoder, learner: SarsaLearner) -> None:
+        self.coder, self.learner = coder, learner
+        self._q = np.empty(learner.n_actions)
+
+    def reset(self) -> None:
+        """Nothing to reset."""
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator) -> int:
+        """argmax_a Q(obs, a)."""
+        idx = self.coder.encode(obs)
+        q_values_into(self.learner.w, idx, idx.shape[0], self._q)
+        return int(argmax_random_tie(self._q, rng))

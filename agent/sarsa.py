@@ -1,0 +1,201 @@
+"""Sarsa with linear function approximation over binary CMAC features (Sutton & Barto, ch. 10/12).
+
+    Q(s, a)  = Σ_{i ∈ active(s)} w[a, i]
+    δ        = r + γ Q(s', a') − Q(s, a)          (Q(s', ·) = 0 when s' is terminal)
+    w[a, i] += α' δ   for every active i          (α' = α / n_active if ``alpha_per_active``)
+
+With eligibility traces (λ > 0) the update uses replacing traces over (a, i). Truncation (step
+cap, lost link, abort) is *not* termination: the last update bootstraps on Q(s', a').
+
+Action selection is ε-greedy with ties broken uniformly at random. All randomness comes from
+the ``np.random.Generator`` the caller passes in. The kernels are numba-compiled and shared by
+the fast in-process loop and :class:`SarsaLearner`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+
+@dataclass(frozen=True)
+class SarsaConfig:
+    """Learning parameters (the paper prints α = 0.1, γ = 0, ε = 0.01)."""
+
+    alpha: float = 0.1  # step size
+    gamma: float = 0.0  # discount
+    epsilon: float = 0.01  # exploration probability
+    lam: float = 0.0  # eligibility-trace decay λ (0: one-step Sarsa)
+    alpha_per_active: bool = True  # divide α by the number of active tiles
+
+    def __post_init__(self) -> None:
+        checks = {
+            "alpha": 0.0 < self.alpha <= 1.0,
+            "gamma": 0.0 <= self.gamma <= 1.0,
+            "epsilon": 0.0 <= self.epsilon <= 1.0,
+            "lam": 0.0 <= self.lam <= 1.0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"sarsa.{name} = {getattr(self, name)} is out of range")
+
+
+@njit(cache=True)
+def q_values_into(w: np.ndarray, idx: np.ndarray, n_idx: int, out: np.ndarray) -> None:
+    """out[a] = Σ_i w[a, idx[i]] for every action a."""
+    for a in range(w.shape[0]):
+        q = 0.0
+        for i in range(n_idx):
+            q += w[a, idx[i]]
+        out[a] = q
+
+
+@njit(cache=True)
+def argmax_random_tie(q: np.ndarray, rng: np.random.Generator) -> int:
+    """Index of the largest entry of ``q``, ties broken uniformly with one draw from ``rng``."""
+    best = q.max()
+    n_best = 0
+    for a in range(q.shape[0]):
+        if q[a] == best:
+            n_best += 1
+    pick = int(rng.random() * n_best)
+    for a in range(q.shape[0]):
+        if q[a] == best:
+            if pick == 0:
+                return a
+            pick -= 1
+    return q.shape[0] - 1
+
+
+@njit(cache=True)
+def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator) -> int:
+    """ε-greedy over ``q``: one draw decides explore/exploit, then one draw picks the action."""
+    if rng.random() < epsilon:
+        return int(rng.random() * q.shape[0])
+    return argmax_random_tie(q, rng)
+
+
+@njit(cache=True)
+def sarsa_update(w, z, idx, n_idx, action, delta, alpha_eff, gamma_lam, use_traces):
+    """Apply one TD error ``delta`` for (s, a) whose active features are ``idx[:n_idx]``.
+
+    Without traces only w[action, idx] moves. With traces, ``z`` (same shape as ``w``) holds
+    replacing traces; it is decayed by γλ after the update.
+    """
+    if not use_traces:
+        step = alpha_eff * delta
+        for i in range(n_idx):
+            w[action, idx[i]] += step
+        return
+    for i in range(n_idx):
+        z[action, idx[i]] = 1.0
+    w += alpha_eff * delta * z
+    z *= gamma_lam
+
+
+class ConfigMismatchError(ValueError):
+    """A weights file was written under a different configuration."""
+
+
+@dataclass
+class SarsaLearner:
+    """Weights, traces and the update rule; the compiled loops call the same kernels."""
+
+    config: SarsaConfig
+    n_actions: int
+    n_features: int
+    n_active: int
+
+    def __post_init__(self) -> None:
+        self.w = np.zeros((self.n_actions, self.n_features))
+        self.z = np.zeros_like(self.w) if self.config.lam > 0 else np.zeros((1, 1))
+        self._q = np.empty(self.n_actions)
+
+    @property
+    def alpha_eff(self) -> float:
+        """The step size applied to each active weight."""
+        c = self.config
+        return c.alpha / self.n_active if c.alpha_per_active else c.alpha
+
+    def q_values(self, idx: np.ndarray) -> np.ndarray:
+        """Q(s, ·) for the active indices ``idx`` of s (a fresh array)."""
+        q_values_into(self.w, idx, idx.shape[0], self._q)
+        return self._q.copy()
+
+    def act(self, idx: np.ndarray, rng: np.random.Generator, *, greedy: bool = False) -> int:
+        """ε-greedy action (greedy with random ties when ``greedy``)."""
+        q_values_into(self.w, idx, idx.shape[0], self._q)
+        if greedy:
+            return int(argmax_random_tie(self._q, rng))
+        return int(epsilon_greedy(self._q, self.config.epsilon, rng))
+
+    def start_episode(self) -> None:
+        """Clear eligibility traces."""
+        self.z[:] = 0.0
+
+    def update(self, idx: np.ndarray, action: int, reward: float,
+               next_idx: np.ndarray | None, next_action: int, *, terminated: bool) -> float:
+        """One Sarsa update; returns the TD error δ. ``next_idx`` may be None if terminated."""
+        q_values_into(self.w, idx, idx.shape[0], self._q)
+        q_sa = self._q[action]
+        target = reward
+        if not terminated and next_idx is not None:
+            q_values_into(self.w, next_idx, next_idx.shape[0], self._q)
+            target += self.config.gamma * self._q[next_action]
+        delta = target - q_sa
+        c = self.config
+        sarsa_update(self.w, self.z, idx, idx.shape[0], action, delta, self.alpha_eff,
+                     c.gamma * c.lam, c.lam > 0)
+        return float(delta)
+
+    # -- persistence -------------------------------------------------------------------------
+
+    def save(self, path: str | Path, meta: dict[str, Any]) -> Path:
+        """Write weights and the full config (``meta``: tile coder, MDP, …) to one ``.npz``."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        full = {"sarsa": asdict(self.config), **meta}
+        np.savez(path, w=self.w, meta=np.array(json.dumps(full, sort_keys=True)))
+        return path
+
+    def load(self, path: str | Path, meta: dict[str, Any]) -> None:
+        """Load weights written by :meth:`save`; raise ConfigMismatchError if configs differ.
+
+        The Sarsa step parameters (α, ε, λ) may differ — only what changes the meaning of the
+        weights is compared: the tile coder, the MDP, the action count and γ.
+        """
+        stored, w = read_weights(path)
+        expected = json.loads(json.dumps({"sarsa": {"gamma": self.config.gamma}, **meta}))
+        got = {"sarsa": {"gamma": stored.get("sarsa", {}).get("gamma")},
+               **{k: stored.get(k) for k in meta}}
+        diffs = _diff(expected, got)
+        if diffs or w.shape != self.w.shape:
+            shape = [] if w.shape == self.w.shape else [f"weights shape {w.shape} != {self.w.shape}"]
+            raise ConfigMismatchError(
+                f"{path}: weights were learned under another configuration: "
+                + "; ".join(shape + diffs)
+            )
+        self.w[:] = w
+
+
+def read_weights(path: str | Path) -> tuple[dict[str, Any], np.ndarray]:
+    """(config dict, weights array) of a weights file; a clear error if it is not one."""
+    try:
+        with np.load(Path(path), allow_pickle=False) as data:
+            return json.loads(str(data["meta"])), np.array(data["w"])
+    except (OSError, KeyError, ValueError) as exc:
+        raise ConfigMismatchError(f"{path}: not an evade weights file ({exc})") from exc
+
+
+def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        out: list[str] = []
+        for k in sorted(set(a) | set(b)):
+            out += _diff(a.get(k), b.get(k), f"{prefix}{k}.")
+        return out
+    return [] if a == b else [f"{prefix.rstrip('.')}: file has {b!r}, config has {a!r}"]

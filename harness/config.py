@@ -1,0 +1,237 @@
+"""Run configuration: YAML files validated by pydantic, with errors that name file, key and range.
+
+A config has the sections below; every key is optional and defaults to the embedded values
+(``configs/default.yaml`` documents each one). Unknown keys are errors.
+
+* ``scenario`` — :class:`agent.mdp.Scenario` (geometry, rewards, entry randomisation).
+* ``dynamics`` — ``model`` (kinematic | jsbsim) and per-UAV model parameters ``f`` / ``e``
+  (:class:`sim_bridge.kinematic.KinematicParams`; the enemy's noise is Assumption 1).
+* ``guidance`` — per-UAV :class:`groundstation.guidance.GuidanceParams`.
+* ``tiles`` — tilings per variable, tile widths by variable name, joint groups.
+* ``sarsa`` — :class:`agent.sarsa.SarsaConfig`.
+* ``episode`` — decision and control periods (s), step cap.
+* ``fixed_rule`` — Algorithm 2's thresholds and the reading of "right side".
+* ``train`` / ``evaluate`` — episode counts.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal, NamedTuple
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
+
+from agent.mdp import Scenario
+from groundstation.guidance import GuidanceParams
+from sim_bridge.kinematic import KinematicParams
+
+STATE_NAMES = ("v_f", "psi_f", "d_fg", "om_g", "v_e", "psi_e", "d_fe", "om_e")
+_STRICT = ConfigDict(extra="forbid", frozen=True)
+
+
+class ConfigError(ValueError):
+    """A config file or value that cannot be used; the message says where and why."""
+
+
+def _ranged(nt: type[NamedTuple], ranges: dict[str, tuple[float | None, float | None]]
+            ) -> type[BaseModel]:
+    """A strict pydantic model with the NamedTuple's fields, defaults and value ranges."""
+    fields: dict[str, Any] = {}
+    for name, default in nt._field_defaults.items():
+        lo, hi = ranges.get(name, (None, None))
+        fields[name] = (type(default), Field(default, ge=lo, le=hi))
+    return create_model(f"{nt.__name__}Config", __config__=_STRICT, **fields)
+
+
+_POS = (1e-9, None)
+ScenarioConfig = _ranged(Scenario, {
+    "length": (50.0, 1e5), "width": (50.0, 1e5), "goal_radius": _POS, "collision_radius": _POS,
+    "attack_scale": _POS, "speed_min": (1.0, 100.0), "speed_max": (1.0, 100.0),
+    "delta_speed": (0.0, 10.0), "delta_heading": (0.0, 90.0), "f_speed": (1.0, 100.0),
+    "entry_lateral_f": (0.0, None), "entry_lateral_e": (0.0, None), "entry_lead": (0.0, None),
+    "enemy_speed_min": (1.0, 100.0), "enemy_speed_max": (1.0, 100.0), "loiter_radius": _POS,
+    "goal_loiter_radius": _POS,
+})
+KinematicConfig = _ranged(KinematicParams, {
+    "speed_min": (1.0, 100.0), "speed_max": (1.0, 100.0), "roll_limit": (1.0, 85.0),
+    "roll_rate_max": _POS, "roll_tau": _POS, "pitch_max": (0.0, 60.0), "pitch_min": (-60.0, 0.0),
+    "pitch_tau": _POS, "speed_tau": _POS, "heading_noise": (0.0, 30.0),
+    "speed_noise": (0.0, 10.0), "noise_tau": _POS, "dt_max": (1e-4, 1.0),
+})
+GuidanceConfig = _ranged(GuidanceParams, {
+    "heading_gain": _POS, "turn_rate_max": _POS, "roll_limit": (1.0, 85.0),
+    "height_gain": (0.0, None), "pitch_max": (0.0, 60.0), "pitch_min": (-60.0, 0.0),
+    "speed_gain": (0.0, None), "trim_thrust_low": (0.0, 1.0), "trim_thrust_high": (0.0, 1.0),
+})
+
+
+class PerVehicle(BaseModel):
+    """Parameters for f and for e."""
+
+    model_config = _STRICT
+    f: KinematicConfig = KinematicConfig()  # type: ignore[valid-type]
+    e: KinematicConfig = KinematicConfig(heading_noise=1.0, speed_noise=0.2)  # type: ignore[valid-type]
+
+
+class DynamicsConfig(PerVehicle):
+    """Which vehicle model flies both UAVs in-process."""
+
+    model: Literal["kinematic", "jsbsim"] = "kinematic"
+    fdm_rate: float = Field(100.0, ge=10.0, le=2000.0)  # JSBSim integration rate, Hz
+
+
+class GuidancePair(BaseModel):
+    """Guidance law parameters of f and e."""
+
+    model_config = _STRICT
+    f: GuidanceConfig = GuidanceConfig()  # type: ignore[valid-type]
+    e: GuidanceConfig = GuidanceConfig()  # type: ignore[valid-type]
+
+
+class TilesConfig(BaseModel):
+    """CMAC layout: tile width per state variable (its units), tilings, joint groups."""
+
+    model_config = _STRICT
+    n_tilings: int = Field(32, ge=1, le=256)
+    widths: dict[Literal[STATE_NAMES], float] = Field(default_factory=lambda: {  # type: ignore[valid-type]
+        "v_f": 2.0, "psi_f": 30.0, "d_fg": 75.0, "om_g": 30.0,
+        "v_e": 2.0, "psi_e": 30.0, "d_fe": 50.0, "om_e": 30.0,
+    })
+    joint: list[list[Literal[STATE_NAMES]]] = Field(default_factory=list)  # type: ignore[valid-type]
+    joint_tilings: int = Field(8, ge=1, le=256)
+    hash_size: int = Field(4096, ge=1, le=1 << 24)
+
+
+class SarsaSection(BaseModel):
+    """Sarsa parameters (the paper prints α = 0.1, γ = 0, ε = 0.01)."""
+
+    model_config = _STRICT
+    alpha: float = Field(0.1, gt=0.0, le=1.0)
+    gamma: float = Field(0.0, ge=0.0, le=1.0)
+    epsilon: float = Field(0.01, ge=0.0, le=1.0)
+    lam: float = Field(0.0, ge=0.0, le=1.0)
+    alpha_per_active: bool = True
+
+
+class EpisodeConfig(BaseModel):
+    """Timing of decisions (s) and the step cap (decisions)."""
+
+    model_config = _STRICT
+    decision_period: float = Field(1.0, gt=0.0, le=60.0)
+    control_period: float = Field(0.1, gt=0.0, le=10.0)
+    max_steps: int = Field(300, ge=1, le=100_000)
+
+
+class FixedRuleConfig(BaseModel):
+    """Algorithm 2: enemy range for attacks (m), attack cooldown (decisions), cone (deg)."""
+
+    model_config = _STRICT
+    near: float = Field(100.0, ge=0.0)
+    cooldown: int = Field(10, ge=0)
+    cone: float = Field(2.5, ge=0.0, le=180.0)
+    turn: Literal["as_printed", "away"] = "as_printed"
+
+
+class CountConfig(BaseModel):
+    """How many episodes a phase runs."""
+
+    model_config = _STRICT
+    episodes: int = Field(1200, ge=1, le=10_000_000)
+
+
+class EvadeConfig(BaseModel):
+    """One whole run configuration."""
+
+    model_config = _STRICT
+    seed: int = Field(0, ge=0, le=2**63 - 1)
+    scenario: ScenarioConfig = ScenarioConfig()  # type: ignore[valid-type]
+    dynamics: DynamicsConfig = DynamicsConfig()
+    guidance: GuidancePair = GuidancePair()
+    tiles: TilesConfig = TilesConfig()
+    sarsa: SarsaSection = SarsaSection()
+    episode: EpisodeConfig = EpisodeConfig()
+    fixed_rule: FixedRuleConfig = FixedRuleConfig()
+    train: CountConfig = CountConfig(episodes=14362)
+    evaluate: CountConfig = CountConfig(episodes=1200)
+
+    def scenario_tuple(self) -> Scenario:
+        """The MDP scenario as the compiled code takes it."""
+        return Scenario(**self.scenario.model_dump())
+
+
+def _format(exc: ValidationError, source: str) -> str:
+    lines = []
+    for err in exc.errors():
+        key = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        msg = err["msg"]
+        ctx = err.get("ctx") or {}
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        elif ctx:
+            msg += " (allowed: " + ", ".join(f"{k} {v}" for k, v in ctx.items()) + ")"
+        got = "" if err["type"] == "extra_forbidden" else f"; got {err.get('input')!r}"
+        lines.append(f"{source}: {key}: {msg}{got}")
+    return "\n".join(lines)
+
+
+def _cross_checks(cfg: EvadeConfig, source: str) -> None:
+    s, ep = cfg.scenario, cfg.episode
+    problems = []
+    if s.speed_min >= s.speed_max:
+        problems.append("scenario.speed_min must be below scenario.speed_max")
+    if s.enemy_speed_min > s.enemy_speed_max:
+        problems.append("scenario.enemy_speed_min must not exceed scenario.enemy_speed_max")
+    n = ep.decision_period / ep.control_period
+    if abs(n - round(n)) > 1e-9 or round(n) < 1:
+        problems.append("episode.decision_period must be a whole multiple of episode.control_period")
+    missing = set(STATE_NAMES) - set(cfg.tiles.widths)
+    if missing:
+        problems.append(f"tiles.widths lacks {sorted(missing)}")
+    bad = [k for k, v in cfg.tiles.widths.items() if not v > 0]
+    if bad:
+        problems.append(f"tiles.widths must be > 0 for {bad}")
+    for k in ("psi_f", "om_g", "psi_e", "om_e"):
+        w = cfg.tiles.widths.get(k)
+        if w and abs(360.0 / w - round(360.0 / w)) > 1e-9:
+            problems.append(f"tiles.widths.{k} = {w}: must divide 360 (angles wrap)")
+    if problems:
+        raise ConfigError("\n".join(f"{source}: {p}" for p in problems))
+
+
+def parse_config(data: dict[str, Any] | None, source: str = "<config>") -> EvadeConfig:
+    """Validate a config mapping; ConfigError names the source, key and allowed range."""
+    try:
+        cfg = EvadeConfig.model_validate(data or {})
+    except ValidationError as exc:
+        raise ConfigError(_format(exc, source)) from None
+    _cross_checks(cfg, source)
+    return cfg
+
+
+def load_config(path: str | Path | None) -> EvadeConfig:
+    """Read and validate a YAML config file (None: the embedded defaults)."""
+    if path is None:
+        return parse_config({}, "<defaults>")
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read config ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML ({exc})") from None
+    if data is not None and not isinstance(data, dict):
+        raise ConfigError(f"{p}: top level must be a mapping of sections")
+    return parse_config(data, str(p))
+
+
+def with_overrides(cfg: EvadeConfig, overrides: dict[str, Any]) -> EvadeConfig:
+    """A copy of ``cfg`` with dotted-key overrides (``{"sarsa.gamma": 0.9}``), re-validated."""
+    data = cfg.model_dump()
+    for key, value in overrides.items():
+        node = data
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return parse_config(data, "<overrides>")

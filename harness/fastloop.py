@@ -1,0 +1,170 @@
+"""The compiled in-process loop: whole batches of episodes on the kinematic model in numba.
+
+It strings together the very kernels the other paths use — :mod:`agent.mdp`,
+:mod:`agent.tiles`, :mod:`agent.sarsa`, :mod:`agent.policies`, :func:`groundstation.guidance.
+attitude_setpoint` and :func:`sim_bridge.kinematic.kinematic_step` — in the order of operations
+of :class:`agent.episode.EpisodeAgent` driven by :class:`harness.world.World`, and draws from the
+same four Generators in the same order, so for the same seed both give the same episodes bit for
+bit (``tests/test_fastloop.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from agent.mdp import (
+    ATTACK,
+    E_ATTACK,
+    E_NONE,
+    E_TIMEOUT,
+    N_STATE,
+    apply_action,
+    attack_probability,
+    check_ending,
+    observe_into,
+    sample_entry,
+    step_reward,
+)
+from agent.policies import P_FIXED_RULE, P_RANDOM, P_TO_GOAL, fixed_rule_action, random_action
+from agent.sarsa import argmax_random_tie, epsilon_greedy, q_values_into, sarsa_update
+from agent.tiles import encode_into
+from groundstation.guidance import attitude_setpoint
+from sim_bridge.kinematic import (
+    S_H,
+    S_PSI,
+    S_T,
+    S_V,
+    S_X,
+    S_Y,
+    STATE_SIZE,
+    kinematic_reset,
+    kinematic_step,
+)
+
+@njit(cache=True)
+def _q_one(w, idx, n_idx, a):
+    """Q(s, a) alone, summed in the same order as :func:`agent.sarsa.q_values_into`."""
+    q = 0.0
+    for i in range(n_idx):
+        q += w[a, idx[i]]
+    return q
+
+
+@njit(cache=True)
+def _choose(policy_id, learning, epsilon, obs, idx, w, q, steps_since_attack, fr, rng):
+    if learning:
+        return epsilon_greedy(q, epsilon, rng)
+    if policy_id == P_RANDOM:
+        return random_action(rng)
+    if policy_id == P_TO_GOAL:
+        return 0
+    if policy_id == P_FIXED_RULE:
+        return fixed_rule_action(obs, steps_since_attack, fr[0] > 0.5, fr[1], int(fr[2]), fr[3],
+                                 fr[4])
+    return argmax_random_tie(q, rng)
+
+
+@njit(cache=True)
+def run_batch(n_episodes, scen, kp_f, kp_e, gp_f, gp_e, n_control, control_dt, max_steps,
+              policy_id, learning, has_q, gamma, epsilon, alpha_eff, lam, fr, w, z,
+              lows, widths, ntiles, wrap, bases, n_tilings, groups, group_len, joint_tilings,
+              hash_size, offset, iht, stats, rng_entry, rng_f, rng_e, rng_pol,
+              out_ending, out_steps, out_return, out_qsum, out_time):
+    """Run ``n_episodes``; write per-episode ending, steps, return, ΣQ and sim time.
+
+    ``fr`` packs the fixed-rule parameters [relative_bearings, near, cooldown, cone, turn_sign].
+    ``w``/``z`` are the weights and traces (updated in place when ``learning``).
+    """
+    f = np.empty(STATE_SIZE)
+    e = np.empty(STATE_SIZE)
+    obs = np.empty(N_STATE)
+    obs2 = np.empty(N_STATE)
+    n_act = w.shape[0]
+    q = np.empty(n_act)
+    n_idx_max = lows.shape[0] * n_tilings + groups.shape[0] * joint_tilings
+    idx = np.empty(n_idx_max, dtype=np.int64)
+    idx2 = np.empty(n_idx_max, dtype=np.int64)
+    use_traces = lam > 0.0
+    for ep in range(n_episodes):
+        fx, fy, fpsi, ex, ey, epsi, ev = sample_entry(rng_entry, scen)
+        kinematic_reset(f, fx, fy, scen.height, scen.f_speed, fpsi)
+        kinematic_reset(e, ex, ey, scen.height, ev, epsi)
+        d_speed, d_head = scen.f_speed, fpsi
+        if use_traces:
+            z[:] = 0.0
+        steps = 0
+        ret = 0.0
+        qsum = 0.0
+        since_attack = 1 << 30
+        observe_into(obs, f[S_X], f[S_Y], f[S_V], f[S_PSI], e[S_X], e[S_Y], e[S_V], e[S_PSI],
+                     scen)
+        n_idx = 0
+        if has_q:
+            n_idx = encode_into(obs, lows, widths, ntiles, wrap, bases, n_tilings, groups,
+                                group_len, joint_tilings, hash_size, offset, iht, stats, idx)
+            q_values_into(w, idx, n_idx, q)
+        since_attack += 1
+        a = _choose(policy_id, learning, epsilon, obs, idx, w, q, since_attack, fr, rng_pol)
+        if a == ATTACK:
+            since_attack = 0
+        d_speed, d_head = apply_action(a, d_speed, d_head, f[S_X], f[S_Y], scen)
+        while True:
+            ending = E_NONE
+            if a == ATTACK and rng_pol.random() < attack_probability(obs[6], scen.attack_scale):
+                ending = E_ATTACK
+            if ending == E_NONE:
+                for _ in range(n_control):
+                    r_f, p_f, _y, t_f = attitude_setpoint(gp_f, d_speed, d_head, scen.height,
+                                                          f[S_V], f[S_PSI], f[S_H])
+                    r_e, p_e, _y, t_e = attitude_setpoint(gp_e, ev, epsi, scen.height, e[S_V],
+                                                          e[S_PSI], e[S_H])
+                    kinematic_step(f, kp_f, r_f, p_f, t_f, control_dt, rng_f)
+                    kinematic_step(e, kp_e, r_e, p_e, t_e, control_dt, rng_e)
+                    ending = check_ending(f[S_X], f[S_Y], e[S_X], e[S_Y], scen)
+                    if ending != E_NONE:
+                        break
+            steps += 1
+            q_sa = 0.0
+            if has_q:
+                q_sa = _q_one(w, idx, n_idx, a)
+                qsum += q_sa
+            r = step_reward(a, ending, scen)
+            ret += r
+            if ending == E_NONE and steps >= max_steps:
+                ending = E_TIMEOUT
+            terminated = ending != E_NONE and ending < E_TIMEOUT
+            observe_into(obs2, f[S_X], f[S_Y], f[S_V], f[S_PSI], e[S_X], e[S_Y], e[S_V],
+                         e[S_PSI], scen)
+            a2 = -1
+            n_idx2 = 0
+            if not terminated:
+                if has_q:
+                    n_idx2 = encode_into(obs2, lows, widths, ntiles, wrap, bases, n_tilings,
+                                         groups, group_len, joint_tilings, hash_size, offset,
+                                         iht, stats, idx2)
+                    q_values_into(w, idx2, n_idx2, q)
+                if ending == E_NONE or learning:
+                    since_attack += 1
+                    a2 = _choose(policy_id, learning, epsilon, obs2, idx2, w, q, since_attack,
+                                 fr, rng_pol)
+                    if a2 == ATTACK:
+                        since_attack = 0
+            if learning:
+                target = r
+                if not terminated:
+                    target += gamma * _q_one(w, idx2, n_idx2, a2)
+                sarsa_update(w, z, idx, n_idx, a, target - q_sa, alpha_eff, gamma * lam,
+                             use_traces)
+            if ending != E_NONE:
+                break
+            obs[:] = obs2
+            idx[:] = idx2
+            n_idx = n_idx2
+            a = a2
+            d_speed, d_head = apply_action(a, d_speed, d_head, f[S_X], f[S_Y], scen)
+        out_ending[ep] = ending
+        out_steps[ep] = steps
+        out_return[ep] = ret
+        out_qsum[ep] = qsum
+        out_time[ep] = f[S_T]

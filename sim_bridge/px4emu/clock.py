@@ -1,0 +1,94 @@
+"""Simulation time at speed factor K against the wall clock.
+
+Simulation time advances in fixed physics steps; step n ends at sim time ``n * dt`` and is due
+at wall time ``t0 + n * dt / K`` (computed from n, never accumulated, so there is no drift over
+long runs and fractional K is exact). ``time_boot_ms`` in every message is simulation time,
+as PX4 SITL in lockstep reports it. Heartbeats, command acks, mission-protocol replies and the
+offboard link-liveness timers run on the wall clock instead, so MAVSDK's wall-clock timers
+(3 s heartbeat timeout, 0.5 s command retries) hold at any K.
+
+K comes from the caller, else from the ``PX4_SIM_SPEED_FACTOR`` environment variable (as PX4
+SITL reads it), else 1.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+
+
+def speed_factor_from_env(default: float = 1.0) -> float:
+    """``PX4_SIM_SPEED_FACTOR`` if set and a positive number, else ``default``."""
+    raw = os.environ.get("PX4_SIM_SPEED_FACTOR")
+    if raw is None:
+        return default
+    try:
+        value = float(raw)
+    except ValueError:
+        return default
+    return value if math.isfinite(value) and value > 0 else default
+
+
+class SimClock:
+    """Fixed-step simulation clock paced against a monotonic wall clock.
+
+    Args:
+        speed_factor: K > 0, simulated seconds per wall second.
+        dt: physics step, simulated seconds.
+        wall: the wall clock (seconds, monotonic); injectable for tests.
+    """
+
+    def __init__(
+        self,
+        speed_factor: float,
+        dt: float = 0.01,
+        wall: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if not (math.isfinite(speed_factor) and speed_factor > 0):
+            raise ValueError(f"speed factor must be > 0, got {speed_factor}")
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0, got {dt}")
+        self.speed_factor = float(speed_factor)
+        self.dt = float(dt)
+        self._wall = wall
+        self._t0 = wall()
+        self.steps = 0
+        """Physics steps taken since start."""
+        self.max_lag = 0.0
+        """Largest observed lag of simulation behind the wall schedule, simulated seconds."""
+
+    @property
+    def sim_time(self) -> float:
+        """Simulation time reached, s (``steps * dt``)."""
+        return self.steps * self.dt
+
+    @property
+    def time_boot_ms(self) -> int:
+        """Simulation time in whole milliseconds (MAVLink ``time_boot_ms``)."""
+        return int(self.steps * self.dt * 1000.0)
+
+    @property
+    def time_usec(self) -> int:
+        """Simulation time in microseconds."""
+        return int(self.steps * self.dt * 1e6)
+
+    def wall_elapsed(self) -> float:
+        """Wall seconds since start."""
+        return self._wall() - self._t0
+
+    def steps_due(self) -> int:
+        """How many steps should have been taken by now (floor of K * wall / dt)."""
+        return int(math.floor(self.wall_elapsed() * self.speed_factor / self.dt + 1e-9))
+
+    def wall_delay_to_next(self) -> float:
+        """Wall seconds until step ``steps + 1`` is due (≤ 0 when late)."""
+        due = self._t0 + (self.steps + 1) * self.dt / self.speed_factor
+        return due - self._wall()
+
+    def note_lag(self) -> float:
+        """Record and return how far simulation time trails the schedule, s."""
+        lag = max(0.0, (self.steps_due() - self.steps) * self.dt)
+        self.max_lag = max(self.max_lag, lag)
+        return lag

@@ -1,0 +1,118 @@
+"""COMMAND_LONG / COMMAND_INT handling with COMMAND_ACK to the sender, as PX4 answers.
+
+Results follow PX4's Commander (``Commander::handle_command`` in
+``src/modules/commander/Commander.cpp``) and the MAVLink receiver: a refused arm or mode change
+is TEMPORARILY_REJECTED, an unknown command UNSUPPORTED, a malformed one DENIED. NaN in unused
+params is normal and never an error. Supported:
+
+========================================  ===================================================
+MAV_CMD_COMPONENT_ARM_DISARM (400)        p1 1/0; p2 21196 forces a disarm in the air
+MAV_CMD_DO_SET_MODE (176)                 p1 base mode with CUSTOM_MODE_ENABLED, p2 main, p3 sub
+MAV_CMD_REQUEST_MESSAGE (512)             p1 message id → ACK, then the message once
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES    (520) → AUTOPILOT_VERSION
+MAV_CMD_SET_MESSAGE_INTERVAL (511)        p1 id, p2 interval µs (-1 off, 0 default)
+MAV_CMD_GET_MESSAGE_INTERVAL (510)        → MESSAGE_INTERVAL
+MAV_CMD_DO_CHANGE_SPEED (178)             p2 airspeed m/s (clipped to FW_AIRSPD_MIN..MAX)
+MAV_CMD_DO_REPOSITION (192)               p3 loiter radius, x/y lat/lon (NaN: here), z alt AMSL
+MAV_CMD_NAV_RETURN_TO_LAUNCH (20)         → AUTO.RTL
+MAV_CMD_NAV_TAKEOFF (22)                  p7 takeoff altitude AMSL (NaN: MIS_TAKEOFF_ALT)
+MAV_CMD_MISSION_START (300)               p1 first item → AUTO.MISSION
+MAV_CMD_DO_SET_MISSION_CURRENT (224)      p1 item
+MAV_CMD_DO_SET_HOME (179)                 p1 1 = here, else x/y/z
+========================================  ===================================================
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim_bridge.px4emu.modes import FlightMode, from_main_sub
+
+if TYPE_CHECKING:
+    from sim_bridge.px4emu.link import MavlinkLink
+    from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
+
+R = mavlink
+FORCE_MAGIC = 21196
+
+
+def _finite(v: float) -> bool:
+    return v is not None and math.isfinite(v)
+
+
+def handle_command(node: EmulatedVehicle, link: MavlinkLink, msg: mavlink.MAVLink_message) -> None:
+    """Execute one COMMAND_LONG/COMMAND_INT and send its COMMAND_ACK (wall clock, at once)."""
+    is_int = msg.get_type() == "COMMAND_INT"
+    cmd = int(msg.command)
+    p = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
+    if is_int:
+        lat = msg.x * 1e-7 if msg.x != 0 else math.nan
+        lon = msg.y * 1e-7 if msg.y != 0 else math.nan
+        alt = float(msg.z)
+        frame = int(msg.frame)
+    else:
+        lat, lon, alt = float(msg.param5), float(msg.param6), float(msg.param7)
+        frame = R.MAV_FRAME_GLOBAL
+    after = None
+    result = R.MAV_RESULT_UNSUPPORTED
+
+    if cmd == R.MAV_CMD_COMPONENT_ARM_DISARM:
+        if p[0] == 1.0:
+            result = node.try_arm()
+        elif p[0] == 0.0:
+            result = node.try_disarm(force=p[1] == FORCE_MAGIC)
+        else:
+            result = R.MAV_RESULT_DENIED
+    elif cmd == R.MAV_CMD_DO_SET_MODE:
+        mode = None
+        if _finite(p[0]) and int(p[0]) & R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and _finite(p[1]):
+            mode = from_main_sub(int(p[1]), int(p[2]) if _finite(p[2]) else 0)
+        result = R.MAV_RESULT_DENIED if mode is None else node.try_set_mode(mode)
+    elif cmd in (R.MAV_CMD_REQUEST_MESSAGE, R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+        msg_id = int(p[0]) if cmd == R.MAV_CMD_REQUEST_MESSAGE and _finite(p[0]) else 148
+        if node.can_send_once(msg_id):
+            result = R.MAV_RESULT_ACCEPTED
+
+            def after() -> None:
+                node.send_once(msg_id, link)
+        else:
+            result = R.MAV_RESULT_DENIED
+    elif cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
+        ok = _finite(p[0]) and _finite(p[1]) and node.set_message_interval(link, int(p[0]), p[1])
+        result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
+    elif cmd == R.MAV_CMD_GET_MESSAGE_INTERVAL:
+        iv = node.streams[link.name].interval_us(int(p[0])) if _finite(p[0]) else None
+        result = R.MAV_RESULT_ACCEPTED if iv is not None else R.MAV_RESULT_DENIED
+        if iv is not None:
+
+            def after() -> None:
+                link.send(mavlink.MAVLink_message_interval_message(int(p[0]), iv))
+    elif cmd == R.MAV_CMD_DO_CHANGE_SPEED:
+        result = node.change_speed(p[1]) if _finite(p[1]) else R.MAV_RESULT_DENIED
+    elif cmd == R.MAV_CMD_DO_REPOSITION:
+        result = node.reposition(lat, lon, alt, p[2], frame)
+    elif cmd == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        result = node.try_set_mode(FlightMode.AUTO_RTL)
+    elif cmd == R.MAV_CMD_NAV_TAKEOFF:
+        result = node.takeoff(alt)
+    elif cmd == R.MAV_CMD_MISSION_START:
+        first = int(p[0]) if _finite(p[0]) and p[0] >= 0 else None
+        result = node.mission_start(first)
+    elif cmd == R.MAV_CMD_DO_SET_MISSION_CURRENT:
+        ok = _finite(p[0]) and node.set_mission_current(int(p[0]))
+        result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
+    elif cmd == R.MAV_CMD_DO_SET_HOME:
+        result = node.set_home(use_current=p[0] == 1.0, lat=lat, lon=lon, alt=alt)
+
+    if result == R.MAV_RESULT_DENIED:
+        link.count_out_of_range()
+    link.send(
+        mavlink.MAVLink_command_ack_message(
+            cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+        )
+    )
+    if after is not None:
+        after()

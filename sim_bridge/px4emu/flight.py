@@ -1,0 +1,264 @@
+"""What each PX4 mode flies: the setpoint source of one emulated fixed-wing.
+
+* AUTO.TAKEOFF: a hand launch (the model starts at ``LAUNCH_HEIGHT_M`` and FW_AIRSPD_TRIM),
+  climb on the launch heading to the takeoff height, then AUTO.LOITER there (PX4 fixed-wing
+  takeoff ends in a loiter).
+* AUTO.LOITER: circle the point where the mode was entered (or the DO_REPOSITION point) at
+  NAV_LOITER_RAD (clockwise), holding height.
+* AUTO.MISSION: NAV_WAYPOINT (acceptance max(param2 or NAV_ACC_RAD, 2 turn radii), as PX4
+  fixed-wing widens it to its guidance distance), NAV_LOITER_UNLIM (forever),
+  NAV_LOITER_TIME (param1 s after reaching the circle), NAV_LOITER_TURNS (param1 turns),
+  NAV_TAKEOFF, DO_CHANGE_SPEED, NAV_RETURN_TO_LAUNCH; loiter radius param3 (param2 for
+  LOITER_TIME... no: param3 for all three, as MAV_CMD defines), 0 → NAV_LOITER_RAD, sign =
+  direction. MISSION_ITEM_REACHED on each item; after the last item it loiters at the last
+  position, as PX4's navigator does.
+* AUTO.RTL: climb to RTL_RETURN_ALT, fly home, loiter at NAV_LOITER_RAD.
+* OFFBOARD: attitude setpoints flown as given (roll clipped to FW_R_LIM), body rates integrated
+  into an attitude, positions circled at NAV_LOITER_RAD.
+* MANUAL/STABILIZED/ALTCTL/POSCTL: no RC is attached, so sticks are centred: wings level,
+  trim thrust; ALTCTL/POSCTL also hold height.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from agent.interfaces import AttitudeSetpoint, VehicleState
+from sim_bridge.px4emu.guidance import Guidance, turn_radius
+from sim_bridge.px4emu.mission import MissionItem, MissionManager
+from sim_bridge.px4emu.modes import FlightMode
+from sim_bridge.px4emu.offboard import OffboardSetpoint, SetpointKind
+from sim_bridge.px4emu.params import ParamStore
+
+LAUNCH_HEIGHT_M = 10.0
+"""Height above home at which a launch puts the airborne model, m."""
+
+
+@dataclass
+class LoiterTarget:
+    """A circle: centre (x, y) m, signed radius m (> 0 clockwise), height m."""
+
+    x: float
+    y: float
+    radius: float
+    height: float
+
+
+class FlightController:
+    """Mode logic and guidance of one vehicle.
+
+    Args:
+        params: the vehicle's parameters (read live).
+        mission: its mission store (current item is advanced here).
+        to_local: (lat, lon, alt AMSL) → local (x, y, height).
+        home: local home (x, y, height) m.
+        on_reached: called with the seq of each reached mission item.
+        on_mode: called with the new mode when the controller changes mode by itself.
+    """
+
+    def __init__(
+        self,
+        params: ParamStore,
+        mission: MissionManager,
+        to_local: Callable[[float, float, float], tuple[float, float, float]],
+        home: tuple[float, float, float],
+        trim_thrust: Callable[[float], float],
+        on_reached: Callable[[int], None],
+        on_mode: Callable[[FlightMode], None],
+    ) -> None:
+        self.params = params
+        self.mission = mission
+        self.to_local = to_local
+        self.home = home
+        self.guidance = Guidance(trim_thrust)
+        self.on_reached = on_reached
+        self.on_mode = on_mode
+        self.mode = FlightMode.AUTO_LOITER
+        self.airspeed_sp = params["FW_AIRSPD_TRIM"]
+        self.loiter = LoiterTarget(home[0], home[1], params["NAV_LOITER_RAD"], home[2] + 30.0)
+        self.takeoff_height = home[2] + params["MIS_TAKEOFF_ALT"]
+        self.mission_finished = False
+        self.offboard_sp: OffboardSetpoint | None = None
+        self.last_setpoint = AttitudeSetpoint(0.0, 0.0, 0.0, 0.0)
+        self._item_reached_at: float | None = None
+        self._swept = 0.0
+        self._last_bearing: float | None = None
+        self._rate_att = [0.0, 0.0]
+        self._hold_course = 0.0
+        self._hold_height = 0.0
+
+    # -- mode entry ----------------------------------------------------------------------
+    def enter(self, mode: FlightMode, s: VehicleState | None) -> None:
+        """Set up ``mode``'s targets from the current state ``s`` (None on the ground)."""
+        self.mode = mode
+        here = s if s is not None else VehicleState(*self.home, 0.0, 0.0)
+        if mode is FlightMode.AUTO_LOITER:
+            self.loiter = LoiterTarget(here.x, here.y, self.params["NAV_LOITER_RAD"], here.height)
+        elif mode is FlightMode.AUTO_MISSION:
+            self._start_item()
+        elif mode is FlightMode.OFFBOARD:
+            self._rate_att = [0.0, 0.0]
+        self._hold_course, self._hold_height = here.heading, here.height
+
+    def reposition(self, x: float, y: float, height: float, radius: float | None) -> None:
+        """DO_REPOSITION: loiter at (x, y, height) m with ``radius`` m (None → NAV_LOITER_RAD)."""
+        r = radius if radius and math.isfinite(radius) and abs(radius) > 1 else None
+        self.mode = FlightMode.AUTO_LOITER
+        self.loiter = LoiterTarget(x, y, r or self.params["NAV_LOITER_RAD"], height)
+
+    def restart_mission_item(self) -> None:
+        """The current item changed (upload, set current): start it afresh."""
+        self.mission_finished = False
+        if self.mode is FlightMode.AUTO_MISSION:
+            self._start_item()
+
+    # -- per physics step ----------------------------------------------------------------
+    def update(self, s: VehicleState, dt: float) -> AttitudeSetpoint:
+        """The attitude setpoint for this step (deg, deg, deg, 0..1)."""
+        p = self.params
+        g = self.guidance
+        g.limits.roll_limit = p["FW_R_LIM"]
+        g.limits.pitch_max, g.limits.pitch_min = p["FW_P_LIM_MAX"], p["FW_P_LIM_MIN"]
+        g.limits.speed_min, g.limits.speed_max = p["FW_AIRSPD_MIN"], p["FW_AIRSPD_MAX"]
+        v = self.airspeed_sp
+        mode = self.mode
+        if mode is FlightMode.AUTO_TAKEOFF:
+            sp = g.course(s, self._hold_course, self.takeoff_height + 5.0, v, dt)
+            if s.height >= self.takeoff_height - 1.0:
+                self.enter(FlightMode.AUTO_LOITER, s)
+                self.on_mode(FlightMode.AUTO_LOITER)
+        elif mode is FlightMode.AUTO_LOITER:
+            sp = self._circle(s, self.loiter, dt)
+        elif mode is FlightMode.AUTO_RTL:
+            rtl_h = max(self.home[2] + p["RTL_RETURN_ALT"], min(s.height, self.home[2] + 500))
+            home = LoiterTarget(self.home[0], self.home[1], p["NAV_LOITER_RAD"], rtl_h)
+            sp = self._circle(s, home, dt)
+        elif mode is FlightMode.AUTO_MISSION:
+            sp = self._mission(s, dt)
+        elif mode is FlightMode.OFFBOARD:
+            sp = self._offboard(s, dt)
+        elif mode in (FlightMode.ALTCTL, FlightMode.POSCTL):
+            sp = g.course(s, s.heading, self._hold_height, v, dt)
+            sp = AttitudeSetpoint(0.0, sp.pitch, s.heading, sp.thrust)
+        else:  # MANUAL, STABILIZED with centred sticks
+            sp = AttitudeSetpoint(0.0, 0.0, s.heading, g.trim_thrust(v))
+        self.last_setpoint = sp
+        return sp
+
+    def _circle(self, s: VehicleState, t: LoiterTarget, dt: float) -> AttitudeSetpoint:
+        return self.guidance.loiter(s, t.x, t.y, t.radius, t.height, self.airspeed_sp, dt)
+
+    def _offboard(self, s: VehicleState, dt: float) -> AttitudeSetpoint:
+        sp = self.offboard_sp
+        lim = self.params["FW_R_LIM"]
+        if sp is None:
+            return AttitudeSetpoint(
+                0.0, 0.0, s.heading, self.guidance.trim_thrust(self.airspeed_sp)
+            )
+        if sp.kind is SetpointKind.ATTITUDE and sp.attitude is not None:
+            a = sp.attitude
+            return AttitudeSetpoint(max(-lim, min(lim, a.roll)), a.pitch, a.yaw, a.thrust)
+        if sp.kind is SetpointKind.RATES and sp.rates is not None and sp.attitude is not None:
+            self._rate_att[0] = max(-lim, min(lim, self._rate_att[0] + sp.rates[0] * dt))
+            self._rate_att[1] = max(-30.0, min(30.0, self._rate_att[1] + sp.rates[1] * dt))
+            return AttitudeSetpoint(
+                self._rate_att[0], self._rate_att[1], s.heading, sp.attitude.thrust
+            )
+        x, y, h = sp.position or (s.x, s.y, s.height)
+        return self._circle(s, LoiterTarget(x, y, self.params["NAV_LOITER_RAD"], h), dt)
+
+    # -- mission -------------------------------------------------------------------------
+    def _item(self) -> MissionItem | None:
+        items = self.mission.items
+        i = self.mission.current
+        return items[i] if 0 <= i < len(items) else None
+
+    def _start_item(self) -> None:
+        self._item_reached_at = None
+        self._swept = 0.0
+        self._last_bearing = None
+
+    def _item_target(self, it: MissionItem, s: VehicleState) -> tuple[float, float, float]:
+        if it.frame == mavlink.MAV_FRAME_MISSION or (it.x == 0 and it.y == 0):
+            x, y = s.x, s.y
+        else:
+            x, y, _ = self.to_local(it.lat, it.lon, 0.0)
+        if it.relative_alt:
+            h = self.home[2] + it.z
+        else:
+            h = self.to_local(it.lat, it.lon, it.z)[2]
+        return x, y, h
+
+    def _advance(self, s: VehicleState) -> None:
+        self.on_reached(self.mission.current)
+        if self.mission.current + 1 < len(self.mission.items):
+            self.mission.current += 1
+            self._start_item()
+        else:
+            self.mission_finished = True
+            self.loiter = LoiterTarget(s.x, s.y, self.params["NAV_LOITER_RAD"], s.height)
+
+    def _mission(self, s: VehicleState, dt: float) -> AttitudeSetpoint:
+        it = self._item()
+        if it is None or self.mission_finished:
+            return self._circle(s, self.loiter, dt)
+        cmd = it.command
+        if cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            if math.isfinite(it.param2) and it.param2 > 0:
+                self.airspeed_sp = it.param2
+            self._advance(s)
+            return self._circle(
+                s, LoiterTarget(s.x, s.y, self.params["NAV_LOITER_RAD"], s.height), dt
+            )
+        if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self.mode = FlightMode.AUTO_RTL
+            self.on_reached(self.mission.current)
+            self.on_mode(FlightMode.AUTO_RTL)
+            return self.update(s, dt)
+        x, y, h = self._item_target(it, s)
+        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            sp = self.guidance.course(s, s.heading, h + 5.0, self.airspeed_sp, dt)
+            if s.height >= h - 1.0:
+                self._advance(s)
+            return sp
+        d = math.hypot(s.x - x, s.y - y)
+        if cmd == mavlink.MAV_CMD_NAV_WAYPOINT:
+            acc = (
+                it.param2
+                if math.isfinite(it.param2) and it.param2 > 0
+                else self.params["NAV_ACC_RAD"]
+            )
+            acc = max(acc, 2.0 * turn_radius(max(s.speed, 1.0), self.params["FW_R_LIM"]))
+            if d <= acc:
+                self._advance(s)
+            return self.guidance.fly_to(s, x, y, h, self.airspeed_sp, dt)
+        # loiter items: radius in param3 (sign = direction), 0/NaN → NAV_LOITER_RAD
+        r = (
+            it.param3
+            if math.isfinite(it.param3) and abs(it.param3) >= 1.0
+            else self.params["NAV_LOITER_RAD"]
+        )
+        sp = self._circle(s, LoiterTarget(x, y, r, h), dt)
+        if self._item_reached_at is None:
+            if abs(d - abs(r)) < max(10.0, 0.15 * abs(r)):
+                self._item_reached_at = s.time
+                if cmd == mavlink.MAV_CMD_NAV_LOITER_UNLIM:
+                    self.on_reached(self.mission.current)
+            return sp
+        if cmd == mavlink.MAV_CMD_NAV_LOITER_TIME:
+            hold = it.param1 if math.isfinite(it.param1) else 0.0
+            if s.time - self._item_reached_at >= hold:
+                self._advance(s)
+        elif cmd == mavlink.MAV_CMD_NAV_LOITER_TURNS:
+            b = math.degrees(math.atan2(s.y - y, s.x - x))
+            if self._last_bearing is not None:
+                self._swept += abs((b - self._last_bearing + 180.0) % 360.0 - 180.0)
+            self._last_bearing = b
+            turns = it.param1 if math.isfinite(it.param1) else 1.0
+            if self._swept >= 360.0 * turns:
+                self._advance(s)
+        return sp

@@ -1,0 +1,318 @@
+"""The MAVLink mission protocol as PX4 runs it (``src/modules/mavlink/mavlink_mission.cpp``).
+
+Upload: MISSION_COUNT → we send MISSION_REQUEST_INT(0), (1), … and on the last item
+MISSION_ACK(ACCEPTED). As PX4, while an upload is running the current request is re-sent after
+250 ms without an answer (``MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT``), and the transfer is
+abandoned after 5 s of silence (``MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT``). An item one
+behind the expected one is taken as a duplicate and ignored; any other wrong sequence number
+ends the transfer with MAV_MISSION_INVALID_SEQUENCE. Items are checked on arrival: unsupported
+commands get MAV_MISSION_UNSUPPORTED, unsupported frames MAV_MISSION_UNSUPPORTED_FRAME,
+latitude/longitude out of range MAV_MISSION_INVALID_PARAM5_X / 6_Y; the stored mission is
+replaced only when the whole upload succeeds.
+
+Download: MISSION_REQUEST_LIST → MISSION_COUNT; MISSION_REQUEST_INT(n) → MISSION_ITEM_INT(n)
+(MISSION_REQUEST → MISSION_ITEM with float lat/lon); the partner's MISSION_ACK ends it.
+MISSION_CLEAR_ALL → MISSION_ACK(ACCEPTED). MISSION_SET_CURRENT → MISSION_CURRENT.
+Mission, geofence and rally lists are kept apart by ``mission_type``; only the mission is flown.
+These replies go out at once, on the wall clock.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+RETRY_TIMEOUT_S = 0.25
+PROTOCOL_TIMEOUT_S = 5.0
+MAX_ITEMS = 500
+
+SUPPORTED_COMMANDS = frozenset(
+    {
+        mavlink.MAV_CMD_NAV_WAYPOINT,
+        mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+        mavlink.MAV_CMD_NAV_LOITER_TURNS,
+        mavlink.MAV_CMD_NAV_LOITER_TIME,
+        mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        mavlink.MAV_CMD_NAV_TAKEOFF,
+        mavlink.MAV_CMD_DO_CHANGE_SPEED,
+        # geofence and rally item commands
+        mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+        mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
+        mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+        mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+        mavlink.MAV_CMD_NAV_RALLY_POINT,
+    }
+)
+SUPPORTED_FRAMES = frozenset(
+    {
+        mavlink.MAV_FRAME_GLOBAL,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        mavlink.MAV_FRAME_GLOBAL_INT,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        mavlink.MAV_FRAME_MISSION,
+    }
+)
+_POSITIONLESS = frozenset({mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH})
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One stored item, in MISSION_ITEM_INT form (lat/lon degE7, z m, frame as sent)."""
+
+    seq: int
+    frame: int
+    command: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int
+
+    @property
+    def lat(self) -> float:
+        """Latitude, degrees."""
+        return self.x * 1e-7
+
+    @property
+    def lon(self) -> float:
+        """Longitude, degrees."""
+        return self.y * 1e-7
+
+    @property
+    def relative_alt(self) -> bool:
+        """True if z is relative to home."""
+        return self.frame in (
+            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        )
+
+
+Send = Callable[[mavlink.MAVLink_message], None]
+
+
+class MissionManager:
+    """Mission storage and the upload/download state machine of one vehicle."""
+
+    def __init__(self, sysid: int, on_mission_changed: Callable[[], None] | None = None) -> None:
+        self.sysid = sysid
+        self.lists: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
+        self.current = 0
+        self.on_mission_changed = on_mission_changed
+        self.retries_sent = 0
+        self._state = "idle"  # idle | getlist | sendlist
+        self._send: Send | None = None
+        self._partner = (0, 0)
+        self._type = 0
+        self._count = 0
+        self._seq = 0
+        self._buffer: list[MissionItem] = []
+        self._last_sent = 0.0
+        self._last_recv = 0.0
+
+    @property
+    def items(self) -> list[MissionItem]:
+        """The stored mission (mission_type 0)."""
+        return self.lists[0]
+
+    @property
+    def state(self) -> str:
+        """Transfer state: "idle", "getlist" (upload) or "sendlist" (download)."""
+        return self._state
+
+    # -- messages -------------------------------------------------------------------------
+    def handle(self, msg: mavlink.MAVLink_message, send: Send, now: float) -> bool:
+        """Handle one mission-protocol frame at wall time ``now``; False if out of range."""
+        kind = msg.get_type()
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        mtype = int(getattr(msg, "mission_type", 0))
+        if mtype not in self.lists and kind != "MISSION_SET_CURRENT":
+            self._ack(send, partner, mavlink.MAV_MISSION_UNSUPPORTED, mtype)
+            return False
+        if kind == "MISSION_COUNT":
+            return self._start_upload(msg, send, partner, mtype, now)
+        if kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            return self._item(msg, send, partner, now)
+        if kind == "MISSION_REQUEST_LIST":
+            self._state, self._send, self._partner, self._type = "sendlist", send, partner, mtype
+            self._last_recv = now
+            send(mavlink.MAVLink_mission_count_message(*partner, len(self.lists[mtype]), mtype))
+            return True
+        if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            return self._send_item(msg, send, partner, mtype, kind == "MISSION_REQUEST_INT", now)
+        if kind == "MISSION_ACK":
+            if self._state == "sendlist":
+                self._state = "idle"
+            return True
+        if kind == "MISSION_CLEAR_ALL":
+            self.lists[mtype] = []
+            if mtype == 0:
+                self.current = 0
+                self._changed()
+            self._state = "idle"
+            self._ack(send, partner, mavlink.MAV_MISSION_ACCEPTED, mtype)
+            return True
+        if kind == "MISSION_SET_CURRENT":
+            if not self.set_current(int(msg.seq)):
+                return False
+            send(self.current_msg(active=False))
+            return True
+        return True
+
+    def set_current(self, seq: int) -> bool:
+        """Make ``seq`` the current mission item; False if out of range."""
+        if not 0 <= seq < len(self.items):
+            return False
+        self.current = seq
+        self._changed()
+        return True
+
+    def current_msg(self, *, active: bool, finished: bool = False) -> mavlink.MAVLink_message:
+        """MISSION_CURRENT with total, mission_state and mission_mode."""
+        n = len(self.items)
+        if n == 0:
+            state = mavlink.MISSION_STATE_NO_MISSION
+        elif finished:
+            state = mavlink.MISSION_STATE_COMPLETE
+        elif active:
+            state = mavlink.MISSION_STATE_ACTIVE
+        else:
+            state = mavlink.MISSION_STATE_NOT_STARTED
+        return mavlink.MAVLink_mission_current_message(self.current, n, state, int(active))
+
+    def tick(self, now: float) -> None:
+        """Re-request a lost item after 250 ms; give up after 5 s of silence (wall s)."""
+        if self._state == "idle":
+            return
+        if now - self._last_recv > PROTOCOL_TIMEOUT_S:
+            self._state = "idle"
+            return
+        if self._state == "getlist" and now - self._last_sent > RETRY_TIMEOUT_S:
+            self.retries_sent += 1
+            self._request(now)
+
+    # -- internals ------------------------------------------------------------------------
+    def _start_upload(self, msg, send: Send, partner, mtype: int, now: float) -> bool:
+        count = int(msg.count)
+        if self._state == "getlist" and partner == self._partner and count == self._count:
+            self._request(now)  # a repeated MISSION_COUNT: answer with the current request
+            return True
+        if count > MAX_ITEMS:
+            self._ack(send, partner, mavlink.MAV_MISSION_NO_SPACE, mtype)
+            return False
+        if count == 0:
+            self.lists[mtype] = []
+            if mtype == 0:
+                self.current = 0
+                self._changed()
+            self._state = "idle"
+            self._ack(send, partner, mavlink.MAV_MISSION_ACCEPTED, mtype)
+            return True
+        self._state, self._send, self._partner, self._type = "getlist", send, partner, mtype
+        self._count, self._seq, self._buffer = count, 0, []
+        self._last_recv = now
+        self._request(now)
+        return True
+
+    def _request(self, now: float) -> None:
+        assert self._send is not None
+        self._send(
+            mavlink.MAVLink_mission_request_int_message(*self._partner, self._seq, self._type)
+        )
+        self._last_sent = now
+
+    def _item(self, msg, send: Send, partner, now: float) -> bool:
+        if self._state != "getlist" or partner != self._partner:
+            return False
+        self._last_recv = now
+        seq = int(msg.seq)
+        if seq == self._seq - 1:
+            return True  # duplicate of the item we already have, as PX4: ignore
+        if seq != self._seq:
+            self._state = "idle"
+            self._ack(send, partner, mavlink.MAV_MISSION_INVALID_SEQUENCE, self._type)
+            return False
+        is_int = msg.get_type() == "MISSION_ITEM_INT"
+        x = int(msg.x) if is_int else _deg_e7(msg.x)
+        y = int(msg.y) if is_int else _deg_e7(msg.y)
+        error = self._check(int(msg.command), int(msg.frame), x, y, float(msg.z))
+        if error is not None:
+            self._state = "idle"
+            self._ack(send, partner, error, self._type)
+            return False
+        self._buffer.append(
+            MissionItem(
+                seq, int(msg.frame), int(msg.command), int(msg.autocontinue),
+                float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
+                x, y, float(msg.z), self._type,
+            )
+        )  # fmt: skip
+        self._seq += 1
+        if self._seq < self._count:
+            self._request(now)
+            return True
+        self.lists[self._type] = self._buffer
+        self._state = "idle"
+        if self._type == 0:
+            self.current = 0
+            self._changed()
+        self._ack(send, partner, mavlink.MAV_MISSION_ACCEPTED, self._type)
+        return True
+
+    @staticmethod
+    def _check(command: int, frame: int, x: int, y: int, z: float) -> int | None:
+        if command not in SUPPORTED_COMMANDS:
+            return mavlink.MAV_MISSION_UNSUPPORTED
+        if command in _POSITIONLESS:
+            return None
+        if frame not in SUPPORTED_FRAMES:
+            return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+        if not -900_000_000 <= x <= 900_000_000:
+            return mavlink.MAV_MISSION_INVALID_PARAM5_X
+        if not -1_800_000_000 <= y <= 1_800_000_000:
+            return mavlink.MAV_MISSION_INVALID_PARAM6_Y
+        if not math.isfinite(z):
+            return mavlink.MAV_MISSION_INVALID_PARAM7
+        return None
+
+    def _send_item(self, msg, send: Send, partner, mtype: int, as_int: bool, now: float) -> bool:
+        items = self.lists[mtype]
+        seq = int(msg.seq)
+        if not 0 <= seq < len(items):
+            self._ack(send, partner, mavlink.MAV_MISSION_INVALID_SEQUENCE, mtype)
+            return False
+        self._last_recv = now
+        it = items[seq]
+        current = int(mtype == 0 and seq == self.current)
+        if as_int:
+            out = mavlink.MAVLink_mission_item_int_message(
+                *partner, seq, it.frame, it.command, current, it.autocontinue,
+                it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mtype,
+            )  # fmt: skip
+        else:
+            out = mavlink.MAVLink_mission_item_message(
+                *partner, seq, it.frame, it.command, current, it.autocontinue,
+                it.param1, it.param2, it.param3, it.param4, it.lat, it.lon, it.z, mtype,
+            )  # fmt: skip
+        send(out)
+        return True
+
+    def _ack(self, send: Send, partner, result: int, mtype: int) -> None:
+        send(mavlink.MAVLink_mission_ack_message(*partner, result, mtype))
+
+    def _changed(self) -> None:
+        if self.on_mission_changed is not None:
+            self.on_mission_changed()
+
+
+def _deg_e7(value: float) -> int:
+    v = float(value)
+    if not math.isfinite(v):
+        return 2_000_000_000  # out of range on purpose; rejected by _check
+    return int(round(v * 1e7))

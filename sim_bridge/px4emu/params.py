@@ -1,0 +1,140 @@
+"""The PX4 parameter subset the emulator really uses, typed as PX4 types it.
+
+Names, types, defaults and units follow PX4's parameter definitions (``commander_params.c``,
+``fw_pos_control_params.c``, ``navigator_params.c``, ``geofence_params.c``,
+``mavlink_params.c``). INT32 values travel in PARAM_VALUE.param_value bytewise (the int's bytes
+in the float field), as PX4 sends them and as MAVSDK decodes them for PX4
+(``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``).
+
+========================  ======  =======  ====================================================
+name                      type    default  meaning (unit)
+========================  ======  =======  ====================================================
+COM_OF_LOSS_T             REAL32  1.0      offboard loss timeout (s)
+COM_OBL_RC_ACT            INT32   0        offboard loss action: 0 Position, 1 Altitude,
+                                           2 Manual, 3 Return, 4 Land, 5 Hold, 6 Terminate,
+                                           7 Disarm (Land and Terminate fall back to Hold)
+FW_AIRSPD_MIN             REAL32  10.0     minimum airspeed (m/s)
+FW_AIRSPD_TRIM            REAL32  15.0     cruise airspeed (m/s)
+FW_AIRSPD_MAX             REAL32  20.0     maximum airspeed (m/s)
+FW_R_LIM                  REAL32  50.0     roll limit (deg)
+FW_P_LIM_MAX              REAL32  30.0     pitch limit up (deg)
+FW_P_LIM_MIN              REAL32  -30.0    pitch limit down (deg)
+NAV_LOITER_RAD            REAL32  80.0     loiter radius (m)
+NAV_ACC_RAD               REAL32  10.0     waypoint acceptance radius (m)
+MIS_TAKEOFF_ALT           REAL32  30.0     takeoff height (m) — PX4's 2.5 m suits multicopters
+RTL_RETURN_ALT            REAL32  60.0     return height above home (m)
+GF_ACTION                 INT32   2        geofence action (0 None … 5 Land); stored only
+MAV_SYS_ID                INT32   1        system id (set per instance; takes effect on restart)
+MAV_TYPE                  INT32   1        MAV_TYPE in HEARTBEAT (1 fixed wing)
+SYS_HITL                  INT32   0        HITL flag; stored only
+========================  ======  =======  ====================================================
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+INT32 = mavlink.MAV_PARAM_TYPE_INT32
+REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter's definition: name (≤ 16 chars), MAV_PARAM_TYPE, default, bounds."""
+
+    name: str
+    type: int
+    default: float
+    min: float = -math.inf
+    max: float = math.inf
+
+
+PX4_SUBSET: tuple[ParamSpec, ...] = (
+    ParamSpec("COM_OF_LOSS_T", REAL32, 1.0, 0.0, 60.0),
+    ParamSpec("COM_OBL_RC_ACT", INT32, 0, 0, 7),
+    ParamSpec("FW_AIRSPD_MIN", REAL32, 10.0, 0.5, 40.0),
+    ParamSpec("FW_AIRSPD_TRIM", REAL32, 15.0, 0.5, 40.0),
+    ParamSpec("FW_AIRSPD_MAX", REAL32, 20.0, 0.5, 40.0),
+    ParamSpec("FW_R_LIM", REAL32, 50.0, 35.0, 65.0),
+    ParamSpec("FW_P_LIM_MAX", REAL32, 30.0, 0.0, 60.0),
+    ParamSpec("FW_P_LIM_MIN", REAL32, -30.0, -60.0, 0.0),
+    ParamSpec("NAV_LOITER_RAD", REAL32, 80.0, 25.0, 1000.0),
+    ParamSpec("NAV_ACC_RAD", REAL32, 10.0, 0.05, 200.0),
+    ParamSpec("MIS_TAKEOFF_ALT", REAL32, 30.0, 0.0, 200.0),
+    ParamSpec("RTL_RETURN_ALT", REAL32, 60.0, 0.0, 1000.0),
+    ParamSpec("GF_ACTION", INT32, 2, 0, 5),
+    ParamSpec("MAV_SYS_ID", INT32, 1, 1, 250),
+    ParamSpec("MAV_TYPE", INT32, 1, 0, 40),
+    ParamSpec("SYS_HITL", INT32, 0, -1, 2),
+)
+
+
+def encode_value(value: float, param_type: int) -> float:
+    """The float carried in PARAM_VALUE/PARAM_SET: INT32 bytewise, REAL32 as is."""
+    if param_type == INT32:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def decode_value(wire: float, param_type: int) -> float:
+    """Inverse of :func:`encode_value`."""
+    if param_type == INT32:
+        return float(struct.unpack("<i", struct.pack("<f", wire))[0])
+    return float(wire)
+
+
+class ParamStore:
+    """Typed parameter values in a fixed order (the PARAM_VALUE.param_index order)."""
+
+    def __init__(self, specs: tuple[ParamSpec, ...] = PX4_SUBSET, **overrides: float) -> None:
+        self._specs = {s.name: s for s in specs}
+        self._names = [s.name for s in specs]
+        self._values = {s.name: float(s.default) for s in specs}
+        for name, value in overrides.items():
+            if not self.set(name, value):
+                raise ValueError(f"bad parameter override {name}={value}")
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def names(self) -> list[str]:
+        """Names in index order."""
+        return list(self._names)
+
+    def index(self, name: str) -> int:
+        """param_index of ``name`` (ValueError if unknown)."""
+        return self._names.index(name)
+
+    def spec(self, name: str) -> ParamSpec | None:
+        """The definition of ``name``, or None."""
+        return self._specs.get(name)
+
+    def set(self, name: str, value: float) -> bool:
+        """Store ``value`` (rounded for INT32); False if unknown, non-finite or out of range."""
+        spec = self._specs.get(name)
+        if spec is None or not math.isfinite(value):
+            return False
+        if spec.type == INT32:
+            value = float(round(value))
+        if not spec.min <= value <= spec.max:
+            return False
+        self._values[name] = value
+        return True
+
+    def param_value_msg(self, name: str) -> mavlink.MAVLink_param_value_message:
+        """PARAM_VALUE for ``name``."""
+        spec = self._specs[name]
+        return mavlink.MAVLink_param_value_message(
+            name.encode("ascii"),
+            encode_value(self._values[name], spec.type),
+            spec.type,
+            len(self._names),
+            self._names.index(name),
+        )

@@ -1,0 +1,220 @@
+"""N emulated vehicles, in-process or as a subprocess.
+
+In-process (tests, ``evade sim``)::
+
+    async with run_vehicles(EmulatorConfig(vehicles=2, speed_factor=5)) as swarm:
+        swarm.vehicles[0].mode  # FlightMode.AUTO_LOITER
+
+Subprocess (conformance tests, the ground station's tests)::
+
+    with EmulatorProcess(EmulatorConfig(vehicles=1, api_port=24540, ...)) as proc:
+        ...  # connect MAVSDK to udpin://127.0.0.1:24540
+
+Ports of instance i, as PX4 SITL: offboard-API link to ``api_port + i`` bound on
+``api_bind_port + i``; GCS link to ``gcs_port`` bound on ``gcs_bind_port + i``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import subprocess
+import sys
+import time
+from collections.abc import AsyncIterator, Sequence
+from dataclasses import dataclass, field, replace
+
+from sim_bridge.px4emu.clock import speed_factor_from_env
+from sim_bridge.px4emu.geo import GeoOrigin
+from sim_bridge.px4emu.link import PortInUseError
+from sim_bridge.px4emu.vehicle_node import EmulatedVehicle, VehicleConfig
+
+__all__ = ["EmulatorConfig", "EmulatorProcess", "PortInUseError", "Swarm", "run_vehicles", "serve"]
+
+READY_LINE = "px4emu ready"
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    """N vehicles and their shared settings (ports as PX4 SITL by default).
+
+    Attributes:
+        vehicles: N ≥ 1.
+        dynamics: "kinematic" or "jsbsim".
+        speed_factor: K (None: PX4_SIM_SPEED_FACTOR or 1).
+        origin: local frame origin.
+        homes: home (x North, y East) m per instance (default: 30 m apart eastwards).
+        bind_host, remote_host: where to bind, where to send.
+        airborne: start every vehicle armed and loitering at ``start_height`` m.
+        params: PX4 parameter overrides for every vehicle.
+    """
+
+    vehicles: int = 2
+    dynamics: str = "kinematic"
+    speed_factor: float | None = None
+    origin: GeoOrigin = field(default_factory=GeoOrigin)
+    homes: Sequence[tuple[float, float]] | None = None
+    bind_host: str = "127.0.0.1"
+    remote_host: str = "127.0.0.1"
+    api_port: int = 14540
+    api_bind_port: int = 14580
+    gcs_port: int = 14550
+    gcs_bind_port: int = 18570
+    airborne: bool = False
+    start_height: float = 100.0
+    dt: float = 0.01
+    params: dict[str, float] = field(default_factory=dict)
+
+    def vehicle_configs(self) -> list[VehicleConfig]:
+        """The per-instance configurations."""
+        k = self.speed_factor if self.speed_factor is not None else speed_factor_from_env()
+        out = []
+        for i in range(self.vehicles):
+            home = self.homes[i] if self.homes else (0.0, 30.0 * i)
+            out.append(
+                VehicleConfig(
+                    instance=i, origin=self.origin, home=home, dynamics=self.dynamics,
+                    speed_factor=k, dt=self.dt, bind_host=self.bind_host,
+                    remote_host=self.remote_host, api_port=self.api_port + i,
+                    api_bind_port=self.api_bind_port + i, gcs_port=self.gcs_port,
+                    gcs_bind_port=self.gcs_bind_port + i, airborne=self.airborne,
+                    start_height=self.start_height, seed=i, params=dict(self.params),
+                )
+            )  # fmt: skip
+        return out
+
+    def cli_args(self) -> list[str]:
+        """The ``python -m sim_bridge`` arguments for this configuration."""
+        o = self.origin
+        args = [
+            "--vehicles", str(self.vehicles), "--dynamics", self.dynamics,
+            "--origin", f"{o.lat},{o.lon},{o.alt}", "--bind", self.bind_host,
+            "--remote", self.remote_host, "--api-port", str(self.api_port),
+            "--api-bind-port", str(self.api_bind_port), "--gcs-port", str(self.gcs_port),
+            "--gcs-bind-port", str(self.gcs_bind_port),
+        ]  # fmt: skip
+        if self.speed_factor is not None:
+            args += ["--speed-factor", str(self.speed_factor)]
+        if self.airborne:
+            args += ["--airborne", "--start-height", str(self.start_height)]
+        for name, value in self.params.items():
+            args += ["--param", f"{name}={value}"]
+        return args
+
+
+@dataclass
+class Swarm:
+    """The running vehicles."""
+
+    vehicles: list[EmulatedVehicle]
+    config: EmulatorConfig
+
+    def stats(self) -> list[dict[str, dict[str, int]]]:
+        """Per-vehicle counters."""
+        return [v.stats() for v in self.vehicles]
+
+
+@contextlib.asynccontextmanager
+async def run_vehicles(config: EmulatorConfig | None = None) -> AsyncIterator[Swarm]:
+    """Start N vehicles on the running loop; stop them on exit.
+
+    Raises :class:`PortInUseError` (naming the port) before anything runs if a port is taken.
+    """
+    config = config or EmulatorConfig()
+    vehicles = [EmulatedVehicle(c) for c in config.vehicle_configs()]
+    started: list[EmulatedVehicle] = []
+    try:
+        for v in vehicles:
+            await v.start()
+            started.append(v)
+        yield Swarm(vehicles, config)
+    finally:
+        for v in started:
+            await v.stop()
+
+
+async def serve(config: EmulatorConfig, stop: asyncio.Event) -> None:
+    """Run until ``stop`` is set (the CLI's main)."""
+    async with run_vehicles(config) as swarm:
+        k = swarm.vehicles[0].clock.speed_factor
+        for v in swarm.vehicles:
+            c = v.cfg
+            print(
+                f"vehicle {c.sysid}: api {c.bind_host}:{c.api_bind_port} -> "
+                f"{c.remote_host}:{c.api_port}, gcs {c.bind_host}:{c.gcs_bind_port} -> "
+                f"{c.remote_host}:{c.gcs_port}",
+                flush=True,
+            )
+        print(
+            f"{READY_LINE}: {len(swarm.vehicles)} vehicles, {config.dynamics}, K={k:g}", flush=True
+        )
+        await stop.wait()
+
+
+class EmulatorProcess:
+    """``python -m sim_bridge`` as a child process (a context manager).
+
+    Waits for the ready line (``timeout`` wall s); stop = SIGTERM, wait 3 s, kill.
+    """
+
+    def __init__(
+        self, config: EmulatorConfig, *, timeout: float = 20.0, log_path: str | None = None
+    ) -> None:
+        self.config = config
+        self.timeout = timeout
+        self.log_path = log_path
+        self.proc: subprocess.Popen[str] | None = None
+        self.output: list[str] = []
+
+    def __enter__(self) -> EmulatorProcess:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        """Start the child and wait until it is ready (RuntimeError with its output if not)."""
+        cmd = [sys.executable, "-m", "sim_bridge", *self.config.cli_args()]
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+        )
+        deadline = time.monotonic() + self.timeout
+        assert self.proc.stdout is not None
+        while time.monotonic() < deadline:
+            line = self.proc.stdout.readline()
+            if not line:
+                break
+            self.output.append(line.rstrip())
+            if line.startswith(READY_LINE):
+                return
+        self.stop()
+        raise RuntimeError("emulator did not start:\n" + "\n".join(self.output))
+
+    def stop(self) -> int | None:
+        """Terminate the child; its exit code."""
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(3.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(3.0)
+        if self.proc.stdout is not None:
+            rest = self.proc.stdout.read()
+            self.output += rest.splitlines()
+            self.proc.stdout.close()
+        code = self.proc.returncode
+        self.proc = None
+        return code
+
+
+def with_ports(config: EmulatorConfig, base: int) -> EmulatorConfig:
+    """``config`` with every port moved into a block starting at ``base`` (for tests)."""
+    return replace(
+        config, api_port=base, api_bind_port=base + 40, gcs_port=base + 10, gcs_bind_port=base + 60
+    )

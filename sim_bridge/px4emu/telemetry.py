@@ -1,0 +1,219 @@
+"""Telemetry streams at PX4-like rates, changeable with SET_MESSAGE_INTERVAL.
+
+Default rates are PX4's for the link's mode (``Mavlink::configure_streams_to_default`` in
+``src/modules/mavlink/mavlink_main.cpp``): the offboard-API link is PX4 SITL's ``onboard``
+instance, the GCS link its ``normal`` instance. PX4's "unlimited" GPS_RAW_INT (one per GPS
+update) is 10 Hz here, the simulated GPS rate. Stream intervals are simulation time, as in
+PX4 SITL (lockstep): at speed factor K the wall rate is K times higher. HEARTBEAT is not a
+stream here; it stays at 1 Hz wall (see :mod:`.clock`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim_bridge.px4emu.offboard import euler_deg_to_quaternion
+
+M = mavlink
+#: stream name → (message id, onboard-mode rate Hz, normal-mode rate Hz)
+STREAMS: dict[str, tuple[int, float, float]] = {
+    "ATTITUDE": (M.MAVLINK_MSG_ID_ATTITUDE, 100.0, 15.0),
+    "ATTITUDE_QUATERNION": (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 50.0, 0.0),
+    "ATTITUDE_TARGET": (M.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10.0, 2.0),
+    "GLOBAL_POSITION_INT": (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 50.0, 5.0),
+    "LOCAL_POSITION_NED": (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 30.0, 1.0),
+    "VFR_HUD": (M.MAVLINK_MSG_ID_VFR_HUD, 10.0, 4.0),
+    "ALTITUDE": (M.MAVLINK_MSG_ID_ALTITUDE, 10.0, 1.0),
+    "GPS_RAW_INT": (M.MAVLINK_MSG_ID_GPS_RAW_INT, 10.0, 1.0),
+    "SYS_STATUS": (M.MAVLINK_MSG_ID_SYS_STATUS, 5.0, 1.0),
+    "EXTENDED_SYS_STATE": (M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 5.0, 1.0),
+    "HOME_POSITION": (M.MAVLINK_MSG_ID_HOME_POSITION, 0.5, 0.5),
+    "BATTERY_STATUS": (M.MAVLINK_MSG_ID_BATTERY_STATUS, 0.5, 0.5),
+}
+STREAM_BY_ID = {v[0]: k for k, v in STREAMS.items()}
+
+_SENSORS = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | M.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE
+    | M.MAV_SYS_STATUS_SENSOR_GPS
+    | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | M.MAV_SYS_STATUS_AHRS
+    | M.MAV_SYS_STATUS_SENSOR_BATTERY
+    | M.MAV_SYS_STATUS_PREARM_CHECK
+)
+
+
+@dataclass
+class Snapshot:
+    """What the streams report, in SI units and the local frame (X North, Y East, up).
+
+    Attitude in degrees, rates deg/s, velocities m/s NED, positions m, lat/lon degrees,
+    altitudes AMSL m; time_boot_ms is simulation time.
+    """
+
+    time_boot_ms: int
+    lat: float
+    lon: float
+    alt_amsl: float
+    x: float
+    y: float
+    height: float
+    vn: float
+    ve: float
+    vd: float
+    airspeed: float
+    roll: float
+    pitch: float
+    yaw: float
+    rollspeed: float
+    pitchspeed: float
+    yawspeed: float
+    throttle: float
+    armed: bool
+    in_air: bool
+    home: tuple[float, float, float]
+    home_local: tuple[float, float, float]
+    target: tuple[float, float, float, float]
+    battery_remaining: int = 100
+
+
+def _u16(v: float) -> int:
+    return int(min(65535, max(0, v)))
+
+
+def build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
+    """The message of stream ``name`` for snapshot ``s``."""
+    r = math.radians
+    t = s.time_boot_ms
+    gs = math.hypot(s.vn, s.ve)
+    cog = math.degrees(math.atan2(s.ve, s.vn)) % 360.0
+    hdg = s.yaw % 360.0
+    if name == "ATTITUDE":
+        return M.MAVLink_attitude_message(
+            t, r(s.roll), r(s.pitch), r(_wrap180(s.yaw)), r(s.rollspeed), r(s.pitchspeed),
+            r(s.yawspeed),
+        )  # fmt: skip
+    if name == "ATTITUDE_QUATERNION":
+        q = euler_deg_to_quaternion(s.roll, s.pitch, s.yaw)
+        return M.MAVLink_attitude_quaternion_message(
+            t, *q, r(s.rollspeed), r(s.pitchspeed), r(s.yawspeed), [0.0, 0.0, 0.0, 0.0]
+        )
+    if name == "ATTITUDE_TARGET":
+        roll, pitch, yaw, thrust = s.target
+        return M.MAVLink_attitude_target_message(
+            t, M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+            euler_deg_to_quaternion(roll, pitch, yaw), 0.0, 0.0, 0.0, thrust,
+        )  # fmt: skip
+    if name == "GLOBAL_POSITION_INT":
+        return M.MAVLink_global_position_int_message(
+            t, int(s.lat * 1e7), int(s.lon * 1e7), int(s.alt_amsl * 1000),
+            int((s.alt_amsl - s.home[2]) * 1000), int(s.vn * 100), int(s.ve * 100),
+            int(s.vd * 100), int(hdg * 100) % 36000,
+        )  # fmt: skip
+    if name == "LOCAL_POSITION_NED":
+        return M.MAVLink_local_position_ned_message(t, s.x, s.y, -s.height, s.vn, s.ve, s.vd)
+    if name == "VFR_HUD":
+        return M.MAVLink_vfr_hud_message(
+            s.airspeed, gs, int(round(hdg)) % 360, int(round(s.throttle * 100)), s.alt_amsl, -s.vd
+        )
+    if name == "ALTITUDE":
+        rel = s.alt_amsl - s.home[2]
+        return M.MAVLink_altitude_message(
+            t * 1000, s.alt_amsl, s.alt_amsl, s.height, rel, math.nan, rel
+        )
+    if name == "GPS_RAW_INT":
+        return M.MAVLink_gps_raw_int_message(
+            t * 1000, M.GPS_FIX_TYPE_3D_FIX, int(s.lat * 1e7), int(s.lon * 1e7),
+            int(s.alt_amsl * 1000), 80, 120, _u16(gs * 100), _u16(cog * 100), 14,
+        )  # fmt: skip
+    if name == "SYS_STATUS":
+        ext = 0
+        return M.MAVLink_sys_status_message(
+            _SENSORS, _SENSORS, _SENSORS, 150, 12150, 500 if s.armed else 50,
+            s.battery_remaining, 0, 0, 0, 0, 0, 0, ext, ext, ext,
+        )  # fmt: skip
+    if name == "EXTENDED_SYS_STATE":
+        landed = M.MAV_LANDED_STATE_IN_AIR if s.in_air else M.MAV_LANDED_STATE_ON_GROUND
+        return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)
+    if name == "HOME_POSITION":
+        lat, lon, alt = s.home
+        hx, hy, hh = s.home_local
+        return M.MAVLink_home_position_message(
+            int(lat * 1e7), int(lon * 1e7), int(alt * 1000), hx, hy, -hh, [1.0, 0.0, 0.0, 0.0],
+            0.0, 0.0, 0.0, t * 1000,
+        )  # fmt: skip
+    if name == "BATTERY_STATUS":
+        return M.MAVLink_battery_status_message(
+            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500,
+            [4050, 4050, 4050] + [65535] * 7, 500 if s.armed else 50, -1, -1,
+            s.battery_remaining, 0, M.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
+        )  # fmt: skip
+    raise KeyError(name)
+
+
+def _wrap180(deg: float) -> float:
+    return (deg + 180.0) % 360.0 - 180.0
+
+
+class StreamScheduler:
+    """Per-link stream intervals (simulation seconds) and their next due times.
+
+    Args:
+        onboard: True for the offboard-API link (PX4 ``onboard`` rates), False for the GCS
+            link (``normal`` rates).
+    """
+
+    def __init__(self, *, onboard: bool) -> None:
+        self._defaults = {n: (v[1] if onboard else v[2]) for n, v in STREAMS.items()}
+        self.interval: dict[str, float] = {}
+        self._next: dict[str, float] = {}
+        self.sent: dict[str, int] = dict.fromkeys(STREAMS, 0)
+        for name, hz in self._defaults.items():
+            self._set(name, 1.0 / hz if hz > 0 else 0.0, 0.0)
+
+    def _set(self, name: str, interval: float, now: float) -> None:
+        self.interval[name] = interval
+        self._next[name] = now
+
+    def set_interval_us(self, msg_id: int, interval_us: float, now: float) -> bool:
+        """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, > 0 interval µs. False if unknown."""
+        name = STREAM_BY_ID.get(msg_id)
+        if name is None or not math.isfinite(interval_us):
+            return False
+        if interval_us < 0:
+            self._set(name, 0.0, now)
+        elif interval_us == 0:
+            hz = self._defaults[name]
+            self._set(name, 1.0 / hz if hz > 0 else 0.0, now)
+        else:
+            self._set(name, max(interval_us * 1e-6, 1e-3), now)
+        return True
+
+    def interval_us(self, msg_id: int) -> int | None:
+        """Current interval µs of a stream (-1 if off), None if unknown."""
+        name = STREAM_BY_ID.get(msg_id)
+        if name is None:
+            return None
+        iv = self.interval[name]
+        return int(iv * 1e6) if iv > 0 else -1
+
+    def due(self, now: float, emit: Callable[[str], None]) -> None:
+        """Call ``emit(name)`` for each stream due at simulation time ``now`` (s)."""
+        for name, iv in self.interval.items():
+            if iv <= 0 or now + 1e-9 < self._next[name]:
+                continue
+            emit(name)
+            self.sent[name] += 1
+            nxt = self._next[name] + iv
+            # keep the phase without a burst after a stall of more than one interval
+            self._next[name] = nxt if nxt > now else now + iv

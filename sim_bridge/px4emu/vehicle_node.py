@@ -1,0 +1,573 @@
+"""One emulated PX4 fixed-wing: two MAVLink links, the mode logic and the physics loop.
+
+Tasks (all on one asyncio loop, none blocking): one receiver per link; the physics loop
+(fixed steps of simulation time paced by :class:`~sim_bridge.px4emu.clock.SimClock`, streams
+emitted on simulation time); a 20 Hz wall-clock loop for HEARTBEAT (1 Hz, and at once on every
+arm or mode change), mission retries, MISSION_CURRENT (1 Hz) and the offboard-loss check.
+
+Ground handling: a disarmed vehicle sits at home (landed). Arming in AUTO.TAKEOFF, AUTO.MISSION
+or OFFBOARD launches it (see :mod:`.flight`). ``VehicleConfig.airborne`` instead starts it armed
+and loitering, as the harness wants between episodes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from agent.interfaces import VehicleState
+from sim_bridge.px4emu import commands, offboard, telemetry
+from sim_bridge.px4emu.clock import SimClock
+from sim_bridge.px4emu.flight import LAUNCH_HEIGHT_M, FlightController
+from sim_bridge.px4emu.geo import GeoOrigin
+from sim_bridge.px4emu.link import MavlinkLink
+from sim_bridge.px4emu.mission import MissionManager
+from sim_bridge.px4emu.modes import FlightMode, base_mode
+from sim_bridge.px4emu.offboard import OffboardMonitor, Rejected
+from sim_bridge.px4emu.params import ParamStore, decode_value
+
+log = logging.getLogger(__name__)
+R = mavlink
+COMPID = R.MAV_COMP_ID_AUTOPILOT1
+CAPABILITIES = (
+    R.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | R.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | R.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | R.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | R.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | R.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | R.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | R.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | R.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | R.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | R.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+)
+FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # "v1.15.0 release", as PX4 packs it
+MAX_CATCHUP_STEPS = 200
+_LAUNCH_MODES = {FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_MISSION, FlightMode.OFFBOARD}
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """One emulated vehicle. Ports follow PX4 SITL for instance ``i`` (sysid i+1).
+
+    Attributes:
+        instance: i ≥ 0.
+        origin: local frame origin (lat/lon degrees, alt AMSL m).
+        home: home (x North, y East) m in the local frame; heading deg for launches.
+        dynamics: "kinematic" or "jsbsim".
+        speed_factor: simulation seconds per wall second.
+        dt: physics step, simulation s.
+        bind_host, remote_host: local address to bind, address to send to.
+        api_port, api_bind_port, gcs_port, gcs_bind_port: UDP ports (remote, local).
+        airborne: start armed, launched, AUTO.LOITER at ``start_height`` m.
+        seed: seeds the model's random generator.
+        params: PX4 parameter overrides.
+    """
+
+    instance: int = 0
+    origin: GeoOrigin = field(default_factory=GeoOrigin)
+    home: tuple[float, float] = (0.0, 0.0)
+    home_heading: float = 0.0
+    dynamics: str = "kinematic"
+    speed_factor: float = 1.0
+    dt: float = 0.01
+    bind_host: str = "127.0.0.1"
+    remote_host: str = "127.0.0.1"
+    api_port: int = 14540
+    api_bind_port: int = 14580
+    gcs_port: int = 14550
+    gcs_bind_port: int = 18570
+    airborne: bool = False
+    start_height: float = 100.0
+    seed: int = 0
+    params: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def sysid(self) -> int:
+        """MAVLink system id, instance + 1."""
+        return self.instance + 1
+
+
+def _make_model(cfg: VehicleConfig):
+    if cfg.dynamics == "jsbsim":
+        from sim_bridge.dynamics import JSBSimVehicle, steady_thrust_for_speed
+
+        o = cfg.origin
+        return JSBSimVehicle(origin_lat_deg=o.lat, origin_lon_deg=o.lon, origin_alt_m=o.alt), (
+            steady_thrust_for_speed
+        )
+    from sim_bridge.kinematic import KinematicVehicle
+
+    model = KinematicVehicle()
+    p = model.params
+    return model, lambda v: (v - p.speed_min) / max(1e-6, p.speed_max - p.speed_min)
+
+
+class EmulatedVehicle:
+    """One emulated PX4 fixed-wing (see module docstring). Use :meth:`start` / :meth:`stop`."""
+
+    def __init__(self, cfg: VehicleConfig) -> None:
+        self.cfg = cfg
+        self.sysid = cfg.sysid
+        self.geo = cfg.origin
+        self.params = ParamStore(**{"MAV_SYS_ID": cfg.sysid, **cfg.params})
+        h = (cfg.bind_host, cfg.remote_host)
+        self.links = {
+            "api": MavlinkLink("api", sysid=self.sysid, compid=COMPID,
+                               bind=(h[0], cfg.api_bind_port), remote=(h[1], cfg.api_port)),
+            "gcs": MavlinkLink("gcs", sysid=self.sysid, compid=COMPID,
+                               bind=(h[0], cfg.gcs_bind_port), remote=(h[1], cfg.gcs_port)),
+        }  # fmt: skip
+        self.streams = {
+            "api": telemetry.StreamScheduler(onboard=True),
+            "gcs": telemetry.StreamScheduler(onboard=False),
+        }
+        self.clock = SimClock(cfg.speed_factor, cfg.dt)
+        self.mission = MissionManager(self.sysid, on_mission_changed=self._mission_changed)
+        self.offboard = OffboardMonitor()
+        self.model, trim = _make_model(cfg)
+        self.home = (cfg.home[0], cfg.home[1], 0.0)
+        self.flight = FlightController(
+            self.params, self.mission, self.geo.to_local, self.home, trim,
+            on_reached=self._item_reached, on_mode=self._mode_changed_by_flight,
+        )  # fmt: skip
+        self.armed = False
+        self.launched = False
+        self.crashes = 0
+        self._rng = np.random.default_rng(cfg.seed)
+        self._state = VehicleState(*self.home, 0.0, cfg.home_heading % 360.0, 0.0)
+        self._prev_heading = self._state.heading
+        self._yawspeed = 0.0
+        self._tasks: list[asyncio.Task] = []
+        self.flight.enter(FlightMode.AUTO_LOITER, None)
+
+    # -- lifecycle ------------------------------------------------------------------------
+    async def start(self) -> None:
+        """Bind both links (PortInUseError names a taken port) and start the tasks."""
+        opened = []
+        try:
+            for link in self.links.values():
+                await link.open()
+                opened.append(link)
+        except BaseException:
+            for link in opened:
+                link.close()
+            raise
+        if self.cfg.airborne:
+            x, y = self.cfg.home
+            self._launch(x, y, self.cfg.start_height)
+            self.armed = True
+            self.flight.enter(FlightMode.AUTO_LOITER, self._state)
+        loop = asyncio.get_running_loop()
+        self._tasks = [loop.create_task(self._rx(link)) for link in self.links.values()]
+        self._tasks += [loop.create_task(self._physics()), loop.create_task(self._wall_loop())]
+        self.send_heartbeat()
+
+    async def stop(self) -> None:
+        """Cancel the tasks and close the sockets."""
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        self._tasks = []
+        for link in self.links.values():
+            link.close()
+
+    # -- public state ---------------------------------------------------------------------
+    @property
+    def mode(self) -> FlightMode:
+        """Current flight mode."""
+        return self.flight.mode
+
+    def state(self) -> VehicleState:
+        """Current state in the local frame (time = simulation s)."""
+        return self._state
+
+    def stats(self) -> dict[str, dict[str, int]]:
+        """Counters per link plus the simulation's."""
+        out = {n: dict(vars(link.stats)) for n, link in self.links.items()}
+        out["sim"] = {
+            "steps": self.clock.steps,
+            "max_lag_ms": int(self.clock.max_lag * 1000),
+            "mission_retries": self.mission.retries_sent,
+            "offboard_accepted": self.offboard.accepted,
+            "offboard_ignored": self.offboard.ignored,
+            "crashes": self.crashes,
+        }
+        return out
+
+    # -- sending --------------------------------------------------------------------------
+    def send_all(self, msg: mavlink.MAVLink_message) -> None:
+        """Send ``msg`` on every link."""
+        for link in self.links.values():
+            link.send(msg)
+
+    def send_heartbeat(self) -> None:
+        """HEARTBEAT on every link, now."""
+        status = R.MAV_STATE_ACTIVE if self.armed else R.MAV_STATE_STANDBY
+        self.send_all(
+            R.MAVLink_heartbeat_message(
+                int(self.params["MAV_TYPE"]), R.MAV_AUTOPILOT_PX4,
+                base_mode(self.mode, self.armed), self.mode.custom_mode, status, 3,
+            )
+        )  # fmt: skip
+
+    def statustext(self, text: str, severity: int = R.MAV_SEVERITY_INFO) -> None:
+        """STATUSTEXT on every link."""
+        self.send_all(R.MAVLink_statustext_message(severity, text.encode()[:50], 0, 0))
+
+    def can_send_once(self, msg_id: int) -> bool:
+        """True if REQUEST_MESSAGE can answer ``msg_id``."""
+        return msg_id in telemetry.STREAM_BY_ID or msg_id in (
+            R.MAVLINK_MSG_ID_AUTOPILOT_VERSION, R.MAVLINK_MSG_ID_HEARTBEAT,
+            R.MAVLINK_MSG_ID_MISSION_CURRENT,
+        )  # fmt: skip
+
+    def send_once(self, msg_id: int, link: MavlinkLink) -> None:
+        """Answer REQUEST_MESSAGE for ``msg_id`` on ``link``."""
+        if msg_id == R.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            uid = 0x4558_0000_0000 + self.sysid
+            link.send(
+                R.MAVLink_autopilot_version_message(
+                    CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                    0x26AC, 0x0011, uid, [0] * 18,
+                )
+            )  # fmt: skip
+        elif msg_id == R.MAVLINK_MSG_ID_HEARTBEAT:
+            self.send_heartbeat()
+        elif msg_id == R.MAVLINK_MSG_ID_MISSION_CURRENT:
+            link.send(self._mission_current())
+        else:
+            link.send(telemetry.build(telemetry.STREAM_BY_ID[msg_id], self._snapshot()))
+
+    def set_message_interval(self, link: MavlinkLink, msg_id: int, interval_us: float) -> bool:
+        """SET_MESSAGE_INTERVAL on ``link`` (PX4 sets it per link)."""
+        return self.streams[link.name].set_interval_us(msg_id, interval_us, self.clock.sim_time)
+
+    # -- commands (MAV_RESULT) ------------------------------------------------------------
+    def try_arm(self) -> int:
+        """Arm; refused in OFFBOARD without a setpoint stream, as PX4's offboard check."""
+        if self.armed:
+            return R.MAV_RESULT_ACCEPTED
+        if self.mode is FlightMode.OFFBOARD and not self.offboard.switch_allowed(time.monotonic()):
+            return R.MAV_RESULT_TEMPORARILY_REJECTED
+        self.armed = True
+        self._maybe_launch()
+        self.statustext("Armed by external command")
+        self.send_heartbeat()
+        return R.MAV_RESULT_ACCEPTED
+
+    def try_disarm(self, *, force: bool) -> int:
+        """Disarm; in the air only with the force magic (21196)."""
+        if not self.armed:
+            return R.MAV_RESULT_ACCEPTED
+        if self.launched and not force:
+            return R.MAV_RESULT_TEMPORARILY_REJECTED
+        self._disarm()
+        return R.MAV_RESULT_ACCEPTED
+
+    def try_set_mode(self, mode: FlightMode) -> int:
+        """Switch mode with PX4's preconditions (offboard stream, a mission to fly)."""
+        if mode is self.mode:
+            return R.MAV_RESULT_ACCEPTED
+        now = time.monotonic()
+        if mode is FlightMode.OFFBOARD and not self.offboard.switch_allowed(now):
+            self.statustext(
+                "Switching to Offboard is currently not available", R.MAV_SEVERITY_CRITICAL
+            )
+            return R.MAV_RESULT_TEMPORARILY_REJECTED
+        if mode is FlightMode.AUTO_MISSION and not self.mission.items:
+            return R.MAV_RESULT_TEMPORARILY_REJECTED
+        self._set_mode(mode)
+        return R.MAV_RESULT_ACCEPTED
+
+    def change_speed(self, speed: float) -> int:
+        """DO_CHANGE_SPEED airspeed (m/s); -1 or 0 keeps the current one."""
+        if speed <= 0:
+            return R.MAV_RESULT_ACCEPTED
+        lo, hi = self.params["FW_AIRSPD_MIN"], self.params["FW_AIRSPD_MAX"]
+        self.flight.airspeed_sp = min(max(speed, lo), hi)
+        return R.MAV_RESULT_ACCEPTED
+
+    def reposition(self, lat: float, lon: float, alt: float, radius: float, frame: int) -> int:
+        """DO_REPOSITION: loiter at the point (NaN fields: current position/height)."""
+        s = self._state
+        if math.isfinite(lat) and math.isfinite(lon):
+            if abs(lat) > 90 or abs(lon) > 180:
+                return R.MAV_RESULT_DENIED
+            x, y, _ = self.geo.to_local(lat, lon)
+        else:
+            x, y = s.x, s.y
+        if not math.isfinite(alt):
+            h = s.height
+        elif frame in (R.MAV_FRAME_GLOBAL_RELATIVE_ALT, R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            h = self.home[2] + alt
+        else:
+            h = alt - self.geo.alt
+        self.flight.reposition(x, y, h, radius)
+        self._mode_changed_by_flight(FlightMode.AUTO_LOITER)
+        return R.MAV_RESULT_ACCEPTED
+
+    def takeoff(self, alt_amsl: float) -> int:
+        """NAV_TAKEOFF to ``alt_amsl`` (NaN: MIS_TAKEOFF_ALT above home)."""
+        h = self.home[2] + self.params["MIS_TAKEOFF_ALT"]
+        if math.isfinite(alt_amsl) and alt_amsl - self.geo.alt > self.home[2] + 5.0:
+            h = alt_amsl - self.geo.alt
+        self.flight.takeoff_height = h
+        return self.try_set_mode(FlightMode.AUTO_TAKEOFF)
+
+    def mission_start(self, first: int | None) -> int:
+        """MISSION_START from item ``first`` (None: current)."""
+        if first is not None and not self.mission.set_current(first):
+            return R.MAV_RESULT_DENIED
+        return self.try_set_mode(FlightMode.AUTO_MISSION)
+
+    def set_mission_current(self, seq: int) -> bool:
+        """DO_SET_MISSION_CURRENT / MISSION_SET_CURRENT."""
+        ok = self.mission.set_current(seq)
+        if ok:
+            self.send_all(self._mission_current())
+        return ok
+
+    def set_home(self, *, use_current: bool, lat: float, lon: float, alt: float) -> int:
+        """DO_SET_HOME."""
+        if use_current:
+            s = self._state
+            self.home = (s.x, s.y, s.height)
+        elif math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180:
+            x, y, h = self.geo.to_local(lat, lon, alt if math.isfinite(alt) else self.geo.alt)
+            self.home = (x, y, h)
+        else:
+            return R.MAV_RESULT_DENIED
+        self.flight.home = self.home
+        return R.MAV_RESULT_ACCEPTED
+
+    # -- internals ------------------------------------------------------------------------
+    def _set_mode(self, mode: FlightMode) -> None:
+        self.flight.enter(mode, self._state if self.launched else None)
+        self._maybe_launch()
+        self.send_heartbeat()
+
+    def _mode_changed_by_flight(self, mode: FlightMode) -> None:
+        self.send_heartbeat()
+
+    def _maybe_launch(self) -> None:
+        if self.armed and not self.launched and self.mode in _LAUNCH_MODES:
+            self._launch(self.home[0], self.home[1], self.home[2] + LAUNCH_HEIGHT_M)
+
+    def _launch(self, x: float, y: float, height: float) -> None:
+        self.model.reset(
+            x=x, y=y, height=height, speed=self.params["FW_AIRSPD_TRIM"],
+            heading=self.cfg.home_heading, rng=self._rng,
+        )  # fmt: skip
+        self._t_model0 = self.clock.sim_time
+        self.launched = True
+        self._state = self._model_state()
+        self.flight.enter(self.mode, self._state)
+
+    def _disarm(self) -> None:
+        self.armed = False
+        self.launched = False
+        self._state = VehicleState(
+            *self.home, 0.0, self.cfg.home_heading % 360.0, self.clock.sim_time
+        )
+        self.statustext("Disarmed by external command")
+        self.send_heartbeat()
+
+    def _model_state(self) -> VehicleState:
+        s = self.model.state()
+        return s._replace(time=self.clock.sim_time)
+
+    def _mission_changed(self) -> None:
+        self.flight.restart_mission_item()
+        self.send_all(self._mission_current())
+
+    def _mission_current(self) -> mavlink.MAVLink_message:
+        return self.mission.current_msg(
+            active=self.mode is FlightMode.AUTO_MISSION, finished=self.flight.mission_finished
+        )
+
+    def _item_reached(self, seq: int) -> None:
+        self.send_all(R.MAVLink_mission_item_reached_message(seq))
+        self.send_all(self._mission_current())
+
+    def _attitude(self) -> tuple[float, float]:
+        m = self.model
+        if hasattr(m, "full_state"):
+            fs = m.full_state()
+            return fs.roll, fs.pitch
+        return float(getattr(m, "roll", 0.0)), float(getattr(m, "pitch", 0.0))
+
+    def _snapshot(self) -> telemetry.Snapshot:
+        s = self._state
+        roll, pitch = self._attitude() if self.launched else (0.0, 0.0)
+        speed = s.speed if self.launched else 0.0
+        cp = math.cos(math.radians(pitch))
+        psi = math.radians(s.heading)
+        lat, lon, alt = self.geo.to_global(s.x, s.y, s.height)
+        home_g = self.geo.to_global(*self.home)
+        sp = self.flight.last_setpoint
+        return telemetry.Snapshot(
+            self.clock.time_boot_ms, lat, lon, alt, s.x, s.y, s.height,
+            speed * cp * math.cos(psi), speed * cp * math.sin(psi),
+            -speed * math.sin(math.radians(pitch)), speed, roll, pitch, s.heading,
+            0.0, 0.0, self._yawspeed, sp.thrust if self.launched else 0.0,
+            self.armed, self.launched, home_g, self.home, (sp.roll, sp.pitch, sp.yaw, sp.thrust),
+        )  # fmt: skip
+
+    # -- tasks ----------------------------------------------------------------------------
+    async def _rx(self, link: MavlinkLink) -> None:
+        while True:
+            msg = await link.recv()
+            try:
+                self._dispatch(msg, link)
+            except Exception:  # a bad frame must never stop the vehicle
+                link.count_out_of_range()
+                log.exception("vehicle %d: error handling %s", self.sysid, msg.get_type())
+
+    def _dispatch(self, msg: mavlink.MAVLink_message, link: MavlinkLink) -> None:
+        kind = msg.get_type()
+        now = time.monotonic()
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            commands.handle_command(self, link, msg)
+        elif kind.startswith("MISSION_"):
+            if kind == "MISSION_SET_CURRENT":
+                if not self.set_mission_current(int(msg.seq)):
+                    link.count_out_of_range()
+            elif not self.mission.handle(msg, link.send, now):
+                link.count_out_of_range()
+        elif kind in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
+                      "SET_POSITION_TARGET_GLOBAL_INT"):  # fmt: skip
+            self._setpoint(msg, kind, link, now)
+        elif kind.startswith("PARAM_"):
+            self._param(msg, kind, link)
+        elif kind == "PING":
+            if msg.target_system == 0 and msg.target_component == 0:
+                link.send(R.MAVLink_ping_message(
+                    msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))  # fmt: skip
+        elif kind == "TIMESYNC" and msg.tc1 == 0:
+            link.send(R.MAVLink_timesync_message(self.clock.time_usec * 1000, msg.ts1))
+
+    def _setpoint(self, msg, kind: str, link: MavlinkLink, now: float) -> None:
+        if kind == "SET_ATTITUDE_TARGET":
+            sp = offboard.parse_attitude_target(msg)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            sp = offboard.parse_position_local(msg)
+        else:
+            sp = offboard.parse_position_global(
+                msg, self.geo.to_local, self.geo.to_global(*self.home)[2]
+            )
+        if sp is Rejected.OUT_OF_RANGE:
+            link.count_out_of_range()
+        elif sp is Rejected.IGNORED:
+            self.offboard.ignored += 1
+        else:
+            self.offboard.on_setpoint(sp, now)  # type: ignore[arg-type]
+            self.flight.offboard_sp = sp  # type: ignore[assignment]
+
+    def _param(self, msg, kind: str, link: MavlinkLink) -> None:
+        if kind == "PARAM_REQUEST_LIST":
+            for name in self.params.names():
+                link.send(self.params.param_value_msg(name))
+            return
+        raw = msg.param_id
+        name = raw.decode("ascii", "replace") if isinstance(raw, bytes) else str(raw)
+        name = name.rstrip("\x00")
+        if kind == "PARAM_REQUEST_READ":
+            names = self.params.names()
+            if 0 <= msg.param_index < len(names):
+                name = names[msg.param_index]
+            if self.params.spec(name) is None:
+                link.count_out_of_range()
+                return
+            link.send(self.params.param_value_msg(name))
+        elif kind == "PARAM_SET":
+            spec = self.params.spec(name)
+            if spec is None:
+                link.count_out_of_range()
+                return
+            if not self.params.set(name, decode_value(float(msg.param_value), spec.type)):
+                link.count_out_of_range()
+            self.send_all(self.params.param_value_msg(name))  # PX4 echoes on every link
+
+    async def _physics(self) -> None:
+        clock = self.clock
+        dt = clock.dt
+        while True:
+            todo = min(clock.steps_due() - clock.steps, MAX_CATCHUP_STEPS)
+            for _ in range(max(0, todo)):
+                self._step(dt)
+            clock.note_lag()
+            delay = clock.wall_delay_to_next()
+            await asyncio.sleep(delay if delay > 0 else 0)
+
+    def _step(self, dt: float) -> None:
+        if self.launched:
+            sp = self.flight.update(self._state, dt)
+            try:
+                self.model.step(sp, dt)
+            except Exception as exc:  # e.g. a flight-envelope error of the JSBSim model
+                self.crashes += 1
+                self.statustext(f"Crash: {exc}"[:50], R.MAV_SEVERITY_EMERGENCY)
+                self.clock.steps += 1
+                self._disarm()
+                return
+        self.clock.steps += 1
+        if self.launched:
+            self._state = self._model_state()
+            d = (self._state.heading - self._prev_heading + 180.0) % 360.0 - 180.0
+            self._yawspeed = d / dt
+            self._prev_heading = self._state.heading
+        else:
+            self._state = self._state._replace(time=self.clock.sim_time)
+        t = self.clock.sim_time
+        snap: list[telemetry.Snapshot] = []
+        for name, sched in self.streams.items():
+            link = self.links[name]
+
+            def emit(stream: str, link: MavlinkLink = link) -> None:
+                if not snap:
+                    snap.append(self._snapshot())
+                link.send(telemetry.build(stream, snap[0]))
+
+            sched.due(t, emit)
+
+    async def _wall_loop(self) -> None:
+        next_hb = time.monotonic() + 1.0
+        next_mc = next_hb
+        while True:
+            await asyncio.sleep(0.05)
+            now = time.monotonic()
+            self.mission.tick(now)
+            if now >= next_hb:
+                next_hb += 1.0 if now - next_hb < 1.0 else now - next_hb + 1.0
+                self.send_heartbeat()
+            if now >= next_mc:
+                next_mc = now + 1.0
+                self.send_all(self._mission_current())
+            if self.mode is FlightMode.OFFBOARD and self.offboard.lost(
+                now, self.params["COM_OF_LOSS_T"]
+            ):
+                self._offboard_lost()
+
+    def _offboard_lost(self) -> None:
+        action = int(self.params["COM_OBL_RC_ACT"])
+        self.statustext("Failsafe activated: no offboard", R.MAV_SEVERITY_CRITICAL)
+        if action == 7:
+            self.flight.enter(FlightMode.AUTO_LOITER, self._state)
+            self._disarm()
+            return
+        mode = {
+            0: FlightMode.POSCTL, 1: FlightMode.ALTCTL, 2: FlightMode.MANUAL,
+            3: FlightMode.AUTO_RTL,
+        }.get(action, FlightMode.AUTO_LOITER)  # fmt: skip
+        self._set_mode(mode)

@@ -1,0 +1,447 @@
+"""JSBSim flight dynamics for the ``aerosonde_mini`` fixed-wing UAV, behind the Vehicle Protocol.
+
+:class:`JSBSimVehicle` flies ``sim_bridge/aircraft/aerosonde_mini`` (2.5 kg, 2.0 m span, electric;
+derivatives and deviations documented in the XML) under the PX4-like attitude/rate controller of
+:mod:`sim_bridge.autopilot`, which runs in Python on every FDM step.
+
+Frames and units: local tangent plane at a geodetic origin given to the constructor, X North,
+Y East, metres, height positive up above the origin's altitude; degrees; m/s. Local <-> geodetic
+is an equirectangular projection on the WGS-84 ellipsoid (meridian and prime-vertical radii at
+the origin): error below 1 cm within 2 km of the origin.
+
+Episodes: :meth:`JSBSimVehicle.reset` builds a new ``FGFDMExec`` (about 2 ms), so an episode
+depends only on its arguments and the ``rng``: two resets with equal seeds give bit-identical
+trajectories. JSBSim's own turbulence generator is seeded from ``rng``.
+
+FDM rate: default 100 Hz. Step responses (tests/test_jsbsim_dynamics.py) are the same to within
+0.05 deg / 0.02 m/s at 100, 200 and 400 Hz, while 50 Hz starts to differ in the roll loop
+(fast roll subsidence, 1/tau ~ 23 1/s at 20 m/s, against the PX4 rate loop at the FDM rate);
+100 Hz is the cheapest rate at which the results no longer depend on it.
+
+Measured on the project machine (2 shared cores, JSBSim 1.3.3; ``benchmarks/bench_jsbsim.py``):
+bare JSBSim ~140 k steps/s; with the Python autopilot in the loop see the benchmark output.
+
+Level-flight throttle for a steady airspeed (ISA at the default origin, 588 m MSL = 100 m above
+it, no wind; 30 s settle, mean of the next 10 s under :class:`sim_bridge.navigation.HoldController`;
+``benchmarks/bench_jsbsim.py:thrust_table`` re-measures it). Elevator at 10 m/s is -24 deg of
+the +-30 deg travel, alpha 8.9 deg (stall 12.6 deg):
+
+    ==========  =============
+    speed m/s   thrust (0..1)
+    ==========  =============
+      10.0      0.372
+      12.0      0.402
+      14.0      0.460
+      15.0      0.490
+      16.0      0.521
+      18.0      0.585
+      20.0      0.651
+    ==========  =============
+
+:func:`steady_thrust_for_speed` interpolates this table (the guidance's trim feed-forward).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from agent.interfaces import AttitudeSetpoint, VehicleState
+from sim_bridge.autopilot import (
+    ActuatorCommand,
+    FwAttitudeController,
+    FwAttitudeParams,
+    Measurement,
+)
+
+AIRCRAFT = "aerosonde_mini"
+PACKAGE_DIR = Path(__file__).resolve().parent
+"""The folder JSBSim is rooted at: aircraft/<name>/<name>.xml and aircraft/<name>/Engines/."""
+
+FT = 0.3048
+"""Metres per foot."""
+
+_WGS84_A = 6378137.0
+_WGS84_E2 = 6.69437999014e-3
+
+# Measured steady level-flight thrust (see module docstring); speed m/s -> thrust 0..1.
+_STEADY_SPEEDS = (10.0, 12.0, 14.0, 15.0, 16.0, 18.0, 20.0)
+_STEADY_THRUSTS = (0.372, 0.402, 0.460, 0.490, 0.521, 0.585, 0.651)
+
+
+def steady_thrust_for_speed(speed_mps: float) -> float:
+    """Throttle (0..1) that holds ``speed_mps`` (m/s airspeed) in level flight, interpolated.
+
+    Linear interpolation of the measured table in the module docstring; clamped at its ends.
+    """
+    return float(np.interp(speed_mps, _STEADY_SPEEDS, _STEADY_THRUSTS))
+
+
+class FlightEnvelopeError(RuntimeError):
+    """The simulation produced a NaN, diverged, or left the flight envelope.
+
+    Attributes:
+        prop: the JSBSim property (or derived quantity) that failed.
+        value: its value.
+        limit: a description of the limit it violated.
+        time: simulation time, s.
+    """
+
+    def __init__(self, prop: str, value: float, limit: str, time: float) -> None:
+        super().__init__(f"{prop} = {value!r} violates {limit} at t = {time:.3f} s")
+        self.prop, self.value, self.limit, self.time = prop, value, limit, time
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Limits beyond which :meth:`JSBSimVehicle.step` raises :class:`FlightEnvelopeError`."""
+
+    min_airspeed_mps: float = 5.0
+    max_airspeed_mps: float = 40.0
+    max_abs_roll_deg: float = 85.0
+    max_abs_pitch_deg: float = 60.0
+    max_abs_alpha_deg: float = 30.0
+    max_height_change_m: float = 300.0
+    """Largest allowed |height - height at reset|, m."""
+
+
+@dataclass(frozen=True)
+class Weather:
+    """Steady wind and JSBSim turbulence for an episode.
+
+    Attributes:
+        wind_north_mps, wind_east_mps: steady wind velocity (towards North / East), m/s.
+        turbulence: ``"none"``, ``"dryden"`` (JSBSim ttMilspec, MIL-F-8785C Dryden forms) or
+            ``"tustin"`` (ttTustin, the same spectra discretised with Tustin's method).
+        severity: MIL-F-8785C probability-of-exceedance index 0..7 (JSBSim
+            ``atmosphere/turbulence/milspec/severity``: 3 light, 4 moderate, 6 severe).
+        windspeed_20ft_mps: wind speed at 20 ft AGL that scales the low-altitude intensities,
+            m/s (light 7.6, moderate 15.2, severe 22.9 in JSBSim's reference table).
+    """
+
+    wind_north_mps: float = 0.0
+    wind_east_mps: float = 0.0
+    turbulence: Literal["none", "dryden", "tustin"] = "none"
+    severity: int = 0
+    windspeed_20ft_mps: float = 7.6
+
+
+@dataclass(frozen=True)
+class FullState:
+    """Everything the bridge and MAVLink need, SI/degrees, local frame of the vehicle's origin.
+
+    Attitude in degrees (roll right-wing-down +, pitch nose-up +, yaw clockwise from North);
+    body rates p, q, r in deg/s; velocities in m/s (NED for ``vn``/``ve``/``vd``).
+    """
+
+    time: float
+    x: float
+    y: float
+    height: float
+    lat_deg: float
+    lon_deg: float
+    alt_msl_m: float
+    roll: float
+    pitch: float
+    yaw: float
+    p: float
+    q: float
+    r: float
+    airspeed: float
+    groundspeed: float
+    course: float
+    vn: float
+    ve: float
+    vd: float
+    alpha: float
+    beta: float
+    throttle: float
+
+
+def _radii(lat_deg: float) -> tuple[float, float]:
+    s = math.sin(math.radians(lat_deg))
+    w = 1.0 - _WGS84_E2 * s * s
+    meridian = _WGS84_A * (1.0 - _WGS84_E2) / w**1.5
+    normal = _WGS84_A / math.sqrt(w)
+    return meridian, normal * math.cos(math.radians(lat_deg))
+
+
+_TURB_TYPE = {"none": 0, "dryden": 3, "tustin": 4}
+_MEAS_PROPS = (
+    "attitude/phi-rad",
+    "attitude/theta-rad",
+    "attitude/psi-rad",
+    "velocities/p-rad_sec",
+    "velocities/q-rad_sec",
+    "velocities/r-rad_sec",
+    "velocities/vt-fps",
+)
+_CMD_PROPS = (
+    "fcs/aileron-cmd-norm",
+    "fcs/elevator-cmd-norm",
+    "fcs/rudder-cmd-norm",
+    "fcs/throttle-cmd-norm",
+)
+
+
+class JSBSimVehicle:
+    """The Vehicle Protocol on JSBSim: ``aerosonde_mini`` under the PX4-like autopilot.
+
+    Args:
+        origin_lat_deg, origin_lon_deg, origin_alt_m: geodetic origin of the local frame
+            (default: PX4 SITL's home, Zurich), degrees and metres above mean sea level.
+        fdm_rate_hz: JSBSim integration and autopilot rate, Hz (default 100, see module doc).
+        weather: steady wind and turbulence (default calm).
+        autopilot_params: PX4 parameters for :class:`~sim_bridge.autopilot.FwAttitudeController`.
+        envelope: limits checked after every :meth:`step`.
+    """
+
+    def __init__(
+        self,
+        *,
+        origin_lat_deg: float = 47.397742,
+        origin_lon_deg: float = 8.545594,
+        origin_alt_m: float = 488.0,
+        fdm_rate_hz: float = 100.0,
+        weather: Weather | None = None,
+        autopilot_params: FwAttitudeParams | None = None,
+        envelope: Envelope | None = None,
+    ) -> None:
+        if fdm_rate_hz <= 0.0:
+            raise ValueError(f"fdm_rate_hz must be positive, got {fdm_rate_hz}")
+        self.origin = (origin_lat_deg, origin_lon_deg, origin_alt_m)
+        self.fdm_rate_hz = float(fdm_rate_hz)
+        self.weather = weather or Weather()
+        self.envelope = envelope or Envelope()
+        self.autopilot = FwAttitudeController(autopilot_params)
+        self._m_per_deg_lat, self._m_per_deg_lon = (
+            math.pi / 180.0 * r for r in _radii(origin_lat_deg)
+        )
+        self._fdm = None
+        self._height0 = 0.0
+        self.last_command = ActuatorCommand(0.0, 0.0, 0.0, 0.0)
+
+    # -- episode ----------------------------------------------------------------------------
+    def reset(
+        self,
+        *,
+        x: float,
+        y: float,
+        height: float,
+        speed: float,
+        heading: float,
+        rng: np.random.Generator,
+    ) -> None:
+        """Start airborne in level flight at (x, y, height) m, ``speed`` m/s, ``heading`` deg."""
+        os.environ.setdefault("JSBSIM_DEBUG", "0")  # no banner on the first FGFDMExec
+        import jsbsim
+
+        fdm = jsbsim.FGFDMExec(root_dir=str(PACKAGE_DIR))
+        fdm.set_debug_level(0)
+        fdm.disable_output()
+        fdm.set_aircraft_path("aircraft")
+        fdm.set_engine_path(f"aircraft/{AIRCRAFT}/Engines")
+        fdm.set_systems_path(f"aircraft/{AIRCRAFT}")
+        if not fdm.load_model(AIRCRAFT):
+            raise RuntimeError(f"JSBSim could not load {AIRCRAFT} from {PACKAGE_DIR}")
+        fdm.set_dt(1.0 / self.fdm_rate_hz)
+        w = self.weather
+        seed = int(rng.integers(1, 2**31 - 1))
+        fdm["simulation/randomseed"] = seed
+        lat0, lon0, alt0 = self.origin
+        fdm["ic/lat-geod-deg"] = lat0 + x / self._m_per_deg_lat
+        fdm["ic/long-gc-deg"] = lon0 + y / self._m_per_deg_lon
+        fdm["ic/h-sl-ft"] = (alt0 + height) / FT
+        fdm["ic/terrain-elevation-ft"] = (alt0 - 1000.0) / FT
+        # Attitude first, then the ground velocity = air velocity along the heading + wind, so
+        # the episode starts in wind-relative level flight (no sideslip transient).
+        alpha = _trim_alpha(speed)
+        fdm["ic/phi-rad"] = 0.0
+        fdm["ic/theta-rad"] = alpha
+        fdm["ic/psi-true-deg"] = heading % 360.0
+        psi = math.radians(heading)
+        fdm["ic/vn-fps"] = (speed * math.cos(psi) + w.wind_north_mps) / FT
+        fdm["ic/ve-fps"] = (speed * math.sin(psi) + w.wind_east_mps) / FT
+        fdm["ic/vd-fps"] = 0.0
+        if not fdm.run_ic():
+            raise RuntimeError("JSBSim run_ic failed")
+        fdm["atmosphere/wind-north-fps"] = w.wind_north_mps / FT
+        fdm["atmosphere/wind-east-fps"] = w.wind_east_mps / FT  # run_ic clears the wind
+        if w.turbulence != "none":
+            fdm["atmosphere/randomseed"] = seed
+            fdm["atmosphere/turb-type"] = _TURB_TYPE[w.turbulence]
+            fdm["atmosphere/turbulence/milspec/severity"] = int(w.severity)
+            fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = (
+                w.windspeed_20ft_mps / FT
+            )
+        else:
+            fdm["atmosphere/turb-type"] = 0
+        fdm["propulsion/set-running"] = -1
+        self.autopilot.reset()
+        pm = fdm.get_property_manager()
+        self._meas = [pm.get_node(p, False) for p in _MEAS_PROPS]
+        self._cmd = [pm.get_node(p, False) for p in _CMD_PROPS]
+        self._fdm = fdm
+        self._dt = 1.0 / self.fdm_rate_hz
+        self._height0 = height
+        self.last_command = ActuatorCommand(0.0, 0.0, 0.0, steady_thrust_for_speed(speed))
+
+    # -- stepping ---------------------------------------------------------------------------
+    def step(self, setpoint: AttitudeSetpoint, dt: float) -> None:
+        """Hold the attitude setpoint (deg, thrust 0..1) for ``dt`` s; then check the envelope."""
+        fdm = self._require()
+        n = max(1, round(dt * self.fdm_rate_hz))
+        ap = self.autopilot
+        h = self._dt
+        m_roll, m_pitch, m_yaw, m_p, m_q, m_r, m_vt = self._meas
+        c_ail, c_elev, c_rud, c_thr = self._cmd
+        cmd = self.last_command
+        for _ in range(n):
+            meas = Measurement(
+                m_roll.get_double_value(),
+                m_pitch.get_double_value(),
+                m_yaw.get_double_value(),
+                m_p.get_double_value(),
+                m_q.get_double_value(),
+                m_r.get_double_value(),
+                m_vt.get_double_value() * FT,
+            )
+            cmd = ap.update(setpoint, meas, h)
+            c_ail.set_double_value(cmd.aileron)
+            c_elev.set_double_value(-cmd.elevator)  # JSBSim: + is nose down
+            c_rud.set_double_value(cmd.rudder)
+            c_thr.set_double_value(cmd.throttle)
+            fdm.run()
+        self.last_command = cmd
+        self._check()
+
+    def run_actuators(self, command: ActuatorCommand, dt: float) -> None:
+        """Bypass the autopilot: hold normalised PX4-sign actuator commands for ``dt`` s."""
+        fdm = self._require()
+        c_ail, c_elev, c_rud, c_thr = self._cmd
+        c_ail.set_double_value(command.aileron)
+        c_elev.set_double_value(-command.elevator)
+        c_rud.set_double_value(command.rudder)
+        c_thr.set_double_value(command.throttle)
+        for _ in range(max(1, round(dt * self.fdm_rate_hz))):
+            fdm.run()
+        self.last_command = command
+        self._check()
+
+    # -- state out --------------------------------------------------------------------------
+    def state(self) -> VehicleState:
+        """Position (m), height (m), true airspeed (m/s), course over ground (deg), time (s)."""
+        fdm = self._require()
+        x, y = self._local(fdm["position/lat-geod-deg"], fdm["position/long-gc-deg"])
+        vn, ve = fdm["velocities/v-north-fps"], fdm["velocities/v-east-fps"]
+        if vn * vn + ve * ve > 0.01:
+            course = math.degrees(math.atan2(ve, vn)) % 360.0
+        else:
+            course = fdm["attitude/psi-deg"] % 360.0
+        return VehicleState(
+            x=x,
+            y=y,
+            height=fdm["position/h-sl-meters"] - self.origin[2],
+            speed=fdm["velocities/vt-fps"] * FT,
+            heading=course,
+            time=fdm["simulation/sim-time-sec"],
+        )
+
+    def full_state(self) -> FullState:
+        """Attitude, body rates, air/ground speed, lat/lon/alt and more (see :class:`FullState`)."""
+        fdm = self._require()
+        s = self.state()
+        vn, ve, vd = (fdm[f"velocities/v-{a}-fps"] * FT for a in ("north", "east", "down"))
+        return FullState(
+            time=s.time,
+            x=s.x,
+            y=s.y,
+            height=s.height,
+            lat_deg=fdm["position/lat-geod-deg"],
+            lon_deg=fdm["position/long-gc-deg"],
+            alt_msl_m=fdm["position/h-sl-meters"],
+            roll=fdm["attitude/phi-deg"],
+            pitch=fdm["attitude/theta-deg"],
+            yaw=fdm["attitude/psi-deg"] % 360.0,
+            p=math.degrees(fdm["velocities/p-rad_sec"]),
+            q=math.degrees(fdm["velocities/q-rad_sec"]),
+            r=math.degrees(fdm["velocities/r-rad_sec"]),
+            airspeed=s.speed,
+            groundspeed=math.hypot(vn, ve),
+            course=s.heading,
+            vn=vn,
+            ve=ve,
+            vd=vd,
+            alpha=fdm["aero/alpha-deg"],
+            beta=fdm["aero/beta-deg"],
+            throttle=fdm["fcs/throttle-pos-norm"],
+        )
+
+    def property(self, name: str) -> float:
+        """Any JSBSim property of the running episode (for diagnostics and tests)."""
+        return float(self._require()[name])
+
+    # -- internals --------------------------------------------------------------------------
+    def _require(self):
+        if self._fdm is None:
+            raise RuntimeError("JSBSimVehicle.reset() must be called before use")
+        return self._fdm
+
+    def _local(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        return (
+            (lat_deg - self.origin[0]) * self._m_per_deg_lat,
+            (lon_deg - self.origin[1]) * self._m_per_deg_lon,
+        )
+
+    def _check(self) -> None:
+        fdm = self._fdm
+        env = self.envelope
+        t = fdm["simulation/sim-time-sec"]
+        vt = fdm["velocities/vt-fps"] * FT
+        checks = (
+            ("velocities/vt-fps (airspeed m/s)", vt, env.min_airspeed_mps, env.max_airspeed_mps),
+            (
+                "attitude/phi-deg",
+                fdm["attitude/phi-deg"],
+                -env.max_abs_roll_deg,
+                env.max_abs_roll_deg,
+            ),
+            (
+                "attitude/theta-deg",
+                fdm["attitude/theta-deg"],
+                -env.max_abs_pitch_deg,
+                env.max_abs_pitch_deg,
+            ),
+            (
+                "aero/alpha-deg",
+                fdm["aero/alpha-deg"],
+                -env.max_abs_alpha_deg,
+                env.max_abs_alpha_deg,
+            ),
+            (
+                "position/h-sl-meters (change since reset)",
+                fdm["position/h-sl-meters"] - self.origin[2] - self._height0,
+                -env.max_height_change_m,
+                env.max_height_change_m,
+            ),
+        )
+        for prop in ("velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec"):
+            value = fdm[prop]
+            if not math.isfinite(value):
+                raise FlightEnvelopeError(prop, value, "finite", t)
+        for prop, value, low, high in checks:
+            if not math.isfinite(value):
+                raise FlightEnvelopeError(prop, value, "finite", t)
+            if not low <= value <= high:
+                raise FlightEnvelopeError(prop, value, f"[{low}, {high}]", t)
+
+
+def _trim_alpha(speed_mps: float, mass_kg: float = 2.5, area_m2: float = 0.40) -> float:
+    """Angle of attack, rad, of level flight at sea-level density (the linear lift range)."""
+    cl = 2.0 * mass_kg * 9.80665 / (1.225 * max(speed_mps, 8.0) ** 2 * area_m2)
+    return min((cl - 0.23) / 5.61, 0.2)

@@ -1,0 +1,166 @@
+"""JSBSimVehicle: step responses (issue 3 bounds), determinism, frames, wind, envelope errors."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("jsbsim")
+
+import itertools
+
+from agent.interfaces import AttitudeSetpoint
+from sim_bridge.autopilot import ActuatorCommand
+from sim_bridge.dynamics import (
+    FlightEnvelopeError,
+    JSBSimVehicle,
+    Weather,
+    steady_thrust_for_speed,
+)
+from sim_bridge.navigation import HoldController, wrap180
+from sim_bridge.vehicle import Vehicle
+
+DT = 0.1
+
+
+def _step_response(speed1: float, heading1: float, seconds: float) -> np.ndarray:
+    """Settle 2 s at 15 m/s, heading 0, height 100 m; then step. Rows: t, dpsi, dv, dh."""
+    vehicle = JSBSimVehicle()
+    hold = HoldController()
+    vehicle.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(1))
+    for _ in range(20):
+        s = vehicle.state()
+        vehicle.step(hold.update(s, speed=15.0, heading=0.0, height=100.0, dt=DT), DT)
+    t0 = vehicle.state().time
+    rows = []
+    for _ in range(round(seconds / DT)):
+        s = vehicle.state()
+        vehicle.step(hold.update(s, speed=speed1, heading=heading1, height=100.0, dt=DT), DT)
+        s = vehicle.state()
+        rows.append(
+            (s.time - t0, wrap180(s.heading - heading1), s.speed - speed1, s.height - 100.0)
+        )
+    return np.array(rows)
+
+
+def _settling_time(t: np.ndarray, err: np.ndarray, tol: float) -> float:
+    outside = np.nonzero(np.abs(err) > tol)[0]
+    return 0.0 if len(outside) == 0 else float(t[min(outside[-1] + 1, len(t) - 1)])
+
+
+def test_is_a_vehicle() -> None:
+    assert isinstance(JSBSimVehicle(), Vehicle)
+
+
+def test_heading_step_5_deg_settles_within_5_s_and_holds_height() -> None:
+    r = _step_response(15.0, 5.0, 12.0)
+    assert _settling_time(r[:, 0], r[:, 1], 0.5) <= 5.0
+    assert np.abs(r[:, 3]).max() <= 3.0
+
+
+def test_heading_step_90_deg_settles_within_10_s_and_holds_height() -> None:
+    r = _step_response(15.0, 90.0, 16.0)
+    assert _settling_time(r[:, 0], r[:, 1], 0.5) <= 10.0
+    assert np.abs(r[:, 3]).max() <= 3.0
+
+
+def test_speed_step_15_to_20_settles_within_15_s_and_holds_height() -> None:
+    r = _step_response(20.0, 0.0, 20.0)
+    assert _settling_time(r[:, 0], r[:, 2], 0.3) <= 15.0
+    assert np.abs(r[:, 3]).max() <= 3.0
+
+
+def test_same_seed_gives_bit_identical_episodes_with_turbulence() -> None:
+    weather = Weather(wind_north_mps=2.0, turbulence="dryden", severity=3)
+
+    def episode(seed: int) -> list[tuple[float, ...]]:
+        v = JSBSimVehicle(weather=weather)
+        v.reset(
+            x=10.0, y=-5.0, height=80.0, speed=16.0, heading=45.0, rng=np.random.default_rng(seed)
+        )
+        out = []
+        for _ in range(30):
+            v.step(AttitudeSetpoint(10.0, 3.0, 0.0, 0.5), DT)
+            out.append(tuple(v.state()))
+        return out
+
+    assert episode(7) == episode(7)
+    assert episode(7) != episode(8)
+
+
+def test_initial_state_in_local_frame() -> None:
+    v = JSBSimVehicle(origin_lat_deg=47.0, origin_lon_deg=8.0, origin_alt_m=400.0)
+    v.reset(x=300.0, y=-200.0, height=50.0, speed=14.0, heading=270.0, rng=np.random.default_rng(0))
+    s = v.state()
+    assert s.x == pytest.approx(300.0, abs=0.01)
+    assert s.y == pytest.approx(-200.0, abs=0.01)
+    assert s.height == pytest.approx(50.0, abs=0.01)
+    assert s.speed == pytest.approx(14.0, abs=0.01)
+    assert s.heading == pytest.approx(270.0, abs=0.01)
+    assert s.time == 0.0
+    f = v.full_state()
+    assert f.lat_deg == pytest.approx(47.0 + 300.0 / 111_142.0, abs=1e-6)
+    assert f.alt_msl_m == pytest.approx(450.0, abs=0.01)
+    # Flying West: y decreases.
+    v.step(AttitudeSetpoint(0.0, 2.0, 270.0, steady_thrust_for_speed(14.0)), 1.0)
+    assert v.state().y < -210.0
+
+
+def test_steady_wind_separates_course_from_heading() -> None:
+    v = JSBSimVehicle(weather=Weather(wind_east_mps=5.0))
+    v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
+    hold = HoldController()
+    for _ in range(30):
+        v.step(hold.update(v.state(), speed=15.0, heading=0.0, height=100.0, dt=DT), DT)
+    f = v.full_state()
+    assert abs(wrap180(f.course)) < 2.0  # course held North ...
+    assert wrap180(f.yaw) < -10.0  # ... by crabbing into the wind from the East
+    assert f.groundspeed < f.airspeed
+
+
+def test_thrust_table_is_monotonic_and_in_range() -> None:
+    values = [steady_thrust_for_speed(v) for v in np.linspace(10.0, 20.0, 11)]
+    assert all(0.0 < a < b < 1.0 for a, b in itertools.pairwise(values))
+
+
+def test_envelope_error_names_the_property() -> None:
+    v = JSBSimVehicle()
+    v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
+    with pytest.raises(FlightEnvelopeError) as info:
+        for _ in range(100):  # full aileron: the roll limit goes first
+            v.run_actuators(ActuatorCommand(1.0, 0.0, 0.0, 0.5), DT)
+    assert info.value.prop == "attitude/phi-deg"
+    assert "attitude/phi-deg" in str(info.value)
+
+
+def test_nan_setpoint_raises_rather_than_looping() -> None:
+    v = JSBSimVehicle()
+    v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
+    with pytest.raises(FlightEnvelopeError):
+        for _ in range(50):
+            v.step(AttitudeSetpoint(math.nan, 0.0, 0.0, 0.5), DT)
+
+
+def test_thousand_random_short_episodes_without_error() -> None:
+    rng = np.random.default_rng(2024)
+    v = JSBSimVehicle(weather=Weather(turbulence="dryden", severity=3))
+    for _ in range(1000):
+        v.reset(
+            x=float(rng.uniform(-300, 300)),
+            y=float(rng.uniform(-300, 300)),
+            height=float(rng.uniform(50, 150)),
+            speed=float(rng.uniform(10, 20)),
+            heading=float(rng.uniform(0, 360)),
+            rng=rng,
+        )
+        sp = AttitudeSetpoint(
+            float(rng.uniform(-50, 50)),
+            float(rng.uniform(-10, 15)),
+            0.0,
+            float(rng.uniform(0.3, 1.0)),
+        )
+        v.step(sp, 0.5)
+        s = v.state()
+        assert all(math.isfinite(x) for x in s)

@@ -27,8 +27,9 @@ Outputs are PX4-style normalised torque commands (:class:`ActuatorCommand`): ail
 right, elevator +1 pitches nose up, rudder +1 yaws nose right, all in [-1, 1]; throttle in
 [0, 1]. :class:`sim_bridge.dynamics.JSBSimVehicle` maps them to the JSBSim conventions.
 
-Why Python and not JSBSim FCS components: measured in ``benchmarks/bench_jsbsim.py`` (numbers in
-:mod:`sim_bridge.dynamics`).
+Python, not JSBSim FCS components: measured in ``benchmarks/bench_jsbsim.py`` (numbers in
+:mod:`sim_bridge.dynamics`), the Python loop costs ~7 us per FDM step and keeps the full loop at
+~0.39 of bare JSBSim speed; an FCS version (to reach the issue's 0.5) is not written yet.
 """
 
 from __future__ import annotations

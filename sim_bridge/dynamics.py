@@ -13,13 +13,18 @@ Episodes: :meth:`JSBSimVehicle.reset` builds a new ``FGFDMExec`` (about 2 ms), s
 depends only on its arguments and the ``rng``: two resets with equal seeds give bit-identical
 trajectories. JSBSim's own turbulence generator is seeded from ``rng``.
 
-FDM rate: default 100 Hz. Step responses (tests/test_jsbsim_dynamics.py) are the same to within
-0.05 deg / 0.02 m/s at 100, 200 and 400 Hz, while 50 Hz starts to differ in the roll loop
-(fast roll subsidence, 1/tau ~ 23 1/s at 20 m/s, against the PX4 rate loop at the FDM rate);
-100 Hz is the cheapest rate at which the results no longer depend on it.
+FDM rate: default 100 Hz. Measured heading/speed step responses (first tuning, same loops) at
+50 / 100 / 200 / 400 Hz: identical settling times (to the 0.1 s sample), peak height error
+2.17 / 2.15 / 2.14 / 2.14 m, heading error 10 s after a 90 deg step -0.046 / -0.013 / -0.002 /
+0.003 deg. 50 Hz is already usable; 100 Hz is within 0.02 deg of the converged answer at half
+the cost of 200 Hz, and keeps the PX4 rate loop (run at the FDM rate) well above the roll
+subsidence mode (1/tau ~ 23 1/s at 20 m/s).
 
-Measured on the project machine (2 shared cores, JSBSim 1.3.3; ``benchmarks/bench_jsbsim.py``):
-bare JSBSim ~140 k steps/s; with the Python autopilot in the loop see the benchmark output.
+Speed (``benchmarks/bench_jsbsim.py``, 2-core machine, JSBSim 1.3.3, one process): bare JSBSim
+~230 k steps/s; full loop with the Python autopilot on every step ~89 k steps/s (0.39 of bare,
+~7 us of Python per step); reset 1.7 ms; a 30 s episode 34 ms, so 14,362 episodes take ~8 min
+on one core; ~230 KiB RSS per live vehicle. Running the inner loops as JSBSim FCS components
+was not implemented; the bare number bounds what it could reach.
 
 Level-flight throttle for a steady airspeed (ISA at the default origin, 588 m MSL = 100 m above
 it, no wind; 30 s settle, mean of the next 10 s under :class:`sim_bridge.navigation.HoldController`;

@@ -1,0 +1,100 @@
+"""Conformance cases through MAVSDK (native binding 4.x), the client the ground station uses."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import pytest
+
+mavsdk = pytest.importorskip("mavsdk.asyncio")
+from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk, Vehicle  # noqa: E402
+from mavsdk.asyncio.plugins.action import ActionAsync  # noqa: E402
+from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync  # noqa: E402
+from mavsdk.asyncio.plugins.offboard import OffboardAsync  # noqa: E402
+from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync  # noqa: E402
+from mavsdk.plugins.mission_raw import MissionItem  # noqa: E402
+from mavsdk.plugins.offboard import Attitude  # noqa: E402
+from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
+
+
+async def _flight_mode(tel: TelemetryAsync, want: FlightMode, timeout: float) -> bool:
+    async def wait() -> bool:
+        async for mode in tel.subscribe_flight_mode():
+            if mode == want:
+                return True
+        return False
+
+    try:
+        return await asyncio.wait_for(wait(), timeout)
+    except TimeoutError:
+        return False
+
+
+@pytest.fixture
+async def system(autopilot):  # noqa: ANN001, ANN201
+    cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+    sdk = Mavsdk(cfg)
+    await sdk.add_any_connection(autopilot.mavsdk_url)
+    sys_ = await sdk.first_autopilot(timeout_s=10.0)
+    assert sys_ is not None, "MAVSDK found no autopilot"
+    plugins: list = []
+    try:
+        yield sys_, plugins
+    finally:
+        for p in plugins:  # plugins before the Mavsdk object, or the process can abort
+            p.destroy()
+        sdk.destroy()
+
+
+async def test_discovery_type_and_autopilot(system) -> None:  # noqa: ANN001
+    sys_, _ = system
+    assert await sys_.autopilot_type() == Autopilot.PX4
+    assert await sys_.vehicle_type() == Vehicle.FIXED_WING
+    assert await sys_.get_system_id() == 1
+
+
+async def test_param_round_trip(system) -> None:  # noqa: ANN001
+    sys_, plugins = system
+    param = ParamAsync(sys_)
+    plugins.append(param)
+    await param.set_param_float("NAV_LOITER_RAD", 110.0)
+    assert await param.get_param_float("NAV_LOITER_RAD") == pytest.approx(110.0)
+    await param.set_param_int("COM_OBL_RC_ACT", 3)
+    assert await param.get_param_int("COM_OBL_RC_ACT") == 3
+    assert await param.get_param_int("MAV_SYS_ID") == 1
+    await param.set_param_int("COM_OBL_RC_ACT", 5)
+
+
+async def test_offboard_attitude_and_mission(system) -> None:  # noqa: ANN001
+    sys_, plugins = system
+    tel, action, off, mis = (TelemetryAsync(sys_), ActionAsync(sys_), OffboardAsync(sys_),
+                             MissionRawAsync(sys_))  # fmt: skip
+    plugins += [off, mis, action, tel]
+    await action.hold()
+    await action.arm()
+    await action.takeoff()
+    assert await _flight_mode(tel, FlightMode.TAKEOFF, 5.0)
+    await off.set_attitude(Attitude(10.0, 2.0, 0.0, 0.6))
+    await asyncio.sleep(1.3)  # PX4: setpoints > 2 Hz for > 1 s before the switch
+    await off.start()
+    assert await _flight_mode(tel, FlightMode.OFFBOARD, 3.0)
+    await asyncio.sleep(1.5)
+    assert await tel.flight_mode() == FlightMode.OFFBOARD  # MAVSDK's 20 Hz stream keeps it
+    await off.stop()
+    assert await _flight_mode(tel, FlightMode.HOLD, 3.0)
+
+    lat, lon = 47.397742, 8.545594
+    frame, wp, unlim = 6, 16, 17  # GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT, NAV_LOITER_UNLIM
+    items = [
+        MissionItem(0, frame, wp, 1, 1, 0.0, 0.0, 0.0, math.nan, int((lat + 8e-4) * 1e7),
+                    int(lon * 1e7), 40.0, 0),
+        MissionItem(1, frame, unlim, 0, 1, 0.0, 0.0, 60.0, math.nan, int(lat * 1e7),
+                    int((lon + 1e-3) * 1e7), 40.0, 0),
+    ]  # fmt: skip
+    await mis.upload_mission(items)
+    down = await mis.download_mission()
+    assert [it.command for it in down] == [wp, unlim]
+    await mis.start_mission()
+    assert await _flight_mode(tel, FlightMode.MISSION, 3.0)

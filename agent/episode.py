@@ -23,7 +23,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.interfaces import DesiredAttitude, VehicleState
-from agent.mdp import ATTACK, Ending, Scenario, attack_probability, next_desired, observe, step_reward
+from agent.mdp import (
+    ATTACK,
+    Ending,
+    Scenario,
+    attack_probability,
+    next_desired,
+    observe,
+    step_reward,
+)
 from agent.policies import Policy
 from agent.sarsa import SarsaLearner, epsilon_greedy, q_values_into
 from agent.tiles import TileCoder
@@ -48,9 +56,17 @@ class EpisodeStats:
 class EpisodeAgent:
     """f's decision module. With ``learning`` the Sarsa learner both acts and learns."""
 
-    def __init__(self, scenario: Scenario, rng: np.random.Generator, *, max_steps: int,
-                 policy: Policy | None = None, learner: SarsaLearner | None = None,
-                 coder: TileCoder | None = None, learning: bool = False) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        rng: np.random.Generator,
+        *,
+        max_steps: int,
+        policy: Policy | None = None,
+        learner: SarsaLearner | None = None,
+        coder: TileCoder | None = None,
+        learning: bool = False,
+    ) -> None:
         if learning and (learner is None or coder is None):
             raise ValueError("learning needs a learner and a tile coder")
         if not learning and policy is None:
@@ -80,8 +96,9 @@ class EpisodeAgent:
         p = attack_probability(self.obs[6], self.scenario.attack_scale)
         return Ending.ATTACK if self.rng.random() < p else Ending.NONE
 
-    def finish_step(self, f: VehicleState, e: VehicleState, ending: Ending,
-                    desired: DesiredAttitude) -> tuple[Ending, DesiredAttitude]:
+    def finish_step(
+        self, f: VehicleState, e: VehicleState, ending: Ending, desired: DesiredAttitude
+    ) -> tuple[Ending, DesiredAttitude]:
         """Close the step after the flight; returns (final ending or NONE, next desired)."""
         st = self.stats
         st.steps += 1

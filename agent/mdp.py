@@ -144,9 +144,9 @@ class Scenario(NamedTuple):
     reward_out: float = -100.0
     reward_goal: float = 500.0
     relative_bearings: bool = False
-    entry_lateral_f: float = 40.0  # U(±) North offset of f's entry, m
-    entry_lateral_e: float = 40.0  # U(±) North offset of e's entry, m
-    entry_lead: float = 60.0  # U(±) lead of one UAV into the region at the start, m
+    entry_lateral_f: float = 80.0  # U(±) North offset of f's entry, m
+    entry_lateral_e: float = 80.0  # U(±) North offset of e's entry, m
+    entry_lead: float = 200.0  # U(±) lead of one UAV into the region at the start, m
     enemy_speed_min: float = 13.0
     enemy_speed_max: float = 17.0
     loiter_f_x: float = 225.0

@@ -27,13 +27,24 @@ from agent.sarsa import SarsaLearner, argmax_random_tie, q_values_into
 from agent.tiles import TileCoder
 
 P_RANDOM, P_FIXED_RULE, P_LEARNED, P_TO_GOAL = range(4)
-POLICY_IDS = {"random": P_RANDOM, "fixed-rule": P_FIXED_RULE, "learned": P_LEARNED,
-              "to-goal": P_TO_GOAL}
+POLICY_IDS = {
+    "random": P_RANDOM,
+    "fixed-rule": P_FIXED_RULE,
+    "learned": P_LEARNED,
+    "to-goal": P_TO_GOAL,
+}
 
 
 @njit(cache=True)
-def fixed_rule_action(obs: np.ndarray, steps_since_attack: int, relative_bearings: bool,
-                      near: float, cooldown: int, cone: float, turn_sign: float) -> int:
+def fixed_rule_action(
+    obs: np.ndarray,
+    steps_since_attack: int,
+    relative_bearings: bool,
+    near: float,
+    cooldown: int,
+    cone: float,
+    turn_sign: float,
+) -> int:
     """Algorithm 2 on the 8 state variables. ``turn_sign`` +1 as printed, −1 to turn away."""
     if obs[6] < near:
         return ATTACK if steps_since_attack > cooldown else TO_GOAL
@@ -97,8 +108,15 @@ class FixedRulePolicy:
 
     name = "fixed-rule"
 
-    def __init__(self, *, relative_bearings: bool = False, near: float = 100.0,
-                 cooldown: int = 10, cone: float = 2.5, turn: str = "as_printed") -> None:
+    def __init__(
+        self,
+        *,
+        relative_bearings: bool = False,
+        near: float = 100.0,
+        cooldown: int = 10,
+        cone: float = 2.5,
+        turn: str = "as_printed",
+    ) -> None:
         if turn not in ("as_printed", "away"):
             raise ValueError(f"fixed-rule turn must be 'as_printed' or 'away', not {turn!r}")
         self.relative_bearings = relative_bearings
@@ -113,8 +131,17 @@ class FixedRulePolicy:
     def act(self, obs: np.ndarray, rng: np.random.Generator) -> int:
         """Algorithm 2; counts decision steps since the last attack."""
         self.steps_since_attack += 1
-        a = int(fixed_rule_action(obs, self.steps_since_attack, self.relative_bearings,
-                                  self.near, self.cooldown, self.cone, self.turn_sign))
+        a = int(
+            fixed_rule_action(
+                obs,
+                self.steps_since_attack,
+                self.relative_bearings,
+                self.near,
+                self.cooldown,
+                self.cone,
+                self.turn_sign,
+            )
+        )
         if a == ATTACK:
             self.steps_since_attack = 0
         return a

@@ -138,8 +138,16 @@ class SarsaLearner:
         """Clear eligibility traces."""
         self.z[:] = 0.0
 
-    def update(self, idx: np.ndarray, action: int, reward: float,
-               next_idx: np.ndarray | None, next_action: int, *, terminated: bool) -> float:
+    def update(
+        self,
+        idx: np.ndarray,
+        action: int,
+        reward: float,
+        next_idx: np.ndarray | None,
+        next_action: int,
+        *,
+        terminated: bool,
+    ) -> float:
         """One Sarsa update; returns the TD error δ. ``next_idx`` may be None if terminated."""
         q_values_into(self.w, idx, idx.shape[0], self._q)
         q_sa = self._q[action]
@@ -149,8 +157,17 @@ class SarsaLearner:
             target += self.config.gamma * self._q[next_action]
         delta = target - q_sa
         c = self.config
-        sarsa_update(self.w, self.z, idx, idx.shape[0], action, delta, self.alpha_eff,
-                     c.gamma * c.lam, c.lam > 0)
+        sarsa_update(
+            self.w,
+            self.z,
+            idx,
+            idx.shape[0],
+            action,
+            delta,
+            self.alpha_eff,
+            c.gamma * c.lam,
+            c.lam > 0,
+        )
         return float(delta)
 
     # -- persistence -------------------------------------------------------------------------
@@ -171,11 +188,15 @@ class SarsaLearner:
         """
         stored, w = read_weights(path)
         expected = json.loads(json.dumps({"sarsa": {"gamma": self.config.gamma}, **meta}))
-        got = {"sarsa": {"gamma": stored.get("sarsa", {}).get("gamma")},
-               **{k: stored.get(k) for k in meta}}
+        got = {
+            "sarsa": {"gamma": stored.get("sarsa", {}).get("gamma")},
+            **{k: stored.get(k) for k in meta},
+        }
         diffs = _diff(expected, got)
         if diffs or w.shape != self.w.shape:
-            shape = [] if w.shape == self.w.shape else [f"weights shape {w.shape} != {self.w.shape}"]
+            shape = (
+                [] if w.shape == self.w.shape else [f"weights shape {w.shape} != {self.w.shape}"]
+            )
             raise ConfigMismatchError(
                 f"{path}: weights were learned under another configuration: "
                 + "; ".join(shape + diffs)

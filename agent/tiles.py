@@ -49,7 +49,9 @@ class TileCoderConfig:
     def __post_init__(self) -> None:
         n = len(self.lows)
         if not (len(self.highs) == len(self.widths) == len(self.wrap) == n) or n == 0:
-            raise ValueError("tile coder: lows, highs, widths and wrap must have one entry a variable")
+            raise ValueError(
+                "tile coder: lows, highs, widths and wrap must have one entry a variable"
+            )
         if self.n_tilings < 1 or self.joint_tilings < 1 or self.hash_size < 1:
             raise ValueError("tile coder: n_tilings, joint_tilings and hash_size must be ≥ 1")
         for k in range(n):
@@ -63,17 +65,19 @@ class TileCoderConfig:
                 )
         for group in self.joint:
             if not group or any(not 0 <= k < n for k in group):
-                raise ValueError(f"tile coder: joint group {group} names a variable outside 0..{n - 1}")
+                raise ValueError(
+                    f"tile coder: joint group {group} names a variable outside 0..{n - 1}"
+                )
 
 
 @njit(cache=True)
-def _encode_1d(x, lows, widths, ntiles, wrap, bases, n_tilings, out):
+def _encode_1d(x, lows, widths, umax, ntiles, wrap, bases, n_tilings, out):
     n_vars = lows.shape[0]
     a = 0
     for k in range(n_vars):
         u = (x[k] - lows[k]) / widths[k]  # position in tile widths
         if not wrap[k]:
-            u = min(max(u, 0.0), ntiles[k] - 1.0 - (n_tilings - 1.0) / n_tilings)
+            u = min(max(u, 0.0), umax[k])  # clipped to [low, high]
         for j in range(n_tilings):
             t = int(math.floor(u + j / n_tilings))
             if wrap[k]:
@@ -101,8 +105,9 @@ def _iht_index(iht, coords, ncoords, size, stats):
 
 
 @njit(cache=True)
-def _encode_joint(x, lows, widths, ntiles, wrap, groups, group_len, n_tilings, size, offset,
-                  iht, stats, out, a):
+def _encode_joint(
+    x, lows, widths, ntiles, wrap, groups, group_len, n_tilings, size, offset, iht, stats, out, a
+):
     coords = np.empty(groups.shape[1] + 2, dtype=np.int64)
     for g in range(groups.shape[0]):
         m = group_len[g]
@@ -130,13 +135,43 @@ def _encode_joint(x, lows, widths, ntiles, wrap, groups, group_len, n_tilings, s
 
 
 @njit(cache=True)
-def encode_into(x, lows, widths, ntiles, wrap, bases, n_tilings, groups, group_len,
-                joint_tilings, size, offset, iht, stats, out):
+def encode_into(
+    x,
+    lows,
+    widths,
+    umax,
+    ntiles,
+    wrap,
+    bases,
+    n_tilings,
+    groups,
+    group_len,
+    joint_tilings,
+    size,
+    offset,
+    iht,
+    stats,
+    out,
+):
     """Compiled encoder: fills ``out`` with the active indices of state ``x``; returns count."""
-    a = _encode_1d(x, lows, widths, ntiles, wrap, bases, n_tilings, out)
+    a = _encode_1d(x, lows, widths, umax, ntiles, wrap, bases, n_tilings, out)
     if groups.shape[0] > 0:
-        a = _encode_joint(x, lows, widths, ntiles, wrap, groups, group_len, joint_tilings, size,
-                          offset, iht, stats, out, a)
+        a = _encode_joint(
+            x,
+            lows,
+            widths,
+            ntiles,
+            wrap,
+            groups,
+            group_len,
+            joint_tilings,
+            size,
+            offset,
+            iht,
+            stats,
+            out,
+            a,
+        )
     return a
 
 
@@ -155,6 +190,7 @@ class TileCoder:
         self.widths = np.asarray(c.widths, dtype=np.float64)
         self.wrap = np.asarray(c.wrap, dtype=np.bool_)
         spans = np.asarray(c.highs, dtype=np.float64) - self.lows
+        self.umax = spans / self.widths  # the high end, in tile widths
         nt = [
             round(s / w) if wr else math.floor(s / w + (c.n_tilings - 1) / c.n_tilings) + 1
             for s, w, wr in zip(spans, self.widths, c.wrap, strict=True)
@@ -179,11 +215,32 @@ class TileCoder:
         return int(self.stats[1])
 
     def kernel_args(self) -> tuple:
-        """The arguments ``encode_into`` takes after ``x`` and before ``out`` (for compiled loops)."""
+        """The arguments ``encode_into`` takes between ``x`` and ``out`` (compiled loops)."""
         c = self.config
-        return (self.lows, self.widths, self.ntiles, self.wrap, self.bases, c.n_tilings,
-                self.groups, self.group_len, c.joint_tilings, c.hash_size, self.n_1d, self.iht,
-                self.stats)
+        return (
+            self.lows,
+            self.widths,
+            self.umax,
+            self.ntiles,
+            self.wrap,
+            self.bases,
+            c.n_tilings,
+            self.groups,
+            self.group_len,
+            c.joint_tilings,
+            c.hash_size,
+            self.n_1d,
+            self.iht,
+            self.stats,
+        )
+
+    def copy(self) -> TileCoder:
+        """An independent coder with the same layout and the same IHT contents."""
+        twin = TileCoder(self.config)
+        for key, value in self.iht.items():
+            twin.iht[key] = value
+        twin.stats[:] = self.stats
+        return twin
 
     def encode(self, x: np.ndarray) -> np.ndarray:
         """Active feature indices (int64, length ``n_active``) of the state vector ``x``."""

@@ -21,36 +21,58 @@ def tile_config(cfg: EvadeConfig) -> TileCoderConfig:
     low, high = state_bounds(cfg.scenario_tuple())
     t = cfg.tiles
     return TileCoderConfig(
-        lows=tuple(float(v) for v in low), highs=tuple(float(v) for v in high),
+        lows=tuple(float(v) for v in low),
+        highs=tuple(float(v) for v in high),
         widths=tuple(float(t.widths[name]) for name in STATE_NAMES),
         wrap=tuple(k in ANGLE_VARIABLES for k in range(len(STATE_NAMES))),
         n_tilings=t.n_tilings,
         joint=tuple(tuple(STATE_NAMES.index(n) for n in group) for group in t.joint),
-        joint_tilings=t.joint_tilings, hash_size=t.hash_size,
+        joint_tilings=t.joint_tilings,
+        hash_size=t.hash_size,
     )
 
 
 def weights_meta(cfg: EvadeConfig) -> dict[str, Any]:
     """What must match for weights to be reused: the MDP and the tile coder."""
     tc = tile_config(cfg)
-    return {"scenario": cfg.scenario.model_dump(), "tiles": {
-        "lows": tc.lows, "highs": tc.highs, "widths": tc.widths, "wrap": tc.wrap,
-        "n_tilings": tc.n_tilings, "joint": tc.joint, "joint_tilings": tc.joint_tilings,
-        "hash_size": tc.hash_size}, "n_actions": N_ACTIONS}
+    return {
+        "scenario": cfg.scenario.model_dump(),
+        "tiles": {
+            "lows": tc.lows,
+            "highs": tc.highs,
+            "widths": tc.widths,
+            "wrap": tc.wrap,
+            "n_tilings": tc.n_tilings,
+            "joint": tc.joint,
+            "joint_tilings": tc.joint_tilings,
+            "hash_size": tc.hash_size,
+        },
+        "n_actions": N_ACTIONS,
+    }
 
 
 def make_learner(cfg: EvadeConfig) -> tuple[TileCoder, SarsaLearner]:
     """A fresh tile coder and zero-weight learner."""
     coder = TileCoder(tile_config(cfg))
     s = cfg.sarsa
-    learner = SarsaLearner(SarsaConfig(alpha=s.alpha, gamma=s.gamma, epsilon=s.epsilon, lam=s.lam,
-                                       alpha_per_active=s.alpha_per_active),
-                           N_ACTIONS, coder.n_features, coder.n_active)
+    learner = SarsaLearner(
+        SarsaConfig(
+            alpha=s.alpha,
+            gamma=s.gamma,
+            epsilon=s.epsilon,
+            lam=s.lam,
+            alpha_per_active=s.alpha_per_active,
+        ),
+        N_ACTIONS,
+        coder.n_features,
+        coder.n_active,
+    )
     return coder, learner
 
 
-def make_policy(name: str, cfg: EvadeConfig, coder: TileCoder | None = None,
-                learner: SarsaLearner | None = None) -> Policy:
+def make_policy(
+    name: str, cfg: EvadeConfig, coder: TileCoder | None = None, learner: SarsaLearner | None = None
+) -> Policy:
     """The named policy; ``learned`` needs the coder and learner."""
     fr = cfg.fixed_rule
     if name == "random":
@@ -58,8 +80,13 @@ def make_policy(name: str, cfg: EvadeConfig, coder: TileCoder | None = None,
     if name == "to-goal":
         return ToGoalPolicy()
     if name == "fixed-rule":
-        return FixedRulePolicy(relative_bearings=cfg.scenario.relative_bearings, near=fr.near,
-                               cooldown=fr.cooldown, cone=fr.cone, turn=fr.turn)
+        return FixedRulePolicy(
+            relative_bearings=cfg.scenario.relative_bearings,
+            near=fr.near,
+            cooldown=fr.cooldown,
+            cone=fr.cone,
+            turn=fr.turn,
+        )
     if name == "learned":
         if coder is None or learner is None:
             raise ValueError("the learned policy needs weights")
@@ -68,15 +95,39 @@ def make_policy(name: str, cfg: EvadeConfig, coder: TileCoder | None = None,
 
 
 def guidance_params(cfg: EvadeConfig) -> tuple[GuidanceParams, GuidanceParams]:
-    """Guidance law parameters of f and e."""
-    return (GuidanceParams(**cfg.guidance.f.model_dump()),
-            GuidanceParams(**cfg.guidance.e.model_dump()))
+    """Guidance law parameters of f and e (trims from the vehicle model when asked)."""
+    out = []
+    for sec in (cfg.guidance.f, cfg.guidance.e):
+        values = sec.model_dump()
+        if values.pop("trim_from_model"):
+            values.update(model_trim(cfg, values["trim_speed_low"], values["trim_speed_high"]))
+        out.append(GuidanceParams(**values))
+    return out[0], out[1]
+
+
+def model_trim(cfg: EvadeConfig, low: float, high: float) -> dict[str, float]:
+    """The in-process model's level-flight thrust at two speeds (m/s)."""
+    if cfg.dynamics.model == "jsbsim":
+        from sim_bridge.dynamics import steady_thrust_for_speed
+
+        return {
+            "trim_thrust_low": steady_thrust_for_speed(low),
+            "trim_thrust_high": steady_thrust_for_speed(high),
+        }
+    k = cfg.dynamics.f
+    span = k.speed_max - k.speed_min
+    return {
+        "trim_thrust_low": (low - k.speed_min) / span,
+        "trim_thrust_high": (high - k.speed_min) / span,
+    }
 
 
 def kinematic_params(cfg: EvadeConfig) -> tuple[KinematicParams, KinematicParams]:
     """Kinematic model parameters of f and e."""
-    return (KinematicParams(**cfg.dynamics.f.model_dump()),
-            KinematicParams(**cfg.dynamics.e.model_dump()))
+    return (
+        KinematicParams(**cfg.dynamics.f.model_dump()),
+        KinematicParams(**cfg.dynamics.e.model_dump()),
+    )
 
 
 def make_vehicles(cfg: EvadeConfig) -> tuple[Vehicle, Vehicle]:
@@ -84,6 +135,19 @@ def make_vehicles(cfg: EvadeConfig) -> tuple[Vehicle, Vehicle]:
     if cfg.dynamics.model == "kinematic":
         kf, ke = kinematic_params(cfg)
         return KinematicVehicle(kf), KinematicVehicle(ke)
-    from harness.jsbsim_vehicles import make_jsbsim_vehicles
+    from sim_bridge.dynamics import JSBSimVehicle, Weather
 
-    return make_jsbsim_vehicles(cfg)
+    js = cfg.dynamics.jsbsim
+
+    def weather(w: Any) -> Weather:
+        return Weather(
+            wind_north_mps=w.wind_north,
+            wind_east_mps=w.wind_east,
+            turbulence=w.turbulence,
+            severity=w.severity,
+        )
+
+    return (
+        JSBSimVehicle(fdm_rate_hz=js.fdm_rate, weather=weather(js.f)),
+        JSBSimVehicle(fdm_rate_hz=js.fdm_rate, weather=weather(js.e)),
+    )

@@ -34,36 +34,75 @@ class ConfigError(ValueError):
     """A config file or value that cannot be used; the message says where and why."""
 
 
-def _ranged(nt: type[NamedTuple], ranges: dict[str, tuple[float | None, float | None]]
-            ) -> type[BaseModel]:
+def _ranged(
+    name: str, nt: type[NamedTuple], ranges: dict[str, tuple[float | None, float | None]]
+) -> type[BaseModel]:
     """A strict pydantic model with the NamedTuple's fields, defaults and value ranges."""
     fields: dict[str, Any] = {}
     for name, default in nt._field_defaults.items():
         lo, hi = ranges.get(name, (None, None))
         fields[name] = (type(default), Field(default, ge=lo, le=hi))
-    return create_model(f"{nt.__name__}Config", __config__=_STRICT, **fields)
+    return create_model(name, __config__=_STRICT, __module__=__name__, **fields)
 
 
 _POS = (1e-9, None)
-ScenarioConfig = _ranged(Scenario, {
-    "length": (50.0, 1e5), "width": (50.0, 1e5), "goal_radius": _POS, "collision_radius": _POS,
-    "attack_scale": _POS, "speed_min": (1.0, 100.0), "speed_max": (1.0, 100.0),
-    "delta_speed": (0.0, 10.0), "delta_heading": (0.0, 90.0), "f_speed": (1.0, 100.0),
-    "entry_lateral_f": (0.0, None), "entry_lateral_e": (0.0, None), "entry_lead": (0.0, None),
-    "enemy_speed_min": (1.0, 100.0), "enemy_speed_max": (1.0, 100.0), "loiter_radius": _POS,
-    "goal_loiter_radius": _POS,
-})
-KinematicConfig = _ranged(KinematicParams, {
-    "speed_min": (1.0, 100.0), "speed_max": (1.0, 100.0), "roll_limit": (1.0, 85.0),
-    "roll_rate_max": _POS, "roll_tau": _POS, "pitch_max": (0.0, 60.0), "pitch_min": (-60.0, 0.0),
-    "pitch_tau": _POS, "speed_tau": _POS, "heading_noise": (0.0, 30.0),
-    "speed_noise": (0.0, 10.0), "noise_tau": _POS, "dt_max": (1e-4, 1.0),
-})
-GuidanceConfig = _ranged(GuidanceParams, {
-    "heading_gain": _POS, "turn_rate_max": _POS, "roll_limit": (1.0, 85.0),
-    "height_gain": (0.0, None), "pitch_max": (0.0, 60.0), "pitch_min": (-60.0, 0.0),
-    "speed_gain": (0.0, None), "trim_thrust_low": (0.0, 1.0), "trim_thrust_high": (0.0, 1.0),
-})
+ScenarioConfig = _ranged(
+    "ScenarioConfig",
+    Scenario,
+    {
+        "length": (50.0, 1e5),
+        "width": (50.0, 1e5),
+        "goal_radius": _POS,
+        "collision_radius": _POS,
+        "attack_scale": _POS,
+        "speed_min": (1.0, 100.0),
+        "speed_max": (1.0, 100.0),
+        "delta_speed": (0.0, 10.0),
+        "delta_heading": (0.0, 90.0),
+        "f_speed": (1.0, 100.0),
+        "entry_lateral_f": (0.0, None),
+        "entry_lateral_e": (0.0, None),
+        "entry_lead": (0.0, None),
+        "enemy_speed_min": (1.0, 100.0),
+        "enemy_speed_max": (1.0, 100.0),
+        "loiter_radius": _POS,
+        "goal_loiter_radius": _POS,
+    },
+)
+KinematicConfig = _ranged(
+    "KinematicConfig",
+    KinematicParams,
+    {
+        "speed_min": (1.0, 100.0),
+        "speed_max": (1.0, 100.0),
+        "roll_limit": (1.0, 85.0),
+        "roll_rate_max": _POS,
+        "roll_tau": _POS,
+        "pitch_max": (0.0, 60.0),
+        "pitch_min": (-60.0, 0.0),
+        "pitch_tau": _POS,
+        "speed_tau": _POS,
+        "heading_noise": (0.0, 30.0),
+        "speed_noise": (0.0, 10.0),
+        "noise_tau": _POS,
+        "dt_max": (1e-4, 1.0),
+    },
+)
+GuidanceConfig = _ranged(
+    "GuidanceConfig",
+    GuidanceParams,
+    {
+        "heading_gain": _POS,
+        "turn_rate_max": _POS,
+        "roll_limit": (1.0, 85.0),
+        "height_gain": (0.0, None),
+        "pitch_max": (0.0, 60.0),
+        "pitch_min": (-60.0, 0.0),
+        "speed_gain": (0.0, None),
+        "trim_thrust_low": (0.0, 1.0),
+        "trim_thrust_high": (0.0, 1.0),
+    },
+)
 
 
 class PerVehicle(BaseModel):
@@ -74,19 +113,44 @@ class PerVehicle(BaseModel):
     e: KinematicConfig = KinematicConfig(heading_noise=1.0, speed_noise=0.2)  # type: ignore[valid-type]
 
 
+class WeatherConfig(BaseModel):
+    """Steady wind (m/s toward North / East) and JSBSim turbulence for one UAV."""
+
+    model_config = _STRICT
+    wind_north: float = Field(0.0, ge=-30.0, le=30.0)
+    wind_east: float = Field(0.0, ge=-30.0, le=30.0)
+    turbulence: Literal["none", "dryden", "tustin"] = "none"
+    severity: int = Field(0, ge=0, le=7)  # MIL-F-8785C index: 3 light, 4 moderate, 6 severe
+
+
+class JSBSimConfig(BaseModel):
+    """JSBSim settings; the enemy's Assumption-1 oscillation comes from light turbulence."""
+
+    model_config = _STRICT
+    fdm_rate: float = Field(100.0, ge=20.0, le=2000.0)  # Hz, see sim_bridge/dynamics.py
+    f: WeatherConfig = WeatherConfig()
+    e: WeatherConfig = WeatherConfig(turbulence="dryden", severity=3)
+
+
 class DynamicsConfig(PerVehicle):
-    """Which vehicle model flies both UAVs in-process."""
+    """Which vehicle model flies both UAVs in-process (``f``/``e``: kinematic parameters)."""
 
     model: Literal["kinematic", "jsbsim"] = "kinematic"
-    fdm_rate: float = Field(100.0, ge=10.0, le=2000.0)  # JSBSim integration rate, Hz
+    jsbsim: JSBSimConfig = JSBSimConfig()
+
+
+class GuidanceSection(GuidanceConfig):  # type: ignore[valid-type, misc]
+    """Guidance law of one UAV; ``trim_from_model`` takes the thrust trim from the model."""
+
+    trim_from_model: bool = True  # in-process: kinematic 0→1 linear, JSBSim its measured curve
 
 
 class GuidancePair(BaseModel):
     """Guidance law parameters of f and e."""
 
     model_config = _STRICT
-    f: GuidanceConfig = GuidanceConfig()  # type: ignore[valid-type]
-    e: GuidanceConfig = GuidanceConfig()  # type: ignore[valid-type]
+    f: GuidanceSection = GuidanceSection()
+    e: GuidanceSection = GuidanceSection()
 
 
 class TilesConfig(BaseModel):
@@ -94,21 +158,29 @@ class TilesConfig(BaseModel):
 
     model_config = _STRICT
     n_tilings: int = Field(32, ge=1, le=256)
-    widths: dict[Literal[STATE_NAMES], float] = Field(default_factory=lambda: {  # type: ignore[valid-type]
-        "v_f": 2.0, "psi_f": 30.0, "d_fg": 75.0, "om_g": 30.0,
-        "v_e": 2.0, "psi_e": 30.0, "d_fe": 50.0, "om_e": 30.0,
-    })
+    widths: dict[Literal[STATE_NAMES], float] = Field(
+        default_factory=lambda: {  # type: ignore[valid-type]
+            "v_f": 2.0,
+            "psi_f": 30.0,
+            "d_fg": 75.0,
+            "om_g": 30.0,
+            "v_e": 2.0,
+            "psi_e": 30.0,
+            "d_fe": 50.0,
+            "om_e": 30.0,
+        }
+    )
     joint: list[list[Literal[STATE_NAMES]]] = Field(default_factory=list)  # type: ignore[valid-type]
     joint_tilings: int = Field(8, ge=1, le=256)
     hash_size: int = Field(4096, ge=1, le=1 << 24)
 
 
 class SarsaSection(BaseModel):
-    """Sarsa parameters (the paper prints α = 0.1, γ = 0, ε = 0.01)."""
+    """Sarsa parameters (paper: α = 0.1, γ = 0, ε = 0.01; defaults: configs/default.yaml)."""
 
     model_config = _STRICT
-    alpha: float = Field(0.1, gt=0.0, le=1.0)
-    gamma: float = Field(0.0, ge=0.0, le=1.0)
+    alpha: float = Field(0.2, gt=0.0, le=1.0)
+    gamma: float = Field(0.99, ge=0.0, le=1.0)
     epsilon: float = Field(0.01, ge=0.0, le=1.0)
     lam: float = Field(0.0, ge=0.0, le=1.0)
     alpha_per_active: bool = True
@@ -184,7 +256,9 @@ def _cross_checks(cfg: EvadeConfig, source: str) -> None:
         problems.append("scenario.enemy_speed_min must not exceed scenario.enemy_speed_max")
     n = ep.decision_period / ep.control_period
     if abs(n - round(n)) > 1e-9 or round(n) < 1:
-        problems.append("episode.decision_period must be a whole multiple of episode.control_period")
+        problems.append(
+            "episode.decision_period must be a whole multiple of episode.control_period"
+        )
     missing = set(STATE_NAMES) - set(cfg.tiles.widths)
     if missing:
         problems.append(f"tiles.widths lacks {sorted(missing)}")

@@ -42,6 +42,7 @@ from sim_bridge.kinematic import (
     kinematic_step,
 )
 
+
 @njit(cache=True)
 def _q_one(w, idx, n_idx, a):
     """Q(s, a) alone, summed in the same order as :func:`agent.sarsa.q_values_into`."""
@@ -60,17 +61,57 @@ def _choose(policy_id, learning, epsilon, obs, idx, w, q, steps_since_attack, fr
     if policy_id == P_TO_GOAL:
         return 0
     if policy_id == P_FIXED_RULE:
-        return fixed_rule_action(obs, steps_since_attack, fr[0] > 0.5, fr[1], int(fr[2]), fr[3],
-                                 fr[4])
+        return fixed_rule_action(
+            obs, steps_since_attack, fr[0] > 0.5, fr[1], int(fr[2]), fr[3], fr[4]
+        )
     return argmax_random_tie(q, rng)
 
 
 @njit(cache=True)
-def run_batch(n_episodes, scen, kp_f, kp_e, gp_f, gp_e, n_control, control_dt, max_steps,
-              policy_id, learning, has_q, gamma, epsilon, alpha_eff, lam, fr, w, z,
-              lows, widths, ntiles, wrap, bases, n_tilings, groups, group_len, joint_tilings,
-              hash_size, offset, iht, stats, rng_entry, rng_f, rng_e, rng_pol,
-              out_ending, out_steps, out_return, out_qsum, out_time):
+def run_batch(
+    n_episodes,
+    scen,
+    kp_f,
+    kp_e,
+    gp_f,
+    gp_e,
+    n_control,
+    control_dt,
+    max_steps,
+    policy_id,
+    learning,
+    has_q,
+    gamma,
+    epsilon,
+    alpha_eff,
+    lam,
+    fr,
+    w,
+    z,
+    lows,
+    widths,
+    umax,
+    ntiles,
+    wrap,
+    bases,
+    n_tilings,
+    groups,
+    group_len,
+    joint_tilings,
+    hash_size,
+    offset,
+    iht,
+    stats,
+    rng_entry,
+    rng_f,
+    rng_e,
+    rng_pol,
+    out_ending,
+    out_steps,
+    out_return,
+    out_qsum,
+    out_time,
+):
     """Run ``n_episodes``; write per-episode ending, steps, return, ΣQ and sim time.
 
     ``fr`` packs the fixed-rule parameters [relative_bearings, near, cooldown, cone, turn_sign].
@@ -97,12 +138,27 @@ def run_batch(n_episodes, scen, kp_f, kp_e, gp_f, gp_e, n_control, control_dt, m
         ret = 0.0
         qsum = 0.0
         since_attack = 1 << 30
-        observe_into(obs, f[S_X], f[S_Y], f[S_V], f[S_PSI], e[S_X], e[S_Y], e[S_V], e[S_PSI],
-                     scen)
+        observe_into(obs, f[S_X], f[S_Y], f[S_V], f[S_PSI], e[S_X], e[S_Y], e[S_V], e[S_PSI], scen)
         n_idx = 0
         if has_q:
-            n_idx = encode_into(obs, lows, widths, ntiles, wrap, bases, n_tilings, groups,
-                                group_len, joint_tilings, hash_size, offset, iht, stats, idx)
+            n_idx = encode_into(
+                obs,
+                lows,
+                widths,
+                umax,
+                ntiles,
+                wrap,
+                bases,
+                n_tilings,
+                groups,
+                group_len,
+                joint_tilings,
+                hash_size,
+                offset,
+                iht,
+                stats,
+                idx,
+            )
             q_values_into(w, idx, n_idx, q)
         since_attack += 1
         a = _choose(policy_id, learning, epsilon, obs, idx, w, q, since_attack, fr, rng_pol)
@@ -115,10 +171,12 @@ def run_batch(n_episodes, scen, kp_f, kp_e, gp_f, gp_e, n_control, control_dt, m
                 ending = E_ATTACK
             if ending == E_NONE:
                 for _ in range(n_control):
-                    r_f, p_f, _y, t_f = attitude_setpoint(gp_f, d_speed, d_head, scen.height,
-                                                          f[S_V], f[S_PSI], f[S_H])
-                    r_e, p_e, _y, t_e = attitude_setpoint(gp_e, ev, epsi, scen.height, e[S_V],
-                                                          e[S_PSI], e[S_H])
+                    r_f, p_f, _y, t_f = attitude_setpoint(
+                        gp_f, d_speed, d_head, scen.height, f[S_V], f[S_PSI], f[S_H]
+                    )
+                    r_e, p_e, _y, t_e = attitude_setpoint(
+                        gp_e, ev, epsi, scen.height, e[S_V], e[S_PSI], e[S_H]
+                    )
                     kinematic_step(f, kp_f, r_f, p_f, t_f, control_dt, rng_f)
                     kinematic_step(e, kp_e, r_e, p_e, t_e, control_dt, rng_e)
                     ending = check_ending(f[S_X], f[S_Y], e[S_X], e[S_Y], scen)
@@ -134,28 +192,44 @@ def run_batch(n_episodes, scen, kp_f, kp_e, gp_f, gp_e, n_control, control_dt, m
             if ending == E_NONE and steps >= max_steps:
                 ending = E_TIMEOUT
             terminated = ending != E_NONE and ending < E_TIMEOUT
-            observe_into(obs2, f[S_X], f[S_Y], f[S_V], f[S_PSI], e[S_X], e[S_Y], e[S_V],
-                         e[S_PSI], scen)
+            observe_into(
+                obs2, f[S_X], f[S_Y], f[S_V], f[S_PSI], e[S_X], e[S_Y], e[S_V], e[S_PSI], scen
+            )
             a2 = -1
             n_idx2 = 0
             if not terminated:
                 if has_q:
-                    n_idx2 = encode_into(obs2, lows, widths, ntiles, wrap, bases, n_tilings,
-                                         groups, group_len, joint_tilings, hash_size, offset,
-                                         iht, stats, idx2)
+                    n_idx2 = encode_into(
+                        obs2,
+                        lows,
+                        widths,
+                        umax,
+                        ntiles,
+                        wrap,
+                        bases,
+                        n_tilings,
+                        groups,
+                        group_len,
+                        joint_tilings,
+                        hash_size,
+                        offset,
+                        iht,
+                        stats,
+                        idx2,
+                    )
                     q_values_into(w, idx2, n_idx2, q)
                 if ending == E_NONE or learning:
                     since_attack += 1
-                    a2 = _choose(policy_id, learning, epsilon, obs2, idx2, w, q, since_attack,
-                                 fr, rng_pol)
+                    a2 = _choose(
+                        policy_id, learning, epsilon, obs2, idx2, w, q, since_attack, fr, rng_pol
+                    )
                     if a2 == ATTACK:
                         since_attack = 0
             if learning:
                 target = r
                 if not terminated:
                     target += gamma * _q_one(w, idx2, n_idx2, a2)
-                sarsa_update(w, z, idx, n_idx, a, target - q_sa, alpha_eff, gamma * lam,
-                             use_traces)
+                sarsa_update(w, z, idx, n_idx, a, target - q_sa, alpha_eff, gamma * lam, use_traces)
             if ending != E_NONE:
                 break
             obs[:] = obs2

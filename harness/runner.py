@@ -38,16 +38,25 @@ class BatchResult:
         """One result from consecutive batches."""
         if not parts:
             return BatchResult(*(np.empty(0) for _ in range(5)))
-        cols = [np.concatenate([getattr(p, k) for p in parts])
-                for k in ("ending", "steps", "ret", "mean_q", "sim_time")]
+        cols = [
+            np.concatenate([getattr(p, k) for p in parts])
+            for k in ("ending", "steps", "ret", "mean_q", "sim_time")
+        ]
         return BatchResult(*cols, wall=sum(p.wall for p in parts))
 
 
 ChunkCallback = Callable[[int, BatchResult], None]
 
 
-def _fast_batch(cfg: EvadeConfig, n: int, policy: str, streams: Streams, coder: TileCoder | None,
-                learner: SarsaLearner | None, learning: bool) -> BatchResult:
+def _fast_batch(
+    cfg: EvadeConfig,
+    n: int,
+    policy: str,
+    streams: Streams,
+    coder: TileCoder | None,
+    learner: SarsaLearner | None,
+    learning: bool,
+) -> BatchResult:
     s = cfg.scenario_tuple()
     kf, ke = kinematic_params(cfg)
     gf, ge = guidance_params(cfg)
@@ -57,21 +66,60 @@ def _fast_batch(cfg: EvadeConfig, n: int, policy: str, streams: Streams, coder: 
     if not has_q:  # placeholders of the right types; never read
         from harness.components import make_learner
 
-        coder, learner = make_learner(cfg.model_copy(update={"tiles": cfg.tiles.model_copy(
-            update={"n_tilings": 1})}))
-    frv = np.array([float(s.relative_bearings), fr.near, fr.cooldown, fr.cone,
-                    1.0 if fr.turn == "as_printed" else -1.0])
-    out = [np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64), np.empty(n), np.empty(n),
-           np.empty(n)]
+        coder, learner = make_learner(
+            cfg.model_copy(update={"tiles": cfg.tiles.model_copy(update={"n_tilings": 1})})
+        )
+    frv = np.array(
+        [
+            float(s.relative_bearings),
+            fr.near,
+            fr.cooldown,
+            fr.cone,
+            1.0 if fr.turn == "as_printed" else -1.0,
+        ]
+    )
+    out = [
+        np.empty(n, dtype=np.int64),
+        np.empty(n, dtype=np.int64),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+    ]
     c = learner.config
     t0 = time.perf_counter()
-    run_batch(n, s, kf, ke, gf, ge, n_control, ep.control_period, ep.max_steps,
-              POLICY_IDS[policy], learning, has_q, c.gamma, c.epsilon, learner.alpha_eff, c.lam,
-              frv, learner.w, learner.z, *coder.kernel_args(), streams.entry, streams.f,
-              streams.e, streams.policy, *out)
+    run_batch(
+        n,
+        s,
+        kf,
+        ke,
+        gf,
+        ge,
+        n_control,
+        ep.control_period,
+        ep.max_steps,
+        POLICY_IDS[policy],
+        learning,
+        has_q,
+        c.gamma,
+        c.epsilon,
+        learner.alpha_eff,
+        c.lam,
+        frv,
+        learner.w,
+        learner.z,
+        *coder.kernel_args(),
+        streams.entry,
+        streams.f,
+        streams.e,
+        streams.policy,
+        *out,
+    )
     wall = time.perf_counter() - t0
-    mean_q = np.where(out[1] > 0, out[3] / np.maximum(out[1], 1), np.nan) if has_q else \
-        np.full(n, np.nan)
+    mean_q = (
+        np.where(out[1] > 0, out[3] / np.maximum(out[1], 1), np.nan)
+        if has_q
+        else np.full(n, np.nan)
+    )
     return BatchResult(out[0], out[1], out[2], mean_q, out[4], wall)
 
 
@@ -82,18 +130,38 @@ class WorldRunner:
         gf, ge = guidance_params(cfg)
         f, e = make_vehicles(cfg)
         self.cfg = cfg
-        self.world = World(cfg.scenario_tuple(), f, e, streams, guidance_f=gf, guidance_e=ge,
-                           decision_period=cfg.episode.decision_period,
-                           control_period=cfg.episode.control_period)
+        self.world = World(
+            cfg.scenario_tuple(),
+            f,
+            e,
+            streams,
+            guidance_f=gf,
+            guidance_e=ge,
+            decision_period=cfg.episode.decision_period,
+            control_period=cfg.episode.control_period,
+        )
 
-    def batch(self, n: int, policy: str, coder: TileCoder | None, learner: SarsaLearner | None,
-              learning: bool, tracks: list[Track] | None = None) -> BatchResult:
+    def batch(
+        self,
+        n: int,
+        policy: str,
+        coder: TileCoder | None,
+        learner: SarsaLearner | None,
+        learning: bool,
+        tracks: list[Track] | None = None,
+    ) -> BatchResult:
         """``n`` episodes; appends each episode's track to ``tracks`` when given."""
         cfg = self.cfg
         pol = None if learning else make_policy(policy, cfg, coder, learner)
-        agent = EpisodeAgent(cfg.scenario_tuple(), self.world.streams.policy,
-                             max_steps=cfg.episode.max_steps, policy=pol, learner=learner,
-                             coder=coder, learning=learning)
+        agent = EpisodeAgent(
+            cfg.scenario_tuple(),
+            self.world.streams.policy,
+            max_steps=cfg.episode.max_steps,
+            policy=pol,
+            learner=learner,
+            coder=coder,
+            learning=learning,
+        )
         cols: list[list[float]] = [[], [], [], [], []]
         t0 = time.perf_counter()
         for _ in range(n):
@@ -101,18 +169,32 @@ class WorldRunner:
             st = self.world.run_episode(agent, track)
             if tracks is not None:
                 tracks.append(track)
-            for col, v in zip(cols, (int(st.ending), st.steps, st.ret, st.mean_q, st.sim_time),
-                              strict=True):
+            for col, v in zip(
+                cols, (int(st.ending), st.steps, st.ret, st.mean_q, st.sim_time), strict=True
+            ):
                 col.append(v)
-        return BatchResult(np.array(cols[0], dtype=np.int64), np.array(cols[1], dtype=np.int64),
-                           np.array(cols[2]), np.array(cols[3]), np.array(cols[4]),
-                           time.perf_counter() - t0)
+        return BatchResult(
+            np.array(cols[0], dtype=np.int64),
+            np.array(cols[1], dtype=np.int64),
+            np.array(cols[2]),
+            np.array(cols[3]),
+            np.array(cols[4]),
+            time.perf_counter() - t0,
+        )
 
 
-def run_episodes(cfg: EvadeConfig, *, n: int, policy: str, streams: Streams,
-                 coder: TileCoder | None = None, learner: SarsaLearner | None = None,
-                 learning: bool = False, chunk: int = 0,
-                 on_chunk: ChunkCallback | None = None) -> BatchResult:
+def run_episodes(
+    cfg: EvadeConfig,
+    *,
+    n: int,
+    policy: str,
+    streams: Streams,
+    coder: TileCoder | None = None,
+    learner: SarsaLearner | None = None,
+    learning: bool = False,
+    chunk: int = 0,
+    on_chunk: ChunkCallback | None = None,
+) -> BatchResult:
     """Run ``n`` episodes of ``policy`` (or Sarsa learning) and report them chunk by chunk.
 
     The kinematic model runs compiled; other models run through :class:`WorldRunner`.

@@ -34,9 +34,16 @@ class Streams:
     policy: np.random.Generator
 
 
-def spawn_streams(seed: int) -> Streams:
-    """Independent streams for every consumer from one seed (SeedSequence.spawn)."""
-    entry, f, e, policy = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4))
+TRAIN, EVALUATE = 0, 1  # purposes: learning and testing draw from unrelated streams
+
+
+def spawn_streams(seed: int, purpose: int = TRAIN) -> Streams:
+    """Independent streams for every consumer from one seed and purpose (SeedSequence.spawn).
+
+    Every policy tested with the same seed meets the same entries (common random numbers).
+    """
+    ss = np.random.SeedSequence([seed, purpose])
+    entry, f, e, policy = (np.random.default_rng(s) for s in ss.spawn(4))
     return Streams(entry, f, e, policy)
 
 
@@ -51,9 +58,18 @@ class Track:
 class World:
     """f and e in one process, flown by the shared guidance law."""
 
-    def __init__(self, scenario: Scenario, f: Vehicle, e: Vehicle, streams: Streams, *,
-                 guidance_f: GuidanceParams, guidance_e: GuidanceParams,
-                 decision_period: float, control_period: float) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        f: Vehicle,
+        e: Vehicle,
+        streams: Streams,
+        *,
+        guidance_f: GuidanceParams,
+        guidance_e: GuidanceParams,
+        decision_period: float,
+        control_period: float,
+    ) -> None:
         n = decision_period / control_period
         if abs(n - round(n)) > 1e-9 or round(n) < 1:
             raise ValueError("decision_period must be a whole multiple of control_period")
@@ -65,14 +81,18 @@ class World:
         """Place both UAVs at a random entry; returns their states and desired attitudes."""
         s = self.scenario
         fx, fy, fpsi, ex, ey, epsi, ev = sample_entry(self.streams.entry, s)
-        self.f.reset(x=fx, y=fy, height=s.height, speed=s.f_speed, heading=fpsi,
-                     rng=self.streams.f)
+        self.f.reset(x=fx, y=fy, height=s.height, speed=s.f_speed, heading=fpsi, rng=self.streams.f)
         self.e.reset(x=ex, y=ey, height=s.height, speed=ev, heading=epsi, rng=self.streams.e)
-        return (self.f.state(), self.e.state(), DesiredAttitude(s.f_speed, fpsi, s.height),
-                DesiredAttitude(ev, epsi, s.height))
+        return (
+            self.f.state(),
+            self.e.state(),
+            DesiredAttitude(s.f_speed, fpsi, s.height),
+            DesiredAttitude(ev, epsi, s.height),
+        )
 
-    def fly(self, des_f: DesiredAttitude, des_e: DesiredAttitude,
-            track: Track | None = None) -> Ending:
+    def fly(
+        self, des_f: DesiredAttitude, des_e: DesiredAttitude, track: Track | None = None
+    ) -> Ending:
         """Fly one decision period; the first ending seen, or Ending.NONE."""
         for _ in range(self.n_control):
             sf, se = self.f.state(), self.e.state()

@@ -1,0 +1,282 @@
+"""The ``evade`` command line.
+
+    evade train    --config C [--seed S] [--episodes N] [--dynamics kinematic|jsbsim]
+    evade evaluate --config C --weights W [--policy P ...] [--episodes N]
+    evade compare  --config C --seeds 5 [--json] [--workers K]
+
+Every command takes ``--store PATH`` (default ``runs/evade.sqlite``). Bad input gives one clear
+line on stderr and exit status 2; Ctrl-C marks the run interrupted and exits 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from agent.sarsa import ConfigMismatchError
+from harness.components import POLICIES, make_learner, weights_meta
+from harness.config import ConfigError, EvadeConfig, load_config, with_overrides
+from harness.stats import REPORTED, per_seed_metrics, summarise
+from harness.store import DEFAULT_STORE, RunStore
+
+err = Console(stderr=True)
+out = Console()
+
+
+class CliError(Exception):
+    """A user-facing error: printed as one line, exit status 2."""
+
+
+def _positive(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be ≥ 1, got {v}")
+    return v
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be ≥ 0, got {v}")
+    return v
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="YAML config (default: the embedded defaults)")
+    p.add_argument("--seed", type=_seed, help="seed (default: the config's)")
+    p.add_argument("--episodes", type=_positive, help="episodes (default: the config's)")
+    p.add_argument("--dynamics", choices=("kinematic", "jsbsim"), help="vehicle model")
+    p.add_argument("--store", default=str(DEFAULT_STORE), help="SQLite run store")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    parser = argparse.ArgumentParser(prog="evade", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("train", help="Sarsa learning in-process")
+    _common(p)
+    p.add_argument("--out", help="weights file (default: runs/<run-id>/weights.npz)")
+    p = sub.add_parser("evaluate", help="test policies in-process (no learning)")
+    _common(p)
+    p.add_argument("--weights", help="weights of the learned policy (.npz)")
+    p.add_argument(
+        "--policy",
+        action="append",
+        choices=POLICIES,
+        help="policy to test (repeatable; default: all that are available)",
+    )
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p = sub.add_parser("compare", help="train per seed, test every policy, CIs over seeds")
+    _common(p)
+    p.add_argument("--seeds", type=_positive, default=5, help="number of seeds (default 5)")
+    p.add_argument("--eval-episodes", type=_positive, help="test episodes per policy")
+    p.add_argument(
+        "--workers",
+        type=_positive,
+        default=min(5, os.cpu_count() or 1),
+        help="processes for the seeds (default: cores)",
+    )
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    return parser
+
+
+def _config(args: argparse.Namespace) -> EvadeConfig:
+    cfg = load_config(args.config)
+    over: dict[str, Any] = {}
+    if args.dynamics:
+        over["dynamics.model"] = args.dynamics
+    if args.seed is not None:
+        over["seed"] = args.seed
+    return with_overrides(cfg, over) if over else cfg
+
+
+@contextmanager
+def _progress(totals: dict[str, int], quiet: bool = False) -> Iterator[Callable[[str, int], None]]:
+    """A rich bar per phase (``totals``: phase → episodes); yields ``advance(label, n)``.
+
+    Labels ending in "train" advance the "train" bar, all others the "test" bar.
+    """
+    bar = Progress(
+        TextColumn("{task.description:<8}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=err,
+        disable=quiet,
+    )
+    with bar:
+        tasks = {phase: bar.add_task(phase, total=n) for phase, n in totals.items()}
+
+        def advance(label: str, n: int) -> None:
+            phase = "train" if label.endswith("train") else "test"
+            if phase in tasks:
+                bar.advance(tasks[phase], n)
+
+        yield advance
+
+
+def _table(title: str, policies: dict[str, dict[str, Any]]) -> Table:
+    t = Table(title=title)
+    t.add_column("policy")
+    for k in (*REPORTED, "mean_steps"):
+        t.add_column(k, justify="right")
+    for name, m in policies.items():
+        cells = []
+        for k in (*REPORTED, "mean_steps"):
+            lo, hi = m["ci95"][k]
+            fmt = "{:.1f}" if k == "mean_steps" else "{:.3f}"
+            cells.append(f"{fmt.format(m[k])} [{fmt.format(lo)}, {fmt.format(hi)}]")
+        t.add_row(name, *cells)
+    return t
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """evade train."""
+    from harness.experiments import train, warm_up
+
+    cfg = _config(args)
+    n = args.episodes or cfg.train.episodes
+    with RunStore(args.store) as store:
+        run_id = store.start_run("train", cfg.model_dump(), cfg.seed)
+        try:
+            warm_up(cfg)
+            with _progress({"train": n}) as cb:
+                _, learner, res = train(
+                    cfg, cfg.seed, episodes=n, store=store, run_id=run_id, progress=cb
+                )
+        except KeyboardInterrupt:
+            store.finish_run(run_id, "interrupted")
+            raise
+        path = learner.save(
+            args.out or store.artefact_dir(run_id) / "weights.npz", weights_meta(cfg)
+        )
+        tail = per_seed_metrics(res.ending[-1000:], res.steps[-1000:])
+        summary = {
+            "last_1000": tail,
+            "episodes_per_second": len(res) / max(res.wall, 1e-9),
+            "weights": str(path),
+        }
+        store.finish_run(run_id, "done", summary)
+    out.print(f"run {run_id}: {n} episodes at {summary['episodes_per_second']:.0f} episodes/s")
+    out.print("last 1000 episodes: " + ", ".join(f"{k} {tail[k]:.3f}" for k in REPORTED))
+    out.print(f"weights: {path}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    """evade evaluate."""
+    from harness.experiments import evaluate, warm_up
+
+    cfg = _config(args)
+    coder = learner = None
+    if args.weights:
+        coder, learner = make_learner(cfg)
+        learner.load(args.weights, weights_meta(cfg))
+    policies = args.policy or [p for p in POLICIES if p != "learned" or learner is not None]
+    if "learned" in policies and learner is None:
+        raise CliError("--policy learned needs --weights W (from `evade train`)")
+    n = args.episodes or cfg.evaluate.episodes
+    results: dict[str, Any] = {}
+    with RunStore(args.store) as store:
+        run_id = store.start_run("evaluate", cfg.model_dump(), cfg.seed)
+        warm_up(cfg)
+        with _progress({"test": n * len(policies)}, args.json) as cb:
+            for p in policies:
+                res = evaluate(
+                    cfg,
+                    cfg.seed,
+                    p,
+                    episodes=n,
+                    coder=coder,
+                    learner=learner,
+                    store=store,
+                    run_id=run_id,
+                    progress=cb,
+                )
+                results[p] = summarise([per_seed_metrics(res.ending, res.steps)])
+        store.finish_run(run_id, "done", {"policies": results})
+    if args.json:
+        print(json.dumps({"policies": results}, indent=2))
+    else:
+        out.print(_table(f"evaluate run {run_id} ({n} episodes each)", results))
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """evade compare."""
+    from harness.experiments import compare
+
+    cfg = _config(args)
+    seeds = [cfg.seed + i for i in range(args.seeds)]
+    n_train = args.episodes or cfg.train.episodes
+    n_eval = args.eval_episodes or cfg.evaluate.episodes
+    with RunStore(args.store) as store:
+        run_id = store.start_run("compare", cfg.model_dump(), cfg.seed)
+        try:
+            totals = {"train": n_train * len(seeds), "test": n_eval * len(POLICIES) * len(seeds)}
+            with _progress(totals, args.json) as cb:
+                result = compare(
+                    cfg,
+                    seeds,
+                    train_episodes=n_train,
+                    eval_episodes=n_eval,
+                    store_path=args.store,
+                    run_id=run_id,
+                    workers=min(args.workers, len(seeds)),
+                    progress=cb,
+                )
+        except KeyboardInterrupt:
+            store.finish_run(run_id, "interrupted")
+            raise
+        store.finish_run(run_id, "done", result)
+    result["run_id"] = run_id
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        out.print(
+            _table(
+                f"compare run {run_id}: {len(seeds)} seeds × {n_train} training "
+                f"episodes, {n_eval} test episodes per policy",
+                result["policies"],
+            )
+        )
+        eps = result["episodes_per_second"]
+        out.print(
+            f"episodes/s per process: train {eps['train']:.0f}, evaluate {eps['evaluate']:.0f}"
+        )
+    return 0
+
+
+COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "compare": cmd_compare}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``evade`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except (ConfigError, ConfigMismatchError, CliError) as exc:
+        err.print(f"evade {args.command}: error: {exc}", markup=False, highlight=False)
+        return 2
+    except KeyboardInterrupt:
+        err.print("interrupted; finished episodes are in the store", markup=False)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

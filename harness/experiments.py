@@ -1,0 +1,272 @@
+"""Experiments over the in-process paths: train, evaluate, compare (seeds in a process pool).
+
+Every experiment writes its run and episodes to the :class:`harness.store.RunStore` chunk by
+chunk and its artefacts (weights) to ``runs/<run-id>/``. Episode speeds are per process and
+exclude JIT compilation (a one-episode warm-up on throwaway state runs first).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agent.sarsa import SarsaLearner
+from agent.tiles import TileCoder
+from harness.components import POLICIES, make_learner, weights_meta
+from harness.config import EvadeConfig, parse_config
+from harness.runner import BatchResult, run_episodes
+from harness.stats import per_seed_metrics, summarise
+from harness.store import RunStore
+from harness.world import EVALUATE, TRAIN, spawn_streams
+
+Progress = Callable[[str, int], None]  # (task label, episodes just finished)
+
+
+def _noop(label: str, n: int) -> None:
+    pass
+
+
+def warm_up(cfg: EvadeConfig) -> None:
+    """Compile (or load from cache) the kernels so that timings exclude the JIT."""
+    if cfg.dynamics.model != "kinematic":
+        return
+    coder, learner = make_learner(cfg)
+    run_episodes(
+        cfg,
+        n=1,
+        policy="learned",
+        streams=spawn_streams(0),
+        coder=coder,
+        learner=learner,
+        learning=True,
+    )
+    for policy in POLICIES:
+        run_episodes(
+            cfg,
+            n=1,
+            policy=policy,
+            streams=spawn_streams(0),
+            coder=coder,
+            learner=learner if policy == "learned" else None,
+        )
+
+
+def _recorder(
+    store: RunStore | None,
+    run_id: str | None,
+    phase: str,
+    policy: str,
+    seed: int,
+    progress: Progress,
+    label: str,
+) -> Callable[[int, BatchResult], None]:
+    def on_chunk(first: int, part: BatchResult) -> None:
+        if store is not None and run_id is not None:
+            store.add_episodes(
+                run_id,
+                phase=phase,
+                policy=policy,
+                seed=seed,
+                first=first,
+                ending=part.ending,
+                steps=part.steps,
+                ret=part.ret,
+                mean_q=part.mean_q,
+                sim_time=part.sim_time,
+            )
+        progress(label, len(part))
+
+    return on_chunk
+
+
+def train(
+    cfg: EvadeConfig,
+    seed: int,
+    *,
+    episodes: int | None = None,
+    store: RunStore | None = None,
+    run_id: str | None = None,
+    progress: Progress = _noop,
+) -> tuple[TileCoder, SarsaLearner, BatchResult]:
+    """Sarsa learning from zero weights for ``episodes`` (default: the config's count)."""
+    coder, learner = make_learner(cfg)
+    n = episodes or cfg.train.episodes
+    res = run_episodes(
+        cfg,
+        n=n,
+        policy="learned",
+        streams=spawn_streams(seed, TRAIN),
+        coder=coder,
+        learner=learner,
+        learning=True,
+        on_chunk=_recorder(store, run_id, "train", "sarsa", seed, progress, f"seed {seed} train"),
+    )
+    return coder, learner, res
+
+
+def evaluate(
+    cfg: EvadeConfig,
+    seed: int,
+    policy: str,
+    *,
+    episodes: int | None = None,
+    coder: TileCoder | None = None,
+    learner: SarsaLearner | None = None,
+    store: RunStore | None = None,
+    run_id: str | None = None,
+    progress: Progress = _noop,
+) -> BatchResult:
+    """Test one policy greedily (no learning) on the evaluation streams of ``seed``."""
+    n = episodes or cfg.evaluate.episodes
+    if policy == "learned" and learner is not None:  # the IHT grows on encode: test on a copy
+        coder = coder.copy()
+    learned = policy == "learned"
+    return run_episodes(
+        cfg,
+        n=n,
+        policy=policy,
+        streams=spawn_streams(seed, EVALUATE),
+        coder=coder if learned else None,
+        learner=learner if learned else None,
+        on_chunk=_recorder(store, run_id, "test", policy, seed, progress, f"seed {seed} {policy}"),
+    )
+
+
+@dataclass
+class SeedOutcome:
+    """What one seed of a comparison produced."""
+
+    seed: int
+    metrics: dict[str, dict[str, float]] = field(default_factory=dict)
+    train_eps: float = 0.0
+    eval_eps: float = 0.0
+    weights: str = ""
+
+
+def _seed_job(
+    cfg_data: dict[str, Any],
+    seed: int,
+    train_episodes: int,
+    eval_episodes: int,
+    store_path: str | None,
+    run_id: str | None,
+    queue: Any,
+) -> SeedOutcome:
+    def progress(label: str, n: int) -> None:
+        if queue is not None:
+            queue.put((label, n))
+
+    cfg = parse_config(cfg_data, "<run config>")  # plain data crosses process boundaries
+    warm_up(cfg)
+    store = RunStore(store_path) if store_path else None
+    try:
+        coder, learner, tr = train(
+            cfg, seed, episodes=train_episodes, store=store, run_id=run_id, progress=progress
+        )
+        out = SeedOutcome(seed, train_eps=len(tr) / max(tr.wall, 1e-9))
+        if store is not None and run_id is not None:
+            path = store.artefact_dir(run_id) / f"weights_seed{seed}.npz"
+            out.weights = str(learner.save(path, weights_meta(cfg)))
+        n_eval, t_eval = 0, 0.0
+        for policy in POLICIES:
+            res = evaluate(
+                cfg,
+                seed,
+                policy,
+                episodes=eval_episodes,
+                coder=coder,
+                learner=learner,
+                store=store,
+                run_id=run_id,
+                progress=progress,
+            )
+            out.metrics[policy] = per_seed_metrics(res.ending, res.steps)
+            n_eval += len(res)
+            t_eval += res.wall
+        out.eval_eps = n_eval / max(t_eval, 1e-9)
+        return out
+    finally:
+        if store is not None:
+            store.close()
+
+
+def compare(
+    cfg: EvadeConfig,
+    seeds: list[int],
+    *,
+    train_episodes: int | None = None,
+    eval_episodes: int | None = None,
+    store_path: str | Path | None = None,
+    run_id: str | None = None,
+    workers: int = 1,
+    progress: Progress = _noop,
+) -> dict[str, Any]:
+    """Train a learner per seed, test every policy, summarise over seeds with 95 % CIs."""
+    n_train = train_episodes or cfg.train.episodes
+    n_eval = eval_episodes or cfg.evaluate.episodes
+    store_arg = str(store_path) if store_path else None
+    data = cfg.model_dump()
+    outcomes: list[SeedOutcome] = []
+    if workers <= 1 or len(seeds) == 1:
+        outcomes = [
+            _seed_job(data, s, n_train, n_eval, store_arg, run_id, _Direct(progress)) for s in seeds
+        ]
+    else:
+        ctx = mp.get_context("spawn")  # numba and forked threads do not mix
+        with (
+            ctx.Manager() as manager,
+            ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool,
+        ):
+            queue = manager.Queue(maxsize=10_000)
+            pending = {
+                pool.submit(_seed_job, data, s, n_train, n_eval, store_arg, run_id, queue)
+                for s in seeds
+            }
+            while pending:
+                _drain(queue, progress, block=0.2)
+                for fut in [f for f in pending if f.done()]:
+                    pending.discard(fut)
+                    outcomes.append(fut.result())
+            _drain(queue, progress)
+    outcomes.sort(key=lambda o: o.seed)
+    return {
+        "policies": {p: summarise([o.metrics[p] for o in outcomes]) for p in POLICIES},
+        "episodes_per_second": {
+            "train": float(np.mean([o.train_eps for o in outcomes])),
+            "evaluate": float(np.mean([o.eval_eps for o in outcomes])),
+        },
+        "seeds": [o.seed for o in outcomes],
+        "train_episodes": n_train,
+        "eval_episodes": n_eval,
+        "weights": [o.weights for o in outcomes],
+    }
+
+
+class _Direct:
+    """A queue stand-in that calls the progress callback at once (single-process runs)."""
+
+    def __init__(self, progress: Progress) -> None:
+        self.progress = progress
+
+    def put(self, item: tuple[str, int]) -> None:
+        self.progress(*item)
+
+
+def _drain(queue: Any, progress: Progress, block: float = 0.0) -> None:
+    """Pass queued progress on; wait up to ``block`` s for the first message."""
+    import queue as q
+
+    timeout = block
+    while True:
+        try:
+            label, n = queue.get(timeout=timeout) if timeout else queue.get_nowait()
+        except (q.Empty, EOFError, OSError):
+            return
+        timeout = 0.0
+        progress(label, n)

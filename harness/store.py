@@ -1,0 +1,253 @@
+"""The run store: one SQLite database for runs and episodes; artefacts in ``runs/<run-id>/``.
+
+Tables
+    ``runs``     one row a run: id, kind (train/evaluate/compare/fly), created (UTC ISO), seed,
+                 config (JSON), git revision, package versions (JSON), via (inprocess/mavlink),
+                 status (running/done/failed/interrupted), summary (JSON).
+    ``episodes`` one row an episode: run id, phase (train/test), policy, seed, episode index,
+                 ending, steps, return, mean Q, sim time (s), via.
+
+Writes are transactional and the database runs in WAL mode: every chunk of episodes is one
+transaction, so a killed run leaves every committed episode readable and never a half chunk.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import subprocess
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agent.mdp import ENDING_NAMES
+
+DEFAULT_STORE = Path("runs") / "evade.sqlite"
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS runs (
+    run_id    TEXT PRIMARY KEY,
+    kind      TEXT NOT NULL,
+    created   TEXT NOT NULL,
+    seed      INTEGER,
+    config    TEXT NOT NULL,
+    git_rev   TEXT,
+    versions  TEXT NOT NULL,
+    via       TEXT NOT NULL DEFAULT 'inprocess',
+    status    TEXT NOT NULL DEFAULT 'running',
+    summary   TEXT
+);
+CREATE TABLE IF NOT EXISTS episodes (
+    run_id    TEXT NOT NULL REFERENCES runs(run_id),
+    phase     TEXT NOT NULL,
+    policy    TEXT NOT NULL,
+    seed      INTEGER NOT NULL,
+    episode   INTEGER NOT NULL,
+    ending    TEXT NOT NULL,
+    steps     INTEGER NOT NULL,
+    ret       REAL NOT NULL,
+    mean_q    REAL,
+    sim_time  REAL NOT NULL,
+    via       TEXT NOT NULL DEFAULT 'inprocess',
+    PRIMARY KEY (run_id, phase, policy, seed, episode)
+);
+"""
+
+
+def git_revision() -> str | None:
+    """The source tree's git revision (with ``-dirty``), or None outside a checkout."""
+    try:
+        root = Path(__file__).resolve().parent.parent
+        rev = subprocess.run(
+            ["git", "-C", str(root), "describe", "--always", "--dirty"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        )
+        return rev.stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def versions() -> dict[str, str]:
+    """Versions of evade and the packages that change results."""
+    out = {}
+    for pkg in ("evade", "numpy", "numba", "jsbsim", "mavsdk", "pymavlink"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "absent"
+    return out
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """A row of ``runs``."""
+
+    run_id: str
+    kind: str
+    created: str
+    seed: int | None
+    config: dict[str, Any]
+    git_rev: str | None
+    via: str
+    status: str
+    summary: dict[str, Any] | None
+
+
+class RunStore:
+    """The SQLite run store. Use as a context manager or call :meth:`close`."""
+
+    def __init__(self, path: str | Path = DEFAULT_STORE) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self.db = sqlite3.connect(self.path, timeout=30.0)
+            self.db.execute("PRAGMA journal_mode=WAL")
+            self.db.executescript(SCHEMA)
+        except sqlite3.DatabaseError as exc:
+            raise RuntimeError(f"{self.path}: not a usable evade store ({exc})") from None
+
+    def __enter__(self) -> RunStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Commit nothing more and close the connection."""
+        self.db.close()
+
+    @contextmanager
+    def _tx(self) -> Iterator[sqlite3.Connection]:
+        with self.db:  # commits on success, rolls back on error
+            yield self.db
+
+    def artefact_dir(self, run_id: str) -> Path:
+        """``runs/<run-id>/`` beside the database, created on demand."""
+        d = self.path.parent / run_id
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+
+    def start_run(
+        self,
+        kind: str,
+        config: dict[str, Any],
+        seed: int | None,
+        via: str = "inprocess",
+        run_id: str | None = None,
+    ) -> str:
+        """Insert a run row; returns its id (``{kind}__{seed}__{time}__{rand}``)."""
+        now = datetime.now(UTC)
+        run_id = run_id or f"{kind}__{seed}__{now:%Y%m%dT%H%M%S}__{uuid.uuid4().hex[:6]}"
+        with self._tx() as db:
+            db.execute(
+                "INSERT INTO runs (run_id, kind, created, seed, config, git_rev, versions, via)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    run_id,
+                    kind,
+                    now.isoformat(),
+                    seed,
+                    json.dumps(config, sort_keys=True),
+                    git_revision(),
+                    json.dumps(versions()),
+                    via,
+                ),
+            )
+        return run_id
+
+    def finish_run(self, run_id: str, status: str, summary: dict[str, Any] | None = None) -> None:
+        """Mark a run done/failed/interrupted and attach its summary."""
+        with self._tx() as db:
+            db.execute(
+                "UPDATE runs SET status = ?, summary = ? WHERE run_id = ?",
+                (status, json.dumps(summary) if summary is not None else None, run_id),
+            )
+
+    def add_episodes(
+        self,
+        run_id: str,
+        *,
+        phase: str,
+        policy: str,
+        seed: int,
+        first: int,
+        ending: np.ndarray,
+        steps: np.ndarray,
+        ret: np.ndarray,
+        mean_q: np.ndarray,
+        sim_time: np.ndarray,
+        via: str = "inprocess",
+    ) -> None:
+        """Append consecutive episodes ``first, first+1, …`` in one transaction."""
+        rows = [
+            (
+                run_id,
+                phase,
+                policy,
+                seed,
+                first + i,
+                ENDING_NAMES[int(ending[i])],
+                int(steps[i]),
+                float(ret[i]),
+                None if np.isnan(mean_q[i]) else float(mean_q[i]),
+                float(sim_time[i]),
+                via,
+            )
+            for i in range(len(ending))
+        ]
+        with self._tx() as db:
+            db.executemany("INSERT INTO episodes VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", rows)
+
+    def runs(self) -> list[RunInfo]:
+        """Every run, newest first."""
+        cur = self.db.execute(
+            "SELECT run_id, kind, created, seed, config, git_rev, via, status, summary"
+            " FROM runs ORDER BY created DESC"
+        )
+        return [
+            RunInfo(
+                r[0],
+                r[1],
+                r[2],
+                r[3],
+                json.loads(r[4]),
+                r[5],
+                r[6],
+                r[7],
+                json.loads(r[8]) if r[8] else None,
+            )
+            for r in cur.fetchall()
+        ]
+
+    def run(self, run_id: str) -> RunInfo:
+        """One run by id; KeyError names it if absent."""
+        for info in self.runs():
+            if info.run_id == run_id:
+                return info
+        raise KeyError(f"no run {run_id!r} in {self.path}")
+
+    def episodes(
+        self, run_id: str, *, phase: str | None = None, policy: str | None = None
+    ) -> list[dict[str, Any]]:
+        """Episode rows of a run in order, optionally filtered."""
+        q = "SELECT * FROM episodes WHERE run_id = ?"
+        args: list[Any] = [run_id]
+        if phase:
+            q += " AND phase = ?"
+            args.append(phase)
+        if policy:
+            q += " AND policy = ?"
+            args.append(policy)
+        cur = self.db.execute(q + " ORDER BY phase, policy, seed, episode", args)
+        names = [d[0] for d in cur.description]
+        return [dict(zip(names, row, strict=True)) for row in cur.fetchall()]

@@ -80,6 +80,8 @@ class EpisodeAgent:
     def start(self, f: VehicleState, e: VehicleState, desired: DesiredAttitude) -> DesiredAttitude:
         """Begin an episode from the entry states; returns the desired attitude to fly."""
         self.stats = EpisodeStats()
+        if self.learner is None or self.coder is None:
+            self.stats.q_sum = float("nan")  # no Q to report
         if self.policy is not None:
             self.policy.reset()
         if self.learning:

@@ -9,7 +9,7 @@ model are the config's, exactly as in ``evade train``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -34,7 +34,7 @@ from harness.world import World, spawn_streams
 class EvadeEnv(gym.Env):
     """The enemy-avoidance scenario as a Gymnasium environment."""
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
     def __init__(self, config: EvadeConfig | None = None) -> None:
         self.cfg = config or load_config(None)
@@ -60,10 +60,16 @@ class EvadeEnv(gym.Env):
             f, e = make_vehicles(self.cfg)
             ep = self.cfg.episode
             self._world = World(
-                self.scenario, f, e, streams, guidance_f=gf, guidance_e=ge,
-                decision_period=ep.decision_period, control_period=ep.control_period,
+                self.scenario,
+                f,
+                e,
+                streams,
+                guidance_f=gf,
+                guidance_e=ge,
+                decision_period=ep.decision_period,
+                control_period=ep.control_period,
             )
-        fs, es, self._des_f, self._des_e = self._world.reset()
+        _fs, _es, self._des_f, self._des_e = self._world.reset()
         self._steps = 0
         return self._obs(), {"ending": "none"}
 
@@ -90,5 +96,10 @@ class EvadeEnv(gym.Env):
         self._steps += 1
         reward = float(step_reward(a, int(ending), self.scenario))
         truncated = ending == Ending.NONE and self._steps >= self.cfg.episode.max_steps
-        return (self._obs(), reward, ending.terminated, truncated,
-                {"ending": "timeout" if truncated else ENDING_NAMES[int(ending)]})
+        return (
+            self._obs(),
+            reward,
+            ending.terminated,
+            truncated,
+            {"ending": "timeout" if truncated else ENDING_NAMES[int(ending)]},
+        )

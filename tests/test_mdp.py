@@ -1,5 +1,6 @@
 """The MDP: rewards, endings and their precedence, attack probability, actions, entry."""
 
+import itertools
 import math
 
 import numpy as np
@@ -48,7 +49,7 @@ def test_attack_probability_eq4_capped_at_one(d, p):
 
 def test_attack_probability_decreases_with_distance():
     ps = [attack_probability(d, 30.0) for d in np.linspace(30, 300, 50)]
-    assert all(a > b for a, b in zip(ps, ps[1:], strict=False))
+    assert all(a > b for a, b in itertools.pairwise(ps))
 
 
 def test_bearing_from_north_clockwise():

@@ -1,5 +1,6 @@
 """CMAC tile coder: active counts, generalisation, wrap, hand-computed indices, tiles3 hashing."""
 
+import itertools
 from math import floor
 
 import numpy as np
@@ -9,8 +10,9 @@ from agent.tiles import TileCoder, TileCoderConfig
 
 
 def coder(**kw):
-    base = dict(lows=(0.0, 0.0), highs=(10.0, 360.0), widths=(2.0, 30.0), wrap=(False, True),
-                n_tilings=4)
+    base = dict(
+        lows=(0.0, 0.0), highs=(10.0, 360.0), widths=(2.0, 30.0), wrap=(False, True), n_tilings=4
+    )
     base.update(kw)
     return TileCoder(TileCoderConfig(**base))
 
@@ -27,8 +29,9 @@ def test_active_count_and_range():
 
 def test_hand_computed_indices_one_variable():
     # 1 variable, width 2, 2 tilings offset by 0 and 1: ntiles = floor(10/2 + 1/2) + 1 = 6
-    c = TileCoder(TileCoderConfig(lows=(0.0,), highs=(10.0,), widths=(2.0,), wrap=(False,),
-                                  n_tilings=2))
+    c = TileCoder(
+        TileCoderConfig(lows=(0.0,), highs=(10.0,), widths=(2.0,), wrap=(False,), n_tilings=2)
+    )
     assert c.n_features == 12
     assert c.encode(np.array([0.0])).tolist() == [0, 6]
     assert c.encode(np.array([1.0])).tolist() == [0, 7]  # tiling 1 is shifted by half a tile
@@ -39,8 +42,9 @@ def test_hand_computed_indices_one_variable():
 
 
 def test_single_tiling_of_unit_tiles_is_the_identity():
-    c = TileCoder(TileCoderConfig(lows=(0.0,), highs=(6.0,), widths=(1.0,), wrap=(False,),
-                                  n_tilings=1))
+    c = TileCoder(
+        TileCoderConfig(lows=(0.0,), highs=(6.0,), widths=(1.0,), wrap=(False,), n_tilings=1)
+    )
     for v in range(7):
         assert c.encode(np.array([v + 0.5 if v < 6 else 6.0])).tolist() == [v]
 
@@ -48,19 +52,27 @@ def test_single_tiling_of_unit_tiles_is_the_identity():
 def test_generalisation_falls_with_distance():
     c = coder(n_tilings=32)
     base = set(c.encode(np.array([5.0, 100.0])).tolist())
-    shared = [len(base & set(c.encode(np.array([5.0 + d, 100.0])).tolist())) for d in
-              (0.0, 0.25, 0.5, 1.0, 1.5, 2.0)]
+    shared = [
+        len(base & set(c.encode(np.array([5.0 + d, 100.0])).tolist()))
+        for d in (0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
+    ]
     assert shared[0] == 64
-    assert all(a >= b for a, b in zip(shared, shared[1:], strict=False))
+    assert all(a >= b for a, b in itertools.pairwise(shared))
     assert shared[-1] == 32  # a whole tile width away: only the angle variable is shared
 
 
 def test_angles_wrap_around():
     c = coder(n_tilings=8)
     for a in (0.0, 5.0, 359.0):
-        assert c.encode(np.array([1.0, a])).tolist() == c.encode(np.array([1.0, a + 360.0])).tolist()
-        assert c.encode(np.array([1.0, a])).tolist() == c.encode(np.array([1.0, a - 720.0])).tolist()
-    near = set(c.encode(np.array([1.0, 359.5])).tolist()) & set(c.encode(np.array([1.0, 0.5])).tolist())
+        assert (
+            c.encode(np.array([1.0, a])).tolist() == c.encode(np.array([1.0, a + 360.0])).tolist()
+        )
+        assert (
+            c.encode(np.array([1.0, a])).tolist() == c.encode(np.array([1.0, a - 720.0])).tolist()
+        )
+    near = set(c.encode(np.array([1.0, 359.5])).tolist()) & set(
+        c.encode(np.array([1.0, 0.5])).tolist()
+    )
     assert len(near) >= 8 + 6  # 1° apart across North share most angle tiles
 
 
@@ -74,6 +86,7 @@ def test_bad_layouts_are_refused():
 
 
 # --- an independent implementation of Sutton's tiles3, from the published algorithm -------------
+
 
 class IHT:
     def __init__(self, size):
@@ -118,9 +131,16 @@ def tileswrap3(iht, numtilings, floats, wrapwidths, ints):
 
 
 def test_joint_tilings_match_tiles3():
-    cfg = TileCoderConfig(lows=(0.0, 0.0, 0.0), highs=(10.0, 5.0, 360.0), widths=(2.0, 1.0, 30.0),
-                          wrap=(False, False, True), n_tilings=2, joint=((0, 1),),
-                          joint_tilings=8, hash_size=100_000)
+    cfg = TileCoderConfig(
+        lows=(0.0, 0.0, 0.0),
+        highs=(10.0, 5.0, 360.0),
+        widths=(2.0, 1.0, 30.0),
+        wrap=(False, False, True),
+        n_tilings=2,
+        joint=((0, 1),),
+        joint_tilings=8,
+        hash_size=100_000,
+    )
     c = TileCoder(cfg)
     ref = IHT(100_000)
     rng = np.random.default_rng(1)
@@ -133,9 +153,16 @@ def test_joint_tilings_match_tiles3():
 
 
 def test_joint_wrapped_tilings_match_tileswrap():
-    cfg = TileCoderConfig(lows=(0.0, 0.0), highs=(100.0, 360.0), widths=(10.0, 45.0),
-                          wrap=(False, True), n_tilings=1, joint=((0, 1),), joint_tilings=4,
-                          hash_size=100_000)
+    cfg = TileCoderConfig(
+        lows=(0.0, 0.0),
+        highs=(100.0, 360.0),
+        widths=(10.0, 45.0),
+        wrap=(False, True),
+        n_tilings=1,
+        joint=((0, 1),),
+        joint_tilings=4,
+        hash_size=100_000,
+    )
     c = TileCoder(cfg)
     ref = IHT(100_000)
     rng = np.random.default_rng(2)
@@ -147,9 +174,16 @@ def test_joint_wrapped_tilings_match_tileswrap():
 
 
 def test_full_hash_table_counts_collisions():
-    cfg = TileCoderConfig(lows=(0.0, 0.0), highs=(100.0, 100.0), widths=(1.0, 1.0),
-                          wrap=(False, False), n_tilings=1, joint=((0, 1),), joint_tilings=4,
-                          hash_size=16)
+    cfg = TileCoderConfig(
+        lows=(0.0, 0.0),
+        highs=(100.0, 100.0),
+        widths=(1.0, 1.0),
+        wrap=(False, False),
+        n_tilings=1,
+        joint=((0, 1),),
+        joint_tilings=4,
+        hash_size=16,
+    )
     c = TileCoder(cfg)
     rng = np.random.default_rng(3)
     for _ in range(100):
@@ -159,8 +193,15 @@ def test_full_hash_table_counts_collisions():
 
 
 def test_copy_is_independent():
-    cfg = TileCoderConfig(lows=(0.0, 0.0), highs=(100.0, 100.0), widths=(1.0, 1.0),
-                          wrap=(False, False), n_tilings=1, joint=((0, 1),), joint_tilings=4)
+    cfg = TileCoderConfig(
+        lows=(0.0, 0.0),
+        highs=(100.0, 100.0),
+        widths=(1.0, 1.0),
+        wrap=(False, False),
+        n_tilings=1,
+        joint=((0, 1),),
+        joint_tilings=4,
+    )
     c = TileCoder(cfg)
     c.encode(np.array([1.0, 2.0]))
     twin = c.copy()

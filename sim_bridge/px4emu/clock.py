@@ -59,6 +59,12 @@ class SimClock:
         self.max_lag = 0.0
         """Largest observed lag of simulation behind the wall schedule, simulated seconds."""
 
+    def restart(self) -> None:
+        """Start the schedule now: step 0 at the current wall time, no steps taken."""
+        self._t0 = self._wall()
+        self.steps = 0
+        self.max_lag = 0.0
+
     @property
     def sim_time(self) -> float:
         """Simulation time reached, s (``steps * dt``)."""

@@ -140,6 +140,12 @@ class MavlinkLink:
             self._parser = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
             self._parser.robust_parsing = True
             return
+        if self._parser.buf_len() > 0:
+            # a UDP datagram carries whole frames: a partial one at its end is malformed and
+            # must not swallow the start of the next datagram
+            self.stats.rx_malformed += 1
+            self._parser = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
+            self._parser.robust_parsing = True
         accepted = False
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":

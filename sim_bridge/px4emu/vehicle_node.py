@@ -161,6 +161,7 @@ class EmulatedVehicle:
             for link in opened:
                 link.close()
             raise
+        self.clock.restart()
         if self.cfg.airborne:
             x, y = self.cfg.home
             self._launch(x, y, self.cfg.start_height)
@@ -181,6 +182,7 @@ class EmulatedVehicle:
         self._tasks = []
         for link in self.links.values():
             link.close()
+        await asyncio.sleep(0)  # let the transports finish closing, so the ports are free
 
     # -- public state ---------------------------------------------------------------------
     @property
@@ -455,7 +457,7 @@ class EmulatedVehicle:
                 link.send(R.MAVLink_ping_message(
                     msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))  # fmt: skip
         elif kind == "TIMESYNC" and msg.tc1 == 0:
-            link.send(R.MAVLink_timesync_message(self.clock.time_usec * 1000, msg.ts1))
+            link.send(R.MAVLink_timesync_message(max(1, self.clock.time_usec * 1000), msg.ts1))
 
     def _setpoint(self, msg, kind: str, link: MavlinkLink, now: float) -> None:
         if kind == "SET_ATTITUDE_TARGET":

@@ -35,7 +35,11 @@ def test_mode_switch_acked(gcs: Client, mode: FlightMode) -> None:
     main, sub = mode.value
     ack = gcs.set_mode(int(main), int(sub))
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
-    assert gcs.mode_is(mode.custom_mode)
+    if mode is FlightMode.AUTO_TAKEOFF:  # already in the air: PX4 ends takeoff in a loiter
+        modes = {mode.custom_mode, FlightMode.AUTO_LOITER.custom_mode}
+        assert gcs.wait("HEARTBEAT", 3.0, lambda m: m.custom_mode in modes) is not None
+    else:
+        assert gcs.mode_is(mode.custom_mode)
 
 
 def test_unknown_command_unsupported(gcs: Client) -> None:
@@ -51,11 +55,18 @@ def test_offboard_denied_without_stream(gcs: Client) -> None:
     assert ack is not None and ack.result != M.MAV_RESULT_ACCEPTED
 
 
-def _stream(gcs: Client, seconds: float, mask: int = 7) -> None:
+def _stream(gcs: Client, seconds: float, mask: int = 7) -> set[int]:
+    """Send SET_ATTITUDE_TARGET at ~20 Hz for ``seconds``; the custom modes seen meanwhile."""
     end = time.monotonic() + seconds
+    modes = set()
     while time.monotonic() < end:
         gcs.attitude_target(mask=mask)
-        gcs.conn.recv_match(blocking=True, timeout=0.05)
+        t_next = time.monotonic() + 0.05
+        while (left := t_next - time.monotonic()) > 0:
+            m = gcs.conn.recv_match(type="HEARTBEAT", blocking=True, timeout=left)
+            if m is not None and m.get_srcSystem() == gcs.target:
+                modes.add(m.custom_mode)
+    return modes
 
 
 def test_offboard_keepalive_and_loss_failsafe(gcs: Client) -> None:
@@ -65,8 +76,7 @@ def test_offboard_keepalive_and_loss_failsafe(gcs: Client) -> None:
     _stream(gcs, 1.3)
     ack = gcs.set_mode(int(FlightMode.OFFBOARD.value[0]))
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
-    _stream(gcs, 1.5)
-    assert gcs.mode_is(FlightMode.OFFBOARD.custom_mode, 1.5)
+    assert _stream(gcs, 2.5) == {FlightMode.OFFBOARD.custom_mode}  # the stream keeps it
     # THROTTLE_IGNORE frames are no keep-alive: the failsafe fires after COM_OF_LOSS_T
     t0 = time.monotonic()
     _stream(gcs, 0.3, mask=7 | M.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE)

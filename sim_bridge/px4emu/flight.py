@@ -8,9 +8,9 @@
 * AUTO.MISSION: NAV_WAYPOINT (acceptance max(param2 or NAV_ACC_RAD, 2 turn radii), as PX4
   fixed-wing widens it to its guidance distance), NAV_LOITER_UNLIM (forever),
   NAV_LOITER_TIME (param1 s after reaching the circle), NAV_LOITER_TURNS (param1 turns),
-  NAV_TAKEOFF, DO_CHANGE_SPEED, NAV_RETURN_TO_LAUNCH; loiter radius param3 (param2 for
-  LOITER_TIME... no: param3 for all three, as MAV_CMD defines), 0 → NAV_LOITER_RAD, sign =
-  direction. MISSION_ITEM_REACHED on each item; after the last item it loiters at the last
+  NAV_TAKEOFF, DO_CHANGE_SPEED, NAV_RETURN_TO_LAUNCH; loiter radius param3 for all three
+  loiter items, as MAV_CMD defines (0 → NAV_LOITER_RAD, sign = direction).
+  MISSION_ITEM_REACHED on each item; after the last item it loiters at the last
   position, as PX4's navigator does.
 * AUTO.RTL: climb to RTL_RETURN_ALT, fly home, loiter at NAV_LOITER_RAD.
 * OFFBOARD: attitude setpoints flown as given (roll clipped to FW_R_LIM), body rates integrated
@@ -187,10 +187,7 @@ class FlightController:
             x, y = s.x, s.y
         else:
             x, y, _ = self.to_local(it.lat, it.lon, 0.0)
-        if it.relative_alt:
-            h = self.home[2] + it.z
-        else:
-            h = self.to_local(it.lat, it.lon, it.z)[2]
+        h = self.home[2] + it.z if it.relative_alt else self.to_local(it.lat, it.lon, it.z)[2]
         return x, y, h
 
     def _advance(self, s: VehicleState) -> None:

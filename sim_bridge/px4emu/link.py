@@ -48,6 +48,9 @@ class PortInUseError(OSError):
         self.port = port
         self.what = what
 
+    def __str__(self) -> str:
+        return f"UDP port {self.host}:{self.port} ({self.what}) is already in use"
+
 
 class _Protocol(asyncio.DatagramProtocol):
     def __init__(self, link: MavlinkLink) -> None:

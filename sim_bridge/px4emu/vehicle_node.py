@@ -454,8 +454,8 @@ class EmulatedVehicle:
             self._param(msg, kind, link)
         elif kind == "PING":
             if msg.target_system == 0 and msg.target_component == 0:
-                link.send(R.MAVLink_ping_message(
-                    msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))  # fmt: skip
+                src = (msg.get_srcSystem(), msg.get_srcComponent())
+                link.send(R.MAVLink_ping_message(msg.time_usec, msg.seq, *src))
         elif kind == "TIMESYNC" and msg.tc1 == 0:
             link.send(R.MAVLink_timesync_message(max(1, self.clock.time_usec * 1000), msg.ts1))
 

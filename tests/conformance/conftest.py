@@ -8,6 +8,7 @@ The ``EVADE_AUTOPILOT`` environment variable does the same as the option.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 from collections.abc import Iterator
@@ -20,14 +21,12 @@ from sim_bridge.px4emu.runner import EmulatorConfig, EmulatorProcess, with_ports
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     """``--autopilot URL``: run against a real PX4 instead of the emulator."""
-    try:
+    with contextlib.suppress(ValueError):  # already registered by tests/conftest.py
         parser.addoption(
             "--autopilot", default=None,
             help="MAVSDK URL of a running PX4 SITL (e.g. udpin://0.0.0.0:14540); "
             "default: start the emulator",
         )  # fmt: skip
-    except ValueError:  # already registered by tests/conftest.py
-        pass
 
 
 def _ports_free(base: int) -> bool:

@@ -24,7 +24,7 @@ class Client:
         """Close the socket."""
         self.conn.close()
 
-    def wait(self, mtype: str | list[str], timeout: float = 3.0, cond=None):  # noqa: ANN001
+    def wait(self, mtype: str | list[str], timeout: float = 3.0, cond=None):
         """The next message of ``mtype`` (from the target) satisfying ``cond``, or None."""
         deadline = time.monotonic() + timeout
         while (left := deadline - time.monotonic()) > 0:
@@ -35,17 +35,17 @@ class Client:
                 return msg
         return None
 
-    def heartbeat(self, timeout: float = 5.0):  # noqa: ANN201
+    def heartbeat(self, timeout: float = 5.0):
         """Wait for the target's HEARTBEAT."""
         return self.wait("HEARTBEAT", timeout)
 
-    def command(self, cmd: int, *params: float, timeout: float = 3.0):  # noqa: ANN201
+    def command(self, cmd: int, *params: float, timeout: float = 3.0):
         """COMMAND_LONG and its COMMAND_ACK (None if no ack)."""
         p = list(params) + [math.nan] * (7 - len(params))
         self.mav.command_long_send(self.target, 1, cmd, 0, *p)
         return self.wait("COMMAND_ACK", timeout, lambda m: m.command == cmd)
 
-    def set_mode(self, main: int, sub: int = 0):  # noqa: ANN201
+    def set_mode(self, main: int, sub: int = 0):
         """DO_SET_MODE (main, sub) → COMMAND_ACK."""
         return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
@@ -59,7 +59,7 @@ class Client:
         q = [math.cos(r), math.sin(r), 0.0, 0.0]
         self.mav.set_attitude_target_send(0, self.target, 1, mask, q, 0, 0, 0, thrust)
 
-    def param_set(self, name: str, value: float, ptype: int):  # noqa: ANN201
+    def param_set(self, name: str, value: float, ptype: int):
         """PARAM_SET (INT32 bytewise) → PARAM_VALUE."""
         import struct
 

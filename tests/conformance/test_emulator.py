@@ -13,13 +13,15 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.px4emu.runner import EmulatorConfig, run_vehicles, with_ports
 from tests.conformance.conftest import free_port_block, start_emulator
-from tests.conformance.mavclient import M, Client
+from tests.conformance.mavclient import Client, M
 
 WINDOW_S = 4.0
 """Wall seconds between the two TIMESYNC samples of the speed-factor case."""
 
 
-def _timesync_ns(sock: socket.socket, mav: mavlink.MAVLink, addr, timeout: float = 2.0) -> tuple[int, float]:  # noqa: ANN001, E501
+def _timesync_ns(
+    sock: socket.socket, mav: mavlink.MAVLink, addr, timeout: float = 2.0
+) -> tuple[int, float]:
     """(autopilot ns, wall s at the midpoint of the round trip) from one TIMESYNC."""
     t_send = time.monotonic()
     sock.sendto(mavlink.MAVLink_timesync_message(0, 12345).pack(mav), addr)
@@ -38,7 +40,7 @@ def _timesync_ns(sock: socket.socket, mav: mavlink.MAVLink, addr, timeout: float
 
 
 @pytest.mark.parametrize("k", [1.0, 5.0, 20.0])
-def test_speed_factor_accuracy(autopilot, k: float) -> None:  # noqa: ANN001
+def test_speed_factor_accuracy(autopilot, k: float) -> None:
     if autopilot.is_emulator:
         proc, base = start_emulator(speed_factor=k)
         addr_port = base + 10  # the GCS link: PX4 "normal" rates, a lighter flood to read past
@@ -61,7 +63,7 @@ def test_speed_factor_accuracy(autopilot, k: float) -> None:  # noqa: ANN001
         proc.stop()
 
 
-def test_loiter_radius_flown(emulator_only) -> None:  # noqa: ANN001
+def test_loiter_radius_flown(emulator_only) -> None:
     proc, base = start_emulator(speed_factor=10.0, airborne=True, start_height=80.0)
     gcs = Client("127.0.0.1", base)
     try:
@@ -94,7 +96,7 @@ def test_loiter_radius_flown(emulator_only) -> None:  # noqa: ANN001
         proc.stop()
 
 
-async def test_malformed_frames_dropped_and_counted(emulator_only) -> None:  # noqa: ANN001
+async def test_malformed_frames_dropped_and_counted(emulator_only) -> None:
     base = free_port_block()
     cfg = with_ports(EmulatorConfig(vehicles=1, speed_factor=1.0), base)
     async with run_vehicles(cfg) as swarm:

@@ -33,7 +33,7 @@ async def _flight_mode(tel: TelemetryAsync, want: FlightMode, timeout: float) ->
 
 
 @pytest.fixture
-async def system(autopilot):  # noqa: ANN001, ANN201
+async def system(autopilot):
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     sdk = Mavsdk(cfg)
     await sdk.add_any_connection(autopilot.mavsdk_url)
@@ -48,14 +48,14 @@ async def system(autopilot):  # noqa: ANN001, ANN201
         sdk.destroy()
 
 
-async def test_discovery_type_and_autopilot(system) -> None:  # noqa: ANN001
+async def test_discovery_type_and_autopilot(system) -> None:
     sys_, _ = system
     assert await sys_.autopilot_type() == Autopilot.PX4
     assert await sys_.vehicle_type() == Vehicle.FIXED_WING
     assert await sys_.get_system_id() == 1
 
 
-async def test_param_round_trip(system) -> None:  # noqa: ANN001
+async def test_param_round_trip(system) -> None:
     sys_, plugins = system
     param = ParamAsync(sys_)
     plugins.append(param)
@@ -67,7 +67,7 @@ async def test_param_round_trip(system) -> None:  # noqa: ANN001
     await param.set_param_int("COM_OBL_RC_ACT", 5)
 
 
-async def test_offboard_attitude_and_mission(system) -> None:  # noqa: ANN001
+async def test_offboard_attitude_and_mission(system) -> None:
     sys_, plugins = system
     tel, action, off, mis = (TelemetryAsync(sys_), ActionAsync(sys_), OffboardAsync(sys_),
                              MissionRawAsync(sys_))  # fmt: skip

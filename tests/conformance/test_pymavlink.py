@@ -7,11 +7,11 @@ import time
 import pytest
 
 from sim_bridge.px4emu.modes import FlightMode
-from tests.conformance.mavclient import M, Client
+from tests.conformance.mavclient import Client, M
 
 
 @pytest.fixture
-def gcs(autopilot) -> Client:  # noqa: ANN001
+def gcs(autopilot) -> Client:
     c = Client(autopilot.host, autopilot.port)
     assert c.heartbeat() is not None, "no HEARTBEAT from the autopilot"
     yield c

@@ -238,11 +238,13 @@ def apply_action(
 @njit(cache=True)
 def check_ending(fx: float, fy: float, ex: float, ey: float, s: Scenario) -> int:
     """Ending after motion, precedence COLLISION > OUT > GOAL; E_NONE if the episode goes on."""
-    if math.hypot(ex - fx, ey - fy) < s.collision_radius:
+    dx, dy = ex - fx, ey - fy  # squared distances: this runs at every control sub-step
+    if dx * dx + dy * dy < s.collision_radius * s.collision_radius:
         return E_COLLISION
     if fx < 0.0 or fx > s.width or fy < 0.0 or fy > s.length:
         return E_OUT
-    if math.hypot(s.goal_f_x - fx, s.goal_f_y - fy) < s.goal_radius:
+    gx, gy = s.goal_f_x - fx, s.goal_f_y - fy
+    if gx * gx + gy * gy < s.goal_radius * s.goal_radius:
         return E_GOAL
     return E_NONE
 

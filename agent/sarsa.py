@@ -1,8 +1,8 @@
 """Sarsa with linear function approximation over binary CMAC features (Sutton & Barto, ch. 10/12).
 
-    Q(s, a)  = Σ_{i ∈ active(s)} w[a, i]
+    Q(s, a)  = Σ_{i ∈ active(s)} w[i, a]
     δ        = r + γ Q(s', a') − Q(s, a)          (Q(s', ·) = 0 when s' is terminal)
-    w[a, i] += α' δ   for every active i          (α' = α / n_active if ``alpha_per_active``)
+    w[i, a] += α' δ   for every active i          (α' = α / n_active if ``alpha_per_active``)
 
 With eligibility traces (λ > 0) the update uses replacing traces over (a, i). Truncation (step
 cap, lost link, abort) is *not* termination: the last update bootstraps on Q(s', a').
@@ -47,12 +47,15 @@ class SarsaConfig:
 
 @njit(cache=True)
 def q_values_into(w: np.ndarray, idx: np.ndarray, n_idx: int, out: np.ndarray) -> None:
-    """out[a] = Σ_i w[a, idx[i]] for every action a."""
-    for a in range(w.shape[0]):
-        q = 0.0
-        for i in range(n_idx):
-            q += w[a, idx[i]]
-        out[a] = q
+    """out[a] = Σ_i w[idx[i], a] for every action a (features × actions layout: one cache
+    line a feature)."""
+    n_act = w.shape[1]
+    for a in range(n_act):
+        out[a] = 0.0
+    for i in range(n_idx):
+        row = idx[i]
+        for a in range(n_act):
+            out[a] += w[row, a]
 
 
 @njit(cache=True)
@@ -84,16 +87,16 @@ def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator) -> i
 def sarsa_update(w, z, idx, n_idx, action, delta, alpha_eff, gamma_lam, use_traces):
     """Apply one TD error ``delta`` for (s, a) whose active features are ``idx[:n_idx]``.
 
-    Without traces only w[action, idx] moves. With traces, ``z`` (same shape as ``w``) holds
+    Without traces only w[idx, action] moves. With traces, ``z`` (same shape as ``w``) holds
     replacing traces; it is decayed by γλ after the update.
     """
     if not use_traces:
         step = alpha_eff * delta
         for i in range(n_idx):
-            w[action, idx[i]] += step
+            w[idx[i], action] += step
         return
     for i in range(n_idx):
-        z[action, idx[i]] = 1.0
+        z[idx[i], action] = 1.0
     w += alpha_eff * delta * z
     z *= gamma_lam
 
@@ -112,7 +115,7 @@ class SarsaLearner:
     n_active: int
 
     def __post_init__(self) -> None:
-        self.w = np.zeros((self.n_actions, self.n_features))
+        self.w = np.zeros((self.n_features, self.n_actions))  # features × actions
         self.z = np.zeros_like(self.w) if self.config.lam > 0 else np.zeros((1, 1))
         self._q = np.empty(self.n_actions)
 

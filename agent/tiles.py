@@ -72,18 +72,30 @@ class TileCoderConfig:
 
 @njit(cache=True)
 def _encode_1d(x, lows, widths, umax, ntiles, wrap, bases, n_tilings, out):
+    # Tiling j holds floor(u + j/n) = (q + j) // n with q = floor(u·n): the first n − r
+    # tilings (r = q mod n) see tile q // n, the others the next one. No division per tiling.
     n_vars = lows.shape[0]
     a = 0
     for k in range(n_vars):
         u = (x[k] - lows[k]) / widths[k]  # position in tile widths
         if not wrap[k]:
             u = min(max(u, 0.0), umax[k])  # clipped to [low, high]
-        for j in range(n_tilings):
-            t = int(math.floor(u + j / n_tilings))
-            if wrap[k]:
-                t %= ntiles[k]
-            out[a] = bases[k] + j * ntiles[k] + t
-            a += 1
+        q = int(math.floor(u * n_tilings))
+        t0 = q // n_tilings
+        switch = n_tilings - (q - t0 * n_tilings)
+        nt = ntiles[k]
+        if wrap[k]:
+            t0 %= nt
+        t1 = t0 + 1
+        if wrap[k] and t1 == nt:
+            t1 = 0
+        first = bases[k] + t0
+        for j in range(switch):  # two branch-free loops that LLVM vectorises
+            out[a + j] = first + j * nt
+        second = bases[k] + t1
+        for j in range(switch, n_tilings):
+            out[a + j] = second + j * nt
+        a += n_tilings
     return a
 
 

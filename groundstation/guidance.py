@@ -44,11 +44,19 @@ class GuidanceParams(NamedTuple):
 
 
 @njit(cache=True)
-def attitude_setpoint(p: GuidanceParams, des_speed: float, des_heading: float,
-                      des_height: float, speed: float, heading: float,
-                      height: float) -> tuple[float, float, float, float]:
+def attitude_setpoint(
+    p: GuidanceParams,
+    des_speed: float,
+    des_heading: float,
+    des_height: float,
+    speed: float,
+    heading: float,
+    height: float,
+) -> tuple[float, float, float, float]:
     """(roll deg, pitch deg, yaw deg, thrust 0..1) for the desired and current state."""
-    err = (des_heading - heading + 180.0) % 360.0 - 180.0
+    err = des_heading - heading
+    if err < -180.0 or err >= 180.0:
+        err = (err + 180.0) % 360.0 - 180.0
     rate = min(max(p.heading_gain * err, -p.turn_rate_max), p.turn_rate_max)
     roll = math.degrees(math.atan(max(speed, 1.0) * math.radians(rate) / G))
     roll = min(max(roll, -p.roll_limit), p.roll_limit)
@@ -56,12 +64,23 @@ def attitude_setpoint(p: GuidanceParams, des_speed: float, des_heading: float,
     slope = (p.trim_thrust_high - p.trim_thrust_low) / (p.trim_speed_high - p.trim_speed_low)
     trim = p.trim_thrust_low + slope * (des_speed - p.trim_speed_low)
     thrust = min(max(trim + p.speed_gain * (des_speed - speed), 0.0), 1.0)
-    return roll, pitch, des_heading % 360.0, thrust
+    yaw = des_heading if 0.0 <= des_heading < 360.0 else des_heading % 360.0
+    return roll, pitch, yaw, thrust
 
 
-def guide(desired: DesiredAttitude, state: VehicleState,
-          params: GuidanceParams | None = None) -> AttitudeSetpoint:
+def guide(
+    desired: DesiredAttitude, state: VehicleState, params: GuidanceParams | None = None
+) -> AttitudeSetpoint:
     """The attitude setpoint that steers ``state`` toward ``desired``."""
     p = params or GuidanceParams()
-    return AttitudeSetpoint(*attitude_setpoint(p, desired.speed, desired.heading, desired.height,
-                                               state.speed, state.heading, state.height))
+    return AttitudeSetpoint(
+        *attitude_setpoint(
+            p,
+            desired.speed,
+            desired.heading,
+            desired.height,
+            state.speed,
+            state.heading,
+            state.height,
+        )
+    )

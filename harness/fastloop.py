@@ -48,7 +48,7 @@ def _q_one(w, idx, n_idx, a):
     """Q(s, a) alone, summed in the same order as :func:`agent.sarsa.q_values_into`."""
     q = 0.0
     for i in range(n_idx):
-        q += w[a, idx[i]]
+        q += w[idx[i], a]
     return q
 
 
@@ -121,7 +121,7 @@ def run_batch(
     e = np.empty(STATE_SIZE)
     obs = np.empty(N_STATE)
     obs2 = np.empty(N_STATE)
-    n_act = w.shape[0]
+    n_act = w.shape[1]
     q = np.empty(n_act)
     n_idx_max = lows.shape[0] * n_tilings + groups.shape[0] * joint_tilings
     idx = np.empty(n_idx_max, dtype=np.int64)

@@ -54,8 +54,9 @@ class KinematicParams(NamedTuple):
 
 
 @njit(cache=True)
-def kinematic_reset(state: np.ndarray, x: float, y: float, height: float, speed: float,
-                    heading: float) -> None:
+def kinematic_reset(
+    state: np.ndarray, x: float, y: float, height: float, speed: float, heading: float
+) -> None:
     """Wings level at the given pose (m, m, m, m/s, deg), disturbances zero, time 0."""
     state[:] = 0.0
     state[S_X], state[S_Y], state[S_H] = x, y, height
@@ -63,8 +64,15 @@ def kinematic_reset(state: np.ndarray, x: float, y: float, height: float, speed:
 
 
 @njit(cache=True)
-def kinematic_step(state: np.ndarray, p: KinematicParams, roll_sp: float, pitch_sp: float,
-                   thrust: float, dt: float, rng: np.random.Generator) -> None:
+def kinematic_step(
+    state: np.ndarray,
+    p: KinematicParams,
+    roll_sp: float,
+    pitch_sp: float,
+    thrust: float,
+    dt: float,
+    rng: np.random.Generator,
+) -> None:
     """Advance ``state`` by ``dt`` seconds holding the attitude setpoint (deg, deg, 0..1)."""
     n = max(1, int(math.ceil(dt / p.dt_max - 1e-9)))
     h = dt / n
@@ -72,8 +80,10 @@ def kinematic_step(state: np.ndarray, p: KinematicParams, roll_sp: float, pitch_
     pitch_sp = min(max(pitch_sp, p.pitch_min), p.pitch_max)
     v_ss = p.speed_min + (p.speed_max - p.speed_min) * min(max(thrust, 0.0), 1.0)
     noisy = p.heading_noise > 0.0 or p.speed_noise > 0.0
-    a = math.exp(-h / p.noise_tau)
-    b = math.sqrt(1.0 - a * a)
+    a = b = 0.0
+    if noisy:
+        a = math.exp(-h / p.noise_tau)
+        b = math.sqrt(1.0 - a * a)
     for _ in range(n):
         if noisy:
             state[S_NPSI] = a * state[S_NPSI] + p.heading_noise * b * rng.normal()
@@ -89,7 +99,10 @@ def kinematic_step(state: np.ndarray, p: KinematicParams, roll_sp: float, pitch_
         state[S_X] += v * math.cos(theta) * math.cos(psi) * h
         state[S_Y] += v * math.cos(theta) * math.sin(psi) * h
         state[S_H] += v * math.sin(theta) * h
-        state[S_PSI] = (state[S_PSI] + psi_dot * h) % 360.0
+        psi_new = state[S_PSI] + psi_dot * h
+        if psi_new < 0.0 or psi_new >= 360.0:
+            psi_new %= 360.0
+        state[S_PSI] = psi_new
         v += ((v_ss - v) / p.speed_tau + state[S_NV]) * h
         state[S_V] = min(max(v, p.speed_min), p.speed_max)
         state[S_T] += h
@@ -103,16 +116,25 @@ class KinematicVehicle:
         self.x = np.zeros(STATE_SIZE)
         self._rng = np.random.default_rng(0)
 
-    def reset(self, *, x: float, y: float, height: float, speed: float, heading: float,
-              rng: np.random.Generator) -> None:
+    def reset(
+        self,
+        *,
+        x: float,
+        y: float,
+        height: float,
+        speed: float,
+        heading: float,
+        rng: np.random.Generator,
+    ) -> None:
         """Start airborne, wings level, at the pose (m, m, m, m/s, deg); time 0 s."""
         self._rng = rng
         kinematic_reset(self.x, x, y, height, speed, heading)
 
     def step(self, setpoint: AttitudeSetpoint, dt: float) -> None:
         """Hold ``setpoint`` for ``dt`` s of simulation time."""
-        kinematic_step(self.x, self.params, setpoint.roll, setpoint.pitch, setpoint.thrust, dt,
-                       self._rng)
+        kinematic_step(
+            self.x, self.params, setpoint.roll, setpoint.pitch, setpoint.thrust, dt, self._rng
+        )
 
     def state(self) -> VehicleState:
         """Position, height, airspeed, heading and time in the agent's frame."""

@@ -48,16 +48,16 @@ def test_sarsa_converges_to_the_known_values(lam):
     learner.config = SarsaConfig(alpha=0.05, gamma=0.9, epsilon=0.0, lam=lam)
     run_chain(learner, 500, rng)  # settle greedily with a small step
     # greedy values: Q(s, right) = 0.9^(2 - s) for s = 0, 1, 2
-    np.testing.assert_allclose(learner.w[1, :3], [0.81, 0.9, 1.0], atol=0.03)
-    assert (learner.w[1, :3] > learner.w[0, :3]).all()
+    np.testing.assert_allclose(learner.w[:3, 1], [0.81, 0.9, 1.0], atol=0.03)
+    assert (learner.w[:3, 1] > learner.w[:3, 0]).all()
 
 
 def test_gamma_zero_learns_only_the_immediate_reward():
     rng = np.random.default_rng(1)
     learner = chain_learner(gamma=0.0)
     run_chain(learner, 500, rng)
-    assert learner.w[1, 2] == pytest.approx(1.0, abs=0.01)
-    assert abs(learner.w[1, 0]) < 1e-9 and abs(learner.w[1, 1]) < 1e-9
+    assert learner.w[2, 1] == pytest.approx(1.0, abs=0.01)
+    assert abs(learner.w[0, 1]) < 1e-9 and abs(learner.w[1, 1]) < 1e-9
 
 
 def test_alpha_normalised_by_active_tiles():

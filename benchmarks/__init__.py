@@ -1,0 +1,1 @@
+"""evade benchmarks: ``make bench`` (``python -m benchmarks [NAME ...]``)."""

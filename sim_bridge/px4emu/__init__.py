@@ -15,9 +15,11 @@ Start N vehicles from Python::
 
 or from the shell: ``python -m sim_bridge --vehicles 2``.
 
-Modules: :mod:`.link` (the one place frames are parsed), :mod:`.modes`, :mod:`.commands`,
-:mod:`.mission`, :mod:`.params`, :mod:`.offboard`, :mod:`.telemetry`, :mod:`.clock`,
-:mod:`.flight`, :mod:`.vehicle_node` (one vehicle), :mod:`.runner` (N vehicles).
+Modules: :mod:`.link` (the one place frames are parsed), :mod:`.receiver` (routing of what
+arrives), :mod:`.modes`, :mod:`.commands`, :mod:`.mission`, :mod:`.params`, :mod:`.offboard`,
+:mod:`.telemetry`, :mod:`.clock`, :mod:`.geo`, :mod:`.config` (one vehicle's settings and flight
+model), :mod:`.flight` (what each mode flies, through :mod:`sim_bridge.navigation`),
+:mod:`.vehicle_node` (one vehicle), :mod:`.runner` (N vehicles).
 """
 
 from sim_bridge.px4emu.runner import (

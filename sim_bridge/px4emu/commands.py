@@ -91,21 +91,21 @@ def handle_command(node: EmulatedVehicle, link: MavlinkLink, msg: mavlink.MAVLin
             def after() -> None:
                 link.send(mavlink.MAVLink_message_interval_message(int(p[0]), iv))
     elif cmd == R.MAV_CMD_DO_CHANGE_SPEED:
-        result = node.change_speed(p[1]) if _finite(p[1]) else R.MAV_RESULT_DENIED
+        result = _change_speed(node, p[1]) if _finite(p[1]) else R.MAV_RESULT_DENIED
     elif cmd == R.MAV_CMD_DO_REPOSITION:
-        result = node.reposition(lat, lon, alt, p[2], frame)
+        result = _reposition(node, lat, lon, alt, p[2], frame)
     elif cmd == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         result = node.try_set_mode(FlightMode.AUTO_RTL)
     elif cmd == R.MAV_CMD_NAV_TAKEOFF:
-        result = node.takeoff(alt)
+        result = _takeoff(node, alt)
     elif cmd == R.MAV_CMD_MISSION_START:
         first = int(p[0]) if _finite(p[0]) and p[0] >= 0 else None
-        result = node.mission_start(first)
+        result = _mission_start(node, first)
     elif cmd == R.MAV_CMD_DO_SET_MISSION_CURRENT:
         ok = _finite(p[0]) and node.set_mission_current(int(p[0]))
         result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
     elif cmd == R.MAV_CMD_DO_SET_HOME:
-        result = node.set_home(use_current=p[0] == 1.0, lat=lat, lon=lon, alt=alt)
+        result = _set_home(node, use_current=p[0] == 1.0, lat=lat, lon=lon, alt=alt)
 
     if result == R.MAV_RESULT_DENIED:
         link.count_out_of_range()
@@ -116,3 +116,66 @@ def handle_command(node: EmulatedVehicle, link: MavlinkLink, msg: mavlink.MAVLin
     )
     if after is not None:
         after()
+
+
+def _change_speed(node: EmulatedVehicle, speed: float) -> int:
+    """DO_CHANGE_SPEED airspeed (m/s); -1 or 0 keeps the current one."""
+    if speed <= 0:
+        return R.MAV_RESULT_ACCEPTED
+    lo, hi = node.params["FW_AIRSPD_MIN"], node.params["FW_AIRSPD_MAX"]
+    node.flight.airspeed_sp = min(max(speed, lo), hi)
+    return R.MAV_RESULT_ACCEPTED
+
+
+def _reposition(
+    node: EmulatedVehicle, lat: float, lon: float, alt: float, radius: float, frame: int
+) -> int:
+    """DO_REPOSITION: loiter at the point (NaN fields: current position/height)."""
+    s = node.state()
+    if math.isfinite(lat) and math.isfinite(lon):
+        if abs(lat) > 90 or abs(lon) > 180:
+            return R.MAV_RESULT_DENIED
+        x, y, _ = node.geo.to_local(lat, lon)
+    else:
+        x, y = s.x, s.y
+    if not math.isfinite(alt):
+        h = s.height
+    elif frame in (R.MAV_FRAME_GLOBAL_RELATIVE_ALT, R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+        h = node.home[2] + alt
+    else:
+        h = alt - node.geo.alt
+    node.flight.reposition(x, y, h, radius)
+    node.send_heartbeat()
+    return R.MAV_RESULT_ACCEPTED
+
+
+def _takeoff(node: EmulatedVehicle, alt_amsl: float) -> int:
+    """NAV_TAKEOFF to ``alt_amsl`` (NaN: MIS_TAKEOFF_ALT above home)."""
+    h = node.home[2] + node.params["MIS_TAKEOFF_ALT"]
+    if math.isfinite(alt_amsl) and alt_amsl - node.geo.alt > node.home[2] + 5.0:
+        h = alt_amsl - node.geo.alt
+    node.flight.takeoff_height = h
+    return node.try_set_mode(FlightMode.AUTO_TAKEOFF)
+
+
+def _mission_start(node: EmulatedVehicle, first: int | None) -> int:
+    """MISSION_START from item ``first`` (None: current)."""
+    if first is not None and not node.mission.set_current(first):
+        return R.MAV_RESULT_DENIED
+    return node.try_set_mode(FlightMode.AUTO_MISSION)
+
+
+def _set_home(
+    node: EmulatedVehicle, *, use_current: bool, lat: float, lon: float, alt: float
+) -> int:
+    """DO_SET_HOME."""
+    if use_current:
+        s = node.state()
+        node.home = (s.x, s.y, s.height)
+    elif math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180:
+        x, y, h = node.geo.to_local(lat, lon, alt if math.isfinite(alt) else node.geo.alt)
+        node.home = (x, y, h)
+    else:
+        return R.MAV_RESULT_DENIED
+    node.flight.home = node.home
+    return R.MAV_RESULT_ACCEPTED

@@ -15,20 +15,29 @@
 * AUTO.RTL: climb to RTL_RETURN_ALT, fly home, loiter at NAV_LOITER_RAD.
 * OFFBOARD: attitude setpoints flown as given (roll clipped to FW_R_LIM), body rates integrated
   into an attitude, positions circled at NAV_LOITER_RAD.
-* MANUAL/STABILIZED/ALTCTL/POSCTL: no RC is attached, so sticks are centred: wings level,
-  trim thrust; ALTCTL/POSCTL also hold height.
+* MANUAL/STABILIZED/ALTCTL/POSCTL: no RC is attached, so sticks are centred: MANUAL and
+  STABILIZED fly wings level at trim thrust; ALTCTL holds height wings level; POSCTL holds
+  height and the course it was entered on (PX4 fixed-wing position mode, sticks centred).
+
+Guidance is :mod:`sim_bridge.navigation`, the project's one guidance law: a single
+:class:`~sim_bridge.navigation.HoldController` (PX4 has one TECS instance across modes, so the
+integrators carry over mode switches) flies course and height; loiters go through
+:class:`~sim_bridge.navigation.LoiterController` (NPFG) sharing that hold controller. Its
+:class:`~sim_bridge.navigation.NavParams` follow the live PX4 parameters FW_R_LIM,
+FW_P_LIM_MAX/MIN, NAV_LOITER_RAD and NAV_ACC_RAD; the airspeed demand is clipped to
+FW_AIRSPD_MIN..MAX.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from agent.interfaces import AttitudeSetpoint, VehicleState
-from sim_bridge.px4emu.guidance import Guidance, turn_radius
+from sim_bridge.navigation import GRAVITY, HoldController, LoiterController, NavParams
 from sim_bridge.px4emu.mission import MissionItem, MissionManager
 from sim_bridge.px4emu.modes import FlightMode
 from sim_bridge.px4emu.offboard import OffboardSetpoint, SetpointKind
@@ -36,6 +45,18 @@ from sim_bridge.px4emu.params import ParamStore
 
 LAUNCH_HEIGHT_M = 10.0
 """Height above home at which a launch puts the airborne model, m."""
+
+_NAV_PARAM_NAMES = ("FW_R_LIM", "FW_P_LIM_MAX", "FW_P_LIM_MIN", "NAV_LOITER_RAD", "NAV_ACC_RAD")
+
+
+def turn_radius(speed: float, roll_limit_deg: float) -> float:
+    """Radius of a coordinated turn at ``speed`` m/s and the roll limit (deg), m."""
+    return speed * speed / (GRAVITY * math.tan(math.radians(max(5.0, roll_limit_deg))))
+
+
+def bearing_deg(x0: float, y0: float, x1: float, y1: float) -> float:
+    """Bearing from (x0, y0) to (x1, y1), degrees clockwise from North, [0, 360)."""
+    return math.degrees(math.atan2(y1 - y0, x1 - x0)) % 360.0
 
 
 @dataclass
@@ -56,6 +77,7 @@ class FlightController:
         mission: its mission store (current item is advanced here).
         to_local: (lat, lon, alt AMSL) → local (x, y, height).
         home: local home (x, y, height) m.
+        trim_thrust: level-flight thrust of the model for an airspeed (m/s -> 0..1).
         on_reached: called with the seq of each reached mission item.
         on_mode: called with the new mode when the controller changes mode by itself.
     """
@@ -74,7 +96,12 @@ class FlightController:
         self.mission = mission
         self.to_local = to_local
         self.home = home
-        self.guidance = Guidance(trim_thrust)
+        self._nav_base = NavParams(trim_thrust=trim_thrust)
+        self._nav_version = -1
+        self.hold = HoldController(self._nav_base)
+        self.loiter_law = LoiterController(self._nav_base)
+        self.loiter_law.hold = self.hold  # one TECS for every mode, as PX4
+        self._sync_nav_params()
         self.on_reached = on_reached
         self.on_mode = on_mode
         self.mode = FlightMode.AUTO_LOITER
@@ -90,6 +117,29 @@ class FlightController:
         self._rate_att = [0.0, 0.0]
         self._hold_course = 0.0
         self._hold_height = 0.0
+
+    # -- guidance --------------------------------------------------------------------------
+    def reset_guidance(self) -> None:
+        """Forget the guidance integrators (a new launch)."""
+        self.hold.reset()
+
+    def _sync_nav_params(self) -> None:
+        if self.params.version == self._nav_version:
+            return
+        p = self.params
+        nav = replace(self._nav_base, **{n: p[n] for n in _NAV_PARAM_NAMES})
+        self.hold.params = self.loiter_law.params = nav
+        self._nav_version = p.version
+
+    def _speed(self) -> float:
+        p = self.params
+        return min(max(self.airspeed_sp, p["FW_AIRSPD_MIN"]), p["FW_AIRSPD_MAX"])
+
+    def _course(self, s: VehicleState, course: float, height: float, dt: float):
+        return self.hold.update(s, speed=self._speed(), heading=course, height=height, dt=dt)
+
+    def _trim(self) -> float:
+        return self.hold.params.trim_thrust(self._speed())
 
     # -- mode entry ----------------------------------------------------------------------
     def enter(self, mode: FlightMode, s: VehicleState | None) -> None:
@@ -119,15 +169,11 @@ class FlightController:
     # -- per physics step ----------------------------------------------------------------
     def update(self, s: VehicleState, dt: float) -> AttitudeSetpoint:
         """The attitude setpoint for this step (deg, deg, deg, 0..1)."""
+        self._sync_nav_params()
         p = self.params
-        g = self.guidance
-        g.limits.roll_limit = p["FW_R_LIM"]
-        g.limits.pitch_max, g.limits.pitch_min = p["FW_P_LIM_MAX"], p["FW_P_LIM_MIN"]
-        g.limits.speed_min, g.limits.speed_max = p["FW_AIRSPD_MIN"], p["FW_AIRSPD_MAX"]
-        v = self.airspeed_sp
         mode = self.mode
         if mode is FlightMode.AUTO_TAKEOFF:
-            sp = g.course(s, self._hold_course, self.takeoff_height + 5.0, v, dt)
+            sp = self._course(s, self._hold_course, self.takeoff_height + 5.0, dt)
             if s.height >= self.takeoff_height - 1.0:
                 self.enter(FlightMode.AUTO_LOITER, s)
                 self.on_mode(FlightMode.AUTO_LOITER)
@@ -141,24 +187,28 @@ class FlightController:
             sp = self._mission(s, dt)
         elif mode is FlightMode.OFFBOARD:
             sp = self._offboard(s, dt)
-        elif mode in (FlightMode.ALTCTL, FlightMode.POSCTL):
-            sp = g.course(s, s.heading, self._hold_height, v, dt)
-            sp = AttitudeSetpoint(0.0, sp.pitch, s.heading, sp.thrust)
+        elif mode is FlightMode.POSCTL:
+            sp = self._course(s, self._hold_course, self._hold_height, dt)
+        elif mode is FlightMode.ALTCTL:
+            sp = self.hold.update_lateral(
+                s, lateral_accel=0.0, speed=self._speed(), height=self._hold_height, dt=dt
+            )
         else:  # MANUAL, STABILIZED with centred sticks
-            sp = AttitudeSetpoint(0.0, 0.0, s.heading, g.trim_thrust(v))
+            sp = AttitudeSetpoint(0.0, 0.0, s.heading, self._trim())
         self.last_setpoint = sp
         return sp
 
     def _circle(self, s: VehicleState, t: LoiterTarget, dt: float) -> AttitudeSetpoint:
-        return self.guidance.loiter(s, t.x, t.y, t.radius, t.height, self.airspeed_sp, dt)
+        return self.loiter_law.update(
+            s, x=t.x, y=t.y, radius=abs(t.radius), direction=1 if t.radius >= 0 else -1,
+            height=t.height, speed=self._speed(), dt=dt,
+        )  # fmt: skip
 
     def _offboard(self, s: VehicleState, dt: float) -> AttitudeSetpoint:
         sp = self.offboard_sp
         lim = self.params["FW_R_LIM"]
         if sp is None:
-            return AttitudeSetpoint(
-                0.0, 0.0, s.heading, self.guidance.trim_thrust(self.airspeed_sp)
-            )
+            return AttitudeSetpoint(0.0, 0.0, s.heading, self._trim())
         if sp.kind is SetpointKind.ATTITUDE and sp.attitude is not None:
             a = sp.attitude
             return AttitudeSetpoint(max(-lim, min(lim, a.roll)), a.pitch, a.yaw, a.thrust)
@@ -218,7 +268,7 @@ class FlightController:
             return self.update(s, dt)
         x, y, h = self._item_target(it, s)
         if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
-            sp = self.guidance.course(s, s.heading, h + 5.0, self.airspeed_sp, dt)
+            sp = self._course(s, s.heading, h + 5.0, dt)
             if s.height >= h - 1.0:
                 self._advance(s)
             return sp
@@ -232,7 +282,7 @@ class FlightController:
             acc = max(acc, 2.0 * turn_radius(max(s.speed, 1.0), self.params["FW_R_LIM"]))
             if d <= acc:
                 self._advance(s)
-            return self.guidance.fly_to(s, x, y, h, self.airspeed_sp, dt)
+            return self._course(s, bearing_deg(s.x, s.y, x, y), h, dt)
         # loiter items: radius in param3 (sign = direction), 0/NaN → NAV_LOITER_RAD
         r = (
             it.param3

@@ -94,6 +94,8 @@ class ParamStore:
         self._specs = {s.name: s for s in specs}
         self._names = [s.name for s in specs]
         self._values = {s.name: float(s.default) for s in specs}
+        self.version = 0
+        """Incremented on every accepted :meth:`set` (lets readers cache derived values)."""
         for name, value in overrides.items():
             if not self.set(name, value):
                 raise ValueError(f"bad parameter override {name}={value}")
@@ -126,6 +128,7 @@ class ParamStore:
         if not spec.min <= value <= spec.max:
             return False
         self._values[name] = value
+        self.version += 1
         return True
 
     def param_value_msg(self, name: str) -> mavlink.MAVLink_param_value_message:

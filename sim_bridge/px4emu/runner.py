@@ -26,9 +26,10 @@ from collections.abc import AsyncIterator, Sequence
 from dataclasses import dataclass, field, replace
 
 from sim_bridge.px4emu.clock import speed_factor_from_env
+from sim_bridge.px4emu.config import VehicleConfig
 from sim_bridge.px4emu.geo import GeoOrigin
 from sim_bridge.px4emu.link import PortInUseError
-from sim_bridge.px4emu.vehicle_node import EmulatedVehicle, VehicleConfig
+from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 
 __all__ = ["EmulatorConfig", "EmulatorProcess", "PortInUseError", "Swarm", "run_vehicles", "serve"]
 

@@ -8,6 +8,9 @@ arm or mode change), mission retries, MISSION_CURRENT (1 Hz) and the offboard-lo
 Ground handling: a disarmed vehicle sits at home (landed). Arming in AUTO.TAKEOFF, AUTO.MISSION
 or OFFBOARD launches it (see :mod:`.flight`). ``VehicleConfig.airborne`` instead starts it armed
 and loitering, as the harness wants between episodes.
+
+What arrives is routed by :mod:`.receiver`; commands are executed by :mod:`.commands`, which
+calls the ``try_*`` methods here; what each mode flies is :mod:`.flight`.
 """
 
 from __future__ import annotations
@@ -17,98 +20,26 @@ import contextlib
 import logging
 import math
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from agent.interfaces import VehicleState
-from sim_bridge.px4emu import commands, offboard, telemetry
+from sim_bridge.px4emu import receiver, telemetry
 from sim_bridge.px4emu.clock import SimClock
+from sim_bridge.px4emu.config import VehicleConfig, make_model
 from sim_bridge.px4emu.flight import LAUNCH_HEIGHT_M, FlightController
-from sim_bridge.px4emu.geo import GeoOrigin
 from sim_bridge.px4emu.link import MavlinkLink
 from sim_bridge.px4emu.mission import MissionManager
 from sim_bridge.px4emu.modes import FlightMode, base_mode
-from sim_bridge.px4emu.offboard import OffboardMonitor, Rejected
-from sim_bridge.px4emu.params import ParamStore, decode_value
+from sim_bridge.px4emu.offboard import OffboardMonitor
+from sim_bridge.px4emu.params import ParamStore
 
 log = logging.getLogger(__name__)
 R = mavlink
 COMPID = R.MAV_COMP_ID_AUTOPILOT1
-CAPABILITIES = (
-    R.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
-    | R.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    | R.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    | R.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | R.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-    | R.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-    | R.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-    | R.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-    | R.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | R.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-    | R.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-)
-FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255  # "v1.15.0 release", as PX4 packs it
 MAX_CATCHUP_STEPS = 200
 _LAUNCH_MODES = {FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_MISSION, FlightMode.OFFBOARD}
-
-
-@dataclass(frozen=True)
-class VehicleConfig:
-    """One emulated vehicle. Ports follow PX4 SITL for instance ``i`` (sysid i+1).
-
-    Attributes:
-        instance: i ≥ 0.
-        origin: local frame origin (lat/lon degrees, alt AMSL m).
-        home: home (x North, y East) m in the local frame; heading deg for launches.
-        dynamics: "kinematic" or "jsbsim".
-        speed_factor: simulation seconds per wall second.
-        dt: physics step, simulation s.
-        bind_host, remote_host: local address to bind, address to send to.
-        api_port, api_bind_port, gcs_port, gcs_bind_port: UDP ports (remote, local).
-        airborne: start armed, launched, AUTO.LOITER at ``start_height`` m.
-        seed: seeds the model's random generator.
-        params: PX4 parameter overrides.
-    """
-
-    instance: int = 0
-    origin: GeoOrigin = field(default_factory=GeoOrigin)
-    home: tuple[float, float] = (0.0, 0.0)
-    home_heading: float = 0.0
-    dynamics: str = "kinematic"
-    speed_factor: float = 1.0
-    dt: float = 0.01
-    bind_host: str = "127.0.0.1"
-    remote_host: str = "127.0.0.1"
-    api_port: int = 14540
-    api_bind_port: int = 14580
-    gcs_port: int = 14550
-    gcs_bind_port: int = 18570
-    airborne: bool = False
-    start_height: float = 100.0
-    seed: int = 0
-    params: dict[str, float] = field(default_factory=dict)
-
-    @property
-    def sysid(self) -> int:
-        """MAVLink system id, instance + 1."""
-        return self.instance + 1
-
-
-def _make_model(cfg: VehicleConfig):
-    if cfg.dynamics == "jsbsim":
-        from sim_bridge.dynamics import JSBSimVehicle, steady_thrust_for_speed
-
-        o = cfg.origin
-        return JSBSimVehicle(origin_lat_deg=o.lat, origin_lon_deg=o.lon, origin_alt_m=o.alt), (
-            steady_thrust_for_speed
-        )
-    from sim_bridge.kinematic import KinematicVehicle
-
-    model = KinematicVehicle()
-    p = model.params
-    return model, lambda v: (v - p.speed_min) / max(1e-6, p.speed_max - p.speed_min)
 
 
 class EmulatedVehicle:
@@ -133,7 +64,7 @@ class EmulatedVehicle:
         self.clock = SimClock(cfg.speed_factor, cfg.dt)
         self.mission = MissionManager(self.sysid, on_mission_changed=self._mission_changed)
         self.offboard = OffboardMonitor()
-        self.model, trim = _make_model(cfg)
+        self.model, trim = make_model(cfg)
         self.home = (cfg.home[0], cfg.home[1], 0.0)
         self.flight = FlightController(
             self.params, self.mission, self.geo.to_local, self.home, trim,
@@ -237,13 +168,7 @@ class EmulatedVehicle:
     def send_once(self, msg_id: int, link: MavlinkLink) -> None:
         """Answer REQUEST_MESSAGE for ``msg_id`` on ``link``."""
         if msg_id == R.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            uid = 0x4558_0000_0000 + self.sysid
-            link.send(
-                R.MAVLink_autopilot_version_message(
-                    CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                    0x26AC, 0x0011, uid, [0] * 18,
-                )
-            )  # fmt: skip
+            link.send(telemetry.autopilot_version(self.sysid))
         elif msg_id == R.MAVLINK_MSG_ID_HEARTBEAT:
             self.send_heartbeat()
         elif msg_id == R.MAVLINK_MSG_ID_MISSION_CURRENT:
@@ -292,66 +217,12 @@ class EmulatedVehicle:
         self._set_mode(mode)
         return R.MAV_RESULT_ACCEPTED
 
-    def change_speed(self, speed: float) -> int:
-        """DO_CHANGE_SPEED airspeed (m/s); -1 or 0 keeps the current one."""
-        if speed <= 0:
-            return R.MAV_RESULT_ACCEPTED
-        lo, hi = self.params["FW_AIRSPD_MIN"], self.params["FW_AIRSPD_MAX"]
-        self.flight.airspeed_sp = min(max(speed, lo), hi)
-        return R.MAV_RESULT_ACCEPTED
-
-    def reposition(self, lat: float, lon: float, alt: float, radius: float, frame: int) -> int:
-        """DO_REPOSITION: loiter at the point (NaN fields: current position/height)."""
-        s = self._state
-        if math.isfinite(lat) and math.isfinite(lon):
-            if abs(lat) > 90 or abs(lon) > 180:
-                return R.MAV_RESULT_DENIED
-            x, y, _ = self.geo.to_local(lat, lon)
-        else:
-            x, y = s.x, s.y
-        if not math.isfinite(alt):
-            h = s.height
-        elif frame in (R.MAV_FRAME_GLOBAL_RELATIVE_ALT, R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-            h = self.home[2] + alt
-        else:
-            h = alt - self.geo.alt
-        self.flight.reposition(x, y, h, radius)
-        self._mode_changed_by_flight(FlightMode.AUTO_LOITER)
-        return R.MAV_RESULT_ACCEPTED
-
-    def takeoff(self, alt_amsl: float) -> int:
-        """NAV_TAKEOFF to ``alt_amsl`` (NaN: MIS_TAKEOFF_ALT above home)."""
-        h = self.home[2] + self.params["MIS_TAKEOFF_ALT"]
-        if math.isfinite(alt_amsl) and alt_amsl - self.geo.alt > self.home[2] + 5.0:
-            h = alt_amsl - self.geo.alt
-        self.flight.takeoff_height = h
-        return self.try_set_mode(FlightMode.AUTO_TAKEOFF)
-
-    def mission_start(self, first: int | None) -> int:
-        """MISSION_START from item ``first`` (None: current)."""
-        if first is not None and not self.mission.set_current(first):
-            return R.MAV_RESULT_DENIED
-        return self.try_set_mode(FlightMode.AUTO_MISSION)
-
     def set_mission_current(self, seq: int) -> bool:
         """DO_SET_MISSION_CURRENT / MISSION_SET_CURRENT."""
         ok = self.mission.set_current(seq)
         if ok:
             self.send_all(self._mission_current())
         return ok
-
-    def set_home(self, *, use_current: bool, lat: float, lon: float, alt: float) -> int:
-        """DO_SET_HOME."""
-        if use_current:
-            s = self._state
-            self.home = (s.x, s.y, s.height)
-        elif math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180:
-            x, y, h = self.geo.to_local(lat, lon, alt if math.isfinite(alt) else self.geo.alt)
-            self.home = (x, y, h)
-        else:
-            return R.MAV_RESULT_DENIED
-        self.flight.home = self.home
-        return R.MAV_RESULT_ACCEPTED
 
     # -- internals ------------------------------------------------------------------------
     def _set_mode(self, mode: FlightMode) -> None:
@@ -371,7 +242,7 @@ class EmulatedVehicle:
             x=x, y=y, height=height, speed=self.params["FW_AIRSPD_TRIM"],
             heading=self.cfg.home_heading, rng=self._rng,
         )  # fmt: skip
-        self._t_model0 = self.clock.sim_time
+        self.flight.reset_guidance()
         self.launched = True
         self._state = self._model_state()
         self.flight.enter(self.mode, self._state)
@@ -431,75 +302,10 @@ class EmulatedVehicle:
         while True:
             msg = await link.recv()
             try:
-                self._dispatch(msg, link)
+                receiver.dispatch(self, msg, link)
             except Exception:  # a bad frame must never stop the vehicle
                 link.count_out_of_range()
                 log.exception("vehicle %d: error handling %s", self.sysid, msg.get_type())
-
-    def _dispatch(self, msg: mavlink.MAVLink_message, link: MavlinkLink) -> None:
-        kind = msg.get_type()
-        now = time.monotonic()
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            commands.handle_command(self, link, msg)
-        elif kind.startswith("MISSION_"):
-            if kind == "MISSION_SET_CURRENT":
-                if not self.set_mission_current(int(msg.seq)):
-                    link.count_out_of_range()
-            elif not self.mission.handle(msg, link.send, now):
-                link.count_out_of_range()
-        elif kind in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
-                      "SET_POSITION_TARGET_GLOBAL_INT"):  # fmt: skip
-            self._setpoint(msg, kind, link, now)
-        elif kind.startswith("PARAM_"):
-            self._param(msg, kind, link)
-        elif kind == "PING":
-            if msg.target_system == 0 and msg.target_component == 0:
-                src = (msg.get_srcSystem(), msg.get_srcComponent())
-                link.send(R.MAVLink_ping_message(msg.time_usec, msg.seq, *src))
-        elif kind == "TIMESYNC" and msg.tc1 == 0:
-            link.send(R.MAVLink_timesync_message(max(1, self.clock.time_usec * 1000), msg.ts1))
-
-    def _setpoint(self, msg, kind: str, link: MavlinkLink, now: float) -> None:
-        if kind == "SET_ATTITUDE_TARGET":
-            sp = offboard.parse_attitude_target(msg)
-        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-            sp = offboard.parse_position_local(msg)
-        else:
-            sp = offboard.parse_position_global(
-                msg, self.geo.to_local, self.geo.to_global(*self.home)[2]
-            )
-        if sp is Rejected.OUT_OF_RANGE:
-            link.count_out_of_range()
-        elif sp is Rejected.IGNORED:
-            self.offboard.ignored += 1
-        else:
-            self.offboard.on_setpoint(sp, now)  # type: ignore[arg-type]
-            self.flight.offboard_sp = sp  # type: ignore[assignment]
-
-    def _param(self, msg, kind: str, link: MavlinkLink) -> None:
-        if kind == "PARAM_REQUEST_LIST":
-            for name in self.params.names():
-                link.send(self.params.param_value_msg(name))
-            return
-        raw = msg.param_id
-        name = raw.decode("ascii", "replace") if isinstance(raw, bytes) else str(raw)
-        name = name.rstrip("\x00")
-        if kind == "PARAM_REQUEST_READ":
-            names = self.params.names()
-            if 0 <= msg.param_index < len(names):
-                name = names[msg.param_index]
-            if self.params.spec(name) is None:
-                link.count_out_of_range()
-                return
-            link.send(self.params.param_value_msg(name))
-        elif kind == "PARAM_SET":
-            spec = self.params.spec(name)
-            if spec is None:
-                link.count_out_of_range()
-                return
-            if not self.params.set(name, decode_value(float(msg.param_value), spec.type)):
-                link.count_out_of_range()
-            self.send_all(self.params.param_value_msg(name))  # PX4 echoes on every link
 
     async def _physics(self) -> None:
         clock = self.clock

@@ -1,0 +1,77 @@
+"""Configuration of one emulated vehicle and the flight model it flies.
+
+``dynamics="jsbsim"`` flies :class:`sim_bridge.dynamics.JSBSimVehicle` (aerosonde_mini under the
+PX4-like attitude controller), ``"kinematic"`` the surrogate :class:`sim_bridge.kinematic.
+KinematicVehicle`; both behind :class:`sim_bridge.vehicle.Vehicle`, with the trim thrust the
+guidance (:mod:`sim_bridge.navigation`) uses as its feed-forward.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from sim_bridge.px4emu.geo import GeoOrigin
+from sim_bridge.vehicle import Vehicle
+
+DYNAMICS = ("kinematic", "jsbsim")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """One emulated vehicle. Ports follow PX4 SITL for instance ``i`` (sysid i+1).
+
+    Attributes:
+        instance: i ≥ 0.
+        origin: local frame origin (lat/lon degrees, alt AMSL m).
+        home: home (x North, y East) m in the local frame; heading deg for launches.
+        dynamics: "kinematic" or "jsbsim".
+        speed_factor: simulation seconds per wall second.
+        dt: physics step, simulation s.
+        bind_host, remote_host: local address to bind, address to send to.
+        api_port, api_bind_port, gcs_port, gcs_bind_port: UDP ports (remote, local).
+        airborne: start armed, launched, AUTO.LOITER at ``start_height`` m.
+        seed: seeds the model's random generator.
+        params: PX4 parameter overrides.
+    """
+
+    instance: int = 0
+    origin: GeoOrigin = field(default_factory=GeoOrigin)
+    home: tuple[float, float] = (0.0, 0.0)
+    home_heading: float = 0.0
+    dynamics: str = "kinematic"
+    speed_factor: float = 1.0
+    dt: float = 0.01
+    bind_host: str = "127.0.0.1"
+    remote_host: str = "127.0.0.1"
+    api_port: int = 14540
+    api_bind_port: int = 14580
+    gcs_port: int = 14550
+    gcs_bind_port: int = 18570
+    airborne: bool = False
+    start_height: float = 100.0
+    seed: int = 0
+    params: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def sysid(self) -> int:
+        """MAVLink system id, instance + 1."""
+        return self.instance + 1
+
+
+def make_model(cfg: VehicleConfig) -> tuple[Vehicle, Callable[[float], float]]:
+    """The flight model of ``cfg.dynamics`` and its level-flight thrust for an airspeed."""
+    if cfg.dynamics not in DYNAMICS:
+        raise ValueError(f"dynamics must be one of {DYNAMICS}, got {cfg.dynamics!r}")
+    if cfg.dynamics == "jsbsim":
+        from sim_bridge.dynamics import JSBSimVehicle, steady_thrust_for_speed
+
+        o = cfg.origin
+        return JSBSimVehicle(origin_lat_deg=o.lat, origin_lon_deg=o.lon, origin_alt_m=o.alt), (
+            steady_thrust_for_speed
+        )
+    from sim_bridge.kinematic import KinematicVehicle
+
+    model = KinematicVehicle()
+    p = model.params
+    return model, lambda v: (v - p.speed_min) / max(1e-6, p.speed_max - p.speed_min)

@@ -1,0 +1,95 @@
+"""Incoming MAVLink of one emulated vehicle: what PX4's ``MavlinkReceiver`` does with it.
+
+Routing as ``src/modules/mavlink/mavlink_receiver.cpp``: COMMAND_LONG/COMMAND_INT to
+:mod:`.commands`; MISSION_* to the mission manager (``mavlink_mission.cpp``); SET_ATTITUDE_TARGET
+and SET_POSITION_TARGET_LOCAL_NED/GLOBAL_INT to the offboard monitor; PARAM_REQUEST_LIST/READ/SET
+to the parameter store (``mavlink_parameters.cpp``: a PARAM_SET is echoed as PARAM_VALUE on every
+link); PING answered when addressed to all; TIMESYNC requests answered with simulation time.
+Frames for an unknown parameter, a bad index or an out-of-range value are counted on the link
+as out of range and otherwise dropped.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim_bridge.px4emu import commands, offboard
+from sim_bridge.px4emu.offboard import Rejected
+from sim_bridge.px4emu.params import decode_value
+
+if TYPE_CHECKING:
+    from sim_bridge.px4emu.link import MavlinkLink
+    from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
+
+R = mavlink
+
+
+def dispatch(v: EmulatedVehicle, msg: mavlink.MAVLink_message, link: MavlinkLink) -> None:
+    """Handle one received message (anything unexpected is counted on ``link``, never raised
+    past the caller's guard)."""
+    kind = msg.get_type()
+    now = time.monotonic()
+    if kind in ("COMMAND_LONG", "COMMAND_INT"):
+        commands.handle_command(v, link, msg)
+    elif kind.startswith("MISSION_"):
+        if kind == "MISSION_SET_CURRENT":
+            if not v.set_mission_current(int(msg.seq)):
+                link.count_out_of_range()
+        elif not v.mission.handle(msg, link.send, now):
+            link.count_out_of_range()
+    elif kind in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
+                  "SET_POSITION_TARGET_GLOBAL_INT"):  # fmt: skip
+        _setpoint(v, msg, kind, link, now)
+    elif kind.startswith("PARAM_"):
+        _param(v, msg, kind, link)
+    elif kind == "PING":
+        if msg.target_system == 0 and msg.target_component == 0:
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            link.send(R.MAVLink_ping_message(msg.time_usec, msg.seq, *src))
+    elif kind == "TIMESYNC" and msg.tc1 == 0:
+        link.send(R.MAVLink_timesync_message(max(1, v.clock.time_usec * 1000), msg.ts1))
+
+
+def _setpoint(v: EmulatedVehicle, msg, kind: str, link: MavlinkLink, now: float) -> None:
+    if kind == "SET_ATTITUDE_TARGET":
+        sp = offboard.parse_attitude_target(msg)
+    elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+        sp = offboard.parse_position_local(msg)
+    else:
+        sp = offboard.parse_position_global(msg, v.geo.to_local, v.geo.to_global(*v.home)[2])
+    if sp is Rejected.OUT_OF_RANGE:
+        link.count_out_of_range()
+    elif sp is Rejected.IGNORED:
+        v.offboard.ignored += 1
+    else:
+        v.offboard.on_setpoint(sp, now)  # type: ignore[arg-type]
+        v.flight.offboard_sp = sp  # type: ignore[assignment]
+
+
+def _param(v: EmulatedVehicle, msg, kind: str, link: MavlinkLink) -> None:
+    if kind == "PARAM_REQUEST_LIST":
+        for name in v.params.names():
+            link.send(v.params.param_value_msg(name))
+        return
+    raw = msg.param_id
+    name = raw.decode("ascii", "replace") if isinstance(raw, bytes) else str(raw)
+    name = name.rstrip("\x00")
+    if kind == "PARAM_REQUEST_READ":
+        names = v.params.names()
+        if 0 <= msg.param_index < len(names):
+            name = names[msg.param_index]
+        if v.params.spec(name) is None:
+            link.count_out_of_range()
+            return
+        link.send(v.params.param_value_msg(name))
+    elif kind == "PARAM_SET":
+        spec = v.params.spec(name)
+        if spec is None:
+            link.count_out_of_range()
+            return
+        if not v.params.set(name, decode_value(float(msg.param_value), spec.type)):
+            link.count_out_of_range()
+        v.send_all(v.params.param_value_msg(name))  # PX4 echoes on every link

@@ -1,4 +1,7 @@
-"""Emulator-side cases: speed-factor accuracy, loiter radius flown, malformed frames counted."""
+"""Emulator-side cases: loiter radius flown, malformed frames dropped and counted.
+
+The speed-factor accuracy case is in test_speed_factor.py.
+"""
 
 from __future__ import annotations
 
@@ -14,53 +17,6 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim_bridge.px4emu.runner import EmulatorConfig, run_vehicles, with_ports
 from tests.conformance.conftest import free_port_block, start_emulator
 from tests.conformance.mavclient import Client, M
-
-WINDOW_S = 4.0
-"""Wall seconds between the two TIMESYNC samples of the speed-factor case."""
-
-
-def _timesync_ns(
-    sock: socket.socket, mav: mavlink.MAVLink, addr, timeout: float = 2.0
-) -> tuple[int, float]:
-    """(autopilot ns, wall s at the midpoint of the round trip) from one TIMESYNC."""
-    t_send = time.monotonic()
-    sock.sendto(mavlink.MAVLink_timesync_message(0, 12345).pack(mav), addr)
-    deadline = t_send + timeout
-    while time.monotonic() < deadline:
-        try:
-            data, _ = sock.recvfrom(4096)
-        except TimeoutError:
-            continue
-        # cheap filter: MAVLink 2 frame with msgid 111 (TIMESYNC); skip the telemetry flood
-        if len(data) >= 10 and data[0] == 0xFD and data[7] == 111 and data[8] == data[9] == 0:
-            msg = mav.parse_buffer(data)[0]
-            if msg.ts1 == 12345 and msg.tc1 > 0:
-                return msg.tc1, (t_send + time.monotonic()) / 2
-    raise AssertionError("no TIMESYNC reply")
-
-
-@pytest.mark.parametrize("k", [1.0, 5.0, 20.0])
-def test_speed_factor_accuracy(autopilot, k: float) -> None:
-    if autopilot.is_emulator:
-        proc, base = start_emulator(speed_factor=k)
-        addr_port = base + 10  # the GCS link: PX4 "normal" rates, a lighter flood to read past
-    else:
-        pytest.skip("needs PX4_SIM_SPEED_FACTOR set on the SITL side; run with the emulator")
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    sock.bind(("127.0.0.1", addr_port))
-    sock.settimeout(0.2)
-    mav = mavlink.MAVLink(None, 250, 190)
-    try:
-        dest = ("127.0.0.1", base + 60)
-        sim0, wall0 = _timesync_ns(sock, mav, dest)
-        time.sleep(WINDOW_S)
-        sim1, wall1 = _timesync_ns(sock, mav, dest)
-        ratio = (sim1 - sim0) * 1e-9 / (wall1 - wall0)
-        assert ratio == pytest.approx(k, rel=0.02), f"sim/wall = {ratio:.4f}, K = {k}"
-    finally:
-        sock.close()
-        proc.stop()
 
 
 def test_loiter_radius_flown(emulator_only) -> None:

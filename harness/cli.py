@@ -11,6 +11,7 @@ line on stderr and exit status 2; Ctrl-C marks the run interrupted and exits 130
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -92,6 +93,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="processes for the seeds (default: cores)",
     )
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p = sub.add_parser("fly", help="episodes through MAVLink (emulated PX4, PX4 SITL, Pixhawk)")
+    p.add_argument("--config", help="YAML config with a link section (configs/emulated.yaml)")
+    p.add_argument("--seed", type=_seed, help="seed (default: the config's)")
+    p.add_argument("--episodes", type=_positive, default=10, help="episodes (default 10)")
+    p.add_argument("--policy", choices=POLICIES, default="fixed-rule", help="f's policy")
+    p.add_argument("--weights", help="weights for --policy learned or to continue --train")
+    p.add_argument("--train", action="store_true", help="Sarsa learning through the wire")
+    p.add_argument("--start-sim", action="store_true", help="start two emulated PX4s")
+    p.add_argument("--speed-factor", type=float, help="override link.speed_factor (K)")
+    p.add_argument("--dynamics", choices=("kinematic", "jsbsim"), help="for --start-sim")
+    p.add_argument("--store", default=str(DEFAULT_STORE), help="SQLite run store")
+    p.add_argument("--verbose", action="store_true", help="print every phase transition")
+    p = sub.add_parser(
+        "sim", help="run emulated PX4 vehicles (python -m sim_bridge)", add_help=False
+    )
+    p.add_argument("sim_args", nargs=argparse.REMAINDER)
     return parser
 
 
@@ -262,7 +279,73 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "compare": cmd_compare}
+def cmd_fly(args: argparse.Namespace) -> int:
+    """evade fly."""
+    import asyncio
+
+    from rich.live import Live
+
+    from harness.fly import emulated_vehicles, fly, summary
+
+    cfg = _config(args)
+    if args.speed_factor is not None:
+        if not args.speed_factor > 0:
+            raise CliError("--speed-factor must be > 0")
+        cfg = with_overrides(cfg, {"link.speed_factor": args.speed_factor})
+    coder = learner = None
+    if args.weights:
+        coder, learner = make_learner(cfg)
+        learner.load(args.weights, weights_meta(cfg))
+    elif args.policy == "learned" and not args.train:
+        raise CliError("--policy learned needs --weights W (from `evade train`)")
+    bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                   TextColumn("{task.fields[info]}"), console=err)  # fmt: skip
+    task = bar.add_task("fly", total=args.episodes, info="connecting…")
+
+    def on_episode(res: Any) -> None:
+        ends = " ".join(f"{k} {v}" for k, v in sorted(res.endings().items()))
+        bar.update(task, completed=len(res.episodes),
+                   info=f"{ends} | {res.realtime_factor:.1f}× real time")  # fmt: skip
+
+    def log(tr: Any) -> None:
+        if args.verbose:
+            err.print(f"t={tr.time:9.2f} s  {tr.phase.value:<15} {tr.detail}", markup=False)
+
+    async def go() -> Any:
+        with RunStore(args.store) as store:
+            return await fly(cfg, policy=args.policy, episodes=args.episodes, store=store,
+                             train=args.train, coder=coder, learner=learner,
+                             on_episode=on_episode, log=log)  # fmt: skip
+
+    from groundstation.link import LinkError
+
+    sim = emulated_vehicles(cfg) if args.start_sim else contextlib.nullcontext()
+    try:
+        with sim, Live(bar, console=err, transient=False):
+            result = asyncio.run(go())
+        err.print()
+    except LinkError as exc:
+        raise CliError(str(exc)) from None
+    except RuntimeError as exc:  # the emulator did not start
+        raise CliError(str(exc)) from None
+    s = summary(result)
+    out.print(f"run {result.run_id}: {s['episodes']} episodes through MAVLink "
+              f"({s['counted']} counted), {s['realtime_factor']:.1f}× real time")  # fmt: skip
+    out.print("endings: " + ", ".join(f"{k} {v}" for k, v in sorted(s["endings"].items())))
+    if result.weights:
+        out.print(f"weights: {result.weights}")
+    return 0
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    """evade sim: the emulated PX4 vehicles (same flags as python -m sim_bridge)."""
+    from sim_bridge.__main__ import main as sim_main
+
+    return sim_main(args.sim_args)
+
+
+COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "compare": cmd_compare,
+            "fly": cmd_fly, "sim": cmd_sim}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,6 +12,8 @@ A config has the sections below; every key is optional and defaults to the embed
 * ``episode`` — decision and control periods (s), step cap.
 * ``fixed_rule`` — Algorithm 2's thresholds and the reading of "right side".
 * ``train`` / ``evaluate`` — episode counts.
+* ``link`` — the ground station's vehicles (MAVSDK URLs, sysids), the frame's geodetic origin
+  and the timing of the episode process over MAVLink.
 """
 
 from __future__ import annotations
@@ -212,6 +214,46 @@ class CountConfig(BaseModel):
     episodes: int = Field(1200, ge=1, le=10_000_000)
 
 
+_URL = r"^(udpin|udpout|tcpin|tcpout)://[^:/\s]+:\d{1,5}$|^serial://[^:\s]+(:\d+)?$"
+
+
+class OriginConfig(BaseModel):
+    """Geodetic origin of the local frame (deg, deg, m AMSL); PX4 SITL's home by default."""
+
+    model_config = _STRICT
+    lat: float = Field(47.397742, ge=-89.0, le=89.0)
+    lon: float = Field(8.545594, ge=-180.0, le=180.0)
+    alt: float = Field(488.0, ge=-500.0, le=9000.0)
+
+
+class VehicleLinkConfig(BaseModel):
+    """A MAVSDK connection URL and the system id expected behind it."""
+
+    model_config = _STRICT
+    url: str = Field(pattern=_URL)
+    sysid: int = Field(ge=1, le=254)
+
+
+class LinkConfig(BaseModel):
+    """The ground station's two vehicles and its timing (autopilot s unless marked wall)."""
+
+    model_config = _STRICT
+    origin: OriginConfig = OriginConfig()
+    f: VehicleLinkConfig = VehicleLinkConfig(url="udpin://127.0.0.1:14540", sysid=1)
+    e: VehicleLinkConfig = VehicleLinkConfig(url="udpin://127.0.0.1:14541", sysid=2)
+    connect_timeout: float = Field(30.0, gt=0.0, le=600.0)  # wall s
+    command_timeout: float = Field(10.0, gt=0.0, le=120.0)  # wall s
+    command_retries: int = Field(3, ge=0, le=20)
+    setpoint_rate: float = Field(5.0, gt=2.0, le=200.0)  # Hz; PX4 needs > 2 Hz
+    telemetry_rate: float = Field(10.0, ge=1.0, le=200.0)  # Hz
+    offboard_warmup: float = Field(1.5, gt=1.0, le=30.0)  # PX4: > 1 s of setpoints first
+    entry_delay_max: float = Field(10.0, ge=0.0, le=300.0)
+    loiter_tolerance: float = Field(0.3, gt=0.0, le=1.0)
+    phase_timeout: float = Field(400.0, gt=0.0, le=10_000.0)
+    link_timeout: float = Field(3.0, gt=0.0, le=60.0)  # wall s
+    speed_factor: float = Field(1.0, gt=0.0, le=1000.0)  # expected K (and for --start-sim)
+
+
 class EvadeConfig(BaseModel):
     """One whole run configuration."""
 
@@ -226,6 +268,7 @@ class EvadeConfig(BaseModel):
     fixed_rule: FixedRuleConfig = FixedRuleConfig()
     train: CountConfig = CountConfig(episodes=14362)
     evaluate: CountConfig = CountConfig(episodes=1200)
+    link: LinkConfig = LinkConfig()
 
     def scenario_tuple(self) -> Scenario:
         """The MDP scenario as the compiled code takes it."""

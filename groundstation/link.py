@@ -1,0 +1,310 @@
+"""One vehicle over MAVSDK (native binding 4.x): connect, telemetry picture, commands.
+
+Every wait has a wall-clock deadline; commands are retried with exponential backoff and then
+fail with a clear :class:`LinkError` naming the vehicle and its URL. Plugins are destroyed
+before the Mavsdk object (:meth:`VehicleLink.close`), or the native library can abort.
+
+Telemetry kept per vehicle (PX4 message → MAVSDK stream):
+    ATTITUDE → ``attitude_euler`` (its ``timestamp_us`` is the autopilot clock, s),
+    GLOBAL_POSITION_INT → ``position`` and ``velocity_ned``, VFR_HUD → ``fixedwing_metrics``
+    (airspeed), HEARTBEAT → ``flight_mode``, ``armed``; EXTENDED_SYS_STATE → ``in_air``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+from agent.frame import GeoOrigin
+from agent.interfaces import AttitudeSetpoint, VehicleState
+
+T = TypeVar("T")
+
+
+log = logging.getLogger("evade.mavsdk")
+_ROUTED = False
+
+
+def route_mavsdk_logs() -> None:
+    """Send MAVSDK's own log lines to the ``evade.mavsdk`` logger instead of stdout (once)."""
+    global _ROUTED
+    if _ROUTED:
+        return
+    import mavsdk
+
+    levels = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
+
+    def handler(level: Any, message: str, file: str | None, line: int) -> bool:
+        log.log(levels.get(int(level.value), logging.INFO), "%s", message)
+        return True
+
+    mavsdk.log_subscribe(handler)
+    _ROUTED = True
+
+
+class LinkError(RuntimeError):
+    """A vehicle that did not answer or refused; the message names it and its URL."""
+
+
+@dataclass
+class Telemetry:
+    """The latest telemetry of one vehicle (None until first received)."""
+
+    time: float | None = None  # autopilot time of the last ATTITUDE, s
+    lat: float | None = None
+    lon: float | None = None
+    alt: float | None = None  # AMSL, m
+    vn: float = 0.0  # m/s North
+    ve: float = 0.0  # m/s East
+    airspeed: float | None = None  # m/s
+    yaw: float = 0.0  # deg
+    mode: str = "UNKNOWN"  # MAVSDK FlightMode name
+    armed: bool = False
+    in_air: bool = False
+    wall: float = 0.0  # time.monotonic() of the last message
+
+    @property
+    def complete(self) -> bool:
+        """True once time, position and airspeed have all arrived."""
+        return None not in (self.time, self.lat, self.lon, self.alt, self.airspeed)
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """How to reach one vehicle and how patient to be (wall-clock seconds)."""
+
+    name: str
+    url: str
+    sysid: int
+    connect_timeout: float = 30.0
+    command_timeout: float = 10.0
+    retries: int = 3
+    backoff: float = 0.5
+
+
+class VehicleLink:
+    """One autopilot reached through its own MAVSDK instance."""
+
+    def __init__(self, settings: LinkSettings, origin: GeoOrigin) -> None:
+        self.settings, self.origin = settings, origin
+        self.tel = Telemetry()
+        self._sample = asyncio.Condition()  # notified on every ATTITUDE (the autopilot clock)
+        self._sdk: Any = None
+        self._plugins: list[Any] = []
+        self._tasks: set[asyncio.Task[None]] = set()
+
+    def _where(self) -> str:
+        s = self.settings
+        return f"vehicle {s.name} (sysid {s.sysid}, {s.url})"
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    async def connect(self) -> None:
+        """Connect, check PX4 fixed-wing and the sysid, start telemetry tasks."""
+        from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk, Vehicle
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        route_mavsdk_logs()
+        s = self.settings
+        self._sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            await self._sdk.add_any_connection(s.url)
+        except Exception as exc:  # the binding raises its own error types
+            raise LinkError(f"{self._where()}: cannot open the connection ({exc})") from None
+        system = await self._sdk.first_autopilot(timeout_s=s.connect_timeout)
+        if system is None:
+            raise LinkError(
+                f"{self._where()}: no autopilot appeared within {s.connect_timeout:g} s "
+                "(is the emulator or PX4 SITL running and sending to this port?)"
+            )
+        sysid = await system.get_system_id()
+        if sysid != s.sysid:
+            raise LinkError(f"{self._where()}: found sysid {sysid}, configured {s.sysid}")
+        if await system.autopilot_type() != Autopilot.PX4:
+            raise LinkError(f"{self._where()}: the autopilot is not PX4")
+        if await system.vehicle_type() != Vehicle.FIXED_WING:
+            raise LinkError(f"{self._where()}: the vehicle is not a fixed-wing")
+        self.telemetry = TelemetryAsync(system)
+        self.action = ActionAsync(system)
+        self.offboard = OffboardAsync(system)
+        self.mission = MissionRawAsync(system)
+        self._plugins = [self.offboard, self.mission, self.action, self.telemetry]
+        for fn in (self._attitude, self._position, self._velocity, self._airspeed, self._mode,
+                   self._armed, self._in_air):  # fmt: skip
+            task = asyncio.get_running_loop().create_task(fn())
+            self._tasks.add(task)
+            task.add_done_callback(self._tasks.discard)
+
+    async def set_rates(self, hz: float) -> None:
+        """Telemetry rates of the streams the picture uses (Hz of autopilot time).
+
+        ATTITUDE (the clock) and GLOBAL_POSITION_INT at ``hz``; VFR_HUD (airspeed, which
+        changes slowly) at half of it. Every other stream MAVSDK does not need stays at PX4's
+        default: the picture subscribes to nothing else.
+        """
+        t = self.telemetry
+        for setter, rate in ((t.set_rate_attitude_euler, hz), (t.set_rate_position, hz),
+                             (t.set_rate_fixedwing_metrics, hz / 2)):  # fmt: skip
+            await self._retry(f"set telemetry rate {rate:g} Hz", lambda s=setter, r=rate: s(r))
+        # PX4's onboard-mode defaults send ~300 messages/s of streams the picture does not use
+        # (ATTITUDE_QUATERNION 50 Hz, LOCAL_POSITION_NED 30 Hz, ...): stop them on this link
+        # (SET_MESSAGE_INTERVAL −1); at high speed factors they only cost both ends time.
+        for setter in (t.set_rate_attitude_quaternion, t.set_rate_position_velocity_ned,
+                       t.set_rate_altitude, t.set_rate_raw_gps):  # fmt: skip
+            with contextlib.suppress(Exception):  # best effort: not every autopilot has all
+                async with asyncio.timeout(self.settings.command_timeout):
+                    await setter(-1.0)
+
+    async def close(self) -> None:
+        """Stop telemetry, destroy plugins, then the Mavsdk object."""
+        for task in list(self._tasks):
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        for p in self._plugins:
+            p.destroy()
+        self._plugins = []
+        if self._sdk is not None:
+            self._sdk.destroy()
+            self._sdk = None
+
+    # -- telemetry ---------------------------------------------------------------------------
+
+    def _touch(self) -> None:
+        self.tel.wall = time.monotonic()
+
+    async def _attitude(self) -> None:
+        async for a in self.telemetry.subscribe_attitude_euler():
+            self.tel.time = a.timestamp_us * 1e-6
+            self.tel.yaw = a.yaw_deg % 360.0
+            self._touch()
+            async with self._sample:
+                self._sample.notify_all()
+
+    async def _position(self) -> None:
+        async for p in self.telemetry.subscribe_position():
+            self.tel.lat, self.tel.lon, self.tel.alt = (
+                p.latitude_deg,
+                p.longitude_deg,
+                p.absolute_altitude_m,
+            )
+            self._touch()
+
+    async def _velocity(self) -> None:
+        async for v in self.telemetry.subscribe_velocity_ned():
+            self.tel.vn, self.tel.ve = v.north_m_s, v.east_m_s
+
+    async def _airspeed(self) -> None:
+        async for m in self.telemetry.subscribe_fixedwing_metrics():
+            self.tel.airspeed = m.airspeed_m_s
+
+    async def _mode(self) -> None:
+        async for m in self.telemetry.subscribe_flight_mode():
+            self.tel.mode = m.name
+
+    async def _armed(self) -> None:
+        async for a in self.telemetry.subscribe_armed():
+            self.tel.armed = bool(a)
+
+    async def _in_air(self) -> None:
+        async for a in self.telemetry.subscribe_in_air():
+            self.tel.in_air = bool(a)
+
+    def state(self) -> VehicleState:
+        """The vehicle in the agent's frame; heading is the course over ground (yaw if slow)."""
+        t = self.tel
+        if not t.complete:
+            raise LinkError(f"{self._where()}: no complete telemetry yet")
+        x, y, h = self.origin.to_local(t.lat, t.lon, t.alt)
+        gs = math.hypot(t.vn, t.ve)
+        course = math.degrees(math.atan2(t.ve, t.vn)) % 360.0 if gs > 1.0 else t.yaw
+        return VehicleState(x, y, h, t.airspeed, course, t.time)
+
+    async def sample_after(self, t: float | None) -> float:
+        """Wait for the next ATTITUDE newer than autopilot time ``t`` (None: any); its time."""
+        async with self._sample:
+            await self._sample.wait_for(
+                lambda: self.tel.time is not None and (t is None or self.tel.time > t)
+            )
+        return self.tel.time
+
+    async def wait_telemetry(self, timeout: float) -> None:
+        """Until the picture is complete (wall ``timeout`` s)."""
+        try:
+            async with asyncio.timeout(timeout):
+                while not self.tel.complete:
+                    await self.sample_after(self.tel.time)
+        except TimeoutError:
+            raise LinkError(f"{self._where()}: no telemetry within {timeout:g} s") from None
+
+    def silent_for(self) -> float:
+        """Wall seconds since the last telemetry message."""
+        return time.monotonic() - self.tel.wall if self.tel.wall else math.inf
+
+    # -- commands ----------------------------------------------------------------------------
+
+    async def _retry(self, what: str, call: Callable[[], Awaitable[T]]) -> T:
+        s = self.settings
+        delay = s.backoff
+        last: Exception | None = None
+        for attempt in range(s.retries + 1):
+            try:
+                async with asyncio.timeout(s.command_timeout):
+                    return await call()
+            except TimeoutError:
+                last = TimeoutError(f"no answer within {s.command_timeout:g} s")
+            except Exception as exc:  # ActionError, MissionRawError, OffboardError, ...
+                last = exc
+            if attempt < s.retries:
+                await asyncio.sleep(delay)
+                delay *= 2
+        raise LinkError(f"{self._where()}: {what} failed after {s.retries + 1} tries: {last}")
+
+    async def arm(self) -> None:
+        """Arm (retried)."""
+        await self._retry("arm", self.action.arm)
+
+    async def takeoff(self) -> None:
+        """AUTO.TAKEOFF (retried)."""
+        await self._retry("takeoff", self.action.takeoff)
+
+    async def hold(self) -> None:
+        """AUTO.LOITER around the current position (retried)."""
+        await self._retry("hold (AUTO.LOITER)", self.action.hold)
+
+    async def upload_loiter(self, x: float, y: float, height: float, radius: float) -> None:
+        """A one-item mission: NAV_LOITER_UNLIM at local (x, y, height) m, radius m (cw)."""
+        from mavsdk.plugins.mission_raw import MissionItem
+
+        lat, lon, alt = self.origin.to_global(x, y, height)
+        item = MissionItem(0, 0, 17, 1, 1, 0.0, 0.0, float(radius), float("nan"),
+                           round(lat * 1e7), round(lon * 1e7), float(alt), 0)  # fmt: skip
+        # frame 0 = MAV_FRAME_GLOBAL (altitude AMSL, independent of where home is),
+        # command 17 = MAV_CMD_NAV_LOITER_UNLIM, param3 = radius (positive: clockwise)
+        await self._retry("mission upload", lambda: self.mission.upload_mission([item]))
+
+    async def start_mission(self) -> None:
+        """AUTO.MISSION from the current item (retried)."""
+        await self._retry("start mission (AUTO.MISSION)", self.mission.start_mission)
+
+    async def set_attitude(self, sp: AttitudeSetpoint) -> None:
+        """Send one offboard attitude setpoint (MAVSDK keeps repeating it at 20 Hz wall)."""
+        from mavsdk.plugins.offboard import Attitude
+
+        await self.offboard.set_attitude(Attitude(sp.roll, sp.pitch, sp.yaw, sp.thrust))
+
+    async def start_offboard(self) -> None:
+        """Switch to OFFBOARD (the setpoint stream must already run > 1 s at > 2 Hz)."""
+        await self._retry("start offboard", self.offboard.start)
+
+    async def stop_offboard(self) -> None:
+        """Stop the offboard stream (MAVSDK commands AUTO.LOITER as it stops)."""
+        await self._retry("stop offboard", self.offboard.stop)

@@ -1,0 +1,298 @@
+"""The episode state machine of the paper (Sec. 5.2) over two MAVLink autopilots.
+
+Phases (each transition is logged with f's autopilot time):
+
+1. ``MISSION_LOITER`` — both UAVs in AUTO.MISSION on a NAV_LOITER_UNLIM item at their loiter
+   points, until both are on their circles.
+2. ``OFFBOARD`` — after its random entry delay each UAV streams "simple-fly" attitude setpoints
+   (heading to its own goal, speed and height kept) for ``offboard_warmup`` s of autopilot time,
+   then switches to OFFBOARD (PX4 wants > 2 Hz for > 1 s first).
+3. ``DECIDE`` — once both are inside the region the episode starts: f's
+   :class:`agent.episode.EpisodeAgent` decides every ``decision_period`` s of autopilot time and
+   the translator (:mod:`groundstation.translator`) streams its setpoints; e keeps simple-fly at
+   the constant desired heading it had at the start. Endings are checked on every sample.
+4. ``END`` — both back to AUTO.MISSION (MAVSDK's offboard stop passes through AUTO.LOITER).
+5. ``RETURN`` — until both are on their loiter circles again.
+
+Every wait is measured in autopilot time (``phase_timeout``) inside a wall-clock watchdog
+scaled by the expected speed factor; a silent link for ``link_timeout`` wall s aborts the
+episode (:class:`LinkLostError`), which is then marked LINK_LOST and not counted in results.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from agent.episode import EpisodeAgent, EpisodeStats
+from agent.interfaces import DesiredAttitude, VehicleState
+from agent.mdp import Ending, Scenario, bearing, check_ending
+from groundstation.guidance import GuidanceParams
+from groundstation.link import LinkError, VehicleLink
+from groundstation.translator import SetpointStream
+
+
+class Phase(StrEnum):
+    """Where the ground station is in the episode process."""
+
+    SETUP = "setup"
+    MISSION_LOITER = "mission_loiter"
+    OFFBOARD = "offboard"
+    DECIDE = "decide"
+    END = "end"
+    RETURN = "return"
+    ABORT = "abort"
+
+
+class LinkLostError(LinkError):
+    """A vehicle stopped sending telemetry."""
+
+
+class PhaseTimeoutError(LinkError):
+    """A phase did not complete in time (autopilot or wall-clock watchdog)."""
+
+
+@dataclass(frozen=True)
+class StationSettings:
+    """Timing of the episode process. Autopilot-time seconds unless marked wall."""
+
+    decision_period: float = 1.0
+    setpoint_rate: float = 10.0  # Hz of autopilot time
+    telemetry_rate: float = 20.0  # Hz of autopilot time
+    offboard_warmup: float = 1.5  # s of setpoints before the OFFBOARD switch
+    entry_delay_max: float = 10.0  # |delay| between the two UAVs' departures, s
+    loiter_tolerance: float = 0.3  # on the circle: |d − r| ≤ tolerance · r
+    phase_timeout: float = 400.0  # s in one phase before the episode is aborted
+    speed_factor: float = 1.0  # expected K, scales the wall-clock watchdogs
+    link_timeout: float = 3.0  # wall s without telemetry = link lost
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One logged phase change."""
+
+    time: float  # f's autopilot time, s
+    wall: float  # time.monotonic(), s
+    phase: Phase
+    detail: str = ""
+
+
+@dataclass
+class WireEpisode:
+    """One episode flown through the wire."""
+
+    stats: EpisodeStats
+    start_time: float = math.nan  # autopilot time of the episode start, s
+    transitions: list[Transition] = field(default_factory=list)
+    modes: list[tuple[str, str, str]] = field(default_factory=list)  # (vehicle, phase, mode)
+
+
+class GroundStation:
+    """Flies episodes with f and e through their links."""
+
+    def __init__(self, scenario: Scenario, f: VehicleLink, e: VehicleLink, *,
+                 guidance_f: GuidanceParams, guidance_e: GuidanceParams,
+                 settings: StationSettings, rng: np.random.Generator,
+                 log: Callable[[Transition], None] | None = None) -> None:  # fmt: skip
+        self.s, self.f, self.e, self.settings, self.rng = scenario, f, e, settings, rng
+        self.stream_f = SetpointStream(f, guidance_f, settings.setpoint_rate)
+        self.stream_e = SetpointStream(e, guidance_e, settings.setpoint_rate)
+        self.log = log
+        self.transitions: list[Transition] = []
+        self._episode: WireEpisode | None = None
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def _enter(self, phase: Phase, detail: str = "") -> None:
+        tr = Transition(self.f.tel.time or 0.0, time.monotonic(), phase, detail)
+        self.transitions.append(tr)
+        if self._episode is not None:
+            self._episode.transitions.append(tr)
+        if self.log is not None:
+            self.log(tr)
+
+    def _check_links(self) -> None:
+        for link in (self.f, self.e):
+            if link.silent_for() > self.settings.link_timeout:
+                raise LinkLostError(f"{link._where()}: no telemetry for "
+                               f"{link.silent_for():.1f} s (wall)")  # fmt: skip
+
+    async def _until(self, done: Callable[[], bool], what: str, timeout: float | None = None,
+                     on_sample: Callable[[], None] | None = None) -> None:  # fmt: skip
+        """Wait until ``done()``, sampling on f's telemetry, within ``timeout`` autopilot s."""
+        limit = timeout or self.settings.phase_timeout
+        wall = limit / self.settings.speed_factor * 2.0 + 15.0
+        t0 = self.f.tel.time or 0.0
+        try:
+            async with asyncio.timeout(wall):
+                while not done():
+                    try:
+                        async with asyncio.timeout(self.settings.link_timeout):
+                            t = await self.f.sample_after(self.f.tel.time)
+                    except TimeoutError:
+                        self._check_links()
+                        continue
+                    self._check_links()
+                    if on_sample is not None:
+                        on_sample()
+                    if t - t0 > limit:
+                        raise PhaseTimeoutError(
+                            f"{what}: not done after {limit:g} s autopilot time"
+                        )
+        except TimeoutError:
+            raise PhaseTimeoutError(f"{what}: not done after {wall:.0f} s wall time") from None
+
+    def _on_circle(self, link: VehicleLink, cx: float, cy: float) -> bool:
+        if link.tel.mode != "MISSION" or not link.tel.complete:
+            return False
+        st = link.state()
+        r = self.s.loiter_radius
+        return abs(math.hypot(st.x - cx, st.y - cy) - r) <= self.settings.loiter_tolerance * r
+
+    def _both_on_circles(self) -> bool:
+        s = self.s
+        return self._on_circle(self.f, s.loiter_f_x, s.loiter_f_y) and self._on_circle(
+            self.e, s.loiter_e_x, s.loiter_e_y
+        )
+
+    def _inside(self, st: VehicleState) -> bool:
+        return 0.0 <= st.x <= self.s.width and 0.0 <= st.y <= self.s.length
+
+    def _simple_fly(self, link: VehicleLink, speed: float, gx: float, gy: float
+                    ) -> Callable[[VehicleState], DesiredAttitude]:  # fmt: skip
+        h = self.s.height
+        return lambda st: DesiredAttitude(speed, bearing(st.x, st.y, gx, gy), h)
+
+    # -- setup -------------------------------------------------------------------------------
+
+    async def setup(self) -> None:
+        """Loiter missions uploaded, both armed, in the air and in AUTO.MISSION on circles."""
+        self._enter(Phase.SETUP)
+        s = self.s
+        for link in (self.f, self.e):
+            await link.set_rates(self.settings.telemetry_rate)
+            await link.wait_telemetry(30.0)
+        await self.f.upload_loiter(s.loiter_f_x, s.loiter_f_y, s.height, s.loiter_radius)
+        await self.e.upload_loiter(s.loiter_e_x, s.loiter_e_y, s.height, s.loiter_radius)
+        for link in (self.f, self.e):
+            if not link.tel.armed:
+                await link.arm()
+            if not link.tel.in_air:
+                await link.takeoff()
+                await self._until(lambda lk=link: lk.tel.in_air and lk.tel.mode == "HOLD",
+                                  f"takeoff of {link.settings.name}")  # fmt: skip
+            await link.start_mission()
+        await self.return_to_loiter()
+
+    async def return_to_loiter(self) -> None:
+        """Both to AUTO.MISSION and onto their loiter circles."""
+        for link in (self.f, self.e):
+            if link.tel.mode != "MISSION":
+                await link.start_mission()
+        self._enter(Phase.RETURN)
+        await self._until(self._both_on_circles, "return to the loiter circles")
+
+    # -- one episode -------------------------------------------------------------------------
+
+    async def run_episode(self, agent: EpisodeAgent) -> WireEpisode:
+        """The paper's episode process once; LINK_LOST / ABORT endings are truncated."""
+        ep = self._episode = WireEpisode(EpisodeStats())
+        try:
+            await self._fly(agent, ep)
+        except LinkLostError as exc:
+            ep.stats.ending = Ending.LINK_LOST
+            self._enter(Phase.ABORT, str(exc))
+        except PhaseTimeoutError as exc:
+            ep.stats.ending = Ending.ABORT
+            self._enter(Phase.ABORT, str(exc))
+        finally:
+            await self.stream_f.stop()
+            await self.stream_e.stop()
+            self._episode = None
+        return ep
+
+    def _mode_snapshot(self, ep: WireEpisode, phase: str) -> None:
+        ep.modes += [("f", phase, self.f.tel.mode), ("e", phase, self.e.tel.mode)]
+
+    async def _fly(self, agent: EpisodeAgent, ep: WireEpisode) -> None:
+        s, cfg = self.s, self.settings
+        self._enter(Phase.MISSION_LOITER)
+        await self._until(self._both_on_circles, "mission loiter")
+        self._mode_snapshot(ep, "mission_loiter")
+        # entry randomisation: departure delay between the two, the enemy's desired speed
+        delay = cfg.entry_delay_max * (2.0 * self.rng.random() - 1.0)
+        e_speed = s.enemy_speed_min + (s.enemy_speed_max - s.enemy_speed_min) * self.rng.random()
+        first, second = (self.f, self.e) if delay >= 0 else (self.e, self.f)
+        self._enter(Phase.OFFBOARD, f"{second.settings.name} departs {abs(delay):.1f} s later")
+        self.stream_f.start(self._simple_fly(self.f, s.f_speed, s.goal_f_x, s.goal_f_y))
+        self.stream_e.start(self._simple_fly(self.e, e_speed, s.goal_e_x, s.goal_e_y))
+        streams = {id(self.f): self.stream_f, id(self.e): self.stream_e}
+        await self._depart(first, streams[id(first)], 0.0)
+        await self._depart(second, streams[id(second)], abs(delay))
+        self._mode_snapshot(ep, "offboard")
+        await self._until(lambda: self._inside(self.f.state()) and self._inside(self.e.state()),
+                          "both UAVs inside the region")  # fmt: skip
+        await self._decide(agent, ep, e_speed)
+        self._enter(Phase.END, ep.stats.ending.name.lower())
+        await self.stream_f.stop()
+        await self.stream_e.stop()
+        for link in (self.f, self.e):
+            await link.stop_offboard()
+            await link.start_mission()
+        await self.return_to_loiter()
+        self._mode_snapshot(ep, "return")
+
+    async def _depart(self, link: VehicleLink, stream: SetpointStream, delay: float) -> None:
+        t0 = link.tel.time or 0.0
+        await self._until(lambda: (link.tel.time or 0.0) - t0 >= delay, "entry delay")
+        t1 = link.tel.time or 0.0
+        warm = self.settings.offboard_warmup
+        await self._until(lambda: (link.tel.time or 0.0) - t1 >= warm and stream.sent >= 3,
+                          f"offboard warm-up of {link.settings.name}")  # fmt: skip
+        await link.start_offboard()
+        await self._until(lambda: link.tel.mode == "OFFBOARD", f"OFFBOARD of {link.settings.name}")
+
+    async def _decide(self, agent: EpisodeAgent, ep: WireEpisode, e_speed: float) -> None:
+        s, period = self.s, self.settings.decision_period
+        f0, e0 = self.f.state(), self.e.state()
+        self._enter(Phase.DECIDE)
+        self._mode_snapshot(ep, "decide")
+        ep.start_time = f0.time
+        e_heading = bearing(e0.x, e0.y, s.goal_e_x, s.goal_e_y)  # constant from now on
+        self.stream_e.desired = lambda st: DesiredAttitude(e_speed, e_heading, s.height)
+        des_f = agent.start(f0, e0, DesiredAttitude(s.f_speed, f0.heading, s.height))
+        self.stream_f.desired = lambda st: des_f
+        t_next = f0.time
+        while True:
+            ending = agent.attack_ending()
+            t_next += period
+            if ending == Ending.NONE:
+                ending = await self._fly_until(t_next)
+            f, e = self.f.state(), self.e.state()
+            ending, des = agent.finish_step(f, e, ending, des_f)
+            if ending != Ending.NONE:
+                agent.stats.sim_time = f.time - ep.start_time
+                ep.stats = agent.stats
+                return
+            des_f = des
+            self.stream_f.desired = lambda st, d=des: d
+
+    async def _fly_until(self, t_end: float) -> Ending:
+        """Fly until f's autopilot time reaches ``t_end``; the first ending seen on a sample."""
+        seen = Ending.NONE
+
+        def watch() -> None:
+            nonlocal seen
+            if seen == Ending.NONE:
+                f, e = self.f.state(), self.e.state()
+                seen = Ending(check_ending(f.x, f.y, e.x, e.y, self.s))
+
+        await self._until(lambda: seen != Ending.NONE or (self.f.tel.time or 0.0) >= t_end,
+                          "decision period", on_sample=watch)  # fmt: skip
+        return seen

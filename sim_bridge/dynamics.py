@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Literal
 
@@ -73,6 +73,7 @@ FT = 0.3048
 
 _WGS84_A = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
+_DEG = math.pi / 180.0
 
 # Measured steady level-flight thrust (see module docstring); speed m/s -> thrust 0..1.
 _STEADY_SPEEDS = (10.0, 12.0, 14.0, 15.0, 16.0, 18.0, 20.0)
@@ -177,6 +178,7 @@ def _radii(lat_deg: float) -> tuple[float, float]:
 
 
 _TURB_TYPE = {"none": 0, "dryden": 3, "tustin": 4}
+InnerLoops = Literal["jsbsim", "python"]
 _MEAS_PROPS = (
     "attitude/phi-rad",
     "attitude/theta-rad",
@@ -192,6 +194,26 @@ _CMD_PROPS = (
     "fcs/rudder-cmd-norm",
     "fcs/throttle-cmd-norm",
 )
+_SP_PROPS = ("fcs/roll-sp-rad", "fcs/pitch-sp-rad", "fcs/throttle-sp")
+_AP_OUT_PROPS = ("ap/aileron-norm", "ap/elevator-norm", "ap/rudder-norm", "ap/throttle-norm")
+_STATE_PROPS = (
+    "position/lat-geod-deg",
+    "position/long-gc-deg",
+    "position/h-sl-meters",
+    "velocities/vt-fps",
+    "velocities/v-north-fps",
+    "velocities/v-east-fps",
+    "attitude/psi-deg",
+    "simulation/sim-time-sec",
+    "attitude/phi-deg",
+    "attitude/theta-deg",
+    "aero/alpha-deg",
+    "velocities/p-rad_sec",
+    "velocities/q-rad_sec",
+    "velocities/r-rad_sec",
+)
+AP_PARAMS = tuple(f.name for f in fields(FwAttitudeParams))
+"""The PX4 parameters the FCS inner loops read, as ``ap/param/<name>`` properties."""
 
 
 class JSBSimVehicle:
@@ -202,8 +224,13 @@ class JSBSimVehicle:
             (default: PX4 SITL's home, Zurich), degrees and metres above mean sea level.
         fdm_rate_hz: JSBSim integration and autopilot rate, Hz (default 100, see module doc).
         weather: steady wind and turbulence (default calm).
-        autopilot_params: PX4 parameters for :class:`~sim_bridge.autopilot.FwAttitudeController`.
+        autopilot_params: PX4 parameters of the inner loops (both options).
         envelope: limits checked after every :meth:`step`.
+        inner_loops: where the PX4-like attitude/rate loops run: ``"jsbsim"`` (default; FCS
+            components of ``Systems/px4_fw_att_control.xml``, inside every ``fdm.run()``) or
+            ``"python"`` (:class:`~sim_bridge.autopilot.FwAttitudeController` between
+            ``fdm.run()`` calls, one frame later). Same loops, gains and limits; the module
+            docstring compares their speed and step responses.
     """
 
     def __init__(
@@ -216,20 +243,25 @@ class JSBSimVehicle:
         weather: Weather | None = None,
         autopilot_params: FwAttitudeParams | None = None,
         envelope: Envelope | None = None,
+        inner_loops: InnerLoops = "jsbsim",
     ) -> None:
         if fdm_rate_hz <= 0.0:
             raise ValueError(f"fdm_rate_hz must be positive, got {fdm_rate_hz}")
+        if inner_loops not in ("jsbsim", "python"):
+            raise ValueError(f"inner_loops must be 'jsbsim' or 'python', got {inner_loops!r}")
         self.origin = (origin_lat_deg, origin_lon_deg, origin_alt_m)
         self.fdm_rate_hz = float(fdm_rate_hz)
         self.weather = weather or Weather()
         self.envelope = envelope or Envelope()
+        self.inner_loops = inner_loops
         self.autopilot = FwAttitudeController(autopilot_params)
         self._m_per_deg_lat, self._m_per_deg_lon = (
             math.pi / 180.0 * r for r in _radii(origin_lat_deg)
         )
         self._fdm = None
         self._height0 = 0.0
-        self.last_command = ActuatorCommand(0.0, 0.0, 0.0, 0.0)
+        self._state: VehicleState | None = None
+        self._last_command: ActuatorCommand | None = ActuatorCommand(0.0, 0.0, 0.0, 0.0)
 
     # -- episode ----------------------------------------------------------------------------
     def reset(
@@ -289,23 +321,63 @@ class JSBSimVehicle:
         fdm["propulsion/set-running"] = -1
         self.autopilot.reset()
         pm = fdm.get_property_manager()
-        self._meas = [pm.get_node(p, False) for p in _MEAS_PROPS]
-        self._cmd = [pm.get_node(p, False) for p in _CMD_PROPS]
+
+        def node(name: str):
+            return pm.get_node(name, False)
+
+        self._meas = [node(p) for p in _MEAS_PROPS]
+        self._cmd = [node(p) for p in _CMD_PROPS]
+        self._sp = [node(p).set_double_value for p in _SP_PROPS]
+        self._ap_out = [node(p).get_double_value for p in _AP_OUT_PROPS]
+        self._get = [node(p).get_double_value for p in _STATE_PROPS]
+        self._engaged = node("ap/engaged")
+        params = self.autopilot.params
+        for name in AP_PARAMS:
+            node(f"ap/param/{name}").set_double_value(float(getattr(params, name)))
+        node("ap/params-changed").set_double_value(1.0)  # re-derive ap/k/* on the next frame
+        self._engaged.set_double_value(1.0 if self.inner_loops == "jsbsim" else 0.0)
+        self._run = fdm.run
         self._fdm = fdm
         self._dt = 1.0 / self.fdm_rate_hz
         self._height0 = height
-        self.last_command = ActuatorCommand(0.0, 0.0, 0.0, steady_thrust_for_speed(speed))
+        self._last_command = ActuatorCommand(0.0, 0.0, 0.0, steady_thrust_for_speed(speed))
+        self._check()
 
     # -- stepping ---------------------------------------------------------------------------
     def step(self, setpoint: AttitudeSetpoint, dt: float) -> None:
-        """Hold the attitude setpoint (deg, thrust 0..1) for ``dt`` s; then check the envelope."""
-        fdm = self._require()
+        """Hold the attitude setpoint (deg, thrust 0..1) for ``dt`` s; then check the envelope.
+
+        Raises:
+            FlightEnvelopeError: a non-finite setpoint (named ``fcs/roll-sp-rad`` etc.) or a
+                state outside :class:`Envelope` after the step.
+        """
+        self._require()
         n = max(1, round(dt * self.fdm_rate_hz))
+        roll, pitch, thrust = setpoint.roll, setpoint.pitch, setpoint.thrust
+        if not (math.isfinite(roll) and math.isfinite(pitch) and math.isfinite(thrust)):
+            self._bad_setpoint(roll, pitch, thrust)
+        if self.inner_loops == "jsbsim":
+            set_roll, set_pitch, set_thrust = self._sp
+            set_roll(roll * _DEG)
+            set_pitch(pitch * _DEG)
+            set_thrust(thrust)
+            if self._last_command is not None:  # back from run_actuators
+                self._engaged.set_double_value(1.0)
+                self._last_command = None
+            run = self._run
+            for _ in range(n):
+                run()
+        else:
+            self._step_python(setpoint, n)
+        self._check()
+
+    def _step_python(self, setpoint: AttitudeSetpoint, n: int) -> None:
         ap = self.autopilot
         h = self._dt
+        run = self._run
         m_roll, m_pitch, m_yaw, m_p, m_q, m_r, m_vt = self._meas
         c_ail, c_elev, c_rud, c_thr = self._cmd
-        cmd = self.last_command
+        cmd = self._last_command
         for _ in range(n):
             meas = Measurement(
                 m_roll.get_double_value(),
@@ -321,41 +393,40 @@ class JSBSimVehicle:
             c_elev.set_double_value(-cmd.elevator)  # JSBSim: + is nose down
             c_rud.set_double_value(cmd.rudder)
             c_thr.set_double_value(cmd.throttle)
-            fdm.run()
-        self.last_command = cmd
-        self._check()
+            run()
+        self._last_command = cmd
 
     def run_actuators(self, command: ActuatorCommand, dt: float) -> None:
         """Bypass the autopilot: hold normalised PX4-sign actuator commands for ``dt`` s."""
-        fdm = self._require()
+        self._require()
+        self._engaged.set_double_value(0.0)  # the FCS inner loops stop writing the commands
         c_ail, c_elev, c_rud, c_thr = self._cmd
         c_ail.set_double_value(command.aileron)
         c_elev.set_double_value(-command.elevator)
         c_rud.set_double_value(command.rudder)
         c_thr.set_double_value(command.throttle)
+        run = self._run
         for _ in range(max(1, round(dt * self.fdm_rate_hz))):
-            fdm.run()
-        self.last_command = command
+            run()
+        self._last_command = command
         self._check()
+
+    @property
+    def last_command(self) -> ActuatorCommand:
+        """The actuator command of the last FDM step (PX4 signs), from either inner loop."""
+        if self._last_command is not None:
+            return self._last_command
+        return ActuatorCommand(*(get() for get in self._ap_out))
 
     # -- state out --------------------------------------------------------------------------
     def state(self) -> VehicleState:
-        """Position (m), height (m), true airspeed (m/s), course over ground (deg), time (s)."""
-        fdm = self._require()
-        x, y = self._local(fdm["position/lat-geod-deg"], fdm["position/long-gc-deg"])
-        vn, ve = fdm["velocities/v-north-fps"], fdm["velocities/v-east-fps"]
-        if vn * vn + ve * ve > 0.01:
-            course = math.degrees(math.atan2(ve, vn)) % 360.0
-        else:
-            course = fdm["attitude/psi-deg"] % 360.0
-        return VehicleState(
-            x=x,
-            y=y,
-            height=fdm["position/h-sl-meters"] - self.origin[2],
-            speed=fdm["velocities/vt-fps"] * FT,
-            heading=course,
-            time=fdm["simulation/sim-time-sec"],
-        )
+        """Position (m), height (m), true airspeed (m/s), course over ground (deg), time (s).
+
+        Computed once per :meth:`step` (with the envelope check) and returned from a cache.
+        """
+        if self._state is None:
+            raise RuntimeError("JSBSimVehicle.reset() must be called before use")
+        return self._state
 
     def full_state(self) -> FullState:
         """Attitude, body rates, air/ground speed, lat/lon/alt and more (see :class:`FullState`)."""
@@ -403,47 +474,54 @@ class JSBSimVehicle:
             (lon_deg - self.origin[1]) * self._m_per_deg_lon,
         )
 
+    def _bad_setpoint(self, roll: float, pitch: float, thrust: float) -> None:
+        t = self._get[7]()
+        for prop, value in zip(_SP_PROPS, (roll, pitch, thrust), strict=True):
+            if not math.isfinite(value):
+                raise FlightEnvelopeError(prop, value, "finite (attitude setpoint)", t)
+
     def _check(self) -> None:
-        fdm = self._fdm
+        """Read the state once, check the envelope, cache the VehicleState."""
+        lat, lon, h_msl, vt, vn, ve, psi, t, phi, theta, alpha, p, q, r = [
+            get() for get in self._get
+        ]
         env = self.envelope
-        t = fdm["simulation/sim-time-sec"]
-        vt = fdm["velocities/vt-fps"] * FT
-        checks = (
+        vt *= FT
+        height = h_msl - self.origin[2]
+        for prop, value in (
+            ("velocities/p-rad_sec", p),
+            ("velocities/q-rad_sec", q),
+            ("velocities/r-rad_sec", r),
+        ):
+            if not math.isfinite(value):
+                raise FlightEnvelopeError(prop, value, "finite", t)
+        for prop, value, low, high in (
             ("velocities/vt-fps (airspeed m/s)", vt, env.min_airspeed_mps, env.max_airspeed_mps),
-            (
-                "attitude/phi-deg",
-                fdm["attitude/phi-deg"],
-                -env.max_abs_roll_deg,
-                env.max_abs_roll_deg,
-            ),
-            (
-                "attitude/theta-deg",
-                fdm["attitude/theta-deg"],
-                -env.max_abs_pitch_deg,
-                env.max_abs_pitch_deg,
-            ),
-            (
-                "aero/alpha-deg",
-                fdm["aero/alpha-deg"],
-                -env.max_abs_alpha_deg,
-                env.max_abs_alpha_deg,
-            ),
+            ("attitude/phi-deg", phi, -env.max_abs_roll_deg, env.max_abs_roll_deg),
+            ("attitude/theta-deg", theta, -env.max_abs_pitch_deg, env.max_abs_pitch_deg),
+            ("aero/alpha-deg", alpha, -env.max_abs_alpha_deg, env.max_abs_alpha_deg),
             (
                 "position/h-sl-meters (change since reset)",
-                fdm["position/h-sl-meters"] - self.origin[2] - self._height0,
+                height - self._height0,
                 -env.max_height_change_m,
                 env.max_height_change_m,
             ),
+        ):
+            if not low <= value <= high:  # also False for NaN
+                limit = "finite" if not math.isfinite(value) else f"[{low}, {high}]"
+                raise FlightEnvelopeError(prop, value, limit, t)
+        if vn * vn + ve * ve > 0.01:
+            course = math.degrees(math.atan2(ve, vn)) % 360.0
+        else:
+            course = psi % 360.0
+        self._state = VehicleState(
+            x=(lat - self.origin[0]) * self._m_per_deg_lat,
+            y=(lon - self.origin[1]) * self._m_per_deg_lon,
+            height=height,
+            speed=vt,
+            heading=course,
+            time=t,
         )
-        for prop in ("velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec"):
-            value = fdm[prop]
-            if not math.isfinite(value):
-                raise FlightEnvelopeError(prop, value, "finite", t)
-        for prop, value, low, high in checks:
-            if not math.isfinite(value):
-                raise FlightEnvelopeError(prop, value, "finite", t)
-            if not low <= value <= high:
-                raise FlightEnvelopeError(prop, value, f"[{low}, {high}]", t)
 
 
 def _trim_alpha(speed_mps: float, mass_kg: float = 2.5, area_m2: float = 0.40) -> float:

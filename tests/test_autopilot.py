@@ -102,3 +102,52 @@ def test_body_rate_setpoint_rolls_the_jsbsim_model() -> None:
             ctl.update_rates(BodyRateSetpoint(40.0, 0.0, 0.0, 0.5), meas, fdm_dt), fdm_dt
         )
     assert 12.0 <= v.full_state().roll <= 22.0  # 20 deg minus the rate-loop lag
+
+
+def test_fcs_xml_defaults_equal_fw_attitude_params() -> None:
+    import xml.etree.ElementTree as ET
+    from dataclasses import fields
+    from pathlib import Path
+
+    import sim_bridge
+
+    path = (
+        Path(sim_bridge.__file__).parent / "aircraft/aerosonde_mini/Systems/px4_fw_att_control.xml"
+    )
+    declared = {
+        el.text.strip().removeprefix("ap/param/"): float(el.get("value"))
+        for el in ET.parse(path).getroot().findall("property")
+        if el.text.strip().startswith("ap/param/")
+    }
+    defaults = FwAttitudeParams()
+    assert declared == {f.name: float(getattr(defaults, f.name)) for f in fields(defaults)}
+
+
+@pytest.mark.parametrize(
+    "params", [FwAttitudeParams(), FwAttitudeParams(FW_RR_P=0.2, FW_R_LIM=35.0, FW_YR_I=0.1)]
+)
+def test_fcs_inner_loops_equal_the_python_controller(params: FwAttitudeParams) -> None:
+    """Fed what the FCS saw in each frame, the Python controller gives the same commands."""
+    pytest.importorskip("jsbsim")
+    from sim_bridge.dynamics import FT, JSBSimVehicle
+
+    v = JSBSimVehicle(inner_loops="jsbsim", autopilot_params=params)
+    v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
+    ctl = FwAttitudeController(params)
+    setpoints = [  # tracking, saturation (limits, anti-windup), fast and slow flight
+        AttitudeSetpoint(30.0, 5.0, 0.0, 0.6),
+        AttitudeSetpoint(-45.0, -8.0, 0.0, 0.3),
+        AttitudeSetpoint(60.0, 35.0, 0.0, 1.2),
+        AttitudeSetpoint(0.0, 2.0, 0.0, 0.5),
+    ]
+    vt_seen = 15.0  # the FCS reads airspeed from the previous frame's FGAuxiliary
+    worst = 0.0
+    for k in range(600):
+        sp = setpoints[(k // 150) % 4]
+        v.step(sp, 1.0 / v.fdm_rate_hz)  # one FDM frame
+        angles = (v.property(f"attitude/{a}-rad") for a in ("phi", "theta", "psi"))
+        rates = (v.property(f"velocities/{a}-rad_sec") for a in "pqr")
+        cmd = ctl.update(sp, Measurement(*angles, *rates, vt_seen), 1.0 / v.fdm_rate_hz)
+        vt_seen = v.property("velocities/vt-fps") * FT
+        worst = max(worst, *(abs(a - b) for a, b in zip(cmd, v.last_command, strict=True)))
+    assert worst < 1e-12

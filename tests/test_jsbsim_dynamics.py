@@ -25,9 +25,14 @@ from sim_bridge.vehicle import Vehicle
 DT = 0.1
 
 
-def _step_response(speed1: float, heading1: float, seconds: float) -> np.ndarray:
+INNER_LOOPS = pytest.mark.parametrize("inner_loops", ["jsbsim", "python"])
+
+
+def _step_response(
+    speed1: float, heading1: float, seconds: float, inner_loops: str = "jsbsim"
+) -> np.ndarray:
     """Settle 2 s at 15 m/s, heading 0, height 100 m; then step. Rows: t, dpsi, dv, dh."""
-    vehicle = JSBSimVehicle()
+    vehicle = JSBSimVehicle(inner_loops=inner_loops)
     hold = HoldController()
     vehicle.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(1))
     for _ in range(20):
@@ -54,29 +59,33 @@ def test_is_a_vehicle() -> None:
     assert isinstance(JSBSimVehicle(), Vehicle)
 
 
-def test_heading_step_5_deg_settles_within_5_s_and_holds_height() -> None:
-    r = _step_response(15.0, 5.0, 12.0)
+@INNER_LOOPS
+def test_heading_step_5_deg_settles_within_5_s_and_holds_height(inner_loops: str) -> None:
+    r = _step_response(15.0, 5.0, 12.0, inner_loops)
     assert _settling_time(r[:, 0], r[:, 1], 0.5) <= 5.0
     assert np.abs(r[:, 3]).max() <= 3.0
 
 
-def test_heading_step_90_deg_settles_within_10_s_and_holds_height() -> None:
-    r = _step_response(15.0, 90.0, 16.0)
+@INNER_LOOPS
+def test_heading_step_90_deg_settles_within_10_s_and_holds_height(inner_loops: str) -> None:
+    r = _step_response(15.0, 90.0, 16.0, inner_loops)
     assert _settling_time(r[:, 0], r[:, 1], 0.5) <= 10.0
     assert np.abs(r[:, 3]).max() <= 3.0
 
 
-def test_speed_step_15_to_20_settles_within_15_s_and_holds_height() -> None:
-    r = _step_response(20.0, 0.0, 20.0)
+@INNER_LOOPS
+def test_speed_step_15_to_20_settles_within_15_s_and_holds_height(inner_loops: str) -> None:
+    r = _step_response(20.0, 0.0, 20.0, inner_loops)
     assert _settling_time(r[:, 0], r[:, 2], 0.3) <= 15.0
     assert np.abs(r[:, 3]).max() <= 3.0
 
 
-def test_same_seed_gives_bit_identical_episodes_with_turbulence() -> None:
+@INNER_LOOPS
+def test_same_seed_gives_bit_identical_episodes_with_turbulence(inner_loops: str) -> None:
     weather = Weather(wind_north_mps=2.0, turbulence="dryden", severity=3)
 
     def episode(seed: int) -> list[tuple[float, ...]]:
-        v = JSBSimVehicle(weather=weather)
+        v = JSBSimVehicle(weather=weather, inner_loops=inner_loops)
         v.reset(
             x=10.0, y=-5.0, height=80.0, speed=16.0, heading=45.0, rng=np.random.default_rng(seed)
         )
@@ -135,12 +144,40 @@ def test_envelope_error_names_the_property() -> None:
     assert "attitude/phi-deg" in str(info.value)
 
 
-def test_nan_setpoint_raises_rather_than_looping() -> None:
-    v = JSBSimVehicle()
+@INNER_LOOPS
+def test_nan_setpoint_raises_rather_than_looping(inner_loops: str) -> None:
+    v = JSBSimVehicle(inner_loops=inner_loops)
     v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
-    with pytest.raises(FlightEnvelopeError):
+    with pytest.raises(FlightEnvelopeError) as info:
         for _ in range(50):
             v.step(AttitudeSetpoint(math.nan, 0.0, 0.0, 0.5), DT)
+    assert info.value.prop == "fcs/roll-sp-rad"
+
+
+def test_state_is_cached_per_step_and_matches_the_properties() -> None:
+    v = JSBSimVehicle()
+    v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
+    v.step(AttitudeSetpoint(20.0, 3.0, 0.0, 0.5), 1.0)
+    s = v.state()
+    assert v.state() is s
+    assert s.time == pytest.approx(v.property("simulation/sim-time-sec"))
+    assert s.speed == pytest.approx(v.property("velocities/vt-fps") * 0.3048)
+    assert s.height == pytest.approx(v.property("position/h-sl-meters") - 488.0)
+    v.step(AttitudeSetpoint(20.0, 3.0, 0.0, 0.5), 0.1)
+    assert v.state().time == pytest.approx(s.time + 0.1)
+
+
+def test_run_actuators_then_step_hands_control_back_to_the_fcs_loops() -> None:
+    v = JSBSimVehicle()
+    v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
+    v.run_actuators(ActuatorCommand(0.0, 0.2, 0.0, 0.5), DT)
+    assert v.property("ap/engaged") == 0.0
+    assert v.last_command == ActuatorCommand(0.0, 0.2, 0.0, 0.5)
+    for _ in range(30):
+        v.step(AttitudeSetpoint(20.0, 3.0, 0.0, 0.6), DT)
+    assert v.property("ap/engaged") == 1.0
+    assert v.full_state().roll == pytest.approx(20.0, abs=2.0)
+    assert v.last_command.throttle == pytest.approx(0.6)
 
 
 def test_thousand_random_short_episodes_without_error() -> None:

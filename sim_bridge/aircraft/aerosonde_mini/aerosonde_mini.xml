@@ -45,7 +45,9 @@
   Reference point: CG, aerodynamic reference point and visual reference point coincide, and the
   thrust line passes through the CG, so the book's moment coefficients apply about the CG.
   Inputs (JSBSim conventions): fcs/aileron-cmd-norm, fcs/elevator-cmd-norm,
-  fcs/rudder-cmd-norm in [-1, 1]; fcs/throttle-cmd-norm in [0, 1].
+  fcs/rudder-cmd-norm in [-1, 1]; fcs/throttle-cmd-norm in [0, 1]. With ap/engaged = 1 the
+  PX4-like inner loops of Systems/px4_fw_att_control.xml write them instead, from
+  fcs/roll-sp-rad, fcs/pitch-sp-rad and fcs/throttle-sp.
 -->
 <fdm_config name="aerosonde_mini" version="2.0" release="BETA">
   <fileheader>
@@ -89,6 +91,11 @@
       </thruster>
     </engine>
   </propulsion>
+
+  <!-- PX4-like attitude/rate loops in C++ (Systems/px4_fw_att_control.xml); they run only while
+       ap/engaged is 1 and then write the fcs/*-cmd-norm inputs of the servos below. JSBSim
+       runs every <system> before the <flight_control>, so both act in the same frame. -->
+  <system file="px4_fw_att_control"/>
 
   <flight_control name="FCS: servos">
     <channel name="servos">

@@ -179,10 +179,19 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
 
 
 async def _recover(gs: GroundStation, f: VehicleLink, e: VehicleLink, cfg: EvadeConfig) -> None:
-    """After a lost link or a stuck phase: wait for both links, then back to the loiter."""
+    """After a lost link or a stuck phase: wait for both links, then set up again.
+
+    Setup is idempotent: a vehicle that kept flying just gets its mission re-uploaded and
+    goes back to its loiter circle; one that rebooted is armed and launched again.
+    """
+    deadline = asyncio.get_running_loop().time() + cfg.link.connect_timeout
     for link in (f, e):
-        await link.wait_telemetry(cfg.link.connect_timeout)
-    await gs.return_to_loiter()
+        while link.silent_for() > cfg.link.link_timeout:
+            if asyncio.get_running_loop().time() > deadline:
+                raise LinkError(f"{link._where()}: did not come back within "
+                                f"{cfg.link.connect_timeout:g} s")  # fmt: skip
+            await asyncio.sleep(0.1)
+    await gs.setup()
 
 
 async def _hold_both(f: VehicleLink, e: VehicleLink) -> None:

@@ -1,0 +1,91 @@
+"""End to end through the wire: two emulated PX4s, the ground station, MAVSDK, the run store.
+
+Checks every phase transition of the episode process, the flight mode each vehicle reports
+in each phase, and the store's rows, for fixed-rule episodes and for Sarsa learning.
+"""
+
+import asyncio
+
+import pytest
+
+from groundstation.link import LinkError, LinkSettings, VehicleLink
+from groundstation.station import Phase
+from harness.config import load_config, with_overrides
+from harness.fly import emulated_vehicles, fly
+from harness.store import RunStore
+
+pytest.importorskip("mavsdk.asyncio")
+
+BASE = 25540
+PHASES = [Phase.MISSION_LOITER, Phase.OFFBOARD, Phase.DECIDE, Phase.END, Phase.RETURN]
+MODES = {
+    "mission_loiter": "MISSION",
+    "offboard": "OFFBOARD",
+    "decide": "OFFBOARD",
+    "return": "MISSION",
+}
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    c = with_overrides(
+        load_config("configs/emulated.yaml"),
+        {
+            "link.f.url": f"udpin://127.0.0.1:{BASE}",
+            "link.e.url": f"udpin://127.0.0.1:{BASE + 1}",
+            "link.speed_factor": 10.0,
+            "link.connect_timeout": 20.0,
+        },
+    )
+    with emulated_vehicles(c):
+        yield c
+
+
+def _check(result, store, phase, policy):
+    assert result.status == "done"
+    for ep in result.episodes:
+        assert ep.stats.ending.name in ("GOAL", "COLLISION", "ATTACK", "OUT", "TIMEOUT")
+        assert [t.phase for t in ep.transitions] == PHASES
+        times = [t.time for t in ep.transitions]
+        assert times == sorted(times)  # autopilot time, monotonic
+        assert ep.stats.steps >= 1 and ep.stats.sim_time > 0
+        for vehicle, ph, mode in ep.modes:
+            assert mode == MODES[ph], (vehicle, ph, mode)
+    rows = store.episodes(result.run_id)
+    assert len(rows) == len(result.episodes)
+    assert {r["via"] for r in rows} == {"mavlink"} and {r["phase"] for r in rows} == {phase}
+    assert {r["policy"] for r in rows} == {policy}
+    assert [r["ending"] for r in rows] == [ep.stats.ending.name.lower() for ep in result.episodes]
+    assert store.run(result.run_id).via == "mavlink"
+
+
+def test_fixed_rule_and_learning_through_mavsdk(cfg, tmp_path):
+    with RunStore(tmp_path / "s.sqlite") as store:
+        res = asyncio.run(
+            asyncio.wait_for(fly(cfg, policy="fixed-rule", episodes=3, store=store), 300)
+        )
+        _check(res, store, "test", "fixed-rule")
+        assert res.realtime_factor > 5.0
+        res = asyncio.run(
+            asyncio.wait_for(fly(cfg, policy="learned", episodes=2, store=store, train=True), 300)
+        )
+        _check(res, store, "train", "sarsa")
+        assert res.weights and (tmp_path / res.run_id / "weights.npz").exists()
+        assert all(ep.stats.mean_q == ep.stats.mean_q for ep in res.episodes)  # Q recorded
+
+
+def test_a_vehicle_that_does_not_appear_names_its_url():
+    from agent.frame import GeoOrigin
+
+    link = VehicleLink(
+        LinkSettings("f", "udpin://127.0.0.1:25599", 1, connect_timeout=1.5), GeoOrigin()
+    )
+
+    async def go():
+        try:
+            await link.connect()
+        finally:
+            await link.close()
+
+    with pytest.raises(LinkError, match=r"udpin://127\.0\.0\.1:25599.*no autopilot"):
+        asyncio.run(asyncio.wait_for(go(), 30))

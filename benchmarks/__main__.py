@@ -6,7 +6,7 @@ import importlib
 import json
 import sys
 
-ALL = ("core", "jsbsim", "emulator")
+ALL = ("core", "jsbsim", "emulator", "wire")
 
 
 def main(argv: list[str]) -> int:

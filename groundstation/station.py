@@ -233,8 +233,11 @@ class GroundStation:
         self.stream_f.start(self._simple_fly(self.f, s.f_speed, s.goal_f_x, s.goal_f_y))
         self.stream_e.start(self._simple_fly(self.e, e_speed, s.goal_e_x, s.goal_e_y))
         streams = {id(self.f): self.stream_f, id(self.e): self.stream_e}
-        await self._depart(first, streams[id(first)], 0.0)
-        await self._depart(second, streams[id(second)], abs(delay))
+        # both streams warm up together; the second UAV leaves |delay| s after the first
+        warm = cfg.offboard_warmup
+        t_first, t_second = (first.tel.time or 0.0) + warm, (second.tel.time or 0.0) + warm
+        await self._depart(first, streams[id(first)], t_first)
+        await self._depart(second, streams[id(second)], t_second + abs(delay))
         self._mode_snapshot(ep, "offboard")
         await self._until(lambda: self._inside(self.f.state()) and self._inside(self.e.state()),
                           "both UAVs inside the region")  # fmt: skip
@@ -248,13 +251,10 @@ class GroundStation:
         await self.return_to_loiter()
         self._mode_snapshot(ep, "return")
 
-    async def _depart(self, link: VehicleLink, stream: SetpointStream, delay: float) -> None:
-        t0 = link.tel.time or 0.0
-        await self._until(lambda: (link.tel.time or 0.0) - t0 >= delay, "entry delay")
-        t1 = link.tel.time or 0.0
-        warm = self.settings.offboard_warmup
-        await self._until(lambda: (link.tel.time or 0.0) - t1 >= warm and stream.sent >= 3,
-                          f"offboard warm-up of {link.settings.name}")  # fmt: skip
+    async def _depart(self, link: VehicleLink, stream: SetpointStream, at: float) -> None:
+        """Switch ``link`` to OFFBOARD once its clock reaches ``at`` (setpoints flowing)."""
+        await self._until(lambda: (link.tel.time or 0.0) >= at and stream.sent >= 3,
+                          f"departure of {link.settings.name}")  # fmt: skip
         await link.start_offboard()
         await self._until(lambda: link.tel.mode == "OFFBOARD", f"OFFBOARD of {link.settings.name}")
 

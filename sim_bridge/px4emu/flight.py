@@ -135,7 +135,7 @@ class FlightController:
         p = self.params
         return min(max(self.airspeed_sp, p["FW_AIRSPD_MIN"]), p["FW_AIRSPD_MAX"])
 
-    def _course(self, s: VehicleState, course: float, height: float, dt: float):
+    def _course(self, s: VehicleState, course: float, height: float, dt: float) -> AttitudeSetpoint:
         return self.hold.update(s, speed=self._speed(), heading=course, height=height, dt=dt)
 
     def _trim(self) -> float:

@@ -1,9 +1,11 @@
-"""Benchmark of the JSBSim path: bare FDM steps/s, steps/s with the Python autopilot in the
-loop, memory per vehicle, and the wall time of the paper's training run (14,362 episodes of
-~30 s simulated flight) on ``--dynamics jsbsim``.
+"""Benchmark of the JSBSim path: bare FDM steps/s, full-loop steps/s with each inner-loop option
+(PX4-like loops as JSBSim FCS components or in Python), memory per vehicle, and the wall time of
+the paper's training run (14,362 episodes on ``--dynamics jsbsim``), measured on a shorter run
+and extrapolated.
 
 ``run()`` returns the numbers as a dict and prints them; ``python -m benchmarks.bench_jsbsim``.
-All timings are single-process, single-core wall time on whatever machine runs it.
+Timings are CPU seconds of this one process (``time.process_time``), so other jobs on a shared
+machine inflate them less than wall time would; the training run also reports wall time.
 """
 
 from __future__ import annotations
@@ -16,11 +18,11 @@ import numpy as np
 
 from agent.interfaces import AttitudeSetpoint
 from sim_bridge.dynamics import JSBSimVehicle, steady_thrust_for_speed
-from sim_bridge.navigation import HoldController
+from sim_bridge.navigation import HoldController, wrap180
 
 EPISODES = 14_362
-EPISODE_SECONDS = 30.0
 DECISION_DT = 0.1
+INNER_LOOPS = ("jsbsim", "python")
 
 
 def _rss_kib() -> int:
@@ -31,47 +33,85 @@ def _rss_kib() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
-def bare_steps_per_s(seconds: float = 30.0, fdm_rate_hz: float = 100.0) -> float:
-    """JSBSim ``run()`` alone, fixed controls, ``seconds`` of simulated flight."""
-    v = JSBSimVehicle(fdm_rate_hz=fdm_rate_hz)
+def _vehicle(inner_loops: str = "jsbsim", fdm_rate_hz: float = 100.0) -> JSBSimVehicle:
+    v = JSBSimVehicle(fdm_rate_hz=fdm_rate_hz, inner_loops=inner_loops)  # type: ignore[arg-type]
     v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
-    fdm = v._fdm
-    fdm["fcs/throttle-cmd-norm"] = 0.5
-    n = round(seconds * fdm_rate_hz)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        fdm.run()
-    return n / (time.perf_counter() - t0)
+    return v
 
 
-def loop_steps_per_s(seconds: float = 30.0, fdm_rate_hz: float = 100.0) -> tuple[float, float]:
-    """Full in-process loop: HoldController every 0.1 s, PX4-like autopilot every FDM step.
+def bare_steps_per_s(
+    seconds: float = 30.0, fdm_rate_hz: float = 100.0, *, fcs_inner_loops: bool = False
+) -> float:
+    """``fdm.run()`` alone, ``seconds`` of simulated flight, no Python in the loop.
 
-    Returns (FDM steps/s, wall seconds per episode of ``seconds`` incl. the reset).
+    ``fcs_inner_loops=False``: the model alone, fixed trim surfaces and throttle (the FCS inner
+    loops disengaged, so their channel does not run). ``True``: the FCS inner loops engaged on a
+    fixed attitude setpoint, i.e. what one step of the ``"jsbsim"`` option costs in C++.
     """
-    v = JSBSimVehicle(fdm_rate_hz=fdm_rate_hz)
+    v = _vehicle("jsbsim" if fcs_inner_loops else "python", fdm_rate_hz)
+    fdm = v._fdm
+    if fcs_inner_loops:
+        v.step(AttitudeSetpoint(0.0, 2.0, 0.0, steady_thrust_for_speed(15.0)), 1.0 / fdm_rate_hz)
+    else:
+        fdm["fcs/throttle-cmd-norm"] = steady_thrust_for_speed(15.0)
+        fdm["fcs/elevator-cmd-norm"] = -0.18
+    run = fdm.run
+    n = round(seconds * fdm_rate_hz)
+    t0 = time.process_time()
+    for _ in range(n):
+        run()
+    return n / (time.process_time() - t0)
+
+
+def loop_steps_per_s(
+    inner_loops: str = "jsbsim", seconds: float = 30.0, fdm_rate_hz: float = 100.0
+) -> tuple[float, float]:
+    """One vehicle, HoldController every 0.1 s, inner loops on every FDM step (a 30 s episode).
+
+    Returns (FDM steps/s without the reset, CPU seconds per episode of ``seconds`` including
+    the reset).
+    """
+    v = JSBSimVehicle(fdm_rate_hz=fdm_rate_hz, inner_loops=inner_loops)  # type: ignore[arg-type]
     hold = HoldController()
-    t0 = time.perf_counter()
+    t_reset = time.process_time()
     v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
     hold.reset()
+    t0 = time.process_time()
     for i in range(round(seconds / DECISION_DT)):
         heading = 30.0 * ((i // 50) % 2)  # a turn every 5 s, as an agent would command
         s = v.state()
         v.step(
             hold.update(s, speed=15.0, heading=heading, height=100.0, dt=DECISION_DT), DECISION_DT
         )
-    wall = time.perf_counter() - t0
-    return seconds * fdm_rate_hz / wall, wall
+    t1 = time.process_time()
+    return seconds * fdm_rate_hz / (t1 - t0), t1 - t_reset
 
 
-def reset_ms(n: int = 50) -> float:
-    """Cost of one episode reset (new FGFDMExec, model load, run_ic), ms."""
-    v = JSBSimVehicle()
+def world_steps_per_s(inner_loops: str = "jsbsim", episodes: int = 20) -> float:
+    """The harness loop (World.fly: guidance, two JSBSim UAVs, endings, the to-goal policy):
+    FDM steps of both UAVs per CPU second, resets included."""
+    from harness.config import load_config, with_overrides
+    from harness.runner import WorldRunner
+    from harness.world import spawn_streams
+
+    cfg = with_overrides(load_config(None), {"dynamics.model": "jsbsim"})
+    runner = WorldRunner(cfg, spawn_streams(0, 1))
+    for veh in (runner.world.f, runner.world.e):
+        veh.inner_loops = inner_loops  # type: ignore[attr-defined]
+    t0 = time.process_time()
+    res = runner.batch(episodes, "to-goal", None, None, False)
+    cpu = time.process_time() - t0
+    return 2.0 * float(res.sim_time.sum()) * cfg.dynamics.jsbsim.fdm_rate / cpu
+
+
+def reset_ms(n: int = 50, inner_loops: str = "jsbsim") -> float:
+    """CPU cost of one episode reset (new FGFDMExec, model load, run_ic), ms."""
+    v = JSBSimVehicle(inner_loops=inner_loops)  # type: ignore[arg-type]
     rng = np.random.default_rng(0)
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for _ in range(n):
         v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=rng)
-    return (time.perf_counter() - t0) / n * 1000.0
+    return (time.process_time() - t0) / n * 1000.0
 
 
 def memory_per_vehicle_kib(n: int = 40) -> float:
@@ -79,11 +119,82 @@ def memory_per_vehicle_kib(n: int = 40) -> float:
     before = _rss_kib()
     keep = []
     for _ in range(n):
-        v = JSBSimVehicle()
-        v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
+        v = _vehicle()
         v.step(AttitudeSetpoint(0.0, 2.0, 0.0, 0.5), 0.1)
         keep.append(v)
     return (_rss_kib() - before) / n
+
+
+def training_wall(episodes: int = 300, seed: int = 0) -> dict[str, float]:
+    """A measured Sarsa training run on ``--dynamics jsbsim`` and two extrapolations to 14,362.
+
+    * per episode: ``14,362 x`` the measured seconds per episode (early episodes are shorter
+      than late ones, so this underestimates);
+    * per simulated second: ``14,362 x`` the measured per-episode overhead plus the measured
+      seconds per simulated second ``x`` the simulated time of the kinematic model's full
+      training run for the same seed (its episodes grow from ~16 s to ~23 s as f learns).
+    """
+    from harness.config import load_config, with_overrides
+    from harness.experiments import train, warm_up
+
+    base = load_config(None)
+    warm_up(base)
+    _, _, kin = train(base, seed)
+    cfg = with_overrides(base, {"dynamics.model": "jsbsim"})
+    t0, c0 = time.perf_counter(), time.process_time()
+    _, _, res = train(cfg, seed, episodes=episodes)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    sim = float(res.sim_time.sum())
+    reset_s = 2.0 * reset_ms(20) / 1000.0  # f and e
+    per_sim_s = max(cpu - episodes * reset_s, 1e-9) / sim
+    kin_sim = float(kin.sim_time[:EPISODES].sum())
+    return {
+        "train_episodes_measured": episodes,
+        "train_measured_wall_s": round(wall, 1),
+        "train_measured_cpu_s": round(cpu, 1),
+        "train_measured_mean_sim_s": round(sim / episodes, 1),
+        "train_14362_min_per_episode_extrapolation": round(EPISODES * cpu / episodes / 60.0, 1),
+        "train_measured_reset_ms_per_vehicle": round(reset_s * 500.0, 2),
+        "train_measured_cpu_per_sim_s_ms": round(per_sim_s * 1000.0, 2),
+        "kinematic_14362_mean_sim_s": round(kin_sim / EPISODES, 1),
+        "train_14362_min_per_sim_second_extrapolation": round(
+            (EPISODES * reset_s + per_sim_s * kin_sim) / 60.0, 1
+        ),
+    }
+
+
+def step_responses(inner_loops: str = "jsbsim", fdm_rate_hz: float = 100.0) -> dict[str, float]:
+    """Settling times (s) and peak height errors (m) of the issue's steps under HoldController.
+
+    Settle 2 s at 15 m/s, heading 0, 100 m; then step heading 5 deg (band 0.5 deg), heading
+    90 deg (0.5 deg), speed 15 -> 20 m/s (0.3 m/s). Same procedure as the tests.
+    """
+    out: dict[str, float] = {}
+    for name, speed1, heading1, seconds, tol in (
+        ("heading_5deg", 15.0, 5.0, 12.0, 0.5),
+        ("heading_90deg", 15.0, 90.0, 16.0, 0.5),
+        ("speed_15_20", 20.0, 0.0, 20.0, 0.3),
+    ):
+        v = JSBSimVehicle(fdm_rate_hz=fdm_rate_hz, inner_loops=inner_loops)  # type: ignore[arg-type]
+        hold = HoldController()
+        v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(1))
+        for _ in range(20):
+            v.step(hold.update(v.state(), speed=15.0, heading=0.0, height=100.0, dt=0.1), 0.1)
+        t0 = v.state().time
+        rows = []
+        for _ in range(round(seconds / 0.1)):
+            s = v.state()
+            v.step(hold.update(s, speed=speed1, heading=heading1, height=100.0, dt=0.1), 0.1)
+            s = v.state()
+            err = wrap180(s.heading - heading1) if name != "speed_15_20" else s.speed - speed1
+            rows.append((s.time - t0, err, s.height - 100.0))
+        r = np.array(rows)
+        outside = np.nonzero(np.abs(r[:, 1]) > tol)[0]
+        settle = 0.0 if len(outside) == 0 else float(r[min(outside[-1] + 1, len(r) - 1), 0])
+        out[f"{name}_settle_s"] = round(settle, 1)
+        out[f"{name}_max_height_err_m"] = round(float(np.abs(r[:, 2]).max()), 2)
+        out[f"{name}_final_err"] = round(float(r[-1, 1]), 3)
+    return out
 
 
 def thrust_table(speeds: tuple[float, ...] = (10, 12, 14, 15, 16, 18, 20)) -> dict[float, float]:
@@ -103,29 +214,59 @@ def thrust_table(speeds: tuple[float, ...] = (10, 12, 14, 15, 16, 18, 20)) -> di
     return out
 
 
-def run(include_thrust_table: bool = False) -> dict:
+def run(
+    include_thrust_table: bool = False,
+    include_step_responses: bool = False,
+    train_episodes: int = 300,
+    rounds: int = 5,
+) -> dict:
     """Measure and print everything; returns a flat dict of numbers."""
-    bare = bare_steps_per_s()
-    loop, episode_wall = loop_steps_per_s()
+    world_steps_per_s("jsbsim", episodes=1)  # load the numba caches of guidance and MDP
+    best: dict[str, float] = {}
+    for _ in range(rounds):  # interleaved, best of `rounds`: a shared machine only slows down
+        for key, value in (
+            ("bare", bare_steps_per_s()),
+            ("bare_fcs", bare_steps_per_s(fcs_inner_loops=True)),
+            *((f"loop_{opt}", loop_steps_per_s(opt)[0]) for opt in INNER_LOOPS),
+            *((f"episode_{opt}", -loop_steps_per_s(opt)[1]) for opt in INNER_LOOPS),
+            *((f"world_{opt}", world_steps_per_s(opt, episodes=5)) for opt in INNER_LOOPS),
+        ):
+            best[key] = max(best.get(key, -float("inf")), value)
+    bare = best["bare"]
     results: dict = {
         "fdm_rate_hz": 100.0,
+        "best_of_rounds": rounds,
         "bare_steps_per_s": round(bare),
-        "loop_steps_per_s": round(loop),
-        "loop_fraction_of_bare": round(loop / bare, 3),
-        "python_autopilot_us_per_step": round(1e6 / loop - 1e6 / bare, 1),
-        "reset_ms": round(reset_ms(), 2),
-        "episode_30s_wall_s": round(episode_wall, 4),
-        "training_14362_episodes_wall_min_1_core": round(EPISODES * episode_wall / 60.0, 1),
-        "training_14362_episodes_wall_min_2_cores": round(EPISODES * episode_wall / 120.0, 1),
-        "memory_per_vehicle_kib": round(memory_per_vehicle_kib(), 1),
-        "steady_thrust_15mps": steady_thrust_for_speed(15.0),
+        "bare_steps_per_s_fcs_inner_loops_engaged": round(best["bare_fcs"]),
     }
+    for opt in INNER_LOOPS:
+        loop, world = best[f"loop_{opt}"], best[f"world_{opt}"]
+        episode_cpu = -best[f"episode_{opt}"]
+        results |= {
+            f"loop_steps_per_s_{opt}": round(loop),
+            f"loop_fraction_of_bare_{opt}": round(loop / bare, 3),
+            f"loop_with_reset_steps_per_s_{opt}": round(3000.0 / episode_cpu),
+            f"loop_with_reset_fraction_of_bare_{opt}": round(3000.0 / episode_cpu / bare, 3),
+            f"world_steps_per_s_{opt}": round(world),
+            f"world_fraction_of_bare_{opt}": round(world / bare, 3),
+            f"inner_loops_and_python_us_per_step_{opt}": round(1e6 / loop - 1e6 / bare, 2),
+            f"episode_30s_cpu_s_{opt}": round(episode_cpu, 4),
+            f"reset_ms_{opt}": round(reset_ms(inner_loops=opt), 2),
+        }
+    results["memory_per_vehicle_kib"] = round(memory_per_vehicle_kib(), 1)
+    if train_episodes:
+        results |= training_wall(train_episodes)
+    if include_step_responses:
+        for opt in INNER_LOOPS:
+            for rate in (50.0, 100.0, 200.0):
+                for k, val in step_responses(opt, rate).items():
+                    results[f"step_{opt}_{rate:g}hz_{k}"] = val
     if include_thrust_table:
         results["thrust_table"] = thrust_table()
     for key, value in results.items():
-        print(f"{key:45s} {value}")
+        print(f"{key:52s} {value}")
     return results
 
 
 if __name__ == "__main__":
-    run(include_thrust_table=True)
+    run(include_thrust_table=True, include_step_responses=True)

@@ -27,9 +27,13 @@ Outputs are PX4-style normalised torque commands (:class:`ActuatorCommand`): ail
 right, elevator +1 pitches nose up, rudder +1 yaws nose right, all in [-1, 1]; throttle in
 [0, 1]. :class:`sim_bridge.dynamics.JSBSimVehicle` maps them to the JSBSim conventions.
 
-Python, not JSBSim FCS components: measured in ``benchmarks/bench_jsbsim.py`` (numbers in
-:mod:`sim_bridge.dynamics`), the Python loop costs ~7 us per FDM step and keeps the full loop at
-~0.39 of bare JSBSim speed; an FCS version (to reach the issue's 0.5) is not written yet.
+The same loops also exist as JSBSim FCS components
+(``sim_bridge/aircraft/aerosonde_mini/Systems/px4_fw_att_control.xml``), which
+:class:`sim_bridge.dynamics.JSBSimVehicle` runs by default (``inner_loops="jsbsim"``): measured
+in ``benchmarks/bench_jsbsim.py`` they are faster than this Python controller (numbers in
+docs/dynamics.md). This class stays the reference the FCS version is tested against, the
+``inner_loops="python"`` option, and the controller of :meth:`update_rates` (body-rate
+setpoints, which the FCS version does not take).
 """
 
 from __future__ import annotations

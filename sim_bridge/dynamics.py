@@ -1,8 +1,13 @@
 """JSBSim flight dynamics for the ``aerosonde_mini`` fixed-wing UAV, behind the Vehicle Protocol.
 
 :class:`JSBSimVehicle` flies ``sim_bridge/aircraft/aerosonde_mini`` (2.5 kg, 2.0 m span, electric;
-derivatives and deviations documented in the XML) under the PX4-like attitude/rate controller of
-:mod:`sim_bridge.autopilot`, which runs in Python on every FDM step.
+derivatives and deviations documented in the XML) under the PX4-like attitude/rate loops of
+:mod:`sim_bridge.autopilot`. They run either as JSBSim FCS components inside every
+``fdm.run()`` (``inner_loops="jsbsim"``, the default: ``Systems/px4_fw_att_control.xml``) or in
+Python between ``fdm.run()`` calls (``inner_loops="python"``); both take their gains from
+:class:`~sim_bridge.autopilot.FwAttitudeParams` and give the same commands for the same
+measurements (``tests/test_autopilot.py``: equal to 1e-12 along a flown trajectory). The FCS
+loops act in the frame they measure; the Python loops one 10 ms frame later.
 
 Frames and units: local tangent plane at a geodetic origin given to the constructor, X North,
 Y East, metres, height positive up above the origin's altitude; degrees; m/s. Local <-> geodetic
@@ -13,18 +18,19 @@ Episodes: :meth:`JSBSimVehicle.reset` builds a new ``FGFDMExec`` (about 2 ms), s
 depends only on its arguments and the ``rng``: two resets with equal seeds give bit-identical
 trajectories. JSBSim's own turbulence generator is seeded from ``rng``.
 
-FDM rate: default 100 Hz. Measured heading/speed step responses (first tuning, same loops) at
-50 / 100 / 200 / 400 Hz: identical settling times (to the 0.1 s sample), peak height error
-2.17 / 2.15 / 2.14 / 2.14 m, heading error 10 s after a 90 deg step -0.046 / -0.013 / -0.002 /
-0.003 deg. 50 Hz is already usable; 100 Hz is within 0.02 deg of the converged answer at half
-the cost of 200 Hz, and keeps the PX4 rate loop (run at the FDM rate) well above the roll
-subsidence mode (1/tau ~ 23 1/s at 20 m/s).
+FDM rate: default 100 Hz (the harness sets it from ``dynamics.jsbsim.fdm_rate``). Step responses
+under :class:`sim_bridge.navigation.HoldController` (``benchmarks/bench_jsbsim.py:step_responses``)
+at 50 / 100 / 200 Hz are the same to the 0.1 s sample with either inner-loop option: heading
+5 deg settles (+-0.5 deg) in 2.2 s, 90 deg in 8.6 s (8.5 s Python at 50 Hz), speed 15 -> 20 m/s
+(+-0.3 m/s) in 7.5 s; peak height error 0.88 / 2.12-2.15 / 0.80 m; heading error 16 s after the
+90 deg step 0.044 / 0.048 / 0.050 deg (FCS). 100 Hz gives the rate loops (run at the FDM rate,
+as PX4 runs them on every attitude sample) ~4 samples per roll-subsidence time constant
+(1/tau ~ 23 1/s at 20 m/s); 50 Hz would halve the cost with the same responses here but leaves
+~2, too few margin for turbulence and other tunings.
 
-Speed (``benchmarks/bench_jsbsim.py``, 2-core machine, JSBSim 1.3.3, one process): bare JSBSim
-~230 k steps/s; full loop with the Python autopilot on every step ~89 k steps/s (0.39 of bare,
-~7 us of Python per step); reset 1.7 ms; a 30 s episode 34 ms, so 14,362 episodes take ~8 min
-on one core; ~230 KiB RSS per live vehicle. Running the inner loops as JSBSim FCS components
-was not implemented; the bare number bounds what it could reach.
+Speed (``benchmarks/bench_jsbsim.py``, docs/dynamics.md has the full table): see there; in short
+the FCS inner loops cost ~2.2 us per FDM step in C++, the Python ones ~6 us, and a reset (new
+FGFDMExec) ~3-5 ms.
 
 Level-flight throttle for a steady airspeed (ISA at the default origin, 588 m MSL = 100 m above
 it, no wind; 30 s settle, mean of the next 10 s under :class:`sim_bridge.navigation.HoldController`;

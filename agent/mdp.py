@@ -143,7 +143,7 @@ class Scenario(NamedTuple):
     reward_collision: float = -100.0
     reward_out: float = -100.0
     reward_goal: float = 500.0
-    relative_bearings: bool = False
+    relative_bearings: bool = True  # ω_g, ψ_e, ω_e from f's heading (paper: from North)
     entry_lateral_f: float = 80.0  # U(±) North offset of f's entry, m
     entry_lateral_e: float = 80.0  # U(±) North offset of e's entry, m
     entry_lead: float = 200.0  # U(±) lead of one UAV into the region at the start, m

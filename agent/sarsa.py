@@ -32,6 +32,7 @@ class SarsaConfig:
     epsilon: float = 0.01  # exploration probability
     lam: float = 0.0  # eligibility-trace decay λ (0: one-step Sarsa)
     alpha_per_active: bool = True  # divide α by the number of active tiles
+    q_init: float = 0.0  # initial Q(s, a) for every s, a (spread evenly over the active tiles)
 
     def __post_init__(self) -> None:
         checks = {
@@ -115,7 +116,8 @@ class SarsaLearner:
     n_active: int
 
     def __post_init__(self) -> None:
-        self.w = np.zeros((self.n_features, self.n_actions))  # features × actions
+        # features × actions; Q(s, a) = q_init everywhere at the start (optimism explores)
+        self.w = np.full((self.n_features, self.n_actions), self.config.q_init / self.n_active)
         self.z = np.zeros_like(self.w) if self.config.lam > 0 else np.zeros((1, 1))
         self._q = np.empty(self.n_actions)
 

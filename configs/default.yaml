@@ -26,7 +26,7 @@ scenario:
   reward_collision: -100.0
   reward_out: -100.0
   reward_goal: 500.0
-  relative_bearings: false # angles from North as printed
+  relative_bearings: true  # ω_g, ψ_e, ω_e relative to f's heading (paper: from North; see docs)
   entry_lateral_f: 80.0    # entry place: ±80 m North/South of the middle line (choice)
   entry_lateral_e: 80.0
   entry_lead: 200.0        # entry time: one UAV up to 200 m into the region at the start (choice)
@@ -44,7 +44,8 @@ dynamics:
   f: {heading_noise: 0.0, speed_noise: 0.0}
   e: {heading_noise: 1.0, speed_noise: 0.2}   # Assumption 1: the enemy oscillates a little
   jsbsim:
-    fdm_rate: 100.0        # Hz; step responses converge at 100 Hz (sim_bridge/dynamics.py)
+    fdm_rate: 100.0        # Hz; step responses converge at 100 Hz (docs/dynamics.md)
+    inner_loops: jsbsim    # PX4-like attitude loops as JSBSim FCS components (C++) | python
     f: {turbulence: none}
     e: {turbulence: dryden, severity: 3}       # light turbulence: Assumption 1 on JSBSim
 
@@ -63,6 +64,7 @@ sarsa:
   epsilon: 0.01            # [paper]
   lam: 0.0
   alpha_per_active: true
+  q_init: 400.0            # optimistic start: Q(s, a) = 400 everywhere (explores with ε = 0.01)
 
 episode:
   decision_period: 1.0     # s between decisions (choice)

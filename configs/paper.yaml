@@ -42,7 +42,8 @@ dynamics:
   f: {heading_noise: 0.0, speed_noise: 0.0}
   e: {heading_noise: 1.0, speed_noise: 0.2}   # Assumption 1: the enemy oscillates a little
   jsbsim:
-    fdm_rate: 100.0        # Hz; step responses converge at 100 Hz (sim_bridge/dynamics.py)
+    fdm_rate: 100.0        # Hz; step responses converge at 100 Hz (docs/dynamics.md)
+    inner_loops: jsbsim    # PX4-like attitude loops as JSBSim FCS components (C++) | python
     f: {turbulence: none}
     e: {turbulence: dryden, severity: 3}       # light turbulence: Assumption 1 on JSBSim
 
@@ -61,6 +62,7 @@ sarsa:
   epsilon: 0.01            # [paper]
   lam: 0.0
   alpha_per_active: true
+  q_init: 0.0              # zero weights
 
 episode:
   decision_period: 1.0     # s between decisions (choice)

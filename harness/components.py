@@ -52,17 +52,10 @@ def weights_meta(cfg: EvadeConfig) -> dict[str, Any]:
 
 
 def make_learner(cfg: EvadeConfig) -> tuple[TileCoder, SarsaLearner]:
-    """A fresh tile coder and zero-weight learner."""
+    """A fresh tile coder and learner (Q = ``sarsa.q_init`` everywhere)."""
     coder = TileCoder(tile_config(cfg))
-    s = cfg.sarsa
     learner = SarsaLearner(
-        SarsaConfig(
-            alpha=s.alpha,
-            gamma=s.gamma,
-            epsilon=s.epsilon,
-            lam=s.lam,
-            alpha_per_active=s.alpha_per_active,
-        ),
+        SarsaConfig(**cfg.sarsa.model_dump()),
         N_ACTIONS,
         coder.n_features,
         coder.n_active,
@@ -148,6 +141,6 @@ def make_vehicles(cfg: EvadeConfig) -> tuple[Vehicle, Vehicle]:
         )
 
     return (
-        JSBSimVehicle(fdm_rate_hz=js.fdm_rate, weather=weather(js.f)),
-        JSBSimVehicle(fdm_rate_hz=js.fdm_rate, weather=weather(js.e)),
+        JSBSimVehicle(fdm_rate_hz=js.fdm_rate, weather=weather(js.f), inner_loops=js.inner_loops),
+        JSBSimVehicle(fdm_rate_hz=js.fdm_rate, weather=weather(js.e), inner_loops=js.inner_loops),
     )

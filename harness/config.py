@@ -130,6 +130,7 @@ class JSBSimConfig(BaseModel):
 
     model_config = _STRICT
     fdm_rate: float = Field(100.0, ge=20.0, le=2000.0)  # Hz, see sim_bridge/dynamics.py
+    inner_loops: Literal["jsbsim", "python"] = "jsbsim"  # PX4-like loops as FCS (C++) or Python
     f: WeatherConfig = WeatherConfig()
     e: WeatherConfig = WeatherConfig(turbulence="dryden", severity=3)
 
@@ -186,6 +187,7 @@ class SarsaSection(BaseModel):
     epsilon: float = Field(0.01, ge=0.0, le=1.0)
     lam: float = Field(0.0, ge=0.0, le=1.0)
     alpha_per_active: bool = True
+    q_init: float = Field(400.0, ge=-1e4, le=1e4)  # initial Q of every state and action
 
 
 class EpisodeConfig(BaseModel):

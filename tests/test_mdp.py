@@ -31,7 +31,7 @@ from agent.mdp import (
     step_reward,
 )
 
-S = Scenario()
+S = Scenario(relative_bearings=False)  # the paper's angles from North
 
 
 def vs(x, y, speed=15.0, heading=90.0):

@@ -19,8 +19,11 @@ section; handlers ``handle_message_set_attitude_target`` and
 Switching into OFFBOARD needs a setpoint stream faster than 2 Hz for more than 1 s ("the
 vehicle must be receiving a stream of setpoints > 2 Hz … for > 1 s" in the same guide; in
 Commander ``offboardCheck`` and the offboard-available hysteresis). In OFFBOARD, no valid
-setpoint for COM_OF_LOSS_T seconds triggers the COM_OBL_RC_ACT action. These link timers run on
-the wall clock, as the sender's stream does (see :mod:`.clock`).
+setpoint for COM_OF_LOSS_T seconds triggers the COM_OBL_RC_ACT action. These timers run on
+simulation time, as PX4 SITL's do in lockstep (``hrt_absolute_time`` is the simulator's clock):
+at speed factor K a ground station must stream K times faster in wall time, which MAVSDK's
+fixed 20 Hz wall-clock repeat alone does not do above K = 10 — the ground station paces its
+own setpoints in autopilot time (``groundstation/translator.py``).
 """
 
 from __future__ import annotations
@@ -34,9 +37,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from agent.interfaces import AttitudeSetpoint
 
 STREAM_MAX_GAP_S = 0.5
-"""A gap longer than this (i.e. slower than 2 Hz) breaks the setpoint stream, wall s."""
+"""A gap longer than this (i.e. slower than 2 Hz) breaks the setpoint stream, sim s."""
 STREAM_MIN_AGE_S = 1.0
-"""The stream must have lasted this long before OFFBOARD may be entered, wall s."""
+"""The stream must have lasted this long before OFFBOARD may be entered, sim s."""
 
 _RATE_IGNORE = (
     mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
@@ -184,7 +187,7 @@ def parse_position_global(
 
 
 class OffboardMonitor:
-    """Tracks the offboard setpoint stream on the wall clock (seconds, monotonic)."""
+    """Tracks the offboard setpoint stream on simulation time (seconds)."""
 
     def __init__(self) -> None:
         self.last: OffboardSetpoint | None = None
@@ -194,7 +197,7 @@ class OffboardMonitor:
         self.ignored = 0
 
     def on_setpoint(self, sp: OffboardSetpoint, now: float) -> None:
-        """Record an accepted setpoint received at wall time ``now``."""
+        """Record an accepted setpoint received at simulation time ``now``."""
         if now - self.last_time > STREAM_MAX_GAP_S:
             self.stream_start = now
         self.last, self.last_time = sp, now

@@ -65,7 +65,7 @@ def _setpoint(v: EmulatedVehicle, msg, kind: str, link: MavlinkLink, now: float)
     elif sp is Rejected.IGNORED:
         v.offboard.ignored += 1
     else:
-        v.offboard.on_setpoint(sp, now)  # type: ignore[arg-type]
+        v.offboard.on_setpoint(sp, v.clock.sim_time)  # type: ignore[arg-type]
         v.flight.offboard_sp = sp  # type: ignore[assignment]
 
 

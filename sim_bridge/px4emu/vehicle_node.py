@@ -185,7 +185,9 @@ class EmulatedVehicle:
         """Arm; refused in OFFBOARD without a setpoint stream, as PX4's offboard check."""
         if self.armed:
             return R.MAV_RESULT_ACCEPTED
-        if self.mode is FlightMode.OFFBOARD and not self.offboard.switch_allowed(time.monotonic()):
+        if self.mode is FlightMode.OFFBOARD and not self.offboard.switch_allowed(
+            self.clock.sim_time
+        ):
             return R.MAV_RESULT_TEMPORARILY_REJECTED
         self.armed = True
         self._maybe_launch()
@@ -206,8 +208,7 @@ class EmulatedVehicle:
         """Switch mode with PX4's preconditions (offboard stream, a mission to fly)."""
         if mode is self.mode:
             return R.MAV_RESULT_ACCEPTED
-        now = time.monotonic()
-        if mode is FlightMode.OFFBOARD and not self.offboard.switch_allowed(now):
+        if mode is FlightMode.OFFBOARD and not self.offboard.switch_allowed(self.clock.sim_time):
             self.statustext(
                 "Switching to Offboard is currently not available", R.MAV_SEVERITY_CRITICAL
             )
@@ -363,7 +364,7 @@ class EmulatedVehicle:
                 next_mc = now + 1.0
                 self.send_all(self._mission_current())
             if self.mode is FlightMode.OFFBOARD and self.offboard.lost(
-                now, self.params["COM_OF_LOSS_T"]
+                self.clock.sim_time, self.params["COM_OF_LOSS_T"]
             ):
                 self._offboard_lost()
 

@@ -94,12 +94,14 @@ class VehicleLink:
     def __init__(self, settings: LinkSettings, origin: GeoOrigin) -> None:
         self.settings, self.origin = settings, origin
         self.tel = Telemetry()
+        self.reboots = 0  # times the autopilot clock was seen to restart
+        self.samples = 0  # ATTITUDE messages received
         self._sample = asyncio.Condition()  # notified on every ATTITUDE (the autopilot clock)
         self._sdk: Any = None
         self._plugins: list[Any] = []
         self._tasks: set[asyncio.Task[None]] = set()
 
-    def _where(self) -> str:
+    def where(self) -> str:
         s = self.settings
         return f"vehicle {s.name} (sysid {s.sysid}, {s.url})"
 
@@ -119,20 +121,20 @@ class VehicleLink:
         try:
             await self._sdk.add_any_connection(s.url)
         except Exception as exc:  # the binding raises its own error types
-            raise LinkError(f"{self._where()}: cannot open the connection ({exc})") from None
+            raise LinkError(f"{self.where()}: cannot open the connection ({exc})") from None
         system = await self._sdk.first_autopilot(timeout_s=s.connect_timeout)
         if system is None:
             raise LinkError(
-                f"{self._where()}: no autopilot appeared within {s.connect_timeout:g} s "
+                f"{self.where()}: no autopilot appeared within {s.connect_timeout:g} s "
                 "(is the emulator or PX4 SITL running and sending to this port?)"
             )
         sysid = await system.get_system_id()
         if sysid != s.sysid:
-            raise LinkError(f"{self._where()}: found sysid {sysid}, configured {s.sysid}")
+            raise LinkError(f"{self.where()}: found sysid {sysid}, configured {s.sysid}")
         if await system.autopilot_type() != Autopilot.PX4:
-            raise LinkError(f"{self._where()}: the autopilot is not PX4")
+            raise LinkError(f"{self.where()}: the autopilot is not PX4")
         if await system.vehicle_type() != Vehicle.FIXED_WING:
-            raise LinkError(f"{self._where()}: the vehicle is not a fixed-wing")
+            raise LinkError(f"{self.where()}: the vehicle is not a fixed-wing")
         self.telemetry = TelemetryAsync(system)
         self.action = ActionAsync(system)
         self.offboard = OffboardAsync(system)
@@ -183,7 +185,11 @@ class VehicleLink:
 
     async def _attitude(self) -> None:
         async for a in self.telemetry.subscribe_attitude_euler():
-            self.tel.time = a.timestamp_us * 1e-6
+            t = a.timestamp_us * 1e-6
+            if self.tel.time is not None and t < self.tel.time - 1.0:
+                self.reboots += 1  # the autopilot clock went back: it rebooted
+            self.tel.time = t
+            self.samples += 1
             self.tel.yaw = a.yaw_deg % 360.0
             self._touch()
             async with self._sample:
@@ -222,7 +228,7 @@ class VehicleLink:
         """The vehicle in the agent's frame; heading is the course over ground (yaw if slow)."""
         t = self.tel
         if not t.complete:
-            raise LinkError(f"{self._where()}: no complete telemetry yet")
+            raise LinkError(f"{self.where()}: no complete telemetry yet")
         x, y, h = self.origin.to_local(t.lat, t.lon, t.alt)
         gs = math.hypot(t.vn, t.ve)
         course = math.degrees(math.atan2(t.ve, t.vn)) % 360.0 if gs > 1.0 else t.yaw
@@ -236,6 +242,15 @@ class VehicleLink:
             )
         return self.tel.time
 
+    async def wait_samples(self, n: int, timeout: float) -> None:
+        """Until ``n`` more ATTITUDE messages arrived (wall ``timeout`` s)."""
+        target = self.samples + n
+        try:
+            async with asyncio.timeout(timeout), self._sample:
+                await self._sample.wait_for(lambda: self.samples >= target)
+        except TimeoutError:
+            raise LinkError(f"{self.where()}: no telemetry within {timeout:g} s") from None
+
     async def wait_telemetry(self, timeout: float) -> None:
         """Until the picture is complete (wall ``timeout`` s)."""
         try:
@@ -243,7 +258,7 @@ class VehicleLink:
                 while not self.tel.complete:
                     await self.sample_after(self.tel.time)
         except TimeoutError:
-            raise LinkError(f"{self._where()}: no telemetry within {timeout:g} s") from None
+            raise LinkError(f"{self.where()}: no telemetry within {timeout:g} s") from None
 
     def silent_for(self) -> float:
         """Wall seconds since the last telemetry message."""
@@ -266,7 +281,7 @@ class VehicleLink:
             if attempt < s.retries:
                 await asyncio.sleep(delay)
                 delay *= 2
-        raise LinkError(f"{self._where()}: {what} failed after {s.retries + 1} tries: {last}")
+        raise LinkError(f"{self.where()}: {what} failed after {s.retries + 1} tries: {last}")
 
     async def arm(self) -> None:
         """Arm (retried)."""

@@ -105,6 +105,7 @@ class GroundStation:
         self.stream_e = SetpointStream(e, guidance_e, settings.setpoint_rate)
         self.log = log
         self.transitions: list[Transition] = []
+        self._reboots: dict[int, int] = {}
         self._episode: WireEpisode | None = None
 
     # -- helpers -----------------------------------------------------------------------------
@@ -117,10 +118,18 @@ class GroundStation:
         if self.log is not None:
             self.log(tr)
 
+    def acknowledge_reboots(self) -> None:
+        """Accept the reboots seen so far (after a recovery has set the vehicles up again)."""
+        for link in (self.f, self.e):
+            self._reboots[id(link)] = link.reboots
+
     def _check_links(self) -> None:
         for link in (self.f, self.e):
+            if link.reboots != self._reboots.get(id(link), 0):
+                self._reboots[id(link)] = link.reboots
+                raise LinkLostError(f"{link.where()}: the autopilot rebooted (its clock restarted)")
             if link.silent_for() > self.settings.link_timeout:
-                raise LinkLostError(f"{link._where()}: no telemetry for "
+                raise LinkLostError(f"{link.where()}: no telemetry for "
                                f"{link.silent_for():.1f} s (wall)")  # fmt: skip
 
     async def _until(self, done: Callable[[], bool], what: str, timeout: float | None = None,

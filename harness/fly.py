@@ -184,13 +184,9 @@ async def _recover(gs: GroundStation, f: VehicleLink, e: VehicleLink, cfg: Evade
     Setup is idempotent: a vehicle that kept flying just gets its mission re-uploaded and
     goes back to its loiter circle; one that rebooted is armed and launched again.
     """
-    deadline = asyncio.get_running_loop().time() + cfg.link.connect_timeout
-    for link in (f, e):
-        while link.silent_for() > cfg.link.link_timeout:
-            if asyncio.get_running_loop().time() > deadline:
-                raise LinkError(f"{link._where()}: did not come back within "
-                                f"{cfg.link.connect_timeout:g} s")  # fmt: skip
-            await asyncio.sleep(0.1)
+    for link in (f, e):  # fresh samples show whether the autopilot clock restarted
+        await link.wait_samples(3, cfg.link.connect_timeout)
+    gs.acknowledge_reboots()
     await gs.setup()
 
 

@@ -1,0 +1,64 @@
+"""A link lost mid-episode: the episode is marked link_lost (not counted), the run waits for
+the vehicles, sets them up again and goes on."""
+
+import asyncio
+import threading
+import time
+
+import pytest
+
+from groundstation.station import Phase
+from harness.config import load_config, with_overrides
+from harness.fly import emulated_vehicles, fly, summary
+from harness.store import RunStore
+
+pytest.importorskip("mavsdk.asyncio")
+
+BASE = 28540
+
+
+def test_link_loss_aborts_the_episode_and_the_run_goes_on(tmp_path):
+    cfg = with_overrides(
+        load_config("configs/emulated.yaml"),
+        {
+            "link.f.url": f"udpin://127.0.0.1:{BASE}",
+            "link.e.url": f"udpin://127.0.0.1:{BASE + 1}",
+            "link.speed_factor": 10.0,
+            "link.connect_timeout": 30.0,
+        },
+    )
+    sim = emulated_vehicles(cfg)
+    sim.__enter__()
+    state = {"cut": False, "thread": None}
+
+    def cut_and_restore():
+        sim.__exit__(None, None, None)  # the vehicles vanish mid-episode ...
+        time.sleep(4.0)  # longer than link_timeout (3 s wall): the ground station notices
+        state["sim"] = emulated_vehicles(cfg)
+        state["sim"].__enter__()  # ... and come back (rebooted, loitering at home)
+
+    def log(tr):
+        if tr.phase is Phase.DECIDE and not state["cut"]:
+            state["cut"] = True
+            state["thread"] = threading.Thread(target=cut_and_restore)
+            state["thread"].start()
+
+    try:
+        with RunStore(tmp_path / "s.sqlite") as store:
+            res = asyncio.run(
+                asyncio.wait_for(fly(cfg, policy="to-goal", episodes=2, store=store, log=log), 400)
+            )
+            rows = store.episodes(res.run_id)
+    finally:
+        if state["thread"] is not None:
+            state["thread"].join(60)
+        if "sim" in state:
+            state["sim"].__exit__(None, None, None)
+    endings = [ep.stats.ending.name for ep in res.episodes]
+    assert endings[0] == "LINK_LOST"
+    assert endings[1] in ("GOAL", "COLLISION", "ATTACK", "OUT", "TIMEOUT")
+    assert rows[0]["ending"] == "link_lost"
+    s = summary(res)
+    assert s["episodes"] == 2 and s["counted"] == 1  # the aborted episode is not counted
+    phases = [t.phase for t in res.episodes[0].transitions]
+    assert phases[-1] is Phase.ABORT

@@ -61,7 +61,6 @@ def _port(url: str) -> int | None:
 def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None) -> Iterator[None]:
     """Start two emulated PX4s loitering at the loiter points on the config's link ports."""
     from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
-    from sim_bridge.px4emu.geo import GeoOrigin as EmuOrigin
     from sim_bridge.px4emu.runner import with_ports
 
     s, link = cfg.scenario, cfg.link
@@ -72,7 +71,7 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None) -> Iterator
         raise LinkError("--start-sim starts vehicles with sysid 1 and 2 (PX4 SITL instances 0, 1)")
     emu = EmulatorConfig(
         vehicles=2, dynamics=cfg.dynamics.model, speed_factor=link.speed_factor,
-        origin=EmuOrigin(link.origin.lat, link.origin.lon, link.origin.alt),
+        origin=GeoOrigin(link.origin.lat, link.origin.lon, link.origin.alt),
         homes=[(s.loiter_f_x, s.loiter_f_y), (s.loiter_e_x, s.loiter_e_y)],
         airborne=True, start_height=s.height,
     )  # fmt: skip

@@ -62,6 +62,7 @@ from typing import Literal
 
 import numpy as np
 
+from agent.frame import radii_of_curvature
 from agent.interfaces import AttitudeSetpoint, VehicleState
 from sim_bridge.autopilot import (
     ActuatorCommand,
@@ -77,8 +78,6 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 FT = 0.3048
 """Metres per foot."""
 
-_WGS84_A = 6378137.0
-_WGS84_E2 = 6.69437999014e-3
 _DEG = math.pi / 180.0
 
 # Measured steady level-flight thrust (see module docstring); speed m/s -> thrust 0..1.
@@ -176,11 +175,7 @@ class FullState:
 
 
 def _radii(lat_deg: float) -> tuple[float, float]:
-    s = math.sin(math.radians(lat_deg))
-    w = 1.0 - _WGS84_E2 * s * s
-    meridian = _WGS84_A * (1.0 - _WGS84_E2) / w**1.5
-    normal = _WGS84_A / math.sqrt(w)
-    return meridian, normal * math.cos(math.radians(lat_deg))
+    return radii_of_curvature(lat_deg)  # the one WGS-84 definition (agent/frame.py)
 
 
 _TURB_TYPE = {"none": 0, "dryden": 3, "tustin": 4}

@@ -21,88 +21,17 @@ from harness.world import spawn_streams
 
 
 @njit(cache=True)
-def _encode_many(
-    xs,
-    lows,
-    widths,
-    umax,
-    ntiles,
-    wrap,
-    bases,
-    n_tilings,
-    groups,
-    group_len,
-    joint_tilings,
-    size,
-    offset,
-    iht,
-    stats,
-    out,
-):
+def _encode_many(xs, tiles, out):
     total = 0
     for i in range(xs.shape[0]):
-        total += encode_into(
-            xs[i],
-            lows,
-            widths,
-            umax,
-            ntiles,
-            wrap,
-            bases,
-            n_tilings,
-            groups,
-            group_len,
-            joint_tilings,
-            size,
-            offset,
-            iht,
-            stats,
-            out,
-        )
+        total += encode_into(xs[i], *tiles, out)
     return total
 
 
 @njit(cache=True)
-def _learn_many(
-    xs,
-    w,
-    z,
-    lows,
-    widths,
-    umax,
-    ntiles,
-    wrap,
-    bases,
-    n_tilings,
-    groups,
-    group_len,
-    joint_tilings,
-    size,
-    offset,
-    iht,
-    stats,
-    idx,
-    alpha,
-):
+def _learn_many(xs, w, z, tiles, idx, alpha):
     for i in range(xs.shape[0]):
-        n = encode_into(
-            xs[i],
-            lows,
-            widths,
-            umax,
-            ntiles,
-            wrap,
-            bases,
-            n_tilings,
-            groups,
-            group_len,
-            joint_tilings,
-            size,
-            offset,
-            iht,
-            stats,
-            idx,
-        )
+        n = encode_into(xs[i], *tiles, idx)
         q = 0.0
         a = i % w.shape[1]
         for j in range(n):
@@ -124,13 +53,13 @@ def run() -> dict[str, float]:
     args = coder.kernel_args()
     xs = _states(200_000)
     out = np.empty(coder.n_active, dtype=np.int64)
-    _encode_many(xs[:10], *args, out)
+    _encode_many(xs[:10], args, out)
     t = time.perf_counter()
-    _encode_many(xs, *args, out)
+    _encode_many(xs, args, out)
     enc = len(xs) / (time.perf_counter() - t)
-    _learn_many(xs[:10], learner.w, learner.z, *args, out, learner.alpha_eff)
+    _learn_many(xs[:10], learner.w, learner.z, args, out, learner.alpha_eff)
     t = time.perf_counter()
-    _learn_many(xs, learner.w, learner.z, *args, out, learner.alpha_eff)
+    _learn_many(xs, learner.w, learner.z, args, out, learner.alpha_eff)
     learn = len(xs) / (time.perf_counter() - t)
 
     warm_up(cfg)

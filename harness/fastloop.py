@@ -88,20 +88,7 @@ def run_batch(
     fr,
     w,
     z,
-    lows,
-    widths,
-    umax,
-    ntiles,
-    wrap,
-    bases,
-    n_tilings,
-    groups,
-    group_len,
-    joint_tilings,
-    hash_size,
-    offset,
-    iht,
-    stats,
+    tiles,
     rng_entry,
     rng_f,
     rng_e,
@@ -115,7 +102,8 @@ def run_batch(
     """Run ``n_episodes``; write per-episode ending, steps, return, ΣQ and sim time.
 
     ``fr`` packs the fixed-rule parameters [relative_bearings, near, cooldown, cone, turn_sign].
-    ``w``/``z`` are the weights and traces (updated in place when ``learning``).
+    ``w``/``z`` are the weights and traces (updated in place when ``learning``); ``tiles`` is
+    :meth:`agent.tiles.TileCoder.kernel_args`.
     """
     f = np.empty(STATE_SIZE)
     e = np.empty(STATE_SIZE)
@@ -123,7 +111,7 @@ def run_batch(
     obs2 = np.empty(N_STATE)
     n_act = w.shape[1]
     q = np.empty(n_act)
-    n_idx_max = lows.shape[0] * n_tilings + groups.shape[0] * joint_tilings
+    n_idx_max = tiles[0].shape[0] * tiles[6] + tiles[7].shape[0] * tiles[9]  # see kernel_args
     idx = np.empty(n_idx_max, dtype=np.int64)
     idx2 = np.empty(n_idx_max, dtype=np.int64)
     use_traces = lam > 0.0
@@ -141,24 +129,7 @@ def run_batch(
         observe_into(obs, f[S_X], f[S_Y], f[S_V], f[S_PSI], e[S_X], e[S_Y], e[S_V], e[S_PSI], scen)
         n_idx = 0
         if has_q:
-            n_idx = encode_into(
-                obs,
-                lows,
-                widths,
-                umax,
-                ntiles,
-                wrap,
-                bases,
-                n_tilings,
-                groups,
-                group_len,
-                joint_tilings,
-                hash_size,
-                offset,
-                iht,
-                stats,
-                idx,
-            )
+            n_idx = encode_into(obs, *tiles, idx)
             q_values_into(w, idx, n_idx, q)
         since_attack += 1
         a = _choose(policy_id, learning, epsilon, obs, idx, w, q, since_attack, fr, rng_pol)
@@ -199,24 +170,7 @@ def run_batch(
             n_idx2 = 0
             if not terminated:
                 if has_q:
-                    n_idx2 = encode_into(
-                        obs2,
-                        lows,
-                        widths,
-                        umax,
-                        ntiles,
-                        wrap,
-                        bases,
-                        n_tilings,
-                        groups,
-                        group_len,
-                        joint_tilings,
-                        hash_size,
-                        offset,
-                        iht,
-                        stats,
-                        idx2,
-                    )
+                    n_idx2 = encode_into(obs2, *tiles, idx2)
                     q_values_into(w, idx2, n_idx2, q)
                 if ending == E_NONE or learning:
                     since_attack += 1

@@ -107,7 +107,7 @@ def _fast_batch(
         frv,
         learner.w,
         learner.z,
-        *coder.kernel_args(),
+        coder.kernel_args(),
         streams.entry,
         streams.f,
         streams.e,

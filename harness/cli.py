@@ -109,7 +109,21 @@ def build_parser() -> argparse.ArgumentParser:
         "sim", help="run emulated PX4 vehicles (python -m sim_bridge)", add_help=False
     )
     p.add_argument("sim_args", nargs=argparse.REMAINDER)
+    for module in _command_modules():
+        module.add_parser(sub)
     return parser
+
+
+def _command_modules() -> list[Any]:
+    """Every ``harness/cmd_*.py``: each has ``add_parser(sub)`` that sets ``func`` on its parser."""
+    import importlib
+    import pkgutil
+
+    import harness
+
+    return [importlib.import_module(f"harness.{m.name}")
+            for m in sorted(pkgutil.iter_modules(harness.__path__), key=lambda m: m.name)
+            if m.name.startswith("cmd_")]  # fmt: skip
 
 
 def _config(args: argparse.Namespace) -> EvadeConfig:
@@ -352,7 +366,8 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``evade`` console script."""
     args = build_parser().parse_args(argv)
     try:
-        return COMMANDS[args.command](args)
+        handler = getattr(args, "func", None) or COMMANDS[args.command]
+        return handler(args)
     except (ConfigError, ConfigMismatchError, CliError) as exc:
         err.print(f"evade {args.command}: error: {exc}", markup=False, highlight=False)
         return 2

@@ -316,7 +316,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
                    TextColumn("{task.fields[info]}"), console=err)  # fmt: skip
     task = bar.add_task("fly", total=args.episodes, info="connecting…")
 
+    last: dict[str, Any] = {}
+
     def on_episode(res: Any) -> None:
+        last["result"] = res
         ends = " ".join(f"{k} {v}" for k, v in sorted(res.endings().items()))
         bar.update(task, completed=len(res.episodes),
                    info=f"{ends} | {res.realtime_factor:.1f}× real time")  # fmt: skip
@@ -338,6 +341,12 @@ def cmd_fly(args: argparse.Namespace) -> int:
         with sim, Live(bar, console=err, transient=False):
             result = asyncio.run(go())
         err.print()
+    except KeyboardInterrupt:
+        if "result" in last:  # both vehicles were sent to AUTO.LOITER, the store is flushed
+            s = summary(last["result"])
+            err.print(f"interrupted after {s['episodes']} episodes: "
+                      + ", ".join(f"{k} {v}" for k, v in sorted(s["endings"].items())))  # fmt: skip
+        raise
     except LinkError as exc:
         raise CliError(str(exc)) from None
     except RuntimeError as exc:  # the emulator did not start

@@ -62,3 +62,49 @@ def test_link_loss_aborts_the_episode_and_the_run_goes_on(tmp_path):
     assert s["episodes"] == 2 and s["counted"] == 1  # the aborted episode is not counted
     phases = [t.phase for t in res.episodes[0].transitions]
     assert phases[-1] is Phase.ABORT
+
+
+def test_ctrl_c_holds_the_vehicles_flushes_the_store_and_summarises(tmp_path):
+    import os
+    import signal
+    import sqlite3
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(
+        "link:\n"
+        f"  f: {{url: 'udpin://127.0.0.1:{BASE + 100}', sysid: 1}}\n"
+        f"  e: {{url: 'udpin://127.0.0.1:{BASE + 101}', sysid: 2}}\n"
+        "  speed_factor: 10.0\n"
+    )
+    store = tmp_path / "s.sqlite"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "harness.cli", "fly", "--config", str(cfg), "--start-sim",
+         "--episodes", "50", "--policy", "to-goal", "--store", str(store)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ),
+    )  # fmt: skip
+    try:
+        n = 0
+        deadline = time.monotonic() + 180
+        while n < 1 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.5)
+            if store.exists():
+                try:
+                    with sqlite3.connect(store, timeout=5) as db:
+                        n = db.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
+                except sqlite3.OperationalError:
+                    n = 0
+        assert n >= 1, "no episode finished in time"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted after" in err and "Traceback" not in err
+    with RunStore(store) as st:
+        (run,) = st.runs()
+        assert run.status == "interrupted" and run.summary["episodes"] >= 1
+        assert len(st.episodes(run.run_id)) >= 1

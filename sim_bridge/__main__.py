@@ -3,6 +3,10 @@
 Instance i has sysid i+1; as PX4 SITL it sends its offboard-API link to 127.0.0.1:14540+i
 (bound on 14580+i) and its GCS link to 14550 (bound on 18570+i). A port in use is reported by
 name and the exit code is 2.
+
+``--px4`` instead runs JSBSim as *real* PX4's simulator (:mod:`sim_bridge.px4sim`): instance i
+listens on TCP 4560+i for PX4 SITL (``--instances N``), or ``--serial DEV --baud B`` drives a
+flight controller in HITL; docs/px4_sitl.md. A port in use or a missing serial device exits 2.
 """
 
 from __future__ import annotations
@@ -17,8 +21,7 @@ from sim_bridge.px4emu.geo import GeoOrigin
 from sim_bridge.px4emu.runner import EmulatorConfig, PortInUseError, serve
 
 
-def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
-    """The command line as an :class:`EmulatorConfig`."""
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m sim_bridge", description=__doc__.split("\n")[0])
     p.add_argument("--vehicles", type=int, default=2)
     p.add_argument("--dynamics", choices=["kinematic", "jsbsim"], default="kinematic")
@@ -38,20 +41,114 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
     p.add_argument("--airborne", action="store_true", help="start armed, loitering")
     p.add_argument("--start-height", type=float, default=100.0)
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
-    a = p.parse_args(argv)
-    if a.vehicles < 1:
-        p.error("--vehicles must be >= 1")
-    if a.speed_factor is not None and not a.speed_factor > 0:
-        p.error("--speed-factor must be > 0")
+    _px4_arguments(p)
+    return p
+
+
+def _px4_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("PX4 simulator mode (--px4: JSBSim as PX4 SITL/HITL's simulator)")
+    g.add_argument("--px4", action="store_true", help="be PX4's simulator over HIL MAVLink")
+    g.add_argument("--instances", type=int, default=1, help="PX4 instances, TCP 4560+i")
+    g.add_argument("--sim-port", type=int, default=4560, help="TCP port of instance 0")
+    g.add_argument("--serial", default=None, metavar="DEV", help="HITL on a serial device")
+    g.add_argument("--baud", type=int, default=921600)
+    g.add_argument("--rate", type=float, default=250.0, help="physics / HIL_SENSOR Hz")
+    g.add_argument("--lockstep-timeout", type=float, default=1.0, metavar="S",
+                   help="wall s to wait for PX4's next HIL_ACTUATOR_CONTROLS")  # fmt: skip
+    g.add_argument("--start-speed", type=float, default=15.0, help="m/s airspeed at start")
+    g.add_argument("--start-heading", type=float, default=0.0, help="deg at start")
+    g.add_argument("--wind", default="0,0", metavar="N,E", help="steady wind, m/s to N / E")
+    g.add_argument("--turbulence", choices=["none", "dryden", "tustin"], default="none")
+    g.add_argument("--severity", type=int, default=0, help="MIL-F-8785C index 0..7")
+    g.add_argument("--windspeed-20ft", type=float, default=7.6, help="m/s, scales turbulence")
+    g.add_argument(
+        "--actuator-map",
+        default="",
+        metavar="SPEC",
+        help="default: aileron=-0.5*5+0.5*6;elevator=7;rudder=2;throttle=4",
+    )
+    g.add_argument("--mag-field", default=None, metavar="N,E,D", help="gauss, NED")
+    g.add_argument("--no-noise", action="store_true", help="exact sensor values")
+    g.add_argument("--prearm", choices=["hold", "free"], default="hold",
+                   help="while PX4 is disarmed: hold level flight or fly its outputs")  # fmt: skip
+    g.add_argument("--seed", type=int, default=0)
+
+
+def _origin(p: argparse.ArgumentParser, raw: str | None) -> GeoOrigin:
     origin = GeoOrigin()
-    if a.origin:
+    if raw:
         try:
-            parts = [float(v) for v in a.origin.split(",")]
+            parts = [float(v) for v in raw.split(",")]
             origin = GeoOrigin(*parts) if len(parts) in (2, 3) else None
         except ValueError:
             origin = None
         if origin is None:
             p.error("--origin must be LAT,LON or LAT,LON,ALT")
+    return origin
+
+
+def _floats(p: argparse.ArgumentParser, flag: str, raw: str, n: int) -> list[float]:
+    try:
+        values = [float(v) for v in raw.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != n:
+        p.error(f"{flag} must be {n} comma-separated numbers, got {raw!r}")
+    return values
+
+
+def parse_px4_args(argv: list[str] | None = None):
+    """The ``--px4`` command line as a :class:`~sim_bridge.px4sim.server.Px4SimConfig`."""
+    from sim_bridge.dynamics import Weather
+    from sim_bridge.px4emu.clock import speed_factor_from_env
+    from sim_bridge.px4sim import ActuatorMap, Px4SimConfig
+    from sim_bridge.px4sim.gps import GpsNoise
+    from sim_bridge.px4sim.sensors import MagneticField, SensorNoise
+
+    p = _parser()
+    a = p.parse_args(argv)
+    k = a.speed_factor
+    if k is None:
+        k = 1.0 if a.serial else speed_factor_from_env()
+    if not k >= 0:
+        p.error("--speed-factor must be >= 0 with --px4 (0: free-running)")
+    if a.instances < 1:
+        p.error("--instances must be >= 1")
+    wind_n, wind_e = _floats(p, "--wind", a.wind, 2)
+    if not 0 <= a.severity <= 7:
+        p.error("--severity must be 0..7")
+    try:
+        amap = ActuatorMap.parse(a.actuator_map) if a.actuator_map else ActuatorMap()
+    except ValueError as exc:
+        p.error(f"--actuator-map: {exc}")
+    mag = MagneticField(*_floats(p, "--mag-field", a.mag_field, 3)) if a.mag_field else None
+    try:
+        return Px4SimConfig(
+            instances=a.instances, host=a.bind, base_port=a.sim_port, serial=a.serial,
+            baud=a.baud, speed_factor=k, rate_hz=a.rate, lockstep_timeout_s=a.lockstep_timeout,
+            origin=_origin(p, a.origin), start_height=a.start_height,
+            start_speed=a.start_speed, start_heading=a.start_heading,
+            weather=Weather(wind_north_mps=wind_n, wind_east_mps=wind_e,
+                            turbulence=a.turbulence, severity=a.severity,
+                            windspeed_20ft_mps=a.windspeed_20ft),
+            actuator_map=amap, mag_field=mag or MagneticField(),
+            sensor_noise=SensorNoise.none() if a.no_noise else SensorNoise(),
+            gps_noise=GpsNoise.none() if a.no_noise else GpsNoise(),
+            prearm=a.prearm, seed=a.seed,
+        )  # fmt: skip
+    except ValueError as exc:
+        p.error(str(exc))
+
+
+def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
+    """The command line as an :class:`EmulatorConfig`."""
+    p = _parser()
+    a = p.parse_args(argv)
+    if a.vehicles < 1:
+        p.error("--vehicles must be >= 1")
+    if a.speed_factor is not None and not a.speed_factor > 0:
+        p.error("--speed-factor must be > 0")
+    origin = _origin(p, a.origin)
     params = {}
     for item in a.param:
         name, _, value = item.partition("=")
@@ -76,8 +173,29 @@ async def _main(config: EmulatorConfig) -> None:
     await serve(config, stop)
 
 
+def _main_px4(argv: list[str] | None) -> int:
+    import logging
+    import threading
+
+    from sim_bridge.px4sim import SimLinkError, serve
+
+    config = parse_px4_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        serve(config, stop)
+    except SimLinkError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
+    if "--px4" in (sys.argv[1:] if argv is None else argv):
+        return _main_px4(argv)
     config = parse_args(argv)
     try:
         asyncio.run(_main(config))

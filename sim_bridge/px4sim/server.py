@@ -1,0 +1,404 @@
+"""N JSBSim vehicles as PX4's simulator: one thread per instance, TCP 4560+i or a serial port.
+
+Per session (one PX4 connection) instance i: resets ``aerosonde_mini`` at its start condition,
+then per step of ``dt = 1 / rate_hz`` (250 Hz default: PX4 sets ``IMU_INTEG_RATE 250``, "Simulator
+IMU data provided at 250 Hz", in ``init.d-posix/rcS``/``px4-rc.simulator``):
+
+1. sends HIL_SENSOR (every step; mag / baro / airspeed on their rates), HIL_GPS (10 Hz),
+   HIL_STATE_QUATERNION (50 Hz, or the interval PX4 asks for with MAV_CMD_SET_MESSAGE_INTERVAL —
+   ``SimulatorMavlink::request_hil_state_quaternion`` asks for 5 ms), and at 1 Hz of
+   simulation time HEARTBEAT (MAV_TYPE_GENERIC, from component 200) and SYSTEM_TIME
+   (UTC epoch + simulation time, ``time_boot_ms`` = simulation time; the board's RTC in HITL);
+2. reads PX4's messages until the lockstep rule and the pacing let it step (:mod:`.lockstep`);
+3. steps the model ``dt`` with the mapped actuator command (:mod:`.actuators`) — or, while PX4
+   is *disarmed* and ``prearm="hold"`` (default), holds the start course, height and airspeed with
+   the model's own PX4-like loops: the model has no ground to stand on, so it is carried in
+   trimmed level flight (as on a tow) until PX4 arms and takes over. ``prearm="free"`` flies
+   PX4's (zero) disarmed outputs instead.
+
+A FlightEnvelopeError (PX4 lost the aircraft) respawns it at the start condition and is logged;
+simulation time runs on. Every session's counters are in :class:`InstanceStats`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from agent.frame import GeoOrigin
+from sim_bridge.autopilot import ActuatorCommand
+from sim_bridge.dynamics import Envelope, FlightEnvelopeError, JSBSimVehicle, Weather
+from sim_bridge.navigation import HoldController
+from sim_bridge.px4sim import sensors
+from sim_bridge.px4sim.actuators import ARMED_FLAG, ActuatorMap
+from sim_bridge.px4sim.gps import GpsModel, GpsNoise
+from sim_bridge.px4sim.link import StreamLink, TcpListener, open_serial
+from sim_bridge.px4sim.lockstep import Lockstep, Pacer
+from sim_bridge.px4sim.sensors import MagneticField, SensorModel, SensorNoise
+
+log = logging.getLogger("sim_bridge.px4sim")
+
+SIM_SYSID, SIM_COMPID = 1, 200
+"""Source ids of the simulator's messages (as PX4's Gazebo and JSBSim bridges use)."""
+
+LOOSE_ENVELOPE = Envelope(min_airspeed_mps=2.0, max_airspeed_mps=60.0, max_abs_roll_deg=180.0,
+                          max_abs_pitch_deg=89.0, max_abs_alpha_deg=45.0,
+                          max_height_change_m=3000.0)  # fmt: skip
+"""PX4 flies the model anywhere it likes; only a numerically broken state respawns it."""
+
+
+@dataclass(frozen=True)
+class Px4SimConfig:
+    """Settings of ``evade sim --px4`` (all instances alike except port, home and seed).
+
+    Attributes:
+        instances: N ≥ 1; instance i listens on ``base_port + i``.
+        host: listen address (loopback by default; PX4_SIM_HOSTNAME on another machine needs
+            "0.0.0.0").
+        serial, baud: HITL on a serial device instead of TCP (one instance, real time).
+        speed_factor: K ≥ 0 (0 = free-running); HITL needs 1.
+        rate_hz: physics and HIL_SENSOR rate.
+        lockstep_timeout_s: wall seconds to wait for PX4's next actuator message.
+        origin, homes_spacing_m: local frame; instance i starts ``i * homes_spacing_m`` east.
+        start_height, start_speed, start_heading: start condition (m, m/s, deg).
+        weather: steady wind and turbulence (the in-process :class:`Weather`).
+        actuator_map: PX4 outputs → model surfaces.
+        mag_field, sensor_noise, gps_noise: sensor models.
+        prearm: "hold" or "free" (see module docstring).
+        seed: root seed; instance i uses child i of ``SeedSequence(seed)``.
+        mag_hz, baro_hz, gps_hz, state_hz: message rates (rounded to whole steps).
+    """
+
+    instances: int = 1
+    host: str = "127.0.0.1"
+    base_port: int = 4560
+    serial: str | None = None
+    baud: int = 921600
+    speed_factor: float = 1.0
+    rate_hz: float = 250.0
+    lockstep_timeout_s: float = 1.0
+    origin: GeoOrigin = field(default_factory=GeoOrigin)
+    homes_spacing_m: float = 30.0
+    start_height: float = 100.0
+    start_speed: float = 15.0
+    start_heading: float = 0.0
+    weather: Weather = field(default_factory=Weather)
+    actuator_map: ActuatorMap = field(default_factory=ActuatorMap)
+    mag_field: MagneticField = field(default_factory=MagneticField)
+    sensor_noise: SensorNoise = field(default_factory=SensorNoise)
+    gps_noise: GpsNoise = field(default_factory=GpsNoise)
+    prearm: Literal["hold", "free"] = "hold"
+    seed: int = 0
+    mag_hz: float = 125.0
+    baro_hz: float = 50.0
+    gps_hz: float = 10.0
+    state_hz: float = 50.0
+
+    def __post_init__(self) -> None:
+        if self.instances < 1:
+            raise ValueError("instances must be >= 1")
+        if self.serial is not None and self.instances != 1:
+            raise ValueError("HITL (--serial) drives one flight controller: instances must be 1")
+        if self.serial is not None and self.speed_factor != 1.0:
+            raise ValueError("HITL runs in real time: the speed factor must be 1")
+        if not (math.isfinite(self.speed_factor) and self.speed_factor >= 0.0):
+            raise ValueError(f"speed factor must be >= 0, got {self.speed_factor}")
+        if not 20.0 <= self.rate_hz <= 2000.0:
+            raise ValueError(f"rate_hz must be in [20, 2000], got {self.rate_hz}")
+        if self.prearm not in ("hold", "free"):
+            raise ValueError(f"prearm must be 'hold' or 'free', got {self.prearm!r}")
+
+    def every(self, hz: float) -> int:
+        """Steps between two messages of rate ``hz``."""
+        return max(1, round(self.rate_hz / hz))
+
+
+@dataclass
+class InstanceStats:
+    """Counters of the current (or last) session of one instance."""
+
+    sessions: int = 0
+    steps: int = 0
+    actuator_messages: int = 0
+    lockstep_stalls: int = 0
+    respawns: int = 0
+    armed: bool = False
+    connected: bool = False
+
+
+class Px4SimInstance:
+    """One vehicle serving one PX4 at a time.
+
+    Args:
+        config: the shared settings.
+        index: instance number i.
+        listener: the TCP listener (SITL) — or ``serial_link`` for HITL.
+    """
+
+    def __init__(self, config: Px4SimConfig, index: int, *, listener: TcpListener | None = None,
+                 serial_link: StreamLink | None = None) -> None:  # fmt: skip
+        self.cfg = config
+        self.index = index
+        self.listener = listener
+        self.serial_link = serial_link
+        self.dt = 1.0 / config.rate_hz
+        self.stats = InstanceStats()
+        self.vehicle = JSBSimVehicle(
+            origin_lat_deg=config.origin.lat, origin_lon_deg=config.origin.lon,
+            origin_alt_m=config.origin.alt, fdm_rate_hz=config.rate_hz, weather=config.weather,
+            envelope=LOOSE_ENVELOPE,
+        )  # fmt: skip
+        seq = np.random.SeedSequence([config.seed, index]).spawn(3)
+        self._rng_model, rng_sensors, rng_gps = (np.random.default_rng(s) for s in seq)
+        self.sensors = SensorModel(field=config.mag_field, noise=config.sensor_noise,
+                                   rng=rng_sensors)  # fmt: skip
+        self.gps = GpsModel(noise=config.gps_noise, rng=rng_gps,
+                            utc_epoch_usec=int(time.time() * 1e6))  # fmt: skip
+        self.mav = mavlink.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
+        self.step_index = 0
+        self.lockstep = Lockstep()
+        self._hold = HoldController()
+        self._hold_target = (config.start_speed, config.start_heading, config.start_height)
+        self._controls: list[float] = [0.0] * 16
+        self._state_every = config.every(config.state_hz)
+        self._out = bytearray()
+        self._armed_last = False
+
+    # -- session ------------------------------------------------------------------------------
+    @property
+    def time_usec(self) -> int:
+        """Simulation time of the current step, µs."""
+        return int(round(self.step_index * self.dt * 1e6))
+
+    def run(self, stop: threading.Event) -> None:
+        """Serve PX4 sessions until ``stop`` is set."""
+        while not stop.is_set():
+            link = self.serial_link
+            if link is None:
+                assert self.listener is not None
+                link = self.listener.accept(0.2)
+                if link is None:
+                    continue
+            log.info("instance %d: %s connected", self.index, link.name)
+            try:
+                self._session(link, stop)
+            except ConnectionError as exc:
+                log.info("instance %d: %s", self.index, exc)
+            finally:
+                self.stats.connected = False
+                if self.serial_link is None:
+                    link.close()
+            if self.serial_link is not None:
+                return
+
+    def _reset(self) -> None:
+        c = self.cfg
+        self.vehicle.reset(x=0.0, y=self.index * c.homes_spacing_m, height=c.start_height,
+                           speed=c.start_speed, heading=c.start_heading,
+                           rng=self._rng_model)  # fmt: skip
+        self._hold.reset()
+        self._hold_target = (c.start_speed, c.start_heading, c.start_height)
+
+    def _session(self, link: StreamLink, stop: threading.Event) -> None:
+        cfg = self.cfg
+        self._reset()
+        self.step_index = 0
+        self._controls = [0.0] * 16
+        self._armed_last = False
+        self.lockstep = Lockstep(enabled=cfg.serial is None, timeout_s=cfg.lockstep_timeout_s)
+        self.stats = InstanceStats(sessions=self.stats.sessions + 1, connected=True,
+                                   respawns=self.stats.respawns)  # fmt: skip
+        pacer = Pacer(cfg.speed_factor, self.dt)
+        pacer.start(0)
+        while not stop.is_set():
+            self._emit(link)
+            self._wait(link, pacer, stop)
+            self._step()
+
+    def _wait(self, link: StreamLink, pacer: Pacer, stop: threading.Event) -> None:
+        """Read PX4 until lockstep allows step n+1 and it is due (or the lockstep timeout)."""
+        ls = self.lockstep
+        nxt = self.step_index + 1
+        deadline = time.monotonic() + ls.timeout_s
+        while not stop.is_set():
+            if ls.may_step():
+                delay = pacer.delay(nxt)
+                if delay <= 0.0:
+                    break
+                self._receive(link.recv(delay))
+                continue
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                ls.stalls += 1
+                self.stats.lockstep_stalls = ls.stalls
+                if ls.stalls == 1 or ls.stalls % 10 == 0:
+                    log.warning("instance %d: no HIL_ACTUATOR_CONTROLS for %.2f s at t = %.3f s "
+                                "(%d stalls); stepping on", self.index, ls.timeout_s,
+                                self.time_usec / 1e6, ls.stalls)  # fmt: skip
+                break
+            self._receive(link.recv(min(remaining, 0.2)))
+        if not ls.engaged:  # before PX4's first answer (and in HITL) read what is there
+            self._receive(link.recv(0.0))
+        ls.stepped()
+
+    def _receive(self, data: bytes) -> None:
+        if not data:
+            return
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except mavlink.MAVError as exc:
+            log.debug("instance %d: bad frame: %s", self.index, exc)
+            return
+        for msg in msgs:
+            kind = msg.get_type()
+            if kind == "HIL_ACTUATOR_CONTROLS":
+                self._controls = list(msg.controls)
+                self.stats.armed = bool(msg.mode & ARMED_FLAG)
+                self.lockstep.received += 1
+                self.stats.actuator_messages = self.lockstep.received
+            elif kind == "COMMAND_LONG" and self._is_state_interval(msg):
+                us = msg.param2  # -1 off, 0 default, else the interval in microseconds
+                if us < 0:
+                    self._state_every = 0
+                elif us > 0:
+                    self._state_every = max(1, round(us * 1e-6 / self.dt))
+
+    @staticmethod
+    def _is_state_interval(msg) -> bool:
+        return (
+            msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+            and int(msg.param1) == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+        )
+
+    # -- messages -----------------------------------------------------------------------------
+    def _pack(self, msg) -> None:
+        self._out += msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+
+    def _emit(self, link: StreamLink) -> None:
+        cfg, n, v, t_us = self.cfg, self.step_index, self.vehicle, self.time_usec
+        fields = sensors.ACCEL | sensors.GYRO
+        if n % cfg.every(cfg.mag_hz) == 0:
+            fields |= sensors.MAG
+        if n % cfg.every(cfg.baro_hz) == 0:
+            fields |= sensors.BARO | sensors.DIFF_PRESS
+        if n % cfg.every(1.0) == 0:
+            self._pack(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GENERIC,
+                                                 mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                 mavlink.MAV_STATE_ACTIVE))  # fmt: skip
+            self._pack(self.mav.system_time_encode(self.gps.utc_epoch_usec + t_us, t_us // 1000))
+        self._pack(sensors.hil_sensor_message(self.mav, self.sensors.sample(v), t_us, fields))
+        if n % cfg.every(cfg.gps_hz) == 0:
+            self._pack(self.gps.message(self.mav, v, t_us * 1e-6))
+        if self._state_every and n % self._state_every == 0:
+            self._pack(sensors.hil_state_quaternion_message(self.mav, v, t_us))
+        link.send(bytes(self._out))
+        self._out.clear()
+
+    # -- physics ------------------------------------------------------------------------------
+    def command(self) -> ActuatorCommand:
+        """The model command of PX4's latest outputs."""
+        return self.cfg.actuator_map.command(self._controls)
+
+    def _step(self) -> None:
+        v = self.vehicle
+        try:
+            if self.stats.armed or self.cfg.prearm == "free":
+                v.run_actuators(self.command(), self.dt)
+            else:
+                speed, heading, height = self._hold_target
+                sp = self._hold.update(v.state(), speed=speed, heading=heading, height=height,
+                                       dt=self.dt)  # fmt: skip
+                v.step(sp, self.dt)
+        except FlightEnvelopeError as exc:
+            self.stats.respawns += 1
+            log.warning("instance %d: %s — respawning at the start condition", self.index, exc)
+            self._reset()
+        self._track_arming()
+        self.step_index += 1
+        self.stats.steps = self.step_index
+
+    def _track_arming(self) -> None:
+        armed = self.stats.armed
+        if self._armed_last and not armed:  # disarmed in flight: hold where it is now
+            s = self.vehicle.state()
+            self._hold.reset()
+            self._hold_target = (max(s.speed, 12.0), s.heading, s.height)
+        if armed != self._armed_last:
+            log.info("instance %d: PX4 %s at t = %.3f s", self.index,
+                     "armed" if armed else "disarmed", self.time_usec / 1e6)  # fmt: skip
+        self._armed_last = armed
+
+
+def open_instances(config: Px4SimConfig) -> list[Px4SimInstance]:
+    """Bind every TCP port (or open the serial device) up front, so errors come at once.
+
+    Raises:
+        PortInUseError, SerialDeviceError: with the fix in the message.
+    """
+    if config.serial is not None:
+        return [Px4SimInstance(config, 0, serial_link=open_serial(config.serial, config.baud))]
+    listeners: list[TcpListener] = []
+    try:
+        for i in range(config.instances):
+            listeners.append(TcpListener(config.host, config.base_port + i))
+    except OSError:
+        for lst in listeners:
+            lst.close()
+        raise
+    return [Px4SimInstance(config, i, listener=lst) for i, lst in enumerate(listeners)]
+
+
+def close_instances(instances: list[Px4SimInstance]) -> None:
+    for inst in instances:
+        if inst.listener is not None:
+            inst.listener.close()
+        if inst.serial_link is not None:
+            inst.serial_link.close()
+
+
+def serve(config: Px4SimConfig, stop: threading.Event,
+          ready: threading.Event | None = None) -> list[Px4SimInstance]:  # fmt: skip
+    """Run every instance in its own thread until ``stop``; re-raise the first thread error.
+
+    ``ready`` is set once every port listens. Returns the instances (for their stats).
+    """
+    instances = open_instances(config)
+    errors: list[BaseException] = []
+
+    def body(inst: Px4SimInstance) -> None:
+        try:
+            inst.run(stop)
+        except BaseException as exc:  # routed to the caller, never lost
+            errors.append(exc)
+            stop.set()
+
+    threads = [threading.Thread(target=body, args=(inst,), name=f"px4sim-{inst.index}",
+                                daemon=True) for inst in instances]  # fmt: skip
+    for th in threads:
+        th.start()
+    where = config.serial or ", ".join(
+        f"{config.host}:{inst.listener.port}" for inst in instances if inst.listener
+    )
+    log.info("px4sim ready: %d instance(s) on %s, K = %g, %g Hz", len(instances), where,
+             config.speed_factor, config.rate_hz)  # fmt: skip
+    if ready is not None:
+        ready.set()
+    try:
+        while not stop.wait(0.2):
+            pass
+    finally:
+        stop.set()
+        for th in threads:
+            th.join(timeout=5.0)
+        close_instances(instances)
+    if errors:
+        raise errors[0]
+    return instances

@@ -1,0 +1,403 @@
+"""sim_bridge.px4sim against a fake PX4 written with pymavlink, on 127.0.0.1 only.
+
+The fake connects as PX4 SITL does (TCP client of 4560+i; here a free port), reads HIL_* and
+answers each HIL_SENSOR with HIL_ACTUATOR_CONTROLS (lockstep). Checks against the model's state
+are made while the server waits for that answer, i.e. on a frozen JSBSim state.
+
+Tolerances (noise on, default models): accelerometer and gyro within 5 σ of the noise-free
+sample; level flight reads (0, 0, −g) within 0.3 m/s² of the attitude-rotated −g; gyro within
+0.005 rad/s of the model's p, q, r; barometric pressure altitude within 1 m of the model's
+altitude AMSL (both ISA); GPS within 2.5 m horizontally / 4 m vertically (Gauss–Markov
+σ 0.4 / 0.6 m) and 0.3 m/s of the model's velocity.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import math
+import multiprocessing
+import select
+import socket
+import threading
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from agent.frame import GeoOrigin
+from sim_bridge.__main__ import main as sim_main
+from sim_bridge.px4sim import (
+    ActuatorMap,
+    PortInUseError,
+    Px4SimConfig,
+    SerialDeviceError,
+    serve,
+)
+from sim_bridge.px4sim.link import TcpListener
+from sim_bridge.px4sim.server import open_instances
+
+G = 9.80665
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class FakePx4:
+    """PX4 SITL's side of simulator_mavlink, reduced to what the tests need."""
+
+    def __init__(self, port: int, timeout: float = 5.0) -> None:
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                self.sock = socket.create_connection(("127.0.0.1", port), timeout=1.0)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.05)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.pending: list = []
+        self.last: dict[str, object] = {}
+        self.counts: dict[str, int] = {}
+        self.send(self.mav.heartbeat_encode(1, 12, 0, 0, 0))
+        self.send(self.mav.command_long_encode(0, 0, 511, 0, 115, 5000, 0, 0, 0, 0, 0))
+
+    def send(self, msg) -> None:
+        self.sock.sendall(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256
+
+    def _record(self, msg) -> None:
+        kind = msg.get_type()
+        self.last[kind] = msg
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+
+    def quiet(self, seconds: float) -> bool:
+        """No further HIL_SENSOR within ``seconds`` (the server waits for our answer).
+
+        Messages of the same step that are already here (GPS, ground truth) are recorded.
+        """
+        while self.pending and self.pending[0].get_type() != "HIL_SENSOR":
+            self._record(self.pending.pop(0))
+        return not self.pending and not select.select([self.sock], [], [], seconds)[0]
+
+    def next_sensor(self, timeout: float = 3.0):
+        """The next HIL_SENSOR (other messages are recorded in ``last``/``counts``)."""
+        deadline = time.monotonic() + timeout
+        for _ in range(100_000):
+            while self.pending:
+                msg = self.pending.pop(0)
+                self._record(msg)
+                if msg.get_type() == "HIL_SENSOR":
+                    return msg
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not select.select([self.sock], [], [], remaining)[0]:
+                return None
+            data = self.sock.recv(65536)
+            assert data, "server closed the connection"
+            self.pending.extend(self.mav.parse_buffer(data) or [])
+        raise AssertionError("unbounded read")
+
+    def actuate(self, controls=None, armed: bool = True) -> None:
+        c = list(controls or [0.0] * 16)
+        self.send(self.mav.hil_actuator_controls_encode(0, c, 129 if armed else 1, 1))
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+@pytest.fixture
+def server():
+    """Start a server (one instance, free port) with the given config changes."""
+    stops = []
+
+    def start(**changes):
+        cfg = Px4SimConfig(base_port=free_port(), **changes)
+        stop, ready, box = threading.Event(), threading.Event(), {}
+
+        def body():
+            box["instances"] = serve(cfg, stop, ready)
+
+        th = threading.Thread(target=body, daemon=True)
+        th.start()
+        assert ready.wait(10.0)
+        stops.append((stop, th))
+        return cfg
+
+    yield start
+    for stop, th in stops:
+        stop.set()
+        th.join(10.0)
+
+
+@pytest.fixture
+def instance_of(monkeypatch):
+    """Capture the Px4SimInstance objects the server creates."""
+    import sim_bridge.px4sim.server as srv
+
+    made = []
+    real = srv.open_instances
+
+    def spy(config):
+        out = real(config)
+        made.extend(out)
+        return out
+
+    monkeypatch.setattr(srv, "open_instances", spy)
+    return made
+
+
+# -- physics ------------------------------------------------------------------------------------
+def test_sensors_match_model_in_level_flight(server, instance_of):
+    cfg = server(speed_factor=0.0, start_heading=30.0)
+    inst = instance_of[0]
+    px4 = FakePx4(cfg.base_port)
+    checked = 0
+    try:
+        for k in range(750):  # 3 s of simulation, PX4 disarmed: the model holds level flight;
+            # checks after the 1.6 s start transient of the hold
+            msg = px4.next_sensor()
+            assert msg is not None
+            if k >= 400 and k % 25 == 0 and px4.quiet(0.02) and inst.time_usec == msg.time_usec:
+                v = inst.vehicle
+                truth = inst.sensors.truth(v)
+                fs = v.full_state()
+                n = cfg.sensor_noise
+                for got, want in zip((msg.xacc, msg.yacc, msg.zacc), truth.accel, strict=True):
+                    assert abs(got - want) < 5 * n.accel_mps2 + 1e-4
+                for got, want in zip((msg.xgyro, msg.ygyro, msg.zgyro), truth.gyro, strict=True):
+                    assert abs(got - want) < 5 * n.gyro_rps + 1e-4
+                # accelerometer = -g rotated into the body (steady level flight)
+                th, ph = math.radians(fs.pitch), math.radians(fs.roll)
+                want = (G * math.sin(th), -G * math.cos(th) * math.sin(ph),
+                        -G * math.cos(th) * math.cos(ph))  # fmt: skip
+                for got, w in zip((msg.xacc, msg.yacc, msg.zacc), want, strict=True):
+                    assert abs(got - w) < 0.3
+                assert abs(msg.zacc + G) < 0.3
+                for got, w in zip((msg.xgyro, msg.ygyro, msg.zgyro), (fs.p, fs.q, fs.r),
+                                  strict=True):  # fmt: skip
+                    assert abs(got - math.radians(w)) < 0.005
+                assert abs(msg.pressure_alt - fs.alt_msl_m) < 1.0
+                assert 0.0 < msg.temperature < 15.0
+                gps = px4.last.get("HIL_GPS")
+                if gps is not None:  # the fix is up to 0.1 s old: allow the distance flown
+                    x, y, h = GeoOrigin().to_local(gps.lat * 1e-7, gps.lon * 1e-7, gps.alt * 1e-3)
+                    age = msg.time_usec % 100_000 * 1e-6  # GPS goes out every 25th step
+                    assert math.hypot(x - fs.x, y - fs.y) < 2.5 + fs.groundspeed * age + 1e-3
+                    assert abs(h - fs.height) < 4.0
+                    assert abs(gps.vn / 100 - fs.vn) < 0.3 and abs(gps.ve / 100 - fs.ve) < 0.3
+                checked += 1
+            px4.actuate(armed=False)
+    finally:
+        px4.close()
+    assert checked >= 5
+    assert px4.counts["HIL_GPS"] >= 29  # 10 Hz over 3 s
+    gps = px4.last["HIL_GPS"]
+    assert gps.fix_type == 3 and gps.satellites_visible >= 10
+    assert gps.eph == 80 and gps.epv == 120 and 0 <= gps.cog < 36000
+    assert abs(gps.vel / 100 - 15.0) < 1.0
+    assert px4.counts["HIL_STATE_QUATERNION"] >= 700  # PX4 asked for 5 ms
+    assert px4.counts["HEARTBEAT"] >= 3 and px4.counts["SYSTEM_TIME"] >= 3
+
+
+def test_fields_updated_bits_and_rates(server):
+    cfg = server(speed_factor=0.0)
+    px4 = FakePx4(cfg.base_port)
+    bits = []
+    try:
+        for _ in range(250):
+            msg = px4.next_sensor()
+            bits.append(msg.fields_updated)
+            px4.actuate(armed=False)
+    finally:
+        px4.close()
+    assert all(b & 0b111111 == 0b111111 for b in bits)  # accel + gyro every sample
+    assert sum(bool(b & 0b111000000) for b in bits) == 125  # mag 125 Hz
+    assert sum(b & 0b1101000000000 == 0b1101000000000 for b in bits) == 50  # baro 50 Hz
+    assert sum(bool(b & 0b10000000000) for b in bits) == 50
+
+
+@pytest.mark.parametrize(
+    ("channel_values", "axis", "sign"),
+    [
+        ({5: -0.3, 6: 0.3}, "roll", +1),  # PX4: left aileron servo -, right + = roll right
+        ({5: 0.3, 6: -0.3}, "roll", -1),
+        ({7: 0.3}, "q", +1),  # elevator servo + = nose-up torque
+        ({2: 0.3}, "r", +1),  # rudder servo + = nose-right torque
+    ],
+)
+def test_actuator_mapping_signs(server, instance_of, channel_values, axis, sign):
+    cfg = server(speed_factor=0.0, sensor_noise=Px4SimConfig().sensor_noise)
+    inst = instance_of[0]
+    px4 = FakePx4(cfg.base_port)
+    controls = [0.0] * 16
+    controls[4] = 0.5  # Motor 1
+    for ch, value in channel_values.items():
+        controls[ch] = value
+    try:
+        gyro = []
+        for _ in range(100):  # 0.4 s armed with the surface deflected
+            msg = px4.next_sensor()
+            gyro.append((msg.xgyro, msg.ygyro, msg.zgyro))
+            px4.actuate(controls, armed=True)
+        px4.next_sensor()
+        assert px4.quiet(0.02)
+        fs = inst.vehicle.full_state()
+    finally:
+        px4.close()
+    if axis == "roll":
+        assert sign * fs.roll > 5.0
+        assert max(g[0] * sign for g in gyro) > 0.05  # the gyro sees it roll that way
+    else:
+        index = {"q": 1, "r": 2}[axis]
+        assert max(g[index] for g in gyro[:40]) > 0.05
+
+
+def test_actuator_map_parse_and_default():
+    amap = ActuatorMap()
+    c = [0.0] * 16
+    c[5], c[6], c[7], c[2], c[4] = -0.4, 0.4, 0.2, -0.1, 0.7
+    cmd = amap.command(c)
+    assert cmd == pytest.approx((0.4, 0.2, -0.1, 0.7))
+    assert ActuatorMap.parse("aileron=0;elevator=-1*1;rudder=2;throttle=3").command(
+        [0.5, 0.5, 0.5, 2.0] + [0.0] * 12
+    ) == pytest.approx((0.5, -0.5, 0.5, 1.0))
+    with pytest.raises(ValueError, match="SURFACE"):
+        ActuatorMap.parse("flaps=3")
+
+
+# -- lockstep -----------------------------------------------------------------------------------
+def test_lockstep_no_progress_without_actuators(server, instance_of):
+    cfg = server(speed_factor=1.0, lockstep_timeout_s=30.0)
+    inst = instance_of[0]
+    px4 = FakePx4(cfg.base_port)
+    try:
+        px4.next_sensor()
+        px4.actuate(armed=False)  # PX4's first answer: lockstep engages
+        times = []
+        t_end = time.monotonic() + 1.5
+        while time.monotonic() < t_end:
+            msg = px4.next_sensor(timeout=t_end - time.monotonic())
+            if msg is None:
+                break
+            times.append(msg.time_usec)
+        frozen = inst.stats.steps
+        assert len(times) <= 3  # at most the steps taken before the answer arrived
+        time.sleep(0.3)
+        assert inst.stats.steps == frozen
+        px4.actuate(armed=False)
+        msg = px4.next_sensor(timeout=2.0)
+        assert msg is not None and msg.time_usec == (frozen + 1) * 4000  # one step of 4 ms
+        assert inst.stats.steps == frozen + 1
+        assert px4.next_sensor(timeout=0.3) is None  # and again nothing without an answer
+    finally:
+        px4.close()
+
+
+def test_lockstep_timeout_steps_once_per_timeout(server, instance_of):
+    cfg = server(speed_factor=1.0, lockstep_timeout_s=0.2)
+    inst = instance_of[0]
+    px4 = FakePx4(cfg.base_port)
+    try:
+        px4.next_sensor()
+        px4.actuate(armed=False)
+        time.sleep(0.2)
+        steps0, t0 = inst.stats.steps, time.monotonic()
+        time.sleep(1.0)
+        steps = inst.stats.steps - steps0
+        elapsed = time.monotonic() - t0
+    finally:
+        px4.close()
+    assert abs(steps - elapsed / 0.2) <= 1.5
+    assert inst.stats.lockstep_stalls >= 4
+
+
+def test_free_running_lockstep_throughput(server, instance_of, capsys):
+    cfg = server(speed_factor=0.0)
+    inst = instance_of[0]
+    px4 = FakePx4(cfg.base_port)
+    try:
+        t0 = time.monotonic()
+        n = 0
+        while time.monotonic() - t0 < 2.0 and n < 50_000:
+            px4.next_sensor()
+            px4.actuate(armed=False)
+            n += 1
+        rate = n / (time.monotonic() - t0)
+    finally:
+        px4.close()
+    with capsys.disabled():
+        print(f"\nlockstep K=0 with fake PX4: {rate:.0f} steps/s = {rate / 250:.1f}x real time")
+    assert rate > 250  # faster than real time at 250 Hz even on a shared core
+    assert inst.stats.lockstep_stalls == 0
+
+
+# -- errors -------------------------------------------------------------------------------------
+def test_port_in_use_is_a_clear_error():
+    taken = TcpListener("127.0.0.1", 0)
+    try:
+        with pytest.raises(PortInUseError, match=f"{taken.port}.*already in use"):
+            open_instances(Px4SimConfig(base_port=taken.port))
+        assert sim_main(["--px4", "--sim-port", str(taken.port)]) == 2
+    finally:
+        taken.close()
+
+
+def test_missing_serial_device_is_a_clear_error(capsys):
+    with pytest.raises(SerialDeviceError, match="does not exist"):
+        open_instances(Px4SimConfig(serial="/dev/ttyNO_SUCH_BOARD"))
+    assert sim_main(["--px4", "--serial", "/dev/ttyNO_SUCH_BOARD", "--baud", "921600"]) == 2
+    assert "/dev/ttyNO_SUCH_BOARD does not exist" in capsys.readouterr().err
+
+
+def test_hitl_config_rules():
+    with pytest.raises(ValueError, match="real time"):
+        Px4SimConfig(serial="/dev/ttyACM0", speed_factor=2.0)
+    with pytest.raises(ValueError, match="instances"):
+        Px4SimConfig(serial="/dev/ttyACM0", instances=2)
+
+
+# -- pacing -------------------------------------------------------------------------------------
+def _pacing_run(k: float, seconds: float) -> dict:
+    """In a child process: server at K plus a lockstep fake PX4 for ``seconds`` wall s."""
+    cfg = Px4SimConfig(base_port=free_port(), speed_factor=k)
+    stop, ready = threading.Event(), threading.Event()
+    th = threading.Thread(target=serve, args=(cfg, stop, ready), daemon=True)
+    th.start()
+    assert ready.wait(10.0)
+    px4 = FakePx4(cfg.base_port)
+    try:
+        first = px4.next_sensor()
+        px4.actuate(armed=False)
+        w0, s0 = time.monotonic(), first.time_usec
+        last, w1 = first, w0
+        for _ in range(2_000_000):
+            msg = px4.next_sensor()
+            w1 = time.monotonic()
+            last = msg
+            if w1 - w0 >= seconds:
+                break
+            px4.actuate(armed=False)
+    finally:
+        px4.close()
+        stop.set()
+        th.join(10.0)
+    sim = (last.time_usec - s0) * 1e-6
+    return {"k": k, "sim_s": sim, "wall_s": w1 - w0, "error": sim / (k * (w1 - w0)) - 1.0}
+
+
+@pytest.mark.slow
+def test_pacing_within_2_percent(capsys):
+    ks = (0.5, 1.0, 4.0)
+    ctx = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=3, mp_context=ctx) as pool:
+        results = list(pool.map(_pacing_run, ks, [30.0] * 3, timeout=120))
+    with capsys.disabled():
+        for r in results:
+            print(f"\nK={r['k']}: {r['sim_s']:.2f} sim s in {r['wall_s']:.2f} wall s, "
+                  f"error {100 * r['error']:+.3f} %")  # fmt: skip
+    for r in results:
+        assert abs(r["error"]) < 0.02, r

@@ -13,6 +13,9 @@
   MISSION_ITEM_REACHED on each item; after the last item it loiters at the last
   position, as PX4's navigator does.
 * AUTO.RTL: climb to RTL_RETURN_ALT, fly home, loiter at NAV_LOITER_RAD.
+* AUTO.LAND (the geofence's Land action): no landing pattern is planned; the vehicle circles
+  down at NAV_LOITER_RAD around where the mode was entered and is landed at home height
+  (``landed`` is set; the vehicle disarms, as PX4's land detector would).
 * OFFBOARD: attitude setpoints flown as given (roll clipped to FW_R_LIM), body rates integrated
   into an attitude, positions circled at NAV_LOITER_RAD.
 * MANUAL/STABILIZED/ALTCTL/POSCTL: no RC is attached, so sticks are centred: MANUAL and
@@ -109,6 +112,7 @@ class FlightController:
         self.loiter = LoiterTarget(home[0], home[1], params["NAV_LOITER_RAD"], home[2] + 30.0)
         self.takeoff_height = home[2] + params["MIS_TAKEOFF_ALT"]
         self.mission_finished = False
+        self.landed = False
         self.offboard_sp: OffboardSetpoint | None = None
         self.last_setpoint = AttitudeSetpoint(0.0, 0.0, 0.0, 0.0)
         self._item_reached_at: float | None = None
@@ -146,7 +150,7 @@ class FlightController:
         """Set up ``mode``'s targets from the current state ``s`` (None on the ground)."""
         self.mode = mode
         here = s if s is not None else VehicleState(*self.home, 0.0, 0.0)
-        if mode is FlightMode.AUTO_LOITER:
+        if mode in (FlightMode.AUTO_LOITER, FlightMode.AUTO_LAND):
             self.loiter = LoiterTarget(here.x, here.y, self.params["NAV_LOITER_RAD"], here.height)
         elif mode is FlightMode.AUTO_MISSION:
             self._start_item()
@@ -185,6 +189,10 @@ class FlightController:
             sp = self._circle(s, home, dt)
         elif mode is FlightMode.AUTO_MISSION:
             sp = self._mission(s, dt)
+        elif mode is FlightMode.AUTO_LAND:
+            down = LoiterTarget(self.loiter.x, self.loiter.y, self.loiter.radius, self.home[2])
+            sp = self._circle(s, down, dt)
+            self.landed = s.height <= self.home[2] + 1.0
         elif mode is FlightMode.OFFBOARD:
             sp = self._offboard(s, dt)
         elif mode is FlightMode.POSCTL:

@@ -48,6 +48,7 @@ class FlightMode(Enum):
     AUTO_LOITER = (MainMode.AUTO, AutoSubMode.LOITER)
     AUTO_MISSION = (MainMode.AUTO, AutoSubMode.MISSION)
     AUTO_RTL = (MainMode.AUTO, AutoSubMode.RTL)
+    AUTO_LAND = (MainMode.AUTO, AutoSubMode.LAND)
     OFFBOARD = (MainMode.OFFBOARD, 0)
 
     @property

@@ -23,11 +23,20 @@ NAV_LOITER_RAD            REAL32  80.0     loiter radius (m)
 NAV_ACC_RAD               REAL32  10.0     waypoint acceptance radius (m)
 MIS_TAKEOFF_ALT           REAL32  30.0     takeoff height (m) — PX4's 2.5 m suits multicopters
 RTL_RETURN_ALT            REAL32  60.0     return height above home (m)
-GF_ACTION                 INT32   2        geofence action (0 None … 5 Land); stored only
+GF_ACTION                 INT32   2        geofence action: 0 None, 1 Warning, 2 Hold mode,
+                                           3 Return mode, 4 Terminate, 5 Land mode
+                                           (enforced, see :mod:`.geofence`)
 MAV_SYS_ID                INT32   1        system id (set per instance; takes effect on restart)
 MAV_TYPE                  INT32   1        MAV_TYPE in HEARTBEAT (1 fixed wing)
 SYS_HITL                  INT32   0        HITL flag; stored only
+SIM_GPS_USED              INT32   14       simulated satellites (PX4 SITL's sensor_gps_sim)
+SIM_GPS_FIX               INT32   3        simulated GPS_FIX_TYPE (emulator only; < 3: the GPS
+                                           and pre-arm health bits of SYS_STATUS are cleared)
+SIM_BAT_PCT               REAL32  100.0    simulated battery remaining, % (emulator only)
 ========================  ======  =======  ====================================================
+
+The SIM_* parameters are the simulator's sensor state, so a failing preflight check can be
+provoked (``EmulatorConfig(gps_fix=...)``, ``--param SIM_GPS_FIX=1`` or PARAM_SET at run time).
 """
 
 from __future__ import annotations
@@ -70,6 +79,9 @@ PX4_SUBSET: tuple[ParamSpec, ...] = (
     ParamSpec("MAV_SYS_ID", INT32, 1, 1, 250),
     ParamSpec("MAV_TYPE", INT32, 1, 0, 40),
     ParamSpec("SYS_HITL", INT32, 0, -1, 2),
+    ParamSpec("SIM_GPS_USED", INT32, 14, 0, 50),
+    ParamSpec("SIM_GPS_FIX", INT32, 3, 0, 8),
+    ParamSpec("SIM_BAT_PCT", REAL32, 100.0, 0.0, 100.0),
 )
 
 

@@ -34,6 +34,7 @@ from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 __all__ = ["EmulatorConfig", "EmulatorProcess", "PortInUseError", "Swarm", "run_vehicles", "serve"]
 
 READY_LINE = "px4emu ready"
+SENSOR_DEFAULTS = {"SIM_GPS_FIX": 3, "SIM_GPS_USED": 14, "SIM_BAT_PCT": 100}
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,10 @@ class EmulatorConfig:
         bind_host, remote_host: where to bind, where to send.
         airborne: start every vehicle armed and loitering at ``start_height`` m.
         params: PX4 parameter overrides for every vehicle.
+        gps_fix, gps_satellites, battery_remaining: the sensor state every vehicle reports
+            (GPS_FIX_TYPE, satellites, percent), to provoke failing checks; they become the
+            simulator parameters SIM_GPS_FIX, SIM_GPS_USED and SIM_BAT_PCT (:mod:`.params`),
+            which can also be changed at run time with PARAM_SET.
     """
 
     vehicles: int = 2
@@ -66,6 +71,9 @@ class EmulatorConfig:
     start_height: float = 100.0
     dt: float = 0.01
     params: dict[str, float] = field(default_factory=dict)
+    gps_fix: int = 3
+    gps_satellites: int = 14
+    battery_remaining: int = 100
 
     def vehicle_configs(self) -> list[VehicleConfig]:
         """The per-instance configurations."""
@@ -80,7 +88,8 @@ class EmulatorConfig:
                     remote_host=self.remote_host, api_port=self.api_port + i,
                     api_bind_port=self.api_bind_port + i, gcs_port=self.gcs_port,
                     gcs_bind_port=self.gcs_bind_port + i, airborne=self.airborne,
-                    start_height=self.start_height, seed=i, params=dict(self.params),
+                    start_height=self.start_height, seed=i,
+                    params={**self._sensor_params(), **self.params},
                 )
             )  # fmt: skip
         return out
@@ -101,7 +110,16 @@ class EmulatorConfig:
             args += ["--airborne", "--start-height", str(self.start_height)]
         for name, value in self.params.items():
             args += ["--param", f"{name}={value}"]
+        for name, value in self._sensor_params().items():
+            if name not in self.params:
+                args += ["--param", f"{name}={value}"]
         return args
+
+    def _sensor_params(self) -> dict[str, float]:
+        """The simulator parameters of the sensor state that differ from the defaults."""
+        state = {"SIM_GPS_FIX": self.gps_fix, "SIM_GPS_USED": self.gps_satellites,
+                 "SIM_BAT_PCT": self.battery_remaining}  # fmt: skip
+        return {k: float(v) for k, v in state.items() if v != SENSOR_DEFAULTS[k]}
 
 
 @dataclass

@@ -76,6 +76,9 @@ _SENSORS = (
     | M.MAV_SYS_STATUS_PREARM_CHECK
 )
 
+# without a 3D fix PX4 reports the GPS unhealthy and fails its pre-arm checks
+_NO_GPS = M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_PREARM_CHECK
+
 
 @dataclass
 class Snapshot:
@@ -109,6 +112,8 @@ class Snapshot:
     home_local: tuple[float, float, float]
     target: tuple[float, float, float, float]
     battery_remaining: int = 100
+    gps_fix: int = M.GPS_FIX_TYPE_3D_FIX
+    satellites: int = 14
 
 
 def _u16(v: float) -> int:
@@ -157,13 +162,14 @@ def build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
         )
     if name == "GPS_RAW_INT":
         return M.MAVLink_gps_raw_int_message(
-            t * 1000, M.GPS_FIX_TYPE_3D_FIX, int(s.lat * 1e7), int(s.lon * 1e7),
-            int(s.alt_amsl * 1000), 80, 120, _u16(gs * 100), _u16(cog * 100), 14,
+            t * 1000, s.gps_fix, int(s.lat * 1e7), int(s.lon * 1e7),
+            int(s.alt_amsl * 1000), 80, 120, _u16(gs * 100), _u16(cog * 100), s.satellites,
         )  # fmt: skip
     if name == "SYS_STATUS":
         ext = 0
+        health = _SENSORS if s.gps_fix >= M.GPS_FIX_TYPE_3D_FIX else _SENSORS & ~_NO_GPS
         return M.MAVLink_sys_status_message(
-            _SENSORS, _SENSORS, _SENSORS, 150, 12150, 500 if s.armed else 50,
+            _SENSORS, _SENSORS, health, 150, 12150, 500 if s.armed else 50,
             s.battery_remaining, 0, 0, 0, 0, 0, 0, ext, ext, ext,
         )  # fmt: skip
     if name == "EXTENDED_SYS_STATE":

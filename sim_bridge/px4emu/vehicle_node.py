@@ -25,7 +25,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from agent.interfaces import VehicleState
-from sim_bridge.px4emu import receiver, telemetry
+from sim_bridge.px4emu import geofence, receiver, telemetry
 from sim_bridge.px4emu.clock import SimClock
 from sim_bridge.px4emu.config import VehicleConfig, make_model
 from sim_bridge.px4emu.flight import LAUNCH_HEIGHT_M, FlightController
@@ -73,6 +73,8 @@ class EmulatedVehicle:
         self.armed = False
         self.launched = False
         self.crashes = 0
+        self.terminated = False  # GF_ACTION 4: flight termination until restart
+        self.fence = geofence.FenceMonitor(self.geo)
         self._rng = np.random.default_rng(cfg.seed)
         self._state = VehicleState(*self.home, 0.0, cfg.home_heading % 360.0, 0.0)
         self._prev_heading = self._state.heading
@@ -147,6 +149,8 @@ class EmulatedVehicle:
     def send_heartbeat(self) -> None:
         """HEARTBEAT on every link, now."""
         status = R.MAV_STATE_ACTIVE if self.armed else R.MAV_STATE_STANDBY
+        if self.terminated:
+            status = R.MAV_STATE_FLIGHT_TERMINATION
         self.send_all(
             R.MAVLink_heartbeat_message(
                 int(self.params["MAV_TYPE"]), R.MAV_AUTOPILOT_PX4,
@@ -185,6 +189,8 @@ class EmulatedVehicle:
         """Arm; refused in OFFBOARD without a setpoint stream, as PX4's offboard check."""
         if self.armed:
             return R.MAV_RESULT_ACCEPTED
+        if self.terminated:
+            return R.MAV_RESULT_TEMPORARILY_REJECTED
         if self.mode is FlightMode.OFFBOARD and not self.offboard.switch_allowed(
             self.clock.sim_time
         ):
@@ -296,6 +302,8 @@ class EmulatedVehicle:
             -speed * math.sin(math.radians(pitch)), speed, roll, pitch, s.heading,
             0.0, 0.0, self._yawspeed, sp.thrust if self.launched else 0.0,
             self.armed, self.launched, home_g, self.home, (sp.roll, sp.pitch, sp.yaw, sp.thrust),
+            int(self.params["SIM_BAT_PCT"]), int(self.params["SIM_GPS_FIX"]),
+            int(self.params["SIM_GPS_USED"]),
         )  # fmt: skip
 
     # -- tasks ----------------------------------------------------------------------------
@@ -339,6 +347,13 @@ class EmulatedVehicle:
         else:
             self._state = self._state._replace(time=self.clock.sim_time)
         t = self.clock.sim_time
+        self.fence.load(self.mission.lists[1])
+        if self.fence.check(self._state.x, self._state.y, t, active=self.armed and self.launched):
+            geofence.on_breach(self)
+        if self.flight.landed:
+            self.flight.landed = False
+            self.statustext("Landing detected")
+            self._disarm()
         snap: list[telemetry.Snapshot] = []
         for name, sched in self.streams.items():
             link = self.links[name]

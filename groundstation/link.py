@@ -323,3 +323,92 @@ class VehicleLink:
     async def stop_offboard(self) -> None:
         """Stop the offboard stream (MAVSDK commands AUTO.LOITER as it stops)."""
         await self._retry("stop offboard", self.offboard.stop)
+
+    # -- field preparation ---------------------------------------------------------------------
+
+    async def download_mission(self) -> list[Any]:
+        """The mission the vehicle holds, as raw mission items (retried)."""
+        return list(await self._retry("mission download", self.mission.download_mission))
+
+
+class SystemSession:
+    """The first autopilot on one URL through its own MAVSDK instance, without the checks of
+    :meth:`VehicleLink.connect` — for tools that *report* the vehicle type, autopilot and sysid
+    instead of refusing (``evade preflight``). Plugins made by :meth:`plugin` are destroyed
+    before the Mavsdk object on exit::
+
+        async with SystemSession(settings) as session:
+            params = session.plugin(ParamAsync)
+    """
+
+    def __init__(self, settings: LinkSettings) -> None:
+        self.settings = settings
+        self.system: Any = None
+        self._sdk: Any = None
+        self._plugins: list[Any] = []
+
+    def where(self) -> str:
+        s = self.settings
+        return f"vehicle {s.name} ({s.url})"
+
+    async def __aenter__(self) -> SystemSession:
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+        route_mavsdk_logs()
+        s = self.settings
+        self._sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            await self._sdk.add_any_connection(s.url)
+        except Exception as exc:  # the binding raises its own error types
+            self.close()
+            raise LinkError(f"{self.where()}: cannot open the connection ({exc})") from None
+        self.system = await self._sdk.first_autopilot(timeout_s=s.connect_timeout)
+        if self.system is None:
+            self.close()
+            raise LinkError(
+                f"{self.where()}: no autopilot appeared within {s.connect_timeout:g} s "
+                "(is the emulator, PX4 SITL or the Pixhawk sending to this port?)"
+            )
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.close()
+
+    async def check_sysid(self) -> None:
+        """LinkError unless the autopilot has the configured sysid."""
+        sysid = await self.system.get_system_id()
+        if sysid != self.settings.sysid:
+            raise LinkError(
+                f"{self.where()}: found sysid {sysid}, configured {self.settings.sysid}"
+            )
+
+    async def retry(self, what: str, call: Callable[[], Awaitable[T]]) -> T:
+        """``call()`` with the settings' timeout and retries; LinkError naming ``what``."""
+        s = self.settings
+        last: Exception | None = None
+        for attempt in range(s.retries + 1):
+            try:
+                async with asyncio.timeout(s.command_timeout):
+                    return await call()
+            except TimeoutError:
+                last = TimeoutError(f"no answer within {s.command_timeout:g} s")
+            except Exception as exc:  # MissionRawError, GeofenceError, ParamError, ...
+                last = exc
+            if attempt < s.retries:
+                await asyncio.sleep(s.backoff * 2**attempt)
+        raise LinkError(f"{self.where()}: {what} failed after {s.retries + 1} tries: {last}")
+
+    def plugin(self, cls: Callable[[Any], T]) -> T:
+        """A MAVSDK plugin of this system, destroyed with the session."""
+        p = cls(self.system)
+        self._plugins.append(p)
+        return p
+
+    def close(self) -> None:
+        """Destroy the plugins (newest first), then the Mavsdk object."""
+        for p in reversed(self._plugins):
+            p.destroy()
+        self._plugins = []
+        if self._sdk is not None:
+            self._sdk.destroy()
+            self._sdk = None

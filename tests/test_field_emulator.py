@@ -1,0 +1,126 @@
+"""The emulated PX4's geofence (GF_ACTION semantics) and sensor state, in-process (no sockets),
+and `evade doctor`."""
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from agent.frame import GeoOrigin
+from harness.cli import main
+from sim_bridge.px4emu import EmulatorConfig
+from sim_bridge.px4emu.config import VehicleConfig
+from sim_bridge.px4emu.geofence import inside_fence, parse_fence
+from sim_bridge.px4emu.mission import MissionItem
+from sim_bridge.px4emu.modes import FlightMode
+from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
+
+ORIGIN = GeoOrigin()
+
+
+def _poly(local, command=5001):
+    items = []
+    for i, (x, y) in enumerate(local):
+        lat, lon, _ = ORIGIN.to_global(x, y)
+        items.append(MissionItem(i, 0, command, 1, float(len(local)), 0, 0, 0,
+                                 round(lat * 1e7), round(lon * 1e7), 0.0, 1))  # fmt: skip
+    return items
+
+
+SQUARE = [(-500, -500), (500, -500), (500, 500), (-500, 500)]
+FAR = [(2000, 2000), (2100, 2000), (2100, 2100), (2000, 2100)]
+
+
+def test_fence_parsing_and_inside_rule():
+    areas = parse_fence(_poly(SQUARE), ORIGIN)
+    assert len(areas) == 1 and inside_fence(areas, 0, 0) and not inside_fence(areas, 600, 0)
+    hole = parse_fence(
+        _poly(SQUARE) + _poly([(-10, -10), (10, -10), (10, 10), (-10, 10)], 5002), ORIGIN
+    )
+    assert not inside_fence(hole, 0, 0) and inside_fence(hole, 100, 100)
+    bad = _poly(SQUARE)[:3]  # param1 says 4 vertices, 3 present: discarded as PX4 does
+    assert parse_fence(bad, ORIGIN) == []
+
+
+def _airborne(action):
+    v = EmulatedVehicle(VehicleConfig(params={"GF_ACTION": action}))
+    v._launch(0.0, 0.0, 100.0)
+    v.armed = True
+    v.flight.enter(FlightMode.AUTO_LOITER, v.state())
+    texts = []
+    v.statustext = lambda text, severity=6: texts.append(text)
+    return v, texts
+
+
+def _steps(v, n):
+    for _ in range(n):
+        v._step(v.clock.dt)
+
+
+@pytest.mark.parametrize(
+    ("action", "mode", "armed", "text"),
+    [
+        (0, FlightMode.AUTO_LOITER, True, None),
+        (1, FlightMode.AUTO_LOITER, True, "Geofence violation: warning only"),
+        (2, FlightMode.AUTO_LOITER, True, "Geofence violation: Hold"),
+        (3, FlightMode.AUTO_RTL, True, "Geofence violation: Return"),
+        (4, FlightMode.AUTO_LOITER, False, "Geofence violation: Flight termination"),
+        (5, FlightMode.AUTO_LAND, True, "Geofence violation: Land"),
+    ],
+)
+def test_breach_runs_gf_action(action, mode, armed, text):
+    v, texts = _airborne(action)
+    v.mission.lists[1] = _poly(SQUARE)
+    _steps(v, 30)
+    assert v.fence.breaches == 0 and texts == []
+    v.mission.lists[1] = _poly(FAR)  # the vehicle is now outside
+    _steps(v, 30)
+    assert v.fence.breaches == 1 and v.mode is mode and v.armed is armed
+    assert texts[:1] == ([text] if text else [])
+    _steps(v, 30)
+    assert v.fence.breaches == 1  # once per breach
+    if action == 4:
+        assert v.terminated and v.try_arm() == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+def test_land_action_ends_landed_and_disarmed():
+    v, texts = _airborne(5)
+    v.mission.lists[1] = _poly(FAR)
+    for _ in range(200):  # ≤ 200 s of simulation time
+        _steps(v, 100)
+        if not v.armed:
+            break
+    assert not v.armed and "Landing detected" in texts
+
+
+def test_sensor_state_becomes_simulator_parameters():
+    emu = EmulatorConfig(vehicles=1, gps_fix=1, gps_satellites=3, battery_remaining=20)
+    params = emu.vehicle_configs()[0].params
+    assert params == {"SIM_GPS_FIX": 1.0, "SIM_GPS_USED": 3.0, "SIM_BAT_PCT": 20.0}
+    args = emu.cli_args()
+    assert "SIM_GPS_FIX=1.0" in args and "SIM_BAT_PCT=20.0" in args
+    assert not any("SIM_" in a for a in EmulatorConfig().cli_args())
+    v = EmulatedVehicle(emu.vehicle_configs()[0])
+    snap = v._snapshot()
+    from sim_bridge.px4emu.telemetry import build
+
+    gps, status = build("GPS_RAW_INT", snap), build("SYS_STATUS", snap)
+    assert (gps.fix_type, gps.satellites_visible, status.battery_remaining) == (1, 3, 20)
+    assert not status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK
+
+
+def test_doctor_reports_versions_ports_devices_and_emulator(capsys):
+    assert main(["doctor"]) == 0
+    text = capsys.readouterr().out
+    for word in ("mavsdk", "pymavlink", "numpy", "14540", "14550", "4560", "18570",
+                 "serial devices", "emulated vehicle 1"):  # fmt: skip
+        assert word in text, word
+    assert text.count("answers, sysid") == 2
+
+
+def test_bad_input_is_one_line_not_a_traceback(capsys):
+    assert main(["preflight", "--yes"]) == 2
+    with pytest.raises(SystemExit) as exc:
+        main(["fence", "show", "--margin", "-5"])
+    assert exc.value.code == 2
+    assert main(["export", "no-such-weights.npz", "--out", "x.npz"]) == 2
+    assert main(["fence", "show", "--config", "no-such.yaml"]) == 2
+    assert "Traceback" not in capsys.readouterr().err

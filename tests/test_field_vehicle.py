@@ -1,0 +1,173 @@
+"""Field prep against two emulated PX4s (one subprocess, free ports): preflight, --fix, a
+provoked bad GPS fix, fence and mission round trips, a geofence breach through MAVLink."""
+
+import asyncio
+
+import pytest
+import yaml
+
+from groundstation import fence as gf
+from groundstation.link import SystemSession, VehicleLink
+from groundstation.preflight import Status, preflight, settings_for
+from harness.cli import main
+from harness.cmd_field import free_port_base
+from harness.config import load_config
+from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
+from sim_bridge.px4emu.runner import with_ports
+
+pytest.importorskip("mavsdk.asyncio")
+
+GOOD = {"NAV_LOITER_RAD": 100.0, "COM_OBL_RC_ACT": 5}
+
+
+@pytest.fixture(scope="module")
+def cfg_path(tmp_path_factory):
+    base = free_port_base()
+    path = tmp_path_factory.mktemp("field") / "field.yaml"
+    link = {
+        "f": {"url": f"udpin://127.0.0.1:{base}", "sysid": 1},
+        "e": {"url": f"udpin://127.0.0.1:{base + 1}", "sysid": 2},
+        "connect_timeout": 15.0,
+        "command_timeout": 5.0,
+    }
+    path.write_text(yaml.safe_dump({"link": link}))
+    emu = with_ports(EmulatorConfig(vehicles=2, speed_factor=5.0, airborne=True, params=GOOD), base)
+    with EmulatorProcess(emu, timeout=30.0):
+        yield str(path)
+
+
+def _run(coro, timeout=60.0):
+    return asyncio.run(asyncio.wait_for(coro, timeout))
+
+
+async def _set_params(cfg, vehicle, **values):
+    from mavsdk.asyncio.plugins.param import ParamAsync
+
+    async with SystemSession(settings_for(cfg, vehicle)) as s:
+        p = s.plugin(ParamAsync)
+        for name, value in values.items():
+            if isinstance(value, int):
+                await p.set_param_int(name, value)
+            else:
+                await p.set_param_float(name, value)
+
+
+def _rows(cfg, vehicles):
+    return {(r.vehicle, r.name): r for r in _run(preflight(cfg, vehicles))}
+
+
+def test_preflight_passes_on_a_configured_emulator(cfg_path, capsys):
+    assert main(["preflight", "--config", cfg_path]) == 0
+    text = capsys.readouterr().out
+    assert "30 pass, 0 warn, 0 fail: ready" in text
+
+
+def test_wrong_parameter_fails_its_row_and_fix_repairs_it(cfg_path, capsys):
+    cfg = load_config(cfg_path)
+    _run(_set_params(cfg, "f", COM_OBL_RC_ACT=0, FW_AIRSPD_MAX=18.0))
+    rows = _rows(cfg, ["f"])
+    failed = {name for (_, name), r in rows.items() if r.status is Status.FAIL}
+    assert failed == {"COM_OBL_RC_ACT", "FW_AIRSPD_MAX"}
+    assert rows["f", "COM_OBL_RC_ACT"].seen == "0 Position"
+    assert main(["preflight", "--config", cfg_path, "--vehicle", "f"]) == 1
+    capsys.readouterr()
+    assert main(["preflight", "--config", cfg_path, "--vehicle", "f", "--fix", "--yes"]) == 0
+    text = capsys.readouterr().out
+    assert "COM_OBL_RC_ACT: 0 Position -> 5" in text and "FW_AIRSPD_MAX: 18 m/s -> 20" in text
+    rows = _rows(cfg, ["f"])  # a second, independent preflight
+    assert all(r.status is Status.PASS for r in rows.values()), rows
+
+
+def test_provoked_bad_gps_fix_fails_its_row(cfg_path):
+    cfg = load_config(cfg_path)
+    _run(_set_params(cfg, "e", SIM_GPS_FIX=1, SIM_GPS_USED=3))  # GPS_FIX_TYPE_NO_FIX
+    try:
+        rows = _rows(cfg, ["e"])
+        failed = {name for (_, name), r in rows.items() if r.status is Status.FAIL}
+        assert failed == {"GPS fix", "GPS satellites", "pre-arm health"}
+        assert rows["e", "GPS fix"].seen == "NO_FIX"
+    finally:
+        _run(_set_params(cfg, "e", SIM_GPS_FIX=3, SIM_GPS_USED=14))
+    assert main(["preflight", "--config", cfg_path, "--vehicle", "e"]) == 0
+
+
+def test_fence_round_trips(cfg_path, capsys):
+    cfg = load_config(cfg_path)
+    assert main(["fence", "upload", "--config", cfg_path]) == 0
+    assert main(["fence", "show", "--config", cfg_path, "--vehicle", "e"]) == 0
+    assert "matches the config's fence" in capsys.readouterr().out
+    origin = gf.origin_of(cfg)
+    exact = [origin.to_global(x, y)[:2] for x, y in gf.fence_polygon(cfg)]
+
+    async def download(v):
+        async with SystemSession(settings_for(cfg, v)) as session:
+            return await gf.download(session)
+
+    for v in ("f", "e"):
+        polys, other = gf.polygons_from_items(_run(download(v)), origin)
+        assert other == 0 and len(polys) == 1 and polys[0].inclusion
+        got = [(p.lat, p.lon) for p in polys[0].vertices]
+        assert len(got) == 4
+        for (la, lo), (lb, lob) in zip(got, exact, strict=True):
+            assert abs(la - lb) <= 1e-7 and abs(lo - lob) <= 1e-7
+    assert main(["fence", "clear", "--config", cfg_path]) == 0
+    assert main(["fence", "show", "--config", cfg_path, "--vehicle", "f"]) == 1
+
+
+def test_mission_round_trips(cfg_path, capsys):
+    assert main(["mission", "upload", "--config", cfg_path]) == 0
+    capsys.readouterr()
+    assert main(["mission", "show", "--config", cfg_path]) == 0
+    text = capsys.readouterr().out
+    assert text.count("matches the configured loiter") == 2
+
+
+def test_geofence_breach_triggers_gf_action(cfg_path):
+    """A fence that leaves the loitering vehicle outside: GF_ACTION 3 → Return mode."""
+    cfg = load_config(cfg_path)
+    origin = gf.origin_of(cfg)
+    far = gf.to_vertices([(2000, 2000), (2100, 2000), (2100, 2100), (2000, 2100)], origin)
+
+    async def breach():
+        texts = []
+        link = VehicleLink(settings_for(cfg, "e"), origin)
+        try:
+            await link.connect()
+
+            async def collect():
+                async for t in link.telemetry.subscribe_status_text():
+                    texts.append(t.text)
+
+            task = asyncio.get_running_loop().create_task(collect())
+            await asyncio.sleep(0.3)
+            await link.mission.upload_geofence(gf.fence_items(far))
+            async with asyncio.timeout(15):
+                while link.tel.mode != "RETURN_TO_LAUNCH":
+                    await asyncio.sleep(0.05)
+            await asyncio.sleep(0.5)
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+            await link.hold()
+        finally:
+            await link.close()
+        async with SystemSession(settings_for(cfg, "e")) as session:
+            await gf.clear(session)
+        return texts
+
+    _run(_set_params(cfg, "e", GF_ACTION=3))
+    try:
+        texts = _run(breach())
+    finally:
+        _run(_set_params(cfg, "e", GF_ACTION=2))
+    assert any("Geofence violation: Return" in t for t in texts), texts
+
+
+def test_unreachable_vehicle_is_a_fail_row_not_a_traceback(tmp_path, capsys):
+    port = free_port_base()
+    path = tmp_path / "nobody.yaml"
+    link = {"f": {"url": f"udpin://127.0.0.1:{port}", "sysid": 1}, "connect_timeout": 1.0}
+    path.write_text(yaml.safe_dump({"link": link}))
+    assert main(["preflight", "--config", str(path), "--vehicle", "f"]) == 1
+    assert "connection" in capsys.readouterr().out
+    assert main(["mission", "show", "--config", str(path), "--vehicle", "f"]) == 2
+    assert "no autopilot" in capsys.readouterr().err

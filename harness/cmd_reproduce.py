@@ -1,0 +1,167 @@
+"""``evade reproduce`` (the paper's protocol, wire check, report) and ``evade report RUN``.
+
+    evade reproduce --profile quick|paper [--seeds N] [--dynamics kinematic|jsbsim]
+                    [--config C] [--store PATH] [--workers K] [--speed-factor K]
+    evade report RUN [--store PATH]
+
+Hidden budget options for tests and smoke runs: ``--episodes`` (learning episodes per seed),
+``--eval-episodes`` (test episodes per policy and seed), ``--wire-episodes`` (0 skips the wire
+check), ``--track-episodes`` (0 skips the trajectories).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shlex
+import sys
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from harness.store import DEFAULT_STORE
+
+out = Console(width=max(Console().width, 140))  # the results table: one line a row
+err = Console(stderr=True)
+
+
+def _count(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be ≥ 0, got {v}")
+    return v
+
+
+def _positive(text: str) -> int:
+    v = _count(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be ≥ 1, got {v}")
+    return v
+
+
+def add_parser(sub: Any) -> None:
+    """Add ``reproduce`` and ``report`` to the ``evade`` subcommands."""
+    hide = argparse.SUPPRESS
+    p = sub.add_parser("reproduce", help="the paper's protocol over seeds, a wire check, a report")
+    p.add_argument(
+        "--profile",
+        choices=("quick", "paper"),
+        default="quick",
+        help="quick: kinematic, minutes; paper: JSBSim, hours (default quick)",
+    )
+    p.add_argument("--config", help="YAML config (default: the embedded defaults)")
+    p.add_argument("--seeds", type=_positive, help="number of seeds (default: the profile's, 5)")
+    p.add_argument("--seed", type=_count, help="first seed (default: the config's)")
+    p.add_argument(
+        "--dynamics", choices=("kinematic", "jsbsim"), help="vehicle model (default: the profile's)"
+    )
+    p.add_argument("--store", default=str(DEFAULT_STORE), help="SQLite run store")
+    p.add_argument(
+        "--workers",
+        type=_positive,
+        default=os.cpu_count() or 1,
+        help="processes for the seeds (default: cores)",
+    )
+    p.add_argument("--speed-factor", type=float, help="K of the wire check (default 25)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--episodes", type=_positive, help=hide)
+    p.add_argument("--eval-episodes", type=_positive, help=hide)
+    p.add_argument("--wire-episodes", type=_count, help=hide)
+    p.add_argument("--track-episodes", type=_count, help=hide)
+    p.set_defaults(func=cmd_reproduce)  # fmt: skip
+    p = sub.add_parser("report", help="redraw a reproduce run's report from the store")
+    p.add_argument("run", help="run id (from `evade reproduce`)")
+    p.add_argument("--store", default=str(DEFAULT_STORE), help="SQLite run store")
+    p.set_defaults(func=cmd_report)
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """evade reproduce."""
+    from harness.cli import CliError
+    from harness.config import load_config, with_overrides
+    from harness.reproduce import PROFILES, profile_with, reproduce
+
+    if args.speed_factor is not None and not args.speed_factor > 0:
+        raise CliError("--speed-factor must be > 0")
+    cfg = load_config(args.config)
+    if args.seed is not None:
+        cfg = with_overrides(cfg, {"seed": args.seed})
+    profile = profile_with(
+        PROFILES[args.profile],
+        dynamics=args.dynamics,
+        seeds=args.seeds,
+        train_episodes=args.episodes,
+        eval_episodes=args.eval_episodes,
+        wire_episodes=args.wire_episodes,
+        track_episodes=args.track_episodes,
+        speed_factor=args.speed_factor,
+    )
+    command = "evade " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
+    try:
+        result = reproduce(cfg, profile, store_path=args.store, workers=args.workers,
+                           command=command or "evade reproduce", console=err,
+                           quiet=args.quiet)  # fmt: skip
+    except RuntimeError as exc:
+        raise CliError(str(exc)) from None
+    _print_summary(result.run_id, args.store, result.report)
+    wire = result.summary.get("wire") or {}
+    return 0 if wire.get("status", "done") == "done" else 1
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """evade report RUN."""
+    from pathlib import Path
+
+    from harness.cli import CliError
+    from harness.report import write_report
+    from harness.store import RunStore
+
+    if not Path(args.store).exists():
+        raise CliError(f"no store at {args.store}")
+    with RunStore(args.store) as store:
+        try:
+            info = store.run(args.run)
+        except KeyError as exc:
+            raise CliError(str(exc.args[0])) from None
+        if info.kind != "reproduce":
+            raise CliError(f"run {args.run} is a {info.kind} run; reports are for reproduce runs")
+        path = write_report(store, args.run)
+    _print_summary(args.run, args.store, str(path))
+    return 0
+
+
+def _print_summary(run_id: str, store_path: str, report: str) -> None:
+    """One screen: the results table, the wire check, the claims, where the report is."""
+    from harness.report import claims, load_run, results, table_rows, wire_comparison
+    from harness.store import RunStore
+
+    with RunStore(store_path) as store:
+        data = load_run(store, run_id)
+    table = results(data)
+    s = data.summary
+    header, rows = table_rows(table)
+    t = Table(title=f"run {run_id}: {len(s.get('seeds', []))} seeds × "
+              f"{s.get('train_episodes')} learning episodes, {s.get('eval_episodes')} test "
+              f"episodes per policy ({s.get('dynamics')}); mean [95 % CI over seeds]")  # fmt: skip
+    for h in header:
+        t.add_column(h, justify="left" if h == "policy" else "right")
+    for r in rows:  # compact cells: ".278 [.275,.279]"
+        t.add_row(*(re.sub(r"(?<![\d.])0\.", ".", c).replace(", ", ",") for c in r))
+    out.print(t)
+    wc = wire_comparison(data)
+    if wc:
+        from harness.report import _wire_text
+
+        out.print(_wire_text(wc), markup=False, highlight=False)
+    for claim, ok, evidence in claims(data, table):
+        mark = {True: "yes", False: "NO ", None: "n/a"}[ok]
+        out.print(f"[{mark}] {claim}: {evidence}", markup=False, highlight=False)
+    wall = s.get("wall_s") or {}
+    if wall:
+        out.print("wall time: " + ", ".join(f"{k} {v:.0f} s" for k, v in wall.items()))
+    out.print(f"report: {report} (and report.html beside it)", markup=False, highlight=False)

@@ -1,0 +1,338 @@
+"""``evade reproduce``: the paper's protocol over several seeds, a wire check, and the report.
+
+Per seed (seeds in a spawn process pool, :func:`harness.experiments.compare`): Sarsa learning
+for 14,362 episodes, then 1,200 greedy test episodes each of random, fixed-rule, learned and
+to-goal (a control) on the seed's evaluation streams. Then:
+
+* **tracks** — a few test episodes of every policy are flown again with
+  :class:`harness.runner.WorldRunner` (first seed, its stored weights, the same evaluation
+  streams), keeping the first episode of each ending with both UAVs' positions at every control
+  step; saved as ``runs/<run-id>/tracks.json`` so ``evade report`` can redraw them;
+* **wire check** — the learned policy of the first seed for ≥ 20 episodes through MAVSDK against
+  two emulated PX4s (:func:`harness.fly.emulated_vehicles` + :func:`harness.fly.fly`, on free
+  UDP ports, speed factor K), stored as a ``fly`` run and compared with the in-process test of
+  the same seed (goal fractions with Wilson 95 % intervals);
+* **report** — :func:`harness.report.write_report`.
+
+Profiles: ``quick`` (kinematic, 5 seeds, full episode counts, 20 wire episodes at K = 25;
+minutes on two cores) and ``paper`` (JSBSim, 5 seeds in parallel across cores, wire check at
+K = 5; hours).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+from agent.sarsa import SarsaLearner
+from agent.tiles import TileCoder
+from harness.components import POLICIES, make_learner, weights_meta
+from harness.config import EvadeConfig, with_overrides
+from harness.store import RunStore
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A budget of the protocol: episodes per phase, seeds, wire check (K = speed factor)."""
+
+    name: str
+    dynamics: str
+    seeds: int
+    train_episodes: int = 14362
+    eval_episodes: int = 1200
+    wire_episodes: int = 20
+    speed_factor: float = 25.0
+    track_episodes: int = 200  # at most this many test episodes re-flown per policy for tracks
+
+
+PROFILES = {
+    "quick": Profile("quick", "kinematic", seeds=5),
+    # at K = 25 the JSBSim emulator denied OFFBOARD on this 2-core machine (cause not
+    # investigated); K = 5 works
+    "paper": Profile("paper", "jsbsim", seeds=5, speed_factor=5.0, track_episodes=40),
+}
+
+
+@dataclass
+class Outcome:
+    """What a reproduction produced."""
+
+    run_id: str
+    report: str
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+Advance = Callable[[str, int], None]  # (bar name, episodes just finished)
+
+
+def free_port_base(span: int = 62, tries: int = 200) -> int:
+    """A base port P with every UDP port the emulator pair uses free (P … P + span)."""
+    import random
+
+    needed = (0, 1, 10, 11, 40, 41, 60, 61)  # api, gcs, api bind, gcs bind (×2 vehicles)
+    rnd = random.Random(os.getpid() ^ time.monotonic_ns())
+    for _ in range(tries):
+        base = rnd.randrange(20_000, 60_000 - span)
+        socks = []
+        try:
+            for off in needed:
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + off))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free block of UDP ports for the emulated vehicles")
+
+
+def load_weights(cfg: EvadeConfig, path: str) -> tuple[TileCoder, SarsaLearner]:
+    """A coder and learner with the weights of ``path`` (written by the seed's training)."""
+    coder, learner = make_learner(cfg)
+    learner.load(path, weights_meta(cfg))
+    return coder, learner
+
+
+def record_tracks(
+    cfg: EvadeConfig,
+    seed: int,
+    coder: TileCoder,
+    learner: SarsaLearner,
+    *,
+    max_episodes: int,
+    stored: dict[str, list[str]] | None = None,
+    advance: Advance | None = None,
+) -> list[dict[str, Any]]:
+    """Re-fly test episodes of every policy; the first episode of each ending, with tracks.
+
+    Uses the seed's evaluation streams, so episode i is test episode i of the run (the
+    compiled kinematic loop and the Python world give the same episodes bit for bit);
+    ``stored`` (policy → stored endings) marks whether each re-flown ending matches the store.
+    Positions in m (x North, y East) at every control step.
+    """
+    from agent.mdp import ENDING_NAMES
+    from harness.runner import WorldRunner
+    from harness.world import EVALUATE, Track, spawn_streams
+
+    out: list[dict[str, Any]] = []
+    chunk = 10 if cfg.dynamics.model == "kinematic" else 2
+    for policy in POLICIES:
+        runner = WorldRunner(cfg, spawn_streams(seed, EVALUATE))
+        c = coder.copy() if policy == "learned" else None
+        seen: set[str] = set()
+        done = 0
+        while done < max_episodes and len(seen) < 4:
+            tracks: list[Track] = []
+            k = min(chunk, max_episodes - done)
+            res = runner.batch(k, policy, c, learner if c is not None else None, False, tracks)
+            for j, (code, tr) in enumerate(zip(res.ending, tracks, strict=True)):
+                name = ENDING_NAMES[int(code)]
+                if name in seen:
+                    continue
+                seen.add(name)
+                ref = (stored or {}).get(policy, [])
+                i = done + j
+                out.append({
+                    "policy": policy, "seed": seed, "episode": i, "ending": name,
+                    "steps": int(res.steps[j]),
+                    "matches_store": ref[i] == name if i < len(ref) else None,
+                    "f": [[round(x, 2), round(y, 2)] for x, y in tr.f],
+                    "e": [[round(x, 2), round(y, 2)] for x, y in tr.e],
+                })  # fmt: skip
+            done += k
+            if advance is not None:
+                advance("tracks", k)
+        if advance is not None:
+            advance("tracks", max_episodes - done)  # the bar counts budgeted episodes
+    return out
+
+
+def wire_check(
+    cfg: EvadeConfig,
+    seed: int,
+    coder: TileCoder,
+    learner: SarsaLearner,
+    store: RunStore,
+    *,
+    episodes: int,
+    speed_factor: float,
+    log_path: str | None = None,
+    advance: Advance | None = None,
+) -> dict[str, Any]:
+    """The learned policy through MAVSDK against two emulated PX4s; the ``fly`` run's facts."""
+    from groundstation.link import LinkError
+    from harness.fly import emulated_vehicles, fly
+
+    base = free_port_base()
+    wcfg = with_overrides(cfg, {
+        "seed": seed, "link.speed_factor": speed_factor,
+        "link.f.url": f"udpin://127.0.0.1:{base}", "link.e.url": f"udpin://127.0.0.1:{base + 1}",
+        "link.f.sysid": 1, "link.e.sysid": 2,
+    })  # fmt: skip
+    out: dict[str, Any] = {"seed": seed, "speed_factor": speed_factor, "episodes": episodes,
+                           "port_base": base, "status": "failed", "error": None}  # fmt: skip
+    seen = [0]
+
+    def on_episode(res: Any) -> None:
+        out["run_id"] = res.run_id
+        if advance is not None:
+            advance("wire", len(res.episodes) - seen[0])
+        seen[0] = len(res.episodes)
+
+    watchdog = 120.0 + episodes * 60.0 * 25.0 / max(speed_factor, 1.0)  # wall s
+    try:
+        with emulated_vehicles(wcfg, log_path=log_path):
+            res = asyncio.run(
+                asyncio.wait_for(
+                    fly(wcfg, policy="learned", episodes=episodes, store=store,
+                        coder=coder.copy(), learner=learner, on_episode=on_episode),
+                    watchdog,
+                )
+            )  # fmt: skip
+        out.update(run_id=res.run_id, status=res.status, realtime_factor=res.realtime_factor,
+                   wall_s=res.wall_s)  # fmt: skip
+    except (LinkError, RuntimeError, TimeoutError, OSError) as exc:
+        out["error"] = f"{type(exc).__name__}: {exc}"
+    if "run_id" not in out:  # no episode finished: find the fly run by its config
+        for info in store.runs():
+            if info.kind == "fly" and info.config.get("link", {}).get("f", {}).get("url") == (
+                wcfg.link.f.url
+            ):
+                out["run_id"] = info.run_id
+                break
+    return out
+
+
+def _bars(console: Console, quiet: bool) -> Progress:
+    return Progress(
+        TextColumn("{task.description:<7}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        disable=quiet,
+    )
+
+
+def reproduce(
+    cfg: EvadeConfig,
+    profile: Profile,
+    *,
+    store_path: str,
+    workers: int,
+    command: str = "evade reproduce",
+    console: Console | None = None,
+    quiet: bool = False,
+) -> Outcome:
+    """Run the whole protocol with ``profile``'s budget; returns the run id and report path.
+
+    ``cfg.seed`` is the first seed; seeds are ``cfg.seed … cfg.seed + profile.seeds − 1``.
+    """
+    from harness.experiments import compare
+    from harness.report import write_report
+
+    console = console or Console(stderr=True)
+    cfg = with_overrides(cfg, {"dynamics.model": profile.dynamics})
+    seeds = [cfg.seed + i for i in range(profile.seeds)]
+    p = profile
+    times: dict[str, float] = {}
+    with RunStore(store_path) as store:
+        run_id = store.start_run("reproduce", cfg.model_dump(), cfg.seed)
+        summary: dict[str, Any] = {
+            "profile": p.name, "dynamics": p.dynamics, "seeds": seeds,
+            "train_episodes": p.train_episodes, "eval_episodes": p.eval_episodes,
+            "command": command, "workers": workers,
+        }  # fmt: skip
+        try:
+            with _bars(console, quiet) as bar:
+                n_test = p.eval_episodes * len(POLICIES) * len(seeds)
+                tasks = {
+                    "train": bar.add_task("train", total=p.train_episodes * len(seeds)),
+                    "test": bar.add_task("test", total=n_test),
+                    "tracks": bar.add_task("tracks", total=p.track_episodes * len(POLICIES)),
+                    "wire": bar.add_task("wire", total=p.wire_episodes),
+                    "report": bar.add_task("report", total=1),
+                }  # fmt: skip
+
+                def advance(name: str, n: int) -> None:
+                    bar.advance(tasks[name], n)
+
+                def on_seed(label: str, n: int) -> None:
+                    advance("train" if label.endswith("train") else "test", n)
+
+                t0 = time.perf_counter()
+                res = compare(cfg, seeds, train_episodes=p.train_episodes,
+                              eval_episodes=p.eval_episodes, store_path=store_path,
+                              run_id=run_id, workers=min(workers, len(seeds)),
+                              progress=on_seed)  # fmt: skip
+                times["seeds"] = time.perf_counter() - t0
+                summary.update(policies=res["policies"], weights=res["weights"],
+                               episodes_per_second=res["episodes_per_second"])  # fmt: skip
+                coder, learner = load_weights(cfg, res["weights"][0])
+                t0 = time.perf_counter()
+                if p.track_episodes > 0:
+                    stored = {
+                        pol: [r["ending"] for r in store.episodes(run_id, phase="test",
+                                                                   policy=pol)
+                              if r["seed"] == seeds[0]]
+                        for pol in POLICIES
+                    }  # fmt: skip
+                    tracks = record_tracks(cfg, seeds[0], coder, learner,
+                                           max_episodes=p.track_episodes, stored=stored,
+                                           advance=advance)  # fmt: skip
+                    import json
+
+                    from harness.report import TRACKS_FILE
+
+                    (store.artefact_dir(run_id) / TRACKS_FILE).write_text(json.dumps(tracks))
+                    summary["tracks"] = TRACKS_FILE
+                times["tracks"] = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                if p.wire_episodes > 0:
+                    summary["wire"] = wire_check(cfg, seeds[0], coder, learner, store,
+                                                 episodes=p.wire_episodes,
+                                                 speed_factor=p.speed_factor,
+                                                 advance=advance)  # fmt: skip
+                times["wire"] = time.perf_counter() - t0
+                summary["wall_s"] = times
+                status = (
+                    "done"
+                    if summary.get("wire", {}).get("status", "done") == "done"
+                    else ("failed")
+                )
+                store.finish_run(run_id, status, summary)
+                t0 = time.perf_counter()
+                report = write_report(store, run_id)
+                times["report"] = time.perf_counter() - t0
+                advance("report", 1)
+        except KeyboardInterrupt:
+            store.finish_run(run_id, "interrupted", summary)
+            raise
+        except BaseException:
+            store.finish_run(run_id, "failed", summary)
+            raise
+        store.finish_run(run_id, status, summary)
+    return Outcome(run_id, str(report), summary)
+
+
+def profile_with(profile: Profile, **changes: Any) -> Profile:
+    """``profile`` with the given fields replaced (None values are ignored)."""
+    return replace(profile, **{k: v for k, v in changes.items() if v is not None})

@@ -194,7 +194,10 @@ def _main_px4(argv: list[str] | None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
-    if "--px4" in (sys.argv[1:] if argv is None else argv):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["--"]:  # `evade sim -- --px4 ...` forwards the separator too
+        argv = argv[1:]
+    if "--px4" in argv:
         return _main_px4(argv)
     config = parse_args(argv)
     try:

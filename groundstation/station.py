@@ -217,7 +217,7 @@ class GroundStation:
         except LinkLostError as exc:
             ep.stats.ending = Ending.LINK_LOST
             self._enter(Phase.ABORT, str(exc))
-        except PhaseTimeoutError as exc:
+        except LinkError as exc:  # a phase timed out, or a command failed after its retries
             ep.stats.ending = Ending.ABORT
             self._enter(Phase.ABORT, str(exc))
         finally:

@@ -253,6 +253,7 @@ class LinkConfig(BaseModel):
     loiter_tolerance: float = Field(0.3, gt=0.0, le=1.0)
     phase_timeout: float = Field(400.0, gt=0.0, le=10_000.0)
     link_timeout: float = Field(3.0, gt=0.0, le=60.0)  # wall s
+    max_aborts: int = Field(3, ge=0, le=1000)  # aborted episodes in a row before the run stops
     speed_factor: float = Field(1.0, gt=0.0, le=1000.0)  # expected K (and for --start-sim)
 
 

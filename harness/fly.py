@@ -146,6 +146,7 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
         t_wall, t_ap = time.monotonic(), f.tel.time or 0.0
         phase = "train" if train else "test"
         name = "sarsa" if train else policy
+        aborts = 0
         for i in range(episodes):
             ep = await gs.run_episode(agent)
             st = ep.stats
@@ -159,7 +160,13 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
             if on_episode is not None:
                 on_episode(result)
             if ep.stats.ending.name in ("LINK_LOST", "ABORT"):
+                aborts += 1
+                if aborts > cfg.link.max_aborts:
+                    raise LinkError(f"{aborts} episodes in a row aborted; last: "
+                                    f"{ep.transitions[-1].detail}")  # fmt: skip
                 await _recover(gs, f, e, cfg)
+            else:
+                aborts = 0
     except (asyncio.CancelledError, KeyboardInterrupt):
         result.status = "interrupted"
         await _hold_both(f, e)

@@ -1,0 +1,154 @@
+"""Ablations of the paper's open choices: each arm is config overrides, run over several seeds.
+
+    nice -n 10 .venv/bin/python scripts/ablations.py --seeds 5 --workers 2 --out runs/ablations.json
+
+Kinematic, in-process: per arm and seed, Sarsa learning for 14,362 episodes from
+``configs/default.yaml`` with the arm's overrides, then 1,200 greedy test episodes of the learned
+and the fixed-rule policy on the seed's evaluation streams. Prints one Markdown table (mean over
+seeds [95 % percentile bootstrap over seeds]) and writes the per-seed numbers as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from agent.mdp import ENDING_NAMES  # noqa: E402
+from harness.config import load_config, parse_config, with_overrides  # noqa: E402
+from harness.experiments import evaluate, train, warm_up  # noqa: E402
+from harness.report import curve_metrics  # noqa: E402
+from harness.stats import bootstrap_ci, per_seed_metrics  # noqa: E402
+
+# "32 tiles across each variable's range": one tiling, width = range / 32 (angles 360/32)
+_RANGE32 = {"v_f": 10 / 32, "psi_f": 11.25, "d_fg": 750 / 32, "om_g": 11.25,
+            "v_e": 10 / 32, "psi_e": 11.25, "d_fe": 750 / 32, "om_e": 11.25}  # fmt: skip
+_W = load_config(None).tiles.widths
+
+# (group, arm label, overrides over configs/default.yaml)
+ARMS: list[tuple[str, str, dict[str, Any]]] = [
+    ("baseline", "default (γ 0.99, α 0.2/256, relative, q_init 400)", {}),
+    ("baseline", "configs/paper.yaml as printed", {"@paper": True}),
+    ("gamma", "sarsa.gamma = 0 (printed)", {"sarsa.gamma": 0.0}),
+    ("gamma", "sarsa.gamma = 0.9", {"sarsa.gamma": 0.9}),
+    ("alpha", "α / n_tilings: alpha_per_active false, alpha 0.2/32",
+     {"sarsa.alpha_per_active": False, "sarsa.alpha": 0.2 / 32}),
+    ("alpha", "α per tile: alpha_per_active false, alpha 0.1 (printed)",
+     {"sarsa.alpha_per_active": False, "sarsa.alpha": 0.1}),
+    ("tiles", "tiles.n_tilings = 8", {"tiles.n_tilings": 8}),
+    ("tiles", "1 tiling of 32 tiles per range", {"tiles.n_tilings": 1, "tiles.widths": _RANGE32}),
+    ("tiles", "tiles.widths × 0.5", {"tiles.widths": {k: v / 2 for k, v in _W.items()}}),
+    ("tiles", "tiles.widths × 2", {"tiles.widths": {k: v * 2 for k, v in _W.items()}}),
+    ("bearings", "scenario.relative_bearings = false (printed)",
+     {"scenario.relative_bearings": False}),
+    ("period", "episode.decision_period = 0.5 s", {"episode.decision_period": 0.5}),
+    ("period", "episode.decision_period = 2 s", {"episode.decision_period": 2.0}),
+    ("entry", "no entry randomisation (lateral 0, lead 0)",
+     {"scenario.entry_lateral_f": 0.0, "scenario.entry_lateral_e": 0.0,
+      "scenario.entry_lead": 0.0}),
+    ("entry", "wide entries (lateral 150 m, lead 300 m)",
+     {"scenario.entry_lateral_f": 150.0, "scenario.entry_lateral_e": 150.0,
+      "scenario.entry_lead": 300.0}),
+    ("q_init", "sarsa.q_init = 0", {"sarsa.q_init": 0.0}),
+    ("fixed_rule", "fixed_rule.turn = away", {"fixed_rule.turn": "away"}),
+]  # fmt: skip
+
+
+def arm_config(overrides: dict[str, Any]) -> dict[str, Any]:
+    """The arm's whole config as plain data (``@paper``: start from configs/paper.yaml)."""
+    over = dict(overrides)
+    base = load_config(ROOT / "configs" / "paper.yaml" if over.pop("@paper", False) else None)
+    return with_overrides(base, over).model_dump()
+
+
+def job(cfg_data: dict[str, Any], seed: int, n_train: int, n_eval: int) -> dict[str, Any]:
+    """One arm and seed: learning-curve facts and test metrics of learned and fixed-rule."""
+    cfg = parse_config(cfg_data, "<arm>")
+    warm_up(cfg)
+    t0 = time.perf_counter()
+    coder, learner, tr = train(cfg, seed, episodes=n_train)
+    curve = curve_metrics(np.array(ENDING_NAMES, dtype=object)[tr.ending], tr.mean_q)
+    out: dict[str, Any] = {"seed": seed, "curve": curve}
+    for policy in ("learned", "fixed-rule"):
+        res = evaluate(cfg, seed, policy, episodes=n_eval, coder=coder, learner=learner)
+        out[policy] = per_seed_metrics(res.ending, res.steps)
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def _cell(values: list[float], fmt: str, rng: np.random.Generator) -> str:
+    v = np.array(values, dtype=float)
+    if len(v) < 2:
+        return fmt.format(v.mean())
+    lo, hi = bootstrap_ci(v, rng)
+    return f"{fmt.format(v.mean())} [{fmt.format(lo)}, {fmt.format(hi)}]"
+
+
+def table(results: dict[str, list[dict[str, Any]]]) -> str:
+    """The Markdown table of every arm (mean over seeds [95 % bootstrap CI])."""
+    rng = np.random.default_rng(0)
+    head = ("| arm | learned goal | collision | attack | out | steps | min seed goal "
+            "| Q settles at | attack bump | fixed-rule goal |")  # fmt: skip
+    lines = [head, "|" + "---|" * 10]
+    for _group, label, _over in ARMS:
+        per = results.get(label)
+        if not per:
+            continue
+        L = [p["learned"] for p in per]
+        qs = [p["curve"]["q_settled"] for p in per if p["curve"]["q_settled"] is not None]
+        bumps = sum(p["curve"]["attack_bump"] for p in per)
+        lines.append(
+            f"| {label} | {_cell([m['goal'] for m in L], '{:.3f}', rng)} "
+            f"| {np.mean([m['collision'] for m in L]):.3f} "
+            f"| {np.mean([m['attack'] for m in L]):.3f} | {np.mean([m['out'] for m in L]):.3f} "
+            f"| {np.mean([m['mean_steps'] for m in L]):.1f} | {min(m['goal'] for m in L):.3f} "
+            f"| {int(np.median(qs)) if qs else '—'} | {bumps}/{len(per)} "
+            f"| {_cell([p['fixed-rule']['goal'] for p in per], '{:.3f}', rng)} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--episodes", type=int, default=14362, help="learning episodes per seed")
+    ap.add_argument("--eval-episodes", type=int, default=1200)
+    ap.add_argument("--only", help="run only arms whose group is this (e.g. gamma)")
+    ap.add_argument("--out", help="write per-seed results as JSON here")
+    a = ap.parse_args()
+    arms = [arm for arm in ARMS if a.only in (None, arm[0])]
+    ctx = mp.get_context("spawn")  # numba and forked threads do not mix
+    results: dict[str, list[dict[str, Any]]] = {label: [] for _, label, _ in arms}
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=a.workers, mp_context=ctx) as pool:
+        futs = {
+            pool.submit(job, arm_config(over), seed, a.episodes, a.eval_episodes): label
+            for _, label, over in arms
+            for seed in range(a.seeds)
+        }
+        for fut, label in futs.items():
+            results[label].append(fut.result())
+            print(f"{label}: seed {results[label][-1]['seed']} done", file=sys.stderr)
+    for per in results.values():
+        per.sort(key=lambda p: p["seed"])
+    print(table(results))
+    print(f"\n{len(futs)} jobs in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    if a.out:
+        Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.out).write_text(json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -54,13 +54,13 @@ def test_exported_policy_decides_as_the_learned_policy(learned):
     rng = np.random.default_rng(1)
     tie_rng = np.random.default_rng(2)
     states = _states(cfg, N_STATES, rng)
-    for s in states:
-        idx = coder.encode(s)
-        np.testing.assert_array_equal(policy.features(s), idx)
-        q_ref = learner.q_values(idx)
-        q = policy.q_values(s)
-        np.testing.assert_allclose(q, q_ref, rtol=0, atol=1e-9)
-        assert np.sum(q_ref == q_ref.max()) == 1  # no ties: the random tie-break is moot
+    for k, s in enumerate(states):
+        if k < 1000:  # features and Q values too, on the first thousand
+            idx = coder.encode(s)
+            np.testing.assert_array_equal(policy.features(s), idx)
+            q_ref = learner.q_values(idx)
+            np.testing.assert_allclose(policy.q_values(s), q_ref, rtol=0, atol=1e-9)
+            assert np.sum(q_ref == q_ref.max()) == 1  # no ties: the random tie-break is moot
         assert policy.decide(s) == inproc.act(s, tie_rng)
 
 

@@ -12,3 +12,8 @@ link:
   entry_delay_max: 10.0    # the two UAVs leave their loiters up to 10 s apart
   phase_timeout: 400.0     # s of autopilot time per phase before an abort
   link_timeout: 3.0        # wall s of silence = link lost (MAVSDK's heartbeat timeout)
+  # Offboard loss is judged in autopilot time, as PX4 SITL in lockstep does: PX4's default
+  # COM_OF_LOSS_T = 1 s is 0.04 s of wall time at K = 25, tighter than a Python ground station
+  # on a loaded 2-core machine can promise. Emulated runs allow 10 s of autopilot time
+  # (0.4 s wall at K = 25); `evade preflight` shows the value a real vehicle has.
+  sim_params: {COM_OF_LOSS_T: 10.0}

@@ -54,6 +54,10 @@ class LinkLostError(LinkError):
     """A vehicle stopped sending telemetry."""
 
 
+class FailsafeError(LinkError):
+    """The autopilot left OFFBOARD by itself (offboard loss, geofence, ...)."""
+
+
 class PhaseTimeoutError(LinkError):
     """A phase did not complete in time (autopilot or wall-clock watchdog)."""
 
@@ -298,6 +302,10 @@ class GroundStation:
 
         def watch() -> None:
             nonlocal seen
+            for link in (self.f, self.e):
+                if link.tel.mode != "OFFBOARD":  # an autopilot failsafe took over
+                    raise FailsafeError(f"{link.where()}: left OFFBOARD for {link.tel.mode} "
+                                        "during the episode")  # fmt: skip
             if seen == Ending.NONE:
                 f, e = self.f.state(), self.e.state()
                 seen = Ending(check_ending(f.x, f.y, e.x, e.y, self.s))

@@ -254,6 +254,8 @@ class LinkConfig(BaseModel):
     phase_timeout: float = Field(400.0, gt=0.0, le=10_000.0)
     link_timeout: float = Field(3.0, gt=0.0, le=60.0)  # wall s
     max_aborts: int = Field(3, ge=0, le=1000)  # aborted episodes in a row before the run stops
+    # PX4 parameters the emulated vehicles start with under --start-sim (PX4 names and units)
+    sim_params: dict[str, float] = Field(default_factory=dict)
     speed_factor: float = Field(1.0, gt=0.0, le=1000.0)  # expected K (and for --start-sim)
 
 

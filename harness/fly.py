@@ -73,7 +73,7 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None) -> Iterator
         vehicles=2, dynamics=cfg.dynamics.model, speed_factor=link.speed_factor,
         origin=GeoOrigin(link.origin.lat, link.origin.lon, link.origin.alt),
         homes=[(s.loiter_f_x, s.loiter_f_y), (s.loiter_e_x, s.loiter_e_y)],
-        airborne=True, start_height=s.height,
+        airborne=True, start_height=s.height, params=dict(link.sim_params),
     )  # fmt: skip
     if pf != 14540:
         emu = with_ports(emu, pf)

@@ -210,6 +210,11 @@ def wire_check(
                    wall_s=res.wall_s)  # fmt: skip
     except (LinkError, RuntimeError, TimeoutError, OSError) as exc:
         out["error"] = f"{type(exc).__name__}: {exc}"
+    except Exception as exc:  # a bug on the wire path must not cost the in-process results
+        import traceback
+
+        out["error"] = f"{type(exc).__name__}: {exc}"
+        out["traceback"] = traceback.format_exc()
     if "run_id" not in out:  # no episode finished: find the fly run by its config
         for info in store.runs():
             if info.kind == "fly" and info.config.get("link", {}).get("f", {}).get("url") == (

@@ -108,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "sim", help="run emulated PX4 vehicles (python -m sim_bridge)", add_help=False
     )
-    p.add_argument("sim_args", nargs=argparse.REMAINDER)
+    p.add_argument("sim_args", nargs=argparse.REMAINDER)  # handled in main()
     for module in _command_modules():
         module.add_parser(sub)
     return parser
@@ -360,19 +360,17 @@ def cmd_fly(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_sim(args: argparse.Namespace) -> int:
-    """evade sim: the emulated PX4 vehicles (same flags as python -m sim_bridge)."""
-    from sim_bridge.__main__ import main as sim_main
-
-    return sim_main(args.sim_args)
-
-
 COMMANDS = {"train": cmd_train, "evaluate": cmd_evaluate, "compare": cmd_compare,
-            "fly": cmd_fly, "sim": cmd_sim}  # fmt: skip
+            "fly": cmd_fly}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``evade`` console script."""
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["sim"]:  # every flag belongs to python -m sim_bridge
+        from sim_bridge.__main__ import main as sim_main
+
+        return sim_main(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         handler = getattr(args, "func", None) or COMMANDS[args.command]

@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from agent.tiles import TileCoder
+
 
 @dataclass(frozen=True)
 class SarsaConfig:
@@ -177,19 +179,26 @@ class SarsaLearner:
 
     # -- persistence -------------------------------------------------------------------------
 
-    def save(self, path: str | Path, meta: dict[str, Any]) -> Path:
-        """Write weights and the full config (``meta``: tile coder, MDP, …) to one ``.npz``."""
+    def save(self, path: str | Path, meta: dict[str, Any], coder: TileCoder | None = None) -> Path:
+        """Write weights, the full config (``meta``: tile coder, MDP, …) and, with joint
+        tilings, the coder's index hash table to one ``.npz``."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         full = {"sarsa": asdict(self.config), **meta}
-        np.savez(path, w=self.w, meta=np.array(json.dumps(full, sort_keys=True)))
+        extra: dict[str, np.ndarray] = {}
+        if coder is not None and len(coder.iht):
+            keys, values = coder.iht_arrays()
+            extra = {"iht_keys": keys, "iht_values": values,
+                     "iht_collisions": np.array(coder.collisions)}  # fmt: skip
+        np.savez(path, w=self.w, meta=np.array(json.dumps(full, sort_keys=True)), **extra)
         return path
 
-    def load(self, path: str | Path, meta: dict[str, Any]) -> None:
+    def load(self, path: str | Path, meta: dict[str, Any], coder: TileCoder | None = None) -> None:
         """Load weights written by :meth:`save`; raise ConfigMismatchError if configs differ.
 
         The Sarsa step parameters (α, ε, λ) may differ — only what changes the meaning of the
-        weights is compared: the tile coder, the MDP, the action count and γ.
+        weights is compared: the tile coder, the MDP, the action count and γ. With joint
+        tilings the saved index hash table is restored into ``coder``.
         """
         stored, w = read_weights(path)
         expected = json.loads(json.dumps({"sarsa": {"gamma": self.config.gamma}, **meta}))
@@ -207,6 +216,13 @@ class SarsaLearner:
                 + "; ".join(shape + diffs)
             )
         self.w[:] = w
+        if coder is not None:
+            with np.load(Path(path), allow_pickle=False) as data:
+                if "iht_keys" in data:
+                    coder.restore_iht(data["iht_keys"], data["iht_values"],
+                                      int(data["iht_collisions"]))  # fmt: skip
+                elif coder.config.joint:
+                    raise ConfigMismatchError(f"{path}: joint tilings but no index hash table")
 
 
 def read_weights(path: str | Path) -> tuple[dict[str, Any], np.ndarray]:

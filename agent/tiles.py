@@ -254,6 +254,19 @@ class TileCoder:
         twin.stats[:] = self.stats
         return twin
 
+    def iht_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The IHT's (keys, indices) in insertion order, for saving beside the weights."""
+        keys = np.fromiter(self.iht.keys(), dtype=np.int64, count=len(self.iht))
+        values = np.fromiter(self.iht.values(), dtype=np.int64, count=len(self.iht))
+        return keys, values
+
+    def restore_iht(self, keys: np.ndarray, values: np.ndarray, collisions: int = 0) -> None:
+        """Refill the IHT from :meth:`iht_arrays` (joint tilings then index as when saved)."""
+        self.iht.clear()
+        for k, v in zip(keys.tolist(), values.tolist(), strict=True):
+            self.iht[k] = v
+        self.stats[:] = (len(keys), collisions)
+
     def encode(self, x: np.ndarray) -> np.ndarray:
         """Active feature indices (int64, length ``n_active``) of the state vector ``x``."""
         out = np.empty(self.n_active, dtype=np.int64)

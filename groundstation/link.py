@@ -135,6 +135,7 @@ class VehicleLink:
             raise LinkError(f"{self.where()}: the autopilot is not PX4")
         if await system.vehicle_type() != Vehicle.FIXED_WING:
             raise LinkError(f"{self.where()}: the vehicle is not a fixed-wing")
+        self.system = system
         self.telemetry = TelemetryAsync(system)
         self.action = ActionAsync(system)
         self.offboard = OffboardAsync(system)

@@ -29,7 +29,7 @@ from harness.config import ConfigError, EvadeConfig, load_config, with_overrides
 from harness.stats import REPORTED, per_seed_metrics, summarise
 from harness.store import DEFAULT_STORE, RunStore
 
-err = Console(stderr=True)
+err = Console(stderr=True, soft_wrap=True)  # errors stay on one line
 out = Console()
 
 
@@ -187,14 +187,14 @@ def cmd_train(args: argparse.Namespace) -> int:
         try:
             warm_up(cfg)
             with _progress({"train": n}) as cb:
-                _, learner, res = train(
+                coder, learner, res = train(
                     cfg, cfg.seed, episodes=n, store=store, run_id=run_id, progress=cb
                 )
         except KeyboardInterrupt:
             store.finish_run(run_id, "interrupted")
             raise
         path = learner.save(
-            args.out or store.artefact_dir(run_id) / "weights.npz", weights_meta(cfg)
+            args.out or store.artefact_dir(run_id) / "weights.npz", weights_meta(cfg), coder
         )
         tail = per_seed_metrics(res.ending[-1000:], res.steps[-1000:])
         summary = {
@@ -217,7 +217,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     coder = learner = None
     if args.weights:
         coder, learner = make_learner(cfg)
-        learner.load(args.weights, weights_meta(cfg))
+        learner.load(args.weights, weights_meta(cfg), coder)
     policies = args.policy or [p for p in POLICIES if p != "learned" or learner is not None]
     if "learned" in policies and learner is None:
         raise CliError("--policy learned needs --weights W (from `evade train`)")
@@ -309,7 +309,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     coder = learner = None
     if args.weights:
         coder, learner = make_learner(cfg)
-        learner.load(args.weights, weights_meta(cfg))
+        learner.load(args.weights, weights_meta(cfg), coder)
     elif args.policy == "learned" and not args.train:
         raise CliError("--policy learned needs --weights W (from `evade train`)")
     bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),

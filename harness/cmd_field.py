@@ -269,8 +269,8 @@ def cmd_export(args: argparse.Namespace) -> int:
         from harness.components import make_learner, weights_meta
 
         cfg = load_config(args.config)
-        _, learner = make_learner(cfg)
-        learner.load(src, weights_meta(cfg))  # ConfigMismatchError names the difference
+        coder, learner = make_learner(cfg)
+        learner.load(src, weights_meta(cfg), coder)  # ConfigMismatchError names the difference
     if "tiles" not in meta or "scenario" not in meta:
         raise CliError(f"{src}: the weights file does not describe its tile coder and MDP")
     prov = {

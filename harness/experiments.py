@@ -172,7 +172,7 @@ def _seed_job(
         out = SeedOutcome(seed, train_eps=len(tr) / max(tr.wall, 1e-9))
         if store is not None and run_id is not None:
             path = store.artefact_dir(run_id) / f"weights_seed{seed}.npz"
-            out.weights = str(learner.save(path, weights_meta(cfg)))
+            out.weights = str(learner.save(path, weights_meta(cfg), coder))
         n_eval, t_eval = 0, 0.0
         for policy in POLICIES:
             res = evaluate(

@@ -73,7 +73,9 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None) -> Iterator
         vehicles=2, dynamics=cfg.dynamics.model, speed_factor=link.speed_factor,
         origin=GeoOrigin(link.origin.lat, link.origin.lon, link.origin.alt),
         homes=[(s.loiter_f_x, s.loiter_f_y), (s.loiter_e_x, s.loiter_e_y)],
-        airborne=True, start_height=s.height, params=dict(link.sim_params),
+        airborne=True, start_height=s.height,
+        # set up as `evade preflight` expects: Hold on offboard loss, the configured loiter radius
+        params={"NAV_LOITER_RAD": s.loiter_radius, "COM_OBL_RC_ACT": 5, **link.sim_params},
     )  # fmt: skip
     if pf != 14540:
         emu = with_ports(emu, pf)
@@ -177,7 +179,7 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
     finally:
         if train and learner is not None:
             path = store.artefact_dir(run_id) / "weights.npz"
-            result.weights = str(learner.save(path, weights_meta(cfg)))
+            result.weights = str(learner.save(path, weights_meta(cfg), coder))
         store.finish_run(run_id, result.status, summary(result))
         await f.close()
         await e.close()

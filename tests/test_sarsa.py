@@ -112,3 +112,37 @@ def test_save_load_round_trip_and_mismatch(tmp_path):
 def test_out_of_range_config_is_refused():
     with pytest.raises(ValueError, match="gamma"):
         SarsaConfig(gamma=1.5)
+
+
+def test_joint_tiling_weights_keep_their_hash_table(tmp_path):
+    from agent.tiles import TileCoder, TileCoderConfig
+
+    cfg = TileCoderConfig(
+        lows=(0.0, 0.0),
+        highs=(100.0, 100.0),
+        widths=(10.0, 10.0),
+        wrap=(False, False),
+        n_tilings=2,
+        joint=((0, 1),),
+        joint_tilings=4,
+    )
+    rng = np.random.default_rng(5)
+    states = rng.uniform(0, 100, size=(200, 2))
+    coder = TileCoder(cfg)
+    learner = SarsaLearner(SarsaConfig(), 2, coder.n_features, coder.n_active)
+    for x in states:
+        learner.update(coder.encode(x), 0, rng.normal(), None, -1, terminated=True)
+    path = learner.save(tmp_path / "w.npz", {"n": 1}, coder)
+    fresh = TileCoder(cfg)
+    twin = SarsaLearner(SarsaConfig(), 2, fresh.n_features, fresh.n_active)
+    twin.load(path, {"n": 1}, fresh)
+    for x in states[::-1]:  # a different order of first appearance would renumber the IHT
+        assert twin.q_values(fresh.encode(x)).tolist() == learner.q_values(coder.encode(x)).tolist()
+    with pytest.raises(ConfigMismatchError, match="no index hash table"):
+        twin.load(
+            SarsaLearner(SarsaConfig(), 2, fresh.n_features, fresh.n_active).save(
+                tmp_path / "v.npz", {"n": 1}
+            ),
+            {"n": 1},
+            TileCoder(cfg),
+        )

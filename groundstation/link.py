@@ -52,6 +52,31 @@ class LinkError(RuntimeError):
     """A vehicle that did not answer or refused; the message names it and its URL."""
 
 
+async def open_system(s: LinkSettings, where: str) -> tuple[Any, Any]:
+    """A MAVSDK instance (ground-station component) and the first autopilot on ``s.url``.
+
+    LinkError, naming ``where``, if the URL cannot be opened or no autopilot appears within
+    ``s.connect_timeout`` wall seconds; the instance is destroyed then.
+    """
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+    route_mavsdk_logs()
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        await sdk.add_any_connection(s.url)
+    except Exception as exc:  # the binding raises its own error types
+        sdk.destroy()
+        raise LinkError(f"{where}: cannot open the connection ({exc})") from None
+    system = await sdk.first_autopilot(timeout_s=s.connect_timeout)
+    if system is None:
+        sdk.destroy()
+        raise LinkError(
+            f"{where}: no autopilot appeared within {s.connect_timeout:g} s "
+            "(is the emulator, PX4 SITL or the Pixhawk sending to this port?)"
+        )
+    return sdk, system
+
+
 @dataclass
 class Telemetry:
     """The latest telemetry of one vehicle (None until first received)."""
@@ -109,25 +134,14 @@ class VehicleLink:
 
     async def connect(self) -> None:
         """Connect, check PX4 fixed-wing and the sysid, start telemetry tasks."""
-        from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk, Vehicle
+        from mavsdk.asyncio import Autopilot, Vehicle
         from mavsdk.asyncio.plugins.action import ActionAsync
         from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
         from mavsdk.asyncio.plugins.offboard import OffboardAsync
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-        route_mavsdk_logs()
         s = self.settings
-        self._sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            await self._sdk.add_any_connection(s.url)
-        except Exception as exc:  # the binding raises its own error types
-            raise LinkError(f"{self.where()}: cannot open the connection ({exc})") from None
-        system = await self._sdk.first_autopilot(timeout_s=s.connect_timeout)
-        if system is None:
-            raise LinkError(
-                f"{self.where()}: no autopilot appeared within {s.connect_timeout:g} s "
-                "(is the emulator or PX4 SITL running and sending to this port?)"
-            )
+        self._sdk, system = await open_system(s, self.where())
         sysid = await system.get_system_id()
         if sysid != s.sysid:
             raise LinkError(f"{self.where()}: found sysid {sysid}, configured {s.sysid}")
@@ -353,23 +367,7 @@ class SystemSession:
         return f"vehicle {s.name} ({s.url})"
 
     async def __aenter__(self) -> SystemSession:
-        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-
-        route_mavsdk_logs()
-        s = self.settings
-        self._sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            await self._sdk.add_any_connection(s.url)
-        except Exception as exc:  # the binding raises its own error types
-            self.close()
-            raise LinkError(f"{self.where()}: cannot open the connection ({exc})") from None
-        self.system = await self._sdk.first_autopilot(timeout_s=s.connect_timeout)
-        if self.system is None:
-            self.close()
-            raise LinkError(
-                f"{self.where()}: no autopilot appeared within {s.connect_timeout:g} s "
-                "(is the emulator, PX4 SITL or the Pixhawk sending to this port?)"
-            )
+        self._sdk, self.system = await open_system(self.settings, self.where())
         return self
 
     async def __aexit__(self, *exc: object) -> None:

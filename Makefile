@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	@touch $@
 
 run: $(STAMP)
-	$(BIN)/evade compare --config configs/default.yaml --seeds 5
+	$(BIN)/evade reproduce --profile quick
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -9,7 +9,8 @@ link:
   setpoint_rate: 5.0       # Hz of autopilot time (PX4 needs > 2 Hz)
   telemetry_rate: 10.0     # Hz of autopilot time: ATTITUDE (the clock), GLOBAL_POSITION_INT
   offboard_warmup: 1.5     # s of setpoints before OFFBOARD (PX4: > 2 Hz for > 1 s)
-  entry_delay_max: 10.0    # the two UAVs leave their loiters up to 10 s apart
+  entry: matched           # episodes start at the entry and lead agent.mdp.sample_entry draws
+  entry_delay_max: 10.0    # (entry: loiter) the two UAVs leave their loiters up to 10 s apart
   phase_timeout: 400.0     # s of autopilot time per phase before an abort
   link_timeout: 3.0        # wall s of silence = link lost (MAVSDK's heartbeat timeout)
   # Offboard loss is judged in autopilot time, as PX4 SITL in lockstep does: PX4's default

@@ -32,7 +32,7 @@ import numpy as np
 
 from agent.episode import EpisodeAgent, EpisodeStats
 from agent.interfaces import DesiredAttitude, VehicleState
-from agent.mdp import Ending, Scenario, bearing, check_ending
+from agent.mdp import Ending, Scenario, bearing, check_ending, sample_entry
 from groundstation.guidance import GuidanceParams
 from groundstation.link import LinkError, VehicleLink
 from groundstation.translator import SetpointStream
@@ -70,7 +70,8 @@ class StationSettings:
     setpoint_rate: float = 10.0  # Hz of autopilot time
     telemetry_rate: float = 20.0  # Hz of autopilot time
     offboard_warmup: float = 1.5  # s of setpoints before the OFFBOARD switch
-    entry_delay_max: float = 10.0  # |delay| between the two UAVs' departures, s
+    entry: str = "matched"  # "matched": the MDP's sample_entry; "loiter": a departure delay
+    entry_delay_max: float = 10.0  # "loiter": |delay| between the two UAVs' departures, s
     loiter_tolerance: float = 0.3  # on the circle: |d − r| ≤ tolerance · r
     phase_timeout: float = 400.0  # s in one phase before the episode is aborted
     speed_factor: float = 1.0  # expected K, scales the wall-clock watchdogs
@@ -234,23 +235,14 @@ class GroundStation:
         ep.modes += [("f", phase, self.f.tel.mode), ("e", phase, self.e.tel.mode)]
 
     async def _fly(self, agent: EpisodeAgent, ep: WireEpisode) -> None:
-        s, cfg = self.s, self.settings
+        cfg = self.settings
         self._enter(Phase.MISSION_LOITER)
         await self._until(self._both_on_circles, "mission loiter")
         self._mode_snapshot(ep, "mission_loiter")
-        # entry randomisation: departure delay between the two, the enemy's desired speed
-        delay = cfg.entry_delay_max * (2.0 * self.rng.random() - 1.0)
-        e_speed = s.enemy_speed_min + (s.enemy_speed_max - s.enemy_speed_min) * self.rng.random()
-        first, second = (self.f, self.e) if delay >= 0 else (self.e, self.f)
-        self._enter(Phase.OFFBOARD, f"{second.settings.name} departs {abs(delay):.1f} s later")
-        self.stream_f.start(self._simple_fly(self.f, s.f_speed, s.goal_f_x, s.goal_f_y))
-        self.stream_e.start(self._simple_fly(self.e, e_speed, s.goal_e_x, s.goal_e_y))
-        streams = {id(self.f): self.stream_f, id(self.e): self.stream_e}
-        # both streams warm up together; the second UAV leaves |delay| s after the first
-        warm = cfg.offboard_warmup
-        t_first, t_second = (first.tel.time or 0.0) + warm, (second.tel.time or 0.0) + warm
-        await self._depart(first, streams[id(first)], t_first)
-        await self._depart(second, streams[id(second)], t_second + abs(delay))
+        if cfg.entry == "matched":
+            e_speed = await self._matched_departures()
+        else:
+            e_speed = await self._loiter_departures()
         self._mode_snapshot(ep, "offboard")
         await self._until(lambda: self._inside(self.f.state()) and self._inside(self.e.state()),
                           "both UAVs inside the region")  # fmt: skip
@@ -264,6 +256,63 @@ class GroundStation:
         await self.return_to_loiter()
         self._mode_snapshot(ep, "return")
 
+    async def _loiter_departures(self) -> float:
+        """Entry as the paper's loiter phase gives it: a random departure delay (±max s)."""
+        s, cfg = self.s, self.settings
+        delay = cfg.entry_delay_max * (2.0 * self.rng.random() - 1.0)
+        e_speed = s.enemy_speed_min + (s.enemy_speed_max - s.enemy_speed_min) * self.rng.random()
+        first, second = (self.f, self.e) if delay >= 0 else (self.e, self.f)
+        self._enter(Phase.OFFBOARD, f"{second.settings.name} departs {abs(delay):.1f} s later")
+        self.stream_f.start(self._simple_fly(self.f, s.f_speed, s.goal_f_x, s.goal_f_y))
+        self.stream_e.start(self._simple_fly(self.e, e_speed, s.goal_e_x, s.goal_e_y))
+        streams = {id(self.f): self.stream_f, id(self.e): self.stream_e}
+        # both streams warm up together; the second UAV leaves |delay| s after the first
+        warm = cfg.offboard_warmup
+        t_first, t_second = (first.tel.time or 0.0) + warm, (second.tel.time or 0.0) + warm
+        await self._depart(first, streams[id(first)], t_first)
+        await self._depart(second, streams[id(second)], t_second + abs(delay))
+        return e_speed
+
+    async def _matched_departures(self) -> float:
+        """Entry as in-process: the MDP's own randomisation (:func:`agent.mdp.sample_entry`).
+
+        Each UAV flies from its loiter circle to its drawn entry point on its edge, then
+        toward its goal; the second leaves its loiter when its estimated arrival puts it
+        ``|lead|`` m behind the first, so the episode starts with the drawn lead.
+        """
+        s, cfg = self.s, self.settings
+        fx, fy, _, ex, ey, _, e_speed = sample_entry(self.rng, s)
+        lead = fy - (s.length - ey)  # > 0: f is this far inside when e enters, < 0: e is
+        entry_f, entry_e = (fx, 0.0), (ex, s.length)
+        self._enter(Phase.OFFBOARD, f"entries f ({fx:.0f}, 0) e ({ex:.0f}, {s.length:.0f}) m, "
+                    f"lead {lead:+.0f} m")  # fmt: skip
+        self.stream_f.start(self._via_entry(s.f_speed, entry_f, (s.goal_f_x, s.goal_f_y)))
+        self.stream_e.start(self._via_entry(e_speed, entry_e, (s.goal_e_x, s.goal_e_y)))
+        first, second = (self.f, self.e) if lead >= 0 else (self.e, self.f)
+        pts = {id(self.f): (entry_f, s.f_speed), id(self.e): (entry_e, e_speed)}
+        streams = {id(self.f): self.stream_f, id(self.e): self.stream_e}
+        await self._depart(first, streams[id(first)], (first.tel.time or 0.0) + cfg.offboard_warmup)
+        (p1, v1), (p2, v2) = pts[id(first)], pts[id(second)]
+        gap = abs(lead) / v1  # s the second must arrive after the first
+
+        def second_due() -> bool:
+            return _eta(second.state(), p2, v2) >= _eta(first.state(), p1, v1) + gap - 0.5
+
+        await self._until(lambda: second_due() or self._inside(first.state()),
+                          "timing of the second departure")  # fmt: skip
+        await self._depart(second, streams[id(second)], (second.tel.time or 0.0))
+        return e_speed
+
+    def _via_entry(self, speed: float, entry: tuple[float, float], goal: tuple[float, float]
+                   ) -> Callable[[VehicleState], DesiredAttitude]:  # fmt: skip
+        h = self.s.height
+
+        def desired(st: VehicleState) -> DesiredAttitude:
+            target = goal if self._inside(st) else entry
+            return DesiredAttitude(speed, bearing(st.x, st.y, *target), h)
+
+        return desired
+
     async def _depart(self, link: VehicleLink, stream: SetpointStream, at: float) -> None:
         """Switch ``link`` to OFFBOARD once its clock reaches ``at`` (setpoints flowing)."""
         await self._until(lambda: (link.tel.time or 0.0) >= at and stream.sent >= 3,
@@ -274,7 +323,7 @@ class GroundStation:
     async def _decide(self, agent: EpisodeAgent, ep: WireEpisode, e_speed: float) -> None:
         s, period = self.s, self.settings.decision_period
         f0, e0 = self.f.state(), self.e.state()
-        self._enter(Phase.DECIDE)
+        self._enter(Phase.DECIDE, f"f ({f0.x:.0f}, {f0.y:.0f}) e ({e0.x:.0f}, {e0.y:.0f}) m")
         self._mode_snapshot(ep, "decide")
         ep.start_time = f0.time
         e_heading = bearing(e0.x, e0.y, s.goal_e_x, s.goal_e_y)  # constant from now on
@@ -313,3 +362,10 @@ class GroundStation:
         await self._until(lambda: seen != Ending.NONE or (self.f.tel.time or 0.0) >= t_end,
                           "decision period", on_sample=watch)  # fmt: skip
         return seen
+
+
+def _eta(st: VehicleState, point: tuple[float, float], speed: float,
+         turn_rate: float = 15.0) -> float:  # fmt: skip
+    """Seconds to reach ``point`` at ``speed`` m/s, turning first at ``turn_rate`` deg/s."""
+    turn = abs((bearing(st.x, st.y, *point) - st.heading + 180.0) % 360.0 - 180.0)
+    return math.hypot(point[0] - st.x, point[1] - st.y) / max(speed, 1.0) + turn / turn_rate

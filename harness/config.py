@@ -249,7 +249,10 @@ class LinkConfig(BaseModel):
     setpoint_rate: float = Field(5.0, gt=2.0, le=200.0)  # Hz; PX4 needs > 2 Hz
     telemetry_rate: float = Field(10.0, ge=1.0, le=200.0)  # Hz
     offboard_warmup: float = Field(1.5, gt=1.0, le=30.0)  # PX4: > 1 s of setpoints first
-    entry_delay_max: float = Field(10.0, ge=0.0, le=300.0)
+    # how episodes start: "matched" flies each UAV to the entry point and lead that
+    # agent.mdp.sample_entry draws (as in-process); "loiter" only delays one departure
+    entry: Literal["matched", "loiter"] = "matched"
+    entry_delay_max: float = Field(10.0, ge=0.0, le=300.0)  # "loiter": ± departure delay, s
     loiter_tolerance: float = Field(0.3, gt=0.0, le=1.0)
     phase_timeout: float = Field(400.0, gt=0.0, le=10_000.0)
     link_timeout: float = Field(3.0, gt=0.0, le=60.0)  # wall s

@@ -106,7 +106,7 @@ def station_settings(cfg: EvadeConfig) -> StationSettings:
     return StationSettings(
         decision_period=cfg.episode.decision_period, setpoint_rate=lk.setpoint_rate,
         telemetry_rate=lk.telemetry_rate, offboard_warmup=lk.offboard_warmup,
-        entry_delay_max=lk.entry_delay_max, loiter_tolerance=lk.loiter_tolerance,
+        entry=lk.entry, entry_delay_max=lk.entry_delay_max, loiter_tolerance=lk.loiter_tolerance,
         phase_timeout=lk.phase_timeout, speed_factor=lk.speed_factor,
         link_timeout=lk.link_timeout,
     )  # fmt: skip

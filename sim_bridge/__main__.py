@@ -170,7 +170,24 @@ async def _main(config: EmulatorConfig) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError):
             loop.add_signal_handler(sig, stop.set)
-    await serve(config, stop)
+    watchdog = loop.create_task(_stop_when_orphaned(stop))
+    try:
+        await serve(config, stop)
+    finally:
+        watchdog.cancel()
+
+
+async def _stop_when_orphaned(stop: asyncio.Event) -> None:
+    """Stop when the process that started us (``EVADE_PARENT_PID``) is gone, so a killed test
+    or ground station never leaves emulated vehicles holding their ports."""
+    import os
+
+    parent = int(os.environ.get("EVADE_PARENT_PID", "0") or 0)
+    while parent:
+        await asyncio.sleep(0.5)
+        if os.getppid() != parent:
+            stop.set()
+            return
 
 
 def _main_px4(argv: list[str] | None) -> int:

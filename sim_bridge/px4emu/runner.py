@@ -196,14 +196,14 @@ class EmulatorProcess:
     def start(self) -> None:
         """Start the child and wait until it is ready (RuntimeError with its output if not)."""
         cmd = [sys.executable, "-m", "sim_bridge", *self.config.cli_args()]
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        # the child stops by itself if this process dies (sim_bridge.__main__ watches its ppid)
+        env = dict(os.environ, PYTHONUNBUFFERED="1", EVADE_PARENT_PID=str(os.getpid()))
         self.proc = subprocess.Popen(
             cmd,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
             env=env,
-            preexec_fn=_die_with_parent,
         )
         deadline = time.monotonic() + self.timeout
         assert self.proc.stdout is not None
@@ -242,15 +242,3 @@ def with_ports(config: EmulatorConfig, base: int) -> EmulatorConfig:
     return replace(
         config, api_port=base, api_bind_port=base + 40, gcs_port=base + 10, gcs_bind_port=base + 60
     )
-
-
-def _die_with_parent() -> None:
-    """In the child: get SIGTERM when the parent dies (Linux prctl PR_SET_PDEATHSIG), so a
-    killed test or ground station never leaves emulated vehicles holding their ports."""
-    try:
-        import ctypes
-        import signal
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # not Linux: the parent's stop() still ends the child
-        pass

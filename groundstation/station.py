@@ -111,6 +111,7 @@ class GroundStation:
         self.log = log
         self.transitions: list[Transition] = []
         self._reboots: dict[int, int] = {}
+        self._routes: dict[int, _EntryRoute] = {}  # matched entries: each UAV's way in
         self._episode: WireEpisode | None = None
 
     # -- helpers -----------------------------------------------------------------------------
@@ -174,6 +175,11 @@ class GroundStation:
         return self._on_circle(self.f, s.loiter_f_x, s.loiter_f_y) and self._on_circle(
             self.e, s.loiter_e_x, s.loiter_e_y
         )
+
+    def _entered(self, link: VehicleLink) -> bool:
+        """Inside the region — through its entry gate when the entry is matched."""
+        route = self._routes.get(id(link))
+        return self._inside(link.state()) and (route is None or route.on_final)
 
     def _inside(self, st: VehicleState) -> bool:
         return 0.0 <= st.x <= self.s.width and 0.0 <= st.y <= self.s.length
@@ -244,7 +250,7 @@ class GroundStation:
         else:
             e_speed = await self._loiter_departures()
         self._mode_snapshot(ep, "offboard")
-        await self._until(lambda: self._inside(self.f.state()) and self._inside(self.e.state()),
+        await self._until(lambda: self._entered(self.f) and self._entered(self.e),
                           "both UAVs inside the region")  # fmt: skip
         await self._decide(agent, ep, e_speed)
         self._enter(Phase.END, ep.stats.ending.name.lower())
@@ -259,6 +265,7 @@ class GroundStation:
     async def _loiter_departures(self) -> float:
         """Entry as the paper's loiter phase gives it: a random departure delay (±max s)."""
         s, cfg = self.s, self.settings
+        self._routes = {}
         delay = cfg.entry_delay_max * (2.0 * self.rng.random() - 1.0)
         e_speed = s.enemy_speed_min + (s.enemy_speed_max - s.enemy_speed_min) * self.rng.random()
         first, second = (self.f, self.e) if delay >= 0 else (self.e, self.f)
@@ -286,30 +293,33 @@ class GroundStation:
         entry_f, entry_e = (fx, 0.0), (ex, s.length)
         self._enter(Phase.OFFBOARD, f"entries f ({fx:.0f}, 0) e ({ex:.0f}, {s.length:.0f}) m, "
                     f"lead {lead:+.0f} m")  # fmt: skip
-        self.stream_f.start(self._via_entry(s.f_speed, entry_f, (s.goal_f_x, s.goal_f_y)))
-        self.stream_e.start(self._via_entry(e_speed, entry_e, (s.goal_e_x, s.goal_e_y)))
+        goal_f, goal_e = (s.goal_f_x, s.goal_f_y), (s.goal_e_x, s.goal_e_y)
+        route_f, route_e = _EntryRoute(entry_f, goal_f), _EntryRoute(entry_e, goal_e)
+        self.stream_f.start(self._via_entry(s.f_speed, route_f))
+        self.stream_e.start(self._via_entry(e_speed, route_e))
+        self._routes = {id(self.f): route_f, id(self.e): route_e}
         first, second = (self.f, self.e) if lead >= 0 else (self.e, self.f)
-        pts = {id(self.f): (entry_f, s.f_speed), id(self.e): (entry_e, e_speed)}
+        routes = {id(self.f): (route_f, s.f_speed), id(self.e): (route_e, e_speed)}
         streams = {id(self.f): self.stream_f, id(self.e): self.stream_e}
         await self._depart(first, streams[id(first)], (first.tel.time or 0.0) + cfg.offboard_warmup)
-        (p1, v1), (p2, v2) = pts[id(first)], pts[id(second)]
+        (r1, v1), (r2, v2) = routes[id(first)], routes[id(second)]
         gap = abs(lead) / v1  # s the second must arrive after the first
 
         def second_due() -> bool:
-            return _eta(second.state(), p2, v2) >= _eta(first.state(), p1, v1) + gap - 0.5
+            return r2.eta(second.state(), v2) >= r1.eta(first.state(), v1) + gap - 0.5
 
         await self._until(lambda: second_due() or self._inside(first.state()),
                           "timing of the second departure")  # fmt: skip
         await self._depart(second, streams[id(second)], (second.tel.time or 0.0))
         return e_speed
 
-    def _via_entry(self, speed: float, entry: tuple[float, float], goal: tuple[float, float]
+    def _via_entry(self, speed: float, route: _EntryRoute
                    ) -> Callable[[VehicleState], DesiredAttitude]:  # fmt: skip
         h = self.s.height
 
         def desired(st: VehicleState) -> DesiredAttitude:
-            target = goal if self._inside(st) else entry
-            return DesiredAttitude(speed, bearing(st.x, st.y, *target), h)
+            x, y = route.target(st, self._inside(st))
+            return DesiredAttitude(speed, bearing(st.x, st.y, x, y), h)
 
         return desired
 
@@ -364,8 +374,35 @@ class GroundStation:
         return seen
 
 
-def _eta(st: VehicleState, point: tuple[float, float], speed: float,
-         turn_rate: float = 15.0) -> float:  # fmt: skip
-    """Seconds to reach ``point`` at ``speed`` m/s, turning first at ``turn_rate`` deg/s."""
-    turn = abs((bearing(st.x, st.y, *point) - st.heading + 180.0) % 360.0 - 180.0)
-    return math.hypot(point[0] - st.x, point[1] - st.y) / max(speed, 1.0) + turn / turn_rate
+class _EntryRoute:
+    """Loiter circle → approach point → entry point on the edge → goal.
+
+    The approach point lies ``approach`` m before the entry point on the line from the goal,
+    so the UAV crosses the edge heading for its goal, as every in-process episode starts.
+    """
+
+    def __init__(self, entry: tuple[float, float], goal: tuple[float, float],
+                 approach: float = 80.0) -> None:  # fmt: skip
+        self.entry, self.goal = entry, goal
+        d = math.hypot(goal[0] - entry[0], goal[1] - entry[1]) or 1.0
+        ux, uy = (goal[0] - entry[0]) / d, (goal[1] - entry[1]) / d
+        self.point = (entry[0] - approach * ux, entry[1] - approach * uy)
+        self.approach = approach
+        self.on_final = False
+
+    def target(self, st: VehicleState, inside: bool) -> tuple[float, float]:
+        """Where to head now (crossing the edge before the approach point does not count)."""
+        if inside and self.on_final:
+            return self.goal
+        if not self.on_final and math.hypot(st.x - self.point[0], st.y - self.point[1]) < 25.0:
+            self.on_final = True
+        return self.entry if self.on_final else self.point
+
+    def eta(self, st: VehicleState, speed: float, turn_rate: float = 15.0) -> float:
+        """Seconds to the entry point at ``speed`` m/s, turning first at ``turn_rate`` deg/s."""
+        if self.on_final:
+            return math.hypot(self.entry[0] - st.x, self.entry[1] - st.y) / max(speed, 1.0)
+        p = self.point
+        turn = abs((bearing(st.x, st.y, *p) - st.heading + 180.0) % 360.0 - 180.0)
+        dist = math.hypot(p[0] - st.x, p[1] - st.y) + self.approach
+        return dist / max(speed, 1.0) + turn / turn_rate

@@ -238,12 +238,16 @@ def test_actuator_mapping_signs(server, instance_of, channel_values, axis, sign)
     for ch, value in channel_values.items():
         controls[ch] = value
     try:
+        px4.actuate(controls, armed=True)  # lockstep starts with the first actuator message
+        for _ in range(100_000):  # drop what the simulator sent while it was free-running
+            if px4.quiet(0.1):
+                break
+            px4.next_sensor()
         gyro = []
         for _ in range(100):  # 0.4 s armed with the surface deflected
+            px4.actuate(controls, armed=True)
             msg = px4.next_sensor()
             gyro.append((msg.xgyro, msg.ygyro, msg.zgyro))
-            px4.actuate(controls, armed=True)
-        px4.next_sensor()
         assert px4.quiet(0.02)
         fs = inst.vehicle.full_state()
     finally:

@@ -8,6 +8,9 @@ exclude JIT compilation (a one-episode warm-up on throwaway state runs first).
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import threading
+import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -221,7 +224,12 @@ def compare(
         ctx = mp.get_context("spawn")  # numba and forked threads do not mix
         with (
             ctx.Manager() as manager,
-            ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool,
+            ProcessPoolExecutor(
+                max_workers=workers,
+                mp_context=ctx,
+                initializer=_exit_with_parent,
+                initargs=(os.getpid(),),
+            ) as pool,
         ):
             queue = manager.Queue(maxsize=10_000)
             pending = {
@@ -270,3 +278,14 @@ def _drain(queue: Any, progress: Progress, block: float = 0.0) -> None:
             return
         timeout = 0.0
         progress(label, n)
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Pool initializer: a worker ends when the process that started the run is gone."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()

@@ -27,21 +27,8 @@ out = Console(width=max(Console().width, 140))  # the results table: one line a 
 err = Console(stderr=True)
 
 
-def _count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be ≥ 0, got {v}")
-    return v
-
-
-def _positive(text: str) -> int:
-    v = _count(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be ≥ 1, got {v}")
-    return v
+from harness.cli import _positive  # noqa: E402  (one parser for whole numbers)
+from harness.cli import _seed as _count  # noqa: E402
 
 
 def add_parser(sub: Any) -> None:

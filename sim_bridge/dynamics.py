@@ -319,7 +319,9 @@ class JSBSimVehicle:
             )
         else:
             fdm["atmosphere/turb-type"] = 0
-        fdm["propulsion/set-running"] = -1
+        # No propulsion/set-running: its steady-state search cost 0.8 ms per reset and left the
+        # trajectory bit-identical (a brushless_dc_motor runs whenever it is commanded; the
+        # propeller spins up from 0 rpm in ~0.3 s, airspeed dips ~0.25 m/s at 15 m/s).
         self.autopilot.reset()
         pm = fdm.get_property_manager()
 

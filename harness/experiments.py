@@ -143,18 +143,42 @@ def evaluate(
 
 @dataclass
 class SeedOutcome:
-    """What one seed of a comparison produced."""
+    """What one seed of a comparison produced (merged from its jobs)."""
 
     seed: int
     metrics: dict[str, dict[str, float]] = field(default_factory=dict)
     train_eps: float = 0.0
-    eval_eps: float = 0.0
+    eval_episodes: int = 0
+    eval_wall: float = 0.0
     weights: str = ""
+
+    @property
+    def eval_eps(self) -> float:
+        """Test episodes per second of wall time, over every policy of this seed."""
+        return self.eval_episodes / max(self.eval_wall, 1e-9)
+
+    def merge(self, other: SeedOutcome) -> None:
+        """Fold in what another job of the same seed produced."""
+        self.metrics |= other.metrics
+        self.train_eps = self.train_eps or other.train_eps
+        self.weights = self.weights or other.weights
+        self.eval_episodes += other.eval_episodes
+        self.eval_wall += other.eval_wall
+
+
+@dataclass(frozen=True)
+class SeedJob:
+    """One unit of a comparison: ``policy=None`` trains seed ``seed`` and tests the learned
+    policy; a baseline policy's test needs no training, so it is a job of its own and runs in
+    parallel with the training runs (the pool does not wait for a seed's training)."""
+
+    seed: int
+    policy: str | None = None
 
 
 def _seed_job(
     cfg_data: dict[str, Any],
-    seed: int,
+    job: SeedJob,
     train_episodes: int,
     eval_episodes: int,
     store_path: str | None,
@@ -168,35 +192,42 @@ def _seed_job(
     cfg = parse_config(cfg_data, "<run config>")  # plain data crosses process boundaries
     warm_up(cfg)
     store = RunStore(store_path) if store_path else None
+    seed = job.seed
+    out = SeedOutcome(seed)
     try:
-        coder, learner, tr = train(
-            cfg, seed, episodes=train_episodes, store=store, run_id=run_id, progress=progress
-        )
-        out = SeedOutcome(seed, train_eps=len(tr) / max(tr.wall, 1e-9))
-        if store is not None and run_id is not None:
-            path = store.artefact_dir(run_id) / f"weights_seed{seed}.npz"
-            out.weights = str(learner.save(path, weights_meta(cfg), coder))
-        n_eval, t_eval = 0, 0.0
-        for policy in POLICIES:
-            res = evaluate(
-                cfg,
-                seed,
-                policy,
-                episodes=eval_episodes,
-                coder=coder,
-                learner=learner,
-                store=store,
-                run_id=run_id,
-                progress=progress,
+        coder = learner = None
+        if job.policy is None:
+            coder, learner, tr = train(
+                cfg, seed, episodes=train_episodes, store=store, run_id=run_id, progress=progress
             )
-            out.metrics[policy] = per_seed_metrics(res.ending, res.steps)
-            n_eval += len(res)
-            t_eval += res.wall
-        out.eval_eps = n_eval / max(t_eval, 1e-9)
+            out.train_eps = len(tr) / max(tr.wall, 1e-9)
+            if store is not None and run_id is not None:
+                path = store.artefact_dir(run_id) / f"weights_seed{seed}.npz"
+                out.weights = str(learner.save(path, weights_meta(cfg), coder))
+        policy = job.policy or "learned"
+        res = evaluate(
+            cfg,
+            seed,
+            policy,
+            episodes=eval_episodes,
+            coder=coder,
+            learner=learner,
+            store=store,
+            run_id=run_id,
+            progress=progress,
+        )
+        out.metrics[policy] = per_seed_metrics(res.ending, res.steps)
+        out.eval_episodes, out.eval_wall = len(res), res.wall
         return out
     finally:
         if store is not None:
             store.close()
+
+
+def seed_jobs(seeds: list[int]) -> list[SeedJob]:
+    """The jobs of a comparison, longest first: every seed's training, then the baselines."""
+    baselines = [p for p in POLICIES if p != "learned"]
+    return [SeedJob(s) for s in seeds] + [SeedJob(s, p) for s in seeds for p in baselines]
 
 
 def compare(
@@ -210,16 +241,20 @@ def compare(
     workers: int = 1,
     progress: Progress = _noop,
 ) -> dict[str, Any]:
-    """Train a learner per seed, test every policy, summarise over seeds with 95 % CIs."""
+    """Train a learner per seed, test every policy, summarise over seeds with 95 % CIs.
+
+    With ``workers > 1`` the jobs of :func:`seed_jobs` share a spawn process pool; the
+    results are the same as with one worker (each job draws from its own seed's streams).
+    """
     n_train = train_episodes or cfg.train.episodes
     n_eval = eval_episodes or cfg.evaluate.episodes
     store_arg = str(store_path) if store_path else None
     data = cfg.model_dump()
-    outcomes: list[SeedOutcome] = []
-    if workers <= 1 or len(seeds) == 1:
-        outcomes = [
-            _seed_job(data, s, n_train, n_eval, store_arg, run_id, _Direct(progress)) for s in seeds
-        ]
+    jobs = seed_jobs(seeds)
+    done: list[SeedOutcome] = []
+    if workers <= 1 or len(jobs) == 1:
+        direct = _Direct(progress)
+        done = [_seed_job(data, j, n_train, n_eval, store_arg, run_id, direct) for j in jobs]
     else:
         ctx = mp.get_context("spawn")  # numba and forked threads do not mix
         with (
@@ -233,16 +268,19 @@ def compare(
         ):
             queue = manager.Queue(maxsize=10_000)
             pending = {
-                pool.submit(_seed_job, data, s, n_train, n_eval, store_arg, run_id, queue)
-                for s in seeds
+                pool.submit(_seed_job, data, j, n_train, n_eval, store_arg, run_id, queue)
+                for j in jobs
             }
             while pending:
                 _drain(queue, progress, block=0.2)
                 for fut in [f for f in pending if f.done()]:
                     pending.discard(fut)
-                    outcomes.append(fut.result())
+                    done.append(fut.result())
             _drain(queue, progress)
-    outcomes.sort(key=lambda o: o.seed)
+    by_seed: dict[int, SeedOutcome] = {}
+    for part in done:
+        by_seed.setdefault(part.seed, SeedOutcome(part.seed)).merge(part)
+    outcomes = [by_seed[s] for s in sorted(by_seed)]
     return {
         "policies": {p: summarise([o.metrics[p] for o in outcomes]) for p in POLICIES},
         "episodes_per_second": {

@@ -155,3 +155,17 @@ def test_a_killed_run_leaves_every_committed_episode_readable(tmp_path):
         rows = st.episodes(run.run_id)
         assert len(rows) % 500 == 0 and len(rows) >= 1000  # whole chunks only
         assert [r["episode"] for r in rows] == list(range(len(rows)))
+
+
+def test_compare_pool_gives_the_single_process_result(tmp_path):
+    """Training and baseline tests are separate pool jobs; the merged result must not depend
+    on how they were scheduled."""
+    from harness.config import load_config
+    from harness.experiments import compare, seed_jobs
+
+    assert [(j.seed, j.policy) for j in seed_jobs([0, 1])][:2] == [(0, None), (1, None)]
+    cfg = load_config(None)
+    kw = dict(train_episodes=120, eval_episodes=30)
+    one = compare(cfg, [0, 1], workers=1, **kw)
+    two = compare(cfg, [0, 1], workers=2, store_path=tmp_path / "s.sqlite", run_id=None, **kw)
+    assert one["policies"] == two["policies"] and one["seeds"] == two["seeds"] == [0, 1]

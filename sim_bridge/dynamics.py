@@ -343,6 +343,15 @@ class JSBSimVehicle:
         self._fdm = fdm
         self._dt = 1.0 / self.fdm_rate_hz
         self._height0 = height
+        env = self.envelope  # read per episode: the envelope may be replaced between episodes
+        self._limits = (
+            env.min_airspeed_mps,
+            env.max_airspeed_mps,
+            env.max_abs_roll_deg,
+            env.max_abs_pitch_deg,
+            env.max_abs_alpha_deg,
+            env.max_height_change_m,
+        )
         self._last_command = ActuatorCommand(0.0, 0.0, 0.0, steady_thrust_for_speed(speed))
         self._check()
 
@@ -484,13 +493,54 @@ class JSBSimVehicle:
                 raise FlightEnvelopeError(prop, value, "finite (attitude setpoint)", t)
 
     def _check(self) -> None:
-        """Read the state once, check the envelope, cache the VehicleState."""
+        """Read the state once, check the envelope, cache the VehicleState.
+
+        The common case (everything inside the envelope) is one chained comparison; only a
+        violation takes :meth:`_envelope_error`, which names the property.
+        """
         lat, lon, h_msl, vt, vn, ve, psi, t, phi, theta, alpha, p, q, r = [
             get() for get in self._get
         ]
-        env = self.envelope
         vt *= FT
-        height = h_msl - self.origin[2]
+        lat0, lon0, alt0 = self.origin
+        dh = h_msl - alt0 - self._height0
+        v_lo, v_hi, roll, pitch, aoa, dh_max = self._limits
+        if not (
+            v_lo <= vt <= v_hi
+            and -roll <= phi <= roll
+            and -pitch <= theta <= pitch
+            and -aoa <= alpha <= aoa
+            and -dh_max <= dh <= dh_max
+            and math.isfinite(p + q + r)  # False for NaN and for +-inf
+        ):
+            self._envelope_error(vt, phi, theta, alpha, dh, p, q, r, t)
+        if vn * vn + ve * ve > 0.01:
+            course = math.degrees(math.atan2(ve, vn)) % 360.0
+        else:
+            course = psi % 360.0
+        self._state = VehicleState(
+            x=(lat - lat0) * self._m_per_deg_lat,
+            y=(lon - lon0) * self._m_per_deg_lon,
+            height=h_msl - alt0,
+            speed=vt,
+            heading=course,
+            time=t,
+        )
+
+    def _envelope_error(
+        self,
+        vt: float,
+        phi: float,
+        theta: float,
+        alpha: float,
+        dh: float,
+        p: float,
+        q: float,
+        r: float,
+        t: float,
+    ) -> None:
+        """Raise :class:`FlightEnvelopeError` for the first violated limit (airspeed m/s)."""
+        env = self.envelope
         for prop, value in (
             ("velocities/p-rad_sec", p),
             ("velocities/q-rad_sec", q),
@@ -505,7 +555,7 @@ class JSBSimVehicle:
             ("aero/alpha-deg", alpha, -env.max_abs_alpha_deg, env.max_abs_alpha_deg),
             (
                 "position/h-sl-meters (change since reset)",
-                height - self._height0,
+                dh,
                 -env.max_height_change_m,
                 env.max_height_change_m,
             ),
@@ -513,18 +563,7 @@ class JSBSimVehicle:
             if not low <= value <= high:  # also False for NaN
                 limit = "finite" if not math.isfinite(value) else f"[{low}, {high}]"
                 raise FlightEnvelopeError(prop, value, limit, t)
-        if vn * vn + ve * ve > 0.01:
-            course = math.degrees(math.atan2(ve, vn)) % 360.0
-        else:
-            course = psi % 360.0
-        self._state = VehicleState(
-            x=(lat - self.origin[0]) * self._m_per_deg_lat,
-            y=(lon - self.origin[1]) * self._m_per_deg_lon,
-            height=height,
-            speed=vt,
-            heading=course,
-            time=t,
-        )
+        raise AssertionError("_envelope_error called inside the envelope")  # pragma: no cover
 
 
 def _trim_alpha(speed_mps: float, mass_kg: float = 2.5, area_m2: float = 0.40) -> float:

@@ -144,6 +144,15 @@ def test_envelope_error_names_the_property() -> None:
     assert "attitude/phi-deg" in str(info.value)
 
 
+def test_a_tighter_envelope_names_airspeed_at_reset() -> None:
+    from sim_bridge.dynamics import Envelope
+
+    v = JSBSimVehicle(envelope=Envelope(max_airspeed_mps=14.0))
+    with pytest.raises(FlightEnvelopeError) as info:
+        v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
+    assert info.value.prop.startswith("velocities/vt-fps") and info.value.value == pytest.approx(15)
+
+
 @INNER_LOOPS
 def test_nan_setpoint_raises_rather_than_looping(inner_loops: str) -> None:
     v = JSBSimVehicle(inner_loops=inner_loops)

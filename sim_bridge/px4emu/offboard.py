@@ -210,6 +210,16 @@ class OffboardMonitor:
             and self.last_time - self.stream_start >= STREAM_MIN_AGE_S
         )
 
+    def describe(self, now: float) -> str:
+        """The stream's state at ``now`` (sim s), for the log line of a refused switch."""
+        if self.accepted == 0:
+            return "no setpoint received yet"
+        return (
+            f"last setpoint {now - self.last_time:.3f} s ago (max gap {STREAM_MAX_GAP_S} s), "
+            f"stream {self.last_time - self.stream_start:.3f} s old (needs "
+            f"{STREAM_MIN_AGE_S} s), {self.accepted} accepted, {self.ignored} ignored"
+        )
+
     def lost(self, now: float, loss_timeout: float) -> bool:
         """True if no setpoint arrived for more than ``loss_timeout`` (COM_OF_LOSS_T) s."""
         return now - self.last_time > loss_timeout

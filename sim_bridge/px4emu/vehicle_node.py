@@ -215,6 +215,12 @@ class EmulatedVehicle:
         if mode is self.mode:
             return R.MAV_RESULT_ACCEPTED
         if mode is FlightMode.OFFBOARD and not self.offboard.switch_allowed(self.clock.sim_time):
+            log.warning(
+                "sysid %d: OFFBOARD refused at sim t = %.3f s: %s",
+                self.cfg.sysid,
+                self.clock.sim_time,
+                self.offboard.describe(self.clock.sim_time),
+            )
             self.statustext(
                 "Switching to Offboard is currently not available", R.MAV_SEVERITY_CRITICAL
             )

@@ -1,6 +1,9 @@
 """The emulated PX4's geofence (GF_ACTION semantics) and sensor state, in-process (no sockets),
 and `evade doctor`."""
 
+import math
+from dataclasses import replace
+
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -8,7 +11,7 @@ from agent.frame import GeoOrigin
 from harness.cli import main
 from sim_bridge.px4emu import EmulatorConfig
 from sim_bridge.px4emu.config import VehicleConfig
-from sim_bridge.px4emu.geofence import inside_fence, parse_fence
+from sim_bridge.px4emu.geofence import FenceMonitor, inside_fence, parse_fence
 from sim_bridge.px4emu.mission import MissionItem
 from sim_bridge.px4emu.modes import FlightMode
 from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
@@ -26,7 +29,9 @@ def _poly(local, command=5001):
 
 
 SQUARE = [(-500, -500), (500, -500), (500, 500), (-500, 500)]
+SMALL = [(-40, -40), (40, -40), (40, 40), (-40, 40)]  # holds home and the launch point
 FAR = [(2000, 2000), (2100, 2000), (2100, 2100), (2000, 2100)]
+EAST = [(-500, 0), (500, 0), (500, 1000), (-500, 1000)]  # overlaps SQUARE for y 0..500
 
 
 def test_fence_parsing_and_inside_rule():
@@ -38,13 +43,21 @@ def test_fence_parsing_and_inside_rule():
     assert not inside_fence(hole, 0, 0) and inside_fence(hole, 100, 100)
     bad = _poly(SQUARE)[:3]  # param1 says 4 vertices, 3 present: discarded as PX4 does
     assert parse_fence(bad, ORIGIN) == []
+    # PX4 (geofence.cpp) ANDs the areas: inside both inclusions, not just one of them
+    both = parse_fence(_poly(SQUARE) + _poly(EAST), ORIGIN)
+    assert inside_fence(both, 0, 250) and not inside_fence(both, 0, -250)
+    assert not inside_fence(both, 0, 750)
+    # param1 is rounded as PX4 reads it: (uint16_t)(param1 + 0.5f)
+    for param1, n in ((3.6, 4), (3.4, 3)):  # 3.4: a triangle, the 4th item runs past the end
+        areas = parse_fence([replace(it, param1=param1) for it in _poly(SQUARE)], ORIGIN)
+        assert [len(a.vertices) for a in areas] == [n]
 
 
 def _airborne(action):
     v = EmulatedVehicle(VehicleConfig(params={"GF_ACTION": action}))
     v._launch(0.0, 0.0, 100.0)
     v.armed = True
-    v.flight.enter(FlightMode.AUTO_LOITER, v.state())
+    v.flight.enter(FlightMode.AUTO_LOITER, v.state())  # loiters NAV_LOITER_RAD 80 m around (0, 0)
     texts = []
     v.statustext = lambda text, severity=6: texts.append(text)
     return v, texts
@@ -53,6 +66,15 @@ def _airborne(action):
 def _steps(v, n):
     for _ in range(n):
         v._step(v.clock.dt)
+
+
+def _until_breach(v, max_s=60.0):
+    """Step ≤ max_s s of simulation time until the first breach."""
+    for _ in range(int(max_s / v.clock.dt)):
+        v._step(v.clock.dt)
+        if v.fence.breaches:
+            return
+    raise AssertionError("no breach")
 
 
 @pytest.mark.parametrize(
@@ -68,22 +90,44 @@ def _steps(v, n):
 )
 def test_breach_runs_gf_action(action, mode, armed, text):
     v, texts = _airborne(action)
-    v.mission.lists[1] = _poly(SQUARE)
-    _steps(v, 30)
-    assert v.fence.breaches == 0 and texts == []
-    v.mission.lists[1] = _poly(FAR)  # the vehicle is now outside
-    _steps(v, 30)
+    v.mission.lists[1] = _poly(SMALL)  # holds the vehicle now; it flies out to its loiter circle
+    _steps(v, 5)
+    assert v.fence.areas and v.fence.breaches == 0 and texts == []
+    _until_breach(v)
+    if action != 4:  # (termination puts the model back at home)
+        assert math.hypot(v.state().x, v.state().y) > 40  # it is outside
     assert v.fence.breaches == 1 and v.mode is mode and v.armed is armed
     assert texts[:1] == ([text] if text else [])
-    _steps(v, 30)
-    assert v.fence.breaches == 1  # once per breach
     if action == 4:
         assert v.terminated and v.try_arm() == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
 
 
+def test_breach_is_reported_once_while_outside():
+    mon = FenceMonitor(ORIGIN, home=(0.0, 0.0))
+    mon.load(_poly(SQUARE))
+    assert not mon.check(0, 0, 0.0, active=True)
+    hits = [mon.check(600, 0, 0.2 * k, active=True) for k in range(1, 20)]  # outside for 4 s
+    assert hits[0] and not any(hits[1:]) and mon.breaches == 1
+    assert not mon.check(0, 0, 4.0, active=True) and mon.check(600, 0, 4.2, active=True)
+    assert mon.breaches == 2  # back inside, then out again: a new breach
+
+
+def test_fence_that_would_be_breached_is_not_enforced():
+    """As PX4's _updateFence: an area without home, or (flying) without the vehicle, is dropped."""
+    v, _ = _airborne(3)
+    v.mission.lists[1] = _poly(FAR)  # the flying vehicle is outside it
+    _steps(v, 300)
+    assert v.fence.areas == [] and v.fence.breaches == 0 and v.mode is FlightMode.AUTO_LOITER
+    assert v.fence.discarded == ["Geofence invalid, doesn't contain current vehicle position"]
+    mon = FenceMonitor(ORIGIN, home=(0.0, 0.0))
+    mon.load(_poly([(100, 100), (300, 100), (300, 300), (100, 300)]))
+    mon.check(200, 200, 0.0, active=False)  # on the ground, home outside
+    assert mon.areas == [] and mon.discarded == ["Geofence invalid, doesn't contain Home position"]
+
+
 def test_land_action_ends_landed_and_disarmed():
     v, texts = _airborne(5)
-    v.mission.lists[1] = _poly(FAR)
+    v.mission.lists[1] = _poly(SMALL)
     for _ in range(200):  # ≤ 200 s of simulation time
         _steps(v, 100)
         if not v.armed:

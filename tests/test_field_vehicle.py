@@ -123,25 +123,41 @@ def test_mission_round_trips(cfg_path, capsys):
 
 
 def test_geofence_breach_triggers_gf_action(cfg_path):
-    """A fence that leaves the loitering vehicle outside: GF_ACTION 3 → Return mode."""
+    """GF_ACTION 3 → Return mode when the vehicle flies out of a fence that held it.
+
+    The fence holds home and the vehicle when it is loaded (PX4 drops a fence that does not,
+    geofence.cpp ``_updateFence``); a loiter 1 km beyond it then takes the vehicle out.
+    """
     cfg = load_config(cfg_path)
     origin = gf.origin_of(cfg)
-    far = gf.to_vertices([(2000, 2000), (2100, 2000), (2100, 2100), (2000, 2100)], origin)
 
     async def breach():
         texts = []
         link = VehicleLink(settings_for(cfg, "e"), origin)
         try:
             await link.connect()
+            await link.wait_telemetry(10.0)
 
             async def collect():
                 async for t in link.telemetry.subscribe_status_text():
                     texts.append(t.text)
 
             task = asyncio.get_running_loop().create_task(collect())
-            await asyncio.sleep(0.3)
-            await link.mission.upload_geofence(gf.fence_items(far))
-            async with asyncio.timeout(15):
+            home = None
+            async with asyncio.timeout(10):
+                async for h in link.telemetry.subscribe_home():
+                    home = origin.to_local(h.latitude_deg, h.longitude_deg)[:2]
+                    break
+            here = link.state()
+            xs, ys = (home[0], here.x), (home[1], here.y)
+            s, n, w, e = min(xs) - 150, max(xs) + 150, min(ys) - 150, max(ys) + 150
+            box = gf.to_vertices([(s, w), (n, w), (n, e), (s, e)], origin)
+            await link.mission.upload_geofence(gf.fence_items(box))
+            await asyncio.sleep(0.3)  # wall s: the fence is loaded (and checked) meanwhile
+            assert link.tel.mode != "RETURN_TO_LAUNCH"  # it held the vehicle
+            await link.upload_loiter(n + 1000.0, (w + e) / 2, here.height, 100.0)
+            await link.start_mission()
+            async with asyncio.timeout(30):
                 while link.tel.mode != "RETURN_TO_LAUNCH":
                     await asyncio.sleep(0.05)
             await asyncio.sleep(0.5)
@@ -156,7 +172,7 @@ def test_geofence_breach_triggers_gf_action(cfg_path):
 
     _run(_set_params(cfg, "e", GF_ACTION=3))
     try:
-        texts = _run(breach())
+        texts = _run(breach(), timeout=90.0)
     finally:
         _run(_set_params(cfg, "e", GF_ACTION=2))
     assert any("Geofence violation: Return" in t for t in texts), texts

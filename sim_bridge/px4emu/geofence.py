@@ -6,18 +6,30 @@ Storage and transfer are the mission protocol's (``mission_type`` MAV_MISSION_TY
 ``checkPolygons``):
 
 * NAV_FENCE_POLYGON_VERTEX_INCLUSION (5001) / _EXCLUSION (5002): consecutive items form one
-  polygon; param1 of every vertex is the polygon's vertex count (≥ 3). A polygon whose
-  vertices do not all carry the same count, or that runs past the end of the list, is
-  discarded, as PX4 discards an invalid fence.
+  polygon; param1 of every vertex is the polygon's vertex count (≥ 3), read as PX4 reads it,
+  ``(uint16_t)(param1 + 0.5f)`` (``src/modules/mavlink/mavlink_mission.cpp``,
+  ``parse_mavlink_mission_item``). A polygon whose vertices do not all carry the same count,
+  or that runs past the end of the list, is discarded, as PX4 discards an invalid fence.
 * NAV_FENCE_CIRCLE_INCLUSION (5003) / _EXCLUSION (5004): centre x/y, param1 radius (m).
-* Inside = inside at least one inclusion area (if there is any) and outside every exclusion.
+* Inside = inside *every* inclusion area and outside every exclusion area: PX4 ANDs the
+  result of every area (``Geofence::isInsidePolygonOrCircle`` → ``checkPointAgainstPolygonCircle``
+  in ``geofence.cpp``, PX4 v1.14 and later; PX4 issue #27099 reports it against the MAVLink
+  "inclusion group" text, which PX4 does not implement). Older PX4 (≤ v1.13) took the union
+  of the inclusion areas.
+* When the list is loaded, PX4 drops every area that does not contain home
+  (``checkHomeRequirementsForGeofence``, if :attr:`FenceMonitor.home` is known) or, while the
+  vehicle flies with GF_ACTION ≠ 0, the current position (``checkCurrentPositionRequirements
+  ForGeofence``): a fence that would be breached at once is not enforced. The items stay
+  stored (a download returns them); :attr:`FenceMonitor.discarded` tells why each was dropped.
 
 Breach and action (``GF_ACTION``, ``geofence_params.c``: 0 None, 1 Warning, 2 Hold mode,
-3 Return mode, 4 Terminate, 5 Land mode): only an armed vehicle in the air is checked, at
-:data:`CHECK_PERIOD_S` of simulation time (PX4's navigator runs its geofence check with each
-position update). A breach is the change from inside to outside; the action runs once per
-breach (PX4's failsafe does not re-trigger while the operator handles it), with a STATUSTEXT.
-Unlike PX4's failsafe framework (COM_FAIL_ACT_T) the action is not delayed by a hold first.
+3 Return mode, 4 Terminate, 5 Land mode): only an armed vehicle in the air is checked, every
+:data:`CHECK_PERIOD_S` of simulation time (``Navigator::geofence_breach_check``,
+``GEOFENCE_CHECK_INTERVAL_US`` = 200 ms). A breach is the change from inside to outside; the
+action runs once per breach (PX4's failsafe, ``commander/failsafe/failsafe.cpp``
+``fromGfActParam``, clears on a mode change or disarm and is not re-triggered meanwhile), with
+a STATUSTEXT. Unlike PX4's failsafe framework (COM_FAIL_ACT_T) the action is not delayed by a
+hold first.
 """
 
 from __future__ import annotations
@@ -40,7 +52,7 @@ POLY_INCLUSION = 5001  # MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
 POLY_EXCLUSION = 5002
 CIRCLE_INCLUSION = 5003
 CIRCLE_EXCLUSION = 5004
-CHECK_PERIOD_S = 0.1
+CHECK_PERIOD_S = 0.2  # s; navigator.h GEOFENCE_CHECK_INTERVAL_US = 200 ms
 
 
 class GeofenceAction(IntEnum):
@@ -78,6 +90,14 @@ class Area:
         return inside
 
 
+def vertex_count(param1: float) -> int:
+    """A polygon vertex's param1 as PX4 stores it: ``(uint16_t)(param1 + 0.5f)``
+    (``mavlink_mission.cpp``); 0 for a non-finite or negative value."""
+    if not math.isfinite(param1) or param1 < 0:
+        return 0
+    return min(int(param1 + 0.5), 0xFFFF)
+
+
 def parse_fence(items: list[MissionItem], origin: GeoOrigin) -> list[Area]:
     """The valid areas of a fence list (invalid polygons dropped, see module docstring)."""
     areas: list[Area] = []
@@ -85,10 +105,10 @@ def parse_fence(items: list[MissionItem], origin: GeoOrigin) -> list[Area]:
     while i < len(items):
         it = items[i]
         if it.command in (POLY_INCLUSION, POLY_EXCLUSION):
-            n = int(it.param1) if math.isfinite(it.param1) else 0
+            n = vertex_count(it.param1)
             group = items[i : i + n] if n >= 3 else []
             if len(group) == n and all(
-                g.command == it.command and int(g.param1) == n for g in group
+                g.command == it.command and vertex_count(g.param1) == n for g in group
             ):
                 verts = tuple(origin.to_local(g.lat, g.lon)[:2] for g in group)
                 areas.append(Area(it.command == POLY_INCLUSION, vertices=verts))
@@ -102,35 +122,60 @@ def parse_fence(items: list[MissionItem], origin: GeoOrigin) -> list[Area]:
 
 
 def inside_fence(areas: list[Area], x: float, y: float) -> bool:
-    """PX4's rule: inside one inclusion (if any) and outside every exclusion."""
-    inclusions = [a for a in areas if a.inclusion]
-    if inclusions and not any(a.contains(x, y) for a in inclusions):
-        return False
-    return not any(a.contains(x, y) for a in areas if not a.inclusion)
+    """PX4's rule (v1.14+): inside every inclusion area and outside every exclusion area."""
+    return all(a.contains(x, y) == a.inclusion for a in areas)
 
 
 class FenceMonitor:
-    """Watches one vehicle's position against its fence list; reports breaches."""
+    """Watches one vehicle's position against its fence list; reports breaches.
 
-    def __init__(self, origin: GeoOrigin) -> None:
+    ``home`` (x North, y East) m in the local frame, if known, is used as PX4 uses it when a
+    fence is loaded (areas without home are dropped).
+    """
+
+    def __init__(self, origin: GeoOrigin, home: tuple[float, float] | None = None) -> None:
         self.origin = origin
+        self.home = home
         self.areas: list[Area] = []
+        self.discarded: list[str] = []
+        """Why areas of the current list were dropped when it was loaded (PX4's messages)."""
         self.inside = True
         self.breaches = 0
         self._source: list[MissionItem] | None = None
+        self._pending: list[MissionItem] | None = None
         self._next_check = 0.0
 
     def load(self, items: list[MissionItem]) -> None:
-        """Use the fence list ``items`` (parsed again only when the list object changes)."""
+        """Use the fence list ``items`` from the next check on (again only when the list object
+        changes); the areas are validated then, against home and the position of that check."""
         if items is not self._source:
             self._source = items
-            self.areas = parse_fence(items, self.origin)
+            self._pending = items
 
-    def check(self, x: float, y: float, sim_time: float, *, active: bool) -> bool:
-        """True on a breach (inside → outside) at local (x, y); checks every CHECK_PERIOD_S."""
+    def _validate(self, x: float, y: float, flying: bool) -> None:
+        """Parse the pending list and drop the areas PX4 drops at load (geofence.cpp
+        ``_updateFence``): without home, or — flying — without the current position (x, y) m."""
+        assert self._pending is not None
+        self.areas, self.discarded = [], []
+        for area in parse_fence(self._pending, self.origin):
+            if self.home is not None and area.contains(*self.home) != area.inclusion:
+                self.discarded.append("Geofence invalid, doesn't contain Home position")
+            elif flying and area.contains(x, y) != area.inclusion:
+                self.discarded.append("Geofence invalid, doesn't contain current vehicle position")
+            else:
+                self.areas.append(area)
+        self._pending = None
+        self.inside = True
+
+    def check(self, x: float, y: float, sim_time: float, *, active: bool, action: int = 1) -> bool:
+        """True on a breach (inside → outside) at local (x, y) m; checks every CHECK_PERIOD_S
+        s of simulation time. ``active``: armed in the air; ``action``: GF_ACTION (0 turns
+        the load-time current-position check off, as in PX4)."""
         if sim_time + 1e-9 < self._next_check:
             return False
         self._next_check = sim_time + CHECK_PERIOD_S
+        if self._pending is not None:
+            self._validate(x, y, flying=active and action != GeofenceAction.NONE)
         if not active or not self.areas:
             self.inside = True
             return False

@@ -101,9 +101,11 @@ class FakePx4:
             self.pending.extend(self.mav.parse_buffer(data) or [])
         raise AssertionError("unbounded read")
 
-    def actuate(self, controls=None, armed: bool = True) -> None:
+    def actuate(self, controls=None, armed: bool = True, lockstep: bool = True) -> None:
+        """HIL_ACTUATOR_CONTROLS as ``SimulatorMavlink::actuator_controls_from_outputs`` fills
+        it: mode 1 (custom) | 128 (armed), flags bit 0 = lockstep."""
         c = list(controls or [0.0] * 16)
-        self.send(self.mav.hil_actuator_controls_encode(0, c, 129 if armed else 1, 1))
+        self.send(self.mav.hil_actuator_controls_encode(0, c, 129 if armed else 1, int(lockstep)))
 
     def close(self) -> None:
         self.sock.close()
@@ -299,6 +301,60 @@ def test_lockstep_no_progress_without_actuators(server, instance_of):
         assert px4.next_sensor(timeout=0.3) is None  # and again nothing without an answer
     finally:
         px4.close()
+
+
+def test_no_lockstep_without_px4s_lockstep_flag(server, instance_of):
+    """PX4 built without the lockstep scheduler leaves flags bit 0 clear: do not wait for it."""
+    cfg = server(speed_factor=1.0, lockstep_timeout_s=30.0)
+    inst = instance_of[0]
+    px4 = FakePx4(cfg.base_port)
+    try:
+        px4.next_sensor()
+        px4.actuate(armed=False, lockstep=False)
+        time.sleep(0.2)
+        steps0 = inst.stats.steps
+        time.sleep(0.5)
+        assert not inst.lockstep.engaged
+        assert inst.stats.steps - steps0 >= 50  # ≈ 125 at 250 Hz, K = 1, no answers sent
+        assert inst.stats.lockstep_stalls == 0
+    finally:
+        px4.close()
+
+
+def test_hitl_sends_no_ground_truth_unless_asked():
+    """In HITL PX4's MavlinkReceiver takes HIL_STATE_QUATERNION as its attitude and position."""
+    from sim_bridge.px4sim.link import StreamLink
+    from sim_bridge.px4sim.server import Px4SimInstance
+
+    ours, board = socket.socketpair()
+    link = StreamLink(ours.fileno(), lambda: ours.recv(65536), ours.sendall, ours.close, "fake")
+    inst = Px4SimInstance(Px4SimConfig(serial="/dev/fake"), 0, serial_link=link)
+    stop = threading.Event()
+    th = threading.Thread(target=inst.run, args=(stop,), daemon=True)
+    th.start()
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    counts: dict[str, int] = {}
+
+    def read(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            if select.select([board], [], [], left)[0]:
+                for msg in mav.parse_buffer(board.recv(65536)) or []:
+                    counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+
+    try:
+        read(0.6)
+        assert counts.get("HIL_SENSOR", 0) >= 50 and counts.get("HIL_GPS", 0) >= 3
+        assert counts.get("HIL_STATE_QUATERNION", 0) == 0
+        board.sendall(mav.command_long_encode(0, 0, 511, 0, 115, 20_000, 0, 0, 0, 0, 0).pack(mav))
+        counts.clear()
+        read(0.6)
+        assert counts.get("HIL_STATE_QUATERNION", 0) >= 10  # asked for 50 Hz
+    finally:
+        stop.set()
+        th.join(5.0)
+        board.close()
+        link.close()
 
 
 def test_lockstep_timeout_steps_once_per_timeout(server, instance_of):

@@ -1,14 +1,25 @@
 """HIL_ACTUATOR_CONTROLS → :class:`~sim_bridge.autopilot.ActuatorCommand`: PX4's output channels.
 
-What PX4 sends (``SimulatorMavlink::actuator_controls_from_outputs``): ``controls[i]`` is PX4
-output i+1 (the one ``PWM_MAIN_FUNC{i+1}`` configures in SITL, ``HIL_ACT_FUNC{i+1}`` in HITL),
-normalised by ``pwm_out_sim`` (``PWMSim::updateOutputs``): motors 0..1, everything else −1..1;
-all zeros while disarmed; ``mode`` has MAV_MODE_FLAG_SAFETY_ARMED (128) when armed.
+What PX4 sends (read in PX4-Autopilot, ``src/modules/simulation/``):
+
+* ``controls[i]`` is PX4 output i+1, i.e. ``actuator_outputs_sim.output[i]`` as ``pwm_out_sim``
+  publishes it (``pwm_out_sim/PWMSim.cpp``, ``PWMSim::updateOutputs``): non-reversible motors
+  scaled to 0..1, everything else (servos, reversible motors) to −1..1, outputs at their
+  disarmed value left at 0. The function of output i+1 is ``PWM_MAIN_FUNC{i+1}`` in SITL
+  (``pwm_out_sim/module_sim.yaml``, read by ``SimulatorMavlink``'s constructor) and
+  ``HIL_ACT_FUNC{i+1}`` in HITL (``pwm_out_sim/module_hil.yaml``).
+* SITL (``simulator_mavlink/SimulatorMavlink.cpp``, ``actuator_controls_from_outputs``): all
+  zeros unless armed; ``mode`` = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED (1) | SAFETY_ARMED (128 when
+  armed); ``flags`` bit 0 = HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP when PX4 runs lockstep.
+* HITL (``mavlink/streams/HIL_ACTUATOR_CONTROLS.hpp``): the outputs as they are (0 while
+  disarmed, by the disarmed value above); ``mode`` has SAFETY_ARMED (128) when armed, plus
+  HIL/AUTO/… bits; ``flags`` has one bit per output whose function is a motor.
 
 Default mapping: the channel layout of PX4's fixed-wing SITL airframe ``1033_jsbsim_rascal``
 (``ROMFS/px4fmu_common/init.d-posix/airframes/1033_jsbsim_rascal``: control surfaces CS0 left
 aileron with roll torque −0.5, CS1 right aileron +0.5, CS2 elevator pitch +1, CS3 rudder yaw +1,
-CS4/CS5 flaps; PWM_MAIN_FUNC3 = 204, FUNC5 = 101, FUNC6 = 201, FUNC7 = 202, FUNC8 = 203):
+CS4/CS5 flaps; PWM_MAIN_FUNC3 = 204 (Servo 4 = CS3), FUNC4 = 205, FUNC5 = 101 (Motor 1),
+FUNC6 = 201, FUNC7 = 202, FUNC8 = 203, FUNC9 = 206; PWM_MAIN_REV 256 reverses output 9, a flap):
 
 ==========  =============================  ====================================================
 surface     channels (0-based ``controls``)  why
@@ -19,9 +30,10 @@ rudder      c[2]                           Servo 4 = rudder, + = nose-right torq
 throttle    c[4]                           Motor 1
 ==========  =============================  ====================================================
 
-PX4's allocator makes each servo's sign follow its torque effectiveness, so the result is in
-PX4's torque signs — exactly :class:`ActuatorCommand`'s (aileron + rolls right, elevator + noses
-up, rudder + yaws right; ``tests/test_px4sim.py`` checks the first on the flying model). The flap
+PX4's control allocator inverts the CA_SV_CS* effectiveness (a roll torque command u gives
+CS0 −u and CS1 +u, so −0.5·CS0 + 0.5·CS1 = u), so the result is in PX4's torque signs —
+exactly :class:`ActuatorCommand`'s (aileron + rolls right, elevator + noses up, rudder + yaws
+right; ``tests/test_px4sim.py`` checks the first on the flying model). The flap
 outputs (c[3], c[8]) are ignored: the aircraft has no flaps. Another airframe's layout is a
 string for :meth:`ActuatorMap.parse`, e.g. ``"aileron=0;elevator=1;rudder=2;throttle=3"``.
 """
@@ -37,6 +49,10 @@ from sim_bridge.autopilot import ActuatorCommand
 SURFACES = ("aileron", "elevator", "rudder", "throttle")
 ARMED_FLAG = 128
 """MAV_MODE_FLAG_SAFETY_ARMED in HIL_ACTUATOR_CONTROLS.mode."""
+LOCKSTEP_FLAG = 1
+"""HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP in HIL_ACTUATOR_CONTROLS.flags: SITL PX4 built with
+``ENABLE_LOCKSTEP_SCHEDULER`` sets it (``SimulatorMavlink::actuator_controls_from_outputs``).
+In HITL PX4 puts a bit per motor output there instead (``streams/HIL_ACTUATOR_CONTROLS.hpp``)."""
 
 Terms = tuple[tuple[float, int], ...]
 _TERM = r"\s*([+-]?)\s*(?:(\d*\.?\d+)\s*\*)?\s*(\d+)\s*"

@@ -9,14 +9,17 @@ time_usec           µs        UTC: ``utc_epoch_usec`` + simulation time (PX4 st
                               receiver's UTC time)
 fix_type            —         3 (3D fix)
 lat, lon            degE7     ``position/lat-geod-deg``, ``position/long-gc-deg`` + position error
-alt                 mm        ``position/h-sl-meters`` (AMSL) + vertical error
+alt                 mm        ``position/h-sl-meters`` (AMSL) + vertical error (PX4 uses it as
+                              both MSL and ellipsoid altitude)
 eph, epv            cm        the configured 1-σ horizontal / vertical accuracy (PX4 divides by 100
                               and uses them as accuracies in m; EKF2_REQ_EPH/EPV gate on them)
 vel                 cm/s      ground speed (horizontal)
 vn, ve, vd          cm/s      NED ground velocity (+ white noise)
-cog                 cdeg      course over ground 0..35999 (65535 when slower than 0.5 m/s)
+cog                 cdeg      course over ground 0..35999 (65535 when slower than 0.5 m/s; PX4
+                              reads 65535 as unknown)
 satellites_visible  —         the configured count (PX4 copies it to satellites_used)
-id, yaw             —         0; 0 = no GPS yaw
+id, yaw             —         0 (``id`` picks PX4's GPS instance); yaw 0 = none (PX4 ignores it
+                              and sets heading NaN)
 ==================  ========  ====================================================================
 
 Position error: a first-order Gauss–Markov process per axis (σ and correlation time in

@@ -1,9 +1,11 @@
 """Byte transports to PX4: a TCP server PX4 SITL connects to, or a serial port for HITL.
 
-PX4 SITL is the TCP *client*: ``px4-rc.simulator`` runs ``simulator_mavlink start -c
-$((4560+px4_instance))`` (or ``-h $PX4_SIM_HOSTNAME``), and ``SimulatorMavlink::run`` retries
-``connect()`` every 0.5 ms until the simulator listens. So instance i listens on 4560+i
-(loopback by default) and serves one PX4 at a time; when PX4 goes away it listens again.
+PX4 SITL is the TCP *client*: ``ROMFS/px4fmu_common/init.d-posix/px4-rc.simulator`` runs
+``simulator_mavlink start -c $((4560+px4_instance))`` (``-h $PX4_SIM_HOSTNAME <port>`` or
+``-t $PX4_SIM_HOST_ADDR <port>`` for a simulator on another host), and
+``SimulatorMavlink::run`` retries ``connect()`` every 0.5 ms until the simulator listens. So
+instance i listens on 4560+i (loopback by default) and serves one PX4 at a time; when PX4 goes
+away it listens again.
 
 HITL: PX4 on a flight controller talks MAVLink over its USB port (``/dev/ttyACM0``), opened
 here with pyserial at the given baud rate (USB CDC ignores it; a TELEM UART needs it).

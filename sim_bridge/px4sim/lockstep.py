@@ -7,7 +7,10 @@ run on that sample (``px4_lockstep_wait_for_components`` before ``send_controls`
 
 * Before the first HIL_ACTUATOR_CONTROLS the simulation runs on its own (PX4 is booting and
   needs sensor time to start), paced at K.
-* After it, step n+1 happens only once an actuator message has arrived after sample n was sent.
+* After it — if that message has HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP set in ``flags``, as
+  ``SimulatorMavlink::actuator_controls_from_outputs`` sets it when PX4 is built with the
+  lockstep scheduler (the default) — step n+1 happens only once an actuator message has
+  arrived after sample n was sent. Without the flag the simulation keeps running paced at K.
   If none arrives within :attr:`Lockstep.timeout_s` wall seconds (default 1 s, as
   px4-jsbsim-bridge's ``pollForMAVLinkMessages``), one step is taken with the last command and
   the stall is counted and logged — a dropped message cannot freeze the world, a stopped PX4
@@ -91,7 +94,8 @@ class Lockstep:
     """The lockstep state of one PX4 session.
 
     Attributes:
-        enabled: wait for actuators (SITL); False for HITL, where the board keeps its own time.
+        enabled: wait for actuators (SITL, while PX4's messages carry the lockstep flag); False
+            for HITL, where the board keeps its own time.
         timeout_s: the wait for the next actuator message, wall seconds.
     """
 

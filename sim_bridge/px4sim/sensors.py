@@ -24,9 +24,11 @@ fields_updated         bitmask     :data:`ACCEL` | :data:`GYRO` every sample; :d
 id                     —           0: PX4 bases lockstep on the IMU with id 0
 =====================  ==========  ==============================================================
 
-The bit groups are PX4's ``SensorSource`` (``SimulatorMavlink.hpp``): ACCEL 0b111, GYRO
-0b111000, MAG 0b111000000, BARO 0b1101000000000, DIFF_PRESS 0b10000000000; PX4 reads the
-temperature only with the BARO bits (``SimulatorMavlink::update_sensors``).
+The bit groups are PX4's ``SensorSource`` (``src/modules/simulation/simulator_mavlink/
+SimulatorMavlink.hpp``): ACCEL 0b111, GYRO 0b111000, MAG 0b111000000, BARO 0b1101000000000,
+DIFF_PRESS 0b10000000000. ``SimulatorMavlink::update_sensors`` reads the temperature only with
+the BARO bits, converts abs/diff pressure from hPa to Pa, passes the mag in gauss, and feeds
+accel/gyro of id 0 through a simulated FIFO (±16 g in g/2048 steps, ±2000 °/s).
 
 Noise (:class:`SensorNoise`) is white Gaussian per sample from the instance's ``rng``, sized like a
 typical Pixhawk IMU/baro/pitot; ``SensorNoise.none()`` gives the exact model values.

@@ -5,10 +5,15 @@ then per step of ``dt = 1 / rate_hz`` (250 Hz default: PX4 sets ``IMU_INTEG_RATE
 IMU data provided at 250 Hz", in ``init.d-posix/rcS``/``px4-rc.simulator``):
 
 1. sends HIL_SENSOR (every step; mag / baro / airspeed on their rates), HIL_GPS (10 Hz),
-   HIL_STATE_QUATERNION (50 Hz, or the interval PX4 asks for with MAV_CMD_SET_MESSAGE_INTERVAL —
-   ``SimulatorMavlink::request_hil_state_quaternion`` asks for 5 ms), and at 1 Hz of
-   simulation time HEARTBEAT (MAV_TYPE_GENERIC, from component 200) and SYSTEM_TIME
-   (UTC epoch + simulation time, ``time_boot_ms`` = simulation time; the board's RTC in HITL);
+   HIL_STATE_QUATERNION (SITL: 50 Hz, or the interval PX4 asks for with
+   MAV_CMD_SET_MESSAGE_INTERVAL — ``SimulatorMavlink::request_hil_state_quaternion`` asks for
+   5 ms and only logs it as ground truth; HITL: only when asked, because PX4's
+   ``MavlinkReceiver::handle_message_hil_state_quaternion`` publishes it as the vehicle's
+   attitude, position, airspeed and a second IMU, overriding EKF2), and at 1 Hz of simulation
+   time HEARTBEAT (MAV_TYPE_GENERIC, from component 200) and SYSTEM_TIME (UTC epoch + simulation
+   time, ``time_boot_ms`` = simulation time). PX4 SITL ignores both
+   (``SimulatorMavlink::handle_message`` has no case for them); in HITL SYSTEM_TIME sets the
+   board's clock if it has none (``MavlinkReceiver::handle_message_system_time``);
 2. reads PX4's messages until the lockstep rule and the pacing let it step (:mod:`.lockstep`);
 3. steps the model ``dt`` with the mapped actuator command (:mod:`.actuators`) — or, while PX4
    is *disarmed* and ``prearm="hold"`` (default), holds the start course, height and airspeed with
@@ -37,7 +42,7 @@ from sim_bridge.autopilot import ActuatorCommand
 from sim_bridge.dynamics import Envelope, FlightEnvelopeError, JSBSimVehicle, Weather
 from sim_bridge.navigation import HoldController
 from sim_bridge.px4sim import sensors
-from sim_bridge.px4sim.actuators import ARMED_FLAG, ActuatorMap
+from sim_bridge.px4sim.actuators import ARMED_FLAG, LOCKSTEP_FLAG, ActuatorMap
 from sim_bridge.px4sim.gps import GpsModel, GpsNoise
 from sim_bridge.px4sim.link import StreamLink, TcpListener, open_serial
 from sim_bridge.px4sim.lockstep import Lockstep, Pacer
@@ -167,7 +172,8 @@ class Px4SimInstance:
         self._hold = HoldController()
         self._hold_target = (config.start_speed, config.start_heading, config.start_height)
         self._controls: list[float] = [0.0] * 16
-        self._state_every = config.every(config.state_hz)
+        # HITL: HIL_STATE_QUATERNION would override PX4's estimate (see the module docstring).
+        self._state_every = 0 if config.serial is not None else config.every(config.state_hz)
         self._out = bytearray()
         self._armed_last = False
 
@@ -261,6 +267,8 @@ class Px4SimInstance:
             if kind == "HIL_ACTUATOR_CONTROLS":
                 self._controls = list(msg.controls)
                 self.stats.armed = bool(msg.mode & ARMED_FLAG)
+                if self.cfg.serial is None:  # HITL uses ``flags`` as a motor-channel bitfield
+                    self.lockstep.enabled = bool(msg.flags & LOCKSTEP_FLAG)
                 self.lockstep.received += 1
                 self.stats.actuator_messages = self.lockstep.received
             elif kind == "COMMAND_LONG" and self._is_state_interval(msg):

@@ -11,10 +11,18 @@ fence in every mode, so by default the fence is the smallest rectangle holding t
 both loiter circles, grown by ``margin`` m on every side; ``region_only`` gives the region
 itself (then the vehicles breach it while they loiter). What PX4 does on a breach is GF_ACTION
 (``evade preflight`` checks it).
+
+PX4 drops, when it loads the fence, every polygon that does not contain home (if home is set)
+or, while the vehicle flies with GF_ACTION ≠ 0, the vehicle's position
+(``src/modules/navigator/geofence.cpp``, ``checkHomeRequirementsForGeofence`` and
+``checkCurrentPositionRequirementsForGeofence``); the items stay stored, so a download still
+shows them. :func:`where_vehicle_is` reads home and position so ``evade fence`` can say so.
 """
 
 from __future__ import annotations
 
+import asyncio
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -86,6 +94,14 @@ class Polygon:
     vertices: list[Vertex]
 
 
+def vertex_count(param1: float) -> int:
+    """A polygon vertex's param1 as PX4 reads it, ``(uint16_t)(param1 + 0.5f)``
+    (``src/modules/mavlink/mavlink_mission.cpp``); 0 if not a finite count."""
+    if not math.isfinite(param1) or param1 < 0:
+        return 0
+    return min(int(param1 + 0.5), 0xFFFF)
+
+
 def polygons_from_items(items: list[Any], origin: GeoOrigin) -> tuple[list[Polygon], int]:
     """The polygons in a downloaded fence list and how many other items it held."""
     polys: list[Polygon] = []
@@ -93,8 +109,8 @@ def polygons_from_items(items: list[Any], origin: GeoOrigin) -> tuple[list[Polyg
     i = 0
     while i < len(items):
         it = items[i]
-        if it.command in (POLY_INCLUSION, POLY_EXCLUSION) and int(it.param1) >= 3:
-            n = int(it.param1)
+        n = vertex_count(it.param1)
+        if it.command in (POLY_INCLUSION, POLY_EXCLUSION) and n >= 3:
             verts = []
             for g in items[i : i + n]:
                 lat, lon = g.x * 1e-7, g.y * 1e-7
@@ -114,6 +130,71 @@ def same_polygon(a: list[Vertex], b: list[Vertex], tol_deg: float = 1e-7) -> boo
         abs(p.lat - q.lat) <= tol_deg and abs(p.lon - q.lon) <= tol_deg
         for p, q in zip(a, b, strict=True)
     )
+
+
+def contains(vertices: list[Vertex], x: float, y: float) -> bool:
+    """True if local (x, y) m is inside the polygon (even-odd rule, as PX4's PNPOLY)."""
+    inside = False
+    j = len(vertices) - 1
+    for i, p in enumerate(vertices):
+        q = vertices[j]
+        if (p.y > y) != (q.y > y) and x < (q.x - p.x) * (y - p.y) / (q.y - p.y) + p.x:
+            inside = not inside
+        j = i
+    return inside
+
+
+@dataclass(frozen=True)
+class Whereabouts:
+    """Home and the vehicle in the local frame (x, y m; None: not received in time)."""
+
+    home: tuple[float, float] | None
+    position: tuple[float, float] | None
+    in_air: bool | None
+
+
+async def _first(stream: Any, timeout: float) -> Any | None:
+    """The first value of a MAVSDK stream within ``timeout`` wall s (None if none came)."""
+    try:
+        async with asyncio.timeout(timeout):
+            async for value in stream:
+                return value
+    except TimeoutError:
+        return None
+    finally:
+        await stream.aclose()
+    return None
+
+
+async def where_vehicle_is(session: Any, origin: GeoOrigin, timeout: float = 4.0) -> Whereabouts:
+    """HOME_POSITION, GLOBAL_POSITION_INT and EXTENDED_SYS_STATE of one vehicle, side by side
+    (HOME_POSITION comes at 0.5 Hz: ``timeout`` wall s each)."""
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    tel = session.plugin(TelemetryAsync)
+    h, p, air = await asyncio.gather(
+        _first(tel.subscribe_home(), timeout),
+        _first(tel.subscribe_position(), timeout),
+        _first(tel.subscribe_in_air(), timeout),
+    )
+
+    def local(pos: Any) -> tuple[float, float] | None:
+        if pos is None or not math.isfinite(pos.latitude_deg):
+            return None
+        return origin.to_local(pos.latitude_deg, pos.longitude_deg)[:2]
+
+    return Whereabouts(local(h), local(p), None if air is None else bool(air))
+
+
+def load_problems(vertices: list[Vertex], where: Whereabouts) -> list[str]:
+    """Why PX4 would drop the inclusion polygon ``vertices`` on loading it (empty: it keeps
+    it), after geofence.cpp ``_updateFence``. Home not known: not checked."""
+    out = []
+    if where.home is not None and not contains(vertices, *where.home):
+        out.append("home lies outside the fence: PX4 drops this polygon")
+    if where.in_air and where.position is not None and not contains(vertices, *where.position):
+        out.append("the flying vehicle is outside the fence: PX4 drops it if loaded now")
+    return out
 
 
 async def upload(session: Any, vertices: list[Vertex]) -> None:

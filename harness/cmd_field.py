@@ -204,7 +204,18 @@ def cmd_fence(args: argparse.Namespace) -> int:
         if not polys:
             out.print(f"vehicle {v}: no fence")
         out.print(f"vehicle {v}: {'matches' if same else 'differs from'} the config's fence")
-        return same
+        if not polys:
+            return same
+        # PX4 drops a polygon without home / the flying vehicle (navigator/geofence.cpp)
+        where = await gf.where_vehicle_is(session, origin)
+        if where.home is None:
+            out.print(f"vehicle {v}: home not set yet; PX4 checks the fence against it once set")
+        problems = [
+            p for poly in polys if poly.inclusion for p in gf.load_problems(poly.vertices, where)
+        ]
+        for p in problems:
+            out.print(f"vehicle {v}: [bold red]{p}[/]")
+        return same and not problems
 
     return _run(_each_session(cfg, _vehicles(args), act))
 

@@ -8,6 +8,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from agent.frame import GeoOrigin
+from groundstation import fence as gf
 from harness.cli import main
 from sim_bridge.px4emu import EmulatorConfig
 from sim_bridge.px4emu.config import VehicleConfig
@@ -123,6 +124,22 @@ def test_fence_that_would_be_breached_is_not_enforced():
     mon.load(_poly([(100, 100), (300, 100), (300, 300), (100, 300)]))
     mon.check(200, 200, 0.0, active=False)  # on the ground, home outside
     assert mon.areas == [] and mon.discarded == ["Geofence invalid, doesn't contain Home position"]
+
+
+def test_ground_station_predicts_which_fence_px4_drops():
+    box = gf.to_vertices(SQUARE, ORIGIN)
+    ok = gf.Whereabouts(home=(0.0, 0.0), position=(700.0, 0.0), in_air=False)
+    assert gf.load_problems(box, ok) == []  # on the ground the position is not checked
+    flying_out = gf.Whereabouts(home=(0.0, 0.0), position=(700.0, 0.0), in_air=True)
+    assert gf.load_problems(box, flying_out) == [
+        "the flying vehicle is outside the fence: PX4 drops it if loaded now"
+    ]
+    far_home = gf.Whereabouts(home=(0.0, 900.0), position=None, in_air=None)
+    assert gf.load_problems(box, far_home) == [
+        "home lies outside the fence: PX4 drops this polygon"
+    ]
+    assert gf.vertex_count(3.6) == 4 and gf.vertex_count(3.4) == 3
+    assert gf.vertex_count(float("nan")) == 0
 
 
 def test_land_action_ends_landed_and_disarmed():

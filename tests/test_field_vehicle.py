@@ -93,11 +93,16 @@ def test_provoked_bad_gps_fix_fails_its_row(cfg_path):
 
 def test_fence_round_trips(cfg_path, capsys):
     cfg = load_config(cfg_path)
-    assert main(["fence", "upload", "--config", cfg_path]) == 0
-    assert main(["fence", "show", "--config", cfg_path, "--vehicle", "e"]) == 0
-    assert "matches the config's fence" in capsys.readouterr().out
+    # the emulated vehicles loiter (100 m) around homes at the region's SW corner: a 150 m
+    # margin keeps them inside, else PX4 would drop the fence as soon as it is loaded
+    margin = ["--margin", "150"]
+    assert main(["fence", "upload", "--config", cfg_path, *margin]) == 0
+    assert main(["fence", "show", "--config", cfg_path, "--vehicle", "e", *margin]) == 0
+    text = capsys.readouterr().out
+    assert "matches the config's fence" in text
+    assert "home not set" not in text and "outside the fence" not in text
     origin = gf.origin_of(cfg)
-    exact = [origin.to_global(x, y)[:2] for x, y in gf.fence_polygon(cfg)]
+    exact = [origin.to_global(x, y)[:2] for x, y in gf.fence_polygon(cfg, margin=150.0)]
 
     async def download(v):
         async with SystemSession(settings_for(cfg, v)) as session:
@@ -110,6 +115,16 @@ def test_fence_round_trips(cfg_path, capsys):
         assert len(got) == 4
         for (la, lo), (lb, lob) in zip(got, exact, strict=True):
             assert abs(la - lb) <= 1e-7 and abs(lo - lob) <= 1e-7
+    # a fence without home: stored, but PX4 drops it on loading; show says so and fails
+    far = gf.to_vertices([(2000, 2000), (2100, 2000), (2100, 2100), (2000, 2100)], origin)
+
+    async def upload_far():
+        async with SystemSession(settings_for(cfg, "f")) as session:
+            await gf.upload(session, far)
+
+    _run(upload_far())
+    assert main(["fence", "show", "--config", cfg_path, "--vehicle", "f"]) == 1
+    assert "home lies outside the fence: PX4 drops this polygon" in capsys.readouterr().out
     assert main(["fence", "clear", "--config", cfg_path]) == 0
     assert main(["fence", "show", "--config", cfg_path, "--vehicle", "f"]) == 1
 

@@ -96,6 +96,10 @@ class WireEpisode:
     start_time: float = math.nan  # autopilot time of the episode start, s
     transitions: list[Transition] = field(default_factory=list)
     modes: list[tuple[str, str, str]] = field(default_factory=list)  # (vehicle, phase, mode)
+    decision_lateness: list[float] = field(default_factory=list)
+    """Per decision after the first: f's autopilot time at the decision minus the time it was
+    due, s. The telemetry period (1 / telemetry_rate) is the floor; more means the ground
+    station fell behind the autopilot (at speed factor K, a wall delay d costs K d)."""
 
 
 class GroundStation:
@@ -347,6 +351,8 @@ class GroundStation:
             if ending == Ending.NONE:
                 ending = await self._fly_until(t_next)
             f, e = self.f.state(), self.e.state()
+            if ending == Ending.NONE:
+                ep.decision_lateness.append(f.time - t_next)
             ending, des = agent.finish_step(f, e, ending, des_f)
             if ending != Ending.NONE:
                 agent.stats.sim_time = f.time - ep.start_time

@@ -214,6 +214,12 @@ def summary(result: FlyResult) -> dict[str, Any]:
     counted = [ep for ep in result.episodes if ep.stats.ending.terminated or
                ep.stats.ending.name == "TIMEOUT"]  # fmt: skip
     n = max(len(counted), 1)
+    late = np.array([x for ep in result.episodes for x in ep.decision_lateness])
+    lateness = (
+        {"mean": float(late.mean()), "p95": float(np.percentile(late, 95)),
+         "max": float(late.max()), "decisions": int(late.size)}
+        if late.size else None
+    )  # fmt: skip
     return {
         "episodes": len(result.episodes), "counted": len(counted),
         "endings": {k: v for k, v in result.endings().items()},
@@ -221,4 +227,5 @@ def summary(result: FlyResult) -> dict[str, Any]:
                       for name in ("goal", "collision", "attack", "out", "timeout")},
         "realtime_factor": result.realtime_factor, "autopilot_s": result.autopilot_s,
         "wall_s": result.wall_s, "weights": result.weights, "status": result.status,
+        "decision_lateness_s": lateness,
     }  # fmt: skip

@@ -185,7 +185,8 @@ def wire_comparison(data: RunData) -> dict[str, Any] | None:
     wire = data.summary.get("wire") or {}
     if not wire:
         return None
-    out: dict[str, Any] = {k: wire.get(k) for k in ("seed", "speed_factor", "status", "error")}
+    keys = ("seed", "speed_factor", "status", "error", "realtime_factor", "decision_lateness_s")
+    out: dict[str, Any] = {k: wire.get(k) for k in keys}
     counted = [r for r in data.wire if r["ending"] in REPORTED]
     n_w = len(counted)
     g_w = sum(r["ending"] == "goal" for r in counted) / max(n_w, 1)
@@ -362,6 +363,14 @@ def _wire_text(wc: dict[str, Any]) -> str:
             f"{i['ci95'][1]:.3f}] over {i['episodes']} episodes, mean steps "
             f"{i['mean_steps']:.1f}. Wilson 95 % intervals "
             + ("overlap." if wc.get("cis_overlap") else "do NOT overlap.")
+        )
+    late = wc.get("decision_lateness_s")
+    if late:
+        text += (
+            f" Decisions were taken {late['mean']:.3f} s (mean), {late['p95']:.3f} s (95th "
+            f"percentile), {late['max']:.3f} s (max) of autopilot time after they were due, "
+            f"over {late['decisions']} decisions; in-process they are on time, so lateness "
+            "well above the telemetry period means the ground station did not keep up with K."
         )
     return text
 

@@ -179,6 +179,7 @@ def wire_check(
     """The learned policy through MAVSDK against two emulated PX4s; the ``fly`` run's facts."""
     from groundstation.link import LinkError
     from harness.fly import emulated_vehicles, fly
+    from harness.fly import summary as fly_summary
 
     base = free_port_base()
     wcfg = with_overrides(cfg, {
@@ -207,7 +208,8 @@ def wire_check(
                 )
             )  # fmt: skip
         out.update(run_id=res.run_id, status=res.status, realtime_factor=res.realtime_factor,
-                   wall_s=res.wall_s)  # fmt: skip
+                   wall_s=res.wall_s,
+                   decision_lateness_s=fly_summary(res)["decision_lateness_s"])  # fmt: skip
     except (LinkError, RuntimeError, TimeoutError, OSError) as exc:
         out["error"] = f"{type(exc).__name__}: {exc}"
     except Exception as exc:  # a bug on the wire path must not cost the in-process results

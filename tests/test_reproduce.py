@@ -51,6 +51,8 @@ def test_reproduce_tiny_end_to_end_then_report(tmp_path, capsys):
         assert {r["via"] for r in train + test} == {"inprocess"}
         wire = run.summary["wire"]
         assert wire["status"] == "done" and wire["speed_factor"] == 10
+        late = wire["decision_lateness_s"]  # autopilot s after the decision was due
+        assert late["decisions"] > 0 and 0.0 <= min(late["mean"], late["p95"]) <= late["max"]
         rows = store.episodes(wire["run_id"])
         assert len(rows) == WIRE and {r["via"] for r in rows} == {"mavlink"}
         assert {r["policy"] for r in rows} == {"learned"} and store.run(wire["run_id"]).seed == 0
@@ -60,6 +62,7 @@ def test_reproduce_tiny_end_to_end_then_report(tmp_path, capsys):
     for name in FIGURES:
         assert f"]({name})" in md
     assert "## Results" in md and "| learned |" in md and "Through the wire" in md
+    assert "Decisions were taken" in md
     html = (d / "report.html").read_text()
     assert html.count("data:image/png;base64,") == len(FIGURES)
     _check_pngs(d)

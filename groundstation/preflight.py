@@ -25,9 +25,11 @@ GF_ACTION           geofence action                                    2 Hold or
 The MDP's speed range is ``scenario.speed_min..speed_max`` (10–20 m/s) for f and
 ``enemy_speed_min..max`` for e. Parameter values and their meanings are PX4's
 (``commander_params.c``, ``fw_pos_control_params.c``, ``navigator_params.c``,
-``geofence_params.c``). Offboard loss with COM_OBL_RC_ACT 0..2 (Position/Altitude/Manual) makes a
-fixed-wing without RC fly straight on with centred sticks — out of the region — so only Hold
-passes; Land and Terminate are failures for a fixed-wing over the test area.
+``geofence_params.c``). COM_OBL_RC_ACT 0..2 (Position/Altitude/Stabilized — "Manual" before
+PX4 v1.15; ``commander/commander_params.yaml``, ``failsafe/failsafe.cpp``
+``fromOffboardLossActParam``) hand the vehicle to a pilot's sticks, and evade flies without one
+(centred sticks fly a fixed-wing straight on, out of the region), so only Hold passes; Land,
+Terminate and Disarm are failures for a fixed-wing over the test area.
 
 A parameter row that is not PASS carries the value that fixes it; :func:`apply_fixes` sets
 those after the caller confirmed the diff.
@@ -115,8 +117,10 @@ PARAMS = {
     "NAV_LOITER_RAD": False,
     "GF_ACTION": True,
 }
-OBL_ACTIONS = {0: "Position", 1: "Altitude", 2: "Manual", 3: "Return", 4: "Land", 5: "Hold",
+# PX4 commander_params.yaml COM_OBL_RC_ACT (2 was "Manual" before v1.15)
+OBL_ACTIONS = {0: "Position", 1: "Altitude", 2: "Stabilized", 3: "Return", 4: "Land", 5: "Hold",
                6: "Terminate", 7: "Disarm"}  # fmt: skip
+# PX4 navigator/geofence_params.yaml GF_ACTION
 GF_ACTIONS = {0: "None", 1: "Warning", 2: "Hold", 3: "Return", 4: "Terminate", 5: "Land"}
 
 

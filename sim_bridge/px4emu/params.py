@@ -11,7 +11,7 @@ name                      type    default  meaning (unit)
 ========================  ======  =======  ====================================================
 COM_OF_LOSS_T             REAL32  1.0      offboard loss timeout (s)
 COM_OBL_RC_ACT            INT32   0        offboard loss action: 0 Position, 1 Altitude,
-                                           2 Manual, 3 Return, 4 Land, 5 Hold, 6 Terminate,
+                                           2 Stabilized, 3 Return, 4 Land, 5 Hold, 6 Terminate,
                                            7 Disarm (Land and Terminate fall back to Hold)
 FW_AIRSPD_MIN             REAL32  10.0     minimum airspeed (m/s)
 FW_AIRSPD_TRIM            REAL32  15.0     cruise airspeed (m/s)

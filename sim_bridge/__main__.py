@@ -40,6 +40,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--gcs-bind-port", type=int, default=18570)
     p.add_argument("--airborne", action="store_true", help="start armed, loitering")
     p.add_argument("--start-height", type=float, default=100.0)
+    p.add_argument(
+        "--home",
+        action="append",
+        default=[],
+        metavar="X,Y",
+        help="home of vehicle i (m North, m East of the origin), once per vehicle "
+        "(default: 30 m apart eastwards)",
+    )
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
     _px4_arguments(p)
     return p
@@ -156,11 +164,14 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
             params[name.strip().upper()] = float(value)
         except ValueError:
             p.error(f"bad --param {item!r}")
+    homes = [tuple(_floats(p, "--home", raw, 2)) for raw in a.home] or None
+    if homes is not None and len(homes) != a.vehicles:
+        p.error(f"--home given {len(homes)} times for {a.vehicles} vehicles (once per vehicle)")
     return EmulatorConfig(
         vehicles=a.vehicles, dynamics=a.dynamics, speed_factor=a.speed_factor, origin=origin,
         bind_host=a.bind, remote_host=a.remote, api_port=a.api_port,
         api_bind_port=a.api_bind_port, gcs_port=a.gcs_port, gcs_bind_port=a.gcs_bind_port,
-        airborne=a.airborne, start_height=a.start_height, params=params,
+        airborne=a.airborne, start_height=a.start_height, params=params, homes=homes,
     )  # fmt: skip
 
 

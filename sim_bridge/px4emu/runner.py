@@ -108,6 +108,8 @@ class EmulatorConfig:
             args += ["--speed-factor", str(self.speed_factor)]
         if self.airborne:
             args += ["--airborne", "--start-height", str(self.start_height)]
+        for x, y in self.homes or ():
+            args.append(f"--home={x!r},{y!r}")  # "=": a negative X is no option
         for name, value in self.params.items():
             args += ["--param", f"{name}={value}"]
         for name, value in self._sensor_params().items():

@@ -119,7 +119,13 @@ def test_fence_that_would_be_breached_is_not_enforced():
     v.mission.lists[1] = _poly(FAR)  # the flying vehicle is outside it
     _steps(v, 300)
     assert v.fence.areas == [] and v.fence.breaches == 0 and v.mode is FlightMode.AUTO_LOITER
-    assert v.fence.discarded == ["Geofence invalid, doesn't contain current vehicle position"]
+    assert v.fence.discarded == ["Geofence invalid, doesn't contain Home position"]  # PX4 order
+    mon = FenceMonitor(ORIGIN, home=(0.0, 0.0))
+    mon.load(_poly([(-100, -100), (100, -100), (100, 100), (-100, 100)]))
+    mon.check(500, 0, 0.0, active=True)  # home inside, the flying vehicle outside
+    assert mon.areas == [] and mon.discarded == [
+        "Geofence invalid, doesn't contain current vehicle position"
+    ]
     mon = FenceMonitor(ORIGIN, home=(0.0, 0.0))
     mon.load(_poly([(100, 100), (300, 100), (300, 300), (100, 300)]))
     mon.check(200, 200, 0.0, active=False)  # on the ground, home outside

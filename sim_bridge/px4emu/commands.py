@@ -178,4 +178,5 @@ def _set_home(
     else:
         return R.MAV_RESULT_DENIED
     node.flight.home = node.home
+    node.fence.home = (node.home[0], node.home[1])  # PX4 drops fence areas without home
     return R.MAV_RESULT_ACCEPTED

@@ -74,7 +74,7 @@ class EmulatedVehicle:
         self.launched = False
         self.crashes = 0
         self.terminated = False  # GF_ACTION 4: flight termination until restart
-        self.fence = geofence.FenceMonitor(self.geo)
+        self.fence = geofence.FenceMonitor(self.geo, (self.home[0], self.home[1]))
         self._rng = np.random.default_rng(cfg.seed)
         self._state = VehicleState(*self.home, 0.0, cfg.home_heading % 360.0, 0.0)
         self._prev_heading = self._state.heading
@@ -354,7 +354,9 @@ class EmulatedVehicle:
             self._state = self._state._replace(time=self.clock.sim_time)
         t = self.clock.sim_time
         self.fence.load(self.mission.lists[1])
-        if self.fence.check(self._state.x, self._state.y, t, active=self.armed and self.launched):
+        active = self.armed and self.launched
+        action = int(self.params["GF_ACTION"])
+        if self.fence.check(self._state.x, self._state.y, t, active=active, action=action):
             geofence.on_breach(self)
         if self.flight.landed:
             self.flight.landed = False

@@ -209,6 +209,10 @@ async def _hold_both(f: VehicleLink, e: VehicleLink) -> None:
                     await link.hold()
 
 
+_NOT_COUNTED = ("ABORT", "LINK_LOST")
+"""Endings of episodes the wire could not fly (stored, not counted in the fractions)."""
+
+
 def summary(result: FlyResult) -> dict[str, Any]:
     """The run's summary for the store and the console."""
     counted = [ep for ep in result.episodes if ep.stats.ending.terminated or
@@ -228,4 +232,9 @@ def summary(result: FlyResult) -> dict[str, Any]:
         "realtime_factor": result.realtime_factor, "autopilot_s": result.autopilot_s,
         "wall_s": result.wall_s, "weights": result.weights, "status": result.status,
         "decision_lateness_s": lateness,
+        "not_counted": [
+            {"episode": i, "ending": ep.stats.ending.name.lower(),
+             "reason": ep.transitions[-1].detail if ep.transitions else ""}
+            for i, ep in enumerate(result.episodes) if ep.stats.ending.name in _NOT_COUNTED
+        ],
     }  # fmt: skip

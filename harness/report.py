@@ -185,7 +185,8 @@ def wire_comparison(data: RunData) -> dict[str, Any] | None:
     wire = data.summary.get("wire") or {}
     if not wire:
         return None
-    keys = ("seed", "speed_factor", "status", "error", "realtime_factor", "decision_lateness_s")
+    keys = ("seed", "speed_factor", "status", "error", "realtime_factor", "decision_lateness_s",
+            "not_counted")  # fmt: skip
     out: dict[str, Any] = {k: wire.get(k) for k in keys}
     counted = [r for r in data.wire if r["ending"] in REPORTED]
     n_w = len(counted)
@@ -364,6 +365,8 @@ def _wire_text(wc: dict[str, Any]) -> str:
             f"{i['mean_steps']:.1f}. Wilson 95 % intervals "
             + ("overlap." if wc.get("cis_overlap") else "do NOT overlap.")
         )
+    for row in wc.get("not_counted") or []:
+        text += f" Episode {row['episode']} not counted ({row['ending']}): {row['reason']}."
     late = wc.get("decision_lateness_s")
     if late:
         text += (

@@ -207,9 +207,10 @@ def wire_check(
                     watchdog,
                 )
             )  # fmt: skip
+        facts = fly_summary(res)
         out.update(run_id=res.run_id, status=res.status, realtime_factor=res.realtime_factor,
-                   wall_s=res.wall_s,
-                   decision_lateness_s=fly_summary(res)["decision_lateness_s"])  # fmt: skip
+                   wall_s=res.wall_s, decision_lateness_s=facts["decision_lateness_s"],
+                   not_counted=facts["not_counted"])  # fmt: skip
     except (LinkError, RuntimeError, TimeoutError, OSError) as exc:
         out["error"] = f"{type(exc).__name__}: {exc}"
     except Exception as exc:  # a bug on the wire path must not cost the in-process results

@@ -60,6 +60,9 @@ def test_link_loss_aborts_the_episode_and_the_run_goes_on(tmp_path):
     assert rows[0]["ending"] == "link_lost"
     s = summary(res)
     assert s["episodes"] == 2 and s["counted"] == 1  # the aborted episode is not counted
+    (row,) = s["not_counted"]  # ... and the summary says why
+    assert row["episode"] == 0 and row["ending"] == "link_lost"
+    assert "no telemetry" in row["reason"] or "rebooted" in row["reason"]
     phases = [t.phase for t in res.episodes[0].transitions]
     assert phases[-1] is Phase.ABORT
 

@@ -318,6 +318,8 @@ def reproduce(
                     summary["wire"] = wire_check(cfg, seeds[0], coder, learner, store,
                                                  episodes=p.wire_episodes,
                                                  speed_factor=p.speed_factor,
+                                                 log_path=str(store.artefact_dir(run_id)
+                                                              / "wire_emulator.log"),
                                                  advance=advance)  # fmt: skip
                 times["wire"] = time.perf_counter() - t0
                 summary["wall_s"] = times

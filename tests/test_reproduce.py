@@ -66,6 +66,7 @@ def test_reproduce_tiny_end_to_end_then_report(tmp_path, capsys):
     html = (d / "report.html").read_text()
     assert html.count("data:image/png;base64,") == len(FIGURES)
     _check_pngs(d)
+    assert "px4emu ready" in (d / "wire_emulator.log").read_text()  # the emulators' log is kept
     tracks = json.loads((d / "tracks.json").read_text())
     assert {t["policy"] for t in tracks} == {"random", "fixed-rule", "to-goal", "learned"}
     assert all(t["matches_store"] for t in tracks)  # re-flown episodes are the stored ones

@@ -21,7 +21,9 @@ import contextlib
 import os
 import subprocess
 import sys
+import threading
 import time
+from collections import deque
 from collections.abc import AsyncIterator, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -34,6 +36,8 @@ from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 __all__ = ["EmulatorConfig", "EmulatorProcess", "PortInUseError", "Swarm", "run_vehicles", "serve"]
 
 READY_LINE = "px4emu ready"
+OUTPUT_LINES_KEPT = 500
+"""Lines of an emulator child's output kept in memory (all of them go to its log file)."""
 SENSOR_DEFAULTS = {"SIM_GPS_FIX": 3, "SIM_GPS_USED": 14, "SIM_BAT_PCT": 100}
 
 
@@ -186,7 +190,8 @@ class EmulatorProcess:
         self.timeout = timeout
         self.log_path = log_path
         self.proc: subprocess.Popen[str] | None = None
-        self.output: list[str] = []
+        self.output: deque[str] = deque(maxlen=OUTPUT_LINES_KEPT)
+        self._drain: threading.Thread | None = None
 
     def __enter__(self) -> EmulatorProcess:
         self.start()
@@ -215,9 +220,34 @@ class EmulatorProcess:
                 break
             self.output.append(line.rstrip())
             if line.startswith(READY_LINE):
+                self._drain = threading.Thread(
+                    target=self._drain_output, daemon=True, name="emulator-output"
+                )
+                self._drain.start()
                 return
         self.stop()
         raise RuntimeError("emulator did not start:\n" + "\n".join(self.output))
+
+    def _drain_output(self) -> None:
+        """Read the child's output for as long as it runs (a full pipe would block the child):
+        every line to ``log_path`` if given, the last OUTPUT_LINES_KEPT in ``output``."""
+        proc = self.proc
+        if proc is None or proc.stdout is None:
+            return
+        log = open(self.log_path, "a", encoding="utf-8") if self.log_path else None  # noqa: SIM115
+        try:
+            if log is not None:
+                log.writelines(line + "\n" for line in self.output)
+            for line in proc.stdout:
+                self.output.append(line.rstrip())
+                if log is not None:
+                    log.write(line)
+                    log.flush()
+        except (OSError, ValueError):  # the pipe closed under us at stop()
+            pass
+        finally:
+            if log is not None:
+                log.close()
 
     def stop(self) -> int | None:
         """Terminate the child; its exit code."""
@@ -230,9 +260,12 @@ class EmulatorProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(3.0)
+        if self._drain is not None:
+            self._drain.join(5.0)  # the child has exited: its output ends
+            self._drain = None
+        elif self.proc.stdout is not None:
+            self.output.extend(self.proc.stdout.read().splitlines())
         if self.proc.stdout is not None:
-            rest = self.proc.stdout.read()
-            self.output += rest.splitlines()
             self.proc.stdout.close()
         code = self.proc.returncode
         self.proc = None

@@ -12,11 +12,12 @@ from groundstation.link import LinkError, LinkSettings, VehicleLink
 from groundstation.station import Phase
 from harness.config import load_config, with_overrides
 from harness.fly import emulated_vehicles, fly
+from harness.reproduce import free_port_base
 from harness.store import RunStore
 
 pytest.importorskip("mavsdk.asyncio")
 
-BASE = 25540
+BASE = free_port_base()  # a free block of UDP ports: runs beside other test sessions
 PHASES = [Phase.MISSION_LOITER, Phase.OFFBOARD, Phase.DECIDE, Phase.END, Phase.RETURN]
 MODES = {
     "mission_loiter": "MISSION",

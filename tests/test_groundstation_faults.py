@@ -10,11 +10,13 @@ import pytest
 from groundstation.station import Phase
 from harness.config import load_config, with_overrides
 from harness.fly import emulated_vehicles, fly, summary
+from harness.reproduce import free_port_base
 from harness.store import RunStore
 
 pytest.importorskip("mavsdk.asyncio")
 
-BASE = 28540
+BASE = free_port_base()  # a free block of UDP ports: runs beside other test sessions
+BASE_CTRL_C = free_port_base()
 
 
 def test_link_loss_aborts_the_episode_and_the_run_goes_on(tmp_path):
@@ -77,8 +79,8 @@ def test_ctrl_c_holds_the_vehicles_flushes_the_store_and_summarises(tmp_path):
     cfg = tmp_path / "c.yaml"
     cfg.write_text(
         "link:\n"
-        f"  f: {{url: 'udpin://127.0.0.1:{BASE + 100}', sysid: 1}}\n"
-        f"  e: {{url: 'udpin://127.0.0.1:{BASE + 101}', sysid: 2}}\n"
+        f"  f: {{url: 'udpin://127.0.0.1:{BASE_CTRL_C}', sysid: 1}}\n"
+        f"  e: {{url: 'udpin://127.0.0.1:{BASE_CTRL_C + 1}', sysid: 2}}\n"
         "  speed_factor: 10.0\n"
     )
     store = tmp_path / "s.sqlite"

@@ -32,3 +32,17 @@ def test_homes_reach_an_emulator_subprocess() -> None:
     assert parse_args(EmulatorConfig().cli_args()).homes is None
     with pytest.raises(SystemExit):
         parse_args(["--vehicles", "2", "--home=1,2"])  # once per vehicle
+
+
+def test_clock_rebases_instead_of_racing_through_a_long_stall() -> None:
+    from sim_bridge.px4emu.clock import SimClock
+
+    now = [0.0]
+    clock = SimClock(25.0, dt=0.01, wall=lambda: now[0])
+    now[0] = 0.1  # 0.1 wall s at K = 25: 250 steps due
+    assert not clock.rebase_if_behind(0.5) and clock.steps_due() == 250
+    clock.steps = 250
+    now[0] = 2.1  # a 2 s stall: 0.5 s is forgiven at most, the schedule moves to now
+    assert clock.rebase_if_behind(0.5)
+    assert clock.rebases == 1 and abs(clock.slipped - 2.0 * 25.0) < 0.5
+    assert clock.steps_due() - clock.steps <= 1  # no debt of 1,250 steps left to race through

@@ -58,12 +58,29 @@ class SimClock:
         """Physics steps taken since start."""
         self.max_lag = 0.0
         """Largest observed lag of simulation behind the wall schedule, simulated seconds."""
+        self.rebases = 0
+        """Times the schedule was moved to now because the simulation fell too far behind."""
+        self.slipped = 0.0
+        """Simulated seconds the schedule gave up in those rebases (K was not kept for them)."""
+
+    def rebase_if_behind(self, max_lag_wall_s: float) -> bool:
+        """If the next step is overdue by more than ``max_lag_wall_s`` wall seconds, move the
+        schedule so that it is due now: an overloaded emulator then runs slower than K, as a
+        lockstep simulator does, instead of racing through the debt later. True if moved."""
+        late = -self.wall_delay_to_next()
+        if late <= max_lag_wall_s:
+            return False
+        self._t0 += late
+        self.rebases += 1
+        self.slipped += late * self.speed_factor
+        return True
 
     def restart(self) -> None:
         """Start the schedule now: step 0 at the current wall time, no steps taken."""
         self._t0 = self._wall()
         self.steps = 0
         self.max_lag = 0.0
+        self.rebases, self.slipped = 0, 0.0
 
     @property
     def sim_time(self) -> float:

@@ -38,7 +38,14 @@ from sim_bridge.px4emu.params import ParamStore
 log = logging.getLogger(__name__)
 R = mavlink
 COMPID = R.MAV_COMP_ID_AUTOPILOT1
-MAX_CATCHUP_STEPS = 200
+MAX_CATCHUP_STEPS = 10
+"""Physics steps run back to back before the event loop gets to receive and send again: when
+the emulator is late it catches up in chunks this long (0.1 s simulated at dt = 0.01), so
+setpoints and commands are handled between chunks. (200 here once froze the receiver for 2 s of
+simulated time at K = 25: the setpoint stream looked broken and OFFBOARD was refused.)"""
+MAX_LAG_WALL_S = 0.5
+"""Wall seconds behind schedule after which the schedule is rebased (as the PX4-simulator
+mode's Pacer does): a machine that cannot keep K runs slower instead of racing later."""
 _LAUNCH_MODES = {FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_MISSION, FlightMode.OFFBOARD}
 
 
@@ -133,6 +140,8 @@ class EmulatedVehicle:
         out["sim"] = {
             "steps": self.clock.steps,
             "max_lag_ms": int(self.clock.max_lag * 1000),
+            "rebases": self.clock.rebases,
+            "slipped_ms": int(self.clock.slipped * 1000),
             "mission_retries": self.mission.retries_sent,
             "offboard_accepted": self.offboard.accepted,
             "offboard_ignored": self.offboard.ignored,
@@ -326,6 +335,7 @@ class EmulatedVehicle:
         clock = self.clock
         dt = clock.dt
         while True:
+            clock.rebase_if_behind(MAX_LAG_WALL_S)
             todo = min(clock.steps_due() - clock.steps, MAX_CATCHUP_STEPS)
             for _ in range(max(0, todo)):
                 self._step(dt)

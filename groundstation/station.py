@@ -328,9 +328,17 @@ class GroundStation:
         return desired
 
     async def _depart(self, link: VehicleLink, stream: SetpointStream, at: float) -> None:
-        """Switch ``link`` to OFFBOARD once its clock reaches ``at`` (setpoints flowing)."""
-        await self._until(lambda: (link.tel.time or 0.0) >= at and stream.sent >= 3,
-                          f"departure of {link.settings.name}")  # fmt: skip
+        """Switch ``link`` to OFFBOARD once its clock reaches ``at`` and its setpoint stream has
+        run for ``offboard_warmup`` s of autopilot time (PX4 wants > 1 s of > 2 Hz before the
+        switch: asking earlier is refused and costs the retries)."""
+        warm = self.settings.offboard_warmup
+
+        def ready() -> bool:
+            t = link.tel.time or 0.0
+            first = stream.first_time
+            return first is not None and stream.sent >= 3 and t >= max(at, first + warm)
+
+        await self._until(ready, f"departure of {link.settings.name}")
         await link.start_offboard()
         await self._until(lambda: link.tel.mode == "OFFBOARD", f"OFFBOARD of {link.settings.name}")
 

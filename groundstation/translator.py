@@ -30,14 +30,16 @@ class SetpointStream:
         self.link, self.guidance, self.period = link, guidance, 1.0 / rate
         self.desired: DesiredFn | None = None
         self.sent = 0
+        self.first_time: float | None = None
+        """Autopilot time (s) of the first setpoint of the current stream."""
         self.error: BaseException | None = None
         self._task: asyncio.Task[None] | None = None
 
     def start(self, desired: DesiredFn) -> None:
         """Begin streaming toward ``desired`` (replaces any running stream)."""
         self.desired = desired
-        self.sent = 0
         if self._task is None or self._task.done():
+            self.sent, self.first_time = 0, None
             self._task = asyncio.get_running_loop().create_task(self._run())
 
     async def stop(self) -> None:
@@ -59,6 +61,8 @@ class SetpointStream:
                 state = self.link.state()
                 sp = guide(self.desired(state), state, self.guidance)
                 await self.link.set_attitude(sp)
+                if self.first_time is None:
+                    self.first_time = t
                 self.sent += 1
                 t_next = t + self.period
         except asyncio.CancelledError:

@@ -62,8 +62,9 @@ class Profile:
 
 PROFILES = {
     "quick": Profile("quick", "kinematic", seeds=5),
-    # at K = 25 the JSBSim emulator denied OFFBOARD on this 2-core machine (cause not
-    # investigated); K = 5 works
+    # K = 5: measured there (20/20). K = 25 on JSBSim used to fail (the emulator's 2 s
+    # catch-up bursts starved its receiver, OFFBOARD was refused); since the 0.1 s chunks it
+    # flew 10/10 to-goal episodes at K = 24.9, not yet a full wire check
     "paper": Profile("paper", "jsbsim", seeds=5, speed_factor=5.0, track_episodes=40),
 }
 

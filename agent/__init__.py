@@ -3,5 +3,5 @@
 The enemy-avoidance MDP (:mod:`agent.mdp`), the CMAC tile coder (:mod:`agent.tiles`), linear
 Sarsa (:mod:`agent.sarsa`) and the policies (:mod:`agent.policies`). This package imports nothing
 from ``sim_bridge``, ``groundstation`` or ``harness``: producers of vehicle state adapt to the
-small types in :mod:`agent.interfaces`.
+small types in :mod:`common.types`.
 """

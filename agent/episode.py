@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.interfaces import DesiredAttitude, VehicleState
 from agent.mdp import (
     ATTACK,
     Ending,
@@ -35,6 +34,7 @@ from agent.mdp import (
 from agent.policies import Policy
 from agent.sarsa import SarsaLearner, epsilon_greedy, q_values_into
 from agent.tiles import TileCoder
+from common.types import DesiredAttitude, VehicleState
 
 
 @dataclass

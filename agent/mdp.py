@@ -78,7 +78,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from agent.interfaces import DesiredAttitude, VehicleState
+from common.types import DesiredAttitude, VehicleState
 
 N_STATE = 8
 N_ACTIONS = 6

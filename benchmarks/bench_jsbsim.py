@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from agent.interfaces import AttitudeSetpoint
+from common.types import AttitudeSetpoint
 from sim_bridge.dynamics import JSBSimVehicle, steady_thrust_for_speed
 from sim_bridge.navigation import HoldController, wrap180
 

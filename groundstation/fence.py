@@ -2,7 +2,7 @@
 
 The polygon is built in the local frame (X North, Y East, m; the region is
 ``0..width × 0..length`` with the origin at its SW corner) and mapped to WGS-84 with the one
-frame mapping, :class:`agent.frame.GeoOrigin`. It is uploaded with the mission protocol as
+frame mapping, :class:`common.geodesy.GeoOrigin`. It is uploaded with the mission protocol as
 ``MAV_MISSION_TYPE_FENCE`` items, one NAV_FENCE_POLYGON_VERTEX_INCLUSION (5001) per vertex with
 param1 = the vertex count, as PX4's navigator reads a polygon (``geofence.cpp``).
 
@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from agent.frame import GeoOrigin
+from common.geodesy import GeoOrigin
 
 POLY_INCLUSION = 5001  # MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
 POLY_EXCLUSION = 5002

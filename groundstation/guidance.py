@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 from numba import njit
 
-from agent.interfaces import AttitudeSetpoint, DesiredAttitude, VehicleState
+from common.types import AttitudeSetpoint, DesiredAttitude, VehicleState
 
 G = 9.80665
 

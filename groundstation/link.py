@@ -29,8 +29,8 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from agent.frame import GeoOrigin
-from agent.interfaces import AttitudeSetpoint, VehicleState
+from common.geodesy import GeoOrigin
+from common.types import AttitudeSetpoint, VehicleState
 from groundstation.tlog import UdpTap, tapped_mavsdk, taps
 from groundstation.trust import Frame, StateCheck, decode
 

@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from agent.frame import GeoOrigin
+from common.geodesy import GeoOrigin
 
 NAV_LOITER_UNLIM = 17
 COMMAND_NAMES = {16: "NAV_WAYPOINT", 17: "NAV_LOITER_UNLIM", 18: "NAV_LOITER_TURNS",

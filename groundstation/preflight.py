@@ -44,7 +44,7 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
-from agent.frame import GeoOrigin
+from common.geodesy import GeoOrigin
 from groundstation.link import LinkError, LinkSettings, SystemSession
 
 WAIT_S = 4.0  # wall s to wait for one telemetry stream (HOME_POSITION comes at 0.5 Hz)

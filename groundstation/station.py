@@ -37,8 +37,8 @@ from enum import StrEnum
 import numpy as np
 
 from agent.episode import EpisodeAgent, EpisodeStats
-from agent.interfaces import DesiredAttitude, VehicleState
 from agent.mdp import Ending, Scenario, bearing, check_ending, sample_entry
+from common.types import DesiredAttitude, VehicleState
 from groundstation.guidance import GuidanceParams
 from groundstation.link import ImplausibleStateError, LinkError, VehicleLink
 from groundstation.translator import SetpointStream

@@ -14,7 +14,7 @@ import asyncio
 import contextlib
 from collections.abc import Callable
 
-from agent.interfaces import DesiredAttitude, VehicleState
+from common.types import DesiredAttitude, VehicleState
 from groundstation.guidance import GuidanceParams, guide
 from groundstation.link import VehicleLink
 

@@ -16,12 +16,10 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import errno
 import glob
 import hashlib
 import socket
 import sys
-import time
 from collections.abc import Awaitable, Callable
 from datetime import UTC, datetime
 from pathlib import Path
@@ -31,6 +29,7 @@ from rich.console import Console
 from rich.prompt import Confirm
 from rich.table import Table
 
+from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, GCS_PORT, free_port_base, udp_free
 from harness.cli import CliError
 from harness.config import EvadeConfig, load_config
 
@@ -347,17 +346,6 @@ def cmd_policy_check(args: argparse.Namespace) -> int:
 PACKAGES = ("mavsdk", "jsbsim", "pymavlink", "numpy", "numba")
 
 
-def _udp_free(port: int, host: str = "127.0.0.1") -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind((host, port))
-        except OSError as exc:
-            if exc.errno in (errno.EADDRINUSE, errno.EACCES):
-                return False
-            raise
-    return True
-
-
 def _tcp_free(port: int, host: str = "127.0.0.1") -> bool:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         try:
@@ -365,24 +353,6 @@ def _tcp_free(port: int, host: str = "127.0.0.1") -> bool:
         except OSError:
             return False
     return True
-
-
-def emulator_ports(base: int, vehicles: int = 2) -> list[int]:
-    """The UDP ports :func:`sim_bridge.px4emu.runner.with_ports` uses for ``base``."""
-    ports = [base + 10]
-    for i in range(vehicles):
-        ports += [base + i, base + 40 + i, base + 60 + i]
-    return ports
-
-
-def free_port_base(vehicles: int = 2, start: int = 30000, tries: int = 200) -> int:
-    """A base port whose emulator port block is free on 127.0.0.1 (bounded search)."""
-    base = start + (int(time.monotonic() * 1000) % 200) * 100
-    for k in range(tries):
-        b = 30000 + (base - 30000 + 100 * k) % 30000
-        if all(_udp_free(p) for p in emulator_ports(b, vehicles)):
-            return b
-    raise CliError("no free block of UDP ports for the emulator on 127.0.0.1")
 
 
 def _versions() -> list[tuple[str, str]]:
@@ -398,12 +368,17 @@ def _versions() -> list[tuple[str, str]]:
 
 
 def _px4_ports(vehicles: int = 2) -> list[tuple[str, int, str, bool]]:
-    rows = [("GCS link (QGroundControl)", 14550, "udp", _udp_free(14550))]
+    rows = [("GCS link (QGroundControl)", GCS_PORT, "udp", udp_free(GCS_PORT))]
     for i in range(vehicles):
         rows += [
-            (f"offboard API, instance {i}", 14540 + i, "udp", _udp_free(14540 + i)),
-            (f"PX4 bind onboard, instance {i}", 14580 + i, "udp", _udp_free(14580 + i)),
-            (f"PX4 bind GCS, instance {i}", 18570 + i, "udp", _udp_free(18570 + i)),
+            (f"offboard API, instance {i}", API_PORT + i, "udp", udp_free(API_PORT + i)),
+            (
+                f"PX4 bind onboard, instance {i}",
+                API_BIND_PORT + i,
+                "udp",
+                udp_free(API_BIND_PORT + i),
+            ),
+            (f"PX4 bind GCS, instance {i}", GCS_BIND_PORT + i, "udp", udp_free(GCS_BIND_PORT + i)),
             (f"simulator (HIL), instance {i}", 4560 + i, "tcp", _tcp_free(4560 + i)),
         ]
     return rows
@@ -411,7 +386,7 @@ def _px4_ports(vehicles: int = 2) -> list[tuple[str, int, str, bool]]:
 
 async def _emulator_answers(timeout: float = 20.0) -> list[tuple[str, str]]:
     """Start two emulated PX4s on free ports; each one's sysid and mode over MAVSDK."""
-    from agent.frame import GeoOrigin
+    from common.geodesy import GeoOrigin
     from groundstation.link import LinkSettings, SystemSession
     from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
     from sim_bridge.px4emu.runner import with_ports

@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 
 from agent.episode import EpisodeAgent
-from agent.frame import GeoOrigin
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
+from common.geodesy import GeoOrigin
 from groundstation.link import LinkError, LinkSettings, VehicleLink
 from groundstation.station import GroundStation, StationSettings, Transition, WireEpisode
 from groundstation.tlog import record_links

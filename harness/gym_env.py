@@ -43,7 +43,6 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from agent.interfaces import DesiredAttitude
 from agent.mdp import (
     ATTACK,
     ENDING_NAMES,
@@ -55,6 +54,7 @@ from agent.mdp import (
     state_bounds,
     step_reward,
 )
+from common.types import DesiredAttitude
 from harness.components import guidance_params, make_vehicles
 from harness.config import EvadeConfig, load_config, with_overrides
 from harness.world import World, spawn_streams

@@ -26,8 +26,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import os
-import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -45,6 +43,7 @@ from rich.progress import (
 
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
+from common.ports import free_port_base
 from harness.backends import Backend, PoolBackend
 from harness.components import POLICIES, make_learner, weights_meta
 from harness.config import EvadeConfig, with_overrides
@@ -114,29 +113,6 @@ class Outcome:
 
 
 Advance = Callable[[str, int], None]  # (bar name, episodes just finished)
-
-
-def free_port_base(span: int = 62, tries: int = 200) -> int:
-    """A base port P with every UDP port the emulator pair uses free (P … P + span)."""
-    import random
-
-    needed = (0, 1, 10, 11, 40, 41, 60, 61)  # api, gcs, api bind, gcs bind (×2 vehicles)
-    rnd = random.Random(os.getpid() ^ time.monotonic_ns())
-    for _ in range(tries):
-        base = rnd.randrange(20_000, 60_000 - span)
-        socks = []
-        try:
-            for off in needed:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + off))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free block of UDP ports for the emulated vehicles")
 
 
 def load_weights(cfg: EvadeConfig, path: str) -> tuple[TileCoder, SarsaLearner]:

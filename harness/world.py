@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent.episode import EpisodeAgent, EpisodeStats
-from agent.interfaces import DesiredAttitude, VehicleState
 from agent.mdp import Ending, Scenario, check_ending, sample_entry
+from common.types import DesiredAttitude, VehicleState
 from groundstation.guidance import GuidanceParams, guide
 from sim_bridge.vehicle import Vehicle
 

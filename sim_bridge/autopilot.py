@@ -20,7 +20,7 @@ What it emulates (PX4 v1.14/v1.15, read for reference, not copied):
 
 Defaults are PX4's, except the trims, which are measured for ``aerosonde_mini`` (see
 :class:`FwAttitudeParams`). Units: angles rad inside, setpoints in the public
-:class:`~agent.interfaces.AttitudeSetpoint` in degrees. Body frame: x forward, y right, z down;
+:class:`~common.types.AttitudeSetpoint` in degrees. Body frame: x forward, y right, z down;
 p, q, r positive roll right, pitch up, yaw right.
 
 Outputs are PX4-style normalised torque commands (:class:`ActuatorCommand`): aileron +1 rolls
@@ -42,7 +42,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from agent.interfaces import AttitudeSetpoint
+from common.types import AttitudeSetpoint
 
 GRAVITY = 9.80665
 """Standard gravity, m/s²."""

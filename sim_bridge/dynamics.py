@@ -62,8 +62,8 @@ from typing import Literal
 
 import numpy as np
 
-from agent.frame import radii_of_curvature
-from agent.interfaces import AttitudeSetpoint, VehicleState
+from common.geodesy import radii_of_curvature
+from common.types import AttitudeSetpoint, VehicleState
 from sim_bridge.autopilot import (
     ActuatorCommand,
     FwAttitudeController,

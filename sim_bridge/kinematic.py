@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from agent.interfaces import AttitudeSetpoint, VehicleState
+from common.types import AttitudeSetpoint, VehicleState
 
 S_X, S_Y, S_H, S_V, S_PSI, S_PHI, S_THETA, S_NPSI, S_NV, S_T = range(10)
 STATE_SIZE = 10

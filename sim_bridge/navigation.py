@@ -1,7 +1,7 @@
 """PX4-like navigation modes for any Vehicle: hold, fly to a point, loiter (AUTO.LOITER).
 
-Everything here maps a :class:`~agent.interfaces.VehicleState` (X North, Y East, m; height up,
-m; speed m/s; course deg) and a target to an :class:`~agent.interfaces.AttitudeSetpoint` (deg,
+Everything here maps a :class:`~common.types.VehicleState` (X North, Y East, m; height up,
+m; speed m/s; course deg) and a target to an :class:`~common.types.AttitudeSetpoint` (deg,
 thrust 0..1), so it flies the JSBSim model (through :mod:`sim_bridge.autopilot`) and the
 kinematic model alike. These are the modes the emulated PX4 needs without offboard control.
 
@@ -30,7 +30,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from agent.interfaces import AttitudeSetpoint, VehicleState
+from common.types import AttitudeSetpoint, VehicleState
 from sim_bridge.dynamics import steady_thrust_for_speed
 
 GRAVITY = 9.80665

@@ -10,7 +10,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from agent.interfaces import AttitudeSetpoint, VehicleState
+from common.types import AttitudeSetpoint, VehicleState
 
 
 @runtime_checkable

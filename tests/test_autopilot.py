@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from agent.interfaces import AttitudeSetpoint
+from common.types import AttitudeSetpoint
 from sim_bridge.autopilot import (
     BodyRateSetpoint,
     FwAttitudeController,

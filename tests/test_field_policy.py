@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.interfaces import VehicleState
 from agent.mdp import observe
 from agent.policies import LearnedPolicy
 from agent.policy_file import (
@@ -20,6 +19,7 @@ from agent.policy_file import (
     tile_layout,
     write_policy,
 )
+from common.types import VehicleState
 from harness.cli import main
 from harness.components import make_learner, weights_meta
 from harness.config import load_config, with_overrides

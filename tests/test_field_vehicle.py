@@ -6,11 +6,11 @@ import asyncio
 import pytest
 import yaml
 
+from common.ports import free_port_base
 from groundstation import fence as gf
 from groundstation.link import SystemSession, VehicleLink
 from groundstation.preflight import Status, preflight, settings_for
 from harness.cli import main
-from harness.cmd_field import free_port_base
 from harness.config import load_config
 from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
 from sim_bridge.px4emu.runner import with_ports

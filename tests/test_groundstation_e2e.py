@@ -8,11 +8,11 @@ import asyncio
 
 import pytest
 
+from common.ports import free_port_base
 from groundstation.link import LinkError, LinkSettings, VehicleLink
 from groundstation.station import Phase
 from harness.config import load_config, with_overrides
 from harness.fly import emulated_vehicles, fly
-from harness.reproduce import free_port_base
 from harness.store import RunStore
 
 pytest.importorskip("mavsdk.asyncio")
@@ -76,7 +76,7 @@ def test_fixed_rule_and_learning_through_mavsdk(cfg, tmp_path):
 
 
 def test_a_vehicle_that_does_not_appear_names_its_url():
-    from agent.frame import GeoOrigin
+    from common.geodesy import GeoOrigin
 
     link = VehicleLink(
         LinkSettings("f", "udpin://127.0.0.1:25599", 1, connect_timeout=1.5), GeoOrigin()

@@ -7,10 +7,10 @@ import time
 
 import pytest
 
+from common.ports import free_port_base
 from groundstation.station import Phase
 from harness.config import load_config, with_overrides
 from harness.fly import emulated_vehicles, fly, summary
-from harness.reproduce import free_port_base
 from harness.store import RunStore
 
 pytest.importorskip("mavsdk.asyncio")

@@ -22,8 +22,8 @@ from types import SimpleNamespace
 import pytest
 
 from agent.episode import EpisodeStats
-from agent.interfaces import VehicleState
 from agent.mdp import Ending
+from common.types import VehicleState
 from groundstation.link import ImplausibleStateError, LinkError
 from groundstation.station import (
     EntryError,
@@ -288,10 +288,10 @@ def test_forged_telemetry_from_another_port_changes_nothing(
     tmp_path, forger: socket.socket, caplog: pytest.LogCaptureFixture
 ) -> None:
     pytest.importorskip("mavsdk.asyncio")
-    from agent.frame import GeoOrigin
+    from common.geodesy import GeoOrigin
+    from common.ports import free_port_base
     from harness.config import load_config, with_overrides
     from harness.fly import emulated_vehicles, fly
-    from harness.reproduce import free_port_base
     from harness.store import RunStore
 
     base = free_port_base()

@@ -11,7 +11,7 @@ pytest.importorskip("jsbsim")
 
 import itertools
 
-from agent.interfaces import AttitudeSetpoint
+from common.types import AttitudeSetpoint
 from sim_bridge.autopilot import ActuatorCommand
 from sim_bridge.dynamics import (
     FlightEnvelopeError,

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from agent.interfaces import AttitudeSetpoint, DesiredAttitude
+from common.types import AttitudeSetpoint, DesiredAttitude
 from groundstation.guidance import GuidanceParams, guide
 from sim_bridge.kinematic import KinematicParams, KinematicVehicle
 from sim_bridge.vehicle import Vehicle

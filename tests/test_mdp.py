@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 
-from agent.interfaces import DesiredAttitude, VehicleState
 from agent.mdp import (
     ATTACK,
     E_ATTACK,
@@ -30,6 +29,7 @@ from agent.mdp import (
     sample_entry,
     step_reward,
 )
+from common.types import DesiredAttitude, VehicleState
 
 S = Scenario(relative_bearings=False)  # the paper's angles from North
 

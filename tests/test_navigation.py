@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from agent.interfaces import AttitudeSetpoint, VehicleState
+from common.types import AttitudeSetpoint, VehicleState
 from sim_bridge.navigation import (
     GotoController,
     HoldController,

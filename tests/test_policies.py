@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from agent.interfaces import VehicleState
 from agent.mdp import ATTACK, LEFT, RIGHT, TO_GOAL, Scenario, observe
 from agent.policies import FixedRulePolicy, RandomPolicy, ToGoalPolicy
+from common.types import VehicleState
 
 S = Scenario()
 RNG = np.random.default_rng(0)

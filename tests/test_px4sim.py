@@ -24,7 +24,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from agent.frame import GeoOrigin
+from common.geodesy import GeoOrigin
 from sim_bridge.__main__ import main as sim_main
 from sim_bridge.px4sim import (
     ActuatorMap,

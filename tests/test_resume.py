@@ -305,7 +305,7 @@ def test_sigterm_fly_holds_and_marks_interrupted(tmp_path: Path) -> None:
     """``evade fly --start-sim`` against the emulator on free ports, SIGTERM mid-run."""
     pytest.importorskip("mavsdk.asyncio")
     yaml = pytest.importorskip("yaml")
-    from harness.reproduce import free_port_base
+    from common.ports import free_port_base
 
     base = free_port_base()
     cfg = yaml.safe_load(Path("configs/emulated.yaml").read_text())

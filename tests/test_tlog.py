@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from common.ports import free_port_base
 from groundstation.tlog import TlogWriter, split_frames
-from harness.reproduce import free_port_base
 
 pytest.importorskip("mavsdk.asyncio")
 mavutil = pytest.importorskip("pymavlink.mavutil")

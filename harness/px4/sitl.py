@@ -53,11 +53,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, SIM_PORT
 from harness.px4.locate import PROJECT_ROOT, Px4Build, params_metadata
 
 Simulator = Literal["jsbsim", "sih"]
 AUTOSTART = {"jsbsim": 1033, "sih": 10041}
-API_PORT, API_BIND_PORT, GCS_BIND_PORT, SIM_PORT = 14540, 14580, 18570, 4560
 READY_LINE = "Startup script returned successfully"
 PREARM_CHECK = 0x10000000  # MAV_SYS_STATUS_PREARM_CHECK (bit 28)
 _FW_TYPES = {0: "dev", 64: "alpha", 128: "beta", 192: "rc"}  # version.h FIRMWARE_TYPE, 255 release

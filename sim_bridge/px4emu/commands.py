@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.px4emu.modes import FlightMode, MainMode, from_main_sub
+from common.px4_modes import FlightMode, MainMode, from_main_sub
 
 if TYPE_CHECKING:
     from sim_bridge.px4emu.link import MavlinkLink

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, GCS_PORT
 from sim_bridge.px4emu.geo import GeoOrigin
 from sim_bridge.vehicle import Vehicle
 
@@ -44,10 +45,10 @@ class VehicleConfig:
     dt: float = 0.01
     bind_host: str = "127.0.0.1"
     remote_host: str = "127.0.0.1"
-    api_port: int = 14540
-    api_bind_port: int = 14580
-    gcs_port: int = 14550
-    gcs_bind_port: int = 18570
+    api_port: int = API_PORT
+    api_bind_port: int = API_BIND_PORT
+    gcs_port: int = GCS_PORT
+    gcs_bind_port: int = GCS_BIND_PORT
     airborne: bool = False
     start_height: float = 100.0
     seed: int = 0

@@ -40,10 +40,10 @@ from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from agent.interfaces import AttitudeSetpoint, VehicleState
+from common.px4_modes import FlightMode
+from common.types import AttitudeSetpoint, VehicleState
 from sim_bridge.navigation import GRAVITY, HoldController, LoiterController, NavParams
 from sim_bridge.px4emu.mission import MissionItem, MissionManager
-from sim_bridge.px4emu.modes import FlightMode
 from sim_bridge.px4emu.offboard import OffboardSetpoint, SetpointKind
 from sim_bridge.px4emu.params import ParamStore
 

@@ -41,9 +41,9 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from agent.frame import GeoOrigin
+from common.geodesy import GeoOrigin
+from common.px4_modes import FlightMode
 from sim_bridge.px4emu.mission import MissionItem
-from sim_bridge.px4emu.modes import FlightMode
 
 if TYPE_CHECKING:
     from sim_bridge.px4emu.vehicle_node import EmulatedVehicle

@@ -34,7 +34,7 @@ from enum import Enum
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from agent.interfaces import AttitudeSetpoint
+from common.types import AttitudeSetpoint
 
 STREAM_MAX_GAP_S = 0.5
 """A gap longer than this (i.e. slower than 2 Hz) breaks the setpoint stream, sim s."""

@@ -27,6 +27,16 @@ from collections import deque
 from collections.abc import AsyncIterator, Sequence
 from dataclasses import dataclass, field, replace
 
+from common.ports import (
+    API_BIND_PORT,
+    API_PORT,
+    BLOCK_API,
+    BLOCK_API_BIND,
+    BLOCK_GCS,
+    BLOCK_GCS_BIND,
+    GCS_BIND_PORT,
+    GCS_PORT,
+)
 from sim_bridge.px4emu.clock import speed_factor_from_env
 from sim_bridge.px4emu.config import VehicleConfig
 from sim_bridge.px4emu.geo import GeoOrigin
@@ -73,10 +83,10 @@ class EmulatorConfig:
     homes: Sequence[tuple[float, float]] | None = None
     bind_host: str = "127.0.0.1"
     remote_host: str = "127.0.0.1"
-    api_port: int = 14540
-    api_bind_port: int = 14580
-    gcs_port: int = 14550
-    gcs_bind_port: int = 18570
+    api_port: int = API_PORT
+    api_bind_port: int = API_BIND_PORT
+    gcs_port: int = GCS_PORT
+    gcs_bind_port: int = GCS_BIND_PORT
     airborne: bool = False
     start_height: float = 100.0
     dt: float = 0.01
@@ -308,5 +318,9 @@ class EmulatorProcess:
 def with_ports(config: EmulatorConfig, base: int) -> EmulatorConfig:
     """``config`` with every port moved into a block starting at ``base`` (for tests)."""
     return replace(
-        config, api_port=base, api_bind_port=base + 40, gcs_port=base + 10, gcs_bind_port=base + 60
+        config,
+        api_port=base + BLOCK_API,
+        api_bind_port=base + BLOCK_API_BIND,
+        gcs_port=base + BLOCK_GCS,
+        gcs_bind_port=base + BLOCK_GCS_BIND,
     )

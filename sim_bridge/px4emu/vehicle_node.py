@@ -35,14 +35,14 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from agent.interfaces import VehicleState
+from common.px4_modes import FlightMode, base_mode
+from common.types import VehicleState
 from sim_bridge.px4emu import geofence, receiver, telemetry
 from sim_bridge.px4emu.clock import SimClock, speed_factor_from_env
 from sim_bridge.px4emu.config import VehicleConfig, make_model
 from sim_bridge.px4emu.flight import LAUNCH_HEIGHT_M, FlightController
 from sim_bridge.px4emu.link import MavlinkLink
 from sim_bridge.px4emu.mission import MissionManager, feasibility
-from sim_bridge.px4emu.modes import FlightMode, base_mode
 from sim_bridge.px4emu.offboard import OffboardMonitor
 from sim_bridge.px4emu.params import ParamStore
 

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.frame import radii_of_curvature
+from common.geodesy import radii_of_curvature
 
 FT = 0.3048
 

@@ -39,7 +39,7 @@ from typing import Literal
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from agent.frame import GeoOrigin
+from common.geodesy import GeoOrigin
 from sim_bridge.autopilot import ActuatorCommand
 from sim_bridge.dynamics import Envelope, FlightEnvelopeError, JSBSimVehicle, Weather
 from sim_bridge.navigation import HoldController

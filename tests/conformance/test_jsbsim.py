@@ -13,8 +13,8 @@ import time
 
 import pytest
 
+from common.px4_modes import FlightMode
 from sim_bridge.px4emu.geo import GeoOrigin
-from sim_bridge.px4emu.modes import FlightMode
 from tests.conformance.conftest import start_emulator
 from tests.conformance.mavclient import Client, M
 

@@ -21,7 +21,7 @@ import time
 
 import pytest
 
-from sim_bridge.px4emu.modes import FlightMode
+from common.px4_modes import FlightMode
 from tests.conformance.conftest import start_emulator
 from tests.conformance.mavclient import Client, M
 

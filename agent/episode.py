@@ -1,19 +1,21 @@
 """The decision module of one episode: observe, choose, resolve attacks, reward, learn.
 
-:class:`EpisodeAgent` is what every path plugs in — the Python world loop in
-``harness.world``, the Gymnasium wrapper and the ground station over MAVLink. It never moves a
-vehicle: the caller flies one decision period with the desired attitude it hands out, then
-reports the new states and the ending it saw. The compiled fast loop in ``harness.fastloop``
-follows exactly the same order of operations and random draws (a test checks bit equality).
+:class:`EpisodeAgent` is what the Python paths plug in — the world loop in ``harness.world``
+and the ground station over MAVLink. It never moves a vehicle: the caller flies one decision
+period with the desired attitude it hands out, then reports the new states and the ending it
+saw. The decision step itself is :mod:`agent.decision` (compiled, also called by the fast loop
+in ``harness.fastloop`` and by the Gymnasium env); this class only holds an episode's state
+around it, so both give the same episodes bit for bit (``tests/test_fastloop.py``).
 
 Order of one decision step
-    1. (at the decision) the action a was chosen from s; the desired attitude is updated with
-       :func:`agent.mdp.apply_action` at f's position; if a is ATTACK, one draw from the policy
-       Generator decides success with P(d_fe) — a success ends the step before anything moves;
+    1. :meth:`EpisodeAgent.start` / :meth:`EpisodeAgent.finish_step` chose a from s
+       (:func:`agent.decision.choose_action`) and :func:`agent.decision.begin_decision`
+       updated the desired attitude and drew the attack; :meth:`EpisodeAgent.attack_ending`
+       reports that draw's outcome — a success ends the step before anything moves;
     2. the caller flies the period and checks endings (COLLISION > OUT > GOAL) as it goes;
-    3. :meth:`EpisodeAgent.finish_step`: reward (eq. 5), step cap → TIMEOUT (truncated), the
-       next action a' from s', and — when learning — the Sarsa update with Q(s', a') = 0 only
-       for terminated endings.
+    3. :meth:`EpisodeAgent.finish_step`: :func:`agent.decision.end_decision` (reward, step cap
+       → TIMEOUT, terminated or truncated), the next action a' from s', and — when learning —
+       the Sarsa update with Q(s', a') = 0 only for terminated endings.
 """
 
 from __future__ import annotations
@@ -22,17 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.mdp import (
-    ATTACK,
-    Ending,
-    Scenario,
-    attack_probability,
-    next_desired,
-    observe,
-    step_reward,
-)
-from agent.policies import Policy
-from agent.sarsa import SarsaLearner, epsilon_greedy, q_values_into
+from agent.decision import begin_decision, choose_action, end_decision
+from agent.mdp import Ending, Scenario, observe
+from agent.policies import NO_FIXED_RULE, P_LEARNED, Policy
+from agent.sarsa import SarsaLearner, q_values_into
 from agent.tiles import TileCoder
 from common.types import DesiredAttitude, VehicleState
 
@@ -92,11 +87,8 @@ class EpisodeAgent:
         return self._decide(f, desired)
 
     def attack_ending(self) -> Ending:
-        """Resolve an attack chosen at this decision (one draw); ATTACK on success."""
-        if self.action != ATTACK:
-            return Ending.NONE
-        p = attack_probability(self.obs[6], self.scenario.attack_scale)
-        return Ending.ATTACK if self.rng.random() < p else Ending.NONE
+        """The attack drawn at this decision: ATTACK on success, else NONE (then fly)."""
+        return self._attack
 
     def finish_step(
         self, f: VehicleState, e: VehicleState, ending: Ending, desired: DesiredAttitude
@@ -108,19 +100,20 @@ class EpisodeAgent:
         if self.learner is not None and self.idx is not None:
             q_values_into(self.learner.w, self.idx, self.idx.shape[0], self._q)
             st.q_sum += self._q[self.action]
-        r = step_reward(self.action, int(ending), self.scenario)
+        r, end, terminated = end_decision(
+            self.action, int(ending), st.steps, self.max_steps, self.scenario
+        )
+        ending = Ending(end)
         st.ret += r
-        if ending == Ending.NONE and st.steps >= self.max_steps:
-            ending = Ending.TIMEOUT
         obs2 = observe(f, e, self.scenario)
         idx2 = None
         a2 = -1
-        if not ending.terminated:
+        if not terminated:
             idx2 = self.coder.encode(obs2) if self.coder is not None else None
             if ending == Ending.NONE or self.learning:
                 a2 = self._choose(obs2, idx2)
         if self.learning:
-            self.learner.update(self.idx, self.action, r, idx2, a2, terminated=ending.terminated)
+            self.learner.update(self.idx, self.action, r, idx2, a2, terminated=terminated)
         if ending != Ending.NONE:
             st.ending = ending
             return ending, desired
@@ -132,10 +125,23 @@ class EpisodeAgent:
     def _choose(self, obs: np.ndarray, idx: np.ndarray | None) -> int:
         if self.learning:
             q_values_into(self.learner.w, idx, idx.shape[0], self._q)
-            a = int(epsilon_greedy(self._q, self.learner.config.epsilon, self.rng))
-        else:
-            a = int(self.policy.act(obs, self.rng))
-        return a
+            a, _ = choose_action(
+                P_LEARNED,
+                True,
+                self.learner.config.epsilon,
+                obs,
+                self._q,
+                0,
+                NO_FIXED_RULE,
+                self.rng,
+            )
+            return int(a)
+        return int(self.policy.act(obs, self.rng))
 
     def _decide(self, f: VehicleState, desired: DesiredAttitude) -> DesiredAttitude:
-        return next_desired(self.action, desired, f, self.scenario)
+        """:func:`agent.decision.begin_decision`: the new desired attitude, the attack drawn."""
+        speed, heading, ending = begin_decision(
+            self.action, self.obs, desired.speed, desired.heading, f.x, f.y, self.scenario, self.rng
+        )
+        self._attack = Ending(ending)
+        return DesiredAttitude(float(speed), float(heading), desired.height)

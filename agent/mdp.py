@@ -101,18 +101,42 @@ class Ending(IntEnum):
 
     @property
     def terminated(self) -> bool:
-        """True for the MDP's own endings (Q = 0 after them)."""
-        return self in (Ending.COLLISION, Ending.GOAL, Ending.ATTACK, Ending.OUT)
+        """True for the MDP's own endings (Q = 0 after them): :func:`is_terminated`."""
+        return bool(is_terminated(int(self)))
 
     @property
     def truncated(self) -> bool:
         """True for outside causes (step cap, lost link, abort): Sarsa bootstraps."""
-        return self in (Ending.TIMEOUT, Ending.LINK_LOST, Ending.ABORT)
+        return self != Ending.NONE and not self.terminated
+
+    @property
+    def counted(self) -> bool:
+        """True when the episode counts in results: :func:`is_counted`."""
+        return bool(is_counted(int(self)))
 
 
 # Integer twins of Ending for the compiled code.
 E_NONE, E_COLLISION, E_GOAL, E_ATTACK, E_OUT, E_TIMEOUT, E_LINK_LOST, E_ABORT = range(8)
 ENDING_NAMES = ("none", "collision", "goal", "attack", "out", "timeout", "link_lost", "abort")
+
+
+@njit(cache=True)
+def is_terminated(ending: int) -> bool:
+    """The one definition of an MDP ending (COLLISION, GOAL, ATTACK, OUT): Q = 0 after it.
+
+    TIMEOUT, LINK_LOST and ABORT are truncations (outside causes): Sarsa bootstraps from them.
+    """
+    return E_COLLISION <= ending <= E_OUT
+
+
+@njit(cache=True)
+def is_counted(ending: int) -> bool:
+    """The one "counted episode" rule: an MDP ending or the step cap (TIMEOUT) counts.
+
+    LINK_LOST and ABORT (the wire could not fly the episode) are stored but never counted in
+    results; NONE (unfinished) is not an ending.
+    """
+    return ending != E_NONE and ending != E_LINK_LOST and ending != E_ABORT
 
 
 class Scenario(NamedTuple):

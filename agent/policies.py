@@ -23,16 +23,23 @@ import numpy as np
 from numba import njit
 
 from agent.mdp import ATTACK, LEFT, N_ACTIONS, RIGHT, TO_GOAL, wrap180
-from agent.sarsa import SarsaLearner, argmax_random_tie, q_values_into
+from agent.sarsa import SarsaLearner, argmax_random_tie, epsilon_greedy, q_values_into
 from agent.tiles import TileCoder
 
 P_RANDOM, P_FIXED_RULE, P_LEARNED, P_TO_GOAL = range(4)
 POLICY_IDS = {
     "random": P_RANDOM,
     "fixed-rule": P_FIXED_RULE,
-    "learned": P_LEARNED,
     "to-goal": P_TO_GOAL,
+    "learned": P_LEARNED,
 }
+"""The one registry of built-in policies: name → compiled id, in the order results list them."""
+POLICY_NAMES = tuple(POLICY_IDS)
+
+NEVER_ATTACKED = 1 << 30
+"""The fixed rule's "steps since the last attack" before any attack of the episode."""
+_NO_Q = np.zeros(N_ACTIONS)
+_NO_OBS = np.zeros(8)  # for the policies that never read the state
 
 
 @njit(cache=True)
@@ -63,6 +70,79 @@ def random_action(rng: np.random.Generator) -> int:
     return int(rng.random() * N_ACTIONS)
 
 
+def fixed_rule_params(
+    *,
+    relative_bearings: bool = False,
+    near: float = 100.0,
+    cooldown: int = 10,
+    cone: float = 2.5,
+    turn: str = "as_printed",
+) -> np.ndarray:
+    """Algorithm 2's parameters packed for :func:`choose_action`.
+
+    [relative_bearings (0/1), near (m), cooldown (decision steps), cone (deg), turn sign
+    (+1 as printed, −1 away)].
+    """
+    if turn not in ("as_printed", "away"):
+        raise ValueError(f"fixed-rule turn must be 'as_printed' or 'away', not {turn!r}")
+    return np.array(
+        [
+            float(relative_bearings),
+            near,
+            float(cooldown),
+            cone,
+            1.0 if turn == "as_printed" else -1.0,
+        ]
+    )
+
+
+NO_FIXED_RULE = fixed_rule_params()  # a placeholder for policies that do not read it
+
+
+@njit(cache=True)
+def choose_action(
+    policy_id: int,
+    learning: bool,
+    epsilon: float,
+    obs: np.ndarray,
+    q: np.ndarray,
+    since_attack: int,
+    fixed_rule: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[int, int]:
+    """The one policy dispatch: the action for ``obs``; returns (action, new ``since_attack``).
+
+    Every path calls it: the compiled fast loop directly, Python code through the policy
+    classes below and :class:`agent.episode.EpisodeAgent`. ``q`` holds Q(obs, ·) when the
+    policy is learned or ``learning`` (ε-greedy; else not read). ``since_attack`` counts
+    decision steps since the last attack (``NEVER_ATTACKED`` at an episode's start); it is
+    advanced here and reset to 0 when the action is ATTACK. ``fixed_rule``:
+    :func:`fixed_rule_params`.
+    """
+    since_attack += 1
+    if learning:
+        a = epsilon_greedy(q, epsilon, rng)
+    elif policy_id == P_RANDOM:
+        a = random_action(rng)
+    elif policy_id == P_TO_GOAL:
+        a = TO_GOAL
+    elif policy_id == P_FIXED_RULE:
+        a = fixed_rule_action(
+            obs,
+            since_attack,
+            fixed_rule[0] > 0.5,
+            fixed_rule[1],
+            int(fixed_rule[2]),
+            fixed_rule[3],
+            fixed_rule[4],
+        )
+    else:  # P_LEARNED: greedy over Q, random ties
+        a = argmax_random_tie(q, rng)
+    if a == ATTACK:
+        since_attack = 0
+    return a, since_attack
+
+
 class Policy(Protocol):
     """What every decision module offers."""
 
@@ -87,7 +167,7 @@ class RandomPolicy:
 
     def act(self, obs: np.ndarray, rng: np.random.Generator) -> int:
         """One uniform draw."""
-        return random_action(rng)
+        return int(choose_action(P_RANDOM, False, 0.0, _NO_OBS, _NO_Q, 0, NO_FIXED_RULE, rng)[0])
 
 
 class ToGoalPolicy:
@@ -100,7 +180,7 @@ class ToGoalPolicy:
 
     def act(self, obs: np.ndarray, rng: np.random.Generator) -> int:
         """Always TO_GOAL."""
-        return TO_GOAL
+        return int(choose_action(P_TO_GOAL, False, 0.0, _NO_OBS, _NO_Q, 0, NO_FIXED_RULE, rng)[0])
 
 
 class FixedRulePolicy:
@@ -117,34 +197,28 @@ class FixedRulePolicy:
         cone: float = 2.5,
         turn: str = "as_printed",
     ) -> None:
-        if turn not in ("as_printed", "away"):
-            raise ValueError(f"fixed-rule turn must be 'as_printed' or 'away', not {turn!r}")
-        self.relative_bearings = relative_bearings
-        self.near, self.cooldown, self.cone = near, cooldown, cone
-        self.turn_sign = 1.0 if turn == "as_printed" else -1.0
-        self.steps_since_attack = 1 << 30
+        self.params = fixed_rule_params(
+            relative_bearings=relative_bearings, near=near, cooldown=cooldown, cone=cone, turn=turn
+        )
+        self.steps_since_attack = NEVER_ATTACKED
 
     def reset(self) -> None:
         """No attack made yet."""
-        self.steps_since_attack = 1 << 30
+        self.steps_since_attack = NEVER_ATTACKED
 
     def act(self, obs: np.ndarray, rng: np.random.Generator) -> int:
         """Algorithm 2; counts decision steps since the last attack."""
-        self.steps_since_attack += 1
-        a = int(
-            fixed_rule_action(
-                obs,
-                self.steps_since_attack,
-                self.relative_bearings,
-                self.near,
-                self.cooldown,
-                self.cone,
-                self.turn_sign,
-            )
+        a, self.steps_since_attack = choose_action(
+            P_FIXED_RULE,
+            False,
+            0.0,
+            np.asarray(obs, dtype=np.float64),
+            _NO_Q,
+            self.steps_since_attack,
+            self.params,
+            rng,
         )
-        if a == ATTACK:
-            self.steps_since_attack = 0
-        return a
+        return int(a)
 
 
 class LearnedPolicy:
@@ -163,4 +237,4 @@ class LearnedPolicy:
         """argmax_a Q(obs, a)."""
         idx = self.coder.encode(obs)
         q_values_into(self.learner.w, idx, idx.shape[0], self._q)
-        return int(argmax_random_tie(self._q, rng))
+        return int(choose_action(P_LEARNED, False, 0.0, _NO_OBS, self._q, 0, NO_FIXED_RULE, rng)[0])

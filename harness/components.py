@@ -5,15 +5,24 @@ from __future__ import annotations
 from typing import Any
 
 from agent.mdp import ANGLE_VARIABLES, N_ACTIONS, state_bounds
-from agent.policies import FixedRulePolicy, LearnedPolicy, Policy, RandomPolicy, ToGoalPolicy
+from agent.policies import (
+    POLICY_NAMES,
+    FixedRulePolicy,
+    LearnedPolicy,
+    Policy,
+    RandomPolicy,
+    ToGoalPolicy,
+)
 from agent.sarsa import SarsaConfig, SarsaLearner
 from agent.tiles import TileCoder, TileCoderConfig
 from groundstation.guidance import GuidanceParams
 from harness.config import STATE_NAMES, EvadeConfig
-from sim_bridge.kinematic import KinematicParams, KinematicVehicle
+from sim_bridge.dynamics import Weather
+from sim_bridge.kinematic import KinematicParams
+from sim_bridge.model_spec import ModelSpec, build_model
 from sim_bridge.vehicle import Vehicle
 
-POLICIES = ("random", "fixed-rule", "to-goal", "learned")
+POLICIES = POLICY_NAMES  # the one registry lives in agent.policies
 
 
 def tile_config(cfg: EvadeConfig) -> TileCoderConfig:
@@ -127,24 +136,30 @@ def kinematic_params(cfg: EvadeConfig) -> tuple[KinematicParams, KinematicParams
     )
 
 
-def make_vehicles(cfg: EvadeConfig) -> tuple[Vehicle, Vehicle]:
-    """The two vehicle models the config asks for."""
-    if cfg.dynamics.model == "kinematic":
-        kf, ke = kinematic_params(cfg)
-        return KinematicVehicle(kf), KinematicVehicle(ke)
-    from sim_bridge.dynamics import JSBSimVehicle, Weather
-
+def model_specs(cfg: EvadeConfig) -> tuple[ModelSpec, ModelSpec]:
+    """f's and e's flight models as the config asks: the one description every path builds
+    its vehicles from (in-process here, the emulator and the HIL simulator over the wire)."""
     js = cfg.dynamics.jsbsim
+    kf, ke = kinematic_params(cfg)
 
-    def weather(w: Any) -> Weather:
-        return Weather(
-            wind_north_mps=w.wind_north,
-            wind_east_mps=w.wind_east,
-            turbulence=w.turbulence,
-            severity=w.severity,
+    def spec(kin: KinematicParams, w: Any) -> ModelSpec:
+        return ModelSpec(
+            dynamics=cfg.dynamics.model,
+            kinematic=kin,
+            fdm_rate_hz=js.fdm_rate,
+            inner_loops=js.inner_loops,
+            weather=Weather(
+                wind_north_mps=w.wind_north,
+                wind_east_mps=w.wind_east,
+                turbulence=w.turbulence,
+                severity=w.severity,
+            ),
         )
 
-    return (
-        JSBSimVehicle(fdm_rate_hz=js.fdm_rate, weather=weather(js.f), inner_loops=js.inner_loops),
-        JSBSimVehicle(fdm_rate_hz=js.fdm_rate, weather=weather(js.e), inner_loops=js.inner_loops),
-    )
+    return spec(kf, js.f), spec(ke, js.e)
+
+
+def make_vehicles(cfg: EvadeConfig) -> tuple[Vehicle, Vehicle]:
+    """The two vehicle models the config asks for (:func:`model_specs`)."""
+    sf, se = model_specs(cfg)
+    return build_model(sf)[0], build_model(se)[0]

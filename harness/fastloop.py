@@ -1,7 +1,8 @@
 """The compiled in-process loop: whole batches of episodes on the kinematic model in numba.
 
-It strings together the very kernels the other paths use — :mod:`agent.mdp`,
-:mod:`agent.tiles`, :mod:`agent.sarsa`, :mod:`agent.policies`, :func:`groundstation.guidance.
+It strings together the very kernels the other paths use — the decision step of
+:mod:`agent.decision` (``choose_action``, ``begin_decision``, ``end_decision``), :mod:`agent.mdp`,
+:mod:`agent.tiles`, :mod:`agent.sarsa`, :func:`groundstation.guidance.
 attitude_setpoint` and :func:`sim_bridge.kinematic.kinematic_step` — in the order of operations
 of :class:`agent.episode.EpisodeAgent` driven by :class:`harness.world.World`, and draws from the
 same four Generators in the same order, so for the same seed both give the same episodes bit for
@@ -13,21 +14,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from agent.mdp import (
-    ATTACK,
-    E_ATTACK,
-    E_NONE,
-    E_TIMEOUT,
-    N_STATE,
-    apply_action,
-    attack_probability,
-    check_ending,
-    observe_into,
-    sample_entry,
-    step_reward,
+from agent.decision import (
+    NEVER_ATTACKED,
+    begin_decision,
+    choose_action,
+    end_decision,
 )
-from agent.policies import P_FIXED_RULE, P_RANDOM, P_TO_GOAL, fixed_rule_action, random_action
-from agent.sarsa import argmax_random_tie, epsilon_greedy, q_values_into, sarsa_update
+from agent.mdp import E_NONE, N_STATE, check_ending, observe_into, sample_entry
+from agent.sarsa import q_values_into, sarsa_update
 from agent.tiles import encode_into
 from groundstation.guidance import attitude_setpoint
 from sim_bridge.kinematic import (
@@ -50,21 +44,6 @@ def _q_one(w, idx, n_idx, a):
     for i in range(n_idx):
         q += w[idx[i], a]
     return q
-
-
-@njit(cache=True)
-def _choose(policy_id, learning, epsilon, obs, idx, w, q, steps_since_attack, fr, rng):
-    if learning:
-        return epsilon_greedy(q, epsilon, rng)
-    if policy_id == P_RANDOM:
-        return random_action(rng)
-    if policy_id == P_TO_GOAL:
-        return 0
-    if policy_id == P_FIXED_RULE:
-        return fixed_rule_action(
-            obs, steps_since_attack, fr[0] > 0.5, fr[1], int(fr[2]), fr[3], fr[4]
-        )
-    return argmax_random_tie(q, rng)
 
 
 @njit(cache=True)
@@ -125,21 +104,20 @@ def run_batch(
         steps = 0
         ret = 0.0
         qsum = 0.0
-        since_attack = 1 << 30
+        since_attack = NEVER_ATTACKED
         observe_into(obs, f[S_X], f[S_Y], f[S_V], f[S_PSI], e[S_X], e[S_Y], e[S_V], e[S_PSI], scen)
         n_idx = 0
         if has_q:
             n_idx = encode_into(obs, *tiles, idx)
             q_values_into(w, idx, n_idx, q)
-        since_attack += 1
-        a = _choose(policy_id, learning, epsilon, obs, idx, w, q, since_attack, fr, rng_pol)
-        if a == ATTACK:
-            since_attack = 0
-        d_speed, d_head = apply_action(a, d_speed, d_head, f[S_X], f[S_Y], scen)
+        a, since_attack = choose_action(
+            policy_id, learning, epsilon, obs, q, since_attack, fr, rng_pol
+        )
         while True:
-            ending = E_NONE
-            if a == ATTACK and rng_pol.random() < attack_probability(obs[6], scen.attack_scale):
-                ending = E_ATTACK
+            # the decision step of agent.decision: begin, fly, end
+            d_speed, d_head, ending = begin_decision(
+                a, obs, d_speed, d_head, f[S_X], f[S_Y], scen, rng_pol
+            )
             if ending == E_NONE:
                 for _ in range(n_control):
                     r_f, p_f, _y, t_f = attitude_setpoint(
@@ -158,11 +136,8 @@ def run_batch(
             if has_q:
                 q_sa = _q_one(w, idx, n_idx, a)
                 qsum += q_sa
-            r = step_reward(a, ending, scen)
+            r, ending, terminated = end_decision(a, ending, steps, max_steps, scen)
             ret += r
-            if ending == E_NONE and steps >= max_steps:
-                ending = E_TIMEOUT
-            terminated = ending != E_NONE and ending < E_TIMEOUT
             observe_into(
                 obs2, f[S_X], f[S_Y], f[S_V], f[S_PSI], e[S_X], e[S_Y], e[S_V], e[S_PSI], scen
             )
@@ -173,12 +148,9 @@ def run_batch(
                     n_idx2 = encode_into(obs2, *tiles, idx2)
                     q_values_into(w, idx2, n_idx2, q)
                 if ending == E_NONE or learning:
-                    since_attack += 1
-                    a2 = _choose(
-                        policy_id, learning, epsilon, obs2, idx2, w, q, since_attack, fr, rng_pol
+                    a2, since_attack = choose_action(
+                        policy_id, learning, epsilon, obs2, q, since_attack, fr, rng_pol
                     )
-                    if a2 == ATTACK:
-                        since_attack = 0
             if learning:
                 target = r
                 if not terminated:
@@ -190,7 +162,6 @@ def run_batch(
             idx[:] = idx2
             n_idx = n_idx2
             a = a2
-            d_speed, d_head = apply_action(a, d_speed, d_head, f[S_X], f[S_Y], scen)
         out_ending[ep] = ending
         out_steps[ep] = steps
         out_return[ep] = ret

@@ -22,13 +22,20 @@ from typing import Any
 import numpy as np
 
 from agent.episode import EpisodeAgent
+from agent.mdp import Ending
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from common.geodesy import GeoOrigin
 from groundstation.link import LinkError, LinkSettings, VehicleLink
 from groundstation.station import GroundStation, StationSettings, Transition, WireEpisode
 from groundstation.tlog import record_links
-from harness.components import guidance_params, make_learner, make_policy, weights_meta
+from harness.components import (
+    guidance_params,
+    make_learner,
+    make_policy,
+    model_specs,
+    weights_meta,
+)
 from harness.config import EvadeConfig
 from harness.store import RunStore
 from harness.world import EVALUATE, TRAIN, spawn_streams
@@ -85,6 +92,7 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None
         raise LinkError("--start-sim starts vehicles with sysid 1 and 2 (PX4 SITL instances 0, 1)")
     emu = EmulatorConfig(
         vehicles=2, dynamics=cfg.dynamics.model, speed_factor=link.speed_factor,
+        models=model_specs(cfg), seed=cfg.seed,  # the in-process vehicles, noise and weather
         origin=GeoOrigin(link.origin.lat, link.origin.lon, link.origin.alt),
         homes=[(s.loiter_f_x, s.loiter_f_y), (s.loiter_e_x, s.loiter_e_y)],
         airborne=True, start_height=s.height,
@@ -294,7 +302,7 @@ async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f:
         result.wall_s = time.monotonic() - t_wall
         if on_episode is not None:
             on_episode(result)
-        if ep.stats.ending.name in ("LINK_LOST", "ABORT"):
+        if not ep.stats.ending.counted:  # LINK_LOST / ABORT (agent.mdp.is_counted)
             aborts += 1
             if aborts > cfg.link.max_aborts:
                 raise LinkError(f"{aborts} episodes in a row aborted; last: "
@@ -327,14 +335,9 @@ async def _hold_both(f: VehicleLink, e: VehicleLink) -> None:
                     await link.hold()
 
 
-_NOT_COUNTED = ("ABORT", "LINK_LOST")
-"""Endings of episodes the wire could not fly (stored, not counted in the fractions)."""
-
-
 def summary(result: FlyResult) -> dict[str, Any]:
     """The run's summary for the store and the console."""
-    counted = [ep for ep in result.episodes if ep.stats.ending.terminated or
-               ep.stats.ending.name == "TIMEOUT"]  # fmt: skip
+    counted = [ep for ep in result.episodes if ep.stats.ending.counted]
     n = max(len(counted), 1)
     late = np.array([x for ep in result.episodes for x in ep.decision_lateness])
     lateness = (
@@ -345,8 +348,9 @@ def summary(result: FlyResult) -> dict[str, Any]:
     return {
         "episodes": len(result.episodes), "counted": len(counted),
         "endings": {k: v for k, v in result.endings().items()},
-        "fractions": {name: sum(ep.stats.ending.name.lower() == name for ep in counted) / n
-                      for name in ("goal", "collision", "attack", "out", "timeout")},
+        "fractions": {ending.name.lower(): sum(ep.stats.ending == ending for ep in counted) / n
+                      for ending in (Ending.GOAL, Ending.COLLISION, Ending.ATTACK, Ending.OUT,
+                                     Ending.TIMEOUT)},
         "realtime_factor": result.realtime_factor, "autopilot_s": result.autopilot_s,
         "wall_s": result.wall_s, "weights": result.weights, "status": result.status,
         "autopilot": result.autopilot,
@@ -354,6 +358,6 @@ def summary(result: FlyResult) -> dict[str, Any]:
         "not_counted": [
             {"episode": i, "ending": ep.stats.ending.name.lower(),
              "reason": ep.transitions[-1].detail if ep.transitions else ""}
-            for i, ep in enumerate(result.episodes) if ep.stats.ending.name in _NOT_COUNTED
+            for i, ep in enumerate(result.episodes) if not ep.stats.ending.counted
         ],
     }  # fmt: skip

@@ -43,17 +43,8 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from agent.mdp import (
-    ATTACK,
-    ENDING_NAMES,
-    N_ACTIONS,
-    Ending,
-    attack_probability,
-    next_desired,
-    observe,
-    state_bounds,
-    step_reward,
-)
+from agent.decision import begin_decision, end_decision
+from agent.mdp import E_NONE, ENDING_NAMES, N_ACTIONS, observe, state_bounds
 from common.types import DesiredAttitude
 from harness.components import guidance_params, make_vehicles
 from harness.config import EvadeConfig, load_config, with_overrides
@@ -141,24 +132,27 @@ class EvadeEnv(gym.Env):
             raise ValueError(f"action must be in 0..{N_ACTIONS - 1}, got {action!r}")
         w = self._world
         obs = self._obs()
-        self._des_f = next_desired(a, self._des_f, w.f.state(), self.scenario)
-        ending = Ending.NONE
-        if a == ATTACK:
-            p = attack_probability(obs[6], self.scenario.attack_scale)
-            if w.streams.policy.random() < p:
-                ending = Ending.ATTACK
-        if ending == Ending.NONE:
-            ending = w.fly(self._des_f, DesiredAttitude(*self._des_e))
+        f = w.f.state()
+        d = self._des_f
+        # the decision step of agent.decision: begin (desired attitude, attack draw), fly, end
+        speed, heading, end = begin_decision(
+            a, obs, d.speed, d.heading, f.x, f.y, self.scenario, w.streams.policy
+        )
+        self._des_f = DesiredAttitude(float(speed), float(heading), d.height)
+        if end == E_NONE:
+            end = int(w.fly(self._des_f, DesiredAttitude(*self._des_e)))
         self._steps += 1
         self._note()
-        reward = float(step_reward(a, int(ending), self.scenario))
-        truncated = ending == Ending.NONE and self._steps >= self.cfg.episode.max_steps
+        reward, end, terminated = end_decision(
+            a, end, self._steps, self.cfg.episode.max_steps, self.scenario
+        )
+        truncated = end != E_NONE and not terminated
         return (
             self._scaled(self._obs()),
-            reward,
-            ending.terminated,
-            truncated,
-            {"ending": "timeout" if truncated else ENDING_NAMES[int(ending)]},
+            float(reward),
+            bool(terminated),
+            bool(truncated),
+            {"ending": ENDING_NAMES[int(end)]},
         )
 
     def render(self) -> np.ndarray | None:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.episode import EpisodeAgent
-from agent.policies import POLICY_IDS
+from agent.policies import POLICY_IDS, fixed_rule_params
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from harness.components import guidance_params, kinematic_params, make_policy, make_vehicles
@@ -69,14 +69,12 @@ def _fast_batch(
         coder, learner = make_learner(
             cfg.model_copy(update={"tiles": cfg.tiles.model_copy(update={"n_tilings": 1})})
         )
-    frv = np.array(
-        [
-            float(s.relative_bearings),
-            fr.near,
-            fr.cooldown,
-            fr.cone,
-            1.0 if fr.turn == "as_printed" else -1.0,
-        ]
+    frv = fixed_rule_params(
+        relative_bearings=s.relative_bearings,
+        near=fr.near,
+        cooldown=fr.cooldown,
+        cone=fr.cone,
+        turn=fr.turn,
     )
     out = [
         np.empty(n, dtype=np.int64),

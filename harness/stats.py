@@ -31,11 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from agent.mdp import ENDING_NAMES
+from agent.mdp import ENDING_NAMES, Ending
 
-REPORTED = ("goal", "collision", "attack", "out", "timeout")
+_COUNTED = [int(e) for e in Ending if e.counted]  # agent.mdp.is_counted: not link_lost / abort
+REPORTED = ("goal", "collision", "attack", "out", "timeout")  # the counted endings, table order
 _CODES = {name: ENDING_NAMES.index(name) for name in REPORTED}
-_COUNTED = [ENDING_NAMES.index(n) for n in REPORTED]  # link_lost / abort are not counted
+assert sorted(_CODES.values()) == _COUNTED, "REPORTED must list exactly the counted endings"
 BASELINES = ("random", "fixed-rule", "to-goal")
 ONE_SEED = "one seed"
 DEFAULT_MARGIN = 0.03  # δ of the fidelity equivalence test, declared before any run

@@ -50,6 +50,12 @@ def _parser() -> argparse.ArgumentParser:
         "(default: 30 m apart eastwards)",
     )
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="the whole configuration from one JSON file "
+        "(written by the harness: vehicle models, noise, weather, seed); alone",
+    )
     _px4_arguments(p)
     return p
 
@@ -265,6 +271,21 @@ def _main_px4(argv: list[str] | None) -> int:
     return 0
 
 
+def _config_file(argv: list[str]) -> EmulatorConfig:
+    """``--config FILE``: the whole configuration from one JSON file (EmulatorConfig.to_json),
+    as the harness hands it to its child; no other flag may be given with it (exit 2)."""
+    rest = argv[1:] if argv[0] == "--config" else [argv[0].partition("=")[2], *argv[1:]]
+    if len(rest) != 1 or not rest[0]:
+        print("error: --config FILE replaces every other flag (give it alone)", file=sys.stderr)
+        raise SystemExit(2)
+    try:
+        with open(rest[0], encoding="utf-8") as fh:
+            return EmulatorConfig.from_json(fh.read())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        print(f"error: --config {rest[0]}: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -272,7 +293,9 @@ def main(argv: list[str] | None = None) -> int:
         argv = argv[1:]
     if "--px4" in argv:
         return _main_px4(argv)
-    config = parse_args(argv)
+    config = _config_file(argv) if any(a.split("=")[0] == "--config" for a in argv) else None
+    if config is None:
+        config = parse_args(argv)
     try:
         asyncio.run(_main(config))
     except PortInUseError as exc:

@@ -12,10 +12,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, GCS_PORT
+from sim_bridge.model_spec import DYNAMICS, ModelSpec, build_model
 from sim_bridge.px4emu.geo import GeoOrigin
 from sim_bridge.vehicle import Vehicle
-
-DYNAMICS = ("kinematic", "jsbsim")
 
 
 @dataclass(frozen=True)
@@ -32,8 +31,10 @@ class VehicleConfig:
         bind_host, remote_host: local address to bind, address to send to.
         api_port, api_bind_port, gcs_port, gcs_bind_port: UDP ports (remote, local).
         airborne: start armed, launched, AUTO.LOITER at ``start_height`` m.
-        seed: seeds the model's random generator.
+        seed: the run's seed; the vehicle's random generator is seeded by (seed, instance).
         params: PX4 parameter overrides.
+        model: the flight model (:class:`sim_bridge.model_spec.ModelSpec`: kinematic noise,
+            JSBSim rate and weather); None: ``ModelSpec(dynamics=dynamics)``.
     """
 
     instance: int = 0
@@ -53,6 +54,18 @@ class VehicleConfig:
     start_height: float = 100.0
     seed: int = 0
     params: dict[str, float] = field(default_factory=dict)
+    model: ModelSpec | None = None
+
+    def __post_init__(self) -> None:
+        if self.model is not None and self.model.dynamics != self.dynamics:
+            raise ValueError(
+                f"model.dynamics {self.model.dynamics!r} != dynamics {self.dynamics!r}"
+            )
+
+    @property
+    def model_spec(self) -> ModelSpec:
+        """The flight model this vehicle flies."""
+        return self.model if self.model is not None else ModelSpec(dynamics=self.dynamics)
 
     @property
     def sysid(self) -> int:
@@ -61,18 +74,7 @@ class VehicleConfig:
 
 
 def make_model(cfg: VehicleConfig) -> tuple[Vehicle, Callable[[float], float]]:
-    """The flight model of ``cfg.dynamics`` and its level-flight thrust for an airspeed."""
+    """The flight model of ``cfg`` and its level-flight thrust for an airspeed (m/s)."""
     if cfg.dynamics not in DYNAMICS:
         raise ValueError(f"dynamics must be one of {DYNAMICS}, got {cfg.dynamics!r}")
-    if cfg.dynamics == "jsbsim":
-        from sim_bridge.dynamics import JSBSimVehicle, steady_thrust_for_speed
-
-        o = cfg.origin
-        return JSBSimVehicle(origin_lat_deg=o.lat, origin_lon_deg=o.lon, origin_alt_m=o.alt), (
-            steady_thrust_for_speed
-        )
-    from sim_bridge.kinematic import KinematicVehicle
-
-    model = KinematicVehicle()
-    p = model.params
-    return model, lambda v: (v - p.speed_min) / max(1e-6, p.speed_max - p.speed_min)
+    return build_model(cfg.model_spec, cfg.origin)

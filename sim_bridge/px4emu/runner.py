@@ -18,14 +18,16 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import os
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections import deque
 from collections.abc import AsyncIterator, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 from common.ports import (
     API_BIND_PORT,
@@ -37,6 +39,7 @@ from common.ports import (
     GCS_BIND_PORT,
     GCS_PORT,
 )
+from sim_bridge.model_spec import ModelSpec
 from sim_bridge.px4emu.clock import speed_factor_from_env
 from sim_bridge.px4emu.config import VehicleConfig
 from sim_bridge.px4emu.geo import GeoOrigin
@@ -74,6 +77,13 @@ class EmulatorConfig:
             (GPS_FIX_TYPE, satellites, percent), to provoke failing checks; they become the
             simulator parameters SIM_GPS_FIX, SIM_GPS_USED and SIM_BAT_PCT (:mod:`.params`),
             which can also be changed at run time with PARAM_SET.
+        models: each instance's flight model (:class:`sim_bridge.model_spec.ModelSpec`:
+            kinematic noise, JSBSim rate and weather), one per vehicle; None: ``dynamics``'s
+            defaults for all.
+        seed: the run's seed (vehicle i's random generator: SeedSequence([seed, i])).
+
+    A configuration travels to the child process as one JSON file (:meth:`to_json`,
+    ``python -m sim_bridge --config FILE``), not as a flag list.
     """
 
     vehicles: int = 2
@@ -94,6 +104,59 @@ class EmulatorConfig:
     gps_fix: int = 3
     gps_satellites: int = 10
     battery_remaining: int = 100
+    models: Sequence[ModelSpec] | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.models is not None:
+            if len(self.models) != self.vehicles:
+                raise ValueError(f"{len(self.models)} models for {self.vehicles} vehicles")
+            if any(m.dynamics != self.dynamics for m in self.models):
+                raise ValueError(f"every model must have dynamics {self.dynamics!r}")
+
+    def to_json(self) -> str:
+        """Every setting as JSON (:meth:`from_json` reads it back, strictly)."""
+        data = {f.name: getattr(self, f.name) for f in fields(self)}
+        data["origin"] = {"lat": self.origin.lat, "lon": self.origin.lon, "alt": self.origin.alt}
+        data["homes"] = [list(h) for h in self.homes] if self.homes is not None else None
+        data["models"] = [m.to_dict() for m in self.models] if self.models is not None else None
+        data["params"] = dict(self.params)
+        return json.dumps(data, indent=1, allow_nan=False)
+
+    @classmethod
+    def from_json(cls, text: str) -> EmulatorConfig:
+        """The configuration of :meth:`to_json`'s output.
+
+        Raises:
+            ValueError: not JSON, an unknown key, a wrong type or a value out of range.
+        """
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"not JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise ValueError("the emulator configuration must be a JSON object")
+        known = {f.name for f in fields(cls)}
+        if set(data) - known:
+            raise ValueError(f"unknown keys {sorted(set(data) - known)}")
+        out = dict(data)
+        if "origin" in data:
+            o = data["origin"]
+            if not isinstance(o, dict) or set(o) != {"lat", "lon", "alt"}:
+                raise ValueError("origin must be {lat, lon, alt}")
+            out["origin"] = GeoOrigin(float(o["lat"]), float(o["lon"]), float(o["alt"]))
+        if data.get("homes") is not None:
+            out["homes"] = [(float(x), float(y)) for x, y in data["homes"]]
+        if data.get("models") is not None:
+            out["models"] = tuple(ModelSpec.from_dict(m) for m in data["models"])
+        for name in ("vehicles", "api_port", "api_bind_port", "gcs_port", "gcs_bind_port",
+                     "gps_fix", "gps_satellites", "battery_remaining", "seed"):  # fmt: skip
+            if name in data and (isinstance(data[name], bool) or not isinstance(data[name], int)):
+                raise ValueError(f"{name} must be an integer, got {data[name]!r}")
+        try:
+            return cls(**out)
+        except TypeError as exc:
+            raise ValueError(str(exc)) from None
 
     def vehicle_configs(self) -> list[VehicleConfig]:
         """The per-instance configurations."""
@@ -108,8 +171,9 @@ class EmulatorConfig:
                     remote_host=self.remote_host, api_port=self.api_port + i,
                     api_bind_port=self.api_bind_port + i, gcs_port=self.gcs_port,
                     gcs_bind_port=self.gcs_bind_port + i, airborne=self.airborne,
-                    start_height=self.start_height, seed=i,
+                    start_height=self.start_height, seed=self.seed,
                     params={**self._sensor_params(), **self.params},
+                    model=self.models[i] if self.models is not None else None,
                 )
             )  # fmt: skip
         return out
@@ -203,6 +267,9 @@ async def serve(config: EmulatorConfig, stop: asyncio.Event) -> None:
                 f"{c.remote_host}:{c.gcs_port}",
                 flush=True,
             )
+            # what this vehicle flies, as the harness asked (tests read it back)
+            print(f"vehicle {c.sysid} model: {json.dumps(c.model_spec.to_dict())} seed "
+                  f"{c.seed}", flush=True)  # fmt: skip
         print(
             f"{READY_LINE}: {len(swarm.vehicles)} vehicles, {config.dynamics}, K={k:g}", flush=True
         )
@@ -235,6 +302,8 @@ class EmulatorProcess:
         self.proc: subprocess.Popen[str] | None = None
         self.output: deque[str] = deque(maxlen=OUTPUT_LINES_KEPT)
         self._drain: threading.Thread | None = None
+        self._config_path: str | None = None
+        self._ready = threading.Event()
 
     def __enter__(self) -> EmulatorProcess:
         self.start()
@@ -244,8 +313,15 @@ class EmulatorProcess:
         self.stop()
 
     def start(self) -> None:
-        """Start the child and wait until it is ready (RuntimeError with its output if not)."""
-        cmd = [sys.executable, "-m", "sim_bridge", *self.config.cli_args()]
+        """Start the child and wait until it is ready (RuntimeError with its output if not).
+
+        The child reads its whole configuration from one JSON file (:meth:`EmulatorConfig.
+        to_json`), removed when the child stops.
+        """
+        fd, self._config_path = tempfile.mkstemp(prefix="evade-emulator-", suffix=".json")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(self.config.to_json())
+        cmd = [sys.executable, "-m", "sim_bridge", "--config", self._config_path]
         # the child stops by itself if this process dies (sim_bridge.__main__ watches its ppid)
         env = dict(os.environ, PYTHONUNBUFFERED="1", EVADE_PARENT_PID=str(os.getpid()))
         self.proc = subprocess.Popen(
@@ -255,19 +331,18 @@ class EmulatorProcess:
             text=True,
             env=env,
         )
+        # one thread reads the child's output from the first line on, so the wait for the
+        # ready line is bounded by ``timeout`` even when the child prints nothing
+        self._ready.clear()
+        self._drain = threading.Thread(target=self._drain_output, daemon=True,
+                                       name="emulator-output")  # fmt: skip
+        self._drain.start()
         deadline = time.monotonic() + self.timeout
-        assert self.proc.stdout is not None
-        while time.monotonic() < deadline:
-            line = self.proc.stdout.readline()
-            if not line:
-                break
-            self.output.append(line.rstrip())
-            if line.startswith(READY_LINE):
-                self._drain = threading.Thread(
-                    target=self._drain_output, daemon=True, name="emulator-output"
-                )
-                self._drain.start()
+        while time.monotonic() < deadline and self._drain.is_alive():
+            if self._ready.wait(min(0.1, max(0.0, deadline - time.monotonic()))):
                 return
+        if self._ready.is_set():
+            return
         self.stop()
         raise EmulatorStartError("emulator did not start:\n" + "\n".join(self.output))
 
@@ -279,10 +354,10 @@ class EmulatorProcess:
             return
         log = open(self.log_path, "a", encoding="utf-8") if self.log_path else None  # noqa: SIM115
         try:
-            if log is not None:
-                log.writelines(line + "\n" for line in self.output)
             for line in proc.stdout:
                 self.output.append(line.rstrip())
+                if line.startswith(READY_LINE):
+                    self._ready.set()
                 if log is not None:
                     log.write(line)
                     log.flush()
@@ -312,6 +387,10 @@ class EmulatorProcess:
             self.proc.stdout.close()
         code = self.proc.returncode
         self.proc = None
+        if self._config_path is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self._config_path)
+            self._config_path = None
         return code
 
 

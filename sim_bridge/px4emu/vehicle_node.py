@@ -105,7 +105,7 @@ class EmulatedVehicle:
         self.crashes = 0
         self.terminated = False  # GF_ACTION 4: flight termination until restart
         self.fence = geofence.FenceMonitor(self.geo, (self.home[0], self.home[1]))
-        self._rng = np.random.default_rng(cfg.seed)
+        self._rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, cfg.instance]))
         self._state = VehicleState(*self.home, 0.0, cfg.home_heading % 360.0, 0.0)
         self._prev_heading = self._state.heading
         self._yawspeed = 0.0

@@ -1,0 +1,101 @@
+"""The decision step, written once: every path calls these compiled functions.
+
+One decision step of the MDP (:mod:`agent.mdp`) is cut in two around the flight, because the
+flight is the one thing the paths do differently (a compiled kinematic loop, vehicle models in
+Python, two autopilots over MAVLink, a Gymnasium ``step``):
+
+1. :func:`choose_action` (defined in :mod:`agent.policies`, the one policy dispatch) — the
+   policy's action a from the 8 state variables s (ε-greedy when learning), with the fixed
+   rule's attack cooldown counter.
+2. :func:`begin_decision` — at the decision: the desired attitude after a
+   (:func:`agent.mdp.apply_action` at f's position) and, when a is ATTACK, the one draw that
+   decides the attack (eq. 4, P(d_fe)); a success ends the step before anything moves.
+3. the caller flies one decision period, checking :func:`agent.mdp.check_ending` as it goes
+   (COLLISION > OUT > GOAL), unless :func:`begin_decision` already ended the step;
+4. :func:`end_decision` — after the flight: the step's reward (eq. 5), the step cap (TIMEOUT),
+   and whether the ending is *terminated* (an MDP ending: Q(s', ·) = 0) or *truncated*
+   (Sarsa bootstraps from Q(s', a')).
+
+Who calls them: ``harness.fastloop.run_batch`` (inside numba), :class:`agent.episode.EpisodeAgent`
+(the Python world loop ``harness.world.World`` and the ground station
+``groundstation.station.Station``), and ``harness.gym_env.EvadeEnv.step`` (the action comes from
+outside, so it uses 2–4 only).
+
+Random draws: only :func:`choose_action` (the policy's or ε-greedy draws) and
+:func:`begin_decision` (the attack) draw, both from the policy Generator, in that order; the same
+seed therefore gives the same episode on every in-process path, bit for bit.
+
+Counting: :func:`is_terminated` and :func:`is_counted` (defined in :mod:`agent.mdp` beside the
+endings, re-exported here) are the one definition of which endings are MDP endings and which
+episodes count in results (LINK_LOST and ABORT are stored, never counted: the wire could not
+fly them).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from agent.mdp import (
+    ATTACK,
+    E_ATTACK,
+    E_NONE,
+    E_TIMEOUT,
+    Scenario,
+    apply_action,
+    attack_probability,
+    is_counted,
+    is_terminated,
+    step_reward,
+)
+from agent.policies import NEVER_ATTACKED, choose_action
+
+__all__ = [
+    "NEVER_ATTACKED",
+    "begin_decision",
+    "choose_action",
+    "end_decision",
+    "is_counted",
+    "is_terminated",
+]
+
+
+@njit(cache=True)
+def begin_decision(
+    action: int,
+    obs: np.ndarray,
+    desired_speed: float,
+    desired_heading: float,
+    fx: float,
+    fy: float,
+    s: Scenario,
+    rng: np.random.Generator,
+) -> tuple[float, float, int]:
+    """At the decision: (desired speed m/s, desired heading deg, ending) after ``action``.
+
+    ``obs`` is the state the action was chosen from (its d_fe, ``obs[6]``, sets the attack's
+    success probability); ``fx``, ``fy`` f's position (m, X North, Y East). The ending is
+    E_ATTACK when an attack succeeds (one draw from ``rng``, only when the action is ATTACK),
+    else E_NONE: then the caller flies the period.
+    """
+    speed, heading = apply_action(action, desired_speed, desired_heading, fx, fy, s)
+    ending = E_NONE
+    if action == ATTACK and rng.random() < attack_probability(obs[6], s.attack_scale):
+        ending = E_ATTACK
+    return speed, heading, ending
+
+
+@njit(cache=True)
+def end_decision(
+    action: int, ending: int, steps: int, max_steps: int, s: Scenario
+) -> tuple[float, int, bool]:
+    """After the flight: (reward, final ending, terminated) of the step that took ``action``.
+
+    ``ending`` is what the step saw (E_NONE if the episode goes on); ``steps`` counts the
+    decision steps taken, this one included. At the step cap an unfinished episode ends as
+    E_TIMEOUT, which is truncated (not terminated). The reward is eq. 5 of the ending seen.
+    """
+    r = step_reward(action, ending, s)
+    if ending == E_NONE and steps >= max_steps:
+        ending = E_TIMEOUT
+    return r, ending, is_terminated(ending)

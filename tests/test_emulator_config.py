@@ -1,0 +1,88 @@
+"""One config for every path: the emulator flies the config's vehicle models, noise and seed.
+
+The harness hands the emulator child one JSON file (``python -m sim_bridge --config FILE``);
+the child reports what each vehicle flies, and these tests read that back.
+"""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from common.ports import free_port_base
+from harness.components import model_specs
+from harness.config import load_config, with_overrides
+from sim_bridge.model_spec import ModelSpec
+from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
+from sim_bridge.px4emu.runner import with_ports
+
+NOISY = {
+    "dynamics.e.heading_noise": 3.0,
+    "dynamics.e.speed_noise": 0.4,
+    "dynamics.f.heading_noise": 0.5,
+    "seed": 1234,
+}
+
+
+def _emulator_config(cfg) -> EmulatorConfig:
+    return with_ports(
+        EmulatorConfig(vehicles=2, models=model_specs(cfg), seed=cfg.seed, airborne=True),
+        free_port_base(),
+    )
+
+
+def test_the_config_survives_the_json_hand_off_exactly():
+    cfg = with_overrides(load_config(None), NOISY)
+    emu = _emulator_config(cfg)
+    back = EmulatorConfig.from_json(emu.to_json())
+    assert back == EmulatorConfig(**{**emu.__dict__, "models": tuple(emu.models), "homes": None})
+    assert back.models[1].kinematic.heading_noise == 3.0
+    assert back.models[1].kinematic.speed_noise == 0.4
+    assert back.seed == 1234
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        '{"vehicles": true}',
+        '{"nonsense": 1}',
+        '{"models": [{"dynamics": "kinematic"}], "vehicles": 1}',
+        "[1, 2]",
+        "not json",
+    ],
+)
+def test_a_bad_config_file_is_one_line_and_exit_2(tmp_path, bad):
+    path = tmp_path / "emu.json"
+    path.write_text(bad)
+    r = subprocess.run([sys.executable, "-m", "sim_bridge", "--config", str(path)],
+                       capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+def test_the_wire_enemy_carries_the_configs_noise_and_seed():
+    """Read back from the running emulator child: e flies dynamics.e's noise, seeded by --seed."""
+    cfg = with_overrides(load_config(None), NOISY)
+    with EmulatorProcess(_emulator_config(cfg), timeout=60.0) as proc:
+        lines = [ln for ln in proc.output if " model: " in ln]
+    assert len(lines) == 2, proc.output
+    reported = {}
+    for ln in lines:
+        head, _, rest = ln.partition(" model: ")
+        spec, _, seed = rest.rpartition(" seed ")
+        reported[int(head.split()[1])] = (ModelSpec.from_dict(json.loads(spec)), int(seed))
+    f_spec, e_spec = model_specs(cfg)
+    assert reported[1] == (f_spec, 1234)
+    assert reported[2] == (e_spec, 1234)
+    assert reported[2][0].kinematic.heading_noise == 3.0  # not KinematicVehicle() defaults
+
+
+def test_in_process_and_emulator_build_the_same_vehicle():
+    from harness.components import make_vehicles
+    from sim_bridge.model_spec import build_model
+
+    cfg = with_overrides(load_config(None), NOISY)
+    _, e_in_process = make_vehicles(cfg)
+    e_emulated, _ = build_model(_emulator_config(cfg).models[1])
+    assert e_in_process.params == e_emulated.params

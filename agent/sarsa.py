@@ -28,14 +28,18 @@ from agent.tiles import TileCoder
 
 @dataclass(frozen=True)
 class SarsaConfig:
-    """Learning parameters (the paper prints α = 0.1, γ = 0, ε = 0.01)."""
+    """Learning parameters; the one place their defaults live (``harness.config`` reads them).
 
-    alpha: float = 0.1  # step size
-    gamma: float = 0.0  # discount
-    epsilon: float = 0.01  # exploration probability
+    The paper prints α = 0.1, γ = 0, ε = 0.01 (configs/paper.yaml); evade's defaults
+    (configs/default.yaml) learn with a discount and an optimistic start.
+    """
+
+    alpha: float = 0.2  # step size (divided by the active tiles when alpha_per_active)
+    gamma: float = 0.99  # discount (the paper prints 0: only the immediate reward is learned)
+    epsilon: float = 0.01  # exploration probability [paper]
     lam: float = 0.0  # eligibility-trace decay λ (0: one-step Sarsa)
     alpha_per_active: bool = True  # divide α by the number of active tiles
-    q_init: float = 0.0  # initial Q(s, a) for every s, a (spread evenly over the active tiles)
+    q_init: float = 400.0  # initial Q(s, a) for every s, a (spread evenly over the active tiles)
 
     def __post_init__(self) -> None:
         checks = {

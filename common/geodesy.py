@@ -12,6 +12,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from common.px4_defaults import HOME_ALT, HOME_LAT, HOME_LON
+
 WGS84_A = 6_378_137.0  # semi-major axis, m
 WGS84_E2 = 6.694379990141316e-3  # first eccentricity squared
 
@@ -32,9 +34,9 @@ class GeoOrigin:
     The default is PX4 SITL's default home (Zurich, PX4_HOME_LAT/LON/ALT).
     """
 
-    lat: float = 47.397742
-    lon: float = 8.545594
-    alt: float = 488.0
+    lat: float = HOME_LAT
+    lon: float = HOME_LON
+    alt: float = HOME_ALT
 
     def __post_init__(self) -> None:
         if not (-89.0 <= self.lat <= 89.0 and -180.0 <= self.lon <= 180.0):

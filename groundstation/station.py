@@ -74,11 +74,14 @@ class EntryError(LinkError):
 
 @dataclass(frozen=True)
 class StationSettings:
-    """Timing of the episode process. Autopilot-time seconds unless marked wall."""
+    """Timing of the episode process. Autopilot-time seconds unless marked wall.
+
+    The one place these defaults live: ``harness.config``'s ``link`` section reads them.
+    """
 
     decision_period: float = 1.0
-    setpoint_rate: float = 10.0  # Hz of autopilot time
-    telemetry_rate: float = 20.0  # Hz of autopilot time
+    setpoint_rate: float = 5.0  # Hz of autopilot time (PX4 needs > 2 Hz in offboard)
+    telemetry_rate: float = 10.0  # Hz of autopilot time
     offboard_warmup: float = 1.5  # s of setpoints before the OFFBOARD switch
     entry: str = "matched"  # "matched": the MDP's sample_entry; "loiter": a departure delay
     entry_delay_max: float = 10.0  # "loiter": |delay| between the two UAVs' departures, s

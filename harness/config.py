@@ -25,10 +25,15 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from agent.mdp import Scenario
+from agent.sarsa import SarsaConfig
+from common.px4_defaults import HOME_ALT, HOME_LAT, HOME_LON
 from groundstation.guidance import GuidanceParams
+from groundstation.station import StationSettings
 from sim_bridge.kinematic import KinematicParams
 
 STATE_NAMES = ("v_f", "psi_f", "d_fg", "om_g", "v_e", "psi_e", "d_fe", "om_e")
+_SARSA = SarsaConfig()  # defaults live with the code that uses them, read here once
+_STATION = StationSettings()
 _STRICT = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 """Every section: unknown keys refused; strict types (no bool or 5.0 for an int, no "3" for a
 number); no NaN or ±inf anywhere (every float of the MDP, the guidance and the link must be
@@ -185,12 +190,12 @@ class SarsaSection(BaseModel):
     """Sarsa parameters (paper: α = 0.1, γ = 0, ε = 0.01; defaults: configs/default.yaml)."""
 
     model_config = _STRICT
-    alpha: float = Field(0.2, gt=0.0, le=1.0)
-    gamma: float = Field(0.99, ge=0.0, le=1.0)
-    epsilon: float = Field(0.01, ge=0.0, le=1.0)
-    lam: float = Field(0.0, ge=0.0, le=1.0)
-    alpha_per_active: bool = True
-    q_init: float = Field(400.0, ge=-1e4, le=1e4)  # initial Q of every state and action
+    alpha: float = Field(_SARSA.alpha, gt=0.0, le=1.0)
+    gamma: float = Field(_SARSA.gamma, ge=0.0, le=1.0)
+    epsilon: float = Field(_SARSA.epsilon, ge=0.0, le=1.0)
+    lam: float = Field(_SARSA.lam, ge=0.0, le=1.0)
+    alpha_per_active: bool = _SARSA.alpha_per_active
+    q_init: float = Field(_SARSA.q_init, ge=-1e4, le=1e4)  # initial Q of every state and action
 
 
 class EpisodeConfig(BaseModel):
@@ -226,9 +231,9 @@ class OriginConfig(BaseModel):
     """Geodetic origin of the local frame (deg, deg, m AMSL); PX4 SITL's home by default."""
 
     model_config = _STRICT
-    lat: float = Field(47.397742, ge=-89.0, le=89.0)
-    lon: float = Field(8.545594, ge=-180.0, le=180.0)
-    alt: float = Field(488.0, ge=-500.0, le=9000.0)
+    lat: float = Field(HOME_LAT, ge=-89.0, le=89.0)
+    lon: float = Field(HOME_LON, ge=-180.0, le=180.0)
+    alt: float = Field(HOME_ALT, ge=-500.0, le=9000.0)
 
 
 class VehicleLinkConfig(BaseModel):
@@ -249,9 +254,9 @@ class LinkConfig(BaseModel):
     connect_timeout: float = Field(30.0, gt=0.0, le=600.0)  # wall s
     command_timeout: float = Field(10.0, gt=0.0, le=120.0)  # wall s
     command_retries: int = Field(3, ge=0, le=20)
-    setpoint_rate: float = Field(5.0, gt=2.0, le=200.0)  # Hz; PX4 needs > 2 Hz
-    telemetry_rate: float = Field(10.0, ge=1.0, le=200.0)  # Hz
-    offboard_warmup: float = Field(1.5, gt=1.0, le=30.0)  # PX4: > 1 s of setpoints first
+    setpoint_rate: float = Field(_STATION.setpoint_rate, gt=2.0, le=200.0)  # Hz; PX4: > 2 Hz
+    telemetry_rate: float = Field(_STATION.telemetry_rate, ge=1.0, le=200.0)  # Hz
+    offboard_warmup: float = Field(_STATION.offboard_warmup, gt=1.0, le=30.0)  # PX4: > 1 s first
     # how episodes start: "matched" flies each UAV to the entry point and lead that
     # agent.mdp.sample_entry draws (as in-process); "loiter" only delays one departure
     entry: Literal["matched", "loiter"] = "matched"

@@ -42,6 +42,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from common import px4_defaults as px4
 from common.types import AttitudeSetpoint
 
 GRAVITY = 9.80665
@@ -109,9 +110,9 @@ class FwAttitudeParams:
     FW_P_RMAX_POS: float = 60.0
     FW_P_RMAX_NEG: float = 60.0
     FW_Y_RMAX: float = 50.0
-    FW_R_LIM: float = 50.0
-    FW_P_LIM_MAX: float = 30.0
-    FW_P_LIM_MIN: float = -30.0
+    FW_R_LIM: float = px4.FW_R_LIM
+    FW_P_LIM_MAX: float = px4.FW_P_LIM_MAX
+    FW_P_LIM_MIN: float = px4.FW_P_LIM_MIN
     FW_RR_P: float = 0.1
     FW_RR_I: float = 0.3
     FW_RR_IMAX: float = 0.2

@@ -63,6 +63,7 @@ from typing import Literal
 import numpy as np
 
 from common.geodesy import radii_of_curvature
+from common.px4_defaults import HOME_ALT, HOME_LAT, HOME_LON
 from common.types import AttitudeSetpoint, VehicleState
 from sim_bridge.autopilot import (
     ActuatorCommand,
@@ -237,9 +238,9 @@ class JSBSimVehicle:
     def __init__(
         self,
         *,
-        origin_lat_deg: float = 47.397742,
-        origin_lon_deg: float = 8.545594,
-        origin_alt_m: float = 488.0,
+        origin_lat_deg: float = HOME_LAT,
+        origin_lon_deg: float = HOME_LON,
+        origin_alt_m: float = HOME_ALT,
         fdm_rate_hz: float = 100.0,
         weather: Weather | None = None,
         autopilot_params: FwAttitudeParams | None = None,

@@ -28,6 +28,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from common import px4_defaults as px4
 from common.types import AttitudeSetpoint, VehicleState
 
 S_X, S_Y, S_H, S_V, S_PSI, S_PHI, S_THETA, S_NPSI, S_NV, S_T = range(10)
@@ -38,13 +39,13 @@ G = 9.80665
 class KinematicParams(NamedTuple):
     """Limits and time constants. Defaults follow PX4 fixed-wing defaults where PX4 has them."""
 
-    speed_min: float = 10.0  # FW_AIRSPD_MIN-like floor, m/s
-    speed_max: float = 20.0  # FW_AIRSPD_MAX-like ceiling, m/s
-    roll_limit: float = 50.0  # FW_R_LIM, deg
+    speed_min: float = px4.FW_AIRSPD_MIN  # FW_AIRSPD_MIN-like floor, m/s
+    speed_max: float = px4.FW_AIRSPD_MAX  # FW_AIRSPD_MAX-like ceiling, m/s
+    roll_limit: float = px4.FW_R_LIM  # FW_R_LIM, deg
     roll_rate_max: float = 70.0  # FW_R_RMAX, deg/s
     roll_tau: float = 0.4  # FW_R_TC, s
-    pitch_max: float = 30.0  # FW_P_LIM_MAX, deg
-    pitch_min: float = -30.0  # FW_P_LIM_MIN, deg
+    pitch_max: float = px4.FW_P_LIM_MAX  # FW_P_LIM_MAX, deg
+    pitch_min: float = px4.FW_P_LIM_MIN  # FW_P_LIM_MIN, deg
     pitch_tau: float = 0.4  # FW_P_TC, s
     speed_tau: float = 2.0  # airspeed lag, s
     heading_noise: float = 0.0  # std of the turn-rate disturbance, deg/s

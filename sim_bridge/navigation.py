@@ -30,6 +30,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from common import px4_defaults as px4
 from common.types import AttitudeSetpoint, VehicleState
 from sim_bridge.dynamics import steady_thrust_for_speed
 
@@ -45,9 +46,9 @@ def wrap180(angle_deg: float) -> float:
 class NavParams:
     """Navigation parameters (PX4 names where PX4 has one; deg, m, s, m/s)."""
 
-    FW_R_LIM: float = 50.0
-    FW_P_LIM_MAX: float = 30.0
-    FW_P_LIM_MIN: float = -30.0
+    FW_R_LIM: float = px4.FW_R_LIM
+    FW_P_LIM_MAX: float = px4.FW_P_LIM_MAX
+    FW_P_LIM_MIN: float = px4.FW_P_LIM_MIN
     FW_T_CLMB_MAX: float = 5.0
     FW_T_SINK_MAX: float = 5.0
     NPFG_PERIOD: float = 10.0

@@ -16,7 +16,9 @@ def chain_learner(gamma, alpha=0.5, epsilon=0.1, lam=0.0):
     # 4-state chain, tabular features (one active index per state); action 1 moves right,
     # action 0 stays; reaching state 3 ends with +1, every step costs 0.
     return SarsaLearner(
-        SarsaConfig(alpha=alpha, gamma=gamma, epsilon=epsilon, lam=lam, alpha_per_active=True),
+        SarsaConfig(
+            q_init=0.0, alpha=alpha, gamma=gamma, epsilon=epsilon, lam=lam, alpha_per_active=True
+        ),
         n_actions=2,
         n_features=4,
         n_active=1,
@@ -45,7 +47,7 @@ def test_sarsa_converges_to_the_known_values(lam):
     rng = np.random.default_rng(0)
     learner = chain_learner(gamma=0.9, lam=lam)
     run_chain(learner, 2000, rng)
-    learner.config = SarsaConfig(alpha=0.05, gamma=0.9, epsilon=0.0, lam=lam)
+    learner.config = SarsaConfig(q_init=0.0, alpha=0.05, gamma=0.9, epsilon=0.0, lam=lam)
     run_chain(learner, 500, rng)  # settle greedily with a small step
     # greedy values: Q(s, right) = 0.9^(2 - s) for s = 0, 1, 2
     np.testing.assert_allclose(learner.w[:3, 1], [0.81, 0.9, 1.0], atol=0.03)
@@ -61,8 +63,8 @@ def test_gamma_zero_learns_only_the_immediate_reward():
 
 
 def test_alpha_normalised_by_active_tiles():
-    a = SarsaLearner(SarsaConfig(alpha=0.3, alpha_per_active=True), 2, 100, 30)
-    b = SarsaLearner(SarsaConfig(alpha=0.3, alpha_per_active=False), 2, 100, 30)
+    a = SarsaLearner(SarsaConfig(q_init=0.0, alpha=0.3, alpha_per_active=True), 2, 100, 30)
+    b = SarsaLearner(SarsaConfig(q_init=0.0, alpha=0.3, alpha_per_active=False), 2, 100, 30)
     assert a.alpha_eff == pytest.approx(0.01) and b.alpha_eff == pytest.approx(0.3)
     idx = np.arange(30)
     a.update(idx, 0, 1.0, None, -1, terminated=True)
@@ -71,7 +73,7 @@ def test_alpha_normalised_by_active_tiles():
 
 def test_truncation_bootstraps_termination_does_not():
     for terminated, expected in ((True, 0.5), (False, 0.5 + 0.5 * 0.9 * 2.0)):
-        learner = SarsaLearner(SarsaConfig(alpha=0.5, gamma=0.9), 2, 4, 1)
+        learner = SarsaLearner(SarsaConfig(q_init=0.0, alpha=0.5, gamma=0.9), 2, 4, 1)
         learner.w[1, 1] = 2.0
         learner.update(np.array([0]), 0, 1.0, np.array([1]), 1, terminated=terminated)
         assert learner.w[0, 0] == pytest.approx(expected)
@@ -94,16 +96,16 @@ def test_epsilon_greedy_explores_at_rate_epsilon():
 
 def test_save_load_round_trip_and_mismatch(tmp_path):
     meta = {"tiles": {"n_tilings": 32, "widths": (2.0, 30.0)}, "n_actions": 2}
-    a = SarsaLearner(SarsaConfig(gamma=0.9), 2, 10, 2)
+    a = SarsaLearner(SarsaConfig(q_init=0.0, gamma=0.9), 2, 10, 2)
     a.w[:] = np.random.default_rng(4).normal(size=a.w.shape)
     path = a.save(tmp_path / "w.npz", meta)
-    b = SarsaLearner(SarsaConfig(gamma=0.9, alpha=0.5), 2, 10, 2)
+    b = SarsaLearner(SarsaConfig(q_init=0.0, gamma=0.9, alpha=0.5), 2, 10, 2)
     b.load(path, meta)
     assert np.array_equal(a.w, b.w)
     with pytest.raises(ConfigMismatchError, match=r"tiles\.n_tilings"):
         b.load(path, {**meta, "tiles": {"n_tilings": 16, "widths": (2.0, 30.0)}})
     with pytest.raises(ConfigMismatchError, match=r"sarsa\.gamma"):
-        SarsaLearner(SarsaConfig(gamma=0.5), 2, 10, 2).load(path, meta)
+        SarsaLearner(SarsaConfig(q_init=0.0, gamma=0.5), 2, 10, 2).load(path, meta)
     (tmp_path / "junk.npz").write_bytes(b"not a file")
     with pytest.raises(ConfigMismatchError, match="not an evade weights file"):
         b.load(tmp_path / "junk.npz", meta)
@@ -111,7 +113,7 @@ def test_save_load_round_trip_and_mismatch(tmp_path):
 
 def test_out_of_range_config_is_refused():
     with pytest.raises(ValueError, match="gamma"):
-        SarsaConfig(gamma=1.5)
+        SarsaConfig(q_init=0.0, gamma=1.5)
 
 
 def test_joint_tiling_weights_keep_their_hash_table(tmp_path):
@@ -129,20 +131,39 @@ def test_joint_tiling_weights_keep_their_hash_table(tmp_path):
     rng = np.random.default_rng(5)
     states = rng.uniform(0, 100, size=(200, 2))
     coder = TileCoder(cfg)
-    learner = SarsaLearner(SarsaConfig(), 2, coder.n_features, coder.n_active)
+    learner = SarsaLearner(
+        SarsaConfig(
+            q_init=0.0,
+        ),
+        2,
+        coder.n_features,
+        coder.n_active,
+    )
     for x in states:
         learner.update(coder.encode(x), 0, rng.normal(), None, -1, terminated=True)
     path = learner.save(tmp_path / "w.npz", {"n": 1}, coder)
     fresh = TileCoder(cfg)
-    twin = SarsaLearner(SarsaConfig(), 2, fresh.n_features, fresh.n_active)
+    twin = SarsaLearner(
+        SarsaConfig(
+            q_init=0.0,
+        ),
+        2,
+        fresh.n_features,
+        fresh.n_active,
+    )
     twin.load(path, {"n": 1}, fresh)
     for x in states[::-1]:  # a different order of first appearance would renumber the IHT
         assert twin.q_values(fresh.encode(x)).tolist() == learner.q_values(coder.encode(x)).tolist()
     with pytest.raises(ConfigMismatchError, match="no index hash table"):
         twin.load(
-            SarsaLearner(SarsaConfig(), 2, fresh.n_features, fresh.n_active).save(
-                tmp_path / "v.npz", {"n": 1}
-            ),
+            SarsaLearner(
+                SarsaConfig(
+                    q_init=0.0,
+                ),
+                2,
+                fresh.n_features,
+                fresh.n_active,
+            ).save(tmp_path / "v.npz", {"n": 1}),
             {"n": 1},
             TileCoder(cfg),
         )

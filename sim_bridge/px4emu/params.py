@@ -55,6 +55,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from common import px4_defaults as px4
+
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 
@@ -73,12 +75,12 @@ class ParamSpec:
 PX4_SUBSET: tuple[ParamSpec, ...] = (
     ParamSpec("COM_OF_LOSS_T", REAL32, 1.0, 0.0, 60.0),
     ParamSpec("COM_OBL_RC_ACT", INT32, 0, 0, 7),
-    ParamSpec("FW_AIRSPD_MIN", REAL32, 10.0, 0.5, 40.0),
-    ParamSpec("FW_AIRSPD_TRIM", REAL32, 15.0, 0.5, 40.0),
-    ParamSpec("FW_AIRSPD_MAX", REAL32, 20.0, 0.5, 40.0),
-    ParamSpec("FW_R_LIM", REAL32, 50.0, 35.0, 65.0),
-    ParamSpec("FW_P_LIM_MAX", REAL32, 30.0, 0.0, 60.0),
-    ParamSpec("FW_P_LIM_MIN", REAL32, -30.0, -60.0, 0.0),
+    ParamSpec("FW_AIRSPD_MIN", REAL32, px4.FW_AIRSPD_MIN, 0.5, 40.0),
+    ParamSpec("FW_AIRSPD_TRIM", REAL32, px4.FW_AIRSPD_TRIM, 0.5, 40.0),
+    ParamSpec("FW_AIRSPD_MAX", REAL32, px4.FW_AIRSPD_MAX, 0.5, 40.0),
+    ParamSpec("FW_R_LIM", REAL32, px4.FW_R_LIM, 35.0, 65.0),
+    ParamSpec("FW_P_LIM_MAX", REAL32, px4.FW_P_LIM_MAX, 0.0, 60.0),
+    ParamSpec("FW_P_LIM_MIN", REAL32, px4.FW_P_LIM_MIN, -60.0, 0.0),
     ParamSpec("NAV_LOITER_RAD", REAL32, 80.0, 25.0, 1000.0),
     ParamSpec("NAV_ACC_RAD", REAL32, 10.0, 0.05, 200.0),
     ParamSpec("MIS_TAKEOFF_ALT", REAL32, 25.0, 0.0, 200.0),

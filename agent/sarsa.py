@@ -253,9 +253,11 @@ def read_weights(path: str | Path) -> tuple[dict[str, Any], np.ndarray]:
 
 
 def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """What differs between the config's fingerprint ``a`` and the file's ``b``: every key of
+    ``a`` must match; keys only the file has (older, wider fingerprints) do not matter."""
     if isinstance(a, dict) and isinstance(b, dict):
         out: list[str] = []
-        for k in sorted(set(a) | set(b)):
+        for k in sorted(a):
             out += _diff(a.get(k), b.get(k), f"{prefix}{k}.")
         return out
     return [] if a == b else [f"{prefix.rstrip('.')}: file has {b!r}, config has {a!r}"]

@@ -42,10 +42,11 @@ def tile_config(cfg: EvadeConfig) -> TileCoderConfig:
 
 
 def weights_meta(cfg: EvadeConfig) -> dict[str, Any]:
-    """What must match for weights to be reused: the MDP and the tile coder."""
+    """What must match for weights to be reused: the MDP (not the entry randomisation or the
+    field geometry, :data:`agent.mdp.MDP_FIELDS`) and the tile coder."""
     tc = tile_config(cfg)
     return {
-        "scenario": cfg.scenario.model_dump(),
+        "scenario": cfg.scenario_tuple().mdp(),
         "tiles": {
             "lows": tc.lows,
             "highs": tc.highs,

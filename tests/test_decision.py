@@ -99,3 +99,25 @@ def test_the_gym_env_truncates_at_the_step_cap():
     assert [o[3] for o in out] == [False, True]  # truncated at the cap
     assert out[-1][4]["ending"] == "timeout"
     env.close()
+
+
+def test_scenario_fields_fall_in_exactly_one_group():
+    from agent.mdp import ENTRY_FIELDS, FIELD_FIELDS, MDP_FIELDS
+
+    groups = MDP_FIELDS + ENTRY_FIELDS + FIELD_FIELDS
+    assert sorted(groups) == sorted(Scenario._fields) and len(set(groups)) == len(groups)
+
+
+def test_weights_survive_a_moved_loiter_circle_and_a_wider_entry_but_not_a_new_mdp(tmp_path):
+    from agent.sarsa import ConfigMismatchError
+    from harness.components import weights_meta
+
+    coder, learner = make_learner(CFG)
+    path = learner.save(tmp_path / "w.npz", weights_meta(CFG), coder)
+    field = with_overrides(CFG, {"scenario.loiter_f_y": -150.0, "scenario.entry_lead": 100.0})
+    c2, l2 = make_learner(field)
+    l2.load(path, weights_meta(field), c2)  # no error: not part of what Q means
+    other = with_overrides(CFG, {"scenario.goal_radius": 80.0})
+    c3, l3 = make_learner(other)
+    with pytest.raises(ConfigMismatchError, match="goal_radius"):
+        l3.load(path, weights_meta(other), c3)

@@ -171,6 +171,9 @@ class VehicleLink:
         self._sdk: Any = None
         self._plugins: list[Any] = []
         self._tasks: set[asyncio.Task[None]] = set()
+        self._closing = False
+        self.failure: LinkError | None = None
+        """The first failure of a telemetry task (see :meth:`raise_failure`)."""
 
     def where(self) -> str:
         s = self.settings
@@ -229,9 +232,29 @@ class VehicleLink:
         self._plugins = [self.offboard, self.mission, self.action, self.telemetry]
         for fn in (self._attitude, self._position, self._velocity, self._airspeed, self._mode,
                    self._armed, self._in_air):  # fmt: skip
-            task = asyncio.get_running_loop().create_task(fn())
+            task = asyncio.get_running_loop().create_task(fn(), name=f"{s.name}{fn.__name__}")
             self._tasks.add(task)
-            task.add_done_callback(self._tasks.discard)
+            task.add_done_callback(self._on_telemetry_done)
+
+    def _on_telemetry_done(self, task: asyncio.Task[None]) -> None:
+        """A telemetry subscription ended: unless :meth:`close` cancelled it, the link failed.
+
+        The failure is kept (:attr:`failure`) and raised to the station by :meth:`raise_failure`
+        at its next wait — never dropped.
+        """
+        self._tasks.discard(task)
+        if task.cancelled() or self._closing:
+            return
+        exc = task.exception()
+        if self.failure is None:
+            what = f"{type(exc).__name__}: {exc}" if exc is not None else "the stream ended"
+            self.failure = LinkError(f"{self.where()}: telemetry {task.get_name()} failed: {what}")
+            self.failure.__cause__ = exc
+
+    def raise_failure(self) -> None:
+        """Raise the first failure of a telemetry task (a :class:`LinkError`), if any."""
+        if self.failure is not None:
+            raise self.failure
 
     async def set_rates(self, hz: float) -> None:
         """Telemetry rates of the streams the picture uses (Hz of autopilot time).
@@ -255,6 +278,7 @@ class VehicleLink:
 
     async def close(self) -> None:
         """Stop telemetry, destroy plugins, then the Mavsdk object."""
+        self._closing = True
         for task in list(self._tasks):
             task.cancel()
         await asyncio.gather(*self._tasks, return_exceptions=True)
@@ -409,10 +433,18 @@ class VehicleLink:
         await self._retry("start mission (AUTO.MISSION)", self.mission.start_mission)
 
     async def set_attitude(self, sp: AttitudeSetpoint) -> None:
-        """Send one offboard attitude setpoint (MAVSDK keeps repeating it at 20 Hz wall)."""
+        """Send one offboard attitude setpoint (MAVSDK keeps repeating it at 20 Hz wall).
+
+        Bounded: a call that does not return within ``command_timeout`` wall s is a LinkError.
+        """
         from mavsdk.plugins.offboard import Attitude
 
-        await self.offboard.set_attitude(Attitude(sp.roll, sp.pitch, sp.yaw, sp.thrust))
+        try:
+            async with asyncio.timeout(self.settings.command_timeout):
+                await self.offboard.set_attitude(Attitude(sp.roll, sp.pitch, sp.yaw, sp.thrust))
+        except TimeoutError:
+            raise LinkError(f"{self.where()}: set_attitude did not return within "
+                            f"{self.settings.command_timeout:g} s") from None  # fmt: skip
 
     async def start_offboard(self) -> None:
         """Switch to OFFBOARD (the setpoint stream must already run > 1 s at > 2 Hz)."""

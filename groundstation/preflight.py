@@ -185,16 +185,26 @@ async def observe(session: SystemSession) -> Observed:
 
     sys_ = session.system
     obs = Observed()
-    obs.sysid = await sys_.get_system_id()
-    obs.autopilot = (await sys_.autopilot_type()).name
-    obs.vehicle_type = (await sys_.vehicle_type()).name
+    limit = session.settings.command_timeout
+
+    async def bounded(aw: Any, what: str) -> Any:
+        try:
+            async with asyncio.timeout(limit):
+                return await aw
+        except TimeoutError:
+            raise LinkError(f"{session.where()}: no {what} within {limit:g} s") from None
+
+    obs.sysid = await bounded(sys_.get_system_id(), "system id")
+    obs.autopilot = (await bounded(sys_.autopilot_type(), "autopilot type")).name
+    obs.vehicle_type = (await bounded(sys_.vehicle_type(), "vehicle type")).name
     info = session.plugin(InfoAsync)
     tel = session.plugin(TelemetryAsync)
 
     async def version() -> None:
         for _ in range(int(WAIT_S / 0.25)):
             try:
-                v = await info.get_version()
+                async with asyncio.timeout(limit):
+                    v = await info.get_version()
                 obs.version = (v.flight_sw_major, v.flight_sw_minor, v.flight_sw_patch)
                 obs.version_type = v.flight_sw_version_type.name.lower()
                 return

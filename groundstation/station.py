@@ -153,6 +153,15 @@ class GroundStation:
             link.check.reset()  # the state history before the recovery no longer matters
 
     def _check_links(self) -> None:
+        """Raise what went wrong on either link: a failed telemetry task or setpoint stream, a
+        reboot, an impossible state, silence. Called at every wait, so nothing is lost."""
+        for link in (self.f, self.e):
+            link.raise_failure()
+        for stream in (self.stream_f, self.stream_e):
+            if stream.error is not None:
+                err, stream.error = stream.error, None
+                raise LinkLostError(f"{stream.link.where()}: setpoint stream failed: "
+                                    f"{type(err).__name__}: {err}") from err  # fmt: skip
         for link in (self.f, self.e):
             if link.reboots != self._reboots.get(id(link), 0):
                 self._reboots[id(link)] = link.reboots

@@ -67,5 +67,5 @@ class SetpointStream:
                 t_next = t + self.period
         except asyncio.CancelledError:
             raise
-        except Exception as exc:  # kept for the station; the link watchdog reports the loss
+        except Exception as exc:  # the station raises it at its next wait (_check_links)
             self.error = exc

@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import re
+import sys
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -274,7 +275,9 @@ async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f:
                         on_episode: Callable[[FlyResult], None] | None) -> None:  # fmt: skip
     """Connect, set up both vehicles and fly the episodes into ``result`` and the store."""
     run_id = result.run_id
-    await asyncio.gather(f.connect(), e.connect())
+    async with asyncio.TaskGroup() as tg:  # both links; the first failure cancels the other
+        tg.create_task(f.connect())
+        tg.create_task(e.connect())
     gs = GroundStation(
         cfg.scenario_tuple(),
         f,
@@ -327,12 +330,15 @@ async def _recover(gs: GroundStation, f: VehicleLink, e: VehicleLink, cfg: Evade
 async def _hold_both(f: VehicleLink, e: VehicleLink) -> None:
     """Ctrl-C: both vehicles to AUTO.LOITER, each within a few seconds."""
     for link in (f, e):
-        with contextlib.suppress(Exception):
+        try:
             async with asyncio.timeout(5.0):
                 if link.tel.mode == "OFFBOARD":
                     await link.stop_offboard()  # MAVSDK puts it in AUTO.LOITER
                 else:
                     await link.hold()
+        except Exception as exc:  # Ctrl-C path: report it, go on with the other vehicle
+            print(f"warning: {link.where()}: could not command Hold: {type(exc).__name__}: {exc}",
+                  file=sys.stderr)  # fmt: skip
 
 
 def summary(result: FlyResult) -> dict[str, Any]:

@@ -215,6 +215,9 @@ def test_position_height_and_speed_jumps_are_impossible() -> None:
 
 
 class _Stream:
+    error: BaseException | None = None
+    link = SimpleNamespace(where=lambda: "vehicle f")
+
     async def stop(self) -> None:
         return None
 
@@ -230,6 +233,7 @@ def _station(tolerance: float = 30.0) -> GroundStation:
             settings=SimpleNamespace(name=name), tel=SimpleNamespace(time=1.0),
             state=lambda: VehicleState(x, y, 100.0, 15.0, 0.0, 1.0), reboots=0,
             check=StateCheck(), silent_for=lambda: 0.0, where=lambda: f"vehicle {name}",
+            raise_failure=lambda: None,
         )  # fmt: skip
 
     gs.f, gs.e = link("f", 200.0, 20.0), link("e", 260.0, 600.0)  # type: ignore[assignment]
@@ -268,6 +272,33 @@ def test_an_impossible_state_aborts_the_episode_with_its_reason() -> None:
     assert "vehicle e: impossible state: ground speed 500 m/s" in ep.transitions[-1].detail
     assert issubclass(ImplausibleStateError, LinkError)
     gs._check_links()  # reported once
+
+
+def test_a_failed_setpoint_stream_or_telemetry_task_aborts_the_episode_with_its_cause() -> None:
+    """Errors are routed, never dropped: the station raises them at its next wait."""
+    gs = _station()
+    gs.stream_f = _Stream()  # type: ignore[assignment]
+    gs.stream_f.error = OSError("sendto failed")
+
+    async def fly(agent: object, ep: WireEpisode) -> None:
+        gs._check_links()
+
+    gs._fly = fly  # type: ignore[method-assign]
+    ep = asyncio.run(gs.run_episode(None))  # type: ignore[arg-type]
+    assert ep.stats.ending is Ending.LINK_LOST
+    assert "setpoint stream failed: OSError: sendto failed" in ep.transitions[-1].detail
+
+    gs = _station()
+    boom = LinkError("vehicle e: telemetry e_position failed: RuntimeError: gone")
+
+    def raise_failure() -> None:
+        raise boom
+
+    gs.e.raise_failure = raise_failure  # type: ignore[attr-defined]
+    gs._fly = fly  # type: ignore[method-assign]
+    ep = asyncio.run(gs.run_episode(None))  # type: ignore[arg-type]
+    assert not ep.stats.ending.counted
+    assert "telemetry e_position failed" in ep.transitions[-1].detail
 
 
 # -- end to end: forged telemetry from another local port ----------------------------------------

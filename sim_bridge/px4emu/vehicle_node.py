@@ -26,7 +26,6 @@ process with a non-zero exit status. A physics step whose model state is not fin
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import math
 import os
@@ -159,8 +158,10 @@ class EmulatedVehicle:
             "vehicle %d: task %s failed, the vehicle stops: %s", self.sysid, name, what,
             exc_info=(type(exc), exc, exc.__traceback__) if exc is not None else None,
         )  # fmt: skip
-        with contextlib.suppress(Exception):
+        try:  # best effort: the link itself may be what failed
             self.statustext(f"Emulator failure: {self.failure}"[:50], R.MAV_SEVERITY_CRITICAL)
+        except Exception:
+            log.exception("vehicle %d: could not send the failure's STATUSTEXT", self.sysid)
         for t in self._tasks:
             if t is not task:
                 t.cancel()
@@ -171,8 +172,14 @@ class EmulatedVehicle:
         for t in self._tasks:
             t.cancel()
         for t in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
+            try:
                 await t
+            except asyncio.CancelledError:
+                pass
+            except Exception:  # already logged by _on_task_done unless it failed while stopping
+                if self.failure is None:
+                    log.exception("vehicle %d: task %s failed while stopping", self.sysid,
+                                  t.get_name())  # fmt: skip
         self._tasks = []
         for link in self.links.values():
             link.close()

@@ -5,3 +5,5 @@ Sarsa (:mod:`agent.sarsa`) and the policies (:mod:`agent.policies`). This packag
 from ``sim_bridge``, ``groundstation`` or ``harness``: producers of vehicle state adapt to the
 small types in :mod:`common.types`.
 """
+
+import common.numba_cache  # noqa: F401  (before numba: a cache keyed by the source)

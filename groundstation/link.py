@@ -389,21 +389,7 @@ class VehicleLink:
     # -- commands ----------------------------------------------------------------------------
 
     async def _retry(self, what: str, call: Callable[[], Awaitable[T]]) -> T:
-        s = self.settings
-        delay = s.backoff
-        last: Exception | None = None
-        for attempt in range(s.retries + 1):
-            try:
-                async with asyncio.timeout(s.command_timeout):
-                    return await call()
-            except TimeoutError:
-                last = TimeoutError(f"no answer within {s.command_timeout:g} s")
-            except Exception as exc:  # ActionError, MissionRawError, OffboardError, ...
-                last = exc
-            if attempt < s.retries:
-                await asyncio.sleep(delay)
-                delay *= 2
-        raise LinkError(f"{self.where()}: {what} failed after {s.retries + 1} tries: {last}")
+        return await retry_call(self.settings, self.where(), what, call)
 
     async def arm(self) -> None:
         """Arm (retried)."""
@@ -461,6 +447,24 @@ class VehicleLink:
         return list(await self._retry("mission download", self.mission.download_mission))
 
 
+async def retry_call(s: LinkSettings, where: str, what: str, call: Callable[[], Awaitable[T]]) -> T:
+    """``call()`` with ``s.command_timeout`` wall s per try, ``s.retries`` retries and an
+    exponential backoff from ``s.backoff`` s; a :class:`LinkError` naming ``what`` at the end.
+    The one retry loop of both link kinds (:class:`VehicleLink`, :class:`SystemSession`)."""
+    last: Exception | None = None
+    for attempt in range(s.retries + 1):
+        try:
+            async with asyncio.timeout(s.command_timeout):
+                return await call()
+        except TimeoutError:
+            last = TimeoutError(f"no answer within {s.command_timeout:g} s")
+        except Exception as exc:  # ActionError, MissionRawError, OffboardError, ParamError, ...
+            last = exc
+        if attempt < s.retries:
+            await asyncio.sleep(s.backoff * 2**attempt)
+    raise LinkError(f"{where}: {what} failed after {s.retries + 1} tries: {last}")
+
+
 class SystemSession:
     """The first autopilot on one URL through its own MAVSDK instance, without the checks of
     :meth:`VehicleLink.connect` — for tools that *report* the vehicle type, autopilot and sysid
@@ -498,19 +502,7 @@ class SystemSession:
 
     async def retry(self, what: str, call: Callable[[], Awaitable[T]]) -> T:
         """``call()`` with the settings' timeout and retries; LinkError naming ``what``."""
-        s = self.settings
-        last: Exception | None = None
-        for attempt in range(s.retries + 1):
-            try:
-                async with asyncio.timeout(s.command_timeout):
-                    return await call()
-            except TimeoutError:
-                last = TimeoutError(f"no answer within {s.command_timeout:g} s")
-            except Exception as exc:  # MissionRawError, GeofenceError, ParamError, ...
-                last = exc
-            if attempt < s.retries:
-                await asyncio.sleep(s.backoff * 2**attempt)
-        raise LinkError(f"{self.where()}: {what} failed after {s.retries + 1} tries: {last}")
+        return await retry_call(self.settings, self.where(), what, call)
 
     def plugin(self, cls: Callable[[Any], T]) -> T:
         """A MAVSDK plugin of this system, destroyed with the session."""

@@ -12,8 +12,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from harness.report.analysis import moving_mean
+from harness.report.data import ENDINGS, TEST_FIGURES
+
 if TYPE_CHECKING:
-    from harness.report import Curves, RunData
+    from harness.report.data import Curves, RunData
 
 COLORS = {"collision": "tab:red", "goal": "tab:green", "attack": "tab:orange",
           "out": "tab:purple", "timeout": "tab:gray",
@@ -73,8 +76,6 @@ def _seeds_note(c: Curves) -> str:
 
 def fig_moving(c: Curves, attr: str, window: int, ylabel: str, title: str, path: Path) -> None:
     """One training metric per episode through a trailing window (Figs. 7 and 8)."""
-    from harness.report import moving_mean
-
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 3.6))
     _line(ax, moving_mean(getattr(c, attr), window), _seeds_note(c), "tab:blue")
@@ -87,8 +88,6 @@ def fig_moving(c: Curves, attr: str, window: int, ylabel: str, title: str, path:
 
 def fig_cumulative(c: Curves, title: str, path: Path) -> None:
     """Cumulative count of each ending reason over episodes (Figs. 9, 11, 13, 15)."""
-    from harness.report import ENDINGS
-
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for name in ENDINGS:
@@ -105,8 +104,6 @@ def fig_cumulative(c: Curves, title: str, path: Path) -> None:
 
 def fig_totals(c: Curves, title: str, path: Path) -> None:
     """Total episodes of each ending reason, mean over seeds with 95 % CI bars (Figs. 12/14/16)."""
-    from harness.report import ENDINGS
-
     plt = _plt()
     counts = np.stack([(c.ending == e).sum(axis=1) for e in ENDINGS], axis=1).astype(float)
     mean, lo, hi = band(counts)
@@ -125,8 +122,6 @@ def fig_totals(c: Curves, title: str, path: Path) -> None:
 
 def fig_test_steps(test: dict[str, Curves], window: int, path: Path) -> None:
     """Steps per test episode of each policy through a trailing window (Fig. 10)."""
-    from harness.report import moving_mean
-
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 3.6))
     note = ""
@@ -193,8 +188,6 @@ def fig_tracks(scenario: dict[str, Any], tracks: list[dict[str, Any]], title: st
 
 def draw_all(data: RunData, out_dir: Path) -> list[tuple[str, str]]:
     """Every figure the data allows; returns (file name, caption) in report order."""
-    from harness.report import TEST_FIGURES
-
     out: list[tuple[str, str]] = []
 
     def add(name: str, caption: str) -> Path:

@@ -49,6 +49,7 @@ from harness.components import POLICIES, make_learner, weights_meta
 from harness.config import EvadeConfig, with_overrides
 from harness.stats import DEFAULT_MARGIN, tost_sample_size
 from harness.store import RunStore
+from harness.terminal import make_progress
 
 
 @dataclass(frozen=True)
@@ -187,13 +188,18 @@ def wire_check(
     speed_factor: float,
     log_path: str | None = None,
     advance: Advance | None = None,
+    port_base: int | None = None,
 ) -> dict[str, Any]:
-    """The learned policy through MAVSDK against two emulated PX4s; the ``fly`` run's facts."""
+    """The learned policy through MAVSDK against two emulated PX4s; the ``fly`` run's facts.
+
+    The emulators' UDP port block starts at ``port_base`` (f's offboard link on it, e's on the
+    next; :mod:`common.ports`), default a free block from :func:`common.ports.free_port_base`.
+    """
     from groundstation.link import LinkError
     from harness.fly import emulated_vehicles, fly
     from harness.fly import summary as fly_summary
 
-    base = free_port_base()
+    base = free_port_base() if port_base is None else port_base
     wcfg = with_overrides(cfg, {
         "seed": seed, "link.speed_factor": speed_factor,
         "link.f.url": f"udpin://127.0.0.1:{base}", "link.e.url": f"udpin://127.0.0.1:{base + 1}",
@@ -241,8 +247,6 @@ def wire_check(
 
 
 def _bars(console: Console, quiet: bool) -> Progress:
-    from harness.cli import make_progress  # headless: plain periodic lines (harness/cli.py)
-
     return make_progress(
         TextColumn("{task.description:<7}"),
         BarColumn(),
@@ -264,12 +268,14 @@ def reproduce(
     command: str = "evade reproduce",
     console: Console | None = None,
     quiet: bool = False,
+    port_base: int | None = None,
 ) -> Outcome:
     """Run the whole protocol with ``profile``'s budget; returns the run id and report path.
 
     ``cfg.seed`` is the first seed; seeds are ``cfg.seed … cfg.seed + profile.seeds − 1``.
     The seeds' jobs run on ``backend`` (default: a process pool of ``workers``; Ray through
-    :class:`harness.backends.RayBackend`).
+    :class:`harness.backends.RayBackend`). ``port_base``: the wire check's UDP ports
+    (:func:`wire_check`).
     """
     from harness.experiments import compare
     from harness.report import write_report
@@ -339,13 +345,14 @@ def reproduce(
                            if r["seed"] == seeds[0]]  # fmt: skip
                     budget = wire_budget(p, sum(e == "goal" for e in ref), len(ref))
                     bar.update(tasks["wire"], total=budget["episodes"])
-                    console.print(_budget_text(budget, len(ref)), markup=False, highlight=False)
+                    console.print(budget_text(budget, len(ref)), markup=False, highlight=False)
                     summary["wire"] = wire_check(cfg, seeds[0], coder, learner, store,
                                                  episodes=budget["episodes"],
                                                  speed_factor=p.speed_factor,
                                                  log_path=str(store.artefact_dir(run_id)
                                                               / "wire_emulator.log"),
-                                                 advance=advance)  # fmt: skip
+                                                 advance=advance,
+                                                 port_base=port_base)  # fmt: skip
                     summary["wire"].update(role=budget["role"], margin=budget["margin"],
                                            needed_for_80=budget["needed_for_80"])  # fmt: skip
                 times["wire"] = time.perf_counter() - t0
@@ -370,7 +377,9 @@ def reproduce(
     return Outcome(run_id, str(report), summary)
 
 
-def _budget_text(budget: dict[str, Any], n_ref: int) -> str:
+def budget_text(budget: dict[str, Any], n_ref: int) -> str:
+    """The line printed before a wire check (:func:`wire_budget`): its role, its episodes and
+    the power they give against the ``n_ref`` in-process reference episodes."""
     needed, margin = budget["needed_for_80"], budget["margin"]
     power = (
         f"{needed} wire episodes give 80 % power for equivalence at δ = {margin:g} against the "

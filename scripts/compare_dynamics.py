@@ -13,7 +13,7 @@ Two measurements (docs/dynamics.md shows and discusses the numbers):
 
 Usage::
 
-    nice -n 10 .venv/bin/python scripts/compare_dynamics.py --seeds 0 1 --episodes 300 \\
+    nice -n 10 .venv/bin/python -m scripts.compare_dynamics --seeds 0 1 --episodes 300 \\
         --track-episodes 100 --json /tmp/compare_dynamics.json
 """
 
@@ -26,8 +26,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agent.mdp import Ending
 from harness.config import EvadeConfig, load_config, with_overrides

@@ -109,7 +109,7 @@ def test_report_of_an_unknown_run_is_a_clear_error(tmp_path, capsys):
 def test_committed_doc_tables_match_what_the_commands_print_for_their_runs():
     """Every table between ``<!-- evade:table NAME -->`` markers in README.md and
     docs/reproduction.md is what ``evade report --snapshot docs/results/PREFIX.json --docs
-    PREFIX`` (runs) or ``scripts/ablations.py --period --from docs/results/PREFIX.json``
+    PREFIX`` (runs) or ``evade ablate --period --from docs/results/PREFIX.json``
     (the period ablation) prints from the committed JSON beside it."""
     from pathlib import Path
 

@@ -24,7 +24,9 @@ import yaml
 from rich.console import Console
 from rich.table import Table
 
-from harness.store import DEFAULT_STORE
+from harness.backends import add_backend_args
+from harness.commands.common import CliError, Subparsers, add_command, add_store, count, positive
+from harness.terminal import phase_bars
 
 out = Console(width=max(Console().width, 180))  # one line a row
 err = Console(stderr=True)
@@ -32,8 +34,6 @@ err = Console(stderr=True)
 
 def parse_grid(specs: list[str]) -> dict[str, list[Any]]:
     """``["a.b=1,2", "c=x"]`` → ``{"a.b": [1, 2], "c": ["x"]}`` (values as YAML scalars)."""
-    from harness.cli import CliError
-
     grid: dict[str, list[Any]] = {}
     for spec in specs:
         key, sep, values = spec.partition("=")
@@ -60,12 +60,15 @@ def point_label(over: dict[str, Any]) -> str:
     return ", ".join(f"{k}={v}" for k, v in over.items())
 
 
-def add_parser(sub: Any) -> None:
-    """Add ``sweep`` to the ``evade`` subcommands."""
-    from harness.backends import add_backend_args
-    from harness.cli import _positive, _seed
+EXAMPLES = """examples:
+  .venv/bin/evade sweep --grid 'episode.decision_period=0.5,1.0' --seeds 3
+  .venv/bin/evade sweep --grid 'sarsa.gamma=0.9,0.99' --grid 'tiles.n_tilings=8,16' --json"""
 
-    p = sub.add_parser("sweep", help="a grid of config overrides × seeds, one compare per point")
+
+def register(sub: Subparsers) -> None:
+    """Add ``sweep``."""
+    p = add_command(sub, "sweep", run, examples=EXAMPLES,
+                    help="a grid of config overrides × seeds, one compare per point")  # fmt: skip
     p.add_argument(
         "--grid",
         action="append",
@@ -74,23 +77,21 @@ def add_parser(sub: Any) -> None:
         help="config key and its values (repeatable: the product of all)",
     )
     p.add_argument("--config", help="YAML config (default: the embedded defaults)")
-    p.add_argument("--seeds", type=_positive, default=3, help="seeds per point (default 3)")
-    p.add_argument("--seed", type=_seed, help="first seed (default: the config's)")
-    p.add_argument("--episodes", type=_positive, help="learning episodes per seed")
-    p.add_argument("--eval-episodes", type=_positive, help="test episodes per policy and seed")
-    p.add_argument("--store", default=str(DEFAULT_STORE), help="SQLite run store")
+    p.add_argument("--seeds", type=positive, default=3, help="seeds per point (default 3)")
+    p.add_argument("--seed", type=count, help="first seed (default: the config's)")
+    p.add_argument("--episodes", type=positive, help="learning episodes per seed")
+    p.add_argument("--eval-episodes", type=positive, help="test episodes per policy and seed")
+    add_store(p)
     p.add_argument(
-        "--workers", type=_positive, default=2, help="pool processes / local Ray CPUs (default 2)"
+        "--workers", type=positive, default=2, help="pool processes / local Ray CPUs (default 2)"
     )
     add_backend_args(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.set_defaults(func=cmd_sweep)
 
 
-def cmd_sweep(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     """evade sweep."""
     from harness.backends import backend_from_args
-    from harness.cli import _progress
     from harness.components import POLICIES
     from harness.config import load_config, with_overrides
     from harness.experiments import compare_many
@@ -109,7 +110,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     with RunStore(args.store) as store, backend:
         run_ids = [store.start_run("sweep", c.model_dump(), c.seed) for c in cfgs]
         try:
-            with _progress({"train": n_train, "test": n_test * len(POLICIES)}, args.json) as cb:
+            with phase_bars({"train": n_train, "test": n_test * len(POLICIES)}, args.json) as cb:
                 results = compare_many(
                     cfgs,
                     seeds,

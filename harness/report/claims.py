@@ -1,0 +1,68 @@
+"""The paper's claims, each judged on a run: (claim, reproduced?, the evidence in numbers)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from harness.report.analysis import curve_metrics, paired
+from harness.report.data import RunData
+from harness.report.tables import diff_text
+from harness.stats import BASELINES
+
+
+def claims(data: RunData, table: dict[str, dict[str, Any]]) -> list[tuple[str, bool | None, str]]:
+    """The paper's claims, each (claim, reproduced?, evidence with numbers)."""
+    out: list[tuple[str, bool | None, str]] = []
+    if data.train is not None and data.train.episodes >= 100:
+        per = [
+            curve_metrics(data.train.ending[i], data.train.mean_q[i])
+            for i in range(len(data.train.seeds))
+        ]
+        qs = [m["q_settled"] for m in per if m["q_settled"] is not None]
+        gs = [m["goal_settled"] for m in per if m["goal_settled"] is not None]
+        n = data.train.episodes
+        text = (
+            f"Q settles (±5 % of final, {per[0]['window']}-episode window) at episode "
+            f"{_spread(qs)}; goal fraction settles (±0.02) at {_spread(gs)} of {n}"
+        )
+        ok = (bool(qs) and bool(gs) and float(np.median(qs)) <= 0.85 * n
+              and float(np.median(gs)) <= 0.85 * n)  # fmt: skip
+        out.append(("learning settles before the end (paper: after ~10,000 episodes)", ok, text))
+        bumps = sum(m["attack_bump"] for m in per)
+        peak = np.mean([m["attack_peak"] for m in per])
+        text = (
+            f"{bumps} of {len(per)} seeds: windowed attack fraction peaks at {peak:.3f} "
+            f"(episode {_spread([m['attack_peak_at'] for m in per])}), ends at "
+            f"{np.mean([m['attack_final'] for m in per]):.3f}"
+        )
+        out.append(("attack endings rise, then fall during learning", bumps > len(per) / 2, text))
+    if {"random", "fixed-rule", "learned"} <= set(table):
+        pair = paired(data)
+        g = {p: table[p]["goal"] for p in ("random", "fixed-rule", "learned")}
+        vs = [pair.get(f"learned vs {b}") for b in BASELINES if f"learned vs {b}" in pair]
+        ok = all(c["diff"] > 0 and c["p_exact"] < 0.05 for c in vs) and bool(vs)
+        text = (
+            ", ".join(f"{p} {v:.3f}" for p, v in g.items())
+            + "; paired: "
+            + "; ".join(f"{k} {diff_text(c)}" for k, c in pair.items() if k.startswith("learned"))
+        )
+        out.append(("learned reaches the goal most (paired McNemar, p < 0.05)", ok, text))
+        fr = pair["fixed-rule vs random"]
+        ok2 = fr["diff"] > 0 and fr["p_exact"] < 0.05
+        text = f"fixed-rule {g['fixed-rule']:.3f} vs random {g['random']:.3f}: {diff_text(fr)}"
+        out.append(("fixed-rule reaches the goal more often than random (paired)", ok2, text))
+        s = {p: table[p]["mean_steps"] for p in ("random", "fixed-rule", "learned")}
+        ci = {p: table[p]["ci95"]["mean_steps"] for p in s}
+        strict = ci["random"][1] < ci["fixed-rule"][0] and ci["fixed-rule"][1] < ci["learned"][0]
+        text = ", ".join(f"{p} {v:.1f} [{ci[p][0]:.1f}, {ci[p][1]:.1f}]" for p, v in s.items())
+        out.append(("mean steps random < fixed-rule < learned (CIs apart)", strict, text))
+    return out
+
+
+def _spread(values: list[int]) -> str:
+    if not values:
+        return "never"
+    v = np.array(values)
+    return f"median {int(np.median(v)):,} (range {int(v.min()):,}–{int(v.max()):,})"

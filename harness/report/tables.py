@@ -1,0 +1,185 @@
+"""The report's tables as header and rows of text cells (one renderer for the terminal, the
+Markdown and HTML report, and the tables in README and docs), and their Markdown form."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from harness.stats import DEFAULT_MARGIN, ONE_SEED, wilson
+
+
+def diff_text(c: dict[str, Any]) -> str:
+    """A paired comparison in a sentence: difference [95 % interval], McNemar's b/c and p."""
+    lo, hi = c["ci95"]
+    return (
+        f"diff {c['diff']:+.4f} [{lo:+.4f}, {hi:+.4f}], McNemar b/c {c['b']}/{c['c']} "
+        f"p {'' if c['p_exact'] <= 0 else '= '}{p_text(c['p_exact'])}"
+    )
+
+
+def p_text(p: float) -> str:
+    """A p-value for text: three significant digits, scientific below 0.001."""
+    if p <= 0.0:
+        return "< 1e-300"
+    return f"{p:.2g}" if p < 1e-3 else f"{p:.3f}"
+
+
+def fmt_cell(m: dict[str, Any], k: str) -> str:
+    """``value [lo, hi]``, or ``value (one seed)`` when there is no interval."""
+    f = "{:.1f}" if k == "mean_steps" else "{:.3f}"
+    ci = m["ci95"][k]
+    if isinstance(ci, str):
+        return f"{f.format(m[k])} ({ci})"
+    return f"{f.format(m[k])} [{f.format(ci[0])}, {f.format(ci[1])}]"
+
+
+def table_rows(table: dict[str, dict[str, Any]]) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of the results table: fraction [95 % interval] of every ending and mean
+    steps; ``seeds`` gives the learned policy's worst and best seed; ``interval`` the method."""
+    keys = ("goal", "collision", "attack", "out", "timeout", "mean_steps")
+    header = ["policy", *(k.replace("_", " ") for k in keys), "goal min–max seed", "interval"]
+    rows = []
+    for p, m in table.items():
+        row = [p, *(fmt_cell(m, k) for k in keys)]
+        if "min" in m and m["seeds"] >= 2:
+            row.append(f"{m['min']['goal']:.3f}–{m['max']['goal']:.3f}")
+        else:
+            row.append("")
+        row.append(method_text(m))
+        rows.append(row)
+    return header, rows
+
+
+def method_text(m: dict[str, Any]) -> str:
+    """How a row's intervals were made: Wilson over pooled episodes, t over seeds, one seed."""
+    if m.get("method") == ONE_SEED:
+        return ONE_SEED
+    if str(m.get("method", "")).startswith("pooled"):
+        return f"Wilson, {m['episodes']:,} pooled episodes"
+    return f"t, {m['seeds']} seeds"
+
+
+def paired_rows(pair: dict[str, dict[str, Any]]) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of the paired comparisons (goal fraction A − B on the same entries)."""
+    header = ["A vs B", "entries", "goal A − B [95 % Newcombe paired]", "only A / only B",
+              "McNemar exact p", "mid-p", "per-seed diffs, t 95 %"]  # fmt: skip
+    rows = []
+    for k, c in pair.items():
+        lo, hi = c["ci95"]
+        over = c.get("ci95_over_seeds")
+        if over is None:
+            seeds = "(pooled: no learner)"
+        elif isinstance(over, str):
+            seeds = over
+        else:
+            seeds = f"[{over[0]:+.4f}, {over[1]:+.4f}]"
+        rows.append([k, f"{c['entries']:,}", f"{c['diff']:+.4f} [{lo:+.4f}, {hi:+.4f}]",
+                     f"{c['b']} / {c['c']}", p_text(c["p_exact"]), p_text(c["p_midp"]),
+                     seeds])  # fmt: skip
+    return header, rows
+
+
+def fidelity_rows(wc: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of the wire check's equivalence test (aborts excluded / as failures)."""
+    fid = wc.get("fidelity") or {}
+    tost_head = f"TOST at δ = {fid.get('margin', DEFAULT_MARGIN):g}"
+    header = ["aborted episodes", "wire goal", "in-process goal", "diff [90 % Newcombe]",
+              tost_head, "power at equal rates"]  # fmt: skip
+    rows = []
+    if not fid:
+        return header, rows
+    xi, ni = fid["ref"]
+    for name, label in (("excluded", "excluded"), ("as_failures", "counted as failures")):
+        t = fid[name]
+        x, n = t["test"]
+        lo, hi = t["ci90"]
+        rows.append([f"{fid['aborted']} {label}", f"{x}/{n} = {x / max(n, 1):.3f}",
+                     f"{xi}/{ni} = {xi / max(ni, 1):.3f}",
+                     f"{t['diff']:+.3f} [{lo:+.3f}, {hi:+.3f}]",
+                     "equivalent" if t["equivalent"] else "not shown equivalent",
+                     f"{t['power']:.2f}"])  # fmt: skip
+    return header, rows
+
+
+def md_table(header: list[str], rows: list[list[str]]) -> str:
+    """A GitHub-flavoured Markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def period_tables(result: dict[str, Any], prefix: str = "period") -> dict[str, str]:
+    """Tables of :func:`harness.experiments.period_ablation`: every policy's endings and steps
+    per decision period, the paired fixed-rule − random differences, and the claims per period."""
+    from harness.experiments import period_claims
+
+    keys = ("goal", "collision", "attack", "out", "timeout", "mean_steps")
+    head = ["period", "policy", *(k.replace("_", " ") for k in keys), "interval"]
+    rows = []
+    for period, res in result["periods"].items():
+        for p, m in res["policies"].items():
+            rows.append([f"{period} s", p, *(fmt_cell(m, k) for k in keys), method_text(m)])
+    out = {f"{prefix}-endings": md_table(head, rows)}
+    head = ["period", "fixed-rule − random: goal [95 % paired]", "McNemar p",
+            "attack [95 % paired]", "McNemar p", "learned − fixed-rule goal"]  # fmt: skip
+    rows = []
+    for period, res in result["periods"].items():
+        g, a = res["paired"]["fixed-rule vs random"], res["paired_attack"]["fixed-rule vs random"]
+        lf = res["paired"]["learned vs fixed-rule"]
+        rows.append([f"{period} s", diff_cell(g), p_text(g["p_exact"]), diff_cell(a),
+                     p_text(a["p_exact"]), diff_cell(lf)])  # fmt: skip
+    out[f"{prefix}-paired"] = md_table(head, rows)
+    claims_ = period_claims(result)
+    periods = list(result["periods"])
+    head = ["claim (paper)", *(f"{p} s" for p in periods)]
+    rows = []
+    for claim, per in claims_:
+        cells = [
+            f"{'yes' if per[p][0] else 'no'} ({per[p][1]})" if p in per else "" for p in periods
+        ]
+        rows.append([claim, *cells])
+    out[f"{prefix}-claims"] = md_table(head, rows)
+    return out
+
+
+def diff_cell(c: dict[str, Any]) -> str:
+    """``+0.0123 [+0.0010, +0.0236]``: a paired difference and its 95 % interval."""
+    lo, hi = c["ci95"]
+    return f"{c['diff']:+.4f} [{lo:+.4f}, {hi:+.4f}]"
+
+
+def ablation_table(results: dict[str, list[dict[str, Any]]]) -> str:
+    """The Markdown table of ``evade ablate``'s arms (:mod:`harness.ablations`; label → per-seed
+    results, in order): the learned policy over seeds (mean [95 % t-interval], worst seed), the
+    fixed-rule policy pooled over seeds [Wilson]."""
+    from harness.stats import t_interval
+
+    head = ("| arm | learned goal [t 95 %] | collision | attack | out | steps | min seed goal "
+            "| Q settles at | attack bump | fixed-rule goal [Wilson] |")  # fmt: skip
+    lines = [head, "|" + "---|" * 10]
+    for label, per in results.items():
+        if not per:
+            continue
+        lm = [p["learned"] for p in per]
+        goals = np.array([m["goal"] for m in lm])
+        if len(goals) >= 2:
+            lo, hi = t_interval(goals)
+            cell = f"{goals.mean():.3f} [{max(lo, 0.0):.3f}, {min(hi, 1.0):.3f}]"
+        else:
+            cell = f"{goals.mean():.3f} ({ONE_SEED})"
+        fr = [p["fixed-rule"] for p in per]
+        n = sum(m["episodes"] for m in fr)
+        g = sum(m["goal"] * m["episodes"] for m in fr) / max(n, 1)
+        wl, wh = wilson(g, int(n))
+        qs = [p["curve"]["q_settled"] for p in per if p["curve"]["q_settled"] is not None]
+        bumps = sum(p["curve"]["attack_bump"] for p in per)
+        lines.append(
+            f"| {label} | {cell} | {np.mean([m['collision'] for m in lm]):.3f} "
+            f"| {np.mean([m['attack'] for m in lm]):.3f} | {np.mean([m['out'] for m in lm]):.3f} "
+            f"| {np.mean([m['mean_steps'] for m in lm]):.1f} | {goals.min():.3f} "
+            f"| {int(np.median(qs)) if qs else '—'} | {bumps}/{len(per)} "
+            f"| {g:.3f} [{wl:.3f}, {wh:.3f}] |"
+        )
+    return "\n".join(lines)

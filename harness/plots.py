@@ -55,12 +55,19 @@ def band(values: np.ndarray, n_boot: int = 1000, seed: int = 0) -> tuple[np.ndar
     return mean, lo, hi
 
 
-def _line(ax: Any, values: np.ndarray, label: str, color: str) -> None:
+def _line(ax: Any, values: np.ndarray, label: str, color: str,
+          spread: Any = None) -> None:  # fmt: skip
+    """The mean over seeds with its 95 % band on ``ax``; ``spread`` (another axis) also gets
+    the band around zero — lo − mean … hi − mean, at its own scale."""
     mean, lo, hi = band(values)
     x = np.arange(mean.shape[0])
     ax.plot(x, mean, color=color, label=label, lw=1.4)
     if values.shape[0] >= 2:
         ax.fill_between(x, lo, hi, color=color, alpha=0.25, lw=0)
+        if spread is not None:
+            spread.fill_between(x, lo - mean, hi - mean, color=color, alpha=0.3, lw=0)
+            spread.plot(x, lo - mean, color=color, lw=0.7)
+            spread.plot(x, hi - mean, color=color, lw=0.7)
 
 
 def _save(fig: Any, path: Path) -> None:
@@ -87,18 +94,36 @@ def fig_moving(c: Curves, attr: str, window: int, ylabel: str, title: str, path:
 
 
 def fig_cumulative(c: Curves, title: str, path: Path) -> None:
-    """Cumulative count of each ending reason over episodes (Figs. 9, 11, 13, 15)."""
+    """Cumulative count of each ending reason over episodes (Figs. 9, 11, 13, 15).
+
+    With several seeds a lower panel shows each ending's 95 % band around its mean at the
+    band's own scale: at the upper panel's scale (thousands of episodes) bands of a few dozen
+    episodes are thinner than the lines.
+    """
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    several = len(c.seeds) >= 2
+    if several:
+        fig, (ax, spread) = plt.subplots(2, 1, figsize=(7, 5.0), sharex=True,
+                                         gridspec_kw={"height_ratios": [2.2, 1]})  # fmt: skip
+    else:
+        fig, ax = plt.subplots(figsize=(7, 3.6))
+        spread = None
     for name in ENDINGS:
         hits = c.ending == name
         if not hits.any():
             continue
-        _line(ax, np.cumsum(hits, axis=1).astype(float), name, COLORS[name])
-    ax.set(xlabel="episode", ylabel="episodes so far")
+        _line(ax, np.cumsum(hits, axis=1).astype(float), name, COLORS[name], spread)
+    ax.set(ylabel="episodes so far")
     ax.set_title(f"{title} ({_seeds_note(c)})", fontsize=10)
     ax.legend(loc="upper left")
     ax.grid(alpha=0.3)
+    if spread is not None:
+        spread.axhline(0.0, color="k", lw=0.6)
+        spread.set(xlabel="episode", ylabel="band − mean")
+        spread.set_title("95 % band around each mean (episodes)", fontsize=9)
+        spread.grid(alpha=0.3)
+    else:
+        ax.set(xlabel="episode")
     _save(fig, path)
 
 
@@ -123,7 +148,7 @@ def fig_totals(c: Curves, title: str, path: Path) -> None:
 def fig_test_steps(test: dict[str, Curves], window: int, path: Path) -> None:
     """Steps per test episode of each policy through a trailing window (Fig. 10)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = plt.subplots(figsize=(8.2, 3.6))
     note = ""
     for policy in ("random", "fixed-rule", "learned", "to-goal"):
         if policy in test:
@@ -131,7 +156,8 @@ def fig_test_steps(test: dict[str, Curves], window: int, path: Path) -> None:
             note = _seeds_note(test[policy])
     ax.set(xlabel="test episode", ylabel=f"steps ({window}-episode window)")
     ax.set_title(f"Fig. 10  steps of the policies ({note})", fontsize=10)
-    ax.legend()
+    # outside the axes: inside, any corner covers the curves' noisy start or their level
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     ax.grid(alpha=0.3)
     _save(fig, path)
 

@@ -14,8 +14,8 @@ aborts (:func:`harness.reproduce.wire_budget`, computed and printed first). The 
 TOST (two one-sided tests at α = 0.05: equivalent when the 90 % Newcombe interval of wire −
 in-process lies inside ±δ; :func:`harness.stats.fidelity_verdict`), given twice: aborted
 episodes excluded and counted as failures, with each one's power. Stored as a ``fidelity``
-run (its training and test episodes) beside the wire check's ``fly`` run; the JSON goes to
-stdout (and ``--out``).
+run (its training and test episodes, ``weights.npz`` in its folder) beside the wire check's
+``fly`` run; the JSON goes to stdout (and ``--out``).
 
 ``--run RUN`` flies nothing: it pairs a finished ``fly`` run (``latest``: the newest in the
 store; emulator, PX4 SITL or a Pixhawk) with the same policy in-process on the same entries —
@@ -150,6 +150,7 @@ def _emit(result: dict[str, Any], path: str | None) -> None:
 
 def _fresh(args: argparse.Namespace) -> int:
     """A fresh wire check against the in-process test of the same weights (the TOST)."""
+    from harness.components import weights_meta
     from harness.config import load_config, with_overrides
     from harness.experiments import evaluate, train, warm_up
     from harness.fidelity import verdict
@@ -192,6 +193,8 @@ def _fresh(args: argparse.Namespace) -> int:
                            learner=learner, store=store, run_id=run_id,
                            progress=advance)  # fmt: skip
             inproc = per_seed_metrics(res.ending, res.steps)
+            weights = learner.save(store.artefact_dir(run_id) / "weights.npz",
+                                   weights_meta(cfg), coder)  # fmt: skip
             n_ref = int(inproc["episodes"])
             budget = wire_budget(profile, round(inproc["goal"] * n_ref), n_ref)
             bar.update(tasks["wire"], total=budget["episodes"])
@@ -204,7 +207,8 @@ def _fresh(args: argparse.Namespace) -> int:
                               )  # fmt: skip
             rows = store.episodes(wire["run_id"]) if wire.get("run_id") else []
             out = verdict(inproc, rows, margin, wire)
-            out.update(run_id=run_id, seed=seed, margin=margin, budget=budget)
+            out.update(run_id=run_id, seed=seed, margin=margin, budget=budget,
+                       weights=str(weights))  # fmt: skip
         except KeyboardInterrupt:
             store.finish_run(run_id, "interrupted")
             raise

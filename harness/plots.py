@@ -55,19 +55,21 @@ def band(values: np.ndarray, n_boot: int = 1000, seed: int = 0) -> tuple[np.ndar
     return mean, lo, hi
 
 
-def _line(ax: Any, values: np.ndarray, label: str, color: str,
-          spread: Any = None) -> None:  # fmt: skip
+def _line(ax: Any, values: np.ndarray, label: str, color: str, spread: Any = None,
+          dash: Any = "-") -> None:  # fmt: skip
     """The mean over seeds with its 95 % band on ``ax``; ``spread`` (another axis) also gets
-    the band around zero — lo − mean … hi − mean, at its own scale."""
+    the band around zero — lo − mean … hi − mean, at its own scale — its edges drawn ``dash``
+    (bands that coincide, as goal's and collision's when they are most endings, stay told
+    apart)."""
     mean, lo, hi = band(values)
     x = np.arange(mean.shape[0])
     ax.plot(x, mean, color=color, label=label, lw=1.4)
     if values.shape[0] >= 2:
         ax.fill_between(x, lo, hi, color=color, alpha=0.25, lw=0)
         if spread is not None:
-            spread.fill_between(x, lo - mean, hi - mean, color=color, alpha=0.3, lw=0)
-            spread.plot(x, lo - mean, color=color, lw=0.7)
-            spread.plot(x, hi - mean, color=color, lw=0.7)
+            spread.fill_between(x, lo - mean, hi - mean, color=color, alpha=0.12, lw=0)
+            spread.plot(x, lo - mean, color=color, lw=1.1, ls=dash)
+            spread.plot(x, hi - mean, color=color, lw=1.1, ls=dash, label=label)
 
 
 def _save(fig: Any, path: Path) -> None:
@@ -108,11 +110,13 @@ def fig_cumulative(c: Curves, title: str, path: Path) -> None:
     else:
         fig, ax = plt.subplots(figsize=(7, 3.6))
         spread = None
+    dashes = iter(("-", (0, (5, 3)), ":", "-.", (0, (1, 3))))
     for name in ENDINGS:
         hits = c.ending == name
         if not hits.any():
             continue
-        _line(ax, np.cumsum(hits, axis=1).astype(float), name, COLORS[name], spread)
+        _line(ax, np.cumsum(hits, axis=1).astype(float), name, COLORS[name], spread,
+              next(dashes))  # fmt: skip
     ax.set(ylabel="episodes so far")
     ax.set_title(f"{title} ({_seeds_note(c)})", fontsize=10)
     ax.legend(loc="upper left")
@@ -121,6 +125,7 @@ def fig_cumulative(c: Curves, title: str, path: Path) -> None:
         spread.axhline(0.0, color="k", lw=0.6)
         spread.set(xlabel="episode", ylabel="band − mean")
         spread.set_title("95 % band around each mean (episodes)", fontsize=9)
+        spread.legend(loc="upper left", fontsize=7, ncol=5, handlelength=3)
         spread.grid(alpha=0.3)
     else:
         ax.set(xlabel="episode")

@@ -56,6 +56,13 @@ def _parser() -> argparse.ArgumentParser:
         help="the whole configuration from one JSON file "
         "(written by the harness: vehicle models, noise, weather, seed); alone",
     )
+    p.add_argument(
+        "--log-dir",
+        default=None,
+        metavar="DIR",
+        help="keep a ULog per arming, vehicle i in DIR/<i>/<date>/<time>.ulg, downloadable "
+        "over MAVLink (LOG_REQUEST_LIST/DATA); default: no logs",
+    )
     _px4_arguments(p)
     return p
 
@@ -220,6 +227,7 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
         bind_host=a.bind, remote_host=a.remote, api_port=a.api_port,
         api_bind_port=a.api_bind_port, gcs_port=a.gcs_port, gcs_bind_port=a.gcs_bind_port,
         airborne=a.airborne, start_height=a.start_height, params=params, homes=homes,
+        log_dir=a.log_dir,
     )  # fmt: skip
 
 

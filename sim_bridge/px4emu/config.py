@@ -35,6 +35,9 @@ class VehicleConfig:
         params: PX4 parameter overrides.
         model: the flight model (:class:`sim_bridge.model_spec.ModelSpec`: kinematic noise,
             JSBSim rate and weather); None: ``ModelSpec(dynamics=dynamics)``.
+        log_dir: the vehicle's log directory (PX4's ``<storage>/log``): a ULog per arming in
+            ``<log_dir>/<date>/<time>.ulg`` (:mod:`.flight_log`), served over MAVLink's log
+            protocol (:mod:`.log_handler`); None keeps no logs.
     """
 
     instance: int = 0
@@ -55,6 +58,7 @@ class VehicleConfig:
     seed: int = 0
     params: dict[str, float] = field(default_factory=dict)
     model: ModelSpec | None = None
+    log_dir: str | None = None
 
     def __post_init__(self) -> None:
         if self.model is not None and self.model.dynamics != self.dynamics:

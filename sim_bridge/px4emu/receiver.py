@@ -4,7 +4,9 @@ Routing as ``src/modules/mavlink/mavlink_receiver.cpp``: COMMAND_LONG/COMMAND_IN
 :mod:`.commands`; MISSION_* to the mission manager (``mavlink_mission.cpp``); SET_ATTITUDE_TARGET
 and SET_POSITION_TARGET_LOCAL_NED/GLOBAL_INT to the offboard monitor; PARAM_REQUEST_LIST/READ/SET
 to the parameter store (``mavlink_parameters.cpp``: a PARAM_SET is echoed as PARAM_VALUE on every
-link); PING answered when addressed to all; TIMESYNC requests answered with simulation time.
+link); LOG_REQUEST_LIST/DATA/END and LOG_ERASE to the link's log handler
+(``mavlink_log_handler.cpp``, :mod:`.log_handler`); PING answered when addressed to all;
+TIMESYNC requests answered with simulation time.
 Frames for an unknown parameter, a bad index or an out-of-range value are counted on the link
 as out of range and otherwise dropped. Setpoints are validated before they reach the vehicle:
 finite, |x|, |y| ≤ :data:`LOCAL_MAX_M` and a height within the commands' altitude range
@@ -51,6 +53,9 @@ def dispatch(v: EmulatedVehicle, msg: mavlink.MAVLink_message, link: MavlinkLink
         _setpoint(v, msg, kind, link, now)
     elif kind.startswith("PARAM_"):
         _param(v, msg, kind, link)
+    elif kind.startswith("LOG_"):  # mavlink_receiver.cpp: to the link's MavlinkLogHandler
+        if v.log_handlers[link.name].handle(msg):
+            v.log_work.set()
     elif kind == "PING":
         if msg.target_system == 0 and msg.target_component == 0:
             src = (msg.get_srcSystem(), msg.get_srcComponent())

@@ -81,6 +81,9 @@ class EmulatorConfig:
             kinematic noise, JSBSim rate and weather), one per vehicle; None: ``dynamics``'s
             defaults for all.
         seed: the run's seed (vehicle i's random generator: SeedSequence([seed, i])).
+        log_dir: where the vehicles keep their ULogs: vehicle i in ``<log_dir>/<i>/<date>/
+            <time>.ulg``, one file per arming (:mod:`.flight_log`), downloadable with the
+            MAVLink log protocol (:mod:`.log_handler`); None (default) keeps no logs.
 
     A configuration travels to the child process as one JSON file (:meth:`to_json`,
     ``python -m sim_bridge --config FILE``), not as a flag list.
@@ -106,6 +109,7 @@ class EmulatorConfig:
     battery_remaining: int = 100
     models: Sequence[ModelSpec] | None = None
     seed: int = 0
+    log_dir: str | None = None
 
     def __post_init__(self) -> None:
         if self.models is not None:
@@ -153,6 +157,8 @@ class EmulatorConfig:
                      "gps_fix", "gps_satellites", "battery_remaining", "seed"):  # fmt: skip
             if name in data and (isinstance(data[name], bool) or not isinstance(data[name], int)):
                 raise ValueError(f"{name} must be an integer, got {data[name]!r}")
+        if data.get("log_dir") is not None and not isinstance(data["log_dir"], str):
+            raise ValueError(f"log_dir must be a path or null, got {data['log_dir']!r}")
         try:
             return cls(**out)
         except TypeError as exc:
@@ -174,6 +180,7 @@ class EmulatorConfig:
                     start_height=self.start_height, seed=self.seed,
                     params={**self._sensor_params(), **self.params},
                     model=self.models[i] if self.models is not None else None,
+                    log_dir=None if self.log_dir is None else os.path.join(self.log_dir, str(i)),
                 )
             )  # fmt: skip
         return out
@@ -192,6 +199,8 @@ class EmulatorConfig:
             args += ["--speed-factor", str(self.speed_factor)]
         if self.airborne:
             args += ["--airborne", "--start-height", str(self.start_height)]
+        if self.log_dir is not None:
+            args += ["--log-dir", str(self.log_dir)]
         for x, y in self.homes or ():
             args.append(f"--home={x!r},{y!r}")  # "=": a negative X is no option
         for name, value in self.params.items():

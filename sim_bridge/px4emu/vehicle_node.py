@@ -29,6 +29,7 @@ import asyncio
 import logging
 import math
 import os
+import struct
 import time
 
 import numpy as np
@@ -40,7 +41,9 @@ from sim_bridge.px4emu import geofence, receiver, telemetry
 from sim_bridge.px4emu.clock import SimClock, speed_factor_from_env
 from sim_bridge.px4emu.config import VehicleConfig, make_model
 from sim_bridge.px4emu.flight import LAUNCH_HEIGHT_M, FlightController
+from sim_bridge.px4emu.flight_log import FlightLogger
 from sim_bridge.px4emu.link import MavlinkLink
+from sim_bridge.px4emu.log_handler import LogHandler
 from sim_bridge.px4emu.mission import MissionManager, feasibility
 from sim_bridge.px4emu.offboard import OffboardMonitor
 from sim_bridge.px4emu.params import ParamStore
@@ -59,6 +62,8 @@ mode's Pacer does): a machine that cannot keep K runs slower instead of racing l
 _LAUNCH_MODES = {FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_MISSION, FlightMode.OFFBOARD}
 _STATUSTEXT_MAX = 127
 """Longest STATUSTEXT text, bytes (PX4's mavlink_log_s.text is char[127])."""
+LOG_PUMP_S = 0.002
+"""Wall seconds between bursts of a log transfer (:meth:`.log_handler.LogHandler.pump`)."""
 
 
 def rcs_speed_factor_params() -> dict[str, float]:
@@ -117,6 +122,16 @@ class EmulatedVehicle:
         self._mission_checked = (0, True)
         """(mission_id, valid) of the last feasibility check (PX4's mission_result.valid)."""
         self.flight.enter(FlightMode.AUTO_LOITER, None)
+        self.flight_log = (
+            FlightLogger(cfg.log_dir, sysid=self.sysid, origin=self.geo, params=self.params,
+                         dynamics=cfg.dynamics)
+            if cfg.log_dir is not None else None
+        )  # fmt: skip
+        """The ULog of each arming (:mod:`.flight_log`), None without ``cfg.log_dir``."""
+        self.log_handlers = {n: LogHandler(cfg.log_dir, lk.send) for n, lk in self.links.items()}
+        """The MAVLink log protocol of each link (:mod:`.log_handler`)."""
+        self.log_work = asyncio.Event()
+        """Set when a log request arrived (wakes the log task)."""
 
     # -- lifecycle ------------------------------------------------------------------------
     async def start(self) -> None:
@@ -135,10 +150,12 @@ class EmulatedVehicle:
             x, y = self.cfg.home
             self._launch(x, y, self.cfg.start_height)
             self.armed = True
+            self._start_flight_log()
             self.flight.enter(FlightMode.AUTO_LOITER, self._state)
         self._tasks = [self._supervise(self._rx(link), f"rx-{n}") for n, link in self.links.items()]
         self._tasks += [self._supervise(self._physics(), "physics"),
-                        self._supervise(self._wall_loop(), "wall")]  # fmt: skip
+                        self._supervise(self._wall_loop(), "wall"),
+                        self._supervise(self._serve_logs(), "logs")]  # fmt: skip
         self.send_heartbeat()
 
     def _supervise(self, coro, name: str) -> asyncio.Task:
@@ -181,6 +198,9 @@ class EmulatedVehicle:
                     log.exception("vehicle %d: task %s failed while stopping", self.sysid,
                                   t.get_name())  # fmt: skip
         self._tasks = []
+        self._stop_flight_log()
+        for h in self.log_handlers.values():
+            h.close()
         for link in self.links.values():
             link.close()
         await asyncio.sleep(0)  # let the transports finish closing, so the ports are free
@@ -236,6 +256,8 @@ class EmulatedVehicle:
         """STATUSTEXT on every link, in 50-byte chunks as PX4 v1.16 ``STATUSTEXT.hpp`` sends a
         longer text (one ``id`` per text, counting up; ``chunk_seq`` 0, 1, …)."""
         raw = text.encode()[:_STATUSTEXT_MAX]
+        if self.flight_log is not None:
+            self._flight_log_call(self.flight_log.message, severity, self.clock.time_usec, text)
         self._statustext_id = (getattr(self, "_statustext_id", 0) + 1) & 0xFFFF
         for seq, i in enumerate(range(0, max(1, len(raw)), 50)):
             self.send_all(R.MAVLink_statustext_message(severity, raw[i : i + 50],
@@ -273,6 +295,7 @@ class EmulatedVehicle:
         if self.mode is FlightMode.OFFBOARD and not self._offboard_ok():
             return R.MAV_RESULT_TEMPORARILY_REJECTED
         self.armed = True
+        self._start_flight_log()
         self.statustext("Armed by external command")
         self._maybe_launch()
         self.send_heartbeat()
@@ -400,6 +423,7 @@ class EmulatedVehicle:
             *self.home, 0.0, self.cfg.home_heading % 360.0, self.clock.sim_time
         )
         self.statustext("Disarmed by external command")
+        self._stop_flight_log()
         self.send_heartbeat()
 
     def _model_state(self) -> VehicleState:
@@ -520,6 +544,58 @@ class EmulatedVehicle:
                 link.send(telemetry.build(stream, snap[0]))
 
             sched.due(t, emit)
+        if self.flight_log is not None:
+            self._log_step(snap)
+
+    # -- flight log -----------------------------------------------------------------------
+    def _log_step(self, snap: list[telemetry.Snapshot]) -> None:
+        """Log what is due this step (the step's snapshot shared with the streams)."""
+
+        def get() -> telemetry.Snapshot:
+            if not snap:
+                snap.append(self._snapshot())
+            return snap[0]
+
+        assert self.flight_log is not None
+        self._flight_log_call(
+            self.flight_log.step, self.clock.time_usec, get, armed=self.armed, mode=self.mode,
+            in_air=self.launched, terminated=self.terminated,
+        )  # fmt: skip
+
+    def _start_flight_log(self) -> None:
+        if self.flight_log is not None:
+            path = self._flight_log_call(self.flight_log.start, self.clock.time_usec)
+            if path is not None:
+                log.info("vehicle %d: logging to %s", self.sysid, path)
+
+    def _stop_flight_log(self) -> None:
+        if self.flight_log is not None:
+            self._flight_log_call(self.flight_log.stop)
+
+    def _flight_log_call(self, fn, *args, **kwargs):
+        """``fn(*args, **kwargs)``; a log that cannot be written (disk full, a value ULog cannot
+        carry) is closed and logging stops, the vehicle flies on."""
+        try:
+            return fn(*args, **kwargs)
+        except (OSError, ValueError, OverflowError, struct.error) as exc:
+            log.error("vehicle %d: flight log stopped: %s", self.sysid, exc)
+            logger, self.flight_log = self.flight_log, None
+            try:
+                logger.stop()  # type: ignore[union-attr]
+            except OSError as close_exc:
+                log.error("vehicle %d: closing the flight log: %s", self.sysid, close_exc)
+            return None
+
+    async def _serve_logs(self) -> None:
+        """Send what the links' log handlers have to send, a burst every LOG_PUMP_S."""
+        handlers = list(self.log_handlers.values())
+        while True:
+            await self.log_work.wait()
+            self.log_work.clear()
+            while any(h.busy for h in handlers):
+                for h in handlers:
+                    h.pump()
+                await asyncio.sleep(LOG_PUMP_S)
 
     async def _wall_loop(self) -> None:
         next_hb = time.monotonic() + 1.0

@@ -1,0 +1,255 @@
+"""The MAVLink log protocol of one link, as PX4 v1.16 serves its ULogs.
+
+Followed: PX4 v1.16 ``src/modules/mavlink/mavlink_log_handler.cpp`` (``MavlinkLogHandler``, one
+per MAVLink instance, i.e. per link). QGroundControl's Log Download and MAVProxy's ``log``
+module use this protocol (not MAVLink FTP, which the emulator does not offer: its
+AUTOPILOT_VERSION has no FTP capability bit).
+
+* LOG_REQUEST_LIST: the list is built anew (PX4's ``logdata.txt``): every regular file in
+  every sub-directory of the log directory (one level, as ``create_log_list_file`` /
+  ``write_entries_to_file``), with its mtime and size at this moment. Then one LOG_ENTRY per
+  file from ``start`` on — to the end of the list: PX4 ignores ``end`` except as
+  ``last_log_num`` (``end``, or the number of logs when ``end`` is 0xFFFF). Ids are list
+  positions. No log directory: nothing is sent (and no list is made); no logs: nothing is sent
+  either (v1.16 sends no "zero logs" entry). PX4 orders by ``readdir``; here the list is sorted
+  by path (date, then time), so ids are stable and oldest first.
+* LOG_REQUEST_DATA: ignored before a list was made, for an id past the list, or for an offset
+  at or past the file's listed size. Otherwise LOG_DATA messages of up to 90 bytes from
+  ``ofs`` until ``ofs + count`` (computed in uint32 as PX4 does, so ``count`` 0xFFFFFFFF with
+  ``ofs`` > 0 wraps and ends after the first message) or the listed size, whichever comes
+  first. A new request replaces the one being sent.
+* LOG_REQUEST_END: stops sending. LOG_ERASE: stops, deletes every file and sub-directory of the
+  log directory (a file being written keeps being written, unlinked, as on PX4) and drops the
+  list: data requests then find no file until the next LOG_REQUEST_LIST.
+
+Sending happens in :meth:`LogHandler.pump`, called by the vehicle's log task; PX4 sends up to
+256 KiB per MAVLink loop iteration, the emulator :data:`BURST_FRAMES` LOG_DATA frames per call,
+so a transfer never holds up the physics. Deviations, none a client can rely on: a file that
+shrank under a transfer ends the transfer with a LOG_DATA of count 0 (PX4 would resend it
+forever); a data request after LOG_ERASE for the id that was being sent finds no file (PX4
+dereferences its closed file).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import enum
+import os
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import BinaryIO
+
+from pymavlink.dialects.v20 import common as mavlink
+
+R = mavlink
+CHUNK = 90
+"""LOG_DATA.data length, bytes."""
+BURST_FRAMES = 48
+"""LOG_ENTRY / LOG_DATA frames sent per :meth:`LogHandler.pump` call."""
+NO_ID = 0xFFFF
+
+
+class State(enum.Enum):
+    """PX4's ``LogHandlerState``."""
+
+    IDLE = 0
+    LISTING = 1
+    SENDING = 2
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One listed log: its path, mtime (UTC s, as uint32) and size when listed (bytes)."""
+
+    path: Path
+    time_utc: int
+    size: int
+
+
+def list_logs(log_dir: Path) -> list[Entry] | None:
+    """The files PX4 would list in ``log_dir`` (None when it does not exist)."""
+    if not log_dir.is_dir():
+        return None
+    out = []
+    for sub in sorted(p for p in log_dir.iterdir() if p.is_dir() and not p.is_symlink()):
+        for f in sorted(sub.iterdir()):
+            with contextlib.suppress(OSError):
+                st = f.lstat()
+                if f.is_file() and not f.is_symlink():
+                    out.append(Entry(f, int(st.st_mtime) & 0xFFFFFFFF, st.st_size & 0xFFFFFFFF))
+    return out
+
+
+class LogHandler:
+    """The log protocol of one link (see the module docstring).
+
+    Args:
+        log_dir: the vehicle's log directory (None: the vehicle keeps no logs).
+        send: sends one message on the link.
+    """
+
+    def __init__(self, log_dir: str | Path | None,
+                 send: Callable[[mavlink.MAVLink_message], None]) -> None:  # fmt: skip
+        self.log_dir = Path(log_dir) if log_dir is not None else None
+        self._send = send
+        self.state = State.IDLE
+        self._entries: list[Entry] | None = None
+        self._num_logs = 0
+        self._listed = False
+        self._first = 0
+        self._last = 0
+        self._current = 0
+        # the entry being sent (PX4's _current_entry) and the request (_entry_request)
+        self._id = NO_ID
+        self._fp: BinaryIO | None = None
+        self._size = 0
+        self._offset = 0
+        self._req_ofs = 0
+        self._req_count = 0
+        self._finished = False
+        self.sent_entries = 0
+        self.sent_data = 0
+
+    @property
+    def busy(self) -> bool:
+        """True while entries or data are to be sent."""
+        return self.state is not State.IDLE
+
+    def handle(self, msg: mavlink.MAVLink_message) -> bool:
+        """Handle one LOG_* message; False if it is not one of the four."""
+        kind = msg.get_type()
+        if kind == "LOG_REQUEST_LIST":
+            self._request_list(int(msg.start), int(msg.end))
+        elif kind == "LOG_REQUEST_DATA":
+            self._request_data(int(msg.id), int(msg.ofs), int(msg.count))
+        elif kind == "LOG_REQUEST_END":
+            self.state = State.IDLE
+            self._idle()
+        elif kind == "LOG_ERASE":
+            self._erase()
+        else:
+            return False
+        return True
+
+    def pump(self, frames: int = BURST_FRAMES) -> None:
+        """Send up to ``frames`` LOG_ENTRY / LOG_DATA frames of the current request."""
+        if self.state is State.LISTING:
+            self._listing(frames)
+        elif self.state is State.SENDING:
+            self._sending(frames)
+        if self.state is State.IDLE:
+            self._idle()
+
+    def close(self) -> None:
+        """Close the file being sent."""
+        self._close_fp()
+
+    # -- PX4's handlers ----------------------------------------------------------------------
+    def _request_list(self, start: int, end: int) -> None:
+        if self.log_dir is None:
+            return
+        entries = list_logs(self.log_dir)
+        if entries is None:  # create_log_list_file: no log directory
+            return
+        self._entries = entries
+        self._num_logs = len(entries)
+        self._first = start
+        self._last = self._num_logs if end == 0xFFFF else end
+        self._current = start
+        self._listed = True
+        self.state = State.LISTING
+
+    def _listing(self, frames: int) -> None:
+        entries = self._entries or []
+        for _ in range(frames):
+            if self._current >= len(entries):
+                self.state = State.IDLE
+                return
+            e = entries[self._current]
+            self._send(
+                R.MAVLink_log_entry_message(
+                    self._current, self._num_logs, self._last & 0xFFFF, e.time_utc, e.size
+                )
+            )
+            self.sent_entries += 1
+            self._current += 1
+
+    def _request_data(self, log_id: int, ofs: int, count: int) -> None:
+        if not self._listed or log_id >= self._num_logs:
+            self.state = State.IDLE
+            return
+        if log_id != self._id:
+            self._close_fp()
+            entries = self._entries
+            if entries is None or log_id >= len(entries):  # the list was erased
+                self.state = State.IDLE
+                return
+            entry = entries[log_id]
+            try:
+                fp = open(entry.path, "rb")  # noqa: SIM115  (closed by _close_fp)
+            except OSError:
+                return  # PX4: "Failed to open file", state unchanged
+            self._fp, self._id, self._size = fp, log_id, entry.size
+        if ofs >= self._size:
+            self.state = State.IDLE
+            return
+        self._req_ofs, self._req_count = ofs, count
+        self._offset = ofs
+        self._finished = False
+        self.state = State.SENDING
+
+    def _sending(self, frames: int) -> None:
+        fp = self._fp
+        if fp is None:
+            self.state = State.IDLE
+            return
+        end = (self._req_ofs + self._req_count) & 0xFFFFFFFF  # uint32 sum, as PX4
+        for _ in range(frames):
+            if self._offset >= self._size:
+                self.state = State.IDLE
+                return
+            try:
+                fp.seek(self._offset)
+                data = fp.read(min(CHUNK, self._size - self._offset))
+            except OSError:
+                self._close_fp()
+                self.state = State.IDLE
+                return
+            n = len(data)
+            self._send(R.MAVLink_log_data_message(self._id, self._offset, n,
+                                                  data + bytes(CHUNK - n)))  # fmt: skip
+            self.sent_data += 1
+            self._offset += n
+            self._finished = self._offset >= self._size
+            if n == 0 or self._offset >= end or self._finished:
+                self.state = State.IDLE
+                return
+
+    def _idle(self) -> None:
+        """PX4's ``state_idle``: a file sent to its end is closed and forgotten."""
+        if self._fp is not None and self._finished:
+            self._close_fp()
+
+    def _erase(self) -> None:
+        self._close_fp()
+        self.state = State.IDLE
+        self._entries = None
+        if self.log_dir is None or not self.log_dir.is_dir():
+            return
+        for p in self.log_dir.iterdir():
+            with contextlib.suppress(OSError):
+                if p.is_dir() and not p.is_symlink():
+                    shutil.rmtree(p)
+                else:
+                    os.unlink(p)
+
+    def _close_fp(self) -> None:
+        if self._fp is not None:
+            with contextlib.suppress(OSError):
+                self._fp.close()
+        self._fp = None
+        self._id = NO_ID
+        self._size = 0
+        self._offset = 0

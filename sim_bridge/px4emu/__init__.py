@@ -19,6 +19,8 @@ Modules: :mod:`.link` (the one place frames are parsed), :mod:`.receiver` (routi
 arrives), :mod:`.modes`, :mod:`.commands`, :mod:`.mission`, :mod:`.params`, :mod:`.offboard`,
 :mod:`.telemetry`, :mod:`.clock`, :mod:`.geo`, :mod:`.config` (one vehicle's settings and flight
 model), :mod:`.flight` (what each mode flies, through :mod:`sim_bridge.navigation`),
+:mod:`.flight_log` + :mod:`.ulog_writer` (a ULog per arming), :mod:`.log_handler` (the MAVLink
+log protocol: LOG_REQUEST_LIST/DATA),
 :mod:`.vehicle_node` (one vehicle), :mod:`.runner` (N vehicles).
 """
 

@@ -22,9 +22,12 @@ AUTOPILOT_VERSION has no FTP capability bit).
   log directory (a file being written keeps being written, unlinked, as on PX4) and drops the
   list: data requests then find no file until the next LOG_REQUEST_LIST.
 
-Sending happens in :meth:`LogHandler.pump`, called by the vehicle's log task; PX4 sends up to
-256 KiB per MAVLink loop iteration, the emulator :data:`BURST_FRAMES` LOG_DATA frames per call,
-so a transfer never holds up the physics. Deviations, none a client can rely on: a file that
+Sending happens in :meth:`LogHandler.pump`, called by the vehicle's log task every 10 ms wall
+(``vehicle_node.LOG_PUMP_S``); PX4 sends up to 256 KiB per MAVLink loop iteration, the emulator
+:data:`BURST_FRAMES` frames per call (at most 1,600 frames, 144 kB, a second), so a transfer
+never holds up the physics and a Python ground station on a loaded machine loses few frames
+(measured: MAVProxy 1.8.75 beside K = 5 telemetry at load 17 on 2 cores lost half of them at
+twice this rate; ground stations re-request what they miss). Deviations, none a client can rely on: a file that
 shrank under a transfer ends the transfer with a LOG_DATA of count 0 (PX4 would resend it
 forever); a data request after LOG_ERASE for the id that was being sent finds no file (PX4
 dereferences its closed file).
@@ -46,7 +49,7 @@ from pymavlink.dialects.v20 import common as mavlink
 R = mavlink
 CHUNK = 90
 """LOG_DATA.data length, bytes."""
-BURST_FRAMES = 48
+BURST_FRAMES = 16
 """LOG_ENTRY / LOG_DATA frames sent per :meth:`LogHandler.pump` call."""
 NO_ID = 0xFFFF
 

@@ -3,7 +3,9 @@
 Tasks (all on one asyncio loop, none blocking): one receiver per link; the physics loop
 (fixed steps of simulation time paced by :class:`~sim_bridge.px4emu.clock.SimClock`, streams
 emitted on simulation time); a 20 Hz wall-clock loop for HEARTBEAT (1 Hz, and at once on every
-arm or mode change) and the offboard-loss check. Mission retries (250 ms) and MISSION_CURRENT
+arm or mode change) and the offboard-loss check; the log task, which sends what the links' log
+handlers (:mod:`.log_handler`) have to send. With ``VehicleConfig.log_dir`` each arming is
+logged to a ULog (:mod:`.flight_log`) from the physics loop. Mission retries (250 ms) and MISSION_CURRENT
 (1 Hz) run in the physics loop on simulation time, as PX4 SITL's on its (lockstep) clock.
 
 Ground handling: a disarmed vehicle sits at home (landed). Arming in AUTO.TAKEOFF, AUTO.MISSION
@@ -62,7 +64,7 @@ mode's Pacer does): a machine that cannot keep K runs slower instead of racing l
 _LAUNCH_MODES = {FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_MISSION, FlightMode.OFFBOARD}
 _STATUSTEXT_MAX = 127
 """Longest STATUSTEXT text, bytes (PX4's mavlink_log_s.text is char[127])."""
-LOG_PUMP_S = 0.002
+LOG_PUMP_S = 0.01
 """Wall seconds between bursts of a log transfer (:meth:`.log_handler.LogHandler.pump`)."""
 
 

@@ -120,7 +120,7 @@ def test_qgc_style_download_is_byte_identical_and_pyulog_reads_it(logged_flight,
 
 
 def test_requests_px4_ignores_get_no_data_and_the_vehicle_lives_on(logged_flight):
-    proc, base, c, ulog = logged_flight
+    proc, _, c, ulog = logged_flight
     c.mav.log_request_data_send(1, 1, 0, 0, 0xFFFFFFFF)  # before any LOG_REQUEST_LIST
     assert c.wait("LOG_DATA", 1.0) is None
     (e,) = _list(c)

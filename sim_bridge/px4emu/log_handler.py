@@ -27,10 +27,11 @@ Sending happens in :meth:`LogHandler.pump`, called by the vehicle's log task eve
 :data:`BURST_FRAMES` frames per call (at most 1,600 frames, 144 kB, a second), so a transfer
 never holds up the physics and a Python ground station on a loaded machine loses few frames
 (measured: MAVProxy 1.8.75 beside K = 5 telemetry at load 17 on 2 cores lost half of them at
-twice this rate; ground stations re-request what they miss). Deviations, none a client can rely on: a file that
-shrank under a transfer ends the transfer with a LOG_DATA of count 0 (PX4 would resend it
-forever); a data request after LOG_ERASE for the id that was being sent finds no file (PX4
-dereferences its closed file).
+twice this rate; ground stations re-request what they miss).
+
+Deviations, none a client can rely on: a file that shrank under a transfer ends the transfer
+with a LOG_DATA of count 0 (PX4 would resend it forever); a data request after LOG_ERASE for the
+id that was being sent finds no file (PX4 dereferences its closed file).
 """
 
 from __future__ import annotations

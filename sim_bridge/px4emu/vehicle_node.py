@@ -1,12 +1,12 @@
 """One emulated PX4 fixed-wing: two MAVLink links, the mode logic and the physics loop.
 
-Tasks (all on one asyncio loop, none blocking): one receiver per link; the physics loop
-(fixed steps of simulation time paced by :class:`~sim_bridge.px4emu.clock.SimClock`, streams
-emitted on simulation time); a 20 Hz wall-clock loop for HEARTBEAT (1 Hz, and at once on every
-arm or mode change) and the offboard-loss check; the log task, which sends what the links' log
-handlers (:mod:`.log_handler`) have to send. With ``VehicleConfig.log_dir`` each arming is
-logged to a ULog (:mod:`.flight_log`) from the physics loop. Mission retries (250 ms) and MISSION_CURRENT
-(1 Hz) run in the physics loop on simulation time, as PX4 SITL's on its (lockstep) clock.
+Tasks (all on one asyncio loop, none blocking): one receiver per link; the physics loop (fixed
+steps of simulation time paced by :class:`~sim_bridge.px4emu.clock.SimClock`, streams emitted on
+simulation time); a 20 Hz wall-clock loop for HEARTBEAT (1 Hz, and at once on every arm or mode
+change) and the offboard-loss check; the log task, which sends what the links' log handlers
+(:mod:`.log_handler`) have to send. With ``VehicleConfig.log_dir`` each arming is logged to a
+ULog (:mod:`.flight_log`) from the physics loop. Mission retries (250 ms) and MISSION_CURRENT (1
+Hz) run in the physics loop on simulation time, as PX4 SITL's on its (lockstep) clock.
 
 Ground handling: a disarmed vehicle sits at home (landed). Arming in AUTO.TAKEOFF, AUTO.MISSION
 or OFFBOARD launches it (see :mod:`.flight`). ``VehicleConfig.airborne`` instead starts it armed

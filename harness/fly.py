@@ -38,6 +38,7 @@ from harness.components import (
     weights_meta,
 )
 from harness.config import EvadeConfig
+from harness.flight_logs import collect_emulator_ulogs, emulator_log_dir
 from harness.store import RunStore
 from harness.world import EVALUATE, TRAIN, spawn_streams
 
@@ -79,9 +80,12 @@ EMULATED_PX4_VERSION = "v1.16.0"
 
 
 @contextlib.contextmanager
-def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None
-                      ) -> Iterator[dict[str, Any]]:  # fmt: skip
-    """Start two emulated PX4s loitering at the loiter points on the config's link ports."""
+def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None,
+                      run_dir: Path | None = None) -> Iterator[dict[str, Any]]:  # fmt: skip
+    """Start two emulated PX4s loitering at the loiter points on the config's link ports.
+
+    With ``run_dir`` they keep ULogs, collected into ``<run_dir>/ulog/<i>/`` when they stop as
+    PX4 SITL's are (:mod:`harness.flight_logs`)."""
     from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
     from sim_bridge.px4emu.runner import with_ports
 
@@ -100,11 +104,16 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None
         # set up as `evade preflight` expects: Hold on offboard loss, the configured loiter radius
         params={"NAV_LOITER_RAD": s.loiter_radius, "COM_OBL_RC_ACT": 5, "MIS_TKO_LAND_REQ": 0,
                 **link.sim_params},
+        log_dir=None if run_dir is None else str(emulator_log_dir(run_dir)),
     )  # fmt: skip
     if pf != 14540:
         emu = with_ports(emu, pf)
-    with EmulatorProcess(emu, timeout=60.0, log_path=log_path):
-        yield {"kind": "emulated", "version": EMULATED_PX4_VERSION, "dynamics": emu.dynamics}
+    try:
+        with EmulatorProcess(emu, timeout=60.0, log_path=log_path):
+            yield {"kind": "emulated", "version": EMULATED_PX4_VERSION, "dynamics": emu.dynamics}
+    finally:
+        if run_dir is not None:
+            collect_emulator_ulogs(run_dir)
 
 
 def px4_instances(cfg: EvadeConfig) -> tuple[int, int]:

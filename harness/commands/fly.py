@@ -177,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("--start-sim and --start-px4 exclude each other")
     autopilots = None
     if args.start_sim:
-        autopilots = lambda _run_dir: emulated_vehicles(cfg)  # noqa: E731
+        autopilots = lambda run_dir: emulated_vehicles(cfg, run_dir=run_dir)  # noqa: E731
     elif args.start_px4:
         try:
             autopilots = px4_sitl_vehicles(cfg, px4_dir=args.px4_dir, simulator=args.simulator)
@@ -217,6 +217,9 @@ def run(args: argparse.Namespace) -> int:
         )
     elif ap:
         say(f"autopilot: {ap.get('kind')} {ap.get('version', '')}".rstrip())
+        if ap.get("kind") == "emulated":  # ULogs as PX4 SITL's (harness/flight_logs.py)
+            say(f"ulogs: {len(list((result.run_dir or Path('.')).glob('ulog/*/*/*.ulg')))} "
+                f"files in {result.run_dir}/ulog")  # fmt: skip
     tlogs = sorted(str(p) for p in (result.run_dir or Path(".")).glob("*.tlog"))
     if tlogs:
         say("tlogs: " + ", ".join(tlogs))

@@ -70,8 +70,17 @@ def run(args: argparse.Namespace) -> int:
             info = store.run(args.run)
         except KeyError as exc:
             raise CliError(str(exc.args[0])) from None
+        if info.kind == "fly":  # the flown tracks from the run's ULogs (harness/flight_logs.py)
+            from harness.flight_logs import FlightLogError, write_fly_report
+
+            try:
+                print(f"report: {write_fly_report(store, args.run)}")
+            except FlightLogError as exc:
+                raise CliError(str(exc)) from None
+            return 0
         if info.kind != "reproduce":
-            raise CliError(f"run {args.run} is a {info.kind} run; reports are for reproduce runs")
+            raise CliError(f"run {args.run} is a {info.kind} run; reports are for reproduce "
+                           "and fly runs")  # fmt: skip
         path = write_report(store, args.run)
         if args.docs:
             from harness.report import load_run, snapshot

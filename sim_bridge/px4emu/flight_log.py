@@ -136,7 +136,9 @@ class FlightLogger:
         self._w: ULogWriter | None = None
         self._ids: dict[str, int] = {}
         self._due: dict[str, int] = {}
-        self._next = 0
+        self.next_us = 0
+        """Autopilot time (µs) of the next due topic: :meth:`step` has nothing to do before it,
+        unless :meth:`poke` was called."""
         self._status: tuple[bool, int, bool] | None = None
         self._times = [0, 0, 0]  # armed_time, takeoff_time, nav_state_timestamp (µs)
         self._prev_att: tuple[int, float, float] | None = None
@@ -145,6 +147,10 @@ class FlightLogger:
         self._params_version = -1
         self._home: tuple[float, float, float] | None = None
         self._home_count = 0
+        self._periodic = [(name, getattr(self, "_" + name)) for name in (
+            "vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_angular_velocity",
+            "vehicle_local_position", "vehicle_global_position", "airspeed",
+            "airspeed_validated")]  # fmt: skip
 
     @property
     def active(self) -> bool:
@@ -177,7 +183,7 @@ class FlightLogger:
         self.files.append(path)
         self._due = dict.fromkeys(INTERVAL_US, t_us)
         self._due["sync"] = t_us + SYNC_INTERVAL_US
-        self._next = t_us
+        self.next_us = t_us
         self._status, self._home, self._prev_att, self._prev_vel = None, None, None, None
         return path
 
@@ -207,18 +213,22 @@ class FlightLogger:
         if self._w is not None:
             self._w.logging(severity, t_us, text)
 
+    def poke(self) -> None:
+        """Make the next :meth:`step` look at the vehicle's state (arming, mode changed)."""
+        self.next_us = 0
+
     def step(self, t_us: int, snap, *, armed: bool, mode: FlightMode, in_air: bool,
              terminated: bool = False) -> None:  # fmt: skip
-        """Log what is due at ``t_us``; ``snap()`` gives the vehicle's :class:`Snapshot`
-        (called only when a topic is due)."""
+        """Log what is due at ``t_us``; ``snap()`` gives the vehicle's :class:`Snapshot`.
+
+        The vehicle calls it when ``t_us >= next_us`` (after a :meth:`poke` at once): vehicle
+        status changes and parameter changes are logged then, within one topic interval."""
         w = self._w
         if w is None:
             return
         nav = NAV_STATE_TERMINATION if terminated else NAV_STATE.get(mode, 4)
         status = (armed, nav, in_air)
         changed = status != self._status
-        if t_us < self._next and not changed and self.params.version == self._params_version:
-            return
         if changed:
             self._status_changed(status, t_us)
         if self.params.version != self._params_version:
@@ -230,18 +240,15 @@ class FlightLogger:
             due["vehicle_status"] = t_us + INTERVAL_US["vehicle_status"]
         if s.home != self._home:
             self._home_position(w, t_us, s)
-        for name in ("vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_angular_velocity",
-                     "vehicle_local_position", "vehicle_global_position", "airspeed",
-                     "airspeed_validated"):  # fmt: skip
+        for name, write in self._periodic:
             if t_us >= due[name]:
                 due[name] = t_us + INTERVAL_US[name]
-                if name == "vehicle_attitude_setpoint" and not in_air:
-                    continue
-                getattr(self, "_" + name)(w, t_us, s)
+                if in_air or name != "vehicle_attitude_setpoint":
+                    write(w, t_us, s)
         if t_us >= due["sync"]:
             w.sync()
             due["sync"] = t_us + SYNC_INTERVAL_US
-        self._next = min(due.values())
+        self.next_us = min(due.values())
 
     def _status_changed(self, status: tuple[bool, int, bool], t_us: int) -> None:
         old = self._status

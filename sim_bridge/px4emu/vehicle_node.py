@@ -244,6 +244,8 @@ class EmulatedVehicle:
         1 s of wall time so a MAVSDK client keeps the link at K < 1 too)."""
         self._hb_wall = time.monotonic()
         self._hb_sim = self.clock.sim_time
+        if self.flight_log is not None:  # sent at once on every arm and mode change
+            self.flight_log.poke()
         status = R.MAV_STATE_ACTIVE if self.armed else R.MAV_STATE_STANDBY
         if self.terminated:
             status = R.MAV_STATE_FLIGHT_TERMINATION
@@ -546,7 +548,8 @@ class EmulatedVehicle:
                 link.send(telemetry.build(stream, snap[0]))
 
             sched.due(t, emit)
-        if self.flight_log is not None:
+        fl = self.flight_log
+        if fl is not None and fl.active and self.clock.time_usec >= fl.next_us:
             self._log_step(snap)
 
     # -- flight log -----------------------------------------------------------------------

@@ -33,8 +33,6 @@ EMULATOR_LOG_DIR = "px4emu"
 """Sub-folder of the run folder the emulated vehicles log into while they fly."""
 MAX_EPISODE_PANELS = 6
 """Episodes drawn one per panel (the first ones); the overview shows every sample."""
-ENDINGS = {0: "none", 1: "collision", 2: "goal", 3: "attack", 4: "out", 5: "timeout",
-           6: "link_lost", 7: "abort"}  # fmt: skip
 
 
 class FlightLogError(RuntimeError):
@@ -189,7 +187,7 @@ def write_fly_report(store: Any, run_id: str) -> Path:
     o = cfg["link"]["origin"]
     flights = flown_tracks(run_dir, GeoOrigin(o["lat"], o["lon"], o["alt"]))
     rows = sorted(store.episodes(run_id), key=lambda r: r["episode"])
-    endings = [ENDINGS.get(int(r["ending"]), str(r["ending"])) for r in rows]
+    endings = [str(r["ending"]).lower() for r in rows]  # the store keeps ending names
     scenario = cfg["scenario"]
     fig_overview(scenario, flights, f"fly run {run_id}: both flights from the ULogs",
                  run_dir / "flown_overview.png")  # fmt: skip

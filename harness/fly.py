@@ -104,7 +104,7 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None,
         # set up as `evade preflight` expects: Hold on offboard loss, the configured loiter radius
         params={"NAV_LOITER_RAD": s.loiter_radius, "COM_OBL_RC_ACT": 5, "MIS_TKO_LAND_REQ": 0,
                 **link.sim_params},
-        log_dir=None if run_dir is None else str(emulator_log_dir(run_dir)),
+        log_dir=None if run_dir is None else str(emulator_log_dir(run_dir).resolve()),
     )  # fmt: skip
     if pf != 14540:
         emu = with_ports(emu, pf)

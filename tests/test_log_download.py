@@ -168,18 +168,31 @@ def test_mavproxy_log_list_and_download_fetch_the_ulog(logged_flight, tmp_path):
         # MAVProxy 1.8.75 prints "Finished" only if the short last LOG_DATA arrives when no
         # bin before it is missing; PX4 (and so the emulator) sends no count-0 end marker,
         # so when bins were lost and re-requested, MAVProxy's `log status` shows the
-        # download complete ("0 missing") and `log cancel` closes (flushes) the file
-        deadline = time.monotonic() + 90.0
-        done = rf"(Finished downloading|No download)|(- {size}/{size} bytes .*\b0 missing)"
+        # download complete ("0 missing") and `log cancel` closes (flushes) the file.
+        # When the transfer stalls (no LOG_DATA for 0.7 s: a loaded machine), MAVProxy asks
+        # for the rest with count 0xFFFFFFFF, which PX4 v1.16 answers with one LOG_DATA (the
+        # uint32 end wraps): a user then starts the download again, as this does (≤ 3 times)
+        deadline = time.monotonic() + 120.0
+        status = rf"(Finished downloading|No download)|- (\d+)/{size} bytes .*\b(\d+) missing"
+        progress, since, restarts = -1, time.monotonic(), 0
         while time.monotonic() < deadline:
             con.send("log status")  # (its output also ends the unterminated "Finished" line)
-            m = con.expect(done, 1.0)
-            if m is not None and m.group(1):
+            m = con.expect(status, 1.0)
+            if m is None:
+                continue
+            if m.group(1):
                 break
-            if m is not None:
+            got, missing = int(m.group(2)), int(m.group(3))
+            if got == size and missing == 0:
                 con.send("log cancel")
                 con.ask("log status", r"No download", attempts=10, wait=1.0)  # file closed
                 break
+            if got > progress:
+                progress, since = got, time.monotonic()
+            elif time.monotonic() - since > 5.0 and missing == 0 and restarts < 3:
+                restarts += 1
+                con.send(f"log download 0 {out}")
+                progress, since = -1, time.monotonic()
         assert out.exists() and out.read_bytes() == ulog.read_bytes(), con.transcript()
         assert pyulog.ULog(str(out)).get_dataset("vehicle_attitude") is not None
     finally:

@@ -139,6 +139,7 @@ def test_fly_start_sim_keeps_a_ulog_per_vehicle(tmp_path: Path, capsys) -> None:
     run_dir = store.parent / summary["run_id"]
     logs = run_ulogs(run_dir)
     assert sorted(logs) == [0, 1] and all(len(p) == 1 for p in logs.values())
+    assert summary["ulogs"] == [str(p) for i in (0, 1) for p in logs[i]]
     assert not emulator_log_dir(run_dir).exists()
     for i, (path,) in logs.items():
         u = pyulog.ULog(str(path))

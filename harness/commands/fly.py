@@ -226,7 +226,9 @@ def run(args: argparse.Namespace) -> int:
     if result.weights:
         say(f"weights: {result.weights}")
     if args.json:
-        print(json.dumps({"run_id": result.run_id, **s, "tlogs": tlogs}, indent=2, default=str))
+        ulogs = sorted(str(p) for p in (result.run_dir or Path(".")).glob("ulog/*/*/*.ulg"))
+        print(json.dumps({"run_id": result.run_id, **s, "tlogs": tlogs, "ulogs": ulogs},
+                         indent=2, default=str))  # fmt: skip
     missing = len(s["not_counted"])
     if missing > args.tolerate:
         err.print(f"evade fly: {missing} of {s['episodes']} episodes aborted / not counted "

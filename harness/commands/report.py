@@ -1,5 +1,6 @@
 """``evade report``: a reproduce run's report again, from the store alone; ``--docs NAME`` also
-rewrites the tables of README and docs.
+rewrites the tables of README and docs. For a ``fly`` run: its flown tracks drawn from the
+autopilots' ULogs in the run folder (:mod:`harness.flight_logs`).
 
     evade report RUN [--store PATH] [--docs NAME]
     evade report --snapshot docs/results/NAME.json --docs NAME
@@ -33,8 +34,9 @@ def register(sub: Subparsers) -> None:
     """Add ``report``."""
     hide = argparse.SUPPRESS
     p = add_command(sub, "report", run, examples=EXAMPLES,
-                    help="redraw a reproduce run's report from the store")  # fmt: skip
-    p.add_argument("run", nargs="?", help="run id (from `evade reproduce`)")
+                    help="redraw a reproduce run's report from the store (a fly run: its "
+                    "flown tracks from the ULogs)")  # fmt: skip
+    p.add_argument("run", nargs="?", help="run id (from `evade reproduce` or `evade fly`)")
     add_store(p)
     p.add_argument("--docs", metavar="NAME", help="regenerate the NAME-* tables of README/docs")
     p.add_argument("--snapshot", help="a committed docs/results/NAME.json instead of a run")

@@ -1,6 +1,6 @@
 """Log download from the emulated PX4 over UDP, as ground stations do it.
 
-The emulator (a subprocess, K = 5, airborne, logging to a temporary directory) flies, is
+The emulator (a subprocess, K = 2, airborne, logging to a temporary directory) flies, is
 force-disarmed (its ULog is closed), and then:
 
 * a pymavlink client driven as QGroundControl's Log Download drives it (LogDownloadController:

@@ -42,7 +42,7 @@ dynamics:
   f: {heading_noise: 0.0, speed_noise: 0.0}
   e: {heading_noise: 1.0, speed_noise: 0.2}   # Assumption 1: the enemy oscillates a little
   jsbsim:
-    fdm_rate: 100.0        # Hz; step responses converge at 100 Hz (docs/dynamics.md)
+    fdm_rate: 50.0         # Hz; step responses vs 100 Hz and goal fraction: docs/dynamics.md
     inner_loops: jsbsim    # PX4-like attitude loops as JSBSim FCS components (C++) | python
     f: {turbulence: none}
     e: {turbulence: dryden, severity: 3}       # light turbulence: Assumption 1 on JSBSim

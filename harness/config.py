@@ -137,7 +137,7 @@ class JSBSimConfig(BaseModel):
     """JSBSim settings; the enemy's Assumption-1 oscillation comes from light turbulence."""
 
     model_config = _STRICT
-    fdm_rate: float = Field(100.0, ge=20.0, le=2000.0)  # Hz, see sim_bridge/dynamics.py
+    fdm_rate: float = Field(50.0, ge=20.0, le=2000.0)  # Hz, docs/dynamics.md "FDM rate"
     inner_loops: Literal["jsbsim", "python"] = "jsbsim"  # PX4-like loops as FCS (C++) or Python
     f: WeatherConfig = WeatherConfig()
     e: WeatherConfig = WeatherConfig(turbulence="dryden", severity=3)

@@ -20,7 +20,7 @@ import numpy as np
 from agent.episode import EpisodeAgent, EpisodeStats
 from agent.mdp import Ending, Scenario, check_ending, sample_entry
 from common.types import DesiredAttitude, VehicleState
-from groundstation.guidance import GuidanceParams, guide
+from groundstation.guidance import GuidanceParams, guide_function
 from sim_bridge.vehicle import Vehicle
 
 
@@ -76,6 +76,12 @@ class World:
         self.scenario, self.f, self.e, self.streams = scenario, f, e, streams
         self.guidance_f, self.guidance_e = guidance_f, guidance_e
         self.n_control, self.control_period = round(n), control_period
+        # Plain-Python twins of the compiled guidance law and ending check, bit for bit the
+        # same (tests/test_kinematic_guidance.py, tests/test_fastloop.py): from a Python loop
+        # the compiled ones cost microseconds per call in typing their tuple arguments.
+        self._guide_f = guide_function(guidance_f)
+        self._guide_e = guide_function(guidance_e)
+        self._check_ending = getattr(check_ending, "py_func", check_ending)
 
     def reset(self) -> tuple[VehicleState, VehicleState, DesiredAttitude, DesiredAttitude]:
         """Place both UAVs at a random entry; returns their states and desired attitudes."""
@@ -94,15 +100,16 @@ class World:
         self, des_f: DesiredAttitude, des_e: DesiredAttitude, track: Track | None = None
     ) -> Ending:
         """Fly one decision period; the first ending seen, or Ending.NONE."""
+        f, e, dt, scenario = self.f, self.e, self.control_period, self.scenario
+        guide_f, guide_e, ending_of = self._guide_f, self._guide_e, self._check_ending
         for _ in range(self.n_control):
-            sf, se = self.f.state(), self.e.state()
-            self.f.step(guide(des_f, sf, self.guidance_f), self.control_period)
-            self.e.step(guide(des_e, se, self.guidance_e), self.control_period)
-            sf, se = self.f.state(), self.e.state()
+            f.step(guide_f(des_f, f.state()), dt)
+            e.step(guide_e(des_e, e.state()), dt)
+            sf, se = f.state(), e.state()
             if track is not None:
                 track.f.append((sf.x, sf.y))
                 track.e.append((se.x, se.y))
-            ending = check_ending(sf.x, sf.y, se.x, se.y, self.scenario)
+            ending = ending_of(sf.x, sf.y, se.x, se.y, scenario)
             if ending:
                 return Ending(ending)
         return Ending.NONE

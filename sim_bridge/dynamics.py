@@ -81,6 +81,9 @@ FT = 0.3048
 
 _DEG = math.pi / 180.0
 
+FDM_RATE_HZ = 50.0
+"""Default JSBSim frame rate, Hz: integration and the PX4-like inner loops (module docstring)."""
+
 # Measured steady level-flight thrust (see module docstring); speed m/s -> thrust 0..1.
 _STEADY_SPEEDS = (10.0, 12.0, 14.0, 15.0, 16.0, 18.0, 20.0)
 _STEADY_THRUSTS = (0.372, 0.402, 0.460, 0.490, 0.521, 0.585, 0.651)
@@ -241,7 +244,7 @@ class JSBSimVehicle:
         origin_lat_deg: float = HOME_LAT,
         origin_lon_deg: float = HOME_LON,
         origin_alt_m: float = HOME_ALT,
-        fdm_rate_hz: float = 100.0,
+        fdm_rate_hz: float = FDM_RATE_HZ,
         weather: Weather | None = None,
         autopilot_params: FwAttitudeParams | None = None,
         envelope: Envelope | None = None,
@@ -277,17 +280,7 @@ class JSBSimVehicle:
         rng: np.random.Generator,
     ) -> None:
         """Start airborne in level flight at (x, y, height) m, ``speed`` m/s, ``heading`` deg."""
-        os.environ.setdefault("JSBSIM_DEBUG", "0")  # no banner on the first FGFDMExec
-        import jsbsim
-
-        fdm = jsbsim.FGFDMExec(root_dir=str(PACKAGE_DIR))
-        fdm.set_debug_level(0)
-        fdm.disable_output()
-        fdm.set_aircraft_path("aircraft")
-        fdm.set_engine_path(f"aircraft/{AIRCRAFT}/Engines")
-        fdm.set_systems_path(f"aircraft/{AIRCRAFT}")
-        if not fdm.load_model(AIRCRAFT):
-            raise RuntimeError(f"JSBSim could not load {AIRCRAFT} from {PACKAGE_DIR}")
+        fdm = self._new_exec()
         fdm.set_dt(1.0 / self.fdm_rate_hz)
         w = self.weather
         seed = int(rng.integers(1, 2**31 - 1))
@@ -343,6 +336,7 @@ class JSBSimVehicle:
         self._run = fdm.run
         self._fdm = fdm
         self._dt = 1.0 / self.fdm_rate_hz
+        self._frames_owed = 0.0
         self._height0 = height
         env = self.envelope  # read per episode: the envelope may be replaced between episodes
         self._limits = (
@@ -356,6 +350,22 @@ class JSBSimVehicle:
         self._last_command = ActuatorCommand(0.0, 0.0, 0.0, steady_thrust_for_speed(speed))
         self._check()
 
+    @staticmethod
+    def _new_exec():
+        """A new ``FGFDMExec`` with ``aerosonde_mini`` loaded (rooted at :data:`PACKAGE_DIR`)."""
+        os.environ.setdefault("JSBSIM_DEBUG", "0")  # no banner on the first FGFDMExec
+        import jsbsim
+
+        fdm = jsbsim.FGFDMExec(root_dir=str(PACKAGE_DIR))
+        fdm.set_debug_level(0)
+        fdm.disable_output()
+        fdm.set_aircraft_path("aircraft")
+        fdm.set_engine_path(f"aircraft/{AIRCRAFT}/Engines")
+        fdm.set_systems_path(f"aircraft/{AIRCRAFT}")
+        if not fdm.load_model(AIRCRAFT):
+            raise RuntimeError(f"JSBSim could not load {AIRCRAFT} from {PACKAGE_DIR}")
+        return fdm
+
     # -- stepping ---------------------------------------------------------------------------
     def step(self, setpoint: AttitudeSetpoint, dt: float) -> None:
         """Hold the attitude setpoint (deg, thrust 0..1) for ``dt`` s; then check the envelope.
@@ -365,7 +375,7 @@ class JSBSimVehicle:
                 state outside :class:`Envelope` after the step.
         """
         self._require()
-        n = max(1, round(dt * self.fdm_rate_hz))
+        n = self._frames(dt)
         roll, pitch, thrust = setpoint.roll, setpoint.pitch, setpoint.thrust
         if not (math.isfinite(roll) and math.isfinite(pitch) and math.isfinite(thrust)):
             self._bad_setpoint(roll, pitch, thrust)
@@ -382,7 +392,20 @@ class JSBSimVehicle:
                 run()
         else:
             self._step_python(setpoint, n)
-        self._check()
+        if n:
+            self._check()
+
+    def _frames(self, dt: float) -> int:
+        """FDM frames that ``dt`` s of flight take, carrying any fraction of a frame over.
+
+        ``dt`` a whole number of frames (the harness's 0.1 s at 50 Hz: 5) gives exactly that
+        number. A shorter ``dt`` (the emulator's 0.01 s steps at 50 Hz) runs a frame every
+        second call: the state then holds between frames, as a sampled model's does.
+        """
+        owed = self._frames_owed + dt * self.fdm_rate_hz
+        n = int(owed + 1e-6)  # floor, tolerant of the rounding of dt * rate
+        self._frames_owed = 0.0 if abs(owed - n) < 1e-6 else owed - n
+        return n
 
     def _step_python(self, setpoint: AttitudeSetpoint, n: int) -> None:
         ap = self.autopilot
@@ -419,10 +442,12 @@ class JSBSimVehicle:
         c_rud.set_double_value(command.rudder)
         c_thr.set_double_value(command.throttle)
         run = self._run
-        for _ in range(max(1, round(dt * self.fdm_rate_hz))):
+        n = self._frames(dt)
+        for _ in range(n):
             run()
         self._last_command = command
-        self._check()
+        if n:
+            self._check()
 
     @property
     def last_command(self) -> ActuatorCommand:
@@ -519,13 +544,13 @@ class JSBSimVehicle:
             course = math.degrees(math.atan2(ve, vn)) % 360.0
         else:
             course = psi % 360.0
-        self._state = VehicleState(
-            x=(lat - lat0) * self._m_per_deg_lat,
-            y=(lon - lon0) * self._m_per_deg_lon,
-            height=h_msl - alt0,
-            speed=vt,
-            heading=course,
-            time=t,
+        self._state = VehicleState(  # x, y, height, speed, heading, time (positional: faster)
+            (lat - lat0) * self._m_per_deg_lat,
+            (lon - lon0) * self._m_per_deg_lon,
+            h_msl - alt0,
+            vt,
+            course,
+            t,
         )
 
     def _envelope_error(

@@ -87,7 +87,7 @@ def test_body_rate_setpoint_rolls_the_jsbsim_model() -> None:
     v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
     ctl = v.autopilot
     fdm_dt = 1.0 / v.fdm_rate_hz
-    for _ in range(50):  # 0.5 s at 40 deg/s
+    for _ in range(round(0.5 * v.fdm_rate_hz)):  # 0.5 s at 40 deg/s
         f = v.full_state()
         meas = Measurement(
             math.radians(f.roll),

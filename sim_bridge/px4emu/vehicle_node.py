@@ -115,6 +115,8 @@ class EmulatedVehicle:
         self._state = VehicleState(*self.home, 0.0, cfg.home_heading % 360.0, 0.0)
         self._prev_heading = self._state.heading
         self._yawspeed = 0.0
+        self._model_time = math.nan  # the model's own time at the last heading sample, s
+        self._ticks = 0  # physics steps since the model last advanced
         self._tasks: list[asyncio.Task] = []
         self.failed = asyncio.Event()
         """Set when a task of this vehicle failed (see the module docstring)."""
@@ -517,9 +519,16 @@ class EmulatedVehicle:
                 self._disarm()
                 return
             self._state = state
-            d = (self._state.heading - self._prev_heading + 180.0) % 360.0 - 180.0
-            self._yawspeed = d / dt
-            self._prev_heading = self._state.heading
+            # The yaw rate over the model's last frame: a model whose frame is longer than dt
+            # (JSBSim at 50 Hz under 0.01 s steps) advances every few steps, and holds between.
+            self._ticks += 1
+            model_time = self.model.state().time
+            if model_time != self._model_time:
+                d = (self._state.heading - self._prev_heading + 180.0) % 360.0 - 180.0
+                self._yawspeed = d / dt if self._ticks == 1 else d / (dt * self._ticks)
+                self._prev_heading = self._state.heading
+                self._model_time = model_time
+                self._ticks = 0
         else:
             self._state = self._state._replace(time=self.clock.sim_time)
         t = self.clock.sim_time

@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from common.types import AttitudeSetpoint
-from sim_bridge.dynamics import JSBSimVehicle, steady_thrust_for_speed
+from sim_bridge.dynamics import FDM_RATE_HZ, JSBSimVehicle, steady_thrust_for_speed
 from sim_bridge.navigation import HoldController, wrap180
 
 EPISODES = 14_362
@@ -33,14 +33,14 @@ def _rss_kib() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
-def _vehicle(inner_loops: str = "jsbsim", fdm_rate_hz: float = 100.0) -> JSBSimVehicle:
+def _vehicle(inner_loops: str = "jsbsim", fdm_rate_hz: float = FDM_RATE_HZ) -> JSBSimVehicle:
     v = JSBSimVehicle(fdm_rate_hz=fdm_rate_hz, inner_loops=inner_loops)  # type: ignore[arg-type]
     v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(0))
     return v
 
 
 def bare_steps_per_s(
-    seconds: float = 30.0, fdm_rate_hz: float = 100.0, *, fcs_inner_loops: bool = False
+    seconds: float = 30.0, fdm_rate_hz: float = FDM_RATE_HZ, *, fcs_inner_loops: bool = False
 ) -> float:
     """``fdm.run()`` alone, ``seconds`` of simulated flight, no Python in the loop.
 
@@ -64,7 +64,7 @@ def bare_steps_per_s(
 
 
 def loop_steps_per_s(
-    inner_loops: str = "jsbsim", seconds: float = 30.0, fdm_rate_hz: float = 100.0
+    inner_loops: str = "jsbsim", seconds: float = 30.0, fdm_rate_hz: float = FDM_RATE_HZ
 ) -> tuple[float, float]:
     """One vehicle, HoldController every 0.1 s, inner loops on every FDM step (a 30 s episode).
 
@@ -163,7 +163,9 @@ def training_wall(episodes: int = 300, seed: int = 0) -> dict[str, float]:
     }
 
 
-def step_responses(inner_loops: str = "jsbsim", fdm_rate_hz: float = 100.0) -> dict[str, float]:
+def step_responses(
+    inner_loops: str = "jsbsim", fdm_rate_hz: float = FDM_RATE_HZ
+) -> dict[str, float]:
     """Settling times (s) and peak height errors (m) of the issue's steps under HoldController.
 
     Settle 2 s at 15 m/s, heading 0, 100 m; then step heading 5 deg (band 0.5 deg), heading
@@ -214,6 +216,84 @@ def thrust_table(speeds: tuple[float, ...] = (10, 12, 14, 15, 16, 18, 20)) -> di
     return out
 
 
+TRAJECTORY_RATES = (50.0, 60.0, 120.0, 200.0)
+REFERENCE_RATE_HZ = 100.0
+"""The FDM rate the model was flown and validated at before 50 Hz became the default."""
+CONVERGED_RATE_HZ = 1000.0
+"""A rate high enough to stand for the continuous-time model (halving dt again moves < 0.1 deg)."""
+
+
+def trajectory_check(
+    rates: tuple[float, ...] = TRAJECTORY_RATES,
+    reference: float = REFERENCE_RATE_HZ,
+    converged: float = CONVERGED_RATE_HZ,
+    inner_loops: str = "jsbsim",
+) -> dict[str, dict[str, float]]:
+    """Largest deviations of each step manoeuvre (:mod:`sim_bridge.rate_check`) at each rate
+    from the ``reference`` rate, and of every rate (the reference included) from ``converged``.
+
+    Keys ``"<manoeuvre> <rate> vs <reference>"`` and ``"<manoeuvre> <rate> vs <converged>"``,
+    values :func:`sim_bridge.rate_check.deviation` (deg, m/s, m).
+    """
+    from sim_bridge.rate_check import MANOEUVRES, deviation, step_trajectory
+
+    out: dict[str, dict[str, float]] = {}
+    for m in MANOEUVRES:
+        ref = step_trajectory(m, reference, inner_loops)
+        conv = step_trajectory(m, converged, inner_loops)
+        out[f"{m} {reference:g} vs {converged:g}"] = deviation(ref, conv)
+        for rate in rates:
+            run = step_trajectory(m, rate, inner_loops)
+            out[f"{m} {rate:g} vs {reference:g}"] = deviation(run, ref)
+            out[f"{m} {rate:g} vs {converged:g}"] = deviation(run, conv)
+    return out
+
+
+def print_trajectory_check(result: dict[str, dict[str, float]]) -> None:
+    """The result of :func:`trajectory_check` as a markdown table."""
+    print("| manoeuvre | rate Hz vs Hz | roll deg | pitch deg | airspeed m/s | position m "
+          "| height m | course deg |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
+    for key, d in result.items():
+        m, rest = key.split(" ", 1)
+        print(f"| {m} | {rest} | {d['roll_deg']:.2f} | {d['pitch_deg']:.2f} | "
+              f"{d['airspeed_mps']:.3f} | {d['position_m']:.2f} | {d['height_m']:.3f} | "
+              f"{d['course_deg']:.2f} |")  # fmt: skip
+
+
+def train_full(episodes: int = EPISODES, seed: int = 0, extra: tuple[str, ...] = ()) -> dict:
+    """The paper's training run on JSBSim as `evade train` runs it, in a child process.
+
+    ``python -m harness.cli train --dynamics jsbsim --seed S --episodes N`` into a temporary
+    store; returns its wall time, its CPU time (user + system of the child, from
+    ``getrusage(RUSAGE_CHILDREN)``) and the 1-minute load average before and after (other jobs
+    on a shared machine slow the wall time down; the CPU time much less).
+    """
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "harness.cli", "train", "--dynamics", "jsbsim",
+               "--seed", str(seed), "--episodes", str(episodes), "--store", f"{tmp}/s.sqlite",
+               "--out", f"{tmp}/w.npz", *extra]  # fmt: skip
+        load0 = os.getloadavg()[0]
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return {
+        "train_full_episodes": episodes,
+        "train_full_wall_s": round(wall, 1),
+        "train_full_cpu_s": round(cpu, 1),
+        "train_full_episodes_per_cpu_s": round(episodes / cpu, 2),
+        "train_full_load_before": round(load0, 2),
+        "train_full_load_after": round(os.getloadavg()[0], 2),
+    }
+
+
 def run(
     include_thrust_table: bool = False,
     include_step_responses: bool = False,
@@ -234,7 +314,7 @@ def run(
             best[key] = max(best.get(key, -float("inf")), value)
     bare = best["bare"]
     results: dict = {
-        "fdm_rate_hz": 100.0,
+        "fdm_rate_hz": FDM_RATE_HZ,
         "best_of_rounds": rounds,
         "bare_steps_per_s": round(bare),
         "bare_steps_per_s_fcs_inner_loops_engaged": round(best["bare_fcs"]),
@@ -268,5 +348,30 @@ def run(
     return results
 
 
+def main(argv: list[str] | None = None) -> int:
+    """``python -m benchmarks.bench_jsbsim [--trajectories] [--train-full [--episodes N]]``.
+
+    Without flags: everything :func:`run` measures, with the thrust table and step responses.
+    ``--trajectories``: only :func:`trajectory_check` (a markdown table, a minute or two).
+    ``--train-full``: only :func:`train_full` (the 14,362-episode run: ten minutes or more).
+    """
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m benchmarks.bench_jsbsim")
+    p.add_argument("--trajectories", action="store_true", help="step-response deviations only")
+    p.add_argument("--train-full", action="store_true", help="the full JSBSim training run only")
+    p.add_argument("--episodes", type=int, default=EPISODES, help="episodes of --train-full")
+    p.add_argument("--seed", type=int, default=0, help="seed of --train-full")
+    args = p.parse_args(argv)
+    if args.trajectories:
+        print_trajectory_check(trajectory_check())
+    if args.train_full:
+        for key, value in train_full(args.episodes, args.seed).items():
+            print(f"{key:52s} {value}")
+    if not (args.trajectories or args.train_full):
+        run(include_thrust_table=True, include_step_responses=True)
+    return 0
+
+
 if __name__ == "__main__":
-    run(include_thrust_table=True, include_step_responses=True)
+    raise SystemExit(main())

@@ -210,3 +210,76 @@ def test_thousand_random_short_episodes_without_error() -> None:
         v.step(sp, 0.5)
         s = v.state()
         assert all(math.isfinite(x) for x in s)
+
+
+# Tolerances of the default FDM rate against the 100 Hz reference (docs/dynamics.md, "FDM
+# rate"): about 1.5 x the largest deviation measured at 50 Hz, and no larger than the 100 Hz
+# reference's own distance from the converged (1000 Hz) trajectories.
+RATE_TOLERANCES = {
+    "roll_deg": 2.5,
+    "pitch_deg": 0.5,
+    "airspeed_mps": 0.05,
+    "position_m": 0.6,
+    "height_m": 0.05,
+    "course_deg": 1.2,
+}
+
+
+@pytest.mark.parametrize("manoeuvre", ["roll", "pitch", "speed", "heading"])
+def test_default_rate_flies_the_100hz_step_responses_within_the_stated_tolerances(
+    manoeuvre: str,
+) -> None:
+    from sim_bridge.dynamics import FDM_RATE_HZ
+    from sim_bridge.rate_check import deviation, step_trajectory
+
+    assert JSBSimVehicle().fdm_rate_hz == FDM_RATE_HZ
+    d = deviation(step_trajectory(manoeuvre, FDM_RATE_HZ), step_trajectory(manoeuvre, 100.0))
+    for key, tol in RATE_TOLERANCES.items():
+        assert d[key] <= tol, (manoeuvre, key, d[key])
+
+
+def test_rate_check_tells_a_coarser_rate_apart() -> None:
+    from sim_bridge.rate_check import deviation, step_trajectory
+
+    d = deviation(step_trajectory("roll", 25.0), step_trajectory("roll", 100.0))
+    assert d["roll_deg"] > RATE_TOLERANCES["roll_deg"]  # the check can fail
+
+
+def test_steps_shorter_than_a_frame_carry_the_fraction_over() -> None:
+    sp = AttitudeSetpoint(20.0, 3.0, 0.0, 0.5)
+    whole, parts = JSBSimVehicle(fdm_rate_hz=50.0), JSBSimVehicle(fdm_rate_hz=50.0)
+    for v in (whole, parts):
+        v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(3))
+    times = []
+    for _ in range(10):  # the emulator's 0.01 s steps: a 20 ms frame every second call
+        parts.step(sp, 0.01)
+        times.append(parts.state().time)
+    whole.step(sp, 0.1)
+    assert whole.state() == parts.state()  # same frames, same setpoint: the same bits
+    assert times[0] == 0.0 and times[1] == pytest.approx(0.02) and times[2] == times[1]
+    assert parts.state().time == pytest.approx(0.1)
+
+
+def test_emulator_flies_the_default_rate_under_its_0_01_s_steps() -> None:
+    """The emulated PX4 steps its model every 0.01 s: JSBSim at 50 Hz keeps the clock's time,
+    and the ATTITUDE yaw rate (over the model's own frame) stays smooth in a steady loiter."""
+    from common.px4_modes import FlightMode
+    from sim_bridge.px4emu.config import VehicleConfig
+    from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
+
+    node = EmulatedVehicle(VehicleConfig(dynamics="jsbsim", airborne=True, start_height=100.0))
+    node.send_all = lambda *a, **k: None  # type: ignore[method-assign]
+    node.send_heartbeat = lambda *a, **k: None  # type: ignore[method-assign]
+    node._launch(0.0, 0.0, 100.0)
+    node.armed = True
+    node.flight.enter(FlightMode.AUTO_LOITER, node._state)
+    assert node.clock.dt == pytest.approx(0.01) and node.model.fdm_rate_hz == 50.0
+    rates = []
+    for i in range(2500):  # 25 s: reach the loiter circle, then 5 s steady
+        node._step(node.clock.dt)
+        if i >= 2000:
+            rates.append(node._yawspeed)
+    assert node.crashes == 0
+    assert node.model.state().time == pytest.approx(node.clock.sim_time, abs=0.011)
+    assert 5.0 < np.mean(rates) < 20.0  # a loiter turn, deg/s
+    assert np.ptp(rates) < 0.5  # no 0 / 2x flicker between frames

@@ -86,3 +86,26 @@ def test_noise_is_deterministic_by_seed_and_oscillates():
     assert np.array_equal(tracks[0], tracks[1]) and not np.array_equal(tracks[0], tracks[2])
     dev = (tracks[0] - 90.0 + 180) % 360 - 180
     assert 0.05 < np.std(dev) < 5.0  # a little, not a lot
+
+
+def test_guide_function_is_bit_for_bit_the_compiled_law():
+    import struct
+
+    from common.types import VehicleState
+    from groundstation.guidance import attitude_setpoint, guide_function
+
+    rng = np.random.default_rng(0)
+    params = [GuidanceParams(), GuidanceParams(trim_thrust_low=0.372, trim_thrust_high=0.651)]
+    special = [0.0, -0.0, 180.0, -180.0, 360.0, 359.999, 1e-300]
+    for p in params:
+        g = guide_function(p)
+        for i in range(20_000):
+            des = DesiredAttitude(rng.uniform(8, 22), rng.uniform(-720, 720), rng.uniform(50, 150))
+            st = VehicleState(0.0, 0.0, rng.uniform(50, 150), rng.uniform(0, 25),
+                              rng.uniform(-10, 370))  # fmt: skip
+            if i % 5 == 0:  # exact ties: no heading, speed or height error, wrap edges
+                des = des._replace(heading=st.heading + special[i % len(special)],
+                                   speed=st.speed, height=st.height)  # fmt: skip
+            want = attitude_setpoint(p, *des, st.speed, st.heading, st.height)
+            got = g(des, st)
+            assert struct.pack("4d", *got) == struct.pack("4d", *want), (des, st)

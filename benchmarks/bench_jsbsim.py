@@ -294,6 +294,49 @@ def train_full(episodes: int = EPISODES, seed: int = 0, extra: tuple[str, ...] =
     }
 
 
+def train_slice(
+    rates: tuple[float, ...] = (REFERENCE_RATE_HZ, FDM_RATE_HZ),
+    episodes: int = 100,
+    checkpoint: str | None = None,
+    rounds: int = 2,
+    seed: int = 0,
+) -> dict[str, float]:
+    """CPU seconds of the same ``episodes`` Sarsa learning episodes at each FDM rate, in this
+    process, rounds interleaved (best of ``rounds``), from zero weights or from a training
+    ``checkpoint`` (``runs/<run-id>/checkpoint_*.npz``: its weights and generator states, so
+    every rate starts from the same policy and entries). Per episode, per simulated second.
+    """
+    from harness.checkpoint import read_checkpoint, restore
+    from harness.components import make_learner
+    from harness.config import load_config, with_overrides
+    from harness.runner import run_episodes
+    from harness.world import TRAIN, spawn_streams
+
+    base = with_overrides(load_config(None), {"dynamics.model": "jsbsim"})
+    ckpt = read_checkpoint(checkpoint) if checkpoint else None
+    best: dict[float, tuple[float, float]] = {}
+    for _ in range(rounds):
+        for rate in rates:
+            cfg = with_overrides(base, {"dynamics.jsbsim.fdm_rate": rate})
+            coder, learner = make_learner(cfg)
+            streams = spawn_streams(seed, TRAIN)
+            if ckpt is not None:
+                restore(ckpt, coder, learner, streams)
+            t0 = time.process_time()
+            res = run_episodes(cfg, n=episodes, policy="learned", streams=streams, coder=coder,
+                               learner=learner, learning=True)  # fmt: skip
+            cpu = time.process_time() - t0
+            if rate not in best or cpu < best[rate][0]:
+                best[rate] = (cpu, float(res.sim_time.sum()))
+    out: dict[str, float] = {"train_slice_episodes": episodes,
+                             "train_slice_from_episode": ckpt.episodes if ckpt else 0}  # fmt: skip
+    for rate, (cpu, sim) in best.items():
+        out[f"train_slice_{rate:g}hz_cpu_ms_per_episode"] = round(cpu / episodes * 1000.0, 2)
+        out[f"train_slice_{rate:g}hz_cpu_ms_per_sim_s"] = round(cpu / sim * 1000.0, 3)
+        out[f"train_slice_{rate:g}hz_mean_sim_s"] = round(sim / episodes, 2)
+    return out
+
+
 def run(
     include_thrust_table: bool = False,
     include_step_responses: bool = False,
@@ -362,13 +405,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--train-full", action="store_true", help="the full JSBSim training run only")
     p.add_argument("--episodes", type=int, default=EPISODES, help="episodes of --train-full")
     p.add_argument("--seed", type=int, default=0, help="seed of --train-full")
+    p.add_argument("--train-slice", action="store_true",
+                   help="the same learning episodes at 100 Hz and at the default rate")  # fmt: skip
+    p.add_argument("--checkpoint", help="start --train-slice from this training checkpoint")
+    p.add_argument("--slice-episodes", type=int, default=100, help="episodes of --train-slice")
     args = p.parse_args(argv)
     if args.trajectories:
         print_trajectory_check(trajectory_check())
     if args.train_full:
         for key, value in train_full(args.episodes, args.seed).items():
             print(f"{key:52s} {value}")
-    if not (args.trajectories or args.train_full):
+    if args.train_slice:
+        for key, value in train_slice(episodes=args.slice_episodes,
+                                      checkpoint=args.checkpoint).items():  # fmt: skip
+            print(f"{key:52s} {value}")
+    if not (args.trajectories or args.train_full or args.train_slice):
         run(include_thrust_table=True, include_step_responses=True)
     return 0
 

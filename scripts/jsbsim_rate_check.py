@@ -12,8 +12,9 @@ run starts from the same entry), both UAVs on JSBSim:
 (``harness.stats.paired_comparison``: the 2 x 2 table, McNemar exact and mid-p, Newcombe's
 paired 95 % interval of the difference); each fraction also gets its Wilson interval.
 
-Usage (the weights from ``evade train --dynamics jsbsim --seed 0`` at each rate; the
-reference run with ``--config`` setting ``dynamics.jsbsim.fdm_rate: 100``)::
+Usage (the weights from ``evade train --dynamics jsbsim --seed 0`` at each rate, the reference
+run with a ``--config`` that sets ``dynamics.jsbsim.fdm_rate: 100``; a training checkpoint
+``runs/<run-id>/checkpoint_*.npz`` of each run at the same episode count works too)::
 
     nice -n 10 .venv/bin/python scripts/jsbsim_rate_check.py \\
         --reference-weights runs/<run-100hz>/weights.npz --weights runs/<run-50hz>/weights.npz \\
@@ -33,10 +34,19 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agent.mdp import Ending
+from harness.checkpoint import (
+    CheckpointError,
+    capture,
+    read_checkpoint,
+    restore,
+    write_checkpoint,
+)
 from harness.components import make_learner, weights_meta
 from harness.config import EvadeConfig, load_config, with_overrides
 from harness.experiments import evaluate
+from harness.runner import run_episodes
 from harness.stats import paired_comparison, wilson
+from harness.world import TRAIN, spawn_streams
 from sim_bridge.dynamics import FDM_RATE_HZ
 
 
@@ -50,15 +60,36 @@ def _evaluate(args: tuple[str | None, float, str, int, int]) -> dict:
     base, rate, weights, seed, episodes = args
     cfg = _config(base, rate)
     coder, learner = make_learner(cfg)
-    learner.load(weights, weights_meta(cfg), coder)
+    try:  # a training checkpoint (runs/<run-id>/checkpoint_*.npz) is accepted too
+        restore(read_checkpoint(weights), coder, learner, spawn_streams(seed))
+    except CheckpointError:
+        learner.load(weights, weights_meta(cfg), coder)
     res = evaluate(cfg, seed, "learned", episodes=episodes, coder=coder, learner=learner)
     return {"ending": res.ending.tolist(), "steps": res.steps.tolist(), "wall": res.wall}
 
 
+def continue_training(
+    checkpoint: str, episodes: int, rate: float, out: str, base: str | None = None
+) -> None:
+    """Learn ``episodes`` more Sarsa episodes from a training checkpoint at ``rate`` Hz (its
+    weights, traces, hash table and generator states: the entries a run resumed from it would
+    meet) and write the result as a checkpoint ``out``."""
+    cfg = _config(base, rate)
+    ckpt = read_checkpoint(checkpoint)
+    coder, learner = make_learner(cfg)
+    streams = spawn_streams(ckpt.seed, TRAIN)
+    restore(ckpt, coder, learner, streams)
+    run_episodes(cfg, n=episodes, policy="learned", streams=streams, coder=coder,
+                 learner=learner, learning=True)  # fmt: skip
+    done = ckpt.episodes + episodes
+    write_checkpoint(out, capture(coder, learner, streams, episodes=done, total=ckpt.total,
+                                  seed=ckpt.seed, meta=ckpt.meta))  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--reference-weights", required=True, help="trained at the reference rate")
-    p.add_argument("--weights", required=True, help="trained at the new rate")
+    p.add_argument("--reference-weights", help="trained at the reference rate")
+    p.add_argument("--weights", help="trained at the new rate (without it: runs A and C only)")
     p.add_argument("--reference-rate", type=float, default=100.0, help="Hz (default 100)")
     p.add_argument("--rate", type=float, default=FDM_RATE_HZ, help="Hz (default: the default)")
     p.add_argument("--config", help="YAML config (default: the embedded defaults)")
@@ -66,9 +97,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, help="evaluation entries (default: the config's)")
     p.add_argument("--workers", type=int, default=3, help="processes (one per evaluation)")
     p.add_argument("--json", help="write the result here too")
-    a = p.parse_args(argv)
+    p.add_argument("--continue", dest="cont", nargs=3, metavar=("CHECKPOINT", "EPISODES", "OUT"),
+                   help="instead: learn EPISODES more from CHECKPOINT at --rate")  # fmt: skip
+    a = p.parse_args(sys.argv[1:] if argv is None else argv)
+    if a.cont:
+        continue_training(a.cont[0], int(a.cont[1]), a.rate, a.cont[2], a.config)
+        return 0
+    if a.reference_weights is None:
+        print("error: --reference-weights is required", file=sys.stderr)
+        return 2
     for w in (a.reference_weights, a.weights):
-        if not Path(w).is_file():
+        if w is not None and not Path(w).is_file():
             print(f"error: no weights file {w}", file=sys.stderr)
             return 2
     n = a.episodes or load_config(a.config).evaluate.episodes
@@ -77,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
         "B": (a.config, a.rate, a.weights, a.seed, n),
         "C": (a.config, a.rate, a.reference_weights, a.seed, n),
     }
+    if a.weights is None:
+        del jobs["B"]
     with ProcessPoolExecutor(max_workers=max(1, a.workers)) as pool:
         runs = dict(zip(jobs, pool.map(_evaluate, jobs.values()), strict=True))
     goal = {k: np.asarray(r["ending"]) == int(Ending.GOAL) for k, r in runs.items()}
@@ -99,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
           "| McNemar exact p | mid-p |")  # fmt: skip
     print("|---|---|---|---|---|")
     for first, second in (("B", "A"), ("C", "A")):
+        if first not in goal:
+            continue
         pc = paired_comparison([goal[first]], [goal[second]], over_seeds=False)
         out["paired"][f"{first} vs {second}"] = pc
         lo, hi = pc["ci95"]

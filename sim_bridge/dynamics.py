@@ -7,26 +7,33 @@ derivatives and deviations documented in the XML) under the PX4-like attitude/ra
 Python between ``fdm.run()`` calls (``inner_loops="python"``); both take their gains from
 :class:`~sim_bridge.autopilot.FwAttitudeParams` and give the same commands for the same
 measurements (``tests/test_autopilot.py``: equal to 1e-12 along a flown trajectory). The FCS
-loops act in the frame they measure; the Python loops one 10 ms frame later.
+loops act in the frame they measure; the Python loops one frame later.
 
 Frames and units: local tangent plane at a geodetic origin given to the constructor, X North,
 Y East, metres, height positive up above the origin's altitude; degrees; m/s. Local <-> geodetic
 is an equirectangular projection on the WGS-84 ellipsoid (meridian and prime-vertical radii at
 the origin): error below 1 cm within 2 km of the origin.
 
-Episodes: :meth:`JSBSimVehicle.reset` builds a new ``FGFDMExec`` (about 2 ms), so an episode
+Episodes: :meth:`JSBSimVehicle.reset` builds a new ``FGFDMExec`` (about 3 ms), so an episode
 depends only on its arguments and the ``rng``: two resets with equal seeds give bit-identical
-trajectories. JSBSim's own turbulence generator is seeded from ``rng``.
+trajectories. JSBSim's own turbulence generator is seeded from ``rng``. Re-using one
+``FGFDMExec`` (``reset_to_initial_conditions`` with the FCS properties restored) is not
+bit-identical: the initial-condition object keeps state (the first frame's velocities differ in
+the last bits) and the turbulence differs from the second frame (docs/dynamics.md).
 
-FDM rate: default 100 Hz (the harness sets it from ``dynamics.jsbsim.fdm_rate``). Step responses
-under :class:`sim_bridge.navigation.HoldController` (``benchmarks/bench_jsbsim.py:step_responses``)
-at 50 / 100 / 200 Hz are the same to the 0.1 s sample with either inner-loop option: heading
-5 deg settles (+-0.5 deg) in 2.2 s, 90 deg in 8.6 s (8.5 s Python at 50 Hz), speed 15 -> 20 m/s
-(+-0.3 m/s) in 7.5 s; peak height error 0.88 / 2.12-2.15 / 0.80 m; heading error 16 s after the
-90 deg step 0.044 / 0.048 / 0.050 deg (FCS). 100 Hz gives the rate loops (run at the FDM rate,
-as PX4 runs them on every attitude sample) ~4 samples per roll-subsidence time constant
-(1/tau ~ 23 1/s at 20 m/s); 50 Hz would halve the cost with the same responses here but leaves
-~2, too few margin for turbulence and other tunings.
+FDM rate: default 50 Hz (:data:`FDM_RATE_HZ`; the harness sets it from
+``dynamics.jsbsim.fdm_rate``, the emulated PX4 uses the default), 100 Hz until the speed work of
+issue 17. At 50 Hz the step responses under :class:`sim_bridge.navigation.HoldController` settle
+as at 100 Hz to the 0.1 s sample (heading 5 deg in 2.2 s, 90 deg in 8.6 s, speed 15 -> 20 m/s in
+7.5 s; peak height error 0.88 / 2.13 / 0.80 m), and the step trajectories of
+:mod:`sim_bridge.rate_check` stay within 1.72 deg of roll, 0.27 deg of pitch, 0.027 m/s and
+0.39 m of the 100 Hz ones -- about as far as the 100 Hz trajectories are from converged (1000 Hz)
+ones (1.52 deg, 0.23 deg, 0.022 m/s, 0.37 m): the error is first order in the frame time (the
+loops act on the frame's state, the surfaces one frame later). ``tests/test_jsbsim_dynamics.py``
+holds these tolerances; docs/dynamics.md has the tables and the learned policy's goal fraction at
+both rates. A ``step`` shorter than a frame (the emulator's 0.01 s) carries the fraction over:
+the model then advances one frame every second call. The HIL simulator (``sim_bridge.px4sim``)
+runs the same model at PX4's sensor rate (250 Hz), where PX4 itself closes the loops.
 
 Speed (``benchmarks/bench_jsbsim.py``, docs/dynamics.md has the full table): see there; in short
 the FCS inner loops cost ~2.2 us per FDM step in C++, the Python ones ~6 us, and a reset (new
@@ -227,7 +234,8 @@ class JSBSimVehicle:
     Args:
         origin_lat_deg, origin_lon_deg, origin_alt_m: geodetic origin of the local frame
             (default: PX4 SITL's home, Zurich), degrees and metres above mean sea level.
-        fdm_rate_hz: JSBSim integration and autopilot rate, Hz (default 100, see module doc).
+        fdm_rate_hz: JSBSim integration and autopilot rate, Hz (default :data:`FDM_RATE_HZ`, 50;
+            see the module docstring).
         weather: steady wind and turbulence (default calm).
         autopilot_params: PX4 parameters of the inner loops (both options).
         envelope: limits checked after every :meth:`step`.

@@ -337,6 +337,109 @@ def train_slice(
     return out
 
 
+def margin_check(
+    rates: tuple[float, ...] = (FDM_RATE_HZ, REFERENCE_RATE_HZ), episodes: int = 20
+) -> dict[str, float]:
+    """Margin of a rate beyond the default case: severe Dryden turbulence (MIL-F-8785C index 6,
+    22.9 m/s at 20 ft) on ``episodes`` 40-s flights with a heading step every 10 s, and the roll
+    step of :mod:`sim_bridge.rate_check` with the rate-loop P gains doubled (``FW_RR_P``,
+    ``FW_PR_P``). Per rate: envelope errors, the largest |roll| (deg) in turbulence, and the
+    roll overshoot (deg above 30) with doubled gains.
+    """
+    from dataclasses import replace
+
+    from sim_bridge.autopilot import FwAttitudeParams
+    from sim_bridge.dynamics import FlightEnvelopeError, Weather
+
+    out: dict[str, float] = {}
+    severe = Weather(turbulence="dryden", severity=6, windspeed_20ft_mps=22.9)
+    for rate in rates:
+        errors, max_roll = 0, 0.0
+        for k in range(episodes):
+            v = JSBSimVehicle(fdm_rate_hz=rate, weather=severe)
+            v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0,
+                    rng=np.random.default_rng(k))  # fmt: skip
+            hold = HoldController()
+            try:
+                for i in range(400):
+                    heading = 90.0 * ((i // 100) % 2)
+                    s = v.state()
+                    v.step(hold.update(s, speed=15.0, heading=heading, height=100.0, dt=0.1), 0.1)
+                    max_roll = max(max_roll, abs(v.full_state().roll))
+            except FlightEnvelopeError:
+                errors += 1
+        out[f"margin_{rate:g}hz_severe_turbulence_envelope_errors"] = errors
+        out[f"margin_{rate:g}hz_severe_turbulence_max_abs_roll_deg"] = round(max_roll, 1)
+        stiff = replace(FwAttitudeParams(), FW_RR_P=0.2, FW_PR_P=0.16)
+        v = JSBSimVehicle(fdm_rate_hz=rate, autopilot_params=stiff)
+        v.reset(x=0.0, y=0.0, height=100.0, speed=15.0, heading=0.0, rng=np.random.default_rng(1))
+        thrust = steady_thrust_for_speed(15.0)
+        peak = 0.0
+        for i in range(100):
+            v.step(AttitudeSetpoint(0.0 if i < 20 else 30.0, 2.0, 0.0, thrust), 0.1)
+            peak = max(peak, v.full_state().roll)
+        out[f"margin_{rate:g}hz_doubled_p_gains_roll_overshoot_deg"] = round(peak - 30.0, 2)
+    return out
+
+
+def exec_reuse_check(episodes: int = 6) -> dict[str, float]:
+    """Why each episode gets a new ``FGFDMExec``: a vehicle that re-uses one (every writable
+    ``ap/*`` and ``fcs/*`` property put back to its freshly loaded value, then
+    ``reset_to_initial_conditions`` without RunIC, which ``reset`` runs) against fresh ones,
+    over ``episodes`` random 25-s episodes in calm air and in light Dryden turbulence.
+    Per weather: episodes that are bit-identical, the largest horizontal distance between the
+    two (m), and the properties that differ right after a reset."""
+    from sim_bridge.dynamics import Weather
+
+    fresh = JSBSimVehicle._new_exec()
+    writable = [x.split(" ")[0] for x in fresh.query_property_catalog("").split("\n")
+                if x.endswith("(RW)")]  # fmt: skip
+    snapshot = [(n, fresh[n]) for n in writable if n.startswith(("ap/", "fcs/"))]
+
+    class Reused(JSBSimVehicle):
+        def _new_exec(self):  # type: ignore[override]
+            fdm = self._fdm
+            if fdm is None:
+                return JSBSimVehicle._new_exec()
+            for name, value in snapshot:
+                fdm[name] = value
+            fdm.reset_to_initial_conditions(2)  # InitializeModels, time 0; reset() runs RunIC
+            return fdm
+
+    def episode(v: JSBSimVehicle, k: int) -> np.ndarray:
+        rng = np.random.default_rng(k)
+        v.reset(x=float(rng.uniform(0, 400)), y=float(rng.uniform(0, 500)), height=100.0,
+                speed=float(rng.uniform(12, 18)), heading=float(rng.uniform(0, 360)),
+                rng=rng)  # fmt: skip
+        hold, heading, rows = HoldController(), 0.0, []
+        for i in range(250):
+            if i % 30 == 0:
+                heading = float(rng.uniform(0, 360))
+            s = v.state()
+            v.step(hold.update(s, speed=10.0 + (i // 40) % 3 * 4.0, heading=heading,
+                               height=100.0, dt=0.1), 0.1)  # fmt: skip
+            rows.append(tuple(v.full_state().__dict__.values()))
+        return np.array(rows)
+
+    out: dict[str, float] = {}
+    for name, weather in (("calm", None), ("dryden", Weather(turbulence="dryden", severity=3))):
+        a, b = JSBSimVehicle(weather=weather), Reused(weather=weather)
+        same, worst = 0, 0.0
+        for k in range(episodes):
+            ta, tb = episode(a, k), episode(b, k)
+            same += int(np.array_equal(ta, tb))
+            worst = max(worst, float(np.hypot(ta[:, 1] - tb[:, 1], ta[:, 2] - tb[:, 2]).max()))
+        for v in (a, b):
+            v.reset(x=10.0, y=20.0, height=100.0, speed=15.0, heading=30.0,
+                    rng=np.random.default_rng(5))  # fmt: skip
+        names = [x.split(" ")[0] for x in a._fdm.query_property_catalog("").split("\n") if x]
+        differ = sum(1 for n in names if a._fdm[n] != b._fdm[n] and a._fdm[n] == a._fdm[n])
+        out[f"exec_reuse_{name}_identical_episodes_of_{episodes}"] = same
+        out[f"exec_reuse_{name}_largest_position_difference_m"] = float(f"{worst:.3g}")
+        out[f"exec_reuse_{name}_properties_differing_after_reset"] = differ
+    return out
+
+
 def run(
     include_thrust_table: bool = False,
     include_step_responses: bool = False,
@@ -408,6 +511,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--train-slice", action="store_true",
                    help="the same learning episodes at 100 Hz and at the default rate")  # fmt: skip
     p.add_argument("--checkpoint", help="start --train-slice from this training checkpoint")
+    p.add_argument("--margin", action="store_true", help="severe turbulence, doubled gains")
+    p.add_argument("--exec-reuse", action="store_true", help="re-used FGFDMExec vs fresh ones")
     p.add_argument("--slice-episodes", type=int, default=100, help="episodes of --train-slice")
     args = p.parse_args(argv)
     if args.trajectories:
@@ -419,7 +524,14 @@ def main(argv: list[str] | None = None) -> int:
         for key, value in train_slice(episodes=args.slice_episodes,
                                       checkpoint=args.checkpoint).items():  # fmt: skip
             print(f"{key:52s} {value}")
-    if not (args.trajectories or args.train_full or args.train_slice):
+    if args.margin:
+        for key, value in margin_check().items():
+            print(f"{key:52s} {value}")
+    if args.exec_reuse:
+        for key, value in exec_reuse_check().items():
+            print(f"{key:52s} {value}")
+    if not (args.trajectories or args.train_full or args.train_slice or args.margin
+            or args.exec_reuse):  # fmt: skip
         run(include_thrust_table=True, include_step_responses=True)
     return 0
 

@@ -216,7 +216,7 @@ def thrust_table(speeds: tuple[float, ...] = (10, 12, 14, 15, 16, 18, 20)) -> di
     return out
 
 
-TRAJECTORY_RATES = (50.0, 60.0, 120.0, 200.0)
+TRAJECTORY_RATES = (40.0, 50.0, 60.0, 120.0, 200.0)
 REFERENCE_RATE_HZ = 100.0
 """The FDM rate the model was flown and validated at before 50 Hz became the default."""
 CONVERGED_RATE_HZ = 1000.0

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from common.geodesy import GeoOrigin
-from sim_bridge.dynamics import Weather
+from sim_bridge.dynamics import FDM_RATE_HZ, Weather
 from sim_bridge.kinematic import KinematicParams
 from sim_bridge.vehicle import Vehicle
 
@@ -33,14 +33,14 @@ class ModelSpec:
         dynamics: ``"kinematic"`` (:class:`sim_bridge.kinematic.KinematicVehicle`) or
             ``"jsbsim"`` (:class:`sim_bridge.dynamics.JSBSimVehicle`).
         kinematic: the kinematic model's limits, time constants and noise (m/s, deg, s).
-        fdm_rate_hz: JSBSim integration rate, Hz.
+        fdm_rate_hz: JSBSim integration rate, Hz (default :data:`~sim_bridge.dynamics.FDM_RATE_HZ`).
         inner_loops: where JSBSim's PX4-like inner loops run (``"jsbsim"`` FCS or ``"python"``).
         weather: JSBSim's steady wind (m/s toward North / East) and turbulence.
     """
 
     dynamics: str = "kinematic"
     kinematic: KinematicParams = field(default_factory=KinematicParams)
-    fdm_rate_hz: float = 100.0
+    fdm_rate_hz: float = FDM_RATE_HZ
     inner_loops: str = "jsbsim"
     weather: Weather = field(default_factory=Weather)
 

@@ -16,7 +16,7 @@ Usage (the weights from ``evade train --dynamics jsbsim --seed 0`` at each rate,
 run with a ``--config`` that sets ``dynamics.jsbsim.fdm_rate: 100``; a training checkpoint
 ``runs/<run-id>/checkpoint_*.npz`` of each run at the same episode count works too)::
 
-    nice -n 10 .venv/bin/python scripts/jsbsim_rate_check.py \\
+    nice -n 10 .venv/bin/python -m scripts.jsbsim_rate_check \\
         --reference-weights runs/<run-100hz>/weights.npz --weights runs/<run-50hz>/weights.npz \\
         --seed 0 --json /tmp/jsbsim_rate_check.json
 """
@@ -30,8 +30,6 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agent.mdp import Ending
 from harness.checkpoint import (

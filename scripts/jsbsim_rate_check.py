@@ -94,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--episodes", type=int, help="evaluation entries (default: the config's)")
     p.add_argument("--workers", type=int, default=3, help="processes (one per evaluation)")
+    p.add_argument("--runs", default="A,B,C", help="which of the runs A, B, C (default all)")
     p.add_argument("--json", help="write the result here too")
     p.add_argument("--continue", dest="cont", nargs=3, metavar=("CHECKPOINT", "EPISODES", "OUT"),
                    help="instead: learn EPISODES more from CHECKPOINT at --rate")  # fmt: skip
@@ -116,6 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     if a.weights is None:
         del jobs["B"]
+    for k in [k for k in jobs if k not in a.runs.split(",")]:
+        del jobs[k]
     with ProcessPoolExecutor(max_workers=max(1, a.workers)) as pool:
         runs = dict(zip(jobs, pool.map(_evaluate, jobs.values()), strict=True))
     goal = {k: np.asarray(r["ending"]) == int(Ending.GOAL) for k, r in runs.items()}
@@ -138,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
           "| McNemar exact p | mid-p |")  # fmt: skip
     print("|---|---|---|---|---|")
     for first, second in (("B", "A"), ("C", "A")):
-        if first not in goal:
+        if first not in goal or second not in goal:
             continue
         pc = paired_comparison([goal[first]], [goal[second]], over_seeds=False)
         out["paired"][f"{first} vs {second}"] = pc

@@ -92,31 +92,25 @@ def guide_function(
 ) -> Callable[[DesiredAttitude, VehicleState], AttitudeSetpoint]:
     """:func:`guide` with ``params`` bound, for Python loops that call it at every control step.
 
-    The same law, the same operations in the same order as :func:`attitude_setpoint` (so the
-    same bits: ``tests/test_kinematic_guidance.py`` compares them on random states), written
-    in plain Python over local constants: calling the compiled function from Python costs a
-    few microseconds of argument typing for the parameter tuple alone.
+    It runs :func:`attitude_setpoint`'s own source as plain Python (numba's ``py_func``: one
+    law, not a twin), because calling the compiled function from Python costs microseconds of
+    argument typing for the parameter tuple alone. The same operations in the same order give
+    the same bits (``tests/test_kinematic_guidance.py``, ``tests/test_fastloop.py``).
     """
     p = params or GuidanceParams()
-    gain, rate_max, roll_lim = p.heading_gain, p.turn_rate_max, p.roll_limit
-    h_gain, p_max, p_min, v_gain = p.height_gain, p.pitch_max, p.pitch_min, p.speed_gain
-    slope = (p.trim_thrust_high - p.trim_thrust_low) / (p.trim_speed_high - p.trim_speed_low)
-    t_low, v_low = p.trim_thrust_low, p.trim_speed_low
-    degrees, atan, radians = math.degrees, math.atan, math.radians
+    law = getattr(attitude_setpoint, "py_func", attitude_setpoint)
 
     def setpoint(desired: DesiredAttitude, state: VehicleState) -> AttitudeSetpoint:
-        des_speed, des_heading, des_height = desired
-        speed = state.speed
-        err = des_heading - state.heading
-        if err < -180.0 or err >= 180.0:
-            err = (err + 180.0) % 360.0 - 180.0
-        rate = min(max(gain * err, -rate_max), rate_max)
-        roll = degrees(atan(max(speed, 1.0) * radians(rate) / G))
-        roll = min(max(roll, -roll_lim), roll_lim)
-        pitch = min(max(h_gain * (des_height - state.height), p_min), p_max)
-        trim = t_low + slope * (des_speed - v_low)
-        thrust = min(max(trim + v_gain * (des_speed - speed), 0.0), 1.0)
-        yaw = des_heading if 0.0 <= des_heading < 360.0 else des_heading % 360.0
-        return AttitudeSetpoint(roll, pitch, yaw, thrust)
+        return AttitudeSetpoint(
+            *law(
+                p,
+                desired.speed,
+                desired.heading,
+                desired.height,
+                state.speed,
+                state.heading,
+                state.height,
+            )
+        )
 
     return setpoint

@@ -122,8 +122,13 @@ class GroundStation:
     def __init__(self, scenario: Scenario, f: VehicleLink, e: VehicleLink, *,
                  guidance_f: GuidanceParams, guidance_e: GuidanceParams,
                  settings: StationSettings, rng: np.random.Generator,
-                 log: Callable[[Transition], None] | None = None) -> None:  # fmt: skip
+                 log: Callable[[Transition], None] | None = None,
+                 observer: Callable[[str, GroundStation], None] | None = None) -> None:  # fmt: skip
         self.s, self.f, self.e, self.settings, self.rng = scenario, f, e, settings, rng
+        # live views (harness/live_view.py): called in the loop with "phase" after each
+        # transition and "sample" on each of f's telemetry samples; must return at once
+        self.observer = observer
+        self.agent: EpisodeAgent | None = None  # the episode's decision module (observers read)
         self.stream_f = SetpointStream(f, guidance_f, settings.setpoint_rate)
         self.stream_e = SetpointStream(e, guidance_e, settings.setpoint_rate)
         self.log = log
@@ -145,6 +150,8 @@ class GroundStation:
             self._episode.transitions.append(tr)
         if self.log is not None:
             self.log(tr)
+        if self.observer is not None:
+            self.observer("phase", self)
 
     def acknowledge_reboots(self) -> None:
         """Accept the reboots seen so far (after a recovery has set the vehicles up again)."""
@@ -191,6 +198,8 @@ class GroundStation:
                     self._check_links()
                     if on_sample is not None:
                         on_sample()
+                    if self.observer is not None:
+                        self.observer("sample", self)
                     if t - t0 > limit:
                         raise PhaseTimeoutError(
                             f"{what}: not done after {limit:g} s autopilot time"
@@ -290,6 +299,7 @@ class GroundStation:
     async def run_episode(self, agent: EpisodeAgent) -> WireEpisode:
         """The paper's episode process once; LINK_LOST / ABORT endings are truncated."""
         ep = self._episode = WireEpisode(EpisodeStats())
+        self.agent = agent
         try:
             await self._fly(agent, ep)
         except LinkLostError as exc:

@@ -228,11 +228,14 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
               learner: SarsaLearner | None = None,
               on_episode: Callable[[FlyResult], None] | None = None,
               log: Callable[[Transition], None] | None = None,
-              autopilots: Autopilots | None = None) -> FlyResult:  # fmt: skip
+              autopilots: Autopilots | None = None,
+              observer: Callable[[str, GroundStation], None] | None = None
+              ) -> FlyResult:  # fmt: skip
     """Fly ``episodes`` episodes of ``policy`` (or Sarsa learning with ``train``).
 
     ``autopilots`` starts the vehicles in the run's folder (:func:`emulated_vehicles`,
-    :func:`px4_sitl_vehicles`); without it they must be running already.
+    :func:`px4_sitl_vehicles`); without it they must be running already. ``observer`` is the
+    ground station's observer hook (:class:`harness.live_view.LiveView`'s ``observe``).
     """
     if (train or policy == "learned") and (coder is None or learner is None):
         coder, learner = make_learner(cfg)
@@ -259,7 +262,7 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
             try:
                 await _fly_episodes(cfg, result, store, f, e, gf, ge, streams, agent,
                                     policy=policy, episodes=episodes, train=train, log=log,
-                                    on_episode=on_episode)  # fmt: skip
+                                    on_episode=on_episode, observer=observer)  # fmt: skip
             except (asyncio.CancelledError, KeyboardInterrupt):
                 result.status = "interrupted"
                 await _hold_both(f, e)  # while the vehicles still run
@@ -281,7 +284,9 @@ async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f:
                         e: VehicleLink, gf: Any, ge: Any, streams: Any, agent: EpisodeAgent, *,
                         policy: str, episodes: int, train: bool,
                         log: Callable[[Transition], None] | None,
-                        on_episode: Callable[[FlyResult], None] | None) -> None:  # fmt: skip
+                        on_episode: Callable[[FlyResult], None] | None,
+                        observer: Callable[[str, GroundStation], None] | None = None,
+                        ) -> None:  # fmt: skip
     """Connect, set up both vehicles and fly the episodes into ``result`` and the store."""
     run_id = result.run_id
     async with asyncio.TaskGroup() as tg:  # both links; the first failure cancels the other
@@ -296,6 +301,7 @@ async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f:
         settings=station_settings(cfg),
         rng=streams.entry,
         log=log,
+        observer=observer,
     )
     await gs.setup()
     t_wall, t_ap = time.monotonic(), f.tel.time or 0.0

@@ -35,6 +35,7 @@ EXAMPLES = """examples:
   .venv/bin/evade fly --config configs/emulated.yaml --start-sim --policy fixed-rule --episodes 20
   .venv/bin/evade fly --config configs/emulated.yaml --start-sim --train --episodes 50
   .venv/bin/evade fly --config configs/px4_sitl.yaml --start-px4 --episodes 5 --json | jq .counted
+  .venv/bin/evade fly --config configs/emulated.yaml --start-sim --episodes 20 --view-port 8765
 
 With --tlog a run leaves runs/<run-id>/f.tlog and e.tlog (the MAVLink exchanged with each
 vehicle, as QGroundControl writes tlogs: mavlogdump.py, MAVExplorer). Exit status 1 when more than
@@ -95,6 +96,17 @@ def register(sub: Subparsers) -> None:
         default=0,
         metavar="N",
         help="exit 0 with up to N episodes aborted / not counted (default 0: any gives exit 1)",
+    )
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="serve a live view (map, phase, action, tally) on http://127.0.0.1:PORT/",
+    )
+    p.add_argument(
+        "--view-port",
+        type=count,
+        metavar="N",
+        help="TCP port of --view on 127.0.0.1 (implies --view; default: any free port)",
     )
     p.set_defaults(sigterm=True)
 
@@ -166,8 +178,8 @@ def run(args: argparse.Namespace) -> int:
             with RunStore(args.store) as store:
                 return await fly(cfg, policy=args.policy, episodes=args.episodes, store=store,
                                  train=args.train, coder=coder, learner=learner,
-                                 on_episode=on_episode, log=log,
-                                 autopilots=autopilots)  # fmt: skip
+                                 on_episode=on_episode, log=log, autopilots=autopilots,
+                                 observer=view.observe if view else None)  # fmt: skip
         finally:
             if in_main:
                 loop.remove_signal_handler(signal.SIGTERM)
@@ -182,6 +194,15 @@ def run(args: argparse.Namespace) -> int:
         try:
             autopilots = px4_sitl_vehicles(cfg, px4_dir=args.px4_dir, simulator=args.simulator)
         except LinkError as exc:
+            raise CliError(str(exc)) from None
+    view = None
+    if args.view or args.view_port is not None:  # harness/live_view.py
+        from harness.live_view import LiveView, LiveViewError
+
+        view = LiveView(cfg.scenario_tuple(), args.view_port or 0)
+        try:
+            err.print(f"live view: {view.start()}", markup=False, highlight=False)
+        except LiveViewError as exc:
             raise CliError(str(exc)) from None
     try:
         try:
@@ -203,6 +224,9 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     except EmulatorStartError as exc:  # only this: any other RuntimeError is a bug to see
         raise CliError(str(exc)) from None
+    finally:
+        if view is not None:
+            view.close()
     s = summary(result)
     say = err.print if args.json else out.print  # with --json stdout holds the JSON alone
     say(f"run {result.run_id}: {s['episodes']} episodes through MAVLink "

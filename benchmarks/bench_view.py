@@ -6,7 +6,9 @@ without the view, the view with nobody watching, the view with its event stream 
 another process (curl), the view with a headless Chromium showing the page the whole run —
 ``rounds`` times, so slow drifts of the machine's load hit every arm alike. Reported per arm:
 decision lateness (f's autopilot time at the decision minus the time it was due, s; one
-telemetry period, 0.1 s, is the resolution), real-time factor; for the view its hook's own cost in the event loop (µs of wall time per
+telemetry period, 0.1 s, is the resolution), real-time factor, CPU time of this process (the
+ground station and the view; unlike lateness it hardly depends on the machine's load) per
+autopilot second; for the view its hook's own cost in the event loop (µs of wall time per
 call, calls per wall s), the samples it dropped, and the CPU the browser used (cores).
 
 ``python -m benchmarks view`` (``EVADE_BENCH_VIEW_EPISODES``, ``EVADE_BENCH_VIEW_ROUNDS``).
@@ -108,7 +110,9 @@ def run(episodes: int | None = None, rounds: int | None = None, k: float = 25.0)
     cfg = with_overrides(load_config("configs/emulated.yaml"), {
         "link.f.url": f"udpin://127.0.0.1:{base}", "link.e.url": f"udpin://127.0.0.1:{base + 1}",
         "link.speed_factor": k})  # fmt: skip
-    arms: dict[str, dict[str, list[float]]] = {a: {"late": [], "ep": [], "rtf": []} for a in ARMS}
+    arms: dict[str, dict[str, list[float]]] = {
+        a: {"late": [], "ep": [], "rtf": [], "cpu": [], "ap": []} for a in ARMS
+    }
     hook = {"calls": 0, "s": 0.0, "wall": 0.0, "dropped": 0, "errors": 0}
     browser_cpu = {"cpu_s": 0.0, "wall_s": 0.0, "clients": 0}
     load0 = os.getloadavg()
@@ -141,7 +145,7 @@ def run(episodes: int | None = None, rounds: int | None = None, k: float = 25.0)
                         hook["s"] += time.perf_counter() - t0
                         hook["calls"] += 1
 
-                t0 = time.monotonic()
+                t0, own0 = time.monotonic(), time.process_time()
                 cpu0 = _tree_cpu_s(browser.pid) if browser is not None else 0.0
                 try:
                     res = asyncio.run(fly(cfg, policy="fixed-rule", episodes=episodes,
@@ -159,6 +163,8 @@ def run(episodes: int | None = None, rounds: int | None = None, k: float = 25.0)
                         hook["errors"] += view.errors
                         view.close()
                 a = arms[arm]
+                a["cpu"].append(time.process_time() - own0)  # this process: station + view
+                a["ap"].append(res.autopilot_s)
                 for ep in res.episodes:
                     if ep.decision_lateness:
                         a["late"] += ep.decision_lateness
@@ -169,6 +175,8 @@ def run(episodes: int | None = None, rounds: int | None = None, k: float = 25.0)
                       f"mean lateness {np.mean(late):.4f} s, {res.realtime_factor:.1f}x, "
                       f"load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
     out = {name: _arm(a["late"], a["ep"], a["rtf"]) for name, a in arms.items()}
+    for name, a in arms.items():  # CPU of the ground station's process per autopilot second
+        out[name]["process_cpu_ms_per_autopilot_s"] = 1e3 * sum(a["cpu"]) / max(sum(a["ap"]), 1e-9)
     wo = np.asarray(arms["without"]["ep"])
     diffs = {}
     for name in ARMS[1:]:  # Welch interval over per-episode mean lateness

@@ -13,6 +13,15 @@ deque. Everything else — the model, JSON, HTTP — runs in the server's own th
 than :data:`INBOX_CAP` samples wait for the server thread, new samples are dropped (counted
 in ``dropped``), never waited for; phase transitions are never dropped.
 
+Open point (``python -m benchmarks view``, README "Live view"): the server's threads take the
+GIL about 10 times per wall second (draining the inbox, one SSE message per client). On a
+saturated machine a thread that holds the GIL and is then descheduled by the OS stalls the
+event loop until it runs again; measured at load averages of 20–38 on 2 cores the view with
+no page open was not distinguishable from no view, with a reader on ``/events`` the lateness
+estimates were worse but their intervals held 0. If a quiet machine shows the stream costing
+the loop, the next step is the server in its own process fed through a non-blocking pipe
+(the hook: one ``os.write``, EAGAIN counted as a dropped sample).
+
 The server (``http.server`` in a thread) binds 127.0.0.1 only and answers requests whose
 ``Host`` header names the loopback (no DNS rebinding):
 

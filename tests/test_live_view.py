@@ -303,8 +303,8 @@ def test_the_page_in_chromium_shows_what_the_ground_station_sees(
             300))  # fmt: skip
         t.join(timeout=60)
         final = view.snapshot()
+    assert page, f"the page never showed episode {at[0]}'s decision {at[1]} ({failure})"
     assert not failure, failure
-    assert page, f"the page never showed episode {at[0]}'s decision {at[1]}"
     assert page["phase"] == "decide" and page["nDec"] >= at[1]
     assert page["actionText"] == page["action"]["name"] in ACTION_NAMES
     # the page's tracks are the ground station's picture, sample by sample

@@ -33,8 +33,9 @@ def test_fuzz_emulator_bounded() -> None:
 
 @pytest.mark.slow
 def test_fuzz_hil_simulator_bounded() -> None:
-    # physics must advance after each burst (by any amount: see the report on lockstep pace)
-    s = fuzz_hil(9_000, seed=12, check_every=3_000, min_advance_us=0, log=lambda _: None)
+    # physics must advance after each burst by more than 0.2 s of simulation time within 5 s
+    # (with a parser that fell behind garbage it advanced one step per lockstep timeout)
+    s = fuzz_hil(9_000, seed=12, check_every=3_000, min_advance_us=200_000, log=lambda _: None)
     print(s.line())
     assert s.crashes == 0 and not s.failed_checks, s.failed_checks
     assert sum(s.frames.values()) >= 9_000 and s.checks >= 3

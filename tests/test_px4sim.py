@@ -552,3 +552,28 @@ def test_instance_weather_per_vehicle_and_bad_spec(capsys):
             parse_px4_args(["--px4", "--instances", "2", "--instance-weather", bad])
         assert exc.value.code == 2
         assert "--instance-weather" in capsys.readouterr().err
+
+
+def test_actuator_messages_behind_garbage_are_all_parsed():
+    """Garbage in PX4's byte stream costs the frames it swallows, never the ones after it.
+
+    The parser used to be pymavlink's non-robust mode: after the first bad prefix each read
+    consumed one byte, so the HIL_ACTUATOR_CONTROLS behind garbage were never seen and
+    lockstep stepped once per timeout (``make fuzz``: 0.32 s of physics in 117 s).
+    """
+    import random
+
+    from sim_bridge.px4sim.server import Px4SimInstance
+
+    inst = Px4SimInstance(Px4SimConfig(speed_factor=0.0, prearm="free"), 0)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    rng = random.Random(3)
+    controls = [0.0] * 16
+    n = 200
+    for i in range(n):
+        garbage = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 60)))
+        garbage = garbage.replace(b"\xfd", b"\x00").replace(b"\xfe", b"\x00")  # no fake header
+        frame = mavlink.MAVLink_hil_actuator_controls_message(i, controls, 129, 1).pack(mav)
+        inst._receive(garbage + frame)
+    assert inst.lockstep.received == n
+    assert inst._parser.buf_len() == 0  # nothing left behind to parse later

@@ -181,6 +181,7 @@ class Px4SimInstance:
         self.gps = GpsModel(noise=config.gps_noise, rng=rng_gps,
                             utc_epoch_usec=int(time.time() * 1e6))  # fmt: skip
         self.mav = mavlink.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
+        self._parser = _robust_parser()
         self.step_index = 0
         self.lockstep = Lockstep()
         self._hold = HoldController()
@@ -272,6 +273,7 @@ class Px4SimInstance:
         self._controls = [0.0] * 16
         self._armed_last = False
         self.lockstep = Lockstep(enabled=cfg.serial is None, timeout_s=cfg.lockstep_timeout_s)
+        self._parser = _robust_parser()  # a new connection starts a new byte stream
         self.stats = InstanceStats(sessions=self.stats.sessions + 1, connected=True,
                                    respawns=self.stats.respawns,
                                    launches=self.stats.launches,
@@ -317,9 +319,10 @@ class Px4SimInstance:
         if not data:
             return
         try:
-            msgs = self.mav.parse_buffer(data) or []
-        except Exception as exc:  # pymavlink: MAVError, rarely others
+            msgs = self._parser.parse_buffer(data) or []
+        except Exception as exc:  # robust mode returns BAD_DATA instead; anything else: resync
             log.debug("instance %d: bad frame: %s", self.index, exc)
+            self._parser = _robust_parser()
             return
         for msg in msgs:
             kind = msg.get_type()
@@ -434,6 +437,21 @@ class Px4SimInstance:
             log.info("instance %d: PX4 %s at t = %.3f s", self.index,
                      "armed" if armed else "disarmed", self.time_usec / 1e6)  # fmt: skip
         self._armed_last = armed
+
+
+def _robust_parser() -> mavlink.MAVLink:
+    """A parser of PX4's byte stream that never falls behind it.
+
+    In robust mode pymavlink returns garbage as BAD_DATA and goes on with the next byte, so
+    one ``parse_buffer`` call consumes all it was given. Without it (as this module had it, on
+    the object that also packs the simulator's messages) the first bad prefix raises, and after
+    it each call consumes one byte and returns: under garbage the buffer grew by every read
+    while the parser advanced a byte a read, the HIL_ACTUATOR_CONTROLS behind it were never
+    parsed, and lockstep stepped once per timeout (``make fuzz``: 0.32 s of physics in 117 s).
+    """
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    return parser
 
 
 def open_instances(config: Px4SimConfig) -> list[Px4SimInstance]:

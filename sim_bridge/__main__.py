@@ -63,6 +63,16 @@ def _parser() -> argparse.ArgumentParser:
         help="keep a ULog per arming, vehicle i in DIR/<i>/<date>/<time>.ulg, downloadable "
         "over MAVLink (LOG_REQUEST_LIST/DATA); default: no logs",
     )
+    key = p.add_mutually_exclusive_group()
+    key.add_argument("--signing-key-file", default=None, metavar="PATH",
+                     help="MAVLink 2 signing key (32 bytes or 64 hex digits) the vehicles "
+                     "start with (sets MAV_SIGN_CFG 2 unless --param sets it)")  # fmt: skip
+    key.add_argument(
+        "--signing-key-env",
+        default=None,
+        metavar="NAME",
+        help="the same from an environment variable (64 hex digits)",
+    )
     _px4_arguments(p)
     return p
 
@@ -219,6 +229,15 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
                  f"{', '.join(known.names())})")  # fmt: skip
         if not known.set(name, params[name]):
             fail(f"--param {item}: must be a finite number in {spec.min:g}..{spec.max:g}")
+    key = None
+    if a.signing_key_file is not None or a.signing_key_env is not None:
+        from common.signing import SigningKeyError, load_key
+
+        try:
+            key = load_key(file=a.signing_key_file, env=a.signing_key_env)
+        except SigningKeyError as exc:
+            fail(str(exc))
+        params.setdefault("MAV_SIGN_CFG", 2.0)
     homes = [tuple(_floats(p, "--home", raw, 2)) for raw in a.home] or None
     if homes is not None and len(homes) != a.vehicles:
         p.error(f"--home given {len(homes)} times for {a.vehicles} vehicles (once per vehicle)")
@@ -228,6 +247,7 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
         api_bind_port=a.api_bind_port, gcs_port=a.gcs_port, gcs_bind_port=a.gcs_bind_port,
         airborne=a.airborne, start_height=a.start_height, params=params, homes=homes,
         log_dir=a.log_dir,
+        signing_key=key,
     )  # fmt: skip
 
 
@@ -288,9 +308,24 @@ def _config_file(argv: list[str]) -> EmulatorConfig:
         raise SystemExit(2)
     try:
         with open(rest[0], encoding="utf-8") as fh:
-            return EmulatorConfig.from_json(fh.read())
+            config = EmulatorConfig.from_json(fh.read())
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         print(f"error: --config {rest[0]}: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    import os
+
+    from sim_bridge.px4emu.runner import SIGNING_KEY_ENV
+
+    if os.environ.get(SIGNING_KEY_ENV) is None:
+        return config
+    from dataclasses import replace
+
+    from common.signing import SigningKeyError, load_key
+
+    try:  # the parent's signing key: in the environment, never in the file
+        return replace(config, signing_key=load_key(env=SIGNING_KEY_ENV))
+    except SigningKeyError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
 
 

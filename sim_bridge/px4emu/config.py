@@ -12,6 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, GCS_PORT
+from common.signing import SigningKey
 from sim_bridge.model_spec import DYNAMICS, ModelSpec, build_model
 from sim_bridge.px4emu.geo import GeoOrigin
 from sim_bridge.vehicle import Vehicle
@@ -38,6 +39,8 @@ class VehicleConfig:
         log_dir: the vehicle's log directory (PX4's ``<storage>/log``): a ULog per arming in
             ``<log_dir>/<date>/<time>.ulg`` (:mod:`.flight_log`), served over MAVLink's log
             protocol (:mod:`.log_handler`); None keeps no logs.
+        signing_key: the MAVLink 2 signing key the vehicle starts with (None: signing off
+            until a SETUP_SIGNING; :mod:`.signing`). Never printed (``repr`` hides it).
     """
 
     instance: int = 0
@@ -59,6 +62,7 @@ class VehicleConfig:
     params: dict[str, float] = field(default_factory=dict)
     model: ModelSpec | None = None
     log_dir: str | None = None
+    signing_key: SigningKey | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.model is not None and self.model.dynamics != self.dynamics:

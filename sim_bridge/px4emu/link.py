@@ -25,6 +25,13 @@ and counted; so are frames of an unknown message id, whose CRC pymavlink cannot 
 ``UNKNOWN_<id>`` carries no CRC_EXTRA, so it is never "accepted"). Frames addressed to another
 system or component are dropped and counted, and a full queue drops and counts the newest
 frame. Handlers that find a field out of range call :meth:`MavlinkLink.count_out_of_range`.
+
+MAVLink 2 signing (:mod:`.signing`, PX4 main's ``MavlinkSignControl``; PX4 v1.16 has none): with
+a key active on the link every frame sent is signed, and a received frame without a valid
+signature (unsigned, wrongly signed, replayed, stale) is dropped and counted
+(``rx_signature_rejected``) before it can latch the partner or reach a handler, unless PX4
+accepts it unsigned (RADIO_STATUS, ADSB_VEHICLE, COLLISION, or ``MAV_SIGN_CFG`` 0).
+SETUP_SIGNING is handled here, for this link only (``rx_setup_signing`` counts those obeyed).
 """
 
 from __future__ import annotations
@@ -37,6 +44,8 @@ from dataclasses import dataclass
 from struct import error as struct_error
 
 from pymavlink.dialects.v20 import common as mavlink
+
+from sim_bridge.px4emu.signing import LinkSigning
 
 QUEUE_SIZE = 512
 """Bounded receive queue length, frames."""
@@ -61,6 +70,8 @@ class LinkStats:
     rx_other_source: int = 0
     rx_out_of_range: int = 0
     rx_queue_dropped: int = 0
+    rx_signature_rejected: int = 0
+    rx_setup_signing: int = 0
     tx_frames: int = 0
     tx_clamped: int = 0
     tx_errors: int = 0
@@ -101,6 +112,7 @@ class MavlinkLink:
         bind: (host, port) to bind.
         remote: (host, port) to send to until a partner has spoken (loopback host), or for
             good (any other host: PX4's ``-t``); see the module docstring.
+        signing: this link's signing state (None: no signing, as PX4 v1.16).
 
     Attributes:
         remote: where frames go now.
@@ -115,8 +127,10 @@ class MavlinkLink:
         compid: int,
         bind: tuple[str, int],
         remote: tuple[str, int],
+        signing: LinkSigning | None = None,
     ) -> None:
         self.name = name
+        self.signing = signing
         self.sysid = sysid
         self.compid = compid
         self.bind = bind
@@ -169,6 +183,8 @@ class MavlinkLink:
                 clamp_fields(msg)
                 data = msg.pack(self._mav)
                 self.stats.tx_clamped += 1
+            if self.signing is not None:
+                data = self.signing.sign(data)
             self._transport.sendto(data, self.remote)
             self.stats.tx_frames += 1
         except (OSError, ValueError, TypeError, OverflowError, struct_error):
@@ -194,6 +210,18 @@ class MavlinkLink:
             self._parser = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
             self._parser.robust_parsing = True
         valid = [m for m in msgs if self._crc_valid(m)]
+        signed: set[int] = set()  # ids of the frames with a valid signature
+        if self.signing is not None and self.signing.active:
+            kept = []
+            for m in valid:
+                ok, good = self.signing.check(bytes(m.get_msgbuf()), m.get_msgId())
+                if ok:
+                    kept.append(m)
+                    if good:
+                        signed.add(id(m))
+                else:
+                    self.stats.rx_signature_rejected += 1
+            valid = kept
         if not valid:
             return
         if not self.latched:
@@ -205,11 +233,30 @@ class MavlinkLink:
             if not self._addressed_to_us(msg):
                 self.stats.rx_foreign += 1
                 continue
+            if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_SETUP_SIGNING:
+                self._setup_signing(msg, id(msg) in signed, (addr[0], addr[1]) == self.remote)
+                continue
             self.stats.rx_frames += 1
             try:
                 self._queue.put_nowait(msg)
             except asyncio.QueueFull:
                 self.stats.rx_queue_dropped += 1
+
+    def _setup_signing(self, msg: mavlink.MAVLink_message, signed: bool,
+                       from_partner: bool) -> None:  # fmt: skip
+        """SETUP_SIGNING for this link (:meth:`.signing.LinkSigning.setup`); PX4 v1.16 and a
+        link built without signing ignore it."""
+        if self.signing is None:
+            return
+        if msg.target_system != self.sysid:  # PX4 main: SETUP_SIGNING is for one system
+            self.stats.rx_foreign += 1
+            return
+        secret = bytes(msg.secret_key)[:32].ljust(32, b"\0")  # pymavlink strips trailing zeros
+        if self.signing.setup(secret, int(msg.initial_timestamp), signed=signed,
+                              from_partner=from_partner) is None:  # fmt: skip
+            self.stats.rx_setup_signing += 1
+        else:
+            self.stats.rx_signature_rejected += 1
 
     def _crc_valid(self, msg: mavlink.MAVLink_message) -> bool:
         """False (and counted) for BAD_DATA and for CRC-less frames of unknown message ids."""

@@ -36,6 +36,11 @@ GF_ACTION                 INT32   2        geofence action: 0 None, 1 Warning, 2
 MAV_SYS_ID                INT32   1        system id (set per instance; takes effect on restart)
 MAV_TYPE                  INT32   1        MAV_TYPE in HEARTBEAT (1 fixed wing)
 SYS_HITL                  INT32   0        HITL flag; stored only
+MAV_SIGN_CFG              INT32   0        MAVLink signing: 0 unsigned frames accepted,
+                                           1 required except on USB, 2 always required
+                                           (PX4 main / v1.17, PR #25284; not in v1.16; the
+                                           emulator has no USB link, so 1 acts as 2;
+                                           :mod:`.signing`)
 SIM_GPS_USED              INT32   10       simulated satellites (PX4 v1.16 sensor_gps_sim
                                            parameters.c default, also on SIH)
 SIM_GPS_FIX               INT32   3        simulated GPS_FIX_TYPE (emulator only; < 3: the GPS
@@ -90,6 +95,7 @@ PX4_SUBSET: tuple[ParamSpec, ...] = (
     ParamSpec("MAV_SYS_ID", INT32, 1, 1, 250),
     ParamSpec("MAV_TYPE", INT32, 1, 0, 40),
     ParamSpec("SYS_HITL", INT32, 0, -1, 2),
+    ParamSpec("MAV_SIGN_CFG", INT32, 0, 0, 2),
     ParamSpec("SIM_GPS_USED", INT32, 10, 0, 50),
     ParamSpec("SIM_GPS_FIX", INT32, 3, 0, 8),
     ParamSpec("SIM_BAT_PCT", REAL32, 100.0, 0.0, 100.0),

@@ -39,6 +39,7 @@ from common.ports import (
     GCS_BIND_PORT,
     GCS_PORT,
 )
+from common.signing import SigningKey
 from sim_bridge.model_spec import ModelSpec
 from sim_bridge.px4emu.clock import speed_factor_from_env
 from sim_bridge.px4emu.config import VehicleConfig
@@ -53,6 +54,8 @@ EXIT_VEHICLE_FAILED = 3
 """Exit status of ``python -m sim_bridge`` when a vehicle's task failed (see :func:`serve`)."""
 OUTPUT_LINES_KEPT = 500
 """Lines of an emulator child's output kept in memory (all of them go to its log file)."""
+SIGNING_KEY_ENV = "EVADE_EMULATOR_SIGNING_KEY"
+"""Environment variable through which :class:`EmulatorProcess` hands its child the key."""
 SENSOR_DEFAULTS = {"SIM_GPS_FIX": 3, "SIM_GPS_USED": 10, "SIM_BAT_PCT": 100}
 
 
@@ -73,6 +76,9 @@ class EmulatorConfig:
         bind_host, remote_host: where to bind, where to send.
         airborne: start every vehicle armed and loitering at ``start_height`` m.
         params: PX4 parameter overrides for every vehicle.
+        signing_key: the MAVLink 2 signing key every vehicle starts with (None: off). A child
+            process gets it in the environment variable :data:`SIGNING_KEY_ENV`, never on its
+            command line (which ``ps`` shows to every user).
         gps_fix, gps_satellites, battery_remaining: the sensor state every vehicle reports
             (GPS_FIX_TYPE, satellites, percent), to provoke failing checks; they become the
             simulator parameters SIM_GPS_FIX, SIM_GPS_USED and SIM_BAT_PCT (:mod:`.params`),
@@ -110,6 +116,7 @@ class EmulatorConfig:
     models: Sequence[ModelSpec] | None = None
     seed: int = 0
     log_dir: str | None = None
+    signing_key: SigningKey | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.models is not None:
@@ -119,8 +126,9 @@ class EmulatorConfig:
                 raise ValueError(f"every model must have dynamics {self.dynamics!r}")
 
     def to_json(self) -> str:
-        """Every setting as JSON (:meth:`from_json` reads it back, strictly)."""
-        data = {f.name: getattr(self, f.name) for f in fields(self)}
+        """Every setting as JSON (:meth:`from_json` reads it back, strictly) — except the
+        signing key, which never goes into a file (:data:`SIGNING_KEY_ENV`)."""
+        data = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "signing_key"}
         data["origin"] = {"lat": self.origin.lat, "lon": self.origin.lon, "alt": self.origin.alt}
         data["homes"] = [list(h) for h in self.homes] if self.homes is not None else None
         data["models"] = [m.to_dict() for m in self.models] if self.models is not None else None
@@ -140,7 +148,7 @@ class EmulatorConfig:
             raise ValueError(f"not JSON: {exc}") from None
         if not isinstance(data, dict):
             raise ValueError("the emulator configuration must be a JSON object")
-        known = {f.name for f in fields(cls)}
+        known = {f.name for f in fields(cls)} - {"signing_key"}
         if set(data) - known:
             raise ValueError(f"unknown keys {sorted(set(data) - known)}")
         out = dict(data)
@@ -181,6 +189,7 @@ class EmulatorConfig:
                     params={**self._sensor_params(), **self.params},
                     model=self.models[i] if self.models is not None else None,
                     log_dir=None if self.log_dir is None else os.path.join(self.log_dir, str(i)),
+                    signing_key=self.signing_key,
                 )
             )  # fmt: skip
         return out
@@ -208,6 +217,8 @@ class EmulatorConfig:
         for name, value in self._sensor_params().items():
             if name not in self.params:
                 args += ["--param", f"{name}={value}"]
+        if self.signing_key is not None:
+            args += ["--signing-key-env", SIGNING_KEY_ENV]
         return args
 
     def _sensor_params(self) -> dict[str, float]:
@@ -333,6 +344,9 @@ class EmulatorProcess:
         cmd = [sys.executable, "-m", "sim_bridge", "--config", self._config_path]
         # the child stops by itself if this process dies (sim_bridge.__main__ watches its ppid)
         env = dict(os.environ, PYTHONUNBUFFERED="1", EVADE_PARENT_PID=str(os.getpid()))
+        env.pop(SIGNING_KEY_ENV, None)  # a key only when this config has one
+        if self.config.signing_key is not None:
+            env[SIGNING_KEY_ENV] = self.config.signing_key.secret.hex()
         self.proc = subprocess.Popen(
             cmd,
             stdout=subprocess.PIPE,

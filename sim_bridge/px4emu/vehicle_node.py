@@ -49,6 +49,7 @@ from sim_bridge.px4emu.log_handler import LogHandler
 from sim_bridge.px4emu.mission import MissionManager, feasibility
 from sim_bridge.px4emu.offboard import OffboardMonitor
 from sim_bridge.px4emu.params import ParamStore
+from sim_bridge.px4emu.signing import LinkSigning
 
 log = logging.getLogger(__name__)
 R = mavlink
@@ -87,11 +88,15 @@ class EmulatedVehicle:
         self.params = ParamStore(**{"MAV_SYS_ID": cfg.sysid, **rcs_speed_factor_params(),
                                     **cfg.params})  # fmt: skip
         h = (cfg.bind_host, cfg.remote_host)
+        mode = lambda: int(self.params["MAV_SIGN_CFG"])  # noqa: E731 (read per frame, as PX4)
+        # link ids as PX4 SITL's instances: GCS link first (instance 0), offboard API second
         self.links = {
             "api": MavlinkLink("api", sysid=self.sysid, compid=COMPID,
-                               bind=(h[0], cfg.api_bind_port), remote=(h[1], cfg.api_port)),
+                               bind=(h[0], cfg.api_bind_port), remote=(h[1], cfg.api_port),
+                               signing=LinkSigning(cfg.signing_key, 1, mode)),
             "gcs": MavlinkLink("gcs", sysid=self.sysid, compid=COMPID,
-                               bind=(h[0], cfg.gcs_bind_port), remote=(h[1], cfg.gcs_port)),
+                               bind=(h[0], cfg.gcs_bind_port), remote=(h[1], cfg.gcs_port),
+                               signing=LinkSigning(cfg.signing_key, 0, mode)),
         }  # fmt: skip
         self.streams = {
             "api": telemetry.StreamScheduler(onboard=True),

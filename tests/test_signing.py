@@ -1,0 +1,250 @@
+"""MAVLink 2 signing (issue 13, item 3): the rules, the emulator as PX4 main, the ground station.
+
+Everything on 127.0.0.1, ports from ``free_port_block``. The PX4 v1.16 test (what real PX4 does
+with signing: nothing) is in ``tests/test_px4_signing.py``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import socket
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from common.signing import (
+    BAD_SIGNATURE,
+    REPLAYED,
+    STALE,
+    STALE_NEW_STREAM,
+    UNSIGNED,
+    Signer,
+    SigningKey,
+    SigningKeyError,
+    Verifier,
+    is_signed,
+    load_key,
+    timestamp_now,
+)
+from sim_bridge.px4emu.runner import EmulatorConfig, run_vehicles, with_ports
+from tests.conformance.conftest import free_port_block
+
+KEY = SigningKey(bytes(range(100, 132)), "test")
+OTHER = SigningKey(bytes(range(1, 33)), "other")
+GCS = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+
+
+def _hb(mav: mavlink.MAVLink = GCS) -> bytes:
+    return mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav)
+
+
+# -- the rules ----------------------------------------------------------------------------------
+
+
+def test_our_signature_is_pymavlinks_and_back() -> None:
+    signed = Signer(KEY, link_id=3).sign(_hb())
+    assert signed is not None and is_signed(signed) and signed[-13] == 3
+    rx = mavlink.MAVLink(None)
+    rx.signing.secret_key = KEY.secret
+    (msg,) = rx.parse_buffer(signed)
+    assert msg.get_type() == "HEARTBEAT" and msg._signed  # pymavlink checks it valid
+    tx = mavlink.MAVLink(None, srcSystem=9, srcComponent=1)
+    tx.signing.secret_key, tx.signing.sign_outgoing = KEY.secret, True
+    tx.signing.timestamp, tx.signing.link_id = timestamp_now(), 1
+    assert Verifier(KEY).check(_hb(tx)) is None
+
+
+def test_unsigned_wrong_key_replay_and_stale_are_refused() -> None:
+    v = Verifier(KEY)
+    s = Signer(KEY)
+    first = s.sign(_hb())
+    assert v.check(_hb()) == UNSIGNED
+    assert v.check(Signer(OTHER).sign(_hb())) == BAD_SIGNATURE
+    garbage = bytearray(first)
+    garbage[-6:] = b"\x00" * 6
+    assert v.check(bytes(garbage)) == BAD_SIGNATURE
+    assert v.check(first) is None
+    assert v.check(first) == REPLAYED  # the same frame again
+    assert v.check(s.sign(_hb())) is None  # the next one is newer
+    old = Signer(KEY, link_id=7, wall=lambda: time.time() - 61.0)  # a new stream, 61 s behind
+    assert v.check(old.sign(_hb())) == STALE
+    recent = Signer(KEY, link_id=8, wall=lambda: time.time() - 50.0)
+    assert v.check(recent.sign(_hb())) is None
+    assert STALE_NEW_STREAM == 60 * 100_000
+
+
+def test_a_forged_frame_does_not_lock_the_real_stream_out() -> None:
+    """A wrong signature with a far-future timestamp changes no stream (pymavlink 2.4's
+    check_signature stores it first, so the real sender would be refused as a replay)."""
+    v = Verifier(KEY)
+    s = Signer(KEY)
+    assert v.check(s.sign(_hb())) is None
+    forger = Signer(OTHER)
+    forger.timestamp = 2**48 - 10
+    assert v.check(forger.sign(_hb())) == BAD_SIGNATURE
+    assert v.check(s.sign(_hb())) is None
+    py = mavlink.MAVLink(None)  # what pymavlink does with the same three frames
+    py.signing.secret_key = KEY.secret
+    py.signing.timestamp = timestamp_now()
+    s2, f2 = Signer(KEY, 5), Signer(OTHER, 5)
+    f2.timestamp = 2**48 - 10
+    py.parse_buffer(s2.sign(_hb()))
+    with pytest.raises(mavlink.MAVError):  # the forged one: invalid signature
+        py.parse_buffer(f2.sign(_hb()))
+    with pytest.raises(mavlink.MAVError):  # and now the real sender is locked out
+        py.parse_buffer(s2.sign(_hb()))
+
+
+def test_keys_load_from_file_or_env_and_errors_never_show_them(tmp_path: Path,
+                                                                monkeypatch) -> None:  # fmt: skip
+    raw = tmp_path / "raw.key"
+    raw.write_bytes(KEY.secret)
+    hexf = tmp_path / "hex.key"
+    hexf.write_text(KEY.secret.hex() + "\n")
+    monkeypatch.setenv("EVADE_TEST_KEY", KEY.secret.hex())
+    assert load_key(file=raw) == load_key(file=hexf) == load_key(env="EVADE_TEST_KEY") == KEY
+    assert KEY.secret.hex() not in repr(load_key(file=raw)) and "raw.key" in str(load_key(file=raw))
+    bad = {"short": KEY.secret.hex()[:-2], "nothex": "zz" * 32, "zero": "00" * 32}
+    for name, text in bad.items():
+        (tmp_path / name).write_text(text)
+        with pytest.raises(SigningKeyError) as err:
+            load_key(file=tmp_path / name)
+        assert text not in str(err.value) and text[:8] not in str(err.value)
+    with pytest.raises(SigningKeyError, match="not set"):
+        load_key(env="EVADE_TEST_NO_SUCH_KEY")
+    with pytest.raises(SigningKeyError, match="directory"):
+        load_key(file=tmp_path)
+    with pytest.raises(TypeError):
+        import pickle
+
+        pickle.dumps(KEY)
+
+
+# -- the emulator, as PX4 main's MavlinkSignControl -------------------------------------------
+
+
+class _Peer:
+    """A UDP peer of the emulator's offboard-API link (the ground station's port or another)."""
+
+    def __init__(self, port: int, dest: tuple[str, int]) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.setblocking(False)
+        self.dest = dest
+        self.parser = mavlink.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.raw: list[bytes] = []
+
+    def send(self, data: bytes) -> None:
+        self.sock.sendto(data, self.dest)
+
+    async def recv(self, seconds: float, want=lambda m: True):
+        """The first received message ``want`` accepts within ``seconds`` (bounded)."""
+        deadline = time.monotonic() + seconds
+        for _ in range(200_000):
+            if time.monotonic() >= deadline:
+                return None
+            try:
+                data = self.sock.recv(65536)
+            except BlockingIOError:
+                await asyncio.sleep(0.005)
+                continue
+            self.raw.append(data)
+            for m in self.parser.parse_buffer(data) or []:
+                if m.get_type() != "BAD_DATA" and want(m):
+                    return m
+        return None
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _ack_of(cmd: int):
+    return lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd
+
+
+def _rtl() -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_command_long_message(1, 1, 20, 0, *[math.nan] * 7)
+
+
+async def test_emulator_with_a_key_refuses_foreign_and_garbage_signed_commands() -> None:
+    base = free_port_block()
+    cfg = with_ports(EmulatorConfig(vehicles=1, speed_factor=1.0, airborne=True,
+                                    params={"MAV_SIGN_CFG": 2}, signing_key=KEY), base)  # fmt: skip
+    async with run_vehicles(cfg) as swarm:
+        v = swarm.vehicles[0]
+        gs = _Peer(base, ("127.0.0.1", base + 40))
+        signer = Signer(KEY, link_id=0)
+        try:
+            gs.send(signer.sign(_hb()))  # latches the ground station's address
+            tel = await gs.recv(3.0, lambda m: m.get_type() == "GLOBAL_POSITION_INT")
+            assert tel is not None and tel._signed is False  # pymavlink: no key given
+            assert all(is_signed(d) for d in gs.raw)  # every frame the vehicle sent is signed
+            mode = v.mode
+            # sysid 77's RTL: unsigned, then with a garbage signature, then signed wrongly
+            foe = mavlink.MAVLink(None, srcSystem=77, srcComponent=1)
+            gs.send(_rtl().pack(foe))
+            garbage = bytearray(Signer(KEY).sign(_rtl().pack(foe)))
+            garbage[-6:] = os.urandom(6)
+            gs.send(bytes(garbage))
+            gs.send(Signer(OTHER).sign(_rtl().pack(foe)))
+            assert await gs.recv(1.0, _ack_of(20)) is None and v.mode == mode
+            link = v.links["api"]
+            assert link.stats.rx_signature_rejected == 3
+            assert link.signing.rejected == {UNSIGNED: 1, BAD_SIGNATURE: 2}
+            # RADIO_STATUS is accepted unsigned (PX4's unsigned_messages)
+            frames = link.stats.rx_frames
+            gs.send(mavlink.MAVLink_radio_status_message(200, 190, 100, 50, 40, 0, 0).pack(GCS))
+            await gs.recv(0.3, lambda m: False)
+            assert link.stats.rx_frames == frames + 1
+            # the same RTL signed with the key, from sysid 77: obeyed (signing authenticates
+            # the key holder, not a sysid)
+            gs.send(signer.sign(_rtl().pack(foe)))
+            ack = await gs.recv(2.0, _ack_of(20))
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        finally:
+            gs.close()
+
+
+async def test_setup_signing_only_from_the_partner_then_unsigned_frames_refused() -> None:
+    base = free_port_block()
+    cfg = with_ports(EmulatorConfig(vehicles=1, speed_factor=1.0, airborne=True,
+                                    params={"MAV_SIGN_CFG": 2}), base)  # fmt: skip
+    async with run_vehicles(cfg) as swarm:
+        v = swarm.vehicles[0]
+        link = v.links["api"]
+        dest = ("127.0.0.1", base + 40)
+        gs, foe = _Peer(base, dest), _Peer(0, dest)
+        setup = mavlink.MAVLink_setup_signing_message(1, 1, list(KEY.secret), timestamp_now())
+        try:
+            gs.send(_hb())  # no key yet: unsigned accepted, the partner latched
+            assert await gs.recv(3.0, lambda m: m.get_type() == "HEARTBEAT") is not None
+            foe.send(mavlink.MAVLink_setup_signing_message(1, 1, list(OTHER.secret),
+                                                           timestamp_now()).pack(GCS))  # fmt: skip
+            await gs.recv(0.3, lambda m: False)
+            assert not link.signing.active  # not from the partner: refused
+            gs.send(setup.pack(GCS))
+            await gs.recv(0.3, lambda m: False)
+            assert link.signing.active and link.signing.key == KEY
+            assert not v.links["gcs"].signing.active  # only the link it was sent on
+            gs.send(_rtl().pack(GCS))  # unsigned now: refused
+            assert await gs.recv(1.0, _ack_of(20)) is None
+            # an unsigned SETUP_SIGNING cannot turn it off, a signed one can
+            gs.send(mavlink.MAVLink_setup_signing_message(1, 1, [0] * 32, 0).pack(GCS))
+            await gs.recv(0.3, lambda m: False)
+            assert link.signing.active
+            signer = Signer(KEY)
+            gs.send(signer.sign(mavlink.MAVLink_setup_signing_message(1, 1, [0] * 32, 0)
+                                .pack(GCS)))  # fmt: skip
+            await gs.recv(0.3, lambda m: False)
+            assert not link.signing.active
+            gs.send(_rtl().pack(GCS))  # signing off again: obeyed unsigned
+            assert await gs.recv(2.0, _ack_of(20)) is not None
+            assert link.stats.rx_setup_signing == 2
+        finally:
+            gs.close()
+            foe.close()

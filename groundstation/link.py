@@ -26,10 +26,11 @@ import logging
 import math
 import time
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from common.geodesy import GeoOrigin
+from common.signing import SigningKey
 from common.types import AttitudeSetpoint, VehicleState
 from groundstation.tlog import UdpTap, tapped_mavsdk, taps
 from groundstation.trust import Frame, StateCheck, decode
@@ -84,7 +85,10 @@ async def open_system(s: LinkSettings, where: str, *, trust_sysid: bool = True,
     # tlog hook (groundstation/tlog.py): with s.tlog, the UDP link is recorded to that file
     if uses_tap(s):
         sdk = tapped_mavsdk(conf, s.tlog, sysid=s.sysid if trust_sysid else None,
-                            silence=s.link_timeout, observe=observe)  # fmt: skip
+                            silence=s.link_timeout, observe=observe,
+                            signing=s.signing)  # fmt: skip
+    elif s.signing is not None:  # MAVSDK 4.1 cannot sign: only the tap's UDP links can
+        raise LinkError(f"{where}: MAVLink signing needs a udpin:// or udpout:// URL")
     else:
         sdk = Mavsdk(conf)
     try:
@@ -127,14 +131,16 @@ class Telemetry:
 
 def uses_tap(s: LinkSettings) -> bool:
     """Whether link ``s`` goes through the ground station's own UDP socket (groundstation/
-    tlog.py: tlog recording, partner latch, frame checks) rather than MAVSDK's native UDP.
+    tlog.py: tlog recording, partner latch, frame checks, signing) rather than MAVSDK's native
+    UDP.
 
-    Only when a tlog is asked for (``link.tlog``, ``fly --tlog``): measured through two real
-    PX4 v1.16 instances at K = 5, feeding MAVSDK 4.1's ``raw://`` connection from Python made
-    decisions late by up to 0.3 s of autopilot time (mean 0.06 s) against ≤ 0.1 s (mean 0.01 s)
-    with MAVSDK's own socket (README "Real PX4 in the loop", Speed).
+    Only when a tlog or signing is asked for (``link.tlog``, ``fly --tlog``, ``link.signing``):
+    measured through two real PX4 v1.16 instances at K = 5, feeding MAVSDK 4.1's ``raw://``
+    connection from Python made decisions late by up to 0.3 s of autopilot time (mean 0.06 s)
+    against ≤ 0.1 s (mean 0.01 s) with MAVSDK's own socket (README "Real PX4 in the loop",
+    Speed).
     """
-    return s.tlog is not None and taps(s.url)
+    return (s.tlog is not None or s.signing is not None) and taps(s.url)
 
 
 @dataclass(frozen=True)
@@ -150,6 +156,7 @@ class LinkSettings:
     backoff: float = 0.5
     tlog: str | None = None  # record the link's MAVLink to this .tlog (groundstation/tlog.py)
     link_timeout: float = 3.0  # wall s a latched UDP partner must be silent before a re-latch
+    signing: SigningKey | None = field(default=None, repr=False)  # sign and verify (tlog.py)
 
 
 class VehicleLink:

@@ -20,6 +20,13 @@ components and invalid frames are dropped and counted, and MAVSDK's bytes go to 
 partner only. The tlog holds the frames MAVSDK was given and the bytes it sent — what the
 ground station acted on; dropped datagrams are counted (``UdpTap.filter.dropped``), not logged.
 Links use the tap whether or not they record a tlog (``writer`` None).
+
+MAVLink 2 signing lives here too, because MAVSDK 4.1 cannot sign (no signing in its
+``Configuration``, its C API or its plugins): with a key (``link.signing``) every frame MAVSDK
+hands over is signed before it is sent (:class:`common.signing.Signer`, link id 0; a frame that
+cannot be signed — MAVLink 1, an id without CRC_EXTRA — is dropped and counted, never sent
+unsigned), and every received frame is verified by the partner filter before MAVSDK sees it.
+The tlog records the signed frames as they went over the wire; the key itself is in no frame.
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ import time
 from pathlib import Path
 from typing import Any, BinaryIO
 
+from common.signing import Signer, SigningKey, Verifier
 from groundstation.trust import Frame, PartnerFilter, resolve, split_frames
 
 log = logging.getLogger("evade.tlog")
@@ -98,7 +106,7 @@ class UdpTap:
 
     def __init__(self, url: str, writer: TlogWriter | None, deliver: Any, *,
                  sysid: int | None = None, silence: float = 3.0,
-                 observe: Any = None) -> None:  # fmt: skip
+                 observe: Any = None, signing: SigningKey | None = None) -> None:  # fmt: skip
         m = _UDP_URL.match(url)
         if m is None:
             raise ValueError(f"not a udpin:// or udpout:// URL: {url}")
@@ -111,7 +119,11 @@ class UdpTap:
         else:
             self._sock.bind(("0.0.0.0" if host in ("", "0.0.0.0") else _local_for(host), 0))
             fixed = resolve(host, port)
-        self.filter = PartnerFilter(sysid, silence, fixed, name=url)
+        self.signer = Signer(signing) if signing is not None else None
+        self.unsignable = 0  # frames MAVSDK gave that could not be signed (dropped)
+        self._send_lock = threading.Lock()
+        verifier = Verifier(signing) if signing is not None else None
+        self.filter = PartnerFilter(sysid, silence, fixed, name=url, verifier=verifier)
         self._sock.settimeout(0.2)  # how often the receive thread checks for stop
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._receive, name=f"tlog {url}", daemon=True)
@@ -156,12 +168,41 @@ class UdpTap:
         remote = self.filter.destination()
         if remote is None or self._stop.is_set():
             return
+        if self.signer is None:
+            self._send(data, remote)
+            return
+        # MAVSDK sends from several threads: timestamps must go out in the order they were
+        # taken, or the vehicle refuses the older one as a replay
+        with self._send_lock:
+            data = self._sign(data)
+            if data:
+                self._send(data, remote)
+
+    def _send(self, data: bytes, remote: tuple[str, int]) -> None:
         if self.writer is not None:
             self.writer.write(data)
         try:
             self._sock.sendto(data, remote)
         except OSError as exc:  # the vehicle went away; MAVSDK's own timeouts handle it
             log.debug("tlog tap: send to %s failed: %s", remote, exc)
+
+    def _sign(self, data: bytes) -> bytes:
+        """Each frame of MAVSDK's bytes signed (those that cannot be: dropped, counted)."""
+        assert self.signer is not None
+        out = []
+        for frame in split_frames(data):
+            signed = self.signer.sign(frame)
+            if signed is None:
+                self.unsignable += 1
+                if self.unsignable == 1:
+                    log.warning("%s: a frame MAVSDK sent cannot be signed (MAVLink 1 or an "
+                                "unknown id): dropped, and counted from now on",
+                                self.filter.name)  # fmt: skip
+                continue
+            out.append(signed)
+        if self.filter.verifier is not None:
+            self.filter.verifier.observe_own(self.signer.timestamp)
+        return b"".join(out)
 
     def close(self) -> None:
         """Stop the receive thread (before MAVSDK is destroyed), close socket and log."""
@@ -185,7 +226,8 @@ def taps(url: str) -> bool:
 
 
 def tapped_mavsdk(configuration: Any, tlog: str | Path | None, *, sysid: int | None = None,
-                  silence: float = 3.0, observe: Any = None) -> Any:  # fmt: skip
+                  silence: float = 3.0, observe: Any = None,
+                  signing: SigningKey | None = None) -> Any:  # fmt: skip
     """An asyncio ``Mavsdk`` whose UDP connection goes through a :class:`UdpTap`.
 
     Use in place of ``Mavsdk(configuration)``: ``add_any_connection(url)`` with a UDP URL opens
@@ -209,7 +251,7 @@ def tapped_mavsdk(configuration: Any, tlog: str | Path | None, *, sysid: int | N
             writer = TlogWriter(tlog) if tlog else None
             try:
                 tap = UdpTap(connection_url, writer, raw.pass_received_raw_bytes, sysid=sysid,
-                             silence=silence, observe=observe)  # fmt: skip
+                             silence=silence, observe=observe, signing=signing)  # fmt: skip
             except Exception:
                 if writer is not None:
                     writer.close()

@@ -29,6 +29,13 @@ it has not checked (one 8-byte datagram would do):
   HEARTBEAT of the expected autopilot arrives from the new address (an autopilot restarted on a
   new port); it is logged at WARNING. ``udpout://`` never re-latches: its partner is the URL's.
 
+With a signing key (``link.signing``, :mod:`common.signing`) the filter also verifies every
+frame's MAVLink 2 signature before anything else looks at it: an unsigned, wrongly signed,
+replayed or stale frame is dropped and counted (``frames unsigned``, ``frames with bad
+signature``, ...), can latch nothing and never reaches MAVSDK — MAVSDK 4.1 itself cannot verify
+(its Configuration and its C API have no signing; the MAVLink C library it embeds accepts signed
+frames without checking them when no key is set up).
+
 :class:`StateCheck` — which states are physically possible: position jumps beyond the fastest
 ground speed times the autopilot time between the samples plus a margin, ground or airspeed above
 3 × the scenario's maximum airspeed, height jumps, and the autopilot clock going back by more
@@ -48,6 +55,8 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
+
+from common.signing import UNSIGNED, Verifier
 
 log = logging.getLogger("evade.trust")
 
@@ -185,8 +194,9 @@ class PartnerFilter:
 
     def __init__(self, sysid: int | None, silence: float = 3.0,
                  fixed: tuple[str, int] | None = None, clock: Callable[[], float] = time.monotonic,
-                 name: str = "link") -> None:  # fmt: skip
+                 name: str = "link", verifier: Verifier | None = None) -> None:  # fmt: skip
         self.sysid, self.silence, self.clock, self.name = sysid, silence, clock, name
+        self.verifier = verifier  # MAVLink 2 signatures checked first (None: no signing)
         self.partner: tuple[str, int] | None = fixed
         self.fixed = fixed is not None
         self.dropped: Counter[str] = Counter()
@@ -206,6 +216,15 @@ class PartnerFilter:
             log.warning("%s: dropping %s (first from %s; counted from now on)", self.name,
                         reason, addr)  # fmt: skip
 
+    def _verified(self, fr: Frame | str) -> Frame | str:
+        """``fr`` if its signature is valid (or no key is set), else the reason to drop it."""
+        if self.verifier is None or isinstance(fr, str):
+            return fr
+        reason = self.verifier.check(fr.raw)
+        if reason is None:
+            return fr
+        return "no signature" if reason == UNSIGNED else reason
+
     def _autopilot(self, fr: Frame | str, heartbeat: bool = False) -> bool:
         return (
             isinstance(fr, Frame)
@@ -217,7 +236,7 @@ class PartnerFilter:
 
     def accept(self, data: bytes, addr: tuple[str, int]) -> list[Frame]:
         """The frames of one datagram from ``addr`` that MAVSDK may see (maybe none)."""
-        checked = [check_frame(raw) for raw in split_frames(data)] if data else []
+        checked = [self._verified(check_frame(raw)) for raw in split_frames(data)] if data else []
         now = self.clock()
         if self.partner is None:
             first = next((fr for fr in checked if self._autopilot(fr)), None)

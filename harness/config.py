@@ -244,6 +244,32 @@ class VehicleLinkConfig(BaseModel):
     sysid: int = Field(ge=1, le=254)
 
 
+class SigningSection(BaseModel):
+    """MAVLink 2 signing of both links (issue 13, item 3; docs/signing.md).
+
+    The 32-byte key comes from ``key_file`` (32 raw bytes or 64 hex digits) or from the
+    environment variable ``key_env`` (64 hex digits) — exactly one. Only the file's path or the
+    variable's name is in the config (and so in the run store); the key is read when the run
+    starts and never written anywhere. The ground station signs every frame it sends and drops
+    every frame that is not validly signed; ``--start-sim`` starts the emulated vehicles with
+    the same key and ``MAV_SIGN_CFG`` 2. Needs ``udpin://``/``udpout://`` URLs (MAVSDK 4.1
+    cannot sign: the ground station's own UDP socket does it). PX4 v1.16 has no signing.
+    """
+
+    model_config = _STRICT
+    key_file: str | None = Field(None, min_length=1)
+    key_env: str | None = Field(None, pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+    def load(self) -> Any:
+        """The :class:`common.signing.SigningKey`; ConfigError (never showing it) if unusable."""
+        from common.signing import SigningKeyError, load_key
+
+        try:
+            return load_key(file=self.key_file, env=self.key_env)
+        except SigningKeyError as exc:
+            raise ConfigError(f"link.signing: {exc}") from None
+
+
 class LinkConfig(BaseModel):
     """The ground station's two vehicles and its timing (autopilot s unless marked wall)."""
 
@@ -277,6 +303,7 @@ class LinkConfig(BaseModel):
     # PX4 parameters the emulated vehicles start with under --start-sim (PX4 names and units)
     sim_params: dict[str, float] = Field(default_factory=dict)
     speed_factor: float = Field(1.0, gt=0.0, le=1000.0)  # expected K (and for --start-sim)
+    signing: SigningSection | None = None  # MAVLink 2 signing (off: None)
 
 
 class EvadeConfig(BaseModel):
@@ -337,6 +364,9 @@ def _cross_checks(cfg: EvadeConfig, source: str) -> None:
         w = cfg.tiles.widths.get(k)
         if w and abs(360.0 / w - round(360.0 / w)) > 1e-9:
             problems.append(f"tiles.widths.{k} = {w}: must divide 360 (angles wrap)")
+    sg = cfg.link.signing
+    if sg is not None and (sg.key_file is None) == (sg.key_env is None):
+        problems.append("link.signing needs exactly one of key_file and key_env")
     if problems:
         raise ConfigError("\n".join(f"{source}: {p}" for p in problems))
 

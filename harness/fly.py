@@ -103,8 +103,9 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None,
         airborne=True, start_height=s.height,
         # set up as `evade preflight` expects: Hold on offboard loss, the configured loiter radius
         params={"NAV_LOITER_RAD": s.loiter_radius, "COM_OBL_RC_ACT": 5, "MIS_TKO_LAND_REQ": 0,
-                **link.sim_params},
+                **({"MAV_SIGN_CFG": 2} if link.signing else {}), **link.sim_params},
         log_dir=None if run_dir is None else str(emulator_log_dir(run_dir).resolve()),
+        signing_key=link.signing.load() if link.signing else None,
     )  # fmt: skip
     if pf != 14540:
         emu = with_ports(emu, pf)
@@ -193,7 +194,7 @@ def px4_sitl_vehicles(cfg: EvadeConfig, *, px4_dir: str | None = None,
     return start
 
 
-def _links(cfg: EvadeConfig) -> tuple[VehicleLink, VehicleLink]:
+def _links(cfg: EvadeConfig, key: Any = None) -> tuple[VehicleLink, VehicleLink]:
     lk = cfg.link
     origin = GeoOrigin(lk.origin.lat, lk.origin.lon, lk.origin.alt)
 
@@ -206,6 +207,7 @@ def _links(cfg: EvadeConfig) -> tuple[VehicleLink, VehicleLink]:
             command_timeout=lk.command_timeout,
             retries=lk.command_retries,
             link_timeout=lk.link_timeout,
+            signing=key,
         )
 
     return VehicleLink(settings("f", lk.f), origin), VehicleLink(settings("e", lk.e), origin)
@@ -246,9 +248,10 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
         learner=learner if (train or policy == "learned") else None,
         coder=coder if (train or policy == "learned") else None, learning=train,
     )  # fmt: skip
+    key = cfg.link.signing.load() if cfg.link.signing else None  # ConfigError before the run
     run_id = store.start_run("fly", cfg.model_dump(), cfg.seed, via="mavlink")
     result = FlyResult(run_id)
-    f, e = _links(cfg)
+    f, e = _links(cfg, key)
     gf, ge = guidance_params(cfg)
     result.run_dir = store.artefact_dir(run_id)
     if cfg.link.tlog:  # tlog hook: <run>/f.tlog, e.tlog (groundstation/tlog.py)

@@ -248,3 +248,151 @@ async def test_setup_signing_only_from_the_partner_then_unsigned_frames_refused(
         finally:
             gs.close()
             foe.close()
+
+
+# -- the ground station: signs what it sends, verifies what it gets ------------------------------
+
+
+def test_partner_filter_drops_unsigned_and_wrongly_signed_telemetry() -> None:
+    from groundstation.trust import PartnerFilter
+
+    pf = PartnerFilter(1, verifier=Verifier(KEY))
+    vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    good = Signer(KEY, link_id=1)
+    addr = ("127.0.0.1", 5000)
+
+    def gpi(i: int) -> bytes:
+        return mavlink.MAVLink_global_position_int_message(i, 1, 2, 3, 4, 0, 0, 0, 0).pack(vehicle)
+
+    assert pf.accept(gpi(1), addr) == []  # unsigned: no latch
+    assert pf.partner is None
+    assert len(pf.accept(good.sign(gpi(2)), addr)) == 1 and pf.partner == addr
+    forged = [gpi(3), Signer(OTHER, link_id=1).sign(gpi(4))]
+    garbage = bytearray(good.sign(gpi(5)))
+    garbage[-1] ^= 0xFF
+    forged.append(bytes(garbage))
+    replay = good.sign(gpi(6))
+    assert len(pf.accept(replay, addr)) == 1
+    forged.append(replay)
+    for data in forged:  # from the latched partner's own address
+        assert pf.accept(data, addr) == []
+    assert pf.dropped["frames with no signature"] == 1  # the one after the latch
+    assert pf.dropped["frames with bad signature"] == 2
+    assert pf.dropped[f"frames with {REPLAYED}"] == 1
+    assert len(pf.accept(good.sign(gpi(7)), addr)) == 1
+
+
+def test_the_tap_signs_what_mavsdk_sends_and_passes_only_signed_frames() -> None:
+    from groundstation.tlog import UdpTap
+
+    got: list[bytes] = []
+    port = free_port_block()
+    tap = UdpTap(f"udpin://127.0.0.1:{port}", None, got.append, sysid=1, signing=KEY)
+    vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle_sock.bind(("127.0.0.1", 0))
+    vehicle_sock.settimeout(2.0)
+    vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    signer = Signer(KEY, link_id=1)
+    try:
+        tap.start()
+        dest = ("127.0.0.1", port)
+        vehicle_sock.sendto(signer.sign(_hb(vehicle)), dest)
+        for _ in range(200):
+            if got:
+                break
+            time.sleep(0.01)
+        assert len(got) == 1 and is_signed(got[0])
+        forged = mavlink.MAVLink_global_position_int_message(9, 1, 2, 3, 4, 0, 0, 0, 4242)
+        vehicle_sock.sendto(forged.pack(vehicle), dest)  # unsigned, from the partner itself
+        vehicle_sock.sendto(Signer(OTHER, 1).sign(forged.pack(vehicle)), dest)
+        vehicle_sock.sendto(signer.sign(_hb(vehicle)), dest)  # a good one after them
+        for _ in range(200):
+            if len(got) >= 2:
+                break
+            time.sleep(0.01)
+        time.sleep(0.1)
+        assert len(got) == 2 and mavlink.MAVLink(None).parse_buffer(got[1])[0].get_type() == (
+            "HEARTBEAT"
+        )
+        tap.send(_hb(GCS))  # what MAVSDK would send: goes out signed
+        data, _ = vehicle_sock.recvfrom(65536)
+        assert is_signed(data) and Verifier(KEY).check(data) is None
+        tap.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(GCS, force_mavlink1=True))
+        with pytest.raises(TimeoutError):  # MAVLink 1 cannot be signed: not sent at all
+            vehicle_sock.settimeout(0.3)
+            vehicle_sock.recvfrom(65536)
+        assert tap.unsignable == 1
+    finally:
+        tap.close()
+        vehicle_sock.close()
+
+
+def test_signing_config_needs_one_key_source_and_never_stores_the_key(tmp_path: Path) -> None:
+    from harness.config import ConfigError, parse_config
+
+    for bad in ({}, {"key_file": "a", "key_env": "B"}, {"key_env": "not a name"}):
+        with pytest.raises(ConfigError):
+            parse_config({"link": {"signing": bad}})
+    cfg = parse_config({"link": {"signing": {"key_file": str(tmp_path / "none")}}})
+    with pytest.raises(ConfigError, match="cannot read"):
+        cfg.link.signing.load()
+    (tmp_path / "k").write_text(KEY.secret.hex())
+    cfg = parse_config({"link": {"signing": {"key_file": str(tmp_path / "k")}}})
+    assert cfg.link.signing.load() == KEY
+    assert KEY.secret.hex() not in str(cfg.model_dump())
+
+
+@pytest.mark.slow
+def test_an_emulated_episode_flies_signed_and_the_key_is_nowhere(tmp_path: Path) -> None:
+    """``evade fly --start-sim --tlog`` with ``link.signing`` from an environment variable:
+    the episodes fly, every frame in both tlogs is signed and verifies, and the key's bytes
+    (raw, hex, HEX) are in no file the run wrote, nor in its output."""
+    pytest.importorskip("mavsdk.asyncio")
+    import json
+    import subprocess
+    import sys
+
+    import yaml
+
+    from common.ports import free_port_base
+
+    base = free_port_base()
+    cfg = yaml.safe_load(Path("configs/emulated.yaml").read_text())
+    cfg["link"]["f"]["url"] = f"udpin://127.0.0.1:{base}"
+    cfg["link"]["e"]["url"] = f"udpin://127.0.0.1:{base + 1}"
+    cfg["link"]["speed_factor"] = 5.0
+    cfg["link"]["signing"] = {"key_env": "EVADE_TEST_SIGNING_KEY"}
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    store = tmp_path / "runs" / "s.sqlite"
+    env = dict(os.environ, EVADE_TEST_SIGNING_KEY=KEY.secret.hex())
+    r = subprocess.run(
+        [sys.executable, "-m", "harness.cli", "fly", "--config", str(tmp_path / "c.yaml"),
+         "--start-sim", "--episodes", "1", "--store", str(store), "--tlog", "--json",
+         "--policy", "fixed-rule"],
+        capture_output=True, text=True, env=env, timeout=500,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads(r.stdout)
+    assert s["episodes"] == 1 and s["counted"] == 1, s
+    needles = [KEY.secret, KEY.secret.hex().encode(), KEY.secret.hex().upper().encode()]
+    for text in (r.stdout, r.stderr):
+        assert not any(n in text.encode() for n in needles)
+    files = [p for p in tmp_path.rglob("*") if p.is_file()]
+    tlogs = [p for p in files if p.suffix == ".tlog"]
+    assert len(tlogs) == 2 and any(p.name.startswith("s.sqlite") for p in files)
+    for p in files:
+        data = p.read_bytes()
+        assert not any(n in data for n in needles), p
+    for p in tlogs:  # every frame both ways signed with the key, none replayed
+        data = p.read_bytes()
+        frames, i = [], 0
+        while i + 11 < len(data):  # 8-byte time stamp, then one frame (its size by its header)
+            size = 12 + data[i + 9] + (13 if data[i + 10] & 1 else 0)
+            assert data[i + 8] == 0xFD  # MAVLink 2 only
+            frames.append(data[i + 8 : i + 8 + size])
+            i += 8 + size
+        assert len(frames) > 500
+        verifier = Verifier(KEY)
+        assert all(is_signed(f) for f in frames)
+        assert [f for f in frames if verifier.check(f) is not None] == []
+    assert "EVADE_TEST_SIGNING_KEY" in store.with_suffix(".sqlite").read_bytes().decode("latin1")

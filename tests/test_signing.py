@@ -393,6 +393,7 @@ def test_an_emulated_episode_flies_signed_and_the_key_is_nowhere(tmp_path: Path)
             i += 8 + size
         assert len(frames) > 500
         verifier = Verifier(KEY)
+        verifier.timestamp = 0  # checked after the run: the 60 s rule is for live frames
         assert all(is_signed(f) for f in frames)
         assert [f for f in frames if verifier.check(f) is not None] == []
     assert "EVADE_TEST_SIGNING_KEY" in store.with_suffix(".sqlite").read_bytes().decode("latin1")

@@ -397,3 +397,11 @@ def test_an_emulated_episode_flies_signed_and_the_key_is_nowhere(tmp_path: Path)
         assert all(is_signed(f) for f in frames)
         assert [f for f in frames if verifier.check(f) is not None] == []
     assert "EVADE_TEST_SIGNING_KEY" in store.with_suffix(".sqlite").read_bytes().decode("latin1")
+
+
+def test_the_emulator_childs_config_file_never_holds_the_key() -> None:
+    cfg = EmulatorConfig(vehicles=1, signing_key=KEY)
+    text = cfg.to_json()
+    assert KEY.secret.hex() not in text and "signing_key" not in text
+    assert EmulatorConfig.from_json(text).signing_key is None  # the child takes it from its env
+    assert KEY.secret.hex() not in repr(cfg)

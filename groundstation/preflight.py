@@ -358,6 +358,7 @@ def settings_for(cfg: Any, vehicle: str) -> LinkSettings:
     return LinkSettings(
         name=vehicle, url=v.url, sysid=v.sysid, connect_timeout=link.connect_timeout,
         command_timeout=link.command_timeout, retries=link.command_retries,
+        signing=link.signing.load() if getattr(link, "signing", None) else None,
     )  # fmt: skip
 
 

@@ -163,6 +163,16 @@ class _Peer:
         self.sock.close()
 
 
+async def _until(peer: _Peer, cond, seconds: float = 10.0) -> bool:
+    """Drain ``peer`` until ``cond()`` holds (True) or ``seconds`` pass (False); bounded."""
+    deadline = time.monotonic() + seconds
+    while not cond():
+        if time.monotonic() >= deadline:
+            return False
+        await peer.recv(0.05, lambda m: False)
+    return True
+
+
 def _ack_of(cmd: int):
     return lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd
 
@@ -181,7 +191,8 @@ async def test_emulator_with_a_key_refuses_foreign_and_garbage_signed_commands()
         signer = Signer(KEY, link_id=0)
         try:
             gs.send(signer.sign(_hb()))  # latches the ground station's address
-            tel = await gs.recv(3.0, lambda m: m.get_type() == "GLOBAL_POSITION_INT")
+            # first telemetry may wait for numba to compile the model (a cold cache, a busy box)
+            tel = await gs.recv(90.0, lambda m: m.get_type() == "GLOBAL_POSITION_INT")
             assert tel is not None and tel._signed is False  # pymavlink: no key given
             assert all(is_signed(d) for d in gs.raw)  # every frame the vehicle sent is signed
             mode = v.mode
@@ -192,19 +203,18 @@ async def test_emulator_with_a_key_refuses_foreign_and_garbage_signed_commands()
             garbage[-6:] = os.urandom(6)
             gs.send(bytes(garbage))
             gs.send(Signer(OTHER).sign(_rtl().pack(foe)))
-            assert await gs.recv(1.0, _ack_of(20)) is None and v.mode == mode
             link = v.links["api"]
-            assert link.stats.rx_signature_rejected == 3
+            assert await _until(gs, lambda: link.stats.rx_signature_rejected == 3)
+            assert await gs.recv(1.0, _ack_of(20)) is None and v.mode == mode
             assert link.signing.rejected == {UNSIGNED: 1, BAD_SIGNATURE: 2}
             # RADIO_STATUS is accepted unsigned (PX4's unsigned_messages)
             frames = link.stats.rx_frames
             gs.send(mavlink.MAVLink_radio_status_message(200, 190, 100, 50, 40, 0, 0).pack(GCS))
-            await gs.recv(0.3, lambda m: False)
-            assert link.stats.rx_frames == frames + 1
+            assert await _until(gs, lambda: link.stats.rx_frames == frames + 1)
             # the same RTL signed with the key, from sysid 77: obeyed (signing authenticates
             # the key holder, not a sysid)
             gs.send(signer.sign(_rtl().pack(foe)))
-            ack = await gs.recv(2.0, _ack_of(20))
+            ack = await gs.recv(10.0, _ack_of(20))
             assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
         finally:
             gs.close()
@@ -222,28 +232,27 @@ async def test_setup_signing_only_from_the_partner_then_unsigned_frames_refused(
         setup = mavlink.MAVLink_setup_signing_message(1, 1, list(KEY.secret), timestamp_now())
         try:
             gs.send(_hb())  # no key yet: unsigned accepted, the partner latched
-            assert await gs.recv(3.0, lambda m: m.get_type() == "HEARTBEAT") is not None
+            assert await gs.recv(90.0, lambda m: m.get_type() == "HEARTBEAT") is not None
             foe.send(mavlink.MAVLink_setup_signing_message(1, 1, list(OTHER.secret),
                                                            timestamp_now()).pack(GCS))  # fmt: skip
-            await gs.recv(0.3, lambda m: False)
+            assert await _until(gs, lambda: sum(link.signing.rejected.values()) == 1)
             assert not link.signing.active  # not from the partner: refused
             gs.send(setup.pack(GCS))
-            await gs.recv(0.3, lambda m: False)
-            assert link.signing.active and link.signing.key == KEY
+            assert await _until(gs, lambda: link.signing.active)
+            assert link.signing.key == KEY
             assert not v.links["gcs"].signing.active  # only the link it was sent on
             gs.send(_rtl().pack(GCS))  # unsigned now: refused
             assert await gs.recv(1.0, _ack_of(20)) is None
             # an unsigned SETUP_SIGNING cannot turn it off, a signed one can
             gs.send(mavlink.MAVLink_setup_signing_message(1, 1, [0] * 32, 0).pack(GCS))
-            await gs.recv(0.3, lambda m: False)
+            assert await _until(gs, lambda: link.stats.rx_signature_rejected == 3)
             assert link.signing.active
             signer = Signer(KEY)
             gs.send(signer.sign(mavlink.MAVLink_setup_signing_message(1, 1, [0] * 32, 0)
                                 .pack(GCS)))  # fmt: skip
-            await gs.recv(0.3, lambda m: False)
-            assert not link.signing.active
+            assert await _until(gs, lambda: not link.signing.active)
             gs.send(_rtl().pack(GCS))  # signing off again: obeyed unsigned
-            assert await gs.recv(2.0, _ack_of(20)) is not None
+            assert await gs.recv(10.0, _ack_of(20)) is not None
             assert link.stats.rx_setup_signing == 2
         finally:
             gs.close()

@@ -414,3 +414,21 @@ def test_the_emulator_childs_config_file_never_holds_the_key() -> None:
     assert KEY.secret.hex() not in text and "signing_key" not in text
     assert EmulatorConfig.from_json(text).signing_key is None  # the child takes it from its env
     assert KEY.secret.hex() not in repr(cfg)
+
+
+def test_sim_bridge_takes_a_key_from_a_file_or_a_variable(tmp_path: Path, monkeypatch,
+                                                          capsys) -> None:  # fmt: skip
+    from sim_bridge.__main__ import parse_args
+
+    monkeypatch.setenv("EVADE_TEST_KEY", KEY.secret.hex())
+    cfg = parse_args(["--vehicles", "1", "--signing-key-env", "EVADE_TEST_KEY"])
+    assert cfg.signing_key == KEY and cfg.params["MAV_SIGN_CFG"] == 2.0
+    (tmp_path / "k").write_bytes(KEY.secret)
+    cfg = parse_args(["--signing-key-file", str(tmp_path / "k"), "--param", "MAV_SIGN_CFG=0"])
+    assert cfg.signing_key == KEY and cfg.params["MAV_SIGN_CFG"] == 0.0
+    (tmp_path / "bad").write_text(KEY.secret.hex()[:20])
+    with pytest.raises(SystemExit) as exit_:
+        parse_args(["--signing-key-file", str(tmp_path / "bad")])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and len(err.strip().splitlines()) == 1
+    assert KEY.secret.hex()[:20] not in err

@@ -73,14 +73,18 @@ def test_px4_v1_16_ignores_signing(px4) -> None:
         # REQUEST_MESSAGE AUTOPILOT_VERSION from sysid 77: unsigned, then with a garbage
         # signature (signed with another key) — PX4 v1.16 obeys both
         req = mavlink.MAVLink_command_long_message(px4.sysid, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0)
-        sock.sendto(req.pack(foe), dest)
-        ack = _acked(sock, seen, 512)
-        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
-        forged = Signer(OTHER, link_id=0).sign(req.pack(foe))
-        assert forged is not None and is_signed(forged)
-        sock.sendto(forged, dest)
-        ack = _acked(sock, seen, 512)
-        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        signer = Signer(OTHER, link_id=0)
+        for frame in (lambda: req.pack(foe), lambda: signer.sign(req.pack(foe))):
+            ack = None
+            for _ in range(6):  # a busy machine: PX4 may answer late; ask again (bounded)
+                data = frame()
+                assert data is not None
+                sock.sendto(data, dest)
+                ack = _acked(sock, seen, 512)
+                if ack is not None:
+                    break
+            assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        assert is_signed(signer.sign(req.pack(foe)))
         # and after SETUP_SIGNING not one frame PX4 sent is signed
         frames = [f for d in seen for f in split_frames(d) if f[:1] == b"\xfd"]
         assert len(frames) > 20

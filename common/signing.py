@@ -39,6 +39,8 @@ MAX_STREAMS = 16
 """``MAVLINK_MAX_SIGNING_STREAMS`` of the C library."""
 STALE_NEW_STREAM = 6_000_000
 """A new stream's timestamp may be at most this far (60 s in 10 µs units) behind ours."""
+MAX_TIMESTAMP = 2**48 - 1
+"""The largest signing timestamp (48 bits on the wire)."""
 EPOCH_2015 = 1_420_070_400
 """2015-01-01 00:00:00 UTC in Unix seconds: the signing timestamp's epoch."""
 _MAGIC_V2 = 0xFD
@@ -196,8 +198,9 @@ class Signer:
         self.signed = 0
 
     def next_timestamp(self) -> int:
-        """The timestamp of the next frame: now, but always past the last one."""
-        self.timestamp = max(self.timestamp + 1, timestamp_now(self._wall))
+        """The timestamp of the next frame: now, but always past the last one (at most the
+        48-bit maximum, which the wall clock reaches in 2104)."""
+        self.timestamp = min(MAX_TIMESTAMP, max(self.timestamp + 1, timestamp_now(self._wall)))
         return self.timestamp
 
     def sign(self, frame: bytes) -> bytes | None:

@@ -432,3 +432,17 @@ def test_sim_bridge_takes_a_key_from_a_file_or_a_variable(tmp_path: Path, monkey
     err = capsys.readouterr().err
     assert exit_.value.code == 2 and len(err.strip().splitlines()) == 1
     assert KEY.secret.hex()[:20] not in err
+
+
+def test_a_setup_signing_timestamp_beyond_48_bits_is_refused_and_nothing_overflows() -> None:
+    """SETUP_SIGNING's initial_timestamp is a uint64 for a 48-bit value: 2**64 - 1 accepted
+    would overflow every frame's signature block and silence the link."""
+    from sim_bridge.px4emu.signing import LinkSigning
+
+    ls = LinkSigning(None, 1)
+    assert ls.setup(KEY.secret, 2**64 - 1, signed=False, from_partner=True) is not None
+    assert not ls.active
+    assert ls.setup(KEY.secret, 2**48 - 3, signed=False, from_partner=True) is None
+    frames = [ls.sign(_hb()) for _ in range(5)]  # at the 48-bit maximum: no overflow
+    assert all(is_signed(f) for f in frames)
+    assert int.from_bytes(frames[-1][-12:-6], "little") == 2**48 - 1

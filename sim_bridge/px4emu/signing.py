@@ -32,7 +32,15 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable
 
-from common.signing import UNSIGNED, Signer, SigningKey, Verifier, is_signed, timestamp_now
+from common.signing import (
+    MAX_TIMESTAMP,
+    UNSIGNED,
+    Signer,
+    SigningKey,
+    Verifier,
+    is_signed,
+    timestamp_now,
+)
 
 RADIO_STATUS, ADSB_VEHICLE, COLLISION = 109, 246, 247
 UNSIGNED_ACCEPTED = frozenset({RADIO_STATUS, ADSB_VEHICLE, COLLISION})
@@ -112,6 +120,8 @@ class LinkSigning:
             reason = "SETUP_SIGNING from an address other than the link's partner"
         elif len(secret) != 32:
             reason = "SETUP_SIGNING with a key that is not 32 bytes"
+        elif not 0 <= initial_timestamp <= MAX_TIMESTAMP:  # a uint64 field for a 48-bit value
+            reason = "SETUP_SIGNING with a timestamp beyond 48 bits"
         if reason is not None:
             self.rejected[reason] += 1
             return reason

@@ -6,7 +6,9 @@ that module changes (seen here: a mutated ending rule in ``agent/mdp.py`` did no
 cached ``harness.fastloop.run_batch``). Importing this module before numba points
 ``NUMBA_CACHE_DIR`` at ``~/.cache/evade/numba/<digest>``, the digest taken over the path, size
 and mtime of every ``.py`` file of evade's packages, so any edit starts a fresh cache. A user's
-own ``NUMBA_CACHE_DIR`` wins; the two newest digests are kept, older ones removed.
+own ``NUMBA_CACHE_DIR`` wins. Each checkout has its own folder (several clones or worktrees on
+one machine never share or prune each other's caches); within it, digests unused for
+:data:`PRUNE_AFTER_S` are removed (never one a running process may still write to).
 """
 
 from __future__ import annotations
@@ -15,10 +17,11 @@ import hashlib
 import os
 import shutil
 import sys
+import time
 from pathlib import Path
 
 PACKAGES = ("common", "agent", "sim_bridge", "groundstation", "harness")
-KEEP = 2
+PRUNE_AFTER_S = 7 * 24 * 3600.0
 
 
 def source_digest(root: Path) -> str:
@@ -36,14 +39,17 @@ def configure() -> None:
     if "NUMBA_CACHE_DIR" in os.environ or "numba" in sys.modules:
         return
     root = Path(__file__).resolve().parent.parent
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "evade" / "numba"
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    checkout = hashlib.sha256(str(root).encode()).hexdigest()[:12]
+    base = cache / "evade" / "numba" / checkout
     try:
         target = base / source_digest(root)
         target.mkdir(parents=True, exist_ok=True)
         os.utime(target)
-        old = sorted((p for p in base.iterdir() if p.is_dir()), key=lambda p: p.stat().st_mtime)
-        for stale in old[:-KEEP]:
-            shutil.rmtree(stale, ignore_errors=True)
+        now = time.time()
+        for old in base.iterdir():
+            if old != target and old.is_dir() and now - old.stat().st_mtime > PRUNE_AFTER_S:
+                shutil.rmtree(old, ignore_errors=True)
     except OSError:  # read-only home and the like: numba's own default then
         return
     os.environ["NUMBA_CACHE_DIR"] = str(target)

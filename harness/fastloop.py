@@ -167,3 +167,43 @@ def run_batch(
         out_return[ep] = ret
         out_qsum[ep] = qsum
         out_time[ep] = f[S_T]
+
+
+@njit(cache=True)
+def fly_period(
+    f,
+    kp_f,
+    gp_f,
+    f_speed,
+    f_heading,
+    f_height,
+    e,
+    kp_e,
+    gp_e,
+    e_speed,
+    e_heading,
+    e_height,
+    n_control,
+    control_dt,
+    rng_f,
+    rng_e,
+    scen,
+):
+    """One decision period of two kinematic UAVs (state arrays ``f``, ``e`` advanced in place)
+    toward their desired (speed m/s, heading deg, height m): the control sub-steps of
+    :meth:`harness.world.World.fly` and of :func:`run_batch`, in their order, with their draws.
+    Returns the first ending seen (COLLISION > OUT > GOAL) or E_NONE."""
+    ending = E_NONE
+    for _ in range(n_control):
+        r_f, p_f, _y, t_f = attitude_setpoint(
+            gp_f, f_speed, f_heading, f_height, f[S_V], f[S_PSI], f[S_H]
+        )
+        r_e, p_e, _y, t_e = attitude_setpoint(
+            gp_e, e_speed, e_heading, e_height, e[S_V], e[S_PSI], e[S_H]
+        )
+        kinematic_step(f, kp_f, r_f, p_f, t_f, control_dt, rng_f)
+        kinematic_step(e, kp_e, r_e, p_e, t_e, control_dt, rng_e)
+        ending = check_ending(f[S_X], f[S_Y], e[S_X], e[S_Y], scen)
+        if ending != E_NONE:
+            break
+    return ending

@@ -37,6 +37,7 @@ circles, and the tracks flown this episode (matplotlib's Agg canvas, no display 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -44,15 +45,18 @@ import gymnasium as gym
 import numpy as np
 
 from agent.decision import begin_decision, end_decision
-from agent.mdp import E_NONE, ENDING_NAMES, N_ACTIONS, observe, state_bounds
+from agent.mdp import E_NONE, ENDING_NAMES, N_ACTIONS, Ending, observe, state_bounds
 from common.types import DesiredAttitude
 from harness.components import guidance_params, make_vehicles
 from harness.config import EvadeConfig, load_config, with_overrides
-from harness.world import World, spawn_streams
+from harness.fastloop import fly_period
+from harness.world import EVALUATE, TRAIN, World, spawn_streams
+from sim_bridge.kinematic import KinematicVehicle
 
 ANGLES = (1, 3, 5, 7)
 SPEEDS = (0, 4)
 DISTANCES = (2, 6)
+PURPOSES = {"train": TRAIN, "evaluate": EVALUATE}  # reset(options={"purpose": ...})
 
 
 class EvadeEnv(gym.Env):
@@ -87,11 +91,22 @@ class EvadeEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """New entry; ``seed`` re-seeds all four streams (entry, f, e, attacks)."""
+        """New entry; ``seed`` re-seeds all four streams (entry, f, e, attacks).
+
+        ``seed`` gives the streams ``spawn_streams(seed, TRAIN)`` — those ``evade train`` learns
+        on; with ``options={"purpose": "evaluate"}`` they are ``spawn_streams(seed, EVALUATE)``,
+        so the resets that follow (without a seed) meet exactly the entries on which ``evade
+        evaluate`` / ``compare`` test every policy of that seed (:mod:`harness.env_eval`).
+        """
         super().reset(seed=seed)
+        purpose = (options or {}).get("purpose", "train")
+        if purpose not in PURPOSES:
+            raise ValueError(
+                f"options['purpose'] must be one of {sorted(PURPOSES)}, got {purpose!r}"
+            )
         if seed is not None or self._world is None:
             streams = spawn_streams(
-                int(self.np_random.integers(2**63)) if seed is None else seed, 0
+                int(self.np_random.integers(2**63)) if seed is None else seed, PURPOSES[purpose]
             )
             gf, ge = guidance_params(self.cfg)
             f, e = make_vehicles(self.cfg)
@@ -107,6 +122,7 @@ class EvadeEnv(gym.Env):
                 control_period=ep.control_period,
             )
         _fs, _es, self._des_f, self._des_e = self._world.reset()
+        self._fly = _compiled_fly(self._world) or self._world.fly
         self._steps = 0
         self._track = []
         self._note()
@@ -140,7 +156,7 @@ class EvadeEnv(gym.Env):
         )
         self._des_f = DesiredAttitude(float(speed), float(heading), d.height)
         if end == E_NONE:
-            end = int(w.fly(self._des_f, DesiredAttitude(*self._des_e)))
+            end = int(self._fly(self._des_f, DesiredAttitude(*self._des_e)))
         self._steps += 1
         self._note()
         reward, end, terminated = end_decision(
@@ -178,6 +194,39 @@ class EvadeEnv(gym.Env):
         """Drop the figure."""
         self._fig = None
         super().close()
+
+
+def _compiled_fly(w: World) -> Callable[[DesiredAttitude, DesiredAttitude], Ending] | None:
+    """``w.fly`` as one compiled call when both UAVs are kinematic (else None): the same
+    sub-steps, draws and endings (:func:`harness.fastloop.fly_period`), ~5× faster."""
+    if not (isinstance(w.f, KinematicVehicle) and isinstance(w.e, KinematicVehicle)):
+        return None
+    f, e, s, n, dt = w.f, w.e, w.scenario, w.n_control, w.control_period
+
+    def fly(des_f: DesiredAttitude, des_e: DesiredAttitude) -> Ending:
+        return Ending(
+            fly_period(
+                f.x,
+                f.params,
+                w.guidance_f,
+                des_f.speed,
+                des_f.heading,
+                des_f.height,
+                e.x,
+                e.params,
+                w.guidance_e,
+                des_e.speed,
+                des_e.heading,
+                des_e.height,
+                n,
+                dt,
+                f.rng,
+                e.rng,
+                s,
+            )
+        )
+
+    return fly
 
 
 def normalize_observation(raw: np.ndarray, s: Any) -> np.ndarray:

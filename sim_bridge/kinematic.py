@@ -131,6 +131,12 @@ class KinematicVehicle:
         self._rng = rng
         kinematic_reset(self.x, x, y, height, speed, heading)
 
+    @property
+    def rng(self) -> np.random.Generator:
+        """The Generator of the disturbances (given at :meth:`reset`); compiled loops that
+        advance :attr:`x` with :func:`kinematic_step` themselves draw from it."""
+        return self._rng
+
     def step(self, setpoint: AttitudeSetpoint, dt: float) -> None:
         """Hold ``setpoint`` for ``dt`` s of simulation time."""
         kinematic_step(

@@ -74,14 +74,74 @@ def test_render_rgb_array_and_none():
         EvadeEnv(render_mode="human")
 
 
-def test_vector_env():
-    envs = gym.make_vec("evade/EnemyAvoidance-v0", num_envs=2)
-    obs, _ = envs.reset(seed=1)
-    assert obs.shape == (2, 8)
-    for _ in range(30):
-        obs, rew, *_ = envs.step(np.array([0, 5]))
-    assert obs.shape == (2, 8) and rew.shape == (2,) and np.all(np.abs(obs) <= 1.0)
-    envs.close()
+def _single_rollouts(seeds, actions):
+    """Per seed, the observations a single env returns for ``actions`` (auto-reset as the
+    vector envs do by default: the step after an ending returns the reset observation)."""
+    out = []
+    for seed in seeds:
+        env = gym.make("evade/EnemyAvoidance-v0")
+        obs, _ = env.reset(seed=seed)
+        seen, done = [obs], False
+        for a in actions:
+            if done:
+                obs, _ = env.reset()
+                done = False
+            else:
+                obs, _, term, trunc, _ = env.step(int(a))
+                done = term or trunc
+            seen.append(obs)
+        out.append(np.array(seen))
+    return out
+
+
+@pytest.mark.parametrize("mode", ["make_vec sync", "make_vec async", "SyncVectorEnv",
+                                  "AsyncVectorEnv"])  # fmt: skip
+def test_vector_envs_are_the_single_env_side_by_side(mode):
+    make = lambda: gym.make("evade/EnemyAvoidance-v0")  # noqa: E731
+    if mode.startswith("make_vec"):
+        envs = gym.make_vec("evade/EnemyAvoidance-v0", num_envs=2,
+                            vectorization_mode=mode.split()[1])  # fmt: skip
+    elif mode == "SyncVectorEnv":
+        envs = gym.vector.SyncVectorEnv([make, make])
+    else:
+        envs = gym.vector.AsyncVectorEnv([make, make])
+    try:
+        rng = np.random.default_rng(2)
+        actions = rng.integers(6, size=(40, 2))
+        obs, _ = envs.reset(seed=10)  # env i is reset with seed 10 + i
+        seen = [obs]
+        ended = 0
+        for a in actions:
+            obs, rew, term, trunc, _ = envs.step(a)
+            assert obs.shape == (2, 8) and rew.shape == (2,) and np.all(np.abs(obs) <= 1.0)
+            ended += int(np.sum(term | trunc))
+            seen.append(obs)
+        seen = np.array(seen)
+        assert ended >= 2  # episodes ended and the envs reset themselves
+        (ref0,) = _single_rollouts([10], actions[:, 0])
+        (ref1,) = _single_rollouts([11], actions[:, 1])
+        np.testing.assert_array_equal(seen[:, 0], ref0)
+        np.testing.assert_array_equal(seen[:, 1], ref1)
+    finally:
+        envs.close()
+
+
+def test_compiled_period_is_the_python_world_loop():
+    """The env flies a decision period of two kinematic UAVs in one compiled call; the same
+    episodes as :meth:`harness.world.World.fly`, bit for bit."""
+    import harness.gym_env as ge
+
+    fast = rollout(21, 300)
+    saved = ge._compiled_fly
+    ge._compiled_fly = lambda w: None
+    try:
+        slow = rollout(21, 300)
+    finally:
+        ge._compiled_fly = saved
+    assert np.array_equal(fast[0], slow[0]) and fast[1] == slow[1]
+    jsb = EvadeEnv(dynamics="jsbsim")
+    jsb.reset(seed=0)
+    assert ge._compiled_fly(jsb._world) is None  # JSBSim flies through World.fly
 
 
 def rollout(seed, n_steps=400):

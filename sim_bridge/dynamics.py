@@ -12,7 +12,10 @@ loops act in the frame they measure; the Python loops one frame later.
 Frames and units: local tangent plane at a geodetic origin given to the constructor, X North,
 Y East, metres, height positive up above the origin's altitude; degrees; m/s. Local <-> geodetic
 is an equirectangular projection on the WGS-84 ellipsoid (meridian and prime-vertical radii at
-the origin): error below 1 cm within 2 km of the origin.
+the origin), measured against the WGS-84 local tangent plane (pymap3d ``geodetic2enu``): 0.07 m
+at the region's far corner (450 m N, 600 m E), 0.37 m at 2 km East, 2.2 m at 5 km East. It is
+the model's own world; PX4's local frame (and :class:`common.geodesy.GeoOrigin`) is PX4's
+spherical azimuthal-equidistant projection, 1.8 m from this one at that corner.
 
 Episodes: :meth:`JSBSimVehicle.reset` builds a new ``FGFDMExec`` (about 3 ms), so an episode
 depends only on its arguments and the ``rng``: two resets with equal seeds give bit-identical

@@ -109,8 +109,9 @@ def test_report_of_an_unknown_run_is_a_clear_error(tmp_path, capsys):
 def test_committed_doc_tables_match_what_the_commands_print_for_their_runs():
     """Every table between ``<!-- evade:table NAME -->`` markers in README.md and
     docs/reproduction.md is what ``evade report --snapshot docs/results/PREFIX.json --docs
-    PREFIX`` (runs) or ``evade ablate --period --from docs/results/PREFIX.json``
-    (the period ablation) prints from the committed JSON beside it."""
+    PREFIX`` (runs), ``evade ablate --period --from docs/results/PREFIX.json``
+    (the period ablation) or ``evade sb3 table`` (docs/results/sb3.json) prints from the
+    committed JSON beside it."""
     from pathlib import Path
 
     from harness.report import (
@@ -131,6 +132,11 @@ def test_committed_doc_tables_match_what_the_commands_print_for_their_runs():
         snap = json.loads(path.read_text())
         if path.stem == "ablations":
             expected["ablations"] = ablation_table(snap)
+        elif "sb3" in snap:  # evade sb3 table: beside the quick profile's Sarsa, same entries
+            from harness.sb3_baselines import sb3_tables
+
+            quick = json.loads((path.parent / "quick.json").read_text())
+            expected |= sb3_tables(snap, quick)
         elif "periods" in snap:
             expected |= period_tables(snap, path.stem)
         elif "test" in snap:

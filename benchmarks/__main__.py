@@ -6,7 +6,7 @@ import importlib
 import json
 import sys
 
-ALL = ("core", "jsbsim", "emulator", "ulog", "wire", "px4", "backends")
+ALL = ("core", "gym", "jsbsim", "emulator", "ulog", "wire", "px4", "backends")
 
 
 def main(argv: list[str]) -> int:

@@ -319,12 +319,13 @@ def snapshot(results: list[dict[str, Any]],
     return {"sb3": runs, "sarsa_curve": sarsa or {}}
 
 
-def curve_table(snap: dict[str, Any], milestones: tuple[int, ...] = (25_000, 50_000, 100_000,
-                                                                      150_000, 200_000, 300_000)
-                ) -> str:  # fmt: skip
+def curve_table(
+    snap: dict[str, Any],
+    milestones: tuple[int, ...] = (25_000, 50_000, 75_000, 100_000, 150_000, 200_000, 300_000),
+) -> str:
     """Goal fraction on the tuning entries (200 evaluation entries of :data:`TUNING_SEED`) by
-    env steps of training: per arm the mean over seeds at the first curve point at or past each
-    milestone (blank where no seed got there), seeds in brackets."""
+    env steps of training: per arm the mean over seeds of the last curve point at or before
+    each milestone, over the seeds whose run got that far (how many in brackets; blank: none)."""
     from harness.report import _md_table
 
     arms: dict[str, list[list[dict[str, Any]]]] = {}
@@ -337,11 +338,14 @@ def curve_table(snap: dict[str, Any], milestones: tuple[int, ...] = (25_000, 50_
     for name, curves in arms.items():
         cells = []
         for m in milestones:
-            got = [next((c["goal"] for c in cv if c["timesteps"] >= m), None) for cv in curves]
-            got = [g for g in got if g is not None]
+            got = []
+            for cv in curves:  # a run that stopped before m says nothing about m
+                before = [c["goal"] for c in cv if c["timesteps"] <= m]
+                if before and max(c["timesteps"] for c in cv) >= m:
+                    got.append(before[-1])
             cells.append(f"{np.mean(got):.3f} ({len(got)})" if got else "")
         rows.append([name, *cells])
-    return _md_table(["env steps →", *(f"{m:,}" for m in milestones)], rows)
+    return _md_table(["env steps ≤", *(f"{m:,}" for m in milestones)], rows)
 
 
 def _codes(letters: str) -> np.ndarray:
@@ -362,7 +366,8 @@ def _p(p: float) -> str:
 def sb3_tables(snap: dict[str, Any], quick: dict[str, Any]) -> dict[str, str]:
     """The README tables ``sb3-results`` and ``sb3-paired`` from the SB3 snapshot and the
     ``evade reproduce --profile quick`` snapshot (docs/results/quick.json), restricted to the
-    seeds the SB3 runs have: the same evaluation entries for every row."""
+    seeds the SB3 runs have and to the first n entries of each seed (n = the shortest test of
+    any row): the same evaluation entries for every row."""
     from harness.report import _md_table
     from harness.stats import BASELINES, REPORTED, paired_comparison, per_seed_metrics, summarise
 
@@ -394,6 +399,9 @@ def sb3_tables(snap: dict[str, Any], quick: dict[str, Any]) -> dict[str, str]:
             False,
             "/".join(f"{t:,}" for t in steps) + " env steps",
         )
+    # every row on the same entries: the first n of each seed, n = the shortest test
+    n = min(len(e) for per, _p, _t in arms.values() for e, _s in per)
+    arms = {k: ([(e[:n], st[:n]) for e, st in per], p, t) for k, (per, p, t) in arms.items()}
     head = ["policy", "training", *REPORTED, "mean steps", "goal per seed", "interval"]
     rows = []
     for name, (per, pooled, training) in arms.items():

@@ -70,6 +70,13 @@ def test_run_collect_table_end_to_end(tmp_path, capsys):
     assert (
         again["endings"] == res["endings"] and again["curve"][0]["goal"] == res["curve"][0]["goal"]
     )
+    # a curve point's model, tested again: the run's own curve up to it, the same endings
+    assert main(["sb3", "test", str(out / "dqn-tuned-seed0-at300.zip"), "--algo", "dqn",
+                 "--seed", "0", "--episodes", "4", "--out", str(tmp_path / "t")]) == 0  # fmt: skip
+    tested = json.loads((tmp_path / "t" / "dqn-tuned-seed0.json").read_text())
+    assert tested["endings"] == res["endings"] and tested["timesteps"] == 300
+    assert [p["timesteps"] for p in tested["curve"]] == [150, 300]
+    assert main(["sb3", "test", str(tmp_path / "nope.zip"), "--algo", "dqn", "--seed", "0"]) == 2
     assert main(["sb3", "collect", str(out), "--out", str(tmp_path / "snap.json")]) == 0
     snap = json.loads((tmp_path / "snap.json").read_text())
     assert [r["seed"] for r in snap["sb3"]["dqn tuned"]] == [0]

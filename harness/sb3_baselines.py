@@ -2,7 +2,7 @@
 
 Needs the optional extra ``sb3`` (``pip install -e '.[sb3]'``: stable-baselines3 and torch; on
 this project's machines ``pip install torch==2.13.0`` first, the CPU build). ``evade sb3``
-(:mod:`harness.cmd_sb3`) is the command line; this module is the work.
+(:mod:`harness.commands.sb3`) is the command line; this module is the work.
 
 Protocol, seed by seed (seed *s*):
 
@@ -326,7 +326,7 @@ def curve_table(
     """Goal fraction on the tuning entries (200 evaluation entries of :data:`TUNING_SEED`) by
     env steps of training: per arm the mean over seeds of the last curve point at or before
     each milestone, over the seeds whose run got that far (how many in brackets; blank: none)."""
-    from harness.report import _md_table
+    from harness.report.tables import md_table as _md_table
 
     arms: dict[str, list[list[dict[str, Any]]]] = {}
     if snap.get("sarsa_curve"):
@@ -368,7 +368,7 @@ def sb3_tables(snap: dict[str, Any], quick: dict[str, Any]) -> dict[str, str]:
     ``evade reproduce --profile quick`` snapshot (docs/results/quick.json), restricted to the
     seeds the SB3 runs have and to the first n entries of each seed (n = the shortest test of
     any row): the same evaluation entries for every row."""
-    from harness.report import _md_table
+    from harness.report.tables import md_table as _md_table
     from harness.stats import BASELINES, REPORTED, paired_comparison, per_seed_metrics, summarise
 
     runs = snap["sb3"]

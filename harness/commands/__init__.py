@@ -32,6 +32,8 @@ COMMANDS: tuple[str, ...] = (
     "sweep",
     "fidelity",
     "ablate",
+    # other RL libraries on the Gymnasium env
+    "sb3",
 )
 """Module names under ``harness.commands`` (``policy_check`` registers ``policy-check``)."""
 

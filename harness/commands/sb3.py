@@ -22,22 +22,22 @@ import json
 from pathlib import Path
 from typing import Any
 
+from harness.commands.common import CliError, Subparsers, add_command, count, positive
+
 EXAMPLES = """examples:
   evade sb3 run --algo ppo --seed 0 --seed 1 --seed 2 --steps 200000
   evade sb3 collect runs/sb3 --out docs/results/sb3.json
   evade sb3 table --docs README.md"""
 
 
-def add_parser(sub: Any) -> None:
-    """Add ``sb3`` to the ``evade`` subcommands."""
-    from harness.cli import _positive, _seed
+def _no_subcommand(args: argparse.Namespace) -> int:
+    raise CliError("choose one of: run, test, sarsa-curve, collect, table (evade sb3 --help)")
 
-    p = sub.add_parser(
-        "sb3",
-        help="stable-baselines3 PPO / DQN on the Gymnasium env, tested beside Sarsa",
-        epilog=EXAMPLES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+
+def register(sub: Subparsers) -> None:
+    """Add ``sb3``."""
+    p = add_command(sub, "sb3", _no_subcommand, examples=EXAMPLES,
+                    help="stable-baselines3 PPO / DQN beside Sarsa")  # fmt: skip
     sp = p.add_subparsers(dest="sb3_command", required=True)
     r = sp.add_parser("run", help="train and test one model per seed")
     r.add_argument("--algo", choices=("ppo", "dqn"), required=True)
@@ -49,21 +49,21 @@ def add_parser(sub: Any) -> None:
     )
     r.add_argument(
         "--seed",
-        type=_seed,
+        type=count,
         action="append",
         required=True,
         help="a seed (repeatable); tested on its evaluation entries",
     )
-    r.add_argument("--steps", type=_positive, required=True, help="env steps of training")
+    r.add_argument("--steps", type=positive, required=True, help="env steps of training")
     r.add_argument(
         "--episodes",
-        type=_positive,
+        type=positive,
         default=1200,
         help="test episodes (default 1200, as reproduce)",
     )
     r.add_argument(
         "--curve-every",
-        type=_positive,
+        type=positive,
         default=25_000,
         help="env steps between learning-curve points (default 25000)",
     )
@@ -73,12 +73,12 @@ def add_parser(sub: Any) -> None:
     e.add_argument("model", help="a .zip written by run")
     e.add_argument("--algo", choices=("ppo", "dqn"), required=True)
     e.add_argument("--preset", choices=("tuned", "defaults"), default="tuned")
-    e.add_argument("--seed", type=_seed, required=True)
-    e.add_argument("--episodes", type=_positive, default=1200)
+    e.add_argument("--seed", type=count, required=True)
+    e.add_argument("--episodes", type=positive, default=1200)
     e.add_argument("--out", default="runs/sb3", help="folder for the JSON")
     e.set_defaults(func=cmd_test)
     k = sp.add_parser("sarsa-curve", help="Sarsa's learning curve by env steps (no SB3 needed)")
-    k.add_argument("--seed", type=_seed, action="append", required=True)
+    k.add_argument("--seed", type=count, action="append", required=True)
     k.add_argument("--out", default="runs/sb3", help="folder for sarsa-curve.json")
     k.set_defaults(func=cmd_sarsa_curve)
     c = sp.add_parser("collect", help="merge the per-seed JSONs of a folder into a snapshot")
@@ -100,8 +100,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     """evade sb3 run."""
     from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
-    from harness.cli import CliError, err, make_progress, out
     from harness.sb3_baselines import MissingExtraError, _import_sb3, run_seed
+    from harness.terminal import err, make_progress, out
 
     try:
         _import_sb3()
@@ -148,8 +148,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_test(args: argparse.Namespace) -> int:
     """evade sb3 test."""
-    from harness.cli import CliError, out
     from harness.sb3_baselines import MissingExtraError, play_saved
+    from harness.terminal import out
 
     if not Path(args.model).is_file():
         raise CliError(f"no model file {args.model}")
@@ -177,7 +177,6 @@ def cmd_sarsa_curve(args: argparse.Namespace) -> int:
 
 def cmd_collect(args: argparse.Namespace) -> int:
     """evade sb3 collect."""
-    from harness.cli import CliError
     from harness.sb3_baselines import snapshot
 
     files = sorted(Path(args.folder).glob("*-seed*[0-9].json"))
@@ -193,7 +192,6 @@ def cmd_collect(args: argparse.Namespace) -> int:
 
 def cmd_table(args: argparse.Namespace) -> int:
     """evade sb3 table."""
-    from harness.cli import CliError
     from harness.report import replace_tables
     from harness.sb3_baselines import sb3_tables
 

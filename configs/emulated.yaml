@@ -18,3 +18,10 @@ link:
   # on a loaded 2-core machine can promise. Emulated runs allow 10 s of autopilot time
   # (0.4 s wall at K = 25); `evade preflight` shows the value a real vehicle has.
   sim_params: {COM_OF_LOSS_T: 10.0}
+  # Faults between ground station and vehicles (harness/faults.py; wall-clock seconds; or
+  # `evade fly --faults loss=0.2,jitter=30ms`). Off unless a value is set, e.g.:
+  # faults:
+  #   up:   {loss: 0.05}
+  #   down: {loss: 0.05, jitter: 0.01, reorder: 0.05, cut: 2.0, cut_at: 20.0, cut_every: 40.0}
+  #   seed: 7               # default: the run's seed
+  # max_picture_age: 0.25   # autopilot s (groundstation/freshness.py)

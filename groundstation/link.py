@@ -118,6 +118,7 @@ class Telemetry:
     armed: bool = False
     in_air: bool = False
     wall: float = 0.0  # time.monotonic() of the last message
+    pos_time: float | None = None  # autopilot time (``time``) when the newest position came, s
 
     @property
     def complete(self) -> bool:
@@ -316,6 +317,7 @@ class VehicleLink:
                 p.longitude_deg,
                 p.absolute_altitude_m,
             )
+            self.tel.pos_time = self.tel.time  # how old it is: groundstation/freshness.py
             if not self._tapped and self.tel.time is not None:
                 x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg,
                                                p.absolute_altitude_m)  # fmt: skip

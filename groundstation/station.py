@@ -39,6 +39,7 @@ import numpy as np
 from agent.episode import EpisodeAgent, EpisodeStats
 from agent.mdp import Ending, Scenario, bearing, check_ending, sample_entry
 from common.types import DesiredAttitude, VehicleState
+from groundstation.freshness import Freshness
 from groundstation.guidance import GuidanceParams
 from groundstation.link import ImplausibleStateError, LinkError, VehicleLink
 from groundstation.translator import SetpointStream
@@ -90,6 +91,7 @@ class StationSettings:
     speed_factor: float = 1.0  # expected K, scales the wall-clock watchdogs
     link_timeout: float = 3.0  # wall s without telemetry = link lost
     entry_tolerance: float = 250.0  # m from the drawn start state at which DECIDE may begin
+    max_picture_age: float = 0.25  # autopilot s; older near an ending's boundary: ABORT
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,8 @@ class WireEpisode:
     start_time: float = math.nan  # autopilot time of the episode start, s
     transitions: list[Transition] = field(default_factory=list)
     modes: list[tuple[str, str, str]] = field(default_factory=list)  # (vehicle, phase, mode)
+    drawn: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """Matched entries: each UAV's drawn start position (x, y) m, by link name."""
     decision_lateness: list[float] = field(default_factory=list)
     """Per decision after the first: f's autopilot time at the decision minus the time it was
     due, s. The telemetry period (1 / telemetry_rate) is the floor; more means the ground
@@ -140,6 +144,7 @@ class GroundStation:
         for link in (f, e):  # what "impossible" means: 3 × the fastest airspeed flown
             link.check.configure(max_airspeed=top, speed_factor=settings.speed_factor)
         self._episode: WireEpisode | None = None
+        self.fresh = Freshness(scenario, settings.max_picture_age)  # can the ending be told?
 
     # -- helpers -----------------------------------------------------------------------------
 
@@ -400,6 +405,8 @@ class GroundStation:
         self.stream_e.start(self._via_entry(e_speed, route_e))
         self._routes = {id(self.f): route_f, id(self.e): route_e}
         self._drawn = {id(self.f): (fx, fy), id(self.e): (ex, ey)}
+        if self._episode is not None:
+            self._episode.drawn = {self.f.settings.name: (fx, fy), self.e.settings.name: (ex, ey)}
         first, second = (self.f, self.e) if lead >= 0 else (self.e, self.f)
         routes = {id(self.f): (route_f, s.f_speed), id(self.e): (route_e, e_speed)}
         streams = {id(self.f): self.stream_f, id(self.e): self.stream_e}
@@ -448,6 +455,7 @@ class GroundStation:
                     + (f"; from the drawn entry{off}" if off else ""))  # fmt: skip
         self._mode_snapshot(ep, "decide")
         ep.start_time = f0.time
+        self.fresh.start(self.f.tel, self.e.tel)
         e_heading = bearing(e0.x, e0.y, s.goal_e_x, s.goal_e_y)  # constant from now on
         self.stream_e.desired = lambda st: DesiredAttitude(e_speed, e_heading, s.height)
         des_f = agent.start(f0, e0, DesiredAttitude(s.f_speed, f0.heading, s.height))
@@ -481,7 +489,9 @@ class GroundStation:
                                         "during the episode")  # fmt: skip
             if seen == Ending.NONE:
                 f, e = self.f.state(), self.e.state()
-                seen = Ending(check_ending(f.x, f.y, e.x, e.y, self.s))
+                # too old a picture near a boundary: wait (StalePictureError: ABORT)
+                if self.fresh.check(self.f.tel, self.e.tel, f, e):
+                    seen = Ending(check_ending(f.x, f.y, e.x, e.y, self.s))
 
         await self._until(lambda: seen != Ending.NONE or (self.f.tel.time or 0.0) >= t_end,
                           "decision period", on_sample=watch)  # fmt: skip

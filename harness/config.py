@@ -29,6 +29,7 @@ from agent.sarsa import SarsaConfig
 from common.px4_defaults import HOME_ALT, HOME_LAT, HOME_LON
 from groundstation.guidance import GuidanceParams
 from groundstation.station import StationSettings
+from harness.faults import FaultsConfig
 from sim_bridge.kinematic import KinematicParams
 
 STATE_NAMES = ("v_f", "psi_f", "d_fg", "om_g", "v_e", "psi_e", "d_fe", "om_e")
@@ -269,6 +270,10 @@ class LinkConfig(BaseModel):
     # 250: the matched entry's departure timing misses the drawn lead by up to ~180 m on a
     # clean emulated link (36 episodes, K = 10, issue 13); 30 needs a more precise entry
     entry_tolerance: float = Field(250.0, gt=0.0, le=10_000.0)
+    # autopilot s: a decision-phase picture older than this near an ending's boundary is not
+    # judged, past 4 × it the episode is aborted (groundstation/freshness.py); 0.25 = 2.5
+    # telemetry periods at 10 Hz
+    max_picture_age: float = Field(0.25, gt=0.0, le=60.0)
     # record f.tlog / e.tlog through the ground station's own UDP socket, which also latches the
     # partner and checks every frame (groundstation/tlog.py); off by default: it makes
     # decisions later (README "Real PX4 in the loop", Speed)
@@ -277,6 +282,8 @@ class LinkConfig(BaseModel):
     # PX4 parameters the emulated vehicles start with under --start-sim (PX4 names and units)
     sim_params: dict[str, float] = Field(default_factory=dict)
     speed_factor: float = Field(1.0, gt=0.0, le=1000.0)  # expected K (and for --start-sim)
+    # a seeded UDP proxy per link between ground station and vehicle (harness/faults.py)
+    faults: FaultsConfig = FaultsConfig()
 
 
 class EvadeConfig(BaseModel):

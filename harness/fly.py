@@ -39,6 +39,7 @@ from harness.components import (
 )
 from harness.config import EvadeConfig
 from harness.flight_logs import collect_emulator_ulogs, emulator_log_dir
+from harness.faults import FaultLayer
 from harness.store import RunStore
 from harness.world import EVALUATE, TRAIN, spawn_streams
 
@@ -55,6 +56,7 @@ class FlyResult:
     status: str = "done"
     autopilot: dict[str, Any] = field(default_factory=dict)
     run_dir: Path | None = None
+    faults: dict[str, Any] | None = None  # the fault proxies' counters (harness/faults.py)
 
     @property
     def realtime_factor(self) -> float:
@@ -193,14 +195,16 @@ def px4_sitl_vehicles(cfg: EvadeConfig, *, px4_dir: str | None = None,
     return start
 
 
-def _links(cfg: EvadeConfig) -> tuple[VehicleLink, VehicleLink]:
+def _links(cfg: EvadeConfig, urls: dict[str, str] | None = None
+           ) -> tuple[VehicleLink, VehicleLink]:  # fmt: skip
     lk = cfg.link
+    urls = urls or {"f": lk.f.url, "e": lk.e.url}
     origin = GeoOrigin(lk.origin.lat, lk.origin.lon, lk.origin.alt)
 
     def settings(name: str, v: Any) -> LinkSettings:
         return LinkSettings(
             name,
-            v.url,
+            urls[name],
             v.sysid,
             connect_timeout=lk.connect_timeout,
             command_timeout=lk.command_timeout,
@@ -220,6 +224,7 @@ def station_settings(cfg: EvadeConfig) -> StationSettings:
         entry=lk.entry, entry_delay_max=lk.entry_delay_max, loiter_tolerance=lk.loiter_tolerance,
         phase_timeout=lk.phase_timeout, speed_factor=lk.speed_factor,
         link_timeout=lk.link_timeout, entry_tolerance=lk.entry_tolerance,
+        max_picture_age=lk.max_picture_age,
     )  # fmt: skip
 
 
@@ -246,9 +251,10 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
         learner=learner if (train or policy == "learned") else None,
         coder=coder if (train or policy == "learned") else None, learning=train,
     )  # fmt: skip
+    faults = FaultLayer({"f": cfg.link.f.url, "e": cfg.link.e.url}, cfg.link.faults, cfg.seed)
     run_id = store.start_run("fly", cfg.model_dump(), cfg.seed, via="mavlink")
     result = FlyResult(run_id)
-    f, e = _links(cfg)
+    f, e = _links(cfg, faults.urls)  # through the fault proxies when link.faults has any
     gf, ge = guidance_params(cfg)
     result.run_dir = store.artefact_dir(run_id)
     if cfg.link.tlog:  # tlog hook: <run>/f.tlog, e.tlog (groundstation/tlog.py)
@@ -256,7 +262,7 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
     vehicles = (autopilots(result.run_dir) if autopilots is not None
                 else contextlib.nullcontext({"kind": "external"}))  # fmt: skip
     try:
-        with vehicles as autopilot:
+        with vehicles as autopilot, faults:
             result.autopilot = autopilot
             store.set_autopilot(run_id, autopilot)
             try:
@@ -271,6 +277,7 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
         result.status = "failed"
         raise
     finally:
+        result.faults = faults.stats()
         if train and learner is not None:
             path = store.artefact_dir(run_id) / "weights.npz"
             result.weights = str(learner.save(path, weights_meta(cfg), coder))
@@ -376,6 +383,7 @@ def summary(result: FlyResult) -> dict[str, Any]:
         "wall_s": result.wall_s, "weights": result.weights, "status": result.status,
         "autopilot": result.autopilot,
         "decision_lateness_s": lateness,
+        **({"faults": result.faults} if result.faults else {}),
         "not_counted": [
             {"episode": i, "ending": ep.stats.ending.name.lower(),
              "reason": ep.transitions[-1].detail if ep.transitions else ""}

@@ -36,6 +36,7 @@ EXAMPLES = """examples:
   .venv/bin/evade fly --config configs/emulated.yaml --start-sim --train --episodes 50
   .venv/bin/evade fly --config configs/px4_sitl.yaml --start-px4 --episodes 5 --json | jq .counted
   .venv/bin/evade fly --config configs/emulated.yaml --start-sim --episodes 20 --view-port 8765
+  .venv/bin/evade fly --config configs/emulated.yaml --start-sim --faults loss=0.05,up.jitter=10ms
 
 With --tlog a run leaves runs/<run-id>/f.tlog and e.tlog (the MAVLink exchanged with each
 vehicle, as QGroundControl writes tlogs: mavlogdump.py, MAVExplorer). Exit status 1 when more than
@@ -91,6 +92,13 @@ def register(sub: Subparsers) -> None:
         "UDP socket (partner latch, frame checks; decisions up to 0.3 s later)",
     )
     p.add_argument(
+        "--faults",
+        metavar="SPEC",
+        help="inject link faults through a seeded UDP proxy per vehicle, wall-clock times: "
+        "loss=0.2,delay=20ms,jitter=30ms,dup=5%%,reorder=5%%,cut=2s@30s[/60s],seed=N; "
+        "per direction up.KEY / down.KEY (up: to the vehicle); on top of link.faults",
+    )
+    p.add_argument(
         "--tolerate",
         type=count,
         default=0,
@@ -128,6 +136,14 @@ def run(args: argparse.Namespace) -> int:
         cfg = with_overrides(cfg, {"link.speed_factor": args.speed_factor})
     if getattr(args, "tlog", False):
         cfg = with_overrides(cfg, {"link.tlog": True})
+    if args.faults is not None:
+        from harness.faults import FaultSpecError, merge_spec
+
+        try:
+            faults = merge_spec(cfg.link.faults, args.faults)
+        except FaultSpecError as exc:
+            raise CliError(str(exc)) from None
+        cfg = with_overrides(cfg, {"link.faults": faults.model_dump()})
     if args.port_base is not None:
         if not args.start_sim:
             raise CliError("--port-base goes with --start-sim (PX4 SITL's ports are 14540 + i)")

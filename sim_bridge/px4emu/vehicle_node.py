@@ -49,6 +49,7 @@ from sim_bridge.px4emu.log_handler import LogHandler
 from sim_bridge.px4emu.mission import MissionManager, feasibility
 from sim_bridge.px4emu.offboard import OffboardMonitor
 from sim_bridge.px4emu.params import ParamStore
+from sim_bridge.px4emu.state_log import StateLog
 
 log = logging.getLogger(__name__)
 R = mavlink
@@ -125,6 +126,7 @@ class EmulatedVehicle:
         self._mc_sim = 0.0
         self._mission_checked = (0, True)
         """(mission_id, valid) of the last feasibility check (PX4's mission_result.valid)."""
+        self.state_log = StateLog.from_env(self.sysid)  # ground truth, EVADE_EMU_STATE_LOG
         self.flight.enter(FlightMode.AUTO_LOITER, None)
         self.flight_log = (
             FlightLogger(cfg.log_dir, sysid=self.sysid, origin=self.geo, params=self.params,
@@ -207,6 +209,8 @@ class EmulatedVehicle:
             h.close()
         for link in self.links.values():
             link.close()
+        if self.state_log is not None:
+            self.state_log.close()
         await asyncio.sleep(0)  # let the transports finish closing, so the ports are free
 
     # -- public state ---------------------------------------------------------------------
@@ -519,6 +523,9 @@ class EmulatedVehicle:
                 self._disarm()
                 return
             self._state = state
+            if self.state_log is not None:
+                self.state_log.write(time.monotonic(), self.clock.time_boot_ms * 1e-3, state.x,
+                                     state.y, state.height, self.mode.custom_mode)  # fmt: skip
             # The yaw rate over the model's last frame: a model whose frame is longer than dt
             # (JSBSim at 50 Hz under 0.01 s steps) advances every few steps, and holds between.
             self._ticks += 1

@@ -6,7 +6,7 @@ import importlib
 import json
 import sys
 
-ALL = ("core", "jsbsim", "emulator", "ulog", "wire", "px4", "backends", "view")
+ALL = ("core", "jsbsim", "emulator", "ulog", "wire", "px4", "backends", "view", "faults")
 
 
 def main(argv: list[str]) -> int:

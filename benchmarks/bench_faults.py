@@ -1,0 +1,221 @@
+"""Faults as a feature: episodes through the fault proxy, judged against the emulator's truth.
+
+For each fault level and speed factor K: two emulated PX4s (``--start-sim``) writing their true
+states (:mod:`sim_bridge.px4emu.state_log`), the ground station flying fixed-rule episodes
+through :mod:`harness.faults`' proxies, every episode judged by :mod:`harness.truth`:
+flown, counted, aborted (with the reasons), **wrongly counted** (see :mod:`harness.truth`), and
+the proxy's CPU cost per datagram. Also alone::
+
+    python -m benchmarks.bench_faults [--k 5 25] [--episodes 6] [--levels none loss5 ...]
+        [--json runs/faults.json] [--markdown]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from common.ports import free_port_base
+from groundstation.link import LinkError
+from harness.config import load_config, with_overrides
+from harness.faults import FaultsConfig, merge_spec
+from harness.fly import emulated_vehicles, fly, summary
+from harness.store import RunStore
+from harness.truth import judge, tracks
+from sim_bridge.px4emu.state_log import ENV
+
+LEVELS: dict[str, str] = {
+    "none": "",
+    "loss 5 %": "loss=5%",
+    "loss 20 %": "loss=20%",
+    "jitter 10 ms": "jitter=10ms",
+    "jitter 40 ms": "jitter=40ms",
+    "dup 5 %": "dup=5%",
+    "reorder 5 %": "reorder=5%",
+    "cut 2 s": "cut=2s@20s/40s",
+}
+"""Fault level → ``--faults`` text (both directions). The cut repeats every 40 s wall from 20 s
+after the proxies start, so every run of a few episodes meets some."""
+
+
+def cell(level: str, k: float, episodes: int, seed: int = 0,
+         keep: list[Any] | None = None, max_picture_age: float | None = None
+         ) -> dict[str, Any]:  # fmt: skip
+    """Fly ``episodes`` fixed-rule episodes at K = ``k`` through the faults of ``level``
+    (``keep``: gets the episodes, the tracks and the verdicts appended, for inspection;
+    ``max_picture_age``: ``link.max_picture_age``, 60 = the picture-age check off)."""
+    spec = LEVELS[level]
+    base = free_port_base()
+    cfg = with_overrides(load_config("configs/emulated.yaml"), {
+        "link.f.url": f"udpin://127.0.0.1:{base}", "link.e.url": f"udpin://127.0.0.1:{base + 1}",
+        "link.speed_factor": k, "seed": seed, "link.max_aborts": episodes})  # fmt: skip
+    if max_picture_age is not None:
+        cfg = with_overrides(cfg, {"link.max_picture_age": max_picture_age})
+    if spec:
+        faults = merge_spec(FaultsConfig(), spec)
+        cfg = with_overrides(cfg, {"link.faults": faults.model_dump()})
+    with tempfile.TemporaryDirectory() as d:
+        truth_dir = Path(d) / "truth"
+        old = os.environ.get(ENV)
+        os.environ[ENV] = str(truth_dir)  # the emulator child inherits it
+        try:
+            seen: list[Any] = []
+            stopped = None
+            t = time.monotonic()
+            with emulated_vehicles(cfg), RunStore(Path(d) / "s.sqlite") as store:
+                try:
+                    res = asyncio.run(fly(cfg, policy="fixed-rule", episodes=episodes,
+                                          store=store, on_episode=seen.append))  # fmt: skip
+                except LinkError as exc:  # the run itself stopped (a recovery failed)
+                    if not seen:
+                        raise
+                    res, stopped = seen[-1], str(exc)
+            wall = time.monotonic() - t
+        finally:
+            if old is None:
+                os.environ.pop(ENV, None)
+            else:
+                os.environ[ENV] = old
+        f, e = tracks(truth_dir)
+        verdicts = judge(res.episodes, f, e, cfg.scenario_tuple(),
+                         entry_tolerance=cfg.link.entry_tolerance)  # fmt: skip
+        if keep is not None:
+            keep.append((res, f, e, verdicts, cfg))
+    s = summary(res)
+    counted = [v for v in verdicts if v.counted]
+    wrong = [v for v in counted if v.wrong]
+    aborted = [v for v in verdicts if not v.counted]
+    px = s.get("faults") or {}
+    offsets = [d for v in counted for d in v.entry_offsets.values()]
+    row = {
+        "level": level, "faults": spec or "none", "k": k, "flown": len(verdicts),
+        "counted": len(counted), "aborted": len(aborted), "wrongly_counted": len(wrong),
+        "endings": dict(Counter(v.ending.lower() for v in verdicts)),
+        "abort_reasons": [v.reason for v in aborted],
+        "wrong": [v.wrong for v in wrong],
+        "max_true_entry_offset_m": max(offsets, default=None),
+        "proxy_cpu_us_per_datagram": px.get("cpu_us_per_datagram"),
+        "proxy_cpu_share": px.get("cpu_share"), "proxy_datagrams": px.get("datagrams"),
+        "realtime_factor": res.realtime_factor, "wall_s": wall, "run_stopped": stopped,
+    }  # fmt: skip
+    return row
+
+
+def proxy_cost(
+    n: int = 20_000, spec: str = "loss=5%,jitter=10ms,dup=5%,reorder=5%"
+) -> dict[str, Any]:
+    """The proxy alone on 127.0.0.1: ``n`` datagrams of 60 bytes (a GLOBAL_POSITION_INT's
+    size) through one faulty direction, in bursts of 50; its thread's CPU µs per datagram and
+    the rate that would fill one core with it."""
+    import socket
+
+    from harness.faults import FaultProxy, ProxyRunner
+
+    sink, src = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    sink.bind(("127.0.0.1", 0))
+    src.bind(("127.0.0.1", 0))
+    sink.settimeout(2.0)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proxy = FaultProxy("f", ("127.0.0.1", port), sink.getsockname(),
+                       merge_spec(FaultsConfig(), spec), seed=0)  # fmt: skip
+    payload = bytes(60)
+    with ProxyRunner([proxy]) as runner:
+        for i in range(n):
+            src.sendto(payload, ("127.0.0.1", port))
+            if i % 50 == 49:  # wait for the burst (bounded), reading what came out
+                deadline = time.monotonic() + 5.0
+                while proxy.down.stats.received < i + 1 and time.monotonic() < deadline:  # type: ignore[union-attr]
+                    time.sleep(0.0005)
+    st = runner.stats()
+    sink.close()
+    src.close()
+    us = st["cpu_us_per_datagram"]
+    return {"datagrams": n, "faults": spec, "cpu_us_per_datagram": us,
+            "datagrams_per_cpu_s": 1e6 / us if us else None}  # fmt: skip
+
+
+def _short(reason: str) -> str:
+    """An abort reason as a short class, to group them."""
+    if "the ending cannot be told" in reason:
+        near = [k for k, w in (("collision", "collision radius"), ("goal", "goal radius"),
+                               ("edge", "region edge")) if w in reason]  # fmt: skip
+        return "stale picture near " + "/".join(near)
+    for words, label in (("no telemetry for", "link lost"), ("left OFFBOARD", "failsafe"),
+                         ("not done after", "phase timeout"), ("failed after", "command failed"),
+                         ("rebooted", "reboot"), ("impossible state", "impossible state"),
+                         ("from the drawn entry", "off the drawn entry")):  # fmt: skip
+        if words in reason:
+            return label
+    return reason[:40]
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    """The README table."""
+    out = ["| faults | K | flown | counted | aborted: reasons | **wrongly counted** "
+           "| run stopped | proxy CPU µs / datagram |",
+           "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        reasons = Counter(_short(x) for x in r["abort_reasons"])
+        why = ", ".join(f"{n} {k}" for k, n in reasons.most_common())
+        cost = r["proxy_cpu_us_per_datagram"]
+        stop = _short(r["run_stopped"]) if r.get("run_stopped") else "—"
+        out.append(f"| {r['level']} | {r['k']:g} | {r['flown']} | {r['counted']} | "
+                   f"{r['aborted']}{': ' + why if why else ''} | **{r['wrongly_counted']}** | "
+                   f"{stop} | {'—' if cost is None else f'{cost:.0f}'} |")  # fmt: skip
+    return "\n".join(out)
+
+
+def run(ks: tuple[float, ...] = (5.0, 25.0), episodes: int = 6,
+        levels: tuple[str, ...] = tuple(LEVELS),
+        max_picture_age: float | None = None,
+        out: str | None = None) -> dict[str, Any]:  # fmt: skip
+    """Every level at every K; rows and the load average before and after (``out``: the JSON
+    is rewritten there after every cell, so a stopped benchmark keeps what it measured)."""
+    load0 = os.getloadavg()
+    rows: list[dict[str, Any]] = []
+    for k in ks:
+        for level in levels:
+            row = cell(level, k, episodes, max_picture_age=max_picture_age)
+            row["loadavg"] = os.getloadavg()
+            rows.append(row)
+            if out:
+                Path(out).parent.mkdir(parents=True, exist_ok=True)
+                Path(out).write_text(json.dumps({"rows": rows}, indent=2, default=str))
+            print(f"faults {level} K={k:g}: {row['flown']} flown, {row['counted']} counted, "
+                  f"{row['aborted']} aborted, {row['wrongly_counted']} wrongly counted "
+                  f"({row['wall_s']:.0f} s wall)", file=sys.stderr, flush=True)  # fmt: skip
+    return {"rows": rows, "proxy_alone": proxy_cost(), "loadavg_before": load0,
+            "loadavg_after": os.getloadavg(),
+            "wrongly_counted": sum(r["wrongly_counted"] for r in rows)}  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--k", type=float, nargs="+", default=[5.0, 25.0])
+    p.add_argument("--episodes", type=int, default=6)
+    p.add_argument("--levels", nargs="+", choices=list(LEVELS), default=list(LEVELS))
+    p.add_argument("--max-picture-age", type=float, default=None,
+                   help="link.max_picture_age (autopilot s); 60 turns the check off")  # fmt: skip
+    p.add_argument("--json", help="write the result here")
+    p.add_argument("--markdown", action="store_true", help="print the README table")
+    a = p.parse_args(argv)
+    res = run(tuple(a.k), a.episodes, tuple(a.levels), a.max_picture_age, a.json)
+    if a.json:
+        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.json).write_text(json.dumps(res, indent=2, default=str))
+    print(markdown(res["rows"]) if a.markdown else json.dumps(res, indent=2, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -38,8 +38,8 @@ from harness.components import (
     weights_meta,
 )
 from harness.config import EvadeConfig
-from harness.flight_logs import collect_emulator_ulogs, emulator_log_dir
 from harness.faults import FaultLayer
+from harness.flight_logs import collect_emulator_ulogs, emulator_log_dir
 from harness.store import RunStore
 from harness.world import EVALUATE, TRAIN, spawn_streams
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import re
 import sys
 import time
@@ -139,14 +140,22 @@ def px4_instances(cfg: EvadeConfig) -> tuple[int, int]:
     return i_f, i_e
 
 
-def _weather_args(cfg: EvadeConfig) -> list[str]:
-    """The simulator's per-instance weather: f's and e's from ``dynamics.jsbsim`` (as
-    in-process on JSBSim: calm for f, light Dryden turbulence for e by default)."""
-    out = []
-    for i, w in enumerate((cfg.dynamics.jsbsim.f, cfg.dynamics.jsbsim.e)):
-        out += ["--instance-weather",
-                f"{i}:{w.wind_north},{w.wind_east},{w.turbulence},{w.severity}"]  # fmt: skip
-    return out
+def simulator_config_file(cfg: EvadeConfig, path: Path) -> Path:
+    """Write the HIL simulator's settings from the run's config (one JSON file for
+    ``python -m sim_bridge --px4 --config FILE``; the runner adds only the process wiring:
+    instances, port, speed factor): the origin, the run's seed and each instance's weather —
+    f's and e's from ``dynamics.jsbsim`` as in-process (calm for f, light Dryden turbulence for
+    e by default, :func:`harness.components.model_specs`)."""
+    from sim_bridge.plain import to_plain
+    from sim_bridge.px4sim import Px4SimConfig
+
+    o = cfg.link.origin
+    spec_f, spec_e = model_specs(cfg)
+    sim = Px4SimConfig(origin=GeoOrigin(o.lat, o.lon, o.alt), seed=cfg.seed,
+                       instance_weather={0: spec_f.weather, 1: spec_e.weather})  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(to_plain(sim), indent=1, allow_nan=False), encoding="utf-8")
+    return path
 
 
 def px4_sitl_vehicles(cfg: EvadeConfig, *, px4_dir: str | None = None,
@@ -167,15 +176,13 @@ def px4_sitl_vehicles(cfg: EvadeConfig, *, px4_dir: str | None = None,
         build = require_px4(px4_dir)
     except Px4NotFoundError as exc:
         raise LinkError(str(exc)) from None
-    o = cfg.link.origin
 
     @contextlib.contextmanager
     def start(run_dir: Path) -> Iterator[dict[str, Any]]:
         sitl_cfg = Px4SitlConfig(
             build=build, run_dir=run_dir, instances=(first, first + 1), simulator=simulator,
             speed_factor=cfg.link.speed_factor, params=evade_params(cfg),
-            sim_args=("--origin", f"{o.lat},{o.lon},{o.alt}", "--seed", str(cfg.seed),
-                      *_weather_args(cfg)),
+            sim_args=("--config", str(simulator_config_file(cfg, run_dir / "simulator.json"))),
         )  # fmt: skip
         sitl = Px4Sitl(sitl_cfg)
         try:

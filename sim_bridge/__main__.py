@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import json
 import math
 import signal
 import sys
@@ -137,8 +138,52 @@ def _floats(p: argparse.ArgumentParser, flag: str, raw: str, n: int) -> list[flo
     return values
 
 
+_WIRING = ("--instances", "--sim-port", "--speed-factor", "--serial", "--baud", "--bind")
+"""What may be given beside ``--px4 --config FILE``: how the process is wired, not what it flies."""
+
+
+def _px4_config_file(p: argparse.ArgumentParser, argv: list[str]):
+    """``--px4 --config FILE [wiring flags]``: every setting from one JSON file (the harness
+    writes it from the run's validated config: origin, seed, each instance's weather ...); the
+    wiring flags of :data:`_WIRING` given beside it override the file's."""
+    from dataclasses import replace
+
+    from sim_bridge.plain import from_plain
+    from sim_bridge.px4sim import Px4SimConfig
+
+    rest = [a for a in argv if a != "--px4"]
+    i = next(k for k, a in enumerate(rest) if a.split("=")[0] == "--config")
+    path = rest[i].partition("=")[2] or (rest[i + 1] if i + 1 < len(rest) else "")
+    others = rest[:i] + rest[i + (1 if "=" in rest[i] else 2) :]
+    wiring: dict[str, str] = {}
+    k = 0
+    while k < len(others):
+        flag, _, value = others[k].partition("=")
+        if flag not in _WIRING:
+            p.error(f"--px4 --config FILE: {flag} belongs in the file (only {', '.join(_WIRING)} "
+                    "may be given beside it)")  # fmt: skip
+        if not value:
+            if k + 1 >= len(others):
+                p.error(f"{flag} needs a value")
+            value, k = others[k + 1], k + 1
+        wiring[flag] = value
+        k += 1
+    try:
+        with open(path, encoding="utf-8") as fh:
+            cfg = from_plain(Px4SimConfig, json.load(fh), "simulator")
+        conv = {"--instances": ("instances", int), "--sim-port": ("base_port", int),
+                "--speed-factor": ("speed_factor", float), "--serial": ("serial", str),
+                "--baud": ("baud", int), "--bind": ("host", str)}  # fmt: skip
+        return replace(cfg, **{conv[f][0]: conv[f][1](v) for f, v in wiring.items()})
+    except (OSError, UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError is a ValueError
+        p.error(f"--config {path}: {exc}")
+
+
 def parse_px4_args(argv: list[str] | None = None):
     """The ``--px4`` command line as a :class:`~sim_bridge.px4sim.server.Px4SimConfig`."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if any(a.split("=")[0] == "--config" for a in argv):
+        return _px4_config_file(_parser(), argv)
     from sim_bridge.dynamics import Weather
     from sim_bridge.px4emu.clock import speed_factor_from_env
     from sim_bridge.px4sim import ActuatorMap, Px4SimConfig

@@ -86,3 +86,26 @@ def test_in_process_and_emulator_build_the_same_vehicle():
     _, e_in_process = make_vehicles(cfg)
     e_emulated, _ = build_model(_emulator_config(cfg).models[1])
     assert e_in_process.params == e_emulated.params
+
+
+def test_the_hil_simulator_takes_the_runs_config_from_one_file(tmp_path, capsys):
+    """The HIL simulator (python -m sim_bridge --px4) reads the run's settings from the JSON file
+    the harness writes; only the process wiring may be given beside it."""
+    from harness.fly import simulator_config_file
+    from sim_bridge.__main__ import parse_px4_args
+
+    cfg = with_overrides(load_config(None), {"seed": 77, "dynamics.jsbsim.e.severity": 4,
+                                             "link.origin.lat": 46.0})  # fmt: skip
+    path = simulator_config_file(cfg, tmp_path / "simulator.json")
+    sim = parse_px4_args(["--px4", "--instances", "2", "--sim-port", "4570", "--config", str(path)])
+    f_spec, e_spec = model_specs(cfg)
+    assert (sim.instances, sim.base_port, sim.seed, sim.origin.lat) == (2, 4570, 77, 46.0)
+    assert sim.weather_of(0) == f_spec.weather and sim.weather_of(1) == e_spec.weather
+    assert sim.weather_of(1).severity == 4
+    with pytest.raises(SystemExit) as exc:  # a setting beside the file: it belongs in the file
+        parse_px4_args(["--px4", "--config", str(path), "--seed", "3"])
+    assert exc.value.code == 2 and "belongs in the file" in capsys.readouterr().err
+    path.write_text('{"instances": true}')
+    with pytest.raises(SystemExit):
+        parse_px4_args(["--px4", "--config", str(path)])
+    assert "Traceback" not in capsys.readouterr().err

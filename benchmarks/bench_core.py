@@ -13,10 +13,10 @@ from numba import njit
 
 from agent.sarsa import sarsa_update
 from agent.tiles import encode_into
+from harness.batch_runner import run_episodes
 from harness.components import make_learner
 from harness.config import load_config
 from harness.experiments import warm_up
-from harness.runner import run_episodes
 from harness.world import spawn_streams
 
 

@@ -25,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-from sim_bridge.px4emu.runner import EmulatorConfig, run_vehicles, with_ports
+from sim_bridge.px4emu.emulator import EmulatorConfig, run_vehicles, with_ports
 from sim_bridge.px4emu.telemetry import STREAMS
 
 FACTORS = (1.0, 5.0, 10.0, 20.0, 40.0, 60.0, 80.0)

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from common.ports import free_port_base
-from groundstation.link import LinkError
+from groundstation.vehicle_link import LinkError
 from harness.config import load_config, with_overrides
 from harness.faults import FaultsConfig, merge_spec
 from harness.fly import emulated_vehicles, fly, summary

@@ -90,8 +90,8 @@ def loop_steps_per_s(
 def world_steps_per_s(inner_loops: str = "jsbsim", episodes: int = 20) -> float:
     """The harness loop (World.fly: guidance, two JSBSim UAVs, endings, the to-goal policy):
     FDM steps of both UAVs per CPU second, resets included."""
+    from harness.batch_runner import WorldRunner
     from harness.config import load_config, with_overrides
-    from harness.runner import WorldRunner
     from harness.world import spawn_streams
 
     cfg = with_overrides(load_config(None), {"dynamics.model": "jsbsim"})
@@ -306,10 +306,10 @@ def train_slice(
     ``checkpoint`` (``runs/<run-id>/checkpoint_*.npz``: its weights and generator states, so
     every rate starts from the same policy and entries). Per episode, per simulated second.
     """
+    from harness.batch_runner import run_episodes
     from harness.checkpoint import read_checkpoint, restore
     from harness.components import make_learner
     from harness.config import load_config, with_overrides
-    from harness.runner import run_episodes
     from harness.world import TRAIN, spawn_streams
 
     base = with_overrides(load_config(None), {"dynamics.model": "jsbsim"})

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from common.px4_modes import FlightMode
-from sim_bridge.px4emu.config import VehicleConfig
+from sim_bridge.px4emu.vehicle_config import VehicleConfig
 from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 
 STEPS = 6_000

@@ -4,7 +4,7 @@ Each vehicle waits for an episode on one NAV_LOITER_UNLIM (17) at its loiter poi
 (``scenario.loiter_f_x/y``, ``loiter_e_x/y``) at ``scenario.height`` with radius
 ``scenario.loiter_radius`` (param3, positive = clockwise), frame MAV_FRAME_GLOBAL (altitude
 AMSL). The item is the one the ground station uploads at every episode start
-(:meth:`groundstation.link.VehicleLink.upload_loiter`), so a crew can load and inspect it
+(:meth:`groundstation.vehicle_link.VehicleLink.upload_loiter`), so a crew can load and inspect it
 before the first episode.
 """
 

@@ -19,7 +19,7 @@ scaled by the expected speed factor; a silent link for ``link_timeout`` wall s a
 episode (:class:`LinkLostError`), which is then marked LINK_LOST and not counted in results.
 
 Not counted either (ABORT, the reason in the transition's detail; issue 13, item 4): a state no
-aircraft can reach (:class:`~groundstation.link.ImplausibleStateError`, from each link's
+aircraft can reach (:class:`~groundstation.vehicle_link.ImplausibleStateError`, from each link's
 :class:`~groundstation.trust.StateCheck`), and a matched entry that put a UAV more than
 ``entry_tolerance`` m from its drawn starting point (:class:`EntryError`): such an episode
 would not start from the state the MDP drew.
@@ -41,8 +41,8 @@ from agent.mdp import Ending, Scenario, bearing, check_ending, sample_entry
 from common.types import DesiredAttitude, VehicleState
 from groundstation.freshness import Freshness
 from groundstation.guidance import GuidanceParams
-from groundstation.link import ImplausibleStateError, LinkError, VehicleLink
 from groundstation.translator import SetpointStream
+from groundstation.vehicle_link import ImplausibleStateError, LinkError, VehicleLink
 
 
 class Phase(StrEnum):

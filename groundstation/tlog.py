@@ -273,7 +273,7 @@ def tapped_mavsdk(configuration: Any, tlog: str | Path | None, *, sysid: int | N
 
 
 def record_links(run_dir: str | Path, *links: Any) -> list[Path]:
-    """Have each :class:`~groundstation.link.VehicleLink` record ``<run_dir>/<name>.tlog``.
+    """Have each :class:`~groundstation.vehicle_link.VehicleLink` record ``<run_dir>/<name>.tlog``.
 
     Call before the links connect. Returns the tlog paths of the links that can be recorded
     (UDP URLs); the others connect as before, without a tlog.

@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 from common.types import DesiredAttitude, VehicleState
 from groundstation.guidance import GuidanceParams, guide
-from groundstation.link import VehicleLink
+from groundstation.vehicle_link import VehicleLink
 
 DesiredFn = Callable[[VehicleState], DesiredAttitude]
 

@@ -21,11 +21,11 @@ from agent.mdp import ENDING_NAMES
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from harness.backends import Backend, Chunk, PoolBackend
+from harness.batch_runner import BatchResult, run_episodes
 from harness.checkpoint import TrainCheckpoint, capture, checkpoint_name, prune, restore
 from harness.checkpoint import write_checkpoint as _write_checkpoint
 from harness.components import POLICIES, make_learner, weights_meta
 from harness.config import EvadeConfig, parse_config
-from harness.runner import BatchResult, run_episodes
 from harness.stats import BASELINES, paired_comparisons, per_seed_metrics, summarise
 from harness.store import RunStore
 from harness.world import EVALUATE, TRAIN, spawn_streams

@@ -56,7 +56,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from groundstation.link import LinkError
+from groundstation.vehicle_link import LinkError
 
 REORDER_HOLD_MAX = 0.2
 """Wall s a datagram held back for reordering waits for a successor before it is sent."""

@@ -28,9 +28,9 @@ from agent.mdp import Ending
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from common.geodesy import GeoOrigin
-from groundstation.link import LinkError, LinkSettings, VehicleLink
 from groundstation.station import GroundStation, StationSettings, Transition, WireEpisode
 from groundstation.tlog import record_links
+from groundstation.vehicle_link import LinkError, LinkSettings, VehicleLink
 from harness.components import (
     guidance_params,
     make_learner,
@@ -90,7 +90,7 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None,
     With ``run_dir`` they keep ULogs, collected into ``<run_dir>/ulog/<i>/`` when they stop as
     PX4 SITL's are (:mod:`harness.flight_logs`)."""
     from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
-    from sim_bridge.px4emu.runner import with_ports
+    from sim_bridge.px4emu.emulator import with_ports
 
     s, link = cfg.scenario, cfg.link
     pf, pe = _port(link.f.url), _port(link.e.url)

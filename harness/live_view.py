@@ -2,7 +2,7 @@
 
 :class:`LiveView` is an observer of :class:`groundstation.station.GroundStation` (its
 ``observer`` hook): it sees exactly what the ground station sees — each of f's telemetry
-samples (both UAVs as :meth:`groundstation.link.VehicleLink.state` converts them to the
+samples (both UAVs as :meth:`groundstation.vehicle_link.VehicleLink.state` converts them to the
 scenario frame: X North, Y East, metres; heading in degrees from North), each phase
 transition, and f's decisions (the action its :class:`agent.episode.EpisodeAgent` chose) —
 so it works the same against the emulator, PX4 SITL or a Pixhawk.

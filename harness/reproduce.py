@@ -5,7 +5,7 @@ for 14,362 episodes, then 1,200 greedy test episodes each of random, fixed-rule,
 to-goal (a control) on the seed's evaluation streams. Then:
 
 * **tracks** — a few test episodes of every policy are flown again with
-  :class:`harness.runner.WorldRunner` (first seed, its stored weights, the same evaluation
+  :class:`harness.batch_runner.WorldRunner` (first seed, its stored weights, the same evaluation
   streams), keeping the first episode of each ending with both UAVs' positions at every control
   step; saved as ``runs/<run-id>/tracks.json`` so ``evade report`` can redraw them;
 * **wire check** — the learned policy of the first seed through MAVSDK against two emulated
@@ -141,7 +141,7 @@ def record_tracks(
     Positions in m (x North, y East) at every control step.
     """
     from agent.mdp import ENDING_NAMES
-    from harness.runner import WorldRunner
+    from harness.batch_runner import WorldRunner
     from harness.world import EVALUATE, Track, spawn_streams
 
     out: list[dict[str, Any]] = []
@@ -195,7 +195,7 @@ def wire_check(
     The emulators' UDP port block starts at ``port_base`` (f's offboard link on it, e's on the
     next; :mod:`common.ports`), default a free block from :func:`common.ports.free_port_base`.
     """
-    from groundstation.link import LinkError
+    from groundstation.vehicle_link import LinkError
     from harness.fly import emulated_vehicles, fly
     from harness.fly import summary as fly_summary
 

@@ -442,10 +442,10 @@ def sarsa_curve(
     learner of ``seed`` (the config's episodes, default 14,362) and, after every ``every``
     episodes, its greedy policy on ``curve_entries`` evaluation entries of :data:`TUNING_SEED`.
     Training is bit-identical to ``evade train --seed`` (the same streams, chunk by chunk)."""
+    from harness.batch_runner import run_episodes
     from harness.components import make_learner
     from harness.config import load_config
     from harness.experiments import evaluate
-    from harness.runner import run_episodes
     from harness.world import TRAIN, spawn_streams
 
     cfg = cfg or load_config(None)

@@ -4,7 +4,7 @@ Two measurements (docs/dynamics.md shows and discusses the numbers):
 
 * trajectories: for the same entries (``harness.world.spawn_streams(seed, EVALUATE)``), fly the
   deterministic policies (to-goal, fixed-rule) on both models through the same Python world
-  loop (:class:`harness.runner.WorldRunner`) and compare f's tracks sample by sample (every
+  loop (:class:`harness.batch_runner.WorldRunner`) and compare f's tracks sample by sample (every
   control period, 0.1 s): horizontal distance between the two f positions at equal times, over
   the time both episodes last; also whether the ending is the same and the difference in steps;
 * success rates: ending fractions of random, fixed-rule and to-goal on both models, and of a
@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from agent.mdp import Ending
+from harness.batch_runner import WorldRunner
 from harness.config import EvadeConfig, load_config, with_overrides
 from harness.experiments import evaluate, train, warm_up
-from harness.runner import WorldRunner
 from harness.world import EVALUATE, Track, spawn_streams
 
 MODELS = ("kinematic", "jsbsim")

@@ -167,7 +167,7 @@ class EmulatorTarget:
     ground-station socket on its offboard-API link."""
 
     def __init__(self, base: int) -> None:
-        from sim_bridge.px4emu.runner import EmulatorConfig, EmulatorProcess, with_ports
+        from sim_bridge.px4emu.emulator import EmulatorConfig, EmulatorProcess, with_ports
 
         cfg = with_ports(
             EmulatorConfig(vehicles=1, speed_factor=5.0, airborne=True, start_height=100.0), base

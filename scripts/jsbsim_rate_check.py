@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.mdp import Ending
+from harness.batch_runner import run_episodes
 from harness.checkpoint import (
     CheckpointError,
     capture,
@@ -42,7 +43,6 @@ from harness.checkpoint import (
 from harness.components import make_learner, weights_meta
 from harness.config import EvadeConfig, load_config, with_overrides
 from harness.experiments import evaluate
-from harness.runner import run_episodes
 from harness.stats import paired_comparison, wilson
 from harness.world import TRAIN, spawn_streams
 from sim_bridge.dynamics import FDM_RATE_HZ

@@ -19,8 +19,8 @@ import math
 import signal
 import sys
 
+from sim_bridge.px4emu.emulator import EmulatorConfig, PortInUseError, serve
 from sim_bridge.px4emu.geo import GeoOrigin
-from sim_bridge.px4emu.runner import EmulatorConfig, PortInUseError, serve
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -359,7 +359,7 @@ def _config_file(argv: list[str]) -> EmulatorConfig:
         raise SystemExit(2) from None
     import os
 
-    from sim_bridge.px4emu.runner import SIGNING_KEY_ENV
+    from sim_bridge.px4emu.emulator import SIGNING_KEY_ENV
 
     if os.environ.get(SIGNING_KEY_ENV) is None:
         return config

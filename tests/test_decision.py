@@ -10,9 +10,9 @@ import pytest
 
 from agent.decision import begin_decision, end_decision, is_counted, is_terminated
 from agent.mdp import ATTACK, E_ATTACK, E_NONE, E_TIMEOUT, TO_GOAL, Ending, Scenario
+from harness.batch_runner import WorldRunner, _fast_batch
 from harness.components import make_learner
 from harness.config import load_config, with_overrides
-from harness.runner import WorldRunner, _fast_batch
 from harness.world import spawn_streams
 
 CFG = load_config(None)

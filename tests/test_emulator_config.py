@@ -15,7 +15,7 @@ from harness.components import model_specs
 from harness.config import load_config, with_overrides
 from sim_bridge.model_spec import ModelSpec
 from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
-from sim_bridge.px4emu.runner import with_ports
+from sim_bridge.px4emu.emulator import with_ports
 
 NOISY = {
     "dynamics.e.heading_noise": 3.0,

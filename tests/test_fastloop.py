@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from harness.batch_runner import WorldRunner, _fast_batch
 from harness.components import make_learner
 from harness.config import load_config, with_overrides
-from harness.runner import WorldRunner, _fast_batch
 from harness.world import spawn_streams
 
 CFG = load_config(None)

@@ -12,9 +12,9 @@ from common.px4_modes import FlightMode
 from groundstation import fence as gf
 from harness.cli import main
 from sim_bridge.px4emu import EmulatorConfig
-from sim_bridge.px4emu.config import VehicleConfig
 from sim_bridge.px4emu.geofence import FenceMonitor, inside_fence, parse_fence
 from sim_bridge.px4emu.mission import MissionItem
+from sim_bridge.px4emu.vehicle_config import VehicleConfig
 from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 
 ORIGIN = GeoOrigin()

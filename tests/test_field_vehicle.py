@@ -8,12 +8,12 @@ import yaml
 
 from common.ports import free_port_base
 from groundstation import fence as gf
-from groundstation.link import SystemSession, VehicleLink
 from groundstation.preflight import Status, preflight, settings_for
+from groundstation.vehicle_link import SystemSession, VehicleLink
 from harness.cli import main
 from harness.config import load_config
 from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
-from sim_bridge.px4emu.runner import with_ports
+from sim_bridge.px4emu.emulator import with_ports
 
 pytest.importorskip("mavsdk.asyncio")
 

@@ -9,8 +9,8 @@ import asyncio
 import pytest
 
 from common.ports import free_port_base
-from groundstation.link import LinkError, LinkSettings, VehicleLink
 from groundstation.station import Phase
+from groundstation.vehicle_link import LinkError, LinkSettings, VehicleLink
 from harness.config import load_config, with_overrides
 from harness.fly import emulated_vehicles, fly
 from harness.store import RunStore

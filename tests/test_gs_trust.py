@@ -24,7 +24,6 @@ import pytest
 from agent.episode import EpisodeStats
 from agent.mdp import Ending
 from common.types import VehicleState
-from groundstation.link import ImplausibleStateError, LinkError
 from groundstation.station import (
     EntryError,
     GroundStation,
@@ -35,6 +34,7 @@ from groundstation.station import (
     WireEpisode,
 )
 from groundstation.trust import Frame, PartnerFilter, StateCheck, check_frame, decode
+from groundstation.vehicle_link import ImplausibleStateError, LinkError
 
 common = pytest.importorskip("pymavlink.dialects.v20.common")
 

@@ -264,7 +264,7 @@ def test_emulator_flies_the_default_rate_under_its_0_01_s_steps() -> None:
     """The emulated PX4 steps its model every 0.01 s: JSBSim at 50 Hz keeps the clock's time,
     and the ATTITUDE yaw rate (over the model's own frame) stays smooth in a steady loiter."""
     from common.px4_modes import FlightMode
-    from sim_bridge.px4emu.config import VehicleConfig
+    from sim_bridge.px4emu.vehicle_config import VehicleConfig
     from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 
     node = EmulatedVehicle(VehicleConfig(dynamics="jsbsim", airborne=True, start_height=100.0))

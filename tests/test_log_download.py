@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pytest
 
-from sim_bridge.px4emu.runner import EmulatorConfig, EmulatorProcess, with_ports
+from sim_bridge.px4emu.emulator import EmulatorConfig, EmulatorProcess, with_ports
 from tests.conformance.conftest import free_port_block
 from tests.conformance.mavclient import Client, M
 from tests.conformance.test_mavproxy import STARTUP_S, _Console

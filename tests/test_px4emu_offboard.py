@@ -26,7 +26,7 @@ def test_homes_reach_an_emulator_subprocess() -> None:
     import pytest
 
     from sim_bridge.__main__ import parse_args
-    from sim_bridge.px4emu.runner import EmulatorConfig
+    from sim_bridge.px4emu.emulator import EmulatorConfig
 
     cfg = EmulatorConfig(vehicles=2, homes=[(-350.0, 40.5), (350.0, -0.25)])
     assert list(parse_args(cfg.cli_args()).homes) == [(-350.0, 40.5), (350.0, -0.25)]

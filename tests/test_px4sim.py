@@ -33,7 +33,7 @@ from sim_bridge.px4sim import (
     SerialDeviceError,
     serve,
 )
-from sim_bridge.px4sim.link import TcpListener
+from sim_bridge.px4sim.hil_link import TcpListener
 from sim_bridge.px4sim.server import open_instances
 
 G = 9.80665
@@ -398,7 +398,7 @@ def test_no_lockstep_without_px4s_lockstep_flag(server, instance_of):
 
 def test_hitl_sends_no_ground_truth_unless_asked():
     """In HITL PX4's MavlinkReceiver takes HIL_STATE_QUATERNION as its attitude and position."""
-    from sim_bridge.px4sim.link import StreamLink
+    from sim_bridge.px4sim.hil_link import StreamLink
     from sim_bridge.px4sim.server import Px4SimInstance
 
     ours, board = socket.socketpair()

@@ -29,10 +29,10 @@ from agent.mdp import (
     check_ending,
     sample_entry,
 )
+from harness.batch_runner import WorldRunner, _fast_batch
 from harness.components import make_learner
 from harness.config import EvadeConfig, load_config, with_overrides
 from harness.experiments import evaluate, train
-from harness.runner import WorldRunner, _fast_batch
 from harness.stats import paired_comparison
 from harness.world import EVALUATE, spawn_streams
 

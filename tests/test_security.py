@@ -28,9 +28,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.px4emu.link import clamp_fields
+from sim_bridge.px4emu.emulator import EmulatorConfig, run_vehicles, with_ports
 from sim_bridge.px4emu.mission import MissionManager
-from sim_bridge.px4emu.runner import EmulatorConfig, run_vehicles, with_ports
+from sim_bridge.px4emu.udp_link import clamp_fields
 from sim_bridge.px4sim.supervise import run_supervised
 from tests.conformance.conftest import free_port_block, start_emulator
 from tests.conformance.mavclient import Client, M

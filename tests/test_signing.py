@@ -30,7 +30,7 @@ from common.signing import (
     load_key,
     timestamp_now,
 )
-from sim_bridge.px4emu.runner import EmulatorConfig, run_vehicles, with_ports
+from sim_bridge.px4emu.emulator import EmulatorConfig, run_vehicles, with_ports
 from tests.conformance.conftest import free_port_block
 
 KEY = SigningKey(bytes(range(100, 132)), "test")

@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from common.px4_modes import FlightMode
-from sim_bridge.px4emu.config import VehicleConfig
 from sim_bridge.px4emu.flight_log import NAV_STATE, TOPICS
 from sim_bridge.px4emu.log_handler import CHUNK, LogHandler, State
 from sim_bridge.px4emu.ulog_writer import Topic, ULogError, ULogWriter
+from sim_bridge.px4emu.vehicle_config import VehicleConfig
 from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 
 pyulog = pytest.importorskip("pyulog")

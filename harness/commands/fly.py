@@ -125,9 +125,9 @@ def run(args: argparse.Namespace) -> int:
 
     from rich.live import Live
 
-    from groundstation.link import LinkError
+    from groundstation.vehicle_link import LinkError
     from harness.fly import emulated_vehicles, fly, px4_sitl_vehicles, summary
-    from sim_bridge.px4emu.runner import EmulatorStartError
+    from sim_bridge.px4emu.emulator import EmulatorStartError
 
     cfg = config_from_args(args)
     if args.speed_factor is not None:

@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     )
     command = "evade " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
     from harness.backends import RayNotInstalledError, backend_from_args
-    from sim_bridge.px4emu.runner import EmulatorStartError
+    from sim_bridge.px4emu.emulator import EmulatorStartError
 
     try:
         with backend_from_args(args, workers=min(args.workers, profile.seeds)) as backend:

@@ -31,7 +31,7 @@ def chosen(args: argparse.Namespace) -> list[str]:
 
 def run_async(coro: Awaitable[int]) -> int:
     """Run ``coro``; a link error (also from inside a TaskGroup) is one line, exit 2."""
-    from groundstation.link import LinkError
+    from groundstation.vehicle_link import LinkError
 
     try:
         return asyncio.run(coro)  # type: ignore[arg-type]
@@ -49,8 +49,8 @@ async def each_link(
 ) -> int:
     """Connect to each vehicle in turn (checked: PX4, fixed-wing, sysid) and run ``fn``."""
     from groundstation.fence import origin_of
-    from groundstation.link import VehicleLink
     from groundstation.preflight import settings_for
+    from groundstation.vehicle_link import VehicleLink
 
     ok = True
     for v in vehicles:
@@ -67,8 +67,8 @@ async def each_session(
     cfg: EvadeConfig, vehicles: list[str], fn: Callable[[str, Any], Awaitable[bool]]
 ) -> int:
     """Open a MAVSDK session to each vehicle in turn (sysid checked) and run ``fn``."""
-    from groundstation.link import SystemSession
     from groundstation.preflight import settings_for
+    from groundstation.vehicle_link import SystemSession
 
     ok = True
     for v in vehicles:

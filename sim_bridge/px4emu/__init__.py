@@ -24,7 +24,7 @@ log protocol: LOG_REQUEST_LIST/DATA),
 :mod:`.vehicle_node` (one vehicle), :mod:`.runner` (N vehicles).
 """
 
-from sim_bridge.px4emu.runner import (
+from sim_bridge.px4emu.emulator import (
     EmulatorConfig,
     EmulatorProcess,
     PortInUseError,

@@ -48,7 +48,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from common.px4_modes import FlightMode, MainMode, from_main_sub
 
 if TYPE_CHECKING:
-    from sim_bridge.px4emu.link import MavlinkLink
+    from sim_bridge.px4emu.udp_link import MavlinkLink
     from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 
 R = mavlink

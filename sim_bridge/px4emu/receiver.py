@@ -27,7 +27,7 @@ from sim_bridge.px4emu.offboard import OffboardSetpoint, Rejected
 from sim_bridge.px4emu.params import decode_value
 
 if TYPE_CHECKING:
-    from sim_bridge.px4emu.link import MavlinkLink
+    from sim_bridge.px4emu.udp_link import MavlinkLink
     from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 
 R = mavlink

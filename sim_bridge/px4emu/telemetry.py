@@ -134,7 +134,7 @@ def build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
 
     Never raises on a value: a non-finite float in ``s`` (which the vehicle never produces,
     see ``EmulatedVehicle._step``) is reported as 0 rather than ending the physics task; out
-    of range integers are clamped by :meth:`~sim_bridge.px4emu.link.MavlinkLink.send`.
+    of range integers are clamped by :meth:`~sim_bridge.px4emu.udp_link.MavlinkLink.send`.
     """
     try:
         return _build(name, s)

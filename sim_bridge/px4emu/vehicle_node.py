@@ -20,7 +20,7 @@ exception (or ends at all: they are endless loops) is a vehicle failure: its tra
 STATUSTEXT "Emulator failure: <task>: <error>" with severity CRITICAL goes out on every link
 (PX4 reports critical failures with ``mavlink_log_critical``, MAV_SEVERITY_CRITICAL), every other
 task of the vehicle is cancelled (no frozen vehicle that keeps sending heartbeats) and
-:attr:`EmulatedVehicle.failed` is set; :func:`~sim_bridge.px4emu.runner.serve` then ends the
+:attr:`EmulatedVehicle.failed` is set; :func:`~sim_bridge.px4emu.emulator.serve` then ends the
 process with a non-zero exit status. A physics step whose model state is not finite is a crash
 (as a JSBSim envelope error): STATUSTEXT EMERGENCY and the vehicle disarms.
 """
@@ -41,16 +41,16 @@ from common.px4_modes import FlightMode, base_mode
 from common.types import VehicleState
 from sim_bridge.px4emu import geofence, receiver, telemetry
 from sim_bridge.px4emu.clock import SimClock, speed_factor_from_env
-from sim_bridge.px4emu.config import VehicleConfig, make_model
 from sim_bridge.px4emu.flight import LAUNCH_HEIGHT_M, FlightController
 from sim_bridge.px4emu.flight_log import FlightLogger
-from sim_bridge.px4emu.link import MavlinkLink
 from sim_bridge.px4emu.log_handler import LogHandler
 from sim_bridge.px4emu.mission import MissionManager, feasibility
 from sim_bridge.px4emu.offboard import OffboardMonitor
 from sim_bridge.px4emu.params import ParamStore
 from sim_bridge.px4emu.signing import LinkSigning
 from sim_bridge.px4emu.state_log import StateLog
+from sim_bridge.px4emu.udp_link import MavlinkLink
+from sim_bridge.px4emu.vehicle_config import VehicleConfig, make_model
 
 log = logging.getLogger(__name__)
 R = mavlink

@@ -10,7 +10,7 @@ lockstep rule), :mod:`.link` (TCP server / serial), :mod:`.server` (the instance
 """
 
 from sim_bridge.px4sim.actuators import ActuatorMap
-from sim_bridge.px4sim.link import PortInUseError, SerialDeviceError, SimLinkError
+from sim_bridge.px4sim.hil_link import PortInUseError, SerialDeviceError, SimLinkError
 from sim_bridge.px4sim.server import Px4SimConfig, Px4SimInstance, serve
 
 __all__ = [

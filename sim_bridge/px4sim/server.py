@@ -46,8 +46,8 @@ from sim_bridge.navigation import HoldController
 from sim_bridge.px4sim import sensors
 from sim_bridge.px4sim.actuators import ARMED_FLAG, LOCKSTEP_FLAG, ActuatorMap
 from sim_bridge.px4sim.gps import GpsModel, GpsNoise
+from sim_bridge.px4sim.hil_link import StreamLink, TcpListener, open_serial
 from sim_bridge.px4sim.launcher import Launcher, LaunchPhase, RailState
-from sim_bridge.px4sim.link import StreamLink, TcpListener, open_serial
 from sim_bridge.px4sim.lockstep import Lockstep, Pacer
 from sim_bridge.px4sim.sensors import MagneticField, SensorModel, SensorNoise
 

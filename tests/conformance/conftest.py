@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from sim_bridge.px4emu.runner import EmulatorConfig, EmulatorProcess, with_ports
+from sim_bridge.px4emu.emulator import EmulatorConfig, EmulatorProcess, with_ports
 from tests.conformance.behaviours import Autopilot
 
 

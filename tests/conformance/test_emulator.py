@@ -14,7 +14,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.px4emu.runner import EmulatorConfig, run_vehicles, with_ports
+from sim_bridge.px4emu.emulator import EmulatorConfig, run_vehicles, with_ports
 from tests.conformance.conftest import free_port_block, start_emulator
 from tests.conformance.mavclient import Client, M
 

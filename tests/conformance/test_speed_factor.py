@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.px4emu.runner import EmulatorProcess
+from sim_bridge.px4emu.emulator import EmulatorProcess
 from tests.conformance.conftest import Target, start_emulator
 
 FACTORS = (1.0, 5.0, 20.0)

@@ -42,9 +42,9 @@ from common.ports import (
 from common.signing import SigningKey
 from sim_bridge.model_spec import ModelSpec
 from sim_bridge.px4emu.clock import speed_factor_from_env
-from sim_bridge.px4emu.config import VehicleConfig
 from sim_bridge.px4emu.geo import GeoOrigin
-from sim_bridge.px4emu.link import PortInUseError
+from sim_bridge.px4emu.udp_link import PortInUseError
+from sim_bridge.px4emu.vehicle_config import VehicleConfig
 from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 
 __all__ = ["EmulatorConfig", "EmulatorProcess", "PortInUseError", "Swarm", "run_vehicles", "serve"]

@@ -39,6 +39,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--api-bind-port", type=int, default=14580)
     p.add_argument("--gcs-port", type=int, default=14550)
     p.add_argument("--gcs-bind-port", type=int, default=18570)
+    p.add_argument(
+        "--gcs-streams",
+        choices=["px4", "wall", "off"],
+        default="px4",
+        help="GCS link's default streams: PX4's rates in simulation time (px4), in wall time "
+        "(wall: a human's QGroundControl at K > 1), or none (off)",
+    )
     p.add_argument("--airborne", action="store_true", help="start armed, loitering")
     p.add_argument("--start-height", type=float, default=100.0)
     p.add_argument(
@@ -248,6 +255,7 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
         airborne=a.airborne, start_height=a.start_height, params=params, homes=homes,
         log_dir=a.log_dir,
         signing_key=key,
+        gcs_streams=a.gcs_streams,
     )  # fmt: skip
 
 

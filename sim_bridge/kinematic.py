@@ -89,24 +89,50 @@ def kinematic_step(
         if noisy:
             state[S_NPSI] = a * state[S_NPSI] + p.heading_noise * b * rng.normal()
             state[S_NV] = a * state[S_NV] + p.speed_noise * b * rng.normal()
-        roll_rate = (roll_sp - state[S_PHI]) / p.roll_tau
-        roll_rate = min(max(roll_rate, -p.roll_rate_max), p.roll_rate_max)
-        state[S_PHI] += roll_rate * h
-        state[S_THETA] += (pitch_sp - state[S_THETA]) / p.pitch_tau * h
-        v = state[S_V]
-        psi_dot = math.degrees(G * math.tan(math.radians(state[S_PHI])) / v) + state[S_NPSI]
-        theta = math.radians(state[S_THETA])
-        psi = math.radians(state[S_PSI])
-        state[S_X] += v * math.cos(theta) * math.cos(psi) * h
-        state[S_Y] += v * math.cos(theta) * math.sin(psi) * h
-        state[S_H] += v * math.sin(theta) * h
-        psi_new = state[S_PSI] + psi_dot * h
-        if psi_new < 0.0 or psi_new >= 360.0:
-            psi_new %= 360.0
-        state[S_PSI] = psi_new
-        v += ((v_ss - v) / p.speed_tau + state[S_NV]) * h
-        state[S_V] = min(max(v, p.speed_min), p.speed_max)
-        state[S_T] += h
+        _substep(state, p, roll_sp, pitch_sp, v_ss, h)
+
+
+@njit(cache=True)
+def kinematic_step_calm(
+    state: np.ndarray, p: KinematicParams, roll_sp: float, pitch_sp: float, thrust: float,
+    dt: float,
+) -> None:  # fmt: skip
+    """:func:`kinematic_step` for parameters without disturbances (``heading_noise`` and
+    ``speed_noise`` 0), bit for bit the same, without the Generator argument: passing one costs
+    numba's dispatcher ~10 µs a call (its type is looked up through ctypes each time), more than
+    the step itself — the emulated PX4 calls this 100 times per simulated second."""
+    n = max(1, int(math.ceil(dt / p.dt_max - 1e-9)))
+    h = dt / n
+    roll_sp = min(max(roll_sp, -p.roll_limit), p.roll_limit)
+    pitch_sp = min(max(pitch_sp, p.pitch_min), p.pitch_max)
+    v_ss = p.speed_min + (p.speed_max - p.speed_min) * min(max(thrust, 0.0), 1.0)
+    for _ in range(n):
+        _substep(state, p, roll_sp, pitch_sp, v_ss, h)
+
+
+@njit(cache=True)
+def _substep(
+    state: np.ndarray, p: KinematicParams, roll_sp: float, pitch_sp: float, v_ss: float, h: float
+) -> None:
+    """One explicit-Euler step of ``h`` s with clipped setpoints (the disturbances as they are)."""
+    roll_rate = (roll_sp - state[S_PHI]) / p.roll_tau
+    roll_rate = min(max(roll_rate, -p.roll_rate_max), p.roll_rate_max)
+    state[S_PHI] += roll_rate * h
+    state[S_THETA] += (pitch_sp - state[S_THETA]) / p.pitch_tau * h
+    v = state[S_V]
+    psi_dot = math.degrees(G * math.tan(math.radians(state[S_PHI])) / v) + state[S_NPSI]
+    theta = math.radians(state[S_THETA])
+    psi = math.radians(state[S_PSI])
+    state[S_X] += v * math.cos(theta) * math.cos(psi) * h
+    state[S_Y] += v * math.cos(theta) * math.sin(psi) * h
+    state[S_H] += v * math.sin(theta) * h
+    psi_new = state[S_PSI] + psi_dot * h
+    if psi_new < 0.0 or psi_new >= 360.0:
+        psi_new %= 360.0
+    state[S_PSI] = psi_new
+    v += ((v_ss - v) / p.speed_tau + state[S_NV]) * h
+    state[S_V] = min(max(v, p.speed_min), p.speed_max)
+    state[S_T] += h
 
 
 class KinematicVehicle:
@@ -139,9 +165,11 @@ class KinematicVehicle:
 
     def step(self, setpoint: AttitudeSetpoint, dt: float) -> None:
         """Hold ``setpoint`` for ``dt`` s of simulation time."""
-        kinematic_step(
-            self.x, self.params, setpoint.roll, setpoint.pitch, setpoint.thrust, dt, self._rng
-        )
+        p = self.params
+        if p.heading_noise > 0.0 or p.speed_noise > 0.0:
+            kinematic_step(self.x, p, setpoint.roll, setpoint.pitch, setpoint.thrust, dt, self._rng)
+        else:
+            kinematic_step_calm(self.x, p, setpoint.roll, setpoint.pitch, setpoint.thrust, dt)
 
     def state(self) -> VehicleState:
         """Position, height, airspeed, heading and time in the agent's frame."""

@@ -8,6 +8,7 @@ guidance (:mod:`sim_bridge.navigation`) uses as its feed-forward.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -16,6 +17,13 @@ from common.signing import SigningKey
 from sim_bridge.model_spec import DYNAMICS, ModelSpec, build_model
 from sim_bridge.px4emu.geo import GeoOrigin
 from sim_bridge.vehicle import Vehicle
+
+GCS_STREAMS = ("px4", "wall", "off")
+"""What the GCS link streams by default: ``px4`` PX4's ``normal``-mode rates in simulation time
+(as PX4 SITL in lockstep: K times as many per wall second), ``wall`` the same rates in wall time
+(for a human's QGroundControl or MAVProxy at K > 1: ~260 messages a wall second per vehicle at
+any K, instead of ~260 K), ``off`` none (HEARTBEAT and replies still go out; a GCS can ask for
+any stream with SET_MESSAGE_INTERVAL)."""
 
 
 @dataclass(frozen=True)
@@ -41,6 +49,7 @@ class VehicleConfig:
             protocol (:mod:`.log_handler`); None keeps no logs.
         signing_key: the MAVLink 2 signing key the vehicle starts with (None: signing off
             until a SETUP_SIGNING; :mod:`.signing`). Never printed (``repr`` hides it).
+        gcs_streams: the GCS link's default streams, one of :data:`GCS_STREAMS`.
     """
 
     instance: int = 0
@@ -74,6 +83,15 @@ class VehicleConfig:
     def model_spec(self) -> ModelSpec:
         """The flight model this vehicle flies."""
         return self.model if self.model is not None else ModelSpec(dynamics=self.dynamics)
+
+    gcs_streams: str = "px4"
+
+    def gcs_stream_scale(self) -> float:
+        """The divisor of the GCS link's default rates (see :data:`GCS_STREAMS`)."""
+        scale = {"px4": 1.0, "wall": max(1.0, self.speed_factor), "off": math.inf}
+        if self.gcs_streams not in scale:
+            raise ValueError(f"gcs_streams must be one of {GCS_STREAMS}, got {self.gcs_streams!r}")
+        return scale[self.gcs_streams]
 
     @property
     def sysid(self) -> int:

@@ -42,7 +42,7 @@ from common.ports import (
 from common.signing import SigningKey
 from sim_bridge.model_spec import ModelSpec
 from sim_bridge.px4emu.clock import speed_factor_from_env
-from sim_bridge.px4emu.config import VehicleConfig
+from sim_bridge.px4emu.config import GCS_STREAMS, VehicleConfig
 from sim_bridge.px4emu.geo import GeoOrigin
 from sim_bridge.px4emu.link import PortInUseError
 from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
@@ -50,6 +50,10 @@ from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 __all__ = ["EmulatorConfig", "EmulatorProcess", "PortInUseError", "Swarm", "run_vehicles", "serve"]
 
 READY_LINE = "px4emu ready"
+STATS_LINE = "px4emu stats vehicle"
+"""Prefix of the line each vehicle's counters (:meth:`EmulatedVehicle.stats`, JSON) are printed
+with when :func:`serve` stops: simulation steps, schedule rebases and the simulated seconds
+given up in them (the emulator could not keep K), frames per link."""
 EXIT_VEHICLE_FAILED = 3
 """Exit status of ``python -m sim_bridge`` when a vehicle's task failed (see :func:`serve`)."""
 OUTPUT_LINES_KEPT = 500
@@ -90,6 +94,8 @@ class EmulatorConfig:
         log_dir: where the vehicles keep their ULogs: vehicle i in ``<log_dir>/<i>/<date>/
             <time>.ulg``, one file per arming (:mod:`.flight_log`), downloadable with the
             MAVLink log protocol (:mod:`.log_handler`); None (default) keeps no logs.
+        gcs_streams: the GCS link's default streams (``px4``, ``wall``, ``off``:
+            :data:`sim_bridge.px4emu.config.GCS_STREAMS`).
 
     A configuration travels to the child process as one JSON file (:meth:`to_json`,
     ``python -m sim_bridge --config FILE``), not as a flag list.
@@ -117,8 +123,11 @@ class EmulatorConfig:
     seed: int = 0
     log_dir: str | None = None
     signing_key: SigningKey | None = field(default=None, repr=False)
+    gcs_streams: str = "px4"
 
     def __post_init__(self) -> None:
+        if self.gcs_streams not in GCS_STREAMS:
+            raise ValueError(f"gcs_streams must be one of {GCS_STREAMS}, got {self.gcs_streams!r}")
         if self.models is not None:
             if len(self.models) != self.vehicles:
                 raise ValueError(f"{len(self.models)} models for {self.vehicles} vehicles")
@@ -190,6 +199,7 @@ class EmulatorConfig:
                     model=self.models[i] if self.models is not None else None,
                     log_dir=None if self.log_dir is None else os.path.join(self.log_dir, str(i)),
                     signing_key=self.signing_key,
+                    gcs_streams=self.gcs_streams,
                 )
             )  # fmt: skip
         return out
@@ -206,6 +216,8 @@ class EmulatorConfig:
         ]  # fmt: skip
         if self.speed_factor is not None:
             args += ["--speed-factor", str(self.speed_factor)]
+        if self.gcs_streams != "px4":
+            args += ["--gcs-streams", self.gcs_streams]
         if self.airborne:
             args += ["--airborne", "--start-height", str(self.start_height)]
         if self.log_dir is not None:
@@ -300,6 +312,8 @@ async def serve(config: EmulatorConfig, stop: asyncio.Event) -> None:
         finally:
             stopped.cancel()
             failed.cancel()
+        for v in swarm.vehicles:  # how well K was kept, what went over the links
+            print(f"{STATS_LINE} {v.sysid}: {json.dumps(v.stats())}", flush=True)
         bad = [v for v in swarm.vehicles if v.failure is not None]
     if bad:
         for v in bad:

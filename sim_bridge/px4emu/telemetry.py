@@ -236,12 +236,21 @@ class StreamScheduler:
     Args:
         onboard: True for the offboard-API link (PX4 ``onboard`` rates), False for the GCS
             link (``normal`` rates).
+        default_scale: the default rates are divided by this (1: PX4's rates in simulation
+            time; K: PX4's rates in wall time at speed factor K; ``math.inf``: every default
+            stream off). Rates asked with SET_MESSAGE_INTERVAL are honoured as asked; 0 there
+            restores the (scaled) default.
     """
 
-    def __init__(self, *, onboard: bool) -> None:
-        self._defaults = {n: (v[1] if onboard else v[2]) for n, v in STREAMS.items()}
+    def __init__(self, *, onboard: bool, default_scale: float = 1.0) -> None:
+        if not default_scale >= 1.0:
+            raise ValueError(f"default_scale must be >= 1, got {default_scale}")
+        self._defaults = {
+            n: (v[1] if onboard else v[2]) / default_scale for n, v in STREAMS.items()
+        }
         self.interval: dict[str, float] = {}
         self._next: dict[str, float] = {}
+        self._soonest = 0.0  # no stream is due before this simulation time, s
         self.sent: dict[str, int] = dict.fromkeys(STREAMS, 0)
         for name, hz in self._defaults.items():
             self._set(name, 1.0 / hz if hz > 0 else 0.0, 0.0)
@@ -249,6 +258,7 @@ class StreamScheduler:
     def _set(self, name: str, interval: float, now: float) -> None:
         self.interval[name] = interval
         self._next[name] = now
+        self._soonest = min(self._soonest, now)
 
     def set_interval_us(self, msg_id: int, interval_us: float, now: float) -> bool:
         """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, > 0 interval µs. False if unknown."""
@@ -274,11 +284,17 @@ class StreamScheduler:
 
     def due(self, now: float, emit: Callable[[str], None]) -> None:
         """Call ``emit(name)`` for each stream due at simulation time ``now`` (s)."""
+        if now + 1e-9 < self._soonest:  # most physics steps: nothing is due
+            return
+        soonest = math.inf
         for name, iv in self.interval.items():
-            if iv <= 0 or now + 1e-9 < self._next[name]:
+            if iv <= 0:
                 continue
-            emit(name)
-            self.sent[name] += 1
-            nxt = self._next[name] + iv
-            # keep the phase without a burst after a stall of more than one interval
-            self._next[name] = nxt if nxt > now else now + iv
+            if now + 1e-9 >= self._next[name]:
+                emit(name)
+                self.sent[name] += 1
+                nxt = self._next[name] + iv
+                # keep the phase without a burst after a stall of more than one interval
+                self._next[name] = nxt if nxt > now else now + iv
+            soonest = min(soonest, self._next[name])
+        self._soonest = soonest

@@ -101,7 +101,7 @@ class EmulatedVehicle:
         }  # fmt: skip
         self.streams = {
             "api": telemetry.StreamScheduler(onboard=True),
-            "gcs": telemetry.StreamScheduler(onboard=False),
+            "gcs": telemetry.StreamScheduler(onboard=False, default_scale=cfg.gcs_stream_scale()),
         }
         self.clock = SimClock(cfg.speed_factor, cfg.dt)
         self.mission = MissionManager(self.sysid, on_mission_changed=self._mission_changed)
@@ -521,7 +521,9 @@ class EmulatedVehicle:
         self.clock.steps += 1
         if self.launched:
             state = self._model_state()
-            if not all(math.isfinite(v) for v in state):
+            # one sum is finite exactly when every term is (a NaN or ±inf anywhere spreads;
+            # no state component comes near overflowing a double)
+            if not math.isfinite(state.x + state.y + state.height + state.speed + state.heading):
                 self.crashes += 1
                 log.error("vehicle %d: non-finite model state %s: crash", self.sysid, state)
                 self.statustext("Crash: non-finite state", R.MAV_SEVERITY_EMERGENCY)

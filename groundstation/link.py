@@ -175,13 +175,14 @@ class VehicleLink:
         self.check = StateCheck()  # impossible states and reboots (GroundStation sets limits)
         self._epoch = 0  # the check's clock epoch that tel.time belongs to
         self.samples = 0  # ATTITUDE messages received
-        self._sample = asyncio.Condition()  # notified on every ATTITUDE (the autopilot clock)
+        # waiters for the next ATTITUDE (the autopilot clock): (condition, future)
+        self._waiters: list[tuple[Callable[[], bool], asyncio.Future[None]]] = []
         self._sdk: Any = None
         self._plugins: list[Any] = []
-        self._tasks: set[asyncio.Task[None]] = set()
+        self._subscriptions: list[tuple[Any, str, Any]] = []  # (native plugin, stream, handle)
         self._closing = False
         self.failure: LinkError | None = None
-        """The first failure of a telemetry task (see :meth:`raise_failure`)."""
+        """The first failure of a telemetry handler or stream (see :meth:`raise_failure`)."""
 
     def where(self) -> str:
         s = self.settings
@@ -238,29 +239,66 @@ class VehicleLink:
         self.offboard = OffboardAsync(system)
         self.mission = MissionRawAsync(system)
         self._plugins = [self.offboard, self.mission, self.action, self.telemetry]
-        for fn in (self._attitude, self._position, self._velocity, self._airspeed, self._mode,
-                   self._armed, self._in_air):  # fmt: skip
-            task = asyncio.get_running_loop().create_task(fn(), name=f"{s.name}{fn.__name__}")
-            self._tasks.add(task)
-            task.add_done_callback(self._on_telemetry_done)
+        for stream, handler in (("attitude_euler", self._attitude), ("position", self._position),
+                                ("velocity_ned", self._velocity),
+                                ("fixedwing_metrics", self._airspeed),
+                                ("flight_mode", self._mode), ("armed", self._armed),
+                                ("in_air", self._in_air)):  # fmt: skip
+            self._subscribe(stream, handler)
 
-    def _on_telemetry_done(self, task: asyncio.Task[None]) -> None:
-        """A telemetry subscription ended: unless :meth:`close` cancelled it, the link failed.
+    def _subscribe(self, stream: str, handler: Callable[[Any], None]) -> None:
+        """``handler(data)`` on this event loop for every update of MAVSDK's ``stream``.
 
-        The failure is kept (:attr:`failure`) and raised to the station by :meth:`raise_failure`
-        at its next wait — never dropped.
+        Straight from the native plugin (``TelemetryAsync._plugin``, mavsdk 4.x's ctypes
+        binding): MAVSDK's callback thread hands each update to the loop with one
+        ``call_soon_threadsafe``. The binding's own async generators put every update through
+        an asyncio.Queue and a task switch as well, which at K = 100 (~4,000 updates a wall
+        second per vehicle) cost the ground station about as much CPU as the emulator.
         """
-        self._tasks.discard(task)
-        if task.cancelled() or self._closing:
+        native = getattr(self.telemetry, "_plugin", None)
+        loop = asyncio.get_running_loop()
+        if native is None:  # another binding: its async generator, in a task
+            gen = getattr(self.telemetry, f"subscribe_{stream}")
+
+            async def pump() -> None:
+                async for data in gen():
+                    handler(data)
+
+            task = loop.create_task(pump(), name=f"{self.settings.name}-{stream}")
+            task.add_done_callback(lambda t, n=stream: self._on_stream_done(t, n))
+            self._subscriptions.append((None, stream, task))
             return
-        exc = task.exception()
+
+        def on_loop(data: Any) -> None:
+            if self._closing:
+                return
+            try:
+                handler(data)
+            except Exception as exc:  # kept and raised to the station, never dropped
+                self._fail(stream, exc)
+
+        def callback(data: Any, _user_data: Any) -> None:
+            with contextlib.suppress(RuntimeError):  # the loop closed under a late update
+                loop.call_soon_threadsafe(on_loop, data)
+
+        handle = getattr(native, f"subscribe_{stream}")(callback)
+        self._subscriptions.append((native, stream, handle))
+
+    def _fail(self, stream: str, exc: BaseException | None) -> None:
+        """Keep the first telemetry failure (:attr:`failure`), raised by :meth:`raise_failure`."""
         if self.failure is None:
             what = f"{type(exc).__name__}: {exc}" if exc is not None else "the stream ended"
-            self.failure = LinkError(f"{self.where()}: telemetry {task.get_name()} failed: {what}")
+            self.failure = LinkError(f"{self.where()}: telemetry {stream} failed: {what}")
             self.failure.__cause__ = exc
 
+    def _on_stream_done(self, task: asyncio.Task[None], stream: str) -> None:
+        """A fallback stream's task ended: unless :meth:`close` cancelled it, the link failed."""
+        if task.cancelled() or self._closing:
+            return
+        self._fail(stream, task.exception())
+
     def raise_failure(self) -> None:
-        """Raise the first failure of a telemetry task (a :class:`LinkError`), if any."""
+        """Raise the first failure of a telemetry handler or stream (a :class:`LinkError`)."""
         if self.failure is not None:
             raise self.failure
 
@@ -278,18 +316,32 @@ class VehicleLink:
         # PX4's onboard-mode defaults send ~300 messages/s of streams the picture does not use
         # (ATTITUDE_QUATERNION 50 Hz, LOCAL_POSITION_NED 30 Hz, ...): stop them on this link
         # (SET_MESSAGE_INTERVAL −1); at high speed factors they only cost both ends time.
-        for setter in (t.set_rate_attitude_quaternion, t.set_rate_position_velocity_ned,
-                       t.set_rate_altitude, t.set_rate_raw_gps):  # fmt: skip
+        # EXTENDED_SYS_STATE (in_air, wanted only around takeoff) from 5 Hz to 1 Hz: each one
+        # is a Python callback, 500 a wall second at K = 100.
+        for setter, rate in ((t.set_rate_attitude_quaternion, -1.0),
+                             (t.set_rate_position_velocity_ned, -1.0),
+                             (t.set_rate_altitude, -1.0), (t.set_rate_raw_gps, -1.0),
+                             (t.set_rate_in_air, 1.0)):  # fmt: skip
             with contextlib.suppress(Exception):  # best effort: not every autopilot has all
                 async with asyncio.timeout(self.settings.command_timeout):
-                    await setter(-1.0)
+                    await setter(rate)
 
     async def close(self) -> None:
         """Stop telemetry, destroy plugins, then the Mavsdk object."""
         self._closing = True
-        for task in list(self._tasks):
-            task.cancel()
-        await asyncio.gather(*self._tasks, return_exceptions=True)
+        tasks = []
+        for native, stream, handle in self._subscriptions:
+            if native is None:
+                handle.cancel()
+                tasks.append(handle)
+            else:
+                with contextlib.suppress(Exception):  # idempotent in the binding
+                    getattr(native, f"unsubscribe_{stream}")(handle)
+        self._subscriptions = []
+        await asyncio.gather(*tasks, return_exceptions=True)
+        for _, fut in self._waiters:
+            fut.cancel()
+        self._waiters = []
         for p in self._plugins:
             p.destroy()
         self._plugins = []
@@ -302,58 +354,72 @@ class VehicleLink:
     def _touch(self) -> None:
         self.tel.wall = time.monotonic()
 
-    async def _attitude(self) -> None:
-        async for a in self.telemetry.subscribe_attitude_euler():
-            t = a.timestamp_us * 1e-6
-            if not self._tapped:
-                self.check.clock(t)
-            self.samples += 1
-            self._touch()
-            epoch = self.check.epoch
-            if self.tel.time is not None and t < self.tel.time and epoch == self._epoch:
-                continue  # late or reordered (or a reboot not yet confirmed): not news
+    def _attitude(self, a: Any) -> None:
+        t = a.timestamp_us * 1e-6
+        if not self._tapped:
+            self.check.clock(t)
+        self.samples += 1
+        self._touch()
+        epoch = self.check.epoch
+        if not (self.tel.time is not None and t < self.tel.time and epoch == self._epoch):
+            # (older, and not a new clock epoch: late or reordered, or a reboot not yet
+            # confirmed — not news)
             self.tel.time, self._epoch = t, epoch
             self.tel.yaw = a.yaw_deg % 360.0
-            async with self._sample:
-                self._sample.notify_all()
+        self._wake()
 
-    async def _position(self) -> None:
-        async for p in self.telemetry.subscribe_position():
-            self.tel.lat, self.tel.lon, self.tel.alt = (
-                p.latitude_deg,
-                p.longitude_deg,
-                p.absolute_altitude_m,
-            )
-            self.tel.pos_time = self.tel.time  # how old it is: groundstation/freshness.py
-            if not self._tapped and self.tel.time is not None:
-                x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg,
-                                               p.absolute_altitude_m)  # fmt: skip
-                self.check.position(self.tel.time, x, y, h, slack=self.check.tolerance)
-            self._touch()
+    def _wake(self) -> None:
+        """Resolve the waiters whose condition now holds (after each ATTITUDE)."""
+        if not self._waiters:
+            return
+        keep = []
+        for cond, fut in self._waiters:
+            if fut.done():
+                continue
+            if cond():
+                fut.set_result(None)
+            else:
+                keep.append((cond, fut))
+        self._waiters = keep
 
-    async def _velocity(self) -> None:
-        async for v in self.telemetry.subscribe_velocity_ned():
-            self.tel.vn, self.tel.ve = v.north_m_s, v.east_m_s
-            if not self._tapped:
-                self.check.speed(ground=math.hypot(v.north_m_s, v.east_m_s))
+    async def _wait_for(self, cond: Callable[[], bool]) -> None:
+        """Until ``cond()`` holds, checked now and after each ATTITUDE."""
+        while not cond():
+            fut = asyncio.get_running_loop().create_future()
+            self._waiters.append((cond, fut))
+            await fut
 
-    async def _airspeed(self) -> None:
-        async for m in self.telemetry.subscribe_fixedwing_metrics():
-            self.tel.airspeed = m.airspeed_m_s
-            if not self._tapped:
-                self.check.speed(air=m.airspeed_m_s)
+    def _position(self, p: Any) -> None:
+        self.tel.lat, self.tel.lon, self.tel.alt = (
+            p.latitude_deg,
+            p.longitude_deg,
+            p.absolute_altitude_m,
+        )
+        self.tel.pos_time = self.tel.time  # how old it is: groundstation/freshness.py
+        if not self._tapped and self.tel.time is not None:
+            x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg,
+                                           p.absolute_altitude_m)  # fmt: skip
+            self.check.position(self.tel.time, x, y, h, slack=self.check.tolerance)
+        self._touch()
 
-    async def _mode(self) -> None:
-        async for m in self.telemetry.subscribe_flight_mode():
-            self.tel.mode = m.name
+    def _velocity(self, v: Any) -> None:
+        self.tel.vn, self.tel.ve = v.north_m_s, v.east_m_s
+        if not self._tapped:
+            self.check.speed(ground=math.hypot(v.north_m_s, v.east_m_s))
 
-    async def _armed(self) -> None:
-        async for a in self.telemetry.subscribe_armed():
-            self.tel.armed = bool(a)
+    def _airspeed(self, m: Any) -> None:
+        self.tel.airspeed = m.airspeed_m_s
+        if not self._tapped:
+            self.check.speed(air=m.airspeed_m_s)
 
-    async def _in_air(self) -> None:
-        async for a in self.telemetry.subscribe_in_air():
-            self.tel.in_air = bool(a)
+    def _mode(self, m: Any) -> None:
+        self.tel.mode = m.name
+
+    def _armed(self, a: Any) -> None:
+        self.tel.armed = bool(a)
+
+    def _in_air(self, a: Any) -> None:
+        self.tel.in_air = bool(a)
 
     def state(self) -> VehicleState:
         """The vehicle in the agent's frame; heading is the course over ground (yaw if slow)."""
@@ -367,18 +433,15 @@ class VehicleLink:
 
     async def sample_after(self, t: float | None) -> float:
         """Wait for the next ATTITUDE newer than autopilot time ``t`` (None: any); its time."""
-        async with self._sample:
-            await self._sample.wait_for(
-                lambda: self.tel.time is not None and (t is None or self.tel.time > t)
-            )
+        await self._wait_for(lambda: self.tel.time is not None and (t is None or self.tel.time > t))
         return self.tel.time
 
     async def wait_samples(self, n: int, timeout: float) -> None:
         """Until ``n`` more ATTITUDE messages arrived (wall ``timeout`` s)."""
         target = self.samples + n
         try:
-            async with asyncio.timeout(timeout), self._sample:
-                await self._sample.wait_for(lambda: self.samples >= target)
+            async with asyncio.timeout(timeout):
+                await self._wait_for(lambda: self.samples >= target)
         except TimeoutError:
             raise LinkError(f"{self.where()}: no telemetry within {timeout:g} s") from None
 
@@ -430,13 +493,22 @@ class VehicleLink:
     async def set_attitude(self, sp: AttitudeSetpoint) -> None:
         """Send one offboard attitude setpoint (MAVSDK keeps repeating it at 20 Hz wall).
 
-        Bounded: a call that does not return within ``command_timeout`` wall s is a LinkError.
+        Called on the native plugin directly when there is one (mavsdk 4.x: it queues one
+        SET_ATTITUDE_TARGET and returns at once): the binding's async call goes through a
+        thread of the default executor each time, 1,000 thread hand-offs a wall second at
+        K = 100. That path (other bindings) is bounded: a call that does not return within
+        ``command_timeout`` wall s is a LinkError.
         """
         from mavsdk.plugins.offboard import Attitude
 
+        att = Attitude(sp.roll, sp.pitch, sp.yaw, sp.thrust)
+        native = getattr(self.offboard, "_plugin", None)
+        if native is not None:
+            native.set_attitude(att)
+            return
         try:
             async with asyncio.timeout(self.settings.command_timeout):
-                await self.offboard.set_attitude(Attitude(sp.roll, sp.pitch, sp.yaw, sp.thrust))
+                await self.offboard.set_attitude(att)
         except TimeoutError:
             raise LinkError(f"{self.where()}: set_attitude did not return within "
                             f"{self.settings.command_timeout:g} s") from None  # fmt: skip

@@ -118,6 +118,20 @@ class WireEpisode:
     """Per decision after the first: f's autopilot time at the decision minus the time it was
     due, s. The telemetry period (1 / telemetry_rate) is the floor; more means the ground
     station fell behind the autopilot (at speed factor K, a wall delay d costs K d)."""
+    entry: tuple[float, ...] | None = None
+    """The draw this episode starts from (:func:`draw_entry`): as given to
+    :meth:`GroundStation.run_episode`, else as drawn there (None if it never got that far)."""
+
+
+def draw_entry(rng: np.random.Generator, scenario: Scenario, entry: str) -> tuple[float, ...]:
+    """One episode's random start, drawn from ``rng`` as :meth:`GroundStation.run_episode`
+    would: ``matched``: :func:`agent.mdp.sample_entry`'s (fx, fy, f_heading, ex, ey,
+    e_heading, e_speed), m / deg / m/s; ``loiter``: two uniforms on [0, 1) (departure delay,
+    enemy speed). Drawing episode k's entry up front (k-th draw of one stream) gives episode k
+    the same start whichever vehicle pair flies it (``evade fly --pairs``)."""
+    if entry == "matched":
+        return tuple(float(v) for v in sample_entry(rng, scenario))
+    return (float(rng.random()), float(rng.random()))
 
 
 class GroundStation:
@@ -145,6 +159,7 @@ class GroundStation:
             link.check.configure(max_airspeed=top, speed_factor=settings.speed_factor)
         self._episode: WireEpisode | None = None
         self.fresh = Freshness(scenario, settings.max_picture_age)  # can the ending be told?
+        self._next_entry: tuple[float, ...] | None = None
 
     # -- helpers -----------------------------------------------------------------------------
 
@@ -301,9 +316,15 @@ class GroundStation:
 
     # -- one episode -------------------------------------------------------------------------
 
-    async def run_episode(self, agent: EpisodeAgent) -> WireEpisode:
-        """The paper's episode process once; LINK_LOST / ABORT endings are truncated."""
-        ep = self._episode = WireEpisode(EpisodeStats())
+    async def run_episode(self, agent: EpisodeAgent,
+                          entry: tuple[float, ...] | None = None) -> WireEpisode:  # fmt: skip
+        """The paper's episode process once; LINK_LOST / ABORT endings are truncated.
+
+        ``entry``: the episode's start from :func:`draw_entry` (None: drawn from the station's
+        rng when the departures begin, as before).
+        """
+        ep = self._episode = WireEpisode(EpisodeStats(), entry=entry)
+        self._next_entry = entry
         self.agent = agent
         try:
             await self._fly(agent, ep)
@@ -327,10 +348,14 @@ class GroundStation:
         self._enter(Phase.MISSION_LOITER)
         await self._until(self._both_on_circles, "mission loiter")
         self._mode_snapshot(ep, "mission_loiter")
+        entry = self._next_entry
+        if entry is None:
+            entry = draw_entry(self.rng, self.s, cfg.entry)
+        ep.entry = entry
         if cfg.entry == "matched":
-            e_speed = await self._matched_departures()
+            e_speed = await self._matched_departures(entry)
         else:
-            e_speed = await self._loiter_departures()
+            e_speed = await self._loiter_departures(entry)
         self._mode_snapshot(ep, "offboard")
         await self._until(lambda: self._entered(self.f) and self._entered(self.e),
                           "both UAVs inside the region")  # fmt: skip
@@ -368,12 +393,13 @@ class GroundStation:
                 raise EntryError(f"{name} entered {d:.0f} m from the drawn entry "
                                  f"(tolerance {tol:g} m)")  # fmt: skip
 
-    async def _loiter_departures(self) -> float:
+    async def _loiter_departures(self, entry: tuple[float, ...]) -> float:
         """Entry as the paper's loiter phase gives it: a random departure delay (±max s)."""
         s, cfg = self.s, self.settings
         self._routes, self._drawn = {}, {}
-        delay = cfg.entry_delay_max * (2.0 * self.rng.random() - 1.0)
-        e_speed = s.enemy_speed_min + (s.enemy_speed_max - s.enemy_speed_min) * self.rng.random()
+        u_delay, u_speed = entry
+        delay = cfg.entry_delay_max * (2.0 * u_delay - 1.0)
+        e_speed = s.enemy_speed_min + (s.enemy_speed_max - s.enemy_speed_min) * u_speed
         first, second = (self.f, self.e) if delay >= 0 else (self.e, self.f)
         self._enter(Phase.OFFBOARD, f"{second.settings.name} departs {abs(delay):.1f} s later")
         self.stream_f.start(self._simple_fly(self.f, s.f_speed, s.goal_f_x, s.goal_f_y))
@@ -386,7 +412,7 @@ class GroundStation:
         await self._depart(second, streams[id(second)], t_second + abs(delay))
         return e_speed
 
-    async def _matched_departures(self) -> float:
+    async def _matched_departures(self, entry: tuple[float, ...]) -> float:
         """Entry as in-process: the MDP's own randomisation (:func:`agent.mdp.sample_entry`).
 
         Each UAV flies from its loiter circle to its drawn entry point on its edge, then
@@ -394,7 +420,7 @@ class GroundStation:
         ``|lead|`` m behind the first, so the episode starts with the drawn lead.
         """
         s, cfg = self.s, self.settings
-        fx, fy, _, ex, ey, _, e_speed = sample_entry(self.rng, s)
+        fx, fy, _, ex, ey, _, e_speed = entry
         lead = fy - (s.length - ey)  # > 0: f is this far inside when e enters, < 0: e is
         entry_f, entry_e = (fx, 0.0), (ex, s.length)
         self._enter(Phase.OFFBOARD, f"entries f ({fx:.0f}, 0) e ({ex:.0f}, {s.length:.0f}) m, "

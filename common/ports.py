@@ -55,3 +55,24 @@ def free_port_base(vehicles: int = 2, tries: int = 200) -> int:
         if all(udp_free(p) for p in block_ports(base, vehicles)):
             return base
     raise RuntimeError("no free block of UDP ports for the emulated vehicles on 127.0.0.1")
+
+
+def free_port_blocks(n: int, vehicles: int = 2, *, avoid: tuple[int, ...] = (),
+                     tries: int = 200) -> list[int]:  # fmt: skip
+    """``n`` bases of emulator blocks that are free now and overlap neither each other nor the
+    blocks at the bases in ``avoid`` (one block per vehicle pair: ``evade fly --pairs``).
+
+    Bounded: ``tries`` candidates per block, then :class:`RuntimeError`.
+    """
+    taken = list(avoid)
+    out: list[int] = []
+    for _ in range(n):
+        for _ in range(tries):
+            base = free_port_base(vehicles, tries)
+            if all(abs(base - other) > BLOCK_SPAN for other in taken):
+                break
+        else:
+            raise RuntimeError("no free, separate blocks of UDP ports for the vehicle pairs")
+        taken.append(base)
+        out.append(base)
+    return out

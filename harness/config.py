@@ -307,6 +307,11 @@ class LinkConfig(BaseModel):
     max_aborts: int = Field(3, ge=0, le=1000)  # aborted episodes in a row before the run stops
     # PX4 parameters the emulated vehicles start with under --start-sim (PX4 names and units)
     sim_params: dict[str, float] = Field(default_factory=dict)
+    # --start-sim: the emulated vehicles' GCS link (to 14550, which evade does not read) streams
+    # PX4's rates in wall time ("wall"), not K times them in autopilot time ("px4": ~260 K
+    # messages a wall second per vehicle, which at K = 100 cost the emulator more CPU than its
+    # physics), or nothing ("off")
+    sim_gcs_streams: Literal["px4", "wall", "off"] = "wall"
     speed_factor: float = Field(1.0, gt=0.0, le=1000.0)  # expected K (and for --start-sim)
     signing: SigningSection | None = None  # MAVLink 2 signing (off: None)
     # a seeded UDP proxy per link between ground station and vehicle (harness/faults.py)

@@ -28,7 +28,13 @@ from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from common.geodesy import GeoOrigin
 from groundstation.link import LinkError, LinkSettings, VehicleLink
-from groundstation.station import GroundStation, StationSettings, Transition, WireEpisode
+from groundstation.station import (
+    GroundStation,
+    StationSettings,
+    Transition,
+    WireEpisode,
+    draw_entry,
+)
 from groundstation.tlog import record_links
 from harness.components import (
     guidance_params,
@@ -57,11 +63,28 @@ class FlyResult:
     autopilot: dict[str, Any] = field(default_factory=dict)
     run_dir: Path | None = None
     faults: dict[str, Any] | None = None  # the fault proxies' counters (harness/faults.py)
+    pairs: int = 1
+    """Vehicle pairs that flew the run (``evade fly --pairs``)."""
+    stations: str = "loop"
+    """Where the pairs' ground stations ran: one event loop, or one process per pair."""
+    indices: list[int] = field(default_factory=list)
+    """Episode number of each entry of ``episodes`` (with several pairs they finish out of
+    order; episode k always started from the k-th drawn entry)."""
+    pair_of: list[int] = field(default_factory=list)
+    """Which pair flew each entry of ``episodes``."""
+    cpu_s: dict[str, float] = field(default_factory=dict)
+    """CPU seconds spent while the episodes were flown (after setup), by ``ground_stations``
+    and ``emulators`` (``evade fly --pairs``; Linux /proc)."""
 
     @property
     def realtime_factor(self) -> float:
-        """Autopilot seconds per wall second over the run."""
-        return self.autopilot_s / self.wall_s if self.wall_s > 0 else 0.0
+        """Autopilot seconds per wall second over the run, per vehicle pair."""
+        return self.autopilot_s / self.wall_s / self.pairs if self.wall_s > 0 else 0.0
+
+    @property
+    def episodes_per_wall_s(self) -> float:
+        """Episodes finished per wall second (setup excluded), all pairs together."""
+        return len(self.episodes) / self.wall_s if self.wall_s > 0 else 0.0
 
     def endings(self) -> Counter[str]:
         """Ending names counted over the episodes."""
@@ -84,7 +107,8 @@ EMULATED_PX4_VERSION = "v1.16.0"
 @contextlib.contextmanager
 def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None,
                       run_dir: Path | None = None) -> Iterator[dict[str, Any]]:  # fmt: skip
-    """Start two emulated PX4s loitering at the loiter points on the config's link ports.
+    """Start two emulated PX4s loitering at the loiter points on the config's link ports (one
+    ``python -m sim_bridge`` process; ``log_path`` gets its output; the yielded ``pid`` is it).
 
     With ``run_dir`` they keep ULogs, collected into ``<run_dir>/ulog/<i>/`` when they stop as
     PX4 SITL's are (:mod:`harness.flight_logs`)."""
@@ -108,12 +132,15 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None,
                 **({"MAV_SIGN_CFG": 2} if link.signing else {}), **link.sim_params},
         log_dir=None if run_dir is None else str(emulator_log_dir(run_dir).resolve()),
         signing_key=link.signing.load() if link.signing else None,
+        gcs_streams=link.sim_gcs_streams,
     )  # fmt: skip
     if pf != 14540:
         emu = with_ports(emu, pf)
     try:
-        with EmulatorProcess(emu, timeout=60.0, log_path=log_path):
-            yield {"kind": "emulated", "version": EMULATED_PX4_VERSION, "dynamics": emu.dynamics}
+        with EmulatorProcess(emu, timeout=60.0, log_path=log_path) as proc:
+            pid = proc.proc.pid if proc.proc is not None else None
+            yield {"kind": "emulated", "version": EMULATED_PX4_VERSION,
+                   "dynamics": emu.dynamics, "pid": pid}  # fmt: skip
     finally:
         if run_dir is not None:
             collect_emulator_ulogs(run_dir)
@@ -266,6 +293,7 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
                 else contextlib.nullcontext({"kind": "external"}))  # fmt: skip
     try:
         with vehicles as autopilot, faults:
+            autopilot = {k: v for k, v in autopilot.items() if k != "pid"}
             result.autopilot = autopilot
             store.set_autopilot(run_id, autopilot)
             try:
@@ -285,6 +313,7 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
             path = store.artefact_dir(run_id) / "weights.npz"
             result.weights = str(learner.save(path, weights_meta(cfg), coder))
         store.finish_run(run_id, result.status, summary(result))
+        write_entries(result.run_dir, result)
         await f.close()
         await e.close()
     return result
@@ -313,19 +342,22 @@ async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f:
         log=log,
         observer=observer,
     )
+    entries = draw_entries(cfg, streams.entry, episodes)
     await gs.setup()
     t_wall, t_ap = time.monotonic(), f.tel.time or 0.0
     phase = "train" if train else "test"
     name = "sarsa" if train else policy
     aborts = 0
     for i in range(episodes):
-        ep = await gs.run_episode(agent)
+        ep = await gs.run_episode(agent, entries[i])
         st = ep.stats
         store.add_episodes(run_id, phase=phase, policy=name, seed=cfg.seed, first=i,
                            ending=np.array([int(st.ending)]), steps=np.array([st.steps]),
                            ret=np.array([st.ret]), mean_q=np.array([st.mean_q]),
                            sim_time=np.array([st.sim_time]), via="mavlink")  # fmt: skip
         result.episodes.append(ep)
+        result.indices.append(i)
+        result.pair_of.append(0)
         result.autopilot_s = (f.tel.time or 0.0) - t_ap
         result.wall_s = time.monotonic() - t_wall
         if on_episode is not None:
@@ -338,6 +370,30 @@ async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f:
             await _recover(gs, f, e, cfg)
         else:
             aborts = 0
+
+
+def write_entries(run_dir: Path, result: FlyResult) -> Path:
+    """``<run>/entries.json``: each flown episode's number, pair and drawn start
+    (:func:`groundstation.station.draw_entry`), in episode order."""
+    import json
+
+    r = result
+    index = r.indices if len(r.indices) == len(r.episodes) else range(len(r.episodes))
+    pair = r.pair_of if len(r.pair_of) == len(r.episodes) else [0] * len(r.episodes)
+    rows = [{"episode": k, "pair": p, "entry": list(ep.entry) if ep.entry else None}
+            for k, p, ep in sorted(zip(index, pair, r.episodes, strict=True),
+                                   key=lambda x: x[0])]  # fmt: skip
+    path = run_dir / "entries.json"
+    path.write_text(json.dumps(rows, indent=1))
+    return path
+
+
+def draw_entries(cfg: EvadeConfig, rng: np.random.Generator, episodes: int
+                 ) -> list[tuple[float, ...]]:  # fmt: skip
+    """Every episode's start, drawn up front in episode order from the run's entry stream:
+    episode k starts from the k-th draw whichever pair flies it and whatever aborted before."""
+    s = cfg.scenario_tuple()
+    return [draw_entry(rng, s, cfg.link.entry) for _ in range(episodes)]
 
 
 async def _recover(gs: GroundStation, f: VehicleLink, e: VehicleLink, cfg: EvadeConfig) -> None:
@@ -371,6 +427,7 @@ def summary(result: FlyResult) -> dict[str, Any]:
     counted = [ep for ep in result.episodes if ep.stats.ending.counted]
     n = max(len(counted), 1)
     late = np.array([x for ep in result.episodes for x in ep.decision_lateness])
+    index = result.indices if len(result.indices) == len(result.episodes) else None
     lateness = (
         {"mean": float(late.mean()), "p95": float(np.percentile(late, 95)),
          "max": float(late.max()), "decisions": int(late.size)}
@@ -387,8 +444,11 @@ def summary(result: FlyResult) -> dict[str, Any]:
         "autopilot": result.autopilot,
         "decision_lateness_s": lateness,
         **({"faults": result.faults} if result.faults else {}),
+        "pairs": result.pairs, "stations": result.stations,
+        "episodes_per_wall_s": result.episodes_per_wall_s,
+        "cpu_s": result.cpu_s or None,
         "not_counted": [
-            {"episode": i, "ending": ep.stats.ending.name.lower(),
+            {"episode": index[i] if index else i, "ending": ep.stats.ending.name.lower(),
              "reason": ep.transitions[-1].detail if ep.transitions else ""}
             for i, ep in enumerate(result.episodes) if not ep.stats.ending.counted
         ],

@@ -34,6 +34,7 @@ from harness.terminal import PlainProgress, err, make_progress, out
 EXAMPLES = """examples:
   .venv/bin/evade fly --config configs/emulated.yaml --start-sim --policy fixed-rule --episodes 20
   .venv/bin/evade fly --config configs/emulated.yaml --start-sim --train --episodes 50
+  .venv/bin/evade fly --config configs/emulated.yaml --start-sim --pairs 2 --episodes 40
   .venv/bin/evade fly --config configs/px4_sitl.yaml --start-px4 --episodes 5 --json | jq .counted
   .venv/bin/evade fly --config configs/emulated.yaml --start-sim --episodes 20 --view-port 8765
   .venv/bin/evade fly --config configs/emulated.yaml --start-sim --faults loss=0.05,up.jitter=10ms
@@ -116,6 +117,21 @@ def register(sub: Subparsers) -> None:
         metavar="N",
         help="TCP port of --view on 127.0.0.1 (implies --view; default: any free port)",
     )
+    p.add_argument(
+        "--pairs",
+        type=positive,
+        default=1,
+        metavar="P",
+        help="with --start-sim: P independent (f, e) pairs of emulated PX4s, each on its own "
+        "port block, sharing the episodes (episode k always starts from entry k)",
+    )
+    p.add_argument(
+        "--stations",
+        choices=("loop", "process"),
+        default="process",
+        help="--pairs > 1: the pairs' ground stations in one event loop or one process per "
+        "pair (default; README 'Through the wire', speed)",
+    )
     p.set_defaults(sigterm=True)
 
 
@@ -127,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
 
     from groundstation.link import LinkError
     from harness.fly import emulated_vehicles, fly, px4_sitl_vehicles, summary
+    from harness.pairs import fly_pairs
     from sim_bridge.px4emu.runner import EmulatorStartError
 
     cfg = config_from_args(args)
@@ -192,6 +209,12 @@ def run(args: argparse.Namespace) -> int:
             loop.add_signal_handler(signal.SIGTERM, on_sigterm)
         try:
             with RunStore(args.store) as store:
+                if args.pairs > 1:
+                    return await fly_pairs(cfg, policy=args.policy, episodes=args.episodes,
+                                           store=store, pairs=args.pairs,
+                                           stations=args.stations, coder=coder,
+                                           learner=learner, on_episode=on_episode,
+                                           log=log)  # fmt: skip
                 return await fly(cfg, policy=args.policy, episodes=args.episodes, store=store,
                                  train=args.train, coder=coder, learner=learner,
                                  on_episode=on_episode, log=log, autopilots=autopilots,
@@ -203,6 +226,12 @@ def run(args: argparse.Namespace) -> int:
 
     if args.start_sim and args.start_px4:
         raise CliError("--start-sim and --start-px4 exclude each other")
+    if args.pairs > 1 and not args.start_sim:
+        raise CliError("--pairs P > 1 needs --start-sim (each pair's emulated PX4s get their "
+                       "own port block)")  # fmt: skip
+    if args.pairs > 1 and args.train:
+        raise CliError("--pairs P > 1 flies test episodes: --train learns one episode after "
+                       "the other")  # fmt: skip
     autopilots = None
     if args.start_sim:
         autopilots = lambda run_dir: emulated_vehicles(cfg, run_dir=run_dir)  # noqa: E731
@@ -245,8 +274,10 @@ def run(args: argparse.Namespace) -> int:
             view.close()
     s = summary(result)
     say = err.print if args.json else out.print  # with --json stdout holds the JSON alone
-    say(f"run {result.run_id}: {s['episodes']} episodes through MAVLink "
-        f"({s['counted']} counted), {s['realtime_factor']:.1f}× real time")  # fmt: skip
+    pairs = f" by {result.pairs} vehicle pairs" if result.pairs > 1 else ""
+    rate = f" per pair, {s['episodes_per_wall_s']:.2f} episodes per wall s" if pairs else ""
+    say(f"run {result.run_id}: {s['episodes']} episodes through MAVLink{pairs} "
+        f"({s['counted']} counted), {s['realtime_factor']:.1f}× real time{rate}")  # fmt: skip
     say("endings: " + ", ".join(f"{k} {v}" for k, v in sorted(s["endings"].items())))
     ap = result.autopilot
     if ap.get("kind") == "px4_sitl":

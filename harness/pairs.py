@@ -59,7 +59,8 @@ STATIONS = ("loop", "process")
 """Where the pairs' ground stations run: one event loop here, or one process per pair."""
 _NOT_COUNTED = ("LINK_LOST", "ABORT")
 SETUP_TRIES = 3
-"""Times a pair tries its setup before the run fails (each after both links answer again)."""
+"""Times a pair tries its setup (at the start, and after an aborted episode) before the run
+fails: on a starved machine a link can look lost for a few wall seconds."""
 _RESULT_POLL_S = 0.2
 """Wall s between looks at the result queue (and at whether the pair processes live)."""
 
@@ -146,7 +147,13 @@ async def fly_pair(pair: int, cfg: EvadeConfig, agent: EpisodeAgent, next_task: 
                 if aborts > cfg.link.max_aborts:
                     raise LinkError(f"pair {pair}: {aborts} episodes in a row aborted; last: "
                                     f"{ep.transitions[-1].detail}")  # fmt: skip
-                await _recover(gs, f, e, cfg)
+                for attempt in range(SETUP_TRIES):  # set up again, as after a failed setup
+                    try:
+                        await _recover(gs, f, e, cfg)
+                        break
+                    except LinkError:
+                        if attempt == SETUP_TRIES - 1:
+                            raise
             else:
                 aborts = 0
     except (asyncio.CancelledError, KeyboardInterrupt):

@@ -29,6 +29,9 @@ def _config(tmp_path: Path) -> Path:
     cfg["link"]["f"]["url"] = f"udpin://127.0.0.1:{base}"
     cfg["link"]["e"]["url"] = f"udpin://127.0.0.1:{base + 1}"
     cfg["link"]["connect_timeout"] = 30.0
+    # this test is about pairs, entries and the store, not link loss: a loaded machine can
+    # starve a ground station for seconds, which the default 3 s would call a lost link
+    cfg["link"]["link_timeout"] = 15.0
     path = tmp_path / "pairs.yaml"
     path.write_text(yaml.safe_dump(cfg))
     return path

@@ -62,14 +62,19 @@ class Freshness:
         self.worst = 0.0
         self.deferred = 0
 
-    def ages(self, f: _Tel, e: _Tel) -> tuple[float, float]:
-        """(f's, e's) picture age now, autopilot s, the gap since the last judged sample in."""
+    def lags(self, f: _Tel, e: _Tel) -> tuple[float, float, float]:
+        """(f's position lag, e's position lag, gap since the last judged sample), autopilot s."""
         tf, te = f.time or 0.0, e.time or 0.0
         gap = tf - self._prev if self._prev is not None else 0.0
         lag_f = tf - (f.pos_time if f.pos_time is not None else tf)
         behind = (tf - self._f0) - (te - self._e0)  # e's clock behind f's since the start
         lag_e = te - (e.pos_time if e.pos_time is not None else te) + behind
-        return max(abs(lag_f), gap), max(abs(lag_e), gap)
+        return abs(lag_f), abs(lag_e), gap
+
+    def ages(self, f: _Tel, e: _Tel) -> tuple[float, float]:
+        """(f's, e's) picture age now, autopilot s, the gap since the last judged sample in."""
+        lag_f, lag_e, gap = self.lags(f, e)
+        return max(lag_f, gap), max(lag_e, gap)
 
     def check(self, f: _Tel, e: _Tel, fs: VehicleState, es: VehicleState) -> bool:
         """Whether the ending may be judged on this sample (False: wait for a fresher one).
@@ -83,6 +88,11 @@ class Freshness:
         near = self.near(fs, es, age_f, age_e) if age > self.max_age else []
         if not near:
             self._prev = f.time  # judged: the next gap counts from here
+            return True
+        if age <= self.max_defer and max(self.lags(f, e)[:2]) <= self.max_age:
+            # only the gap since the last judged sample is long (a late decision): a fresher
+            # sample cannot shorten it, waiting would only let it grow; judge this one
+            self._prev = f.time
             return True
         if age > self.max_defer:
             raise StalePictureError(

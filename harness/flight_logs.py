@@ -113,7 +113,14 @@ def read_flight(paths: list[Path], origin: GeoOrigin) -> Flight:
             nav = np.where(idx >= 0, st["nav_state"][np.clip(idx, 0, None)], -1)
         except (ValueError, IndexError, KeyError):
             nav = np.full(t.shape, -1)
-        x, y, h = origin.to_local(gp["lat"], gp["lon"], gp["alt"].astype(np.float64))
+        # PX4's projection (common.geodesy) point by point, as PX4 converts each sample
+        local = [origin.to_local(float(a), float(o), float(h))
+                 for a, o, h in zip(gp["lat"], gp["lon"], gp["alt"], strict=True)]  # fmt: skip
+        x, y, h = (
+            (np.array(c, dtype=np.float64) for c in zip(*local, strict=True))
+            if local
+            else (np.empty(0), np.empty(0), np.empty(0))
+        )
         parts.append((t * 1e-6, x, y, h, nav == NAV_STATE_OFFBOARD))
     if not parts:
         return Flight(*(np.zeros(0) for _ in range(4)), np.zeros(0, dtype=bool))

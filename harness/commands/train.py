@@ -147,6 +147,7 @@ def _train_run(store: RunStore, run_id: str, cfg: EvadeConfig, n: int, out_arg: 
     verb = f"resumed at episode {start}, " if start else ""
     out.print(f"run {run_id}: {verb}{n} episodes at "
               f"{summary['episodes_per_second']:.0f} episodes/s")  # fmt: skip
-    out.print("last 1000 episodes: " + ", ".join(f"{k} {tail[k]:.3f}" for k in REPORTED))
+    shown = min(1000, len(ending))  # a short run has fewer than 1000 to show
+    out.print(f"last {shown} episodes: " + ", ".join(f"{k} {tail[k]:.3f}" for k in REPORTED))
     out.print(f"weights: {path}")
     return 0

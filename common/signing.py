@@ -33,6 +33,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from common.mavlink_crc import crc_extras, frame_crc
+
 KEY_LEN = 32
 SIGNATURE_LEN = 13
 MAX_STREAMS = 16
@@ -45,7 +47,6 @@ EPOCH_2015 = 1_420_070_400
 """2015-01-01 00:00:00 UTC in Unix seconds: the signing timestamp's epoch."""
 _MAGIC_V2 = 0xFD
 _SIGNED = 0x01
-_CRC_EXTRA: dict[int, int] | None = None
 
 
 class SigningKeyError(ValueError):
@@ -144,33 +145,6 @@ def timestamp_now(wall: Callable[[], float] = time.time) -> int:
     return max(0, int((wall() - EPOCH_2015) * 100_000))
 
 
-def _crc_extras() -> dict[int, int]:
-    global _CRC_EXTRA
-    if _CRC_EXTRA is None:
-        from pymavlink.dialects.v20 import all as dialect  # every message id pymavlink knows
-
-        _CRC_EXTRA = {mid: cls.crc_extra for mid, cls in dialect.mavlink_map.items()}
-    return _CRC_EXTRA
-
-
-def _crc_table() -> list[int]:
-    table = []
-    for i in range(256):
-        t = (i ^ (i << 4)) & 0xFF
-        table.append(((t << 8) ^ (t << 3) ^ (t >> 4)) & 0xFFFF)
-    return table
-
-
-_TABLE = _crc_table()
-
-
-def _x25(data: bytes, crc: int = 0xFFFF) -> int:
-    table = _TABLE
-    for b in data:
-        crc = (crc >> 8) ^ table[(crc ^ b) & 0xFF]
-    return crc
-
-
 def is_signed(frame: bytes) -> bool:
     """A MAVLink 2 frame with the signed flag set."""
     return len(frame) >= 3 and frame[0] == _MAGIC_V2 and bool(frame[2] & _SIGNED)
@@ -211,12 +185,12 @@ class Signer:
         if len(frame) != 12 + length + (SIGNATURE_LEN if frame[2] & _SIGNED else 0):
             return None
         msgid = frame[7] | frame[8] << 8 | frame[9] << 16
-        extra = _crc_extras().get(msgid)
+        extra = crc_extras().get(msgid)
         if extra is None:
             return None
         body = bytearray(frame[: 10 + length])
         body[2] |= _SIGNED
-        crc = _x25(bytes((extra,)), _x25(bytes(body[1:])))
+        crc = frame_crc(bytes(body[1:]), extra)
         body += struct.pack("<H", crc)
         body.append(self.link_id)
         body += struct.pack("<Q", self.next_timestamp())[:6]

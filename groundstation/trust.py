@@ -56,6 +56,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from common.mavlink_crc import crc_extras, frame_crc
 from common.signing import UNSIGNED, Verifier
 
 log = logging.getLogger("evade.trust")
@@ -105,35 +106,6 @@ def split_frames(data: bytes) -> list[bytes]:
     return frames
 
 
-def _crc_table() -> list[int]:
-    table = []
-    for i in range(256):
-        t = (i ^ (i << 4)) & 0xFF
-        table.append(((t << 8) ^ (t << 3) ^ (t >> 4)) & 0xFFFF)
-    return table
-
-
-_CRC_TABLE = _crc_table()
-_CRC_EXTRA: dict[int, int] | None = None
-
-
-def crc_x25(data: bytes, crc: int = 0xFFFF) -> int:
-    """MAVLink's checksum (CRC-16/MCRF4XX, X.25) of ``data``."""
-    table = _CRC_TABLE
-    for b in data:
-        crc = (crc >> 8) ^ table[(crc ^ b) & 0xFF]
-    return crc
-
-
-def _crc_extras() -> dict[int, int]:
-    global _CRC_EXTRA
-    if _CRC_EXTRA is None:
-        from pymavlink.dialects.v20 import all as dialect  # every message id pymavlink knows
-
-        _CRC_EXTRA = {mid: cls.crc_extra for mid, cls in dialect.mavlink_map.items()}
-    return _CRC_EXTRA
-
-
 @dataclass(frozen=True)
 class Frame:
     """One MAVLink 1/2 frame (payload as on the wire: MAVLink 2 may trim zeros).
@@ -171,11 +143,11 @@ def check_frame(raw: bytes) -> Frame | str:
         return "no magic"
     if n != size:
         return "truncated"
-    extra = _crc_extras().get(msgid)
+    extra = crc_extras().get(msgid)
     end = head + length
     if extra is None:  # no CRC_EXTRA: MAVSDK checks it if it knows the id, else ignores it
         return Frame(sysid, compid, msgid, raw[head:end], raw, checked=False)
-    crc = crc_x25(bytes((extra,)), crc_x25(raw[1:end]))
+    crc = frame_crc(raw[1:end], extra)
     if crc != raw[end] | raw[end + 1] << 8:
         return "bad CRC"
     return Frame(sysid, compid, msgid, raw[head:end], raw)

@@ -66,26 +66,25 @@ def add_command(sub: Subparsers, name: str, handler: Handler, *, help: str,
     return p
 
 
-def positive(text: str) -> int:
-    """An argparse type: a whole number ≥ 1."""
+def _at_least(text: str, least: int) -> int:
+    """``text`` as a whole number ≥ ``least``, else an :class:`argparse.ArgumentTypeError`."""
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be ≥ 1, got {v}")
+    if v < least:
+        raise argparse.ArgumentTypeError(f"must be ≥ {least}, got {v}")
     return v
+
+
+def positive(text: str) -> int:
+    """An argparse type: a whole number ≥ 1."""
+    return _at_least(text, 1)
 
 
 def count(text: str) -> int:
     """An argparse type: a whole number ≥ 0 (seeds, counts that may be zero)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be ≥ 0, got {v}")
-    return v
+    return _at_least(text, 0)
 
 
 def port(text: str) -> int:

@@ -199,13 +199,7 @@ class MissionManager:
         if kind == "MISSION_CLEAR_ALL":
             if self._state == "getlist":
                 return False  # PX4: "WPM: IGN CLEAR CMD: Busy"
-            self.lists[mtype] = []
-            if mtype == 0:
-                self.current = 0
-                self.mission_id = 0
-                self._changed()
-            self._state = "idle"
-            self._ack(send, partner, mavlink.MAV_MISSION_ACCEPTED, mtype)
+            self._clear(send, partner, mtype)
             return True
         if kind == "MISSION_SET_CURRENT":
             if not self.set_current(int(msg.seq)):
@@ -266,19 +260,24 @@ class MissionManager:
             self._ack(send, partner, mavlink.MAV_MISSION_NO_SPACE, mtype)
             return False
         if count == 0:
-            self.lists[mtype] = []
-            if mtype == 0:
-                self.current = 0
-                self.mission_id = 0
-                self._changed()
-            self._state = "idle"
-            self._ack(send, partner, mavlink.MAV_MISSION_ACCEPTED, mtype)
+            self._clear(send, partner, mtype)
             return True
         self._state, self._send, self._partner, self._type = "getlist", send, partner, mtype
         self._count, self._seq, self._buffer = count, 0, []
         self._last_recv = now
         self._request(now)
         return True
+
+    def _clear(self, send: Send, partner, mtype: int) -> None:
+        # PX4 v1.16 handle_mission_clear_all and handle_mission_count with count 0 both empty
+        # the list (update_active_mission with no items) and answer MISSION_ACK(ACCEPTED)
+        self.lists[mtype] = []
+        if mtype == 0:
+            self.current = 0
+            self.mission_id = 0
+            self._changed()
+        self._state = "idle"
+        self._ack(send, partner, mavlink.MAV_MISSION_ACCEPTED, mtype)
 
     def _request(self, now: float) -> None:
         assert self._send is not None

@@ -72,19 +72,10 @@ def attitude_setpoint(
 def guide(
     desired: DesiredAttitude, state: VehicleState, params: GuidanceParams | None = None
 ) -> AttitudeSetpoint:
-    """The attitude setpoint that steers ``state`` toward ``desired``."""
-    p = params or GuidanceParams()
-    return AttitudeSetpoint(
-        *attitude_setpoint(
-            p,
-            desired.speed,
-            desired.heading,
-            desired.height,
-            state.speed,
-            state.heading,
-            state.height,
-        )
-    )
+    """The attitude setpoint that steers ``state`` toward ``desired``: :func:`guide_function`'s
+    setpoint, bound for this one call (the same bits as the compiled :func:`attitude_setpoint`;
+    a loop that calls it at every step binds it once with :func:`guide_function`)."""
+    return guide_function(params)(desired, state)
 
 
 def guide_function(

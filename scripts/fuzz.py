@@ -266,6 +266,20 @@ def _advanced(a: dict, b: dict, moving: bool) -> str | None:
     return None
 
 
+@contextlib.contextmanager
+def _fuzz_run(summary: Summary, target: EmulatorTarget | HilTarget) -> Iterator[None]:
+    """Times the run into ``summary``; on the way out (finished, returned early or raised) a
+    dead target counts as a crash and the target is closed."""
+    t0 = time.monotonic()
+    try:
+        yield
+    finally:
+        summary.wall_s = time.monotonic() - t0
+        if not target.alive():
+            summary.crashes = 1
+        target.close()
+
+
 def fuzz_emulator(
     frames: int, *, seed: int = 0, check_every: int = 50_000, base: int | None = None,
     log: Callable[[str], None] = print,
@@ -278,8 +292,7 @@ def fuzz_emulator(
     target = EmulatorTarget(base)
     summary = Summary("emulator", dict.fromkeys(KINDS, 0))
     src = FrameSource(seed)
-    t0 = time.monotonic()
-    try:
+    with _fuzz_run(summary, target):
         time.sleep(0.5)  # one HEARTBEAT round: the partner is latched
         summary.rss_start_kb = rss_kb(target.pid)
         last = target.probe()
@@ -312,11 +325,6 @@ def fuzz_emulator(
             log(f"  emulator: {kind}: {summary.frames[kind]:,} frames, RSS "
                 f"{rss_kb(target.pid) / 1024:.1f} MB")  # fmt: skip
         summary.rss_end_kb = rss_kb(target.pid)
-    finally:
-        summary.wall_s = time.monotonic() - t0
-        if not target.alive():
-            summary.crashes = 1
-        target.close()
     return summary
 
 
@@ -419,8 +427,7 @@ def fuzz_hil(
     target = HilTarget(free_tcp_port())
     summary = Summary("HIL simulator", dict.fromkeys(KINDS, 0))
     src = FrameSource(seed)
-    t0 = time.monotonic()
-    try:
+    with _fuzz_run(summary, target):
         target.actuate()
         target.pump(2.0)
         summary.rss_start_kb = rss_kb(target.pid)
@@ -463,11 +470,6 @@ def fuzz_hil(
             log(f"  HIL: {kind}: {summary.frames[kind]:,} frames, sim t = {last / 1e6:.3f} s, "
                 f"RSS {rss_kb(target.pid) / 1024:.1f} MB")  # fmt: skip
         summary.rss_end_kb = rss_kb(target.pid)
-    finally:
-        summary.wall_s = time.monotonic() - t0
-        if not target.alive():
-            summary.crashes = 1
-        target.close()
     return summary
 
 

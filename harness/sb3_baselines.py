@@ -154,6 +154,12 @@ def make_vec_env(cfg: EvadeConfig | None, seed: int, n_envs: int, reward_scale: 
     return venv
 
 
+def _hyper(preset: str, algo: str) -> dict[str, Any]:
+    """The hyper-parameters of ``algo`` in ``preset`` as a result records them."""
+    p = PRESETS[preset][algo]
+    return {"n_envs": p["n_envs"], "reward_scale": p["reward_scale"], **p["kwargs"]}
+
+
 def train_model(
     algo: str,
     preset: str,
@@ -258,8 +264,7 @@ def run_seed(algo: str, preset: str, seed: int, timesteps: int, episodes: int, o
         model, seed, episodes, cfg,
         progress=(lambda n: progress(f"{label} test", n)) if progress else None,
     )  # fmt: skip
-    p = PRESETS[preset][algo]
-    hyper = {"n_envs": p["n_envs"], "reward_scale": p["reward_scale"], **p["kwargs"]}
+    hyper = _hyper(preset, algo)
     res = SB3Result(algo, preset, seed, int(model.num_timesteps), ending, steps, train_wall,
                     time.perf_counter() - t1, hyper).to_json()  # fmt: skip
     point(model)
@@ -285,8 +290,7 @@ def play_saved(path: Any, algo: str, preset: str, seed: int, episodes: int, out_
         model, seed, episodes, cfg,
         progress=(lambda n: progress(f"{algo} seed {seed} test", n)) if progress else None,
     )  # fmt: skip
-    p = PRESETS[preset][algo]
-    hyper = {"n_envs": p["n_envs"], "reward_scale": p["reward_scale"], **p["kwargs"]}
+    hyper = _hyper(preset, algo)
     n = int(model.num_timesteps)
     out = Path(out_dir)
     stem = f"{algo}-{preset}-seed{seed}"

@@ -13,10 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from common.geodesy import GeoOrigin
-from common.ports import free_port_base
 from harness.config import load_config
 from harness.flight_logs import (
     collect_emulator_ulogs,
@@ -28,6 +26,7 @@ from harness.flight_logs import (
 from harness.store import RunStore
 from sim_bridge.px4emu.flight_log import TOPICS
 from sim_bridge.px4emu.ulog_writer import ULogWriter
+from tests.emulated_config import emulated_config
 
 pyulog = pytest.importorskip("pyulog")
 
@@ -124,14 +123,9 @@ def test_report_of_a_fly_run_draws_its_tracks(tmp_path: Path, capsys) -> None:
 def test_fly_start_sim_keeps_a_ulog_per_vehicle(tmp_path: Path, capsys) -> None:
     from harness.cli import main
 
-    base = free_port_base()
-    cfg = yaml.safe_load(Path("configs/emulated.yaml").read_text())
-    cfg["link"]["f"]["url"] = f"udpin://127.0.0.1:{base}"
-    cfg["link"]["e"]["url"] = f"udpin://127.0.0.1:{base + 1}"
-    cfg["link"]["speed_factor"] = 10.0
-    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    config = emulated_config(tmp_path / "c.yaml", speed_factor=10.0)
     store = tmp_path / "runs" / "s.sqlite"
-    argv = ["fly", "--config", str(tmp_path / "c.yaml"), "--start-sim", "--episodes", "1",
+    argv = ["fly", "--config", str(config), "--start-sim", "--episodes", "1",
             "--store", str(store), "--json"]  # fmt: skip
     rc = main(argv)
     summary = json.loads(capsys.readouterr().out)

@@ -12,10 +12,9 @@ import sys
 from pathlib import Path
 
 import pytest
-import yaml
 
-from common.ports import free_port_base
 from harness.store import RunStore
+from tests.emulated_config import emulated_config
 
 pytest.importorskip("mavsdk.asyncio")
 
@@ -24,17 +23,9 @@ EPISODES = 4
 
 
 def _config(tmp_path: Path) -> Path:
-    cfg = yaml.safe_load((ROOT / "configs" / "emulated.yaml").read_text())
-    base = free_port_base()
-    cfg["link"]["f"]["url"] = f"udpin://127.0.0.1:{base}"
-    cfg["link"]["e"]["url"] = f"udpin://127.0.0.1:{base + 1}"
-    cfg["link"]["connect_timeout"] = 30.0
     # this test is about pairs, entries and the store, not link loss: a loaded machine can
     # starve a ground station for seconds, which the default 3 s would call a lost link
-    cfg["link"]["link_timeout"] = 15.0
-    path = tmp_path / "pairs.yaml"
-    path.write_text(yaml.safe_dump(cfg))
-    return path
+    return emulated_config(tmp_path / "pairs.yaml", connect_timeout=30.0, link_timeout=15.0)
 
 
 def _fly(tmp_path: Path, config: Path, *extra: str) -> dict:

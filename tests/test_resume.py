@@ -22,6 +22,7 @@ from harness.checkpoint import CheckpointError, read_checkpoint
 from harness.config import load_config, with_overrides
 from harness.experiments import train
 from harness.store import RunStore, owner_alive, process_owner
+from tests.emulated_config import emulated_config
 
 EPISODE_COLUMNS = ("phase", "policy", "seed", "episode", "ending", "steps", "ret", "mean_q",
                    "sim_time")  # fmt: skip
@@ -304,18 +305,10 @@ def test_a_bad_checkpoint_is_one_clear_error(tmp_path: Path) -> None:
 def test_sigterm_fly_holds_and_marks_interrupted(tmp_path: Path) -> None:
     """``evade fly --start-sim`` against the emulator on free ports, SIGTERM mid-run."""
     pytest.importorskip("mavsdk.asyncio")
-    yaml = pytest.importorskip("yaml")
-    from common.ports import free_port_base
-
-    base = free_port_base()
-    cfg = yaml.safe_load(Path("configs/emulated.yaml").read_text())
-    cfg["link"]["f"]["url"] = f"udpin://127.0.0.1:{base}"
-    cfg["link"]["e"]["url"] = f"udpin://127.0.0.1:{base + 1}"
-    cfg["link"]["speed_factor"] = 10.0
-    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    config = emulated_config(tmp_path / "c.yaml", speed_factor=10.0)
     store = tmp_path / "runs" / "s.sqlite"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "harness.cli", "fly", "--config", str(tmp_path / "c.yaml"),
+        [sys.executable, "-m", "harness.cli", "fly", "--config", str(config),
          "--start-sim", "--episodes", "50", "--store", str(store), "--tlog"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip

@@ -361,24 +361,17 @@ def test_an_emulated_episode_flies_signed_and_the_key_is_nowhere(tmp_path: Path)
     import subprocess
     import sys
 
-    import yaml
+    from tests.emulated_config import emulated_config
 
-    from common.ports import free_port_base
-
-    base = free_port_base()
-    cfg = yaml.safe_load(Path("configs/emulated.yaml").read_text())
-    cfg["link"]["f"]["url"] = f"udpin://127.0.0.1:{base}"
-    cfg["link"]["e"]["url"] = f"udpin://127.0.0.1:{base + 1}"
     # K = 2: the signing tap hands frames to MAVSDK from a Python thread, ~0.2 s wall late at
     # worst on this machine; at K = 5 that is > 1 s of autopilot time, and the picture-freshness
     # check (groundstation/freshness.py) rightly aborts episodes whose ending it cannot tell
-    cfg["link"]["speed_factor"] = 5.0
-    cfg["link"]["signing"] = {"key_env": "EVADE_TEST_SIGNING_KEY"}
-    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    config = emulated_config(tmp_path / "c.yaml", speed_factor=5.0,
+                             signing={"key_env": "EVADE_TEST_SIGNING_KEY"})  # fmt: skip
     store = tmp_path / "runs" / "s.sqlite"
     env = dict(os.environ, EVADE_TEST_SIGNING_KEY=KEY.secret.hex())
     r = subprocess.run(
-        [sys.executable, "-m", "harness.cli", "fly", "--config", str(tmp_path / "c.yaml"),
+        [sys.executable, "-m", "harness.cli", "fly", "--config", str(config),
          "--start-sim", "--episodes", "1", "--store", str(store), "--tlog", "--json",
          "--policy", "fixed-rule", "--tolerate", "1"],
         capture_output=True, text=True, env=env, timeout=500,

@@ -14,10 +14,9 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-import yaml
 
-from common.ports import free_port_base
 from groundstation.tlog import TlogWriter, split_frames
+from tests.emulated_config import emulated_config
 
 pytest.importorskip("mavsdk.asyncio")
 mavutil = pytest.importorskip("pymavlink.mavutil")
@@ -67,15 +66,10 @@ def test_fly_start_sim_leaves_a_tlog_per_vehicle(
 ) -> None:
     from harness.cli import main
 
-    base = free_port_base()
-    cfg = yaml.safe_load(Path("configs/emulated.yaml").read_text())
-    cfg["link"]["f"]["url"] = f"udpin://127.0.0.1:{base}"
-    cfg["link"]["e"]["url"] = f"udpin://127.0.0.1:{base + 1}"
-    cfg["link"]["speed_factor"] = 10.0
-    (tmp_path / "c.yaml").write_text(yaml.safe_dump(cfg))
+    config = emulated_config(tmp_path / "c.yaml", speed_factor=10.0)
     store = tmp_path / "runs" / "s.sqlite"
     t0 = time.time()
-    argv = ["fly", "--config", str(tmp_path / "c.yaml"), "--start-sim", "--episodes", "1",
+    argv = ["fly", "--config", str(config), "--start-sim", "--episodes", "1",
             "--store", str(store), "--json", "--tlog"]  # fmt: skip
     rc = main(argv)
     t1 = time.time()

@@ -12,6 +12,7 @@ from groundstation.station import Phase
 from harness.config import load_config, with_overrides
 from harness.fly import emulated_vehicles, fly, summary
 from harness.store import RunStore
+from tests.store_poll import EPISODES_SQL, poll_store
 
 pytest.importorskip("mavsdk.asyncio")
 
@@ -77,7 +78,6 @@ def test_link_loss_aborts_the_episode_and_the_run_goes_on(tmp_path):
 def test_ctrl_c_holds_the_vehicles_flushes_the_store_and_summarises(tmp_path):
     import os
     import signal
-    import sqlite3
     import subprocess
     import sys
 
@@ -95,16 +95,7 @@ def test_ctrl_c_holds_the_vehicles_flushes_the_store_and_summarises(tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ),
     )  # fmt: skip
     try:
-        n = 0
-        deadline = time.monotonic() + 180
-        while n < 1 and time.monotonic() < deadline and proc.poll() is None:
-            time.sleep(0.5)
-            if store.exists():
-                try:
-                    with sqlite3.connect(store, timeout=5) as db:
-                        n = db.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
-                except sqlite3.OperationalError:
-                    n = 0
+        n = poll_store(store, EPISODES_SQL, 1, 180, proc, interval=0.5)
         assert n >= 1, "no episode finished in time"
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=60)

@@ -23,6 +23,7 @@ from harness.config import load_config, with_overrides
 from harness.experiments import train
 from harness.store import RunStore, owner_alive, process_owner
 from tests.emulated_config import emulated_config
+from tests.store_poll import EPISODES_SQL, poll_store
 
 EPISODE_COLUMNS = ("phase", "policy", "seed", "episode", "ending", "steps", "ret", "mean_q",
                    "sim_time")  # fmt: skip
@@ -47,22 +48,6 @@ def _assert_same_weights(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> 
     for k in a:
         assert a[k].dtype == b[k].dtype and a[k].shape == b[k].shape, k
         assert a[k].tobytes() == b[k].tobytes(), f"{k} differs"  # bit for bit, NaN-safe
-
-
-def _poll(store: Path, sql: str, want: int, deadline_s: float, proc: subprocess.Popen) -> int:
-    """Poll ``sql`` (one number) in the store until ≥ ``want``, the process ends or time is up."""
-    deadline = time.monotonic() + deadline_s
-    got = 0
-    while time.monotonic() < deadline and got < want and proc.poll() is None:
-        if store.exists():
-            try:
-                with sqlite3.connect(store, timeout=5) as db:
-                    got = int(db.execute(sql).fetchone()[0] or 0)
-            except sqlite3.OperationalError:
-                got = 0
-        if got < want:
-            time.sleep(0.02)  # polling interval; the deadline bounds the loop
-    return got
 
 
 CKPT_SQL = (
@@ -148,7 +133,7 @@ def test_kill9_then_resume_ends_bit_identical(tmp_path: Path) -> None:
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     try:
-        got = _poll(store, CKPT_SQL, 1000, 120, proc)
+        got = poll_store(store, CKPT_SQL, 1000, 120, proc)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
@@ -191,7 +176,7 @@ def test_a_resumed_run_killed_again_still_ends_bit_identical(tmp_path: Path) -> 
         proc = subprocess.Popen(cmd + extra, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)  # fmt: skip
         try:
-            got = _poll(store, CKPT_SQL, at, 120, proc)
+            got = poll_store(store, CKPT_SQL, at, 120, proc)
         finally:
             proc.send_signal(signal.SIGKILL)
             proc.wait(timeout=30)
@@ -223,7 +208,7 @@ def test_sigterm_train_marks_interrupted_and_exits_143(
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
-        got = _poll(store, CKPT_SQL, 500, 120, proc)
+        got = poll_store(store, CKPT_SQL, 500, 120, proc)
         assert got >= 500, "no checkpoint in time"
         proc.send_signal(sig)
         _, stderr = proc.communicate(timeout=60)
@@ -313,7 +298,7 @@ def test_sigterm_fly_holds_and_marks_interrupted(tmp_path: Path) -> None:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
-        got = _poll(store, "SELECT COUNT(*) FROM episodes", 1, 240, proc)
+        got = poll_store(store, EPISODES_SQL, 1, 240, proc)
         assert got >= 1, f"no episode in time: {proc.poll()}"
         t_term = time.time()
         proc.send_signal(signal.SIGTERM)

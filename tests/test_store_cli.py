@@ -6,13 +6,13 @@ import signal
 import sqlite3
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 
 from harness.cli import main
 from harness.store import RunStore
+from tests.store_poll import EPISODES_SQL, poll_store
 
 
 def run_cli(*args):
@@ -135,16 +135,7 @@ def test_a_killed_run_leaves_every_committed_episode_readable(tmp_path):
         env={**os.environ},
     )
     try:
-        n = 0
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and n < 1000:  # bounded in count and time
-            time.sleep(0.2)
-            if store.exists():
-                try:
-                    with sqlite3.connect(store, timeout=5) as db:
-                        n = db.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
-                except sqlite3.OperationalError:
-                    n = 0
+        n = poll_store(store, EPISODES_SQL, 1000, 120, proc, interval=0.2)
         assert n >= 1000, "training wrote no episodes in time"
     finally:
         proc.send_signal(signal.SIGKILL)

@@ -116,6 +116,11 @@ def test_out_of_range_config_is_refused():
         SarsaConfig(q_init=0.0, gamma=1.5)
 
 
+def _learner_for(coder):
+    """A fresh two-action learner (Q = 0 everywhere) sized for ``coder``."""
+    return SarsaLearner(SarsaConfig(q_init=0.0), 2, coder.n_features, coder.n_active)
+
+
 def test_joint_tiling_weights_keep_their_hash_table(tmp_path):
     from agent.tiles import TileCoder, TileCoderConfig
 
@@ -131,39 +136,18 @@ def test_joint_tiling_weights_keep_their_hash_table(tmp_path):
     rng = np.random.default_rng(5)
     states = rng.uniform(0, 100, size=(200, 2))
     coder = TileCoder(cfg)
-    learner = SarsaLearner(
-        SarsaConfig(
-            q_init=0.0,
-        ),
-        2,
-        coder.n_features,
-        coder.n_active,
-    )
+    learner = _learner_for(coder)
     for x in states:
         learner.update(coder.encode(x), 0, rng.normal(), None, -1, terminated=True)
     path = learner.save(tmp_path / "w.npz", {"n": 1}, coder)
     fresh = TileCoder(cfg)
-    twin = SarsaLearner(
-        SarsaConfig(
-            q_init=0.0,
-        ),
-        2,
-        fresh.n_features,
-        fresh.n_active,
-    )
+    twin = _learner_for(fresh)
     twin.load(path, {"n": 1}, fresh)
     for x in states[::-1]:  # a different order of first appearance would renumber the IHT
         assert twin.q_values(fresh.encode(x)).tolist() == learner.q_values(coder.encode(x)).tolist()
     with pytest.raises(ConfigMismatchError, match="no index hash table"):
         twin.load(
-            SarsaLearner(
-                SarsaConfig(
-                    q_init=0.0,
-                ),
-                2,
-                fresh.n_features,
-                fresh.n_active,
-            ).save(tmp_path / "v.npz", {"n": 1}),
+            _learner_for(fresh).save(tmp_path / "v.npz", {"n": 1}),
             {"n": 1},
             TileCoder(cfg),
         )

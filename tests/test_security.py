@@ -32,7 +32,7 @@ from sim_bridge.px4emu.emulator import EmulatorConfig, run_vehicles, with_ports
 from sim_bridge.px4emu.mission import MissionManager
 from sim_bridge.px4emu.udp_link import clamp_fields
 from sim_bridge.px4sim.supervise import run_supervised
-from tests.conformance.conftest import free_port_block, start_emulator
+from tests.conformance.conftest import api_partner, free_port_block, start_emulator
 from tests.conformance.mavclient import Client, M
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -156,10 +156,7 @@ async def test_commands_from_foreign_sysids_obeyed_as_px4_and_broadcast_ignored(
     cfg = with_ports(EmulatorConfig(vehicles=1, speed_factor=1.0, airborne=True), base)
     async with run_vehicles(cfg) as swarm:
         v = swarm.vehicles[0]
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind(("127.0.0.1", base))
-        sock.setblocking(False)
-        dest = ("127.0.0.1", base + 40)
+        sock, dest = api_partner(base)
         try:
             # PX4 v1.16 evaluate_target_ok: target checked, source not: sysid 77 is obeyed
             foe = mavlink.MAVLink(None, srcSystem=77, srcComponent=1)
@@ -221,9 +218,7 @@ async def test_failed_task_is_reported_and_the_vehicle_stops(monkeypatch) -> Non
 
     base = free_port_block()
     cfg = with_ports(EmulatorConfig(vehicles=1, speed_factor=1.0, airborne=True), base)
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", base))
-    sock.setblocking(False)
+    sock, _ = api_partner(base)
     try:
         async with run_vehicles(cfg) as swarm:
             v = swarm.vehicles[0]

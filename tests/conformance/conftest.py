@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from common.ports import BLOCK_API, BLOCK_API_BIND
 from sim_bridge.px4emu.emulator import EmulatorConfig, EmulatorProcess, with_ports
 from tests.conformance.behaviours import Autopilot
 
@@ -51,6 +52,16 @@ def free_port_block() -> int:
         if _ports_free(base):
             return base
     raise RuntimeError("no free UDP port block")
+
+
+def api_partner(base: int) -> tuple[socket.socket, tuple[str, int]]:
+    """A non-blocking UDP socket where the emulator of :func:`with_ports` (``base``) sends its API
+    link (127.0.0.1:base), and where that link listens (127.0.0.1:base + 40), to send to. The
+    caller closes the socket."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", base + BLOCK_API))
+    sock.setblocking(False)
+    return sock, ("127.0.0.1", base + BLOCK_API_BIND)
 
 
 @dataclass

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
 import struct
 import time
 
@@ -15,7 +14,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.px4emu.emulator import EmulatorConfig, run_vehicles, with_ports
-from tests.conformance.conftest import free_port_block, start_emulator
+from tests.conformance.conftest import api_partner, free_port_block, start_emulator
 from tests.conformance.mavclient import Client, M
 
 
@@ -57,10 +56,7 @@ async def test_malformed_frames_dropped_and_counted(emulator_only) -> None:
     cfg = with_ports(EmulatorConfig(vehicles=1, speed_factor=1.0), base)
     async with run_vehicles(cfg) as swarm:
         v = swarm.vehicles[0]
-        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind(("127.0.0.1", base))
-        sock.setblocking(False)
-        dest = ("127.0.0.1", base + 40)
+        sock, dest = api_partner(base)
         mav = mavlink.MAVLink(None, 250, 190)
         good = mavlink.MAVLink_command_long_message(1, 1, 512, 0, 148, *[math.nan] * 6).pack(mav)
         bad_crc = bytearray(good)

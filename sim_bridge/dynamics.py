@@ -75,6 +75,7 @@ import numpy as np
 from common.geodesy import radii_of_curvature
 from common.px4_defaults import HOME_ALT, HOME_LAT, HOME_LON
 from common.types import AttitudeSetpoint, VehicleState
+from sim_bridge.aircraft_render import rendered_root
 from sim_bridge.autopilot import (
     ActuatorCommand,
     FwAttitudeController,
@@ -84,7 +85,7 @@ from sim_bridge.autopilot import (
 
 AIRCRAFT = "aerosonde_mini"
 PACKAGE_DIR = Path(__file__).resolve().parent
-"""The folder JSBSim is rooted at: aircraft/<name>/<name>.xml and aircraft/<name>/Engines/."""
+"""The folder of the model's source, aircraft/<name>/ (loaded rendered: aircraft_render)."""
 
 FT = 0.3048
 """Metres per foot."""
@@ -227,8 +228,6 @@ _STATE_PROPS = (
     "velocities/q-rad_sec",
     "velocities/r-rad_sec",
 )
-AP_PARAMS = tuple(f.name for f in fields(FwAttitudeParams))
-"""The PX4 parameters the FCS inner loops read, as ``ap/param/<name>`` properties."""
 
 
 class JSBSimVehicle:
@@ -275,6 +274,10 @@ class JSBSimVehicle:
             math.pi / 180.0 * r for r in _radii(origin_lat_deg)
         )
         self._fdm = None
+        self._root: str | None = None  # the rendered model's folder, on the first reset
+        self._fcs = inner_loops == "jsbsim"
+        self._whole_dt: float | None = None  # a dt of a whole number of frames, and that number
+        self._whole_n = 0
         self._height0 = 0.0
         self._state: VehicleState | None = None
         self._last_command: ActuatorCommand | None = ActuatorCommand(0.0, 0.0, 0.0, 0.0)
@@ -338,16 +341,14 @@ class JSBSimVehicle:
         self._sp = [node(p).set_double_value for p in _SP_PROPS]
         self._ap_out = [node(p).get_double_value for p in _AP_OUT_PROPS]
         self._get = [node(p).get_double_value for p in _STATE_PROPS]
-        self._engaged = node("ap/engaged")
-        params = self.autopilot.params
-        for name in AP_PARAMS:
-            node(f"ap/param/{name}").set_double_value(float(getattr(params, name)))
-        node("ap/params-changed").set_double_value(1.0)  # re-derive ap/k/* on the next frame
-        self._engaged.set_double_value(1.0 if self.inner_loops == "jsbsim" else 0.0)
+        self._engaged = node("ap/engaged")  # the parameters are in the rendered model
+        self._fcs = self.inner_loops == "jsbsim"  # read per episode, as the envelope is
+        self._engaged.set_double_value(1.0 if self._fcs else 0.0)
         self._run = fdm.run
         self._fdm = fdm
         self._dt = 1.0 / self.fdm_rate_hz
         self._frames_owed = 0.0
+        self._whole_dt = None
         self._height0 = height
         env = self.envelope  # read per episode: the envelope may be replaced between episodes
         self._limits = (
@@ -361,20 +362,24 @@ class JSBSimVehicle:
         self._last_command = ActuatorCommand(0.0, 0.0, 0.0, steady_thrust_for_speed(speed))
         self._check()
 
-    @staticmethod
-    def _new_exec():
-        """A new ``FGFDMExec`` with ``aerosonde_mini`` loaded (rooted at :data:`PACKAGE_DIR`)."""
+    def _new_exec(self):
+        """A new ``FGFDMExec`` with ``aerosonde_mini`` loaded, rendered for this vehicle's PX4
+        parameters and FDM rate (:mod:`sim_bridge.aircraft_render`)."""
         os.environ.setdefault("JSBSIM_DEBUG", "0")  # no banner on the first FGFDMExec
         import jsbsim
 
-        fdm = jsbsim.FGFDMExec(root_dir=str(PACKAGE_DIR))
+        if self._root is None:
+            params = {f.name: float(getattr(self.autopilot.params, f.name)) for f in fields(
+                FwAttitudeParams)}  # fmt: skip
+            self._root = str(rendered_root(AIRCRAFT, params, self.fdm_rate_hz))
+        fdm = jsbsim.FGFDMExec(root_dir=self._root)
         fdm.set_debug_level(0)
         fdm.disable_output()
         fdm.set_aircraft_path("aircraft")
         fdm.set_engine_path(f"aircraft/{AIRCRAFT}/Engines")
         fdm.set_systems_path(f"aircraft/{AIRCRAFT}")
         if not fdm.load_model(AIRCRAFT):
-            raise RuntimeError(f"JSBSim could not load {AIRCRAFT} from {PACKAGE_DIR}")
+            raise RuntimeError(f"JSBSim could not load {AIRCRAFT} from {self._root}")
         return fdm
 
     # -- stepping ---------------------------------------------------------------------------
@@ -385,12 +390,16 @@ class JSBSimVehicle:
             FlightEnvelopeError: a non-finite setpoint (named ``fcs/roll-sp-rad`` etc.) or a
                 state outside :class:`Envelope` after the step.
         """
-        self._require()
-        n = self._frames(dt)
+        if self._fdm is None:
+            self._require()
+        # A whole number of frames with nothing owed (the harness's 0.1 s: 5 frames) is the
+        # common case: its count is cached; anything else goes through _frames.
+        n = self._whole_n if dt == self._whole_dt else self._frames(dt)
         roll, pitch, thrust = setpoint.roll, setpoint.pitch, setpoint.thrust
-        if not (math.isfinite(roll) and math.isfinite(pitch) and math.isfinite(thrust)):
+        total = roll + pitch + thrust
+        if total - total != 0.0:  # NaN or +-inf in any of the three (or an overflowing sum)
             self._bad_setpoint(roll, pitch, thrust)
-        if self.inner_loops == "jsbsim":
+        if self._fcs:
             set_roll, set_pitch, set_thrust = self._sp
             set_roll(roll * _DEG)
             set_pitch(pitch * _DEG)
@@ -413,9 +422,14 @@ class JSBSimVehicle:
         number. A shorter ``dt`` (the emulator's 0.01 s steps at 50 Hz) runs a frame every
         second call: the state then holds between frames, as a sampled model's does.
         """
-        owed = self._frames_owed + dt * self.fdm_rate_hz
+        before = self._frames_owed
+        owed = before + dt * self.fdm_rate_hz
         n = int(owed + 1e-6)  # floor, tolerant of the rounding of dt * rate
         self._frames_owed = 0.0 if abs(owed - n) < 1e-6 else owed - n
+        if before == 0.0 and self._frames_owed == 0.0:
+            self._whole_dt, self._whole_n = dt, n
+        else:
+            self._whole_dt = None
         return n
 
     def _step_python(self, setpoint: AttitudeSetpoint, n: int) -> None:
@@ -535,9 +549,11 @@ class JSBSimVehicle:
         The common case (everything inside the envelope) is one chained comparison; only a
         violation takes :meth:`_envelope_error`, which names the property.
         """
-        lat, lon, h_msl, vt, vn, ve, psi, t, phi, theta, alpha, p, q, r = [
-            get() for get in self._get
-        ]
+        g_lat, g_lon, g_h, g_vt, g_vn, g_ve, g_psi, g_t, g_phi, g_theta, g_a, g_p, g_q, g_r = (
+            self._get
+        )
+        lat, lon, h_msl, vt, vn, ve, t = g_lat(), g_lon(), g_h(), g_vt(), g_vn(), g_ve(), g_t()
+        phi, theta, alpha, p, q, r = g_phi(), g_theta(), g_a(), g_p(), g_q(), g_r()
         vt *= FT
         lat0, lon0, alt0 = self.origin
         dh = h_msl - alt0 - self._height0
@@ -554,7 +570,7 @@ class JSBSimVehicle:
         if vn * vn + ve * ve > 0.01:
             course = math.degrees(math.atan2(ve, vn)) % 360.0
         else:
-            course = psi % 360.0
+            course = g_psi() % 360.0
         self._state = VehicleState(  # x, y, height, speed, heading, time (positional: faster)
             (lat - lat0) * self._m_per_deg_lat,
             (lon - lon0) * self._m_per_deg_lon,

@@ -211,7 +211,8 @@ _CMD_PROPS = (
     "fcs/throttle-cmd-norm",
 )
 _SP_PROPS = ("fcs/roll-sp-rad", "fcs/pitch-sp-rad", "fcs/throttle-sp")
-_AP_OUT_PROPS = ("ap/aileron-norm", "ap/elevator-norm", "ap/rudder-norm", "ap/throttle-norm")
+_AP_OUT_PROPS = ("ap/aileron-norm", "ap/elevator-cmd-jsbsim", "ap/rudder-norm", "ap/throttle-norm")
+"""The FCS inner loops' commands; the elevator's in JSBSim's sign (+ nose down)."""
 _STATE_PROPS = (
     "position/lat-geod-deg",
     "position/long-gc-deg",
@@ -479,7 +480,8 @@ class JSBSimVehicle:
         """The actuator command of the last FDM step (PX4 signs), from either inner loop."""
         if self._last_command is not None:
             return self._last_command
-        return ActuatorCommand(*(get() for get in self._ap_out))
+        aileron, elevator_jsbsim, rudder, throttle = (get() for get in self._ap_out)
+        return ActuatorCommand(aileron, -elevator_jsbsim, rudder, throttle)
 
     # -- state out --------------------------------------------------------------------------
     def state(self) -> VehicleState:

@@ -136,24 +136,6 @@
 
     <!-- Angle loops (ecl_roll/pitch_controller): setpoints limited by FW_R_LIM and
          FW_P_LIM_MIN / FW_P_LIM_MAX, Euler-rate setpoints (sp - angle) / TC limited. -->
-    <fcs_function name="ap/roll-rate-euler">
-      <function>
-        <min>
-          <max>
-            <quotient>
-              <difference>
-                <min> <max> <p> fcs/roll-sp-rad </p> <p> -ap/k/r-lim-rad </p> </max>
-                      <p> ap/k/r-lim-rad </p> </min>
-                <p> attitude/phi-rad </p>
-              </difference>
-              <p> ap/param/FW_R_TC </p>
-            </quotient>
-            <p> -ap/k/r-rmax-rad_sec </p>
-          </max>
-          <p> ap/k/r-rmax-rad_sec </p>
-        </min>
-      </function>
-    </fcs_function>
     <fcs_function name="ap/pitch-rate-euler">
       <function>
         <min>
@@ -194,7 +176,21 @@
     <fcs_function name="ap/p-sp-rad_sec">
       <function>
         <difference>
-          <p> ap/roll-rate-euler </p>
+          <!-- roll: (clamp(sp, +-FW_R_LIM) - roll) / FW_R_TC, limited to +-FW_R_RMAX -->
+          <min>
+            <max>
+              <quotient>
+                <difference>
+                  <min> <max> <p> fcs/roll-sp-rad </p> <p> -ap/k/r-lim-rad </p> </max>
+                        <p> ap/k/r-lim-rad </p> </min>
+                  <p> attitude/phi-rad </p>
+                </difference>
+                <p> ap/param/FW_R_TC </p>
+              </quotient>
+              <p> -ap/k/r-rmax-rad_sec </p>
+            </max>
+            <p> ap/k/r-rmax-rad_sec </p>
+          </min>
           <product> <sin> <p> attitude/theta-rad </p> </sin> <p> ap/yaw-rate-euler </p> </product>
         </difference>
       </function>
@@ -348,46 +344,49 @@
               <p> ap/param/FW_AIRSPD_MAX </p> </min>
       </function>
     </fcs_function>
-    <fcs_function name="ap/pitch-trim">
-      <function>
-        <sum>
-          <p> ap/param/TRIM_PITCH </p>
-          <product>
-            <difference> <p> ap/param/FW_AIRSPD_TRIM </p> <p> ap/airspeed-trim-clamped </p> </difference>
-            <ifthen>
-              <lt> <p> ap/airspeed-trim-clamped </p> <p> ap/param/FW_AIRSPD_TRIM </p> </lt>
-              <p> ap/k/dtrim-slope-low </p>
-              <p> -ap/k/dtrim-slope-high </p>
-            </ifthen>
-          </product>
-        </sum>
-      </function>
-    </fcs_function>
-
     <!-- Trims, roll-to-yaw feed-forward, clamps; PX4 signs in ap/*-norm. -->
-    <fcs_function name="ap/roll-cmd">
-      <function> <sum> <p> ap/roll-rate-out </p> <p> ap/param/TRIM_ROLL </p> </sum> </function>
-    </fcs_function>
+    <!-- The roll command (rate loop + TRIM_ROLL) is computed where it is used (aileron and
+         roll-to-yaw feed-forward), the pitch trim inside the elevator command: a property
+         between components costs more than the few operations it would save. -->
     <fcs_function name="ap/aileron-norm">
-      <function> <p> ap/roll-cmd </p> </function>
+      <function> <sum> <p> ap/roll-rate-out </p> <p> ap/param/TRIM_ROLL </p> </sum> </function>
       <clipto> <min> -1 </min> <max> 1 </max> </clipto>
       <output> fcs/aileron-cmd-norm </output>
     </fcs_function>
-    <fcs_function name="ap/elevator-norm">
-      <function> <sum> <p> ap/pitch-rate-out </p> <p> ap/pitch-trim </p> </sum> </function>
+    <!-- Elevator in JSBSim's sign (+ trailing edge down = nose down): -(rate loop + pitch
+         trim), clipped (the same values as clipping, then negating: the limits are +-1). -->
+    <fcs_function name="ap/elevator-cmd-jsbsim">
+      <function>
+        <product>
+          <v> -1.0 </v>
+          <sum>
+            <p> ap/pitch-rate-out </p>
+            <sum>
+              <p> ap/param/TRIM_PITCH </p>
+              <product>
+                <difference> <p> ap/param/FW_AIRSPD_TRIM </p> <p> ap/airspeed-trim-clamped </p> </difference>
+                <ifthen>
+                  <lt> <p> ap/airspeed-trim-clamped </p> <p> ap/param/FW_AIRSPD_TRIM </p> </lt>
+                  <p> ap/k/dtrim-slope-low </p>
+                  <p> -ap/k/dtrim-slope-high </p>
+                </ifthen>
+              </product>
+            </sum>
+          </sum>
+        </product>
+      </function>
       <clipto> <min> -1 </min> <max> 1 </max> </clipto>
-    </fcs_function>
-    <pure_gain name="ap/elevator-cmd-jsbsim">
-      <input> ap/elevator-norm </input>
-      <gain> -1.0 </gain> <!-- PX4 + nose up; JSBSim + trailing edge down -->
       <output> fcs/elevator-cmd-norm </output>
-    </pure_gain>
+    </fcs_function>
     <fcs_function name="ap/rudder-norm">
       <function>
         <sum>
           <p> ap/yaw-rate-out </p>
           <p> ap/param/TRIM_YAW </p>
-          <product> <p> ap/param/FW_RLL_TO_YAW_FF </p> <p> ap/roll-cmd </p> </product>
+          <product>
+            <p> ap/param/FW_RLL_TO_YAW_FF </p>
+            <sum> <p> ap/roll-rate-out </p> <p> ap/param/TRIM_ROLL </p> </sum>
+          </product>
         </sum>
       </function>
       <clipto> <min> -1 </min> <max> 1 </max> </clipto>

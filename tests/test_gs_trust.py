@@ -335,6 +335,11 @@ def test_forged_telemetry_from_another_port_changes_nothing(
             "link.speed_factor": 10.0,
             "link.connect_timeout": 20.0,
             "link.tlog": True,  # the ground station's own socket: partner latch, frame checks
+            # The filter re-latches a partner silent for link_timeout (a restarted PX4, as
+            # PX4 itself does): on a starved machine the emulator went quiet for 3 s and the
+            # forger's heartbeats took over (a run on a loaded machine). That is the documented
+            # restart rule, tested in its own test; here the partner never goes quiet that long.
+            "link.link_timeout": 30.0,
         },
     )
     o, s = cfg.link.origin, cfg.scenario
@@ -365,6 +370,7 @@ def test_forged_telemetry_from_another_port_changes_nothing(
         assert ep.stats.ending.name in ("GOAL", "COLLISION", "ATTACK", "OUT", "TIMEOUT")
         assert not (ep.stats.ending is Ending.GOAL and ep.stats.steps <= 3)  # the forged goal
     assert sent["n"] == len(res.episodes) * 2 * 2 * len(forged)
+    assert not any("re-latched" in r.getMessage() for r in caplog.records)  # never went quiet
     # MAVSDK was never given a forged frame: the tlog holds what it was given
     mavutil = pytest.importorskip("pymavlink.mavutil")
     tlog = mavutil.mavlink_connection(str(res.run_dir / "f.tlog"))

@@ -14,7 +14,8 @@ parameter through the property tree in every frame (~60 machine instructions a r
   constants only, so JSBSim's loader folds it to its value: ``FGFunction::Load``, "functions
   applied on constant parameters"), and ``<p> simulation/dt </p>`` is the frame time;
 * the ``ap/param/*`` declarations, the ``parameters`` channel and every comment and
-  indentation are gone.
+  indentation are gone, and the system, engine and propeller files are inlined into the
+  aircraft file (one file to read).
 
 The values are the same doubles (``repr`` round-trips; JSBSim folds with the operations the
 channel ran), so the rendered model flies bit for bit as the source does with the same
@@ -67,15 +68,19 @@ def rendered_root(aircraft: str, params: Mapping[str, float], fdm_rate_hz: float
         atexit.register(shutil.rmtree, _tmp[0], True)
     name = hashlib.sha1(repr(key).encode()).hexdigest()[:16]
     root = _tmp[0] / name
-    src, dst = SOURCE_ROOT / "aircraft" / aircraft, root / "aircraft" / aircraft
+    src = SOURCE_ROOT / "aircraft" / aircraft
+    trees = {}
     for path in sorted(src.rglob("*.xml")):
-        out = dst / path.relative_to(src)
-        out.parent.mkdir(parents=True, exist_ok=True)
         tree = ET.parse(path)
         if path.relative_to(src).as_posix() == _SYSTEM:
             _render_system(tree.getroot(), params, dt)
-        _strip(tree.getroot())
-        tree.write(out, encoding="utf-8", xml_declaration=True)
+        trees[path.stem] = tree.getroot()
+    main = trees.pop(aircraft)
+    _inline(main, trees)
+    _strip(main)
+    out = root / "aircraft" / aircraft / f"{aircraft}.xml"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    ET.ElementTree(main).write(out, encoding="utf-8", xml_declaration=True)
     _cache[key] = root
     return root
 
@@ -134,6 +139,23 @@ def _substitute(
         new.tail = child.tail
         el.remove(child)
         el.insert(i, new)
+
+
+def _inline(main: ET.Element, files: Mapping[str, ET.Element]) -> None:
+    """Each ``<system file=...>``, ``<engine file=...>``, ``<thruster file=...>`` with its
+    file's content, where JSBSim's loader would put it (``FGModelLoader::Open``: a document of
+    the element's own name replaces it, any other becomes its last child): one file to read."""
+    for tag in ("system", "engine", "thruster"):
+        for el in main.iter(tag):
+            name = el.attrib.pop("file", None)
+            if name is None:
+                continue
+            doc = files[name]
+            if doc.tag == tag:
+                el.attrib.update(doc.attrib)
+                el.extend(list(doc))
+            else:
+                el.append(doc)
 
 
 def _strip(el: ET.Element) -> None:

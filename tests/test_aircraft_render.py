@@ -14,7 +14,7 @@ from sim_bridge.autopilot import FwAttitudeParams
 
 pytest.importorskip("jsbsim")
 
-from sim_bridge.dynamics import AIRCRAFT, JSBSimVehicle, Weather  # noqa: E402
+from sim_bridge.dynamics import AIRCRAFT, JSBSimVehicle, Weather
 
 PARAM_SETS = [FwAttitudeParams(), FwAttitudeParams(FW_RR_P=0.2, FW_R_LIM=35.0, FW_YR_I=0.1)]
 
@@ -63,7 +63,10 @@ def test_rendered_model_flies_bit_for_bit_in_turbulence() -> None:
 
 def test_rendered_model_has_no_parameter_properties_and_no_comments() -> None:
     root = rendered_root(AIRCRAFT, asdict(FwAttitudeParams()), 50.0)
-    text = (root / "aircraft" / AIRCRAFT / "Systems" / "px4_fw_att_control.xml").read_text()
+    files = list((root / "aircraft").rglob("*"))
+    assert [f.name for f in files if f.is_file()] == [f"{AIRCRAFT}.xml"]  # all inlined
+    text = (root / "aircraft" / AIRCRAFT / f"{AIRCRAFT}.xml").read_text()
+    assert "brushless_dc_motor" in text and "C_THRUST" in text and "fw_att_control" in text
     assert "ap/param/" not in text and "ap/k/" not in text and "simulation/dt" not in text
     assert "<!--" not in text
     v = JSBSimVehicle()

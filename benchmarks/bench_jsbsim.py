@@ -261,19 +261,26 @@ def print_trajectory_check(result: dict[str, dict[str, float]]) -> None:
               f"{d['course_deg']:.2f} |")  # fmt: skip
 
 
-def train_full(episodes: int = EPISODES, seed: int = 0, extra: tuple[str, ...] = ()) -> dict:
+def train_full(
+    episodes: int = EPISODES, seed: int = 0, extra: tuple[str, ...] = (), keep: str | None = None
+) -> dict:
     """The paper's training run on JSBSim as `evade train` runs it, in a child process.
 
     ``python -m harness.cli train --dynamics jsbsim --seed S --episodes N`` into a temporary
     store; returns its wall time, its CPU time (user + system of the child, from
     ``getrusage(RUSAGE_CHILDREN)``) and the 1-minute load average before and after (other jobs
-    on a shared machine slow the wall time down; the CPU time much less).
+    on a shared machine slow the wall time down; the CPU time much less). ``keep``: a folder
+    for the store and the weights (``w.npz``, for ``evade evaluate --weights``) instead of a
+    temporary one.
     """
+    import contextlib
     import subprocess
     import sys
     import tempfile
 
-    with tempfile.TemporaryDirectory() as tmp:
+    if keep:
+        os.makedirs(keep, exist_ok=True)
+    with contextlib.nullcontext(keep) if keep else tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "harness.cli", "train", "--dynamics", "jsbsim",
                "--seed", str(seed), "--episodes", str(episodes), "--store", f"{tmp}/s.sqlite",
                "--out", f"{tmp}/w.npz", *extra]  # fmt: skip
@@ -391,7 +398,7 @@ def exec_reuse_check(episodes: int = 6) -> dict[str, float]:
     two (m), and the properties that differ right after a reset."""
     from sim_bridge.dynamics import Weather
 
-    fresh = JSBSimVehicle._new_exec()
+    fresh = JSBSimVehicle()._new_exec()
     writable = [x.split(" ")[0] for x in fresh.query_property_catalog("").split("\n")
                 if x.endswith("(RW)")]  # fmt: skip
     snapshot = [(n, fresh[n]) for n in writable if n.startswith(("ap/", "fcs/"))]
@@ -400,7 +407,7 @@ def exec_reuse_check(episodes: int = 6) -> dict[str, float]:
         def _new_exec(self):  # type: ignore[override]
             fdm = self._fdm
             if fdm is None:
-                return JSBSimVehicle._new_exec()
+                return JSBSimVehicle._new_exec(self)
             for name, value in snapshot:
                 fdm[name] = value
             fdm.reset_to_initial_conditions(2)  # InitializeModels, time 0; reset() runs RunIC
@@ -508,6 +515,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--train-full", action="store_true", help="the full JSBSim training run only")
     p.add_argument("--episodes", type=int, default=EPISODES, help="episodes of --train-full")
     p.add_argument("--seed", type=int, default=0, help="seed of --train-full")
+    p.add_argument("--keep", help="folder for --train-full's store and weights (w.npz)")
     p.add_argument("--train-slice", action="store_true",
                    help="the same learning episodes at 100 Hz and at the default rate")  # fmt: skip
     p.add_argument("--checkpoint", help="start --train-slice from this training checkpoint")
@@ -518,7 +526,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.trajectories:
         print_trajectory_check(trajectory_check())
     if args.train_full:
-        for key, value in train_full(args.episodes, args.seed).items():
+        for key, value in train_full(args.episodes, args.seed, keep=args.keep).items():
             print(f"{key:52s} {value}")
     if args.train_slice:
         for key, value in train_slice(episodes=args.slice_episodes,

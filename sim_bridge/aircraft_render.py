@@ -13,6 +13,7 @@ parameter through the property tree in every frame (~60 machine instructions a r
   ``<p> ap/k/NAME </p>`` is the expression of the ``parameters`` channel that defines it (on
   constants only, so JSBSim's loader folds it to its value: ``FGFunction::Load``, "functions
   applied on constant parameters"), and ``<p> simulation/dt </p>`` is the frame time;
+* a rate-loop integrator of I gain 0 (identically 0) is gone with its terms;
 * the ``ap/param/*`` declarations, the ``parameters`` channel and every comment and
   indentation are gone, and the system, engine and propeller files are inlined into the
   aircraft file (one file to read).
@@ -41,6 +42,12 @@ _SYSTEM = "Systems/px4_fw_att_control.xml"
 _PARAM = "ap/param/"
 _CONST = "ap/k/"
 _DT = "simulation/dt"
+
+_INTEGRATORS = {"ap/roll-rate-integ": "FW_RR_I", "ap/pitch-rate-integ": "FW_PR_I",
+                "ap/yaw-rate-integ": "FW_YR_I"}  # fmt: skip
+"""Rate-loop integrators and their I gains: one of gain 0 is identically 0 (PX4 v1.16
+``src/lib/rate_control/rate_control.cpp`` ``updateIntegral`` adds ``I * error * dt``; the
+Python controller skips it), so the rendered model drops it and its terms in the output sums."""
 
 _cache: dict[tuple, Path] = {}
 _tmp: list[Path] = []
@@ -110,6 +117,18 @@ def _render_system(system: ET.Element, params: Mapping[str, float], dt: float) -
         system.remove(channel)
     for channel in system.findall("channel"):
         _substitute(channel, values, constants, dt)
+    zero = {name for name, gain in _INTEGRATORS.items() if float(params[gain]) == 0.0}
+    for channel in system.findall("channel"):
+        for fn in channel.findall("fcs_function"):
+            if fn.get("name") in zero:
+                channel.remove(fn)
+        for parent in channel.iter():
+            for child in list(parent):
+                if child.tag == "p" and (child.text or "").strip() in zero:
+                    # x + 0.0 is x but for the sign of a zero, which the next sum (JSBSim's
+                    # sums start from 0.0, the command adds its trim) turns positive again
+                    assert parent.tag == "sum", f"{child.text} read outside a sum"
+                    parent.remove(child)
 
 
 def _substitute(

@@ -181,6 +181,13 @@ class WorldRunner:
         )
 
 
+FAST_CHUNK = 500
+"""Episodes per chunk (one store transaction, one training checkpoint) of the compiled loop."""
+WORLD_CHUNK = 50
+"""Episodes per chunk of the world loop: ~2 s of JSBSim learning; a chunk's checkpoint and
+commit cost ~7 ms of CPU, ~1.5 % of 10 JSBSim episodes (the chunk until issue 17)."""
+
+
 def run_episodes(
     cfg: EvadeConfig,
     *,
@@ -199,7 +206,7 @@ def run_episodes(
     ``on_chunk(first_episode_index, result)`` is called after every chunk (store, progress).
     """
     fast = cfg.dynamics.model == "kinematic"
-    chunk = chunk or (500 if fast else 10)
+    chunk = chunk or (FAST_CHUNK if fast else WORLD_CHUNK)
     runner = None if fast else WorldRunner(cfg, streams)
     parts: list[BatchResult] = []
     done = 0

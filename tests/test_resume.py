@@ -99,9 +99,13 @@ def test_checkpoint_resume_in_process_is_bit_identical(tmp_path: Path) -> None:
 
 def test_resume_on_jsbsim_is_bit_identical(tmp_path: Path) -> None:
     """The Python world loop on JSBSim (a fresh FDM per episode, seeded from f's and e's
-    streams): interrupted after its first chunk of 10, resumed, the same as uninterrupted."""
+    streams): interrupted after its first chunk, resumed, the same as uninterrupted."""
     pytest.importorskip("jsbsim")
-    cfg = with_overrides(load_config(None), {"dynamics.model": "jsbsim", "train.episodes": 20})
+    from harness.batch_runner import WORLD_CHUNK
+
+    cfg = with_overrides(
+        load_config(None), {"dynamics.model": "jsbsim", "train.episodes": 2 * WORLD_CHUNK}
+    )
 
     def stop(label: str, n: int) -> None:
         raise KeyboardInterrupt  # after the first chunk's commit
@@ -115,7 +119,7 @@ def test_resume_on_jsbsim_is_bit_identical(tmp_path: Path) -> None:
         with pytest.raises(KeyboardInterrupt):
             train(cfg, 2, store=store, run_id=rid, checkpoint_dir=folder, progress=stop)
         ckpt = read_checkpoint(folder / store.run(rid).checkpoint["file"])
-        assert ckpt.episodes == 10
+        assert ckpt.episodes == WORLD_CHUNK
         _, learner, _ = train(cfg, 2, store=store, run_id=rid, checkpoint_dir=folder,
                               resume=ckpt)  # fmt: skip
         assert learner.w.tobytes() == l_ref.w.tobytes()

@@ -48,12 +48,13 @@ from agent.mdp import (
     is_terminated,
     step_reward,
 )
-from agent.policies import NEVER_ATTACKED, choose_action
+from agent.policies import NEVER_ATTACKED, NO_FIXED_RULE, P_LEARNED, choose_action
 
 __all__ = [
     "NEVER_ATTACKED",
     "begin_decision",
     "choose_action",
+    "choose_and_begin",
     "end_decision",
     "is_counted",
     "is_terminated",
@@ -83,6 +84,29 @@ def begin_decision(
     if action == ATTACK and rng.random() < attack_probability(obs[6], s.attack_scale):
         ending = E_ATTACK
     return speed, heading, ending
+
+
+@njit(cache=True)
+def choose_and_begin(
+    epsilon: float,
+    obs: np.ndarray,
+    q: np.ndarray,
+    desired_speed: float,
+    desired_heading: float,
+    fx: float,
+    fy: float,
+    s: Scenario,
+    rng: np.random.Generator,
+) -> tuple[int, float, float, int]:
+    """Learning: :func:`choose_action` (ε-greedy on ``q``) then :func:`begin_decision` for the
+    action chosen, in one call: (action, desired speed m/s, desired heading deg, ending).
+
+    The same draws in the same order as the two calls; one crossing into numba instead of two
+    (each pays ~10 µs to unbox the Generator, ~1 % of a JSBSim learning episode).
+    """
+    a, _ = choose_action(P_LEARNED, True, epsilon, obs, q, 0, NO_FIXED_RULE, rng)
+    speed, heading, ending = begin_decision(a, obs, desired_speed, desired_heading, fx, fy, s, rng)
+    return a, speed, heading, ending
 
 
 @njit(cache=True)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.decision import begin_decision, choose_action, end_decision
+from agent.decision import begin_decision, choose_action, choose_and_begin, end_decision
 from agent.mdp import Ending, Scenario, observe
 from agent.policies import NO_FIXED_RULE, P_LEARNED, Policy
 from agent.sarsa import SarsaLearner, q_values_into
@@ -83,6 +83,8 @@ class EpisodeAgent:
             self.learner.start_episode()
         self.obs = observe(f, e, self.scenario)
         self.idx = self.coder.encode(self.obs) if self.coder is not None else None
+        if self.learning:
+            return self._choose_and_decide(self.obs, self.idx, f, desired)
         self.action = self._choose(self.obs, self.idx)
         return self._decide(f, desired)
 
@@ -108,9 +110,17 @@ class EpisodeAgent:
         obs2 = observe(f, e, self.scenario)
         idx2 = None
         a2 = -1
+        next_desired = None
         if not terminated:
             idx2 = self.coder.encode(obs2) if self.coder is not None else None
-            if ending == Ending.NONE or self.learning:
+            if ending == Ending.NONE and self.learning:
+                # the next decision now, before the update (it reads neither w nor z): the
+                # same draws in the same order, one crossing into numba
+                prev = self.idx, self.action
+                next_desired = self._choose_and_decide(obs2, idx2, f, desired)
+                a2 = self.action
+                self.idx, self.action = prev
+            elif ending == Ending.NONE or self.learning:
                 a2 = self._choose(obs2, idx2)
         if self.learning:
             self.learner.update(self.idx, self.action, r, idx2, a2, terminated=terminated)
@@ -118,6 +128,8 @@ class EpisodeAgent:
             st.ending = ending
             return ending, desired
         self.obs, self.idx, self.action = obs2, idx2, a2
+        if next_desired is not None:
+            return Ending.NONE, next_desired
         return Ending.NONE, self._decide(f, desired)
 
     # -- internals -------------------------------------------------------------------------
@@ -137,6 +149,20 @@ class EpisodeAgent:
             )
             return int(a)
         return int(self.policy.act(obs, self.rng))
+
+    def _choose_and_decide(
+        self, obs: np.ndarray, idx: np.ndarray, f: VehicleState, desired: DesiredAttitude
+    ) -> DesiredAttitude:
+        """Learning: :func:`agent.decision.choose_and_begin` — the action (set as
+        ``self.action``), the new desired attitude and the attack drawn, in one call."""
+        q_values_into(self.learner.w, idx, idx.shape[0], self._q)
+        a, speed, heading, ending = choose_and_begin(
+            self.learner.config.epsilon, obs, self._q, desired.speed, desired.heading,
+            f.x, f.y, self.scenario, self.rng,
+        )  # fmt: skip
+        self.action = int(a)
+        self._attack = Ending(ending)
+        return DesiredAttitude(float(speed), float(heading), desired.height)
 
     def _decide(self, f: VehicleState, desired: DesiredAttitude) -> DesiredAttitude:
         """:func:`agent.decision.begin_decision`: the new desired attitude, the attack drawn."""

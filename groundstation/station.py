@@ -335,9 +335,13 @@ class GroundStation:
             ep.stats.ending = Ending.ABORT
             self._enter(Phase.ABORT, str(exc))
         finally:
-            await self.stream_f.stop()
-            await self.stream_e.stop()
-            self._episode = None
+            try:  # both streams stop even when a Ctrl-C lands in the first stop
+                await self.stream_f.stop()
+            finally:
+                try:
+                    await self.stream_e.stop()
+                finally:
+                    self._episode = None
         return ep
 
     def _mode_snapshot(self, ep: WireEpisode, phase: str) -> None:

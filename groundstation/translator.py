@@ -11,9 +11,9 @@ repeats the last setpoint at 20 Hz of wall time.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 from collections.abc import Callable
 
+from common.aio import cancel_and_wait
 from common.types import DesiredAttitude, VehicleState
 from groundstation.guidance import GuidanceParams, guide
 from groundstation.vehicle_link import VehicleLink
@@ -45,10 +45,8 @@ class SetpointStream:
     async def stop(self) -> None:
         """Stop sending (MAVSDK's own repeat stops with ``stop_offboard``)."""
         if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
-            self._task = None
+            task, self._task = self._task, None
+            await cancel_and_wait(task)  # a Ctrl-C landing here still cancels the caller
 
     async def _run(self) -> None:
         t_next = None

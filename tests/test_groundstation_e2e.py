@@ -45,7 +45,9 @@ def cfg():
 def _check(result, store, phase, policy):
     assert result.status == "done"
     for ep in result.episodes:
-        assert ep.stats.ending.name in ("GOAL", "COLLISION", "ATTACK", "OUT", "TIMEOUT")
+        assert ep.stats.ending.name in ("GOAL", "COLLISION", "ATTACK", "OUT", "TIMEOUT"), (
+            ep.transitions
+        )
         assert [t.phase for t in ep.transitions] == PHASES
         times = [t.time for t in ep.transitions]
         assert times == sorted(times)  # autopilot time, monotonic

@@ -203,7 +203,9 @@ class EmulatedVehicle:
             try:
                 await t
             except asyncio.CancelledError:
-                pass
+                current = asyncio.current_task()
+                if current is not None and current.cancelling():
+                    raise  # the stopper itself was cancelled (common.aio.cancel_and_wait)
             except Exception:  # already logged by _on_task_done unless it failed while stopping
                 if self.failure is None:
                     log.exception("vehicle %d: task %s failed while stopping", self.sysid,

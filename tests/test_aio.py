@@ -9,6 +9,15 @@ import pytest
 from common.aio import cancel_and_wait
 
 
+async def slow_to_stop() -> None:
+    """A task whose cleanup after its cancellation takes a moment (a stream's last send)."""
+    try:
+        await asyncio.sleep(30)
+    except asyncio.CancelledError:
+        await asyncio.sleep(0.05)
+        raise
+
+
 def test_cancel_and_wait_stops_the_task_and_returns() -> None:
     async def main() -> bool:
         task = asyncio.create_task(asyncio.sleep(30))
@@ -23,13 +32,6 @@ def test_a_cancellation_of_the_caller_during_the_wait_is_not_lost() -> None:
     """The Ctrl-C case: the caller is cancelled while it waits for the stopped task (which
     takes a moment to finish); it must end cancelled, not go on."""
     went_on = []
-
-    async def slow_to_stop() -> None:
-        try:
-            await asyncio.sleep(30)
-        except asyncio.CancelledError:
-            await asyncio.sleep(0.05)  # cleanup that takes a while
-            raise
 
     async def caller() -> None:
         task = asyncio.create_task(slow_to_stop())
@@ -54,13 +56,6 @@ def test_the_old_pattern_loses_it() -> None:
     import contextlib
 
     went_on = []
-
-    async def slow_to_stop() -> None:
-        try:
-            await asyncio.sleep(30)
-        except asyncio.CancelledError:
-            await asyncio.sleep(0.05)
-            raise
 
     async def caller() -> None:
         task = asyncio.create_task(slow_to_stop())

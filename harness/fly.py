@@ -270,9 +270,14 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
               on_episode: Callable[[FlyResult], None] | None = None,
               log: Callable[[Transition], None] | None = None,
               autopilots: Autopilots | None = None,
-              observer: Callable[[str, GroundStation], None] | None = None
+              observer: Callable[[str, GroundStation], None] | None = None,
+              stop: Callable[[], bool] | None = None
               ) -> FlyResult:  # fmt: skip
     """Fly ``episodes`` episodes of ``policy`` (or Sarsa learning with ``train``).
+
+    ``stop``: asked before every episode; True ends the run as a cancellation does (both
+    vehicles told to hold, the run marked interrupted) — the Ctrl-C of ``evade fly``, which
+    also cancels the flight, so a cancellation lost on the way still stops it.
 
     ``autopilots`` starts the vehicles in the run's folder (:func:`emulated_vehicles`,
     :func:`px4_sitl_vehicles`); without it they must be running already. ``observer`` is the
@@ -306,7 +311,8 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
             try:
                 await _fly_episodes(cfg, result, store, f, e, gf, ge, streams, agent,
                                     policy=policy, episodes=episodes, train=train, log=log,
-                                    on_episode=on_episode, observer=observer)  # fmt: skip
+                                    on_episode=on_episode, observer=observer,
+                                    stop=stop)  # fmt: skip
             except (asyncio.CancelledError, KeyboardInterrupt):
                 result.status = "interrupted"
                 await _hold_both(f, e)  # while the vehicles still run
@@ -332,6 +338,7 @@ async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f:
                         log: Callable[[Transition], None] | None,
                         on_episode: Callable[[FlyResult], None] | None,
                         observer: Callable[[str, GroundStation], None] | None = None,
+                        stop: Callable[[], bool] | None = None,
                         ) -> None:  # fmt: skip
     """Connect, set up both vehicles and fly the episodes into ``result`` and the store."""
     run_id = result.run_id
@@ -356,6 +363,8 @@ async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f:
     name = "sarsa" if train else policy
     aborts = 0
     for i in range(episodes):
+        if stop is not None and stop():
+            raise asyncio.CancelledError  # fly() holds both vehicles, marks the run interrupted
         ep = await gs.run_episode(agent, entries[i])
         st = ep.stats
         store.add_episodes(run_id, phase=phase, policy=name, seed=cfg.seed, first=i,

@@ -93,6 +93,10 @@ def test_ctrl_c_holds_the_vehicles_flushes_the_store_and_summarises(tmp_path):
         [sys.executable, "-m", "harness.cli", "fly", "--config", str(cfg), "--start-sim",
          "--episodes", "50", "--policy", "to-goal", "--store", str(store)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ),
+        # Ctrl-C as a terminal's foreground job gets it: a test runner started in the
+        # background (`cmd &` in a script) ignores SIGINT, children inherit SIG_IGN, and
+        # Python then installs no KeyboardInterrupt handler (the run flew on: a CI clone)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     try:
         n = poll_store(store, EPISODES_SQL, 1, 180, proc, interval=0.5)

@@ -192,6 +192,7 @@ def run(args: argparse.Namespace) -> int:
             err.print(f"t={tr.time:9.2f} s  {tr.phase.value:<15} {tr.detail}", markup=False)
 
     terminated = threading.Event()
+    interrupted = threading.Event()  # Ctrl-C (SIGINT) during the flight
 
     async def go() -> Any:
         # SIGTERM cancels the flight as Ctrl-C does (asyncio.run's SIGINT handler): fly() then
@@ -204,9 +205,19 @@ def run(args: argparse.Namespace) -> int:
                 terminated.set()
                 main_task.cancel()
 
+        def on_sigint() -> None:
+            # asyncio.run's own handler cancels the flight once; under Python 3.11 that one
+            # cancellation can be lost (a wait_for whose inner future completes as it is
+            # cancelled returns the result): the flag ends the run before the next episode
+            interrupted.set()
+            if main_task is not None:
+                main_task.cancel()
+
         in_main = threading.current_thread() is threading.main_thread()
         if in_main:
             loop.add_signal_handler(signal.SIGTERM, on_sigterm)
+            if args.pairs <= 1:
+                loop.add_signal_handler(signal.SIGINT, on_sigint)
         try:
             with RunStore(args.store) as store:
                 if args.pairs > 1:
@@ -218,10 +229,13 @@ def run(args: argparse.Namespace) -> int:
                 return await fly(cfg, policy=args.policy, episodes=args.episodes, store=store,
                                  train=args.train, coder=coder, learner=learner,
                                  on_episode=on_episode, log=log, autopilots=autopilots,
-                                 observer=view.observe if view else None)  # fmt: skip
+                                 observer=view.observe if view else None,
+                                 stop=interrupted.is_set)  # fmt: skip
         finally:
             if in_main:
                 loop.remove_signal_handler(signal.SIGTERM)
+                if args.pairs <= 1:
+                    loop.remove_signal_handler(signal.SIGINT)
                 signal.signal(signal.SIGTERM, raise_terminated)  # back to the CLI's handler
 
     if args.start_sim and args.start_px4:
@@ -256,6 +270,8 @@ def run(args: argparse.Namespace) -> int:
         except asyncio.CancelledError:
             if terminated.is_set():
                 raise Terminated() from None
+            if interrupted.is_set():
+                raise KeyboardInterrupt from None  # as asyncio.run's own Ctrl-C ends
             raise
         if err.is_terminal:
             err.print()

@@ -143,6 +143,22 @@ def _acks(results: list[int]) -> list[str]:
     return [RESULT.get(r, str(r)) for r in results]
 
 
+def _set_mode_acks(results: list[int]) -> list[str]:
+    """A DO_SET_MODE's ACKs with the MAVLink receiver's own ACCEPTED first.
+
+    PX4 v1.16 answers DO_SET_MODE twice: ``MavlinkReceiver::handle_message_command_both``
+    (src/modules/mavlink/mavlink_receiver.cpp) publishes the vehicle_command and then ACKs
+    ACCEPTED itself, while the commander ACKs its own verdict. The two race: on a loaded CI
+    machine the commander's TEMPORARILY_REJECTED arrived first. The receiver's ACK carries no
+    information, so its place in the order is not part of the behaviour.
+    """
+    out = list(results)
+    if M.MAV_RESULT_ACCEPTED in out:
+        out.remove(M.MAV_RESULT_ACCEPTED)
+        out.insert(0, M.MAV_RESULT_ACCEPTED)
+    return _acks(out)
+
+
 def _current_mode(c: DiffClient) -> str | None:
     hb = c.heartbeat(3.0)
     return None if hb is None else mode_name(int(hb.custom_mode))
@@ -704,7 +720,7 @@ def _mode_probe(main: int, sub: int) -> Callable[[Autopilot], Any]:
         c.drain(0.2)
         t0 = c.ap_ms
         acks = c.command_acks(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
-        out = {"acks": _acks(acks), "mode_after": _current_mode(c),
+        out = {"acks": _set_mode_acks(acks), "mode_after": _current_mode(c),
                "statustext": [t for t in _strip(c.texts_since(t0)) if "witch" in t
                               or "mode" in t.lower()][:2]}  # fmt: skip
         return out
@@ -1090,7 +1106,7 @@ def _off_none(ap: Autopilot) -> Any:
     t0 = c.ap_ms
     acks = c.command_acks(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
     return {
-        "acks": _acks(acks),
+        "acks": _set_mode_acks(acks),
         "mode_after": _current_mode(c),
         "statustext": [t for t in _strip(c.texts_since(t0)) if "witch" in t],
     }
@@ -1311,7 +1327,7 @@ def _mission_mode_air(ap: Autopilot) -> Any:
     mode = _current_mode(c)
     c.set_mode(4, 3)
     c.mode_seen({HOLD}, 3.0)
-    return {"acks": _acks(acks), "mode_after": mode,
+    return {"acks": _set_mode_acks(acks), "mode_after": mode,
             "statustext": [t for t in _strip(c.texts_since(t0)) if "witch" in t][:2]}  # fmt: skip
 
 

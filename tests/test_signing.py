@@ -363,9 +363,10 @@ def test_an_emulated_episode_flies_signed_and_the_key_is_nowhere(tmp_path: Path)
 
     from tests.emulated_config import emulated_config
 
-    # K = 2: the signing tap hands frames to MAVSDK from a Python thread, ~0.2 s wall late at
-    # worst on this machine; at K = 5 that is > 1 s of autopilot time, and the picture-freshness
-    # check (groundstation/freshness.py) rightly aborts episodes whose ending it cannot tell
+    # K = 5: the signing tap hands frames to MAVSDK from a Python thread, ~0.2 s wall late at
+    # worst on this machine, i.e. up to ~1 s of autopilot time; the picture-freshness check
+    # (groundstation/freshness.py) then rightly aborts an episode whose ending it cannot tell,
+    # and the assertions below accept exactly that abort (K = 2 would avoid it at 2.5x the time)
     config = emulated_config(tmp_path / "c.yaml", speed_factor=5.0,
                              signing={"key_env": "EVADE_TEST_SIGNING_KEY"})  # fmt: skip
     store = tmp_path / "runs" / "s.sqlite"

@@ -354,19 +354,14 @@ def test_an_emulated_run_through_faults_counts_rightly_or_aborts_with_a_reason(
     tmp_path: Path,
 ) -> None:
     pytest.importorskip("mavsdk.asyncio")
-    from common.ports import free_port_base
-    from harness.config import load_config, with_overrides
     from harness.fly import emulated_vehicles, fly, summary
     from harness.store import RunStore
     from harness.truth import judge, tracks
     from sim_bridge.px4emu.state_log import ENV
+    from tests.emulated_config import emulated_evade_config
 
-    base = free_port_base()
     faults = merge_spec(FaultsConfig(), "loss=10%,jitter=20ms,reorder=5%,dup=2%,seed=1")
-    cfg = with_overrides(load_config("configs/emulated.yaml"), {
-        "link.f.url": f"udpin://127.0.0.1:{base}", "link.e.url": f"udpin://127.0.0.1:{base + 1}",
-        "link.speed_factor": 10.0, "link.max_aborts": 4,
-        "link.faults": faults.model_dump()})  # fmt: skip
+    cfg = emulated_evade_config(speed_factor=10.0, max_aborts=4, faults=faults.model_dump())
     truth = tmp_path / "truth"
     os.environ[ENV] = str(truth)
     try:

@@ -8,16 +8,14 @@ import asyncio
 
 import pytest
 
-from common.ports import free_port_base
 from groundstation.station import Phase
 from groundstation.vehicle_link import LinkError, LinkSettings, VehicleLink
-from harness.config import load_config, with_overrides
 from harness.fly import emulated_vehicles, fly
 from harness.store import RunStore
+from tests.emulated_config import emulated_evade_config
 
 pytest.importorskip("mavsdk.asyncio")
 
-BASE = free_port_base()  # a free block of UDP ports: runs beside other test sessions
 PHASES = [Phase.MISSION_LOITER, Phase.OFFBOARD, Phase.DECIDE, Phase.END, Phase.RETURN]
 MODES = {
     "mission_loiter": "MISSION",
@@ -29,15 +27,7 @@ MODES = {
 
 @pytest.fixture(scope="module")
 def cfg():
-    c = with_overrides(
-        load_config("configs/emulated.yaml"),
-        {
-            "link.f.url": f"udpin://127.0.0.1:{BASE}",
-            "link.e.url": f"udpin://127.0.0.1:{BASE + 1}",
-            "link.speed_factor": 10.0,
-            "link.connect_timeout": 20.0,
-        },
-    )
+    c = emulated_evade_config(speed_factor=10.0, connect_timeout=20.0)
     with emulated_vehicles(c):
         yield c
 

@@ -9,27 +9,18 @@ import pytest
 
 from common.ports import free_port_base
 from groundstation.station import Phase
-from harness.config import load_config, with_overrides
 from harness.fly import emulated_vehicles, fly, summary
 from harness.store import RunStore
+from tests.emulated_config import emulated_evade_config
 from tests.store_poll import EPISODES_SQL, poll_store
 
 pytest.importorskip("mavsdk.asyncio")
 
-BASE = free_port_base()  # a free block of UDP ports: runs beside other test sessions
 BASE_CTRL_C = free_port_base()
 
 
 def test_link_loss_aborts_the_episode_and_the_run_goes_on(tmp_path):
-    cfg = with_overrides(
-        load_config("configs/emulated.yaml"),
-        {
-            "link.f.url": f"udpin://127.0.0.1:{BASE}",
-            "link.e.url": f"udpin://127.0.0.1:{BASE + 1}",
-            "link.speed_factor": 10.0,
-            "link.connect_timeout": 30.0,
-        },
-    )
+    cfg = emulated_evade_config(speed_factor=10.0, connect_timeout=30.0)
     sim = emulated_vehicles(cfg)
     sim.__enter__()
     state = {"cut": False, "thread": None}

@@ -322,25 +322,21 @@ def test_forged_telemetry_from_another_port_changes_nothing(
     pytest.importorskip("mavsdk.asyncio")
     from common.geodesy import GeoOrigin
     from common.ports import free_port_base
-    from harness.config import load_config, with_overrides
     from harness.fly import emulated_vehicles, fly
     from harness.store import RunStore
+    from tests.emulated_config import emulated_evade_config
 
-    base = free_port_base()
-    cfg = with_overrides(
-        load_config("configs/emulated.yaml"),
-        {
-            "link.f.url": f"udpin://127.0.0.1:{base}",
-            "link.e.url": f"udpin://127.0.0.1:{base + 1}",
-            "link.speed_factor": 10.0,
-            "link.connect_timeout": 20.0,
-            "link.tlog": True,  # the ground station's own socket: partner latch, frame checks
-            # The filter re-latches a partner silent for link_timeout (a restarted PX4, as
-            # PX4 itself does): on a starved machine the emulator went quiet for 3 s and the
-            # forger's heartbeats took over (a run on a loaded machine). That is the documented
-            # restart rule, tested in its own test; here the partner never goes quiet that long.
-            "link.link_timeout": 30.0,
-        },
+    base = free_port_base()  # the forger sends to f's port
+    cfg = emulated_evade_config(
+        base,
+        speed_factor=10.0,
+        connect_timeout=20.0,
+        tlog=True,  # the ground station's own socket: partner latch, frame checks
+        # The filter re-latches a partner silent for link_timeout (a restarted PX4, as PX4
+        # itself does): on a starved machine the emulator went quiet for 3 s and the forger's
+        # heartbeats took over (a run on a loaded machine). That is the documented restart
+        # rule, tested in its own test; here the partner never goes quiet that long.
+        link_timeout=30.0,
     )
     o, s = cfg.link.origin, cfg.scenario
     lat, lon, alt = GeoOrigin(o.lat, o.lon, o.alt).to_global(s.goal_f_x, s.goal_f_y, s.height)

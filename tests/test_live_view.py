@@ -29,7 +29,6 @@ import pytest
 import yaml
 
 from agent.mdp import ACTION_NAMES, Scenario
-from common.ports import free_port_base
 from common.types import VehicleState
 from groundstation.station import Phase, Transition
 from harness.live_view import INBOX_CAP, NOT_COUNTED, LiveView, LiveViewError
@@ -253,12 +252,9 @@ def _check_screenshot(png: bytes, page: dict[str, Any], scn: Scenario) -> None:
 def emulated_cfg() -> Any:
     pytest.importorskip("mavsdk.asyncio")
     pytest.importorskip("PIL.Image")
-    from harness.config import load_config, with_overrides
+    from tests.emulated_config import emulated_evade_config
 
-    base = free_port_base()
-    return with_overrides(load_config("configs/emulated.yaml"), {
-        "link.f.url": f"udpin://127.0.0.1:{base}", "link.e.url": f"udpin://127.0.0.1:{base + 1}",
-        "link.speed_factor": 10.0, "link.connect_timeout": 30.0})  # fmt: skip
+    return emulated_evade_config(speed_factor=10.0, connect_timeout=30.0)
 
 
 def test_the_page_in_chromium_shows_what_the_ground_station_sees(

@@ -1139,7 +1139,7 @@ def _offboard_entry(ap: Autopilot, mask: int, ap_seconds: float, hz: float = 20.
     held = _current_mode(c)
     c.set_mode(4, 3)
     c.mode_seen({HOLD}, 3.0)
-    return {"acks": _acks(acks), "mode_while_streaming": held}
+    return {"acks": _set_mode_acks(acks), "mode_while_streaming": held}
 
 
 @behaviour(
@@ -1315,7 +1315,8 @@ def _mission_start(ap: Autopilot) -> Any:
 
 @behaviour(
     "mission_mode_air_infeasible",
-    "DO_SET_MODE AUTO.MISSION in the air with that mission (MAVSDK's start_mission) → ACKs",
+    "DO_SET_MODE AUTO.MISSION in the air with that mission (MAVSDK's start_mission) → ACKs "
+    "(the MAVLink receiver's ACCEPTED races the commander's verdict: put first)",
     "src/modules/commander/HealthAndArmingChecks/checks/missionCheck.cpp, modeCheck.cpp; "
     "Commander.cpp printRejectMode",
     group="flight",

@@ -39,6 +39,7 @@ import numpy as np
 from agent.episode import EpisodeAgent, EpisodeStats
 from agent.mdp import Ending, Scenario, bearing, check_ending, sample_entry
 from common.types import DesiredAttitude, VehicleState
+from groundstation.entry_route import EntryRoute
 from groundstation.freshness import Freshness
 from groundstation.guidance import GuidanceParams
 from groundstation.translator import SetpointStream
@@ -152,7 +153,7 @@ class GroundStation:
         self.log = log
         self.transitions: list[Transition] = []
         self._reboots: dict[int, int] = {}
-        self._routes: dict[int, _EntryRoute] = {}  # matched entries: each UAV's way in
+        self._routes: dict[int, EntryRoute] = {}  # matched entries: each UAV's way in
         self._drawn: dict[int, tuple[float, float]] = {}  # matched entries: drawn start (x, y)
         top = max(scenario.speed_max, scenario.enemy_speed_max, scenario.f_speed)
         for link in (f, e):  # what "impossible" means: 3 × the fastest airspeed flown
@@ -430,7 +431,7 @@ class GroundStation:
         self._enter(Phase.OFFBOARD, f"entries f ({fx:.0f}, 0) e ({ex:.0f}, {s.length:.0f}) m, "
                     f"lead {lead:+.0f} m")  # fmt: skip
         goal_f, goal_e = (s.goal_f_x, s.goal_f_y), (s.goal_e_x, s.goal_e_y)
-        route_f, route_e = _EntryRoute(entry_f, goal_f), _EntryRoute(entry_e, goal_e)
+        route_f, route_e = EntryRoute(entry_f, goal_f), EntryRoute(entry_e, goal_e)
         self.stream_f.start(self._via_entry(s.f_speed, route_f))
         self.stream_e.start(self._via_entry(e_speed, route_e))
         self._routes = {id(self.f): route_f, id(self.e): route_e}
@@ -452,7 +453,7 @@ class GroundStation:
         await self._depart(second, streams[id(second)], (second.tel.time or 0.0))
         return e_speed
 
-    def _via_entry(self, speed: float, route: _EntryRoute
+    def _via_entry(self, speed: float, route: EntryRoute
                    ) -> Callable[[VehicleState], DesiredAttitude]:  # fmt: skip
         h = self.s.height
 
@@ -526,37 +527,3 @@ class GroundStation:
         await self._until(lambda: seen != Ending.NONE or (self.f.tel.time or 0.0) >= t_end,
                           "decision period", on_sample=watch)  # fmt: skip
         return seen
-
-
-class _EntryRoute:
-    """Loiter circle → approach point → entry point on the edge → goal.
-
-    The approach point lies ``approach`` m before the entry point on the line from the goal,
-    so the UAV crosses the edge heading for its goal, as every in-process episode starts.
-    """
-
-    def __init__(self, entry: tuple[float, float], goal: tuple[float, float],
-                 approach: float = 80.0) -> None:  # fmt: skip
-        self.entry, self.goal = entry, goal
-        d = math.hypot(goal[0] - entry[0], goal[1] - entry[1]) or 1.0
-        ux, uy = (goal[0] - entry[0]) / d, (goal[1] - entry[1]) / d
-        self.point = (entry[0] - approach * ux, entry[1] - approach * uy)
-        self.approach = approach
-        self.on_final = False
-
-    def target(self, st: VehicleState, inside: bool) -> tuple[float, float]:
-        """Where to head now (crossing the edge before the approach point does not count)."""
-        if inside and self.on_final:
-            return self.goal
-        if not self.on_final and math.hypot(st.x - self.point[0], st.y - self.point[1]) < 25.0:
-            self.on_final = True
-        return self.entry if self.on_final else self.point
-
-    def eta(self, st: VehicleState, speed: float, turn_rate: float = 15.0) -> float:
-        """Seconds to the entry point at ``speed`` m/s, turning first at ``turn_rate`` deg/s."""
-        if self.on_final:
-            return math.hypot(self.entry[0] - st.x, self.entry[1] - st.y) / max(speed, 1.0)
-        p = self.point
-        turn = abs((bearing(st.x, st.y, *p) - st.heading + 180.0) % 360.0 - 180.0)
-        dist = math.hypot(p[0] - st.x, p[1] - st.y) + self.approach
-        return dist / max(speed, 1.0) + turn / turn_rate

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from agent.mdp import ANGLE_VARIABLES, N_ACTIONS, state_bounds
+import numpy as np
+
+from agent.episode import EpisodeAgent
+from agent.mdp import ANGLE_VARIABLES, N_ACTIONS, Ending, state_bounds
 from agent.policies import (
     POLICY_NAMES,
     FixedRulePolicy,
@@ -15,6 +18,7 @@ from agent.policies import (
 )
 from agent.sarsa import SarsaConfig, SarsaLearner
 from agent.tiles import TileCoder, TileCoderConfig
+from common.types import DesiredAttitude, VehicleState
 from groundstation.guidance import GuidanceParams
 from harness.config import STATE_NAMES, EvadeConfig
 from sim_bridge.dynamics import Weather
@@ -164,3 +168,26 @@ def make_vehicles(cfg: EvadeConfig) -> tuple[Vehicle, Vehicle]:
     """The two vehicle models the config asks for (:func:`model_specs`)."""
     sf, se = model_specs(cfg)
     return build_model(sf)[0], build_model(se)[0]
+
+
+def compile_decisions(cfg: EvadeConfig, policy: str) -> None:
+    """Run one decision of Sarsa learning and one of ``policy`` on throwaway agents (their own
+    learner, weights and Generator: the run's draws are untouched) before any vehicle flies.
+
+    The decision functions are numba-compiled; with a cold or stale cache the first call
+    compiles them (4.7 s of wall time measured for a learning start, 0.85 s for its first
+    step, against 28 and 10 ms when cached). Inside the decision loop that is up to ~50 s of
+    autopilot time at K = 10 without telemetry, and the freshness check rightly aborts the
+    episode at step 0 (the ``test_groundstation_e2e`` flake of issue 17's sessions).
+    """
+    s = cfg.scenario_tuple()
+    f = VehicleState(0.5 * s.width, 1.0, s.height, s.f_speed, 0.0, 0.0)
+    e = VehicleState(0.5 * s.width, s.length - 1.0, s.height, s.f_speed, 180.0, 0.0)
+    coder, learner = make_learner(cfg)
+    agents = [EpisodeAgent(s, np.random.default_rng(0), max_steps=cfg.episode.max_steps,
+                           learner=learner, coder=coder, learning=True)]  # fmt: skip
+    agents.append(EpisodeAgent(s, np.random.default_rng(0), max_steps=cfg.episode.max_steps,
+                               policy=make_policy(policy, cfg, coder, learner)))  # fmt: skip
+    for agent in agents:
+        des = agent.start(f, e, DesiredAttitude(s.f_speed, 0.0, s.height))
+        agent.finish_step(f, e, Ending.NONE, des)

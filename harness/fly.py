@@ -38,6 +38,7 @@ from groundstation.station import (
 from groundstation.tlog import record_links
 from groundstation.vehicle_link import LinkError, LinkSettings, VehicleLink
 from harness.components import (
+    compile_decisions,
     guidance_params,
     make_learner,
     make_policy,
@@ -285,6 +286,7 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
     """
     if (train or policy == "learned") and (coder is None or learner is None):
         coder, learner = make_learner(cfg)
+    compile_decisions(cfg, policy)
     streams = spawn_streams(cfg.seed, TRAIN if train else EVALUATE)
     agent = EpisodeAgent(
         cfg.scenario_tuple(), streams.policy, max_steps=cfg.episode.max_steps,

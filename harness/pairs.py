@@ -37,7 +37,13 @@ from common.ports import free_port_blocks
 from groundstation.station import GroundStation, Transition, WireEpisode
 from groundstation.tlog import record_links
 from groundstation.vehicle_link import LinkError
-from harness.components import guidance_params, make_learner, make_policy, weights_meta
+from harness.components import (
+    compile_decisions,
+    guidance_params,
+    make_learner,
+    make_policy,
+    weights_meta,
+)
 from harness.config import EvadeConfig, with_overrides
 from harness.fly import (
     EMULATED_PX4_VERSION,
@@ -94,6 +100,7 @@ def make_agent(cfg: EvadeConfig, policy: str, pair: int, coder: TileCoder | None
                learner: SarsaLearner | None) -> EpisodeAgent:  # fmt: skip
     """A test-policy agent for one pair (no learning: pairs fly test episodes)."""
     learned = policy == "learned"
+    compile_decisions(cfg, policy)
     return EpisodeAgent(
         cfg.scenario_tuple(), policy_rng(cfg, pair), max_steps=cfg.episode.max_steps,
         policy=make_policy(policy, cfg, coder, learner),

@@ -19,17 +19,18 @@ policy). What this module makes of it:
   at level 1 − 2α; power and the sample size for 80 % power by exact enumeration of both
   binomials.
 
-Nothing here needs SciPy: the t and normal quantiles are computed from the regularised
-incomplete beta function and :class:`statistics.NormalDist`.
+The distributions (t and normal quantiles, the binomial) come from :mod:`scipy.stats`; this
+module keeps only what SciPy lacks: Newcombe's intervals, TOST and its power, the summaries.
 """
 
 from __future__ import annotations
 
 import math
-from statistics import NormalDist
 from typing import Any
 
 import numpy as np
+from scipy import stats as sps
+from scipy.special import logsumexp
 
 from agent.mdp import ENDING_NAMES, Ending
 
@@ -60,65 +61,13 @@ def per_seed_metrics(ending: np.ndarray, steps: np.ndarray) -> dict[str, float]:
 
 
 def z_quantile(q: float) -> float:
-    """Standard normal quantile."""
-    return NormalDist().inv_cdf(q)
-
-
-def _betacf(a: float, b: float, x: float) -> float:
-    """Continued fraction of the incomplete beta function (modified Lentz)."""
-    tiny = 1e-300
-    qab, qap, qam = a + b, a + 1.0, a - 1.0
-    c, d = 1.0, 1.0 - qab * x / qap
-    d = 1.0 / (d if abs(d) > tiny else tiny)
-    h = d
-    for m in range(1, 300):
-        m2 = 2 * m
-        aa = m * (b - m) * x / ((qam + m2) * (a + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c if abs(1.0 + aa / c) > tiny else tiny
-        h *= d * c
-        aa = -(a + m) * (qab + m) * x / ((a + m2) * (qap + m2))
-        d = 1.0 + aa * d
-        d = 1.0 / (d if abs(d) > tiny else tiny)
-        c = 1.0 + aa / c if abs(1.0 + aa / c) > tiny else tiny
-        delta = d * c
-        h *= delta
-        if abs(delta - 1.0) < 1e-15:
-            break
-    return h
-
-
-def betainc(a: float, b: float, x: float) -> float:
-    """Regularised incomplete beta function I_x(a, b)."""
-    if x <= 0.0:
-        return 0.0
-    if x >= 1.0:
-        return 1.0
-    ln = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x)
-    ln += b * math.log1p(-x)
-    front = math.exp(ln)
-    if x < (a + 1.0) / (a + b + 2.0):
-        return front * _betacf(a, b, x) / a
-    return 1.0 - front * _betacf(b, a, 1.0 - x) / b
-
-
-def t_cdf(t: float, df: float) -> float:
-    """CDF of Student's t with ``df`` degrees of freedom."""
-    tail = 0.5 * betainc(df / 2.0, 0.5, df / (df + t * t))
-    return 1.0 - tail if t >= 0 else tail
+    """Standard normal quantile (:data:`scipy.stats.norm`)."""
+    return float(sps.norm.ppf(q))
 
 
 def t_quantile(q: float, df: float) -> float:
-    """Quantile of Student's t (bisection on :func:`t_cdf`; ``0 < q < 1``)."""
-    lo, hi = -1e3, 1e3
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if t_cdf(mid, df) < q:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+    """Quantile of Student's t with ``df`` degrees of freedom (:data:`scipy.stats.t`)."""
+    return float(sps.t.ppf(q, df))
 
 
 # -- one sample ---------------------------------------------------------------------------------
@@ -208,32 +157,23 @@ def summarise(per_seed: list[dict[str, float]], *, pooled: bool = True) -> dict[
 # -- paired comparisons -------------------------------------------------------------------------
 
 
-def _binom_cdf(k: int, n: int, p: float = 0.5) -> float:
-    """P(X ≤ k) for X ~ Bin(n, p)."""
-    if k < 0:
-        return 0.0
-    if k >= n:
-        return 1.0
-    return betainc(float(n - k), k + 1.0, 1.0 - p)  # the lower tail directly: no cancellation
-
-
-def _binom_pmf(k: int, n: int, p: float = 0.5) -> float:
-    if k < 0 or k > n:
-        return 0.0
-    ln = math.lgamma(n + 1) - math.lgamma(k + 1) - math.lgamma(n - k + 1)
-    return math.exp(ln + k * math.log(p) + (n - k) * math.log1p(-p))
-
-
 def mcnemar(b: int, c: int) -> dict[str, float]:
     """McNemar's test on the discordant pairs ``b`` (only the first succeeds) and ``c`` (only
-    the second): two-sided exact p = 2 P(X ≤ min(b, c)), X ~ Bin(b + c, ½), capped at 1, and
-    the mid-p value (exact minus the probability of the observed table)."""
+    the second), X ~ Bin(b + c, ½), k = min(b, c): the two-sided exact p = min(1, 2 P(X ≤ k))
+    and the mid-p = min(1, 2 P(X < k) + P(X = k)) (both 1 when b = c).
+
+    The tail is summed in log space from :data:`scipy.stats.binom`'s log-pmf (≈ 1e-11
+    relative): accurate down to the smallest double (≈ 1e-308), 0.0 only below it. SciPy's
+    ``binom.cdf`` / ``binomtest`` are not: 2 P(X ≤ 37 | 1134, ½) = 3.7e-272 comes out 0.0.
+    """
     n, k = b + c, min(b, c)
-    if n == 0:
+    if n == 0 or b == c:
         return {"b": b, "c": c, "p_exact": 1.0, "p_midp": 1.0}
-    exact = min(1.0, 2.0 * _binom_cdf(k, n))
-    mid = exact - _binom_pmf(k, n) if b != c else 1.0 - _binom_pmf(k, n)
-    return {"b": b, "c": c, "p_exact": exact, "p_midp": min(1.0, max(mid, 0.0))}
+    log_pmf = sps.binom.logpmf(np.arange(k + 1), n, 0.5)  # P(X = 0), ..., P(X = k)
+    log_below = float(logsumexp(log_pmf[:-1])) if k > 0 else -math.inf  # log P(X < k)
+    exact = 2.0 * math.exp(float(logsumexp(log_pmf)))
+    mid = math.exp(float(np.logaddexp(math.log(2.0) + log_below, log_pmf[-1])))
+    return {"b": b, "c": c, "p_exact": min(exact, 1.0), "p_midp": min(mid, 1.0)}
 
 
 def newcombe_paired(
@@ -363,16 +303,9 @@ def _wilson_vec(x: np.ndarray, n: int, z: float) -> tuple[np.ndarray, np.ndarray
 
 
 def _support(n: int, p: float, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """The outcomes of Bin(n, p) with probability above ``tol``, and their probabilities."""
     k = np.arange(n + 1)
-    ln = np.array([math.lgamma(n + 1) - math.lgamma(i + 1) - math.lgamma(n - i + 1) for i in k])
-    with np.errstate(divide="ignore"):
-        lp = (
-            ln
-            + k * (math.log(p) if p > 0 else -np.inf)
-            + (n - k) * (math.log1p(-p) if p < 1 else -np.inf)
-        )
-    lp = np.where(np.isnan(lp), -np.inf, lp)
-    pmf = np.exp(lp)
+    pmf = sps.binom.pmf(k, n, p)
     keep = pmf > tol
     return k[keep], pmf[keep]
 

@@ -1,11 +1,14 @@
-"""harness.stats against known values, hand computations and small seeded coverage simulations."""
+"""harness.stats against published examples, exact rational arithmetic (McNemar), SciPy as an
+independent reference (Wilson) and small seeded coverage and power simulations."""
 
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
 import pytest
+from scipy import stats as sps
 
 from harness.stats import (
     ONE_SEED,
@@ -29,6 +32,20 @@ def test_wilson_known_value():
     lo, hi = wilson(1668 / 6000, 6000)  # random's pooled goals over 5 seeds × 1,200
     assert (round(lo, 3), round(hi, 3)) == (0.267, 0.289)
     assert wilson(0.0, 20)[0] == 0.0 and wilson(1.0, 20) == pytest.approx((0.8389, 1.0), abs=1e-4)
+    # Newcombe 1998a's single-proportion examples (method 3, Wilson score): 15/148, 0/20, 1/29
+    examples = {(15, 148): (0.0624, 0.1605), (0, 20): (0.0, 0.1611), (1, 29): (0.0061, 0.1718)}
+    for (x, n), want in examples.items():
+        assert tuple(round(v, 4) for v in wilson(x / n, n)) == want
+
+
+@pytest.mark.parametrize(
+    ("x", "n"), [(0, 7), (1, 29), (15, 148), (280, 1000), (1185, 1200), (50, 50)]
+)
+def test_wilson_matches_scipy(x, n):
+    ci = sps.binomtest(x, n).proportion_ci(0.95, method="wilson")
+    assert wilson(x / n, n, z=float(sps.norm.ppf(0.975))) == pytest.approx(
+        (ci.low, ci.high), abs=1e-12
+    )
 
 
 def test_t_quantiles_match_tables():
@@ -46,23 +63,94 @@ def test_t_interval_by_hand():
         t_interval(np.array([0.5]))
 
 
+def _exact_mcnemar(b: int, c: int) -> tuple[Fraction, Fraction]:
+    """Exact and mid-p two-sided McNemar p as fractions (integer binomial coefficients)."""
+    n, k = b + c, min(b, c)
+    below = sum(math.comb(n, i) for i in range(k))  # P(X < k) · 2^n
+    at = math.comb(n, k)
+    exact = min(Fraction(2 * (below + at), 2**n), Fraction(1))
+    return exact, min(Fraction(2 * below + at, 2**n), Fraction(1))
+
+
 def test_mcnemar_against_a_hand_computation():
     # b = 3, c = 12: P(X ≤ 3 | n = 15, ½) = (1 + 15 + 105 + 455) / 2^15
     r = mcnemar(3, 12)
-    assert r["p_exact"] == pytest.approx(2 * 576 / 32768, rel=1e-9)
-    assert r["p_midp"] == pytest.approx(2 * 576 / 32768 - 455 / 32768, rel=1e-9)
-    assert mcnemar(12, 3)["p_exact"] == r["p_exact"]  # symmetric
-    assert mcnemar(0, 0)["p_exact"] == 1.0 and mcnemar(5, 5)["p_exact"] == 1.0
-    assert mcnemar(0, 10)["p_exact"] == pytest.approx(2 / 1024)
+    assert r["p_exact"] == pytest.approx(2 * 576 / 32768, rel=1e-12)
+    assert r["p_midp"] == pytest.approx(2 * 576 / 32768 - 455 / 32768, rel=1e-12)
+    assert mcnemar(12, 3) == {**r, "b": 12, "c": 3}  # symmetric
+    assert mcnemar(0, 10)["p_exact"] == pytest.approx(2 / 1024, rel=1e-12)
+
+
+def test_mcnemar_published_example():
+    # Fagerland, Lydersen & Laake 2013 (BMC Med Res Methodol 13:91), airway hyper-responsiveness
+    # (Bentur et al. 2009), b = 1, c = 7: exact conditional p = 0.070, mid-p = 0.039
+    r = mcnemar(1, 7)
+    assert (round(r["p_exact"], 3), round(r["p_midp"], 3)) == (0.070, 0.039)
+    assert r["p_exact"] == pytest.approx(18 / 256, rel=1e-12)
+    assert r["p_midp"] == pytest.approx(10 / 256, rel=1e-12)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 5, 50, 300, 3000])
+def test_mcnemar_b_equals_c_is_one(n):
+    """b = c: P(X < k) = P(X > k), so 2 P(X < k) + P(X = k) = 1 — mid-p 1, not 1 − P(X = k)."""
+    assert mcnemar(n, n)["p_exact"] == 1.0 and mcnemar(n, n)["p_midp"] == 1.0
+    exact, mid = _exact_mcnemar(n, n)
+    assert exact == mid == 1
+
+
+@pytest.mark.parametrize(
+    ("b", "c"),
+    [(1, 20), (10, 40), (30, 100), (536, 282), (640, 1969), (1406, 302), (0, 600), (1, 999),
+     (29, 672), (1018, 121), (37, 1097)],
+)  # fmt: skip
+def test_mcnemar_tails_below_1e_3_match_exact_arithmetic(b, c):
+    """Down to 1e-298 (the period ablation's tables among them): no underflow to 0, no
+    cancellation; both p-values to 1e-9 relative of the exact fraction. 37 vs 1097
+    (docs/results/sb3.json, 3.7e-272) is one that SciPy's binom.cdf and binomtest give as 0."""
+    exact, mid = _exact_mcnemar(b, c)
+    r = mcnemar(b, c)
+    assert 0.0 < r["p_exact"] < 1e-3 and 0.0 < r["p_midp"] < r["p_exact"]
+    assert r["p_exact"] == pytest.approx(float(exact), rel=1e-9)
+    assert r["p_midp"] == pytest.approx(float(mid), rel=1e-9)
+
+
+def test_mcnemar_b0_c600_and_the_true_zero():
+    r = mcnemar(0, 600)
+    assert r["p_exact"] == pytest.approx(2.0**-599, rel=1e-12)  # 4.8e-181
+    assert r["p_midp"] == pytest.approx(2.0**-600, rel=1e-12)
+    # only a p below the smallest double is 0.0: 4672 vs 21 has log10 p ≈ −1,361
+    exact, _ = _exact_mcnemar(21, 4672)
+    assert math.log10(exact.numerator) - math.log10(exact.denominator) < -324
+    assert mcnemar(4672, 21)["p_exact"] == 0.0
 
 
 def test_newcombe_intervals_reproduce_the_papers_examples():
-    # Newcombe 1998a (unpaired), example 56/70 vs 48/80: 0.0524 to 0.3339
+    # Newcombe 1998a (unpaired, Stat Med 17:873), example 56/70 vs 48/80: 0.0524 to 0.3339
     d, lo, hi = newcombe_unpaired(56, 70, 48, 80)
     assert (round(d, 4), round(lo, 4), round(hi, 4)) == (0.2, 0.0524, 0.3339)
-    # Newcombe 1998b (paired), Table II example (a) 36, 12, 2, 0: 0.0569 to 0.3404
-    d, lo, hi = newcombe_paired(36, 12, 2, 0)
-    assert (round(d, 4), round(lo, 4), round(hi, 4)) == (0.2, 0.0569, 0.3404)
+    # ibid. example (d), 5/56 vs 0/29 (a zero cell): −0.0381 to 0.1926
+    _, lo, hi = newcombe_unpaired(5, 56, 0, 29)
+    assert (round(lo, 4), round(hi, 4)) == (-0.0381, 0.1926)
+
+
+@pytest.mark.parametrize(
+    ("table", "want", "digits"),
+    [
+        # Newcombe 1998b (paired, Stat Med 17:2635), Table II example (a) 36, 12, 2, 0
+        ((36, 12, 2, 0), (0.0569, 0.3404), 4),
+        # Newcombe 1998b's paired example 20, 12, 2, 16, method 10 (as ratesci's tests quote it)
+        ((20, 12, 2, 16), (0.0562, 0.3292), 4),
+        # Fagerland, Lydersen & Laake 2014 (Stat Med 33:2850), Bentur et al. 2009: 1, 1, 7, 12
+        ((1, 1, 7, 12), (-0.507, -0.026), 3),
+        # Tang, Ling & Tian 2010 paired example 8, 3, 1, 2 (method 10)
+        ((8, 3, 1, 2), (-0.1574, 0.4136), 4),
+    ],
+)
+def test_newcombe_paired_published_examples(table, want, digits):
+    a, b, c, d = table
+    diff, lo, hi = newcombe_paired(a, b, c, d)
+    assert diff == pytest.approx((b - c) / sum(table))
+    assert (round(lo, digits), round(hi, digits)) == want
 
 
 def test_paired_comparison_pools_tables_and_keeps_per_seed_diffs():
@@ -152,3 +240,15 @@ def test_fidelity_verdict_counts_aborts_both_ways():
     assert v["excluded"]["test"] == [286, 293] and v["as_failures"]["test"] == [286, 300]
     assert v["as_failures"]["diff"] < v["excluded"]["diff"]
     assert 0 < v["excluded"]["power"] < 1 and v["needed_for_80"] > 0
+
+
+def test_tost_power_matches_a_simulation_of_the_test():
+    """Exact enumeration against 2,000 seeded replications of :func:`tost` (3 SE)."""
+    rng = np.random.default_rng(7)
+    p_ref, n_ref, n_test, reps = 0.95, 400, 300, 2000
+    xr, xt = rng.binomial(n_ref, p_ref, reps), rng.binomial(n_test, p_ref, reps)
+    hits = np.mean(
+        [tost(int(t), n_test, int(r), n_ref)["equivalent"] for t, r in zip(xt, xr, strict=True)]
+    )
+    want = tost_power(p_ref, n_ref, n_test)
+    assert abs(hits - want) < 3 * math.sqrt(want * (1 - want) / reps)

@@ -56,17 +56,51 @@ def test_learned_beats_every_baseline_on_the_same_entries():
         assert c["p_exact"] < 1e-6, (baseline, c)
 
 
-def test_every_policy_meets_the_same_entries():
-    """The entry stream is drawn from exactly four times per episode whatever the policy."""
+def test_every_policy_of_a_comparison_meets_the_same_entries(monkeypatch: pytest.MonkeyPatch):
+    """What makes :func:`harness.experiments.compare`'s comparisons paired: in its test phase
+    every policy starts from the same entry stream and draws entry i from the same point of it
+    (exactly :func:`agent.mdp.sample_entry`'s four draws per episode), so entry i is the same
+    start of f and e and the same enemy speed for every policy. The entry stream's state is
+    recorded before the first and after every test episode of each policy, through the real
+    job path (``compare`` → ``_seed_job`` → ``evaluate``); a seed offset for one policy, a
+    different stream, or a policy that draws more or fewer entries than four per episode fails
+    it."""
+    import harness.experiments as ex
+
+    n_eval, seed = 40, 3
+    states: dict[str, list[dict]] = {}
+    real = ex.run_episodes
+
+    def spy(cfg, *, n, policy, streams, learning=False, on_chunk=None, **kw):
+        if learning or n != n_eval:  # training and the warm-up are not the test phase
+            return real(cfg, n=n, policy=policy, streams=streams, learning=learning,
+                        on_chunk=on_chunk, **kw)  # fmt: skip
+        seen = states.setdefault(policy, [streams.entry.bit_generator.state])
+
+        def after_each(first: int, part) -> None:
+            seen.append(streams.entry.bit_generator.state)
+            if on_chunk is not None:
+                on_chunk(first, part)
+
+        return real(cfg, n=n, policy=policy, streams=streams, chunk=1, on_chunk=after_each, **kw)
+
+    monkeypatch.setattr(ex, "run_episodes", spy)
+    res = ex.compare(CFG, [seed], train_episodes=300, eval_episodes=n_eval, workers=1)
+    assert sorted(states) == sorted(("random", "fixed-rule", "to-goal", "learned"))
+    ref = spawn_streams(seed, EVALUATE).entry  # the documented entries of this seed
+    expected = [ref.bit_generator.state]
     entries = []
-    for _policy in ("random", "learned"):
-        s = spawn_streams(3, EVALUATE)
-        entries.append([sample_entry(s.entry, CFG.scenario_tuple()) for _ in range(5)])
-    assert entries[0] == entries[1]
-    a = _fast_batch(CFG, 30, "random", spawn_streams(3, EVALUATE), None, None, False)
-    b = _fast_batch(CFG, 30, "to-goal", spawn_streams(3, EVALUATE), None, None, False)
-    # the same entries, different choices: the first decisions differ, the start does not
-    assert a.ending.tolist() != b.ending.tolist() or a.steps.tolist() != b.steps.tolist()
+    for _ in range(n_eval):
+        entries.append(sample_entry(ref, CFG.scenario_tuple()))
+        expected.append(ref.bit_generator.state)
+    assert len(set(entries)) == n_eval  # 40 different starts, not one repeated
+    for policy, seen in states.items():
+        assert len(seen) == n_eval + 1, policy
+        for i, (got, want) in enumerate(zip(seen, expected, strict=True)):
+            assert got == want, f"{policy}: the entry stream differs before entry {i}"
+    pairs = res["paired"]
+    assert all(c["entries"] == n_eval for c in pairs.values())
+    assert any(c["b"] + c["c"] > 0 for c in pairs.values())  # the policies do fly differently
 
 
 # -- the ending rules in agent.mdp ---------------------------------------------------------------

@@ -10,6 +10,11 @@
 * NaN/inf SET_MESSAGE_INTERVAL does not kill the HIL simulator; one failing HIL instance does
   not stop the others;
 * bad input gives one line and exit 2.
+
+Issue 23's "found beside it": LOG_ERASE removes only the listed logs; a weights decompression
+bomb is refused from its zip and npy headers; a crafted run id never becomes a path; a damaged
+store is one line from every command; DO_SET_MODE and SET_MESSAGE_INTERVAL read odd values as
+PX4 v1.16 does (inf mode: nothing changes; any negative interval off, tiny or NaN default).
 """
 
 from __future__ import annotations
@@ -414,3 +419,45 @@ def test_preflight_unreachable_vehicle_exits_2(tmp_path: Path) -> None:
     r = _evade("preflight", "--config", str(cfg), "--vehicle", "f")
     assert r.returncode == 2, (r.returncode, r.stdout[-1000:], r.stderr[-1000:])
     assert "Traceback" not in r.stderr and "no autopilot answering" in r.stderr
+
+
+# -- issue 23, found beside it --------------------------------------------------------------
+
+
+def _log_msg(kind: str, **fields: int) -> mavlink.MAVLink_message:
+    """A LOG_* message as the receiver hands it to the log handler."""
+    if kind == "LOG_REQUEST_LIST":
+        return mavlink.MAVLink_log_request_list_message(1, 1, fields["start"], fields["end"])
+    return mavlink.MAVLink_log_erase_message(1, 1)
+
+
+def test_log_erase_removes_only_the_listed_logs(tmp_path: Path) -> None:
+    from sim_bridge.px4emu.log_handler import LogHandler
+
+    log, outside = tmp_path / "log", tmp_path / "outside"
+    (log / "2026-01-01").mkdir(parents=True)
+    (log / "2026-01-02" / "keep").mkdir(parents=True)
+    outside.mkdir()
+    ulogs = [log / "2026-01-01" / "10_00_00.ulg", log / "2026-01-01" / "11_00_00.ulg",
+             log / "2026-01-02" / "09_00_00.ulg"]  # fmt: skip
+    for i, u in enumerate(ulogs):
+        u.write_bytes(b"ULog" + bytes(100 * (i + 1)))
+    kept = [log / "notes.txt", log / "2026-01-02" / "keep" / "inner.txt", outside / "precious"]
+    for k in kept:
+        k.write_text("keep me")
+    (log / "elsewhere").symlink_to(outside, target_is_directory=True)  # a symlinked folder
+    (log / "2026-01-02" / "evil.ulg").symlink_to(outside / "precious")  # a symlinked file
+    sent: list[mavlink.MAVLink_message] = []
+    h = LogHandler(log, sent.append)
+    h.handle(_log_msg("LOG_REQUEST_LIST", start=0, end=0xFFFF))
+    h.pump(100)
+    assert [m.size for m in sent] == [u.stat().st_size for u in ulogs]  # what is listed
+    h.handle(_log_msg("LOG_ERASE"))
+    assert not any(u.exists() for u in ulogs)
+    assert all(k.read_text() == "keep me" for k in kept)
+    assert (log / "elsewhere").is_symlink() and (log / "2026-01-02" / "evil.ulg").is_symlink()
+    assert not (log / "2026-01-01").exists()  # emptied by the erase: removed as PX4 does
+    sent.clear()
+    h.handle(_log_msg("LOG_REQUEST_LIST", start=0, end=0xFFFF))
+    h.pump(100)
+    assert sent == []

@@ -264,7 +264,7 @@ def test_request_end_stops_and_a_new_request_replaces_the_old(tmp_path: Path) ->
     assert _download(h, sent, 1, 0, 0xFFFFFFFF) == data[1]  # switches file at once
 
 
-def test_erase_deletes_every_log_and_the_list(tmp_path: Path) -> None:
+def test_erase_deletes_every_listed_log_and_the_list(tmp_path: Path) -> None:
     root, _ = _logs(tmp_path, [500, 20])
     h, sent = _handler(root)
     h.handle(_Msg("LOG_REQUEST_LIST", start=0, end=0xFFFF))
@@ -272,7 +272,7 @@ def test_erase_deletes_every_log_and_the_list(tmp_path: Path) -> None:
     h.handle(_Msg("LOG_REQUEST_DATA", id=0, ofs=0, count=0xFFFFFFFF))
     h.pump(1)
     h.handle(_Msg("LOG_ERASE", target_system=1, target_component=1))
-    assert not h.busy and root.is_dir() and list(root.iterdir()) == []
+    assert not h.busy and root.is_dir() and list(root.iterdir()) == [root / "stray.txt"]
     assert _download(h, sent, 0, 0, 0xFFFFFFFF) == b""
     assert _download(h, sent, 1, 0, 0xFFFFFFFF) == b""
     h.handle(_Msg("LOG_REQUEST_LIST", start=0, end=0xFFFF))

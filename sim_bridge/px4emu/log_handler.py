@@ -18,9 +18,13 @@ AUTOPILOT_VERSION has no FTP capability bit).
   ``ofs`` until ``ofs + count`` (computed in uint32 as PX4 does, so ``count`` 0xFFFFFFFF with
   ``ofs`` > 0 wraps and ends after the first message) or the listed size, whichever comes
   first. A new request replaces the one being sent.
-* LOG_REQUEST_END: stops sending. LOG_ERASE: stops, deletes every file and sub-directory of the
-  log directory (a file being written keeps being written, unlinked, as on PX4) and drops the
-  list: data requests then find no file until the next LOG_REQUEST_LIST.
+* LOG_REQUEST_END: stops sending. LOG_ERASE: stops, deletes the files a LOG_REQUEST_LIST would
+  list at this moment (:func:`list_logs`; a file being written keeps being written, unlinked,
+  as on PX4) and each sub-directory they leave empty, and drops the list: data requests then
+  find no file until the next LOG_REQUEST_LIST. PX4's ``delete_all_logs`` removes *everything*
+  under its log directory (every file and sub-directory, recursively); the emulator removes
+  only what it lists, so nothing else in the folder (stray files, deeper folders, symlinks and
+  what they point to) is touched (issue 23).
 
 Sending happens in :meth:`LogHandler.pump`, called by the vehicle's log task every 10 ms wall
 (``vehicle_node.LOG_PUMP_S``); PX4 sends up to 256 KiB per MAVLink loop iteration, the emulator
@@ -39,7 +43,6 @@ from __future__ import annotations
 import contextlib
 import enum
 import os
-import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -237,17 +240,22 @@ class LogHandler:
             self._close_fp()
 
     def _erase(self) -> None:
+        """LOG_ERASE: stop, then delete only what :func:`list_logs` lists now (each a regular
+        file, not a symlink, one level below the log directory) and the date folders that
+        leaves empty; nothing else in the log directory is touched."""
         self._close_fp()
         self.state = State.IDLE
         self._entries = None
-        if self.log_dir is None or not self.log_dir.is_dir():
+        if self.log_dir is None:
             return
-        for p in self.log_dir.iterdir():
+        folders: set[Path] = set()
+        for entry in list_logs(self.log_dir) or []:
             with contextlib.suppress(OSError):
-                if p.is_dir() and not p.is_symlink():
-                    shutil.rmtree(p)
-                else:
-                    os.unlink(p)
+                os.unlink(entry.path)
+                folders.add(entry.path.parent)
+        for folder in sorted(folders):
+            with contextlib.suppress(OSError):  # not empty: something unlisted stays in it
+                folder.rmdir()
 
     def _close_fp(self) -> None:
         if self._fp is not None:

@@ -15,6 +15,7 @@ the fast in-process loop and :class:`SarsaLearner`.
 from __future__ import annotations
 
 import json
+import math
 import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -205,44 +206,161 @@ class SarsaLearner:
         weights is compared: the tile coder, the MDP, the action count and γ. With joint
         tilings the saved index hash table is restored into ``coder``.
         """
-        stored, w = read_weights(path)
+        stored, w_shape = weights_header(path)  # nothing past the meta is decompressed yet
         expected = json.loads(json.dumps({"sarsa": {"gamma": self.config.gamma}, **meta}))
         got = {
             "sarsa": {"gamma": stored.get("sarsa", {}).get("gamma")},
             **{k: stored.get(k) for k in meta},
         }
         diffs = _diff(expected, got)
-        if diffs or w.shape != self.w.shape:
+        if diffs or w_shape != self.w.shape:
             shape = (
-                [] if w.shape == self.w.shape else [f"weights shape {w.shape} != {self.w.shape}"]
+                [] if w_shape == self.w.shape else [f"weights shape {w_shape} != {self.w.shape}"]
             )
             raise ConfigMismatchError(
                 f"{path}: weights were learned under another configuration: "
                 + "; ".join(shape + diffs)
             )
+        iht_max = coder.config.hash_size if coder is not None else None
+        _, w = read_weights(path, shape=self.w.shape, iht_max=iht_max)
         self.w[:] = w
         if coder is not None:
             with np.load(Path(path), allow_pickle=False) as data:
                 if "iht_keys" in data:
-                    coder.restore_iht(data["iht_keys"], data["iht_values"],
-                                      int(data["iht_collisions"]))  # fmt: skip
+                    keys, values = data["iht_keys"], data["iht_values"]
+                    size = coder.config.hash_size
+                    fits = len(values) == 0 or (values.min() >= 0 and values.max() < size)
+                    if keys.shape != values.shape or not fits:
+                        raise ConfigMismatchError(
+                            f"{path}: index hash table does not fit {size} slots"
+                        )
+                    coder.restore_iht(keys, values, int(data["iht_collisions"]))
                 elif coder.config.joint:
                     raise ConfigMismatchError(f"{path}: joint tilings but no index hash table")
 
 
-def read_weights(path: str | Path) -> tuple[dict[str, Any], np.ndarray]:
+MAX_META_BYTES = 1 << 20
+"""Largest config (``meta``) a weights file may hold, bytes (decompressed)."""
+MAX_WEIGHTS_BYTES = 1 << 30
+"""Largest weights array read when no shape is expected (``evade export`` without a config)."""
+MAX_IHT_ENTRIES = 1 << 24
+"""Largest index hash table read when no tile coder bounds it."""
+
+
+def _not_weights(path: str | Path, exc: BaseException) -> ConfigMismatchError:
+    """The one-line error for a file that is not an evade weights file at all."""
+    reason = str(exc) or type(exc).__name__
+    if isinstance(exc, EOFError):
+        reason = "empty file"
+    elif isinstance(exc, zipfile.BadZipFile):
+        reason = f"truncated or not an npz file: {exc}"
+    return ConfigMismatchError(f"{path}: not an evade weights file ({reason})")
+
+
+def npz_headers(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """Shape and dtype of each array of an ``.npz``, from the zip directory and each member's
+    npy header alone: nothing past a header is decompressed (a decompression bomb costs
+    nothing here). ValueError if a member's uncompressed size in the zip header is not what
+    its npy header's shape and dtype make (header + shape × itemsize), or it holds objects."""
+    out: dict[str, tuple[tuple[int, ...], np.dtype]] = {}
+    with zipfile.ZipFile(Path(path)) as zf:
+        for info in zf.infolist():
+            if not info.filename.endswith(".npy"):
+                continue
+            name = info.filename[: -len(".npy")]
+            with zf.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                if version == (1, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+                elif version == (2, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+                else:
+                    raise ValueError(f"{name}: npy format {version} not supported")
+                offset = f.tell()
+            if dtype.hasobject:
+                raise ValueError(f"{name}: an array of Python objects")
+            nbytes = math.prod(shape) * dtype.itemsize
+            if info.file_size != offset + nbytes:
+                raise ValueError(
+                    f"{name}: {info.file_size} bytes in the zip header, {offset + nbytes} for "
+                    f"its shape {shape} of {dtype}"
+                )
+            out[name] = (tuple(shape), dtype)
+    return out
+
+
+def _checked_headers(
+    path: str | Path, shape: tuple[int, ...] | None, iht_max: int | None
+) -> tuple[int, ...]:
+    """The weights shape of ``path`` after checking every array it will be read from against
+    its bounds (``shape``: the expected weights shape; ``iht_max``: most IHT entries), all from
+    the headers (:func:`npz_headers`); ConfigMismatchError naming what is wrong."""
+    try:
+        heads = npz_headers(path)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise _not_weights(path, exc) from None
+    for name in ("meta", "w"):
+        if name not in heads:
+            raise ConfigMismatchError(f"{path}: not an evade weights file (no {name!r} in it)")
+    m_shape, m_dtype = heads["meta"]
+    if m_shape != () or m_dtype.kind != "U" or m_dtype.itemsize > MAX_META_BYTES:
+        raise ConfigMismatchError(
+            f"{path}: not an evade weights file (its config is {m_shape} of {m_dtype}, at most "
+            f"{MAX_META_BYTES} bytes of text expected)"
+        )
+    w_shape, w_dtype = heads["w"]
+    if w_dtype.kind not in "biuf":
+        raise ConfigMismatchError(f"{path}: weights of {w_dtype}; refusing to use them")
+    if shape is not None and w_shape != tuple(shape):
+        raise ConfigMismatchError(
+            f"{path}: weights shape {w_shape} != {tuple(shape)} (from the file's headers)"
+        )
+    if math.prod(w_shape) * w_dtype.itemsize > MAX_WEIGHTS_BYTES:
+        raise ConfigMismatchError(
+            f"{path}: weights of shape {w_shape} ({w_dtype}) exceed {MAX_WEIGHTS_BYTES} bytes"
+        )
+    limit = MAX_IHT_ENTRIES if iht_max is None else iht_max
+    for name in ("iht_keys", "iht_values"):
+        if name in heads:
+            i_shape, i_dtype = heads[name]
+            if len(i_shape) != 1 or i_dtype.kind not in "iu" or i_shape[0] > limit:
+                raise ConfigMismatchError(
+                    f"{path}: {name} is {i_shape} of {i_dtype}; at most {limit} integers expected"
+                )
+    if "iht_collisions" in heads and heads["iht_collisions"][0] != ():
+        raise ConfigMismatchError(f"{path}: iht_collisions is not one number")
+    return w_shape
+
+
+def weights_header(path: str | Path) -> tuple[dict[str, Any], tuple[int, ...]]:
+    """(config dict, weights shape) of a weights file, from its bounded config and its npy
+    headers only: the weights are not decompressed (:func:`npz_headers`)."""
+    w_shape = _checked_headers(path, None, None)
+    try:
+        with np.load(Path(path), allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise _not_weights(path, exc) from None
+    if not isinstance(meta, dict):
+        raise ConfigMismatchError(f"{path}: not an evade weights file (no config in it)")
+    return meta, w_shape
+
+
+def read_weights(
+    path: str | Path, shape: tuple[int, ...] | None = None, iht_max: int | None = None
+) -> tuple[dict[str, Any], np.ndarray]:
     """(config dict, weights array) of a weights file; a clear one-line error if it is not one
-    (missing, empty, truncated, not an npz, no meta) or if a weight is NaN or infinite."""
+    (missing, empty, truncated, not an npz, no meta), if a weight is NaN or infinite, or if an
+    array's size in the zip and npy headers is not the expected one — checked *before*
+    anything is decompressed (``shape``: the weights shape the config makes; None: at most
+    :data:`MAX_WEIGHTS_BYTES`; ``iht_max``: most index hash table entries), so a
+    decompression bomb is refused at the cost of reading its headers."""
+    _checked_headers(path, shape, iht_max)
     try:
         with np.load(Path(path), allow_pickle=False) as data:
             meta, w = json.loads(str(data["meta"])), np.array(data["w"])
     except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        reason = str(exc) or type(exc).__name__
-        if isinstance(exc, EOFError):
-            reason = "empty file"
-        elif isinstance(exc, zipfile.BadZipFile):
-            reason = f"truncated or not an npz file: {exc}"
-        raise ConfigMismatchError(f"{path}: not an evade weights file ({reason})") from None
+        raise _not_weights(path, exc) from None
     if not isinstance(meta, dict):
         raise ConfigMismatchError(f"{path}: not an evade weights file (no config in it)")
     if not np.issubdtype(w.dtype, np.number) or not np.isfinite(w).all():

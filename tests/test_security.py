@@ -20,6 +20,8 @@ PX4 v1.16 does (inf mode: nothing changes; any negative interval off, tiny or Na
 from __future__ import annotations
 
 import asyncio
+import io
+import json
 import math
 import socket
 import sqlite3
@@ -461,3 +463,72 @@ def test_log_erase_removes_only_the_listed_logs(tmp_path: Path) -> None:
     h.handle(_log_msg("LOG_REQUEST_LIST", start=0, end=0xFFFF))
     h.pump(100)
     assert sent == []
+
+
+def _npz_bomb(path: Path, shape: tuple[int, int], meta: dict) -> Path:
+    """A weights file whose ``w`` is ``shape`` float64 zeros, deflated (~1/220 of its size)."""
+    import json
+    import zipfile
+
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+        with zf.open("meta.npy", "w") as f:
+            np.lib.format.write_array(f, np.array(json.dumps(meta)))
+        with zf.open("w.npy", "w", force_zip64=True) as f:
+            np.lib.format.write_array_header_1_0(
+                f, {"descr": "<f8", "fortran_order": False, "shape": shape}
+            )
+            left, chunk = shape[0] * shape[1] * 8, bytes(1 << 24)
+            while left > 0:
+                f.write(chunk[: min(left, len(chunk))])
+                left -= len(chunk)
+    return path
+
+
+def test_weights_decompression_bomb_refused_from_the_headers(tmp_path: Path, capsys) -> None:
+    import tracemalloc
+
+    from agent.sarsa import ConfigMismatchError, read_weights, weights_header
+    from harness.cli import main
+    from harness.components import weights_meta
+    from harness.config import load_config
+
+    meta = json.loads(json.dumps(weights_meta(load_config(None))))
+    bomb = _npz_bomb(tmp_path / "bomb.npz", (8192, 4096), meta)  # 256 MiB in ~1.2 MB
+    assert bomb.stat().st_size < 2_000_000
+    tracemalloc.start()
+    try:
+        t0 = time.monotonic()
+        assert weights_header(bomb)[1] == (8192, 4096)
+        with pytest.raises(ConfigMismatchError, match=r"weights shape \(8192, 4096\) != \(10, 5\)"):
+            read_weights(bomb, shape=(10, 5))
+        peak = tracemalloc.get_traced_memory()[1]
+        elapsed = time.monotonic() - t0
+    finally:
+        tracemalloc.stop()
+    assert peak < 16 << 20 and elapsed < 5.0, (peak, elapsed)
+    rc = main(["evaluate", "--weights", str(bomb), "--store", str(tmp_path / "s.sqlite"),
+               "--episodes", "1"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert "weights shape (8192, 4096) !=" in " ".join(err.split())
+
+
+def test_weights_zip_header_that_lies_or_a_huge_config_is_refused(tmp_path: Path) -> None:
+    import zipfile
+
+    from agent.sarsa import MAX_META_BYTES, ConfigMismatchError, read_weights
+
+    liar = tmp_path / "liar.npz"
+    with zipfile.ZipFile(liar, "w") as zf:
+        buf = io.BytesIO()
+        np.lib.format.write_array(buf, np.array("{}"))
+        zf.writestr("meta.npy", buf.getvalue())
+        buf = io.BytesIO()
+        np.lib.format.write_array(buf, np.zeros((2, 2)))
+        zf.writestr("w.npy", buf.getvalue() + bytes(1 << 20))  # 1 MiB beyond its (2, 2)
+    with pytest.raises(ConfigMismatchError, match="bytes in the zip header"):
+        read_weights(liar)
+    huge = tmp_path / "huge.npz"
+    np.savez(huge, w=np.zeros((2, 2)), meta=np.array("x" * (MAX_META_BYTES // 4 + 1)))
+    with pytest.raises(ConfigMismatchError, match="config is"):
+        read_weights(huge)

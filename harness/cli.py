@@ -7,13 +7,14 @@
     evade COMMAND --help
 
 Every command that keeps results takes ``--store PATH`` (default ``runs/evade.sqlite``). Bad
-input gives one clear line on stderr and exit status 2; Ctrl-C marks the run interrupted and
-exits 130, SIGTERM (``train``, ``fly``) does the same and exits 143.
+input (a damaged store too) gives one clear line on stderr and exit status 2; Ctrl-C marks the
+run interrupted and exits 130, SIGTERM (``train``, ``fly``) does the same and exits 143.
 """
 
 from __future__ import annotations
 
 import argparse
+import sqlite3
 import sys
 from contextlib import nullcontext
 
@@ -75,6 +76,11 @@ def main(argv: list[str] | None = None) -> int:
             return args.func(args)
     except (ConfigError, ConfigMismatchError, CliError, RayNotInstalledError) as exc:
         err.print(f"evade {args.command}: error: {exc}", markup=False, highlight=False)
+        return 2
+    except sqlite3.DatabaseError as exc:  # a damaged store read past RunStore's own checks
+        where = getattr(args, "store", None) or "the store"
+        err.print(f"evade {args.command}: error: {where}: the store is damaged or unreadable "
+                  f"({exc})", markup=False, highlight=False)  # fmt: skip
         return 2
     except Terminated:
         err.print("terminated (SIGTERM); the run is marked interrupted, finished episodes are in "

@@ -19,8 +19,8 @@ A run whose owning process is gone (killed, crashed) is reported ``interrupted``
 process's start time, so a reused pid is not mistaken for the owner) and marks such rows.
 
 A store that cannot be used raises :class:`StoreError` with one line naming the path and the
-reason (a directory, a path under a file, not a database, locked by another process): the CLI
-prints it and exits 2. A store locked by another process is waited for
+reason (a directory, a path under a file, not a database, a damaged file, locked by another
+process): the CLI prints it and exits 2. A store locked by another process is waited for
 :data:`BUSY_TIMEOUT_S` wall seconds (SQLite's busy timeout), then refused.
 """
 
@@ -28,13 +28,14 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 import sqlite3
 import subprocess
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
@@ -49,6 +50,26 @@ DEFAULT_STORE = Path("runs") / "evade.sqlite"
 BUSY_TIMEOUT_S = 10.0
 """Wall seconds a locked store is waited for before :class:`StoreError` (the environment
 variable ``EVADE_STORE_BUSY_TIMEOUT`` overrides it)."""
+
+
+RUN_ID_PATTERN = re.compile(r"[a-z]{1,32}__(?:None|-?[0-9]{1,20})__[0-9]{8}T[0-9]{6}__[0-9a-f]{6}")
+"""A run id as :meth:`RunStore.start_run` makes it (``{kind}__{seed}__{time}__{rand}``): the only
+names a run folder ``runs/<run-id>/`` may have (no separator, no ``..``, nothing absolute)."""
+
+
+def check_run_id(run_id: object) -> str:
+    """``run_id`` if it is a run id the store makes (:data:`RUN_ID_PATTERN`), else StoreError.
+
+    Used wherever a run id (read from the store or given on the command line) becomes a path,
+    so a crafted store cannot make ``report`` or ``train`` write outside the store's folder.
+    """
+    if not isinstance(run_id, str) or RUN_ID_PATTERN.fullmatch(run_id) is None:
+        shown = repr(run_id)[:80]
+        raise StoreError(
+            f"{shown}: not an evade run id (kind__seed__YYYYMMDDTHHMMSS__hex6); refusing to use "
+            "it as a folder name"
+        )
+    return run_id
 
 
 class StoreError(ConfigError, RuntimeError):
@@ -236,9 +257,18 @@ class RunStore:
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.executescript(SCHEMA)
             self._migrate()
+            self._probe()
         except sqlite3.Error as exc:
             self.db.close()
             raise self._error(exc) from None
+
+    def _probe(self) -> None:
+        """Read the first and last row of both tables: a store with garbage in its pages fails
+        here, at open, with one line (:meth:`_error`), not in the middle of a run. Cheap (the
+        b-trees' outer paths only); damage deeper inside is reported where it is met."""
+        for table in ("runs", "episodes"):
+            for order in ("ASC", "DESC"):
+                self.db.execute(f"SELECT * FROM {table} ORDER BY rowid {order} LIMIT 1").fetchall()
 
     def _error(self, exc: sqlite3.Error) -> StoreError:
         """One clear line for a SQLite error of this store."""
@@ -250,6 +280,11 @@ class RunStore:
             )
         if isinstance(exc, sqlite3.DatabaseError) and "not a database" in text:
             return StoreError(f"{self.path}: not a usable evade store ({text})")
+        if isinstance(exc, sqlite3.DatabaseError) and not isinstance(exc, sqlite3.OperationalError):
+            return StoreError(
+                f"{self.path}: the store is damaged ({text}); restore it from a copy or use "
+                "another --store"
+            )
         return StoreError(f"{self.path}: store error ({text})")
 
     def __enter__(self) -> RunStore:
@@ -267,14 +302,24 @@ class RunStore:
         try:
             with self.db:  # commits on success, rolls back on error
                 yield self.db
-        except sqlite3.OperationalError as exc:
+        except sqlite3.IntegrityError:
+            raise  # a constraint (the same episodes twice): the caller's error, not the store's
+        except sqlite3.DatabaseError as exc:  # locked, busy, or a damaged file
             raise self._error(exc) from None
 
     def _query(self, sql: str, args: list[Any] | tuple[Any, ...] = ()) -> sqlite3.Cursor:
         """``db.execute`` with a locked or broken store as :class:`StoreError`."""
         try:
             return self.db.execute(sql, args)
-        except sqlite3.OperationalError as exc:
+        except sqlite3.DatabaseError as exc:
+            raise self._error(exc) from None
+
+    def fetchall(self, sql: str, args: list[Any] | tuple[Any, ...] = ()) -> list[Any]:
+        """Every row of a query; a locked or damaged store (the error may come while rows are
+        read, not only at ``execute``) as :class:`StoreError`."""
+        try:
+            return self.db.execute(sql, args).fetchall()
+        except sqlite3.DatabaseError as exc:
             raise self._error(exc) from None
 
     def _migrate(self) -> None:
@@ -293,9 +338,14 @@ class RunStore:
                 (json.dumps(autopilot, sort_keys=True), run_id),
             )
 
+    def run_dir(self, run_id: str) -> Path:
+        """``runs/<run-id>/`` beside the database (not created); StoreError for a ``run_id``
+        that is not one the store makes (:func:`check_run_id`)."""
+        return self.path.parent / check_run_id(run_id)
+
     def artefact_dir(self, run_id: str) -> Path:
-        """``runs/<run-id>/`` beside the database, created on demand."""
-        d = self.path.parent / run_id
+        """``runs/<run-id>/`` beside the database, created on demand (:meth:`run_dir`)."""
+        d = self.run_dir(run_id)
         d.mkdir(parents=True, exist_ok=True)
         return d
 
@@ -309,7 +359,9 @@ class RunStore:
     ) -> str:
         """Insert a run row; returns its id (``{kind}__{seed}__{time}__{rand}``)."""
         now = datetime.now(UTC)
-        run_id = run_id or f"{kind}__{seed}__{now:%Y%m%dT%H%M%S}__{uuid.uuid4().hex[:6]}"
+        run_id = check_run_id(
+            run_id or f"{kind}__{seed}__{now:%Y%m%dT%H%M%S}__{uuid.uuid4().hex[:6]}"
+        )
         with self._tx() as db:
             db.execute(
                 "INSERT INTO runs (run_id, kind, created, seed, config, git_rev, versions, via,"
@@ -426,20 +478,16 @@ class RunStore:
         ``interrupted`` and so marked in the store (best effort: a store another process holds
         locked is left as it is, the report is the same).
         """
-        cur = self._query(
+        rows = self.fetchall(
             "SELECT run_id, kind, created, seed, config, git_rev, via, status, summary, autopilot,"
             " owner, checkpoint FROM runs ORDER BY created DESC"
         )
         out = []
         orphans = []
-        for r in cur.fetchall():
-            owner = _json_or_none(r[10])
-            status = r[7]
-            if status == "running" and owner_alive(owner) is False:
-                status = "interrupted"
-                orphans.append(r[0])
-            out.append(
-                RunInfo(
+        for r in rows:
+            try:
+                owner = _json_or_none(r[10])
+                info = RunInfo(
                     r[0],
                     r[1],
                     r[2],
@@ -447,13 +495,20 @@ class RunStore:
                     json.loads(r[4]),
                     r[5],
                     r[6],
-                    status,
+                    r[7],
                     _json_or_none(r[8]),
                     _json_or_none(r[9]),
                     owner,
                     _json_or_none(r[11]),
                 )
-            )
+            except (TypeError, ValueError) as exc:  # a JSON column that is not JSON
+                raise StoreError(
+                    f"{self.path}: the store is damaged (run {str(r[0])[:80]!r}: {exc})"
+                ) from None
+            if info.status == "running" and owner_alive(owner) is False:
+                info = replace(info, status="interrupted")
+                orphans.append(r[0])
+            out.append(info)
         if orphans:
             try:
                 with self.db:
@@ -487,7 +542,11 @@ class RunStore:
             args.append(policy)
         cur = self._query(q + " ORDER BY phase, policy, seed, episode", args)
         names = [d[0] for d in cur.description]
-        return [dict(zip(names, row, strict=True)) for row in cur.fetchall()]
+        try:
+            rows = cur.fetchall()
+        except sqlite3.DatabaseError as exc:
+            raise self._error(exc) from None
+        return [dict(zip(names, row, strict=True)) for row in rows]
 
 
 def _json_or_none(text: str | None) -> Any:

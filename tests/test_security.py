@@ -532,3 +532,74 @@ def test_weights_zip_header_that_lies_or_a_huge_config_is_refused(tmp_path: Path
     np.savez(huge, w=np.zeros((2, 2)), meta=np.array("x" * (MAX_META_BYTES // 4 + 1)))
     with pytest.raises(ConfigMismatchError, match="config is"):
         read_weights(huge)
+
+
+def _crafted_store(path: Path, run_id: str, kind: str) -> None:
+    """A store with one row whose run id is ``run_id`` (as a hostile file would hold it)."""
+    from harness.store import RunStore
+
+    with RunStore(path) as s, s.db:
+        s.db.execute(
+            "INSERT INTO runs (run_id, kind, created, seed, config, versions, status, summary)"
+            " VALUES (?, ?, '2026-01-01T00:00:00+00:00', 0, '{}', '{}', 'interrupted', '{}')",
+            (run_id, kind),
+        )
+
+
+@pytest.mark.parametrize("kind", ["reproduce", "fly", "train"])
+def test_a_crafted_run_id_never_becomes_a_path(tmp_path: Path, kind: str, capsys) -> None:
+    from harness.cli import main
+    from harness.store import RunStore, StoreError, check_run_id
+
+    store = tmp_path / "a" / "b" / "s.sqlite"
+    escape = "../../escaped"
+    _crafted_store(store, escape, kind)
+    before = sorted(p for p in tmp_path.rglob("*") if p.is_dir())
+    argv = (["train", "--resume", escape] if kind == "train"
+            else ["report", escape])  # fmt: skip
+    assert main([*argv, "--store", str(store)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "not an evade run id" in err, err
+    assert sorted(p for p in tmp_path.rglob("*") if p.is_dir()) == before
+    with RunStore(store) as s:
+        good = s.start_run("train", {}, 3)
+        assert check_run_id(good) == good and s.artefact_dir(good).parent == store.parent
+        for bad in (escape, "/tmp/x", "train__0__20260101T000000__abcdef/..", "", "a/b"):
+            with pytest.raises(StoreError, match="not an evade run id"):
+                s.artefact_dir(bad)
+        with pytest.raises(StoreError, match="not an evade run id"):
+            s.start_run("train", {}, 0, run_id="../x")
+
+
+def _damaged_store(path: Path) -> str:
+    """A store with one run whose pages after the first are garbage; returns the run id."""
+    from harness.store import RunStore
+
+    with RunStore(path) as s:
+        run_id = s.start_run("reproduce", {"pad": "x" * 20_000}, 0)
+        s.db.execute("PRAGMA wal_checkpoint(TRUNCATE)")
+    raw = path.read_bytes()
+    path.write_bytes(raw[:4096] + b"\xa5" * (len(raw) - 4096))
+    return run_id
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["runs"], ["report", "RUN"], ["train", "--episodes", "1"], ["evaluate", "--episodes", "1"],
+     ["compare", "--seeds", "1", "--episodes", "1", "--eval-episodes", "1"],
+     ["sweep", "--grid", "seed=1", "--seeds", "1", "--episodes", "1"],
+     ["fidelity", "--episodes", "1"], ["reproduce", "--profile", "quick"]],
+    ids=lambda a: a[0],
+)  # fmt: skip
+def test_a_damaged_store_is_one_line_from_every_command(
+    tmp_path: Path, argv: list[str], capsys
+) -> None:
+    from harness.cli import main
+
+    store = tmp_path / "s.sqlite"
+    run_id = _damaged_store(store)
+    argv = [run_id if a == "RUN" else a for a in argv]
+    assert main([*argv, "--store", str(store)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert "the store is damaged" in " ".join(err.split()), err

@@ -69,12 +69,12 @@ def load_run(store: RunStore, run_id: str) -> RunData:
         "SELECT seed, ending, steps, mean_q FROM episodes WHERE run_id = ? AND phase = ?"
         " AND policy = ? ORDER BY seed, episode"
     )
-    train = _curves(store.db.execute(q, (run_id, "train", "sarsa")).fetchall())
+    train = _curves(store.fetchall(q, (run_id, "train", "sarsa")))
     test = {}
-    for (policy,) in store.db.execute(
+    for (policy,) in store.fetchall(
         "SELECT DISTINCT policy FROM episodes WHERE run_id = ? AND phase = 'test'", (run_id,)
-    ).fetchall():
-        c = _curves(store.db.execute(q, (run_id, "test", policy)).fetchall())
+    ):
+        c = _curves(store.fetchall(q, (run_id, "test", policy)))
         if c is not None:
             test[policy] = c
     wire_rows: list[dict[str, Any]] = []
@@ -82,7 +82,7 @@ def load_run(store: RunStore, run_id: str) -> RunData:
     if wire_id:
         wire_rows = store.episodes(wire_id)
     tracks: list[dict[str, Any]] = []
-    path = store.path.parent / run_id / TRACKS_FILE
+    path = store.run_dir(run_id) / TRACKS_FILE  # a crafted run id: StoreError, no path
     if path.exists():
         tracks = json.loads(path.read_text())
     return RunData(run_id, summary, info.config, train, test, wire_rows, tracks)

@@ -603,3 +603,86 @@ def test_a_damaged_store_is_one_line_from_every_command(
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert "the store is damaged" in " ".join(err.split()), err
+
+
+def _command(cmd: int, *params: float) -> mavlink.MAVLink_message:
+    """A COMMAND_LONG for sysid 1 as the receiver parses it (sender 250/190)."""
+    p = [*params] + [math.nan] * (7 - len(params))
+    frame = mavlink.MAVLink_command_long_message(1, 1, cmd, 0, *p).pack(MAV)
+    return mavlink.MAVLink(None).decode(bytearray(frame))
+
+
+def _vehicle_and_acks():
+    """An emulated vehicle (no sockets) and the COMMAND_ACK results its API link sends."""
+    from sim_bridge.px4emu.vehicle_config import VehicleConfig
+    from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
+
+    v = EmulatedVehicle(VehicleConfig())
+    link = v.links["api"]
+    acks: list[int] = []
+    link.send = lambda m: acks.append(m.result) if m.get_type() == "COMMAND_ACK" else None
+    return v, link, acks
+
+
+def test_do_set_mode_non_finite_params_change_nothing_as_px4() -> None:
+    """Commander.cpp ``(uint8_t)cmd.param2``: inf/NaN → 0 on x86-64 SITL, no such main mode:
+    ACCEPTED (twice: the receiver's, Commander's) and the mode stays."""
+    from sim_bridge.px4emu.commands import handle_command
+
+    v, link, acks = _vehicle_and_acks()
+    mode = v.mode
+    flag = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    for params in ((flag, math.inf, 0), (flag, -math.inf, 0), (flag, math.nan, 0),
+                   (math.inf, 3, 0), (math.nan, 3, 0), (flag, 3e9, 0)):  # fmt: skip
+        acks.clear()
+        handle_command(v, link, _command(mavlink.MAV_CMD_DO_SET_MODE, *params))
+        assert acks == [mavlink.MAV_RESULT_ACCEPTED] * 2, params
+        assert v.mode is mode, params
+    handle_command(v, link, _command(mavlink.MAV_CMD_DO_SET_MODE, flag, 3 + 256, 0))  # low byte
+    assert v.mode.name == "POSCTL"
+
+
+@pytest.mark.parametrize(
+    "interval_us, result, after",
+    [(-1.0, 0, 0.0), (-1e30, 0, 0.0), (-math.inf, 0, 0.0),  # any negative: off
+     (0.0, 0, "default"), (1e-30, 0, "default"), (-1e-30, 0, "default"),  # ±tiny: default
+     (math.nan, 0, "default"),  # NaN: every comparison false → default
+     (0.5, 0, 0.0), (math.inf, 0, 0.0), (1e13, 0, 0.0),  # (int) of the interval is 0: off
+     (200_000.0, 0, 0.2), (1.5, 0, 1e-3),  # 1.5 µs → 1 µs, sent every 1 ms here
+     (3e9, 0, (2**31 - 1) * 1e-6)],  # beyond int32 µs: saturated (x86 SITL: unlimited)
+)  # fmt: skip
+def test_set_message_interval_as_px4(interval_us: float, result: int, after) -> None:
+    """mavlink_receiver.cpp ``set_message_interval`` and mavlink_main.cpp
+    ``configure_stream``: the stream's interval after SET_MESSAGE_INTERVAL(ATTITUDE, x)."""
+    from sim_bridge.px4emu.commands import handle_command
+
+    v, link, acks = _vehicle_and_acks()
+    sched = v.streams[link.name]
+    default = sched.interval["ATTITUDE"]
+    sched.interval["ATTITUDE"] = 0.5  # not the default, so "default" is seen to be set
+    handle_command(v, link, _command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                     mavlink.MAVLINK_MSG_ID_ATTITUDE, interval_us))  # fmt: skip
+    assert acks == [result]
+    want = default if after == "default" else after
+    assert sched.interval["ATTITUDE"] == pytest.approx(want)
+
+
+def test_set_message_interval_failures_as_px4() -> None:
+    """HEARTBEAT, no stream for the id, param3/param4/param7 ≠ 0 → FAILED, nothing changes;
+    param1 is rounded as ``(int)(param1 + 0.5f)``."""
+    from sim_bridge.px4emu.commands import handle_command
+
+    v, link, acks = _vehicle_and_acks()
+    sched = v.streams[link.name]
+    before = dict(sched.interval)
+    att = mavlink.MAVLINK_MSG_ID_ATTITUDE
+    cmd = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    for params in ((0, 1000.0), (math.nan, 1000.0), (9999, 1000.0), (att, 1000.0, 1),
+                   (att, 1000.0, math.nan, 1), (att, 1000.0, 0, 0, 0, 0, 2)):  # fmt: skip
+        acks.clear()
+        handle_command(v, link, _command(cmd, *params))
+        assert acks == [mavlink.MAV_RESULT_FAILED], params
+    assert sched.interval == before
+    acks.clear()
+    handle_command(v, link, _command(cmd, att - 0.4, 100_000.0, 0.4, 0.4, 0, 0, 0.4))
+    assert acks == [mavlink.MAV_RESULT_ACCEPTED] and sched.interval["ATTITUDE"] == 0.1

@@ -10,7 +10,7 @@ MAV_CMD_COMPONENT_ARM_DISARM (400)        p1 1/0; p2 21196 forces a disarm in th
 MAV_CMD_DO_SET_MODE (176)                 p1 base mode with CUSTOM_MODE_ENABLED, p2 main, p3 sub
 MAV_CMD_REQUEST_MESSAGE (512)             p1 message id → ACK, then the message once
 MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES    (520) → AUTOPILOT_VERSION
-MAV_CMD_SET_MESSAGE_INTERVAL (511)        p1 id, p2 interval µs (-1 off, 0 default)
+MAV_CMD_SET_MESSAGE_INTERVAL (511)        p1 id, p2 interval µs (< 0 off, 0 default), as PX4
 MAV_CMD_GET_MESSAGE_INTERVAL (510)        → MESSAGE_INTERVAL
 MAV_CMD_DO_CHANGE_SPEED (178)             p2 airspeed m/s (clipped to FW_AIRSPD_MIN..MAX)
 MAV_CMD_DO_REPOSITION (192)               p3 loiter radius, x/y lat/lon (NaN: here), z alt AMSL
@@ -35,7 +35,10 @@ command is refused with DENIED, the result PX4 gives for malformed parameters (e
 accepts any finite altitude; here a value that would overflow the int32 millimetres of
 GLOBAL_POSITION_INT/HOME_POSITION is refused, never accepted), loiter radius ≤
 :data:`RADIUS_MAX_M`. COMMAND_LONG with param5 and param6 both ≈ INT32_MAX (an int sent in a
-float) is DENIED as in ``handle_message_command_long``.
+float) is DENIED as in ``handle_message_command_long``. Two commands read any value as PX4
+v1.16 does instead: DO_SET_MODE casts its params to uint8 (a non-finite one is mode 0: nothing
+changes, ACCEPTED, :func:`_px4_uint8`) and SET_MESSAGE_INTERVAL takes PX4's thresholds (any
+negative interval off, 0 / tiny / NaN default, :func:`_set_message_interval`).
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ from typing import TYPE_CHECKING
 from pymavlink.dialects.v20 import common as mavlink
 
 from common.px4_modes import FlightMode, MainMode, from_main_sub
+from sim_bridge.px4emu.telemetry import c_int, f32
 
 if TYPE_CHECKING:
     from sim_bridge.px4emu.udp_link import MavlinkLink
@@ -138,11 +142,7 @@ def handle_command(node: EmulatedVehicle, link: MavlinkLink, msg: mavlink.MAVLin
         else:
             result = R.MAV_RESULT_DENIED
     elif cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
-        # mavlink_receiver.cpp set_message_interval: HEARTBEAT or an id without a stream is an
-        # error, acked FAILED
-        ok = (_finite(p[0]) and _finite(p[1]) and int(p[0]) != R.MAVLINK_MSG_ID_HEARTBEAT
-              and node.set_message_interval(link, int(p[0]), p[1]))  # fmt: skip
-        result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_FAILED
+        result = _set_message_interval(node, link, p, alt)
     elif cmd == R.MAV_CMD_GET_MESSAGE_INTERVAL:
         # get_message_interval: MESSAGE_INTERVAL first (0 for an unknown stream), then ACCEPTED
         iv = node.streams[link.name].interval_us(int(p[0])) if _finite(p[0]) else None
@@ -189,12 +189,10 @@ def _set_mode(node: EmulatedVehicle, p: list[float]) -> int:
     mode changes nothing and is ACCEPTED (no desired nav state: TRANSITION_NOT_CHANGED); an
     unknown AUTO sub mode is refused with "Unsupported auto mode" (CRITICAL) and
     TEMPORARILY_REJECTED (its ``main_ret = TRANSITION_DENIED``, measured on PX4 v1.16 SITL); a
-    mode the emulator does not fly is ACCEPTED and ignored."""
-    if not _finite(p[0]):
-        return R.MAV_RESULT_DENIED
-    base = int(p[0]) & 0xFF
-    main = int(p[1]) & 0xFF if _finite(p[1]) else 0
-    sub = int(p[2]) & 0xFF if _finite(p[2]) else 0
+    mode the emulator does not fly is ACCEPTED and ignored. Each param is read with
+    :func:`_px4_uint8`, so a non-finite or huge one is mode 0: no mode (param2 = inf: ACCEPTED,
+    nothing changes, as on PX4 v1.16 SITL)."""
+    base, main, sub = (_px4_uint8(v) for v in p[:3])
     if base & R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         if main == MainMode.AUTO and sub not in _PX4_AUTO_SUBS:
             node.statustext("Unsupported auto mode", R.MAV_SEVERITY_CRITICAL)
@@ -212,6 +210,32 @@ def _set_mode(node: EmulatedVehicle, p: list[float]) -> int:
     else:
         mode = None
     return R.MAV_RESULT_ACCEPTED if mode is None else node.try_set_mode(mode)
+
+
+def _px4_uint8(v: float) -> int:
+    """Commander's ``(uint8_t)cmd.param1`` (PX4 v1.16 src/modules/commander/Commander.cpp,
+    ``Commander::handle_command``, VEHICLE_CMD_DO_SET_MODE): the float truncated to int, its low
+    byte. NaN, ±inf and |v| ≥ 2^31 convert to INT32_MIN on x86-64 SITL (gcc emits
+    ``cvttss2si``; the C++ conversion is undefined), low byte 0 (:func:`c_int`)."""
+    return c_int(v) & 0xFF
+
+
+def _set_message_interval(
+    node: EmulatedVehicle, link: MavlinkLink, p: list[float], p7: float
+) -> int:
+    """MAV_CMD_SET_MESSAGE_INTERVAL as PX4 v1.16 ``MavlinkReceiver::set_message_interval``
+    (src/modules/mavlink/mavlink_receiver.cpp), called with ``(int)(param1 + 0.5f)``: HEARTBEAT,
+    a finite param3, param4 or param7 that rounds to non-zero (not supported), or an id without
+    a stream is FAILED; else the interval (param2, :func:`.telemetry.px4_stream_interval_us`:
+    any negative off, 0 / ±1e-30 / NaN the default rate) is set and ACCEPTED."""
+    msg_id = c_int(f32(p[0] + 0.5))
+    if msg_id == R.MAVLINK_MSG_ID_HEARTBEAT:
+        return R.MAV_RESULT_FAILED
+    if any(_finite(v) and c_int(f32(v + 0.5)) != 0 for v in (p[2], p[3], p7)):
+        return R.MAV_RESULT_FAILED
+    if msg_id == 0 or not node.set_message_interval(link, msg_id, p[1]):
+        return R.MAV_RESULT_FAILED
+    return R.MAV_RESULT_ACCEPTED
 
 
 def _change_speed(node: EmulatedVehicle, speed: float) -> int:

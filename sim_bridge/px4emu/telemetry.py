@@ -13,6 +13,7 @@ times higher. HEARTBEAT is not a stream here; it stays at 1 Hz wall (see :mod:`.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -37,6 +38,59 @@ STREAMS: dict[str, tuple[int, float, float]] = {
     "BATTERY_STATUS": (M.MAVLINK_MSG_ID_BATTERY_STATUS, 0.5, 0.5),
 }
 STREAM_BY_ID = {v[0]: k for k, v in STREAMS.items()}
+MIN_INTERVAL_S = 1e-3
+"""Shortest stream interval, simulation s (PX4 sends at most once per MAVLink loop iteration,
+1.5..10 ms; an interval of 1 µs asked with SET_MESSAGE_INTERVAL is sent every 1 ms here)."""
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
+
+
+def f32(x: float) -> float:
+    """``x`` rounded to float32, as a C ``float`` holds it (±inf beyond float32's range)."""
+    if not math.isfinite(x):
+        return x
+    try:
+        return struct.unpack("<f", struct.pack("<f", x))[0]
+    except OverflowError:
+        return math.copysign(math.inf, x)
+
+
+def c_int(x: float) -> int:
+    """C's ``(int)x`` of a float as PX4 SITL (x86-64, ``cvttss2si``) computes it: truncated
+    toward zero; NaN, ±inf and values outside int32 give INT32_MIN ("integer indefinite"; the
+    conversion is undefined behaviour in C++, this is what the x86 instruction returns)."""
+    if not math.isfinite(x) or not INT32_MIN <= x < 2**31:
+        return INT32_MIN
+    return int(x)
+
+
+_F32_1E_5 = f32(0.00001)
+_F32_1E_6 = f32(0.000001)
+
+
+def px4_stream_interval_us(interval_us: float) -> int | None:
+    """The stream interval (µs) PX4 v1.16 sets for SET_MESSAGE_INTERVAL's param2: None for the
+    default rate, 0 for the stream off, else the interval in µs (≥ 1).
+
+    As ``MavlinkReceiver::set_message_interval`` (src/modules/mavlink/mavlink_receiver.cpp):
+    ``interval < -0.00001f`` stops the stream (any negative: -1, -1e30, -inf); ``interval >
+    0.00001f`` asks for ``rate = 1000000.0f / interval``; anything else (0, ±1e-30, NaN) sets
+    the default rate. Then ``Mavlink::configure_stream`` (src/modules/mavlink/mavlink_main.cpp):
+    ``rate > 0.000001f`` gives ``interval = (int)(1000000.0f / rate)``, else 0; an interval of
+    0 deletes the stream. So 0 < interval < 1 µs (truncated to 0), +inf and intervals above
+    ~1e12 µs (rate ≤ 1e-6 Hz) turn the stream off. All in float32, as PX4. One deviation: an
+    interval beyond int32 µs (> 2147 s) overflows PX4's cast (undefined; on x86 SITL INT32_MIN,
+    i.e. "unlimited", a message every MAVLink loop); here it saturates at INT32_MAX µs, as a
+    Pixhawk's FPU saturates it, so no request can turn a stream into a flood.
+    """
+    if interval_us < -_F32_1E_5:
+        return 0
+    if not interval_us > _F32_1E_5:  # also NaN: every comparison false → rate -2 (default)
+        return None
+    rate = f32(1e6 / interval_us)
+    if not rate > _F32_1E_6:
+        return 0
+    return max(0, min(int(f32(1e6 / rate)), INT32_MAX))
+
 
 CAPABILITIES = (
     M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
@@ -261,17 +315,20 @@ class StreamScheduler:
         self._soonest = min(self._soonest, now)
 
     def set_interval_us(self, msg_id: int, interval_us: float, now: float) -> bool:
-        """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, > 0 interval µs. False if unknown."""
+        """SET_MESSAGE_INTERVAL's param2 as PX4 v1.16 reads it (:func:`px4_stream_interval_us`:
+        negative off, 0 / tiny / NaN default, else the interval in µs, at least
+        :data:`MIN_INTERVAL_S`). False (nothing changed) if ``msg_id`` has no stream."""
         name = STREAM_BY_ID.get(msg_id)
-        if name is None or not math.isfinite(interval_us):
+        if name is None:
             return False
-        if interval_us < 0:
-            self._set(name, 0.0, now)
-        elif interval_us == 0:
+        us = px4_stream_interval_us(interval_us)
+        if us is None:
             hz = self._defaults[name]
             self._set(name, 1.0 / hz if hz > 0 else 0.0, now)
+        elif us == 0:
+            self._set(name, 0.0, now)
         else:
-            self._set(name, max(interval_us * 1e-6, 1e-3), now)
+            self._set(name, max(us / 1e6, MIN_INTERVAL_S), now)
         return True
 
     def interval_us(self, msg_id: int) -> int | None:

@@ -62,7 +62,7 @@ async def test_malformed_frames_dropped_and_counted(emulator_only) -> None:
         bad_crc = bytearray(good)
         bad_crc[-1] ^= 0xFF
         foreign = mavlink.MAVLink_command_long_message(7, 1, 400, 0, 1, *[0] * 6).pack(mav)
-        nan_cmd = mavlink.MAVLink_command_long_message(1, 1, 176, 0, *[math.nan] * 7).pack(mav)
+        nan_cmd = mavlink.MAVLink_command_long_message(1, 1, 178, 0, *[math.nan] * 7).pack(mav)
         for payload in (b"\x00garbage\xff" * 3, bytes(bad_crc), good[:7], foreign, nan_cmd,
                         struct.pack("<I", 0xDEADBEEF), good):  # fmt: skip
             sock.sendto(payload, dest)
@@ -70,7 +70,7 @@ async def test_malformed_frames_dropped_and_counted(emulator_only) -> None:
         st = v.links["api"].stats
         assert st.rx_malformed >= 3
         assert st.rx_foreign == 1
-        assert st.rx_out_of_range >= 1  # DO_SET_MODE with NaN params: DENIED, counted
+        assert st.rx_out_of_range >= 1  # DO_CHANGE_SPEED with NaN params: DENIED, counted
         assert not v.armed
         got_ack = False
         for _ in range(200):

@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.stamp-$(shell cksum pyproject.toml | cut -d' ' -f1)
 
-.PHONY: run test bench lint clean venv fuzz
+.PHONY: run test test-fast bench lint clean venv fuzz
 
 venv: $(STAMP)
 
@@ -18,8 +18,11 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/evade reproduce --profile quick
 
-test: $(STAMP)
+test: $(STAMP)  # the whole suite, as CI runs it (tiers: tests/conftest.py, README "Tests")
 	$(BIN)/python -m pytest
+
+test-fast: $(STAMP)  # the edit loop: no child process, no socket (a test that opens one fails)
+	EVADE_TEST_FAST=1 $(BIN)/python -m pytest -m "not process and not network" -q
 
 fuzz: $(STAMP)  # >= 1 M frames at the emulator, >= 100 k at the HIL simulator; summary at the end
 	$(BIN)/python scripts/fuzz.py --emulator-frames 1000000 --hil-frames 100000 --json runs/fuzz.json

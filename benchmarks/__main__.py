@@ -6,7 +6,8 @@ import importlib
 import json
 import sys
 
-ALL = ("core", "gym", "jsbsim", "emulator", "ulog", "wire", "px4", "backends", "view", "faults")
+ALL = ("core", "gym", "jsbsim", "emulator", "ulog", "wire", "px4", "backends", "view", "faults",
+       "timing")
 
 
 def main(argv: list[str]) -> int:

@@ -23,6 +23,8 @@ from harness.config import load_config, with_overrides
 from harness.experiments import compare, compare_many
 from harness.store import RunStore
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 HAVE_RAY = importlib.util.find_spec("ray") is not None
 needs_ray = pytest.mark.skipif(not HAVE_RAY, reason="Ray not installed (pip install '.[ray]')")
 KW: dict[str, Any] = {"train_episodes": 120, "eval_episodes": 30}

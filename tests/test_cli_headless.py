@@ -14,6 +14,8 @@ from agent.episode import EpisodeStats
 from agent.mdp import Ending
 from harness.cli import PlainProgress, main, make_progress
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 
 def test_plain_progress_lines_carry_counts_rate_and_eta() -> None:
     buf = io.StringIO()

@@ -19,6 +19,8 @@ from common.ports import free_port_base
 from harness import commands
 from harness.cli import build_parser, main
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

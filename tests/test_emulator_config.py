@@ -17,6 +17,8 @@ from sim_bridge.model_spec import ModelSpec
 from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
 from sim_bridge.px4emu.emulator import with_ports
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 NOISY = {
     "dynamics.e.heading_noise": 3.0,
     "dynamics.e.speed_noise": 0.4,

@@ -40,6 +40,8 @@ from harness.faults import (
     parse_spec,
 )
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 # -- each fault on a simulated clock ----------------------------------------------------------
 
 

@@ -174,6 +174,8 @@ def test_sensor_state_becomes_simulator_parameters():
     assert not status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK
 
 
+@pytest.mark.network
+@pytest.mark.process
 def test_doctor_reports_versions_ports_devices_and_emulator(capsys):
     assert main(["doctor"]) == 0
     text = capsys.readouterr().out

@@ -79,6 +79,7 @@ def test_observe_matches_the_mdp(learned):
         np.testing.assert_allclose(policy.observe(fx, fy, fv, fp, ex, ey, ev, ep), want, atol=1e-9)
 
 
+@pytest.mark.process
 def test_module_needs_only_numpy_and_the_standard_library(learned, tmp_path):
     import agent.policy_file as pf
 

@@ -15,6 +15,8 @@ from harness.config import load_config
 from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
 from sim_bridge.px4emu.emulator import with_ports
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 pytest.importorskip("mavsdk.asyncio")
 
 # MIS_TKO_LAND_REQ 0: PX4 v1.16's fixed-wing default (rc.fw_defaults) is 2, under which a
@@ -171,14 +173,22 @@ def test_geofence_breach_triggers_gf_action(cfg_path):
             s, n, w, e = min(xs) - 150, max(xs) + 150, min(ys) - 150, max(ys) + 150
             box = gf.to_vertices([(s, w), (n, w), (n, e), (s, e)], origin)
             await link.mission.upload_geofence(gf.fence_items(box))
-            await asyncio.sleep(0.3)  # wall s: the fence is loaded (and checked) meanwhile
+            # 2 s of the autopilot's clock (PX4 checks the fence every cycle): the vehicle
+            # inside the new fence is not sent home (a wait for an event, bounded)
+            t0 = link.tel.time
+            async with asyncio.timeout(60):
+                while link.tel.time is None or t0 is None or link.tel.time < t0 + 2.0:
+                    t0 = link.tel.time if t0 is None else t0
+                    await asyncio.sleep(0.02)
             assert link.tel.mode != "RETURN_TO_LAUNCH"  # it held the vehicle
             await link.upload_loiter(n + 1000.0, (w + e) / 2, here.height, 100.0)
             await link.start_mission()
             async with asyncio.timeout(30):
                 while link.tel.mode != "RETURN_TO_LAUNCH":
                     await asyncio.sleep(0.05)
-            await asyncio.sleep(0.5)
+            async with asyncio.timeout(30):  # PX4's STATUSTEXT comes with the switch
+                while not any("Geofence violation" in t for t in texts):
+                    await asyncio.sleep(0.02)
             task.cancel()
             await asyncio.gather(task, return_exceptions=True)
             await link.hold()

@@ -28,6 +28,8 @@ from sim_bridge.px4emu.flight_log import TOPICS
 from sim_bridge.px4emu.ulog_writer import ULogWriter
 from tests.emulated_config import emulated_config
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 pyulog = pytest.importorskip("pyulog")
 
 ORIGIN = GeoOrigin()

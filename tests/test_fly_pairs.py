@@ -16,6 +16,8 @@ import pytest
 from harness.store import RunStore
 from tests.emulated_config import emulated_config
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 pytest.importorskip("mavsdk.asyncio")
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -11,6 +11,8 @@ import pytest
 
 from scripts.fuzz import FrameSource, fuzz_emulator, fuzz_hil
 
+pytestmark = [pytest.mark.network]  # tiers: tests/conftest.py
+
 RSS_GROWTH_MAX_KB = 30 * 1024
 """RSS growth allowed over a bounded run, kB (measured: well under 2 MB)."""
 

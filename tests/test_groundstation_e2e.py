@@ -14,6 +14,8 @@ from harness.fly import emulated_vehicles, fly
 from harness.store import RunStore
 from tests.emulated_config import emulated_evade_config
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 pytest.importorskip("mavsdk.asyncio")
 
 PHASES = [Phase.MISSION_LOITER, Phase.OFFBOARD, Phase.DECIDE, Phase.END, Phase.RETURN]

@@ -3,7 +3,6 @@ the vehicles, sets them up again and goes on."""
 
 import asyncio
 import threading
-import time
 
 import pytest
 
@@ -13,6 +12,8 @@ from harness.fly import emulated_vehicles, fly, summary
 from harness.store import RunStore
 from tests.emulated_config import emulated_evade_config
 from tests.store_poll import EPISODES_SQL, poll_store
+
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
 
 pytest.importorskip("mavsdk.asyncio")
 
@@ -24,14 +25,18 @@ def test_link_loss_aborts_the_episode_and_the_run_goes_on(tmp_path):
     sim = emulated_vehicles(cfg)
     sim.__enter__()
     state = {"cut": False, "thread": None}
+    noticed = threading.Event()
 
     def cut_and_restore():
         sim.__exit__(None, None, None)  # the vehicles vanish mid-episode ...
-        time.sleep(4.0)  # longer than link_timeout (3 s wall): the ground station notices
+        # ... until the ground station has noticed (link_timeout, 3 s wall: the episode aborts)
+        noticed.wait(120.0)
         state["sim"] = emulated_vehicles(cfg)
         state["sim"].__enter__()  # ... and come back (rebooted, loitering at home)
 
     def log(tr):
+        if tr.phase is Phase.ABORT and state["cut"]:
+            noticed.set()
         if tr.phase is Phase.DECIDE and not state["cut"]:
             state["cut"] = True
             state["thread"] = threading.Thread(target=cut_and_restore)

@@ -36,6 +36,8 @@ from groundstation.station import (
 from groundstation.trust import Frame, PartnerFilter, StateCheck, check_frame, decode
 from groundstation.vehicle_link import ImplausibleStateError, LinkError
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 common = pytest.importorskip("pymavlink.dialects.v20.common")
 
 PHASES = [Phase.MISSION_LOITER, Phase.OFFBOARD, Phase.DECIDE, Phase.END, Phase.RETURN]

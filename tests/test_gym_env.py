@@ -18,6 +18,7 @@ def test_env_checker(normalize):
     check_env(env.unwrapped)  # made by gym.make: the checker also tries render_mode=None
 
 
+@pytest.mark.process
 def test_registered_ids_after_importing_harness():
     code = (
         "import gymnasium as gym, harness\n"
@@ -94,6 +95,7 @@ def _single_rollouts(seeds, actions):
     return out
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("mode", ["make_vec sync", "make_vec async", "SyncVectorEnv",
                                   "AsyncVectorEnv"])  # fmt: skip
 def test_vector_envs_are_the_single_env_side_by_side(mode):

@@ -34,6 +34,8 @@ from groundstation.station import Phase, Transition
 from harness.live_view import INBOX_CAP, NOT_COUNTED, LiveView, LiveViewError
 from tests.browser import Chromium, require_chromium
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 F_COLOUR, E_COLOUR, REGION_COLOUR = (31, 119, 180), (214, 39, 40), (0x36, 0x45, 0x4F)
 
 

@@ -27,6 +27,8 @@ from tests.conformance.conftest import free_port_block
 from tests.conformance.mavclient import Client, M
 from tests.conformance.test_mavproxy import STARTUP_S, _Console
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 pyulog = pytest.importorskip("pyulog")
 
 K = 2.0

@@ -4,6 +4,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from common.numba_cache import PACKAGES, source_digest
 
 
@@ -17,6 +19,7 @@ def test_an_edit_anywhere_changes_the_digest(tmp_path):
     assert source_digest(tmp_path) != before
 
 
+@pytest.mark.process
 def test_the_cache_dir_is_set_before_numba_loads(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env["XDG_CACHE_HOME"] = str(tmp_path)

@@ -10,13 +10,17 @@ offboard API. Skips without a PX4 build, fails instead under ``CI=true``.
 from __future__ import annotations
 
 import json
+import math
 import sqlite3
 from pathlib import Path
 
+import pytest
 import yaml
 
 from harness.cli import main
 from tests.px4_helpers import instance_or_skip, px4_build_or_skip
+
+pytestmark = [pytest.mark.network, pytest.mark.process, pytest.mark.px4]  # tiers: tests/conftest.py
 
 
 def test_fly_start_px4_records_px4_and_keeps_ulogs(tmp_path: Path, capsys) -> None:
@@ -54,11 +58,12 @@ def test_fly_start_px4_records_px4_and_keeps_ulogs(tmp_path: Path, capsys) -> No
     # at least one flown to an MDP ending; one abort is tolerated (seen once in a fresh-clone CI
     # run: an abort with its reason stored, never counted)
     assert s["counted"] >= 1, s["not_counted"]
-    # decisions on time: mean near 0 (the 10 Hz telemetry period is the floor of each); a single
-    # decision a sample or two late happens on a loaded machine (seen: 0.2 s once in ~20), a
-    # ground station that falls behind shows in the mean (the Python tap: 0.06–0.1 s)
+    # decision lateness is measured in autopilot seconds and stored with the run; how late the
+    # decisions are depends on the machine's load (the ground station is not in PX4's lockstep),
+    # so its size is `make bench`'s (benchmarks/bench_px4.py), not a test's
     late = s["decision_lateness_s"]
-    assert late["mean"] <= 0.05 and late["max"] <= 0.5, late
+    assert late["decisions"] >= 1 and 0.0 <= late["mean"] <= late["max"], late
+    assert all(math.isfinite(v) for v in late.values()), late
     ulogs = sorted((tmp_path / run_id / "ulog").rglob("*.ulg"))
     assert len({p.parts[-3] for p in ulogs}) == 2  # ulog/<i>/<date>/*.ulg for both instances
     assert all(p.stat().st_size > 100_000 for p in ulogs)

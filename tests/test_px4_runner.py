@@ -48,6 +48,8 @@ from tests.px4_helpers import (
     wait_gone,
 )
 
+pytestmark = [pytest.mark.network, pytest.mark.process, pytest.mark.px4]  # tiers: tests/conftest.py
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

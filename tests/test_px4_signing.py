@@ -21,6 +21,8 @@ from groundstation.trust import split_frames
 from harness.px4.sitl import Px4Sitl, Px4SitlConfig
 from tests.px4_helpers import instance_or_skip, px4_build_or_skip
 
+pytestmark = [pytest.mark.network, pytest.mark.process, pytest.mark.px4]  # tiers: tests/conftest.py
+
 KEY = SigningKey(bytes(range(100, 132)), "test")
 OTHER = SigningKey(bytes(range(1, 33)), "other")
 

@@ -13,9 +13,7 @@ altitude AMSL (both ISA); GPS within 2.5 m horizontally / 4 m vertically (Gauss�
 
 from __future__ import annotations
 
-import concurrent.futures
 import math
-import multiprocessing
 import select
 import socket
 import threading
@@ -35,6 +33,9 @@ from sim_bridge.px4sim import (
 )
 from sim_bridge.px4sim.hil_link import TcpListener
 from sim_bridge.px4sim.server import open_instances
+from tests.waiting import wait_for
+
+pytestmark = [pytest.mark.network]  # tiers: tests/conftest.py
 
 G = 9.80665
 
@@ -352,28 +353,31 @@ def test_actuator_map_parse_and_default():
 
 # -- lockstep -----------------------------------------------------------------------------------
 def test_lockstep_no_progress_without_actuators(server, instance_of):
+    """Once lockstep is engaged, a step needs an answer: each answer gives exactly one step,
+    and without answers the simulation does not advance (lockstep timeout 30 s here)."""
     cfg = server(speed_factor=1.0, lockstep_timeout_s=30.0)
     inst = instance_of[0]
     px4 = FakePx4(cfg.base_port)
     try:
-        px4.next_sensor()
+        msg = px4.next_sensor()
         px4.actuate(armed=False)  # PX4's first answer: lockstep engages
-        times = []
-        t_end = time.monotonic() + 1.5
-        while time.monotonic() < t_end:
-            msg = px4.next_sensor(timeout=t_end - time.monotonic())
-            if msg is None:
+        wait_for(lambda: inst.lockstep.engaged, 30.0, "lockstep engaged")
+        # read through what was paced out before the answer arrived: the last sample sent is
+        # the one the server now waits on (it cannot step on for 30 s without an answer)
+        last = msg
+        for _ in range(10_000):  # bounded: each read waits at most 30 s for the next sample
+            if last.time_usec == inst.stats.steps * 4000:
                 break
-            times.append(msg.time_usec)
-        frozen = inst.stats.steps
-        assert len(times) <= 3  # at most the steps taken before the answer arrived
-        time.sleep(0.3)
-        assert inst.stats.steps == frozen
-        px4.actuate(armed=False)
-        msg = px4.next_sensor(timeout=2.0)
-        assert msg is not None and msg.time_usec == (frozen + 1) * 4000  # one step of 4 ms
-        assert inst.stats.steps == frozen + 1
-        assert px4.next_sensor(timeout=0.3) is None  # and again nothing without an answer
+            last = px4.next_sensor(timeout=30.0)
+            assert last is not None, "no sample"
+        for _ in range(5):
+            frozen = inst.stats.steps
+            assert last.time_usec == frozen * 4000  # nothing stepped while we read
+            px4.actuate(armed=False)
+            last = px4.next_sensor(timeout=30.0)
+            assert last is not None and last.time_usec == (frozen + 1) * 4000  # one step of 4 ms
+            assert inst.stats.steps == frozen + 1
+        assert inst.stats.lockstep_stalls == 0
     finally:
         px4.close()
 
@@ -386,11 +390,11 @@ def test_no_lockstep_without_px4s_lockstep_flag(server, instance_of):
     try:
         px4.next_sensor()
         px4.actuate(armed=False, lockstep=False)
-        time.sleep(0.2)
+        wait_for(lambda: inst.lockstep.received >= 1, 30.0, "the answer read")
         steps0 = inst.stats.steps
-        time.sleep(0.5)
+        # ≈ 125 steps a wall second at 250 Hz, K = 1, no answers sent (30 s: a starved server)
+        wait_for(lambda: inst.stats.steps - steps0 >= 50, 30.0, "50 steps without answers")
         assert not inst.lockstep.engaged
-        assert inst.stats.steps - steps0 >= 50  # ≈ 125 at 250 Hz, K = 1, no answers sent
         assert inst.stats.lockstep_stalls == 0
     finally:
         px4.close()
@@ -410,21 +414,25 @@ def test_hitl_sends_no_ground_truth_unless_asked():
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     counts: dict[str, int] = {}
 
-    def read(seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while (left := end - time.monotonic()) > 0:
+    def read_until(done, timeout: float = 30.0) -> None:
+        """Count the frames until ``done()`` (bounded by ``timeout`` wall s)."""
+        end = time.monotonic() + timeout
+        while not done():
+            left = end - time.monotonic()
+            assert left > 0, counts
             if select.select([board], [], [], left)[0]:
                 for msg in mav.parse_buffer(board.recv(65536)) or []:
                     counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
 
     try:
-        read(0.6)
-        assert counts.get("HIL_SENSOR", 0) >= 50 and counts.get("HIL_GPS", 0) >= 3
-        assert counts.get("HIL_STATE_QUATERNION", 0) == 0
+        read_until(lambda: counts.get("HIL_SENSOR", 0) >= 150 and counts.get("HIL_GPS", 0) >= 3)
+        assert counts.get("HIL_STATE_QUATERNION", 0) == 0  # 0.6 s of simulation: none
         board.sendall(mav.command_long_encode(0, 0, 511, 0, 115, 20_000, 0, 0, 0, 0, 0).pack(mav))
+        read_until(lambda: counts.get("HIL_STATE_QUATERNION", 0) >= 1)
         counts.clear()
-        read(0.6)
-        assert counts.get("HIL_STATE_QUATERNION", 0) >= 10  # asked for 50 Hz
+        read_until(lambda: counts.get("HIL_STATE_QUATERNION", 0) >= 20)
+        # asked for 50 Hz: one every 5 samples of the 250 Hz sensor stream (simulation time)
+        assert 95 <= counts["HIL_SENSOR"] <= 105, counts
     finally:
         stop.set()
         th.join(5.0)
@@ -432,41 +440,65 @@ def test_hitl_sends_no_ground_truth_unless_asked():
         link.close()
 
 
+def lockstep_timeout_run(timeout_s: float, seconds: float) -> tuple[int, float]:
+    """(steps, wall s) of a server whose engaged lockstep gets no answers for ``seconds``."""
+    cfg = Px4SimConfig(base_port=free_port(), speed_factor=1.0, lockstep_timeout_s=timeout_s,
+                       prearm="hold")  # fmt: skip
+    stop, ready, box = threading.Event(), threading.Event(), {}
+    th = threading.Thread(target=lambda: box.setdefault("i", serve(cfg, stop, ready)), daemon=True)
+    th.start()
+    assert ready.wait(10.0)
+    px4 = FakePx4(cfg.base_port)
+    try:
+        px4.next_sensor()
+        px4.actuate(armed=False)
+        t0 = time.monotonic()
+        n0 = px4.counts.get("HIL_SENSOR", 0)
+        while time.monotonic() - t0 < seconds:
+            px4.next_sensor(timeout=seconds)
+        return px4.counts.get("HIL_SENSOR", 0) - n0, time.monotonic() - t0
+    finally:
+        px4.close()
+        stop.set()
+        th.join(10.0)
+
+
 def test_lockstep_timeout_steps_once_per_timeout(server, instance_of):
+    """Without answers an engaged lockstep steps once per timeout, each such step a counted
+    stall: the steps and the stalls advance together, never faster than one per timeout."""
     cfg = server(speed_factor=1.0, lockstep_timeout_s=0.2)
     inst = instance_of[0]
     px4 = FakePx4(cfg.base_port)
     try:
         px4.next_sensor()
         px4.actuate(armed=False)
-        time.sleep(0.2)
-        steps0, t0 = inst.stats.steps, time.monotonic()
-        time.sleep(1.0)
-        steps = inst.stats.steps - steps0
+        wait_for(lambda: inst.stats.lockstep_stalls >= 1, 30.0, "the first stall")
+        steps0, stalls0, t0 = inst.stats.steps, inst.stats.lockstep_stalls, time.monotonic()
+        wait_for(lambda: inst.stats.lockstep_stalls >= stalls0 + 4, 60.0, "four more stalls")
+        steps, stalls = inst.stats.steps - steps0, inst.stats.lockstep_stalls - stalls0
         elapsed = time.monotonic() - t0
     finally:
         px4.close()
-    assert abs(steps - elapsed / 0.2) <= 1.5
-    assert inst.stats.lockstep_stalls >= 4
+    assert abs(steps - stalls) <= 1  # every step without an answer is a stall (read racily: 1)
+    assert steps <= elapsed / 0.2 + 2  # never faster than once per timeout
 
 
 def test_free_running_lockstep_throughput(server, instance_of, capsys):
+    """K = 0: lockstep as fast as PX4 answers; 500 steps, each answered, none stalled (the
+    steps per second are ``make bench``'s, ``benchmarks/bench_px4.py``)."""
     cfg = server(speed_factor=0.0)
     inst = instance_of[0]
     px4 = FakePx4(cfg.base_port)
     try:
         t0 = time.monotonic()
-        n = 0
-        while time.monotonic() - t0 < 2.0 and n < 50_000:
-            px4.next_sensor()
+        for _ in range(500):
+            assert px4.next_sensor(timeout=30.0) is not None
             px4.actuate(armed=False)
-            n += 1
-        rate = n / (time.monotonic() - t0)
+        rate = 500 / (time.monotonic() - t0)
     finally:
         px4.close()
     with capsys.disabled():
         print(f"\nlockstep K=0 with fake PX4: {rate:.0f} steps/s = {rate / 250:.1f}x real time")
-    assert rate > 250  # faster than real time at 250 Hz even on a shared core
     assert inst.stats.lockstep_stalls == 0
 
 
@@ -501,6 +533,7 @@ def _pacing_run(k: float, seconds: float) -> dict:
     cfg = Px4SimConfig(base_port=free_port(), speed_factor=k)
     stop, ready = threading.Event(), threading.Event()
     th = threading.Thread(target=serve, args=(cfg, stop, ready), daemon=True)
+    t_start = time.monotonic()  # before the server's pacer starts: an outer bound
     th.start()
     assert ready.wait(10.0)
     px4 = FakePx4(cfg.base_port)
@@ -521,21 +554,25 @@ def _pacing_run(k: float, seconds: float) -> dict:
         stop.set()
         th.join(10.0)
     sim = (last.time_usec - s0) * 1e-6
-    return {"k": k, "sim_s": sim, "wall_s": w1 - w0, "error": sim / (k * (w1 - w0)) - 1.0}
+    return {
+        "k": k,
+        "sim_s": sim,
+        "wall_s": w1 - w0,
+        "error": sim / (k * (w1 - w0)) - 1.0,
+        "sim_end_s": last.time_usec * 1e-6,
+        "wall_since_start_s": w1 - t_start,
+    }
 
 
-@pytest.mark.slow
-def test_pacing_within_2_percent(capsys):
-    ks = (0.5, 1.0, 4.0)
-    ctx = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(max_workers=3, mp_context=ctx) as pool:
-        results = list(pool.map(_pacing_run, ks, [30.0] * 3, timeout=120))
-    with capsys.disabled():
-        for r in results:
-            print(f"\nK={r['k']}: {r['sim_s']:.2f} sim s in {r['wall_s']:.2f} wall s, "
-                  f"error {100 * r['error']:+.3f} %")  # fmt: skip
-    for r in results:
-        assert abs(r["error"]) < 0.02, r
+def test_pacing_never_ahead_of_k():
+    """Paced at K, simulated time never runs ahead of K × wall (plus the debt the pacer may
+    catch up, its ``max_lag_s`` of 0.5 wall s): a bound that holds on a loaded machine. The
+    accuracy (within 2 % of K over 30 s on a quiet machine) is ``make bench``'s
+    (``benchmarks/bench_timing.py``)."""
+    for k in (0.5, 4.0):
+        r = _pacing_run(k, 2.0)
+        assert r["sim_s"] > 0.0, r
+        assert r["sim_end_s"] <= k * (r["wall_since_start_s"] + 0.5) + 0.008, r
 
 
 def test_instance_weather_per_vehicle_and_bad_spec(capsys):

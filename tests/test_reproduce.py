@@ -29,6 +29,7 @@ def _check_pngs(d):
         assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 100, p
 
 
+@pytest.mark.process
 def test_reproduce_tiny_end_to_end_then_report(tmp_path, capsys):
     store_path = tmp_path / "evade.sqlite"
     rc = main([

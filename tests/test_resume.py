@@ -25,6 +25,8 @@ from harness.store import RunStore, owner_alive, process_owner
 from tests.emulated_config import emulated_config
 from tests.store_poll import EPISODES_SQL, poll_store
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 EPISODE_COLUMNS = ("phase", "policy", "seed", "episode", "ending", "steps", "ret", "mean_q",
                    "sim_time")  # fmt: skip
 

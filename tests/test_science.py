@@ -193,6 +193,7 @@ def test_timeout_bootstraps_instead_of_ending_the_value(fast):
     assert q[-20:].min() > 300.0, q[-20:]
 
 
+@pytest.mark.process
 def test_compare_json_carries_the_paired_comparisons(tmp_path, capsys):
     import json
 

@@ -42,6 +42,8 @@ from sim_bridge.px4sim.supervise import run_supervised
 from tests.conformance.conftest import api_partner, free_port_block, start_emulator
 from tests.conformance.mavclient import Client, M
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 ROOT = Path(__file__).resolve().parent.parent
 MAV = mavlink.MAVLink(None, srcSystem=250, srcComponent=190)
 

@@ -33,6 +33,8 @@ from common.signing import (
 from sim_bridge.px4emu.emulator import EmulatorConfig, run_vehicles, with_ports
 from tests.conformance.conftest import free_port_block
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 KEY = SigningKey(bytes(range(100, 132)), "test")
 OTHER = SigningKey(bytes(range(1, 33)), "other")
 GCS = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
@@ -319,8 +321,9 @@ def test_the_tap_signs_what_mavsdk_sends_and_passes_only_signed_frames() -> None
             if len(got) >= 2:
                 break
             time.sleep(0.01)
-        time.sleep(0.1)
-        assert len(got) == 2 and mavlink.MAVLink(None).parse_buffer(got[1])[0].get_type() == (
+        # one socket, in order: the good frame sent last arrived second, so both forged ones
+        # before it were dropped (no wait for "nothing else came")
+        assert len(got) >= 2 and mavlink.MAVLink(None).parse_buffer(got[1])[0].get_type() == (
             "HEARTBEAT"
         )
         tap.send(_hb(GCS))  # what MAVSDK would send: goes out signed

@@ -14,6 +14,8 @@ from harness.cli import main
 from harness.store import RunStore
 from tests.store_poll import EPISODES_SQL, poll_store
 
+pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
+
 
 def run_cli(*args):
     return subprocess.run(

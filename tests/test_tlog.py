@@ -61,6 +61,8 @@ def _read(path: Path) -> tuple[Counter[tuple[str, int]], list[float]]:
     return seen, stamps
 
 
+@pytest.mark.network
+@pytest.mark.process
 def test_fly_start_sim_leaves_a_tlog_per_vehicle(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -226,3 +226,15 @@ def diff_ap(
         diff_results.autopilot(ap.name, ap.info)
         ap.close()
         stop()
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Every conformance case talks to an autopilot process over loopback UDP (tiers:
+    tests/conftest.py); the differential cases against PX4 also need its build."""
+    here = Path(__file__).parent
+    for item in items:
+        if here in Path(item.fspath).parents:
+            item.add_marker(pytest.mark.network)
+            item.add_marker(pytest.mark.process)
+            if "[px4-" in item.nodeid:
+                item.add_marker(pytest.mark.px4)

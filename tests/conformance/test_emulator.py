@@ -66,8 +66,10 @@ async def test_malformed_frames_dropped_and_counted(emulator_only) -> None:
         for payload in (b"\x00garbage\xff" * 3, bytes(bad_crc), good[:7], foreign, nan_cmd,
                         struct.pack("<I", 0xDEADBEEF), good):  # fmt: skip
             sock.sendto(payload, dest)
-        await asyncio.sleep(0.3)
         st = v.links["api"].stats
+        async with asyncio.timeout(30):  # all seven datagrams read (an event, bounded)
+            while st.rx_datagrams < 7 or st.rx_out_of_range < 1:
+                await asyncio.sleep(0.01)
         assert st.rx_malformed >= 3
         assert st.rx_foreign == 1
         assert st.rx_out_of_range >= 1  # DO_CHANGE_SPEED with NaN params: DENIED, counted

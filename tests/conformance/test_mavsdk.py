@@ -19,6 +19,22 @@ from mavsdk.plugins.offboard import Attitude  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode  # noqa: E402
 
 
+async def _autopilot_seconds(tel: TelemetryAsync, seconds: float, timeout: float = 60.0) -> None:
+    """Wait until the autopilot's own clock (ATTITUDE's ``timestamp_us``) has advanced by
+    ``seconds``: PX4's rules are timed in autopilot time, which a loaded machine stretches
+    against the wall clock. Bounded by ``timeout`` wall seconds."""
+
+    async def wait() -> None:
+        t0 = None
+        async for att in tel.subscribe_attitude_euler():
+            t = att.timestamp_us * 1e-6
+            t0 = t if t0 is None else t0
+            if t - t0 >= seconds:
+                return
+
+    await asyncio.wait_for(wait(), timeout)
+
+
 async def _flight_mode(tel: TelemetryAsync, want: FlightMode, timeout: float) -> bool:
     async def wait() -> bool:
         async for mode in tel.subscribe_flight_mode():
@@ -82,10 +98,10 @@ async def test_offboard_attitude_and_mission(system) -> None:
     await action.takeoff()
     assert await _flight_mode(tel, FlightMode.TAKEOFF, 5.0)
     await off.set_attitude(Attitude(10.0, 2.0, 0.0, 0.6))
-    await asyncio.sleep(1.3)  # PX4: setpoints > 2 Hz for > 1 s before the switch
+    await _autopilot_seconds(tel, 1.3)  # PX4: setpoints > 2 Hz for > 1 s before the switch
     await off.start()
     assert await _flight_mode(tel, FlightMode.OFFBOARD, 3.0)
-    await asyncio.sleep(1.5)
+    await _autopilot_seconds(tel, 1.5)  # > COM_OF_LOSS_T's 1 s: a lapse would have shown
     assert await tel.flight_mode() == FlightMode.OFFBOARD  # MAVSDK's 20 Hz stream keeps it
     await off.stop()
     assert await _flight_mode(tel, FlightMode.HOLD, 3.0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import pytest
@@ -135,18 +136,38 @@ def test_param_set_get_round_trip(gcs: Client) -> None:
 
 
 def test_set_message_interval(gcs: Client) -> None:
+    """The asked interval holds in autopilot time (ALTITUDE's own ``time_usec``), whatever the
+    wall clock does on a loaded machine; −1 stops the stream for good, 0 restores it."""
     msg_id = M.MAVLINK_MSG_ID_ALTITUDE
     ack = gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 200_000)  # 5 Hz
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
-    gcs.wait("ALTITUDE", 1.0)
-    t0 = time.monotonic()
-    n = 0
-    while time.monotonic() - t0 < 2.0:
-        if gcs.wait("ALTITUDE", 0.5) is not None:
-            n += 1
-    assert 7 <= n <= 13, n
-    assert gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1).result == 0
-    time.sleep(0.3)
-    gcs.conn.recv_match(type="ALTITUDE", blocking=False)
-    assert gcs.wait("ALTITUDE", 1.0) is None
+    assert gcs.wait("ALTITUDE", 5.0) is not None
+    stamps = []
+    for _ in range(9):
+        msg = gcs.wait("ALTITUDE", 10.0)
+        assert msg is not None, f"ALTITUDE stopped after {len(stamps)}"
+        stamps.append(msg.time_usec)
+    gaps = sorted((b - a) * 1e-6 for a, b in itertools.pairwise(stamps))
+    assert 0.15 <= gaps[len(gaps) // 2] <= 0.25, gaps  # median gap, autopilot s
+    ack = gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1)
+    assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+    # the autopilot's clock at the ACK (ATTITUDE's time_boot_ms), then 1.5 s more of it: an
+    # ALTITUDE stamped after the ACK + one old period means the stream did not stop
+    att = gcs.wait("ATTITUDE", 5.0)
+    assert att is not None
+    t_off = att.time_boot_ms * 1e-3
+    late = []
+    deadline = time.monotonic() + 60.0  # wall bound; the window itself is autopilot time
+    while time.monotonic() < deadline:
+        msg = gcs.wait(["ALTITUDE", "ATTITUDE"], 5.0)
+        assert msg is not None, "the autopilot went silent"
+        if msg.get_type() == "ALTITUDE":
+            if msg.time_usec * 1e-6 > t_off + 0.25:
+                late.append(msg.time_usec * 1e-6)
+        elif msg.time_boot_ms * 1e-3 >= t_off + 1.5:
+            break
+    else:
+        raise AssertionError("1.5 s of autopilot time did not pass")
+    assert not late, f"ALTITUDE after the stop at {t_off:.2f} s: {late}"
     gcs.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 0)
+    assert gcs.wait("ALTITUDE", 10.0) is not None  # 0: the default rate again

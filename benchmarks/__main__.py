@@ -6,8 +6,19 @@ import importlib
 import json
 import sys
 
-ALL = ("core", "gym", "jsbsim", "emulator", "ulog", "wire", "px4", "backends", "view", "faults",
-       "timing")
+ALL = (
+    "core",
+    "gym",
+    "jsbsim",
+    "emulator",
+    "ulog",
+    "wire",
+    "px4",
+    "backends",
+    "view",
+    "faults",
+    "timing",
+)
 
 
 def main(argv: list[str]) -> int:

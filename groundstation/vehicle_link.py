@@ -83,6 +83,21 @@ async def open_system(s: LinkSettings, where: str, *, trust_sysid: bool = True,
     route_mavsdk_logs()
     conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     # tlog hook (groundstation/tlog.py): with s.tlog, the UDP link is recorded to that file
+    if s.via is not None:  # the link router owns the vehicle side (latch, signing, tlog)
+        sdk = Mavsdk(conf)
+        try:
+            await sdk.add_any_connection(s.via)
+        except Exception as exc:
+            sdk.destroy()
+            raise LinkError(f"{where}: cannot open the router's connection ({exc})") from None
+        system = await sdk.first_autopilot(timeout_s=s.connect_timeout)
+        if system is None:
+            sdk.destroy()
+            raise LinkError(
+                f"{where}: no autopilot appeared within {s.connect_timeout:g} s "
+                "through the link router (is the vehicle sending to its port?)"
+            )
+        return sdk, system
     if uses_tap(s):
         sdk = tapped_mavsdk(conf, s.tlog, sysid=s.sysid if trust_sysid else None,
                             silence=s.link_timeout, observe=observe,
@@ -141,7 +156,7 @@ def uses_tap(s: LinkSettings) -> bool:
     against ≤ 0.1 s (mean 0.01 s) with MAVSDK's own socket (README "Real PX4 in the loop",
     Speed).
     """
-    return (s.tlog is not None or s.signing is not None) and taps(s.url)
+    return s.via is None and (s.tlog is not None or s.signing is not None) and taps(s.url)
 
 
 @dataclass(frozen=True)
@@ -158,6 +173,9 @@ class LinkSettings:
     tlog: str | None = None  # record the link's MAVLink to this .tlog (groundstation/tlog.py)
     link_timeout: float = 3.0  # wall s a latched UDP partner must be silent before a re-latch
     signing: SigningKey | None = field(default=None, repr=False)  # sign and verify (tlog.py)
+    # MAVSDK connects here instead of ``url``: the link router's endpoint for this vehicle
+    # (``tcpout://127.0.0.1:P``, groundstation/link_router.py), which owns ``url``
+    via: str | None = None
 
 
 class VehicleLink:
@@ -186,7 +204,7 @@ class VehicleLink:
 
     def where(self) -> str:
         s = self.settings
-        return f"vehicle {s.name} (sysid {s.sysid}, {s.url})"
+        return f"vehicle {s.name} (sysid {s.sysid}, {s.url}{' via the router' if s.via else ''})"
 
     @property
     def reboots(self) -> int:

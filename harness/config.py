@@ -300,10 +300,13 @@ class LinkConfig(BaseModel):
     # judged, past 4 × it the episode is aborted (groundstation/freshness.py); 0.25 = 2.5
     # telemetry periods at 10 Hz
     max_picture_age: float = Field(0.25, gt=0.0, le=60.0)
-    # record f.tlog / e.tlog through the ground station's own UDP socket, which also latches the
-    # partner and checks every frame (groundstation/tlog.py); off by default: it makes
-    # decisions later (README "Real PX4 in the loop", Speed)
+    # record f.tlog / e.tlog (in the link router with `router`, else through the ground
+    # station's own UDP socket, groundstation/tlog.py)
     tlog: bool = False
+    # one link router process between MAVSDK and the vehicle links (groundstation/
+    # link_router.py: partner latch, foreign frames dropped and counted, signing, tlogs); on by
+    # default; false: MAVSDK's own UDP socket, which takes any local sender (for comparison)
+    router: bool = True
     max_aborts: int = Field(3, ge=0, le=1000)  # aborted episodes in a row before the run stops
     # PX4 parameters the emulated vehicles start with under --start-sim (PX4 names and units)
     sim_params: dict[str, float] = Field(default_factory=dict)

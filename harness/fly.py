@@ -28,6 +28,7 @@ from agent.mdp import Ending
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from common.geodesy import GeoOrigin
+from groundstation.router_client import emergency_hold, routed
 from groundstation.station import (
     GroundStation,
     StationSettings,
@@ -74,6 +75,9 @@ class FlyResult:
     order; episode k always started from the k-th drawn entry)."""
     pair_of: list[int] = field(default_factory=list)
     """Which pair flew each entry of ``episodes``."""
+    router: dict[str, Any] | None = None
+    """The link router's final counters per vehicle (groundstation/link_router.py), with
+    ``foreign_dropped``: frames of senders other than the latched partner, dropped."""
     cpu_s: dict[str, float] = field(default_factory=dict)
     """CPU seconds spent while the episodes were flown (after setup), by ``ground_stations``
     and ``emulators`` (``evade fly --pairs``; Linux /proc)."""
@@ -108,12 +112,18 @@ EMULATED_PX4_VERSION = "v1.16.0"
 
 @contextlib.contextmanager
 def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None,
-                      run_dir: Path | None = None) -> Iterator[dict[str, Any]]:  # fmt: skip
+                      run_dir: Path | None = None, *,
+                      sign: bool = False) -> Iterator[dict[str, Any]]:  # fmt: skip
     """Start two emulated PX4s loitering at the loiter points on the config's link ports (one
     ``python -m sim_bridge`` process; ``log_path`` gets its output; the yielded ``pid`` is it).
 
     With ``run_dir`` they keep ULogs, collected into ``<run_dir>/ulog/<i>/`` when they stop as
-    PX4 SITL's are (:mod:`harness.flight_logs`)."""
+    PX4 SITL's are (:mod:`harness.flight_logs`). With ``sign`` and no ``link.signing`` they
+    get a fresh per-run MAVLink 2 key (32 random bytes, never stored, printed or logged),
+    yielded as ``signing_key`` for the link router (:func:`fly` takes it from there)."""
+    import os
+
+    from common.signing import SigningKey
     from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
     from sim_bridge.px4emu.emulator import with_ports
 
@@ -123,6 +133,8 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None,
         raise LinkError("--start-sim needs link.f.url = udpin://HOST:P and link.e.url on P + 1")
     if (link.f.sysid, link.e.sysid) != (1, 2):
         raise LinkError("--start-sim starts vehicles with sysid 1 and 2 (PX4 SITL instances 0, 1)")
+    key = (link.signing.load() if link.signing
+           else SigningKey(os.urandom(32), "per-run") if sign else None)  # fmt: skip
     emu = EmulatorConfig(
         vehicles=2, dynamics=cfg.dynamics.model, speed_factor=link.speed_factor,
         models=model_specs(cfg), seed=cfg.seed,  # the in-process vehicles, noise and weather
@@ -131,9 +143,9 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None,
         airborne=True, start_height=s.height,
         # set up as `evade preflight` expects: Hold on offboard loss, the configured loiter radius
         params={"NAV_LOITER_RAD": s.loiter_radius, "COM_OBL_RC_ACT": 5, "MIS_TKO_LAND_REQ": 0,
-                **({"MAV_SIGN_CFG": 2} if link.signing else {}), **link.sim_params},
+                **({"MAV_SIGN_CFG": 2} if key else {}), **link.sim_params},
         log_dir=None if run_dir is None else str(emulator_log_dir(run_dir).resolve()),
-        signing_key=link.signing.load() if link.signing else None,
+        signing_key=key,
         gcs_streams=link.sim_gcs_streams,
     )  # fmt: skip
     if pf != 14540:
@@ -141,8 +153,9 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None,
     try:
         with EmulatorProcess(emu, timeout=60.0, log_path=log_path) as proc:
             pid = proc.proc.pid if proc.proc is not None else None
+            per_run = {"signing_key": key} if key is not None and not link.signing else {}
             yield {"kind": "emulated", "version": EMULATED_PX4_VERSION,
-                   "dynamics": emu.dynamics, "pid": pid}  # fmt: skip
+                   "dynamics": emu.dynamics, "pid": pid, **per_run}  # fmt: skip
     finally:
         if run_dir is not None:
             collect_emulator_ulogs(run_dir)
@@ -301,24 +314,40 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
     f, e = _links(cfg, key, faults.urls)  # through the fault proxies when link.faults has any
     gf, ge = guidance_params(cfg)
     result.run_dir = store.artefact_dir(run_id)
-    if cfg.link.tlog:  # tlog hook: <run>/f.tlog, e.tlog (groundstation/tlog.py)
+    if cfg.link.tlog and not cfg.link.router:  # tlog hook: <run>/f.tlog, e.tlog (tlog.py)
         record_links(result.run_dir, f, e)
     vehicles = (autopilots(result.run_dir) if autopilots is not None
                 else contextlib.nullcontext({"kind": "external"}))  # fmt: skip
     try:
         with vehicles as autopilot, faults:
-            autopilot = {k: v for k, v in autopilot.items() if k != "pid"}
+            key = autopilot.get("signing_key") or key  # --start-sim's per-run key
+            autopilot = {k: v for k, v in autopilot.items() if k not in ("pid", "signing_key")}
+            autopilot["signing"] = key is not None
             result.autopilot = autopilot
             store.set_autopilot(run_id, autopilot)
-            try:
-                await _fly_episodes(cfg, result, store, f, e, gf, ge, streams, agent,
-                                    policy=policy, episodes=episodes, train=train, log=log,
-                                    on_episode=on_episode, observer=observer,
-                                    stop=stop)  # fmt: skip
-            except (asyncio.CancelledError, KeyboardInterrupt):
-                result.status = "interrupted"
-                await _hold_both(f, e)  # while the vehicles still run
-                raise
+            router = (routed([f, e], key=key, log_path=result.run_dir / "router.log",
+                             tlog_dir=result.run_dir if cfg.link.tlog else None)
+                      if cfg.link.router else contextlib.nullcontext(None))  # fmt: skip
+            with router as rt:
+                watch = (asyncio.get_running_loop().create_task(_watch_router(rt, f, e))
+                         if rt is not None else None)  # fmt: skip
+                try:
+                    await _fly_episodes(cfg, result, store, f, e, gf, ge, streams, agent,
+                                        policy=policy, episodes=episodes, train=train, log=log,
+                                        on_episode=on_episode, observer=observer,
+                                        stop=stop)  # fmt: skip
+                except (asyncio.CancelledError, KeyboardInterrupt):
+                    result.status = "interrupted"
+                    await _hold_both(f, e)  # while the vehicles still run
+                    raise
+                finally:
+                    if watch is not None:
+                        watch.cancel()
+                    if rt is not None and not rt.alive and not rt.final_stats:
+                        for link, spec in zip((f, e), rt.routes, strict=True):
+                            emergency_hold(spec.url, link.settings.sysid, key)
+            if rt is not None:
+                result.router = rt.final_stats
     except LinkError:
         result.status = "failed"
         raise
@@ -332,6 +361,16 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
         await f.close()
         await e.close()
     return result
+
+
+async def _watch_router(router: Any, f: VehicleLink, e: VehicleLink) -> None:
+    """When the link router dies mid-run: both links fail with the reason at once (the
+    episode aborts, not counted; the run stops, and the vehicles are sent to hold)."""
+    reason = await router.watch()
+    if reason:
+        for link in (f, e):
+            if link.failure is None:
+                link.failure = LinkError(f"{link.where()}: {reason}")
 
 
 async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f: VehicleLink,
@@ -382,6 +421,9 @@ async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f:
             on_episode(result)
         if not ep.stats.ending.counted:  # LINK_LOST / ABORT (agent.mdp.is_counted)
             aborts += 1
+            for link in (f, e):  # no link without its router: the run stops here
+                if link.failure is not None and "link router died" in str(link.failure):
+                    raise link.failure
             if aborts > cfg.link.max_aborts:
                 raise LinkError(f"{aborts} episodes in a row aborted; last: "
                                 f"{ep.transitions[-1].detail}")  # fmt: skip
@@ -461,6 +503,7 @@ def summary(result: FlyResult) -> dict[str, Any]:
         "wall_s": result.wall_s, "weights": result.weights, "status": result.status,
         "autopilot": result.autopilot,
         "decision_lateness_s": lateness,
+        **({"router": result.router} if result.router else {}),
         **({"faults": result.faults} if result.faults else {}),
         "pairs": result.pairs, "stations": result.stations,
         "episodes_per_wall_s": result.episodes_per_wall_s,

@@ -89,8 +89,13 @@ def register(sub: Subparsers) -> None:
     p.add_argument(
         "--tlog",
         action="store_true",
-        help="record runs/<run-id>/f.tlog, e.tlog through the ground station's own "
-        "UDP socket (partner latch, frame checks; decisions up to 0.3 s later)",
+        help="record runs/<run-id>/f.tlog, e.tlog (in the link router)",
+    )
+    p.add_argument(
+        "--no-router",
+        action="store_true",
+        help="MAVSDK's own UDP socket instead of the link router (takes any local sender: "
+        "for comparisons only; docs/link_router.md)",
     )
     p.add_argument(
         "--faults",
@@ -153,6 +158,8 @@ def run(args: argparse.Namespace) -> int:
         cfg = with_overrides(cfg, {"link.speed_factor": args.speed_factor})
     if getattr(args, "tlog", False):
         cfg = with_overrides(cfg, {"link.tlog": True})
+    if getattr(args, "no_router", False):
+        cfg = with_overrides(cfg, {"link.router": False})
     if args.faults is not None:
         from harness.faults import FaultSpecError, merge_spec
 
@@ -248,7 +255,9 @@ def run(args: argparse.Namespace) -> int:
                        "the other")  # fmt: skip
     autopilots = None
     if args.start_sim:
-        autopilots = lambda run_dir: emulated_vehicles(cfg, run_dir=run_dir)  # noqa: E731
+        autopilots = lambda run_dir: emulated_vehicles(  # noqa: E731
+            cfg, run_dir=run_dir, sign=cfg.link.router
+        )
     elif args.start_px4:
         try:
             autopilots = px4_sitl_vehicles(cfg, px4_dir=args.px4_dir, simulator=args.simulator)

@@ -1,0 +1,356 @@
+"""The link router: one process per run between MAVSDK and every vehicle link.
+
+``python -m groundstation.link_router`` (started by :class:`groundstation.router_client.
+LinkRouter`, never by hand) owns the vehicle side of each link — a UDP socket (``udpin://``
+binds the port the autopilot sends to, ``udpout://`` sends to a fixed address) or a serial
+device (``serial:///dev/ttyACM0:57600``) — and gives MAVSDK a TCP endpoint on 127.0.0.1 for
+it (MAVSDK connects with ``tcpout://127.0.0.1:P``). Why a process and TCP:
+
+* **Trust.** MAVSDK's own UDP socket takes datagrams from any local sender. Here the vehicle
+  side latches its partner (:class:`groundstation.trust.PartnerFilter`: the first CRC-valid
+  frame of the link's autopilot, sysid and component 1; a re-latch only after the partner was
+  silent ``silence`` wall s and a HEARTBEAT of the same autopilot comes from the new address,
+  as an autopilot that restarted; a ``udpout://`` or serial partner is never re-latched) and
+  drops and counts every other sender's frames. The TCP endpoint accepts exactly one
+  connection, and only from a socket the parent process (the ground station) owns — checked
+  in ``/proc/net/tcp`` and ``/proc/<parent>/fd`` — so no other local process can write into
+  MAVSDK's side (a UDP port on loopback could not be such a path).
+* **Speed.** Frame checks, signing, tlogs run here, off the ground station's event loop and
+  GIL; MAVSDK reads a byte stream from its native TCP connection.
+
+With a key (MAVLink 2 signing) every frame MAVSDK sends is signed (link id 0; one that cannot be
+signed — MAVLink 1, an id without CRC_EXTRA — is dropped and counted, never sent unsigned), and
+every received frame is verified before MAVSDK sees it. With a tlog path both directions are
+recorded as QGroundControl does (:class:`groundstation.tlog.TlogWriter`).
+
+Protocol with the parent: one JSON line on stdin (``{"parent_pid": int, "routes": [{"name",
+"url", "sysid", "silence", "tlog", "key"}]}``; the key as hex, only there — never in argv, the
+environment, a file or a log line); the router answers one line ``{"ready": {name: port}}`` (or
+``{"error": "..."}`` and exit 2). It runs until stdin closes (the parent stopped it, or died),
+then writes ``{"stats": {name: {...}}}`` and exits 0. Every loop is bounded by a 0.2 s select.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import re
+import selectors
+import socket
+import sys
+import termios
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from common.signing import Signer, SigningKey, Verifier
+from groundstation.tlog import TlogWriter
+from groundstation.trust import PartnerFilter, resolve
+
+log = logging.getLogger("evade.router")
+
+_UDP = re.compile(r"^(udpin|udpout)://([^:/]*):(\d+)$")
+_SERIAL = re.compile(r"^serial://(/[^:]+)(?::(\d+))?$")
+_BAUDS = {9600: termios.B9600, 19200: termios.B19200, 38400: termios.B38400,
+          57600: termios.B57600, 115200: termios.B115200, 230400: termios.B230400,
+          460800: termios.B460800, 921600: termios.B921600}  # fmt: skip
+MAX_BUFFER = 1 << 20
+"""Bytes of MAVSDK's stream kept waiting for the rest of a frame (beyond: resynchronised)."""
+
+
+def stream_frames(buf: bytearray) -> list[bytes]:
+    """Cut the complete MAVLink 1/2 frames off the front of ``buf`` (a TCP byte stream; bytes
+    before a magic are skipped); a partial frame stays in ``buf``."""
+    out: list[bytes] = []
+    i, n = 0, len(buf)
+    while i < n:
+        magic = buf[i]
+        if magic not in (0xFD, 0xFE):
+            i += 1
+            continue
+        if i + 3 > n:
+            break
+        size = 12 + buf[i + 1] + (13 if buf[i + 2] & 1 else 0) if magic == 0xFD else 8 + buf[i + 1]
+        if i + size > n:
+            break
+        out.append(bytes(buf[i : i + size]))
+        i += size
+    del buf[:i]
+    return out
+
+
+def socket_owner_ok(conn: socket.socket, listen_port: int, pid: int) -> bool:
+    """Whether the peer of ``conn`` (accepted on 127.0.0.1:``listen_port``) is a socket that
+    process ``pid`` holds: the peer's entry in ``/proc/net/tcp`` gives its inode, which must be
+    one of ``/proc/<pid>/fd``'s ``socket:[inode]`` links. False when it cannot be told."""
+    try:
+        peer_port = conn.getpeername()[1]
+        want_local, want_remote = f"0100007F:{peer_port:04X}", f"0100007F:{listen_port:04X}"
+        inode = None
+        for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+            cols = line.split()
+            if len(cols) > 9 and cols[1] == want_local and cols[2] == want_remote:
+                inode = cols[9]
+                break
+        if inode is None:
+            return False
+        target = f"socket:[{inode}]"
+        fd_dir = Path(f"/proc/{pid}/fd")
+        return any(os.readlink(fd) == target for fd in fd_dir.iterdir() if _is_link(fd))
+    except OSError:
+        return False
+
+
+def _is_link(path: Path) -> bool:
+    try:
+        return path.is_symlink()
+    except OSError:
+        return False
+
+
+@dataclass
+class Route:
+    """One vehicle link: its vehicle-side channel, MAVSDK's TCP endpoint, filter and signer."""
+
+    name: str
+    url: str
+    filter: PartnerFilter
+    listener: socket.socket
+    udp: socket.socket | None = None
+    serial_fd: int | None = None
+    client: socket.socket | None = None
+    signer: Signer | None = None
+    tlog: TlogWriter | None = None
+    pending: bytearray = field(default_factory=bytearray)  # MAVSDK's partial frame
+    pending_serial: bytearray = field(default_factory=bytearray)  # the device's partial frame
+    stats: Counter[str] = field(default_factory=Counter)
+
+    @property
+    def port(self) -> int:
+        """MAVSDK's TCP port on 127.0.0.1."""
+        return int(self.listener.getsockname()[1])
+
+
+def _open_serial(dev: str, baud: int) -> int:
+    fd = os.open(dev, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    attrs = termios.tcgetattr(fd)
+    attrs[0] = attrs[1] = attrs[3] = 0  # raw: no input, output or local processing
+    attrs[2] = termios.CS8 | termios.CREAD | termios.CLOCAL
+    attrs[4] = attrs[5] = _BAUDS[baud]
+    attrs[6][termios.VMIN], attrs[6][termios.VTIME] = 0, 0
+    termios.tcsetattr(fd, termios.TCSANOW, attrs)
+    return fd
+
+
+def open_route(spec: dict[str, Any]) -> Route:
+    """The vehicle side and MAVSDK's endpoint of one route spec (see the module doc)."""
+    url, name = str(spec["url"]), str(spec["name"])
+    key = SigningKey(bytes.fromhex(spec["key"]), "per-run") if spec.get("key") else None
+    verifier = Verifier(key) if key is not None else None
+    sysid = spec.get("sysid")
+    silence = float(spec.get("silence", 3.0))
+    listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(4)
+    if (m := _UDP.match(url)) is not None:
+        kind, host, port = m.group(1), m.group(2) or "0.0.0.0", int(m.group(3))
+        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        udp.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+        fixed = None
+        if kind == "udpin":
+            udp.bind((host, port))
+        else:
+            udp.bind(("127.0.0.1" if host.startswith("127.") else "0.0.0.0", 0))
+            fixed = resolve(host, port)
+        udp.setblocking(False)
+        filt = PartnerFilter(sysid, silence, fixed, name=name, verifier=verifier)
+        route = Route(name, url, filt, listener, udp=udp)
+    elif (m := _SERIAL.match(url)) is not None:
+        baud = int(m.group(2) or 57600)
+        if baud not in _BAUDS:
+            raise ValueError(f"{url}: baud {baud} not one of {sorted(_BAUDS)}")
+        fd = _open_serial(m.group(1), baud)
+        filt = PartnerFilter(sysid, silence, ("serial", 0), name=name, verifier=verifier)
+        route = Route(name, url, filt, listener, serial_fd=fd)
+    else:
+        raise ValueError(f"{url}: the router takes udpin://, udpout:// or serial:// URLs")
+    route.signer = Signer(key) if key is not None else None
+    route.tlog = TlogWriter(spec["tlog"]) if spec.get("tlog") else None
+    return route
+
+
+class Router:
+    """The routes and their select loop (one thread: nothing here is shared)."""
+
+    def __init__(self, routes: list[Route], parent_pid: int) -> None:
+        self.routes, self.parent_pid = routes, parent_pid
+        self.sel = selectors.DefaultSelector()
+        for r in routes:
+            self.sel.register(r.listener, selectors.EVENT_READ, ("accept", r))
+            if r.udp is not None:
+                self.sel.register(r.udp, selectors.EVENT_READ, ("vehicle", r))
+            else:
+                self.sel.register(r.serial_fd, selectors.EVENT_READ, ("vehicle", r))
+        self.sel.register(sys.stdin.fileno(), selectors.EVENT_READ, ("parent", None))
+
+    def run(self) -> None:
+        """Route until the parent closes stdin."""
+        while True:
+            for sk, _ in self.sel.select(timeout=0.2):
+                what, route = sk.data
+                if what == "parent":
+                    if not os.read(sys.stdin.fileno(), 4096):
+                        return
+                elif what == "accept":
+                    self._accept(route)
+                elif what == "vehicle":
+                    self._from_vehicle(route)
+                else:
+                    self._from_mavsdk(route)
+
+    def _accept(self, r: Route) -> None:
+        conn, _ = r.listener.accept()
+        if r.client is not None or not socket_owner_ok(conn, r.port, self.parent_pid):
+            r.stats["connections refused (not the ground station's, or a second one)"] += 1
+            conn.close()
+            return
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        conn.settimeout(2.0)  # a send to a MAVSDK that stopped reading gives up
+        r.client = conn
+        self.sel.register(conn, selectors.EVENT_READ, ("mavsdk", r))
+
+    def _from_vehicle(self, r: Route) -> None:
+        frames = []
+        if r.udp is not None:
+            for _ in range(64):  # what has queued up, in one write to MAVSDK
+                try:
+                    data, addr = r.udp.recvfrom(65535)
+                except OSError:  # BlockingIOError: nothing more; ICMP errors: go on
+                    break
+                r.stats["datagrams from the vehicle side"] += 1
+                frames += r.filter.accept(data, addr)
+        else:
+            try:
+                data = os.read(r.serial_fd, 65536)  # type: ignore[arg-type]
+            except BlockingIOError:
+                data = b""
+            r.pending_serial += data
+            for raw in stream_frames(r.pending_serial):
+                frames += r.filter.accept(raw, ("serial", 0))
+        if not frames:
+            return
+        raw = b"".join(fr.raw for fr in frames)
+        if r.tlog is not None:
+            r.tlog.write(raw)
+        if r.client is None:
+            r.stats["frames before MAVSDK connected"] += len(frames)
+            return
+        try:
+            r.client.sendall(raw)
+            r.stats["frames to MAVSDK"] += len(frames)
+        except OSError:
+            r.stats["frames lost: MAVSDK not reading"] += len(frames)
+
+    def _from_mavsdk(self, r: Route) -> None:
+        assert r.client is not None
+        try:
+            data = r.client.recv(65536)
+        except OSError:
+            data = b""
+        if not data:  # MAVSDK closed its connection: a new one may come (its reconnect)
+            self.sel.unregister(r.client)
+            r.client.close()
+            r.client = None
+            return
+        r.pending += data
+        if len(r.pending) > MAX_BUFFER:
+            r.stats["bytes from MAVSDK discarded (no frame)"] += len(r.pending)
+            r.pending.clear()
+        out = []
+        for frame in stream_frames(r.pending):
+            if r.signer is not None:
+                signed = r.signer.sign(frame)
+                if signed is None:
+                    r.stats["frames MAVSDK sent that cannot be signed (dropped)"] += 1
+                    continue
+                frame = signed
+            out.append(frame)
+        if not out:
+            return
+        if r.signer is not None and r.filter.verifier is not None:
+            r.filter.verifier.observe_own(r.signer.timestamp)
+        data = b"".join(out)
+        if r.tlog is not None:
+            r.tlog.write(data)
+        dest = r.filter.destination()
+        if r.udp is not None:
+            if dest is None:
+                r.stats["frames to the vehicle before its partner latched (dropped)"] += len(out)
+                return
+            with contextlib.suppress(OSError):  # the vehicle went away: MAVSDK's timeouts
+                r.udp.sendto(data, dest)
+        else:
+            with contextlib.suppress(OSError):
+                os.write(r.serial_fd, data)  # type: ignore[arg-type]
+        r.stats["frames to the vehicle"] += len(out)
+
+    def stats(self) -> dict[str, dict[str, Any]]:
+        """Each route's counters and its partner filter's drops."""
+        out = {}
+        for r in self.routes:
+            f = r.filter
+            out[r.name] = {
+                **dict(r.stats), "dropped": dict(f.dropped), "foreign_dropped":
+                sum(f.dropped.values()), "relatches": f.relatches, "delivered": f.delivered,
+                "partner": None if f.partner is None else list(f.partner),
+                "signing": r.signer is not None,
+            }  # fmt: skip
+        return out
+
+    def close(self) -> None:
+        """Close every socket, device and tlog."""
+        for r in self.routes:
+            for s in (r.client, r.udp, r.listener):
+                if s is not None:
+                    s.close()
+            if r.serial_fd is not None:
+                os.close(r.serial_fd)
+            if r.tlog is not None:
+                r.tlog.close()
+
+
+def _say(obj: dict[str, Any]) -> None:
+    sys.stdout.write(json.dumps(obj) + "\n")
+    sys.stdout.flush()
+
+
+def main() -> int:
+    """Read the routes from stdin, route until stdin closes, report the stats (module doc)."""
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
+                        format="router %(levelname)s %(message)s")  # fmt: skip
+    line = sys.stdin.readline()
+    try:
+        spec = json.loads(line)
+        routes = [open_route(r) for r in spec["routes"]]
+    except (ValueError, KeyError, TypeError, OSError) as exc:
+        _say({"error": f"{type(exc).__name__}: {exc}"})
+        return 2
+    router = Router(routes, int(spec.get("parent_pid") or os.getppid()))
+    _say({"ready": {r.name: r.port for r in routes}, "t": time.time()})
+    try:
+        router.run()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        stats = router.stats()
+        router.close()
+    _say({"stats": stats})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,236 @@
+"""The ground station's handle on its link router process (:mod:`groundstation.link_router`).
+
+``with LinkRouter([RouteSpec("f", "udpin://127.0.0.1:14540", 1), ...]) as router:`` starts the
+router, waits for its endpoints, and ``router.url("f")`` is what MAVSDK connects to
+(``tcpout://127.0.0.1:P``). The key of a signed route goes to the router on its stdin only.
+:meth:`LinkRouter.watch` resolves when the router dies (its stdout closes: at once, no polling),
+so a run aborts its episode with the reason; :meth:`LinkRouter.stop` closes its stdin, reads
+its final counters and waits for it (bounded), killing it if it does not go.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import os
+import subprocess
+import sys
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+from common.signing import SigningKey
+
+
+class RouterError(RuntimeError):
+    """The router could not start, or died; the message says why."""
+
+
+@dataclass(frozen=True)
+class RouteSpec:
+    """One vehicle link for the router.
+
+    Attributes:
+        name: the vehicle's name ("f", "e").
+        url: its vehicle-side URL (``udpin://HOST:PORT``, ``udpout://HOST:PORT``,
+            ``serial:///dev/DEV:BAUD``).
+        sysid: the autopilot's MAVLink system id (the partner latch's).
+        silence: wall seconds a latched UDP partner must be silent before a re-latch.
+        tlog: record both directions to this file (None: no tlog).
+        key: MAVLink 2 signing key (None: no signing).
+    """
+
+    name: str
+    url: str
+    sysid: int
+    silence: float = 3.0
+    tlog: str | None = None
+    key: SigningKey | None = None
+
+    def plain(self) -> dict[str, Any]:
+        """The route as the router's stdin takes it (the key as hex, for that pipe only)."""
+        return {"name": self.name, "url": self.url, "sysid": self.sysid,
+                "silence": self.silence, "tlog": self.tlog,
+                "key": None if self.key is None else self.key.secret.hex()}  # fmt: skip
+
+
+class LinkRouter:
+    """A running router; a context manager (started on entry, stopped on exit)."""
+
+    def __init__(self, routes: list[RouteSpec], log_path: str | Path | None = None,
+                 start_timeout: float = 30.0) -> None:  # fmt: skip
+        self.routes = routes
+        self.log_path = log_path
+        self.start_timeout = start_timeout
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.ports: dict[str, int] = {}
+        self.final_stats: dict[str, Any] = {}
+        self._lines: list[str] = []
+        self._reader: threading.Thread | None = None
+        self._ready = threading.Event()
+        self._gone = threading.Event()
+        self._stopping = False
+        self._log: IO[bytes] | None = None
+
+    def start(self) -> dict[str, str]:
+        """Start the router; each route's MAVSDK URL. RouterError if it cannot."""
+        self._log = open(self.log_path, "ab") if self.log_path else None  # noqa: SIM115
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "groundstation.link_router"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+            stderr=self._log if self._log is not None else subprocess.DEVNULL, env=env,
+        )  # fmt: skip
+        assert self.proc.stdin is not None
+        spec = {"parent_pid": os.getpid(), "routes": [r.plain() for r in self.routes]}
+        self.proc.stdin.write((json.dumps(spec) + "\n").encode())
+        self.proc.stdin.flush()
+        self._reader = threading.Thread(target=self._read, name="router stdout", daemon=True)
+        self._reader.start()
+        if not self._ready.wait(self.start_timeout):
+            self.stop()
+            raise RouterError(f"the link router did not start within {self.start_timeout:g} s")
+        first = json.loads(self._lines[0]) if self._lines else {}
+        if "ready" not in first:
+            self.stop()
+            raise RouterError(f"the link router did not start: {first.get('error', 'it died')}")
+        self.ports = {k: int(v) for k, v in first["ready"].items()}
+        return {name: self.url(name) for name in self.ports}
+
+    def _read(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        for raw in self.proc.stdout:  # bounded by the process: EOF when it exits
+            self._lines.append(raw.decode(errors="replace").strip())
+            self._ready.set()
+        self._ready.set()
+        self._gone.set()
+
+    def url(self, name: str) -> str:
+        """MAVSDK's connection URL for vehicle ``name``."""
+        return f"tcpout://127.0.0.1:{self.ports[name]}"
+
+    @property
+    def alive(self) -> bool:
+        """Whether the router process is running."""
+        return self.proc is not None and self.proc.poll() is None and not self._gone.is_set()
+
+    async def watch(self) -> str:
+        """Resolve when the router process ends, with the reason ("" when :meth:`stop` ended
+        it). Its stdout closing is the event: at once, no polling."""
+        await asyncio.get_running_loop().run_in_executor(None, self._gone.wait)
+        if self._stopping:
+            return ""
+        rc = self.proc.wait() if self.proc is not None else None
+        return f"the link router died (exit status {rc})"
+
+    def stop(self, timeout: float = 5.0) -> dict[str, Any]:
+        """Stop the router (close its stdin), return its final counters (empty if none)."""
+        if self.proc is None:
+            return self.final_stats
+        self._stopping = True
+        with contextlib.suppress(OSError, ValueError):
+            assert self.proc.stdin is not None
+            self.proc.stdin.close()
+        try:
+            self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(timeout)
+        if self._reader is not None:
+            self._reader.join(timeout)
+        for line in self._lines:
+            with contextlib.suppress(ValueError):
+                msg = json.loads(line)
+                if "stats" in msg:
+                    self.final_stats = msg["stats"]
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        return self.final_stats
+
+    def __enter__(self) -> LinkRouter:
+        self.start()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:  # fmt: skip
+        self.stop()
+
+
+@contextlib.contextmanager
+def routed(links: list[Any], *, key: SigningKey | None = None, tlog_dir: Path | None = None,
+           log_path: str | Path | None = None) -> Any:  # fmt: skip
+    """Start one router for ``links`` (:class:`~groundstation.vehicle_link.VehicleLink`, not
+    yet connected) and point each link's MAVSDK at it (``settings.via``); the router then owns
+    their URLs, signs with ``key`` and records ``<tlog_dir>/<name>.tlog``. Yields the router;
+    stops it on exit (its final counters in ``router.final_stats``)."""
+    import dataclasses
+
+    specs = [
+        RouteSpec(
+            link.settings.name, link.settings.url, link.settings.sysid,
+            silence=link.settings.link_timeout,
+            key=key if key is not None else link.settings.signing,
+            tlog=str(tlog_dir / f"{link.settings.name}.tlog") if tlog_dir is not None else None,
+        )
+        for link in links
+    ]  # fmt: skip
+    router = LinkRouter(specs, log_path=log_path)
+    urls = router.start()
+    try:
+        for link in links:
+            link.settings = dataclasses.replace(
+                link.settings, via=urls[link.settings.name], signing=None, tlog=None
+            )
+        yield router
+    finally:
+        router.stop()
+
+
+def emergency_hold(
+    url: str, sysid: int, key: SigningKey | None = None, timeout: float = 3.0
+) -> bool:
+    """After the router died: send DO_SET_MODE AUTO.LOITER (PX4 custom main 4, sub 3,
+    ``commander/px4_custom_mode.h``) straight to the vehicle of ``udpin://`` ``url``, signed
+    with ``key``, once its next datagram shows where it is. True if sent; bounded by
+    ``timeout`` wall seconds. The vehicle's own failsafe (offboard loss: ``COM_OBL_RC_ACT``)
+    holds it if this cannot be sent."""
+    import re
+    import socket
+    import time
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from common.signing import Signer
+
+    m = re.match(r"^udpin://([^:/]*):(\d+)$", url)
+    if m is None:
+        return False
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((m.group(1) or "0.0.0.0", int(m.group(2))))
+        sock.settimeout(0.2)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                _, addr = sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+            frame = mavlink.MAVLink_command_long_message(
+                sysid, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 4, 3, 0, 0, 0, 0
+            ).pack(mav)
+            signer = Signer(key) if key is not None else None
+            for _ in range(3):  # a lost datagram; PX4 ACKs each, the mode changes once
+                out = signer.sign(frame) if signer is not None else frame
+                if out:
+                    sock.sendto(out, addr)
+            return True
+        return False
+    except OSError:
+        return False
+    finally:
+        sock.close()

@@ -18,8 +18,10 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/evade reproduce --profile quick
 
+TEST_WORKERS ?= 2
+
 test: $(STAMP)  # the whole suite, as CI runs it (tiers: tests/conftest.py, README "Tests")
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
 test-fast: $(STAMP)  # the edit loop: no child process, no socket (a test that opens one fails)
 	EVADE_TEST_FAST=1 $(BIN)/python -m pytest -m "not process and not network" -q

@@ -58,6 +58,10 @@ _SERIAL = re.compile(r"^serial://(/[^:]+)(?::(\d+))?$")
 _BAUDS = {9600: termios.B9600, 19200: termios.B19200, 38400: termios.B38400,
           57600: termios.B57600, 115200: termios.B115200, 230400: termios.B230400,
           460800: termios.B460800, 921600: termios.B921600}  # fmt: skip
+BATCH_WAIT_S = 0.0005
+"""Wall seconds the router waits after a wake that moved fewer than :data:`BATCH_DATAGRAMS`
+(at most this much latency, 2.5 ms of autopilot time at K = 5, for far fewer system calls)."""
+BATCH_DATAGRAMS = 16
 MAX_BUFFER = 1 << 20
 """Bytes of MAVSDK's stream kept waiting for the rest of a frame (beyond: resynchronised)."""
 
@@ -167,7 +171,8 @@ def open_route(spec: dict[str, Any]) -> Route:
             udp.bind(("127.0.0.1" if host.startswith("127.") else "0.0.0.0", 0))
             fixed = resolve(host, port)
         udp.setblocking(False)
-        filt = PartnerFilter(sysid, silence, fixed, name=name, verifier=verifier)
+        filt = PartnerFilter(sysid, silence, fixed, name=name, verifier=verifier,
+                             partner_crc=False)  # fmt: skip
         route = Route(name, url, filt, listener, udp=udp)
     elif (m := _SERIAL.match(url)) is not None:
         baud = int(m.group(2) or 57600)
@@ -200,6 +205,7 @@ class Router:
     def run(self) -> None:
         """Route until the parent closes stdin."""
         while True:
+            moved = 0
             for sk, _ in self.sel.select(timeout=0.2):
                 what, route = sk.data
                 if what == "parent":
@@ -208,9 +214,13 @@ class Router:
                 elif what == "accept":
                     self._accept(route)
                 elif what == "vehicle":
-                    self._from_vehicle(route)
+                    moved += self._from_vehicle(route)
                 else:
                     self._from_mavsdk(route)
+            if 0 < moved < BATCH_DATAGRAMS:
+                # a few datagrams a wake: wait a moment so that the next wake takes more (one
+                # select, one write to MAVSDK per batch instead of per datagram)
+                time.sleep(BATCH_WAIT_S)
 
     def _accept(self, r: Route) -> None:
         conn, _ = r.listener.accept()
@@ -223,37 +233,42 @@ class Router:
         r.client = conn
         self.sel.register(conn, selectors.EVENT_READ, ("mavsdk", r))
 
-    def _from_vehicle(self, r: Route) -> None:
+    def _from_vehicle(self, r: Route) -> int:
+        """Move what the vehicle sent to MAVSDK; the number of datagrams (or reads) taken."""
         frames = []
+        taken = 0
         if r.udp is not None:
             for _ in range(64):  # what has queued up, in one write to MAVSDK
                 try:
                     data, addr = r.udp.recvfrom(65535)
                 except OSError:  # BlockingIOError: nothing more; ICMP errors: go on
                     break
-                r.stats["datagrams from the vehicle side"] += 1
+                taken += 1
                 frames += r.filter.accept(data, addr)
+            r.stats["datagrams from the vehicle side"] += taken
         else:
             try:
                 data = os.read(r.serial_fd, 65536)  # type: ignore[arg-type]
             except BlockingIOError:
                 data = b""
             r.pending_serial += data
+            taken = 1 if data else 0
             for raw in stream_frames(r.pending_serial):
                 frames += r.filter.accept(raw, ("serial", 0))
         if not frames:
-            return
+            return taken
         raw = b"".join(fr.raw for fr in frames)
         if r.tlog is not None:
             r.tlog.write(raw)
         if r.client is None:
             r.stats["frames before MAVSDK connected"] += len(frames)
-            return
+            return taken
         try:
             r.client.sendall(raw)
             r.stats["frames to MAVSDK"] += len(frames)
         except OSError:
             r.stats["frames lost: MAVSDK not reading"] += len(frames)
+        return taken
 
     def _from_mavsdk(self, r: Route) -> None:
         assert r.client is not None

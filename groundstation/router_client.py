@@ -73,6 +73,7 @@ class LinkRouter:
         self._ready = threading.Event()
         self._gone = threading.Event()
         self._stopping = False
+        self._stopped = False
         self._log: IO[bytes] | None = None
 
     def start(self) -> dict[str, str]:
@@ -126,10 +127,22 @@ class LinkRouter:
         rc = self.proc.wait() if self.proc is not None else None
         return f"the link router died (exit status {rc})"
 
-    def stop(self, timeout: float = 5.0) -> dict[str, Any]:
-        """Stop the router (close its stdin), return its final counters (empty if none)."""
+    def cpu_s(self) -> float | None:
+        """CPU seconds (user + system) the router process has used so far (Linux /proc)."""
         if self.proc is None:
+            return None
+        try:
+            fields = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            return None
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+    def stop(self, timeout: float = 5.0) -> dict[str, Any]:
+        """Stop the router (close its stdin), return its final counters (empty if none;
+        ``cpu_s``: the process's CPU seconds, beside each route's counters)."""
+        if self.proc is None or self._stopped:
             return self.final_stats
+        cpu = self.cpu_s()
         self._stopping = True
         with contextlib.suppress(OSError, ValueError):
             assert self.proc.stdin is not None
@@ -146,9 +159,12 @@ class LinkRouter:
                 msg = json.loads(line)
                 if "stats" in msg:
                     self.final_stats = msg["stats"]
+                    if cpu is not None:
+                        self.final_stats["cpu_s"] = cpu
         if self._log is not None:
             self._log.close()
             self._log = None
+        self._stopped = True
         return self.final_stats
 
     def __enter__(self) -> LinkRouter:

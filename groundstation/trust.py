@@ -166,8 +166,14 @@ class PartnerFilter:
 
     def __init__(self, sysid: int | None, silence: float = 3.0,
                  fixed: tuple[str, int] | None = None, clock: Callable[[], float] = time.monotonic,
-                 name: str = "link", verifier: Verifier | None = None) -> None:  # fmt: skip
+                 name: str = "link", verifier: Verifier | None = None,
+                 partner_crc: bool = True) -> None:  # fmt: skip
         self.sysid, self.silence, self.clock, self.name = sysid, silence, clock, name
+        # False: the latched partner's frames are passed on by their headers (sysid,
+        # component, length; the signature when a key is set) without recomputing each CRC
+        # in Python — the receiver's own parser checks it (MAVSDK's mavlink_parse_char drops a
+        # bad CRC). The latch and every re-latch still need a CRC-valid frame.
+        self.partner_crc = partner_crc
         self.verifier = verifier  # MAVLink 2 signatures checked first (None: no signing)
         self.partner: tuple[str, int] | None = fixed
         self.fixed = fixed is not None
@@ -208,6 +214,8 @@ class PartnerFilter:
 
     def accept(self, data: bytes, addr: tuple[str, int]) -> list[Frame]:
         """The frames of one datagram from ``addr`` that MAVSDK may see (maybe none)."""
+        if not self.partner_crc and addr == self.partner and data:
+            return self._from_partner(data)
         checked = [self._verified(check_frame(raw)) for raw in split_frames(data)] if data else []
         now = self.clock()
         if self.partner is None:
@@ -247,6 +255,31 @@ class PartnerFilter:
                 out.append(fr)
                 if not fr.checked:
                     self.unchecked += 1
+        self.delivered += len(out)
+        return out
+
+    def _from_partner(self, data: bytes) -> list[Frame]:
+        """The latched partner's frames by their headers (``partner_crc`` False)."""
+        self._heard = self.clock()
+        out: list[Frame] = []
+        for raw in split_frames(data):
+            n = len(raw)
+            if n >= 12 and raw[0] == _MAGIC_V2 and n == 12 + raw[1] + (13 if raw[2] & 1 else 0):
+                sysid, compid, msgid, head = raw[5], raw[6], raw[7] | raw[8] << 8 | raw[9] << 16, 10
+            elif n >= 8 and raw[0] == _MAGIC_V1 and n == 8 + raw[1]:
+                sysid, compid, msgid, head = raw[3], raw[4], raw[5], 6
+            else:
+                self._drop("frames with truncated", addr=self.partner)
+                continue
+            if self.verifier is not None and (why := self.verifier.check(raw)) is not None:
+                self._drop(f"frames with {'no signature' if why == UNSIGNED else why}",
+                           addr=self.partner)  # fmt: skip
+            elif sysid != self.sysid:
+                self._drop(f"frames of sysid {sysid} (not {self.sysid})", addr=self.partner)
+            elif compid != AUTOPILOT_COMPID:
+                self._drop(f"frames of component {compid} (not the autopilot)", addr=self.partner)
+            else:
+                out.append(Frame(sysid, compid, msgid, raw[head : head + raw[1]], raw, False))
         self.delivered += len(out)
         return out
 

@@ -333,7 +333,7 @@ def test_forged_telemetry_from_another_port_changes_nothing(
         base,
         speed_factor=10.0,
         connect_timeout=20.0,
-        tlog=True,  # the ground station's own socket: partner latch, frame checks
+        tlog=True,  # the link router records what MAVSDK was given
         # The filter re-latches a partner silent for link_timeout (a restarted PX4, as PX4
         # itself does): on a starved machine the emulator went quiet for 3 s and the forger's
         # heartbeats took over (a run on a loaded machine). That is the documented restart
@@ -368,7 +368,7 @@ def test_forged_telemetry_from_another_port_changes_nothing(
         assert ep.stats.ending.name in ("GOAL", "COLLISION", "ATTACK", "OUT", "TIMEOUT")
         assert not (ep.stats.ending is Ending.GOAL and ep.stats.steps <= 3)  # the forged goal
     assert sent["n"] == len(res.episodes) * 2 * 2 * len(forged)
-    assert not any("re-latched" in r.getMessage() for r in caplog.records)  # never went quiet
+    assert res.router is not None and res.router["f"]["relatches"] == 0  # never went quiet
     # MAVSDK was never given a forged frame: the tlog holds what it was given
     mavutil = pytest.importorskip("pymavlink.mavutil")
     tlog = mavutil.mavlink_connection(str(res.run_dir / "f.tlog"))
@@ -377,10 +377,9 @@ def test_forged_telemetry_from_another_port_changes_nothing(
         positions += 1
         assert m.hdg != FORGED_HDG
     assert positions > 50
-    # the drop was counted and named the forger's port
-    port = forger.getsockname()[1]
-    assert any("other than the partner" in r.getMessage() and str(port) in r.getMessage()
-               for r in caplog.records)  # fmt: skip
+    # the drops were counted by the router (every forged datagram came from another port)
+    dropped = res.router["f"]["dropped"]["datagrams from an address other than the partner"]
+    assert dropped == sent["n"]
     # and not one byte of setpoints, commands or heartbeats went to the forger
     forger.setblocking(False)
     got = 0

@@ -236,5 +236,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         if here in Path(item.fspath).parents:
             item.add_marker(pytest.mark.network)
             item.add_marker(pytest.mark.process)
+            # one xdist worker runs them all: one emulator and one PX4 per session, not two
+            item.add_marker(pytest.mark.xdist_group("conformance"))
             if "[px4-" in item.nodeid:
                 item.add_marker(pytest.mark.px4)

@@ -1,10 +1,13 @@
 """Shared helpers for tests against a real PX4 SITL build (harness.px4).
 
 ``px4_build_or_skip()`` skips a test with a one-line reason when no PX4 is found — except under
-``CI=true``, where a missing PX4 fails the test. ``INSTANCE_BASE`` (env
-``EVADE_PX4_INSTANCE_BASE``, default 0) is the first PX4 instance number tests may use; tests
-use ``INSTANCE_BASE`` and ``INSTANCE_BASE + 1`` only, so a developer whose instances 0..1 are
-taken runs them with ``EVADE_PX4_INSTANCE_BASE=2``.
+``CI=true``, where a missing PX4 fails the test. It picks the version env ``EVADE_PX4_VERSION``
+names (``1.16`` | ``1.17``; unset: EVADE_PX4_DIR's, else v1.16: :mod:`harness.px4.locate`);
+given the test's ``request`` it records that version as the test's ``px4_version`` user
+property (JUnit XML, ``--report-log``); :func:`ran_against` names it for assert messages and
+logs. ``INSTANCE_BASE`` (env ``EVADE_PX4_INSTANCE_BASE``, default 0) is the first PX4 instance
+number tests may use; tests use ``INSTANCE_BASE`` and ``INSTANCE_BASE + 1`` only, so a
+developer whose instances 0..1 are taken runs them with ``EVADE_PX4_INSTANCE_BASE=2``.
 """
 
 from __future__ import annotations
@@ -16,19 +19,39 @@ from pathlib import Path
 
 import pytest
 
-from harness.px4.locate import Px4Build, Px4NotFoundError, require_px4
+from harness.px4.locate import Px4Build, Px4NotFoundError, Px4VersionError, require_px4
 
 INSTANCE_BASE = int(os.environ.get("EVADE_PX4_INSTANCE_BASE", "0"))
 
 
-def px4_build_or_skip() -> Px4Build:
-    """The PX4 build :func:`harness.px4.locate.require_px4` finds; skip (fail in CI) if none."""
+def px4_build_or_skip(request: pytest.FixtureRequest | None = None) -> Px4Build:
+    """The PX4 build :func:`harness.px4.locate.require_px4` picks for env ``EVADE_PX4_VERSION``;
+    skip (fail in CI) if none, fail for an unknown version. With ``request``, the test's
+    ``px4_version`` user property is set to the build's version."""
+    version = os.environ.get("EVADE_PX4_VERSION") or None
     try:
-        return require_px4()
+        build = require_px4(version=version)
+    except Px4VersionError as exc:
+        pytest.fail(f"EVADE_PX4_VERSION: {exc}", pytrace=False)
     except Px4NotFoundError as exc:
         if os.environ.get("CI", "").lower() == "true":
             pytest.fail(f"CI=true and {exc}", pytrace=False)
         pytest.skip(str(exc))
+    if request is not None:
+        request.node.user_properties.append(("px4_version", build.version_hint or "unknown"))
+    return build
+
+
+def ran_against(build: Px4Build) -> str:
+    """``PX4 SITL v1.17.0 (tarball …/px4_sitl_v1.17.0.tar.gz)``: what a test ran against."""
+    return f"PX4 SITL {build.version_hint or 'of unknown version'} ({build.source})"
+
+
+def expected_version(build: Px4Build) -> str:
+    """The version AUTOPILOT_VERSION should report for ``build`` (``v1.16.0``): its name's."""
+    if not build.version_hint:
+        pytest.skip(f"{build.root}: no version in its name or binary to compare with")
+    return build.version_hint
 
 
 def instance_or_skip(offset: int = 0) -> int:

@@ -1,5 +1,6 @@
 """``evade doctor``: installed versions, the ports a run needs, serial devices, a test flight of
-the emulator's handshake, and which PX4 SITL build would be used.
+the emulator's handshake, every PX4 SITL build found (with its version) and which one would be
+used (``--px4-dir``, ``--px4-version``: :mod:`harness.px4.locate`).
 
 Ports are read from the kernel's socket tables (``/proc/net/udp``, ``/proc/net/tcp`` and their
 IPv6 twins), so a port some process holds — a running PX4, emulator or ground station — is
@@ -11,7 +12,7 @@ bind, a free one is listened on for up to ``--listen`` s for the vehicle's HEART
 sysid checked against the config), as the ground station would; ``udpout``/``tcpout`` to this
 machine are checked for a listener; serial devices for existence.
 
-Exit status 0 when everything needed is there, 1 otherwise.
+Exit status 0 when everything needed is there, 1 otherwise; 2 for an unknown ``--px4-version``.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from rich.console import Console
 from rich.table import Table
 
 from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, GCS_PORT, SIM_PORT, free_port_base
-from harness.commands.common import Subparsers, add_command, port
+from harness.commands.common import CliError, Subparsers, add_command, port
 from harness.config import EvadeConfig, load_config
 
 out = Console()
@@ -38,7 +39,8 @@ LOOPBACK = ("127.0.0.1", "localhost", "0.0.0.0", "::1")
 EXAMPLES = """examples:
   .venv/bin/evade doctor
   .venv/bin/evade doctor --config configs/px4_sitl.yaml --no-emulator
-  .venv/bin/evade doctor --px4-probe --px4-instance 7"""
+  .venv/bin/evade doctor --px4-probe --px4-instance 7
+  .venv/bin/evade doctor --px4-version 1.17 --no-emulator"""
 
 
 def register(sub: Subparsers) -> None:
@@ -65,6 +67,13 @@ def register(sub: Subparsers) -> None:
         help="port block of the emulator check (default: a free one, common.ports)",
     )
     p.add_argument("--px4-dir", default=None, help="PX4 SITL build (bin/px4 + etc/) to use")
+    p.add_argument(
+        "--px4-version",
+        default=None,
+        metavar="V",
+        help="PX4 SITL release line to pick: 1.16 or 1.17 (default: EVADE_PX4_VERSION, else "
+        "EVADE_PX4_DIR, else 1.16; harness/px4/locate.py)",
+    )
     p.add_argument(
         "--px4-probe", action="store_true", help="boot one PX4 SITL (SIH), print its version"
     )
@@ -260,6 +269,12 @@ async def _emulator_answers(base: int, timeout: float = 20.0) -> list[tuple[str,
 
 def run(args: argparse.Namespace) -> int:
     """evade doctor."""
+    from harness.px4.locate import Px4VersionError, asked_version
+
+    try:  # an unknown --px4-version (or EVADE_PX4_VERSION): one line, exit 2, before any check
+        asked_version(args.px4_version)
+    except Px4VersionError as exc:
+        raise CliError(str(exc)) from None
     ok = True
     t = Table(title="installed")
     t.add_column("package")
@@ -303,17 +318,29 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _doctor_px4(args: argparse.Namespace) -> bool:
-    """PX4 SITL lines of ``evade doctor``: which build (path, rule), and with --px4-probe its
-    version from AUTOPILOT_VERSION. False if a PX4 was asked for and is missing or fails."""
+    """PX4 SITL lines of ``evade doctor``: every build found with its version, the one picked
+    (path, rule), and with --px4-probe its version from AUTOPILOT_VERSION. False if a PX4 was
+    asked for and is missing or fails; an unknown --px4-version is a CliError (exit 2)."""
     import tempfile
 
-    from harness.px4.locate import Px4NotFoundError, require_px4
+    from harness.px4.locate import Px4NotFoundError, find_builds, require_px4
 
-    asked = bool(args.px4_dir or args.px4_probe)
+    build, picked_error = None, ""
     try:
-        build = require_px4(args.px4_dir)
-    except Px4NotFoundError as exc:
-        out.print(f"px4 sitl: {exc}", markup=False, soft_wrap=True)
+        build = require_px4(args.px4_dir, version=args.px4_version)
+    except Px4NotFoundError as exc:  # an unknown version was refused in run()
+        picked_error = str(exc)
+    builds, problems = find_builds(args.px4_dir)
+    out.print(f"px4 sitl builds found: {len(builds)}", markup=False, soft_wrap=True)
+    for b in builds:
+        mark = " (picked)" if build is not None and b.root == build.root else ""
+        out.print(f"px4 sitl build {b.version_hint or 'unknown version'}: {b.root} "
+                  f"({b.source}){mark}", markup=False, soft_wrap=True)  # fmt: skip
+    for why in problems:
+        out.print(f"px4 sitl build: none at {why}", markup=False, soft_wrap=True)
+    asked = bool(args.px4_dir or args.px4_probe or args.px4_version)
+    if build is None:
+        out.print(f"px4 sitl: {picked_error}", markup=False, soft_wrap=True)
         return not asked
     out.print(f"px4 sitl: {build.root}", markup=False, soft_wrap=True)
     out.print(f"px4 sitl found by: {build.source}", markup=False, soft_wrap=True)

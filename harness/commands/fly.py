@@ -66,7 +66,8 @@ def register(sub: Subparsers) -> None:
     p.add_argument(
         "--start-px4",
         action="store_true",
-        help="start two real PX4 SITL instances (v1.16) flying evade's JSBSim aircraft",
+        help="start two real PX4 SITL instances (v1.16 unless --px4-version) flying evade's "
+        "JSBSim aircraft",
     )
     p.add_argument(
         "--px4-dir",
@@ -74,6 +75,13 @@ def register(sub: Subparsers) -> None:
         metavar="DIR",
         help="PX4 SITL build for --start-px4 (default: EVADE_PX4_DIR, then "
         "../shared/px4/px4_sitl_v1.16.0.tar.gz unpacked into the cache)",
+    )
+    p.add_argument(
+        "--px4-version",
+        default=None,
+        metavar="V",
+        help="--start-px4: the PX4 release line, 1.16 or 1.17, picked among the builds found "
+        "(default: EVADE_PX4_VERSION, else as --px4-dir says; harness/px4/locate.py)",
     )
     p.add_argument(
         "--simulator",
@@ -247,6 +255,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.start_sim and args.start_px4:
         raise CliError("--start-sim and --start-px4 exclude each other")
+    if args.px4_version is not None and not args.start_px4:
+        raise CliError("--px4-version picks the PX4 SITL build of --start-px4")
     if args.pairs > 1 and not args.start_sim:
         raise CliError("--pairs P > 1 needs --start-sim (each pair's emulated PX4s get their "
                        "own port block)")  # fmt: skip
@@ -260,7 +270,9 @@ def run(args: argparse.Namespace) -> int:
         )
     elif args.start_px4:
         try:
-            autopilots = px4_sitl_vehicles(cfg, px4_dir=args.px4_dir, simulator=args.simulator)
+            autopilots = px4_sitl_vehicles(
+                cfg, px4_dir=_px4_dir(args.px4_dir, args.px4_version), simulator=args.simulator
+            )
         except LinkError as exc:
             raise CliError(str(exc)) from None
     view = None
@@ -332,3 +344,22 @@ def run(args: argparse.Namespace) -> int:
                   highlight=False)  # fmt: skip
         return 1
     return 0
+
+
+def _px4_dir(px4_dir: str | None, version: str | None) -> str | None:
+    """The build folder ``--px4-dir`` / ``--px4-version`` pick (:func:`harness.px4.locate.
+    require_px4`), named on stderr; None (today's rules, in :func:`harness.fly.
+    px4_sitl_vehicles`) when neither is given and EVADE_PX4_VERSION is unset."""
+    import os
+
+    from harness.px4.locate import Px4NotFoundError, require_px4
+
+    if px4_dir is None and version is None and not os.environ.get("EVADE_PX4_VERSION"):
+        return None
+    try:
+        build = require_px4(px4_dir, version=version)
+    except Px4NotFoundError as exc:  # Px4VersionError too: one line, exit 2
+        raise CliError(str(exc)) from None
+    err.print(f"px4 sitl: {build.version_hint or 'unknown version'} at {build.root} "
+              f"({build.source})", markup=False, highlight=False)  # fmt: skip
+    return str(build.root)

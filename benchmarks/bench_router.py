@@ -42,7 +42,7 @@ def _arm(router: bool, episodes: int, k: float, seed: int) -> dict[str, Any]:
         ))  # fmt: skip
         wall = time.monotonic() - t0
         s = summary(res)
-    late = np.array([x for ep in res.episodes for x in ep.decision_lateness])
+    late = np.array([x for ep in res.episodes for x in ep.decision_lateness] or [0.0])
     out: dict[str, Any] = {
         "router": router,
         "signing": s["autopilot"].get("signing", False),
@@ -58,6 +58,7 @@ def _arm(router: bool, episodes: int, k: float, seed: int) -> dict[str, Any]:
         "wall_s": wall,
         "realtime_factor": res.realtime_factor,
         "load_average": list(os.getloadavg()),
+        "lateness_all": late.tolist(),
     }
     if res.router:
         grams = sum(v["datagrams from the vehicle side"] for n, v in res.router.items()
@@ -71,33 +72,52 @@ def _arm(router: bool, episodes: int, k: float, seed: int) -> dict[str, Any]:
     return out
 
 
-def compare(episodes: int, k: float, seed: int = 0) -> dict[str, Any]:
-    """Both arms on the same entries and their paired abort comparison."""
+def compare(episodes: int, k: float, seed: int = 0, chunk: int = 10) -> dict[str, Any]:
+    """Both arms on the same entries and their paired abort comparison. The arms alternate
+    chunk by chunk (chunk j: seed ``seed + j``, ``chunk`` episodes, router then direct), so a
+    change of the machine's load during the run falls on both alike."""
     from harness.stats import newcombe_paired, paired_table
 
-    arms = {"router": _arm(True, episodes, k, seed), "direct": _arm(False, episodes, k, seed)}
-    ra, da = np.array(arms["router"]["aborted"]), np.array(arms["direct"]["aborted"])
+    chunks: list[dict[str, Any]] = []
+    for j in range(max(1, episodes // chunk)):
+        chunks.append({"seed": seed + j, "router": _arm(True, chunk, k, seed + j),
+                       "direct": _arm(False, chunk, k, seed + j)})  # fmt: skip
+        print(
+            f"chunk {j}: router {sum(chunks[-1]['router']['aborted'])} aborted, direct "
+            f"{sum(chunks[-1]['direct']['aborted'])} aborted",
+            file=sys.stderr,
+            flush=True,
+        )
+    ra = np.concatenate([c["router"]["aborted"] for c in chunks]).astype(bool)
+    da = np.concatenate([c["direct"]["aborted"] for c in chunks]).astype(bool)
     a, b, c, d = paired_table(ra, da)
     diff, lo, hi = newcombe_paired(a, b, c, d)
+
+    def lateness(arm: str) -> dict[str, float]:
+        late = np.concatenate([c[arm]["lateness_all"] for c in chunks])
+        return {"mean": float(late.mean()), "p99": float(np.percentile(late, 99)),
+                "max": float(late.max()), "decisions": int(late.size)}  # fmt: skip
+
+    cpu = sum(c["router"]["router_cpu"]["cpu_s"] for c in chunks)
+    grams = sum(c["router"]["router_cpu"]["datagrams"] for c in chunks)
+    ap = sum(c["router"]["autopilot_s"] for c in chunks)
     return {
-        "episodes": episodes,
-        "k": k,
-        "seed": seed,
-        "policy": "fixed-rule",
-        "abort_rate": {
-            "router": float(ra.mean()),
-            "direct": float(da.mean()),
-            "diff_router_minus_direct": diff,
-            "ci95": [lo, hi],
-            "table": [a, b, c, d],
-        },
-        "arms": arms,
-    }
+        "episodes": len(ra), "k": k, "seeds": [c["seed"] for c in chunks], "policy": "fixed-rule",
+        "abort_rate": {"router": float(ra.mean()), "direct": float(da.mean()),
+                       "diff_router_minus_direct": diff, "ci95": [lo, hi],
+                       "table_aborted": [a, b, c, d]},
+        "lateness_s": {"router": lateness("router"), "direct": lateness("direct")},
+        "router_cpu": {"cpu_s": cpu, "datagrams": grams, "us_per_datagram": 1e6 * cpu / grams,
+                       "ms_per_autopilot_s": 1e3 * cpu / ap},
+        "chunks": chunks,
+    }  # fmt: skip
 
 
 def run() -> dict[str, Any]:
-    """``make bench``: 20 episodes an arm at K = 25."""
-    return compare(20, 25.0)
+    """``make bench``: 20 episodes an arm at K = 25 (the chunks' details left out)."""
+    out = compare(20, 25.0)
+    out.pop("chunks")
+    return out
 
 
 def main(argv: list[str]) -> int:
@@ -111,9 +131,7 @@ def main(argv: list[str]) -> int:
     text = json.dumps(out, indent=1)
     if args.json:
         args.json.write_text(text)
-    print(json.dumps({k: v for k, v in out.items() if k != "arms"}, indent=1))
-    for name, arm in out["arms"].items():
-        print(name, arm["lateness_s"], arm.get("router_cpu"), file=sys.stderr)
+    print(json.dumps({k: v for k, v in out.items() if k != "chunks"}, indent=1))
     return 0
 
 

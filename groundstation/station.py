@@ -138,6 +138,9 @@ def draw_entry(rng: np.random.Generator, scenario: Scenario, entry: str) -> tupl
 class GroundStation:
     """Flies episodes with f and e through their links."""
 
+    _launching = False
+    """PX4 is launching a vehicle (setup's takeoff wait): impossible states are logged only."""
+
     def __init__(self, scenario: Scenario, f: VehicleLink, e: VehicleLink, *,
                  guidance_f: GuidanceParams, guidance_e: GuidanceParams,
                  settings: StationSettings, rng: np.random.Generator,
@@ -152,6 +155,7 @@ class GroundStation:
         self.stream_e = SetpointStream(e, guidance_e, settings.setpoint_rate)
         self.log = log
         self.transitions: list[Transition] = []
+
         self._reboots: dict[int, int] = {}
         self._routes: dict[int, EntryRoute] = {}  # matched entries: each UAV's way in
         self._drawn: dict[int, tuple[float, float]] = {}  # matched entries: drawn start (x, y)
@@ -195,7 +199,7 @@ class GroundStation:
                 self._reboots[id(link)] = link.reboots
                 raise LinkLostError(f"{link.where()}: the autopilot rebooted (its clock restarted)")
             impossible = link.check.take_violation()
-            if impossible is not None:
+            if impossible is not None and not self._launching:
                 raise ImplausibleStateError(f"{link.where()}: impossible state: {impossible}")
             if link.silent_for() > self.settings.link_timeout:
                 raise LinkLostError(f"{link.where()}: no telemetry for "
@@ -273,8 +277,17 @@ class GroundStation:
                 await link.arm()
             if not link.tel.in_air:
                 await link.takeoff()
-                await self._until(lambda lk=link: lk.tel.in_air and lk.tel.mode == "HOLD",
-                                  f"takeoff of {link.settings.name}")  # fmt: skip
+                # PX4 launching the aircraft: its estimator may reset the position (GPS fusion,
+                # a launch detected), seen once as a 304 m step in 3.6 s through real PX4
+                # v1.16 SITL on a loaded machine; no decision is made on it, so the check logs
+                # it (trust.py) and the picture after the takeoff is the new baseline
+                self._launching = True
+                try:
+                    await self._until(lambda lk=link: lk.tel.in_air and lk.tel.mode == "HOLD",
+                                      f"takeoff of {link.settings.name}")  # fmt: skip
+                finally:
+                    self._launching = False
+                    link.check.take_violation()
             await link.start_mission()
         await self.return_to_loiter()
 

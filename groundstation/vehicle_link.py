@@ -83,22 +83,11 @@ async def open_system(s: LinkSettings, where: str, *, trust_sysid: bool = True,
     route_mavsdk_logs()
     conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     # tlog hook (groundstation/tlog.py): with s.tlog, the UDP link is recorded to that file
+    url, hint = s.url, "is the emulator, PX4 SITL or the Pixhawk sending to this port?"
     if s.via is not None:  # the link router owns the vehicle side (latch, signing, tlog)
         sdk = Mavsdk(conf)
-        try:
-            await sdk.add_any_connection(s.via)
-        except Exception as exc:
-            sdk.destroy()
-            raise LinkError(f"{where}: cannot open the router's connection ({exc})") from None
-        system = await sdk.first_autopilot(timeout_s=s.connect_timeout)
-        if system is None:
-            sdk.destroy()
-            raise LinkError(
-                f"{where}: no autopilot appeared within {s.connect_timeout:g} s "
-                "through the link router (is the vehicle sending to its port?)"
-            )
-        return sdk, system
-    if uses_tap(s):
+        url, hint = s.via, "through the link router: is the vehicle sending to its port?"
+    elif uses_tap(s):
         sdk = tapped_mavsdk(conf, s.tlog, sysid=s.sysid if trust_sysid else None,
                             silence=s.link_timeout, observe=observe,
                             signing=s.signing)  # fmt: skip
@@ -107,17 +96,14 @@ async def open_system(s: LinkSettings, where: str, *, trust_sysid: bool = True,
     else:
         sdk = Mavsdk(conf)
     try:
-        await sdk.add_any_connection(s.url)
+        await sdk.add_any_connection(url)
     except Exception as exc:  # the binding raises its own error types
         sdk.destroy()
         raise LinkError(f"{where}: cannot open the connection ({exc})") from None
     system = await sdk.first_autopilot(timeout_s=s.connect_timeout)
     if system is None:
         sdk.destroy()
-        raise LinkError(
-            f"{where}: no autopilot appeared within {s.connect_timeout:g} s "
-            "(is the emulator, PX4 SITL or the Pixhawk sending to this port?)"
-        )
+        raise LinkError(f"{where}: no autopilot appeared within {s.connect_timeout:g} s ({hint})")
     return sdk, system
 
 

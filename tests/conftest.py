@@ -29,6 +29,11 @@ if _WORKER.startswith("gw") and "EVADE_PX4_INSTANCE_BASE" not in os.environ:
     # before any test module imports tests.px4_helpers (which reads it once)
     os.environ["EVADE_PX4_INSTANCE_BASE"] = str(2 * int(_WORKER[2:]))
 
+if _WORKER:
+    # an xdist worker inherits the controller's terminal width (COLUMNS); evade's own output
+    # is then what a CI log gets without one (harness/terminal.py: 200 columns)
+    os.environ.pop("COLUMNS", None)
+
 FAST = os.environ.get("EVADE_TEST_FAST", "") == "1"
 IP_FAMILIES = (socket.AF_INET, socket.AF_INET6)
 

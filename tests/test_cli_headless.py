@@ -37,8 +37,14 @@ def test_plain_progress_lines_carry_counts_rate_and_eta() -> None:
     assert "train 200/200 (100 %) |" in lines[1]
 
 
-def test_train_in_ci_prints_plain_progress_and_runs_lists_it(tmp_path: Any, capsys: Any) -> None:
-    store = str(tmp_path / "s.sqlite")
+def test_train_in_ci_prints_plain_progress_and_runs_lists_it(
+    tmp_path: Any, capsys: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a short store path: the table's width must not depend on where pytest puts tmp_path
+    # (an xdist worker's is longer, and squeezed the run-id column)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("COLUMNS", raising=False)  # a CI log: no width given (xdist gives 80)
+    store = "s.sqlite"
     assert main(["train", "--episodes", "300", "--store", store]) == 0
     err = capsys.readouterr().err
     assert "train 300/300 (100 %)" in err and "\x1b[" not in err

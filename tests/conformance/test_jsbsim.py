@@ -47,7 +47,9 @@ def test_jsbsim_vehicle_discovered_loitering_and_moving(emulator_only) -> None:
         assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
         assert hb.custom_mode == FlightMode.AUTO_LOITER.custom_mode
         samples = []
-        t_end = time.monotonic() + 3.0 + (SETTLE_MS + SAMPLE_MS) / 1000.0 / K
+        # until the autopilot's clock has passed the window (an event in autopilot time; the
+        # wall bound is generous: a loaded machine runs K = 10 JSBSim slower than K)
+        t_end = time.monotonic() + 120.0
         while time.monotonic() < t_end:
             m = gcs.wait("GLOBAL_POSITION_INT", 1.0)
             if m is None or m.time_boot_ms < SETTLE_MS:
@@ -56,7 +58,7 @@ def test_jsbsim_vehicle_discovered_loitering_and_moving(emulator_only) -> None:
             if m.time_boot_ms >= SETTLE_MS + SAMPLE_MS:
                 break
         assert len(samples) > 100, f"only {len(samples)} GLOBAL_POSITION_INT after settling"
-        assert samples[-1].time_boot_ms >= SETTLE_MS + SAMPLE_MS - 1000
+        assert samples[-1].time_boot_ms >= SETTLE_MS + SAMPLE_MS, "the window did not pass"
         radius = 80.0  # NAV_LOITER_RAD default, around the start point (home, the origin)
         bearings = []
         for m in samples:

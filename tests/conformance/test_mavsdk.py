@@ -35,6 +35,19 @@ async def _autopilot_seconds(tel: TelemetryAsync, seconds: float, timeout: float
     await asyncio.wait_for(wait(), timeout)
 
 
+async def _command(call, tries: int = 5):
+    """``await call()``, again on MAVSDK's TIMEOUT (bounded): its ACK wait is wall-clock
+    (a few 0.5 s retries), which a starved autopilot process can miss; the answer, not its
+    speed, is what these cases test."""
+    for attempt in range(tries):
+        try:
+            return await call()
+        except Exception as exc:  # ActionError, OffboardError, MissionRawError: one shape
+            if "TIMEOUT" not in str(exc) or attempt == tries - 1:
+                raise
+    return None
+
+
 async def _flight_mode(tel: TelemetryAsync, want: FlightMode, timeout: float) -> bool:
     async def wait() -> bool:
         async for mode in tel.subscribe_flight_mode():
@@ -93,18 +106,18 @@ async def test_offboard_attitude_and_mission(system) -> None:
     # is infeasible and start_mission refused (measured on PX4 v1.16 SITL, docs/conformance.md);
     # set before the upload, as PX4 checks a mission only when it changes
     await param.set_param_int("MIS_TKO_LAND_REQ", 0)
-    await action.hold()
-    await action.arm()
-    await action.takeoff()
-    assert await _flight_mode(tel, FlightMode.TAKEOFF, 5.0)
+    await _command(action.hold)
+    await _command(action.arm)
+    await _command(action.takeoff)
+    assert await _flight_mode(tel, FlightMode.TAKEOFF, 30.0)
     await off.set_attitude(Attitude(10.0, 2.0, 0.0, 0.6))
     await _autopilot_seconds(tel, 1.3)  # PX4: setpoints > 2 Hz for > 1 s before the switch
-    await off.start()
-    assert await _flight_mode(tel, FlightMode.OFFBOARD, 3.0)
+    await _command(off.start)
+    assert await _flight_mode(tel, FlightMode.OFFBOARD, 30.0)
     await _autopilot_seconds(tel, 1.5)  # > COM_OF_LOSS_T's 1 s: a lapse would have shown
     assert await tel.flight_mode() == FlightMode.OFFBOARD  # MAVSDK's 20 Hz stream keeps it
-    await off.stop()
-    assert await _flight_mode(tel, FlightMode.HOLD, 3.0)
+    await _command(off.stop)
+    assert await _flight_mode(tel, FlightMode.HOLD, 30.0)
 
     lat, lon = 47.397742, 8.545594
     frame, wp, unlim = 6, 16, 17  # GLOBAL_RELATIVE_ALT_INT, NAV_WAYPOINT, NAV_LOITER_UNLIM
@@ -117,5 +130,5 @@ async def test_offboard_attitude_and_mission(system) -> None:
     await mis.upload_mission(items)
     down = await mis.download_mission()
     assert [it.command for it in down] == [wp, unlim]
-    await mis.start_mission()
-    assert await _flight_mode(tel, FlightMode.MISSION, 3.0)
+    await _command(mis.start_mission)
+    assert await _flight_mode(tel, FlightMode.MISSION, 30.0)

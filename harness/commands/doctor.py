@@ -299,6 +299,12 @@ def run(args: argparse.Namespace) -> int:
         for use, port_, proto, free in _px4_ports():
             t.add_row(use, str(port_), proto, "free" if free else "[yellow]in use[/]")
         out.print(t)
+    out.print(
+        "MAVLink signing: the emulated PX4 (--start-sim signs with a per-run key); PX4 v1.16 "
+        "and v1.17 have none (first in v1.18): against them the link router latches the "
+        "partner only (docs/link_router.md)",
+        markup=False,
+    )
     devices = sorted(glob.glob("/dev/ttyACM*") + glob.glob("/dev/ttyUSB*"))
     out.print(
         "serial devices: "

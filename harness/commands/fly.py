@@ -275,6 +275,10 @@ def run(args: argparse.Namespace) -> int:
             )
         except LinkError as exc:
             raise CliError(str(exc)) from None
+        if cfg.link.router and cfg.link.signing is None:  # said once a run (docs/link_router.md)
+            err.print("note: PX4 v1.16 and v1.17 have no MAVLink signing (it first ships in "
+                      "v1.18): the link router latches each vehicle's partner only",
+                      markup=False, highlight=False)  # fmt: skip
     view = None
     if args.view or args.view_port is not None:  # harness/live_view.py
         from harness.live_view import LiveView, LiveViewError

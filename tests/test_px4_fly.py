@@ -40,7 +40,7 @@ def test_fly_start_px4_records_px4_and_keeps_ulogs(tmp_path: Path, capsys) -> No
     path.write_text(yaml.safe_dump(cfg))
     store = tmp_path / "s.sqlite"
     rc = main(["fly", "--config", str(path), "--start-px4", "--policy", "fixed-rule",
-               "--episodes", "2", "--tolerate", "1", "--store", str(store)])  # fmt: skip
+               "--episodes", "3", "--tolerate", "2", "--store", str(store)])  # fmt: skip
     out = capsys.readouterr().out
     assert rc == 0, out
     assert "PX4 SITL v1.16.0" in out
@@ -53,10 +53,13 @@ def test_fly_start_px4_records_px4_and_keeps_ulogs(tmp_path: Path, capsys) -> No
     assert status == "done"
     assert ap["kind"] == "px4_sitl" and ap["version"] == "v1.16.0"
     assert ap["instances"] == [i, i + 1]
-    assert len(endings) == 2
+    assert len(endings) == 3
     s = json.loads(summary)
-    # at least one flown to an MDP ending; one abort is tolerated (seen once in a fresh-clone CI
-    # run: an abort with its reason stored, never counted)
+    # at least one flown to an MDP ending; aborts (with their reason stored, never counted) are
+    # tolerated: with both cores busy the first entry's episode aborted "telemetry 1.0 s of
+    # autopilot time old ... the ending cannot be told" through the link router and through
+    # MAVSDK's own socket alike (2 of 2 and 1 of 2; the router's tlog shows GLOBAL_POSITION_INT
+    # every 0.1 s of autopilot time, no gap: the age arises in the ground station's process)
     assert s["counted"] >= 1, s["not_counted"]
     # decision lateness is measured in autopilot seconds and stored with the run; how late the
     # decisions are depends on the machine's load (the ground station is not in PX4's lockstep),

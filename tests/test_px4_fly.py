@@ -71,4 +71,6 @@ def test_fly_start_px4_records_px4_and_keeps_ulogs(tmp_path: Path, capsys) -> No
     assert len({p.parts[-3] for p in ulogs}) == 2  # ulog/<i>/<date>/*.ulg for both instances
     assert all(p.stat().st_size > 100_000 for p in ulogs)
     sim_log = (tmp_path / run_id / "sim.log").read_text()
-    assert sim_log.count("catapult release") == 2  # both launched from rest by PX4's takeoff
+    # both launched from rest by PX4's takeoff (a recovery after an abort may launch one again)
+    for i in (0, 1):
+        assert f"instance {i}: catapult release" in sim_log

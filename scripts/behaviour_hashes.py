@@ -49,7 +49,9 @@ def learning(tmp: Path) -> dict[str, str]:
     store, weights = tmp / "l.sqlite", tmp / "w.npz"
     _run("train", "--episodes", "3000", "--seed", "0", "--store", str(store), "--out", str(weights))
     with np.load(weights) as z:
-        arrays = "|".join(f"{k}:{z[k].dtype}:{z[k].shape}:{z[k].tobytes().hex()}" for k in sorted(z))
+        arrays = "|".join(
+            f"{k}:{z[k].dtype}:{z[k].shape}:{z[k].tobytes().hex()}" for k in sorted(z)
+        )
     rows = _episode_rows(store, "train")
     return {"weights": _digest(arrays), "train_episodes": _digest(repr(rows)), "n": str(len(rows))}
 
@@ -62,11 +64,11 @@ def world_batch(tmp: Path) -> dict[str, str]:
 
 
 def wire(tmp: Path) -> dict[str, str]:
-    """``fly --start-sim`` with the fixed rule, 4 episodes: each episode's ending (the decision
+    """``fly --start-sim`` with the fixed rule, 4 episodes: each episode's ending (K = 5: at K = 25 a loaded machine can change an ending; the decision
     count may differ by one between runs: the wire is paced by the wall clock)."""
     store = tmp / "f.sqlite"
     _run("fly", "--config", "configs/emulated.yaml", "--start-sim", "--policy", "fixed-rule",
-         "--episodes", "4", "--store", str(store))  # fmt: skip
+         "--episodes", "4", "--speed-factor", "5", "--store", str(store))  # fmt: skip
     rows = [(r[3], r[4]) for r in _episode_rows(store, "fly")]
     return {"wire_endings": _digest(repr(rows)), "wire": repr(rows)}
 

@@ -80,10 +80,12 @@ class EpisodeAgent:
         if self.policy is not None:
             self.policy.reset()
         if self.learning:
+            assert self.learner is not None  # learning: __init__ checked learner and coder
             self.learner.start_episode()
         self.obs = observe(f, e, self.scenario)
         self.idx = self.coder.encode(self.obs) if self.coder is not None else None
         if self.learning:
+            assert self.idx is not None
             return self._choose_and_decide(self.obs, self.idx, f, desired)
         self.action = self._choose(self.obs, self.idx)
         return self._decide(f, desired)
@@ -117,12 +119,14 @@ class EpisodeAgent:
                 # the next decision now, before the update (it reads neither w nor z): the
                 # same draws in the same order, one crossing into numba
                 prev = self.idx, self.action
+                assert idx2 is not None  # learning: there is a coder
                 next_desired = self._choose_and_decide(obs2, idx2, f, desired)
                 a2 = self.action
                 self.idx, self.action = prev
             elif ending == Ending.NONE or self.learning:
                 a2 = self._choose(obs2, idx2)
         if self.learning:
+            assert self.learner is not None and self.idx is not None
             self.learner.update(self.idx, self.action, r, idx2, a2, terminated=terminated)
         if ending != Ending.NONE:
             st.ending = ending
@@ -136,6 +140,7 @@ class EpisodeAgent:
 
     def _choose(self, obs: np.ndarray, idx: np.ndarray | None) -> int:
         if self.learning:
+            assert self.learner is not None and idx is not None
             q_values_into(self.learner.w, idx, idx.shape[0], self._q)
             a, _ = choose_action(
                 P_LEARNED,
@@ -148,6 +153,7 @@ class EpisodeAgent:
                 self.rng,
             )
             return int(a)
+        assert self.policy is not None  # not learning: __init__ checked the policy
         return int(self.policy.act(obs, self.rng))
 
     def _choose_and_decide(
@@ -155,6 +161,7 @@ class EpisodeAgent:
     ) -> DesiredAttitude:
         """Learning: :func:`agent.decision.choose_and_begin` — the action (set as
         ``self.action``), the new desired attitude and the attack drawn, in one call."""
+        assert self.learner is not None
         q_values_into(self.learner.w, idx, idx.shape[0], self._q)
         a, speed, heading, ending = choose_and_begin(
             self.learner.config.epsilon, obs, self._q, desired.speed, desired.heading,

@@ -31,7 +31,7 @@ import io
 import json
 import math
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -112,6 +112,13 @@ class PortablePolicy:
 
     meta: dict[str, Any]
     weights: np.ndarray
+    # the tile layout as arrays, set by __post_init__ (not arguments, not compared, not shown)
+    _lows: np.ndarray = field(init=False, repr=False, compare=False)
+    _widths: np.ndarray = field(init=False, repr=False, compare=False)
+    _umax: np.ndarray = field(init=False, repr=False, compare=False)
+    _wrap: np.ndarray = field(init=False, repr=False, compare=False)
+    _ntiles: np.ndarray = field(init=False, repr=False, compare=False)
+    _bases: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         t = self.meta["tiles"]

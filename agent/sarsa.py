@@ -19,12 +19,20 @@ import math
 import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numba import njit
 
 from agent.tiles import TileCoder
+
+
+class _IhtArrays(TypedDict, total=False):
+    """The joint tilings' index hash table, saved beside the weights (:meth:`SarsaLearner.save`)."""
+
+    iht_keys: np.ndarray
+    iht_values: np.ndarray
+    iht_collisions: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -191,7 +199,7 @@ class SarsaLearner:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         full = {"sarsa": asdict(self.config), **meta}
-        extra: dict[str, np.ndarray] = {}
+        extra: _IhtArrays = {}
         if coder is not None and len(coder.iht):
             keys, values = coder.iht_arrays()
             extra = {"iht_keys": keys, "iht_values": values,

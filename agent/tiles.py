@@ -29,6 +29,24 @@ import numpy as np
 from numba import njit, types
 from numba.typed import Dict
 
+# what TileCoder.kernel_args returns: encode_into's arguments between x and out
+KernelArgs = tuple[
+    np.ndarray,  # lows
+    np.ndarray,  # widths
+    np.ndarray,  # umax
+    np.ndarray,  # ntiles
+    np.ndarray,  # wrap
+    np.ndarray,  # bases
+    int,  # n_tilings
+    np.ndarray,  # groups
+    np.ndarray,  # group_len
+    int,  # joint_tilings
+    int,  # size (the IHT's hash size)
+    int,  # offset (n_1d)
+    Dict,  # iht
+    np.ndarray,  # stats
+]
+
 _FNV_OFFSET = np.uint64(1469598103934665603)
 _FNV_PRIME = np.uint64(1099511628211)
 
@@ -226,7 +244,7 @@ class TileCoder:
         """How many joint-tile lookups fell back to hashing because the IHT was full."""
         return int(self.stats[1])
 
-    def kernel_args(self) -> tuple:
+    def kernel_args(self) -> KernelArgs:
         """The arguments ``encode_into`` takes between ``x`` and ``out`` (compiled loops)."""
         c = self.config
         return (

@@ -118,9 +118,10 @@ def load_key(*, file: str | Path | None = None, env: str | None = None) -> Signi
             raise SigningKeyError(f"{source} is not set")
         key = _from_text(text, source)
     else:
+        assert file is not None  # exactly one of the two, checked above
         source = f"key file {file}"
         try:
-            data = Path(file).read_bytes()  # type: ignore[arg-type]
+            data = Path(file).read_bytes()
         except IsADirectoryError:
             raise SigningKeyError(f"{source} is a directory") from None
         except OSError as exc:

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncGenerator, Callable
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any
@@ -141,7 +141,7 @@ class Observed:
 
 
 async def _until(
-    stream: AsyncIterator[Any], ok: Callable[[Any], bool], timeout: float
+    stream: AsyncGenerator[Any, None], ok: Callable[[Any], bool], timeout: float
 ) -> Any | None:
     """Values of ``stream`` until one is ``ok`` (or ``timeout`` wall s); the last one seen."""
     last = None
@@ -154,7 +154,7 @@ async def _until(
     except TimeoutError:
         pass
     finally:
-        await stream.aclose()  # type: ignore[attr-defined]
+        await stream.aclose()
     return last
 
 

@@ -277,14 +277,17 @@ class GroundStation:
                 await link.arm()
             if not link.tel.in_air:
                 await link.takeoff()
+
+                def launched(lk: VehicleLink = link) -> bool:
+                    return lk.tel.in_air and lk.tel.mode == "HOLD"
+
                 # PX4 launching the aircraft: its estimator may reset the position (GPS fusion,
                 # a launch detected), seen once as a 304 m step in 3.6 s through real PX4
                 # v1.16 SITL on a loaded machine; no decision is made on it, so the check logs
                 # it (trust.py) and the picture after the takeoff is the new baseline
                 self._launching = True
                 try:
-                    await self._until(lambda lk=link: lk.tel.in_air and lk.tel.mode == "HOLD",
-                                      f"takeoff of {link.settings.name}")  # fmt: skip
+                    await self._until(launched, f"takeoff of {link.settings.name}")
                 finally:
                     self._launching = False
                     link.check.take_violation()

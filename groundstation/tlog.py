@@ -237,7 +237,7 @@ def tapped_mavsdk(configuration: Any, tlog: str | Path | None, *, sysid: int | N
     """
     from mavsdk.asyncio import Mavsdk
 
-    class TappedMavsdk(Mavsdk):  # type: ignore[misc, valid-type]
+    class TappedMavsdk(Mavsdk):
         """asyncio ``Mavsdk`` with its UDP link latched and recorded."""
 
         tap: UdpTap | None = None

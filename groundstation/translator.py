@@ -57,6 +57,7 @@ class SetpointStream:
                 if t_next is not None and t < t_next:
                     continue
                 state = self.link.state()
+                assert self.desired is not None  # start() sets it before the task runs
                 sp = guide(self.desired(state), state, self.guidance)
                 await self.link.set_attitude(sp)
                 if self.first_time is None:

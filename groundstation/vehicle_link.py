@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import math
 import time
@@ -269,7 +270,7 @@ class VehicleLink:
                     handler(data)
 
             task = loop.create_task(pump(), name=f"{self.settings.name}-{stream}")
-            task.add_done_callback(lambda t, n=stream: self._on_stream_done(t, n))
+            task.add_done_callback(lambda t: self._on_stream_done(t, stream))
             self._subscriptions.append((None, stream, task))
             return
 
@@ -316,7 +317,7 @@ class VehicleLink:
         t = self.telemetry
         for setter, rate in ((t.set_rate_attitude_euler, hz), (t.set_rate_position, hz),
                              (t.set_rate_fixedwing_metrics, hz / 2)):  # fmt: skip
-            await self._retry(f"set telemetry rate {rate:g} Hz", lambda s=setter, r=rate: s(r))
+            await self._retry(f"set telemetry rate {rate:g} Hz", functools.partial(setter, rate))
         # PX4's onboard-mode defaults send ~300 messages/s of streams the picture does not use
         # (ATTITUDE_QUATERNION 50 Hz, LOCAL_POSITION_NED 30 Hz, ...): stop them on this link
         # (SET_MESSAGE_INTERVAL −1); at high speed factors they only cost both ends time.
@@ -430,6 +431,8 @@ class VehicleLink:
         t = self.tel
         if not t.complete:
             raise LinkError(f"{self.where()}: no complete telemetry yet")
+        assert t.lat is not None and t.lon is not None and t.alt is not None  # complete
+        assert t.airspeed is not None and t.time is not None
         x, y, h = self.origin.to_local(t.lat, t.lon, t.alt)
         gs = math.hypot(t.vn, t.ve)
         course = math.degrees(math.atan2(t.ve, t.vn)) % 360.0 if gs > 1.0 else t.yaw
@@ -438,7 +441,9 @@ class VehicleLink:
     async def sample_after(self, t: float | None) -> float:
         """Wait for the next ATTITUDE newer than autopilot time ``t`` (None: any); its time."""
         await self._wait_for(lambda: self.tel.time is not None and (t is None or self.tel.time > t))
-        return self.tel.time
+        newest = self.tel.time
+        assert newest is not None  # what the wait waited for
+        return newest
 
     async def wait_samples(self, n: int, timeout: float) -> None:
         """Until ``n`` more ATTITUDE messages arrived (wall ``timeout`` s)."""

@@ -36,6 +36,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/lint-imports
+	$(BIN)/mypy common agent groundstation
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

@@ -108,11 +108,11 @@ def test_report_of_an_unknown_run_is_a_clear_error(tmp_path, capsys):
 
 
 def test_committed_doc_tables_match_what_the_commands_print_for_their_runs():
-    """Every table between ``<!-- evade:table NAME -->`` markers in README.md and
-    docs/reproduction.md is what ``evade report --snapshot docs/results/PREFIX.json --docs
-    PREFIX`` (runs), ``evade ablate --period --from docs/results/PREFIX.json``
-    (the period ablation) or ``evade sb3 table`` (docs/results/sb3.json) prints from the
-    committed JSON beside it."""
+    """Every table between ``<!-- evade:table NAME -->`` markers in README.md,
+    docs/reproduction.md and docs/rl_libraries.md is what ``evade report --snapshot
+    docs/results/PREFIX.json --docs PREFIX`` (runs), ``evade ablate --period --from
+    docs/results/PREFIX.json`` (the period ablation) or ``evade sb3 table``
+    (docs/results/sb3.json) prints from the committed JSON beside it."""
     from pathlib import Path
 
     from harness.report import (
@@ -125,7 +125,7 @@ def test_committed_doc_tables_match_what_the_commands_print_for_their_runs():
 
     root = Path(__file__).resolve().parent.parent
     committed: dict[str, list[str]] = {}
-    for rel in ("README.md", "docs/reproduction.md"):
+    for rel in ("README.md", "docs/reproduction.md", "docs/rl_libraries.md"):
         for name, table in marked_tables((root / rel).read_text()).items():
             committed.setdefault(name, []).append(table)
     expected: dict[str, str] = {}

@@ -164,9 +164,16 @@ class EpisodeAgent:
         assert self.learner is not None
         q_values_into(self.learner.w, idx, idx.shape[0], self._q)
         a, speed, heading, ending = choose_and_begin(
-            self.learner.config.epsilon, obs, self._q, desired.speed, desired.heading,
-            f.x, f.y, self.scenario, self.rng,
-        )  # fmt: skip
+            self.learner.config.epsilon,
+            obs,
+            self._q,
+            desired.speed,
+            desired.heading,
+            f.x,
+            f.y,
+            self.scenario,
+            self.rng,
+        )
         self.action = int(a)
         self._attack = Ending(ending)
         return DesiredAttitude(float(speed), float(heading), desired.height)

@@ -194,11 +194,22 @@ class Scenario(NamedTuple):
 # tuple). Only the MDP defines what a learned Q means, so only it is in the weights' fingerprint
 # (harness.components.weights_meta): moving a loiter circle for a field, or widening the entry
 # distribution, leaves exported weights loadable.
-ENTRY_FIELDS = ("entry_lateral_f", "entry_lateral_e", "entry_lead", "enemy_speed_min",
-                "enemy_speed_max")  # fmt: skip
+ENTRY_FIELDS = (
+    "entry_lateral_f",
+    "entry_lateral_e",
+    "entry_lead",
+    "enemy_speed_min",
+    "enemy_speed_max",
+)
 """Entry randomisation (:func:`sample_entry`): where and how fast the episode starts."""
-FIELD_FIELDS = ("loiter_f_x", "loiter_f_y", "loiter_e_x", "loiter_e_y", "loiter_radius",
-                "goal_loiter_radius")  # fmt: skip
+FIELD_FIELDS = (
+    "loiter_f_x",
+    "loiter_f_y",
+    "loiter_e_x",
+    "loiter_e_y",
+    "loiter_radius",
+    "goal_loiter_radius",
+)
 """Field geometry: where the UAVs wait between episodes over the wire (mission loiters)."""
 MDP_FIELDS = tuple(k for k in Scenario._fields if k not in ENTRY_FIELDS + FIELD_FIELDS)
 """Region, goals, radii, attack scale, speed range, action steps, height, rewards, bearings."""

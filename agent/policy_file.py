@@ -57,11 +57,16 @@ def tile_layout(lows, highs, widths, wrap, n_tilings: int) -> dict[str, Any]:
     sizes = [n * n_tilings for n in ntiles]
     bases = [sum(sizes[:k]) for k in range(len(sizes))]
     return {
-        "lows": [float(v) for v in lows], "highs": [float(v) for v in highs],
-        "widths": [float(v) for v in widths], "wrap": [bool(v) for v in wrap],
-        "n_tilings": int(n_tilings), "ntiles": ntiles, "bases": bases,
-        "n_features": sum(sizes), "n_active": len(lows) * n_tilings,
-    }  # fmt: skip
+        "lows": [float(v) for v in lows],
+        "highs": [float(v) for v in highs],
+        "widths": [float(v) for v in widths],
+        "wrap": [bool(v) for v in wrap],
+        "n_tilings": int(n_tilings),
+        "ntiles": ntiles,
+        "bases": bases,
+        "n_features": sum(sizes),
+        "n_active": len(lows) * n_tilings,
+    }
 
 
 def _digest(meta: dict[str, Any], weights: np.ndarray) -> str:
@@ -85,8 +90,9 @@ def write_policy(
         raise PolicyFileError(
             "joint tilings cannot be exported: their index hash table is not in the weights"
         )
-    layout = tile_layout(tiles["lows"], tiles["highs"], tiles["widths"], tiles["wrap"],
-                         tiles["n_tilings"])  # fmt: skip
+    layout = tile_layout(
+        tiles["lows"], tiles["highs"], tiles["widths"], tiles["wrap"], tiles["n_tilings"]
+    )
     w = np.ascontiguousarray(weights, dtype=np.float64)
     if w.shape != (layout["n_features"], len(ACTION_NAMES)):
         raise PolicyFileError(
@@ -94,10 +100,16 @@ def write_policy(
             f"({layout['n_features']} features × {len(ACTION_NAMES)} actions)"
         )
     meta = {
-        "format": FORMAT, "version": VERSION, "tiles": layout, "scenario": dict(scenario),
-        "state_names": list(STATE_NAMES), "action_names": list(ACTION_NAMES),
-        "weights_shape": list(w.shape), "sarsa": sarsa or {}, "provenance": provenance or {},
-    }  # fmt: skip
+        "format": FORMAT,
+        "version": VERSION,
+        "tiles": layout,
+        "scenario": dict(scenario),
+        "state_names": list(STATE_NAMES),
+        "action_names": list(ACTION_NAMES),
+        "weights_shape": list(w.shape),
+        "sarsa": sarsa or {},
+        "provenance": provenance or {},
+    }
     meta["sha256"] = _digest(meta, w)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -228,7 +240,16 @@ def reference_states(scenario: dict[str, Any], n: int = 6) -> np.ndarray:
     out = []
     for k in range(n):
         a = (k + 0.5) / n
-        out.append([lo + a * (hi - lo), 90.0 + 37.0 * k, d * (1.0 - a), 80.0 + 23.0 * k,
-                    hi - a * (hi - lo), 270.0 - 29.0 * k, 40.0 + a * (d - 40.0),
-                    (95.0 + 61.0 * k) % 360.0])  # fmt: skip
+        out.append(
+            [
+                lo + a * (hi - lo),
+                90.0 + 37.0 * k,
+                d * (1.0 - a),
+                80.0 + 23.0 * k,
+                hi - a * (hi - lo),
+                270.0 - 29.0 * k,
+                40.0 + a * (d - 40.0),
+                (95.0 + 61.0 * k) % 360.0,
+            ]
+        )
     return np.asarray(out, dtype=np.float64)

@@ -202,8 +202,11 @@ class SarsaLearner:
         extra: _IhtArrays = {}
         if coder is not None and len(coder.iht):
             keys, values = coder.iht_arrays()
-            extra = {"iht_keys": keys, "iht_values": values,
-                     "iht_collisions": np.array(coder.collisions)}  # fmt: skip
+            extra = {
+                "iht_keys": keys,
+                "iht_values": values,
+                "iht_collisions": np.array(coder.collisions),
+            }
         np.savez(path, w=self.w, meta=np.array(json.dumps(full, sort_keys=True)), **extra)
         return path
 

@@ -57,8 +57,9 @@ def free_port_base(vehicles: int = 2, tries: int = 200) -> int:
     raise RuntimeError("no free block of UDP ports for the emulated vehicles on 127.0.0.1")
 
 
-def free_port_blocks(n: int, vehicles: int = 2, *, avoid: tuple[int, ...] = (),
-                     tries: int = 200) -> list[int]:  # fmt: skip
+def free_port_blocks(
+    n: int, vehicles: int = 2, *, avoid: tuple[int, ...] = (), tries: int = 200
+) -> list[int]:
     """``n`` bases of emulator blocks that are free now and overlap neither each other nor the
     blocks at the bases in ``avoid`` (one block per vehicle pair: ``evade fly --pairs``).
 

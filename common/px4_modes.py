@@ -69,8 +69,13 @@ class FlightMode(Enum):
         return self in _MANUAL_MODES
 
 
-_MANUAL_MODES = {FlightMode.MANUAL, FlightMode.STABILIZED, FlightMode.ALTCTL, FlightMode.POSCTL,
-                 FlightMode.ACRO}  # fmt: skip
+_MANUAL_MODES = {
+    FlightMode.MANUAL,
+    FlightMode.STABILIZED,
+    FlightMode.ALTCTL,
+    FlightMode.POSCTL,
+    FlightMode.ACRO,
+}
 _BY_PAIR = {(int(m.value[0]), int(m.value[1])): m for m in FlightMode}
 
 

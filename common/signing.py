@@ -92,13 +92,16 @@ class SigningKey:
 def _from_text(text: str, source: str) -> bytes:
     hexdigits = "".join(text.split())
     if len(hexdigits) != 2 * KEY_LEN:
-        raise SigningKeyError(f"{source}: expected {2 * KEY_LEN} hex digits "
-                              f"({KEY_LEN} bytes), found {len(hexdigits)} characters")  # fmt: skip
+        raise SigningKeyError(
+            f"{source}: expected {2 * KEY_LEN} hex digits "
+            f"({KEY_LEN} bytes), found {len(hexdigits)} characters"
+        )
     try:
         return bytes.fromhex(hexdigits)
     except ValueError:
-        raise SigningKeyError(f"{source}: not hex digits (a key is {2 * KEY_LEN} of 0-9a-f)"
-                              ) from None  # fmt: skip
+        raise SigningKeyError(
+            f"{source}: not hex digits (a key is {2 * KEY_LEN} of 0-9a-f)"
+        ) from None
 
 
 def load_key(*, file: str | Path | None = None, env: str | None = None) -> SigningKey:
@@ -132,9 +135,10 @@ def load_key(*, file: str | Path | None = None, env: str | None = None) -> Signi
             try:
                 text = data.decode("ascii")
             except UnicodeDecodeError:
-                raise SigningKeyError(f"{source}: {len(data)} bytes; a key file holds "
-                                      f"{KEY_LEN} raw bytes or {2 * KEY_LEN} hex digits"
-                                      ) from None  # fmt: skip
+                raise SigningKeyError(
+                    f"{source}: {len(data)} bytes; a key file holds "
+                    f"{KEY_LEN} raw bytes or {2 * KEY_LEN} hex digits"
+                ) from None
             key = _from_text(text, source)
     if not any(key):
         raise SigningKeyError(f"{source}: an all-zero key means 'signing off' in MAVLink")
@@ -164,8 +168,9 @@ class Signer:
     id without a known CRC_EXTRA.
     """
 
-    def __init__(self, key: SigningKey, link_id: int = 0,
-                 wall: Callable[[], float] = time.time) -> None:  # fmt: skip
+    def __init__(
+        self, key: SigningKey, link_id: int = 0, wall: Callable[[], float] = time.time
+    ) -> None:
         if not 0 <= link_id <= 255:
             raise ValueError(f"link id must be 0..255, got {link_id}")
         self.key, self.link_id, self._wall = key, link_id, wall
@@ -216,9 +221,12 @@ class Verifier:
     timestamp; ``timestamp`` is the receiver's own (raise it with :meth:`observe_own`).
     """
 
-    def __init__(self, key: SigningKey,
-                 accept_unsigned: Callable[[int], bool] | None = None,
-                 wall: Callable[[], float] = time.time) -> None:  # fmt: skip
+    def __init__(
+        self,
+        key: SigningKey,
+        accept_unsigned: Callable[[int], bool] | None = None,
+        wall: Callable[[], float] = time.time,
+    ) -> None:
         self.key = key
         self.accept_unsigned = accept_unsigned
         self.streams: dict[tuple[int, int, int], int] = {}

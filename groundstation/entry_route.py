@@ -31,8 +31,9 @@ class EntryRoute:
     """Beyond the approach point along the approach line and within this lateral distance (m)
     of the line, heading within 90 deg of it, the point is passed too (no circling)."""
 
-    def __init__(self, entry: tuple[float, float], goal: tuple[float, float],
-                 approach: float = 80.0) -> None:  # fmt: skip
+    def __init__(
+        self, entry: tuple[float, float], goal: tuple[float, float], approach: float = 80.0
+    ) -> None:
         self.entry, self.goal = entry, goal
         d = math.hypot(goal[0] - entry[0], goal[1] - entry[1]) or 1.0
         self._u = ((goal[0] - entry[0]) / d, (goal[1] - entry[1]) / d)

@@ -46,8 +46,9 @@ class _Tel(Protocol):
 class Freshness:
     """The age bound of one decision phase (see the module doc)."""
 
-    def __init__(self, scenario: Scenario, max_age: float = 0.25,
-                 max_defer: float | None = None) -> None:  # fmt: skip
+    def __init__(
+        self, scenario: Scenario, max_age: float = 0.25, max_defer: float | None = None
+    ) -> None:
         self.s, self.max_age = scenario, max_age
         self.max_defer = 4.0 * max_age if max_defer is None else max_defer
         self.deferred = 0  # samples not judged this phase (too old near a boundary)

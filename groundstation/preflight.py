@@ -103,9 +103,15 @@ class Expectations:
         )
         o = link.origin
         return cls(
-            vehicle, getattr(link, vehicle).sysid, lo, hi, s.loiter_radius,
-            2.0 / link.setpoint_rate, link.link_timeout, GeoOrigin(o.lat, o.lon, o.alt),
-        )  # fmt: skip
+            vehicle,
+            getattr(link, vehicle).sysid,
+            lo,
+            hi,
+            s.loiter_radius,
+            2.0 / link.setpoint_rate,
+            link.link_timeout,
+            GeoOrigin(o.lat, o.lon, o.alt),
+        )
 
 
 #: parameter → is INT32 (PX4 types; MAVSDK's get/set must use the matching type)
@@ -250,8 +256,12 @@ def evaluate(obs: Observed, exp: Expectations) -> list[Check]:
 
     P, W, F = Status.PASS, Status.WARN, Status.FAIL
     row("autopilot", P if obs.autopilot == "PX4" else F, str(obs.autopilot), "PX4")
-    row("vehicle type", P if obs.vehicle_type == "FIXED_WING" else F, str(obs.vehicle_type),
-        "FIXED_WING")  # fmt: skip
+    row(
+        "vehicle type",
+        P if obs.vehicle_type == "FIXED_WING" else F,
+        str(obs.vehicle_type),
+        "FIXED_WING",
+    )
     want = "v" + ".".join(map(str, MIN_FIRMWARE))
     if obs.version is None:
         row("firmware", F, "no AUTOPILOT_VERSION", f"PX4 ≥ {want}")
@@ -274,20 +284,31 @@ def evaluate(obs: Observed, exp: Expectations) -> list[Check]:
         x, y, _ = exp.origin.to_local(h.latitude_deg, h.longitude_deg)
         d = math.hypot(x, y)
         seen = f"{h.latitude_deg:.7f}, {h.longitude_deg:.7f} ({d:.0f} m from origin)"
-        row("home position", P if d <= HOME_MAX_DISTANCE_M else W, seen,
-            f"set, ≤ {HOME_MAX_DISTANCE_M:.0f} m from link.origin")  # fmt: skip
+        row(
+            "home position",
+            P if d <= HOME_MAX_DISTANCE_M else W,
+            seen,
+            f"set, ≤ {HOME_MAX_DISTANCE_M:.0f} m from link.origin",
+        )
     b = obs.battery
     pct = b.remaining_percent if b is not None else math.nan
     if not math.isfinite(pct):
         row("battery", F, "no battery status", "≥ 60 %")
     else:
-        row("battery", P if pct >= 60 else (W if pct >= 30 else F),
-            f"{pct:.0f} % ({b.voltage_v:.2f} V)", "≥ 60 % (below 30 %: fail)")  # fmt: skip
+        row(
+            "battery",
+            P if pct >= 60 else (W if pct >= 30 else F),
+            f"{pct:.0f} % ({b.voltage_v:.2f} V)",
+            "≥ 60 % (below 30 %: fail)",
+        )
     hl = obs.health
     armable = bool(hl is not None and hl.is_armable)
-    row("pre-arm health", P if armable else F,
+    row(
+        "pre-arm health",
+        P if armable else F,
         "no SYS_STATUS" if hl is None else ("ok" if armable else "pre-arm check failing"),
-        "SYS_STATUS pre-arm bit healthy")  # fmt: skip
+        "SYS_STATUS pre-arm bit healthy",
+    )
     rows += _param_rows(obs.params or {}, exp)
     return rows
 
@@ -311,22 +332,36 @@ def _param_rows(params: dict[str, float | str], exp: Expectations) -> list[Check
     lo, hi = exp.of_loss_min, exp.of_loss_max
     if (t := get("COM_OF_LOSS_T")) is not None:
         ok = lo <= t <= hi
-        row("COM_OF_LOSS_T", P if ok else F, f"{t:g} s", f"{lo:g}..{hi:g} s",
-            min(max(1.0, lo), hi))  # fmt: skip
+        row("COM_OF_LOSS_T", P if ok else F, f"{t:g} s", f"{lo:g}..{hi:g} s", min(max(1.0, lo), hi))
     if (a := get("COM_OBL_RC_ACT")) is not None:
         ai = int(a)
         st = P if ai == 5 else (W if ai == 3 else F)
         row("COM_OBL_RC_ACT", st, f"{ai} {OBL_ACTIONS.get(ai, '?')}", "5 Hold", 5)
     if (mn := get("FW_AIRSPD_MIN")) is not None:
-        row("FW_AIRSPD_MIN", P if mn <= exp.speed_min else F, f"{mn:g} m/s",
-            f"≤ {exp.speed_min:g} m/s", exp.speed_min)  # fmt: skip
+        row(
+            "FW_AIRSPD_MIN",
+            P if mn <= exp.speed_min else F,
+            f"{mn:g} m/s",
+            f"≤ {exp.speed_min:g} m/s",
+            exp.speed_min,
+        )
     if (mx := get("FW_AIRSPD_MAX")) is not None:
-        row("FW_AIRSPD_MAX", P if mx >= exp.speed_max else F, f"{mx:g} m/s",
-            f"≥ {exp.speed_max:g} m/s", exp.speed_max)  # fmt: skip
+        row(
+            "FW_AIRSPD_MAX",
+            P if mx >= exp.speed_max else F,
+            f"{mx:g} m/s",
+            f"≥ {exp.speed_max:g} m/s",
+            exp.speed_max,
+        )
     if (r := get("NAV_LOITER_RAD")) is not None:
         ok = abs(r - exp.loiter_radius) <= 1.0
-        row("NAV_LOITER_RAD", P if ok else W, f"{r:g} m", f"{exp.loiter_radius:g} m (Hold loiters)",
-            exp.loiter_radius)  # fmt: skip
+        row(
+            "NAV_LOITER_RAD",
+            P if ok else W,
+            f"{r:g} m",
+            f"{exp.loiter_radius:g} m (Hold loiters)",
+            exp.loiter_radius,
+        )
     if (g := get("GF_ACTION")) is not None:
         gi = int(g)
         st = P if gi in (2, 3) else (W if gi in (0, 1) else F)
@@ -356,10 +391,14 @@ def settings_for(cfg: Any, vehicle: str) -> LinkSettings:
     link = cfg.link
     v = getattr(link, vehicle)
     return LinkSettings(
-        name=vehicle, url=v.url, sysid=v.sysid, connect_timeout=link.connect_timeout,
-        command_timeout=link.command_timeout, retries=link.command_retries,
+        name=vehicle,
+        url=v.url,
+        sysid=v.sysid,
+        connect_timeout=link.connect_timeout,
+        command_timeout=link.command_timeout,
+        retries=link.command_retries,
         signing=link.signing.load() if getattr(link, "signing", None) else None,
-    )  # fmt: skip
+    )
 
 
 Confirm = Callable[[list[Check]], bool]

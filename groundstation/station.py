@@ -141,11 +141,19 @@ class GroundStation:
     _launching = False
     """PX4 is launching a vehicle (setup's takeoff wait): impossible states are logged only."""
 
-    def __init__(self, scenario: Scenario, f: VehicleLink, e: VehicleLink, *,
-                 guidance_f: GuidanceParams, guidance_e: GuidanceParams,
-                 settings: StationSettings, rng: np.random.Generator,
-                 log: Callable[[Transition], None] | None = None,
-                 observer: Callable[[str, GroundStation], None] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        scenario: Scenario,
+        f: VehicleLink,
+        e: VehicleLink,
+        *,
+        guidance_f: GuidanceParams,
+        guidance_e: GuidanceParams,
+        settings: StationSettings,
+        rng: np.random.Generator,
+        log: Callable[[Transition], None] | None = None,
+        observer: Callable[[str, GroundStation], None] | None = None,
+    ) -> None:
         self.s, self.f, self.e, self.settings, self.rng = scenario, f, e, settings, rng
         # live views (harness/live_view.py): called in the loop with "phase" after each
         # transition and "sample" on each of f's telemetry samples; must return at once
@@ -192,8 +200,9 @@ class GroundStation:
         for stream in (self.stream_f, self.stream_e):
             if stream.error is not None:
                 err, stream.error = stream.error, None
-                raise LinkLostError(f"{stream.link.where()}: setpoint stream failed: "
-                                    f"{type(err).__name__}: {err}") from err  # fmt: skip
+                raise LinkLostError(
+                    f"{stream.link.where()}: setpoint stream failed: {type(err).__name__}: {err}"
+                ) from err
         for link in (self.f, self.e):
             if link.reboots != self._reboots.get(id(link), 0):
                 self._reboots[id(link)] = link.reboots
@@ -202,11 +211,17 @@ class GroundStation:
             if impossible is not None and not self._launching:
                 raise ImplausibleStateError(f"{link.where()}: impossible state: {impossible}")
             if link.silent_for() > self.settings.link_timeout:
-                raise LinkLostError(f"{link.where()}: no telemetry for "
-                               f"{link.silent_for():.1f} s (wall)")  # fmt: skip
+                raise LinkLostError(
+                    f"{link.where()}: no telemetry for {link.silent_for():.1f} s (wall)"
+                )
 
-    async def _until(self, done: Callable[[], bool], what: str, timeout: float | None = None,
-                     on_sample: Callable[[], None] | None = None) -> None:  # fmt: skip
+    async def _until(
+        self,
+        done: Callable[[], bool],
+        what: str,
+        timeout: float | None = None,
+        on_sample: Callable[[], None] | None = None,
+    ) -> None:
         """Wait until ``done()``, sampling on f's telemetry, within ``timeout`` autopilot s."""
         limit = timeout or self.settings.phase_timeout
         wall = limit / self.settings.speed_factor * 2.0 + 15.0
@@ -253,8 +268,9 @@ class GroundStation:
     def _inside(self, st: VehicleState) -> bool:
         return 0.0 <= st.x <= self.s.width and 0.0 <= st.y <= self.s.length
 
-    def _simple_fly(self, link: VehicleLink, speed: float, gx: float, gy: float
-                    ) -> Callable[[VehicleState], DesiredAttitude]:  # fmt: skip
+    def _simple_fly(
+        self, link: VehicleLink, speed: float, gx: float, gy: float
+    ) -> Callable[[VehicleState], DesiredAttitude]:
         h = self.s.height
         return lambda st: DesiredAttitude(speed, bearing(st.x, st.y, gx, gy), h)
 
@@ -300,8 +316,9 @@ class GroundStation:
             if link.tel.mode != "MISSION":
                 await link.start_mission()
         self._enter(Phase.RETURN)
-        await self._until(self._both_on_circles, "return to the loiter circles",
-                          on_sample=self._mission_watch())  # fmt: skip
+        await self._until(
+            self._both_on_circles, "return to the loiter circles", on_sample=self._mission_watch()
+        )
 
     MISSION_GRACE_S = 15.0
     """Autopilot s a vehicle may spend outside AUTO.MISSION after MISSION_START was accepted."""
@@ -333,8 +350,9 @@ class GroundStation:
 
     # -- one episode -------------------------------------------------------------------------
 
-    async def run_episode(self, agent: EpisodeAgent,
-                          entry: tuple[float, ...] | None = None) -> WireEpisode:  # fmt: skip
+    async def run_episode(
+        self, agent: EpisodeAgent, entry: tuple[float, ...] | None = None
+    ) -> WireEpisode:
         """The paper's episode process once; LINK_LOST / ABORT endings are truncated.
 
         ``entry``: the episode's start from :func:`draw_entry` (None: drawn from the station's
@@ -378,8 +396,9 @@ class GroundStation:
         else:
             e_speed = await self._loiter_departures(entry)
         self._mode_snapshot(ep, "offboard")
-        await self._until(lambda: self._entered(self.f) and self._entered(self.e),
-                          "both UAVs inside the region")  # fmt: skip
+        await self._until(
+            lambda: self._entered(self.f) and self._entered(self.e), "both UAVs inside the region"
+        )
         self._check_entry()
         await self._decide(agent, ep, e_speed)
         self._enter(Phase.END, ep.stats.ending.name.lower())
@@ -411,8 +430,9 @@ class GroundStation:
         tol = self.settings.entry_tolerance
         for name, d in self.entry_offsets().items():
             if d > tol:
-                raise EntryError(f"{name} entered {d:.0f} m from the drawn entry "
-                                 f"(tolerance {tol:g} m)")  # fmt: skip
+                raise EntryError(
+                    f"{name} entered {d:.0f} m from the drawn entry (tolerance {tol:g} m)"
+                )
 
     async def _loiter_departures(self, entry: tuple[float, ...]) -> float:
         """Entry as the paper's loiter phase gives it: a random departure delay (±max s)."""
@@ -444,8 +464,10 @@ class GroundStation:
         fx, fy, _, ex, ey, _, e_speed = entry
         lead = fy - (s.length - ey)  # > 0: f is this far inside when e enters, < 0: e is
         entry_f, entry_e = (fx, 0.0), (ex, s.length)
-        self._enter(Phase.OFFBOARD, f"entries f ({fx:.0f}, 0) e ({ex:.0f}, {s.length:.0f}) m, "
-                    f"lead {lead:+.0f} m")  # fmt: skip
+        self._enter(
+            Phase.OFFBOARD,
+            f"entries f ({fx:.0f}, 0) e ({ex:.0f}, {s.length:.0f}) m, lead {lead:+.0f} m",
+        )
         goal_f, goal_e = (s.goal_f_x, s.goal_f_y), (s.goal_e_x, s.goal_e_y)
         route_f, route_e = EntryRoute(entry_f, goal_f), EntryRoute(entry_e, goal_e)
         self.stream_f.start(self._via_entry(s.f_speed, route_f))
@@ -464,13 +486,15 @@ class GroundStation:
         def second_due() -> bool:
             return r2.eta(second.state(), v2) >= r1.eta(first.state(), v1) + gap - 0.5
 
-        await self._until(lambda: second_due() or self._inside(first.state()),
-                          "timing of the second departure")  # fmt: skip
+        await self._until(
+            lambda: second_due() or self._inside(first.state()), "timing of the second departure"
+        )
         await self._depart(second, streams[id(second)], (second.tel.time or 0.0))
         return e_speed
 
-    def _via_entry(self, speed: float, route: EntryRoute
-                   ) -> Callable[[VehicleState], DesiredAttitude]:  # fmt: skip
+    def _via_entry(
+        self, speed: float, route: EntryRoute
+    ) -> Callable[[VehicleState], DesiredAttitude]:
         h = self.s.height
 
         def desired(st: VehicleState) -> DesiredAttitude:
@@ -498,8 +522,11 @@ class GroundStation:
         s, period = self.s, self.settings.decision_period
         f0, e0 = self.f.state(), self.e.state()
         off = "".join(f", {k} {d:.0f} m" for k, d in self.entry_offsets().items())
-        self._enter(Phase.DECIDE, f"f ({f0.x:.0f}, {f0.y:.0f}) e ({e0.x:.0f}, {e0.y:.0f}) m"
-                    + (f"; from the drawn entry{off}" if off else ""))  # fmt: skip
+        self._enter(
+            Phase.DECIDE,
+            f"f ({f0.x:.0f}, {f0.y:.0f}) e ({e0.x:.0f}, {e0.y:.0f}) m"
+            + (f"; from the drawn entry{off}" if off else ""),
+        )
         self._mode_snapshot(ep, "decide")
         ep.start_time = f0.time
         self.fresh.start(self.f.tel, self.e.tel)
@@ -532,14 +559,18 @@ class GroundStation:
             nonlocal seen
             for link in (self.f, self.e):
                 if link.tel.mode != "OFFBOARD":  # an autopilot failsafe took over
-                    raise FailsafeError(f"{link.where()}: left OFFBOARD for {link.tel.mode} "
-                                        "during the episode")  # fmt: skip
+                    raise FailsafeError(
+                        f"{link.where()}: left OFFBOARD for {link.tel.mode} during the episode"
+                    )
             if seen == Ending.NONE:
                 f, e = self.f.state(), self.e.state()
                 # too old a picture near a boundary: wait (StalePictureError: ABORT)
                 if self.fresh.check(self.f.tel, self.e.tel, f, e):
                     seen = Ending(check_ending(f.x, f.y, e.x, e.y, self.s))
 
-        await self._until(lambda: seen != Ending.NONE or (self.f.tel.time or 0.0) >= t_end,
-                          "decision period", on_sample=watch)  # fmt: skip
+        await self._until(
+            lambda: seen != Ending.NONE or (self.f.tel.time or 0.0) >= t_end,
+            "decision period",
+            on_sample=watch,
+        )
         return seen

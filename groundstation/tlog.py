@@ -104,9 +104,17 @@ class UdpTap:
     which a silent partner may be replaced (:class:`~groundstation.trust.PartnerFilter`).
     """
 
-    def __init__(self, url: str, writer: TlogWriter | None, deliver: Any, *,
-                 sysid: int | None = None, silence: float = 3.0,
-                 observe: Any = None, signing: SigningKey | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        url: str,
+        writer: TlogWriter | None,
+        deliver: Any,
+        *,
+        sysid: int | None = None,
+        silence: float = 3.0,
+        observe: Any = None,
+        signing: SigningKey | None = None,
+    ) -> None:
         m = _UDP_URL.match(url)
         if m is None:
             raise ValueError(f"not a udpin:// or udpout:// URL: {url}")
@@ -195,9 +203,11 @@ class UdpTap:
             if signed is None:
                 self.unsignable += 1
                 if self.unsignable == 1:
-                    log.warning("%s: a frame MAVSDK sent cannot be signed (MAVLink 1 or an "
-                                "unknown id): dropped, and counted from now on",
-                                self.filter.name)  # fmt: skip
+                    log.warning(
+                        "%s: a frame MAVSDK sent cannot be signed (MAVLink 1 or an "
+                        "unknown id): dropped, and counted from now on",
+                        self.filter.name,
+                    )
                 continue
             out.append(signed)
         if self.filter.verifier is not None:
@@ -225,9 +235,15 @@ def taps(url: str) -> bool:
     return _UDP_URL.match(url) is not None
 
 
-def tapped_mavsdk(configuration: Any, tlog: str | Path | None, *, sysid: int | None = None,
-                  silence: float = 3.0, observe: Any = None,
-                  signing: SigningKey | None = None) -> Any:  # fmt: skip
+def tapped_mavsdk(
+    configuration: Any,
+    tlog: str | Path | None,
+    *,
+    sysid: int | None = None,
+    silence: float = 3.0,
+    observe: Any = None,
+    signing: SigningKey | None = None,
+) -> Any:
     """An asyncio ``Mavsdk`` whose UDP connection goes through a :class:`UdpTap`.
 
     Use in place of ``Mavsdk(configuration)``: ``add_any_connection(url)`` with a UDP URL opens
@@ -244,14 +260,20 @@ def tapped_mavsdk(configuration: Any, tlog: str | Path | None, *, sysid: int | N
 
         async def add_any_connection(self, connection_url: str, *args: Any) -> Any:
             if self.tap is not None or not taps(connection_url):
-                log.info("no tap for %s (only UDP links are latched and recorded)",
-                         connection_url)  # fmt: skip
+                log.info("no tap for %s (only UDP links are latched and recorded)", connection_url)
                 return await super().add_any_connection(connection_url, *args)
             raw = self._mavsdk  # the synchronous binding: the raw-bytes calls live there
             writer = TlogWriter(tlog) if tlog else None
             try:
-                tap = UdpTap(connection_url, writer, raw.pass_received_raw_bytes, sysid=sysid,
-                             silence=silence, observe=observe, signing=signing)  # fmt: skip
+                tap = UdpTap(
+                    connection_url,
+                    writer,
+                    raw.pass_received_raw_bytes,
+                    sysid=sysid,
+                    silence=silence,
+                    observe=observe,
+                    signing=signing,
+                )
             except Exception:
                 if writer is not None:
                     writer.close()

@@ -164,10 +164,16 @@ class PartnerFilter:
     rest. Not thread-safe: one receive thread calls :meth:`accept`.
     """
 
-    def __init__(self, sysid: int | None, silence: float = 3.0,
-                 fixed: tuple[str, int] | None = None, clock: Callable[[], float] = time.monotonic,
-                 name: str = "link", verifier: Verifier | None = None,
-                 partner_crc: bool = True) -> None:  # fmt: skip
+    def __init__(
+        self,
+        sysid: int | None,
+        silence: float = 3.0,
+        fixed: tuple[str, int] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        name: str = "link",
+        verifier: Verifier | None = None,
+        partner_crc: bool = True,
+    ) -> None:
         self.sysid, self.silence, self.clock, self.name = sysid, silence, clock, name
         # False: the latched partner's frames are passed on by their headers (sysid,
         # component, length; the signature when a key is set) without recomputing each CRC
@@ -191,8 +197,9 @@ class PartnerFilter:
         first = reason not in self.dropped
         self.dropped[reason] += n
         if first:  # once per reason at WARNING; the counters keep the rest
-            log.warning("%s: dropping %s (first from %s; counted from now on)", self.name,
-                        reason, addr)  # fmt: skip
+            log.warning(
+                "%s: dropping %s (first from %s; counted from now on)", self.name, reason, addr
+            )
 
     def _verified(self, fr: Frame | str) -> Frame | str:
         """``fr`` if its signature is valid (or no key is set), else the reason to drop it."""
@@ -227,16 +234,32 @@ class PartnerFilter:
             self.partner = addr
             if self.sysid is None:
                 self.sysid = first.sysid
-            log.info("%s: partner %s:%d latched (sysid %d, first valid frame msgid %d)",
-                     self.name, addr[0], addr[1], first.sysid, first.msgid)  # fmt: skip
+            log.info(
+                "%s: partner %s:%d latched (sysid %d, first valid frame msgid %d)",
+                self.name,
+                addr[0],
+                addr[1],
+                first.sysid,
+                first.msgid,
+            )
         elif addr != self.partner:
             quiet = now - self._heard
-            if (not self.fixed and quiet > self.silence
-                    and any(self._autopilot(fr, heartbeat=True) for fr in checked)):  # fmt: skip
-                log.warning("%s: partner re-latched %s:%d -> %s:%d (old partner silent %.1f s "
-                            "> %.1f s, HEARTBEAT of sysid %d from the new address: autopilot "
-                            "restarted?)", self.name, *self.partner, *addr, quiet, self.silence,
-                            self.sysid)  # fmt: skip
+            if (
+                not self.fixed
+                and quiet > self.silence
+                and any(self._autopilot(fr, heartbeat=True) for fr in checked)
+            ):
+                log.warning(
+                    "%s: partner re-latched %s:%d -> %s:%d (old partner silent %.1f s "
+                    "> %.1f s, HEARTBEAT of sysid %d from the new address: autopilot "
+                    "restarted?)",
+                    self.name,
+                    *self.partner,
+                    *addr,
+                    quiet,
+                    self.silence,
+                    self.sysid,
+                )
                 self.partner = addr
                 self.relatches += 1
             else:
@@ -272,8 +295,9 @@ class PartnerFilter:
                 self._drop("frames with truncated", addr=self.partner)
                 continue
             if self.verifier is not None and (why := self.verifier.check(raw)) is not None:
-                self._drop(f"frames with {'no signature' if why == UNSIGNED else why}",
-                           addr=self.partner)  # fmt: skip
+                self._drop(
+                    f"frames with {'no signature' if why == UNSIGNED else why}", addr=self.partner
+                )
             elif sysid != self.sysid:
                 self._drop(f"frames of sysid {sysid} (not {self.sysid})", addr=self.partner)
             elif compid != AUTOPILOT_COMPID:
@@ -327,9 +351,16 @@ class StateCheck:
     2 consecutive samples) or, on 2 consecutive samples, a violation.
     """
 
-    def __init__(self, max_airspeed: float = 30.0, speed_factor: float = 1.0,
-                 jitter_wall: float = 0.5, margin: float = 50.0, max_climb: float = 30.0,
-                 height_margin: float = 30.0, reboot_below: float = 5.0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        max_airspeed: float = 30.0,
+        speed_factor: float = 1.0,
+        jitter_wall: float = 0.5,
+        margin: float = 50.0,
+        max_climb: float = 30.0,
+        height_margin: float = 30.0,
+        reboot_below: float = 5.0,
+    ) -> None:
         self.max_airspeed, self.speed_factor = max_airspeed, speed_factor
         self.jitter_wall = jitter_wall
         self.margin, self.max_climb, self.height_margin = margin, max_climb, height_margin
@@ -379,11 +410,17 @@ class StateCheck:
             old, new = self._t, max(self._back)
             if all(b < self.reboot_below for b in self._back[-2:]):
                 self.reboots += 1
-                log.warning("autopilot clock restarted: %.1f s -> %.1f s (reboot %d)", old,
-                            new, self.reboots)  # fmt: skip
+                log.warning(
+                    "autopilot clock restarted: %.1f s -> %.1f s (reboot %d)",
+                    old,
+                    new,
+                    self.reboots,
+                )
             else:
-                self._flag(f"autopilot time went back from {old:.1f} s to {new:.1f} s "
-                           f"(more than the {self.tolerance:.1f} s jitter tolerance)")  # fmt: skip
+                self._flag(
+                    f"autopilot time went back from {old:.1f} s to {new:.1f} s "
+                    f"(more than the {self.tolerance:.1f} s jitter tolerance)"
+                )
             self._t, self._back, self._pos = new, [], None  # the new clock from now on
             self.epoch += 1
             return True
@@ -403,13 +440,17 @@ class StateCheck:
                 step = math.hypot(x - last[1], y - last[2])
                 limit = 3.0 * self.max_airspeed * dt + self.margin
                 if step > limit:
-                    self._flag(f"position jumped {step:.0f} m in {dt:.2f} s of autopilot time "
-                               f"(at most {limit:.0f} m possible)")  # fmt: skip
+                    self._flag(
+                        f"position jumped {step:.0f} m in {dt:.2f} s of autopilot time "
+                        f"(at most {limit:.0f} m possible)"
+                    )
                 climb = abs(h - last[3])
                 hlimit = self.max_climb * dt + self.height_margin
                 if climb > hlimit:
-                    self._flag(f"height jumped {climb:.0f} m in {dt:.2f} s of autopilot time "
-                               f"(at most {hlimit:.0f} m possible)")  # fmt: skip
+                    self._flag(
+                        f"height jumped {climb:.0f} m in {dt:.2f} s of autopilot time "
+                        f"(at most {hlimit:.0f} m possible)"
+                    )
             self._pos = (t, x, y, h)
 
     def speed(self, ground: float | None = None, air: float | None = None) -> None:
@@ -418,8 +459,10 @@ class StateCheck:
             top = 3.0 * self.max_airspeed
             for kind, v in (("ground speed", ground), ("airspeed", air)):
                 if v is not None and math.isfinite(v) and abs(v) > top:
-                    self._flag(f"{kind} {abs(v):.0f} m/s (more than 3 × the maximum airspeed "
-                               f"{self.max_airspeed:g} m/s)")  # fmt: skip
+                    self._flag(
+                        f"{kind} {abs(v):.0f} m/s (more than 3 × the maximum airspeed "
+                        f"{self.max_airspeed:g} m/s)"
+                    )
 
     def reset(self) -> None:
         """Forget the position history (after a recovery has set the vehicle up again)."""

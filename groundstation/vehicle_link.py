@@ -68,9 +68,13 @@ class ImplausibleStateError(LinkError):
     """Telemetry no aircraft can produce (a jump in position, height, speed or time)."""
 
 
-async def open_system(s: LinkSettings, where: str, *, trust_sysid: bool = True,
-                      observe: Callable[[Frame], None] | None = None
-                      ) -> tuple[Any, Any]:  # fmt: skip
+async def open_system(
+    s: LinkSettings,
+    where: str,
+    *,
+    trust_sysid: bool = True,
+    observe: Callable[[Frame], None] | None = None,
+) -> tuple[Any, Any]:
     """A MAVSDK instance (ground-station component) and the first autopilot on ``s.url``.
 
     A UDP URL's socket is the ground station's own (:class:`groundstation.tlog.UdpTap`): the
@@ -89,9 +93,14 @@ async def open_system(s: LinkSettings, where: str, *, trust_sysid: bool = True,
         sdk = Mavsdk(conf)
         url, hint = s.via, "through the link router: is the vehicle sending to its port?"
     elif uses_tap(s):
-        sdk = tapped_mavsdk(conf, s.tlog, sysid=s.sysid if trust_sysid else None,
-                            silence=s.link_timeout, observe=observe,
-                            signing=s.signing)  # fmt: skip
+        sdk = tapped_mavsdk(
+            conf,
+            s.tlog,
+            sysid=s.sysid if trust_sysid else None,
+            silence=s.link_timeout,
+            observe=observe,
+            signing=s.signing,
+        )
     elif s.signing is not None:  # MAVSDK 4.1 cannot sign: only the tap's UDP links can
         raise LinkError(f"{where}: MAVLink signing needs a udpin:// or udpout:// URL")
     else:
@@ -244,11 +253,15 @@ class VehicleLink:
         self.offboard = OffboardAsync(system)
         self.mission = MissionRawAsync(system)
         self._plugins = [self.offboard, self.mission, self.action, self.telemetry]
-        for stream, handler in (("attitude_euler", self._attitude), ("position", self._position),
-                                ("velocity_ned", self._velocity),
-                                ("fixedwing_metrics", self._airspeed),
-                                ("flight_mode", self._mode), ("armed", self._armed),
-                                ("in_air", self._in_air)):  # fmt: skip
+        for stream, handler in (
+            ("attitude_euler", self._attitude),
+            ("position", self._position),
+            ("velocity_ned", self._velocity),
+            ("fixedwing_metrics", self._airspeed),
+            ("flight_mode", self._mode),
+            ("armed", self._armed),
+            ("in_air", self._in_air),
+        ):
             self._subscribe(stream, handler)
 
     def _subscribe(self, stream: str, handler: Callable[[Any], None]) -> None:
@@ -315,18 +328,24 @@ class VehicleLink:
         default: the picture subscribes to nothing else.
         """
         t = self.telemetry
-        for setter, rate in ((t.set_rate_attitude_euler, hz), (t.set_rate_position, hz),
-                             (t.set_rate_fixedwing_metrics, hz / 2)):  # fmt: skip
+        for setter, rate in (
+            (t.set_rate_attitude_euler, hz),
+            (t.set_rate_position, hz),
+            (t.set_rate_fixedwing_metrics, hz / 2),
+        ):
             await self._retry(f"set telemetry rate {rate:g} Hz", functools.partial(setter, rate))
         # PX4's onboard-mode defaults send ~300 messages/s of streams the picture does not use
         # (ATTITUDE_QUATERNION 50 Hz, LOCAL_POSITION_NED 30 Hz, ...): stop them on this link
         # (SET_MESSAGE_INTERVAL −1); at high speed factors they only cost both ends time.
         # EXTENDED_SYS_STATE (in_air, wanted only around takeoff) from 5 Hz to 1 Hz: each one
         # is a Python callback, 500 a wall second at K = 100.
-        for setter, rate in ((t.set_rate_attitude_quaternion, -1.0),
-                             (t.set_rate_position_velocity_ned, -1.0),
-                             (t.set_rate_altitude, -1.0), (t.set_rate_raw_gps, -1.0),
-                             (t.set_rate_in_air, 1.0)):  # fmt: skip
+        for setter, rate in (
+            (t.set_rate_attitude_quaternion, -1.0),
+            (t.set_rate_position_velocity_ned, -1.0),
+            (t.set_rate_altitude, -1.0),
+            (t.set_rate_raw_gps, -1.0),
+            (t.set_rate_in_air, 1.0),
+        ):
             with contextlib.suppress(Exception):  # best effort: not every autopilot has all
                 async with asyncio.timeout(self.settings.command_timeout):
                     await setter(rate)
@@ -402,8 +421,7 @@ class VehicleLink:
         )
         self.tel.pos_time = self.tel.time  # how old it is: groundstation/freshness.py
         if not self._tapped and self.tel.time is not None:
-            x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg,
-                                           p.absolute_altitude_m)  # fmt: skip
+            x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
             self.check.position(self.tel.time, x, y, h, slack=self.check.tolerance)
         self._touch()
 
@@ -519,8 +537,10 @@ class VehicleLink:
             async with asyncio.timeout(self.settings.command_timeout):
                 await self.offboard.set_attitude(att)
         except TimeoutError:
-            raise LinkError(f"{self.where()}: set_attitude did not return within "
-                            f"{self.settings.command_timeout:g} s") from None  # fmt: skip
+            raise LinkError(
+                f"{self.where()}: set_attitude did not return within "
+                f"{self.settings.command_timeout:g} s"
+            ) from None
 
     async def start_offboard(self) -> None:
         """Switch to OFFBOARD (the setpoint stream must already run > 1 s at > 2 Hz)."""

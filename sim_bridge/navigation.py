@@ -85,6 +85,10 @@ class HoldController:
         self.params = params or NavParams()
         self.reset()
 
+    def set_params(self, params: NavParams) -> None:
+        """Fly with ``params`` from now on (the integrators are kept)."""
+        self.params = params
+
     def reset(self) -> None:
         """Forget the integrators and the height history (a new episode)."""
         self._pitch_i = 0.0
@@ -178,11 +182,23 @@ def npfg_lateral_accel(
 
 
 class LoiterController:
-    """NAV_LOITER_UNLIM: circle (x, y) m with ``radius`` m, ``direction`` +1 cw / -1 ccw."""
+    """NAV_LOITER_UNLIM: circle (x, y) m with ``radius`` m, ``direction`` +1 cw / -1 ccw.
 
-    def __init__(self, params: NavParams | None = None) -> None:
+    ``hold``: the hold controller to steer with (shared with other modes: one TECS, as PX4);
+    None: a new one.
+    """
+
+    def __init__(self, params: NavParams | None = None, hold: HoldController | None = None) -> None:
         self.params = params or NavParams()
-        self.hold = HoldController(self.params)
+        self.hold = hold if hold is not None else HoldController(self.params)
+
+    def set_params(self, params: NavParams) -> None:
+        """Circle with ``params`` from now on (its hold controller's are set separately)."""
+        self.params = params
+
+    def use_hold(self, hold: HoldController) -> None:
+        """Steer with ``hold`` from now on (keeps its integrators across a mode switch)."""
+        self.hold = hold
 
     def reset(self) -> None:
         """Forget the hold integrators."""
@@ -256,7 +272,7 @@ class GotoController:
         dx, dy = x - state.x, y - state.y
         if not self.reached and math.hypot(dx, dy) <= self.params.NAV_ACC_RAD:
             self.reached = True
-            self.loiter.hold = self.hold  # keep the integrators across the switch
+            self.loiter.use_hold(self.hold)  # keep the integrators across the switch
         if self.reached:
             return self.loiter.update(
                 state,

@@ -75,6 +75,10 @@ class SimClock:
         self.slipped += late * self.speed_factor
         return True
 
+    def advance(self) -> None:
+        """Count one physics step taken (simulation time moves on by ``dt``)."""
+        self.steps += 1
+
     def restart(self) -> None:
         """Start the schedule now: step 0 at the current wall time, no steps taken."""
         self._t0 = self._wall()

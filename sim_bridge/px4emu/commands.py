@@ -243,7 +243,7 @@ def _change_speed(node: EmulatedVehicle, speed: float) -> int:
     if speed <= 0:
         return R.MAV_RESULT_ACCEPTED
     lo, hi = node.params["FW_AIRSPD_MIN"], node.params["FW_AIRSPD_MAX"]
-    node.flight.airspeed_sp = min(max(speed, lo), hi)
+    node.flight.set_airspeed(min(max(speed, lo), hi))
     return R.MAV_RESULT_ACCEPTED
 
 
@@ -282,8 +282,7 @@ def _takeoff(node: EmulatedVehicle, alt_amsl: float) -> int:
     h = node.home[2] + node.params["MIS_TAKEOFF_ALT"]
     if math.isfinite(alt_amsl) and alt_amsl - node.geo.alt > node.home[2] + 5.0:
         h = alt_amsl - node.geo.alt
-    node.flight.takeoff_height = h
-    node.flight.takeoff_alt_given = math.isfinite(alt_amsl)
+    node.flight.set_takeoff(h, altitude_given=math.isfinite(alt_amsl))
     return node.try_set_mode(FlightMode.AUTO_TAKEOFF)
 
 
@@ -314,6 +313,6 @@ def _set_home(
         node.home = node.geo.to_local(lat, lon, alt)
     else:
         return R.MAV_RESULT_DENIED
-    node.flight.home = node.home
-    node.fence.home = (node.home[0], node.home[1])  # PX4 drops fence areas without home
+    node.flight.set_home(node.home)
+    node.fence.set_home((node.home[0], node.home[1]))  # PX4 drops fence areas without home
     return R.MAV_RESULT_ACCEPTED

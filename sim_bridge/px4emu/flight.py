@@ -103,8 +103,7 @@ class FlightController:
         self._nav_base = NavParams(trim_thrust=trim_thrust)
         self._nav_version = -1
         self.hold = HoldController(self._nav_base)
-        self.loiter_law = LoiterController(self._nav_base)
-        self.loiter_law.hold = self.hold  # one TECS for every mode, as PX4
+        self.loiter_law = LoiterController(self._nav_base, hold=self.hold)  # one TECS, as PX4
         self._sync_nav_params()
         self.on_reached = on_reached
         self.on_mode = on_mode
@@ -135,7 +134,8 @@ class FlightController:
             return
         p = self.params
         nav = replace(self._nav_base, **{n: p[n] for n in _NAV_PARAM_NAMES})
-        self.hold.params = self.loiter_law.params = nav
+        self.hold.set_params(nav)
+        self.loiter_law.set_params(nav)
         self._nav_version = p.version
 
     def _speed(self) -> float:
@@ -177,6 +177,36 @@ class FlightController:
         self.mission_finished = False
         if self.mode is FlightMode.AUTO_MISSION:
             self._start_item()
+
+    # -- what commands and setpoints set ------------------------------------------------
+    def set_home(self, home: tuple[float, float, float]) -> None:
+        """DO_SET_HOME: home is now local (x, y, height) m (RTL, landing, relative heights)."""
+        self.home = home
+
+    def set_airspeed(self, speed: float) -> None:
+        """DO_CHANGE_SPEED: the airspeed demand, m/s (flown clipped to FW_AIRSPD_MIN..MAX)."""
+        self.airspeed_sp = speed
+
+    def set_takeoff(self, height: float, *, altitude_given: bool) -> None:
+        """NAV_TAKEOFF: climb to ``height`` m (local frame); ``altitude_given``: the command
+        carried a finite altitude (else PX4 reports that it uses MIS_TAKEOFF_ALT)."""
+        self.takeoff_height = height
+        self.takeoff_alt_given = altitude_given
+
+    def consume_takeoff_alt_given(self) -> bool:
+        """Whether the last NAV_TAKEOFF carried an altitude; a launch consumes it (False after)."""
+        given, self.takeoff_alt_given = self.takeoff_alt_given, False
+        return given
+
+    def set_offboard_setpoint(self, sp: OffboardSetpoint) -> None:
+        """The latest accepted offboard setpoint (flown in OFFBOARD)."""
+        self.offboard_sp = sp
+
+    def consume_landed(self) -> bool:
+        """True once when the vehicle has landed (AUTO.LAND or a NAV_LAND item reached home
+        height); the flag is then cleared."""
+        landed, self.landed = self.landed, False
+        return landed
 
     # -- per physics step ----------------------------------------------------------------
     def update(self, s: VehicleState, dt: float) -> AttitudeSetpoint:
@@ -259,7 +289,7 @@ class FlightController:
     def _advance(self, s: VehicleState) -> None:
         self.on_reached(self.mission.current)
         if self.mission.current + 1 < len(self.mission.items):
-            self.mission.current += 1
+            self.mission.advance_current()
             self._start_item()
         else:
             self.mission_finished = True

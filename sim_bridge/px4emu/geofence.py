@@ -145,6 +145,11 @@ class FenceMonitor:
         self._pending: list[MissionItem] | None = None
         self._next_check = 0.0
 
+    def set_home(self, home: tuple[float, float]) -> None:
+        """Home moved to (x North, y East) m: checked against areas from the next load on (PX4
+        drops fence areas without home when it loads a fence)."""
+        self.home = home
+
     def load(self, items: list[MissionItem]) -> None:
         """Use the fence list ``items`` from the next check on (again only when the list object
         changes); the areas are validated then, against home and the position of that check."""

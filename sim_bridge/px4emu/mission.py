@@ -216,6 +216,11 @@ class MissionManager:
         self._changed()
         return True
 
+    def advance_current(self) -> None:
+        """Make the next item current as the flight reaches one (no change notification: the
+        mission itself is unchanged); the caller checks that there is a next item."""
+        self.current += 1
+
     def current_msg(self, *, active: bool, finished: bool = False) -> mavlink.MAVLink_message:
         """MISSION_CURRENT with total, mission_state and mission_mode."""
         # PX4 v1.16 send_mission_current: total = count or UINT16_MAX when there is no mission;

@@ -215,6 +215,10 @@ class OffboardMonitor:
         self.last, self.last_time = sp, now
         self.accepted += 1
 
+    def count_ignored(self) -> None:
+        """Count a setpoint frame with no usable field (no keep-alive, :attr:`Rejected.IGNORED`)."""
+        self.ignored += 1
+
     def switch_allowed(self, now: float, loss_timeout: float = 1.0) -> bool:
         """True if a valid setpoint arrived within ``loss_timeout`` (COM_OF_LOSS_T) s of ``now``.
 

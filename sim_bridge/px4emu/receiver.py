@@ -71,15 +71,13 @@ def _setpoint(v: EmulatedVehicle, msg, kind: str, link: MavlinkLink, now: float)
         sp = offboard.parse_position_local(msg)
     else:
         sp = offboard.parse_position_global(msg, v.geo.to_local, v.geo.to_global(*v.home)[2])
-    if isinstance(sp, OffboardSetpoint) and not _setpoint_ok(sp):
-        sp = Rejected.OUT_OF_RANGE
-    if sp is Rejected.OUT_OF_RANGE:
-        link.count_out_of_range()
+    if isinstance(sp, OffboardSetpoint) and _setpoint_ok(sp):
+        v.offboard.on_setpoint(sp, v.clock.sim_time)
+        v.flight.set_offboard_setpoint(sp)
     elif sp is Rejected.IGNORED:
-        v.offboard.ignored += 1
-    else:
-        v.offboard.on_setpoint(sp, v.clock.sim_time)  # type: ignore[arg-type]
-        v.flight.offboard_sp = sp  # type: ignore[assignment]
+        v.offboard.count_ignored()
+    else:  # Rejected.OUT_OF_RANGE, or a setpoint whose numbers are not finite or in range
+        link.count_out_of_range()
 
 
 def _setpoint_ok(sp: OffboardSetpoint) -> bool:

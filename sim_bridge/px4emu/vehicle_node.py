@@ -415,11 +415,11 @@ class EmulatedVehicle:
 
     def _maybe_launch(self) -> None:
         if self.armed and not self.launched and self.mode in _LAUNCH_MODES:
-            if self.mode is FlightMode.AUTO_TAKEOFF and not self.flight.takeoff_alt_given:
+            alt_given = self.flight.consume_takeoff_alt_given()
+            if self.mode is FlightMode.AUTO_TAKEOFF and not alt_given:
                 # navigator/takeoff.cpp set_takeoff_position: no finite altitude commanded
                 alt = self.params["MIS_TAKEOFF_ALT"]
                 self.statustext(f"Using default takeoff altitude: {alt:.1f} m")
-            self.flight.takeoff_alt_given = False
             self._launch(self.home[0], self.home[1], self.home[2] + LAUNCH_HEIGHT_M)
             self.statustext("Takeoff detected")  # Commander.cpp: land detector says airborne
 
@@ -517,10 +517,10 @@ class EmulatedVehicle:
             except Exception as exc:  # e.g. a flight-envelope error of the JSBSim model
                 self.crashes += 1
                 self.statustext(f"Crash: {exc}"[:50], R.MAV_SEVERITY_EMERGENCY)
-                self.clock.steps += 1
+                self.clock.advance()
                 self._disarm()
                 return
-        self.clock.steps += 1
+        self.clock.advance()
         if self.launched:
             state = self._model_state()
             # one sum is finite exactly when every term is (a NaN or ±inf anywhere spreads;
@@ -559,8 +559,7 @@ class EmulatedVehicle:
         action = int(self.params["GF_ACTION"])
         if self.fence.check(self._state.x, self._state.y, t, active=active, action=action):
             geofence.on_breach(self)
-        if self.flight.landed:
-            self.flight.landed = False
+        if self.flight.consume_landed():
             self.statustext("Landing detected")
             self._disarm()
         snap: list[telemetry.Snapshot] = []

@@ -23,11 +23,22 @@ signed — MAVLink 1, an id without CRC_EXTRA — is dropped and counted, never 
 every received frame is verified before MAVSDK sees it. With a tlog path both directions are
 recorded as QGroundControl does (:class:`groundstation.tlog.TlogWriter`).
 
+With faults (:class:`groundstation.link_faults.LinkFaults`: loss, delay, jitter, dup, reorder,
+cut, and a bandwidth limit in autopilot time at the route's speed factor) the router is the
+radio: faults act on the wire, outermost. *Down* faults take each datagram from the vehicle
+side (a frame, on a serial link) as it arrives, before signature checks and the partner
+filter; *up* faults take each frame MAVSDK sent after signing (and after the tlog, which
+records what the ground station sent), each as its own datagram. Frames a fault delays or
+queues are released by the select loop's timeout (the next release time; no busy wait). A
+direction without faults costs nothing: the route takes the code path it takes without.
+
 Protocol with the parent: one JSON line on stdin (``{"parent_pid": int, "routes": [{"name",
-"url", "sysid", "silence", "tlog", "key"}]}``; the key as hex, only there — never in argv, the
+"url", "sysid", "silence", "tlog", "key", "faults", "speed_factor"}]}``; ``faults`` as
+:meth:`LinkFaults.to_dict` gives it or null; the key as hex, only there — never in argv, the
 environment, a file or a log line); the router answers one line ``{"ready": {name: port}}`` (or
 ``{"error": "..."}`` and exit 2). It runs until stdin closes (the parent stopped it, or died),
-then writes ``{"stats": {name: {...}}}`` and exits 0. Every loop is bounded by a 0.2 s select.
+then writes ``{"stats": {name: {...}}}`` and exits 0. Every loop is bounded by a 0.2 s select
+(less when a delayed frame is due sooner).
 """
 
 from __future__ import annotations
@@ -35,6 +46,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import os
 import re
 import selectors
@@ -48,8 +60,9 @@ from pathlib import Path
 from typing import Any
 
 from common.signing import Signer, SigningKey, Verifier
+from groundstation.link_faults import FaultEngine, LinkFaults, engines
 from groundstation.tlog import TlogWriter
-from groundstation.trust import PartnerFilter, resolve
+from groundstation.trust import Frame, PartnerFilter, resolve
 
 log = logging.getLogger("evade.router")
 
@@ -132,6 +145,10 @@ class Route:
     pending: bytearray = field(default_factory=bytearray)  # MAVSDK's partial frame
     pending_serial: bytearray = field(default_factory=bytearray)  # the device's partial frame
     stats: Counter[str] = field(default_factory=Counter)
+    faults: LinkFaults | None = None
+    speed_factor: float = 1.0  # K: autopilot s per wall s (the faults' rate limit)
+    up: FaultEngine[None] | None = None  # None: no up faults (the plain path)
+    down: FaultEngine[tuple[str, int]] | None = None  # None: no down faults
 
     @property
     def port(self) -> int:
@@ -153,6 +170,10 @@ def _open_serial(dev: str, baud: int) -> int:
 def open_route(spec: dict[str, Any]) -> Route:
     """The vehicle side and MAVSDK's endpoint of one route spec (see the module doc)."""
     url, name = str(spec["url"]), str(spec["name"])
+    faults = LinkFaults.from_dict(spec["faults"]) if spec.get("faults") else None  # before any
+    speed_factor = float(spec.get("speed_factor", 1.0))  # socket is opened: nothing to leak
+    if not (math.isfinite(speed_factor) and speed_factor > 0):
+        raise ValueError(f"{name}: speed_factor must be > 0, got {speed_factor}")
     key = SigningKey(bytes.fromhex(spec["key"]), "per-run") if spec.get("key") else None
     verifier = Verifier(key) if key is not None else None
     sysid = spec.get("sysid")
@@ -185,6 +206,7 @@ def open_route(spec: dict[str, Any]) -> Route:
         raise ValueError(f"{url}: the router takes udpin://, udpout:// or serial:// URLs")
     route.signer = Signer(key) if key is not None else None
     route.tlog = TlogWriter(spec["tlog"]) if spec.get("tlog") else None
+    route.faults, route.speed_factor = faults, speed_factor
     return route
 
 
@@ -193,6 +215,11 @@ class Router:
 
     def __init__(self, routes: list[Route], parent_pid: int) -> None:
         self.routes, self.parent_pid = routes, parent_pid
+        t0 = time.monotonic()  # the faults' cut schedules count from here
+        for r in routes:
+            if r.faults is not None:
+                r.up, r.down = engines(r.faults, r.name, t0, r.speed_factor)
+        self.faulty = [r for r in routes if r.up is not None or r.down is not None]
         self.sel = selectors.DefaultSelector()
         for r in routes:
             self.sel.register(r.listener, selectors.EVENT_READ, ("accept", r))
@@ -206,7 +233,7 @@ class Router:
         """Route until the parent closes stdin."""
         while True:
             moved = 0
-            for sk, _ in self.sel.select(timeout=0.2):
+            for sk, _ in self.sel.select(timeout=self._timeout() if self.faulty else 0.2):
                 what, route = sk.data
                 if what == "parent":
                     if not os.read(sys.stdin.fileno(), 4096):
@@ -217,10 +244,31 @@ class Router:
                     moved += self._from_vehicle(route)
                 else:
                     self._from_mavsdk(route)
+            if self.faulty:
+                self._release()
             if 0 < moved < BATCH_DATAGRAMS:
                 # a few datagrams a wake: wait a moment so that the next wake takes more (one
                 # select, one write to MAVSDK per batch instead of per datagram)
                 time.sleep(BATCH_WAIT_S)
+
+    def _timeout(self) -> float:
+        """Wall s until the first delayed or queued datagram is due (at most 0.2)."""
+        first = 0.2 + time.monotonic()
+        for r in self.faulty:
+            for engine in (r.up, r.down):
+                t = engine.next_time() if engine is not None else None
+                if t is not None and t < first:
+                    first = t
+        return max(0.0, first - time.monotonic())
+
+    def _release(self) -> None:
+        """Pass on what the faults have released by now (both directions of each route)."""
+        now = time.monotonic()
+        for r in self.faulty:
+            if r.down is not None and (out := r.down.release(now)):
+                self._to_mavsdk(r, [fr for data, addr in out for fr in r.filter.accept(data, addr)])
+            if r.up is not None and (up := r.up.release(now)):
+                self._to_vehicle(r, [data for data, _ in up])
 
     def _accept(self, r: Route) -> None:
         conn, _ = r.listener.accept()
@@ -235,6 +283,8 @@ class Router:
 
     def _from_vehicle(self, r: Route) -> int:
         """Move what the vehicle sent to MAVSDK; the number of datagrams (or reads) taken."""
+        if r.down is not None:
+            return self._from_vehicle_faulty(r, r.down)
         frames = []
         taken = 0
         if r.udp is not None:
@@ -247,28 +297,62 @@ class Router:
                 frames += r.filter.accept(data, addr)
             r.stats["datagrams from the vehicle side"] += taken
         else:
-            try:
-                data = os.read(r.serial_fd, 65536)  # type: ignore[arg-type]
-            except BlockingIOError:
-                data = b""
-            r.pending_serial += data
-            taken = 1 if data else 0
+            taken = self._read_serial(r)
             for raw in stream_frames(r.pending_serial):
                 frames += r.filter.accept(raw, ("serial", 0))
+        if frames:
+            self._to_mavsdk(r, frames)
+        return taken
+
+    def _read_serial(self, r: Route) -> int:
+        """Append what the device has to ``r.pending_serial``; 1 if it had bytes, else 0."""
+        assert r.serial_fd is not None
+        try:
+            data = os.read(r.serial_fd, 65536)
+        except BlockingIOError:
+            data = b""
+        r.pending_serial += data
+        return 1 if data else 0
+
+    def _from_vehicle_faulty(self, r: Route, down: FaultEngine[tuple[str, int]]) -> int:
+        """:meth:`_from_vehicle` through the down faults: each datagram (a serial link: each
+        frame) enters them as it arrives; what they release goes to the partner filter."""
+        now = time.monotonic()
+        out: list[tuple[bytes, tuple[str, int]]] = []
+        taken = 0
+        if r.udp is not None:
+            for _ in range(64):
+                try:
+                    data, addr = r.udp.recvfrom(65535)
+                except OSError:
+                    break
+                taken += 1
+                out += down.push(data, now, addr)
+            r.stats["datagrams from the vehicle side"] += taken
+        else:
+            taken = self._read_serial(r)
+            for raw in stream_frames(r.pending_serial):
+                out += down.push(raw, now, ("serial", 0))
+        frames = [fr for data, addr in out for fr in r.filter.accept(data, addr)]
+        if frames:
+            self._to_mavsdk(r, frames)
+        return taken
+
+    def _to_mavsdk(self, r: Route, frames: list[Frame]) -> None:
+        """Write ``frames`` (the partner filter's) to MAVSDK in one write, and to the tlog."""
         if not frames:
-            return taken
+            return
         raw = b"".join(fr.raw for fr in frames)
         if r.tlog is not None:
             r.tlog.write(raw)
         if r.client is None:
             r.stats["frames before MAVSDK connected"] += len(frames)
-            return taken
+            return
         try:
             r.client.sendall(raw)
             r.stats["frames to MAVSDK"] += len(frames)
         except OSError:
             r.stats["frames lost: MAVSDK not reading"] += len(frames)
-        return taken
 
     def _from_mavsdk(self, r: Route) -> None:
         assert r.client is not None
@@ -298,24 +382,39 @@ class Router:
             return
         if r.signer is not None and r.filter.verifier is not None:
             r.filter.verifier.observe_own(r.signer.timestamp)
-        data = b"".join(out)
         if r.tlog is not None:
-            r.tlog.write(data)
-        dest = r.filter.destination()
+            r.tlog.write(b"".join(out))
+        if r.up is None:
+            self._to_vehicle(r, out)
+            return
+        now = time.monotonic()  # the up faults: each frame is its own datagram on the wire
+        self._to_vehicle(r, [data for frame in out for data, _ in r.up.push(frame, now, None)])
+
+    def _to_vehicle(self, r: Route, frames: list[bytes]) -> None:
+        """Send ``frames`` to the vehicle: one datagram (one datagram each with up faults) to
+        the latched partner, or one write to the device."""
+        if not frames:
+            return
         if r.udp is not None:
+            dest = r.filter.destination()
             if dest is None:
-                r.stats["frames to the vehicle before its partner latched (dropped)"] += len(out)
+                r.stats["frames to the vehicle before its partner latched (dropped)"] += len(frames)
                 return
             with contextlib.suppress(OSError):  # the vehicle went away: MAVSDK's timeouts
-                r.udp.sendto(data, dest)
+                if r.up is None:
+                    r.udp.sendto(b"".join(frames), dest)
+                else:
+                    for frame in frames:
+                        r.udp.sendto(frame, dest)
         else:
+            assert r.serial_fd is not None
             with contextlib.suppress(OSError):
-                os.write(r.serial_fd, data)  # type: ignore[arg-type]
-        r.stats["frames to the vehicle"] += len(out)
+                os.write(r.serial_fd, b"".join(frames))
+        r.stats["frames to the vehicle"] += len(frames)
 
     def stats(self) -> dict[str, dict[str, Any]]:
-        """Each route's counters and its partner filter's drops."""
-        out = {}
+        """Each route's counters and its partner filter's drops (and its faults' counters)."""
+        out: dict[str, dict[str, Any]] = {}
         for r in self.routes:
             f = r.filter
             out[r.name] = {
@@ -324,6 +423,14 @@ class Router:
                 "partner": None if f.partner is None else list(f.partner),
                 "signing": r.signer is not None,
             }  # fmt: skip
+            if r.faults is not None:  # per direction: the engine's counters (None: no faults)
+                faults: dict[str, Any] = {
+                    "spec": r.faults.describe(),
+                    "speed_factor": r.speed_factor,
+                }
+                for d, engine in (("up", r.up), ("down", r.down)):
+                    faults[d] = engine.stats() if engine is not None else None
+                out[r.name]["faults"] = faults
         return out
 
     def close(self) -> None:

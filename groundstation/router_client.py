@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import math
 import os
 import subprocess
 import sys
@@ -23,6 +24,7 @@ from types import TracebackType
 from typing import IO, Any
 
 from common.signing import SigningKey
+from groundstation.link_faults import LinkFaults
 
 
 class RouterError(RuntimeError):
@@ -41,6 +43,11 @@ class RouteSpec:
         silence: wall seconds a latched UDP partner must be silent before a re-latch.
         tlog: record both directions to this file (None: no tlog).
         key: MAVLink 2 signing key (None: no signing).
+        faults: the link's faults (None: none; :mod:`groundstation.link_faults`), applied by
+            the router on the wire: up after signing, down before verification and the
+            partner filter.
+        speed_factor: K, autopilot seconds per wall second of the run: the faults'
+            ``rate_bps`` and ``queue_s`` are autopilot time (the others wall time).
     """
 
     name: str
@@ -49,12 +56,20 @@ class RouteSpec:
     silence: float = 3.0
     tlog: str | None = None
     key: SigningKey | None = None
+    faults: LinkFaults | None = None
+    speed_factor: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.speed_factor) and self.speed_factor > 0):
+            raise ValueError(f"{self.name}: speed_factor must be > 0, got {self.speed_factor}")
 
     def plain(self) -> dict[str, Any]:
         """The route as the router's stdin takes it (the key as hex, for that pipe only)."""
         return {"name": self.name, "url": self.url, "sysid": self.sysid,
                 "silence": self.silence, "tlog": self.tlog,
-                "key": None if self.key is None else self.key.secret.hex()}  # fmt: skip
+                "key": None if self.key is None else self.key.secret.hex(),
+                "faults": None if self.faults is None else self.faults.to_dict(),
+                "speed_factor": self.speed_factor}  # fmt: skip
 
 
 class LinkRouter:
@@ -178,11 +193,14 @@ class LinkRouter:
 
 @contextlib.contextmanager
 def routed(links: list[Any], *, key: SigningKey | None = None, tlog_dir: Path | None = None,
-           log_path: str | Path | None = None) -> Any:  # fmt: skip
+           log_path: str | Path | None = None, faults: LinkFaults | None = None,
+           speed_factor: float = 1.0) -> Any:  # fmt: skip
     """Start one router for ``links`` (:class:`~groundstation.vehicle_link.VehicleLink`, not
     yet connected) and point each link's MAVSDK at it (``settings.via``); the router then owns
-    their URLs, signs with ``key`` and records ``<tlog_dir>/<name>.tlog``. Yields the router;
-    stops it on exit (its final counters in ``router.final_stats``)."""
+    their URLs, signs with ``key``, records ``<tlog_dir>/<name>.tlog`` and applies ``faults``
+    to every link (each link its own random streams, by its name) at speed factor
+    ``speed_factor``. Yields the router; stops it on exit (its final counters in
+    ``router.final_stats``)."""
     import dataclasses
 
     specs = [
@@ -191,6 +209,8 @@ def routed(links: list[Any], *, key: SigningKey | None = None, tlog_dir: Path | 
             silence=link.settings.link_timeout,
             key=key if key is not None else link.settings.signing,
             tlog=str(tlog_dir / f"{link.settings.name}.tlog") if tlog_dir is not None else None,
+            faults=faults if faults is not None and faults.active else None,
+            speed_factor=speed_factor,
         )
         for link in links
     ]  # fmt: skip

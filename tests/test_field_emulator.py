@@ -56,11 +56,9 @@ def test_fence_parsing_and_inside_rule():
 
 def _airborne(action):
     v = EmulatedVehicle(VehicleConfig(params={"GF_ACTION": action}))
-    v._launch(0.0, 0.0, 100.0)
-    v.armed = True
-    v.flight.enter(FlightMode.AUTO_LOITER, v.state())  # loiters NAV_LOITER_RAD 80 m around (0, 0)
+    v.commander.start_airborne(0.0, 0.0, 100.0)  # loiters NAV_LOITER_RAD 80 m around (0, 0)
     texts = []
-    v.statustext = lambda text, severity=6: texts.append(text)
+    v.outbox.statustext = lambda text, severity=6: texts.append(text)
     return v, texts
 
 
@@ -97,10 +95,11 @@ def test_breach_runs_gf_action(action, mode, armed, text):
     _until_breach(v)
     if action != 4:  # (termination puts the model back at home)
         assert math.hypot(v.state().x, v.state().y) > 40  # it is outside
-    assert v.fence.breaches == 1 and v.mode is mode and v.armed is armed
+    assert v.fence.breaches == 1 and v.mode is mode and v.commander.armed is armed
     assert texts[:1] == ([text] if text else [])
     if action == 4:
-        assert v.terminated and v.try_arm() == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        assert v.commander.terminated
+        assert v.commander.try_arm() == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
 
 
 def test_breach_is_reported_once_while_outside():
@@ -153,9 +152,9 @@ def test_land_action_ends_landed_and_disarmed():
     v.mission.lists[1] = _poly(SMALL)
     for _ in range(200):  # ≤ 200 s of simulation time
         _steps(v, 100)
-        if not v.armed:
+        if not v.commander.armed:
             break
-    assert not v.armed and "Landing detected" in texts
+    assert not v.commander.armed and "Landing detected" in texts
 
 
 def test_sensor_state_becomes_simulator_parameters():
@@ -166,7 +165,7 @@ def test_sensor_state_becomes_simulator_parameters():
     assert "SIM_GPS_FIX=1.0" in args and "SIM_BAT_PCT=20.0" in args
     assert not any("SIM_" in a for a in EmulatorConfig().cli_args())
     v = EmulatedVehicle(emu.vehicle_configs()[0])
-    snap = v._snapshot()
+    snap = v.telemetry.snapshot()
     from sim_bridge.px4emu.telemetry import build
 
     gps, status = build("GPS_RAW_INT", snap), build("SYS_STATUS", snap)

@@ -263,23 +263,19 @@ def test_steps_shorter_than_a_frame_carry_the_fraction_over() -> None:
 def test_emulator_flies_the_default_rate_under_its_0_01_s_steps() -> None:
     """The emulated PX4 steps its model every 0.01 s: JSBSim at 50 Hz keeps the clock's time,
     and the ATTITUDE yaw rate (over the model's own frame) stays smooth in a steady loiter."""
-    from common.px4_modes import FlightMode
     from sim_bridge.px4emu.vehicle_config import VehicleConfig
     from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 
     node = EmulatedVehicle(VehicleConfig(dynamics="jsbsim", airborne=True, start_height=100.0))
-    node.send_all = lambda *a, **k: None  # type: ignore[method-assign]
-    node.send_heartbeat = lambda *a, **k: None  # type: ignore[method-assign]
-    node._launch(0.0, 0.0, 100.0)
-    node.armed = True
-    node.flight.enter(FlightMode.AUTO_LOITER, node._state)
-    assert node.clock.dt == pytest.approx(0.01) and node.model.fdm_rate_hz == 50.0
+    node.commander.start_airborne(0.0, 0.0, 100.0)  # (no sockets: nothing is sent)
+    model = node.airframe.model
+    assert node.clock.dt == pytest.approx(0.01) and model.fdm_rate_hz == 50.0
     rates = []
     for i in range(2500):  # 25 s: reach the loiter circle, then 5 s steady
         node._step(node.clock.dt)
         if i >= 2000:
-            rates.append(node._yawspeed)
-    assert node.crashes == 0
-    assert node.model.state().time == pytest.approx(node.clock.sim_time, abs=0.011)
+            rates.append(node.airframe.yawspeed)
+    assert node.airframe.crashes == 0
+    assert model.state().time == pytest.approx(node.clock.sim_time, abs=0.011)
     assert 5.0 < np.mean(rates) < 20.0  # a loiter turn, deg/s
     assert np.ptp(rates) < 0.5  # no 0 / 2x flicker between frames

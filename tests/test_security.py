@@ -177,7 +177,7 @@ async def test_commands_from_foreign_sysids_obeyed_as_px4_and_broadcast_ignored(
             # broadcast (target_system 0) disarm: ignored, no ack, still armed
             disarm = mavlink.MAVLink_command_long_message(0, 0, 400, 0, 0, 21196, *[0] * 5)
             sock.sendto(disarm.pack(foe), dest)
-            assert await _ack(sock, 400, 0.5) is None and v.armed
+            assert await _ack(sock, 400, 0.5) is None and v.commander.armed
         finally:
             sock.close()
 
@@ -629,18 +629,16 @@ def _vehicle_and_acks():
 def test_do_set_mode_non_finite_params_change_nothing_as_px4() -> None:
     """Commander.cpp ``(uint8_t)cmd.param2``: inf/NaN → 0 on x86-64 SITL, no such main mode:
     ACCEPTED (twice: the receiver's, Commander's) and the mode stays."""
-    from sim_bridge.px4emu.commands import handle_command
-
     v, link, acks = _vehicle_and_acks()
     mode = v.mode
     flag = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     for params in ((flag, math.inf, 0), (flag, -math.inf, 0), (flag, math.nan, 0),
                    (math.inf, 3, 0), (math.nan, 3, 0), (flag, 3e9, 0)):  # fmt: skip
         acks.clear()
-        handle_command(v, link, _command(mavlink.MAV_CMD_DO_SET_MODE, *params))
+        v.commands.handle(link, _command(mavlink.MAV_CMD_DO_SET_MODE, *params))
         assert acks == [mavlink.MAV_RESULT_ACCEPTED] * 2, params
         assert v.mode is mode, params
-    handle_command(v, link, _command(mavlink.MAV_CMD_DO_SET_MODE, flag, 3 + 256, 0))  # low byte
+    v.commands.handle(link, _command(mavlink.MAV_CMD_DO_SET_MODE, flag, 3 + 256, 0))  # low byte
     assert v.mode.name == "POSCTL"
 
 
@@ -656,13 +654,11 @@ def test_do_set_mode_non_finite_params_change_nothing_as_px4() -> None:
 def test_set_message_interval_as_px4(interval_us: float, result: int, after) -> None:
     """mavlink_receiver.cpp ``set_message_interval`` and mavlink_main.cpp
     ``configure_stream``: the stream's interval after SET_MESSAGE_INTERVAL(ATTITUDE, x)."""
-    from sim_bridge.px4emu.commands import handle_command
-
     v, link, acks = _vehicle_and_acks()
-    sched = v.streams[link.name]
+    sched = v.telemetry.scheduler(link.name)
     default = sched.interval["ATTITUDE"]
     sched.interval["ATTITUDE"] = 0.5  # not the default, so "default" is seen to be set
-    handle_command(v, link, _command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+    v.commands.handle(link, _command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                                      mavlink.MAVLINK_MSG_ID_ATTITUDE, interval_us))  # fmt: skip
     assert acks == [result]
     want = default if after == "default" else after
@@ -672,19 +668,17 @@ def test_set_message_interval_as_px4(interval_us: float, result: int, after) -> 
 def test_set_message_interval_failures_as_px4() -> None:
     """HEARTBEAT, no stream for the id, param3/param4/param7 ≠ 0 → FAILED, nothing changes;
     param1 is rounded as ``(int)(param1 + 0.5f)``."""
-    from sim_bridge.px4emu.commands import handle_command
-
     v, link, acks = _vehicle_and_acks()
-    sched = v.streams[link.name]
+    sched = v.telemetry.scheduler(link.name)
     before = dict(sched.interval)
     att = mavlink.MAVLINK_MSG_ID_ATTITUDE
     cmd = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
     for params in ((0, 1000.0), (math.nan, 1000.0), (9999, 1000.0), (att, 1000.0, 1),
                    (att, 1000.0, math.nan, 1), (att, 1000.0, 0, 0, 0, 0, 2)):  # fmt: skip
         acks.clear()
-        handle_command(v, link, _command(cmd, *params))
+        v.commands.handle(link, _command(cmd, *params))
         assert acks == [mavlink.MAV_RESULT_FAILED], params
     assert sched.interval == before
     acks.clear()
-    handle_command(v, link, _command(cmd, att - 0.4, 100_000.0, 0.4, 0.4, 0, 0, 0.4))
+    v.commands.handle(link, _command(cmd, att - 0.4, 100_000.0, 0.4, 0.4, 0, 0, 0.4))
     assert acks == [mavlink.MAV_RESULT_ACCEPTED] and sched.interval["ATTITUDE"] == 0.1

@@ -90,23 +90,24 @@ def _fly(v: EmulatedVehicle, seconds: float) -> None:
 
 
 def _arm_and_fly(v: EmulatedVehicle, seconds: float) -> None:
-    assert v.try_arm() == 0
-    assert v.try_set_mode(FlightMode.AUTO_TAKEOFF) == 0  # launches
+    assert v.commander.try_arm() == 0
+    assert v.commander.try_set_mode(FlightMode.AUTO_TAKEOFF) == 0  # launches
     _fly(v, seconds)
 
 
 def test_one_ulog_per_arming_with_px4_topics_changing_over_the_flight(tmp_path: Path) -> None:
     v = _vehicle(tmp_path)
-    assert v.flight_log is not None and not v.flight_log.active
+    fl = v.recorder.logger
+    assert fl is not None and not fl.active
     _fly(v, 1.0)  # disarmed: no file (SDLOG_MODE 0 logs while armed)
     assert not list((tmp_path / "log").glob("**/*.ulg"))
     _arm_and_fly(v, 40.0)
-    assert v.try_disarm(force=True) == 0
+    assert v.commander.try_disarm(force=True) == 0
     _arm_and_fly(v, 5.0)
     v.params.set("NAV_LOITER_RAD", 150.0)
     _fly(v, 1.0)
-    v._stop_flight_log()  # as EmulatedVehicle.stop
-    files = v.flight_log.files
+    v.recorder.stop()  # as EmulatedVehicle.stop
+    files = fl.files
     assert len(files) == 2 and all(f.exists() for f in files)
     today = files[0].parent.name
     assert dt.date.fromisoformat(today) and files[0].parent.parent == tmp_path / "log"
@@ -151,8 +152,8 @@ def test_one_ulog_per_arming_with_px4_topics_changing_over_the_flight(tmp_path: 
 def test_a_log_that_cannot_be_written_stops_logging_not_the_vehicle(tmp_path: Path) -> None:
     v = _vehicle(tmp_path)
     (tmp_path / "log").write_text("a file where the directory should be")
-    assert v.try_arm() == 0  # mkdir fails: logged, logging off
-    assert v.flight_log is None and v.armed
+    assert v.commander.try_arm() == 0  # mkdir fails: logged, logging off
+    assert v.recorder.logger is None and v.commander.armed
     _fly(v, 0.5)
 
 
@@ -283,7 +284,7 @@ def test_erase_deletes_every_listed_log_and_the_list(tmp_path: Path) -> None:
 def test_a_file_being_written_is_listed_at_its_size_on_disk(tmp_path: Path) -> None:
     v = _vehicle(tmp_path)
     _arm_and_fly(v, 30.0)
-    fl = v.flight_log
+    fl = v.recorder.logger
     assert fl is not None and fl.active
     h, sent = _handler(tmp_path / "log")
     h.handle(_Msg("LOG_REQUEST_LIST", start=0, end=0xFFFF))

@@ -15,13 +15,19 @@ Start N vehicles from Python::
 
 or from the shell: ``python -m sim_bridge --vehicles 2``.
 
-Modules: :mod:`.link` (the one place frames are parsed), :mod:`.receiver` (routing of what
-arrives), :mod:`.modes`, :mod:`.commands`, :mod:`.mission`, :mod:`.params`, :mod:`.offboard`,
-:mod:`.telemetry`, :mod:`.clock`, :mod:`.geo`, :mod:`.config` (one vehicle's settings and flight
-model), :mod:`.flight` (what each mode flies, through :mod:`sim_bridge.navigation`),
-:mod:`.flight_log` + :mod:`.ulog_writer` (a ULog per arming), :mod:`.log_handler` (the MAVLink
-log protocol: LOG_REQUEST_LIST/DATA),
-:mod:`.vehicle_node` (one vehicle), :mod:`.runner` (N vehicles).
+Modules. One vehicle: :mod:`.vehicle_node` (its parts wired together, its tasks and physics
+step), :mod:`.vehicle_config` (its settings and flight model). Its parts: :mod:`.airframe` (the
+flight model and ground truth), :mod:`.flight` (what each mode flies, through
+:mod:`sim_bridge.navigation`), :mod:`.commander` (arming, modes, launch, home) with
+:mod:`.heartbeat`, :mod:`.failsafe` (offboard loss, geofence breach) with :mod:`.geofence`,
+:mod:`.mission` (the mission protocol) and :mod:`.mission_control` (its validity and progress),
+:mod:`.offboard` (setpoint rules and stream), :mod:`.params`, :mod:`.streams` (telemetry per
+link) over :mod:`.telemetry` (the messages and rates), :mod:`.receiver` (routing of what
+arrives) and :mod:`.commands` (COMMAND_LONG/INT), :mod:`.outbox` (sending on every link),
+:mod:`.recorder` + :mod:`.flight_log` + :mod:`.ulog_writer` (a ULog per arming),
+:mod:`.log_handler` (the MAVLink log protocol: LOG_REQUEST_LIST/DATA). Links and time:
+:mod:`.udp_link` (the one place frames are parsed), :mod:`.signing`, :mod:`.clock`, :mod:`.geo`,
+:mod:`.state_log` (ground truth for the harness). N vehicles: :mod:`.emulator`.
 """
 
 from sim_bridge.px4emu.emulator import (

@@ -38,22 +38,26 @@ GLOBAL_POSITION_INT/HOME_POSITION is refused, never accepted), loiter radius ≤
 float) is DENIED as in ``handle_message_command_long``. Two commands read any value as PX4
 v1.16 does instead: DO_SET_MODE casts its params to uint8 (a non-finite one is mode 0: nothing
 changes, ACCEPTED, :func:`_px4_uint8`) and SET_MESSAGE_INTERVAL takes PX4's thresholds (any
-negative interval off, 0 / tiny / NaN default, :func:`_set_message_interval`).
+negative interval off, 0 / tiny / NaN default, :meth:`CommandHandler._set_message_interval`).
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.geodesy import GeoOrigin
 from common.px4_modes import FlightMode, MainMode, from_main_sub
+from sim_bridge.px4emu.airframe import Airframe
+from sim_bridge.px4emu.commander import Commander
+from sim_bridge.px4emu.flight import FlightController
+from sim_bridge.px4emu.mission_control import MissionControl
+from sim_bridge.px4emu.outbox import Outbox
+from sim_bridge.px4emu.params import ParamStore
+from sim_bridge.px4emu.streams import TelemetryStreams
 from sim_bridge.px4emu.telemetry import c_int, f32
-
-if TYPE_CHECKING:
-    from sim_bridge.px4emu.udp_link import MavlinkLink
-    from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
+from sim_bridge.px4emu.udp_link import MavlinkLink
 
 R = mavlink
 FORCE_MAGIC = 21196
@@ -84,132 +88,9 @@ def target_ok(node_sysid: int, node_compid: int, cmd: int, system: int, componen
     return system == node_sysid and component in (node_compid, 0)
 
 
-def handle_command(node: EmulatedVehicle, link: MavlinkLink, msg: mavlink.MAVLink_message) -> None:
-    """Execute one COMMAND_LONG/COMMAND_INT and send its COMMAND_ACK (wall clock, at once)."""
-    is_int = msg.get_type() == "COMMAND_INT"
-    cmd = int(msg.command)
-    if not target_ok(link.sysid, link.compid, cmd, msg.target_system, msg.target_component):
-        return  # PX4: "Ignore command …", no ack
-    lo, hi = _INT32_MAX_F
-    if not is_int and lo <= msg.param5 <= hi and lo <= msg.param6 <= hi:
-        link.count_out_of_range()
-        link.send(
-            mavlink.MAVLink_command_ack_message(
-                cmd, R.MAV_RESULT_DENIED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-            )
-        )
-        return
-    p = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
-    if is_int:
-        lat = msg.x * 1e-7 if msg.x != 0 else math.nan
-        lon = msg.y * 1e-7 if msg.y != 0 else math.nan
-        alt = float(msg.z)
-        frame = int(msg.frame)
-    else:
-        lat, lon, alt = float(msg.param5), float(msg.param6), float(msg.param7)
-        frame = R.MAV_FRAME_GLOBAL
-    after = None
-    before = None
-    result: int | None = R.MAV_RESULT_UNSUPPORTED
-
-    def ack(res: int) -> None:
-        link.send(mavlink.MAVLink_command_ack_message(
-            cmd, res, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))  # fmt: skip
-
-    if cmd == R.MAV_CMD_COMPONENT_ARM_DISARM:
-        action = round(p[0]) if _finite(p[0]) else None
-        if action == 1:
-            result = node.try_arm()
-        elif action == 0:
-            result = node.try_disarm(force=_finite(p[1]) and round(p[1]) == FORCE_MAGIC)
-        else:
-            # PX4 v1.16 Commander.cpp: a CRITICAL STATUSTEXT and no COMMAND_ACK at all (the
-            # result stays UNSUPPORTED, which Commander leaves to other modules to answer)
-            node.statustext(f"Unsupported ARM_DISARM param: {p[0]:.3f}", R.MAV_SEVERITY_CRITICAL)
-            result = None
-    elif cmd == R.MAV_CMD_DO_SET_MODE:
-        # PX4 v1.16: mavlink_receiver.cpp acks DO_SET_MODE ACCEPTED when it forwards it to
-        # Commander; Commander then acks the outcome (a second COMMAND_ACK)
-        ack(R.MAV_RESULT_ACCEPTED)
-        result = _set_mode(node, p)
-    elif cmd in (R.MAV_CMD_REQUEST_MESSAGE, R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
-        msg_id = int(p[0]) if cmd == R.MAV_CMD_REQUEST_MESSAGE and _finite(p[0]) else 148
-        if node.can_send_once(msg_id):
-            result = R.MAV_RESULT_ACCEPTED
-
-            def after() -> None:
-                node.send_once(msg_id, link)
-        else:
-            result = R.MAV_RESULT_DENIED
-    elif cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
-        result = _set_message_interval(node, link, p, alt)
-    elif cmd == R.MAV_CMD_GET_MESSAGE_INTERVAL:
-        # get_message_interval: MESSAGE_INTERVAL first (0 for an unknown stream), then ACCEPTED
-        iv = node.streams[link.name].interval_us(int(p[0])) if _finite(p[0]) else None
-        iv = 0 if iv is None else max(-1, min(iv, 2**31 - 1))  # interval_us is an int32
-        result = R.MAV_RESULT_ACCEPTED
-        msg_id = int(p[0]) if _finite(p[0]) else 0
-
-        def before() -> None:
-            link.send(mavlink.MAVLink_message_interval_message(msg_id, iv))
-    elif cmd == R.MAV_CMD_DO_CHANGE_SPEED:
-        result = _change_speed(node, p[1]) if _finite(p[1]) else R.MAV_RESULT_DENIED
-    elif cmd == R.MAV_CMD_DO_REPOSITION:
-        result = _reposition(node, lat, lon, alt, p[2], frame)
-    elif cmd == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-        result = node.try_set_mode(FlightMode.AUTO_RTL)
-    elif cmd == R.MAV_CMD_NAV_TAKEOFF:
-        result = _takeoff(node, alt)
-    elif cmd == R.MAV_CMD_MISSION_START:
-        first = int(p[0]) if _finite(p[0]) and p[0] >= 0 else None
-        result = _mission_start(node, first)
-    elif cmd == R.MAV_CMD_DO_SET_MISSION_CURRENT:
-        ok = _finite(p[0]) and node.set_mission_current(int(p[0]))
-        result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
-    elif cmd == R.MAV_CMD_DO_SET_HOME:
-        result = _set_home(node, use_current=p[0] > 0.5, lat=lat, lon=lon, alt=alt)
-
-    if result == R.MAV_RESULT_DENIED:
-        link.count_out_of_range()
-    if before is not None:
-        before()
-    if result is not None:
-        ack(result)
-    if after is not None:
-        after()
-
-
 _PX4_AUTO_SUBS = frozenset({0, 2, 3, 4, 5, 6, 8, 9, *range(11, 19)})
 """AUTO sub modes Commander.cpp knows (0 = MISSION; TAKEOFF … LAND, FOLLOW_TARGET, PRECLAND,
 EXTERNAL1..8); any other is "Unsupported auto mode"."""
-
-
-def _set_mode(node: EmulatedVehicle, p: list[float]) -> int:
-    """DO_SET_MODE as Commander.cpp: custom (main, sub) or the base-mode flags. An unknown main
-    mode changes nothing and is ACCEPTED (no desired nav state: TRANSITION_NOT_CHANGED); an
-    unknown AUTO sub mode is refused with "Unsupported auto mode" (CRITICAL) and
-    TEMPORARILY_REJECTED (its ``main_ret = TRANSITION_DENIED``, measured on PX4 v1.16 SITL); a
-    mode the emulator does not fly is ACCEPTED and ignored. Each param is read with
-    :func:`_px4_uint8`, so a non-finite or huge one is mode 0: no mode (param2 = inf: ACCEPTED,
-    nothing changes, as on PX4 v1.16 SITL)."""
-    base, main, sub = (_px4_uint8(v) for v in p[:3])
-    if base & R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        if main == MainMode.AUTO and sub not in _PX4_AUTO_SUBS:
-            node.statustext("Unsupported auto mode", R.MAV_SEVERITY_CRITICAL)
-            return R.MAV_RESULT_TEMPORARILY_REJECTED
-        mode = from_main_sub(main, sub)
-    elif base & R.MAV_MODE_FLAG_AUTO_ENABLED:
-        mode = FlightMode.AUTO_MISSION
-    elif base & R.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED:
-        if base & R.MAV_MODE_FLAG_GUIDED_ENABLED:
-            mode = FlightMode.POSCTL
-        elif base & R.MAV_MODE_FLAG_STABILIZE_ENABLED:
-            mode = FlightMode.STABILIZED
-        else:
-            mode = FlightMode.MANUAL
-    else:
-        mode = None
-    return R.MAV_RESULT_ACCEPTED if mode is None else node.try_set_mode(mode)
 
 
 def _px4_uint8(v: float) -> int:
@@ -220,99 +101,248 @@ def _px4_uint8(v: float) -> int:
     return c_int(v) & 0xFF
 
 
-def _set_message_interval(
-    node: EmulatedVehicle, link: MavlinkLink, p: list[float], p7: float
-) -> int:
-    """MAV_CMD_SET_MESSAGE_INTERVAL as PX4 v1.16 ``MavlinkReceiver::set_message_interval``
-    (src/modules/mavlink/mavlink_receiver.cpp), called with ``(int)(param1 + 0.5f)``: HEARTBEAT,
-    a finite param3, param4 or param7 that rounds to non-zero (not supported), or an id without
-    a stream is FAILED; else the interval (param2, :func:`.telemetry.px4_stream_interval_us`:
-    any negative off, 0 / ±1e-30 / NaN the default rate) is set and ACCEPTED."""
-    msg_id = c_int(f32(p[0] + 0.5))
-    if msg_id == R.MAVLINK_MSG_ID_HEARTBEAT:
-        return R.MAV_RESULT_FAILED
-    if any(_finite(v) and c_int(f32(v + 0.5)) != 0 for v in (p[2], p[3], p7)):
-        return R.MAV_RESULT_FAILED
-    if msg_id == 0 or not node.set_message_interval(link, msg_id, p[1]):
-        return R.MAV_RESULT_FAILED
-    return R.MAV_RESULT_ACCEPTED
+class CommandHandler:
+    """Executes one vehicle's COMMAND_LONG / COMMAND_INT (see the module docstring).
 
+    Args:
+        commander: arming, modes, takeoff, reposition, home.
+        mission_control: the mission's validity and current item.
+        telemetry: REQUEST_MESSAGE answers and stream intervals.
+        flight: the airspeed demand (DO_CHANGE_SPEED).
+        airframe: where the vehicle is (NaN fields of DO_REPOSITION, DO_SET_HOME here).
+        outbox: the vehicle's links (STATUSTEXT).
+        params: its parameters.
+        geo: the local frame's origin (lat/lon/alt AMSL ⇄ local).
+    """
 
-def _change_speed(node: EmulatedVehicle, speed: float) -> int:
-    """DO_CHANGE_SPEED airspeed (m/s); -1 or 0 keeps the current one."""
-    if speed <= 0:
+    def __init__(
+        self,
+        *,
+        commander: Commander,
+        mission_control: MissionControl,
+        telemetry: TelemetryStreams,
+        flight: FlightController,
+        airframe: Airframe,
+        outbox: Outbox,
+        params: ParamStore,
+        geo: GeoOrigin,
+    ) -> None:
+        self._commander = commander
+        self._mission = mission_control
+        self._telemetry = telemetry
+        self._flight = flight
+        self._airframe = airframe
+        self._outbox = outbox
+        self._params = params
+        self._geo = geo
+
+    def handle(self, link: MavlinkLink, msg: mavlink.MAVLink_message) -> None:
+        """Execute one COMMAND_LONG/COMMAND_INT received on ``link`` and send its COMMAND_ACK
+        there (wall clock, at once)."""
+        is_int = msg.get_type() == "COMMAND_INT"
+        cmd = int(msg.command)
+        if not target_ok(link.sysid, link.compid, cmd, msg.target_system, msg.target_component):
+            return  # PX4: "Ignore command …", no ack
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+
+        def ack(res: int) -> None:
+            link.send(mavlink.MAVLink_command_ack_message(cmd, res, 0, 0, *src))
+
+        lo, hi = _INT32_MAX_F
+        if not is_int and lo <= msg.param5 <= hi and lo <= msg.param6 <= hi:
+            link.count_out_of_range()
+            ack(R.MAV_RESULT_DENIED)
+            return
+        p = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
+        if is_int:
+            lat = msg.x * 1e-7 if msg.x != 0 else math.nan
+            lon = msg.y * 1e-7 if msg.y != 0 else math.nan
+            alt = float(msg.z)
+            frame = int(msg.frame)
+        else:
+            lat, lon, alt = float(msg.param5), float(msg.param6), float(msg.param7)
+            frame = R.MAV_FRAME_GLOBAL
+        after = None
+        before = None
+        result: int | None = R.MAV_RESULT_UNSUPPORTED
+        commander = self._commander
+
+        if cmd == R.MAV_CMD_COMPONENT_ARM_DISARM:
+            action = round(p[0]) if _finite(p[0]) else None
+            if action == 1:
+                result = commander.try_arm()
+            elif action == 0:
+                result = commander.try_disarm(force=_finite(p[1]) and round(p[1]) == FORCE_MAGIC)
+            else:
+                # PX4 v1.16 Commander.cpp: a CRITICAL STATUSTEXT and no COMMAND_ACK at all (the
+                # result stays UNSUPPORTED, which Commander leaves to other modules to answer)
+                self._outbox.statustext(
+                    f"Unsupported ARM_DISARM param: {p[0]:.3f}", R.MAV_SEVERITY_CRITICAL
+                )
+                result = None
+        elif cmd == R.MAV_CMD_DO_SET_MODE:
+            # PX4 v1.16: mavlink_receiver.cpp acks DO_SET_MODE ACCEPTED when it forwards it to
+            # Commander; Commander then acks the outcome (a second COMMAND_ACK)
+            ack(R.MAV_RESULT_ACCEPTED)
+            result = self._set_mode(p)
+        elif cmd in (R.MAV_CMD_REQUEST_MESSAGE, R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
+            msg_id = int(p[0]) if cmd == R.MAV_CMD_REQUEST_MESSAGE and _finite(p[0]) else 148
+            if self._telemetry.can_send_once(msg_id):
+                result = R.MAV_RESULT_ACCEPTED
+
+                def after() -> None:
+                    self._telemetry.send_once(msg_id, link)
+            else:
+                result = R.MAV_RESULT_DENIED
+        elif cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_message_interval(link, p, alt)
+        elif cmd == R.MAV_CMD_GET_MESSAGE_INTERVAL:
+            # get_message_interval: MESSAGE_INTERVAL first (0 for an unknown stream), then
+            # ACCEPTED
+            iv = self._telemetry.interval_us(link, int(p[0])) if _finite(p[0]) else None
+            iv = 0 if iv is None else max(-1, min(iv, 2**31 - 1))  # interval_us is an int32
+            result = R.MAV_RESULT_ACCEPTED
+            msg_id = int(p[0]) if _finite(p[0]) else 0
+
+            def before() -> None:
+                link.send(mavlink.MAVLink_message_interval_message(msg_id, iv))
+        elif cmd == R.MAV_CMD_DO_CHANGE_SPEED:
+            result = self._change_speed(p[1]) if _finite(p[1]) else R.MAV_RESULT_DENIED
+        elif cmd == R.MAV_CMD_DO_REPOSITION:
+            result = self._reposition(lat, lon, alt, p[2], frame)
+        elif cmd == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            result = commander.try_set_mode(FlightMode.AUTO_RTL)
+        elif cmd == R.MAV_CMD_NAV_TAKEOFF:
+            result = self._takeoff(alt)
+        elif cmd == R.MAV_CMD_MISSION_START:
+            first = int(p[0]) if _finite(p[0]) and p[0] >= 0 else None
+            result = self._mission_start(first)
+        elif cmd == R.MAV_CMD_DO_SET_MISSION_CURRENT:
+            ok = _finite(p[0]) and self._mission.set_current(int(p[0]))
+            result = R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED
+        elif cmd == R.MAV_CMD_DO_SET_HOME:
+            result = self._set_home(use_current=p[0] > 0.5, lat=lat, lon=lon, alt=alt)
+
+        if result == R.MAV_RESULT_DENIED:
+            link.count_out_of_range()
+        if before is not None:
+            before()
+        if result is not None:
+            ack(result)
+        if after is not None:
+            after()
+
+    def _set_mode(self, p: list[float]) -> int:
+        """DO_SET_MODE as Commander.cpp: custom (main, sub) or the base-mode flags. An unknown
+        main mode changes nothing and is ACCEPTED (no desired nav state:
+        TRANSITION_NOT_CHANGED); an unknown AUTO sub mode is refused with "Unsupported auto
+        mode" (CRITICAL) and TEMPORARILY_REJECTED (its ``main_ret = TRANSITION_DENIED``,
+        measured on PX4 v1.16 SITL); a mode the emulator does not fly is ACCEPTED and ignored.
+        Each param is read with :func:`_px4_uint8`, so a non-finite or huge one is mode 0: no
+        mode (param2 = inf: ACCEPTED, nothing changes, as on PX4 v1.16 SITL)."""
+        base, main, sub = (_px4_uint8(v) for v in p[:3])
+        if base & R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            if main == MainMode.AUTO and sub not in _PX4_AUTO_SUBS:
+                self._outbox.statustext("Unsupported auto mode", R.MAV_SEVERITY_CRITICAL)
+                return R.MAV_RESULT_TEMPORARILY_REJECTED
+            mode = from_main_sub(main, sub)
+        elif base & R.MAV_MODE_FLAG_AUTO_ENABLED:
+            mode = FlightMode.AUTO_MISSION
+        elif base & R.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED:
+            if base & R.MAV_MODE_FLAG_GUIDED_ENABLED:
+                mode = FlightMode.POSCTL
+            elif base & R.MAV_MODE_FLAG_STABILIZE_ENABLED:
+                mode = FlightMode.STABILIZED
+            else:
+                mode = FlightMode.MANUAL
+        else:
+            mode = None
+        return R.MAV_RESULT_ACCEPTED if mode is None else self._commander.try_set_mode(mode)
+
+    def _set_message_interval(self, link: MavlinkLink, p: list[float], p7: float) -> int:
+        """MAV_CMD_SET_MESSAGE_INTERVAL as PX4 v1.16 ``MavlinkReceiver::set_message_interval``
+        (src/modules/mavlink/mavlink_receiver.cpp), called with ``(int)(param1 + 0.5f)``:
+        HEARTBEAT, a finite param3, param4 or param7 that rounds to non-zero (not supported), or
+        an id without a stream is FAILED; else the interval (param2,
+        :func:`.telemetry.px4_stream_interval_us`: any negative off, 0 / ±1e-30 / NaN the
+        default rate) is set and ACCEPTED."""
+        msg_id = c_int(f32(p[0] + 0.5))
+        if msg_id == R.MAVLINK_MSG_ID_HEARTBEAT:
+            return R.MAV_RESULT_FAILED
+        if any(_finite(v) and c_int(f32(v + 0.5)) != 0 for v in (p[2], p[3], p7)):
+            return R.MAV_RESULT_FAILED
+        if msg_id == 0 or not self._telemetry.set_message_interval(link, msg_id, p[1]):
+            return R.MAV_RESULT_FAILED
         return R.MAV_RESULT_ACCEPTED
-    lo, hi = node.params["FW_AIRSPD_MIN"], node.params["FW_AIRSPD_MAX"]
-    node.flight.set_airspeed(min(max(speed, lo), hi))
-    return R.MAV_RESULT_ACCEPTED
 
+    def _change_speed(self, speed: float) -> int:
+        """DO_CHANGE_SPEED airspeed (m/s); -1 or 0 keeps the current one."""
+        if speed <= 0:
+            return R.MAV_RESULT_ACCEPTED
+        lo, hi = self._params["FW_AIRSPD_MIN"], self._params["FW_AIRSPD_MAX"]
+        self._flight.set_airspeed(min(max(speed, lo), hi))
+        return R.MAV_RESULT_ACCEPTED
 
-def _reposition(
-    node: EmulatedVehicle, lat: float, lon: float, alt: float, radius: float, frame: int
-) -> int:
-    """DO_REPOSITION: loiter at the point (NaN fields: current position/height); DENIED for an
-    infinite or out-of-range latitude, longitude, altitude or radius."""
-    if math.isinf(lat) or math.isinf(lon) or (not math.isnan(alt) and not alt_ok(alt)):
-        return R.MAV_RESULT_DENIED
-    if not math.isnan(radius) and not (_finite(radius) and abs(radius) <= RADIUS_MAX_M):
-        return R.MAV_RESULT_DENIED
-    s = node.state()
-    if math.isfinite(lat) and math.isfinite(lon):
-        if abs(lat) > 90 or abs(lon) > 180:
+    def _reposition(self, lat: float, lon: float, alt: float, radius: float, frame: int) -> int:
+        """DO_REPOSITION: loiter at the point (NaN fields: current position/height); DENIED for
+        an infinite or out-of-range latitude, longitude, altitude or radius."""
+        if math.isinf(lat) or math.isinf(lon) or (not math.isnan(alt) and not alt_ok(alt)):
             return R.MAV_RESULT_DENIED
-        x, y, _ = node.geo.to_local(lat, lon)
-    else:
-        x, y = s.x, s.y
-    if not math.isfinite(alt):
-        h = s.height
-    elif frame in (R.MAV_FRAME_GLOBAL_RELATIVE_ALT, R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
-        h = node.home[2] + alt
-    else:
-        h = alt - node.geo.alt
-    node.flight.reposition(x, y, h, radius)
-    node.send_heartbeat()
-    return R.MAV_RESULT_ACCEPTED
+        if not math.isnan(radius) and not (_finite(radius) and abs(radius) <= RADIUS_MAX_M):
+            return R.MAV_RESULT_DENIED
+        s = self._airframe.state
+        if math.isfinite(lat) and math.isfinite(lon):
+            if abs(lat) > 90 or abs(lon) > 180:
+                return R.MAV_RESULT_DENIED
+            x, y, _ = self._geo.to_local(lat, lon)
+        else:
+            x, y = s.x, s.y
+        if not math.isfinite(alt):
+            h = s.height
+        elif frame in (R.MAV_FRAME_GLOBAL_RELATIVE_ALT, R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            h = self._commander.home[2] + alt
+        else:
+            h = alt - self._geo.alt
+        self._commander.reposition(x, y, h, radius)
+        return R.MAV_RESULT_ACCEPTED
 
+    def _takeoff(self, alt_amsl: float) -> int:
+        """NAV_TAKEOFF to ``alt_amsl`` (NaN: MIS_TAKEOFF_ALT above home; infinite or out of
+        range: DENIED)."""
+        if not math.isnan(alt_amsl) and not alt_ok(alt_amsl):
+            return R.MAV_RESULT_DENIED
+        home_h = self._commander.home[2]
+        h = home_h + self._params["MIS_TAKEOFF_ALT"]
+        if math.isfinite(alt_amsl) and alt_amsl - self._geo.alt > home_h + 5.0:
+            h = alt_amsl - self._geo.alt
+        return self._commander.takeoff(h, altitude_given=math.isfinite(alt_amsl))
 
-def _takeoff(node: EmulatedVehicle, alt_amsl: float) -> int:
-    """NAV_TAKEOFF to ``alt_amsl`` (NaN: MIS_TAKEOFF_ALT above home; infinite or out of
-    range: DENIED)."""
-    if not math.isnan(alt_amsl) and not alt_ok(alt_amsl):
-        return R.MAV_RESULT_DENIED
-    h = node.home[2] + node.params["MIS_TAKEOFF_ALT"]
-    if math.isfinite(alt_amsl) and alt_amsl - node.geo.alt > node.home[2] + 5.0:
-        h = alt_amsl - node.geo.alt
-    node.flight.set_takeoff(h, altitude_given=math.isfinite(alt_amsl))
-    return node.try_set_mode(FlightMode.AUTO_TAKEOFF)
+    def _mission_start(self, first: int | None) -> int:
+        """MISSION_START from item ``first`` (None: current), as Commander.cpp: DENIED with
+        "Mission start denied! No valid mission" unless a mission passed its feasibility check
+        (``auto_mission_missing``), DENIED for an item out of range; then AUTO.MISSION and
+        arm."""
+        if not self._mission.valid():
+            self._outbox.statustext(
+                "Mission start denied! No valid mission", R.MAV_SEVERITY_CRITICAL
+            )
+            return R.MAV_RESULT_DENIED
+        if first is not None and not self._mission.jump_to(first):
+            return R.MAV_RESULT_DENIED
+        result = self._commander.try_set_mode(FlightMode.AUTO_MISSION)
+        if result == R.MAV_RESULT_ACCEPTED and not self._commander.armed:
+            result = self._commander.try_arm()  # "switch to AUTO_MISSION and ARM"
+        return result
 
-
-def _mission_start(node: EmulatedVehicle, first: int | None) -> int:
-    """MISSION_START from item ``first`` (None: current), as Commander.cpp: DENIED with "Mission
-    start denied! No valid mission" unless a mission passed its feasibility check
-    (``auto_mission_missing``), DENIED for an item out of range; then AUTO.MISSION and arm."""
-    if not node.mission_valid():
-        node.statustext("Mission start denied! No valid mission", R.MAV_SEVERITY_CRITICAL)
-        return R.MAV_RESULT_DENIED
-    if first is not None and not node.mission.set_current(first):
-        return R.MAV_RESULT_DENIED
-    result = node.try_set_mode(FlightMode.AUTO_MISSION)
-    if result == R.MAV_RESULT_ACCEPTED and not node.armed:
-        result = node.try_arm()  # "switch to AUTO_MISSION and ARM"
-    return result
-
-
-def _set_home(
-    node: EmulatedVehicle, *, use_current: bool, lat: float, lon: float, alt: float
-) -> int:
-    """DO_SET_HOME: here, or at lat/lon/alt (all finite, in range, else DENIED as PX4's
-    Commander for non-finite values; an altitude outside [ALT_MIN_M, ALT_MAX_M] too)."""
-    if use_current:
-        s = node.state()
-        node.home = (s.x, s.y, s.height)
-    elif _finite(lat) and _finite(lon) and abs(lat) <= 90 and abs(lon) <= 180 and alt_ok(alt):
-        node.home = node.geo.to_local(lat, lon, alt)
-    else:
-        return R.MAV_RESULT_DENIED
-    node.flight.set_home(node.home)
-    node.fence.set_home((node.home[0], node.home[1]))  # PX4 drops fence areas without home
-    return R.MAV_RESULT_ACCEPTED
+    def _set_home(self, *, use_current: bool, lat: float, lon: float, alt: float) -> int:
+        """DO_SET_HOME: here, or at lat/lon/alt (all finite, in range, else DENIED as PX4's
+        Commander for non-finite values; an altitude outside [ALT_MIN_M, ALT_MAX_M] too)."""
+        if use_current:
+            s = self._airframe.state
+            home = (s.x, s.y, s.height)
+        elif _finite(lat) and _finite(lon) and abs(lat) <= 90 and abs(lon) <= 180 and alt_ok(alt):
+            home = self._geo.to_local(lat, lon, alt)
+        else:
+            return R.MAV_RESULT_DENIED
+        self._commander.set_home(home)
+        return R.MAV_RESULT_ACCEPTED

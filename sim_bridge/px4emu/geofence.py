@@ -28,8 +28,8 @@ Breach and action (``GF_ACTION``, ``geofence_params.c``: 0 None, 1 Warning, 2 Ho
 ``GEOFENCE_CHECK_INTERVAL_US`` = 200 ms). A breach is the change from inside to outside; the
 action runs once per breach (PX4's failsafe, ``commander/failsafe/failsafe.cpp``
 ``fromGfActParam``, clears on a mode change or disarm and is not re-triggered meanwhile), with
-a STATUSTEXT. Unlike PX4's failsafe framework (COM_FAIL_ACT_T) the action is not delayed by a
-hold first.
+a STATUSTEXT (:mod:`.failsafe` runs it). Unlike PX4's failsafe framework (COM_FAIL_ACT_T) the
+action is not delayed by a hold first.
 """
 
 from __future__ import annotations
@@ -37,16 +37,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import TYPE_CHECKING
-
-from pymavlink.dialects.v20 import common as mavlink
 
 from common.geodesy import GeoOrigin
-from common.px4_modes import FlightMode
 from sim_bridge.px4emu.mission import MissionItem
-
-if TYPE_CHECKING:
-    from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 
 POLY_INCLUSION = 5001  # MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
 POLY_EXCLUSION = 5002
@@ -189,26 +182,3 @@ class FenceMonitor:
             self.breaches += 1
             return True
         return False
-
-
-def on_breach(v: EmulatedVehicle) -> None:
-    """Run GF_ACTION for a breach of vehicle ``v`` (STATUSTEXT first, as PX4 reports it)."""
-    action = int(v.params["GF_ACTION"])
-    if action == GeofenceAction.NONE:
-        return
-    critical = mavlink.MAV_SEVERITY_CRITICAL
-    if action == GeofenceAction.WARNING:
-        v.statustext("Geofence violation: warning only", mavlink.MAV_SEVERITY_WARNING)
-    elif action == GeofenceAction.HOLD:
-        v.statustext("Geofence violation: Hold", critical)
-        v.try_set_mode(FlightMode.AUTO_LOITER)
-    elif action == GeofenceAction.RETURN:
-        v.statustext("Geofence violation: Return", critical)
-        v.try_set_mode(FlightMode.AUTO_RTL)
-    elif action == GeofenceAction.LAND:
-        v.statustext("Geofence violation: Land", critical)
-        v.try_set_mode(FlightMode.AUTO_LAND)
-    elif action == GeofenceAction.TERMINATE:
-        v.statustext("Geofence violation: Flight termination", mavlink.MAV_SEVERITY_EMERGENCY)
-        v.terminated = True  # outputs off: the model stops flying; no re-arm until restart
-        v.try_disarm(force=True)

@@ -26,12 +26,12 @@ AUTOPILOT_VERSION has no FTP capability bit).
   only what it lists, so nothing else in the folder (stray files, deeper folders, symlinks and
   what they point to) is touched (issue 23).
 
-Sending happens in :meth:`LogHandler.pump`, called by the vehicle's log task every 10 ms wall
-(``vehicle_node.LOG_PUMP_S``); PX4 sends up to 256 KiB per MAVLink loop iteration, the emulator
-:data:`BURST_FRAMES` frames per call (at most 1,600 frames, 144 kB, a second), so a transfer
-never holds up the physics and a Python ground station on a loaded machine loses few frames
-(measured: MAVProxy 1.8.75 beside K = 5 telemetry at load 17 on 2 cores lost half of them at
-twice this rate; ground stations re-request what they miss).
+Sending happens in :meth:`LogHandler.pump`, called by the vehicle's log task
+(:meth:`LogService.serve`) every :data:`PUMP_S` (10 ms) wall; PX4 sends up to 256 KiB per
+MAVLink loop iteration, the emulator :data:`BURST_FRAMES` frames per call (at most 1,600
+frames, 144 kB, a second), so a transfer never holds up the physics and a Python ground station
+on a loaded machine loses few frames (measured: MAVProxy 1.8.75 beside K = 5 telemetry at load
+17 on 2 cores lost half of them at twice this rate; ground stations re-request what they miss).
 
 Deviations, none a client can rely on: a file that shrank under a transfer ends the transfer
 with a LOG_DATA of count 0 (PX4 would resend it forever); a data request after LOG_ERASE for the
@@ -40,10 +40,11 @@ id that was being sent finds no file (PX4 dereferences its closed file).
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import enum
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
@@ -56,6 +57,8 @@ CHUNK = 90
 BURST_FRAMES = 16
 """LOG_ENTRY / LOG_DATA frames sent per :meth:`LogHandler.pump` call."""
 NO_ID = 0xFFFF
+PUMP_S = 0.01
+"""Wall seconds between bursts of a log transfer (:meth:`LogService.serve`)."""
 
 
 class State(enum.Enum):
@@ -265,3 +268,43 @@ class LogHandler:
         self._id = NO_ID
         self._size = 0
         self._offset = 0
+
+
+class LogService:
+    """The log protocol on every link of one vehicle: a :class:`LogHandler` per link and the
+    task that sends their bursts.
+
+    Args:
+        log_dir: the vehicle's log directory (None: the vehicle keeps no logs).
+        senders: each link's send function, by link name.
+    """
+
+    def __init__(
+        self,
+        log_dir: str | Path | None,
+        senders: Mapping[str, Callable[[mavlink.MAVLink_message], None]],
+    ) -> None:
+        self._handlers = {name: LogHandler(log_dir, send) for name, send in senders.items()}
+        self._work = asyncio.Event()
+        """Set when a log request arrived (wakes :meth:`serve`)."""
+
+    def handle(self, link_name: str, msg: mavlink.MAVLink_message) -> None:
+        """A LOG_* message received on link ``link_name`` (other messages are ignored)."""
+        if self._handlers[link_name].handle(msg):
+            self._work.set()
+
+    async def serve(self) -> None:
+        """The log task: send what the handlers have to send, a burst every :data:`PUMP_S`."""
+        handlers = list(self._handlers.values())
+        while True:
+            await self._work.wait()
+            self._work.clear()
+            while any(h.busy for h in handlers):
+                for h in handlers:
+                    h.pump()
+                await asyncio.sleep(PUMP_S)
+
+    def close(self) -> None:
+        """Close the files being sent."""
+        for h in self._handlers.values():
+            h.close()

@@ -10,74 +10,158 @@ TIMESYNC requests answered with simulation time.
 Frames for an unknown parameter, a bad index or an out-of-range value are counted on the link
 as out of range and otherwise dropped. Setpoints are validated before they reach the vehicle:
 finite, |x|, |y| ≤ :data:`LOCAL_MAX_M` and a height within the commands' altitude range
-(:func:`sim_bridge.px4emu.commands.alt_ok`); anything else is counted as out of range and is no
+(:func:`.commands.alt_ok`); anything else is counted as out of range and is no
 keep-alive of the offboard stream (PX4 drops non-finite setpoints the same way).
 """
 
 from __future__ import annotations
 
 import math
-import time
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sim_bridge.px4emu import commands, offboard
-from sim_bridge.px4emu.offboard import OffboardSetpoint, Rejected
-from sim_bridge.px4emu.params import decode_value
-
-if TYPE_CHECKING:
-    from sim_bridge.px4emu.udp_link import MavlinkLink
-    from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
+from common.geodesy import GeoOrigin
+from sim_bridge.px4emu import offboard
+from sim_bridge.px4emu.clock import SimClock
+from sim_bridge.px4emu.commands import CommandHandler, alt_ok
+from sim_bridge.px4emu.flight import FlightController
+from sim_bridge.px4emu.log_handler import LogService
+from sim_bridge.px4emu.mission import MissionManager
+from sim_bridge.px4emu.mission_control import MissionControl
+from sim_bridge.px4emu.offboard import OffboardMonitor, OffboardSetpoint, Rejected
+from sim_bridge.px4emu.outbox import Outbox
+from sim_bridge.px4emu.params import ParamStore, decode_value
+from sim_bridge.px4emu.udp_link import MavlinkLink
 
 R = mavlink
 LOCAL_MAX_M = 1e6
 """Largest |x| or |y| of a position setpoint in the local frame, m."""
+_SETPOINTS = frozenset(
+    {"SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"}
+)
 
 
-def dispatch(v: EmulatedVehicle, msg: mavlink.MAVLink_message, link: MavlinkLink) -> None:
-    """Handle one received message (anything unexpected is counted on ``link``, never raised
-    past the caller's guard)."""
-    kind = msg.get_type()
-    now = time.monotonic()
-    if kind in ("COMMAND_LONG", "COMMAND_INT"):
-        commands.handle_command(v, link, msg)
-    elif kind.startswith("MISSION_"):
-        if kind == "MISSION_SET_CURRENT":
-            if not v.set_mission_current(int(msg.seq)):
+class HomeSource(Protocol):
+    """Where home is (GLOBAL_RELATIVE_ALT_INT setpoints are relative to it)."""
+
+    @property
+    def home(self) -> tuple[float, float, float]:
+        """Local home (x, y, height) m."""
+        ...
+
+
+class Receiver:
+    """Routes what one vehicle receives to the part that handles it (see the module docstring).
+
+    Args:
+        commands: executes COMMAND_LONG / COMMAND_INT.
+        mission: the mission protocol.
+        mission_control: MISSION_SET_CURRENT.
+        offboard: the offboard setpoint stream.
+        flight: flies the accepted setpoints.
+        params: the parameter store.
+        logs: the log protocol of each link.
+        outbox: the vehicle's links (a PARAM_SET is echoed on all of them).
+        clock: the vehicle's simulation clock (mission timers, setpoint times, TIMESYNC).
+        geo: the local frame's origin.
+        home: where home is.
+    """
+
+    def __init__(
+        self,
+        *,
+        commands: CommandHandler,
+        mission: MissionManager,
+        mission_control: MissionControl,
+        offboard: OffboardMonitor,
+        flight: FlightController,
+        params: ParamStore,
+        logs: LogService,
+        outbox: Outbox,
+        clock: SimClock,
+        geo: GeoOrigin,
+        home: HomeSource,
+    ) -> None:
+        self._commands = commands
+        self._mission = mission
+        self._mission_control = mission_control
+        self._offboard = offboard
+        self._flight = flight
+        self._params = params
+        self._logs = logs
+        self._outbox = outbox
+        self._clock = clock
+        self._geo = geo
+        self._home = home
+
+    def dispatch(self, msg: mavlink.MAVLink_message, link: MavlinkLink) -> None:
+        """Handle one message received on ``link`` (anything unexpected is counted on
+        ``link``, never raised past the caller's guard)."""
+        kind = msg.get_type()
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            self._commands.handle(link, msg)
+        elif kind.startswith("MISSION_"):
+            if kind == "MISSION_SET_CURRENT":
+                if not self._mission_control.set_current(int(msg.seq)):
+                    link.count_out_of_range()
+            elif not self._mission.handle(msg, link.send, self._clock.sim_time):  # PX4: hrt
                 link.count_out_of_range()
-        elif not v.mission.handle(msg, link.send, v.clock.sim_time):  # PX4 time, as hrt
+        elif kind in _SETPOINTS:
+            self._setpoint(msg, kind, link)
+        elif kind.startswith("PARAM_"):
+            self._param(msg, kind, link)
+        elif kind.startswith("LOG_"):  # mavlink_receiver.cpp: to the link's MavlinkLogHandler
+            self._logs.handle(link.name, msg)
+        elif kind == "PING":
+            if msg.target_system == 0 and msg.target_component == 0:
+                src = (msg.get_srcSystem(), msg.get_srcComponent())
+                link.send(R.MAVLink_ping_message(msg.time_usec, msg.seq, *src))
+        elif kind == "TIMESYNC" and msg.tc1 == 0:
+            tc1 = max(1, self._clock.time_usec * 1000)  # ns of simulation time
+            link.send(R.MAVLink_timesync_message(tc1, msg.ts1))
+
+    def _setpoint(self, msg: mavlink.MAVLink_message, kind: str, link: MavlinkLink) -> None:
+        if kind == "SET_ATTITUDE_TARGET":
+            sp = offboard.parse_attitude_target(msg)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            sp = offboard.parse_position_local(msg)
+        else:
+            home_alt = self._geo.to_global(*self._home.home)[2]
+            sp = offboard.parse_position_global(msg, self._geo.to_local, home_alt)
+        if isinstance(sp, OffboardSetpoint) and _setpoint_ok(sp):
+            self._offboard.on_setpoint(sp, self._clock.sim_time)
+            self._flight.set_offboard_setpoint(sp)
+        elif sp is Rejected.IGNORED:
+            self._offboard.count_ignored()
+        else:  # Rejected.OUT_OF_RANGE, or a setpoint whose numbers are not finite or in range
             link.count_out_of_range()
-    elif kind in ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
-                  "SET_POSITION_TARGET_GLOBAL_INT"):  # fmt: skip
-        _setpoint(v, msg, kind, link, now)
-    elif kind.startswith("PARAM_"):
-        _param(v, msg, kind, link)
-    elif kind.startswith("LOG_"):  # mavlink_receiver.cpp: to the link's MavlinkLogHandler
-        if v.log_handlers[link.name].handle(msg):
-            v.log_work.set()
-    elif kind == "PING":
-        if msg.target_system == 0 and msg.target_component == 0:
-            src = (msg.get_srcSystem(), msg.get_srcComponent())
-            link.send(R.MAVLink_ping_message(msg.time_usec, msg.seq, *src))
-    elif kind == "TIMESYNC" and msg.tc1 == 0:
-        link.send(R.MAVLink_timesync_message(max(1, v.clock.time_usec * 1000), msg.ts1))
 
-
-def _setpoint(v: EmulatedVehicle, msg, kind: str, link: MavlinkLink, now: float) -> None:
-    if kind == "SET_ATTITUDE_TARGET":
-        sp = offboard.parse_attitude_target(msg)
-    elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-        sp = offboard.parse_position_local(msg)
-    else:
-        sp = offboard.parse_position_global(msg, v.geo.to_local, v.geo.to_global(*v.home)[2])
-    if isinstance(sp, OffboardSetpoint) and _setpoint_ok(sp):
-        v.offboard.on_setpoint(sp, v.clock.sim_time)
-        v.flight.set_offboard_setpoint(sp)
-    elif sp is Rejected.IGNORED:
-        v.offboard.count_ignored()
-    else:  # Rejected.OUT_OF_RANGE, or a setpoint whose numbers are not finite or in range
-        link.count_out_of_range()
+    def _param(self, msg: mavlink.MAVLink_message, kind: str, link: MavlinkLink) -> None:
+        params = self._params
+        if kind == "PARAM_REQUEST_LIST":
+            for name in params.names():
+                link.send(params.param_value_msg(name))
+            return
+        raw = msg.param_id
+        name = raw.decode("ascii", "replace") if isinstance(raw, bytes) else str(raw)
+        name = name.rstrip("\x00")
+        if kind == "PARAM_REQUEST_READ":
+            names = params.names()
+            if 0 <= msg.param_index < len(names):
+                name = names[msg.param_index]
+            if params.spec(name) is None:
+                link.count_out_of_range()
+                return
+            link.send(params.param_value_msg(name))
+        elif kind == "PARAM_SET":
+            spec = params.spec(name)
+            if spec is None:
+                link.count_out_of_range()
+                return
+            if not params.set(name, decode_value(float(msg.param_value), spec.type)):
+                link.count_out_of_range()
+            self._outbox.send_all(params.param_value_msg(name))  # PX4 echoes on every link
 
 
 def _setpoint_ok(sp: OffboardSetpoint) -> bool:
@@ -85,35 +169,12 @@ def _setpoint_ok(sp: OffboardSetpoint) -> bool:
     if sp.position is not None:
         x, y, h = sp.position
         if not (
-            math.isfinite(x) and math.isfinite(y) and abs(x) <= LOCAL_MAX_M
-            and abs(y) <= LOCAL_MAX_M and commands.alt_ok(h)
-        ):  # fmt: skip
+            math.isfinite(x)
+            and math.isfinite(y)
+            and abs(x) <= LOCAL_MAX_M
+            and abs(y) <= LOCAL_MAX_M
+            and alt_ok(h)
+        ):
             return False
     values = [*(sp.attitude or ()), *(sp.rates or ())]
     return all(math.isfinite(float(x)) for x in values)
-
-
-def _param(v: EmulatedVehicle, msg, kind: str, link: MavlinkLink) -> None:
-    if kind == "PARAM_REQUEST_LIST":
-        for name in v.params.names():
-            link.send(v.params.param_value_msg(name))
-        return
-    raw = msg.param_id
-    name = raw.decode("ascii", "replace") if isinstance(raw, bytes) else str(raw)
-    name = name.rstrip("\x00")
-    if kind == "PARAM_REQUEST_READ":
-        names = v.params.names()
-        if 0 <= msg.param_index < len(names):
-            name = names[msg.param_index]
-        if v.params.spec(name) is None:
-            link.count_out_of_range()
-            return
-        link.send(v.params.param_value_msg(name))
-    elif kind == "PARAM_SET":
-        spec = v.params.spec(name)
-        if spec is None:
-            link.count_out_of_range()
-            return
-        if not v.params.set(name, decode_value(float(msg.param_value), spec.type)):
-            link.count_out_of_range()
-        v.send_all(v.params.param_value_msg(name))  # PX4 echoes on every link

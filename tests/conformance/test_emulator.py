@@ -73,7 +73,7 @@ async def test_malformed_frames_dropped_and_counted(emulator_only) -> None:
         assert st.rx_malformed >= 3
         assert st.rx_foreign == 1
         assert st.rx_out_of_range >= 1  # DO_CHANGE_SPEED with NaN params: DENIED, counted
-        assert not v.armed
+        assert not v.commander.armed
         got_ack = False
         for _ in range(200):
             try:

@@ -1,0 +1,128 @@
+"""The vehicle side of one emulated vehicle's mission: validity, progress reports, current item.
+
+The mission protocol and storage are :class:`.mission.MissionManager`'s, flying the items is
+:class:`.flight.FlightController`'s; this part answers "may this mission be flown" and tells the
+links where the mission stands:
+
+* Validity: PX4's feasibility check (``MissionBase::check_mission_valid``: MIS_TKO_LAND_REQ,
+  :func:`.mission.feasibility`), cached per mission_id as PX4's ``mission_result.valid``.
+* MISSION_CURRENT on every change of the mission or its current item and at 1 Hz of simulation
+  time (``mavlink_mission.cpp``, on PX4's hrt clock); MISSION_ITEM_REACHED for each reached item.
+"""
+
+from __future__ import annotations
+
+import logging
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from common.px4_modes import FlightMode
+from sim_bridge.px4emu.airframe import Airframe
+from sim_bridge.px4emu.flight import FlightController
+from sim_bridge.px4emu.mission import MissionManager, feasibility
+from sim_bridge.px4emu.outbox import Outbox
+from sim_bridge.px4emu.params import ParamStore
+
+log = logging.getLogger(__name__)
+R = mavlink
+CURRENT_PERIOD_S = 1.0
+"""MISSION_CURRENT period, simulation s (PX4 mavlink_mission.cpp: 1 Hz)."""
+
+
+class MissionControl:
+    """Validity and progress of one vehicle's mission (see the module docstring).
+
+    Args:
+        mission: the mission store and protocol.
+        flight: what flies it (mode, mission finished, restart of the current item).
+        airframe: whether the vehicle is in the air (the check of a landed vehicle differs).
+        params: the vehicle's parameters (MIS_TKO_LAND_REQ).
+        outbox: the vehicle's links.
+        sysid: the vehicle's MAVLink system id (for log lines).
+    """
+
+    def __init__(
+        self,
+        mission: MissionManager,
+        flight: FlightController,
+        airframe: Airframe,
+        params: ParamStore,
+        outbox: Outbox,
+        sysid: int,
+    ) -> None:
+        self._mission = mission
+        self._flight = flight
+        self._airframe = airframe
+        self._params = params
+        self._outbox = outbox
+        self._sysid = sysid
+        self._checked = (0, True)
+        """(mission_id, valid) of the last feasibility check (PX4's mission_result.valid)."""
+        self._current_sent = 0.0
+        """Simulation time of the last periodic MISSION_CURRENT, s."""
+
+    def valid(self) -> bool:
+        """A mission is stored and passed PX4's feasibility check when it was uploaded (False
+        is PX4's ``auto_mission_missing``)."""
+        return bool(self._mission.items) and self.check()
+
+    def check(self, *, forced: bool = False) -> bool:
+        """Run the feasibility check if the mission changed since the last one (or ``forced``,
+        as ``Mission::on_activation``); the result.
+
+        PX4 v1.16 re-checks only for a new mission_id (the items' CRC: an identical upload
+        changes nothing) or a new home, never for a parameter change. Its reason for a failure
+        goes out only as an event (EVENT, not STATUSTEXT: FeasibilityChecker's mavlink_log_pub
+        is never set, so its ``mavlink_log_critical`` sends nothing): here it is logged."""
+        mid = self._mission.mission_id
+        if forced or self._checked[0] != mid:
+            why = None
+            items = self._mission.items
+            if items:
+                req = int(self._params["MIS_TKO_LAND_REQ"])
+                why = feasibility(items, req, landed=not self._airframe.launched)
+            if why is not None:
+                req = int(self._params["MIS_TKO_LAND_REQ"])
+                log.info("vehicle %d: %s (MIS_TKO_LAND_REQ %d)", self._sysid, why, req)
+            self._checked = (mid, why is None)
+        return self._checked[1]
+
+    def current_msg(self) -> mavlink.MAVLink_message:
+        """MISSION_CURRENT as it stands."""
+        return self._mission.current_msg(
+            active=self._flight.mode is FlightMode.AUTO_MISSION,
+            finished=self._flight.mission_finished,
+        )
+
+    def set_current(self, seq: int) -> bool:
+        """DO_SET_MISSION_CURRENT / MISSION_SET_CURRENT: item ``seq`` is current (and
+        MISSION_CURRENT says so); False if out of range."""
+        ok = self.jump_to(seq)
+        if ok:
+            self._outbox.send_all(self.current_msg())
+        return ok
+
+    def jump_to(self, seq: int) -> bool:
+        """Make item ``seq`` current (MISSION_START's first item); False if out of range."""
+        return self._mission.set_current(seq)
+
+    # -- events ---------------------------------------------------------------------------
+    def on_mission_changed(self) -> None:
+        """A new mission or current item: restart the item, check a new mission at once (PX4
+        onMissionUpdate), report it."""
+        self._flight.restart_mission_item()
+        self.check()
+        self._outbox.send_all(self.current_msg())
+
+    def on_item_reached(self, seq: int) -> None:
+        """The flight reached item ``seq``: MISSION_ITEM_REACHED, then MISSION_CURRENT."""
+        self._outbox.send_all(R.MAVLink_mission_item_reached_message(seq))
+        self._outbox.send_all(self.current_msg())
+
+    def tick(self, sim_time: float) -> None:
+        """Every physics step: the protocol's retries and timeouts (PX4's mission timers run on
+        its clock), then MISSION_CURRENT if one is due at ``sim_time`` s."""
+        self._mission.tick(sim_time)
+        if sim_time - self._current_sent >= CURRENT_PERIOD_S:
+            self._current_sent = sim_time
+            self._outbox.send_all(self.current_msg())

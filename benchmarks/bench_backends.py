@@ -3,9 +3,9 @@
 The same 5-seed compare as `make run`'s (``EPISODES`` learning, ``EVAL`` test episodes per policy),
 run as the command a user types, once with ``--backend pool --workers 2`` and once with
 ``--backend ray --ray-address`` against a cluster of two 1-CPU nodes started on this machine
-(:func:`harness.backends.local_cluster`; its start-up is timed apart). Wall times include
-process start, JIT warm-up and writing the store; the numbers must be equal. Skipped when Ray
-is not installed.
+(:func:`harness.experiments.backends.local_cluster`; its start-up is timed apart). Wall times
+include process start, JIT warm-up and writing the store; the numbers must be equal. Skipped when
+Ray is not installed.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def run() -> dict[str, Any]:
     """Time both backends on the same compare; check that their numbers are the same."""
     if importlib.util.find_spec("ray") is None:
         return {"skipped": "Ray not installed (pip install -e '.[ray]')"}
-    from harness.backends import local_cluster
+    from harness.experiments.backends import local_cluster
 
     out: dict[str, Any] = {"seeds": SEEDS, "train_episodes": EPISODES, "eval_episodes": EVAL}
     with tempfile.TemporaryDirectory(prefix="evade-bench-") as tmp:

@@ -13,11 +13,11 @@ from numba import njit
 
 from agent.sarsa import sarsa_update
 from agent.tiles import encode_into
-from harness.batch_runner import run_episodes
-from harness.components import make_learner
 from harness.config import load_config
-from harness.experiments import warm_up
-from harness.world import spawn_streams
+from harness.experiments.compare import warm_up
+from harness.inprocess.batch import run_episodes
+from harness.inprocess.components import make_learner
+from harness.inprocess.world import spawn_streams
 
 
 @njit(cache=True)

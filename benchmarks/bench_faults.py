@@ -2,9 +2,9 @@
 
 For each fault level and speed factor K: two emulated PX4s (``--start-sim``) writing their true
 states (:mod:`sim_bridge.px4emu.state_log`), the ground station flying fixed-rule episodes
-through :mod:`harness.faults`' proxies, every episode judged by :mod:`harness.truth`:
-flown, counted, aborted (with the reasons), **wrongly counted** (see :mod:`harness.truth`), and
-the proxy's CPU cost per datagram. Also alone::
+through :mod:`harness.flight.fault_proxy`' proxies, every episode judged by
+:mod:`harness.flight.truth`: flown, counted, aborted (with the reasons), **wrongly counted** (see
+:mod:`harness.flight.truth`), and the proxy's CPU cost per datagram. Also alone::
 
     python -m benchmarks.bench_faults [--k 5 25] [--episodes 6] [--levels none loss5 ...]
         [--json runs/faults.json] [--markdown]
@@ -26,10 +26,10 @@ from typing import Any
 from common.ports import free_port_base
 from groundstation.vehicle_link import LinkError
 from harness.config import load_config, with_overrides
-from harness.faults import FaultsConfig, merge_spec
-from harness.fly import emulated_vehicles, fly, summary
-from harness.store import RunStore
-from harness.truth import judge, tracks
+from harness.config.faults import FaultsConfig, merge_spec
+from harness.flight.fly import emulated_vehicles, fly, summary
+from harness.flight.truth import judge, tracks
+from harness.runs.store import RunStore
 from sim_bridge.px4emu.state_log import ENV
 
 LEVELS: dict[str, str] = {
@@ -117,7 +117,7 @@ def proxy_cost(
     the rate that would fill one core with it."""
     import socket
 
-    from harness.faults import FaultProxy, ProxyRunner
+    from harness.flight.fault_proxy import FaultProxy, ProxyRunner
 
     sink, src = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
     sink.bind(("127.0.0.1", 0))

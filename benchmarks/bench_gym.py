@@ -1,10 +1,11 @@
 """Gymnasium env speed: env steps per CPU second and per wall second, one env, random actions.
 
 ``compiled``: the default (both UAVs kinematic: a decision period is one compiled call,
-:func:`harness.fastloop.fly_period`); ``python``: the same env through the Python world loop
-(:meth:`harness.world.World.fly`). CPU seconds are the process's own, so they say little about
-the machine's load; wall seconds say what a training run waits for. JIT excluded (warm-up).
-With stable-baselines3 installed, also PPO / DQN training steps per CPU second (tuned presets).
+:func:`harness.inprocess.fastloop.fly_period`); ``python``: the same env through the Python world
+loop (:meth:`harness.inprocess.world.World.fly`). CPU seconds are the process's own, so they say
+little about the machine's load; wall seconds say what a training run waits for. JIT excluded
+(warm-up). With stable-baselines3 installed, also PPO / DQN training steps per CPU second (tuned
+presets).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 
 
 def _env_rate(compiled: bool, cpu_seconds: float = 3.0) -> dict[str, float]:
-    import harness.gym_env as ge
+    import harness.rl.gym_env as ge
 
     saved = ge._compiled_fly
     if not compiled:
@@ -44,7 +45,7 @@ def _env_rate(compiled: bool, cpu_seconds: float = 3.0) -> dict[str, float]:
 
 
 def _sb3_rate(algo: str, steps: int = 4096) -> float:
-    from harness.sb3_baselines import train_model
+    from harness.experiments.sb3_baselines import train_model
 
     train_model(algo, "tuned", 0, 256)  # imports and JIT outside the timing
     c0 = time.process_time()

@@ -90,9 +90,9 @@ def loop_steps_per_s(
 def world_steps_per_s(inner_loops: str = "jsbsim", episodes: int = 20) -> float:
     """The harness loop (World.fly: guidance, two JSBSim UAVs, endings, the to-goal policy):
     FDM steps of both UAVs per CPU second, resets included."""
-    from harness.batch_runner import WorldRunner
     from harness.config import load_config, with_overrides
-    from harness.world import spawn_streams
+    from harness.inprocess.batch import WorldRunner
+    from harness.inprocess.world import spawn_streams
 
     cfg = with_overrides(load_config(None), {"dynamics.model": "jsbsim"})
     runner = WorldRunner(cfg, spawn_streams(0, 1))
@@ -135,7 +135,7 @@ def training_wall(episodes: int = 300, seed: int = 0) -> dict[str, float]:
       training run for the same seed (its episodes grow from ~16 s to ~23 s as f learns).
     """
     from harness.config import load_config, with_overrides
-    from harness.experiments import train, warm_up
+    from harness.experiments.compare import train, warm_up
 
     base = load_config(None)
     warm_up(base)
@@ -313,11 +313,11 @@ def train_slice(
     ``checkpoint`` (``runs/<run-id>/checkpoint_*.npz``: its weights and generator states, so
     every rate starts from the same policy and entries). Per episode, per simulated second.
     """
-    from harness.batch_runner import run_episodes
-    from harness.checkpoint import read_checkpoint, restore
-    from harness.components import make_learner
     from harness.config import load_config, with_overrides
-    from harness.world import TRAIN, spawn_streams
+    from harness.inprocess.batch import run_episodes
+    from harness.inprocess.checkpoint import read_checkpoint, restore
+    from harness.inprocess.components import make_learner
+    from harness.inprocess.world import TRAIN, spawn_streams
 
     base = with_overrides(load_config(None), {"dynamics.model": "jsbsim"})
     ckpt = read_checkpoint(checkpoint) if checkpoint else None

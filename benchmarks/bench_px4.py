@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from harness.config import load_config, with_overrides
-from harness.fly import fly, px4_sitl_vehicles, summary
-from harness.store import RunStore
+from harness.flight.fly import fly, px4_sitl_vehicles, summary
+from harness.runs.store import RunStore
 
 LATENESS_LIMIT_S = 0.1
 
@@ -43,7 +43,7 @@ def _one(k: float, episodes: int, base: int) -> dict[str, Any]:
     late = s["decision_lateness_s"] or {"max": float("inf"), "mean": float("inf")}
     stalls = sim_log.count("no HIL_ACTUATOR_CONTROLS")
     # episodes per wall minute over the episodes themselves (the run's wall clock starts after
-    # setup: see harness/fly.py)
+    # setup: see harness/flight/fly.py)
     per_min = len(res.episodes) / max(res.wall_s, 1e-9) * 60.0
     held = (s["counted"] == episodes and late["max"] <= LATENESS_LIMIT_S + 1e-6
             and stalls == 0 and error is None)  # fmt: skip
@@ -58,7 +58,7 @@ def _one(k: float, episodes: int, base: int) -> dict[str, Any]:
 
 def run(ks: tuple[float, ...] = (2.0, 5.0, 10.0, 20.0), episodes: int = 3) -> dict[str, Any]:
     """Each K in turn; the highest K up to which every K held, and its episode rate."""
-    from harness.px4.locate import Px4NotFoundError, require_px4
+    from harness.autopilots.locate import Px4NotFoundError, require_px4
 
     try:
         require_px4()

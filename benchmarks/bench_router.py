@@ -1,8 +1,8 @@
 """Benchmark: the link router (signing on) against MAVSDK's own UDP socket, paired.
 
 The same seed gives both arms the same entries (episode k starts from the k-th draw of the run's
-entry stream, ``harness.fly.draw_entries``), so each entry is flown once through the router and
-once directly. Reported: the abort rate of each arm and their paired difference (router −
+entry stream, ``harness.flight.fly.draw_entries``), so each entry is flown once through the router
+and once directly. Reported: the abort rate of each arm and their paired difference (router −
 direct, Newcombe's paired 95 % interval), mean and p99 decision lateness in autopilot seconds,
 and the router process's CPU seconds per datagram and per autopilot second.
 
@@ -27,8 +27,8 @@ import numpy as np
 
 def _arm(router: bool, episodes: int, k: float, seed: int) -> dict[str, Any]:
     from harness.config import with_overrides
-    from harness.fly import emulated_vehicles, fly, summary
-    from harness.store import RunStore
+    from harness.flight.fly import emulated_vehicles, fly, summary
+    from harness.runs.store import RunStore
     from tests.emulated_config import emulated_evade_config
 
     cfg = emulated_evade_config(speed_factor=k, connect_timeout=30.0, router=router,
@@ -76,7 +76,7 @@ def compare(episodes: int, k: float, seed: int = 0, chunk: int = 10) -> dict[str
     """Both arms on the same entries and their paired abort comparison. The arms alternate
     chunk by chunk (chunk j: seed ``seed + j``, ``chunk`` episodes, router then direct), so a
     change of the machine's load during the run falls on both alike."""
-    from harness.stats import newcombe_paired, paired_table
+    from harness.report.stats import newcombe_paired, paired_table
 
     chunks: list[dict[str, Any]] = []
     for j in range(max(1, episodes // chunk)):

@@ -29,9 +29,9 @@ import numpy as np
 
 from common.ports import free_port_base
 from harness.config import load_config, with_overrides
-from harness.fly import emulated_vehicles, fly
-from harness.live_view import LiveView
-from harness.store import RunStore
+from harness.flight.fly import emulated_vehicles, fly
+from harness.flight.live_view import LiveView
+from harness.runs.store import RunStore
 
 
 def _browser(url: str, profile: str) -> subprocess.Popen[bytes] | None:

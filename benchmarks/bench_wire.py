@@ -10,7 +10,7 @@ Two tables (``python -m benchmarks wire``; README "Through the wire", Speed):
   emulator fell behind K (simulated s it gave up in schedule rebases). K *holds* when every
   episode was counted, nothing was refused and no decision was more than 0.1 s late.
 * **by P** — P = 1, 2, 4 pairs at ``pairs_k``, the ground stations in one event loop and one
-  process per pair (:mod:`harness.pairs`): episodes per wall second and the same checks.
+  process per pair (:mod:`harness.flight.pairs`): episodes per wall second and the same checks.
 
 Each row states the 1-minute load average before and after it: the machine is shared.
 """
@@ -29,9 +29,9 @@ from typing import Any
 
 from common.ports import free_port_base
 from harness.config import load_config, with_overrides
-from harness.fly import summary
-from harness.pairs import fly_pairs
-from harness.store import RunStore
+from harness.flight.fly import summary
+from harness.flight.pairs import fly_pairs
+from harness.runs.store import RunStore
 from sim_bridge.px4emu.emulator import STATS_LINE
 
 LATENESS_LIMIT_S = 0.1

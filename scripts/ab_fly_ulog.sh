@@ -24,7 +24,7 @@ Path(sys.argv[1]).write_text(yaml.safe_dump(cfg))
 PY
     load=$(cut -d' ' -f1 /proc/loadavg)
     rm -rf "$out/$which$round"
-    (cd "$dir" && PYTHONPATH=$dir nice -n 10 "$py" -m harness.cli fly --config "$cfg" \
+    (cd "$dir" && PYTHONPATH=$dir nice -n 10 "$py" -m harness.cli.main fly --config "$cfg" \
        --start-sim --episodes 3 --store "$out/$which$round/s.sqlite" --json \
        > "$out/$which$round.json" 2> "$out/$which$round.err") || true
     "$py" -c "import json; s = json.load(open('$out/$which$round.json')); print('$which', $round, 'load', $load, {k: s[k] for k in ('counted', 'realtime_factor', 'autopilot_s', 'wall_s')})"

@@ -64,8 +64,9 @@ def world_batch(tmp: Path) -> dict[str, str]:
 
 
 def wire(tmp: Path) -> dict[str, str]:
-    """``fly --start-sim`` with the fixed rule, 4 episodes: each episode's ending (K = 5: at K = 25 a loaded machine can change an ending; the decision
-    count may differ by one between runs: the wire is paced by the wall clock)."""
+    """``fly --start-sim`` with the fixed rule, 4 episodes: each episode's ending (K = 5: at K = 25
+    a loaded machine can change an ending; the decision count may differ by one between runs: the
+    wire is paced by the wall clock)."""
     store = tmp / "f.sqlite"
     _run("fly", "--config", "configs/emulated.yaml", "--start-sim", "--policy", "fixed-rule",
          "--episodes", "4", "--speed-factor", "5", "--store", str(store))  # fmt: skip

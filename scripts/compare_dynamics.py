@@ -2,14 +2,15 @@
 
 Two measurements (docs/dynamics.md shows and discusses the numbers):
 
-* trajectories: for the same entries (``harness.world.spawn_streams(seed, EVALUATE)``), fly the
+* trajectories: for the same entries (``harness.inprocess.world.spawn_streams(seed, EVALUATE)``),
+fly the
   deterministic policies (to-goal, fixed-rule) on both models through the same Python world
-  loop (:class:`harness.batch_runner.WorldRunner`) and compare f's tracks sample by sample (every
+  loop (:class:`harness.inprocess.batch.WorldRunner`) and compare f's tracks sample by sample (every
   control period, 0.1 s): horizontal distance between the two f positions at equal times, over
   the time both episodes last; also whether the ending is the same and the difference in steps;
 * success rates: ending fractions of random, fixed-rule and to-goal on both models, and of a
-  learned policy trained on the kinematic model (``harness.experiments.train``) and then
-  evaluated on both (``harness.experiments.evaluate``, the evaluation streams of each seed).
+  learned policy trained on the kinematic model (``harness.experiments.compare.train``) and then
+  evaluated on both (``harness.experiments.compare.evaluate``, the evaluation streams of each seed).
 
 Usage::
 
@@ -28,10 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from agent.mdp import Ending
-from harness.batch_runner import WorldRunner
 from harness.config import EvadeConfig, load_config, with_overrides
-from harness.experiments import evaluate, train, warm_up
-from harness.world import EVALUATE, Track, spawn_streams
+from harness.experiments.compare import evaluate, train, warm_up
+from harness.inprocess.batch import WorldRunner
+from harness.inprocess.world import EVALUATE, Track, spawn_streams
 
 MODELS = ("kinematic", "jsbsim")
 ENDINGS = ("collision", "goal", "attack", "out", "timeout")

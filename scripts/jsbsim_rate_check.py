@@ -1,7 +1,7 @@
 """Does the learned policy still reach the goal as often at the new JSBSim FDM rate?
 
 Three greedy evaluations of the learned policy on the same evaluation entries of one seed
-(``harness.experiments.evaluate``: ``spawn_streams(seed, EVALUATE)``, so episode i of every
+(``harness.experiments.compare.evaluate``: ``spawn_streams(seed, EVALUATE)``, so episode i of every
 run starts from the same entry), both UAVs on JSBSim:
 
 * ``A``: weights trained at the reference rate, flown at the reference rate (before);
@@ -9,7 +9,7 @@ run starts from the same entry), both UAVs on JSBSim:
 * ``C``: the reference weights flown at the new rate (the model change alone, same policy).
 
 ``B vs A`` and ``C vs A`` are paired comparisons of the goal indicator over the entries
-(``harness.stats.paired_comparison``: the 2 x 2 table, McNemar exact and mid-p, Newcombe's
+(``harness.report.stats.paired_comparison``: the 2 x 2 table, McNemar exact and mid-p, Newcombe's
 paired 95 % interval of the difference); each fraction also gets its Wilson interval.
 
 Usage (the weights from ``evade train --dynamics jsbsim --seed 0`` at each rate, the reference
@@ -32,19 +32,19 @@ from pathlib import Path
 import numpy as np
 
 from agent.mdp import Ending
-from harness.batch_runner import run_episodes
-from harness.checkpoint import (
+from harness.config import EvadeConfig, load_config, with_overrides
+from harness.experiments.compare import evaluate
+from harness.inprocess.batch import run_episodes
+from harness.inprocess.checkpoint import (
     CheckpointError,
     capture,
     read_checkpoint,
     restore,
     write_checkpoint,
 )
-from harness.components import make_learner, weights_meta
-from harness.config import EvadeConfig, load_config, with_overrides
-from harness.experiments import evaluate
-from harness.stats import paired_comparison, wilson
-from harness.world import TRAIN, spawn_streams
+from harness.inprocess.components import make_learner, weights_meta
+from harness.inprocess.world import TRAIN, spawn_streams
+from harness.report.stats import paired_comparison, wilson
 from sim_bridge.dynamics import FDM_RATE_HZ
 
 

@@ -31,7 +31,7 @@ if _WORKER.startswith("gw") and "EVADE_PX4_INSTANCE_BASE" not in os.environ:
 
 if _WORKER:
     # an xdist worker inherits the controller's terminal width (COLUMNS); evade's own output
-    # is then what a CI log gets without one (harness/terminal.py: 200 columns)
+    # is then what a CI log gets without one (harness/report/terminal.py: 200 columns)
     os.environ.pop("COLUMNS", None)
 
 FAST = os.environ.get("EVADE_TEST_FAST", "") == "1"

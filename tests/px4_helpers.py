@@ -1,8 +1,8 @@
-"""Shared helpers for tests against a real PX4 SITL build (harness.px4).
+"""Shared helpers for tests against a real PX4 SITL build (harness.autopilots).
 
 ``px4_build_or_skip()`` skips a test with a one-line reason when no PX4 is found — except under
 ``CI=true``, where a missing PX4 fails the test. It picks the version env ``EVADE_PX4_VERSION``
-names (``1.16`` | ``1.17``; unset: EVADE_PX4_DIR's, else v1.16: :mod:`harness.px4.locate`);
+names (``1.16`` | ``1.17``; unset: EVADE_PX4_DIR's, else v1.16: :mod:`harness.autopilots.locate`);
 given the test's ``request`` it records that version as the test's ``px4_version`` user
 property (JUnit XML, ``--report-log``); :func:`ran_against` names it for assert messages and
 logs. ``INSTANCE_BASE`` (env ``EVADE_PX4_INSTANCE_BASE``, default 0) is the first PX4 instance
@@ -19,15 +19,15 @@ from pathlib import Path
 
 import pytest
 
-from harness.px4.locate import Px4Build, Px4NotFoundError, Px4VersionError, require_px4
+from harness.autopilots.locate import Px4Build, Px4NotFoundError, Px4VersionError, require_px4
 
 INSTANCE_BASE = int(os.environ.get("EVADE_PX4_INSTANCE_BASE", "0"))
 
 
 def px4_build_or_skip(request: pytest.FixtureRequest | None = None) -> Px4Build:
-    """The PX4 build :func:`harness.px4.locate.require_px4` picks for env ``EVADE_PX4_VERSION``;
-    skip (fail in CI) if none, fail for an unknown version. With ``request``, the test's
-    ``px4_version`` user property is set to the build's version."""
+    """The PX4 build :func:`harness.autopilots.locate.require_px4` picks for env
+    ``EVADE_PX4_VERSION``; skip (fail in CI) if none, fail for an unknown version. With ``request``,
+    the test's ``px4_version`` user property is set to the build's version."""
     version = os.environ.get("EVADE_PX4_VERSION") or None
     try:
         build = require_px4(version=version)

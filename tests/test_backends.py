@@ -18,10 +18,16 @@ from typing import Any
 import numpy as np
 import pytest
 
-from harness.backends import Chunk, PoolBackend, RayNotInstalledError, local_cluster, make_backend
 from harness.config import load_config, with_overrides
-from harness.experiments import compare, compare_many
-from harness.store import RunStore
+from harness.experiments.backends import (
+    Chunk,
+    PoolBackend,
+    RayNotInstalledError,
+    local_cluster,
+    make_backend,
+)
+from harness.experiments.compare import compare, compare_many
+from harness.runs.store import RunStore
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
 
@@ -78,7 +84,7 @@ def test_compare_on_a_two_node_ray_cluster_equals_the_pool(tmp_path: Path, ray_a
     """Same seeds → the same summaries, the same stored episodes (written by the driver from
     the chunks the Ray tasks ship) and the same weights as the process pool; the tasks ran on
     both nodes."""
-    from harness.backends import RayBackend
+    from harness.experiments.backends import RayBackend
 
     cfg = load_config(None)
     store = tmp_path / "s.sqlite"
@@ -107,7 +113,7 @@ def test_compare_on_a_two_node_ray_cluster_equals_the_pool(tmp_path: Path, ray_a
 def test_sweep_on_ray_equals_pool(ray_address: str) -> None:
     """A two-point sweep in one map: each point's result is its own compare's, on both
     backends."""
-    from harness.backends import RayBackend
+    from harness.experiments.backends import RayBackend
 
     cfg = load_config(None)
     cfgs = [with_overrides(cfg, {"episode.decision_period": p}) for p in (0.5, 1.0)]

@@ -12,7 +12,7 @@ from rich.console import Console
 
 from agent.episode import EpisodeStats
 from agent.mdp import Ending
-from harness.cli import PlainProgress, main, make_progress
+from harness.cli.main import PlainProgress, main, make_progress
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
 
@@ -69,7 +69,7 @@ def test_version_and_help_examples(capsys: Any) -> None:
 
 def _fake_fly(endings: list[Ending]) -> Any:
     from groundstation.station import Transition, WireEpisode
-    from harness.fly import FlyResult
+    from harness.flight.fly import FlyResult
 
     async def fly(cfg: Any, **kw: Any) -> FlyResult:
         res = FlyResult("fly__0__fake", wall_s=2.0, autopilot_s=50.0)
@@ -86,9 +86,11 @@ def _fake_fly(endings: list[Ending]) -> Any:
 def test_fly_json_and_exit_status_on_aborts(
     tmp_path: Any, capsys: Any, monkeypatch: Any, tolerate: int, status: int
 ) -> None:
-    import harness.fly
+    import harness.flight.fly
 
-    monkeypatch.setattr(harness.fly, "fly", _fake_fly([Ending.GOAL, Ending.ABORT, Ending.GOAL]))
+    monkeypatch.setattr(
+        harness.flight.fly, "fly", _fake_fly([Ending.GOAL, Ending.ABORT, Ending.GOAL])
+    )
     argv = ["fly", "--episodes", "3", "--json", "--tolerate", str(tolerate),
             "--store", str(tmp_path / "s.sqlite")]  # fmt: skip
     assert main(argv) == status

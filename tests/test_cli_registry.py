@@ -1,4 +1,4 @@
-"""The one command registry (``harness.commands.COMMANDS``), the pass-through of ``evade sim``,
+"""The one command registry (``harness.cli.commands.COMMANDS``), the pass-through of ``evade sim``,
 ``evade doctor --config`` (ports read without binding, a vehicle's HEARTBEAT), the commands that
 replaced scripts/ (``evade ablate``, ``evade fidelity``), ``--port-base``, and the report's HTML
 and figure fixes."""
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from common.ports import free_port_base
-from harness import commands
-from harness.cli import build_parser, main
+from harness.cli import commands
+from harness.cli.main import build_parser, main
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
 
@@ -83,7 +83,7 @@ def _heartbeat(sysid: int, v1: bool = False) -> bytes:
 
 
 def test_heartbeat_is_recognised_in_mavlink_1_and_2() -> None:
-    from harness.commands.doctor import heartbeat_sysid
+    from harness.cli.commands.doctor import heartbeat_sysid
 
     assert heartbeat_sysid(_heartbeat(7)) == 7
     assert heartbeat_sysid(_heartbeat(9, v1=True)) == 9
@@ -100,7 +100,7 @@ def _config(tmp_path: Path, pf: int, pe: int) -> str:
 def test_doctor_config_reports_a_held_port_without_binding_and_hears_a_vehicle(
     tmp_path: Path,
 ) -> None:
-    from harness.commands.doctor import bound_ports, config_rows
+    from harness.cli.commands.doctor import bound_ports, config_rows
     from harness.config import load_config
 
     base = free_port_base()
@@ -132,7 +132,7 @@ def test_doctor_config_reports_a_held_port_without_binding_and_hears_a_vehicle(
 
 
 def test_doctor_config_flags_a_wrong_sysid(tmp_path: Path) -> None:
-    from harness.commands.doctor import config_rows
+    from harness.cli.commands.doctor import config_rows
     from harness.config import load_config
 
     base = free_port_base()
@@ -187,7 +187,7 @@ def test_ablate_runs_one_group_on_a_tiny_budget(tmp_path: Path, capsys: Any) -> 
 
 
 def test_fidelity_run_options_and_missing_runs_are_one_line(tmp_path: Path, capsys: Any) -> None:
-    from harness.store import RunStore
+    from harness.runs.store import RunStore
 
     store = str(tmp_path / "s.sqlite")
     RunStore(store).close()
@@ -239,8 +239,8 @@ def test_report_html_renders_inline_code() -> None:
 def test_cumulative_figure_shows_the_band_at_its_own_scale(tmp_path: Path) -> None:
     import matplotlib.image as mpimg
 
-    from harness.plots import fig_cumulative
     from harness.report import Curves
+    from harness.report.plots import fig_cumulative
 
     rng = np.random.default_rng(0)
     names = np.array(["goal", "collision"], dtype=object)

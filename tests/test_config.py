@@ -75,7 +75,7 @@ def test_overrides_are_validated():
 
 def test_guidance_trim_of_each_vehicle_from_its_own_model():
     """e's trim thrust comes from e's kinematic speed range, not f's (issue 14's bug)."""
-    from harness.components import guidance_params
+    from harness.inprocess.components import guidance_params
 
     cfg = with_overrides(load_config(None), {"dynamics.e.speed_min": 8.0,
                                              "dynamics.e.speed_max": 24.0})  # fmt: skip

@@ -10,10 +10,10 @@ import pytest
 
 from agent.decision import begin_decision, end_decision, is_counted, is_terminated
 from agent.mdp import ATTACK, E_ATTACK, E_NONE, E_TIMEOUT, TO_GOAL, Ending, Scenario
-from harness.batch_runner import WorldRunner, _fast_batch
-from harness.components import make_learner
 from harness.config import load_config, with_overrides
-from harness.world import spawn_streams
+from harness.inprocess.batch import WorldRunner, _fast_batch
+from harness.inprocess.components import make_learner
+from harness.inprocess.world import spawn_streams
 
 CFG = load_config(None)
 
@@ -86,7 +86,7 @@ def test_a_timeout_bootstraps_from_q_of_the_next_state_on_every_path(path):
 def test_the_gym_env_truncates_at_the_step_cap():
     import gymnasium as gym
 
-    import harness.gym_register  # noqa: F401  (registers the ids)
+    import harness.rl.registration  # noqa: F401  (registers the ids)
 
     env = gym.make(
         "evade/EnemyAvoidance-v0",
@@ -110,7 +110,7 @@ def test_scenario_fields_fall_in_exactly_one_group():
 
 def test_weights_survive_a_moved_loiter_circle_and_a_wider_entry_but_not_a_new_mdp(tmp_path):
     from agent.sarsa import ConfigMismatchError
-    from harness.components import weights_meta
+    from harness.inprocess.components import weights_meta
 
     coder, learner = make_learner(CFG)
     path = learner.save(tmp_path / "w.npz", weights_meta(CFG), coder)

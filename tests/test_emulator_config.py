@@ -11,8 +11,8 @@ import sys
 import pytest
 
 from common.ports import free_port_base
-from harness.components import model_specs
 from harness.config import load_config, with_overrides
+from harness.inprocess.components import model_specs
 from sim_bridge.model_spec import ModelSpec
 from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
 from sim_bridge.px4emu.emulator import with_ports
@@ -81,7 +81,7 @@ def test_the_wire_enemy_carries_the_configs_noise_and_seed():
 
 
 def test_in_process_and_emulator_build_the_same_vehicle():
-    from harness.components import make_vehicles
+    from harness.inprocess.components import make_vehicles
     from sim_bridge.model_spec import build_model
 
     cfg = with_overrides(load_config(None), NOISY)
@@ -93,7 +93,7 @@ def test_in_process_and_emulator_build_the_same_vehicle():
 def test_the_hil_simulator_takes_the_runs_config_from_one_file(tmp_path, capsys):
     """The HIL simulator (python -m sim_bridge --px4) reads the run's settings from the JSON file
     the harness writes; only the process wiring may be given beside it."""
-    from harness.fly import simulator_config_file
+    from harness.flight.fly import simulator_config_file
     from sim_bridge.__main__ import parse_px4_args
 
     cfg = with_overrides(load_config(None), {"seed": 77, "dynamics.jsbsim.e.severity": 4,

@@ -4,11 +4,11 @@
 import numpy as np
 import pytest
 
-from harness.components import make_policy
 from harness.config import load_config
-from harness.env_eval import run_on_entries
-from harness.experiments import evaluate, train
-from harness.gym_env import EvadeEnv
+from harness.experiments.compare import evaluate, train
+from harness.inprocess.components import make_policy
+from harness.rl.env_eval import run_on_entries
+from harness.rl.gym_env import EvadeEnv
 
 
 @pytest.mark.parametrize("policy", ["to-goal", "fixed-rule", "random", "learned"])

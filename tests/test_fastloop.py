@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from harness.batch_runner import WorldRunner, _fast_batch
-from harness.components import make_learner
 from harness.config import load_config, with_overrides
-from harness.world import spawn_streams
+from harness.inprocess.batch import WorldRunner, _fast_batch
+from harness.inprocess.components import make_learner
+from harness.inprocess.world import spawn_streams
 
 CFG = load_config(None)
 

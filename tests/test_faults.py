@@ -28,17 +28,15 @@ import pytest
 from agent.mdp import Scenario
 from common.types import VehicleState
 from groundstation.freshness import Freshness, StalePictureError
-from harness.faults import (
+from harness.config.faults import (
     REORDER_HOLD_MAX,
     DirectionFaults,
-    FaultProxy,
     FaultsConfig,
     FaultSpecError,
-    ProxyRunner,
-    _Direction,
     merge_spec,
     parse_spec,
 )
+from harness.flight.fault_proxy import FaultProxy, ProxyRunner, _Direction
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
 
@@ -322,7 +320,7 @@ def test_judge_finds_an_ending_the_ground_station_got_wrong() -> None:
     from agent.episode import EpisodeStats
     from agent.mdp import Ending
     from groundstation.station import Phase, Transition, WireEpisode
-    from harness.truth import DTYPE, Track, judge
+    from harness.flight.truth import DTYPE, Track, judge
 
     s = Scenario()
     t = np.arange(0.0, 20.0, 0.01)
@@ -356,9 +354,9 @@ def test_an_emulated_run_through_faults_counts_rightly_or_aborts_with_a_reason(
     tmp_path: Path,
 ) -> None:
     pytest.importorskip("mavsdk.asyncio")
-    from harness.fly import emulated_vehicles, fly, summary
-    from harness.store import RunStore
-    from harness.truth import judge, tracks
+    from harness.flight.fly import emulated_vehicles, fly, summary
+    from harness.flight.truth import judge, tracks
+    from harness.runs.store import RunStore
     from sim_bridge.px4emu.state_log import ENV
     from tests.emulated_config import emulated_evade_config
 

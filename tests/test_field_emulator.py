@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from common.geodesy import GeoOrigin
 from common.px4_modes import FlightMode
 from groundstation import fence as gf
-from harness.cli import main
+from harness.cli.main import main
 from sim_bridge.px4emu import EmulatorConfig
 from sim_bridge.px4emu.geofence import FenceMonitor, inside_fence, parse_fence
 from sim_bridge.px4emu.mission import MissionItem

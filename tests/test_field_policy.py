@@ -20,9 +20,9 @@ from agent.policy_file import (
     write_policy,
 )
 from common.types import VehicleState
-from harness.cli import main
-from harness.components import make_learner, weights_meta
+from harness.cli.main import main
 from harness.config import load_config, with_overrides
+from harness.inprocess.components import make_learner, weights_meta
 
 N_STATES = 10_000
 

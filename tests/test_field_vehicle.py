@@ -10,7 +10,7 @@ from common.ports import free_port_base
 from groundstation import fence as gf
 from groundstation.preflight import Status, preflight, settings_for
 from groundstation.vehicle_link import SystemSession, VehicleLink
-from harness.cli import main
+from harness.cli.main import main
 from harness.config import load_config
 from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
 from sim_bridge.px4emu.emulator import with_ports

@@ -16,14 +16,14 @@ import pytest
 
 from common.geodesy import GeoOrigin
 from harness.config import load_config
-from harness.flight_logs import (
+from harness.flight.flight_logs import (
     collect_emulator_ulogs,
     emulator_log_dir,
     episode_tracks,
     flown_tracks,
     run_ulogs,
 )
-from harness.store import RunStore
+from harness.runs.store import RunStore
 from sim_bridge.px4emu.flight_log import TOPICS
 from sim_bridge.px4emu.ulog_writer import ULogWriter
 from tests.emulated_config import emulated_config
@@ -99,7 +99,7 @@ def _fly_run(store: RunStore, endings: list[str]) -> str:
 
 
 def test_report_of_a_fly_run_draws_its_tracks(tmp_path: Path, capsys) -> None:
-    from harness.cli import main
+    from harness.cli.main import main
 
     db = tmp_path / "s.sqlite"
     with RunStore(db) as store:
@@ -123,7 +123,7 @@ def test_report_of_a_fly_run_draws_its_tracks(tmp_path: Path, capsys) -> None:
 
 
 def test_fly_start_sim_keeps_a_ulog_per_vehicle(tmp_path: Path, capsys) -> None:
-    from harness.cli import main
+    from harness.cli.main import main
 
     config = emulated_config(tmp_path / "c.yaml", speed_factor=10.0)
     store = tmp_path / "runs" / "s.sqlite"

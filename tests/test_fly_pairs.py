@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.store import RunStore
+from harness.runs.store import RunStore
 from tests.emulated_config import emulated_config
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py

@@ -10,8 +10,8 @@ import pytest
 
 from groundstation.station import Phase
 from groundstation.vehicle_link import LinkError, LinkSettings, VehicleLink
-from harness.fly import emulated_vehicles, fly
-from harness.store import RunStore
+from harness.flight.fly import emulated_vehicles, fly
+from harness.runs.store import RunStore
 from tests.emulated_config import emulated_evade_config
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py

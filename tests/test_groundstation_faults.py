@@ -8,8 +8,8 @@ import pytest
 
 from common.ports import free_port_base
 from groundstation.station import Phase
-from harness.fly import emulated_vehicles, fly, summary
-from harness.store import RunStore
+from harness.flight.fly import emulated_vehicles, fly, summary
+from harness.runs.store import RunStore
 from tests.emulated_config import emulated_evade_config
 from tests.store_poll import EPISODES_SQL, poll_store
 

@@ -324,8 +324,8 @@ def test_forged_telemetry_from_another_port_changes_nothing(
     pytest.importorskip("mavsdk.asyncio")
     from common.geodesy import GeoOrigin
     from common.ports import free_port_base
-    from harness.fly import emulated_vehicles, fly
-    from harness.store import RunStore
+    from harness.flight.fly import emulated_vehicles, fly
+    from harness.runs.store import RunStore
     from tests.emulated_config import emulated_evade_config
 
     base = free_port_base()  # the forger sends to f's port

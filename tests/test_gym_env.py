@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from harness.gym_env import EvadeEnv, normalize_observation
+from harness.rl.gym_env import EvadeEnv, normalize_observation
 
 
 @pytest.mark.parametrize("normalize", [True, False])
@@ -28,7 +28,7 @@ def test_registered_ids_after_importing_harness():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "Box(-1.0, 1.0, (8,), float32) evade/EnemyAvoidance-v0" in r.stdout
-    env = gym.make("harness.gym_env:evade/EnemyAvoidanceJSBSim-v0")  # module:id needs no import
+    env = gym.make("harness.rl.gym_env:evade/EnemyAvoidanceJSBSim-v0")  # module:id needs no import
     assert env.unwrapped.cfg.dynamics.model == "jsbsim"
 
 
@@ -130,8 +130,8 @@ def test_vector_envs_are_the_single_env_side_by_side(mode):
 
 def test_compiled_period_is_the_python_world_loop():
     """The env flies a decision period of two kinematic UAVs in one compiled call; the same
-    episodes as :meth:`harness.world.World.fly`, bit for bit."""
-    import harness.gym_env as ge
+    episodes as :meth:`harness.inprocess.world.World.fly`, bit for bit."""
+    import harness.rl.gym_env as ge
 
     fast = rollout(21, 300)
     saved = ge._compiled_fly

@@ -7,7 +7,7 @@
   signing): a local forger — the vehicle's own sysid/compid, from other ports, at a high rate
   during the entry and the decisions, to the router's vehicle side, to the emulators' own
   ports and to MAVSDK's endpoint — gets 0 episodes counted wrongly against the emulator's
-  ground truth (harness/truth.py), and the run states how many foreign frames were dropped.
+  ground truth (harness/flight/truth.py), and the run states how many foreign frames were dropped.
 """
 
 from __future__ import annotations
@@ -106,9 +106,9 @@ def test_a_forger_gets_no_episode_counted_wrongly_with_no_flags(tmp_path) -> Non
     from common.geodesy import GeoOrigin
     from common.ports import BLOCK_API_BIND, free_port_base
     from groundstation.station import Phase, Transition
-    from harness.fly import emulated_vehicles, fly, summary
-    from harness.store import RunStore
-    from harness.truth import judge, tracks
+    from harness.flight.fly import emulated_vehicles, fly, summary
+    from harness.flight.truth import judge, tracks
+    from harness.runs.store import RunStore
     from sim_bridge.px4emu.state_log import ENV
     from tests.emulated_config import emulated_evade_config
 

@@ -1,5 +1,5 @@
-"""The live view (`evade fly --view`, harness/live_view.py): what the ground station sees, in a
-browser.
+"""The live view (`evade fly --view`, harness/flight/live_view.py): what the ground station sees, in
+a browser.
 
 Unit tests drive the view's observer hook with a stand-in station; the end-to-end tests fly
 emulated episodes with the view on, load the page in headless Chromium (tests/browser.py,
@@ -31,7 +31,7 @@ import yaml
 from agent.mdp import ACTION_NAMES, Scenario
 from common.types import VehicleState
 from groundstation.station import Phase, Transition
-from harness.live_view import INBOX_CAP, NOT_COUNTED, LiveView, LiveViewError
+from harness.flight.live_view import INBOX_CAP, NOT_COUNTED, LiveView, LiveViewError
 from tests.browser import Chromium, require_chromium
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
@@ -187,7 +187,7 @@ def test_the_event_stream_adds_up_to_the_state_and_serves_only_the_loopback() ->
 def test_a_taken_port_is_one_line_and_exit_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from harness.cli import main
+    from harness.cli.main import main
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -262,8 +262,8 @@ def emulated_cfg() -> Any:
 def test_the_page_in_chromium_shows_what_the_ground_station_sees(
     emulated_cfg: Any, tmp_path: Path
 ) -> None:
-    from harness.fly import emulated_vehicles, fly
-    from harness.store import RunStore
+    from harness.flight.fly import emulated_vehicles, fly
+    from harness.runs.store import RunStore
 
     require_chromium()
     scn = emulated_cfg.scenario_tuple()

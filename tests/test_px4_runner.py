@@ -1,4 +1,5 @@
-"""harness.px4 against the real PX4 v1.16.0 SITL build: locate, boot (SIH), params, stop, ULog.
+"""harness.autopilots against the real PX4 v1.16.0 SITL build: locate, boot (SIH), params, stop,
+ULog.
 
 Skipped with a one-line reason when no PX4 is found (a failure under CI=true). Instances
 ``INSTANCE_BASE`` and ``INSTANCE_BASE + 1`` only (env ``EVADE_PX4_INSTANCE_BASE``). ~30 s.
@@ -20,17 +21,16 @@ from pathlib import Path
 
 import pytest
 
-import harness.px4.sitl as sitl_mod
-from harness.config import EvadeConfig
-from harness.px4.locate import (
+import harness.autopilots.sitl as sitl_mod
+from harness.autopilots.locate import (
     DEFAULT_TARBALL,
     Px4NotFoundError,
     find_px4,
     params_metadata,
     require_px4,
 )
-from harness.px4.params import evade_params, evade_table
-from harness.px4.sitl import (
+from harness.autopilots.params import evade_params, evade_table
+from harness.autopilots.sitl import (
     Px4ParamError,
     Px4Sitl,
     Px4SitlConfig,
@@ -39,6 +39,7 @@ from harness.px4.sitl import (
     peer_known,
     version_string,
 )
+from harness.config import EvadeConfig
 from tests.px4_helpers import (
     INSTANCE_BASE,
     instance_or_skip,
@@ -88,7 +89,7 @@ def test_locate_two_processes_unpack_at_once(tmp_path):
     tarball = _tarball()
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path), "EVADE_PX4_TARBALL": str(tarball)}
     env.pop("EVADE_PX4_DIR", None)
-    code = "from harness.px4.locate import require_px4; print(require_px4().root)"
+    code = "from harness.autopilots.locate import require_px4; print(require_px4().root)"
     procs = [
         subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env=env, stdout=subprocess.PIPE)
         for _ in range(2)
@@ -268,8 +269,8 @@ _PARENT = textwrap.dedent(
     """
     import sys
     from pathlib import Path
-    from harness.px4.locate import require_px4
-    from harness.px4.sitl import Px4Sitl, Px4SitlConfig
+    from harness.autopilots.locate import require_px4
+    from harness.autopilots.sitl import Px4Sitl, Px4SitlConfig
     # NAV_DLL_ACT 2 (as airframe 1033): ready only if PX4 takes the probe's GCS heartbeat
     cfg = Px4SitlConfig(build=require_px4(), run_dir=Path(sys.argv[1]),
                         instances=[int(sys.argv[2])], simulator="sih",

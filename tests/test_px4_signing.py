@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from common.signing import Signer, SigningKey, is_signed, timestamp_now
 from groundstation.trust import split_frames
-from harness.px4.sitl import Px4Sitl, Px4SitlConfig
+from harness.autopilots.sitl import Px4Sitl, Px4SitlConfig
 from tests.px4_helpers import instance_or_skip, px4_build_or_skip
 
 pytestmark = [pytest.mark.network, pytest.mark.process, pytest.mark.px4]  # tiers: tests/conftest.py

@@ -15,9 +15,8 @@ from pathlib import Path
 
 import pytest
 
-import harness.px4.locate as locate
-from harness.cli import main
-from harness.px4.locate import (
+import harness.autopilots.locate as locate
+from harness.autopilots.locate import (
     Px4NotFoundError,
     Px4VersionError,
     find_builds,
@@ -25,6 +24,7 @@ from harness.px4.locate import (
     require_px4,
     shared_tarballs,
 )
+from harness.cli.main import main
 from tests.px4_helpers import px4_build_or_skip, ran_against
 
 pytestmark = [pytest.mark.px4]  # tiers: tests/conftest.py (no socket, no process)

@@ -4,8 +4,8 @@ import json
 
 import pytest
 
-from harness.cli import main
-from harness.store import RunStore
+from harness.cli.main import main
+from harness.runs.store import RunStore
 
 pytest.importorskip("mavsdk.asyncio")
 
@@ -134,7 +134,7 @@ def test_committed_doc_tables_match_what_the_commands_print_for_their_runs():
         if path.stem == "ablations":
             expected["ablations"] = ablation_table(snap)
         elif "sb3" in snap:  # evade sb3 table: beside the quick profile's Sarsa, same entries
-            from harness.sb3_baselines import sb3_tables
+            from harness.experiments.sb3_baselines import sb3_tables
 
             quick = json.loads((path.parent / "quick.json").read_text())
             expected |= sb3_tables(snap, quick)
@@ -154,10 +154,10 @@ def test_load_weights_restores_joint_tilings_hash_table(tmp_path):
     joint tilings (whose index hash table lives in the coder; issue 14's bug)."""
     import numpy as np
 
-    from harness.components import make_learner, weights_meta
     from harness.config import load_config, with_overrides
-    from harness.experiments import train
-    from harness.reproduce import load_weights
+    from harness.experiments.compare import train
+    from harness.experiments.reproduce import load_weights
+    from harness.inprocess.components import make_learner, weights_meta
 
     cfg = with_overrides(load_config(None), {"tiles.joint": [["d_fg", "om_g"]],
                                              "train.episodes": 300})  # fmt: skip

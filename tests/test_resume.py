@@ -18,10 +18,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from harness.checkpoint import CheckpointError, read_checkpoint
 from harness.config import load_config, with_overrides
-from harness.experiments import train
-from harness.store import RunStore, owner_alive, process_owner
+from harness.experiments.compare import train
+from harness.inprocess.checkpoint import CheckpointError, read_checkpoint
+from harness.runs.store import RunStore, owner_alive, process_owner
 from tests.emulated_config import emulated_config
 from tests.store_poll import EPISODES_SQL, poll_store
 
@@ -103,7 +103,7 @@ def test_resume_on_jsbsim_is_bit_identical(tmp_path: Path) -> None:
     """The Python world loop on JSBSim (a fresh FDM per episode, seeded from f's and e's
     streams): interrupted after its first chunk, resumed, the same as uninterrupted."""
     pytest.importorskip("jsbsim")
-    from harness.batch_runner import WORLD_CHUNK
+    from harness.inprocess.batch import WORLD_CHUNK
 
     cfg = with_overrides(
         load_config(None), {"dynamics.model": "jsbsim", "train.episodes": 2 * WORLD_CHUNK}

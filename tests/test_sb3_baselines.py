@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from agent.mdp import ENDING_NAMES
-from harness.cli import main
-from harness.sb3_baselines import _codes, sb3_tables, snapshot
-from harness.stats import paired_comparison
+from harness.cli.main import main
+from harness.experiments.sb3_baselines import _codes, sb3_tables, snapshot
+from harness.report.stats import paired_comparison
 
 QUICK = json.loads(open("docs/results/quick.json").read())  # noqa: SIM115
 

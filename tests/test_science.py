@@ -3,7 +3,8 @@
 * a small seeded end-to-end run in which the learned policy beats every baseline on the same
   entries by a paired test (McNemar);
 * every policy meets the same entries on a seed (what makes the comparisons paired);
-* the endings, in both :mod:`agent.mdp` and the compiled loop :mod:`harness.fastloop` (and the
+* the endings, in both :mod:`agent.mdp` and the compiled loop :mod:`harness.inprocess.fastloop` (and
+the
   Python world loop): collision > out > goal inside one control step, the step cap ends the
   episode as TIMEOUT, and TIMEOUT is truncated (Sarsa bootstraps) not terminal. Each test is
   built so that a mutation of the rule (order of the checks, ``<`` → ``<=`` in the terminal
@@ -29,12 +30,12 @@ from agent.mdp import (
     check_ending,
     sample_entry,
 )
-from harness.batch_runner import WorldRunner, _fast_batch
-from harness.components import make_learner
 from harness.config import EvadeConfig, load_config, with_overrides
-from harness.experiments import evaluate, train
-from harness.stats import paired_comparison
-from harness.world import EVALUATE, spawn_streams
+from harness.experiments.compare import evaluate, train
+from harness.inprocess.batch import WorldRunner, _fast_batch
+from harness.inprocess.components import make_learner
+from harness.inprocess.world import EVALUATE, spawn_streams
+from harness.report.stats import paired_comparison
 
 CFG = load_config(None)
 GOAL = ENDING_NAMES.index("goal")
@@ -57,15 +58,15 @@ def test_learned_beats_every_baseline_on_the_same_entries():
 
 
 def test_every_policy_of_a_comparison_meets_the_same_entries(monkeypatch: pytest.MonkeyPatch):
-    """What makes :func:`harness.experiments.compare`'s comparisons paired: in its test phase
-    every policy starts from the same entry stream and draws entry i from the same point of it
+    """What makes :func:`harness.experiments.compare.compare`'s comparisons paired: in its test
+    phase every policy starts from the same entry stream and draws entry i from the same point of it
     (exactly :func:`agent.mdp.sample_entry`'s four draws per episode), so entry i is the same
     start of f and e and the same enemy speed for every policy. The entry stream's state is
     recorded before the first and after every test episode of each policy, through the real
     job path (``compare`` → ``_seed_job`` → ``evaluate``); a seed offset for one policy, a
     different stream, or a policy that draws more or fewer entries than four per episode fails
     it."""
-    import harness.experiments as ex
+    import harness.experiments.compare as ex
 
     n_eval, seed = 40, 3
     states: dict[str, list[dict]] = {}
@@ -197,7 +198,7 @@ def test_timeout_bootstraps_instead_of_ending_the_value(fast):
 def test_compare_json_carries_the_paired_comparisons(tmp_path, capsys):
     import json
 
-    from harness.cli import main
+    from harness.cli.main import main
 
     rc = main(["compare", "--seeds", "2", "--episodes", "300", "--eval-episodes", "60",
                "--workers", "1", "--json", "--store", str(tmp_path / "s.sqlite")])  # fmt: skip

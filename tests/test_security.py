@@ -371,7 +371,7 @@ def test_bad_store_paths_and_a_locked_store_one_line(tmp_path: Path) -> None:
     r = _evade("train", "--episodes", "2", "--store", str(tmp_path / "file" / "s.sqlite"))
     _one_line_exit_2(r, "file")
     store = tmp_path / "locked.sqlite"
-    from harness.store import RunStore
+    from harness.runs.store import RunStore
 
     RunStore(store).close()
     holder = sqlite3.connect(store, isolation_level=None)
@@ -490,9 +490,9 @@ def test_weights_decompression_bomb_refused_from_the_headers(tmp_path: Path, cap
     import tracemalloc
 
     from agent.sarsa import ConfigMismatchError, read_weights, weights_header
-    from harness.cli import main
-    from harness.components import weights_meta
+    from harness.cli.main import main
     from harness.config import load_config
+    from harness.inprocess.components import weights_meta
 
     meta = json.loads(json.dumps(weights_meta(load_config(None))))
     bomb = _npz_bomb(tmp_path / "bomb.npz", (8192, 4096), meta)  # 256 MiB in ~1.2 MB
@@ -538,7 +538,7 @@ def test_weights_zip_header_that_lies_or_a_huge_config_is_refused(tmp_path: Path
 
 def _crafted_store(path: Path, run_id: str, kind: str) -> None:
     """A store with one row whose run id is ``run_id`` (as a hostile file would hold it)."""
-    from harness.store import RunStore
+    from harness.runs.store import RunStore
 
     with RunStore(path) as s, s.db:
         s.db.execute(
@@ -550,8 +550,8 @@ def _crafted_store(path: Path, run_id: str, kind: str) -> None:
 
 @pytest.mark.parametrize("kind", ["reproduce", "fly", "train"])
 def test_a_crafted_run_id_never_becomes_a_path(tmp_path: Path, kind: str, capsys) -> None:
-    from harness.cli import main
-    from harness.store import RunStore, StoreError, check_run_id
+    from harness.cli.main import main
+    from harness.runs.store import RunStore, StoreError, check_run_id
 
     store = tmp_path / "a" / "b" / "s.sqlite"
     escape = "../../escaped"
@@ -575,7 +575,7 @@ def test_a_crafted_run_id_never_becomes_a_path(tmp_path: Path, kind: str, capsys
 
 def _damaged_store(path: Path) -> str:
     """A store with one run whose pages after the first are garbage; returns the run id."""
-    from harness.store import RunStore
+    from harness.runs.store import RunStore
 
     with RunStore(path) as s:
         run_id = s.start_run("reproduce", {"pad": "x" * 20_000}, 0)
@@ -596,7 +596,7 @@ def _damaged_store(path: Path) -> str:
 def test_a_damaged_store_is_one_line_from_every_command(
     tmp_path: Path, argv: list[str], capsys
 ) -> None:
-    from harness.cli import main
+    from harness.cli.main import main
 
     store = tmp_path / "s.sqlite"
     run_id = _damaged_store(store)

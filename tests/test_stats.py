@@ -1,4 +1,4 @@
-"""harness.stats against published examples, exact rational arithmetic (McNemar), SciPy as an
+"""harness.report.stats against published examples, exact rational arithmetic (McNemar), SciPy as an
 independent reference (Wilson) and small seeded coverage and power simulations."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from harness.stats import (
+from harness.report.stats import (
     ONE_SEED,
     bootstrap_ci,
     fidelity_verdict,

@@ -10,8 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from harness.cli import main
-from harness.store import RunStore
+from harness.cli.main import main
+from harness.runs.store import RunStore
 from tests.store_poll import EPISODES_SQL, poll_store
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
@@ -154,7 +154,7 @@ def test_compare_pool_gives_the_single_process_result(tmp_path):
     """Training and baseline tests are separate pool jobs; the merged result must not depend
     on how they were scheduled."""
     from harness.config import load_config
-    from harness.experiments import compare, seed_jobs
+    from harness.experiments.compare import compare, seed_jobs
 
     assert [(j.seed, j.policy) for j in seed_jobs([0, 1])][:2] == [(0, None), (1, None)]
     cfg = load_config(None)

@@ -66,7 +66,7 @@ def _read(path: Path) -> tuple[Counter[tuple[str, int]], list[float]]:
 def test_fly_start_sim_leaves_a_tlog_per_vehicle(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from harness.cli import main
+    from harness.cli.main import main
 
     config = emulated_config(tmp_path / "c.yaml", speed_factor=10.0)
     store = tmp_path / "runs" / "s.sqlite"

@@ -8,15 +8,15 @@ One module a job: :mod:`~harness.report.data` reads a run, :mod:`~harness.report
 computes its numbers, :mod:`~harness.report.claims` judges the paper's claims,
 :mod:`~harness.report.tables` renders tables, :mod:`~harness.report.document` orders the
 sections, :mod:`~harness.report.markdown` and :mod:`~harness.report.html_page` write them,
-:mod:`~harness.report.docs` keeps the tables of README and docs; :mod:`harness.plots` draws the
-figures.
+:mod:`~harness.report.docs` keeps the tables of README and docs; :mod:`harness.report.plots` draws
+the figures.
 
 Figures (paper numbering): 7 Q per episode, 8 steps per episode (both 1000-episode trailing
 window), 9 cumulative ending reasons during learning, 10 test steps per policy (100-episode
 window), 11/13/15 cumulative ending reasons during the tests of random / fixed-rule / learned,
 12/14/16 their totals. With two or more seeds every curve is the mean over seeds with a 95 %
-percentile-bootstrap band of that mean. Tables use :mod:`harness.stats`: baselines pooled over
-seeds (Wilson), the learned policy over seeds (t-interval, min and max seed), paired tests on
+percentile-bootstrap band of that mean. Tables use :mod:`harness.report.stats`: baselines pooled
+over seeds (Wilson), the learned policy over seeds (t-interval, min and max seed), paired tests on
 the same entries, and the wire check as a smoke check (quick) or a TOST equivalence test
 (paper).
 """

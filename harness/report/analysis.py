@@ -1,6 +1,6 @@
 """The report's numbers: learning-curve facts, the results table's fractions with intervals,
 paired comparisons on the same entries, and the wire check against in-process
-(:mod:`harness.stats` does the statistics)."""
+(:mod:`harness.report.stats` does the statistics)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from harness.report.data import ENDINGS, RunData
-from harness.stats import (
+from harness.report.stats import (
     BASELINES,
     DEFAULT_MARGIN,
     REPORTED,

@@ -8,8 +8,8 @@ import numpy as np
 
 from harness.report.analysis import curve_metrics, paired
 from harness.report.data import RunData
+from harness.report.stats import BASELINES
 from harness.report.tables import diff_text
-from harness.stats import BASELINES
 
 
 def claims(data: RunData, table: dict[str, dict[str, Any]]) -> list[tuple[str, bool | None, str]]:

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.store import RunStore
+from harness.runs.store import RunStore
 
 ENDINGS = ("collision", "goal", "attack", "out", "timeout")  # counted endings, plot order
 TEST_FIGURES = {"random": (11, 12), "fixed-rule": (13, 14), "learned": (15, 16)}

@@ -1,6 +1,6 @@
 """The report as a document: its sections in order, each a list of :class:`Block`, written as
 ``report.md`` (:mod:`harness.report.markdown`) and one self-contained ``report.html``
-(:mod:`harness.report.html_page`), the figures (:mod:`harness.plots`) beside them.
+(:mod:`harness.report.html_page`), the figures (:mod:`harness.report.plots`) beside them.
 
 A section is a function ``(ReportContext) -> list[Block]`` listed in :data:`SECTIONS`; a new
 part of the report (e.g. the tracks flown as read back from a run's flight logs) is one more
@@ -17,9 +17,9 @@ from typing import Any, Literal
 from harness.report.analysis import paired, results, wire_comparison
 from harness.report.claims import claims
 from harness.report.data import RunData, load_run
+from harness.report.stats import DEFAULT_MARGIN
 from harness.report.tables import fidelity_rows, paired_rows, table_rows
-from harness.stats import DEFAULT_MARGIN
-from harness.store import RunStore
+from harness.runs.store import RunStore
 
 
 @dataclass(frozen=True)
@@ -109,7 +109,7 @@ def wire_section(ctx: ReportContext) -> list[Block]:
 
 
 def figures_section(ctx: ReportContext) -> list[Block]:
-    """Figs. 7–16 and the trajectories (:func:`harness.plots.draw_all`)."""
+    """Figs. 7–16 and the trajectories (:func:`harness.report.plots.draw_all`)."""
     return [Block("h2", "Figures"),
             *(Block("img", caption, image=name) for name, caption in ctx.figures)]  # fmt: skip
 
@@ -128,7 +128,7 @@ SECTIONS: list[Section] = [
 
 def write_report(store: RunStore, run_id: str) -> Path:
     """Draw every figure and write ``report.md`` and ``report.html``; returns the .md path."""
-    from harness import plots
+    from harness.report import plots
     from harness.report.html_page import to_html
     from harness.report.markdown import to_markdown
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from harness.stats import DEFAULT_MARGIN, ONE_SEED, wilson
+from harness.report.stats import DEFAULT_MARGIN, ONE_SEED, wilson
 
 
 def diff_text(c: dict[str, Any]) -> str:
@@ -111,9 +111,10 @@ def md_table(header: list[str], rows: list[list[str]]) -> str:
 
 
 def period_tables(result: dict[str, Any], prefix: str = "period") -> dict[str, str]:
-    """Tables of :func:`harness.experiments.period_ablation`: every policy's endings and steps
-    per decision period, the paired fixed-rule − random differences, and the claims per period."""
-    from harness.experiments import period_claims
+    """Tables of :func:`harness.experiments.compare.period_ablation`: every policy's endings and
+    steps per decision period, the paired fixed-rule − random differences, and the claims per
+    period."""
+    from harness.report.period_claims import period_claims
 
     keys = ("goal", "collision", "attack", "out", "timeout", "mean_steps")
     head = ["period", "policy", *(k.replace("_", " ") for k in keys), "interval"]
@@ -151,10 +152,10 @@ def diff_cell(c: dict[str, Any]) -> str:
 
 
 def ablation_table(results: dict[str, list[dict[str, Any]]]) -> str:
-    """The Markdown table of ``evade ablate``'s arms (:mod:`harness.ablations`; label → per-seed
-    results, in order): the learned policy over seeds (mean [95 % t-interval], worst seed), the
-    fixed-rule policy pooled over seeds [Wilson]."""
-    from harness.stats import t_interval
+    """The Markdown table of ``evade ablate``'s arms (:mod:`harness.experiments.ablations`; label →
+    per-seed results, in order): the learned policy over seeds (mean [95 % t-interval], worst seed),
+    the fixed-rule policy pooled over seeds [Wilson]."""
+    from harness.report.stats import t_interval
 
     head = ("| arm | learned goal [t 95 %] | collision | attack | out | steps | min seed goal "
             "| Q settles at | attack bump | fixed-rule goal [Wilson] |")  # fmt: skip

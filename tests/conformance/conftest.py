@@ -200,7 +200,7 @@ def diff_ap(
         ap, proc = _start_diff_emulator()
         stop = proc.stop
     else:
-        from harness.px4.sitl import Px4Sitl, Px4SitlConfig
+        from harness.autopilots.sitl import Px4Sitl, Px4SitlConfig
         from tests.px4_helpers import INSTANCE_BASE, px4_build_or_skip
 
         build = px4_build_or_skip()

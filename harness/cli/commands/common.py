@@ -1,0 +1,130 @@
+"""What every ``evade`` command shares: its error type, SIGTERM as Ctrl-C, argument types, the
+common options and the config they select.
+
+A command module (one per command, listed in :data:`harness.cli.commands.COMMANDS`) exposes
+``register(sub)``; it adds its parser with :func:`add_command` and sets ``func`` (the handler,
+``args -> exit status``) and, for commands that stop cleanly on SIGTERM, ``sigterm=True``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from harness.config import EvadeConfig, load_config, with_overrides
+from harness.runs.store import DEFAULT_STORE
+
+Subparsers = Any  # argparse._SubParsersAction: private in the standard library
+Handler = Callable[[argparse.Namespace], int]
+
+
+class CliError(Exception):
+    """A user-facing error: printed as one line, exit status 2."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled as Ctrl-C is (every ``except KeyboardInterrupt`` cleans up), exit 143."""
+
+
+_SIGTERM_SEEN = threading.Event()
+
+
+def on_sigterm(signum: int, frame: Any) -> None:
+    """The first SIGTERM raises :class:`Terminated`; later ones are ignored while it cleans up."""
+    if _SIGTERM_SEEN.is_set():
+        return
+    _SIGTERM_SEEN.set()
+    raise Terminated()
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises :class:`Terminated` in the main thread while inside (restored after)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _SIGTERM_SEEN.clear()
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def add_command(sub: Subparsers, name: str, handler: Handler, *, help: str,
+                examples: str | None = None, **kwargs: Any) -> argparse.ArgumentParser:  # fmt: skip
+    """Add the subcommand ``name`` run by ``handler``; ``examples`` ends its ``--help``."""
+    p: argparse.ArgumentParser = sub.add_parser(
+        name, help=help, epilog=examples, formatter_class=argparse.RawDescriptionHelpFormatter,
+        **kwargs,
+    )  # fmt: skip
+    p.set_defaults(func=handler)
+    return p
+
+
+def _at_least(text: str, least: int) -> int:
+    """``text`` as a whole number ≥ ``least``, else an :class:`argparse.ArgumentTypeError`."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < least:
+        raise argparse.ArgumentTypeError(f"must be ≥ {least}, got {v}")
+    return v
+
+
+def positive(text: str) -> int:
+    """An argparse type: a whole number ≥ 1."""
+    return _at_least(text, 1)
+
+
+def count(text: str) -> int:
+    """An argparse type: a whole number ≥ 0 (seeds, counts that may be zero)."""
+    return _at_least(text, 0)
+
+
+def port(text: str) -> int:
+    """An argparse type: a UDP port base 1024–65000 (the block above it must fit, 62 ports)."""
+    v = count(text)
+    if not 1024 <= v <= 65_000:
+        raise argparse.ArgumentTypeError(f"must be 1024..65000, got {v}")
+    return v
+
+
+def add_store(p: argparse.ArgumentParser) -> None:
+    """``--store PATH`` (default ``runs/evade.sqlite``)."""
+    p.add_argument("--store", default=str(DEFAULT_STORE), help="SQLite run store")
+
+
+def add_run_options(p: argparse.ArgumentParser) -> None:
+    """``--config --seed --episodes --dynamics --store`` of the in-process commands."""
+    p.add_argument("--config", help="YAML config (default: the embedded defaults)")
+    p.add_argument("--seed", type=count, help="seed (default: the config's)")
+    p.add_argument("--episodes", type=positive, help="episodes (default: the config's)")
+    p.add_argument("--dynamics", choices=("kinematic", "jsbsim"), help="vehicle model")
+    add_store(p)
+
+
+def config_from_args(args: argparse.Namespace) -> EvadeConfig:
+    """The config of ``--config`` with ``--dynamics`` and ``--seed`` applied."""
+    cfg = load_config(args.config)
+    over: dict[str, Any] = {}
+    if getattr(args, "dynamics", None):
+        over["dynamics.model"] = args.dynamics
+    if getattr(args, "seed", None) is not None:
+        over["seed"] = args.seed
+    return with_overrides(cfg, over) if over else cfg
+
+
+def load_learner(cfg: EvadeConfig, weights: str) -> tuple[Any, Any]:
+    """The tile coder and learner of ``cfg`` with the weights of ``weights`` (checked against
+    the config: a mismatch raises :class:`agent.sarsa.ConfigMismatchError`, exit 2)."""
+    from harness.inprocess.components import make_learner, weights_meta
+
+    coder, learner = make_learner(cfg)
+    learner.load(weights, weights_meta(cfg), coder)
+    return coder, learner

@@ -1,0 +1,228 @@
+"""Run batches of in-process episodes: the compiled loop on the kinematic model, the Python
+world loop on any other model. Both return the same :class:`BatchResult`."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.episode import EpisodeAgent
+from agent.policies import POLICY_IDS, fixed_rule_params
+from agent.sarsa import SarsaLearner
+from agent.tiles import TileCoder
+from harness.config import EvadeConfig
+from harness.inprocess.components import (
+    guidance_params,
+    kinematic_params,
+    make_policy,
+    make_vehicles,
+)
+from harness.inprocess.fastloop import run_batch
+from harness.inprocess.world import Streams, Track, World
+
+
+@dataclass
+class BatchResult:
+    """Per-episode outcomes of a batch (arrays of equal length) and its wall time (s)."""
+
+    ending: np.ndarray
+    steps: np.ndarray
+    ret: np.ndarray
+    mean_q: np.ndarray
+    sim_time: np.ndarray
+    wall: float = 0.0
+
+    def __len__(self) -> int:
+        return int(self.ending.shape[0])
+
+    @staticmethod
+    def concat(parts: list[BatchResult]) -> BatchResult:
+        """One result from consecutive batches."""
+        if not parts:
+            return BatchResult(*(np.empty(0) for _ in range(5)))
+        cols = [
+            np.concatenate([getattr(p, k) for p in parts])
+            for k in ("ending", "steps", "ret", "mean_q", "sim_time")
+        ]
+        return BatchResult(*cols, wall=sum(p.wall for p in parts))
+
+
+ChunkCallback = Callable[[int, BatchResult], None]
+
+
+def _fast_batch(
+    cfg: EvadeConfig,
+    n: int,
+    policy: str,
+    streams: Streams,
+    coder: TileCoder | None,
+    learner: SarsaLearner | None,
+    learning: bool,
+) -> BatchResult:
+    s = cfg.scenario_tuple()
+    kf, ke = kinematic_params(cfg)
+    gf, ge = guidance_params(cfg)
+    ep, fr = cfg.episode, cfg.fixed_rule
+    n_control = round(ep.decision_period / ep.control_period)
+    has_q = coder is not None and learner is not None
+    if not has_q:  # placeholders of the right types; never read
+        from harness.inprocess.components import make_learner
+
+        coder, learner = make_learner(
+            cfg.model_copy(update={"tiles": cfg.tiles.model_copy(update={"n_tilings": 1})})
+        )
+    frv = fixed_rule_params(
+        relative_bearings=s.relative_bearings,
+        near=fr.near,
+        cooldown=fr.cooldown,
+        cone=fr.cone,
+        turn=fr.turn,
+    )
+    out = [
+        np.empty(n, dtype=np.int64),
+        np.empty(n, dtype=np.int64),
+        np.empty(n),
+        np.empty(n),
+        np.empty(n),
+    ]
+    c = learner.config
+    t0 = time.perf_counter()
+    run_batch(
+        n,
+        s,
+        kf,
+        ke,
+        gf,
+        ge,
+        n_control,
+        ep.control_period,
+        ep.max_steps,
+        POLICY_IDS[policy],
+        learning,
+        has_q,
+        c.gamma,
+        c.epsilon,
+        learner.alpha_eff,
+        c.lam,
+        frv,
+        learner.w,
+        learner.z,
+        coder.kernel_args(),
+        streams.entry,
+        streams.f,
+        streams.e,
+        streams.policy,
+        *out,
+    )
+    wall = time.perf_counter() - t0
+    mean_q = (
+        np.where(out[1] > 0, out[3] / np.maximum(out[1], 1), np.nan)
+        if has_q
+        else np.full(n, np.nan)
+    )
+    return BatchResult(out[0], out[1], out[2], mean_q, out[4], wall)
+
+
+class WorldRunner:
+    """Keeps one :class:`World` (and its vehicle models) across batches."""
+
+    def __init__(self, cfg: EvadeConfig, streams: Streams) -> None:
+        gf, ge = guidance_params(cfg)
+        f, e = make_vehicles(cfg)
+        self.cfg = cfg
+        self.world = World(
+            cfg.scenario_tuple(),
+            f,
+            e,
+            streams,
+            guidance_f=gf,
+            guidance_e=ge,
+            decision_period=cfg.episode.decision_period,
+            control_period=cfg.episode.control_period,
+        )
+
+    def batch(
+        self,
+        n: int,
+        policy: str,
+        coder: TileCoder | None,
+        learner: SarsaLearner | None,
+        learning: bool,
+        tracks: list[Track] | None = None,
+    ) -> BatchResult:
+        """``n`` episodes; appends each episode's track to ``tracks`` when given."""
+        cfg = self.cfg
+        pol = None if learning else make_policy(policy, cfg, coder, learner)
+        agent = EpisodeAgent(
+            cfg.scenario_tuple(),
+            self.world.streams.policy,
+            max_steps=cfg.episode.max_steps,
+            policy=pol,
+            learner=learner,
+            coder=coder,
+            learning=learning,
+        )
+        cols: list[list[float]] = [[], [], [], [], []]
+        t0 = time.perf_counter()
+        for _ in range(n):
+            track = Track() if tracks is not None else None
+            st = self.world.run_episode(agent, track)
+            if tracks is not None:
+                tracks.append(track)
+            for col, v in zip(
+                cols, (int(st.ending), st.steps, st.ret, st.mean_q, st.sim_time), strict=True
+            ):
+                col.append(v)
+        return BatchResult(
+            np.array(cols[0], dtype=np.int64),
+            np.array(cols[1], dtype=np.int64),
+            np.array(cols[2]),
+            np.array(cols[3]),
+            np.array(cols[4]),
+            time.perf_counter() - t0,
+        )
+
+
+FAST_CHUNK = 500
+"""Episodes per chunk (one store transaction, one training checkpoint) of the compiled loop."""
+WORLD_CHUNK = 50
+"""Episodes per chunk of the world loop: ~2 s of JSBSim learning; a chunk's checkpoint and
+commit cost ~7 ms of CPU, ~1.5 % of 10 JSBSim episodes (the chunk until issue 17)."""
+
+
+def run_episodes(
+    cfg: EvadeConfig,
+    *,
+    n: int,
+    policy: str,
+    streams: Streams,
+    coder: TileCoder | None = None,
+    learner: SarsaLearner | None = None,
+    learning: bool = False,
+    chunk: int = 0,
+    on_chunk: ChunkCallback | None = None,
+) -> BatchResult:
+    """Run ``n`` episodes of ``policy`` (or Sarsa learning) and report them chunk by chunk.
+
+    The kinematic model runs compiled; other models run through :class:`WorldRunner`.
+    ``on_chunk(first_episode_index, result)`` is called after every chunk (store, progress).
+    """
+    fast = cfg.dynamics.model == "kinematic"
+    chunk = chunk or (FAST_CHUNK if fast else WORLD_CHUNK)
+    runner = None if fast else WorldRunner(cfg, streams)
+    parts: list[BatchResult] = []
+    done = 0
+    while done < n:
+        k = min(chunk, n - done)
+        if runner is None:
+            part = _fast_batch(cfg, k, policy, streams, coder, learner, learning)
+        else:
+            part = runner.batch(k, policy, coder, learner, learning)
+        if on_chunk is not None:
+            on_chunk(done, part)
+        parts.append(part)
+        done += k
+    return BatchResult.concat(parts)

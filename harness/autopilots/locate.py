@@ -268,8 +268,9 @@ def _what(b: Px4Build) -> str:
     return f"PX4 {b.version_hint}" if b.version_hint else "PX4 of unknown version"
 
 
-def _pick(px4_dir: str | Path | None, asked: str | None,
-          cache: Path | None) -> tuple[Px4Build | None, list[str]]:  # fmt: skip
+def _pick(
+    px4_dir: str | Path | None, asked: str | None, cache: Path | None
+) -> tuple[Px4Build | None, list[str]]:
     if px4_dir is not None and str(px4_dir) != "":
         b, why = _dir_build(Path(px4_dir).expanduser(), "--px4-dir")
         if b is not None and asked and not _matches(b, asked):
@@ -317,15 +318,17 @@ def _pick(px4_dir: str | Path | None, asked: str | None,
     return None, tried
 
 
-def find_px4(px4_dir: str | Path | None = None, *, version: str | None = None,
-             cache: Path | None = None) -> Px4Build | None:  # fmt: skip
+def find_px4(
+    px4_dir: str | Path | None = None, *, version: str | None = None, cache: Path | None = None
+) -> Px4Build | None:
     """The PX4 build the rules of this module pick, or None (see :func:`require_px4`); an
     unknown version still raises :class:`Px4VersionError`."""
     return _pick(px4_dir, asked_version(version), cache)[0]
 
 
-def require_px4(px4_dir: str | Path | None = None, *, version: str | None = None,
-                cache: Path | None = None) -> Px4Build:  # fmt: skip
+def require_px4(
+    px4_dir: str | Path | None = None, *, version: str | None = None, cache: Path | None = None
+) -> Px4Build:
     """The PX4 build the rules of this module pick; raises Px4NotFoundError with one line: where
     it looked, why not.
 
@@ -341,8 +344,9 @@ def require_px4(px4_dir: str | Path | None = None, *, version: str | None = None
     return build
 
 
-def find_builds(px4_dir: str | Path | None = None, *,
-                cache: Path | None = None) -> tuple[list[Px4Build], list[str]]:  # fmt: skip
+def find_builds(
+    px4_dir: str | Path | None = None, *, cache: Path | None = None
+) -> tuple[list[Px4Build], list[str]]:
     """Every PX4 build found (``--px4-dir``, ``EVADE_PX4_DIR``, ``EVADE_PX4_TARBALL``, each
     shared tarball, unpacked once), each once, with the places that held none (one line each)."""
     builds: list[Px4Build] = []

@@ -44,16 +44,20 @@ def _version() -> str:
         except PackageNotFoundError:
             return "not installed"
 
-    return (f"evade {v('evade')} (Python {sys.version.split()[0]}, MAVSDK {v('mavsdk')}, "
-            f"pymavlink {v('pymavlink')}, gymnasium {v('gymnasium')})")  # fmt: skip
+    return (
+        f"evade {v('evade')} (Python {sys.version.split()[0]}, MAVSDK {v('mavsdk')}, "
+        f"pymavlink {v('pymavlink')}, gymnasium {v('gymnasium')})"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand, from :data:`harness.cli.commands.COMMANDS`."""
     parser = argparse.ArgumentParser(
-        prog="evade", description=__doc__.split("\n")[0], epilog=EXAMPLES,
+        prog="evade",
+        description=__doc__.split("\n")[0],
+        epilog=EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
-    )  # fmt: skip
+    )
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True)
     for module in commands.modules():
@@ -79,12 +83,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except sqlite3.DatabaseError as exc:  # a damaged store read past RunStore's own checks
         where = getattr(args, "store", None) or "the store"
-        err.print(f"evade {args.command}: error: {where}: the store is damaged or unreadable "
-                  f"({exc})", markup=False, highlight=False)  # fmt: skip
+        err.print(
+            f"evade {args.command}: error: {where}: the store is damaged or unreadable ({exc})",
+            markup=False,
+            highlight=False,
+        )
         return 2
     except Terminated:
-        err.print("terminated (SIGTERM); the run is marked interrupted, finished episodes are in "
-                  "the store", markup=False)  # fmt: skip
+        err.print(
+            "terminated (SIGTERM); the run is marked interrupted, finished episodes are in "
+            "the store",
+            markup=False,
+        )
         return 143
     except KeyboardInterrupt:
         err.print("interrupted; finished episodes are in the store", markup=False)

@@ -31,8 +31,9 @@ class DirectionFaults(BaseModel):
     @model_validator(mode="after")
     def _cut_period(self) -> DirectionFaults:
         if self.cut_every and self.cut_every <= self.cut:
-            raise ValueError(f"cut_every ({self.cut_every:g} s) must be longer than the cut "
-                             f"({self.cut:g} s)")  # fmt: skip
+            raise ValueError(
+                f"cut_every ({self.cut_every:g} s) must be longer than the cut ({self.cut:g} s)"
+            )
         return self
 
     @property
@@ -42,13 +43,19 @@ class DirectionFaults(BaseModel):
 
     def describe(self) -> str:
         """Compact text (the ``--faults`` syntax without the direction prefix)."""
-        parts = [f"{k}={v:g}" for k, v in (("loss", self.loss), ("dup", self.dup),
-                                            ("reorder", self.reorder)) if v]  # fmt: skip
-        parts += [f"{k}={v * 1e3:g}ms" for k, v in (("delay", self.delay),
-                                                     ("jitter", self.jitter)) if v]  # fmt: skip
+        parts = [
+            f"{k}={v:g}"
+            for k, v in (("loss", self.loss), ("dup", self.dup), ("reorder", self.reorder))
+            if v
+        ]
+        parts += [
+            f"{k}={v * 1e3:g}ms" for k, v in (("delay", self.delay), ("jitter", self.jitter)) if v
+        ]
         if self.cut:
-            parts.append(f"cut={self.cut:g}s@{self.cut_at:g}s"
-                         + (f"/{self.cut_every:g}s" if self.cut_every else ""))  # fmt: skip
+            parts.append(
+                f"cut={self.cut:g}s@{self.cut_at:g}s"
+                + (f"/{self.cut_every:g}s" if self.cut_every else "")
+            )
         return ",".join(parts) or "none"
 
 
@@ -78,9 +85,17 @@ class FaultSpecError(ValueError):
     """A ``--faults`` text that cannot be used; the message says which part and why."""
 
 
-_NAMES = {"loss": "loss", "delay": "delay", "jitter": "jitter", "dup": "dup",
-          "duplicate": "dup", "reorder": "reorder", "cut": "cut", "cut_at": "cut_at",
-          "cut_every": "cut_every"}  # fmt: skip
+_NAMES = {
+    "loss": "loss",
+    "delay": "delay",
+    "jitter": "jitter",
+    "dup": "dup",
+    "duplicate": "dup",
+    "reorder": "reorder",
+    "cut": "cut",
+    "cut_at": "cut_at",
+    "cut_every": "cut_every",
+}
 _TIMES = {"delay", "jitter", "cut", "cut_at", "cut_every"}
 _NUM = r"[0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?"
 
@@ -127,8 +142,10 @@ def parse_spec(spec: str) -> dict[str, Any]:
         if dot and direction not in ("up", "down"):
             raise FaultSpecError(f"{where}: direction must be up or down, got {direction!r}")
         if name not in _NAMES:
-            raise FaultSpecError(f"{where}: unknown fault {name!r} (known: loss, delay, jitter, "
-                                 "dup, reorder, cut, cut_at, cut_every)")  # fmt: skip
+            raise FaultSpecError(
+                f"{where}: unknown fault {name!r} (known: loss, delay, jitter, "
+                "dup, reorder, cut, cut_at, cut_every)"
+            )
         name = _NAMES[name]
         values: dict[str, float] = {}
         if name == "cut" and "@" in value:

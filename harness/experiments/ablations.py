@@ -30,8 +30,16 @@ PAPER_CONFIG = shipped_config("paper.yaml")
 """The paper's printed values (the ``@paper`` arm starts from it)."""
 
 # "32 tiles across each variable's range": one tiling, width = range / 32 (angles 360/32)
-_RANGE32 = {"v_f": 10 / 32, "psi_f": 11.25, "d_fg": 750 / 32, "om_g": 11.25,
-            "v_e": 10 / 32, "psi_e": 11.25, "d_fe": 750 / 32, "om_e": 11.25}  # fmt: skip
+_RANGE32 = {
+    "v_f": 10 / 32,
+    "psi_f": 11.25,
+    "d_fg": 750 / 32,
+    "om_g": 11.25,
+    "v_e": 10 / 32,
+    "psi_e": 11.25,
+    "d_fe": 750 / 32,
+    "om_e": 11.25,
+}
 _W = load_config(None).tiles.widths
 
 # (group, arm label, overrides over configs/default.yaml)
@@ -40,33 +48,60 @@ ARMS: list[tuple[str, str, dict[str, Any]]] = [
     ("baseline", "configs/paper.yaml as printed", {"@paper": True}),
     ("gamma", "sarsa.gamma = 0 (printed)", {"sarsa.gamma": 0.0}),
     ("gamma", "sarsa.gamma = 0.9", {"sarsa.gamma": 0.9}),
-    ("alpha", "α_w = 0.2/32 per weight (alpha_per_active false)",
-     {"sarsa.alpha_per_active": False, "sarsa.alpha": 0.2 / 32}),
-    ("alpha", "α_w = 0.1 per weight: the printed 0.1 read per weight",
-     {"sarsa.alpha_per_active": False, "sarsa.alpha": 0.1}),
+    (
+        "alpha",
+        "α_w = 0.2/32 per weight (alpha_per_active false)",
+        {"sarsa.alpha_per_active": False, "sarsa.alpha": 0.2 / 32},
+    ),
+    (
+        "alpha",
+        "α_w = 0.1 per weight: the printed 0.1 read per weight",
+        {"sarsa.alpha_per_active": False, "sarsa.alpha": 0.1},
+    ),
     ("alpha", "α_Q = 0.1: the printed 0.1 read per Q step (as paper.yaml)", {"sarsa.alpha": 0.1}),
     ("tiles", "tiles.n_tilings = 8", {"tiles.n_tilings": 8}),
     ("tiles", "1 tiling of 32 tiles per range", {"tiles.n_tilings": 1, "tiles.widths": _RANGE32}),
     ("tiles", "tiles.widths × 0.5", {"tiles.widths": {k: v / 2 for k, v in _W.items()}}),
     ("tiles", "tiles.widths × 2", {"tiles.widths": {k: v * 2 for k, v in _W.items()}}),
-    ("bearings", "scenario.relative_bearings = false (printed)",
-     {"scenario.relative_bearings": False}),
+    (
+        "bearings",
+        "scenario.relative_bearings = false (printed)",
+        {"scenario.relative_bearings": False},
+    ),
     ("period", "episode.decision_period = 0.5 s", {"episode.decision_period": 0.5}),
     ("period", "episode.decision_period = 2 s", {"episode.decision_period": 2.0}),
-    ("entry", "no entry randomisation (lateral 0, lead 0)",
-     {"scenario.entry_lateral_f": 0.0, "scenario.entry_lateral_e": 0.0,
-      "scenario.entry_lead": 0.0}),
-    ("entry", "wide entries (lateral 150 m, lead 300 m)",
-     {"scenario.entry_lateral_f": 150.0, "scenario.entry_lateral_e": 150.0,
-      "scenario.entry_lead": 300.0}),
+    (
+        "entry",
+        "no entry randomisation (lateral 0, lead 0)",
+        {
+            "scenario.entry_lateral_f": 0.0,
+            "scenario.entry_lateral_e": 0.0,
+            "scenario.entry_lead": 0.0,
+        },
+    ),
+    (
+        "entry",
+        "wide entries (lateral 150 m, lead 300 m)",
+        {
+            "scenario.entry_lateral_f": 150.0,
+            "scenario.entry_lateral_e": 150.0,
+            "scenario.entry_lead": 300.0,
+        },
+    ),
     ("q_init", "sarsa.q_init = 0", {"sarsa.q_init": 0.0}),
     ("fixed_rule", "fixed_rule.turn = away", {"fixed_rule.turn": "away"}),
     ("fixed_rule", "fixed_rule.cone = 0 (the turn branch never fires)", {"fixed_rule.cone": 0.0}),
-    ("reward", "eq. 5 not additive: a successful attack scores +1, not −19",
-     {"scenario.reward_attack_success": 22.0}),
-    ("enemy", "enemy heading wanders: dynamics.e.heading_noise 10 °/s (default 1)",
-     {"dynamics.e.heading_noise": 10.0}),
-]  # fmt: skip
+    (
+        "reward",
+        "eq. 5 not additive: a successful attack scores +1, not −19",
+        {"scenario.reward_attack_success": 22.0},
+    ),
+    (
+        "enemy",
+        "enemy heading wanders: dynamics.e.heading_noise 10 °/s (default 1)",
+        {"dynamics.e.heading_noise": 10.0},
+    ),
+]
 
 
 def arm_config(overrides: dict[str, Any]) -> dict[str, Any]:
@@ -113,8 +148,11 @@ def run_arms(
     """Every (arm, seed) of ``arms`` (group, label, overrides) as one map of ``backend``:
     label → per-seed results of :func:`arm_job`, in seed order."""
     results: dict[str, list[dict[str, Any]]] = {label: [] for _, label, _ in arms}
-    jobs = [(label, arm_config(over), seed, train_episodes, eval_episodes)
-            for _, label, over in arms for seed in seeds]  # fmt: skip
+    jobs = [
+        (label, arm_config(over), seed, train_episodes, eval_episodes)
+        for _, label, over in arms
+        for seed in seeds
+    ]
     done = backend.map(backend_job, jobs, on_message)
     for (label, *_), res in zip(jobs, done, strict=True):
         results[label].append(res)

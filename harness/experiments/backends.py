@@ -294,8 +294,14 @@ def local_cluster(nodes: int = 2, *, log_dir: str | None = None) -> Iterator[str
     address = f"127.0.0.1:{port}"
     saved_token = os.environ.get("RAY_AUTH_TOKEN")
     os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)  # this cluster's, nothing in ~/.ray
-    common = ["--num-cpus", "1", "--node-ip-address", "127.0.0.1", "--block",
-              "--disable-usage-stats"]  # fmt: skip
+    common = [
+        "--num-cpus",
+        "1",
+        "--node-ip-address",
+        "127.0.0.1",
+        "--block",
+        "--disable-usage-stats",
+    ]
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
     env["RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S"] = "0"  # no Serve to drain: stop at once
     env.pop("RAY_ADDRESS", None)
@@ -303,15 +309,27 @@ def local_cluster(nodes: int = 2, *, log_dir: str | None = None) -> Iterator[str
     logs: list[Any] = []
     try:
         for i in range(nodes):
-            role = (["--head", "--port", str(port), "--include-dashboard", "false",
-                     "--temp-dir", tmp] if i == 0 else ["--address", address])  # fmt: skip
-            ports = ["--dashboard-agent-listen-port", str(_free_port()),
-                     "--metrics-export-port", str(_free_port())]  # fmt: skip
+            role = (
+                ["--head", "--port", str(port), "--include-dashboard", "false", "--temp-dir", tmp]
+                if i == 0
+                else ["--address", address]
+            )
+            ports = [
+                "--dashboard-agent-listen-port",
+                str(_free_port()),
+                "--metrics-export-port",
+                str(_free_port()),
+            ]
             logs.append(log := open(Path(tmp) / f"node{i}.log", "wb"))  # noqa: SIM115
-            procs.append(subprocess.Popen(
-                ["nice", "-n", "15", _ray_cli(), "start", *role, *common, *ports],
-                stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True,
-            ))  # fmt: skip
+            procs.append(
+                subprocess.Popen(
+                    ["nice", "-n", "15", _ray_cli(), "start", *role, *common, *ports],
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    env=env,
+                    start_new_session=True,
+                )
+            )
             _wait_nodes(address, i + 1, procs, tmp)
         yield address
     finally:
@@ -343,8 +361,9 @@ def _wait_nodes(
     while time.monotonic() < deadline:
         if any(p.poll() is not None for p in procs):
             break
-        st = subprocess.run([_ray_cli(), "status", "--address", address], capture_output=True,
-                            text=True, timeout=60)  # fmt: skip
+        st = subprocess.run(
+            [_ray_cli(), "status", "--address", address], capture_output=True, text=True, timeout=60
+        )
         if st.returncode == 0 and st.stdout.count("node_") >= n:
             return
     logs = "\n".join(p.read_text(errors="replace")[-2000:] for p in Path(tmp).glob("node*.log"))

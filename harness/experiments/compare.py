@@ -148,8 +148,9 @@ def train(
             return
         done = start + first + len(part)
         name = checkpoint_name(done)
-        ckpt = capture(coder, learner, streams, episodes=done, total=n, seed=seed,
-                       meta=checkpoint_meta)  # fmt: skip
+        ckpt = capture(
+            coder, learner, streams, episodes=done, total=n, seed=seed, meta=checkpoint_meta
+        )
         _write_checkpoint(ckpt_dir / name, ckpt)  # before the transaction that names it
         store.add_episodes(
             run_id,
@@ -476,9 +477,14 @@ def period_ablation(
         if scale_gamma:
             over["sarsa.gamma"] = cfg.sarsa.gamma ** float(period)
         cfgs.append(with_overrides(cfg, over))
-    results = compare_many(cfgs, seeds, train_episodes=train_episodes,
-                           eval_episodes=eval_episodes, backend=backend or PoolBackend(workers),
-                           progress=progress)  # fmt: skip
+    results = compare_many(
+        cfgs,
+        seeds,
+        train_episodes=train_episodes,
+        eval_episodes=eval_episodes,
+        backend=backend or PoolBackend(workers),
+        progress=progress,
+    )
     for period, res in zip(periods, results, strict=True):
         res.pop("weights", None)
         out["periods"][f"{period:g}"] = res

@@ -39,8 +39,9 @@ class FidelityError(Exception):
     """The comparison cannot be made (a missing run or weights): one line for the user."""
 
 
-def verdict(inproc: dict[str, float], wire_rows: list[dict[str, Any]], margin: float,
-            wire: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+def verdict(
+    inproc: dict[str, float], wire_rows: list[dict[str, Any]], margin: float, wire: dict[str, Any]
+) -> dict[str, Any]:
     """The in-process reference (:func:`harness.report.stats.per_seed_metrics` of its test) against
     the wire check's stored episode rows (``wire``:
     :func:`harness.experiments.reproduce.wire_check`'s facts): Wilson 95 % intervals of both goal
@@ -54,24 +55,33 @@ def verdict(inproc: dict[str, float], wire_rows: list[dict[str, Any]], margin: f
     ci_in = wilson(inproc["goal"], n_ref)
     ci_wire = wilson(goal_wire, n)
     return {
-        "inprocess": {"goal": inproc["goal"], "ci95": ci_in, "episodes": inproc["episodes"],
-                      "mean_steps": inproc["mean_steps"]},
-        "mavlink": {"goal": goal_wire, "ci95": ci_wire, "episodes": n,
-                    "aborted": len(wire_rows) - n,
-                    "endings": {e: endings.count(e) for e in sorted(set(endings))},
-                    "mean_steps": sum(r["steps"] for r in counted) / max(n, 1),
-                    "realtime_factor": wire.get("realtime_factor")},
+        "inprocess": {
+            "goal": inproc["goal"],
+            "ci95": ci_in,
+            "episodes": inproc["episodes"],
+            "mean_steps": inproc["mean_steps"],
+        },
+        "mavlink": {
+            "goal": goal_wire,
+            "ci95": ci_wire,
+            "episodes": n,
+            "aborted": len(wire_rows) - n,
+            "endings": {e: endings.count(e) for e in sorted(set(endings))},
+            "mean_steps": sum(r["steps"] for r in counted) / max(n, 1),
+            "realtime_factor": wire.get("realtime_factor"),
+        },
         "cis_overlap": ci_in[0] <= ci_wire[1] and ci_wire[0] <= ci_in[1],
         "tost": fidelity_verdict(endings, x_ref, n_ref, margin),
         "wire": {k: v for k, v in wire.items() if k != "traceback"},
-    }  # fmt: skip
+    }
 
 
 NOT_COUNTED = ("link_lost", "abort")
 
 
-def paired_with_inprocess(store_path: str, run_id: str | None, weights: str | None,
-                          dynamics: str | None) -> dict[str, Any]:  # fmt: skip
+def paired_with_inprocess(
+    store_path: str, run_id: str | None, weights: str | None, dynamics: str | None
+) -> dict[str, Any]:
     """The paired comparison of one ``fly`` run (default: the newest in the store) with the
     same policy in-process on the same seed's evaluation entries (module docstring).
 
@@ -108,22 +118,33 @@ def paired_with_inprocess(store_path: str, run_id: str | None, weights: str | No
     goal_w = np.array([w == "goal" for w in wire])
     goal_i = np.array([e == "goal" for e in inproc])
     out = {
-        "run": info.run_id, "autopilot": info.autopilot, "policy": policy, "seed": info.seed,
-        "speed_factor": cfg.link.speed_factor, "inprocess_dynamics": cfg.dynamics.model,
-        "entries": len(wire), "aborted": int((~counted).sum()),
+        "run": info.run_id,
+        "autopilot": info.autopilot,
+        "policy": policy,
+        "seed": info.seed,
+        "speed_factor": cfg.link.speed_factor,
+        "inprocess_dynamics": cfg.dynamics.model,
+        "entries": len(wire),
+        "aborted": int((~counted).sum()),
         "wire_endings": {k: wire.count(k) for k in sorted(set(wire))},
         "inprocess_endings": {k: inproc.count(k) for k in sorted(set(inproc))},
-    }  # fmt: skip
+    }
     for name, mask in (("excluded", counted), ("as_failures", np.ones_like(counted))):
         a, b, c, d = paired_table(goal_w[mask], goal_i[mask])
         n = a + b + c + d
         diff, lo, hi = newcombe_paired(a, b, c, d)
         pw, pi = (a + b) / max(n, 1), (a + c) / max(n, 1)
         out[name] = {
-            "pairs": n, "wire_goal": pw, "wire_ci95": wilson(pw, n),
-            "inprocess_goal": pi, "inprocess_ci95": wilson(pi, n),
-            "diff": diff, "diff_ci95": [lo, hi], "table": [a, b, c, d], **mcnemar(b, c),
-        }  # fmt: skip
+            "pairs": n,
+            "wire_goal": pw,
+            "wire_ci95": wilson(pw, n),
+            "inprocess_goal": pi,
+            "inprocess_ci95": wilson(pi, n),
+            "diff": diff,
+            "diff_ci95": [lo, hi],
+            "table": [a, b, c, d],
+            **mcnemar(b, c),
+        }
     return out
 
 

@@ -76,17 +76,24 @@ PROFILES = {
     # catch-up bursts starved its receiver, OFFBOARD was refused); since the 0.1 s chunks it
     # flew 10/10 to-goal episodes at K = 24.9, not yet a full wire check
     "paper": Profile(
-        "paper", "jsbsim", seeds=5, speed_factor=5.0, track_episodes=40, wire_episodes=None,
+        "paper",
+        "jsbsim",
+        seeds=5,
+        speed_factor=5.0,
+        track_episodes=40,
+        wire_episodes=None,
         wire_role="fidelity",
     ),
     # the decision period that best matches the paper's baseline claims (docs/reproduction.md,
     # "The decision period"): 0.2 s, with γ per decision scaled to keep the default's horizon in
     # seconds (0.99 ** 0.2); kinematic, as quick
     "period-0.2": Profile(
-        "period-0.2", "kinematic", seeds=5,
+        "period-0.2",
+        "kinematic",
+        seeds=5,
         overrides=(("episode.decision_period", 0.2), ("sarsa.gamma", 0.99**0.2)),
     ),
-}  # fmt: skip
+}
 
 
 def wire_budget(profile: Profile, goals: int, episodes: int) -> dict[str, Any]:
@@ -100,8 +107,12 @@ def wire_budget(profile: Profile, goals: int, episodes: int) -> dict[str, Any]:
         n = 2000  # the margin is out of reach: fly a large check and report the power
     else:
         n = max(20, math.ceil(needed * (1 + profile.abort_allowance)))
-    return {"episodes": n, "needed_for_80": needed, "margin": profile.margin,
-            "role": profile.wire_role}  # fmt: skip
+    return {
+        "episodes": n,
+        "needed_for_80": needed,
+        "margin": profile.margin,
+        "role": profile.wire_role,
+    }
 
 
 @dataclass
@@ -162,13 +173,18 @@ def record_tracks(
                 seen.add(name)
                 ref = (stored or {}).get(policy, [])
                 i = done + j
-                out.append({
-                    "policy": policy, "seed": seed, "episode": i, "ending": name,
-                    "steps": int(res.steps[j]),
-                    "matches_store": ref[i] == name if i < len(ref) else None,
-                    "f": [[round(x, 2), round(y, 2)] for x, y in tr.f],
-                    "e": [[round(x, 2), round(y, 2)] for x, y in tr.e],
-                })  # fmt: skip
+                out.append(
+                    {
+                        "policy": policy,
+                        "seed": seed,
+                        "episode": i,
+                        "ending": name,
+                        "steps": int(res.steps[j]),
+                        "matches_store": ref[i] == name if i < len(ref) else None,
+                        "f": [[round(x, 2), round(y, 2)] for x, y in tr.f],
+                        "e": [[round(x, 2), round(y, 2)] for x, y in tr.e],
+                    }
+                )
             done += k
             if advance is not None:
                 advance("tracks", k)
@@ -200,13 +216,25 @@ def wire_check(
     from harness.flight.fly import summary as fly_summary
 
     base = free_port_base() if port_base is None else port_base
-    wcfg = with_overrides(cfg, {
-        "seed": seed, "link.speed_factor": speed_factor,
-        "link.f.url": f"udpin://127.0.0.1:{base}", "link.e.url": f"udpin://127.0.0.1:{base + 1}",
-        "link.f.sysid": 1, "link.e.sysid": 2,
-    })  # fmt: skip
-    out: dict[str, Any] = {"seed": seed, "speed_factor": speed_factor, "episodes": episodes,
-                           "port_base": base, "status": "failed", "error": None}  # fmt: skip
+    wcfg = with_overrides(
+        cfg,
+        {
+            "seed": seed,
+            "link.speed_factor": speed_factor,
+            "link.f.url": f"udpin://127.0.0.1:{base}",
+            "link.e.url": f"udpin://127.0.0.1:{base + 1}",
+            "link.f.sysid": 1,
+            "link.e.sysid": 2,
+        },
+    )
+    out: dict[str, Any] = {
+        "seed": seed,
+        "speed_factor": speed_factor,
+        "episodes": episodes,
+        "port_base": base,
+        "status": "failed",
+        "error": None,
+    }
     seen = [0]
 
     def on_episode(res: Any) -> None:
@@ -220,15 +248,27 @@ def wire_check(
         with emulated_vehicles(wcfg, log_path=log_path):
             res = asyncio.run(
                 asyncio.wait_for(
-                    fly(wcfg, policy="learned", episodes=episodes, store=store,
-                        coder=coder.copy(), learner=learner, on_episode=on_episode),
+                    fly(
+                        wcfg,
+                        policy="learned",
+                        episodes=episodes,
+                        store=store,
+                        coder=coder.copy(),
+                        learner=learner,
+                        on_episode=on_episode,
+                    ),
                     watchdog,
                 )
-            )  # fmt: skip
+            )
         facts = fly_summary(res)
-        out.update(run_id=res.run_id, status=res.status, realtime_factor=res.realtime_factor,
-                   wall_s=res.wall_s, decision_lateness_s=facts["decision_lateness_s"],
-                   not_counted=facts["not_counted"])  # fmt: skip
+        out.update(
+            run_id=res.run_id,
+            status=res.status,
+            realtime_factor=res.realtime_factor,
+            wall_s=res.wall_s,
+            decision_lateness_s=facts["decision_lateness_s"],
+            not_counted=facts["not_counted"],
+        )
     except (LinkError, RuntimeError, TimeoutError, OSError) as exc:
         out["error"] = f"{type(exc).__name__}: {exc}"
     except Exception as exc:  # a bug on the wire path must not cost the in-process results
@@ -288,11 +328,15 @@ def reproduce(
     with RunStore(store_path) as store:
         run_id = store.start_run("reproduce", cfg.model_dump(), cfg.seed)
         summary: dict[str, Any] = {
-            "profile": p.name, "dynamics": p.dynamics, "seeds": seeds,
-            "train_episodes": p.train_episodes, "eval_episodes": p.eval_episodes,
-            "command": command, "workers": workers,
+            "profile": p.name,
+            "dynamics": p.dynamics,
+            "seeds": seeds,
+            "train_episodes": p.train_episodes,
+            "eval_episodes": p.eval_episodes,
+            "command": command,
+            "workers": workers,
             "backend": backend.describe() if backend else f"pool ({min(workers, len(seeds))})",
-        }  # fmt: skip
+        }
         try:
             with _bars(console, quiet) as bar:
                 n_test = p.eval_episodes * len(POLICIES) * len(seeds)
@@ -302,7 +346,7 @@ def reproduce(
                     "tracks": bar.add_task("tracks", total=p.track_episodes * len(POLICIES)),
                     "wire": bar.add_task("wire", total=p.wire_episodes or 0),
                     "report": bar.add_task("report", total=1),
-                }  # fmt: skip
+                }
 
                 def advance(name: str, n: int) -> None:
                     bar.advance(tasks[name], n)
@@ -311,26 +355,42 @@ def reproduce(
                     advance("train" if label.endswith("train") else "test", n)
 
                 t0 = time.perf_counter()
-                res = compare(cfg, seeds, train_episodes=p.train_episodes,
-                              eval_episodes=p.eval_episodes, store_path=store_path,
-                              run_id=run_id,
-                              backend=backend or PoolBackend(min(workers, len(seeds))),
-                              progress=on_seed)  # fmt: skip
+                res = compare(
+                    cfg,
+                    seeds,
+                    train_episodes=p.train_episodes,
+                    eval_episodes=p.eval_episodes,
+                    store_path=store_path,
+                    run_id=run_id,
+                    backend=backend or PoolBackend(min(workers, len(seeds))),
+                    progress=on_seed,
+                )
                 times["seeds"] = time.perf_counter() - t0
-                summary.update(policies=res["policies"], weights=res["weights"],
-                               episodes_per_second=res["episodes_per_second"])  # fmt: skip
+                summary.update(
+                    policies=res["policies"],
+                    weights=res["weights"],
+                    episodes_per_second=res["episodes_per_second"],
+                )
                 coder, learner = load_weights(cfg, res["weights"][0])
                 t0 = time.perf_counter()
                 if p.track_episodes > 0:
                     stored = {
-                        pol: [r["ending"] for r in store.episodes(run_id, phase="test",
-                                                                   policy=pol)
-                              if r["seed"] == seeds[0]]
+                        pol: [
+                            r["ending"]
+                            for r in store.episodes(run_id, phase="test", policy=pol)
+                            if r["seed"] == seeds[0]
+                        ]
                         for pol in POLICIES
-                    }  # fmt: skip
-                    tracks = record_tracks(cfg, seeds[0], coder, learner,
-                                           max_episodes=p.track_episodes, stored=stored,
-                                           advance=advance)  # fmt: skip
+                    }
+                    tracks = record_tracks(
+                        cfg,
+                        seeds[0],
+                        coder,
+                        learner,
+                        max_episodes=p.track_episodes,
+                        stored=stored,
+                        advance=advance,
+                    )
                     import json
 
                     from harness.report import TRACKS_FILE
@@ -340,21 +400,31 @@ def reproduce(
                 times["tracks"] = time.perf_counter() - t0
                 t0 = time.perf_counter()
                 if p.wire_episodes is None or p.wire_episodes > 0:
-                    ref = [r["ending"] for r in store.episodes(run_id, phase="test",
-                                                               policy="learned")
-                           if r["seed"] == seeds[0]]  # fmt: skip
+                    ref = [
+                        r["ending"]
+                        for r in store.episodes(run_id, phase="test", policy="learned")
+                        if r["seed"] == seeds[0]
+                    ]
                     budget = wire_budget(p, sum(e == "goal" for e in ref), len(ref))
                     bar.update(tasks["wire"], total=budget["episodes"])
                     console.print(budget_text(budget, len(ref)), markup=False, highlight=False)
-                    summary["wire"] = wire_check(cfg, seeds[0], coder, learner, store,
-                                                 episodes=budget["episodes"],
-                                                 speed_factor=p.speed_factor,
-                                                 log_path=str(store.artefact_dir(run_id)
-                                                              / "wire_emulator.log"),
-                                                 advance=advance,
-                                                 port_base=port_base)  # fmt: skip
-                    summary["wire"].update(role=budget["role"], margin=budget["margin"],
-                                           needed_for_80=budget["needed_for_80"])  # fmt: skip
+                    summary["wire"] = wire_check(
+                        cfg,
+                        seeds[0],
+                        coder,
+                        learner,
+                        store,
+                        episodes=budget["episodes"],
+                        speed_factor=p.speed_factor,
+                        log_path=str(store.artefact_dir(run_id) / "wire_emulator.log"),
+                        advance=advance,
+                        port_base=port_base,
+                    )
+                    summary["wire"].update(
+                        role=budget["role"],
+                        margin=budget["margin"],
+                        needed_for_80=budget["needed_for_80"],
+                    )
                 times["wire"] = time.perf_counter() - t0
                 summary["wall_s"] = times
                 status = (

@@ -225,10 +225,19 @@ TUNING_SEED = 100  # learning curves are measured on this seed's evaluation entr
 # the entries of the seeds that are reported (0, 1, 2, ...)
 
 
-def run_seed(algo: str, preset: str, seed: int, timesteps: int, episodes: int, out_dir: Any,
-             *, curve_every: int = 25_000, curve_entries: int = 200,
-             cfg: EvadeConfig | None = None,
-             progress: Callable[[str, int], None] | None = None) -> dict[str, Any]:  # fmt: skip
+def run_seed(
+    algo: str,
+    preset: str,
+    seed: int,
+    timesteps: int,
+    episodes: int,
+    out_dir: Any,
+    *,
+    curve_every: int = 25_000,
+    curve_entries: int = 200,
+    cfg: EvadeConfig | None = None,
+    progress: Callable[[str, int], None] | None = None,
+) -> dict[str, Any]:
     """Train, record a learning curve, test; write ``<algo>-<preset>-seed<s>.json`` and the
     model (``.zip``, and one per curve point) into ``out_dir``; returns the JSON's content.
 
@@ -246,27 +255,48 @@ def run_seed(algo: str, preset: str, seed: int, timesteps: int, episodes: int, o
     def point(model: Any) -> None:
         e, st = play_model(model, TUNING_SEED, curve_entries, cfg)
         n = int(model.num_timesteps)
-        curve.append({"timesteps": n, "goal": float(np.mean(e == ENDING_NAMES.index("goal"))),
-                      "mean_steps": float(st.mean()),
-                      "wall_s": round(time.perf_counter() - t0, 1)})  # fmt: skip
+        curve.append(
+            {
+                "timesteps": n,
+                "goal": float(np.mean(e == ENDING_NAMES.index("goal"))),
+                "mean_steps": float(st.mean()),
+                "wall_s": round(time.perf_counter() - t0, 1),
+            }
+        )
         model.save(out / f"{stem}-at{n}.zip")
         (out / f"{stem}-curve.json").write_text(json.dumps(curve, indent=1))
 
     label = f"{algo} seed {seed}"
     model, train_wall = train_model(
-        algo, preset, seed, timesteps, cfg,
+        algo,
+        preset,
+        seed,
+        timesteps,
+        cfg,
         progress=(lambda n: progress(f"{label} train", n)) if progress else None,
         checkpoints={k: point for k in range(curve_every, timesteps, curve_every)},
-    )  # fmt: skip
+    )
     model.save(out / f"{stem}.zip")
     t1 = time.perf_counter()
     ending, steps = play_model(
-        model, seed, episodes, cfg,
+        model,
+        seed,
+        episodes,
+        cfg,
         progress=(lambda n: progress(f"{label} test", n)) if progress else None,
-    )  # fmt: skip
+    )
     hyper = _hyper(preset, algo)
-    res = SB3Result(algo, preset, seed, int(model.num_timesteps), ending, steps, train_wall,
-                    time.perf_counter() - t1, hyper).to_json()  # fmt: skip
+    res = SB3Result(
+        algo,
+        preset,
+        seed,
+        int(model.num_timesteps),
+        ending,
+        steps,
+        train_wall,
+        time.perf_counter() - t1,
+        hyper,
+    ).to_json()
     point(model)
     res["curve"] = curve
     res["curve_seed"], res["curve_entries"] = TUNING_SEED, curve_entries
@@ -274,9 +304,16 @@ def run_seed(algo: str, preset: str, seed: int, timesteps: int, episodes: int, o
     return res
 
 
-def play_saved(path: Any, algo: str, preset: str, seed: int, episodes: int, out_dir: Any,
-               cfg: EvadeConfig | None = None,
-               progress: Callable[[str, int], None] | None = None) -> dict[str, Any]:  # fmt: skip
+def play_saved(
+    path: Any,
+    algo: str,
+    preset: str,
+    seed: int,
+    episodes: int,
+    out_dir: Any,
+    cfg: EvadeConfig | None = None,
+    progress: Callable[[str, int], None] | None = None,
+) -> dict[str, Any]:
     """A model saved by :func:`run_seed` (a curve point's ``…-at<N>.zip`` or the last one)
     tested on seed ``seed``'s evaluation entries; writes and returns the JSON :func:`run_seed`
     would have (``train_wall_s`` from the curve file when it is there, else NaN)."""
@@ -287,9 +324,12 @@ def play_saved(path: Any, algo: str, preset: str, seed: int, episodes: int, out_
     model = {"ppo": sb3.PPO, "dqn": sb3.DQN}[algo].load(str(path), device="cpu")
     t0 = time.perf_counter()
     ending, steps = play_model(
-        model, seed, episodes, cfg,
+        model,
+        seed,
+        episodes,
+        cfg,
         progress=(lambda n: progress(f"{algo} seed {seed} test", n)) if progress else None,
-    )  # fmt: skip
+    )
     hyper = _hyper(preset, algo)
     n = int(model.num_timesteps)
     out = Path(out_dir)
@@ -298,8 +338,9 @@ def play_saved(path: Any, algo: str, preset: str, seed: int, episodes: int, out_
     curve = json.loads(curve_file.read_text()) if curve_file.exists() else []
     curve = [c for c in curve if c["timesteps"] <= n]
     wall = next((c["wall_s"] for c in curve if c["timesteps"] == n), float("nan"))
-    res = SB3Result(algo, preset, seed, n, ending, steps, wall, time.perf_counter() - t0,
-                    hyper).to_json()  # fmt: skip
+    res = SB3Result(
+        algo, preset, seed, n, ending, steps, wall, time.perf_counter() - t0, hyper
+    ).to_json()
     res["curve"], res["curve_seed"] = curve, TUNING_SEED
     res["model"] = Path(path).name
     out.mkdir(parents=True, exist_ok=True)
@@ -312,8 +353,7 @@ def play_saved(path: Any, algo: str, preset: str, seed: int, episodes: int, out_
 LABELS = {"ppo": "PPO", "dqn": "DQN"}
 
 
-def snapshot(results: list[dict[str, Any]],
-             sarsa: dict[str, Any] | None = None) -> dict[str, Any]:  # fmt: skip
+def snapshot(results: list[dict[str, Any]], sarsa: dict[str, Any] | None = None) -> dict[str, Any]:
     """docs/results/sb3.json from the per-seed JSONs of :func:`run_seed`: ``{"sb3": {"<algo>
     <preset>": [seed results, by seed]}, "sarsa_curve": {seed: curve}}`` (the curves of
     :func:`sarsa_curve`, when given)."""
@@ -419,8 +459,16 @@ def sb3_tables(snap: dict[str, Any], quick: dict[str, Any]) -> dict[str, str]:
         cells = [_fmt_ci(m[k], m["ci95"][k]) for k in REPORTED]
         goals = " / ".join(f"{np.mean(e == ENDING_NAMES.index('goal')):.3f}" for e, _ in per)
         how = f"Wilson, {m['episodes']:,} pooled episodes" if pooled else f"t, {len(per)} seeds"
-        rows.append([name, training, *cells, _fmt_ci(m["mean_steps"], m["ci95"]["mean_steps"], 1),
-                     goals, how])  # fmt: skip
+        rows.append(
+            [
+                name,
+                training,
+                *cells,
+                _fmt_ci(m["mean_steps"], m["ci95"]["mean_steps"], 1),
+                goals,
+                how,
+            ]
+        )
     goal = ENDING_NAMES.index("goal")
     ga = {name: [e == goal for e, _ in per] for name, (per, _p2, _t) in arms.items()}
     learners = [n for n in arms if n not in BASELINES and not n.startswith("Sarsa")]
@@ -432,13 +480,29 @@ def sb3_tables(snap: dict[str, Any], quick: dict[str, Any]) -> dict[str, str]:
         lo, hi = c["ci95"]
         t = c["ci95_over_seeds"]
         t_cell = f"[{t[0]:+.4f}, {t[1]:+.4f}]" if not isinstance(t, str) else t
-        prow.append([f"{a} vs {b}", f"{c['entries']:,}",
-                     f"{c['diff']:+.4f} [{lo:+.4f}, {hi:+.4f}]", f"{c['b']} / {c['c']}",
-                     _p(c["p_exact"]), t_cell])  # fmt: skip
-    phead = ["A vs B", "entries", "goal A − B [95 % Newcombe paired]", "only A / only B",
-             "McNemar exact p", "per-seed diffs, t 95 %"]  # fmt: skip
-    return {"sb3-results": _md_table(head, rows), "sb3-paired": _md_table(phead, prow),
-            "sb3-curves": curve_table(snap)}  # fmt: skip
+        prow.append(
+            [
+                f"{a} vs {b}",
+                f"{c['entries']:,}",
+                f"{c['diff']:+.4f} [{lo:+.4f}, {hi:+.4f}]",
+                f"{c['b']} / {c['c']}",
+                _p(c["p_exact"]),
+                t_cell,
+            ]
+        )
+    phead = [
+        "A vs B",
+        "entries",
+        "goal A − B [95 % Newcombe paired]",
+        "only A / only B",
+        "McNemar exact p",
+        "per-seed diffs, t 95 %",
+    ]
+    return {
+        "sb3-results": _md_table(head, rows),
+        "sb3-paired": _md_table(phead, prow),
+        "sb3-curves": curve_table(snap),
+    }
 
 
 def sarsa_curve(
@@ -466,12 +530,14 @@ def sarsa_curve(
     curve = []
     while done < n:
         k = min(every, n - done)
-        part = run_episodes(cfg, n=k, policy="learned", streams=streams, coder=coder,
-                            learner=learner, learning=True)  # fmt: skip
+        part = run_episodes(
+            cfg, n=k, policy="learned", streams=streams, coder=coder, learner=learner, learning=True
+        )
         done += k
         steps += int(part.steps.sum())
-        res = evaluate(cfg, TUNING_SEED, "learned", episodes=curve_entries, coder=coder,
-                       learner=learner)  # fmt: skip
+        res = evaluate(
+            cfg, TUNING_SEED, "learned", episodes=curve_entries, coder=coder, learner=learner
+        )
         goal = float(np.mean(res.ending == ENDING_NAMES.index("goal")))
         curve.append({"episodes": done, "timesteps": steps, "goal": goal})
     return curve

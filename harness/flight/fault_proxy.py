@@ -77,9 +77,14 @@ class DirectionStats:
 class _Direction:
     """The faults of one direction, applied on the proxy's loop."""
 
-    def __init__(self, faults: DirectionFaults, rng: random.Random,
-                 loop: asyncio.AbstractEventLoop, send: Callable[[bytes], None],
-                 t0: float) -> None:  # fmt: skip
+    def __init__(
+        self,
+        faults: DirectionFaults,
+        rng: random.Random,
+        loop: asyncio.AbstractEventLoop,
+        send: Callable[[bytes], None],
+        t0: float,
+    ) -> None:
         self.f, self.rng, self.loop, self._send, self.t0 = faults, rng, loop, send, t0
         self.stats = DirectionStats()
         self._held: list[bytes] = []
@@ -182,9 +187,16 @@ class FaultProxy:
             ground-station links), so listen → target is *down*.
     """
 
-    def __init__(self, name: str, listen: tuple[str, int], target: tuple[str, int],
-                 faults: FaultsConfig, seed: int, *,
-                 vehicle_listens: bool = True) -> None:  # fmt: skip
+    def __init__(
+        self,
+        name: str,
+        listen: tuple[str, int],
+        target: tuple[str, int],
+        faults: FaultsConfig,
+        seed: int,
+        *,
+        vehicle_listens: bool = True,
+    ) -> None:
         self.name, self.listen, self.target = name, listen, target
         self.faults, self.seed, self.vehicle_listens = faults, seed, vehicle_listens
         self.client: tuple[str, int] | None = None  # the side that sent first
@@ -206,16 +218,23 @@ class FaultProxy:
         t0 = loop.time()
         inward, outward = ("down", "up") if self.vehicle_listens else ("up", "down")
         # the directions exist before the first datagram can arrive
-        self._to_target = _Direction(self._faults(inward), self.rng(inward), loop,
-                                     self._to_server, t0)  # fmt: skip
-        self._to_listen = _Direction(self._faults(outward), self.rng(outward), loop,
-                                     self._to_client, t0)  # fmt: skip
-        self.down, self.up = ((self._to_target, self._to_listen) if self.vehicle_listens
-                              else (self._to_listen, self._to_target))  # fmt: skip
+        self._to_target = _Direction(
+            self._faults(inward), self.rng(inward), loop, self._to_server, t0
+        )
+        self._to_listen = _Direction(
+            self._faults(outward), self.rng(outward), loop, self._to_client, t0
+        )
+        self.down, self.up = (
+            (self._to_target, self._to_listen)
+            if self.vehicle_listens
+            else (self._to_listen, self._to_target)
+        )
         self._target_tr, _ = await loop.create_datagram_endpoint(
-            lambda: _Endpoint(self._from_target), remote_addr=self.target)  # fmt: skip
+            lambda: _Endpoint(self._from_target), remote_addr=self.target
+        )
         self._listen_tr, _ = await loop.create_datagram_endpoint(
-            lambda: _Endpoint(self._from_listen), local_addr=self.listen)  # fmt: skip
+            lambda: _Endpoint(self._from_listen), local_addr=self.listen
+        )
 
     def _to_server(self, data: bytes) -> None:
         assert self._target_tr is not None
@@ -326,10 +345,13 @@ class ProxyRunner:
         links = {p.name: p.stats() for p in self.proxies}
         n = sum(d.get("received", 0) for s in links.values() for d in (s["up"], s["down"]))
         return {
-            "links": links, "datagrams": n, "cpu_s": self.cpu_s, "wall_s": self.wall_s,
+            "links": links,
+            "datagrams": n,
+            "cpu_s": self.cpu_s,
+            "wall_s": self.wall_s,
             "cpu_us_per_datagram": self.cpu_s / n * 1e6 if n else None,
             "cpu_share": self.cpu_s / self.wall_s if self.wall_s else None,
-        }  # fmt: skip
+        }
 
 
 # -- wiring into a run ----------------------------------------------------------------------------
@@ -358,8 +380,9 @@ def plan(name: str, url: str, faults: FaultsConfig, seed: int) -> tuple[FaultPro
         return FaultProxy(name, (host, port), ("127.0.0.1", q), faults, seed), (
             f"udpin://127.0.0.1:{q}"
         )
-    return FaultProxy(name, ("127.0.0.1", q), (host, port), faults, seed,
-                      vehicle_listens=False), f"udpout://127.0.0.1:{q}"  # fmt: skip
+    return FaultProxy(
+        name, ("127.0.0.1", q), (host, port), faults, seed, vehicle_listens=False
+    ), f"udpout://127.0.0.1:{q}"
 
 
 class FaultLayer:

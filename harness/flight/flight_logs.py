@@ -90,8 +90,9 @@ def _pyulog() -> Any:
     try:
         import pyulog
     except ImportError:
-        raise FlightLogError("reading ULogs needs pyulog: pip install 'evade[logs]' "
-                             "(or pip install pyulog)") from None  # fmt: skip
+        raise FlightLogError(
+            "reading ULogs needs pyulog: pip install 'evade[logs]' (or pip install pyulog)"
+        ) from None
     return pyulog
 
 
@@ -114,8 +115,10 @@ def read_flight(paths: list[Path], origin: GeoOrigin) -> Flight:
         except (ValueError, IndexError, KeyError):
             nav = np.full(t.shape, -1)
         # PX4's projection (common.geodesy) point by point, as PX4 converts each sample
-        local = [origin.to_local(float(a), float(o), float(h))
-                 for a, o, h in zip(gp["lat"], gp["lon"], gp["alt"], strict=True)]  # fmt: skip
+        local = [
+            origin.to_local(float(a), float(o), float(h))
+            for a, o, h in zip(gp["lat"], gp["lon"], gp["alt"], strict=True)
+        ]
         x, y, h = (
             (np.array(c, dtype=np.float64) for c in zip(*local, strict=True))
             if local
@@ -156,8 +159,9 @@ def episode_tracks(flights: dict[int, Flight], endings: list[str]) -> list[dict[
     return out
 
 
-def fig_overview(scenario: dict[str, Any], flights: dict[int, Flight], title: str,
-                 path: Path) -> None:  # fmt: skip
+def fig_overview(
+    scenario: dict[str, Any], flights: dict[int, Flight], title: str, path: Path
+) -> None:
     """Both vehicles' whole flights to scale: OFFBOARD (the episodes) bold, the rest thin."""
     from harness.report.plots import _plt, _save
 
@@ -167,8 +171,16 @@ def fig_overview(scenario: dict[str, Any], flights: dict[int, Flight], title: st
     s = scenario
     fig, ax = plt.subplots(figsize=(7.5, 5.5))
     ax.add_patch(Rectangle((0, 0), s["length"], s["width"], fill=False, lw=1.2))
-    ax.add_patch(Circle((s["goal_f_y"], s["goal_f_x"]), s["goal_radius"], fill=False, ls="--",
-                        color="tab:green", label="f's goal radius"))  # fmt: skip
+    ax.add_patch(
+        Circle(
+            (s["goal_f_y"], s["goal_f_x"]),
+            s["goal_radius"],
+            fill=False,
+            ls="--",
+            color="tab:green",
+            label="f's goal radius",
+        )
+    )
     for i, fl in sorted(flights.items()):
         name, color = {0: ("f", "tab:blue"), 1: ("e", "tab:red")}.get(i, (f"#{i}", "0.3"))
         ax.plot(fl.y, fl.x, color=color, lw=0.5, alpha=0.5)
@@ -196,30 +208,41 @@ def write_fly_report(store: Any, run_id: str) -> Path:
     rows = sorted(store.episodes(run_id), key=lambda r: r["episode"])
     endings = [str(r["ending"]).lower() for r in rows]  # the store keeps ending names
     scenario = cfg["scenario"]
-    fig_overview(scenario, flights, f"fly run {run_id}: both flights from the ULogs",
-                 run_dir / "flown_overview.png")  # fmt: skip
+    fig_overview(
+        scenario,
+        flights,
+        f"fly run {run_id}: both flights from the ULogs",
+        run_dir / "flown_overview.png",
+    )
     tracks = episode_tracks(flights, endings)
     figures = ["flown_overview.png"]
     if tracks:
-        fig_tracks(scenario, tracks[:MAX_EPISODE_PANELS],
-                   f"fly run {run_id}: episodes (OFFBOARD spans) from the ULogs",
-                   run_dir / "flown_episodes.png")  # fmt: skip
+        fig_tracks(
+            scenario,
+            tracks[:MAX_EPISODE_PANELS],
+            f"fly run {run_id}: episodes (OFFBOARD spans) from the ULogs",
+            run_dir / "flown_episodes.png",
+        )
         figures.append("flown_episodes.png")
     s = info.summary or {}
     ap = info.autopilot or {}
     logs = run_ulogs(run_dir)
     lines = [
-        f"# evade fly — run {run_id}", "",
+        f"# evade fly — run {run_id}",
+        "",
         f"{s.get('episodes', len(rows))} episodes through MAVLink, autopilot "
         f"{ap.get('kind', '?')} {ap.get('version', '')}, status {info.status}; endings: "
         + (", ".join(f"{k} {v}" for k, v in sorted((s.get("endings") or {}).items())) or "none")
-        + ".", "",
+        + ".",
+        "",
         "Flown tracks from the autopilots' ULogs (`vehicle_global_position` in the scenario "
         "frame; bold: OFFBOARD, i.e. the episodes). ULogs: "
-        + ", ".join(f"instance {i}: {len(p)} file(s)" for i, p in sorted(logs.items())) + ".",
+        + ", ".join(f"instance {i}: {len(p)} file(s)" for i, p in sorted(logs.items()))
+        + ".",
         "",
-        "| instance | samples | OFFBOARD spans | flown (km) |", "|---|---|---|---|",
-    ]  # fmt: skip
+        "| instance | samples | OFFBOARD spans | flown (km) |",
+        "|---|---|---|---|",
+    ]
     for i, fl in sorted(flights.items()):
         km = float(np.nansum(np.hypot(np.diff(fl.x), np.diff(fl.y)))) / 1000 if fl.x.size else 0
         lines.append(f"| {i} | {fl.x.size} | {len(fl.spans())} | {km:.2f} |")
@@ -227,7 +250,13 @@ def write_fly_report(store: Any, run_id: str) -> Path:
     lines += [f"![{name}]({name})" for name in figures]
     path = run_dir / "report.md"
     path.write_text("\n".join(lines) + "\n")
-    (run_dir / "flown_tracks.json").write_text(json.dumps(
-        {str(i): {"samples": int(fl.x.size), "offboard_spans": fl.spans()}
-         for i, fl in flights.items()}, indent=1))  # fmt: skip
+    (run_dir / "flown_tracks.json").write_text(
+        json.dumps(
+            {
+                str(i): {"samples": int(fl.x.size), "offboard_spans": fl.spans()}
+                for i, fl in flights.items()
+            },
+            indent=1,
+        )
+    )
     return path

@@ -113,9 +113,13 @@ EMULATED_PX4_VERSION = "v1.16.0"
 
 
 @contextlib.contextmanager
-def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None,
-                      run_dir: Path | None = None, *,
-                      sign: bool = False) -> Iterator[dict[str, Any]]:  # fmt: skip
+def emulated_vehicles(
+    cfg: EvadeConfig,
+    log_path: str | None = None,
+    run_dir: Path | None = None,
+    *,
+    sign: bool = False,
+) -> Iterator[dict[str, Any]]:
     """Start two emulated PX4s loitering at the loiter points on the config's link ports (one
     ``python -m sim_bridge`` process; ``log_path`` gets its output; the yielded ``pid`` is it).
 
@@ -135,29 +139,48 @@ def emulated_vehicles(cfg: EvadeConfig, log_path: str | None = None,
         raise LinkError("--start-sim needs link.f.url = udpin://HOST:P and link.e.url on P + 1")
     if (link.f.sysid, link.e.sysid) != (1, 2):
         raise LinkError("--start-sim starts vehicles with sysid 1 and 2 (PX4 SITL instances 0, 1)")
-    key = (link.signing.load() if link.signing
-           else SigningKey(os.urandom(32), "per-run") if sign else None)  # fmt: skip
+    key = (
+        link.signing.load()
+        if link.signing
+        else SigningKey(os.urandom(32), "per-run")
+        if sign
+        else None
+    )
     emu = EmulatorConfig(
-        vehicles=2, dynamics=cfg.dynamics.model, speed_factor=link.speed_factor,
-        models=model_specs(cfg), seed=cfg.seed,  # the in-process vehicles, noise and weather
+        vehicles=2,
+        dynamics=cfg.dynamics.model,
+        speed_factor=link.speed_factor,
+        models=model_specs(cfg),
+        seed=cfg.seed,  # the in-process vehicles, noise and weather
         origin=GeoOrigin(link.origin.lat, link.origin.lon, link.origin.alt),
         homes=[(s.loiter_f_x, s.loiter_f_y), (s.loiter_e_x, s.loiter_e_y)],
-        airborne=True, start_height=s.height,
+        airborne=True,
+        start_height=s.height,
         # set up as `evade preflight` expects: Hold on offboard loss, the configured loiter radius
-        params={"NAV_LOITER_RAD": s.loiter_radius, "COM_OBL_RC_ACT": 5, "MIS_TKO_LAND_REQ": 0,
-                **({"MAV_SIGN_CFG": 2} if key else {}), **link.sim_params},
+        params={
+            "NAV_LOITER_RAD": s.loiter_radius,
+            "COM_OBL_RC_ACT": 5,
+            "MIS_TKO_LAND_REQ": 0,
+            **({"MAV_SIGN_CFG": 2} if key else {}),
+            **link.sim_params,
+        },
         log_dir=None if run_dir is None else str(emulator_log_dir(run_dir).resolve()),
         signing_key=key,
         gcs_streams=link.sim_gcs_streams,
-    )  # fmt: skip
+    )
     if pf != 14540:
         emu = with_ports(emu, pf)
     try:
         with EmulatorProcess(emu, timeout=60.0, log_path=log_path) as proc:
             pid = proc.proc.pid if proc.proc is not None else None
             per_run = {"signing_key": key} if key is not None and not link.signing else {}
-            yield {"kind": "emulated", "version": EMULATED_PX4_VERSION,
-                   "dynamics": emu.dynamics, "pid": pid, **per_run}  # fmt: skip
+            yield {
+                "kind": "emulated",
+                "version": EMULATED_PX4_VERSION,
+                "dynamics": emu.dynamics,
+                "pid": pid,
+                **per_run,
+            }
     finally:
         if run_dir is not None:
             collect_emulator_ulogs(run_dir)
@@ -174,12 +197,16 @@ def px4_instances(cfg: EvadeConfig) -> tuple[int, int]:
         raise LinkError("--start-px4 needs link.f/e.url = udpin://127.0.0.1:14540+i")
     i_f, i_e = pf - 14540, pe - 14540
     if not (0 <= i_f <= 9 and i_e == i_f + 1):
-        raise LinkError(f"--start-px4: link ports {pf}, {pe} are not PX4 SITL instances i, i + 1 "
-                        "(offboard API 14540 + i; px4-rc.mavlink)")  # fmt: skip
+        raise LinkError(
+            f"--start-px4: link ports {pf}, {pe} are not PX4 SITL instances i, i + 1 "
+            "(offboard API 14540 + i; px4-rc.mavlink)"
+        )
     for name, v, i in (("f", cfg.link.f, i_f), ("e", cfg.link.e, i_e)):
         if v.sysid != i + 1:
-            raise LinkError(f"--start-px4: link.{name}.sysid must be {i + 1} (PX4 instance {i} "
-                            "has MAV_SYS_ID i + 1, rcS)")  # fmt: skip
+            raise LinkError(
+                f"--start-px4: link.{name}.sysid must be {i + 1} (PX4 instance {i} "
+                "has MAV_SYS_ID i + 1, rcS)"
+            )
     return i_f, i_e
 
 
@@ -194,15 +221,19 @@ def simulator_config_file(cfg: EvadeConfig, path: Path) -> Path:
 
     o = cfg.link.origin
     spec_f, spec_e = model_specs(cfg)
-    sim = Px4SimConfig(origin=GeoOrigin(o.lat, o.lon, o.alt), seed=cfg.seed,
-                       instance_weather={0: spec_f.weather, 1: spec_e.weather})  # fmt: skip
+    sim = Px4SimConfig(
+        origin=GeoOrigin(o.lat, o.lon, o.alt),
+        seed=cfg.seed,
+        instance_weather={0: spec_f.weather, 1: spec_e.weather},
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(to_plain(sim), indent=1, allow_nan=False), encoding="utf-8")
     return path
 
 
-def px4_sitl_vehicles(cfg: EvadeConfig, *, px4_dir: str | None = None,
-                      simulator: str = "jsbsim") -> Autopilots:  # fmt: skip
+def px4_sitl_vehicles(
+    cfg: EvadeConfig, *, px4_dir: str | None = None, simulator: str = "jsbsim"
+) -> Autopilots:
     """Two real PX4 SITL instances (:mod:`harness.autopilots.sitl`) flying evade's JSBSim aircraft.
 
     The simulator (``python -m sim_bridge --px4``) starts each aircraft at rest on a catapult
@@ -224,10 +255,14 @@ def px4_sitl_vehicles(cfg: EvadeConfig, *, px4_dir: str | None = None,
     @contextlib.contextmanager
     def start(run_dir: Path) -> Iterator[dict[str, Any]]:
         sitl_cfg = Px4SitlConfig(
-            build=build, run_dir=run_dir, instances=(first, first + 1), simulator=simulator,
-            speed_factor=cfg.link.speed_factor, params=evade_params(cfg),
+            build=build,
+            run_dir=run_dir,
+            instances=(first, first + 1),
+            simulator=simulator,
+            speed_factor=cfg.link.speed_factor,
+            params=evade_params(cfg),
             sim_args=("--config", str(simulator_config_file(cfg, run_dir / "simulator.json"))),
-        )  # fmt: skip
+        )
         sitl = Px4Sitl(sitl_cfg)
         try:
             instances = sitl.start()
@@ -235,20 +270,24 @@ def px4_sitl_vehicles(cfg: EvadeConfig, *, px4_dir: str | None = None,
             raise LinkError(f"PX4 SITL did not start: {exc}") from None
         try:
             yield {
-                "kind": "px4_sitl", "version": instances[0].version,
-                "git_hash": instances[0].git_hash, "build": str(build.root),
-                "found_by": build.source, "simulator": simulator,
+                "kind": "px4_sitl",
+                "version": instances[0].version,
+                "git_hash": instances[0].git_hash,
+                "build": str(build.root),
+                "found_by": build.source,
+                "simulator": simulator,
                 "instances": [i.index for i in instances],
                 "speed_factor": cfg.link.speed_factor,
-            }  # fmt: skip
+            }
         finally:
             sitl.stop()
 
     return start
 
 
-def _links(cfg: EvadeConfig, key: Any = None, urls: dict[str, str] | None = None
-           ) -> tuple[VehicleLink, VehicleLink]:  # fmt: skip
+def _links(
+    cfg: EvadeConfig, key: Any = None, urls: dict[str, str] | None = None
+) -> tuple[VehicleLink, VehicleLink]:
     lk = cfg.link
     urls = urls or {"f": lk.f.url, "e": lk.e.url}
     origin = GeoOrigin(lk.origin.lat, lk.origin.lon, lk.origin.alt)
@@ -272,24 +311,36 @@ def station_settings(cfg: EvadeConfig) -> StationSettings:
     """The ground station's timing from the config."""
     lk = cfg.link
     return StationSettings(
-        decision_period=cfg.episode.decision_period, setpoint_rate=lk.setpoint_rate,
-        telemetry_rate=lk.telemetry_rate, offboard_warmup=lk.offboard_warmup,
-        entry=lk.entry, entry_delay_max=lk.entry_delay_max, loiter_tolerance=lk.loiter_tolerance,
-        phase_timeout=lk.phase_timeout, speed_factor=lk.speed_factor,
-        link_timeout=lk.link_timeout, entry_tolerance=lk.entry_tolerance,
+        decision_period=cfg.episode.decision_period,
+        setpoint_rate=lk.setpoint_rate,
+        telemetry_rate=lk.telemetry_rate,
+        offboard_warmup=lk.offboard_warmup,
+        entry=lk.entry,
+        entry_delay_max=lk.entry_delay_max,
+        loiter_tolerance=lk.loiter_tolerance,
+        phase_timeout=lk.phase_timeout,
+        speed_factor=lk.speed_factor,
+        link_timeout=lk.link_timeout,
+        entry_tolerance=lk.entry_tolerance,
         max_picture_age=lk.max_picture_age,
-    )  # fmt: skip
+    )
 
 
-async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
-              train: bool = False, coder: TileCoder | None = None,
-              learner: SarsaLearner | None = None,
-              on_episode: Callable[[FlyResult], None] | None = None,
-              log: Callable[[Transition], None] | None = None,
-              autopilots: Autopilots | None = None,
-              observer: Callable[[str, GroundStation], None] | None = None,
-              stop: Callable[[], bool] | None = None
-              ) -> FlyResult:  # fmt: skip
+async def fly(
+    cfg: EvadeConfig,
+    *,
+    policy: str,
+    episodes: int,
+    store: RunStore,
+    train: bool = False,
+    coder: TileCoder | None = None,
+    learner: SarsaLearner | None = None,
+    on_episode: Callable[[FlyResult], None] | None = None,
+    log: Callable[[Transition], None] | None = None,
+    autopilots: Autopilots | None = None,
+    observer: Callable[[str, GroundStation], None] | None = None,
+    stop: Callable[[], bool] | None = None,
+) -> FlyResult:
     """Fly ``episodes`` episodes of ``policy`` (or Sarsa learning with ``train``).
 
     ``stop``: asked before every episode; True ends the run as a cancellation does (both
@@ -305,11 +356,14 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
     compile_decisions(cfg, policy)
     streams = spawn_streams(cfg.seed, TRAIN if train else EVALUATE)
     agent = EpisodeAgent(
-        cfg.scenario_tuple(), streams.policy, max_steps=cfg.episode.max_steps,
+        cfg.scenario_tuple(),
+        streams.policy,
+        max_steps=cfg.episode.max_steps,
         policy=None if train else make_policy(policy, cfg, coder, learner),
         learner=learner if (train or policy == "learned") else None,
-        coder=coder if (train or policy == "learned") else None, learning=train,
-    )  # fmt: skip
+        coder=coder if (train or policy == "learned") else None,
+        learning=train,
+    )
     key = cfg.link.signing.load() if cfg.link.signing else None  # ConfigError before the run
     faults = FaultLayer({"f": cfg.link.f.url, "e": cfg.link.e.url}, cfg.link.faults, cfg.seed)
     run_id = store.start_run("fly", cfg.model_dump(), cfg.seed, via="mavlink")
@@ -319,8 +373,11 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
     result.run_dir = store.artefact_dir(run_id)
     if cfg.link.tlog and not cfg.link.router:  # tlog hook: <run>/f.tlog, e.tlog (tlog.py)
         record_links(result.run_dir, f, e)
-    vehicles = (autopilots(result.run_dir) if autopilots is not None
-                else contextlib.nullcontext({"kind": "external"}))  # fmt: skip
+    vehicles = (
+        autopilots(result.run_dir)
+        if autopilots is not None
+        else contextlib.nullcontext({"kind": "external"})
+    )
     try:
         with vehicles as autopilot, faults:
             key = autopilot.get("signing_key") or key  # --start-sim's per-run key
@@ -328,17 +385,41 @@ async def fly(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
             autopilot["signing"] = key is not None
             result.autopilot = autopilot
             store.set_autopilot(run_id, autopilot)
-            router = (routed([f, e], key=key, log_path=result.run_dir / "router.log",
-                             tlog_dir=result.run_dir if cfg.link.tlog else None)
-                      if cfg.link.router else contextlib.nullcontext(None))  # fmt: skip
+            router = (
+                routed(
+                    [f, e],
+                    key=key,
+                    log_path=result.run_dir / "router.log",
+                    tlog_dir=result.run_dir if cfg.link.tlog else None,
+                )
+                if cfg.link.router
+                else contextlib.nullcontext(None)
+            )
             with router as rt:
-                watch = (asyncio.get_running_loop().create_task(_watch_router(rt, f, e))
-                         if rt is not None else None)  # fmt: skip
+                watch = (
+                    asyncio.get_running_loop().create_task(_watch_router(rt, f, e))
+                    if rt is not None
+                    else None
+                )
                 try:
-                    await _fly_episodes(cfg, result, store, f, e, gf, ge, streams, agent,
-                                        policy=policy, episodes=episodes, train=train, log=log,
-                                        on_episode=on_episode, observer=observer,
-                                        stop=stop)  # fmt: skip
+                    await _fly_episodes(
+                        cfg,
+                        result,
+                        store,
+                        f,
+                        e,
+                        gf,
+                        ge,
+                        streams,
+                        agent,
+                        policy=policy,
+                        episodes=episodes,
+                        train=train,
+                        log=log,
+                        on_episode=on_episode,
+                        observer=observer,
+                        stop=stop,
+                    )
                 except (asyncio.CancelledError, KeyboardInterrupt):
                     result.status = "interrupted"
                     await _hold_both(f, e)  # while the vehicles still run
@@ -376,14 +457,25 @@ async def _watch_router(router: Any, f: VehicleLink, e: VehicleLink) -> None:
                 link.failure = LinkError(f"{link.where()}: {reason}")
 
 
-async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f: VehicleLink,
-                        e: VehicleLink, gf: Any, ge: Any, streams: Any, agent: EpisodeAgent, *,
-                        policy: str, episodes: int, train: bool,
-                        log: Callable[[Transition], None] | None,
-                        on_episode: Callable[[FlyResult], None] | None,
-                        observer: Callable[[str, GroundStation], None] | None = None,
-                        stop: Callable[[], bool] | None = None,
-                        ) -> None:  # fmt: skip
+async def _fly_episodes(
+    cfg: EvadeConfig,
+    result: FlyResult,
+    store: RunStore,
+    f: VehicleLink,
+    e: VehicleLink,
+    gf: Any,
+    ge: Any,
+    streams: Any,
+    agent: EpisodeAgent,
+    *,
+    policy: str,
+    episodes: int,
+    train: bool,
+    log: Callable[[Transition], None] | None,
+    on_episode: Callable[[FlyResult], None] | None,
+    observer: Callable[[str, GroundStation], None] | None = None,
+    stop: Callable[[], bool] | None = None,
+) -> None:
     """Connect, set up both vehicles and fly the episodes into ``result`` and the store."""
     run_id = result.run_id
     async with asyncio.TaskGroup() as tg:  # both links; the first failure cancels the other
@@ -411,10 +503,19 @@ async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f:
             raise asyncio.CancelledError  # fly() holds both vehicles, marks the run interrupted
         ep = await gs.run_episode(agent, entries[i])
         st = ep.stats
-        store.add_episodes(run_id, phase=phase, policy=name, seed=cfg.seed, first=i,
-                           ending=np.array([int(st.ending)]), steps=np.array([st.steps]),
-                           ret=np.array([st.ret]), mean_q=np.array([st.mean_q]),
-                           sim_time=np.array([st.sim_time]), via="mavlink")  # fmt: skip
+        store.add_episodes(
+            run_id,
+            phase=phase,
+            policy=name,
+            seed=cfg.seed,
+            first=i,
+            ending=np.array([int(st.ending)]),
+            steps=np.array([st.steps]),
+            ret=np.array([st.ret]),
+            mean_q=np.array([st.mean_q]),
+            sim_time=np.array([st.sim_time]),
+            via="mavlink",
+        )
         result.episodes.append(ep)
         result.indices.append(i)
         result.pair_of.append(0)
@@ -428,8 +529,9 @@ async def _fly_episodes(cfg: EvadeConfig, result: FlyResult, store: RunStore, f:
                 if link.failure is not None and "link router died" in str(link.failure):
                     raise link.failure
             if aborts > cfg.link.max_aborts:
-                raise LinkError(f"{aborts} episodes in a row aborted; last: "
-                                f"{ep.transitions[-1].detail}")  # fmt: skip
+                raise LinkError(
+                    f"{aborts} episodes in a row aborted; last: {ep.transitions[-1].detail}"
+                )
             await _recover(gs, f, e, cfg)
         else:
             aborts = 0
@@ -443,16 +545,18 @@ def write_entries(run_dir: Path, result: FlyResult) -> Path:
     r = result
     index = r.indices if len(r.indices) == len(r.episodes) else range(len(r.episodes))
     pair = r.pair_of if len(r.pair_of) == len(r.episodes) else [0] * len(r.episodes)
-    rows = [{"episode": k, "pair": p, "entry": list(ep.entry) if ep.entry else None}
-            for k, p, ep in sorted(zip(index, pair, r.episodes, strict=True),
-                                   key=lambda x: x[0])]  # fmt: skip
+    rows = [
+        {"episode": k, "pair": p, "entry": list(ep.entry) if ep.entry else None}
+        for k, p, ep in sorted(zip(index, pair, r.episodes, strict=True), key=lambda x: x[0])
+    ]
     path = run_dir / "entries.json"
     path.write_text(json.dumps(rows, indent=1))
     return path
 
 
-def draw_entries(cfg: EvadeConfig, rng: np.random.Generator, episodes: int
-                 ) -> list[tuple[float, ...]]:  # fmt: skip
+def draw_entries(
+    cfg: EvadeConfig, rng: np.random.Generator, episodes: int
+) -> list[tuple[float, ...]]:
     """Every episode's start, drawn up front in episode order from the run's entry stream:
     episode k starts from the k-th draw whichever pair flies it and whatever aborted before."""
     s = cfg.scenario_tuple()
@@ -481,8 +585,10 @@ async def _hold_both(f: VehicleLink, e: VehicleLink) -> None:
                 else:
                     await link.hold()
         except Exception as exc:  # Ctrl-C path: report it, go on with the other vehicle
-            print(f"warning: {link.where()}: could not command Hold: {type(exc).__name__}: {exc}",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"warning: {link.where()}: could not command Hold: {type(exc).__name__}: {exc}",
+                file=sys.stderr,
+            )
 
 
 def summary(result: FlyResult) -> dict[str, Any]:
@@ -492,28 +598,43 @@ def summary(result: FlyResult) -> dict[str, Any]:
     late = np.array([x for ep in result.episodes for x in ep.decision_lateness])
     index = result.indices if len(result.indices) == len(result.episodes) else None
     lateness = (
-        {"mean": float(late.mean()), "p95": float(np.percentile(late, 95)),
-         "max": float(late.max()), "decisions": int(late.size)}
-        if late.size else None
-    )  # fmt: skip
+        {
+            "mean": float(late.mean()),
+            "p95": float(np.percentile(late, 95)),
+            "max": float(late.max()),
+            "decisions": int(late.size),
+        }
+        if late.size
+        else None
+    )
     return {
-        "episodes": len(result.episodes), "counted": len(counted),
+        "episodes": len(result.episodes),
+        "counted": len(counted),
         "endings": {k: v for k, v in result.endings().items()},
-        "fractions": {ending.name.lower(): sum(ep.stats.ending == ending for ep in counted) / n
-                      for ending in (Ending.GOAL, Ending.COLLISION, Ending.ATTACK, Ending.OUT,
-                                     Ending.TIMEOUT)},
-        "realtime_factor": result.realtime_factor, "autopilot_s": result.autopilot_s,
-        "wall_s": result.wall_s, "weights": result.weights, "status": result.status,
+        "fractions": {
+            ending.name.lower(): sum(ep.stats.ending == ending for ep in counted) / n
+            for ending in (Ending.GOAL, Ending.COLLISION, Ending.ATTACK, Ending.OUT, Ending.TIMEOUT)
+        },
+        "realtime_factor": result.realtime_factor,
+        "autopilot_s": result.autopilot_s,
+        "wall_s": result.wall_s,
+        "weights": result.weights,
+        "status": result.status,
         "autopilot": result.autopilot,
         "decision_lateness_s": lateness,
         **({"router": result.router} if result.router else {}),
         **({"faults": result.faults} if result.faults else {}),
-        "pairs": result.pairs, "stations": result.stations,
+        "pairs": result.pairs,
+        "stations": result.stations,
         "episodes_per_wall_s": result.episodes_per_wall_s,
         "cpu_s": result.cpu_s or None,
         "not_counted": [
-            {"episode": index[i] if index else i, "ending": ep.stats.ending.name.lower(),
-             "reason": ep.transitions[-1].detail if ep.transitions else ""}
-            for i, ep in enumerate(result.episodes) if not ep.stats.ending.counted
+            {
+                "episode": index[i] if index else i,
+                "ending": ep.stats.ending.name.lower(),
+                "reason": ep.transitions[-1].detail if ep.transitions else "",
+            }
+            for i, ep in enumerate(result.episodes)
+            if not ep.stats.ending.counted
         ],
-    }  # fmt: skip
+    }

@@ -152,13 +152,17 @@ class LiveView:
         try:
             self._server = Server((HOST, self.port), _handler(self))
         except (OSError, OverflowError) as exc:
-            raise LiveViewError(f"--view-port {self.port}: cannot serve on {HOST}: "
-                                f"{getattr(exc, 'strerror', None) or exc}") from None  # fmt: skip
+            raise LiveViewError(
+                f"--view-port {self.port}: cannot serve on {HOST}: "
+                f"{getattr(exc, 'strerror', None) or exc}"
+            ) from None
         self.port = self._server.server_address[1]
         self._thread = threading.Thread(
-            target=self._server.serve_forever, kwargs={"poll_interval": PUMP_S},
-            name="evade-live-view", daemon=True,
-        )  # fmt: skip
+            target=self._server.serve_forever,
+            kwargs={"poll_interval": PUMP_S},
+            name="evade-live-view",
+            daemon=True,
+        )
         self._thread.start()
         return self.url
 
@@ -219,26 +223,34 @@ class LiveView:
         elif tr.phase == Phase.ABORT:
             self._tally[NOT_COUNTED] += 1
 
-    def _on_sample(self, f: Any, e: Any, mode_f: str, mode_e: str,
-                   decision: tuple[int, int] | None) -> None:  # fmt: skip
+    def _on_sample(
+        self, f: Any, e: Any, mode_f: str, mode_e: str, decision: tuple[int, int] | None
+    ) -> None:
         for name, st, mode in (("f", f, mode_f), ("e", e, mode_e)):
             if st is None:
                 continue
             self._now[name] = {
-                "time": st.time, "x": round(st.x, 2), "y": round(st.y, 2),
-                "height": round(st.height, 2), "speed": round(st.speed, 2),
-                "heading": round(st.heading, 1), "mode": mode,
-            }  # fmt: skip
+                "time": st.time,
+                "x": round(st.x, 2),
+                "y": round(st.y, 2),
+                "height": round(st.height, 2),
+                "speed": round(st.speed, 2),
+                "heading": round(st.heading, 1),
+                "mode": mode,
+            }
             track = self._tracks[name]
             if len(track) < TRACK_CAP:
                 track.append([st.time, round(st.x, 2), round(st.y, 2)])
-        if (self._phase["name"] == Phase.DECIDE.value and decision is not None and f is not None
-                and decision != self._last_decision):  # fmt: skip
+        if (
+            self._phase["name"] == Phase.DECIDE.value
+            and decision is not None
+            and f is not None
+            and decision != self._last_decision
+        ):
             self._last_decision = decision
             steps, action = decision
             name = ACTION_NAMES[action] if 0 <= action < len(ACTION_NAMES) else "none"
-            self._action = {"name": name, "index": action, "decision": steps + 1,
-                            "time": f.time}  # fmt: skip
+            self._action = {"name": name, "index": action, "decision": steps + 1, "time": f.time}
             self._decisions.append([f.time, round(f.x, 2), round(f.y, 2), action])
 
     def _message(self, cur: dict[str, int]) -> dict[str, Any]:
@@ -247,16 +259,25 @@ class LiveView:
         nf, ne, nd = (0, 0, 0) if reset else (cur["f"], cur["e"], cur["d"])
         tf, te = self._tracks["f"], self._tracks["e"]
         msg = {
-            "seq": self._seq, "episode": self._episode, "reset": reset,
-            "phase": self._phase, "action": self._action, "now": self._now,
-            "tally": dict(self._tally), "ended": sum(self._tally.values()),
-            "log": list(self._log), "dropped": self.dropped, "closed": self._closing,
-            "track": {"f": tf[nf:], "e": te[ne:]}, "decisions": self._decisions[nd:],
-        }  # fmt: skip
+            "seq": self._seq,
+            "episode": self._episode,
+            "reset": reset,
+            "phase": self._phase,
+            "action": self._action,
+            "now": self._now,
+            "tally": dict(self._tally),
+            "ended": sum(self._tally.values()),
+            "log": list(self._log),
+            "dropped": self.dropped,
+            "closed": self._closing,
+            "track": {"f": tf[nf:], "e": te[ne:]},
+            "decisions": self._decisions[nd:],
+        }
         if reset:
             msg["scenario"] = self._static
-        cur.update(seq=self._seq, episode=self._episode, f=len(tf), e=len(te),
-                   d=len(self._decisions))  # fmt: skip
+        cur.update(
+            seq=self._seq, episode=self._episode, f=len(tf), e=len(te), d=len(self._decisions)
+        )
         return msg
 
     def snapshot(self) -> dict[str, Any]:

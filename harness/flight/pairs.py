@@ -82,10 +82,15 @@ def pair_configs(cfg: EvadeConfig, pairs: int) -> list[EvadeConfig]:
         raise LinkError("--pairs needs link.f.url = udpin://HOST:P and link.e.url on P + 1")
     out = [cfg]
     for base in free_port_blocks(pairs - 1, avoid=(pf,)):
-        out.append(with_overrides(cfg, {
-            "link.f.url": re.sub(r":\d+$", f":{base}", cfg.link.f.url),
-            "link.e.url": re.sub(r":\d+$", f":{base + 1}", cfg.link.e.url),
-        }))  # fmt: skip
+        out.append(
+            with_overrides(
+                cfg,
+                {
+                    "link.f.url": re.sub(r":\d+$", f":{base}", cfg.link.f.url),
+                    "link.e.url": re.sub(r":\d+$", f":{base + 1}", cfg.link.e.url),
+                },
+            )
+        )
     return out
 
 
@@ -96,26 +101,38 @@ def policy_rng(cfg: EvadeConfig, pair: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([cfg.seed, EVALUATE, 0x9A125, pair]))
 
 
-def make_agent(cfg: EvadeConfig, policy: str, pair: int, coder: TileCoder | None,
-               learner: SarsaLearner | None) -> EpisodeAgent:  # fmt: skip
+def make_agent(
+    cfg: EvadeConfig, policy: str, pair: int, coder: TileCoder | None, learner: SarsaLearner | None
+) -> EpisodeAgent:
     """A test-policy agent for one pair (no learning: pairs fly test episodes)."""
     learned = policy == "learned"
     compile_decisions(cfg, policy)
     return EpisodeAgent(
-        cfg.scenario_tuple(), policy_rng(cfg, pair), max_steps=cfg.episode.max_steps,
+        cfg.scenario_tuple(),
+        policy_rng(cfg, pair),
+        max_steps=cfg.episode.max_steps,
         policy=make_policy(policy, cfg, coder, learner),
-        learner=learner if learned else None, coder=coder if learned else None, learning=False,
-    )  # fmt: skip
+        learner=learner if learned else None,
+        coder=coder if learned else None,
+        learning=False,
+    )
 
 
 NextTask = Callable[[], Awaitable[tuple[int, tuple[float, ...]] | None]]
 Done = Callable[[int, int, WireEpisode, float], None]
 
 
-async def fly_pair(pair: int, cfg: EvadeConfig, agent: EpisodeAgent, next_task: NextTask,
-                   done: Done, ready: Callable[[int, float], None], *,
-                   tlog_dir: Path | None = None,
-                   log: Callable[[Transition], None] | None = None) -> None:  # fmt: skip
+async def fly_pair(
+    pair: int,
+    cfg: EvadeConfig,
+    agent: EpisodeAgent,
+    next_task: NextTask,
+    done: Done,
+    ready: Callable[[int, float], None],
+    *,
+    tlog_dir: Path | None = None,
+    log: Callable[[Transition], None] | None = None,
+) -> None:
     """One pair's ground station: connect, set up, then fly episodes until ``next_task`` says
     None. ``done(pair, k, episode, autopilot_s)`` after each (autopilot s since the pair was
     ready); ``ready(pair, monotonic wall s)`` once set up.
@@ -130,10 +147,16 @@ async def fly_pair(pair: int, cfg: EvadeConfig, agent: EpisodeAgent, next_task: 
     gf, ge = guidance_params(cfg)
     try:
         await asyncio.gather(f.connect(), e.connect())
-        gs = GroundStation(cfg.scenario_tuple(), f, e, guidance_f=gf, guidance_e=ge,
-                           settings=station_settings(cfg),
-                           rng=np.random.default_rng(0),  # unused: every entry is given
-                           log=log)  # fmt: skip
+        gs = GroundStation(
+            cfg.scenario_tuple(),
+            f,
+            e,
+            guidance_f=gf,
+            guidance_e=ge,
+            settings=station_settings(cfg),
+            rng=np.random.default_rng(0),  # unused: every entry is given
+            log=log,
+        )
         for attempt in range(SETUP_TRIES):  # a link lost in setup (a starved machine): again
             try:
                 await gs.setup()
@@ -152,8 +175,10 @@ async def fly_pair(pair: int, cfg: EvadeConfig, agent: EpisodeAgent, next_task: 
             if ep.stats.ending.name in _NOT_COUNTED:
                 aborts += 1
                 if aborts > cfg.link.max_aborts:
-                    raise LinkError(f"pair {pair}: {aborts} episodes in a row aborted; last: "
-                                    f"{ep.transitions[-1].detail}")  # fmt: skip
+                    raise LinkError(
+                        f"pair {pair}: {aborts} episodes in a row aborted; last: "
+                        f"{ep.transitions[-1].detail}"
+                    )
                 for attempt in range(SETUP_TRIES):  # set up again, as after a failed setup
                     try:
                         await _recover(gs, f, e, cfg)
@@ -198,8 +223,14 @@ async def _recover_links(gs: GroundStation, f: Any, e: Any, cfg: EvadeConfig) ->
 class _Collector:
     """This process's side: every finished episode into the store and the result."""
 
-    def __init__(self, cfg: EvadeConfig, result: FlyResult, store: RunStore, policy: str,
-                 on_episode: Callable[[FlyResult], None] | None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        cfg: EvadeConfig,
+        result: FlyResult,
+        store: RunStore,
+        policy: str,
+        on_episode: Callable[[FlyResult], None] | None,
+    ) -> None:
         import os
 
         self.cfg, self.result, self.store, self.policy = cfg, result, store, policy
@@ -216,17 +247,27 @@ class _Collector:
 
     def _cpu(self) -> None:
         now = {k: cpu_seconds(v) for k, v in self.pids.items()}
-        self.result.cpu_s = {k: round(now[k] - c0, 2) for k, c0 in self._cpu0.items()
-                             if c0 is not None and now[k] is not None}  # fmt: skip
+        self.result.cpu_s = {
+            k: round(now[k] - c0, 2)
+            for k, c0 in self._cpu0.items()
+            if c0 is not None and now[k] is not None
+        }
 
     def done(self, pair: int, k: int, ep: WireEpisode, autopilot_s: float) -> None:
         st, r = ep.stats, self.result
         self.store.add_episodes(
-            r.run_id, phase="test", policy=self.policy, seed=self.cfg.seed, first=k,
-            ending=np.array([int(st.ending)]), steps=np.array([st.steps]),
-            ret=np.array([st.ret]), mean_q=np.array([st.mean_q]),
-            sim_time=np.array([st.sim_time]), via="mavlink",
-        )  # fmt: skip
+            r.run_id,
+            phase="test",
+            policy=self.policy,
+            seed=self.cfg.seed,
+            first=k,
+            ending=np.array([int(st.ending)]),
+            steps=np.array([st.steps]),
+            ret=np.array([st.ret]),
+            mean_q=np.array([st.mean_q]),
+            sim_time=np.array([st.sim_time]),
+            via="mavlink",
+        )
         r.episodes.append(ep)
         r.indices.append(k)
         r.pair_of.append(pair)
@@ -246,11 +287,19 @@ class _Collector:
         r.episodes = [ep for _, _, ep in rows]
 
 
-async def fly_pairs(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunStore,
-                    pairs: int, stations: str = "process", coder: TileCoder | None = None,
-                    learner: SarsaLearner | None = None,
-                    on_episode: Callable[[FlyResult], None] | None = None,
-                    log: Callable[[Transition], None] | None = None) -> FlyResult:  # fmt: skip
+async def fly_pairs(
+    cfg: EvadeConfig,
+    *,
+    policy: str,
+    episodes: int,
+    store: RunStore,
+    pairs: int,
+    stations: str = "process",
+    coder: TileCoder | None = None,
+    learner: SarsaLearner | None = None,
+    on_episode: Callable[[FlyResult], None] | None = None,
+    log: Callable[[Transition], None] | None = None,
+) -> FlyResult:
     """Fly ``episodes`` test episodes of ``policy`` with ``pairs`` emulated vehicle pairs.
 
     Starts every pair's emulator (``<run>/emulator-<i>.log``), then the ground stations
@@ -277,16 +326,19 @@ async def fly_pairs(cfg: EvadeConfig, *, policy: str, episodes: int, store: RunS
                 )
                 if ap.get("pid") is not None:
                     collector.pids["emulators"].append(ap["pid"])
-            result.autopilot = {"kind": "emulated", "version": EMULATED_PX4_VERSION,
-                                "dynamics": cfg.dynamics.model, "pairs": pairs,
-                                "ports": [c.link.f.url for c in cfgs]}  # fmt: skip
+            result.autopilot = {
+                "kind": "emulated",
+                "version": EMULATED_PX4_VERSION,
+                "dynamics": cfg.dynamics.model,
+                "pairs": pairs,
+                "ports": [c.link.f.url for c in cfgs],
+            }
             store.set_autopilot(run_id, result.autopilot)
             try:
                 if stations == "loop":
                     await _in_loop(cfgs, entries, policy, coder, learner, collector, log, run_dir)
                 else:
-                    await _in_processes(cfgs, entries, policy, coder, learner, collector,
-                                        run_dir)  # fmt: skip
+                    await _in_processes(cfgs, entries, policy, coder, learner, collector, run_dir)
             except (asyncio.CancelledError, KeyboardInterrupt):
                 result.status = "interrupted"
                 raise
@@ -308,10 +360,16 @@ def _tlog_dir(cfg: EvadeConfig, run_dir: Path, pair: int) -> Path | None:
     return d
 
 
-async def _in_loop(cfgs: list[EvadeConfig], entries: list[tuple[float, ...]], policy: str,
-                   coder: TileCoder | None, learner: SarsaLearner | None,
-                   collector: _Collector, log: Callable[[Transition], None] | None,
-                   run_dir: Path) -> None:  # fmt: skip
+async def _in_loop(
+    cfgs: list[EvadeConfig],
+    entries: list[tuple[float, ...]],
+    policy: str,
+    coder: TileCoder | None,
+    learner: SarsaLearner | None,
+    collector: _Collector,
+    log: Callable[[Transition], None] | None,
+    run_dir: Path,
+) -> None:
     """Every pair's ground station as a task of this event loop."""
     todo = iter(range(len(entries)))
     all_ready = asyncio.Event()
@@ -326,10 +384,21 @@ async def _in_loop(cfgs: list[EvadeConfig], entries: list[tuple[float, ...]], po
         k = next(todo, None)
         return None if k is None else (k, entries[k])
 
-    tasks = [asyncio.ensure_future(fly_pair(
-        i, c, make_agent(c, policy, i, coder, learner), next_task, collector.done,
-        ready, tlog_dir=_tlog_dir(c, run_dir, i), log=log))
-        for i, c in enumerate(cfgs)]  # fmt: skip
+    tasks = [
+        asyncio.ensure_future(
+            fly_pair(
+                i,
+                c,
+                make_agent(c, policy, i, coder, learner),
+                next_task,
+                collector.done,
+                ready,
+                tlog_dir=_tlog_dir(c, run_dir, i),
+                log=log,
+            )
+        )
+        for i, c in enumerate(cfgs)
+    ]
     try:
         await asyncio.gather(*tasks)
     finally:  # one pair failed (or we were cancelled): the others hold and close
@@ -338,8 +407,15 @@ async def _in_loop(cfgs: list[EvadeConfig], entries: list[tuple[float, ...]], po
         await asyncio.gather(*tasks, return_exceptions=True)
 
 
-def _pair_process(pair: int, cfg_dump: dict[str, Any], policy: str, weights: str | None,
-                  tlog_dir: str | None, tasks: Any, results: Any) -> None:  # fmt: skip
+def _pair_process(
+    pair: int,
+    cfg_dump: dict[str, Any],
+    policy: str,
+    weights: str | None,
+    tlog_dir: str | None,
+    tasks: Any,
+    results: Any,
+) -> None:
     """A pair's ground station in a process of its own (multiprocessing, spawn)."""
     cfg = EvadeConfig.model_validate(cfg_dump)
     coder = learner = None
@@ -359,10 +435,15 @@ def _pair_process(pair: int, cfg_dump: dict[str, Any], policy: str, weights: str
                 with contextlib.suppress(queue.Empty):
                     return await loop.run_in_executor(None, tasks.get, True, 1.0)
 
-        await fly_pair(pair, cfg, agent, next_task,
-                       lambda i, k, ep, ap: results.put(("episode", i, k, ep, ap)),
-                       lambda i, t: results.put(("ready", i, t)),
-                       tlog_dir=Path(tlog_dir) if tlog_dir else None)  # fmt: skip
+        await fly_pair(
+            pair,
+            cfg,
+            agent,
+            next_task,
+            lambda i, k, ep, ap: results.put(("episode", i, k, ep, ap)),
+            lambda i, t: results.put(("ready", i, t)),
+            tlog_dir=Path(tlog_dir) if tlog_dir else None,
+        )
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides: it sends SIGTERM
     try:
@@ -376,9 +457,15 @@ def _pair_process(pair: int, cfg_dump: dict[str, Any], policy: str, weights: str
         results.put(("error", pair, f"{type(exc).__name__}: {exc}"))
 
 
-async def _in_processes(cfgs: list[EvadeConfig], entries: list[tuple[float, ...]],
-                        policy: str, coder: TileCoder | None, learner: SarsaLearner | None,
-                        collector: _Collector, run_dir: Path) -> None:  # fmt: skip
+async def _in_processes(
+    cfgs: list[EvadeConfig],
+    entries: list[tuple[float, ...]],
+    policy: str,
+    coder: TileCoder | None,
+    learner: SarsaLearner | None,
+    collector: _Collector,
+    run_dir: Path,
+) -> None:
     """Every pair's ground station in a process of its own; this process stores."""
     ctx = mp.get_context("spawn")  # MAVSDK's native threads do not survive a fork
     tasks, results = ctx.Queue(), ctx.Queue()
@@ -392,11 +479,23 @@ async def _in_processes(cfgs: list[EvadeConfig], entries: list[tuple[float, ...]
     weights = None
     if policy == "learned" and learner is not None:
         weights = str(learner.save(run_dir / "pairs-weights.npz", weights_meta(cfgs[0]), coder))
-    procs = [ctx.Process(target=_pair_process, name=f"evade-pair-{i}", daemon=True,
-                         args=(i, c.model_dump(), policy, weights,
-                               str(d) if (d := _tlog_dir(c, run_dir, i)) else None,
-                               tasks, results))
-             for i, c in enumerate(cfgs)]  # fmt: skip
+    procs = [
+        ctx.Process(
+            target=_pair_process,
+            name=f"evade-pair-{i}",
+            daemon=True,
+            args=(
+                i,
+                c.model_dump(),
+                policy,
+                weights,
+                str(d) if (d := _tlog_dir(c, run_dir, i)) else None,
+                tasks,
+                results,
+            ),
+        )
+        for i, c in enumerate(cfgs)
+    ]
     for p in procs:
         p.start()
         if p.pid is not None:
@@ -409,8 +508,9 @@ async def _in_processes(cfgs: list[EvadeConfig], entries: list[tuple[float, ...]
             try:
                 msg = await loop.run_in_executor(None, results.get, True, _RESULT_POLL_S)
             except queue.Empty:
-                dead = [i for i, p in enumerate(procs) if i not in finished and
-                        p.exitcode is not None]  # fmt: skip
+                dead = [
+                    i for i, p in enumerate(procs) if i not in finished and p.exitcode is not None
+                ]
                 if dead:
                     # its last messages may still be in the pipe: look once more
                     with contextlib.suppress(queue.Empty):
@@ -418,8 +518,10 @@ async def _in_processes(cfgs: list[EvadeConfig], entries: list[tuple[float, ...]
                             _handle(results.get(True, 0.5), collector, finished, procs)
                     lost = [i for i in dead if i not in finished]
                     if lost:
-                        raise LinkError(f"pair {lost[0]}'s ground station process ended "
-                                        f"(exit {procs[lost[0]].exitcode})") from None  # fmt: skip
+                        raise LinkError(
+                            f"pair {lost[0]}'s ground station process ended "
+                            f"(exit {procs[lost[0]].exitcode})"
+                        ) from None
                 continue
             ready = len(collector.ready_at)
             error = _handle(msg, collector, finished, procs) or error
@@ -442,8 +544,9 @@ async def _in_processes(cfgs: list[EvadeConfig], entries: list[tuple[float, ...]
                 _handle(results.get_nowait(), collector, finished, procs)
 
 
-def _handle(msg: tuple[Any, ...], collector: _Collector, finished: set[int],
-            procs: list[Any]) -> str | None:  # fmt: skip
+def _handle(
+    msg: tuple[Any, ...], collector: _Collector, finished: set[int], procs: list[Any]
+) -> str | None:
     """One message of a pair process; an error text if the pair failed."""
     kind, pair = msg[0], msg[1]
     if kind == "ready":

@@ -47,8 +47,9 @@ from agent.mdp import Ending, Scenario, check_ending
 from groundstation.station import WireEpisode
 from sim_bridge.px4emu.state_log import RECORD, log_path
 
-DTYPE = np.dtype([("wall", "<f8"), ("t", "<f8"), ("x", "<f8"), ("y", "<f8"), ("h", "<f8"),
-                  ("mode", "<u4")])  # fmt: skip
+DTYPE = np.dtype(
+    [("wall", "<f8"), ("t", "<f8"), ("x", "<f8"), ("y", "<f8"), ("h", "<f8"), ("mode", "<u4")]
+)
 assert DTYPE.itemsize == RECORD.size
 COUNTED = ("GOAL", "COLLISION", "ATTACK", "OUT", "TIMEOUT")
 
@@ -106,9 +107,16 @@ class Verdict:
     reason: str = ""  # not counted: the ground station's reason
 
 
-def judge(episodes: list[WireEpisode], f: Track, e: Track, scenario: Scenario, *,
-          entry_tolerance: float, grace: float = 0.2,
-          margin: float = 10.0) -> list[Verdict]:  # fmt: skip
+def judge(
+    episodes: list[WireEpisode],
+    f: Track,
+    e: Track,
+    scenario: Scenario,
+    *,
+    entry_tolerance: float,
+    grace: float = 0.2,
+    margin: float = 10.0,
+) -> list[Verdict]:
     """A :class:`Verdict` for each episode (see the module doc for the rules)."""
     out = []
     for i, ep in enumerate(episodes):
@@ -128,13 +136,23 @@ def favouring(s: Scenario, ending: str, margin: float) -> Scenario:
     return s._replace(
         collision_radius=max(0.0, s.collision_radius + margin * sign["COLLISION"]),
         goal_radius=max(0.0, s.goal_radius + margin * sign["GOAL"]),
-        width=s.width - 2 * grow, length=s.length - 2 * grow,
-        goal_f_x=s.goal_f_x - grow, goal_f_y=s.goal_f_y - grow,
-    )  # fmt: skip
+        width=s.width - 2 * grow,
+        length=s.length - 2 * grow,
+        goal_f_x=s.goal_f_x - grow,
+        goal_f_y=s.goal_f_y - grow,
+    )
 
 
-def _judge_counted(i: int, ep: WireEpisode, f: Track, e: Track, s: Scenario,
-                   tol: float, grace: float, margin: float) -> Verdict:  # fmt: skip
+def _judge_counted(
+    i: int,
+    ep: WireEpisode,
+    f: Track,
+    e: Track,
+    s: Scenario,
+    tol: float,
+    grace: float,
+    margin: float,
+) -> Verdict:
     name = ep.stats.ending.name
     decide = next(tr for tr in ep.transitions if tr.phase.value == "decide")
     t0 = ep.start_time
@@ -150,8 +168,11 @@ def _judge_counted(i: int, ep: WireEpisode, f: Track, e: Track, s: Scenario,
     wrong = None
     far = {k: d for k, d in offsets.items() if d > tol}
     if far:
-        wrong = "started off the drawn entry: " + ", ".join(
-            f"{k} {d:.0f} m" for k, d in far.items()) + f" (tolerance {tol:g} m)"  # fmt: skip
+        wrong = (
+            "started off the drawn entry: "
+            + ", ".join(f"{k} {d:.0f} m" for k, d in far.items())
+            + f" (tolerance {tol:g} m)"
+        )
     rec = f.span(t0, t1 + grace, decide.wall)
     true_name, true_t = "NONE", None
     judged = favouring(s, name, margin)
@@ -159,20 +180,27 @@ def _judge_counted(i: int, ep: WireEpisode, f: Track, e: Track, s: Scenario,
     if len(rec):
         ex, ey = e.at_wall(rec["wall"])
         for j in range(len(rec)):
-            k = Ending(check_ending(rec["x"][j] - shift, rec["y"][j] - shift, ex[j] - shift,
-                                    ey[j] - shift, judged))  # fmt: skip
+            k = Ending(
+                check_ending(
+                    rec["x"][j] - shift, rec["y"][j] - shift, ex[j] - shift, ey[j] - shift, judged
+                )
+            )
             if k != Ending.NONE:
                 true_name, true_t = k.name, float(rec["t"][j])
                 break
     if wrong is None:
         if name in ("ATTACK", "TIMEOUT"):
             if true_t is not None and true_t < t1 - grace:
-                wrong = (f"counted {name.lower()} at {t1:.2f} s, but the true states ended in "
-                         f"{true_name.lower()} at {true_t:.2f} s")  # fmt: skip
+                wrong = (
+                    f"counted {name.lower()} at {t1:.2f} s, but the true states ended in "
+                    f"{true_name.lower()} at {true_t:.2f} s"
+                )
         elif true_name != name:
-            wrong = (f"counted {name.lower()} at {t1:.2f} s, true ending "
-                     + (f"{true_name.lower()} at {true_t:.2f} s" if true_t is not None
-                        else f"none by {t1 + grace:.2f} s"))  # fmt: skip
+            wrong = f"counted {name.lower()} at {t1:.2f} s, true ending " + (
+                f"{true_name.lower()} at {true_t:.2f} s"
+                if true_t is not None
+                else f"none by {t1 + grace:.2f} s"
+            )
     return Verdict(i, True, name, true_name, true_t, offsets, wrong)
 
 

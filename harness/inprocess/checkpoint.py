@@ -176,8 +176,9 @@ def read_checkpoint(path: str | Path) -> TrainCheckpoint:
     try:
         with np.load(path, allow_pickle=False) as data:
             head = json.loads(str(data["head"]))
-            arrays = {k: np.array(data[k]) for k in
-                      ("w", "z", "iht_keys", "iht_values", "iht_stats")}  # fmt: skip
+            arrays = {
+                k: np.array(data[k]) for k in ("w", "z", "iht_keys", "iht_values", "iht_stats")
+            }
     except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         reason = str(exc) or type(exc).__name__
         raise CheckpointError(f"{path}: not a usable checkpoint ({reason})") from None

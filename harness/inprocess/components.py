@@ -184,10 +184,24 @@ def compile_decisions(cfg: EvadeConfig, policy: str) -> None:
     f = VehicleState(0.5 * s.width, 1.0, s.height, s.f_speed, 0.0, 0.0)
     e = VehicleState(0.5 * s.width, s.length - 1.0, s.height, s.f_speed, 180.0, 0.0)
     coder, learner = make_learner(cfg)
-    agents = [EpisodeAgent(s, np.random.default_rng(0), max_steps=cfg.episode.max_steps,
-                           learner=learner, coder=coder, learning=True)]  # fmt: skip
-    agents.append(EpisodeAgent(s, np.random.default_rng(0), max_steps=cfg.episode.max_steps,
-                               policy=make_policy(policy, cfg, coder, learner)))  # fmt: skip
+    agents = [
+        EpisodeAgent(
+            s,
+            np.random.default_rng(0),
+            max_steps=cfg.episode.max_steps,
+            learner=learner,
+            coder=coder,
+            learning=True,
+        )
+    ]
+    agents.append(
+        EpisodeAgent(
+            s,
+            np.random.default_rng(0),
+            max_steps=cfg.episode.max_steps,
+            policy=make_policy(policy, cfg, coder, learner),
+        )
+    )
     for agent in agents:
         des = agent.start(f, e, DesiredAttitude(s.f_speed, 0.0, s.height))
         agent.finish_step(f, e, Ending.NONE, des)

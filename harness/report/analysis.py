@@ -106,8 +106,15 @@ def wire_comparison(data: RunData) -> dict[str, Any] | None:
     wire = data.summary.get("wire") or {}
     if not wire:
         return None
-    keys = ("seed", "speed_factor", "status", "error", "realtime_factor", "decision_lateness_s",
-            "not_counted")  # fmt: skip
+    keys = (
+        "seed",
+        "speed_factor",
+        "status",
+        "error",
+        "realtime_factor",
+        "decision_lateness_s",
+        "not_counted",
+    )
     out: dict[str, Any] = {k: wire.get(k) for k in keys}
     counted = [r for r in data.wire if r["ending"] in REPORTED]
     n_w = len(counted)

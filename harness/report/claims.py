@@ -27,8 +27,12 @@ def claims(data: RunData, table: dict[str, dict[str, Any]]) -> list[tuple[str, b
             f"Q settles (±5 % of final, {per[0]['window']}-episode window) at episode "
             f"{_spread(qs)}; goal fraction settles (±0.02) at {_spread(gs)} of {n}"
         )
-        ok = (bool(qs) and bool(gs) and float(np.median(qs)) <= 0.85 * n
-              and float(np.median(gs)) <= 0.85 * n)  # fmt: skip
+        ok = (
+            bool(qs)
+            and bool(gs)
+            and float(np.median(qs)) <= 0.85 * n
+            and float(np.median(gs)) <= 0.85 * n
+        )
         out.append(("learning settles before the end (paper: after ~10,000 episodes)", ok, text))
         bumps = sum(m["attack_bump"] for m in per)
         peak = np.mean([m["attack_peak"] for m in per])

@@ -13,8 +13,16 @@ from harness.report.analysis import paired, results, wire_comparison
 from harness.report.data import Curves, RunData
 from harness.report.tables import fidelity_rows, md_table, paired_rows, table_rows
 
-_CHAR = {"none": "n", "collision": "c", "goal": "g", "attack": "a", "out": "o", "timeout": "t",
-         "link_lost": "l", "abort": "x"}  # fmt: skip
+_CHAR = {
+    "none": "n",
+    "collision": "c",
+    "goal": "g",
+    "attack": "a",
+    "out": "o",
+    "timeout": "t",
+    "link_lost": "l",
+    "abort": "x",
+}
 _NAME = {v: k for k, v in _CHAR.items()}
 MARKER = "<!-- evade:table {name} -->"
 END_MARKER = "<!-- /evade:table -->"

@@ -72,8 +72,11 @@ def header_section(ctx: ReportContext) -> list[Block]:
 def results_section(ctx: ReportContext) -> list[Block]:
     """The results table (test episodes) and how its intervals are made."""
     header, rows = table_rows(ctx.table)
-    return [Block("h2", "Results (test episodes)"), Block("table", header=header, rows=rows),
-            Block("p", RESULTS_NOTE)]  # fmt: skip
+    return [
+        Block("h2", "Results (test episodes)"),
+        Block("table", header=header, rows=rows),
+        Block("p", RESULTS_NOTE),
+    ]
 
 
 def paired_section(ctx: ReportContext) -> list[Block]:
@@ -82,8 +85,11 @@ def paired_section(ctx: ReportContext) -> list[Block]:
     if not pair:
         return []
     header, rows = paired_rows(pair)
-    return [Block("h2", "Paired comparisons (same entries)"),
-            Block("table", header=header, rows=rows), Block("p", PAIRED_NOTE)]  # fmt: skip
+    return [
+        Block("h2", "Paired comparisons (same entries)"),
+        Block("table", header=header, rows=rows),
+        Block("p", PAIRED_NOTE),
+    ]
 
 
 def claims_section(ctx: ReportContext) -> list[Block]:
@@ -92,8 +98,10 @@ def claims_section(ctx: ReportContext) -> list[Block]:
     if not cl:
         return []
     rows = [[c, {True: "yes", False: "no", None: "n/a"}[ok], ev] for c, ok, ev in cl]
-    return [Block("h2", "The paper's claims"),
-            Block("table", header=["claim", "reproduced", "evidence"], rows=rows)]  # fmt: skip
+    return [
+        Block("h2", "The paper's claims"),
+        Block("table", header=["claim", "reproduced", "evidence"], rows=rows),
+    ]
 
 
 def wire_section(ctx: ReportContext) -> list[Block]:
@@ -110,8 +118,10 @@ def wire_section(ctx: ReportContext) -> list[Block]:
 
 def figures_section(ctx: ReportContext) -> list[Block]:
     """Figs. 7–16 and the trajectories (:func:`harness.report.plots.draw_all`)."""
-    return [Block("h2", "Figures"),
-            *(Block("img", caption, image=name) for name, caption in ctx.figures)]  # fmt: skip
+    return [
+        Block("h2", "Figures"),
+        *(Block("img", caption, image=name) for name, caption in ctx.figures),
+    ]
 
 
 SECTIONS: list[Section] = [

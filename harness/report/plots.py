@@ -18,10 +18,17 @@ from harness.report.data import ENDINGS, TEST_FIGURES
 if TYPE_CHECKING:
     from harness.report.data import Curves, RunData
 
-COLORS = {"collision": "tab:red", "goal": "tab:green", "attack": "tab:orange",
-          "out": "tab:purple", "timeout": "tab:gray",
-          "random": "tab:gray", "fixed-rule": "tab:blue", "learned": "tab:green",
-          "to-goal": "tab:brown"}  # fmt: skip
+COLORS = {
+    "collision": "tab:red",
+    "goal": "tab:green",
+    "attack": "tab:orange",
+    "out": "tab:purple",
+    "timeout": "tab:gray",
+    "random": "tab:gray",
+    "fixed-rule": "tab:blue",
+    "learned": "tab:green",
+    "to-goal": "tab:brown",
+}
 
 
 def _plt() -> Any:
@@ -55,8 +62,9 @@ def band(values: np.ndarray, n_boot: int = 1000, seed: int = 0) -> tuple[np.ndar
     return mean, lo, hi
 
 
-def _line(ax: Any, values: np.ndarray, label: str, color: str, spread: Any = None,
-          dash: Any = "-") -> None:  # fmt: skip
+def _line(
+    ax: Any, values: np.ndarray, label: str, color: str, spread: Any = None, dash: Any = "-"
+) -> None:
     """The mean over seeds with its 95 % band on ``ax``; ``spread`` (another axis) also gets
     the band around zero — lo − mean … hi − mean, at its own scale — its edges drawn ``dash``
     (bands that coincide, as goal's and collision's when they are most endings, stay told
@@ -105,8 +113,9 @@ def fig_cumulative(c: Curves, title: str, path: Path) -> None:
     plt = _plt()
     several = len(c.seeds) >= 2
     if several:
-        fig, (ax, spread) = plt.subplots(2, 1, figsize=(7, 5.0), sharex=True,
-                                         gridspec_kw={"height_ratios": [2.2, 1]})  # fmt: skip
+        fig, (ax, spread) = plt.subplots(
+            2, 1, figsize=(7, 5.0), sharex=True, gridspec_kw={"height_ratios": [2.2, 1]}
+        )
     else:
         fig, ax = plt.subplots(figsize=(7, 3.6))
         spread = None
@@ -115,8 +124,7 @@ def fig_cumulative(c: Curves, title: str, path: Path) -> None:
         hits = c.ending == name
         if not hits.any():
             continue
-        _line(ax, np.cumsum(hits, axis=1).astype(float), name, COLORS[name], spread,
-              next(dashes))  # fmt: skip
+        _line(ax, np.cumsum(hits, axis=1).astype(float), name, COLORS[name], spread, next(dashes))
     ax.set(ylabel="episodes so far")
     ax.set_title(f"{title} ({_seeds_note(c)})", fontsize=10)
     ax.legend(loc="upper left")
@@ -167,8 +175,9 @@ def fig_test_steps(test: dict[str, Curves], window: int, path: Path) -> None:
     _save(fig, path)
 
 
-def fig_tracks(scenario: dict[str, Any], tracks: list[dict[str, Any]], title: str,
-               path: Path) -> None:  # fmt: skip
+def fig_tracks(
+    scenario: dict[str, Any], tracks: list[dict[str, Any]], title: str, path: Path
+) -> None:
     """Episodes drawn to scale: region, goals and their radii, loiter circles, both tracks.
 
     Each track dict: ``f``/``e`` lists of (x North, y East) in m, ``ending``, ``episode``.
@@ -185,14 +194,31 @@ def fig_tracks(scenario: dict[str, Any], tracks: list[dict[str, Any]], title: st
         ax.axis("off")
     for ax, tr in zip(axes.flat, tracks or [None], strict=False):
         ax.add_patch(Rectangle((0, 0), s["length"], s["width"], fill=False, lw=1.2))
-        for gx, gy, name in ((s["goal_f_x"], s["goal_f_y"], "G_f"), (s["goal_e_x"],
-                             s["goal_e_y"], "G_e")):  # fmt: skip
+        for gx, gy, name in (
+            (s["goal_f_x"], s["goal_f_y"], "G_f"),
+            (s["goal_e_x"], s["goal_e_y"], "G_e"),
+        ):
             ax.plot(gy, gx, "k*", ms=9)
             ax.annotate(name, (gy, gx), textcoords="offset points", xytext=(5, 5))
-        ax.add_patch(Circle((s["goal_f_y"], s["goal_f_x"]), s["goal_radius"], fill=False,
-                            ls="--", color="tab:green", label="goal radius"))  # fmt: skip
-        ax.add_patch(Circle((s["goal_f_y"], s["goal_f_x"]), s["goal_loiter_radius"],
-                            fill=False, ls=":", color="tab:green"))  # fmt: skip
+        ax.add_patch(
+            Circle(
+                (s["goal_f_y"], s["goal_f_x"]),
+                s["goal_radius"],
+                fill=False,
+                ls="--",
+                color="tab:green",
+                label="goal radius",
+            )
+        )
+        ax.add_patch(
+            Circle(
+                (s["goal_f_y"], s["goal_f_x"]),
+                s["goal_loiter_radius"],
+                fill=False,
+                ls=":",
+                color="tab:green",
+            )
+        )
         for lx, ly in ((s["loiter_f_x"], s["loiter_f_y"]), (s["loiter_e_x"], s["loiter_e_y"])):
             ax.add_patch(Circle((ly, lx), s["loiter_radius"], fill=False, ls=":", color="0.5"))
             ax.plot(ly, lx, "+", color="0.5")
@@ -204,11 +230,21 @@ def fig_tracks(scenario: dict[str, Any], tracks: list[dict[str, Any]], title: st
                 ax.plot(arr[0, 1], arr[0, 0], "o", color=c, ms=5)
                 ax.plot(arr[-1, 1], arr[-1, 0], "x", color=c, ms=7)
             end = (f[-1, 1], f[-1, 0])
-            ax.add_patch(Circle(end, s["collision_radius"], fill=False, color="tab:red",
-                                lw=0.8, label="collision radius"))  # fmt: skip
+            ax.add_patch(
+                Circle(
+                    end,
+                    s["collision_radius"],
+                    fill=False,
+                    color="tab:red",
+                    lw=0.8,
+                    label="collision radius",
+                )
+            )
             ax.set_title(f"test episode {tr['episode']}: {tr['ending']} ({len(f)} samples)")
-        ax.set_xlim(min(s["loiter_f_y"], 0) - s["loiter_radius"] - 10,
-                    max(s["loiter_e_y"], s["length"]) + s["loiter_radius"] + 10)  # fmt: skip
+        ax.set_xlim(
+            min(s["loiter_f_y"], 0) - s["loiter_radius"] - 10,
+            max(s["loiter_e_y"], s["length"]) + s["loiter_radius"] + 10,
+        )
         ax.set_ylim(-20, s["width"] + 20)
         ax.set_aspect("equal")
         ax.set(xlabel="East y (m)", ylabel="North x (m)")
@@ -258,9 +294,15 @@ def draw_all(data: RunData, out_dir: Path) -> list[tuple[str, str]]:
         trs = [tr for tr in data.tracks if tr["policy"] == policy]
         if trs and scenario:
             seed = trs[0]["seed"]
-            fig_tracks(scenario, trs, f"{policy} policy, seed {seed}: one episode per ending",
-                       add(f"tracks_{policy}.png",
-                           f"Trajectories — {policy} policy (seed {seed}), f blue, e red; "
-                           "o start, x end, red circle = collision radius around f's end, "
-                           "dashed green = goal radius, dotted = loiter circles"))  # fmt: skip
+            fig_tracks(
+                scenario,
+                trs,
+                f"{policy} policy, seed {seed}: one episode per ending",
+                add(
+                    f"tracks_{policy}.png",
+                    f"Trajectories — {policy} policy (seed {seed}), f blue, e red; "
+                    "o start, x end, red circle = collision radius around f's end, "
+                    "dashed green = goal radius, dotted = loiter circles",
+                ),
+            )
     return out

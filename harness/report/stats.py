@@ -223,8 +223,13 @@ def paired_comparison(
     tabs = [paired_table(x, y) for x, y in zip(first, second, strict=True)]
     a, b, c, d = (sum(t[i] for t in tabs) for i in range(4))
     diff, lo, hi = newcombe_paired(a, b, c, d)
-    out: dict[str, Any] = {"table": [a, b, c, d], "entries": a + b + c + d, "diff": diff,
-                           "ci95": [lo, hi], **mcnemar(b, c)}  # fmt: skip
+    out: dict[str, Any] = {
+        "table": [a, b, c, d],
+        "entries": a + b + c + d,
+        "diff": diff,
+        "ci95": [lo, hi],
+        **mcnemar(b, c),
+    }
     if over_seeds:
         per = [(t[1] - t[2]) / max(sum(t), 1) for t in tabs]
         out["per_seed_diff"] = per
@@ -280,18 +285,26 @@ def newcombe_unpaired(
 
 
 def tost(
-    x_test: int, n_test: int, x_ref: int, n_ref: int, margin: float = DEFAULT_MARGIN,
+    x_test: int,
+    n_test: int,
+    x_ref: int,
+    n_ref: int,
+    margin: float = DEFAULT_MARGIN,
     alpha: float = 0.05,
-) -> dict[str, Any]:  # fmt: skip
+) -> dict[str, Any]:
     """Two one-sided tests of |p_test − p_ref| < ``margin`` at level ``alpha`` each: equivalent
     when Newcombe's (1 − 2α) interval of the difference lies inside (−margin, +margin)."""
     z = z_quantile(1 - alpha)
     diff, lo, hi = newcombe_unpaired(x_test, n_test, x_ref, n_ref, z)
     return {
-        "margin": margin, "alpha": alpha, "diff": diff, "ci90": [lo, hi],
+        "margin": margin,
+        "alpha": alpha,
+        "diff": diff,
+        "ci90": [lo, hi],
         "equivalent": bool(-margin < lo and hi < margin),
-        "test": [x_test, n_test], "ref": [x_ref, n_ref],
-    }  # fmt: skip
+        "test": [x_test, n_test],
+        "ref": [x_ref, n_ref],
+    }
 
 
 def _wilson_vec(x: np.ndarray, n: int, z: float) -> tuple[np.ndarray, np.ndarray]:
@@ -311,9 +324,13 @@ def _support(n: int, p: float, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarr
 
 
 def tost_power(
-    p_ref: float, n_ref: int, n_test: int, margin: float = DEFAULT_MARGIN,
-    p_test: float | None = None, alpha: float = 0.05,
-) -> float:  # fmt: skip
+    p_ref: float,
+    n_ref: int,
+    n_test: int,
+    margin: float = DEFAULT_MARGIN,
+    p_test: float | None = None,
+    alpha: float = 0.05,
+) -> float:
     """Probability that :func:`tost` declares equivalence when the true rates are ``p_test``
     (default: ``p_ref``, i.e. the wire is exactly as good) and ``p_ref``; exact enumeration of
     both binomials."""
@@ -332,9 +349,13 @@ def tost_power(
 
 
 def tost_sample_size(
-    p_ref: float, n_ref: int, margin: float = DEFAULT_MARGIN, power: float = 0.8,
-    alpha: float = 0.05, n_max: int = 5000,
-) -> int | None:  # fmt: skip
+    p_ref: float,
+    n_ref: int,
+    margin: float = DEFAULT_MARGIN,
+    power: float = 0.8,
+    alpha: float = 0.05,
+    n_max: int = 5000,
+) -> int | None:
     """Smallest number of test (wire) episodes with :func:`tost_power` ≥ ``power`` at equal
     true rates, or None below ``n_max``. Power is not monotone in n for binomials (saw-tooth):
     the answer is the first n from which a window of 10 larger n all reach the power too."""
@@ -364,9 +385,13 @@ def fidelity_verdict(
     goals = sum(e == "goal" for e in wire_endings)
     counted = sum(e in REPORTED for e in wire_endings)
     p_ref = ref_goals / max(ref_n, 1)
-    out: dict[str, Any] = {"margin": margin, "wire_episodes": len(wire_endings),
-                           "counted": counted, "aborted": len(wire_endings) - counted,
-                           "ref": [ref_goals, ref_n]}  # fmt: skip
+    out: dict[str, Any] = {
+        "margin": margin,
+        "wire_episodes": len(wire_endings),
+        "counted": counted,
+        "aborted": len(wire_endings) - counted,
+        "ref": [ref_goals, ref_n],
+    }
     for name, n in (("excluded", counted), ("as_failures", len(wire_endings))):
         res = tost(goals, n, ref_goals, ref_n, margin)
         res["power"] = tost_power(p_ref, ref_n, max(n, 1), margin) if n else 0.0

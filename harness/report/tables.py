@@ -63,8 +63,15 @@ def method_text(m: dict[str, Any]) -> str:
 
 def paired_rows(pair: dict[str, dict[str, Any]]) -> tuple[list[str], list[list[str]]]:
     """Header and rows of the paired comparisons (goal fraction A − B on the same entries)."""
-    header = ["A vs B", "entries", "goal A − B [95 % Newcombe paired]", "only A / only B",
-              "McNemar exact p", "mid-p", "per-seed diffs, t 95 %"]  # fmt: skip
+    header = [
+        "A vs B",
+        "entries",
+        "goal A − B [95 % Newcombe paired]",
+        "only A / only B",
+        "McNemar exact p",
+        "mid-p",
+        "per-seed diffs, t 95 %",
+    ]
     rows = []
     for k, c in pair.items():
         lo, hi = c["ci95"]
@@ -75,9 +82,17 @@ def paired_rows(pair: dict[str, dict[str, Any]]) -> tuple[list[str], list[list[s
             seeds = over
         else:
             seeds = f"[{over[0]:+.4f}, {over[1]:+.4f}]"
-        rows.append([k, f"{c['entries']:,}", f"{c['diff']:+.4f} [{lo:+.4f}, {hi:+.4f}]",
-                     f"{c['b']} / {c['c']}", p_text(c["p_exact"]), p_text(c["p_midp"]),
-                     seeds])  # fmt: skip
+        rows.append(
+            [
+                k,
+                f"{c['entries']:,}",
+                f"{c['diff']:+.4f} [{lo:+.4f}, {hi:+.4f}]",
+                f"{c['b']} / {c['c']}",
+                p_text(c["p_exact"]),
+                p_text(c["p_midp"]),
+                seeds,
+            ]
+        )
     return header, rows
 
 
@@ -85,8 +100,14 @@ def fidelity_rows(wc: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
     """Header and rows of the wire check's equivalence test (aborts excluded / as failures)."""
     fid = wc.get("fidelity") or {}
     tost_head = f"TOST at δ = {fid.get('margin', DEFAULT_MARGIN):g}"
-    header = ["aborted episodes", "wire goal", "in-process goal", "diff [90 % Newcombe]",
-              tost_head, "power at equal rates"]  # fmt: skip
+    header = [
+        "aborted episodes",
+        "wire goal",
+        "in-process goal",
+        "diff [90 % Newcombe]",
+        tost_head,
+        "power at equal rates",
+    ]
     rows = []
     if not fid:
         return header, rows
@@ -95,11 +116,16 @@ def fidelity_rows(wc: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
         t = fid[name]
         x, n = t["test"]
         lo, hi = t["ci90"]
-        rows.append([f"{fid['aborted']} {label}", f"{x}/{n} = {x / max(n, 1):.3f}",
-                     f"{xi}/{ni} = {xi / max(ni, 1):.3f}",
-                     f"{t['diff']:+.3f} [{lo:+.3f}, {hi:+.3f}]",
-                     "equivalent" if t["equivalent"] else "not shown equivalent",
-                     f"{t['power']:.2f}"])  # fmt: skip
+        rows.append(
+            [
+                f"{fid['aborted']} {label}",
+                f"{x}/{n} = {x / max(n, 1):.3f}",
+                f"{xi}/{ni} = {xi / max(ni, 1):.3f}",
+                f"{t['diff']:+.3f} [{lo:+.3f}, {hi:+.3f}]",
+                "equivalent" if t["equivalent"] else "not shown equivalent",
+                f"{t['power']:.2f}",
+            ]
+        )
     return header, rows
 
 
@@ -123,14 +149,28 @@ def period_tables(result: dict[str, Any], prefix: str = "period") -> dict[str, s
         for p, m in res["policies"].items():
             rows.append([f"{period} s", p, *(fmt_cell(m, k) for k in keys), method_text(m)])
     out = {f"{prefix}-endings": md_table(head, rows)}
-    head = ["period", "fixed-rule − random: goal [95 % paired]", "McNemar p",
-            "attack [95 % paired]", "McNemar p", "learned − fixed-rule goal"]  # fmt: skip
+    head = [
+        "period",
+        "fixed-rule − random: goal [95 % paired]",
+        "McNemar p",
+        "attack [95 % paired]",
+        "McNemar p",
+        "learned − fixed-rule goal",
+    ]
     rows = []
     for period, res in result["periods"].items():
         g, a = res["paired"]["fixed-rule vs random"], res["paired_attack"]["fixed-rule vs random"]
         lf = res["paired"]["learned vs fixed-rule"]
-        rows.append([f"{period} s", diff_cell(g), p_text(g["p_exact"]), diff_cell(a),
-                     p_text(a["p_exact"]), diff_cell(lf)])  # fmt: skip
+        rows.append(
+            [
+                f"{period} s",
+                diff_cell(g),
+                p_text(g["p_exact"]),
+                diff_cell(a),
+                p_text(a["p_exact"]),
+                diff_cell(lf),
+            ]
+        )
     out[f"{prefix}-paired"] = md_table(head, rows)
     claims_ = period_claims(result)
     periods = list(result["periods"])
@@ -157,8 +197,10 @@ def ablation_table(results: dict[str, list[dict[str, Any]]]) -> str:
     the fixed-rule policy pooled over seeds [Wilson]."""
     from harness.report.stats import t_interval
 
-    head = ("| arm | learned goal [t 95 %] | collision | attack | out | steps | min seed goal "
-            "| Q settles at | attack bump | fixed-rule goal [Wilson] |")  # fmt: skip
+    head = (
+        "| arm | learned goal [t 95 %] | collision | attack | out | steps | min seed goal "
+        "| Q settles at | attack bump | fixed-rule goal [Wilson] |"
+    )
     lines = [head, "|" + "---|" * 10]
     for label, per in results.items():
         if not per:

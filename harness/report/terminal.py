@@ -42,8 +42,14 @@ class PlainProgress(Progress):
     and an ETA from the average rate so far. Columns given are accepted and ignored.
     """
 
-    def __init__(self, *columns: Any, console: Console, every: float = PROGRESS_EVERY,
-                 disable: bool = False, **kwargs: Any) -> None:  # fmt: skip
+    def __init__(
+        self,
+        *columns: Any,
+        console: Console,
+        every: float = PROGRESS_EVERY,
+        disable: bool = False,
+        **kwargs: Any,
+    ) -> None:
         super().__init__(*columns, console=console, disable=True, **kwargs)
         self.every, self.quiet = every, disable
         self._halt = threading.Event()
@@ -79,8 +85,11 @@ class PlainProgress(Progress):
         elapsed = time.monotonic() - self._t0
         parts = []
         with self._lock:
-            tasks = [(t.description, t.completed, t.total, t.fields.get("info"))
-                     for t in self._tasks.values() if t.visible and t.total != 0]  # fmt: skip
+            tasks = [
+                (t.description, t.completed, t.total, t.fields.get("info"))
+                for t in self._tasks.values()
+                if t.visible and t.total != 0
+            ]
         for name, done, total, info in tasks:
             text = f"{name} {done:,.0f}"
             if total is not None:
@@ -88,8 +97,9 @@ class PlainProgress(Progress):
                 if 0 < done < total:
                     text += f", ETA {hms(elapsed * (total - done) / done)}"
             parts.append(text + (f" {info}" if info else ""))
-        self.console.print(f"[{hms(elapsed)}] " + " | ".join(parts), markup=False,
-                           highlight=False, soft_wrap=True)  # fmt: skip
+        self.console.print(
+            f"[{hms(elapsed)}] " + " | ".join(parts), markup=False, highlight=False, soft_wrap=True
+        )
 
 
 def hms(seconds: float) -> str:

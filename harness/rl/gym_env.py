@@ -64,9 +64,14 @@ class EvadeEnv(gym.Env):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 1}
 
-    def __init__(self, config: EvadeConfig | str | Path | None = None, *,
-                 dynamics: str | None = None, normalize: bool = True,
-                 render_mode: str | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        config: EvadeConfig | str | Path | None = None,
+        *,
+        dynamics: str | None = None,
+        normalize: bool = True,
+        render_mode: str | None = None,
+    ) -> None:
         cfg = config if isinstance(config, EvadeConfig) else load_config(config)
         if dynamics is not None:
             cfg = with_overrides(cfg, {"dynamics.model": dynamics})
@@ -185,8 +190,14 @@ class EvadeEnv(gym.Env):
             FigureCanvasAgg(self._fig)
         fig = self._fig
         fig.clear()
-        _draw(fig.add_subplot(), self.scenario, self._track, self._world.f.state(),
-              self._world.e.state(), self._steps)  # fmt: skip
+        _draw(
+            fig.add_subplot(),
+            self.scenario,
+            self._track,
+            self._world.f.state(),
+            self._world.e.state(),
+            self._steps,
+        )
         fig.canvas.draw()
         return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
 
@@ -242,16 +253,34 @@ def normalize_observation(raw: np.ndarray, s: Any) -> np.ndarray:
     return np.clip(out, -1.0, 1.0).astype(np.float32)
 
 
-def _draw(ax: Any, s: Any, track: list[tuple[float, float, float, float]], f: Any, e: Any,
-          steps: int) -> None:  # fmt: skip
+def _draw(
+    ax: Any, s: Any, track: list[tuple[float, float, float, float]], f: Any, e: Any, steps: int
+) -> None:
     """The region (East right, North up), goals, both UAVs, e's circles and the tracks."""
     from matplotlib.patches import Circle, Rectangle
 
     ax.add_patch(Rectangle((0, 0), s.length, s.width, fill=False, lw=1.2, ec="0.3"))
-    ax.add_patch(Circle((s.goal_f_y, s.goal_f_x), s.goal_radius, fc="tab:green", alpha=0.15,
-                        ec="tab:green", label="f's goal"))  # fmt: skip
-    ax.add_patch(Circle((s.goal_e_y, s.goal_e_x), s.goal_radius, fc="none", ls="--",
-                        ec="tab:red", alpha=0.6, label="e's goal"))  # fmt: skip
+    ax.add_patch(
+        Circle(
+            (s.goal_f_y, s.goal_f_x),
+            s.goal_radius,
+            fc="tab:green",
+            alpha=0.15,
+            ec="tab:green",
+            label="f's goal",
+        )
+    )
+    ax.add_patch(
+        Circle(
+            (s.goal_e_y, s.goal_e_x),
+            s.goal_radius,
+            fc="none",
+            ls="--",
+            ec="tab:red",
+            alpha=0.6,
+            label="e's goal",
+        )
+    )
     ax.add_patch(Circle((e.y, e.x), s.collision_radius, fc="tab:red", alpha=0.15, ec="none"))
     ax.add_patch(Circle((e.y, e.x), s.attack_scale, fc="none", ec="tab:red", ls=":", lw=0.8))
     t = np.asarray(track) if track else np.empty((0, 4))
@@ -260,8 +289,16 @@ def _draw(ax: Any, s: Any, track: list[tuple[float, float, float, float]], f: An
     for st, colour, name in ((f, "tab:blue", "f"), (e, "tab:red", "e")):
         h = np.radians(st.heading)
         ax.plot(st.y, st.x, "o", color=colour, ms=5, label=name)
-        ax.arrow(st.y, st.x, 40 * np.sin(h), 40 * np.cos(h), color=colour, width=2,
-                 head_width=14, length_includes_head=True)  # fmt: skip
+        ax.arrow(
+            st.y,
+            st.x,
+            40 * np.sin(h),
+            40 * np.cos(h),
+            color=colour,
+            width=2,
+            head_width=14,
+            length_includes_head=True,
+        )
     m = 0.08 * s.length
     ax.set_xlim(-m, s.length + m)
     ax.set_ylim(-m, s.width + m)

@@ -25,8 +25,12 @@ def register_envs() -> None:
 
     for env_id, kwargs in IDS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(env_id, entry_point="harness.rl.gym_env:EvadeEnv", kwargs=kwargs,
-                               disable_env_checker=False)  # fmt: skip
+            gymnasium.register(
+                env_id,
+                entry_point="harness.rl.gym_env:EvadeEnv",
+                kwargs=kwargs,
+                disable_env_checker=False,
+            )
 
 
 register_envs()

@@ -172,7 +172,7 @@ def process_owner() -> dict[str, Any]:
     """Who owns a run started by this process: pid, host, boot id, start time."""
     pid = os.getpid()
     return {"pid": pid, "host": socket.gethostname(), "boot_id": _boot_id(),
-            "start": _start_time(pid)}  # fmt: skip
+            "start": _start_time(pid)}
 
 
 def owner_alive(owner: dict[str, Any] | None) -> bool | None:

@@ -55,10 +55,18 @@ def register(sub: Subparsers) -> None:
     p.add_argument("--seeds", type=positive, default=5, help="seeds per arm (default 5)")
     p.add_argument("--workers", type=positive, default=2, help="pool processes (default 2)")
     add_backend_args(p)
-    p.add_argument("--episodes", type=positive, default=14362,
-                   help="learning episodes per seed (default 14362)")  # fmt: skip
-    p.add_argument("--eval-episodes", type=positive, default=1200,
-                   help="test episodes per policy and seed (default 1200)")  # fmt: skip
+    p.add_argument(
+        "--episodes",
+        type=positive,
+        default=14362,
+        help="learning episodes per seed (default 14362)",
+    )
+    p.add_argument(
+        "--eval-episodes",
+        type=positive,
+        default=1200,
+        help="test episodes per policy and seed (default 1200)",
+    )
     p.add_argument("--only", metavar="GROUP", help="run only arms of this group (e.g. gamma)")
     p.add_argument("--out", help="write the results as JSON here")
     p.add_argument("--period", action="store_true", help="the decision-period ablation")
@@ -106,9 +114,14 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"--only {args.only}: no such group (groups: {groups})")
     t0 = time.perf_counter()
     with backend_from_args(args, workers=args.workers) as backend:
-        results = run_arms(arms, list(range(args.seeds)), train_episodes=args.episodes,
-                           eval_episodes=args.eval_episodes, backend=backend,
-                           on_message=lambda msg: err.print(msg, markup=False))  # fmt: skip
+        results = run_arms(
+            arms,
+            list(range(args.seeds)),
+            train_episodes=args.episodes,
+            eval_episodes=args.eval_episodes,
+            backend=backend,
+            on_message=lambda msg: err.print(msg, markup=False),
+        )
     table = ablation_table(results)
     print(table)
     if args.docs and not args.only:
@@ -136,10 +149,14 @@ def _period(args: argparse.Namespace) -> int:
 
         t0 = time.perf_counter()
         with backend_from_args(args, workers=args.workers) as backend:
-            result = period_ablation(load_config(None), list(range(args.seeds)),
-                                     train_episodes=args.episodes,
-                                     eval_episodes=args.eval_episodes,
-                                     scale_gamma=args.scale_gamma, backend=backend)  # fmt: skip
+            result = period_ablation(
+                load_config(None),
+                list(range(args.seeds)),
+                train_episodes=args.episodes,
+                eval_episodes=args.eval_episodes,
+                scale_gamma=args.scale_gamma,
+                backend=backend,
+            )
         result["wall_s"] = time.perf_counter() - t0
         result["command"] = _command() or "evade ablate --period"
         err.print(f"{result['wall_s']:.0f} s", markup=False)

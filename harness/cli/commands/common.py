@@ -55,13 +55,23 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def add_command(sub: Subparsers, name: str, handler: Handler, *, help: str,
-                examples: str | None = None, **kwargs: Any) -> argparse.ArgumentParser:  # fmt: skip
+def add_command(
+    sub: Subparsers,
+    name: str,
+    handler: Handler,
+    *,
+    help: str,
+    examples: str | None = None,
+    **kwargs: Any,
+) -> argparse.ArgumentParser:
     """Add the subcommand ``name`` run by ``handler``; ``examples`` ends its ``--help``."""
     p: argparse.ArgumentParser = sub.add_parser(
-        name, help=help, epilog=examples, formatter_class=argparse.RawDescriptionHelpFormatter,
+        name,
+        help=help,
+        epilog=examples,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         **kwargs,
-    )  # fmt: skip
+    )
     p.set_defaults(func=handler)
     return p
 

@@ -45,8 +45,13 @@ EXAMPLES = """examples:
 
 def register(sub: Subparsers) -> None:
     """Add ``doctor``."""
-    p = add_command(sub, "doctor", run, examples=EXAMPLES,
-                    help="installed versions, free ports, serial devices, emulator")  # fmt: skip
+    p = add_command(
+        sub,
+        "doctor",
+        run,
+        examples=EXAMPLES,
+        help="installed versions, free ports, serial devices, emulator",
+    )
     p.add_argument(
         "--config",
         help="check the ports and devices of this config's link section (default: PX4 SITL's "
@@ -132,13 +137,25 @@ def _px4_ports(vehicles: int = 2) -> list[tuple[str, int, str, bool]]:
     for i in range(vehicles):
         rows += [
             (f"offboard API, instance {i}", API_PORT + i, "udp", port_free(API_PORT + i, "udp", t)),
-            (f"PX4 bind onboard, instance {i}", API_BIND_PORT + i, "udp",
-             port_free(API_BIND_PORT + i, "udp", t)),
-            (f"PX4 bind GCS, instance {i}", GCS_BIND_PORT + i, "udp",
-             port_free(GCS_BIND_PORT + i, "udp", t)),
-            (f"simulator (HIL), instance {i}", SIM_PORT + i, "tcp",
-             port_free(SIM_PORT + i, "tcp", t)),
-        ]  # fmt: skip
+            (
+                f"PX4 bind onboard, instance {i}",
+                API_BIND_PORT + i,
+                "udp",
+                port_free(API_BIND_PORT + i, "udp", t),
+            ),
+            (
+                f"PX4 bind GCS, instance {i}",
+                GCS_BIND_PORT + i,
+                "udp",
+                port_free(GCS_BIND_PORT + i, "udp", t),
+            ),
+            (
+                f"simulator (HIL), instance {i}",
+                SIM_PORT + i,
+                "tcp",
+                port_free(SIM_PORT + i, "tcp", t),
+            ),
+        ]
     return rows
 
 
@@ -211,11 +228,18 @@ def config_rows(cfg: EvadeConfig, listen_s: float) -> list[tuple[str, str, str, 
         proto = "udp" if scheme.startswith("udp") else "tcp"
         if scheme in ("udpin", "tcpin"):  # the ground station's end
             if not port_free(p, proto, tables):
-                rows.append((name, v.url, "in use (a ground station or vehicle holds it; not "
-                             "bound by doctor)", False))  # fmt: skip
+                rows.append(
+                    (
+                        name,
+                        v.url,
+                        "in use (a ground station or vehicle holds it; not bound by doctor)",
+                        False,
+                    )
+                )
             elif proto == "udp" and listen_s > 0:
-                state, sysid = listen_heartbeat(host if host != "localhost" else "127.0.0.1", p,
-                                                listen_s)  # fmt: skip
+                state, sysid = listen_heartbeat(
+                    host if host != "localhost" else "127.0.0.1", p, listen_s
+                )
                 ok = sysid is None or sysid == v.sysid
                 if sysid is not None:
                     state += f", sysid {sysid}" + ("" if ok else f" (config: {v.sysid})")
@@ -224,8 +248,16 @@ def config_rows(cfg: EvadeConfig, listen_s: float) -> list[tuple[str, str, str, 
                 rows.append((name, v.url, "free", True))
         elif host in LOOPBACK:  # udpout/tcpout to this machine: is a vehicle listening?
             listening = not port_free(p, proto, tables)
-            rows.append((name, v.url, "a vehicle holds the port" if listening
-                         else "nothing listening on this machine", listening))  # fmt: skip
+            rows.append(
+                (
+                    name,
+                    v.url,
+                    "a vehicle holds the port"
+                    if listening
+                    else "nothing listening on this machine",
+                    listening,
+                )
+            )
         else:
             rows.append((name, v.url, "remote (not probed)", True))
     return rows
@@ -257,8 +289,9 @@ async def _emulator_answers(base: int, timeout: float = 20.0) -> list[tuple[str,
     results = []
     with EmulatorProcess(emu, timeout=timeout):
         for i in range(2):
-            s = LinkSettings(f"emulated {i}", f"udpin://127.0.0.1:{base + i}", i + 1,
-                             connect_timeout=timeout)  # fmt: skip
+            s = LinkSettings(
+                f"emulated {i}", f"udpin://127.0.0.1:{base + i}", i + 1, connect_timeout=timeout
+            )
             async with SystemSession(s) as session:
                 sysid = await session.system.get_system_id()
                 results.append(
@@ -340,8 +373,11 @@ def _doctor_px4(args: argparse.Namespace) -> bool:
     out.print(f"px4 sitl builds found: {len(builds)}", markup=False, soft_wrap=True)
     for b in builds:
         mark = " (picked)" if build is not None and b.root == build.root else ""
-        out.print(f"px4 sitl build {b.version_hint or 'unknown version'}: {b.root} "
-                  f"({b.source}){mark}", markup=False, soft_wrap=True)  # fmt: skip
+        out.print(
+            f"px4 sitl build {b.version_hint or 'unknown version'}: {b.root} ({b.source}){mark}",
+            markup=False,
+            soft_wrap=True,
+        )
     for why in problems:
         out.print(f"px4 sitl build: none at {why}", markup=False, soft_wrap=True)
     asked = bool(args.px4_dir or args.px4_probe or args.px4_version)

@@ -28,8 +28,9 @@ EXAMPLES = """examples:
 
 def register(sub: Subparsers) -> None:
     """Add ``evaluate``."""
-    p = add_command(sub, "evaluate", run, help="test policies in-process (no learning)",
-                    examples=EXAMPLES)  # fmt: skip
+    p = add_command(
+        sub, "evaluate", run, help="test policies in-process (no learning)", examples=EXAMPLES
+    )
     add_run_options(p)
     p.add_argument("--weights", help="weights of the learned policy (.npz)")
     p.add_argument(

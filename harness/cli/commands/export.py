@@ -19,8 +19,9 @@ out = Console()
 
 def register(sub: Subparsers) -> None:
     """Add ``export``."""
-    p = add_command(sub, "export", run,
-                    help="a learned policy as one file for a companion computer")  # fmt: skip
+    p = add_command(
+        sub, "export", run, help="a learned policy as one file for a companion computer"
+    )
     p.add_argument("weights", help="weights file (.npz) from evade train / fly --train")
     p.add_argument("--out", required=True, help="policy file to write (.npz)")
     p.add_argument("--config", help="check the weights against this config first")

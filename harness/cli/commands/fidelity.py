@@ -54,8 +54,13 @@ EXAMPLES = """examples:
 def register(sub: Subparsers) -> None:
     """Add ``fidelity``."""
     hide = argparse.SUPPRESS
-    p = add_command(sub, "fidelity", run, examples=EXAMPLES,
-                    help="in-process vs through the wire: a TOST equivalence test")  # fmt: skip
+    p = add_command(
+        sub,
+        "fidelity",
+        run,
+        examples=EXAMPLES,
+        help="in-process vs through the wire: a TOST equivalence test",
+    )
     p.add_argument(
         "--config",
         default=str(shipped_config("emulated.yaml")),
@@ -67,12 +72,15 @@ def register(sub: Subparsers) -> None:
     p.add_argument(
         "--episodes", type=positive, help="wire episodes (default: what 80 %% power needs)"
     )
-    p.add_argument("--inprocess-episodes", type=positive,
-                   help="in-process test episodes, the reference (default 1200)")  # fmt: skip
-    p.add_argument("--margin", type=float,
-                   help=f"δ, declared up front (default {DEFAULT_MARGIN:g})")  # fmt: skip
-    p.add_argument("--speed-factor", type=float,
-                   help="K of the emulated PX4s (default 25)")  # fmt: skip
+    p.add_argument(
+        "--inprocess-episodes",
+        type=positive,
+        help="in-process test episodes, the reference (default 1200)",
+    )
+    p.add_argument(
+        "--margin", type=float, help=f"δ, declared up front (default {DEFAULT_MARGIN:g})"
+    )
+    p.add_argument("--speed-factor", type=float, help="K of the emulated PX4s (default 25)")
     p.add_argument(
         "--port-base",
         type=port,
@@ -97,8 +105,15 @@ def register(sub: Subparsers) -> None:
     )
 
 
-FLY_ONLY = ("episodes", "inprocess_episodes", "margin", "speed_factor", "port_base",
-            "train_episodes", "seed")  # fmt: skip
+FLY_ONLY = (
+    "episodes",
+    "inprocess_episodes",
+    "margin",
+    "speed_factor",
+    "port_base",
+    "train_episodes",
+    "seed",
+)
 """Options of a fresh wire check, which ``--run`` (a finished run) does not take."""
 
 
@@ -121,21 +136,29 @@ def _paired(args: argparse.Namespace) -> int:
     if not Path(args.store).exists():
         raise CliError(f"no store at {args.store}")
     try:
-        res = paired_with_inprocess(args.store, None if args.run == "latest" else args.run,
-                                    args.weights, args.dynamics)  # fmt: skip
+        res = paired_with_inprocess(
+            args.store, None if args.run == "latest" else args.run, args.weights, args.dynamics
+        )
     except FidelityError as exc:
         raise CliError(str(exc)) from None
     ap = res["autopilot"] or {}
-    err.print(f"{res['run']}: {res['policy']}, {res['entries']} entries, {res['aborted']} "
-              f"aborted; wire = {ap.get('kind', '?')} {ap.get('version', '')}, in-process "
-              f"{res['inprocess_dynamics']}", markup=False, highlight=False)  # fmt: skip
+    err.print(
+        f"{res['run']}: {res['policy']}, {res['entries']} entries, {res['aborted']} "
+        f"aborted; wire = {ap.get('kind', '?')} {ap.get('version', '')}, in-process "
+        f"{res['inprocess_dynamics']}",
+        markup=False,
+        highlight=False,
+    )
     for name in ("excluded", "as_failures"):
         r = res[name]
-        err.print(f"aborts {name:>11}: wire {r['wire_goal']:.3f} vs in-process "
-                  f"{r['inprocess_goal']:.3f} over {r['pairs']} pairs; diff {r['diff']:+.3f} "
-                  f"95 % [{r['diff_ci95'][0]:+.3f}, {r['diff_ci95'][1]:+.3f}], McNemar "
-                  f"b={r['b']} c={r['c']} p={r['p_exact']:.3f}", markup=False,
-                  highlight=False)  # fmt: skip
+        err.print(
+            f"aborts {name:>11}: wire {r['wire_goal']:.3f} vs in-process "
+            f"{r['inprocess_goal']:.3f} over {r['pairs']} pairs; diff {r['diff']:+.3f} "
+            f"95 % [{r['diff_ci95'][0]:+.3f}, {r['diff_ci95'][1]:+.3f}], McNemar "
+            f"b={r['b']} c={r['c']} p={r['p_exact']:.3f}",
+            markup=False,
+            highlight=False,
+        )
     _emit(res, args.out)
     return 0
 
@@ -170,16 +193,30 @@ def _fresh(args: argparse.Namespace) -> int:
         cfg = with_overrides(cfg, {"seed": args.seed})
     seed = cfg.seed
     n_train = args.train_episodes or cfg.train.episodes
-    profile = Profile("fidelity", cfg.dynamics.model, seeds=1, wire_episodes=args.episodes,
-                      speed_factor=speed_factor, wire_role="fidelity",
-                      margin=margin)  # fmt: skip
-    bar = make_progress(TextColumn("{task.description:<7}"), BarColumn(), MofNCompleteColumn(),
-                        TimeRemainingColumn(), console=err, disable=args.quiet)  # fmt: skip
+    profile = Profile(
+        "fidelity",
+        cfg.dynamics.model,
+        seeds=1,
+        wire_episodes=args.episodes,
+        speed_factor=speed_factor,
+        wire_role="fidelity",
+        margin=margin,
+    )
+    bar = make_progress(
+        TextColumn("{task.description:<7}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=err,
+        disable=args.quiet,
+    )
     with RunStore(args.store) as store, bar:
         run_id = store.start_run("fidelity", cfg.model_dump(), seed)
-        tasks = {"train": bar.add_task("train", total=n_train),
-                 "test": bar.add_task("test", total=n_in),
-                 "wire": bar.add_task("wire", total=0)}  # fmt: skip
+        tasks = {
+            "train": bar.add_task("train", total=n_train),
+            "test": bar.add_task("test", total=n_in),
+            "wire": bar.add_task("wire", total=0),
+        }
 
         def advance(label: str, n: int) -> None:
             name = label if label in tasks else ("train" if label.endswith("train") else "test")
@@ -187,28 +224,48 @@ def _fresh(args: argparse.Namespace) -> int:
 
         try:
             warm_up(cfg)
-            coder, learner, _ = train(cfg, seed, episodes=n_train, store=store, run_id=run_id,
-                                      progress=advance)  # fmt: skip
-            res = evaluate(cfg, seed, "learned", episodes=n_in, coder=coder,
-                           learner=learner, store=store, run_id=run_id,
-                           progress=advance)  # fmt: skip
+            coder, learner, _ = train(
+                cfg, seed, episodes=n_train, store=store, run_id=run_id, progress=advance
+            )
+            res = evaluate(
+                cfg,
+                seed,
+                "learned",
+                episodes=n_in,
+                coder=coder,
+                learner=learner,
+                store=store,
+                run_id=run_id,
+                progress=advance,
+            )
             inproc = per_seed_metrics(res.ending, res.steps)
-            weights = learner.save(store.artefact_dir(run_id) / "weights.npz",
-                                   weights_meta(cfg), coder)  # fmt: skip
+            weights = learner.save(
+                store.artefact_dir(run_id) / "weights.npz", weights_meta(cfg), coder
+            )
             n_ref = int(inproc["episodes"])
             budget = wire_budget(profile, round(inproc["goal"] * n_ref), n_ref)
             bar.update(tasks["wire"], total=budget["episodes"])
-            err.print(f"in-process {round(inproc['goal'] * n_ref)}/{n_ref}; "
-                      + budget_text(budget, n_ref), markup=False, highlight=False)  # fmt: skip
-            wire = wire_check(cfg, seed, coder, learner, store, episodes=budget["episodes"],
-                              speed_factor=speed_factor, advance=advance,
-                              port_base=args.port_base,
-                              log_path=str(store.artefact_dir(run_id) / "wire_emulator.log"),
-                              )  # fmt: skip
+            err.print(
+                f"in-process {round(inproc['goal'] * n_ref)}/{n_ref}; "
+                + budget_text(budget, n_ref),
+                markup=False,
+                highlight=False,
+            )
+            wire = wire_check(
+                cfg,
+                seed,
+                coder,
+                learner,
+                store,
+                episodes=budget["episodes"],
+                speed_factor=speed_factor,
+                advance=advance,
+                port_base=args.port_base,
+                log_path=str(store.artefact_dir(run_id) / "wire_emulator.log"),
+            )
             rows = store.episodes(wire["run_id"]) if wire.get("run_id") else []
             out = verdict(inproc, rows, margin, wire)
-            out.update(run_id=run_id, seed=seed, margin=margin, budget=budget,
-                       weights=str(weights))  # fmt: skip
+            out.update(run_id=run_id, seed=seed, margin=margin, budget=budget, weights=str(weights))
         except KeyboardInterrupt:
             store.finish_run(run_id, "interrupted")
             raise
@@ -216,11 +273,14 @@ def _fresh(args: argparse.Namespace) -> int:
         store.finish_run(run_id, status, out)
     for name in ("excluded", "as_failures"):
         t = out["tost"][name]
-        err.print(f"aborts {name}: wire {t['test'][0]}/{t['test'][1]}, diff {t['diff']:+.4f} "
-                  f"90 % [{t['ci90'][0]:+.4f}, {t['ci90'][1]:+.4f}] → "
-                  f"{'EQUIVALENT' if t['equivalent'] else 'not shown equivalent'} at δ = "
-                  f"{margin:g} (power {t['power']:.2f})", markup=False,
-                  highlight=False)  # fmt: skip
+        err.print(
+            f"aborts {name}: wire {t['test'][0]}/{t['test'][1]}, diff {t['diff']:+.4f} "
+            f"90 % [{t['ci90'][0]:+.4f}, {t['ci90'][1]:+.4f}] → "
+            f"{'EQUIVALENT' if t['equivalent'] else 'not shown equivalent'} at δ = "
+            f"{margin:g} (power {t['power']:.2f})",
+            markup=False,
+            highlight=False,
+        )
     if status != "done":
         err.print(f"wire check {wire.get('status')}: {wire.get('error')}", markup=False)
     _emit(out, args.out)

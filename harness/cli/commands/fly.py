@@ -48,8 +48,13 @@ plain lines (every EVADE_PROGRESS_EVERY s, default 10, and every episode)."""
 
 def register(sub: Subparsers) -> None:
     """Add ``fly``."""
-    p = add_command(sub, "fly", run, examples=EXAMPLES,
-                    help="episodes through MAVLink (emulated PX4, PX4 SITL, Pixhawk)")  # fmt: skip
+    p = add_command(
+        sub,
+        "fly",
+        run,
+        examples=EXAMPLES,
+        help="episodes through MAVLink (emulated PX4, PX4 SITL, Pixhawk)",
+    )
     p.add_argument("--config", help="YAML config with a link section (configs/emulated.yaml)")
     p.add_argument("--seed", type=count, help="seed (default: the config's)")
     p.add_argument("--episodes", type=positive, default=10, help="episodes (default 10)")
@@ -181,16 +186,26 @@ def run(args: argparse.Namespace) -> int:
         if not args.start_sim:
             raise CliError("--port-base goes with --start-sim (PX4 SITL's ports are 14540 + i)")
         base = args.port_base
-        cfg = with_overrides(cfg, {"link.f.url": f"udpin://127.0.0.1:{base}",
-                                   "link.e.url": f"udpin://127.0.0.1:{base + 1}"})  # fmt: skip
+        cfg = with_overrides(
+            cfg,
+            {
+                "link.f.url": f"udpin://127.0.0.1:{base}",
+                "link.e.url": f"udpin://127.0.0.1:{base + 1}",
+            },
+        )
     coder = learner = None
     if args.weights:
         coder, learner = load_learner(cfg, args.weights)
     elif args.policy == "learned" and not args.train:
         raise CliError("--policy learned needs --weights W (from `evade train`)")
-    bar = make_progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                        TimeRemainingColumn(), TextColumn("{task.fields[info]}"),
-                        console=err)  # fmt: skip
+    bar = make_progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        TextColumn("{task.fields[info]}"),
+        console=err,
+    )
     task = bar.add_task("fly", total=args.episodes, info="connecting…")
 
     last: dict[str, Any] = {}
@@ -198,8 +213,9 @@ def run(args: argparse.Namespace) -> int:
     def on_episode(res: Any) -> None:
         last["result"] = res
         ends = " ".join(f"{k} {v}" for k, v in sorted(res.endings().items()))
-        bar.update(task, completed=len(res.episodes),
-                   info=f"{ends} | {res.realtime_factor:.1f}× real time")  # fmt: skip
+        bar.update(
+            task, completed=len(res.episodes), info=f"{ends} | {res.realtime_factor:.1f}× real time"
+        )
         if isinstance(bar, PlainProgress):
             bar.line()  # headless: a line every episode, besides the periodic ones
 
@@ -237,16 +253,32 @@ def run(args: argparse.Namespace) -> int:
         try:
             with RunStore(args.store) as store:
                 if args.pairs > 1:
-                    return await fly_pairs(cfg, policy=args.policy, episodes=args.episodes,
-                                           store=store, pairs=args.pairs,
-                                           stations=args.stations, coder=coder,
-                                           learner=learner, on_episode=on_episode,
-                                           log=log)  # fmt: skip
-                return await fly(cfg, policy=args.policy, episodes=args.episodes, store=store,
-                                 train=args.train, coder=coder, learner=learner,
-                                 on_episode=on_episode, log=log, autopilots=autopilots,
-                                 observer=view.observe if view else None,
-                                 stop=interrupted.is_set)  # fmt: skip
+                    return await fly_pairs(
+                        cfg,
+                        policy=args.policy,
+                        episodes=args.episodes,
+                        store=store,
+                        pairs=args.pairs,
+                        stations=args.stations,
+                        coder=coder,
+                        learner=learner,
+                        on_episode=on_episode,
+                        log=log,
+                    )
+                return await fly(
+                    cfg,
+                    policy=args.policy,
+                    episodes=args.episodes,
+                    store=store,
+                    train=args.train,
+                    coder=coder,
+                    learner=learner,
+                    on_episode=on_episode,
+                    log=log,
+                    autopilots=autopilots,
+                    observer=view.observe if view else None,
+                    stop=interrupted.is_set,
+                )
         finally:
             if in_main:
                 loop.remove_signal_handler(signal.SIGTERM)
@@ -259,11 +291,13 @@ def run(args: argparse.Namespace) -> int:
     if args.px4_version is not None and not args.start_px4:
         raise CliError("--px4-version picks the PX4 SITL build of --start-px4")
     if args.pairs > 1 and not args.start_sim:
-        raise CliError("--pairs P > 1 needs --start-sim (each pair's emulated PX4s get their "
-                       "own port block)")  # fmt: skip
+        raise CliError(
+            "--pairs P > 1 needs --start-sim (each pair's emulated PX4s get their own port block)"
+        )
     if args.pairs > 1 and args.train:
-        raise CliError("--pairs P > 1 flies test episodes: --train learns one episode after "
-                       "the other")  # fmt: skip
+        raise CliError(
+            "--pairs P > 1 flies test episodes: --train learns one episode after the other"
+        )
     autopilots = None
     if args.start_sim:
         autopilots = lambda run_dir: emulated_vehicles(  # noqa: E731
@@ -277,9 +311,12 @@ def run(args: argparse.Namespace) -> int:
         except LinkError as exc:
             raise CliError(str(exc)) from None
         if cfg.link.router and cfg.link.signing is None:  # said once a run (docs/link_router.md)
-            err.print("note: PX4 v1.16 and v1.17 have no MAVLink signing (it first ships in "
-                      "v1.18): the link router latches each vehicle's partner only",
-                      markup=False, highlight=False)  # fmt: skip
+            err.print(
+                "note: PX4 v1.16 and v1.17 have no MAVLink signing (it first ships in "
+                "v1.18): the link router latches each vehicle's partner only",
+                markup=False,
+                highlight=False,
+            )
     view = None
     if args.view or args.view_port is not None:  # harness/flight/live_view.py
         from harness.flight.live_view import LiveView, LiveViewError
@@ -304,8 +341,10 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         if "result" in last:  # both vehicles were sent to AUTO.LOITER, the store is flushed
             s = summary(last["result"])
-            err.print(f"interrupted after {s['episodes']} episodes: "
-                      + ", ".join(f"{k} {v}" for k, v in sorted(s["endings"].items())))  # fmt: skip
+            err.print(
+                f"interrupted after {s['episodes']} episodes: "
+                + ", ".join(f"{k} {v}" for k, v in sorted(s["endings"].items()))
+            )
         raise
     except LinkError as exc:
         raise CliError(str(exc)) from None
@@ -318,8 +357,10 @@ def run(args: argparse.Namespace) -> int:
     say = err.print if args.json else out.print  # with --json stdout holds the JSON alone
     pairs = f" by {result.pairs} vehicle pairs" if result.pairs > 1 else ""
     rate = f" per pair, {s['episodes_per_wall_s']:.2f} episodes per wall s" if pairs else ""
-    say(f"run {result.run_id}: {s['episodes']} episodes through MAVLink{pairs} "
-        f"({s['counted']} counted), {s['realtime_factor']:.1f}× real time{rate}")  # fmt: skip
+    say(
+        f"run {result.run_id}: {s['episodes']} episodes through MAVLink{pairs} "
+        f"({s['counted']} counted), {s['realtime_factor']:.1f}× real time{rate}"
+    )
     say("endings: " + ", ".join(f"{k} {v}" for k, v in sorted(s["endings"].items())))
     ap = result.autopilot
     if ap.get("kind") == "px4_sitl":
@@ -331,8 +372,10 @@ def run(args: argparse.Namespace) -> int:
     elif ap:
         say(f"autopilot: {ap.get('kind')} {ap.get('version', '')}".rstrip())
         if ap.get("kind") == "emulated":  # ULogs as PX4 SITL's (harness/flight/flight_logs.py)
-            say(f"ulogs: {len(list((result.run_dir or Path('.')).glob('ulog/*/*/*.ulg')))} "
-                f"files in {result.run_dir}/ulog")  # fmt: skip
+            say(
+                f"ulogs: {len(list((result.run_dir or Path('.')).glob('ulog/*/*/*.ulg')))} "
+                f"files in {result.run_dir}/ulog"
+            )
     tlogs = sorted(str(p) for p in (result.run_dir or Path(".")).glob("*.tlog"))
     if tlogs:
         say("tlogs: " + ", ".join(tlogs))
@@ -340,13 +383,21 @@ def run(args: argparse.Namespace) -> int:
         say(f"weights: {result.weights}")
     if args.json:
         ulogs = sorted(str(p) for p in (result.run_dir or Path(".")).glob("ulog/*/*/*.ulg"))
-        print(json.dumps({"run_id": result.run_id, **s, "tlogs": tlogs, "ulogs": ulogs},
-                         indent=2, default=str))  # fmt: skip
+        print(
+            json.dumps(
+                {"run_id": result.run_id, **s, "tlogs": tlogs, "ulogs": ulogs},
+                indent=2,
+                default=str,
+            )
+        )
     missing = len(s["not_counted"])
     if missing > args.tolerate:
-        err.print(f"evade fly: {missing} of {s['episodes']} episodes aborted / not counted "
-                  f"(tolerated: {args.tolerate}); exit status 1", markup=False,
-                  highlight=False)  # fmt: skip
+        err.print(
+            f"evade fly: {missing} of {s['episodes']} episodes aborted / not counted "
+            f"(tolerated: {args.tolerate}); exit status 1",
+            markup=False,
+            highlight=False,
+        )
         return 1
     return 0
 
@@ -365,6 +416,9 @@ def _px4_dir(px4_dir: str | None, version: str | None) -> str | None:
         build = require_px4(px4_dir, version=version)
     except Px4NotFoundError as exc:  # Px4VersionError too: one line, exit 2
         raise CliError(str(exc)) from None
-    err.print(f"px4 sitl: {build.version_hint or 'unknown version'} at {build.root} "
-              f"({build.source})", markup=False, highlight=False)  # fmt: skip
+    err.print(
+        f"px4 sitl: {build.version_hint or 'unknown version'} at {build.root} ({build.source})",
+        markup=False,
+        highlight=False,
+    )
     return str(build.root)

@@ -35,12 +35,30 @@ def run(args: argparse.Namespace) -> int:
             await link.upload_loiter(want.x, want.y, want.height, want.radius)
         items = await link.download_mission()
         t = Table(title=f"vehicle {v}: mission")
-        for col in ("#", "command", "lat deg", "lon deg", "alt m", "radius m", "x m", "y m",
-                    "height m"):  # fmt: skip
+        for col in (
+            "#",
+            "command",
+            "lat deg",
+            "lon deg",
+            "alt m",
+            "radius m",
+            "x m",
+            "y m",
+            "height m",
+        ):
             t.add_column(col, justify="right")
         for r in gm.describe(items, origin):
-            t.add_row(str(r.seq), r.command, f"{r.lat:.7f}", f"{r.lon:.7f}", f"{r.alt:.1f}",
-                      f"{r.radius:g}", f"{r.x:.1f}", f"{r.y:.1f}", f"{r.height:.1f}")  # fmt: skip
+            t.add_row(
+                str(r.seq),
+                r.command,
+                f"{r.lat:.7f}",
+                f"{r.lon:.7f}",
+                f"{r.alt:.1f}",
+                f"{r.radius:g}",
+                f"{r.x:.1f}",
+                f"{r.y:.1f}",
+                f"{r.height:.1f}",
+            )
         out.print(t)
         same = gm.matches(items, want, origin)
         out.print(

@@ -15,8 +15,9 @@ out = Console()
 
 def register(sub: Subparsers) -> None:
     """Add ``policy-check``."""
-    p = add_command(sub, "policy-check", run,
-                    help="validate a policy file, print reference decisions")  # fmt: skip
+    p = add_command(
+        sub, "policy-check", run, help="validate a policy file, print reference decisions"
+    )
     p.add_argument("file")
 
 

@@ -33,9 +33,14 @@ EXAMPLES = """examples:
 def register(sub: Subparsers) -> None:
     """Add ``report``."""
     hide = argparse.SUPPRESS
-    p = add_command(sub, "report", run, examples=EXAMPLES,
-                    help="redraw a reproduce run's report from the store (a fly run: its "
-                    "flown tracks from the ULogs)")  # fmt: skip
+    p = add_command(
+        sub,
+        "report",
+        run,
+        examples=EXAMPLES,
+        help="redraw a reproduce run's report from the store (a fly run: its "
+        "flown tracks from the ULogs)",
+    )
     p.add_argument("run", nargs="?", help="run id (from `evade reproduce` or `evade fly`)")
     add_store(p)
     p.add_argument("--docs", metavar="NAME", help="regenerate the NAME-* tables of README/docs")
@@ -83,8 +88,9 @@ def run(args: argparse.Namespace) -> int:
                 raise CliError(str(exc)) from None
             return 0
         if info.kind != "reproduce":
-            raise CliError(f"run {args.run} is a {info.kind} run; reports are for reproduce "
-                           "and fly runs")  # fmt: skip
+            raise CliError(
+                f"run {args.run} is a {info.kind} run; reports are for reproduce and fly runs"
+            )
         path = write_report(store, args.run)
         if args.docs:
             from harness.report import load_run, snapshot
@@ -132,10 +138,12 @@ def print_summary(run_id: str, store_path: str, report: str) -> None:
     table = results(data)
     s = data.summary
     header, rows = table_rows(table)
-    t = Table(title=f"run {run_id}: {len(s.get('seeds', []))} seeds × "
-              f"{s.get('train_episodes')} learning episodes, {s.get('eval_episodes')} test "
-              f"episodes per policy ({s.get('dynamics')}); baselines pooled (Wilson), learned over "
-              "seeds (t)")  # fmt: skip
+    t = Table(
+        title=f"run {run_id}: {len(s.get('seeds', []))} seeds × "
+        f"{s.get('train_episodes')} learning episodes, {s.get('eval_episodes')} test "
+        f"episodes per policy ({s.get('dynamics')}); baselines pooled (Wilson), learned over "
+        "seeds (t)"
+    )
     for h in header:
         t.add_column(h, justify="left" if h == "policy" else "right")
     for r in rows:  # compact cells: ".278 [.275,.279]"

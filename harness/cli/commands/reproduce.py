@@ -42,8 +42,13 @@ EXAMPLES = """examples:
 def register(sub: Subparsers) -> None:
     """Add ``reproduce``."""
     hide = argparse.SUPPRESS
-    p = add_command(sub, "reproduce", run, examples=EXAMPLES,
-                    help="the paper's protocol over seeds, a wire check, a report")  # fmt: skip
+    p = add_command(
+        sub,
+        "reproduce",
+        run,
+        examples=EXAMPLES,
+        help="the paper's protocol over seeds, a wire check, a report",
+    )
     p.add_argument(
         "--profile",
         choices=("quick", "paper", "period-0.2"),
@@ -106,10 +111,17 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         with backend_from_args(args, workers=min(args.workers, profile.seeds)) as backend:
-            result = reproduce(cfg, profile, store_path=args.store, workers=args.workers,
-                               backend=backend, command=command or "evade reproduce",
-                               console=err, quiet=args.quiet,
-                               port_base=args.port_base)  # fmt: skip
+            result = reproduce(
+                cfg,
+                profile,
+                store_path=args.store,
+                workers=args.workers,
+                backend=backend,
+                command=command or "evade reproduce",
+                console=err,
+                quiet=args.quiet,
+                port_base=args.port_base,
+            )
     except RayNotInstalledError:
         raise
     except EmulatorStartError as exc:  # the wire check's vehicles; other RuntimeErrors are bugs

@@ -40,18 +40,25 @@ def run_summary_line(kind: str, s: dict[str, Any] | None) -> str:
     if not s:
         return ""
     if "fractions" in s:  # fly
-        return (f"{s.get('episodes', 0)} episodes ({s.get('counted', 0)} counted), goal "
-                f"{s['fractions'].get('goal', 0.0):.3f}, "
-                f"{s.get('realtime_factor', 0.0):.1f}× real time")  # fmt: skip
+        return (
+            f"{s.get('episodes', 0)} episodes ({s.get('counted', 0)} counted), goal "
+            f"{s['fractions'].get('goal', 0.0):.3f}, "
+            f"{s.get('realtime_factor', 0.0):.1f}× real time"
+        )
     if "last_1000" in s:  # train
         t = s["last_1000"]
-        return (f"last {t.get('episodes', 1000):,.0f} episodes: goal {t.get('goal', 0.0):.3f}, "
-                f"{s.get('episodes_per_second', 0.0):,.0f} episodes/s")  # fmt: skip
+        return (
+            f"last {t.get('episodes', 1000):,.0f} episodes: goal {t.get('goal', 0.0):.3f}, "
+            f"{s.get('episodes_per_second', 0.0):,.0f} episodes/s"
+        )
     pol = s.get("policies")
     if isinstance(pol, dict) and pol:
         head = f"{len(s['seeds'])} seeds, " if isinstance(s.get("seeds"), list) else ""
-        goals = ", ".join(f"{name} {m['goal']:.3f}" for name, m in pol.items()
-                          if isinstance(m, dict) and isinstance(m.get("goal"), float))  # fmt: skip
+        goals = ", ".join(
+            f"{name} {m['goal']:.3f}"
+            for name, m in pol.items()
+            if isinstance(m, dict) and isinstance(m.get("goal"), float)
+        )
         wire = s.get("wire") or {}
         tail = f"; wire {wire['status']}" if isinstance(wire, dict) and "status" in wire else ""
         return f"{head}goal: {goals}{tail}"
@@ -74,10 +81,18 @@ def run(args: argparse.Namespace) -> int:
             line = f"checkpoint at episode {ckpt['episodes']:,}" + (
                 f"; evade train --resume {r.run_id}" if r.status != "running" else ""
             )
-        rows.append({"run_id": r.run_id, "kind": r.kind, "status": r.status,
-                     "created": r.created[:19].replace("T", " "), "via": r.via,
-                     "autopilot": autopilot or "-", "summary": line,
-                     "pid": (r.owner or {}).get("pid")})  # fmt: skip
+        rows.append(
+            {
+                "run_id": r.run_id,
+                "kind": r.kind,
+                "status": r.status,
+                "created": r.created[:19].replace("T", " "),
+                "via": r.via,
+                "autopilot": autopilot or "-",
+                "summary": line,
+                "pid": (r.owner or {}).get("pid"),
+            }
+        )
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0
@@ -85,7 +100,13 @@ def run(args: argparse.Namespace) -> int:
     for h in ("run id", "kind", "status", "created", "autopilot", "summary"):
         t.add_column(h, no_wrap=h != "summary")
     for row in rows:
-        t.add_row(row["run_id"], row["kind"], row["status"], row["created"], row["autopilot"],
-                  row["summary"])  # fmt: skip
+        t.add_row(
+            row["run_id"],
+            row["kind"],
+            row["status"],
+            row["created"],
+            row["autopilot"],
+            row["summary"],
+        )
     out.print(t)
     return 0

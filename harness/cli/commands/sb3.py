@@ -36,8 +36,13 @@ def _no_subcommand(args: argparse.Namespace) -> int:
 
 def register(sub: Subparsers) -> None:
     """Add ``sb3``."""
-    p = add_command(sub, "sb3", _no_subcommand, examples=EXAMPLES,
-                    help="stable-baselines3 PPO / DQN beside Sarsa")  # fmt: skip
+    p = add_command(
+        sub,
+        "sb3",
+        _no_subcommand,
+        examples=EXAMPLES,
+        help="stable-baselines3 PPO / DQN beside Sarsa",
+    )
     sp = p.add_subparsers(dest="sb3_command", required=True)
     r = sp.add_parser("run", help="train and test one model per seed")
     r.add_argument("--algo", choices=("ppo", "dqn"), required=True)
@@ -157,8 +162,12 @@ def cmd_test(args: argparse.Namespace) -> int:
         res = play_saved(args.model, args.algo, args.preset, args.seed, args.episodes, args.out)
     except MissingExtraError as exc:
         raise CliError(str(exc)) from None
-    out.print(f"{args.algo} {args.preset} seed {args.seed}: goal {res['goal']:.3f} after "
-              f"{res['timesteps']:,} steps", markup=False, highlight=False)  # fmt: skip
+    out.print(
+        f"{args.algo} {args.preset} seed {args.seed}: goal {res['goal']:.3f} after "
+        f"{res['timesteps']:,} steps",
+        markup=False,
+        highlight=False,
+    )
     return 0
 
 

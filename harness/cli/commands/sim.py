@@ -10,8 +10,9 @@ from harness.cli.commands.common import Subparsers, add_command
 
 def register(sub: Subparsers) -> None:
     """Add ``sim``: its arguments are passed through to :func:`sim_bridge.__main__.main`."""
-    p = add_command(sub, "sim", run, help="run emulated PX4 vehicles (python -m sim_bridge)",
-                    add_help=False)  # fmt: skip
+    p = add_command(
+        sub, "sim", run, help="run emulated PX4 vehicles (python -m sim_bridge)", add_help=False
+    )
     p.set_defaults(passthrough=True)
 
 

@@ -74,8 +74,13 @@ EXAMPLES = """examples:
 
 def register(sub: Subparsers) -> None:
     """Add ``sweep``."""
-    p = add_command(sub, "sweep", run, examples=EXAMPLES,
-                    help="a grid of config overrides × seeds, one compare per point")  # fmt: skip
+    p = add_command(
+        sub,
+        "sweep",
+        run,
+        examples=EXAMPLES,
+        help="a grid of config overrides × seeds, one compare per point",
+    )
     p.add_argument(
         "--grid",
         action="append",

@@ -45,8 +45,11 @@ def register(sub: Subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     """evade train (``--resume RUN``: continue a killed or interrupted run)."""
     if args.resume:
-        given = [f"--{k}" for k in ("config", "seed", "episodes", "dynamics")
-                 if getattr(args, k) is not None]  # fmt: skip
+        given = [
+            f"--{k}"
+            for k in ("config", "seed", "episodes", "dynamics")
+            if getattr(args, k) is not None
+        ]
         if given:
             raise CliError(f"--resume continues the run's own config; drop {', '.join(given)}")
         if not Path(args.store).exists():
@@ -95,8 +98,10 @@ def _resume_plan(
         if keep:
             ckpt = read_checkpoint(folder / keep)
             if ckpt.episodes != info.checkpoint.get("episodes"):
-                raise CliError(f"{folder / keep}: holds {ckpt.episodes} episodes, the store "
-                               f"says {info.checkpoint.get('episodes')}")  # fmt: skip
+                raise CliError(
+                    f"{folder / keep}: holds {ckpt.episodes} episodes, the store "
+                    f"says {info.checkpoint.get('episodes')}"
+                )
         prune(folder, keep)  # checkpoints written for chunks that never committed
         store.truncate_episodes(run_id, "train", ckpt.episodes if ckpt else 0)
     except BaseException:
@@ -106,8 +111,14 @@ def _resume_plan(
     return cfg, cfg.train.episodes, ckpt, out_path
 
 
-def _train_run(store: RunStore, run_id: str, cfg: EvadeConfig, n: int, out_arg: str | None,
-               ckpt: TrainCheckpoint | None) -> int:  # fmt: skip
+def _train_run(
+    store: RunStore,
+    run_id: str,
+    cfg: EvadeConfig,
+    n: int,
+    out_arg: str | None,
+    ckpt: TrainCheckpoint | None,
+) -> int:
     """Train ``run_id`` to ``n`` episodes (from ``ckpt`` if given), save weights, finish it."""
     import numpy as np
 
@@ -121,10 +132,16 @@ def _train_run(store: RunStore, run_id: str, cfg: EvadeConfig, n: int, out_arg: 
             if start:
                 cb("train", start)
             coder, learner, res = train(
-                cfg, cfg.seed, episodes=n, store=store, run_id=run_id, progress=cb,
-                checkpoint_dir=store.artefact_dir(run_id), resume=ckpt,
+                cfg,
+                cfg.seed,
+                episodes=n,
+                store=store,
+                run_id=run_id,
+                progress=cb,
+                checkpoint_dir=store.artefact_dir(run_id),
+                resume=ckpt,
                 checkpoint_meta={"out": out_arg},
-            )  # fmt: skip
+            )
     except KeyboardInterrupt:
         store.finish_run(run_id, "interrupted")
         raise
@@ -145,8 +162,9 @@ def _train_run(store: RunStore, run_id: str, cfg: EvadeConfig, n: int, out_arg: 
     }
     store.finish_run(run_id, "done", summary)
     verb = f"resumed at episode {start}, " if start else ""
-    out.print(f"run {run_id}: {verb}{n} episodes at "
-              f"{summary['episodes_per_second']:.0f} episodes/s")  # fmt: skip
+    out.print(
+        f"run {run_id}: {verb}{n} episodes at {summary['episodes_per_second']:.0f} episodes/s"
+    )
     shown = min(1000, len(ending))  # a short run has fewer than 1000 to show
     out.print(f"last {shown} episodes: " + ", ".join(f"{k} {tail[k]:.3f}" for k in REPORTED))
     out.print(f"weights: {path}")

@@ -44,6 +44,8 @@ if str(ROOT) not in sys.path:
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from common.processes import spawn, terminate  # noqa: E402
+
 KINDS = ("random", "valid", "truncated")
 FLOATS = (math.nan, math.inf, -math.inf, 3e38, -3e38, 1e7, -1e7, 1e-45, 0.0, 1.0, -1.0)
 _INT_RANGES = {
@@ -350,8 +352,7 @@ class HilTarget:
         cmd = [sys.executable, "-m", "sim_bridge", "--px4", "--instances", "1", "--sim-port",
                str(port), "--speed-factor", "0", "--prearm", "free", "--no-noise"]  # fmt: skip
         env = dict(os.environ, EVADE_PARENT_PID=str(os.getpid()))
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                     env=env, cwd=ROOT)  # fmt: skip
+        self.proc = spawn(cmd, stdout=subprocess.DEVNULL, env=env, cwd=ROOT)
         self.pid = self.proc.pid
         deadline = time.monotonic() + timeout
         self.sock: socket.socket | None = None
@@ -409,13 +410,7 @@ class HilTarget:
         """Close the client, stop the child."""
         if self.sock is not None:
             self.sock.close()
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(5.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5.0)
+        terminate(self.proc)
 
 
 def fuzz_hil(

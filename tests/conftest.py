@@ -38,6 +38,13 @@ FAST = os.environ.get("EVADE_TEST_FAST", "") == "1"
 IP_FAMILIES = (socket.AF_INET, socket.AF_INET6)
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """The test run is an entry point: PX4s and emulators still registered at exit are stopped."""
+    from common.processes import install_cleanup
+
+    install_cleanup()
+
+
 def pytest_addoption(parser):
     parser.addoption(
         "--autopilot",

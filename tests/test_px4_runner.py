@@ -21,7 +21,6 @@ from pathlib import Path
 
 import pytest
 
-import harness.autopilots.sitl as sitl_mod
 from harness.autopilots.locate import (
     DEFAULT_TARBALL,
     Px4NotFoundError,
@@ -30,14 +29,12 @@ from harness.autopilots.locate import (
     require_px4,
 )
 from harness.autopilots.params import evade_params, evade_table
+from harness.autopilots.probe import Probe, failure_lines, peer_known, version_string
 from harness.autopilots.sitl import (
     Px4ParamError,
     Px4Sitl,
     Px4SitlConfig,
     Px4SitlError,
-    _failure_lines,
-    peer_known,
-    version_string,
 )
 from harness.config import EvadeConfig
 from tests.px4_helpers import (
@@ -163,7 +160,7 @@ def test_version_string_and_failure_lines(tmp_path):
         "INFO x\nWARN  [health_and_arming_checks] Preflight Fail: No connection to the GCS\n"
         "WARN  [health_and_arming_checks] Preflight Fail: \x1b[33mAirspeed\x1b[0m down\n"
     )
-    lines = _failure_lines(log)
+    lines = failure_lines(log)
     assert lines[-1].endswith("Preflight Fail: Airspeed down") and len(lines) == 2
 
 
@@ -271,6 +268,8 @@ _PARENT = textwrap.dedent(
     from pathlib import Path
     from harness.autopilots.locate import require_px4
     from harness.autopilots.sitl import Px4Sitl, Px4SitlConfig
+    from common.processes import install_cleanup
+    install_cleanup()  # the program's entry point stops registered children on SIGTERM
     # NAV_DLL_ACT 2 (as airframe 1033): ready only if PX4 takes the probe's GCS heartbeat
     cfg = Px4SitlConfig(build=require_px4(), run_dir=Path(sys.argv[1]),
                         instances=[int(sys.argv[2])], simulator="sih",
@@ -285,7 +284,8 @@ _PARENT = textwrap.dedent(
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
 def test_killed_parent_leaves_no_px4(tmp_path, sig):
-    """SIGKILL: only PDEATHSIG is left to stop PX4; SIGTERM: the handler stops it (ULog kept)."""
+    """SIGKILL: only PDEATHSIG is left to stop PX4; SIGTERM: the handler the entry point installed
+    (:func:`common.processes.install_cleanup`) stops it (ULog kept)."""
     px4_build_or_skip()
     parent = subprocess.Popen(
         [sys.executable, "-c", _PARENT, str(tmp_path), str(instance_or_skip(1))],
@@ -315,7 +315,7 @@ def test_killed_parent_leaves_no_px4(tmp_path, sig):
 
 def test_preflight_failure_is_reported(tmp_path, monkeypatch):
     """No GCS heartbeat, NAV_DLL_ACT 2: PX4's own 'Preflight Fail' line is the reason given."""
-    monkeypatch.setattr(sitl_mod._Probe, "_heartbeat", lambda self: None)
+    monkeypatch.setattr(Probe, "_heartbeat", lambda self: None)
     cfg = Px4SitlConfig(
         build=px4_build_or_skip(),
         run_dir=tmp_path,

@@ -26,175 +26,55 @@ Ready means, in this order, within ``boot_timeout`` wall seconds:
    ``src/lib/version/version.h``).
 
 The probe socket is closed before :meth:`Px4Sitl.start` returns, so MAVSDK can bind the port.
-Every child gets ``prctl(PR_SET_PDEATHSIG, SIGTERM)`` (Linux) and its own process group; an
-``atexit`` hook and SIGTERM/SIGHUP handlers stop everything still running, so neither Ctrl-C nor
-a killed parent leaves a PX4 behind. PDEATHSIG fires when the *thread* that started the child
-ends: start :class:`Px4Sitl` from a thread that outlives it (normally the main thread).
+Children are started and stopped by :mod:`common.processes` (own process group, PDEATHSIG); a
+started :class:`Px4Sitl` registers with its registry, which the command line stops at exit and
+on SIGTERM/SIGHUP, so neither Ctrl-C nor a killed parent leaves a PX4 behind. Start
+:class:`Px4Sitl` from a thread that outlives it (normally the main thread): PDEATHSIG fires when
+the thread that started the child ends.
 """
 
 from __future__ import annotations
 
-import atexit
 import contextlib
-import ctypes
 import os
-import re
 import shutil
 import signal
 import socket
-import struct
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, SIM_PORT
+from common.processes import REGISTRY, spawn, terminate
 from harness.autopilots.locate import PROJECT_ROOT, Px4Build, params_metadata
+from harness.autopilots.ports import port_free, tcp_listening
+from harness.autopilots.probe import (
+    POLL,
+    CancelledError,
+    Probe,
+    Px4SitlError,
+    decode_param,
+    encode_param,
+    f32,
+    failure_lines,
+    log_lines,
+    version_string,
+)
 
 Simulator = Literal["jsbsim", "sih"]
 AUTOSTART = {"jsbsim": 1033, "sih": 10041}
 READY_LINE = "Startup script returned successfully"
 PREARM_CHECK = 0x10000000  # MAV_SYS_STATUS_PREARM_CHECK (bit 28)
-_FW_TYPES = {0: "dev", 64: "alpha", 128: "beta", 192: "rc"}  # version.h FIRMWARE_TYPE, 255 release
-_FAIL_RE = re.compile(r"Preflight Fail|Arming denied|unknown param|param types mismatch")
-_POLL = 0.05  # s between polls of logs and sockets
-
-
-class Px4SitlError(RuntimeError):
-    """PX4 SITL could not be started or driven; the message says which instance and why."""
 
 
 class Px4ParamError(Px4SitlError):
     """A parameter PX4 does not know, or one it did not take."""
-
-
-class _CancelledError(Exception):
-    pass
-
-
-# -- children: PDEATHSIG, process groups, cleanup -------------------------------------------------
-
-_PR_SET_PDEATHSIG = 1
-try:
-    _prctl: Callable[..., int] | None = ctypes.CDLL(None, use_errno=True).prctl
-except (OSError, AttributeError):  # not Linux
-    _prctl = None
-
-
-def _child_preexec(parent_pid: int) -> Callable[[], None]:
-    """preexec_fn: SIGTERM when the parent dies; exit if it already has (fork → prctl race)."""
-
-    def setup() -> None:
-        if _prctl is not None:
-            _prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-        if os.getppid() != parent_pid:
-            os._exit(1)
-
-    return setup
-
-
-def spawn(
-    argv: Sequence[str], *, log: Path, cwd: Path, env: Mapping[str, str] | None = None
-) -> subprocess.Popen[bytes]:
-    """Start ``argv`` in its own process group with PDEATHSIG, stdout+stderr appended to ``log``."""
-    log.parent.mkdir(parents=True, exist_ok=True)
-    with log.open("ab") as out:
-        return subprocess.Popen(
-            list(argv),
-            cwd=cwd,
-            env=dict(env) if env is not None else None,
-            stdin=subprocess.DEVNULL,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-            preexec_fn=_child_preexec(os.getpid()),  # prctl only: no locks taken
-        )
-
-
-def terminate(proc: subprocess.Popen[bytes] | None, grace: float = 5.0) -> int | None:
-    """SIGTERM the process group of ``proc``, wait ``grace`` s, then SIGKILL it. Its exit code."""
-    if proc is None:
-        return None
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError, PermissionError):
-            os.killpg(proc.pid, signal.SIGTERM)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(grace)
-    # the group may outlive its leader (rcS's px4-* clients): kill what is left, then reap
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(proc.pid, signal.SIGKILL)
-    with contextlib.suppress(subprocess.TimeoutExpired):
-        proc.wait(grace)
-    return proc.returncode
-
-
-_LIVE: set[Px4Sitl] = set()
-_LIVE_LOCK = threading.Lock()
-_HANDLERS_SET = False
-
-
-def _stop_all() -> None:
-    with _LIVE_LOCK:
-        live = list(_LIVE)
-    for s in live:
-        with contextlib.suppress(Exception):
-            s.stop()
-
-
-def _on_signal(signum: int, _frame: Any) -> None:
-    _stop_all()
-    signal.signal(signum, signal.SIG_DFL)
-    os.kill(os.getpid(), signum)
-
-
-def _install_cleanup() -> None:
-    """atexit hook, and SIGTERM/SIGHUP handlers where none is set (main thread only)."""
-    global _HANDLERS_SET
-    if _HANDLERS_SET:
-        return
-    _HANDLERS_SET = True
-    atexit.register(_stop_all)
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGTERM, signal.SIGHUP):
-            if signal.getsignal(sig) == signal.SIG_DFL:
-                signal.signal(sig, _on_signal)
-
-
-# -- ports --------------------------------------------------------------------------------------
-
-
-def _tcp_listening(port: int) -> bool:
-    """Whether something listens on TCP ``port`` (Linux /proc/net/tcp{,6}; else a connect)."""
-    found = False
-    for name in ("/proc/net/tcp", "/proc/net/tcp6"):
-        try:
-            lines = Path(name).read_text().splitlines()[1:]
-        except OSError:
-            continue
-        found = True
-        for ln in lines:
-            f = ln.split()
-            if len(f) > 3 and f[3] == "0A" and int(f[1].rsplit(":", 1)[1], 16) == port:
-                return True
-    if found:
-        return False
-    with socket.socket() as s:  # pragma: no cover - non-Linux
-        s.settimeout(0.2)
-        return s.connect_ex(("127.0.0.1", port)) == 0
-
-
-def _port_free(port: int, kind: int) -> bool:
-    with socket.socket(socket.AF_INET, kind) as s:
-        try:
-            s.bind(("127.0.0.1", port))  # fails too if PX4 holds 0.0.0.0:port
-        except OSError:
-            return False
-    return True
 
 
 # -- configuration and instances ----------------------------------------------------------------
@@ -275,108 +155,6 @@ class Px4Instance:
         return SIM_PORT + self.index
 
 
-def version_string(flight_sw_version: int) -> str:
-    """``v<major>.<minor>.<patch>`` from PX4's 0xAABBCCTT, with ``-rc`` etc. unless a release."""
-    v = flight_sw_version
-    s = f"v{(v >> 24) & 0xFF}.{(v >> 16) & 0xFF}.{(v >> 8) & 0xFF}"
-    typ = v & 0xFF
-    return s if typ == 0xFF else f"{s}-{_FW_TYPES.get(typ, f'type{typ}')}"
-
-
-def _encode(value: float | int, is_int: bool) -> float:
-    """PARAM_SET's float field: int32 bytes as they are (PX4 is byte-wise), else the float."""
-    if is_int:
-        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
-    return float(value)
-
-
-def _decode(param_value: float, param_type: int) -> float | int:
-    raw = struct.pack("<f", param_value)
-    return struct.unpack("<i", raw)[0] if param_type == 6 else struct.unpack("<f", raw)[0]
-
-
-def _f32(x: float) -> float:
-    return struct.unpack("<f", struct.pack("<f", float(x)))[0]
-
-
-def _log_lines(path: Path) -> list[str]:
-    try:
-        return path.read_text(errors="replace").splitlines()
-    except OSError:
-        return []
-
-
-def _failure_lines(path: Path, extra: Sequence[str] = (), n: int = 4) -> list[str]:
-    """The last ``n`` distinct 'Preflight Fail' / 'Arming denied' / param errors of a log."""
-    seen: list[str] = []
-    for ln in [*_log_lines(path), *extra]:
-        if _FAIL_RE.search(ln):
-            ln = re.sub(r"\x1b\[[0-9;]*m", "", ln).strip()
-            if ln in seen:
-                seen.remove(ln)
-            seen.append(ln)
-    return seen[-n:]
-
-
-def peer_known(conn: Any) -> bool:
-    """Whether a pymavlink ``udpin`` link has heard its peer (so it has somewhere to send)."""
-    return bool(getattr(conn, "clients", None) or getattr(conn, "last_address", None))
-
-
-class _Probe:
-    """A pymavlink link on 127.0.0.1:14540+i sending a GCS heartbeat at 1 Hz while it waits."""
-
-    def __init__(self, inst: Px4Instance, cancel: threading.Event) -> None:
-        from pymavlink import mavutil
-
-        self.mavutil = mavutil
-        self.inst = inst
-        self.cancel = cancel
-        self.statustext: list[str] = []
-        try:
-            self.conn = mavutil.mavlink_connection(
-                f"udpin:127.0.0.1:{inst.api_port}",
-                source_system=255,
-                source_component=190,
-                dialect="common",
-            )
-        except OSError as exc:
-            raise Px4SitlError(f"cannot bind udp 127.0.0.1:{inst.api_port}: {exc}") from exc
-        self.m = self.conn.mav
-        self._next_hb = 0.0
-
-    def close(self) -> None:
-        with contextlib.suppress(Exception):
-            self.conn.close()
-
-    def _heartbeat(self) -> None:
-        now = time.monotonic()
-        if now >= self._next_hb and peer_known(self.conn):
-            self._next_hb = now + 1.0
-            self.m.heartbeat_send(6, 8, 0, 0, 4)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, ACTIVE
-
-    def recv(self, types: Sequence[str], deadline: float) -> Any | None:
-        """The next message of ``types`` from PX4 (sysid i+1) before ``deadline``, or None."""
-        while time.monotonic() < deadline:
-            if self.cancel.is_set():
-                raise _CancelledError
-            if self.inst.proc is not None and self.inst.proc.poll() is not None:
-                raise Px4SitlError(f"px4 exited with code {self.inst.proc.returncode}")
-            self._heartbeat()
-            msg = self.conn.recv_match(blocking=True, timeout=_POLL)
-            if msg is None:
-                continue
-            self._heartbeat()  # first packet: PX4's address is known now
-            if msg.get_srcSystem() != self.inst.sysid:
-                continue
-            t = msg.get_type()
-            if t == "STATUSTEXT":
-                self.statustext.append(f"STATUSTEXT: {msg.text}")
-            if t in types:
-                return msg
-        return None
-
-
 class Px4Sitl:
     """PX4 SITL instances (and the simulator) as a context manager.
 
@@ -428,9 +206,7 @@ class Px4Sitl:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self._cancel.clear()
         self._stopped = False
-        with _LIVE_LOCK:
-            _LIVE.add(self)
-        _install_cleanup()
+        REGISTRY.add(self)
         try:
             if cfg.simulator == "jsbsim":
                 self._start_sim()
@@ -454,8 +230,7 @@ class Px4Sitl:
             terminate(inst.proc)
         terminate(self.sim_proc)
         self._collect_ulogs()
-        with _LIVE_LOCK:
-            _LIVE.discard(self)
+        REGISTRY.discard(self)
 
     def ulogs(self) -> list[Path]:
         """ULog files copied into ``run_dir/ulog/<i>/`` by :meth:`stop` (sorted)."""
@@ -496,9 +271,9 @@ class Px4Sitl:
             if self.config.simulator == "sih":
                 ports.append(19450 + inst.index)
             for port in ports:
-                if not _port_free(port, socket.SOCK_DGRAM):
+                if not port_free(port, socket.SOCK_DGRAM):
                     busy.append(f"udp {port}")
-            if self.config.simulator == "jsbsim" and _tcp_listening(inst.sim_port):
+            if self.config.simulator == "jsbsim" and tcp_listening(inst.sim_port):
                 busy.append(f"tcp {inst.sim_port}")
         if busy:
             raise Px4SitlError(
@@ -527,9 +302,9 @@ class Px4Sitl:
         self.sim_proc = spawn(argv, log=self.sim_log, cwd=PROJECT_ROOT)
         deadline = time.monotonic() + cfg.sim_timeout
         ports = [x.sim_port for x in self.instances]
-        while not all(_tcp_listening(p) for p in ports):
+        while not all(tcp_listening(p) for p in ports):
             if self.sim_proc.poll() is not None:
-                tail = " | ".join(_log_lines(self.sim_log)[-3:])
+                tail = " | ".join(log_lines(self.sim_log)[-3:])
                 raise Px4SitlError(
                     f"simulator exited with code {self.sim_proc.returncode}: {tail} "
                     f"({self.sim_log})"
@@ -539,7 +314,7 @@ class Px4Sitl:
                     f"simulator: TCP {ports} not listening after {cfg.sim_timeout:g} s "
                     f"({self.sim_log})"
                 )
-            time.sleep(_POLL)
+            time.sleep(POLL)
 
     def _env(self) -> dict[str, str]:
         cfg = self.config
@@ -616,12 +391,12 @@ class Px4Sitl:
     def _wait_ready(self, inst: Px4Instance) -> None:
         deadline = inst.t_spawn + self.config.boot_timeout
         # 1. rcS finished
-        while READY_LINE not in "\n".join(_log_lines(inst.log_path)):
+        while READY_LINE not in "\n".join(log_lines(inst.log_path)):
             if self._cancel.is_set():
-                raise _CancelledError
+                raise CancelledError
             assert inst.proc is not None
             if inst.proc.poll() is not None:
-                tail = " | ".join(_log_lines(inst.log_path)[-3:])
+                tail = " | ".join(log_lines(inst.log_path)[-3:])
                 raise Px4SitlError(
                     f"px4 exited with code {inst.proc.returncode} during boot: {tail}"
                 )
@@ -630,8 +405,8 @@ class Px4Sitl:
                     f"no '{READY_LINE}' in px4.log after {self.config.boot_timeout:g} s"
                     + self._fails_suffix(inst)
                 )
-            time.sleep(_POLL)
-        probe = _Probe(inst, self._cancel)
+            time.sleep(POLL)
+        probe = Probe(inst, self._cancel)
         try:
             # 2. heartbeat of sysid i+1
             if probe.recv(["HEARTBEAT"], deadline) is None:
@@ -665,10 +440,10 @@ class Px4Sitl:
             probe.close()
 
     def _fails_suffix(self, inst: Px4Instance, extra: Sequence[str] = ()) -> str:
-        fails = _failure_lines(inst.log_path, extra)
+        fails = failure_lines(inst.log_path, extra)
         return (": " + " | ".join(fails)) if fails else " (no 'Preflight Fail' in px4.log)"
 
-    def _set_param(self, probe: _Probe, name: str, value: float | int, deadline: float) -> None:
+    def _set_param(self, probe: Probe, name: str, value: float | int, deadline: float) -> None:
         """PARAM_SET until PX4's PARAM_VALUE echoes ``value`` (5 tries of 1 s)."""
         is_int = self._param_types.get(name)
         pid = name.encode()
@@ -682,16 +457,16 @@ class Px4Sitl:
             if is_int is None:
                 raise Px4ParamError(f"PX4 does not answer for parameter {name} (unknown to it?)")
         ptype = 6 if is_int else 9  # MAV_PARAM_TYPE_INT32 / REAL32
-        want: float | int = int(value) if is_int else _f32(value)
+        want: float | int = int(value) if is_int else f32(value)
         got: float | int | None = None
         for _ in range(5):
-            probe.m.param_set_send(probe.inst.sysid, 1, pid, _encode(value, is_int), ptype)
+            probe.m.param_set_send(probe.inst.sysid, 1, pid, encode_param(value, is_int), ptype)
             msg = self._param_value(probe, name, min(deadline, time.monotonic() + 1.0))
             if msg is not None:
-                got = _decode(msg.param_value, msg.param_type)
+                got = decode_param(msg.param_value, msg.param_type)
                 if got == want:
                     return
-            fails = [ln for ln in _failure_lines(probe.inst.log_path) if name in ln]
+            fails = [ln for ln in failure_lines(probe.inst.log_path) if name in ln]
             if fails:
                 raise Px4ParamError(f"PARAM_SET {name}={value}: {fails[-1]}")
             if time.monotonic() >= deadline:
@@ -702,7 +477,7 @@ class Px4Sitl:
         )
 
     @staticmethod
-    def _param_value(probe: _Probe, name: str, until: float) -> Any | None:
+    def _param_value(probe: Probe, name: str, until: float) -> Any | None:
         while True:
             msg = probe.recv(["PARAM_VALUE"], until)
             if msg is None or msg.param_id.rstrip("\x00") == name:

@@ -19,6 +19,7 @@ import sys
 from contextlib import nullcontext
 
 from agent.sarsa import ConfigMismatchError
+from common.processes import install_cleanup
 from harness.cli import commands
 from harness.cli.commands.common import CliError, Terminated, sigterm_as_interrupt
 from harness.config import ConfigError
@@ -74,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         args.passed = argv[argv.index(args.command) + 1 :]
     elif extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    install_cleanup()  # children still running at exit or on SIGTERM/SIGHUP are stopped
     sigterm = sigterm_as_interrupt() if getattr(args, "sigterm", False) else nullcontext()
     try:
         with sigterm:

@@ -23,7 +23,6 @@ import os
 import queue as q
 import secrets
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -37,6 +36,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Protocol, TypeVar
+
+from common.processes import spawn, terminate_all
 
 T = TypeVar("T")
 OnMessage = Callable[[Any], None]
@@ -306,7 +307,6 @@ def local_cluster(nodes: int = 2, *, log_dir: str | None = None) -> Iterator[str
     env["RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S"] = "0"  # no Serve to drain: stop at once
     env.pop("RAY_ADDRESS", None)
     procs: list[subprocess.Popen[bytes]] = []
-    logs: list[Any] = []
     try:
         for i in range(nodes):
             role = (
@@ -320,31 +320,12 @@ def local_cluster(nodes: int = 2, *, log_dir: str | None = None) -> Iterator[str
                 "--metrics-export-port",
                 str(_free_port()),
             ]
-            logs.append(log := open(Path(tmp) / f"node{i}.log", "wb"))  # noqa: SIM115
-            procs.append(
-                subprocess.Popen(
-                    ["nice", "-n", "15", _ray_cli(), "start", *role, *common, *ports],
-                    stdout=log,
-                    stderr=subprocess.STDOUT,
-                    env=env,
-                    start_new_session=True,
-                )
-            )
+            argv = ["nice", "-n", "15", _ray_cli(), "start", *role, *common, *ports]
+            procs.append(spawn(argv, log=Path(tmp) / f"node{i}.log", env=env))
             _wait_nodes(address, i + 1, procs, tmp)
         yield address
     finally:
-        for p in reversed(procs):
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(p.pid, signal.SIGTERM)
-        for p in reversed(procs):
-            try:
-                p.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(p.pid, signal.SIGKILL)
-                p.wait(timeout=10)
-        for log in logs:
-            log.close()
+        terminate_all(procs, grace=30)
         shutil.rmtree(tmp, ignore_errors=True)
         if saved_token is None:
             os.environ.pop("RAY_AUTH_TOKEN", None)

@@ -1,0 +1,132 @@
+"""Talking to a booting PX4 SITL instance with pymavlink before MAVSDK does: a GCS heartbeat at
+1 Hz (PX4 refuses to arm without a GCS), PARAM_SET / PARAM_VALUE with PX4's byte-wise ints
+(PX4 v1.16.0 ``src/modules/mavlink/mavlink_parameters.cpp``), the firmware version string
+(``src/lib/version/version.h``) and the failure lines of PX4's log."""
+
+from __future__ import annotations
+
+import contextlib
+import re
+import struct
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from harness.autopilots.sitl import Px4Instance
+
+_FW_TYPES = {0: "dev", 64: "alpha", 128: "beta", 192: "rc"}  # version.h FIRMWARE_TYPE, 255 release
+_FAIL_RE = re.compile(r"Preflight Fail|Arming denied|unknown param|param types mismatch")
+POLL = 0.05  # s between polls of logs and sockets
+
+
+class Px4SitlError(RuntimeError):
+    """PX4 SITL could not be started or driven; the message says which instance and why."""
+
+
+class CancelledError(Exception):
+    """The start was cancelled (another instance failed, or stop was called)."""
+
+
+def version_string(flight_sw_version: int) -> str:
+    """``v<major>.<minor>.<patch>`` from PX4's 0xAABBCCTT, with ``-rc`` etc. unless a release."""
+    v = flight_sw_version
+    s = f"v{(v >> 24) & 0xFF}.{(v >> 16) & 0xFF}.{(v >> 8) & 0xFF}"
+    typ = v & 0xFF
+    return s if typ == 0xFF else f"{s}-{_FW_TYPES.get(typ, f'type{typ}')}"
+
+
+def encode_param(value: float | int, is_int: bool) -> float:
+    """PARAM_SET's float field: int32 bytes as they are (PX4 is byte-wise), else the float."""
+    if is_int:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return float(value)
+
+
+def decode_param(param_value: float, param_type: int) -> float | int:
+    raw = struct.pack("<f", param_value)
+    return struct.unpack("<i", raw)[0] if param_type == 6 else struct.unpack("<f", raw)[0]
+
+
+def f32(x: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", float(x)))[0]
+
+
+def log_lines(path: Path) -> list[str]:
+    try:
+        return path.read_text(errors="replace").splitlines()
+    except OSError:
+        return []
+
+
+def failure_lines(path: Path, extra: Sequence[str] = (), n: int = 4) -> list[str]:
+    """The last ``n`` distinct 'Preflight Fail' / 'Arming denied' / param errors of a log."""
+    seen: list[str] = []
+    for ln in [*log_lines(path), *extra]:
+        if _FAIL_RE.search(ln):
+            ln = re.sub(r"\x1b\[[0-9;]*m", "", ln).strip()
+            if ln in seen:
+                seen.remove(ln)
+            seen.append(ln)
+    return seen[-n:]
+
+
+def peer_known(conn: Any) -> bool:
+    """Whether a pymavlink ``udpin`` link has heard its peer (so it has somewhere to send)."""
+    return bool(getattr(conn, "clients", None) or getattr(conn, "last_address", None))
+
+
+class Probe:
+    """A pymavlink link on 127.0.0.1:14540+i sending a GCS heartbeat at 1 Hz while it waits."""
+
+    def __init__(self, inst: Px4Instance, cancel: threading.Event) -> None:
+        from pymavlink import mavutil
+
+        self.mavutil = mavutil
+        self.inst = inst
+        self.cancel = cancel
+        self.statustext: list[str] = []
+        try:
+            self.conn = mavutil.mavlink_connection(
+                f"udpin:127.0.0.1:{inst.api_port}",
+                source_system=255,
+                source_component=190,
+                dialect="common",
+            )
+        except OSError as exc:
+            raise Px4SitlError(f"cannot bind udp 127.0.0.1:{inst.api_port}: {exc}") from exc
+        self.m = self.conn.mav
+        self._next_hb = 0.0
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.conn.close()
+
+    def _heartbeat(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_hb and peer_known(self.conn):
+            self._next_hb = now + 1.0
+            self.m.heartbeat_send(6, 8, 0, 0, 4)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, ACTIVE
+
+    def recv(self, types: Sequence[str], deadline: float) -> Any | None:
+        """The next message of ``types`` from PX4 (sysid i+1) before ``deadline``, or None."""
+        while time.monotonic() < deadline:
+            if self.cancel.is_set():
+                raise CancelledError
+            if self.inst.proc is not None and self.inst.proc.poll() is not None:
+                raise Px4SitlError(f"px4 exited with code {self.inst.proc.returncode}")
+            self._heartbeat()
+            msg = self.conn.recv_match(blocking=True, timeout=POLL)
+            if msg is None:
+                continue
+            self._heartbeat()  # first packet: PX4's address is known now
+            if msg.get_srcSystem() != self.inst.sysid:
+                continue
+            t = msg.get_type()
+            if t == "STATUSTEXT":
+                self.statustext.append(f"STATUSTEXT: {msg.text}")
+            if t in types:
+                return msg
+        return None

@@ -212,8 +212,9 @@ def wire_check(
     next; :mod:`common.ports`), default a free block from :func:`common.ports.free_port_base`.
     """
     from groundstation.vehicle_link import LinkError
-    from harness.flight.fly import emulated_vehicles, fly
-    from harness.flight.fly import summary as fly_summary
+    from harness.flight.fly import fly
+    from harness.flight.provision import emulated_vehicles
+    from harness.flight.result import summary as fly_summary
 
     base = free_port_base() if port_base is None else port_base
     wcfg = with_overrides(

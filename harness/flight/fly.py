@@ -10,21 +10,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
-import re
 import sys
 import time
-from collections import Counter
-from collections.abc import Callable, Iterator
-from contextlib import AbstractContextManager
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from agent.episode import EpisodeAgent
-from agent.mdp import Ending
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from common.geodesy import GeoOrigin
@@ -33,256 +26,23 @@ from groundstation.station import (
     GroundStation,
     StationSettings,
     Transition,
-    WireEpisode,
     draw_entry,
 )
 from groundstation.tlog import record_links
 from groundstation.vehicle_link import LinkError, LinkSettings, VehicleLink
 from harness.config import EvadeConfig
 from harness.flight.fault_proxy import FaultLayer
-from harness.flight.flight_logs import collect_emulator_ulogs, emulator_log_dir
+from harness.flight.provision import Autopilots
+from harness.flight.result import FlyResult, summary, write_entries
 from harness.inprocess.components import (
     compile_decisions,
     guidance_params,
     make_learner,
     make_policy,
-    model_specs,
     weights_meta,
 )
 from harness.inprocess.world import EVALUATE, TRAIN, spawn_streams
 from harness.runs.store import RunStore
-
-
-@dataclass
-class FlyResult:
-    """What a ``fly`` run produced."""
-
-    run_id: str
-    episodes: list[WireEpisode] = field(default_factory=list)
-    autopilot_s: float = 0.0
-    wall_s: float = 0.0
-    weights: str | None = None
-    status: str = "done"
-    autopilot: dict[str, Any] = field(default_factory=dict)
-    run_dir: Path | None = None
-    faults: dict[str, Any] | None = (
-        None  # the fault proxies' counters (harness/flight/fault_proxy.py)
-    )
-    pairs: int = 1
-    """Vehicle pairs that flew the run (``evade fly --pairs``)."""
-    stations: str = "loop"
-    """Where the pairs' ground stations ran: one event loop, or one process per pair."""
-    indices: list[int] = field(default_factory=list)
-    """Episode number of each entry of ``episodes`` (with several pairs they finish out of
-    order; episode k always started from the k-th drawn entry)."""
-    pair_of: list[int] = field(default_factory=list)
-    """Which pair flew each entry of ``episodes``."""
-    router: dict[str, Any] | None = None
-    """The link router's final counters per vehicle (groundstation/link_router.py), with
-    ``foreign_dropped``: frames of senders other than the latched partner, dropped."""
-    cpu_s: dict[str, float] = field(default_factory=dict)
-    """CPU seconds spent while the episodes were flown (after setup), by ``ground_stations``
-    and ``emulators`` (``evade fly --pairs``; Linux /proc)."""
-
-    @property
-    def realtime_factor(self) -> float:
-        """Autopilot seconds per wall second over the run, per vehicle pair."""
-        return self.autopilot_s / self.wall_s / self.pairs if self.wall_s > 0 else 0.0
-
-    @property
-    def episodes_per_wall_s(self) -> float:
-        """Episodes finished per wall second (setup excluded), all pairs together."""
-        return len(self.episodes) / self.wall_s if self.wall_s > 0 else 0.0
-
-    def endings(self) -> Counter[str]:
-        """Ending names counted over the episodes."""
-        return Counter(ep.stats.ending.name.lower() for ep in self.episodes)
-
-
-def _port(url: str) -> int | None:
-    m = re.search(r":(\d+)$", url)
-    return int(m.group(1)) if m else None
-
-
-Autopilots = Callable[[Path], AbstractContextManager[dict[str, Any]]]
-"""Starts the vehicles of a run (given the run's folder) and yields which autopilot flies them,
-as recorded in the store: ``{"kind": "emulated" | "px4_sitl" | "external", "version": …}``."""
-
-EMULATED_PX4_VERSION = "v1.16.0"
-"""The PX4 release the emulator is held to (tests/conformance, docs/conformance.md)."""
-
-
-@contextlib.contextmanager
-def emulated_vehicles(
-    cfg: EvadeConfig,
-    log_path: str | None = None,
-    run_dir: Path | None = None,
-    *,
-    sign: bool = False,
-) -> Iterator[dict[str, Any]]:
-    """Start two emulated PX4s loitering at the loiter points on the config's link ports (one
-    ``python -m sim_bridge`` process; ``log_path`` gets its output; the yielded ``pid`` is it).
-
-    With ``run_dir`` they keep ULogs, collected into ``<run_dir>/ulog/<i>/`` when they stop as
-    PX4 SITL's are (:mod:`harness.flight.flight_logs`). With ``sign`` and no ``link.signing`` they
-    get a fresh per-run MAVLink 2 key (32 random bytes, never stored, printed or logged),
-    yielded as ``signing_key`` for the link router (:func:`fly` takes it from there)."""
-    import os
-
-    from common.signing import SigningKey
-    from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
-    from sim_bridge.px4emu.emulator import with_ports
-
-    s, link = cfg.scenario, cfg.link
-    pf, pe = _port(link.f.url), _port(link.e.url)
-    if pf is None or pe != pf + 1 or not link.f.url.startswith("udpin://"):
-        raise LinkError("--start-sim needs link.f.url = udpin://HOST:P and link.e.url on P + 1")
-    if (link.f.sysid, link.e.sysid) != (1, 2):
-        raise LinkError("--start-sim starts vehicles with sysid 1 and 2 (PX4 SITL instances 0, 1)")
-    key = (
-        link.signing.load()
-        if link.signing
-        else SigningKey(os.urandom(32), "per-run")
-        if sign
-        else None
-    )
-    emu = EmulatorConfig(
-        vehicles=2,
-        dynamics=cfg.dynamics.model,
-        speed_factor=link.speed_factor,
-        models=model_specs(cfg),
-        seed=cfg.seed,  # the in-process vehicles, noise and weather
-        origin=GeoOrigin(link.origin.lat, link.origin.lon, link.origin.alt),
-        homes=[(s.loiter_f_x, s.loiter_f_y), (s.loiter_e_x, s.loiter_e_y)],
-        airborne=True,
-        start_height=s.height,
-        # set up as `evade preflight` expects: Hold on offboard loss, the configured loiter radius
-        params={
-            "NAV_LOITER_RAD": s.loiter_radius,
-            "COM_OBL_RC_ACT": 5,
-            "MIS_TKO_LAND_REQ": 0,
-            **({"MAV_SIGN_CFG": 2} if key else {}),
-            **link.sim_params,
-        },
-        log_dir=None if run_dir is None else str(emulator_log_dir(run_dir).resolve()),
-        signing_key=key,
-        gcs_streams=link.sim_gcs_streams,
-    )
-    if pf != 14540:
-        emu = with_ports(emu, pf)
-    try:
-        with EmulatorProcess(emu, timeout=60.0, log_path=log_path) as proc:
-            pid = proc.proc.pid if proc.proc is not None else None
-            per_run = {"signing_key": key} if key is not None and not link.signing else {}
-            yield {
-                "kind": "emulated",
-                "version": EMULATED_PX4_VERSION,
-                "dynamics": emu.dynamics,
-                "pid": pid,
-                **per_run,
-            }
-    finally:
-        if run_dir is not None:
-            collect_emulator_ulogs(run_dir)
-
-
-def px4_instances(cfg: EvadeConfig) -> tuple[int, int]:
-    """PX4 SITL instance numbers of f and e from the config's ports (14540 + i, sysid i + 1).
-
-    Raises:
-        LinkError: when the link section is not PX4 SITL's layout.
-    """
-    pf, pe = _port(cfg.link.f.url), _port(cfg.link.e.url)
-    if pf is None or pe is None or not cfg.link.f.url.startswith("udpin://"):
-        raise LinkError("--start-px4 needs link.f/e.url = udpin://127.0.0.1:14540+i")
-    i_f, i_e = pf - 14540, pe - 14540
-    if not (0 <= i_f <= 9 and i_e == i_f + 1):
-        raise LinkError(
-            f"--start-px4: link ports {pf}, {pe} are not PX4 SITL instances i, i + 1 "
-            "(offboard API 14540 + i; px4-rc.mavlink)"
-        )
-    for name, v, i in (("f", cfg.link.f, i_f), ("e", cfg.link.e, i_e)):
-        if v.sysid != i + 1:
-            raise LinkError(
-                f"--start-px4: link.{name}.sysid must be {i + 1} (PX4 instance {i} "
-                "has MAV_SYS_ID i + 1, rcS)"
-            )
-    return i_f, i_e
-
-
-def simulator_config_file(cfg: EvadeConfig, path: Path) -> Path:
-    """Write the HIL simulator's settings from the run's config (one JSON file for
-    ``python -m sim_bridge --px4 --config FILE``; the runner adds only the process wiring:
-    instances, port, speed factor): the origin, the run's seed and each instance's weather —
-    f's and e's from ``dynamics.jsbsim`` as in-process (calm for f, light Dryden turbulence for
-    e by default, :func:`harness.inprocess.components.model_specs`)."""
-    from sim_bridge.plain import to_plain
-    from sim_bridge.px4sim import Px4SimConfig
-
-    o = cfg.link.origin
-    spec_f, spec_e = model_specs(cfg)
-    sim = Px4SimConfig(
-        origin=GeoOrigin(o.lat, o.lon, o.alt),
-        seed=cfg.seed,
-        instance_weather={0: spec_f.weather, 1: spec_e.weather},
-    )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(to_plain(sim), indent=1, allow_nan=False), encoding="utf-8")
-    return path
-
-
-def px4_sitl_vehicles(
-    cfg: EvadeConfig, *, px4_dir: str | None = None, simulator: str = "jsbsim"
-) -> Autopilots:
-    """Two real PX4 SITL instances (:mod:`harness.autopilots.sitl`) flying evade's JSBSim aircraft.
-
-    The simulator (``python -m sim_bridge --px4``) starts each aircraft at rest on a catapult
-    launcher; the ground station arms it and commands a takeoff, PX4 runs the motor up, the
-    catapult fires and PX4 flies the climb-out. evade's parameters
-    (:mod:`harness.autopilots.params`) are set over MAVLink after boot. PX4's ULog files end up in
-    ``<run folder>/ulog/<i>/``.
-    """
-    from harness.autopilots.locate import Px4NotFoundError, require_px4
-    from harness.autopilots.params import evade_params
-    from harness.autopilots.sitl import Px4Sitl, Px4SitlConfig, Px4SitlError
-
-    first, _ = px4_instances(cfg)
-    try:
-        build = require_px4(px4_dir)
-    except Px4NotFoundError as exc:
-        raise LinkError(str(exc)) from None
-
-    @contextlib.contextmanager
-    def start(run_dir: Path) -> Iterator[dict[str, Any]]:
-        sitl_cfg = Px4SitlConfig(
-            build=build,
-            run_dir=run_dir,
-            instances=(first, first + 1),
-            simulator=simulator,
-            speed_factor=cfg.link.speed_factor,
-            params=evade_params(cfg),
-            sim_args=("--config", str(simulator_config_file(cfg, run_dir / "simulator.json"))),
-        )
-        sitl = Px4Sitl(sitl_cfg)
-        try:
-            instances = sitl.start()
-        except Px4SitlError as exc:
-            raise LinkError(f"PX4 SITL did not start: {exc}") from None
-        try:
-            yield {
-                "kind": "px4_sitl",
-                "version": instances[0].version,
-                "git_hash": instances[0].git_hash,
-                "build": str(build.root),
-                "found_by": build.source,
-                "simulator": simulator,
-                "instances": [i.index for i in instances],
-                "speed_factor": cfg.link.speed_factor,
-            }
-        finally:
-            sitl.stop()
-
-    return start
 
 
 def _links(
@@ -537,23 +297,6 @@ async def _fly_episodes(
             aborts = 0
 
 
-def write_entries(run_dir: Path, result: FlyResult) -> Path:
-    """``<run>/entries.json``: each flown episode's number, pair and drawn start
-    (:func:`groundstation.station.draw_entry`), in episode order."""
-    import json
-
-    r = result
-    index = r.indices if len(r.indices) == len(r.episodes) else range(len(r.episodes))
-    pair = r.pair_of if len(r.pair_of) == len(r.episodes) else [0] * len(r.episodes)
-    rows = [
-        {"episode": k, "pair": p, "entry": list(ep.entry) if ep.entry else None}
-        for k, p, ep in sorted(zip(index, pair, r.episodes, strict=True), key=lambda x: x[0])
-    ]
-    path = run_dir / "entries.json"
-    path.write_text(json.dumps(rows, indent=1))
-    return path
-
-
 def draw_entries(
     cfg: EvadeConfig, rng: np.random.Generator, episodes: int
 ) -> list[tuple[float, ...]]:
@@ -589,52 +332,3 @@ async def _hold_both(f: VehicleLink, e: VehicleLink) -> None:
                 f"warning: {link.where()}: could not command Hold: {type(exc).__name__}: {exc}",
                 file=sys.stderr,
             )
-
-
-def summary(result: FlyResult) -> dict[str, Any]:
-    """The run's summary for the store and the console."""
-    counted = [ep for ep in result.episodes if ep.stats.ending.counted]
-    n = max(len(counted), 1)
-    late = np.array([x for ep in result.episodes for x in ep.decision_lateness])
-    index = result.indices if len(result.indices) == len(result.episodes) else None
-    lateness = (
-        {
-            "mean": float(late.mean()),
-            "p95": float(np.percentile(late, 95)),
-            "max": float(late.max()),
-            "decisions": int(late.size),
-        }
-        if late.size
-        else None
-    )
-    return {
-        "episodes": len(result.episodes),
-        "counted": len(counted),
-        "endings": {k: v for k, v in result.endings().items()},
-        "fractions": {
-            ending.name.lower(): sum(ep.stats.ending == ending for ep in counted) / n
-            for ending in (Ending.GOAL, Ending.COLLISION, Ending.ATTACK, Ending.OUT, Ending.TIMEOUT)
-        },
-        "realtime_factor": result.realtime_factor,
-        "autopilot_s": result.autopilot_s,
-        "wall_s": result.wall_s,
-        "weights": result.weights,
-        "status": result.status,
-        "autopilot": result.autopilot,
-        "decision_lateness_s": lateness,
-        **({"router": result.router} if result.router else {}),
-        **({"faults": result.faults} if result.faults else {}),
-        "pairs": result.pairs,
-        "stations": result.stations,
-        "episodes_per_wall_s": result.episodes_per_wall_s,
-        "cpu_s": result.cpu_s or None,
-        "not_counted": [
-            {
-                "episode": index[i] if index else i,
-                "ending": ep.stats.ending.name.lower(),
-                "reason": ep.transitions[-1].detail if ep.transitions else "",
-            }
-            for i, ep in enumerate(result.episodes)
-            if not ep.stats.ending.counted
-        ],
-    }

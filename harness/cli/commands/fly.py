@@ -161,8 +161,10 @@ def run(args: argparse.Namespace) -> int:
     from rich.live import Live
 
     from groundstation.vehicle_link import LinkError
-    from harness.flight.fly import emulated_vehicles, fly, px4_sitl_vehicles, summary
+    from harness.flight.fly import fly
     from harness.flight.pairs import fly_pairs
+    from harness.flight.provision import emulated_vehicles, px4_sitl_vehicles
+    from harness.flight.result import summary
     from sim_bridge.px4emu.emulator import EmulatorStartError
 
     cfg = config_from_args(args)

@@ -69,7 +69,7 @@ def test_version_and_help_examples(capsys: Any) -> None:
 
 def _fake_fly(endings: list[Ending]) -> Any:
     from groundstation.station import Transition, WireEpisode
-    from harness.flight.fly import FlyResult
+    from harness.flight.result import FlyResult
 
     async def fly(cfg: Any, **kw: Any) -> FlyResult:
         res = FlyResult("fly__0__fake", wall_s=2.0, autopilot_s=50.0)

@@ -93,7 +93,7 @@ def test_in_process_and_emulator_build_the_same_vehicle():
 def test_the_hil_simulator_takes_the_runs_config_from_one_file(tmp_path, capsys):
     """The HIL simulator (python -m sim_bridge --px4) reads the run's settings from the JSON file
     the harness writes; only the process wiring may be given beside it."""
-    from harness.flight.fly import simulator_config_file
+    from harness.flight.provision import simulator_config_file
     from sim_bridge.__main__ import parse_px4_args
 
     cfg = with_overrides(load_config(None), {"seed": 77, "dynamics.jsbsim.e.severity": 4,

@@ -354,7 +354,9 @@ def test_an_emulated_run_through_faults_counts_rightly_or_aborts_with_a_reason(
     tmp_path: Path,
 ) -> None:
     pytest.importorskip("mavsdk.asyncio")
-    from harness.flight.fly import emulated_vehicles, fly, summary
+    from harness.flight.fly import fly
+    from harness.flight.provision import emulated_vehicles
+    from harness.flight.result import summary
     from harness.flight.truth import judge, tracks
     from harness.runs.store import RunStore
     from sim_bridge.px4emu.state_log import ENV

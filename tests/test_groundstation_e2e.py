@@ -10,7 +10,8 @@ import pytest
 
 from groundstation.station import Phase
 from groundstation.vehicle_link import LinkError, LinkSettings, VehicleLink
-from harness.flight.fly import emulated_vehicles, fly
+from harness.flight.fly import fly
+from harness.flight.provision import emulated_vehicles
 from harness.runs.store import RunStore
 from tests.emulated_config import emulated_evade_config
 

@@ -8,7 +8,9 @@ import pytest
 
 from common.ports import free_port_base
 from groundstation.station import Phase
-from harness.flight.fly import emulated_vehicles, fly, summary
+from harness.flight.fly import fly
+from harness.flight.provision import emulated_vehicles
+from harness.flight.result import summary
 from harness.runs.store import RunStore
 from tests.emulated_config import emulated_evade_config
 from tests.store_poll import EPISODES_SQL, poll_store

@@ -324,7 +324,8 @@ def test_forged_telemetry_from_another_port_changes_nothing(
     pytest.importorskip("mavsdk.asyncio")
     from common.geodesy import GeoOrigin
     from common.ports import free_port_base
-    from harness.flight.fly import emulated_vehicles, fly
+    from harness.flight.fly import fly
+    from harness.flight.provision import emulated_vehicles
     from harness.runs.store import RunStore
     from tests.emulated_config import emulated_evade_config
 

@@ -106,7 +106,9 @@ def test_a_forger_gets_no_episode_counted_wrongly_with_no_flags(tmp_path) -> Non
     from common.geodesy import GeoOrigin
     from common.ports import BLOCK_API_BIND, free_port_base
     from groundstation.station import Phase, Transition
-    from harness.flight.fly import emulated_vehicles, fly, summary
+    from harness.flight.fly import fly
+    from harness.flight.provision import emulated_vehicles
+    from harness.flight.result import summary
     from harness.flight.truth import judge, tracks
     from harness.runs.store import RunStore
     from sim_bridge.px4emu.state_log import ENV

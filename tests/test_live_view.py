@@ -262,7 +262,8 @@ def emulated_cfg() -> Any:
 def test_the_page_in_chromium_shows_what_the_ground_station_sees(
     emulated_cfg: Any, tmp_path: Path
 ) -> None:
-    from harness.flight.fly import emulated_vehicles, fly
+    from harness.flight.fly import fly
+    from harness.flight.provision import emulated_vehicles
     from harness.runs.store import RunStore
 
     require_chromium()

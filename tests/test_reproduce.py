@@ -134,7 +134,7 @@ def test_committed_doc_tables_match_what_the_commands_print_for_their_runs():
         if path.stem == "ablations":
             expected["ablations"] = ablation_table(snap)
         elif "sb3" in snap:  # evade sb3 table: beside the quick profile's Sarsa, same entries
-            from harness.experiments.sb3_baselines import sb3_tables
+            from harness.experiments.sb3_tables import sb3_tables
 
             quick = json.loads((path.parent / "quick.json").read_text())
             expected |= sb3_tables(snap, quick)

@@ -21,7 +21,8 @@ import pytest
 from harness.config import load_config, with_overrides
 from harness.experiments.compare import train
 from harness.inprocess.checkpoint import CheckpointError, read_checkpoint
-from harness.runs.store import RunStore, owner_alive, process_owner
+from harness.runs.provenance import owner_alive, process_owner
+from harness.runs.store import RunStore
 from tests.emulated_config import emulated_config
 from tests.store_poll import EPISODES_SQL, poll_store
 

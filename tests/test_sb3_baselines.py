@@ -8,7 +8,7 @@ import pytest
 
 from agent.mdp import ENDING_NAMES
 from harness.cli.main import main
-from harness.experiments.sb3_baselines import _codes, sb3_tables, snapshot
+from harness.experiments.sb3_tables import _codes, sb3_tables, snapshot
 from harness.report.stats import paired_comparison
 
 QUICK = json.loads(open("docs/results/quick.json").read())  # noqa: SIM115

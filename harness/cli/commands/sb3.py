@@ -173,7 +173,7 @@ def cmd_test(args: argparse.Namespace) -> int:
 
 def cmd_sarsa_curve(args: argparse.Namespace) -> int:
     """evade sb3 sarsa-curve."""
-    from harness.experiments.sb3_baselines import sarsa_curve
+    from harness.experiments.sb3_tables import sarsa_curve
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -186,7 +186,7 @@ def cmd_sarsa_curve(args: argparse.Namespace) -> int:
 
 def cmd_collect(args: argparse.Namespace) -> int:
     """evade sb3 collect."""
-    from harness.experiments.sb3_baselines import snapshot
+    from harness.experiments.sb3_tables import snapshot
 
     files = sorted(Path(args.folder).glob("*-seed*[0-9].json"))
     if not files:
@@ -201,7 +201,7 @@ def cmd_collect(args: argparse.Namespace) -> int:
 
 def cmd_table(args: argparse.Namespace) -> int:
     """evade sb3 table."""
-    from harness.experiments.sb3_baselines import sb3_tables
+    from harness.experiments.sb3_tables import sb3_tables
     from harness.report import replace_tables
 
     try:

@@ -20,7 +20,7 @@ run: $(STAMP)
 
 TEST_WORKERS ?= 2
 
-test: $(STAMP)  # the whole suite, as CI runs it (tiers: tests/conftest.py, README "Tests")
+test: $(STAMP)  # the whole suite, as CI runs it (tiers: tests/conftest.py, docs/testing.md)
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
 test-fast: $(STAMP)  # the edit loop: no child process, no socket (a test that opens one fails)
@@ -36,6 +36,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/lint-imports
+	$(BIN)/mypy common agent groundstation
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache

@@ -27,7 +27,9 @@ from common.ports import free_port_base
 from groundstation.vehicle_link import LinkError
 from harness.config import load_config, with_overrides
 from harness.config.faults import FaultsConfig, merge_spec
-from harness.flight.fly import emulated_vehicles, fly, summary
+from harness.flight.fly import fly
+from harness.flight.provision import emulated_vehicles
+from harness.flight.result import summary
 from harness.flight.truth import judge, tracks
 from harness.runs.store import RunStore
 from sim_bridge.px4emu.state_log import ENV
@@ -160,7 +162,7 @@ def _short(reason: str) -> str:
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
-    """The README table."""
+    """The fault table of docs/faults.md."""
     out = ["| faults | K | flown | counted | aborted: reasons | **wrongly counted** "
            "| run stopped | proxy CPU µs / datagram |",
            "|---|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -207,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-picture-age", type=float, default=None,
                    help="link.max_picture_age (autopilot s); 60 turns the check off")  # fmt: skip
     p.add_argument("--json", help="write the result here")
-    p.add_argument("--markdown", action="store_true", help="print the README table")
+    p.add_argument("--markdown", action="store_true", help="print the table of docs/faults.md")
     a = p.parse_args(argv)
     res = run(tuple(a.k), a.episodes, tuple(a.levels), a.max_picture_age, a.json)
     if a.json:

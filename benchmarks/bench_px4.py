@@ -20,7 +20,9 @@ from pathlib import Path
 from typing import Any
 
 from harness.config import load_config, with_overrides
-from harness.flight.fly import fly, px4_sitl_vehicles, summary
+from harness.flight.fly import fly
+from harness.flight.provision import px4_sitl_vehicles
+from harness.flight.result import summary
 from harness.runs.store import RunStore
 
 LATENESS_LIMIT_S = 0.1

@@ -27,7 +27,9 @@ import numpy as np
 
 def _arm(router: bool, episodes: int, k: float, seed: int) -> dict[str, Any]:
     from harness.config import with_overrides
-    from harness.flight.fly import emulated_vehicles, fly, summary
+    from harness.flight.fly import fly
+    from harness.flight.provision import emulated_vehicles
+    from harness.flight.result import summary
     from harness.runs.store import RunStore
     from tests.emulated_config import emulated_evade_config
 

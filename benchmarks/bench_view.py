@@ -29,8 +29,9 @@ import numpy as np
 
 from common.ports import free_port_base
 from harness.config import load_config, with_overrides
-from harness.flight.fly import emulated_vehicles, fly
+from harness.flight.fly import fly
 from harness.flight.live_view import LiveView
+from harness.flight.provision import emulated_vehicles
 from harness.runs.store import RunStore
 
 

@@ -1,6 +1,6 @@
 """Through the wire: emulated PX4 pairs + ground stations over MAVSDK at K = 25, 50, 100.
 
-Two tables (``python -m benchmarks wire``; README "Through the wire", Speed):
+Two tables (``python -m benchmarks wire``; docs/wire.md, Speed):
 
 * **by K** — one pair (two emulated PX4s in one ``python -m sim_bridge`` process, the ground
   station in this process), ``episodes`` fixed-rule episodes at each K. Reported: the real-time
@@ -29,8 +29,8 @@ from typing import Any
 
 from common.ports import free_port_base
 from harness.config import load_config, with_overrides
-from harness.flight.fly import summary
 from harness.flight.pairs import fly_pairs
+from harness.flight.result import summary
 from harness.runs.store import RunStore
 from sim_bridge.px4emu.emulator import STATS_LINE
 
@@ -105,7 +105,7 @@ def one(k: float, episodes: int, pairs: int = 1, stations: str = "loop") -> dict
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    """The rows as the README's markdown table."""
+    """The rows as docs/wire.md's markdown table."""
     head = ("| K | pairs | stations | held | RTF achieved (per pair) | episodes / wall s | "
             "OFFBOARD refusals | lateness mean / p95 / max (s) | aborts | emulator gave up (s) "
             "| CPU ms per autopilot s: stations / emulators | load before → after |\n"

@@ -3,7 +3,7 @@
 Numba (``@njit(cache=True)``) re-validates a cached function only against its *own* file: a
 kernel that inlines a function from another module keeps running the old compiled code after
 that module changes (seen here: a mutated ending rule in ``agent/mdp.py`` did not reach the
-cached ``harness.fastloop.run_batch``). Importing this module before numba points
+cached ``harness.inprocess.fastloop.run_batch``). Importing this module before numba points
 ``NUMBA_CACHE_DIR`` at ``~/.cache/evade/numba/<digest>``, the digest taken over the path, size
 and mtime of every ``.py`` file of evade's packages, so any edit starts a fresh cache. A user's
 own ``NUMBA_CACHE_DIR`` wins. Each checkout has its own folder (several clones or worktrees on

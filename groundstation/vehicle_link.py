@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import math
 import time
@@ -67,9 +68,13 @@ class ImplausibleStateError(LinkError):
     """Telemetry no aircraft can produce (a jump in position, height, speed or time)."""
 
 
-async def open_system(s: LinkSettings, where: str, *, trust_sysid: bool = True,
-                      observe: Callable[[Frame], None] | None = None
-                      ) -> tuple[Any, Any]:  # fmt: skip
+async def open_system(
+    s: LinkSettings,
+    where: str,
+    *,
+    trust_sysid: bool = True,
+    observe: Callable[[Frame], None] | None = None,
+) -> tuple[Any, Any]:
     """A MAVSDK instance (ground-station component) and the first autopilot on ``s.url``.
 
     A UDP URL's socket is the ground station's own (:class:`groundstation.tlog.UdpTap`): the
@@ -88,9 +93,14 @@ async def open_system(s: LinkSettings, where: str, *, trust_sysid: bool = True,
         sdk = Mavsdk(conf)
         url, hint = s.via, "through the link router: is the vehicle sending to its port?"
     elif uses_tap(s):
-        sdk = tapped_mavsdk(conf, s.tlog, sysid=s.sysid if trust_sysid else None,
-                            silence=s.link_timeout, observe=observe,
-                            signing=s.signing)  # fmt: skip
+        sdk = tapped_mavsdk(
+            conf,
+            s.tlog,
+            sysid=s.sysid if trust_sysid else None,
+            silence=s.link_timeout,
+            observe=observe,
+            signing=s.signing,
+        )
     elif s.signing is not None:  # MAVSDK 4.1 cannot sign: only the tap's UDP links can
         raise LinkError(f"{where}: MAVLink signing needs a udpin:// or udpout:// URL")
     else:
@@ -139,7 +149,7 @@ def uses_tap(s: LinkSettings) -> bool:
     Only when a tlog or signing is asked for (``link.tlog``, ``fly --tlog``, ``link.signing``):
     measured through two real PX4 v1.16 instances at K = 5, feeding MAVSDK 4.1's ``raw://``
     connection from Python made decisions late by up to 0.3 s of autopilot time (mean 0.06 s)
-    against ≤ 0.1 s (mean 0.01 s) with MAVSDK's own socket (README "Real PX4 in the loop",
+    against ≤ 0.1 s (mean 0.01 s) with MAVSDK's own socket (docs/px4_sitl.md,
     Speed).
     """
     return s.via is None and (s.tlog is not None or s.signing is not None) and taps(s.url)
@@ -243,11 +253,15 @@ class VehicleLink:
         self.offboard = OffboardAsync(system)
         self.mission = MissionRawAsync(system)
         self._plugins = [self.offboard, self.mission, self.action, self.telemetry]
-        for stream, handler in (("attitude_euler", self._attitude), ("position", self._position),
-                                ("velocity_ned", self._velocity),
-                                ("fixedwing_metrics", self._airspeed),
-                                ("flight_mode", self._mode), ("armed", self._armed),
-                                ("in_air", self._in_air)):  # fmt: skip
+        for stream, handler in (
+            ("attitude_euler", self._attitude),
+            ("position", self._position),
+            ("velocity_ned", self._velocity),
+            ("fixedwing_metrics", self._airspeed),
+            ("flight_mode", self._mode),
+            ("armed", self._armed),
+            ("in_air", self._in_air),
+        ):
             self._subscribe(stream, handler)
 
     def _subscribe(self, stream: str, handler: Callable[[Any], None]) -> None:
@@ -269,7 +283,7 @@ class VehicleLink:
                     handler(data)
 
             task = loop.create_task(pump(), name=f"{self.settings.name}-{stream}")
-            task.add_done_callback(lambda t, n=stream: self._on_stream_done(t, n))
+            task.add_done_callback(lambda t: self._on_stream_done(t, stream))
             self._subscriptions.append((None, stream, task))
             return
 
@@ -314,18 +328,24 @@ class VehicleLink:
         default: the picture subscribes to nothing else.
         """
         t = self.telemetry
-        for setter, rate in ((t.set_rate_attitude_euler, hz), (t.set_rate_position, hz),
-                             (t.set_rate_fixedwing_metrics, hz / 2)):  # fmt: skip
-            await self._retry(f"set telemetry rate {rate:g} Hz", lambda s=setter, r=rate: s(r))
+        for setter, rate in (
+            (t.set_rate_attitude_euler, hz),
+            (t.set_rate_position, hz),
+            (t.set_rate_fixedwing_metrics, hz / 2),
+        ):
+            await self._retry(f"set telemetry rate {rate:g} Hz", functools.partial(setter, rate))
         # PX4's onboard-mode defaults send ~300 messages/s of streams the picture does not use
         # (ATTITUDE_QUATERNION 50 Hz, LOCAL_POSITION_NED 30 Hz, ...): stop them on this link
         # (SET_MESSAGE_INTERVAL −1); at high speed factors they only cost both ends time.
         # EXTENDED_SYS_STATE (in_air, wanted only around takeoff) from 5 Hz to 1 Hz: each one
         # is a Python callback, 500 a wall second at K = 100.
-        for setter, rate in ((t.set_rate_attitude_quaternion, -1.0),
-                             (t.set_rate_position_velocity_ned, -1.0),
-                             (t.set_rate_altitude, -1.0), (t.set_rate_raw_gps, -1.0),
-                             (t.set_rate_in_air, 1.0)):  # fmt: skip
+        for setter, rate in (
+            (t.set_rate_attitude_quaternion, -1.0),
+            (t.set_rate_position_velocity_ned, -1.0),
+            (t.set_rate_altitude, -1.0),
+            (t.set_rate_raw_gps, -1.0),
+            (t.set_rate_in_air, 1.0),
+        ):
             with contextlib.suppress(Exception):  # best effort: not every autopilot has all
                 async with asyncio.timeout(self.settings.command_timeout):
                     await setter(rate)
@@ -401,8 +421,7 @@ class VehicleLink:
         )
         self.tel.pos_time = self.tel.time  # how old it is: groundstation/freshness.py
         if not self._tapped and self.tel.time is not None:
-            x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg,
-                                           p.absolute_altitude_m)  # fmt: skip
+            x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
             self.check.position(self.tel.time, x, y, h, slack=self.check.tolerance)
         self._touch()
 
@@ -430,6 +449,8 @@ class VehicleLink:
         t = self.tel
         if not t.complete:
             raise LinkError(f"{self.where()}: no complete telemetry yet")
+        assert t.lat is not None and t.lon is not None and t.alt is not None  # complete
+        assert t.airspeed is not None and t.time is not None
         x, y, h = self.origin.to_local(t.lat, t.lon, t.alt)
         gs = math.hypot(t.vn, t.ve)
         course = math.degrees(math.atan2(t.ve, t.vn)) % 360.0 if gs > 1.0 else t.yaw
@@ -438,7 +459,9 @@ class VehicleLink:
     async def sample_after(self, t: float | None) -> float:
         """Wait for the next ATTITUDE newer than autopilot time ``t`` (None: any); its time."""
         await self._wait_for(lambda: self.tel.time is not None and (t is None or self.tel.time > t))
-        return self.tel.time
+        newest = self.tel.time
+        assert newest is not None  # what the wait waited for
+        return newest
 
     async def wait_samples(self, n: int, timeout: float) -> None:
         """Until ``n`` more ATTITUDE messages arrived (wall ``timeout`` s)."""
@@ -514,8 +537,10 @@ class VehicleLink:
             async with asyncio.timeout(self.settings.command_timeout):
                 await self.offboard.set_attitude(att)
         except TimeoutError:
-            raise LinkError(f"{self.where()}: set_attitude did not return within "
-                            f"{self.settings.command_timeout:g} s") from None  # fmt: skip
+            raise LinkError(
+                f"{self.where()}: set_attitude did not return within "
+                f"{self.settings.command_timeout:g} s"
+            ) from None
 
     async def start_offboard(self) -> None:
         """Switch to OFFBOARD (the setpoint stream must already run > 1 s at > 2 Hz)."""

@@ -1,6 +1,6 @@
 """Shared pytest options, the test tiers and per-worker resources.
 
-Tiers (markers, registered in pyproject.toml; README's "Tests" section):
+Tiers (markers, registered in pyproject.toml; docs/testing.md):
 
 * ``process`` — starts a child process (an emulator, PX4 SITL, ``evade`` as a command, a
   worker pool); ``network`` — opens an IP socket (loopback only); ``px4`` — needs a PX4 SITL

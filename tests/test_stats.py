@@ -215,7 +215,8 @@ def test_coverage_by_simulation_wilson_and_newcombe_paired():
 
 
 def test_tost_verdicts_and_power():
-    # README's re-run: 286 of 300 wire episodes (7 aborted counted as failures) vs 296/300
+    # docs/wire.md's re-run (Fidelity): 286 of 300 wire episodes (7 aborted counted as failures) vs
+    # 296/300
     assert not tost(286, 300, 296, 300)["equivalent"]
     assert tost(1180, 1200, 1183, 1200)["equivalent"]  # large, close samples
     r = tost(290, 300, 1185, 1200)

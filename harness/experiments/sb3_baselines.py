@@ -18,7 +18,7 @@ Protocol, seed by seed (seed *s*):
 
 Presets (``PRESETS``): ``defaults`` is stable-baselines3's own hyper-parameters on the normalised
 observations and the raw reward (eq. 5); ``tuned`` is what this project found to work (the
-reward scaled by ``reward_scale``, more envs, an entropy bonus; see README).
+reward scaled by ``reward_scale``, more envs, an entropy bonus; see docs/rl_libraries.md).
 
 Torch is told to use one thread (the machines have 2 cores shared among many jobs); results
 are reproducible for a seed on one machine (torch on the CPU with one thread, seeded), not

@@ -69,8 +69,8 @@ def _p(p: float) -> str:
 
 
 def sb3_tables(snap: dict[str, Any], quick: dict[str, Any]) -> dict[str, str]:
-    """The README tables ``sb3-results`` and ``sb3-paired`` from the SB3 snapshot and the
-    ``evade reproduce --profile quick`` snapshot (docs/results/quick.json), restricted to the
+    """The docs/rl_libraries.md tables ``sb3-results`` and ``sb3-paired`` from the SB3 snapshot and
+    the ``evade reproduce --profile quick`` snapshot (docs/results/quick.json), restricted to the
     seeds the SB3 runs have and to the first n entries of each seed (n = the shortest test of
     any row): the same evaluation entries for every row."""
     from harness.report.stats import (

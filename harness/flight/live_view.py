@@ -13,7 +13,7 @@ deque. Everything else — the model, JSON, HTTP — runs in the server's own th
 than :data:`INBOX_CAP` samples wait for the server thread, new samples are dropped (counted
 in ``dropped``), never waited for; phase transitions are never dropped.
 
-Open point (``python -m benchmarks view``, README "Live view"): the server's threads take the
+Open point (``python -m benchmarks view``, docs/live_view.md): the server's threads take the
 GIL about 10 times per wall second (draining the inbox, one SSE message per client). On a
 saturated machine a thread that holds the GIL and is then descheduled by the OS stalls the
 event loop until it runs again; measured at load averages of 20–38 on 2 cores the view with

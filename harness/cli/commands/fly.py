@@ -149,7 +149,7 @@ def register(sub: Subparsers) -> None:
         choices=("loop", "process"),
         default="process",
         help="--pairs > 1: the pairs' ground stations in one event loop or one process per "
-        "pair (default; README 'Through the wire', speed)",
+        "pair (default; docs/wire.md, speed)",
     )
     p.set_defaults(sigterm=True)
 

@@ -5,14 +5,15 @@
     evade sb3 sarsa-curve --seed 0 [--seed 1 ...] [--out runs/sb3]
     evade sb3 collect runs/sb3 --out docs/results/sb3.json
     evade sb3 table [--snapshot docs/results/sb3.json] [--quick docs/results/quick.json]
-                    [--docs README.md]
+                    [--docs docs/rl_libraries.md]
 
 ``run`` trains one model per seed and tests it on that seed's evaluation entries (the entries
 ``evade reproduce`` tests every policy on; :mod:`harness.experiments.sb3_baselines`), writing one
 JSON per seed (and the models) to ``--out``. ``collect`` merges them into a snapshot; ``table``
-prints the README tables (goal fractions with 95 % intervals; paired against Sarsa of the same seeds
-on the same entries) from the snapshot and quick.json, and with ``--docs FILE`` rewrites them
-between the file's ``<!-- evade:table sb3-… -->`` markers. Needs the optional extra ``sb3``.
+prints the tables of docs/rl_libraries.md (goal fractions with 95 % intervals; paired against Sarsa
+of the same seeds on the same entries) from the snapshot and quick.json, and with ``--docs FILE``
+rewrites them between the file's ``<!-- evade:table sb3-… -->`` markers. Needs the optional extra
+``sb3``.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from harness.cli.commands.common import CliError, Subparsers, add_command, count
 EXAMPLES = """examples:
   evade sb3 run --algo ppo --seed 0 --seed 1 --seed 2 --steps 200000
   evade sb3 collect runs/sb3 --out docs/results/sb3.json
-  evade sb3 table --docs README.md"""
+  evade sb3 table --docs docs/rl_libraries.md"""
 
 
 def _no_subcommand(args: argparse.Namespace) -> int:

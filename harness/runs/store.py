@@ -29,15 +29,12 @@ from __future__ import annotations
 import json
 import os
 import re
-import socket
 import sqlite3
-import subprocess
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +42,7 @@ import numpy as np
 
 from agent.mdp import ENDING_NAMES
 from harness.config import ConfigError
+from harness.runs.provenance import git_revision, owner_alive, process_owner, versions
 
 DEFAULT_STORE = Path("runs") / "evade.sqlite"
 BUSY_TIMEOUT_S = 10.0

@@ -1,10 +1,10 @@
-"""Faults as a feature: episodes through the fault proxy, judged against the emulator's truth.
+"""Faults as a feature: episodes through the link router's faults, judged against the truth.
 
 For each fault level and speed factor K: two emulated PX4s (``--start-sim``) writing their true
 states (:mod:`sim_bridge.px4emu.state_log`), the ground station flying fixed-rule episodes
-through :mod:`harness.flight.fault_proxy`' proxies, every episode judged by
-:mod:`harness.flight.truth`: flown, counted, aborted (with the reasons), **wrongly counted** (see
-:mod:`harness.flight.truth`), and the proxy's CPU cost per datagram. Also alone::
+through the link router applying the faults (:mod:`groundstation.link_faults`), every episode
+judged by :mod:`harness.flight.truth`: flown, counted, aborted (with the reasons), **wrongly
+counted** (see :mod:`harness.flight.truth`), and the router's CPU seconds. Also alone::
 
     python -m benchmarks.bench_faults [--k 5 25] [--episodes 6] [--levels none loss5 ...]
         [--json runs/faults.json] [--markdown]
@@ -43,9 +43,11 @@ LEVELS: dict[str, str] = {
     "dup 5 %": "dup=5%",
     "reorder 5 %": "reorder=5%",
     "cut 2 s": "cut=2s@20s/40s",
+    "radio 57600 bps": "rate=57600bps",
 }
 """Fault level → ``--faults`` text (both directions). The cut repeats every 40 s wall from 20 s
-after the proxies start, so every run of a few episodes meets some."""
+after the router starts, so every run of a few episodes meets some. The radio is serialised
+bytes per autopilot second with a 2 s queue (a SiK radio at 57600 baud)."""
 
 
 def cell(level: str, k: float, episodes: int, seed: int = 0,
@@ -95,7 +97,7 @@ def cell(level: str, k: float, episodes: int, seed: int = 0,
     counted = [v for v in verdicts if v.counted]
     wrong = [v for v in counted if v.wrong]
     aborted = [v for v in verdicts if not v.counted]
-    px = s.get("faults") or {}
+    router = s.get("router") or {}
     offsets = [d for v in counted for d in v.entry_offsets.values()]
     row = {
         "level": level, "faults": spec or "none", "k": k, "flown": len(verdicts),
@@ -104,46 +106,10 @@ def cell(level: str, k: float, episodes: int, seed: int = 0,
         "abort_reasons": [v.reason for v in aborted],
         "wrong": [v.wrong for v in wrong],
         "max_true_entry_offset_m": max(offsets, default=None),
-        "proxy_cpu_us_per_datagram": px.get("cpu_us_per_datagram"),
-        "proxy_cpu_share": px.get("cpu_share"), "proxy_datagrams": px.get("datagrams"),
+        "router_cpu_s": router.get("cpu_s"), "faults_counters": s.get("faults"),
         "realtime_factor": res.realtime_factor, "wall_s": wall, "run_stopped": stopped,
     }  # fmt: skip
     return row
-
-
-def proxy_cost(
-    n: int = 20_000, spec: str = "loss=5%,jitter=10ms,dup=5%,reorder=5%"
-) -> dict[str, Any]:
-    """The proxy alone on 127.0.0.1: ``n`` datagrams of 60 bytes (a GLOBAL_POSITION_INT's
-    size) through one faulty direction, in bursts of 50; its thread's CPU µs per datagram and
-    the rate that would fill one core with it."""
-    import socket
-
-    from harness.flight.fault_proxy import FaultProxy, ProxyRunner
-
-    sink, src = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
-    sink.bind(("127.0.0.1", 0))
-    src.bind(("127.0.0.1", 0))
-    sink.settimeout(2.0)
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    proxy = FaultProxy("f", ("127.0.0.1", port), sink.getsockname(),
-                       merge_spec(FaultsConfig(), spec), seed=0)  # fmt: skip
-    payload = bytes(60)
-    with ProxyRunner([proxy]) as runner:
-        for i in range(n):
-            src.sendto(payload, ("127.0.0.1", port))
-            if i % 50 == 49:  # wait for the burst (bounded), reading what came out
-                deadline = time.monotonic() + 5.0
-                while proxy.down.stats.received < i + 1 and time.monotonic() < deadline:  # type: ignore[union-attr]
-                    time.sleep(0.0005)
-    st = runner.stats()
-    sink.close()
-    src.close()
-    us = st["cpu_us_per_datagram"]
-    return {"datagrams": n, "faults": spec, "cpu_us_per_datagram": us,
-            "datagrams_per_cpu_s": 1e6 / us if us else None}  # fmt: skip
 
 
 def _short(reason: str) -> str:
@@ -164,16 +130,16 @@ def _short(reason: str) -> str:
 def markdown(rows: list[dict[str, Any]]) -> str:
     """The fault table of docs/faults.md."""
     out = ["| faults | K | flown | counted | aborted: reasons | **wrongly counted** "
-           "| run stopped | proxy CPU µs / datagram |",
+           "| run stopped | router CPU s |",
            "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         reasons = Counter(_short(x) for x in r["abort_reasons"])
         why = ", ".join(f"{n} {k}" for k, n in reasons.most_common())
-        cost = r["proxy_cpu_us_per_datagram"]
+        cost = r.get("router_cpu_s")
         stop = _short(r["run_stopped"]) if r.get("run_stopped") else "—"
         out.append(f"| {r['level']} | {r['k']:g} | {r['flown']} | {r['counted']} | "
                    f"{r['aborted']}{': ' + why if why else ''} | **{r['wrongly_counted']}** | "
-                   f"{stop} | {'—' if cost is None else f'{cost:.0f}'} |")  # fmt: skip
+                   f"{stop} | {'—' if cost is None else f'{cost:.2f}'} |")  # fmt: skip
     return "\n".join(out)
 
 
@@ -196,7 +162,7 @@ def run(ks: tuple[float, ...] = (5.0, 25.0), episodes: int = 6,
             print(f"faults {level} K={k:g}: {row['flown']} flown, {row['counted']} counted, "
                   f"{row['aborted']} aborted, {row['wrongly_counted']} wrongly counted "
                   f"({row['wall_s']:.0f} s wall)", file=sys.stderr, flush=True)  # fmt: skip
-    return {"rows": rows, "proxy_alone": proxy_cost(), "loadavg_before": load0,
+    return {"rows": rows, "loadavg_before": load0,
             "loadavg_after": os.getloadavg(),
             "wrongly_counted": sum(r["wrongly_counted"] for r in rows)}  # fmt: skip
 

@@ -1,26 +1,20 @@
-"""Faults as a feature (issue 13, item 5): the seeded fault proxy, its configuration, the
-picture-age check of the ground station and the truth an emulated run is judged against.
+"""Faults as a feature of the link router: their configuration, the picture-age check of the
+ground station and the truth an emulated run is judged against (each fault on a simulated clock:
+tests/test_link_faults.py; the router applying them: tests/test_link_router.py).
 
-* Each fault kind on a simulated clock (no sockets, no sleeping): exact counts and order for a
-  fixed seed, the same on every run, different for another seed.
-* The proxy on real sockets (127.0.0.1): what it says it sent is what arrives, both ways.
-* ``--faults`` / ``link.faults``: bad values are one line and exit 2.
-* An emulated fly run through the proxy with loss, jitter and reordering: every episode is
-  counted rightly (judged against the emulator's own state log) or aborted with a reason.
+* ``--faults`` / ``link.faults``: bad values are one line and exit 2; faults without the router
+  are refused.
+* An emulated fly run through the router with loss, jitter, reordering and duplication: every
+  episode is counted rightly (judged against the emulator's own state log) or aborted with a
+  reason, and the router's counters show the faults happened both ways.
 """
 
 from __future__ import annotations
 
 import asyncio
-import heapq
-import itertools
 import os
-import random
-import socket
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -29,205 +23,14 @@ from agent.mdp import Scenario
 from common.types import VehicleState
 from groundstation.freshness import Freshness, StalePictureError
 from harness.config.faults import (
-    REORDER_HOLD_MAX,
     DirectionFaults,
     FaultsConfig,
     FaultSpecError,
     merge_spec,
     parse_spec,
 )
-from harness.flight.fault_proxy import FaultProxy, ProxyRunner, _Direction
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
-
-# -- each fault on a simulated clock ----------------------------------------------------------
-
-
-class FakeLoop:
-    """``time()`` and ``call_later`` on a simulated clock, run in time order."""
-
-    def __init__(self) -> None:
-        self.now = 0.0
-        self._q: list[tuple[float, int, object, tuple]] = []
-        self._n = 0
-
-    def time(self) -> float:
-        return self.now
-
-    def call_later(self, delay: float, cb, *args) -> None:
-        self._n += 1
-        heapq.heappush(self._q, (self.now + delay, self._n, cb, args))
-
-    def run_until(self, t: float) -> None:
-        while self._q and self._q[0][0] <= t:
-            when, _, cb, args = heapq.heappop(self._q)
-            self.now = when
-            cb(*args)  # type: ignore[operator]
-        self.now = max(self.now, t)
-
-
-def through(spec: str, n: int = 2000, seed: int = 7, spacing: float = 0.001,
-            direction: str = "down") -> tuple[list[int], _Direction]:  # fmt: skip
-    """Push datagrams 0..n-1 ``spacing`` s apart through one direction; what came out."""
-    loop = FakeLoop()
-    out: list[int] = []
-    faults = getattr(merge_spec(FaultsConfig(), spec), direction)
-    proxy = FaultProxy("f", ("127.0.0.1", 0), ("127.0.0.1", 0), FaultsConfig(), seed)
-    d = _Direction(faults, proxy.rng(direction), loop,  # type: ignore[arg-type]
-                   lambda b: out.append(int.from_bytes(b, "big")), t0=0.0)  # fmt: skip
-    for i in range(n):
-        loop.run_until((i + 0.5) * spacing)  # mid-step: no datagram on a boundary
-        d.push(i.to_bytes(4, "big"))
-    loop.run_until(n * spacing + 20.0)
-    return out, d
-
-
-def test_no_faults_pass_everything_in_order() -> None:
-    out, d = through("loss=0")
-    assert out == list(range(2000)) and d.stats.sent == 2000 and d.stats.lost == 0
-
-
-def test_loss_drops_the_drawn_share_exactly_and_reproducibly() -> None:
-    out, d = through("loss=0.2")
-    assert d.stats.lost == 2000 - len(out)
-    assert 340 <= d.stats.lost <= 460  # 20 % of 2000 ± 3 σ
-    assert out == sorted(out) and len(set(out)) == len(out)  # nothing else changed
-    again, _ = through("loss=0.2")
-    assert again == out  # same seed: the same datagrams lost
-    other, _ = through("loss=0.2", seed=8)
-    assert other != out
-    # the fate of the n-th datagram is its draw: recomputed from the same stream
-    rng = FaultProxy("f", ("h", 0), ("h", 0), FaultsConfig(), 7).rng("down")
-    draws = [[rng.random() for _ in range(4)] for _ in range(2000)]
-    kept = [i for i in range(2000) if draws[i][0] >= 0.2]
-    assert kept == out
-
-
-def test_duplication_sends_the_copy_right_behind() -> None:
-    out, d = through("dup=5%")
-    assert len(out) == 2000 + d.stats.duplicated and 60 <= d.stats.duplicated <= 140
-    twice = [i for i in range(2000) if out.count(i) == 2]
-    assert len(twice) == d.stats.duplicated
-    for i in twice:
-        k = out.index(i)
-        assert out[k + 1] == i
-
-
-def test_reorder_swaps_a_datagram_with_its_successor() -> None:
-    out, d = through("reorder=5%")
-    assert sorted(out) == list(range(2000)) and 60 <= d.stats.reordered <= 140
-    late, top = [], -1
-    for x in out:  # a held datagram comes out after a later one: its successor
-        if x < top:
-            late.append(x)
-        top = max(top, x)
-    assert len(late) == d.stats.reordered
-    pos = {v: k for k, v in enumerate(out)}
-    held = set(late)
-    for x in late:  # ... right behind the first datagram after it that was not held
-        nxt = next(j for j in range(x + 1, 2000) if j not in held)
-        assert pos[x] > pos[nxt] and pos[x] - pos[nxt] <= sum(1 for j in held if x >= j > nxt - 10)
-
-
-def test_reorder_with_nothing_following_is_released_after_the_hold() -> None:
-    out, d = through("reorder=100%", n=1, spacing=1.0)
-    assert out == [0] and d.stats.reordered == 1  # released after REORDER_HOLD_MAX
-    assert REORDER_HOLD_MAX < 1.0
-
-
-def test_delay_keeps_order_jitter_reorders_within_its_span() -> None:
-    out, d = through("delay=50ms", spacing=0.001)
-    assert out == list(range(2000)) and d.stats.delayed == 2000
-    out, d = through("jitter=40ms", spacing=0.001)
-    assert sorted(out) == list(range(2000))
-    inversions = sum(b < a for a, b in itertools.pairwise(out))
-    assert inversions > 100  # 1 ms apart, up to 40 ms of jitter: they overtake each other
-    pos = {v: k for k, v in enumerate(out)}
-    assert max(abs(pos[i] - i) for i in range(2000)) <= 45  # but never by more than 40 ms
-    slow, _ = through("jitter=40ms", spacing=0.1)
-    assert slow == list(range(2000))  # 100 ms apart: 40 ms of jitter cannot reorder
-
-
-def test_cut_drops_everything_for_its_duration_then_repeats() -> None:
-    out, d = through("cut=0.5s@0.3s", n=2000, spacing=0.001)  # datagrams at 0..2 s
-    assert d.stats.cut == 500 and out == [i for i in range(2000) if not 300 <= i < 800]
-    out, d = through("cut=0.2s@0.1s/1s", n=2000, spacing=0.001)
-    assert d.stats.cut == 400
-    assert out == [i for i in range(2000) if not (100 <= i < 300 or 1100 <= i < 1300)]
-
-
-def test_directions_are_independent_streams() -> None:
-    _, du = through("up.loss=0.3", direction="up")
-    down, dd = through("up.loss=0.3", direction="down")
-    assert du.stats.lost > 0 and dd.stats.lost == 0 and down == list(range(2000))
-
-
-# -- the proxy on sockets ------------------------------------------------------------------------
-
-
-def _sock() -> socket.socket:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    s.settimeout(2.0)
-    return s
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait(cond, timeout: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not cond():
-        assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.001)
-
-
-def test_proxy_forwards_both_ways_with_the_counts_it_reports() -> None:
-    vehicle, gs = _sock(), _sock()
-    port = _free_port()
-    faults = merge_spec(FaultsConfig(), "down.loss=0.25,down.dup=0.1,up.loss=0.5")
-    proxy = FaultProxy("f", ("127.0.0.1", port), gs.getsockname(), faults, seed=3)
-    got_gs: list[int] = []
-    got_vehicle: list[int] = []
-    source = None
-    with ProxyRunner([proxy]) as runner:
-        for i in range(300):  # in bursts the sockets' buffers hold
-            vehicle.sendto(i.to_bytes(4, "big"), ("127.0.0.1", port))
-            if i % 20 == 19:
-                _wait(lambda i=i: proxy.down.stats.received == i + 1)  # type: ignore[union-attr]
-                while len(got_gs) < proxy.down.stats.sent:  # type: ignore[union-attr]
-                    data, source = gs.recvfrom(64)
-                    got_gs.append(int.from_bytes(data, "big"))
-        assert source is not None and source != ("127.0.0.1", port)
-        for i in range(100):  # the ground station answers to where the telemetry came from
-            gs.sendto(i.to_bytes(4, "big"), source)
-            _wait(lambda i=i: proxy.up.stats.received == i + 1)  # type: ignore[union-attr]
-        while len(got_vehicle) < proxy.up.stats.sent:  # type: ignore[union-attr]
-            got_vehicle.append(int.from_bytes(vehicle.recv(64), "big"))
-        intruder = _sock()
-        intruder.sendto(b"x", ("127.0.0.1", port))
-        _wait(lambda: proxy.foreign == 1)
-    st = runner.stats()["links"]["f"]
-    down, up = st["down"], st["up"]
-    assert down["received"] == 300 and down["sent"] == 300 - down["lost"] + down["duplicated"]
-    assert len(got_gs) == down["sent"] and 40 <= down["lost"] <= 110
-    assert up["received"] == 100 and len(got_vehicle) == up["sent"] == 100 - up["lost"]
-    assert st["foreign"] == 1  # the vehicle's address was latched: others are dropped
-    assert runner.stats()["cpu_us_per_datagram"] is not None
-    for s in (vehicle, gs, intruder):
-        s.close()
-
-
-def test_a_taken_port_is_one_clear_error() -> None:
-    taken = _sock()
-    proxy = FaultProxy("f", taken.getsockname(), ("127.0.0.1", 9), FaultsConfig(), 0)
-    with pytest.raises(OSError), ProxyRunner([proxy]):
-        pass
-    taken.close()
-
 
 # -- configuration -------------------------------------------------------------------------------
 
@@ -241,7 +44,13 @@ def test_spec_syntax() -> None:
     assert f.describe() == "up loss=0.1,cut=2s@10s/30s; down delay=50ms,cut=2s@10s/30s"
     base = FaultsConfig(up=DirectionFaults(loss=0.3))
     assert merge_spec(base, "down.dup=0.01").up.loss == 0.3  # the flag goes on top
+    r = merge_spec(FaultsConfig(), "rate=57.6kbps,down.queue=500ms")
+    assert r.up.rate == r.down.rate == 57600.0 and r.down.queue == 0.5 and r.up.queue == 2.0
+    assert r.describe() == "up rate=57600bps; down rate=57600bps"
+    lf = r.link_faults(run_seed=9)
+    assert lf.seed == 9 and lf.down.rate_bps == 57600.0 and lf.down.queue_s == 0.5
     for bad, says in (("loss=1.5", "up.loss"), ("foo=1", "unknown fault"),
+                      ("rate=fast", "not a rate"),
                       ("loss", "KEY=VALUE"), ("jitter=abc", "not a duration"),
                       ("side.loss=1", "up or down"), ("cut=2s@0s/1s", "longer than the cut"),
                       ("", "empty"), ("loss=-1", "not a probability"),
@@ -265,10 +74,10 @@ def test_bad_faults_are_one_line_and_exit_2(tmp_path: Path) -> None:
     cfg.write_text("link:\n  faults:\n    up: {jitter: .inf}\n")
     r = _cli("fly", "--config", str(cfg), "--store", str(tmp_path / "s.sqlite"), cwd=tmp_path)
     assert r.returncode == 2 and "link.faults.up.jitter" in r.stderr and "Traceback" not in r.stderr
-    cfg.write_text("link:\n  f: {url: 'tcpout://127.0.0.1:5760', sysid: 1}\n")
-    r = _cli("fly", "--config", str(cfg), "--faults", "loss=0.1", "--store",
+    r = _cli("fly", "--no-router", "--faults", "loss=0.1", "--store",
              str(tmp_path / "s.sqlite"), cwd=tmp_path)  # fmt: skip
-    assert r.returncode == 2 and "faults need a udpin:// or udpout:// link" in r.stderr
+    assert r.returncode == 2 and "applied by the link router" in r.stderr
+    assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr
 
 
 # -- the picture's age ---------------------------------------------------------------------------
@@ -381,15 +190,8 @@ def test_an_emulated_run_through_faults_counts_rightly_or_aborts_with_a_reason(
         if not v.counted:
             assert v.reason, v  # aborted, with the reason
     s = summary(res)
-    px = s["faults"]["links"]
+    px = s["faults"]  # the router's counters per link
     for name in ("f", "e"):  # the faults really happened, both ways
         assert px[name]["down"]["lost"] > 0 and px[name]["down"]["reordered"] > 0
         assert px[name]["up"]["received"] > 0
-    assert s["faults"]["faults"] == "loss=0.1,dup=0.02,reorder=0.05,jitter=20ms"
-
-
-def test_seeded_streams_do_not_depend_on_the_process() -> None:
-    a = FaultProxy("e", ("h", 0), ("h", 0), FaultsConfig(), 11).rng("up").random()
-    b = random.Random("evade-faults:11:e:up").random()
-    assert a == b
-    assert threading.current_thread() is threading.main_thread()
+        assert "loss=0.1" in px[name]["spec"] and "jitter=20ms" in px[name]["spec"]

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
 
 from agent.mdp import Scenario
 from agent.sarsa import SarsaConfig
@@ -317,8 +317,18 @@ class LinkConfig(BaseModel):
     sim_gcs_streams: Literal["px4", "wall", "off"] = "wall"
     speed_factor: float = Field(1.0, gt=0.0, le=1000.0)  # expected K (and for --start-sim)
     signing: SigningSection | None = None  # MAVLink 2 signing (off: None)
-    # a seeded UDP proxy per link between ground station and vehicle (harness/flight/fault_proxy.py)
+    # faults the link router applies to each vehicle link (harness/config/faults.py,
+    # groundstation/link_faults.py): needs the router
     faults: FaultsConfig = FaultsConfig()
+
+    @model_validator(mode="after")
+    def _faults_need_the_router(self) -> LinkConfig:
+        if self.faults.active and not self.router:
+            raise ValueError(
+                "link.faults are applied by the link router: set link.router true "
+                "(drop --no-router) or remove the faults"
+            )
+        return self
 
 
 class EvadeConfig(BaseModel):

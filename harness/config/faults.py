@@ -1,6 +1,7 @@
 """The ``link.faults`` config section and ``--faults`` spec: per-direction loss, delay, jitter,
-duplication, reordering and cuts between ground station and vehicles (what each fault does, and
-its time base: :mod:`harness.flight.fault_proxy`, docs/link_router.md)."""
+duplication, reordering, cuts and a bandwidth limit between ground station and vehicles, applied
+by the link router (what each fault does, and its time base: :mod:`groundstation.link_faults`,
+docs/link_router.md "Faults"). :meth:`FaultsConfig.link_faults` is what the router takes."""
 
 from __future__ import annotations
 
@@ -9,6 +10,9 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from groundstation.link_faults import DirectionFaults as RouterDirectionFaults
+from groundstation.link_faults import LinkFaults, parse_rate
+
 REORDER_HOLD_MAX = 0.2
 """Wall s a datagram held back for reordering waits for a successor before it is sent."""
 
@@ -16,7 +20,9 @@ _STRICT = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=Fal
 
 
 class DirectionFaults(BaseModel):
-    """The faults of one direction. Probabilities in [0, 1]; times in wall seconds."""
+    """The faults of one direction. Probabilities in [0, 1]; times in wall seconds; ``rate`` in
+    bits per autopilot second (a telemetry radio's serialised bytes × 8; 0 = no limit) with a
+    queue of ``queue`` autopilot seconds of channel time."""
 
     model_config = _STRICT
     loss: float = Field(0.0, ge=0.0, le=1.0)
@@ -27,6 +33,8 @@ class DirectionFaults(BaseModel):
     cut: float = Field(0.0, ge=0.0, le=3600.0)
     cut_at: float = Field(0.0, ge=0.0, le=1e6)
     cut_every: float = Field(0.0, ge=0.0, le=1e6)
+    rate: float = Field(0.0, ge=0.0, le=1e10)
+    queue: float = Field(2.0, ge=0.001, le=3600.0)
 
     @model_validator(mode="after")
     def _cut_period(self) -> DirectionFaults:
@@ -39,7 +47,25 @@ class DirectionFaults(BaseModel):
     @property
     def active(self) -> bool:
         """Whether this direction changes anything."""
-        return any((self.loss, self.delay, self.jitter, self.dup, self.reorder, self.cut))
+        return any(
+            (self.loss, self.delay, self.jitter, self.dup, self.reorder, self.cut, self.rate)
+        )
+
+    def router_faults(self) -> RouterDirectionFaults:
+        """The router's form of this direction (:class:`groundstation.link_faults.
+        DirectionFaults`)."""
+        return RouterDirectionFaults(
+            loss=self.loss,
+            delay=self.delay,
+            jitter=self.jitter,
+            dup=self.dup,
+            reorder=self.reorder,
+            cut=self.cut,
+            cut_at=self.cut_at,
+            cut_every=self.cut_every,
+            rate_bps=self.rate,
+            queue_s=self.queue,
+        )
 
     def describe(self) -> str:
         """Compact text (the ``--faults`` syntax without the direction prefix)."""
@@ -51,6 +77,8 @@ class DirectionFaults(BaseModel):
         parts += [
             f"{k}={v * 1e3:g}ms" for k, v in (("delay", self.delay), ("jitter", self.jitter)) if v
         ]
+        if self.rate:
+            parts.append(f"rate={self.rate:g}bps")
         if self.cut:
             parts.append(
                 f"cut={self.cut:g}s@{self.cut_at:g}s"
@@ -71,6 +99,11 @@ class FaultsConfig(BaseModel):
     def active(self) -> bool:
         """Whether any direction has a fault (else no proxy is started)."""
         return self.up.active or self.down.active
+
+    def link_faults(self, run_seed: int) -> LinkFaults:
+        """What the link router applies (``seed`` None: the run's seed)."""
+        seed = self.seed if self.seed is not None else run_seed
+        return LinkFaults(up=self.up.router_faults(), down=self.down.router_faults(), seed=seed)
 
     def describe(self) -> str:
         """``up …; down …`` (or "none")."""
@@ -95,6 +128,8 @@ _NAMES = {
     "cut": "cut",
     "cut_at": "cut_at",
     "cut_every": "cut_every",
+    "rate": "rate",
+    "queue": "queue",
 }
 _TIMES = {"delay", "jitter", "cut", "cut_at", "cut_every"}
 _NUM = r"[0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?"
@@ -118,10 +153,11 @@ def parse_spec(spec: str) -> dict[str, Any]:
     """``--faults`` text → the ``link.faults`` mapping it sets (not yet validated).
 
     ``KEY=VALUE`` pairs separated by commas. KEY is ``loss``, ``delay``, ``jitter``, ``dup``,
-    ``reorder``, ``cut``, ``cut_at``, ``cut_every`` (both directions) or the same prefixed by
-    ``up.`` or ``down.``, or ``seed``. Probabilities as 0.2 or 20 %; durations as 30ms, 2s or
-    seconds; ``cut=2s@10s`` is a 2 s cut 10 s after the start, ``cut=2s@10s/30s`` repeats it
-    every 30 s. A later pair overrides an earlier one.
+    ``reorder``, ``cut``, ``cut_at``, ``cut_every``, ``rate``, ``queue`` (both directions) or the
+    same prefixed by ``up.`` or ``down.``, or ``seed``. Probabilities as 0.2 or 20 %; durations as
+    30ms, 2s or seconds; rates as 57600bps, 57.6kbps or 1Mbps (bits per autopilot second);
+    ``cut=2s@10s`` is a 2 s cut 10 s after the start, ``cut=2s@10s/30s`` repeats it every 30 s.
+    A later pair overrides an earlier one.
     """
     out: dict[str, Any] = {}
     if not spec.strip():
@@ -144,7 +180,7 @@ def parse_spec(spec: str) -> dict[str, Any]:
         if name not in _NAMES:
             raise FaultSpecError(
                 f"{where}: unknown fault {name!r} (known: loss, delay, jitter, "
-                "dup, reorder, cut, cut_at, cut_every)"
+                "dup, reorder, cut, cut_at, cut_every, rate, queue)"
             )
         name = _NAMES[name]
         values: dict[str, float] = {}
@@ -154,7 +190,14 @@ def parse_spec(spec: str) -> dict[str, Any]:
             values = {"cut": _time(dur, where), "cut_at": _time(at, where)}
             if every:
                 values["cut_every"] = _time(every, where)
-        elif name in _TIMES:
+        elif name == "rate":
+            try:
+                values["rate"] = parse_rate(value)
+            except ValueError:
+                raise FaultSpecError(
+                    f"{where}: {value!r} is not a rate (e.g. 57600bps, 57.6kbps, 1Mbps)"
+                ) from None
+        elif name in _TIMES or name == "queue":
             values[name] = _time(value, where)
         else:
             values[name] = _probability(value, where)

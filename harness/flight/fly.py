@@ -31,7 +31,6 @@ from groundstation.station import (
 from groundstation.tlog import record_links
 from groundstation.vehicle_link import LinkError, LinkSettings, VehicleLink
 from harness.config import EvadeConfig
-from harness.flight.fault_proxy import FaultLayer
 from harness.flight.provision import Autopilots
 from harness.flight.result import FlyResult, summary, write_entries
 from harness.inprocess.components import (
@@ -125,10 +124,9 @@ async def fly(
         learning=train,
     )
     key = cfg.link.signing.load() if cfg.link.signing else None  # ConfigError before the run
-    faults = FaultLayer({"f": cfg.link.f.url, "e": cfg.link.e.url}, cfg.link.faults, cfg.seed)
     run_id = store.start_run("fly", cfg.model_dump(), cfg.seed, via="mavlink")
     result = FlyResult(run_id)
-    f, e = _links(cfg, key, faults.urls)  # through the fault proxies when link.faults has any
+    f, e = _links(cfg, key, {"f": cfg.link.f.url, "e": cfg.link.e.url})
     gf, ge = guidance_params(cfg)
     result.run_dir = store.artefact_dir(run_id)
     if cfg.link.tlog and not cfg.link.router:  # tlog hook: <run>/f.tlog, e.tlog (tlog.py)
@@ -139,7 +137,7 @@ async def fly(
         else contextlib.nullcontext({"kind": "external"})
     )
     try:
-        with vehicles as autopilot, faults:
+        with vehicles as autopilot:
             key = autopilot.get("signing_key") or key  # --start-sim's per-run key
             autopilot = {k: v for k, v in autopilot.items() if k not in ("pid", "signing_key")}
             autopilot["signing"] = key is not None
@@ -151,6 +149,10 @@ async def fly(
                     key=key,
                     log_path=result.run_dir / "router.log",
                     tlog_dir=result.run_dir if cfg.link.tlog else None,
+                    faults=cfg.link.faults.link_faults(cfg.seed)
+                    if cfg.link.faults.active
+                    else None,
+                    speed_factor=cfg.link.speed_factor,
                 )
                 if cfg.link.router
                 else contextlib.nullcontext(None)
@@ -192,11 +194,11 @@ async def fly(
                             emergency_hold(spec.url, link.settings.sysid, key)
             if rt is not None:
                 result.router = rt.final_stats
+                result.faults = _fault_stats(rt.final_stats)
     except LinkError:
         result.status = "failed"
         raise
     finally:
-        result.faults = faults.stats()
         if train and learner is not None:
             path = store.artefact_dir(run_id) / "weights.npz"
             result.weights = str(learner.save(path, weights_meta(cfg), coder))
@@ -205,6 +207,16 @@ async def fly(
         await f.close()
         await e.close()
     return result
+
+
+def _fault_stats(router: dict[str, Any] | None) -> dict[str, Any] | None:
+    """Each link's fault counters from the router's final stats (None without faults)."""
+    out = {
+        name: st["faults"]
+        for name, st in (router or {}).items()
+        if isinstance(st, dict) and st.get("faults")
+    }
+    return out or None
 
 
 async def _watch_router(router: Any, f: VehicleLink, e: VehicleLink) -> None:

@@ -114,9 +114,10 @@ def register(sub: Subparsers) -> None:
     p.add_argument(
         "--faults",
         metavar="SPEC",
-        help="inject link faults through a seeded UDP proxy per vehicle, wall-clock times: "
-        "loss=0.2,delay=20ms,jitter=30ms,dup=5%%,reorder=5%%,cut=2s@30s[/60s],seed=N; "
-        "per direction up.KEY / down.KEY (up: to the vehicle); on top of link.faults",
+        help="link faults the router applies, seeded (times wall s, rate per autopilot s): "
+        "loss=0.2,delay=20ms,jitter=30ms,dup=5%%,reorder=5%%,cut=2s@30s[/60s],rate=57600bps,"
+        "queue=2s,seed=N; per direction up.KEY / down.KEY (up: to the vehicle); on top of "
+        "link.faults",
     )
     p.add_argument(
         "--tolerate",

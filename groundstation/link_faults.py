@@ -12,9 +12,10 @@ clock it is given (no sockets, no threads, no sleeping: the router calls
 (the router's ``time.monotonic()``); ``t0`` is that clock when the router started.
 
 * ``delay``, ``jitter``, ``cut``, ``cut_at``, ``cut_every`` and :data:`REORDER_HOLD_MAX` are
-  **wall seconds**, exactly as in ``harness/flight/fault_proxy.py``: the link between ground station
-  and autopilot is a wall-clock thing whatever the speed factor K (at K = 25 a 40 ms delay is 1 s
-  of autopilot time). Keeping them lets the harness move ``--faults`` to the router unchanged.
+  **wall seconds**, exactly as in the earlier proxy (harness/faults.py): the link between ground
+  station and autopilot is a wall-clock thing whatever the speed factor K (at K = 25 a 40 ms delay
+  is 1 s of autopilot time). Keeping them lets the harness move ``--faults`` to the router
+  unchanged.
 * ``rate_bps`` and ``queue_s`` are **autopilot time**: the channel carries ``rate_bps / 8``
   bytes per autopilot second, ``K * rate_bps / 8`` bytes per wall second, K being the route's
   ``speed_factor``. At K times the speed the autopilot sends K times the bytes per wall second,
@@ -26,7 +27,7 @@ as it crosses the wire; the router makes every frame MAVSDK sends its own datagr
 up direction has faults, as MAVSDK's own UDP socket did):
 
 1. Four random numbers are drawn, in a fixed order whatever the faults (loss, dup, reorder,
-   jitter; the stream of ``harness/flight/fault_proxy.py``, seeded by ``(seed, link name,
+   jitter; the stream of the earlier proxy (harness/faults.py), seeded by ``(seed, link name,
    direction)``): the fate of the n-th datagram is the same on every run with that seed; only the
    cut and the queue's overflow depend on when datagrams arrive.
 2. ``cut`` N s from ``cut_at`` T s after ``t0``, every ``cut_every`` P s if P > 0: dropped
@@ -61,7 +62,7 @@ from typing import Any, Generic, TypeVar
 
 REORDER_HOLD_MAX = 0.2
 """Wall s a datagram held back for reordering waits for a successor (as
-``harness/flight/fault_proxy.py``)."""
+the earlier proxy (harness/faults.py))."""
 
 QUEUE_S = 2.0
 """Default ``queue_s``: autopilot seconds of channel time the rate limit's FIFO holds."""
@@ -239,7 +240,7 @@ def parse_rate(text: str) -> float:
 
 
 def stream(seed: int, name: str, direction: str) -> random.Random:
-    """The random stream of one direction of link ``name`` (``harness/flight/fault_proxy.py``'s
+    """The random stream of one direction of link ``name`` (the earlier proxy (harness/faults.py)'s
     seeding)."""
     return random.Random(f"evade-faults:{seed}:{name}:{direction}")
 
@@ -262,7 +263,7 @@ COUNTERS = (
     "queued_max_bytes",
 )
 """A direction's counters (:meth:`FaultEngine.stats` adds ``unsent``); the names
-``harness/flight/fault_proxy.py``'s ``DirectionStats`` has mean the same here."""
+the earlier proxy (harness/faults.py)'s ``DirectionStats`` has mean the same here."""
 
 
 class FaultEngine(Generic[A]):

@@ -1,3 +1,3 @@
 """Flying through the wire: one flight session (:mod:`.fly`, :mod:`.pairs`), the vehicles it
-provisions, the fault proxy, ground truth from the vehicles' own logs (:mod:`.truth`), flight logs
+provisions, ground truth from the vehicles' own logs (:mod:`.truth`), flight logs
 and the live view."""

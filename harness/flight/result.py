@@ -28,7 +28,7 @@ class FlyResult:
     autopilot: dict[str, Any] = field(default_factory=dict)
     run_dir: Path | None = None
     faults: dict[str, Any] | None = (
-        None  # the fault proxies' counters (harness/flight/fault_proxy.py)
+        None  # the link router's fault counters per link (groundstation/link_faults.py)
     )
     pairs: int = 1
     """Vehicle pairs that flew the run (``evade fly --pairs``)."""

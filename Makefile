@@ -20,7 +20,7 @@ run: $(STAMP)
 
 TEST_WORKERS ?= 2
 
-test: $(STAMP)  # the whole suite, as CI runs it (tiers: tests/conftest.py, README "Tests")
+test: $(STAMP)  # the whole suite, as CI runs it (tiers: tests/conftest.py, docs/testing.md)
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadgroup
 
 test-fast: $(STAMP)  # the edit loop: no child process, no socket (a test that opens one fails)

@@ -16,10 +16,10 @@ Python, two autopilots over MAVLink, a Gymnasium ``step``):
    and whether the ending is *terminated* (an MDP ending: Q(s', ·) = 0) or *truncated*
    (Sarsa bootstraps from Q(s', a')).
 
-Who calls them: ``harness.fastloop.run_batch`` (inside numba), :class:`agent.episode.EpisodeAgent`
-(the Python world loop ``harness.world.World`` and the ground station
-``groundstation.station.Station``), and ``harness.gym_env.EvadeEnv.step`` (the action comes from
-outside, so it uses 2–4 only).
+Who calls them: ``harness.inprocess.fastloop.run_batch`` (inside numba),
+:class:`agent.episode.EpisodeAgent` (the Python world loop ``harness.inprocess.world.World`` and the
+ground station ``groundstation.station.Station``), and ``harness.rl.gym_env.EvadeEnv.step`` (the
+action comes from outside, so it uses 2–4 only).
 
 Random draws: only :func:`choose_action` (the policy's or ε-greedy draws) and
 :func:`begin_decision` (the attack) draw, both from the policy Generator, in that order; the same

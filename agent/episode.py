@@ -1,11 +1,11 @@
 """The decision module of one episode: observe, choose, resolve attacks, reward, learn.
 
-:class:`EpisodeAgent` is what the Python paths plug in — the world loop in ``harness.world``
-and the ground station over MAVLink. It never moves a vehicle: the caller flies one decision
-period with the desired attitude it hands out, then reports the new states and the ending it
-saw. The decision step itself is :mod:`agent.decision` (compiled, also called by the fast loop
-in ``harness.fastloop`` and by the Gymnasium env); this class only holds an episode's state
-around it, so both give the same episodes bit for bit (``tests/test_fastloop.py``).
+:class:`EpisodeAgent` is what the Python paths plug in — the world loop in
+``harness.inprocess.world`` and the ground station over MAVLink. It never moves a vehicle: the
+caller flies one decision period with the desired attitude it hands out, then reports the new states
+and the ending it saw. The decision step itself is :mod:`agent.decision` (compiled, also called by
+the fast loop in ``harness.inprocess.fastloop`` and by the Gymnasium env); this class only holds an
+episode's state around it, so both give the same episodes bit for bit (``tests/test_fastloop.py``).
 
 Order of one decision step
     1. :meth:`EpisodeAgent.start` / :meth:`EpisodeAgent.finish_step` chose a from s

@@ -192,7 +192,8 @@ class Scenario(NamedTuple):
 
 # Scenario's fields in three groups with one job each (the compiled code takes them as one
 # tuple). Only the MDP defines what a learned Q means, so only it is in the weights' fingerprint
-# (harness.components.weights_meta): moving a loiter circle for a field, or widening the entry
+# (harness.inprocess.components.weights_meta): moving a loiter circle for a field, or widening the
+# entry
 # distribution, leaves exported weights loadable.
 ENTRY_FIELDS = (
     "entry_lateral_f",

@@ -155,7 +155,7 @@ class GroundStation:
         observer: Callable[[str, GroundStation], None] | None = None,
     ) -> None:
         self.s, self.f, self.e, self.settings, self.rng = scenario, f, e, settings, rng
-        # live views (harness/live_view.py): called in the loop with "phase" after each
+        # live views (harness/flight/live_view.py): called in the loop with "phase" after each
         # transition and "sample" on each of f's telemetry samples; must return at once
         self.observer = observer
         self.agent: EpisodeAgent | None = None  # the episode's decision module (observers read)

@@ -149,7 +149,7 @@ def uses_tap(s: LinkSettings) -> bool:
     Only when a tlog or signing is asked for (``link.tlog``, ``fly --tlog``, ``link.signing``):
     measured through two real PX4 v1.16 instances at K = 5, feeding MAVSDK 4.1's ``raw://``
     connection from Python made decisions late by up to 0.3 s of autopilot time (mean 0.06 s)
-    against ≤ 0.1 s (mean 0.01 s) with MAVSDK's own socket (README "Real PX4 in the loop",
+    against ≤ 0.1 s (mean 0.01 s) with MAVSDK's own socket (docs/px4_sitl.md,
     Speed).
     """
     return s.via is None and (s.tlog is not None or s.signing is not None) and taps(s.url)

@@ -1,6 +1,6 @@
 """Shared pytest options, the test tiers and per-worker resources.
 
-Tiers (markers, registered in pyproject.toml; README's "Tests" section):
+Tiers (markers, registered in pyproject.toml; docs/testing.md):
 
 * ``process`` — starts a child process (an emulator, PX4 SITL, ``evade`` as a command, a
   worker pool); ``network`` — opens an IP socket (loopback only); ``px4`` — needs a PX4 SITL
@@ -31,11 +31,18 @@ if _WORKER.startswith("gw") and "EVADE_PX4_INSTANCE_BASE" not in os.environ:
 
 if _WORKER:
     # an xdist worker inherits the controller's terminal width (COLUMNS); evade's own output
-    # is then what a CI log gets without one (harness/terminal.py: 200 columns)
+    # is then what a CI log gets without one (harness/report/terminal.py: 200 columns)
     os.environ.pop("COLUMNS", None)
 
 FAST = os.environ.get("EVADE_TEST_FAST", "") == "1"
 IP_FAMILIES = (socket.AF_INET, socket.AF_INET6)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """The test run is an entry point: PX4s and emulators still registered at exit are stopped."""
+    from common.processes import install_cleanup
+
+    install_cleanup()
 
 
 def pytest_addoption(parser):

@@ -7,7 +7,7 @@
   signing): a local forger — the vehicle's own sysid/compid, from other ports, at a high rate
   during the entry and the decisions, to the router's vehicle side, to the emulators' own
   ports and to MAVSDK's endpoint — gets 0 episodes counted wrongly against the emulator's
-  ground truth (harness/truth.py), and the run states how many foreign frames were dropped.
+  ground truth (harness/flight/truth.py), and the run states how many foreign frames were dropped.
 * Faults in the router (groundstation/link_faults.py): the bandwidth limit paces the vehicle's
   datagrams in order and drops beyond its queue, counted in the router's own stats; up faults
   act after signing (a duplicate is the signed datagram twice). Asserted on counts, order and
@@ -116,9 +116,11 @@ def test_a_forger_gets_no_episode_counted_wrongly_with_no_flags(tmp_path) -> Non
     from common.geodesy import GeoOrigin
     from common.ports import BLOCK_API_BIND, free_port_base
     from groundstation.station import Phase, Transition
-    from harness.fly import emulated_vehicles, fly, summary
-    from harness.store import RunStore
-    from harness.truth import judge, tracks
+    from harness.flight.fly import fly
+    from harness.flight.provision import emulated_vehicles
+    from harness.flight.result import summary
+    from harness.flight.truth import judge, tracks
+    from harness.runs.store import RunStore
     from sim_bridge.px4emu.state_log import ENV
     from tests.emulated_config import emulated_evade_config
 

@@ -1,4 +1,5 @@
-"""harness.px4 against the real PX4 v1.16.0 SITL build: locate, boot (SIH), params, stop, ULog.
+"""harness.autopilots against the real PX4 v1.16.0 SITL build: locate, boot (SIH), params, stop,
+ULog.
 
 Skipped with a one-line reason when no PX4 is found (a failure under CI=true). Instances
 ``INSTANCE_BASE`` and ``INSTANCE_BASE + 1`` only (env ``EVADE_PX4_INSTANCE_BASE``). ~30 s.
@@ -20,25 +21,22 @@ from pathlib import Path
 
 import pytest
 
-import harness.px4.sitl as sitl_mod
-from harness.config import EvadeConfig
-from harness.px4.locate import (
+from harness.autopilots.locate import (
     DEFAULT_TARBALL,
     Px4NotFoundError,
     find_px4,
     params_metadata,
     require_px4,
 )
-from harness.px4.params import evade_params, evade_table
-from harness.px4.sitl import (
+from harness.autopilots.params import evade_params, evade_table
+from harness.autopilots.probe import Probe, failure_lines, peer_known, version_string
+from harness.autopilots.sitl import (
     Px4ParamError,
     Px4Sitl,
     Px4SitlConfig,
     Px4SitlError,
-    _failure_lines,
-    peer_known,
-    version_string,
 )
+from harness.config import EvadeConfig
 from tests.px4_helpers import (
     INSTANCE_BASE,
     instance_or_skip,
@@ -88,7 +86,7 @@ def test_locate_two_processes_unpack_at_once(tmp_path):
     tarball = _tarball()
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path), "EVADE_PX4_TARBALL": str(tarball)}
     env.pop("EVADE_PX4_DIR", None)
-    code = "from harness.px4.locate import require_px4; print(require_px4().root)"
+    code = "from harness.autopilots.locate import require_px4; print(require_px4().root)"
     procs = [
         subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env=env, stdout=subprocess.PIPE)
         for _ in range(2)
@@ -162,7 +160,7 @@ def test_version_string_and_failure_lines(tmp_path):
         "INFO x\nWARN  [health_and_arming_checks] Preflight Fail: No connection to the GCS\n"
         "WARN  [health_and_arming_checks] Preflight Fail: \x1b[33mAirspeed\x1b[0m down\n"
     )
-    lines = _failure_lines(log)
+    lines = failure_lines(log)
     assert lines[-1].endswith("Preflight Fail: Airspeed down") and len(lines) == 2
 
 
@@ -268,8 +266,10 @@ _PARENT = textwrap.dedent(
     """
     import sys
     from pathlib import Path
-    from harness.px4.locate import require_px4
-    from harness.px4.sitl import Px4Sitl, Px4SitlConfig
+    from harness.autopilots.locate import require_px4
+    from harness.autopilots.sitl import Px4Sitl, Px4SitlConfig
+    from common.processes import install_cleanup
+    install_cleanup()  # the program's entry point stops registered children on SIGTERM
     # NAV_DLL_ACT 2 (as airframe 1033): ready only if PX4 takes the probe's GCS heartbeat
     cfg = Px4SitlConfig(build=require_px4(), run_dir=Path(sys.argv[1]),
                         instances=[int(sys.argv[2])], simulator="sih",
@@ -284,7 +284,8 @@ _PARENT = textwrap.dedent(
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
 def test_killed_parent_leaves_no_px4(tmp_path, sig):
-    """SIGKILL: only PDEATHSIG is left to stop PX4; SIGTERM: the handler stops it (ULog kept)."""
+    """SIGKILL: only PDEATHSIG is left to stop PX4; SIGTERM: the handler the entry point installed
+    (:func:`common.processes.install_cleanup`) stops it (ULog kept)."""
     px4_build_or_skip()
     parent = subprocess.Popen(
         [sys.executable, "-c", _PARENT, str(tmp_path), str(instance_or_skip(1))],
@@ -314,7 +315,7 @@ def test_killed_parent_leaves_no_px4(tmp_path, sig):
 
 def test_preflight_failure_is_reported(tmp_path, monkeypatch):
     """No GCS heartbeat, NAV_DLL_ACT 2: PX4's own 'Preflight Fail' line is the reason given."""
-    monkeypatch.setattr(sitl_mod._Probe, "_heartbeat", lambda self: None)
+    monkeypatch.setattr(Probe, "_heartbeat", lambda self: None)
     cfg = Px4SitlConfig(
         build=px4_build_or_skip(),
         run_dir=tmp_path,

@@ -1,6 +1,6 @@
 """The report's numbers: learning-curve facts, the results table's fractions with intervals,
 paired comparisons on the same entries, and the wire check against in-process
-(:mod:`harness.stats` does the statistics)."""
+(:mod:`harness.report.stats` does the statistics)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from harness.report.data import ENDINGS, RunData
-from harness.stats import (
+from harness.report.stats import (
     BASELINES,
     DEFAULT_MARGIN,
     REPORTED,
@@ -106,8 +106,15 @@ def wire_comparison(data: RunData) -> dict[str, Any] | None:
     wire = data.summary.get("wire") or {}
     if not wire:
         return None
-    keys = ("seed", "speed_factor", "status", "error", "realtime_factor", "decision_lateness_s",
-            "not_counted")  # fmt: skip
+    keys = (
+        "seed",
+        "speed_factor",
+        "status",
+        "error",
+        "realtime_factor",
+        "decision_lateness_s",
+        "not_counted",
+    )
     out: dict[str, Any] = {k: wire.get(k) for k in keys}
     counted = [r for r in data.wire if r["ending"] in REPORTED]
     n_w = len(counted)

@@ -1,0 +1,346 @@
+"""``evade fly``: episodes through MAVLink with the ground station, stored like in-process runs.
+
+The ground station (:mod:`groundstation.station`) speaks only MAVLink; this module builds it
+from a config, optionally starts the emulated vehicles (``--start-sim``), writes every episode
+to the run store with ``via = mavlink`` and reports progress (episodes, endings, real-time
+factor = autopilot seconds per wall second).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from agent.episode import EpisodeAgent
+from agent.sarsa import SarsaLearner
+from agent.tiles import TileCoder
+from common.geodesy import GeoOrigin
+from groundstation.router_client import emergency_hold, routed
+from groundstation.station import (
+    GroundStation,
+    StationSettings,
+    Transition,
+    draw_entry,
+)
+from groundstation.tlog import record_links
+from groundstation.vehicle_link import LinkError, LinkSettings, VehicleLink
+from harness.config import EvadeConfig
+from harness.flight.provision import Autopilots
+from harness.flight.result import FlyResult, summary, write_entries
+from harness.inprocess.components import (
+    compile_decisions,
+    guidance_params,
+    make_learner,
+    make_policy,
+    weights_meta,
+)
+from harness.inprocess.world import EVALUATE, TRAIN, spawn_streams
+from harness.runs.store import RunStore
+
+
+def _links(
+    cfg: EvadeConfig, key: Any = None, urls: dict[str, str] | None = None
+) -> tuple[VehicleLink, VehicleLink]:
+    lk = cfg.link
+    urls = urls or {"f": lk.f.url, "e": lk.e.url}
+    origin = GeoOrigin(lk.origin.lat, lk.origin.lon, lk.origin.alt)
+
+    def settings(name: str, v: Any) -> LinkSettings:
+        return LinkSettings(
+            name,
+            urls[name],
+            v.sysid,
+            connect_timeout=lk.connect_timeout,
+            command_timeout=lk.command_timeout,
+            retries=lk.command_retries,
+            link_timeout=lk.link_timeout,
+            signing=key,
+        )
+
+    return VehicleLink(settings("f", lk.f), origin), VehicleLink(settings("e", lk.e), origin)
+
+
+def station_settings(cfg: EvadeConfig) -> StationSettings:
+    """The ground station's timing from the config."""
+    lk = cfg.link
+    return StationSettings(
+        decision_period=cfg.episode.decision_period,
+        setpoint_rate=lk.setpoint_rate,
+        telemetry_rate=lk.telemetry_rate,
+        offboard_warmup=lk.offboard_warmup,
+        entry=lk.entry,
+        entry_delay_max=lk.entry_delay_max,
+        loiter_tolerance=lk.loiter_tolerance,
+        phase_timeout=lk.phase_timeout,
+        speed_factor=lk.speed_factor,
+        link_timeout=lk.link_timeout,
+        entry_tolerance=lk.entry_tolerance,
+        max_picture_age=lk.max_picture_age,
+    )
+
+
+async def fly(
+    cfg: EvadeConfig,
+    *,
+    policy: str,
+    episodes: int,
+    store: RunStore,
+    train: bool = False,
+    coder: TileCoder | None = None,
+    learner: SarsaLearner | None = None,
+    on_episode: Callable[[FlyResult], None] | None = None,
+    log: Callable[[Transition], None] | None = None,
+    autopilots: Autopilots | None = None,
+    observer: Callable[[str, GroundStation], None] | None = None,
+    stop: Callable[[], bool] | None = None,
+) -> FlyResult:
+    """Fly ``episodes`` episodes of ``policy`` (or Sarsa learning with ``train``).
+
+    ``stop``: asked before every episode; True ends the run as a cancellation does (both
+    vehicles told to hold, the run marked interrupted) — the Ctrl-C of ``evade fly``, which
+    also cancels the flight, so a cancellation lost on the way still stops it.
+
+    ``autopilots`` starts the vehicles in the run's folder (:func:`emulated_vehicles`,
+    :func:`px4_sitl_vehicles`); without it they must be running already. ``observer`` is the
+    ground station's observer hook (:class:`harness.flight.live_view.LiveView`'s ``observe``).
+    """
+    if (train or policy == "learned") and (coder is None or learner is None):
+        coder, learner = make_learner(cfg)
+    compile_decisions(cfg, policy)
+    streams = spawn_streams(cfg.seed, TRAIN if train else EVALUATE)
+    agent = EpisodeAgent(
+        cfg.scenario_tuple(),
+        streams.policy,
+        max_steps=cfg.episode.max_steps,
+        policy=None if train else make_policy(policy, cfg, coder, learner),
+        learner=learner if (train or policy == "learned") else None,
+        coder=coder if (train or policy == "learned") else None,
+        learning=train,
+    )
+    key = cfg.link.signing.load() if cfg.link.signing else None  # ConfigError before the run
+    run_id = store.start_run("fly", cfg.model_dump(), cfg.seed, via="mavlink")
+    result = FlyResult(run_id)
+    f, e = _links(cfg, key, {"f": cfg.link.f.url, "e": cfg.link.e.url})
+    gf, ge = guidance_params(cfg)
+    result.run_dir = store.artefact_dir(run_id)
+    if cfg.link.tlog and not cfg.link.router:  # tlog hook: <run>/f.tlog, e.tlog (tlog.py)
+        record_links(result.run_dir, f, e)
+    vehicles = (
+        autopilots(result.run_dir)
+        if autopilots is not None
+        else contextlib.nullcontext({"kind": "external"})
+    )
+    try:
+        with vehicles as autopilot:
+            key = autopilot.get("signing_key") or key  # --start-sim's per-run key
+            autopilot = {k: v for k, v in autopilot.items() if k not in ("pid", "signing_key")}
+            autopilot["signing"] = key is not None
+            result.autopilot = autopilot
+            store.set_autopilot(run_id, autopilot)
+            router = (
+                routed(
+                    [f, e],
+                    key=key,
+                    log_path=result.run_dir / "router.log",
+                    tlog_dir=result.run_dir if cfg.link.tlog else None,
+                    faults=cfg.link.faults.link_faults(cfg.seed)
+                    if cfg.link.faults.active
+                    else None,
+                    speed_factor=cfg.link.speed_factor,
+                )
+                if cfg.link.router
+                else contextlib.nullcontext(None)
+            )
+            with router as rt:
+                watch = (
+                    asyncio.get_running_loop().create_task(_watch_router(rt, f, e))
+                    if rt is not None
+                    else None
+                )
+                try:
+                    await _fly_episodes(
+                        cfg,
+                        result,
+                        store,
+                        f,
+                        e,
+                        gf,
+                        ge,
+                        streams,
+                        agent,
+                        policy=policy,
+                        episodes=episodes,
+                        train=train,
+                        log=log,
+                        on_episode=on_episode,
+                        observer=observer,
+                        stop=stop,
+                    )
+                except (asyncio.CancelledError, KeyboardInterrupt):
+                    result.status = "interrupted"
+                    await _hold_both(f, e)  # while the vehicles still run
+                    raise
+                finally:
+                    if watch is not None:
+                        watch.cancel()
+                    if rt is not None and not rt.alive and not rt.final_stats:
+                        for link, spec in zip((f, e), rt.routes, strict=True):
+                            emergency_hold(spec.url, link.settings.sysid, key)
+            if rt is not None:
+                result.router = rt.final_stats
+                result.faults = _fault_stats(rt.final_stats)
+    except LinkError:
+        result.status = "failed"
+        raise
+    finally:
+        if train and learner is not None:
+            path = store.artefact_dir(run_id) / "weights.npz"
+            result.weights = str(learner.save(path, weights_meta(cfg), coder))
+        store.finish_run(run_id, result.status, summary(result))
+        write_entries(result.run_dir, result)
+        await f.close()
+        await e.close()
+    return result
+
+
+def _fault_stats(router: dict[str, Any] | None) -> dict[str, Any] | None:
+    """Each link's fault counters from the router's final stats (None without faults)."""
+    out = {
+        name: st["faults"]
+        for name, st in (router or {}).items()
+        if isinstance(st, dict) and st.get("faults")
+    }
+    return out or None
+
+
+async def _watch_router(router: Any, f: VehicleLink, e: VehicleLink) -> None:
+    """When the link router dies mid-run: both links fail with the reason at once (the
+    episode aborts, not counted; the run stops, and the vehicles are sent to hold)."""
+    reason = await router.watch()
+    if reason:
+        for link in (f, e):
+            if link.failure is None:
+                link.failure = LinkError(f"{link.where()}: {reason}")
+
+
+async def _fly_episodes(
+    cfg: EvadeConfig,
+    result: FlyResult,
+    store: RunStore,
+    f: VehicleLink,
+    e: VehicleLink,
+    gf: Any,
+    ge: Any,
+    streams: Any,
+    agent: EpisodeAgent,
+    *,
+    policy: str,
+    episodes: int,
+    train: bool,
+    log: Callable[[Transition], None] | None,
+    on_episode: Callable[[FlyResult], None] | None,
+    observer: Callable[[str, GroundStation], None] | None = None,
+    stop: Callable[[], bool] | None = None,
+) -> None:
+    """Connect, set up both vehicles and fly the episodes into ``result`` and the store."""
+    run_id = result.run_id
+    async with asyncio.TaskGroup() as tg:  # both links; the first failure cancels the other
+        tg.create_task(f.connect())
+        tg.create_task(e.connect())
+    gs = GroundStation(
+        cfg.scenario_tuple(),
+        f,
+        e,
+        guidance_f=gf,
+        guidance_e=ge,
+        settings=station_settings(cfg),
+        rng=streams.entry,
+        log=log,
+        observer=observer,
+    )
+    entries = draw_entries(cfg, streams.entry, episodes)
+    await gs.setup()
+    t_wall, t_ap = time.monotonic(), f.tel.time or 0.0
+    phase = "train" if train else "test"
+    name = "sarsa" if train else policy
+    aborts = 0
+    for i in range(episodes):
+        if stop is not None and stop():
+            raise asyncio.CancelledError  # fly() holds both vehicles, marks the run interrupted
+        ep = await gs.run_episode(agent, entries[i])
+        st = ep.stats
+        store.add_episodes(
+            run_id,
+            phase=phase,
+            policy=name,
+            seed=cfg.seed,
+            first=i,
+            ending=np.array([int(st.ending)]),
+            steps=np.array([st.steps]),
+            ret=np.array([st.ret]),
+            mean_q=np.array([st.mean_q]),
+            sim_time=np.array([st.sim_time]),
+            via="mavlink",
+        )
+        result.episodes.append(ep)
+        result.indices.append(i)
+        result.pair_of.append(0)
+        result.autopilot_s = (f.tel.time or 0.0) - t_ap
+        result.wall_s = time.monotonic() - t_wall
+        if on_episode is not None:
+            on_episode(result)
+        if not ep.stats.ending.counted:  # LINK_LOST / ABORT (agent.mdp.is_counted)
+            aborts += 1
+            for link in (f, e):  # no link without its router: the run stops here
+                if link.failure is not None and "link router died" in str(link.failure):
+                    raise link.failure
+            if aborts > cfg.link.max_aborts:
+                raise LinkError(
+                    f"{aborts} episodes in a row aborted; last: {ep.transitions[-1].detail}"
+                )
+            await _recover(gs, f, e, cfg)
+        else:
+            aborts = 0
+
+
+def draw_entries(
+    cfg: EvadeConfig, rng: np.random.Generator, episodes: int
+) -> list[tuple[float, ...]]:
+    """Every episode's start, drawn up front in episode order from the run's entry stream:
+    episode k starts from the k-th draw whichever pair flies it and whatever aborted before."""
+    s = cfg.scenario_tuple()
+    return [draw_entry(rng, s, cfg.link.entry) for _ in range(episodes)]
+
+
+async def _recover(gs: GroundStation, f: VehicleLink, e: VehicleLink, cfg: EvadeConfig) -> None:
+    """After a lost link or a stuck phase: wait for both links, then set up again.
+
+    Setup is idempotent: a vehicle that kept flying just gets its mission re-uploaded and
+    goes back to its loiter circle; one that rebooted is armed and launched again.
+    """
+    for link in (f, e):  # fresh samples show whether the autopilot clock restarted
+        await link.wait_samples(3, cfg.link.connect_timeout)
+    gs.acknowledge_reboots()
+    await gs.setup()
+
+
+async def _hold_both(f: VehicleLink, e: VehicleLink) -> None:
+    """Ctrl-C: both vehicles to AUTO.LOITER, each within a few seconds."""
+    for link in (f, e):
+        try:
+            async with asyncio.timeout(5.0):
+                if link.tel.mode == "OFFBOARD":
+                    await link.stop_offboard()  # MAVSDK puts it in AUTO.LOITER
+                else:
+                    await link.hold()
+        except Exception as exc:  # Ctrl-C path: report it, go on with the other vehicle
+            print(
+                f"warning: {link.where()}: could not command Hold: {type(exc).__name__}: {exc}",
+                file=sys.stderr,
+            )

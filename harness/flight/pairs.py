@@ -1,0 +1,157 @@
+"""``evade fly --pairs P``: one run's episodes flown by P independent (f, e) vehicle pairs.
+
+Each pair is two emulated PX4s in their own ``python -m sim_bridge`` process on their own port
+block (PX4 conventions inside the pair: f sysid 1 on the block's API port, e sysid 2 on the next;
+pair 0 keeps the config's ports, pairs 1… get free blocks from :func:`common.ports.
+free_port_blocks`) and one ground station (:class:`groundstation.station.GroundStation`) with
+its own two MAVSDK instances. The pairs' ground stations run either all in this process's event
+loop (``stations="loop"``) or each in a process of its own (``stations="process"``).
+
+Episodes are handed out one at a time to whichever pair is free, but every episode's start is
+drawn up front in episode order from the run's entry stream
+(:func:`harness.flight.fly.draw_entries`): episode k starts from the same drawn entry whatever P is,
+and the store gets episode k under number k, once. Only this process writes the store. What P does
+not keep equal: anything the wire itself makes different (timing, hence endings), and the random
+policy's draws (each pair has its own policy stream; pair 0's is the P = 1 run's).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Callable
+from pathlib import Path
+
+from agent.sarsa import SarsaLearner
+from agent.tiles import TileCoder
+from groundstation.station import Transition
+from groundstation.vehicle_link import LinkError
+from harness.config import EvadeConfig
+from harness.flight.fly import draw_entries
+from harness.flight.pair import (
+    _Collector,
+    _tlog_dir,
+    fly_pair,
+    make_agent,
+    pair_configs,
+)
+from harness.flight.pair_processes import _in_processes
+from harness.flight.provision import EMULATED_PX4_VERSION, emulated_vehicles
+from harness.flight.result import FlyResult, summary, write_entries
+from harness.inprocess.world import EVALUATE, spawn_streams
+from harness.runs.store import RunStore
+
+STATIONS = ("loop", "process")
+"""Where the pairs' ground stations run: one event loop here, or one process per pair."""
+
+
+async def fly_pairs(
+    cfg: EvadeConfig,
+    *,
+    policy: str,
+    episodes: int,
+    store: RunStore,
+    pairs: int,
+    stations: str = "process",
+    coder: TileCoder | None = None,
+    learner: SarsaLearner | None = None,
+    on_episode: Callable[[FlyResult], None] | None = None,
+    log: Callable[[Transition], None] | None = None,
+) -> FlyResult:
+    """Fly ``episodes`` test episodes of ``policy`` with ``pairs`` emulated vehicle pairs.
+
+    Starts every pair's emulator (``<run>/emulator-<i>.log``), then the ground stations
+    (``stations``: :data:`STATIONS`). ``on_episode`` and ``log`` are called in this process
+    (``log`` only for ground stations in this loop).
+    """
+    if stations not in STATIONS:
+        raise ValueError(f"stations must be one of {STATIONS}, got {stations!r}")
+    if pairs < 1:
+        raise ValueError(f"pairs must be >= 1, got {pairs}")
+    if policy == "learned" and (coder is None or learner is None):
+        raise ValueError("--policy learned needs the coder and learner")
+    cfgs = pair_configs(cfg, pairs)
+    entries = draw_entries(cfg, spawn_streams(cfg.seed, EVALUATE).entry, episodes)
+    run_id = store.start_run("fly", cfg.model_dump(), cfg.seed, via="mavlink")
+    result = FlyResult(run_id, pairs=pairs, stations=stations)
+    run_dir = result.run_dir = store.artefact_dir(run_id)
+    collector = _Collector(cfg, result, store, policy, on_episode)
+    try:
+        with contextlib.ExitStack() as vehicles:
+            for i, c in enumerate(cfgs):
+                ap = vehicles.enter_context(
+                    emulated_vehicles(c, log_path=str(run_dir / f"emulator-{i}.log"))
+                )
+                if ap.get("pid") is not None:
+                    collector.pids["emulators"].append(ap["pid"])
+            result.autopilot = {
+                "kind": "emulated",
+                "version": EMULATED_PX4_VERSION,
+                "dynamics": cfg.dynamics.model,
+                "pairs": pairs,
+                "ports": [c.link.f.url for c in cfgs],
+            }
+            store.set_autopilot(run_id, result.autopilot)
+            try:
+                if stations == "loop":
+                    await _in_loop(cfgs, entries, policy, coder, learner, collector, log, run_dir)
+                else:
+                    await _in_processes(cfgs, entries, policy, coder, learner, collector, run_dir)
+            except (asyncio.CancelledError, KeyboardInterrupt):
+                result.status = "interrupted"
+                raise
+    except LinkError:
+        result.status = "failed"
+        raise
+    finally:
+        collector.order()
+        write_entries(run_dir, result)
+        store.finish_run(run_id, result.status, summary(result))
+    return result
+
+
+async def _in_loop(
+    cfgs: list[EvadeConfig],
+    entries: list[tuple[float, ...]],
+    policy: str,
+    coder: TileCoder | None,
+    learner: SarsaLearner | None,
+    collector: _Collector,
+    log: Callable[[Transition], None] | None,
+    run_dir: Path,
+) -> None:
+    """Every pair's ground station as a task of this event loop."""
+    todo = iter(range(len(entries)))
+    all_ready = asyncio.Event()
+
+    def ready(pair: int, wall: float) -> None:
+        collector.ready(pair, wall)
+        if len(collector.ready_at) == len(cfgs):
+            all_ready.set()
+
+    async def next_task() -> tuple[int, tuple[float, ...]] | None:
+        await all_ready.wait()  # every pair starts together: each gets the next free episode
+        k = next(todo, None)
+        return None if k is None else (k, entries[k])
+
+    tasks = [
+        asyncio.ensure_future(
+            fly_pair(
+                i,
+                c,
+                make_agent(c, policy, i, coder, learner),
+                next_task,
+                collector.done,
+                ready,
+                tlog_dir=_tlog_dir(c, run_dir, i),
+                log=log,
+            )
+        )
+        for i, c in enumerate(cfgs)
+    ]
+    try:
+        await asyncio.gather(*tasks)
+    finally:  # one pair failed (or we were cancelled): the others hold and close
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)

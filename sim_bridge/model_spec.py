@@ -1,6 +1,6 @@
 """What flight model one vehicle flies — one description for every path.
 
-The in-process world (``harness.components.make_vehicles``), the emulated PX4
+The in-process world (``harness.inprocess.components.make_vehicles``), the emulated PX4
 (:mod:`sim_bridge.px4emu`) and the HIL simulator build their vehicles from a :class:`ModelSpec`
 with :func:`build_model`, so an enemy with heading and speed noise (kinematic) or Dryden
 turbulence (JSBSim) in-process carries the same noise over the wire. A spec travels to a child

@@ -39,6 +39,7 @@ from common.ports import (
     GCS_BIND_PORT,
     GCS_PORT,
 )
+from common.processes import spawn, terminate
 from common.signing import SigningKey
 from sim_bridge.model_spec import ModelSpec
 from sim_bridge.px4emu.clock import speed_factor_from_env
@@ -361,13 +362,7 @@ class EmulatorProcess:
         env.pop(SIGNING_KEY_ENV, None)  # a key only when this config has one
         if self.config.signing_key is not None:
             env[SIGNING_KEY_ENV] = self.config.signing_key.secret.hex()
-        self.proc = subprocess.Popen(
-            cmd,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=env,
-        )
+        self.proc = spawn(cmd, stdout=subprocess.PIPE, text=True, env=env)  # common/processes.py
         # one thread reads the child's output from the first line on, so the wait for the
         # ready line is bounded by ``timeout`` even when the child prints nothing
         self._ready.clear()
@@ -408,13 +403,7 @@ class EmulatorProcess:
         """Terminate the child; its exit code."""
         if self.proc is None:
             return None
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(3.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(3.0)
+        terminate(self.proc, grace=3.0)  # its process group: SIGTERM, 3 s, SIGKILL
         if self._drain is not None:
             self._drain.join(5.0)  # the child has exited: its output ends
             self._drain = None

@@ -6,7 +6,7 @@ record per physics step while it flies to ``DIR/vehicle<sysid>.bin``: the wall c
 with, so records of two vehicles and the ground station's log can be lined up), the autopilot
 time it reports as ``time_boot_ms`` (s), the true position (X North, Y East, height, m, the
 local frame of the emulator's origin) and the PX4 custom mode. This is what a fault-injection
-run is judged against (:mod:`harness.truth`): the ground station's picture may be delayed,
+run is judged against (:mod:`harness.flight.truth`): the ground station's picture may be delayed,
 lossy or reordered, this file is not. Records are buffered (64 KiB) and flushed on stop.
 """
 

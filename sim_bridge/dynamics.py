@@ -60,13 +60,17 @@ the +-30 deg travel, alpha 8.9 deg (stall 12.6 deg):
     ==========  =============
 
 :func:`steady_thrust_for_speed` interpolates this table (the guidance's trim feed-forward).
+
+The model's value types have modules of their own and are importable from here too: the limits
+and their error (:mod:`sim_bridge.flight_envelope`), the weather (:mod:`sim_bridge.weather`), the
+JSBSim properties it reads and writes and its :class:`FullState` (:mod:`sim_bridge.jsbsim_props`).
 """
 
 from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from pathlib import Path
 from typing import Literal
 
@@ -82,13 +86,36 @@ from sim_bridge.autopilot import (
     FwAttitudeParams,
     Measurement,
 )
+from sim_bridge.flight_envelope import Envelope, FlightEnvelopeError, raise_violation
+from sim_bridge.jsbsim_props import (
+    AP_OUT_PROPS,
+    CMD_PROPS,
+    FT,
+    MEAS_PROPS,
+    SP_PROPS,
+    STATE_PROPS,
+    FullState,
+    read_full_state,
+)
+from sim_bridge.weather import TURBULENCE_TYPE, Weather
+
+__all__ = [  # the model's interface (its value types live in their own modules)
+    "AIRCRAFT",
+    "FDM_RATE_HZ",
+    "FT",
+    "PACKAGE_DIR",
+    "Envelope",
+    "FlightEnvelopeError",
+    "FullState",
+    "InnerLoops",
+    "JSBSimVehicle",
+    "Weather",
+    "steady_thrust_for_speed",
+]
 
 AIRCRAFT = "aerosonde_mini"
 PACKAGE_DIR = Path(__file__).resolve().parent
 """The folder of the model's source, aircraft/<name>/ (loaded rendered: aircraft_render)."""
-
-FT = 0.3048
-"""Metres per foot."""
 
 _DEG = math.pi / 180.0
 
@@ -108,127 +135,11 @@ def steady_thrust_for_speed(speed_mps: float) -> float:
     return float(np.interp(speed_mps, _STEADY_SPEEDS, _STEADY_THRUSTS))
 
 
-class FlightEnvelopeError(RuntimeError):
-    """The simulation produced a NaN, diverged, or left the flight envelope.
-
-    Attributes:
-        prop: the JSBSim property (or derived quantity) that failed.
-        value: its value.
-        limit: a description of the limit it violated.
-        time: simulation time, s.
-    """
-
-    def __init__(self, prop: str, value: float, limit: str, time: float) -> None:
-        super().__init__(f"{prop} = {value!r} violates {limit} at t = {time:.3f} s")
-        self.prop, self.value, self.limit, self.time = prop, value, limit, time
-
-
-@dataclass(frozen=True)
-class Envelope:
-    """Limits beyond which :meth:`JSBSimVehicle.step` raises :class:`FlightEnvelopeError`."""
-
-    min_airspeed_mps: float = 5.0
-    max_airspeed_mps: float = 40.0
-    max_abs_roll_deg: float = 85.0
-    max_abs_pitch_deg: float = 60.0
-    max_abs_alpha_deg: float = 30.0
-    max_height_change_m: float = 300.0
-    """Largest allowed |height - height at reset|, m."""
-
-
-@dataclass(frozen=True)
-class Weather:
-    """Steady wind and JSBSim turbulence for an episode.
-
-    Attributes:
-        wind_north_mps, wind_east_mps: steady wind velocity (towards North / East), m/s.
-        turbulence: ``"none"``, ``"dryden"`` (JSBSim ttMilspec, MIL-F-8785C Dryden forms) or
-            ``"tustin"`` (ttTustin, the same spectra discretised with Tustin's method).
-        severity: MIL-F-8785C probability-of-exceedance index 0..7 (JSBSim
-            ``atmosphere/turbulence/milspec/severity``: 3 light, 4 moderate, 6 severe).
-        windspeed_20ft_mps: wind speed at 20 ft AGL that scales the low-altitude intensities,
-            m/s (light 7.6, moderate 15.2, severe 22.9 in JSBSim's reference table).
-    """
-
-    wind_north_mps: float = 0.0
-    wind_east_mps: float = 0.0
-    turbulence: Literal["none", "dryden", "tustin"] = "none"
-    severity: int = 0
-    windspeed_20ft_mps: float = 7.6
-
-
-@dataclass(frozen=True)
-class FullState:
-    """Everything the bridge and MAVLink need, SI/degrees, local frame of the vehicle's origin.
-
-    Attitude in degrees (roll right-wing-down +, pitch nose-up +, yaw clockwise from North);
-    body rates p, q, r in deg/s; velocities in m/s (NED for ``vn``/``ve``/``vd``).
-    """
-
-    time: float
-    x: float
-    y: float
-    height: float
-    lat_deg: float
-    lon_deg: float
-    alt_msl_m: float
-    roll: float
-    pitch: float
-    yaw: float
-    p: float
-    q: float
-    r: float
-    airspeed: float
-    groundspeed: float
-    course: float
-    vn: float
-    ve: float
-    vd: float
-    alpha: float
-    beta: float
-    throttle: float
-
-
 def _radii(lat_deg: float) -> tuple[float, float]:
     return radii_of_curvature(lat_deg)  # the one WGS-84 definition (agent/frame.py)
 
 
-_TURB_TYPE = {"none": 0, "dryden": 3, "tustin": 4}
 InnerLoops = Literal["jsbsim", "python"]
-_MEAS_PROPS = (
-    "attitude/phi-rad",
-    "attitude/theta-rad",
-    "attitude/psi-rad",
-    "velocities/p-rad_sec",
-    "velocities/q-rad_sec",
-    "velocities/r-rad_sec",
-    "velocities/vt-fps",
-)
-_CMD_PROPS = (
-    "fcs/aileron-cmd-norm",
-    "fcs/elevator-cmd-norm",
-    "fcs/rudder-cmd-norm",
-    "fcs/throttle-cmd-norm",
-)
-_SP_PROPS = ("fcs/roll-sp-rad", "fcs/pitch-sp-rad", "fcs/throttle-sp")
-_AP_OUT_PROPS = ("ap/aileron-norm", "ap/elevator-cmd-jsbsim", "ap/rudder-norm", "ap/throttle-norm")
-"""The FCS inner loops' commands; the elevator's in JSBSim's sign (+ nose down)."""
-_STATE_PROPS = (
-    "position/lat-geod-deg",
-    "position/long-gc-deg",
-    "position/h-sl-meters",
-    "velocities/vt-fps",
-    "velocities/v-north-fps",
-    "velocities/v-east-fps",
-    "attitude/psi-deg",
-    "simulation/sim-time-sec",
-    "attitude/phi-deg",
-    "attitude/theta-deg",
-    "aero/alpha-deg",
-    "velocities/p-rad_sec",
-    "velocities/q-rad_sec",
-    "velocities/r-rad_sec",
-)
 
 
 class JSBSimVehicle:
@@ -321,7 +232,7 @@ class JSBSimVehicle:
         fdm["atmosphere/wind-east-fps"] = w.wind_east_mps / FT  # run_ic clears the wind
         if w.turbulence != "none":
             fdm["atmosphere/randomseed"] = seed
-            fdm["atmosphere/turb-type"] = _TURB_TYPE[w.turbulence]
+            fdm["atmosphere/turb-type"] = TURBULENCE_TYPE[w.turbulence]
             fdm["atmosphere/turbulence/milspec/severity"] = int(w.severity)
             fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = (
                 w.windspeed_20ft_mps / FT
@@ -337,11 +248,11 @@ class JSBSimVehicle:
         def node(name: str):
             return pm.get_node(name, False)
 
-        self._meas = [node(p) for p in _MEAS_PROPS]
-        self._cmd = [node(p) for p in _CMD_PROPS]
-        self._sp = [node(p).set_double_value for p in _SP_PROPS]
-        self._ap_out = [node(p).get_double_value for p in _AP_OUT_PROPS]
-        self._get = [node(p).get_double_value for p in _STATE_PROPS]
+        self._meas = [node(p) for p in MEAS_PROPS]
+        self._cmd = [node(p) for p in CMD_PROPS]
+        self._sp = [node(p).set_double_value for p in SP_PROPS]
+        self._ap_out = [node(p).get_double_value for p in AP_OUT_PROPS]
+        self._get = [node(p).get_double_value for p in STATE_PROPS]
         self._engaged = node("ap/engaged")  # the parameters are in the rendered model
         self._fcs = self.inner_loops == "jsbsim"  # read per episode, as the envelope is
         self._engaged.set_double_value(1.0 if self._fcs else 0.0)
@@ -495,33 +406,7 @@ class JSBSimVehicle:
 
     def full_state(self) -> FullState:
         """Attitude, body rates, air/ground speed, lat/lon/alt and more (see :class:`FullState`)."""
-        fdm = self._require()
-        s = self.state()
-        vn, ve, vd = (fdm[f"velocities/v-{a}-fps"] * FT for a in ("north", "east", "down"))
-        return FullState(
-            time=s.time,
-            x=s.x,
-            y=s.y,
-            height=s.height,
-            lat_deg=fdm["position/lat-geod-deg"],
-            lon_deg=fdm["position/long-gc-deg"],
-            alt_msl_m=fdm["position/h-sl-meters"],
-            roll=fdm["attitude/phi-deg"],
-            pitch=fdm["attitude/theta-deg"],
-            yaw=fdm["attitude/psi-deg"] % 360.0,
-            p=math.degrees(fdm["velocities/p-rad_sec"]),
-            q=math.degrees(fdm["velocities/q-rad_sec"]),
-            r=math.degrees(fdm["velocities/r-rad_sec"]),
-            airspeed=s.speed,
-            groundspeed=math.hypot(vn, ve),
-            course=s.heading,
-            vn=vn,
-            ve=ve,
-            vd=vd,
-            alpha=fdm["aero/alpha-deg"],
-            beta=fdm["aero/beta-deg"],
-            throttle=fdm["fcs/throttle-pos-norm"],
-        )
+        return read_full_state(self._require(), self.state())
 
     def property(self, name: str) -> float:
         """Any JSBSim property of the running episode (for diagnostics and tests)."""
@@ -541,7 +426,7 @@ class JSBSimVehicle:
 
     def _bad_setpoint(self, roll: float, pitch: float, thrust: float) -> None:
         t = self._get[7]()
-        for prop, value in zip(_SP_PROPS, (roll, pitch, thrust), strict=True):
+        for prop, value in zip(SP_PROPS, (roll, pitch, thrust), strict=True):
             if not math.isfinite(value):
                 raise FlightEnvelopeError(prop, value, "finite (attitude setpoint)", t)
 
@@ -549,7 +434,8 @@ class JSBSimVehicle:
         """Read the state once, check the envelope, cache the VehicleState.
 
         The common case (everything inside the envelope) is one chained comparison; only a
-        violation takes :meth:`_envelope_error`, which names the property.
+        violation takes :func:`~sim_bridge.flight_envelope.raise_violation`, which names the
+        property.
         """
         g_lat, g_lon, g_h, g_vt, g_vn, g_ve, g_psi, g_t, g_phi, g_theta, g_a, g_p, g_q, g_r = (
             self._get
@@ -568,7 +454,9 @@ class JSBSimVehicle:
             and -dh_max <= dh <= dh_max
             and math.isfinite(p + q + r)  # False for NaN and for +-inf
         ):
-            self._envelope_error(vt, phi, theta, alpha, dh, p, q, r, t)
+            raise_violation(
+                self.envelope, vt=vt, phi=phi, theta=theta, alpha=alpha, dh=dh, p=p, q=q, r=r, t=t
+            )
         if vn * vn + ve * ve > 0.01:
             course = math.degrees(math.atan2(ve, vn)) % 360.0
         else:
@@ -581,44 +469,6 @@ class JSBSimVehicle:
             course,
             t,
         )
-
-    def _envelope_error(
-        self,
-        vt: float,
-        phi: float,
-        theta: float,
-        alpha: float,
-        dh: float,
-        p: float,
-        q: float,
-        r: float,
-        t: float,
-    ) -> None:
-        """Raise :class:`FlightEnvelopeError` for the first violated limit (airspeed m/s)."""
-        env = self.envelope
-        for prop, value in (
-            ("velocities/p-rad_sec", p),
-            ("velocities/q-rad_sec", q),
-            ("velocities/r-rad_sec", r),
-        ):
-            if not math.isfinite(value):
-                raise FlightEnvelopeError(prop, value, "finite", t)
-        for prop, value, low, high in (
-            ("velocities/vt-fps (airspeed m/s)", vt, env.min_airspeed_mps, env.max_airspeed_mps),
-            ("attitude/phi-deg", phi, -env.max_abs_roll_deg, env.max_abs_roll_deg),
-            ("attitude/theta-deg", theta, -env.max_abs_pitch_deg, env.max_abs_pitch_deg),
-            ("aero/alpha-deg", alpha, -env.max_abs_alpha_deg, env.max_abs_alpha_deg),
-            (
-                "position/h-sl-meters (change since reset)",
-                dh,
-                -env.max_height_change_m,
-                env.max_height_change_m,
-            ),
-        ):
-            if not low <= value <= high:  # also False for NaN
-                limit = "finite" if not math.isfinite(value) else f"[{low}, {high}]"
-                raise FlightEnvelopeError(prop, value, limit, t)
-        raise AssertionError("_envelope_error called inside the envelope")  # pragma: no cover
 
 
 def _trim_alpha(speed_mps: float, mass_kg: float = 2.5, area_m2: float = 0.40) -> float:

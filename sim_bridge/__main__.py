@@ -187,7 +187,7 @@ def _px4_config_file(p: argparse.ArgumentParser, argv: list[str]):
 
 
 def parse_px4_args(argv: list[str] | None = None):
-    """The ``--px4`` command line as a :class:`~sim_bridge.px4sim.server.Px4SimConfig`."""
+    """The ``--px4`` command line as a :class:`~sim_bridge.px4sim.config.Px4SimConfig`."""
     argv = sys.argv[1:] if argv is None else list(argv)
     if any(a.split("=")[0] == "--config" for a in argv):
         return _px4_config_file(_parser(), argv)

@@ -106,6 +106,10 @@ class RailState:
         self._m_per_deg = (math.radians(m_lat), math.radians(m_lon))
         self.t = 0.0
 
+    def advance(self, dt: float) -> None:
+        """``dt`` s further into the stroke."""
+        self.t += dt
+
     @property
     def speed(self) -> float:
         """Carriage speed along the rail, m/s."""

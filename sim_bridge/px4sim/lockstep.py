@@ -117,5 +117,18 @@ class Lockstep:
         """A new actuator message arrived since the last step (or no wait is needed)."""
         return not self.engaged or self.received > self.consumed
 
+    def on_actuators(self, lockstep_flag: bool | None) -> None:
+        """A HIL_ACTUATOR_CONTROLS arrived; ``lockstep_flag``: its LOCKSTEP flag, which sets
+        :attr:`enabled` (None in HITL, where ``flags`` is a motor-channel bitfield)."""
+        if lockstep_flag is not None:
+            self.enabled = lockstep_flag
+        self.received += 1
+
+    def count_stall(self) -> int:
+        """A step was taken after a timeout instead of an actuator message; the stalls so far."""
+        self.stalls += 1
+        return self.stalls
+
     def stepped(self) -> None:
+        """A step was taken: the actuator messages received so far are used up."""
         self.consumed = self.received

@@ -1,0 +1,94 @@
+"""Settings of ``evade sim --px4``: N JSBSim instances as PX4's simulator (see :mod:`.instance`).
+
+Instance i listens on TCP ``base_port + i`` (or drives one flight controller over a serial port,
+HITL), starts ``i * homes_spacing_m`` east of the origin and seeds its models with child i of
+the run's seed. Rates are Hz of simulation time, rounded to whole physics steps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+from common.geodesy import GeoOrigin
+from sim_bridge.dynamics import Weather
+from sim_bridge.px4sim.actuators import ActuatorMap
+from sim_bridge.px4sim.gps import GpsNoise
+from sim_bridge.px4sim.launcher import Launcher
+from sim_bridge.px4sim.sensors import MagneticField, SensorNoise
+
+
+@dataclass(frozen=True)
+class Px4SimConfig:
+    """Settings of ``evade sim --px4`` (all instances alike except port, home and seed).
+
+    Attributes:
+        instances: N ≥ 1; instance i listens on ``base_port + i``.
+        host: listen address (loopback by default; PX4_SIM_HOSTNAME on another machine needs
+            "0.0.0.0").
+        serial, baud: HITL on a serial device instead of TCP (one instance, real time).
+        speed_factor: K ≥ 0 (0 = free-running); HITL needs 1.
+        rate_hz: physics and HIL_SENSOR rate.
+        lockstep_timeout_s: wall seconds to wait for PX4's next actuator message.
+        origin, homes_spacing_m: local frame; instance i starts ``i * homes_spacing_m`` east.
+        start_height, start_speed, start_heading: start condition (m, m/s, deg).
+        weather: steady wind and turbulence (the in-process :class:`Weather`).
+        instance_weather: instance i's weather, overriding ``weather`` (e.g. the config's
+            ``dynamics.jsbsim.f`` / ``.e``: calm for f, light Dryden turbulence for e).
+        actuator_map: PX4 outputs → model surfaces.
+        mag_field, sensor_noise, gps_noise: sensor models.
+        prearm: "launcher", "hold" or "free" (see :mod:`.instance`).
+        launcher: the catapult of ``prearm="launcher"``.
+        seed: root seed; instance i uses child i of ``SeedSequence(seed)``.
+        mag_hz, baro_hz, gps_hz, state_hz: message rates (rounded to whole steps).
+    """
+
+    instances: int = 1
+    host: str = "127.0.0.1"
+    base_port: int = 4560
+    serial: str | None = None
+    baud: int = 921600
+    speed_factor: float = 1.0
+    rate_hz: float = 250.0
+    lockstep_timeout_s: float = 1.0
+    origin: GeoOrigin = field(default_factory=GeoOrigin)
+    homes_spacing_m: float = 30.0
+    start_height: float = 100.0
+    start_speed: float = 15.0
+    start_heading: float = 0.0
+    weather: Weather = field(default_factory=Weather)
+    instance_weather: dict[int, Weather] = field(default_factory=dict)
+    actuator_map: ActuatorMap = field(default_factory=ActuatorMap)
+    mag_field: MagneticField = field(default_factory=MagneticField)
+    sensor_noise: SensorNoise = field(default_factory=SensorNoise)
+    gps_noise: GpsNoise = field(default_factory=GpsNoise)
+    prearm: Literal["launcher", "hold", "free"] = "launcher"
+    launcher: Launcher = field(default_factory=Launcher)
+    seed: int = 0
+    mag_hz: float = 125.0
+    baro_hz: float = 50.0
+    gps_hz: float = 10.0
+    state_hz: float = 50.0
+
+    def __post_init__(self) -> None:
+        if self.instances < 1:
+            raise ValueError("instances must be >= 1")
+        if self.serial is not None and self.instances != 1:
+            raise ValueError("HITL (--serial) drives one flight controller: instances must be 1")
+        if self.serial is not None and self.speed_factor != 1.0:
+            raise ValueError("HITL runs in real time: the speed factor must be 1")
+        if not (math.isfinite(self.speed_factor) and self.speed_factor >= 0.0):
+            raise ValueError(f"speed factor must be >= 0, got {self.speed_factor}")
+        if not 20.0 <= self.rate_hz <= 2000.0:
+            raise ValueError(f"rate_hz must be in [20, 2000], got {self.rate_hz}")
+        if self.prearm not in ("launcher", "hold", "free"):
+            raise ValueError(f"prearm must be 'launcher', 'hold' or 'free', got {self.prearm!r}")
+
+    def weather_of(self, index: int) -> Weather:
+        """The weather instance ``index`` flies in."""
+        return self.instance_weather.get(index, self.weather)
+
+    def every(self, hz: float) -> int:
+        """Steps between two messages of rate ``hz``."""
+        return max(1, round(self.rate_hz / hz))

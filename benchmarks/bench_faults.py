@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from common.ports import free_port_base
-from groundstation.vehicle_link import LinkError
+from groundstation.link_types import LinkError
 from harness.config import load_config, with_overrides
 from harness.config.faults import FaultsConfig, merge_spec
 from harness.flight.fly import fly

@@ -31,7 +31,7 @@ from typing import Protocol
 
 from agent.mdp import Scenario
 from common.types import VehicleState
-from groundstation.vehicle_link import LinkError
+from groundstation.link_types import LinkError
 
 
 class StalePictureError(LinkError):

@@ -45,7 +45,8 @@ from enum import Enum
 from typing import Any
 
 from common.geodesy import GeoOrigin
-from groundstation.vehicle_link import LinkError, LinkSettings, SystemSession
+from groundstation.link_types import LinkError, LinkSettings
+from groundstation.mavsdk_system import SystemSession
 
 WAIT_S = 4.0  # wall s to wait for one telemetry stream (HOME_POSITION comes at 0.5 Hz)
 MIN_SATELLITES = 6

@@ -19,7 +19,7 @@ scaled by the expected speed factor; a silent link for ``link_timeout`` wall s a
 episode (:class:`LinkLostError`), which is then marked LINK_LOST and not counted in results.
 
 Not counted either (ABORT, the reason in the transition's detail; issue 13, item 4): a state no
-aircraft can reach (:class:`~groundstation.vehicle_link.ImplausibleStateError`, from each link's
+aircraft can reach (:class:`~groundstation.link_types.ImplausibleStateError`, from each link's
 :class:`~groundstation.trust.StateCheck`), and a matched entry that put a UAV more than
 ``entry_tolerance`` m from its drawn starting point (:class:`EntryError`): such an episode
 would not start from the state the MDP drew.
@@ -31,108 +31,29 @@ import asyncio
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from enum import StrEnum
 
 import numpy as np
 
 from agent.episode import EpisodeAgent, EpisodeStats
-from agent.mdp import Ending, Scenario, bearing, check_ending, sample_entry
+from agent.mdp import Ending, Scenario, bearing, check_ending
 from common.types import DesiredAttitude, VehicleState
 from groundstation.entry_route import EntryRoute
+from groundstation.episode_types import (
+    EntryError,
+    FailsafeError,
+    LinkLostError,
+    Phase,
+    PhaseTimeoutError,
+    StationSettings,
+    Transition,
+    WireEpisode,
+    draw_entry,
+)
 from groundstation.freshness import Freshness
 from groundstation.guidance import GuidanceParams
+from groundstation.link_types import ImplausibleStateError, LinkError
 from groundstation.translator import SetpointStream
-from groundstation.vehicle_link import ImplausibleStateError, LinkError, VehicleLink
-
-
-class Phase(StrEnum):
-    """Where the ground station is in the episode process."""
-
-    SETUP = "setup"
-    MISSION_LOITER = "mission_loiter"
-    OFFBOARD = "offboard"
-    DECIDE = "decide"
-    END = "end"
-    RETURN = "return"
-    ABORT = "abort"
-
-
-class LinkLostError(LinkError):
-    """A vehicle stopped sending telemetry."""
-
-
-class FailsafeError(LinkError):
-    """The autopilot left OFFBOARD by itself (offboard loss, geofence, ...)."""
-
-
-class PhaseTimeoutError(LinkError):
-    """A phase did not complete in time (autopilot or wall-clock watchdog)."""
-
-
-class EntryError(LinkError):
-    """A UAV began the decision phase too far from its drawn entry (the episode is not counted)."""
-
-
-@dataclass(frozen=True)
-class StationSettings:
-    """Timing of the episode process. Autopilot-time seconds unless marked wall.
-
-    The one place these defaults live: ``harness.config``'s ``link`` section reads them.
-    """
-
-    decision_period: float = 1.0
-    setpoint_rate: float = 5.0  # Hz of autopilot time (PX4 needs > 2 Hz in offboard)
-    telemetry_rate: float = 10.0  # Hz of autopilot time
-    offboard_warmup: float = 1.5  # s of setpoints before the OFFBOARD switch
-    entry: str = "matched"  # "matched": the MDP's sample_entry; "loiter": a departure delay
-    entry_delay_max: float = 10.0  # "loiter": |delay| between the two UAVs' departures, s
-    loiter_tolerance: float = 0.3  # on the circle: |d − r| ≤ tolerance · r
-    phase_timeout: float = 400.0  # s in one phase before the episode is aborted
-    speed_factor: float = 1.0  # expected K, scales the wall-clock watchdogs
-    link_timeout: float = 3.0  # wall s without telemetry = link lost
-    entry_tolerance: float = 250.0  # m from the drawn start state at which DECIDE may begin
-    max_picture_age: float = 0.25  # autopilot s; older near an ending's boundary: ABORT
-
-
-@dataclass(frozen=True)
-class Transition:
-    """One logged phase change."""
-
-    time: float  # f's autopilot time, s
-    wall: float  # time.monotonic(), s
-    phase: Phase
-    detail: str = ""
-
-
-@dataclass
-class WireEpisode:
-    """One episode flown through the wire."""
-
-    stats: EpisodeStats
-    start_time: float = math.nan  # autopilot time of the episode start, s
-    transitions: list[Transition] = field(default_factory=list)
-    modes: list[tuple[str, str, str]] = field(default_factory=list)  # (vehicle, phase, mode)
-    drawn: dict[str, tuple[float, float]] = field(default_factory=dict)
-    """Matched entries: each UAV's drawn start position (x, y) m, by link name."""
-    decision_lateness: list[float] = field(default_factory=list)
-    """Per decision after the first: f's autopilot time at the decision minus the time it was
-    due, s. The telemetry period (1 / telemetry_rate) is the floor; more means the ground
-    station fell behind the autopilot (at speed factor K, a wall delay d costs K d)."""
-    entry: tuple[float, ...] | None = None
-    """The draw this episode starts from (:func:`draw_entry`): as given to
-    :meth:`GroundStation.run_episode`, else as drawn there (None if it never got that far)."""
-
-
-def draw_entry(rng: np.random.Generator, scenario: Scenario, entry: str) -> tuple[float, ...]:
-    """One episode's random start, drawn from ``rng`` as :meth:`GroundStation.run_episode`
-    would: ``matched``: :func:`agent.mdp.sample_entry`'s (fx, fy, f_heading, ex, ey,
-    e_heading, e_speed), m / deg / m/s; ``loiter``: two uniforms on [0, 1) (departure delay,
-    enemy speed). Drawing episode k's entry up front (k-th draw of one stream) gives episode k
-    the same start whichever vehicle pair flies it (``evade fly --pairs``)."""
-    if entry == "matched":
-        return tuple(float(v) for v in sample_entry(rng, scenario))
-    return (float(rng.random()), float(rng.random()))
+from groundstation.vehicle_link import VehicleLink
 
 
 class GroundStation:

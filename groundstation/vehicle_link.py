@@ -23,155 +23,23 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
-import logging
 import math
 import time
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from common.geodesy import GeoOrigin
-from common.signing import SigningKey
 from common.types import AttitudeSetpoint, VehicleState
-from groundstation.tlog import UdpTap, tapped_mavsdk, taps
+from groundstation.link_types import LinkError, LinkSettings, Telemetry
+from groundstation.mavsdk_system import (
+    open_system,
+    retry_call,
+    uses_tap,
+)
+from groundstation.tlog import UdpTap
 from groundstation.trust import Frame, StateCheck, decode
 
 T = TypeVar("T")
-
-
-log = logging.getLogger("evade.mavsdk")
-_ROUTED = False
-
-
-def route_mavsdk_logs() -> None:
-    """Send MAVSDK's own log lines to the ``evade.mavsdk`` logger instead of stdout (once)."""
-    global _ROUTED
-    if _ROUTED:
-        return
-    import mavsdk
-
-    levels = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
-
-    def handler(level: Any, message: str, file: str | None, line: int) -> bool:
-        log.log(levels.get(int(level.value), logging.INFO), "%s", message)
-        return True
-
-    mavsdk.log_subscribe(handler)
-    _ROUTED = True
-
-
-class LinkError(RuntimeError):
-    """A vehicle that did not answer or refused; the message names it and its URL."""
-
-
-class ImplausibleStateError(LinkError):
-    """Telemetry no aircraft can produce (a jump in position, height, speed or time)."""
-
-
-async def open_system(
-    s: LinkSettings,
-    where: str,
-    *,
-    trust_sysid: bool = True,
-    observe: Callable[[Frame], None] | None = None,
-) -> tuple[Any, Any]:
-    """A MAVSDK instance (ground-station component) and the first autopilot on ``s.url``.
-
-    A UDP URL's socket is the ground station's own (:class:`groundstation.tlog.UdpTap`): the
-    partner is latched on the first valid frame of ``s.sysid``'s autopilot (any sysid's
-    without ``trust_sysid``, for tools that report what they find); ``observe`` sees each frame
-    passed to MAVSDK. LinkError, naming ``where``, if the URL cannot be opened or no autopilot
-    appears within ``s.connect_timeout`` wall seconds; the instance is destroyed then.
-    """
-    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
-
-    route_mavsdk_logs()
-    conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    # tlog hook (groundstation/tlog.py): with s.tlog, the UDP link is recorded to that file
-    url, hint = s.url, "is the emulator, PX4 SITL or the Pixhawk sending to this port?"
-    if s.via is not None:  # the link router owns the vehicle side (latch, signing, tlog)
-        sdk = Mavsdk(conf)
-        url, hint = s.via, "through the link router: is the vehicle sending to its port?"
-    elif uses_tap(s):
-        sdk = tapped_mavsdk(
-            conf,
-            s.tlog,
-            sysid=s.sysid if trust_sysid else None,
-            silence=s.link_timeout,
-            observe=observe,
-            signing=s.signing,
-        )
-    elif s.signing is not None:  # MAVSDK 4.1 cannot sign: only the tap's UDP links can
-        raise LinkError(f"{where}: MAVLink signing needs a udpin:// or udpout:// URL")
-    else:
-        sdk = Mavsdk(conf)
-    try:
-        await sdk.add_any_connection(url)
-    except Exception as exc:  # the binding raises its own error types
-        sdk.destroy()
-        raise LinkError(f"{where}: cannot open the connection ({exc})") from None
-    system = await sdk.first_autopilot(timeout_s=s.connect_timeout)
-    if system is None:
-        sdk.destroy()
-        raise LinkError(f"{where}: no autopilot appeared within {s.connect_timeout:g} s ({hint})")
-    return sdk, system
-
-
-@dataclass
-class Telemetry:
-    """The latest telemetry of one vehicle (None until first received)."""
-
-    time: float | None = None  # autopilot time of the last ATTITUDE, s
-    lat: float | None = None
-    lon: float | None = None
-    alt: float | None = None  # AMSL, m
-    vn: float = 0.0  # m/s North
-    ve: float = 0.0  # m/s East
-    airspeed: float | None = None  # m/s
-    yaw: float = 0.0  # deg
-    mode: str = "UNKNOWN"  # MAVSDK FlightMode name
-    armed: bool = False
-    in_air: bool = False
-    wall: float = 0.0  # time.monotonic() of the last message
-    pos_time: float | None = None  # autopilot time (``time``) when the newest position came, s
-
-    @property
-    def complete(self) -> bool:
-        """True once time, position and airspeed have all arrived."""
-        return None not in (self.time, self.lat, self.lon, self.alt, self.airspeed)
-
-
-def uses_tap(s: LinkSettings) -> bool:
-    """Whether link ``s`` goes through the ground station's own UDP socket (groundstation/
-    tlog.py: tlog recording, partner latch, frame checks, signing) rather than MAVSDK's native
-    UDP.
-
-    Only when a tlog or signing is asked for (``link.tlog``, ``fly --tlog``, ``link.signing``):
-    measured through two real PX4 v1.16 instances at K = 5, feeding MAVSDK 4.1's ``raw://``
-    connection from Python made decisions late by up to 0.3 s of autopilot time (mean 0.06 s)
-    against ≤ 0.1 s (mean 0.01 s) with MAVSDK's own socket (docs/px4_sitl.md,
-    Speed).
-    """
-    return s.via is None and (s.tlog is not None or s.signing is not None) and taps(s.url)
-
-
-@dataclass(frozen=True)
-class LinkSettings:
-    """How to reach one vehicle and how patient to be (wall-clock seconds)."""
-
-    name: str
-    url: str
-    sysid: int
-    connect_timeout: float = 30.0
-    command_timeout: float = 10.0
-    retries: int = 3
-    backoff: float = 0.5
-    tlog: str | None = None  # record the link's MAVLink to this .tlog (groundstation/tlog.py)
-    link_timeout: float = 3.0  # wall s a latched UDP partner must be silent before a re-latch
-    signing: SigningKey | None = field(default=None, repr=False)  # sign and verify (tlog.py)
-    # MAVSDK connects here instead of ``url``: the link router's endpoint for this vehicle
-    # (``tcpout://127.0.0.1:P``, groundstation/link_router.py), which owns ``url``
-    via: str | None = None
 
 
 class VehicleLink:
@@ -555,76 +423,3 @@ class VehicleLink:
     async def download_mission(self) -> list[Any]:
         """The mission the vehicle holds, as raw mission items (retried)."""
         return list(await self._retry("mission download", self.mission.download_mission))
-
-
-async def retry_call(s: LinkSettings, where: str, what: str, call: Callable[[], Awaitable[T]]) -> T:
-    """``call()`` with ``s.command_timeout`` wall s per try, ``s.retries`` retries and an
-    exponential backoff from ``s.backoff`` s; a :class:`LinkError` naming ``what`` at the end.
-    The one retry loop of both link kinds (:class:`VehicleLink`, :class:`SystemSession`)."""
-    last: Exception | None = None
-    for attempt in range(s.retries + 1):
-        try:
-            async with asyncio.timeout(s.command_timeout):
-                return await call()
-        except TimeoutError:
-            last = TimeoutError(f"no answer within {s.command_timeout:g} s")
-        except Exception as exc:  # ActionError, MissionRawError, OffboardError, ParamError, ...
-            last = exc
-        if attempt < s.retries:
-            await asyncio.sleep(s.backoff * 2**attempt)
-    raise LinkError(f"{where}: {what} failed after {s.retries + 1} tries: {last}")
-
-
-class SystemSession:
-    """The first autopilot on one URL through its own MAVSDK instance, without the checks of
-    :meth:`VehicleLink.connect` — for tools that *report* the vehicle type, autopilot and sysid
-    instead of refusing (``evade preflight``). Plugins made by :meth:`plugin` are destroyed
-    before the Mavsdk object on exit::
-
-        async with SystemSession(settings) as session:
-            params = session.plugin(ParamAsync)
-    """
-
-    def __init__(self, settings: LinkSettings) -> None:
-        self.settings = settings
-        self.system: Any = None
-        self._sdk: Any = None
-        self._plugins: list[Any] = []
-
-    def where(self) -> str:
-        s = self.settings
-        return f"vehicle {s.name} ({s.url})"
-
-    async def __aenter__(self) -> SystemSession:
-        self._sdk, self.system = await open_system(self.settings, self.where(), trust_sysid=False)
-        return self
-
-    async def __aexit__(self, *exc: object) -> None:
-        self.close()
-
-    async def check_sysid(self) -> None:
-        """LinkError unless the autopilot has the configured sysid."""
-        sysid = await self.system.get_system_id()
-        if sysid != self.settings.sysid:
-            raise LinkError(
-                f"{self.where()}: found sysid {sysid}, configured {self.settings.sysid}"
-            )
-
-    async def retry(self, what: str, call: Callable[[], Awaitable[T]]) -> T:
-        """``call()`` with the settings' timeout and retries; LinkError naming ``what``."""
-        return await retry_call(self.settings, self.where(), what, call)
-
-    def plugin(self, cls: Callable[[Any], T]) -> T:
-        """A MAVSDK plugin of this system, destroyed with the session."""
-        p = cls(self.system)
-        self._plugins.append(p)
-        return p
-
-    def close(self) -> None:
-        """Destroy the plugins (newest first), then the Mavsdk object."""
-        for p in reversed(self._plugins):
-            p.destroy()
-        self._plugins = []
-        if self._sdk is not None:
-            self._sdk.destroy()
-            self._sdk = None

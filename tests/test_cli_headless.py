@@ -68,7 +68,7 @@ def test_version_and_help_examples(capsys: Any) -> None:
 
 
 def _fake_fly(endings: list[Ending]) -> Any:
-    from groundstation.station import Transition, WireEpisode
+    from groundstation.episode_types import Transition, WireEpisode
     from harness.flight.result import FlyResult
 
     async def fly(cfg: Any, **kw: Any) -> FlyResult:

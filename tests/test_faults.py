@@ -128,7 +128,7 @@ def test_judge_finds_an_ending_the_ground_station_got_wrong() -> None:
 
     from agent.episode import EpisodeStats
     from agent.mdp import Ending
-    from groundstation.station import Phase, Transition, WireEpisode
+    from groundstation.episode_types import Phase, Transition, WireEpisode
     from harness.flight.truth import DTYPE, Track, judge
 
     s = Scenario()

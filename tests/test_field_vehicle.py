@@ -8,8 +8,9 @@ import yaml
 
 from common.ports import free_port_base
 from groundstation import fence as gf
+from groundstation.mavsdk_system import SystemSession
 from groundstation.preflight import Status, preflight, settings_for
-from groundstation.vehicle_link import SystemSession, VehicleLink
+from groundstation.vehicle_link import VehicleLink
 from harness.cli.main import main
 from harness.config import load_config
 from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess

@@ -8,8 +8,9 @@ import asyncio
 
 import pytest
 
-from groundstation.station import Phase
-from groundstation.vehicle_link import LinkError, LinkSettings, VehicleLink
+from groundstation.episode_types import Phase
+from groundstation.link_types import LinkError, LinkSettings
+from groundstation.vehicle_link import VehicleLink
 from harness.flight.fly import fly
 from harness.flight.provision import emulated_vehicles
 from harness.runs.store import RunStore

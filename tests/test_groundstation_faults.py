@@ -7,7 +7,7 @@ import threading
 import pytest
 
 from common.ports import free_port_base
-from groundstation.station import Phase
+from groundstation.episode_types import Phase
 from harness.flight.fly import fly
 from harness.flight.provision import emulated_vehicles
 from harness.flight.result import summary
@@ -119,7 +119,8 @@ def test_mission_refused_after_mission_start_fails_fast():
     MISSION_GRACE_S of autopilot time with the reason, not after the whole phase timeout."""
     from types import SimpleNamespace
 
-    from groundstation.station import GroundStation, PhaseTimeoutError
+    from groundstation.episode_types import PhaseTimeoutError
+    from groundstation.station import GroundStation
 
     def link(name: str, mode: str) -> SimpleNamespace:
         return SimpleNamespace(tel=SimpleNamespace(mode=mode, time=0.0),

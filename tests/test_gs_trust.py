@@ -24,17 +24,17 @@ import pytest
 from agent.episode import EpisodeStats
 from agent.mdp import Ending
 from common.types import VehicleState
-from groundstation.station import (
+from groundstation.episode_types import (
     EntryError,
-    GroundStation,
     LinkLostError,
     Phase,
     StationSettings,
     Transition,
     WireEpisode,
 )
+from groundstation.link_types import ImplausibleStateError, LinkError
+from groundstation.station import GroundStation
 from groundstation.trust import Frame, PartnerFilter, StateCheck, check_frame, decode
-from groundstation.vehicle_link import ImplausibleStateError, LinkError
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
 

@@ -115,7 +115,7 @@ def test_a_forger_gets_no_episode_counted_wrongly_with_no_flags(tmp_path) -> Non
     pytest.importorskip("mavsdk.asyncio")
     from common.geodesy import GeoOrigin
     from common.ports import BLOCK_API_BIND, free_port_base
-    from groundstation.station import Phase, Transition
+    from groundstation.episode_types import Phase, Transition
     from harness.flight.fly import fly
     from harness.flight.provision import emulated_vehicles
     from harness.flight.result import summary

@@ -30,7 +30,7 @@ import yaml
 
 from agent.mdp import ACTION_NAMES, Scenario
 from common.types import VehicleState
-from groundstation.station import Phase, Transition
+from groundstation.episode_types import Phase, Transition
 from harness.flight.live_view import INBOX_CAP, NOT_COUNTED, LiveView, LiveViewError
 from tests.browser import Chromium, require_chromium
 

@@ -27,8 +27,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 from agent.mdp import Scenario
 from agent.sarsa import SarsaConfig
 from common.px4_defaults import HOME_ALT, HOME_LAT, HOME_LON
+from groundstation.episode_types import StationSettings
 from groundstation.guidance import GuidanceParams
-from groundstation.station import StationSettings
 from harness.config.faults import FaultsConfig
 from sim_bridge.kinematic import KinematicParams
 

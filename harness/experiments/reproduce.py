@@ -211,7 +211,7 @@ def wire_check(
     The emulators' UDP port block starts at ``port_base`` (f's offboard link on it, e's on the
     next; :mod:`common.ports`), default a free block from :func:`common.ports.free_port_base`.
     """
-    from groundstation.vehicle_link import LinkError
+    from groundstation.link_types import LinkError
     from harness.flight.fly import fly
     from harness.flight.provision import emulated_vehicles
     from harness.flight.result import summary as fly_summary

@@ -21,15 +21,12 @@ from agent.episode import EpisodeAgent
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from common.geodesy import GeoOrigin
+from groundstation.episode_types import StationSettings, Transition, draw_entry
+from groundstation.link_types import LinkError, LinkSettings
 from groundstation.router_client import emergency_hold, routed
-from groundstation.station import (
-    GroundStation,
-    StationSettings,
-    Transition,
-    draw_entry,
-)
+from groundstation.station import GroundStation
 from groundstation.tlog import record_links
-from groundstation.vehicle_link import LinkError, LinkSettings, VehicleLink
+from groundstation.vehicle_link import VehicleLink
 from harness.config import EvadeConfig
 from harness.flight.provision import Autopilots
 from harness.flight.result import FlyResult, summary, write_entries

@@ -47,7 +47,8 @@ from pathlib import Path
 from typing import Any
 
 from agent.mdp import ACTION_NAMES, Scenario
-from groundstation.station import GroundStation, Phase, Transition
+from groundstation.episode_types import Phase, Transition
+from groundstation.station import GroundStation
 
 HOST = "127.0.0.1"
 INBOX_CAP = 4096

@@ -17,9 +17,10 @@ from agent.episode import EpisodeAgent
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from common.ports import free_port_blocks
-from groundstation.station import GroundStation, Transition, WireEpisode
+from groundstation.episode_types import Transition, WireEpisode
+from groundstation.link_types import LinkError
+from groundstation.station import GroundStation
 from groundstation.tlog import record_links
-from groundstation.vehicle_link import LinkError
 from harness.config import EvadeConfig, with_overrides
 from harness.flight.fly import _hold_both, _links, _recover, station_settings
 from harness.flight.provision import _port

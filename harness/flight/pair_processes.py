@@ -13,7 +13,7 @@ from typing import Any
 
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
-from groundstation.vehicle_link import LinkError
+from groundstation.link_types import LinkError
 from harness.config import EvadeConfig
 from harness.flight.pair import _Collector, _tlog_dir, fly_pair, make_agent
 from harness.inprocess.components import (

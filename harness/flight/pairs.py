@@ -24,8 +24,8 @@ from pathlib import Path
 
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
-from groundstation.station import Transition
-from groundstation.vehicle_link import LinkError
+from groundstation.episode_types import Transition
+from groundstation.link_types import LinkError
 from harness.config import EvadeConfig
 from harness.flight.fly import draw_entries
 from harness.flight.pair import (

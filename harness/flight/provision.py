@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from common.geodesy import GeoOrigin
-from groundstation.vehicle_link import LinkError
+from groundstation.link_types import LinkError
 from harness.config import EvadeConfig
 from harness.flight.flight_logs import collect_emulator_ulogs, emulator_log_dir
 from harness.inprocess.components import (

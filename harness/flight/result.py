@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from agent.mdp import Ending
-from groundstation.station import WireEpisode
+from groundstation.episode_types import WireEpisode
 
 
 @dataclass
@@ -63,7 +63,7 @@ class FlyResult:
 
 def write_entries(run_dir: Path, result: FlyResult) -> Path:
     """``<run>/entries.json``: each flown episode's number, pair and drawn start
-    (:func:`groundstation.station.draw_entry`), in episode order."""
+    (:func:`groundstation.episode_types.draw_entry`), in episode order."""
 
     r = result
     index = r.indices if len(r.indices) == len(r.episodes) else range(len(r.episodes))

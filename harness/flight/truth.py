@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.mdp import Ending, Scenario, check_ending
-from groundstation.station import WireEpisode
+from groundstation.episode_types import WireEpisode
 from sim_bridge.px4emu.state_log import RECORD, log_path
 
 DTYPE = np.dtype(

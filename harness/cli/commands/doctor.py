@@ -281,7 +281,8 @@ def _versions() -> list[tuple[str, str]]:
 async def _emulator_answers(base: int, timeout: float = 20.0) -> list[tuple[str, str]]:
     """Start two emulated PX4s on the port block at ``base``; each one's sysid over MAVSDK."""
     from common.geodesy import GeoOrigin
-    from groundstation.vehicle_link import LinkSettings, SystemSession
+    from groundstation.link_types import LinkSettings
+    from groundstation.mavsdk_system import SystemSession
     from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
     from sim_bridge.px4emu.emulator import with_ports
 
@@ -344,7 +345,7 @@ def run(args: argparse.Namespace) -> int:
         + (", ".join(devices) if devices else "none (/dev/ttyACM*, /dev/ttyUSB*)")
     )
     if not args.no_emulator:
-        from groundstation.vehicle_link import LinkError
+        from groundstation.link_types import LinkError
 
         try:
             base = args.port_base if args.port_base is not None else free_port_base()

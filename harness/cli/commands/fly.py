@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
 
     from rich.live import Live
 
-    from groundstation.vehicle_link import LinkError
+    from groundstation.link_types import LinkError
     from harness.flight.fly import fly
     from harness.flight.pairs import fly_pairs
     from harness.flight.provision import emulated_vehicles, px4_sitl_vehicles

@@ -31,7 +31,7 @@ def chosen(args: argparse.Namespace) -> list[str]:
 
 def run_async(coro: Awaitable[int]) -> int:
     """Run ``coro``; a link error (also from inside a TaskGroup) is one line, exit 2."""
-    from groundstation.vehicle_link import LinkError
+    from groundstation.link_types import LinkError
 
     try:
         return asyncio.run(coro)  # type: ignore[arg-type]
@@ -67,8 +67,8 @@ async def each_session(
     cfg: EvadeConfig, vehicles: list[str], fn: Callable[[str, Any], Awaitable[bool]]
 ) -> int:
     """Open a MAVSDK session to each vehicle in turn (sysid checked) and run ``fn``."""
+    from groundstation.mavsdk_system import SystemSession
     from groundstation.preflight import settings_for
-    from groundstation.vehicle_link import SystemSession
 
     ok = True
     for v in vehicles:

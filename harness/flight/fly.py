@@ -29,7 +29,7 @@ from groundstation.tlog import record_links
 from groundstation.vehicle_link import VehicleLink
 from harness.config import EvadeConfig
 from harness.flight.provision import Autopilots
-from harness.flight.result import FlyResult, summary, write_entries
+from harness.flight.result import FlyResult, add_episode, summary, write_entries
 from harness.inprocess.components import (
     compile_decisions,
     guidance_params,
@@ -246,7 +246,6 @@ async def _fly_episodes(
     stop: Callable[[], bool] | None = None,
 ) -> None:
     """Connect, set up both vehicles and fly the episodes into ``result`` and the store."""
-    run_id = result.run_id
     async with asyncio.TaskGroup() as tg:  # both links; the first failure cancels the other
         tg.create_task(f.connect())
         tg.create_task(e.connect())
@@ -271,23 +270,7 @@ async def _fly_episodes(
         if stop is not None and stop():
             raise asyncio.CancelledError  # fly() holds both vehicles, marks the run interrupted
         ep = await gs.run_episode(agent, entries[i])
-        st = ep.stats
-        store.add_episodes(
-            run_id,
-            phase=phase,
-            policy=name,
-            seed=cfg.seed,
-            first=i,
-            ending=np.array([int(st.ending)]),
-            steps=np.array([st.steps]),
-            ret=np.array([st.ret]),
-            mean_q=np.array([st.mean_q]),
-            sim_time=np.array([st.sim_time]),
-            via="mavlink",
-        )
-        result.episodes.append(ep)
-        result.indices.append(i)
-        result.pair_of.append(0)
+        add_episode(store, result, phase=phase, policy=name, seed=cfg.seed, k=i, pair=0, ep=ep)
         result.autopilot_s = (f.tel.time or 0.0) - t_ap
         result.wall_s = time.monotonic() - t_wall
         if on_episode is not None:

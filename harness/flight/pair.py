@@ -24,7 +24,7 @@ from groundstation.tlog import record_links
 from harness.config import EvadeConfig, with_overrides
 from harness.flight.fly import _hold_both, _links, _recover, station_settings
 from harness.flight.provision import _port
-from harness.flight.result import FlyResult
+from harness.flight.result import FlyResult, add_episode
 from harness.inprocess.components import (
     compile_decisions,
     guidance_params,
@@ -223,23 +223,17 @@ class _Collector:
         }
 
     def done(self, pair: int, k: int, ep: WireEpisode, autopilot_s: float) -> None:
-        st, r = ep.stats, self.result
-        self.store.add_episodes(
-            r.run_id,
+        r = self.result
+        add_episode(
+            self.store,
+            r,
             phase="test",
             policy=self.policy,
             seed=self.cfg.seed,
-            first=k,
-            ending=np.array([int(st.ending)]),
-            steps=np.array([st.steps]),
-            ret=np.array([st.ret]),
-            mean_q=np.array([st.mean_q]),
-            sim_time=np.array([st.sim_time]),
-            via="mavlink",
+            k=k,
+            pair=pair,
+            ep=ep,
         )
-        r.episodes.append(ep)
-        r.indices.append(k)
-        r.pair_of.append(pair)
         self.autopilot[pair] = autopilot_s
         r.autopilot_s = sum(self.autopilot.values())
         r.wall_s = time.monotonic() - min(self.ready_at.values())

@@ -13,6 +13,7 @@ import numpy as np
 
 from agent.mdp import Ending
 from groundstation.episode_types import WireEpisode
+from harness.runs.store import RunStore
 
 
 @dataclass
@@ -124,3 +125,35 @@ def summary(result: FlyResult) -> dict[str, Any]:
             if not ep.stats.ending.counted
         ],
     }
+
+
+def add_episode(
+    store: RunStore,
+    result: FlyResult,
+    *,
+    phase: str,
+    policy: str,
+    seed: int,
+    k: int,
+    pair: int,
+    ep: WireEpisode,
+) -> None:
+    """Store wire episode ``k`` (flown by ``pair``) under its number, ``via = mavlink``, and add
+    it to ``result``."""
+    st = ep.stats
+    store.add_episodes(
+        result.run_id,
+        phase=phase,
+        policy=policy,
+        seed=seed,
+        first=k,
+        ending=np.array([int(st.ending)]),
+        steps=np.array([st.steps]),
+        ret=np.array([st.ret]),
+        mean_q=np.array([st.mean_q]),
+        sim_time=np.array([st.sim_time]),
+        via="mavlink",
+    )
+    result.episodes.append(ep)
+    result.indices.append(k)
+    result.pair_of.append(pair)

@@ -72,9 +72,13 @@ def _parser() -> argparse.ArgumentParser:
         "over MAVLink (LOG_REQUEST_LIST/DATA); default: no logs",
     )
     key = p.add_mutually_exclusive_group()
-    key.add_argument("--signing-key-file", default=None, metavar="PATH",
-                     help="MAVLink 2 signing key (32 bytes or 64 hex digits) the vehicles "
-                     "start with (sets MAV_SIGN_CFG 2 unless --param sets it)")  # fmt: skip
+    key.add_argument(
+        "--signing-key-file",
+        default=None,
+        metavar="PATH",
+        help="MAVLink 2 signing key (32 bytes or 64 hex digits) the vehicles "
+        "start with (sets MAV_SIGN_CFG 2 unless --param sets it)",
+    )
     key.add_argument(
         "--signing-key-env",
         default=None,
@@ -93,18 +97,27 @@ def _px4_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--serial", default=None, metavar="DEV", help="HITL on a serial device")
     g.add_argument("--baud", type=int, default=921600)
     g.add_argument("--rate", type=float, default=250.0, help="physics / HIL_SENSOR Hz")
-    g.add_argument("--lockstep-timeout", type=float, default=1.0, metavar="S",
-                   help="wall s to wait for PX4's next HIL_ACTUATOR_CONTROLS")  # fmt: skip
+    g.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="wall s to wait for PX4's next HIL_ACTUATOR_CONTROLS",
+    )
     g.add_argument("--start-speed", type=float, default=15.0, help="m/s airspeed at start")
     g.add_argument("--start-heading", type=float, default=0.0, help="deg at start")
     g.add_argument("--wind", default="0,0", metavar="N,E", help="steady wind, m/s to N / E")
     g.add_argument("--turbulence", choices=["none", "dryden", "tustin"], default="none")
     g.add_argument("--severity", type=int, default=0, help="MIL-F-8785C index 0..7")
     g.add_argument("--windspeed-20ft", type=float, default=7.6, help="m/s, scales turbulence")
-    g.add_argument("--instance-weather", action="append", default=[],
-                   metavar="I:N,E,TURB,SEV",
-                   help="weather of instance I (overrides --wind/--turbulence/--severity), "
-                   "e.g. 1:0,0,dryden,3; once per instance")  # fmt: skip
+    g.add_argument(
+        "--instance-weather",
+        action="append",
+        default=[],
+        metavar="I:N,E,TURB,SEV",
+        help="weather of instance I (overrides --wind/--turbulence/--severity), "
+        "e.g. 1:0,0,dryden,3; once per instance",
+    )
     g.add_argument(
         "--actuator-map",
         default="",
@@ -113,10 +126,14 @@ def _px4_arguments(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--mag-field", default=None, metavar="N,E,D", help="gauss, NED")
     g.add_argument("--no-noise", action="store_true", help="exact sensor values")
-    g.add_argument("--prearm", choices=["launcher", "hold", "free"], default="launcher",
-                   help="before PX4 flies it: at rest on a catapult launcher (fired when PX4, "
-                   "armed, runs the motor up), or already flying: held level, or on PX4's "
-                   "disarmed outputs")  # fmt: skip
+    g.add_argument(
+        "--prearm",
+        choices=["launcher", "hold", "free"],
+        default="launcher",
+        help="before PX4 flies it: at rest on a catapult launcher (fired when PX4, "
+        "armed, runs the motor up), or already flying: held level, or on PX4's "
+        "disarmed outputs",
+    )
     g.add_argument("--launch-speed", type=float, default=16.0, help="catapult release m/s")
     g.add_argument("--launch-height", type=float, default=2.0, help="rail height above ground, m")
     g.add_argument("--seed", type=int, default=0)
@@ -167,8 +184,10 @@ def _px4_config_file(p: argparse.ArgumentParser, argv: list[str]):
     while k < len(others):
         flag, _, value = others[k].partition("=")
         if flag not in _WIRING:
-            p.error(f"--px4 --config FILE: {flag} belongs in the file (only {', '.join(_WIRING)} "
-                    "may be given beside it)")  # fmt: skip
+            p.error(
+                f"--px4 --config FILE: {flag} belongs in the file (only {', '.join(_WIRING)} "
+                "may be given beside it)"
+            )
         if not value:
             if k + 1 >= len(others):
                 p.error(f"{flag} needs a value")
@@ -178,9 +197,14 @@ def _px4_config_file(p: argparse.ArgumentParser, argv: list[str]):
     try:
         with open(path, encoding="utf-8") as fh:
             cfg = from_plain(Px4SimConfig, json.load(fh), "simulator")
-        conv = {"--instances": ("instances", int), "--sim-port": ("base_port", int),
-                "--speed-factor": ("speed_factor", float), "--serial": ("serial", str),
-                "--baud": ("baud", int), "--bind": ("host", str)}  # fmt: skip
+        conv = {
+            "--instances": ("instances", int),
+            "--sim-port": ("base_port", int),
+            "--speed-factor": ("speed_factor", float),
+            "--serial": ("serial", str),
+            "--baud": ("baud", int),
+            "--bind": ("host", str),
+        }
         return replace(cfg, **{conv[f][0]: conv[f][1](v) for f, v in wiring.items()})
     except (OSError, UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError is a ValueError
         p.error(f"--config {path}: {exc}")
@@ -229,23 +253,44 @@ def parse_px4_args(argv: list[str] | None = None):
             p.error(f"--instance-weather {raw!r}: TURB none|dryden|tustin, SEV 0..7")
         if not (0 <= i < a.instances and math.isfinite(wn) and math.isfinite(we)):
             p.error(f"--instance-weather {raw!r}: instance 0..{a.instances - 1}, finite wind")
-        per_instance[i] = Weather(wind_north_mps=wn, wind_east_mps=we, turbulence=turb,
-                                  severity=sev, windspeed_20ft_mps=a.windspeed_20ft)  # fmt: skip
+        per_instance[i] = Weather(
+            wind_north_mps=wn,
+            wind_east_mps=we,
+            turbulence=turb,
+            severity=sev,
+            windspeed_20ft_mps=a.windspeed_20ft,
+        )
     try:
         launcher = Launcher(speed_mps=a.launch_speed, height_m=a.launch_height)
         return Px4SimConfig(
-            instances=a.instances, host=a.bind, base_port=a.sim_port, serial=a.serial,
-            baud=a.baud, speed_factor=k, rate_hz=a.rate, lockstep_timeout_s=a.lockstep_timeout,
-            origin=_origin(p, a.origin), start_height=a.start_height,
-            start_speed=a.start_speed, start_heading=a.start_heading,
-            weather=Weather(wind_north_mps=wind_n, wind_east_mps=wind_e,
-                            turbulence=a.turbulence, severity=a.severity,
-                            windspeed_20ft_mps=a.windspeed_20ft),
-            instance_weather=per_instance, actuator_map=amap, mag_field=mag or MagneticField(),
+            instances=a.instances,
+            host=a.bind,
+            base_port=a.sim_port,
+            serial=a.serial,
+            baud=a.baud,
+            speed_factor=k,
+            rate_hz=a.rate,
+            lockstep_timeout_s=a.lockstep_timeout,
+            origin=_origin(p, a.origin),
+            start_height=a.start_height,
+            start_speed=a.start_speed,
+            start_heading=a.start_heading,
+            weather=Weather(
+                wind_north_mps=wind_n,
+                wind_east_mps=wind_e,
+                turbulence=a.turbulence,
+                severity=a.severity,
+                windspeed_20ft_mps=a.windspeed_20ft,
+            ),
+            instance_weather=per_instance,
+            actuator_map=amap,
+            mag_field=mag or MagneticField(),
             sensor_noise=SensorNoise.none() if a.no_noise else SensorNoise(),
             gps_noise=GpsNoise.none() if a.no_noise else GpsNoise(),
-            prearm=a.prearm, launcher=launcher, seed=a.seed,
-        )  # fmt: skip
+            prearm=a.prearm,
+            launcher=launcher,
+            seed=a.seed,
+        )
     except ValueError as exc:
         p.error(str(exc))
 
@@ -277,8 +322,10 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
             fail(f"bad --param {item!r} (NAME=VALUE)")
         spec = known.spec(name)
         if spec is None:
-            fail(f"--param {name}: not a parameter of the emulator (known: "
-                 f"{', '.join(known.names())})")  # fmt: skip
+            fail(
+                f"--param {name}: not a parameter of the emulator (known: "
+                f"{', '.join(known.names())})"
+            )
         if not known.set(name, params[name]):
             fail(f"--param {item}: must be a finite number in {spec.min:g}..{spec.max:g}")
     key = None
@@ -294,14 +341,24 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
     if homes is not None and len(homes) != a.vehicles:
         p.error(f"--home given {len(homes)} times for {a.vehicles} vehicles (once per vehicle)")
     return EmulatorConfig(
-        vehicles=a.vehicles, dynamics=a.dynamics, speed_factor=a.speed_factor, origin=origin,
-        bind_host=a.bind, remote_host=a.remote, api_port=a.api_port,
-        api_bind_port=a.api_bind_port, gcs_port=a.gcs_port, gcs_bind_port=a.gcs_bind_port,
-        airborne=a.airborne, start_height=a.start_height, params=params, homes=homes,
+        vehicles=a.vehicles,
+        dynamics=a.dynamics,
+        speed_factor=a.speed_factor,
+        origin=origin,
+        bind_host=a.bind,
+        remote_host=a.remote,
+        api_port=a.api_port,
+        api_bind_port=a.api_bind_port,
+        gcs_port=a.gcs_port,
+        gcs_bind_port=a.gcs_bind_port,
+        airborne=a.airborne,
+        start_height=a.start_height,
+        params=params,
+        homes=homes,
         log_dir=a.log_dir,
         signing_key=key,
         gcs_streams=a.gcs_streams,
-    )  # fmt: skip
+    )
 
 
 async def _main(config: EmulatorConfig) -> None:

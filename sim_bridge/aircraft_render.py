@@ -43,8 +43,11 @@ _PARAM = "ap/param/"
 _CONST = "ap/k/"
 _DT = "simulation/dt"
 
-_INTEGRATORS = {"ap/roll-rate-integ": "FW_RR_I", "ap/pitch-rate-integ": "FW_PR_I",
-                "ap/yaw-rate-integ": "FW_YR_I"}  # fmt: skip
+_INTEGRATORS = {
+    "ap/roll-rate-integ": "FW_RR_I",
+    "ap/pitch-rate-integ": "FW_PR_I",
+    "ap/yaw-rate-integ": "FW_YR_I",
+}
 """Rate-loop integrators and their I gains: one of gain 0 is identically 0 (PX4 v1.16
 ``src/lib/rate_control/rate_control.cpp`` ``updateIntegral`` adds ``I * error * dt``; the
 Python controller skips it), so the rendered model drops it and its terms in the output sums."""

@@ -281,8 +281,10 @@ class JSBSimVehicle:
         import jsbsim
 
         if self._root is None:
-            params = {f.name: float(getattr(self.autopilot.params, f.name)) for f in fields(
-                FwAttitudeParams)}  # fmt: skip
+            params = {
+                f.name: float(getattr(self.autopilot.params, f.name))
+                for f in fields(FwAttitudeParams)
+            }
             self._root = str(rendered_root(AIRCRAFT, params, self.fdm_rate_hz))
         fdm = jsbsim.FGFDMExec(root_dir=self._root)
         fdm.set_debug_level(0)

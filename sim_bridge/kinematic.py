@@ -94,9 +94,13 @@ def kinematic_step(
 
 @njit(cache=True)
 def kinematic_step_calm(
-    state: np.ndarray, p: KinematicParams, roll_sp: float, pitch_sp: float, thrust: float,
+    state: np.ndarray,
+    p: KinematicParams,
+    roll_sp: float,
+    pitch_sp: float,
+    thrust: float,
     dt: float,
-) -> None:  # fmt: skip
+) -> None:
     """:func:`kinematic_step` for parameters without disturbances (``heading_noise`` and
     ``speed_noise`` 0), bit for bit the same, without the Generator argument: passing one costs
     numba's dispatcher ~10 µs a call (its type is looked up through ctypes each time), more than

@@ -74,8 +74,9 @@ class ModelSpec:
         Raises:
             ValueError: on an unknown or missing key, a wrong type or a value out of range.
         """
-        _exact_keys("model", data, {"dynamics", "kinematic", "fdm_rate_hz", "inner_loops",
-                                    "weather"})  # fmt: skip
+        _exact_keys(
+            "model", data, {"dynamics", "kinematic", "fdm_rate_hz", "inner_loops", "weather"}
+        )
         kin, wea = data["kinematic"], data["weather"]
         _exact_keys("model.kinematic", kin, set(KinematicParams._fields))
         _exact_keys("model.weather", wea, {f.name for f in fields(Weather)})

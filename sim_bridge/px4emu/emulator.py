@@ -171,8 +171,17 @@ class EmulatorConfig:
             out["homes"] = [(float(x), float(y)) for x, y in data["homes"]]
         if data.get("models") is not None:
             out["models"] = tuple(ModelSpec.from_dict(m) for m in data["models"])
-        for name in ("vehicles", "api_port", "api_bind_port", "gcs_port", "gcs_bind_port",
-                     "gps_fix", "gps_satellites", "battery_remaining", "seed"):  # fmt: skip
+        for name in (
+            "vehicles",
+            "api_port",
+            "api_bind_port",
+            "gcs_port",
+            "gcs_bind_port",
+            "gps_fix",
+            "gps_satellites",
+            "battery_remaining",
+            "seed",
+        ):
             if name in data and (isinstance(data[name], bool) or not isinstance(data[name], int)):
                 raise ValueError(f"{name} must be an integer, got {data[name]!r}")
         if data.get("log_dir") is not None and not isinstance(data["log_dir"], str):
@@ -190,31 +199,45 @@ class EmulatorConfig:
             home = self.homes[i] if self.homes else (0.0, 30.0 * i)
             out.append(
                 VehicleConfig(
-                    instance=i, origin=self.origin, home=home, dynamics=self.dynamics,
-                    speed_factor=k, dt=self.dt, bind_host=self.bind_host,
-                    remote_host=self.remote_host, api_port=self.api_port + i,
-                    api_bind_port=self.api_bind_port + i, gcs_port=self.gcs_port,
-                    gcs_bind_port=self.gcs_bind_port + i, airborne=self.airborne,
-                    start_height=self.start_height, seed=self.seed,
+                    instance=i,
+                    origin=self.origin,
+                    home=home,
+                    dynamics=self.dynamics,
+                    speed_factor=k,
+                    dt=self.dt,
+                    bind_host=self.bind_host,
+                    remote_host=self.remote_host,
+                    api_port=self.api_port + i,
+                    api_bind_port=self.api_bind_port + i,
+                    gcs_port=self.gcs_port,
+                    gcs_bind_port=self.gcs_bind_port + i,
+                    airborne=self.airborne,
+                    start_height=self.start_height,
+                    seed=self.seed,
                     params={**self._sensor_params(), **self.params},
                     model=self.models[i] if self.models is not None else None,
                     log_dir=None if self.log_dir is None else os.path.join(self.log_dir, str(i)),
                     signing_key=self.signing_key,
                     gcs_streams=self.gcs_streams,
                 )
-            )  # fmt: skip
+            )
         return out
 
     def cli_args(self) -> list[str]:
         """The ``python -m sim_bridge`` arguments for this configuration."""
         o = self.origin
-        args = [
-            "--vehicles", str(self.vehicles), "--dynamics", self.dynamics,
-            "--origin", f"{o.lat},{o.lon},{o.alt}", "--bind", self.bind_host,
-            "--remote", self.remote_host, "--api-port", str(self.api_port),
-            "--api-bind-port", str(self.api_bind_port), "--gcs-port", str(self.gcs_port),
-            "--gcs-bind-port", str(self.gcs_bind_port),
-        ]  # fmt: skip
+        flags = [
+            ("--vehicles", str(self.vehicles)),
+            ("--dynamics", self.dynamics),
+            ("--origin", f"{o.lat},{o.lon},{o.alt}"),
+            ("--bind", self.bind_host),
+            ("--remote", self.remote_host),
+            ("--api-port", str(self.api_port)),
+            ("--api-bind-port", str(self.api_bind_port)),
+            ("--gcs-port", str(self.gcs_port)),
+            ("--gcs-bind-port", str(self.gcs_bind_port)),
+        ]
+        args = [arg for flag in flags for arg in flag]
         if self.speed_factor is not None:
             args += ["--speed-factor", str(self.speed_factor)]
         if self.gcs_streams != "px4":
@@ -236,8 +259,11 @@ class EmulatorConfig:
 
     def _sensor_params(self) -> dict[str, float]:
         """The simulator parameters of the sensor state that differ from the defaults."""
-        state = {"SIM_GPS_FIX": self.gps_fix, "SIM_GPS_USED": self.gps_satellites,
-                 "SIM_BAT_PCT": self.battery_remaining}  # fmt: skip
+        state = {
+            "SIM_GPS_FIX": self.gps_fix,
+            "SIM_GPS_USED": self.gps_satellites,
+            "SIM_BAT_PCT": self.battery_remaining,
+        }
         return {k: float(v) for k, v in state.items() if v != SENSOR_DEFAULTS[k]}
 
 
@@ -301,8 +327,10 @@ async def serve(config: EmulatorConfig, stop: asyncio.Event) -> None:
                 flush=True,
             )
             # what this vehicle flies, as the harness asked (tests read it back)
-            print(f"vehicle {c.sysid} model: {json.dumps(c.model_spec.to_dict())} seed "
-                  f"{c.seed}", flush=True)  # fmt: skip
+            print(
+                f"vehicle {c.sysid} model: {json.dumps(c.model_spec.to_dict())} seed {c.seed}",
+                flush=True,
+            )
         print(
             f"{READY_LINE}: {len(swarm.vehicles)} vehicles, {config.dynamics}, K={k:g}", flush=True
         )
@@ -366,8 +394,9 @@ class EmulatorProcess:
         # one thread reads the child's output from the first line on, so the wait for the
         # ready line is bounded by ``timeout`` even when the child prints nothing
         self._ready.clear()
-        self._drain = threading.Thread(target=self._drain_output, daemon=True,
-                                       name="emulator-output")  # fmt: skip
+        self._drain = threading.Thread(
+            target=self._drain_output, daemon=True, name="emulator-output"
+        )
         self._drain.start()
         deadline = time.monotonic() + self.timeout
         while time.monotonic() < deadline and self._drain.is_alive():

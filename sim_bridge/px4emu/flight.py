@@ -246,9 +246,15 @@ class FlightController:
 
     def _circle(self, s: VehicleState, t: LoiterTarget, dt: float) -> AttitudeSetpoint:
         return self.loiter_law.update(
-            s, x=t.x, y=t.y, radius=abs(t.radius), direction=1 if t.radius >= 0 else -1,
-            height=t.height, speed=self._speed(), dt=dt,
-        )  # fmt: skip
+            s,
+            x=t.x,
+            y=t.y,
+            radius=abs(t.radius),
+            direction=1 if t.radius >= 0 else -1,
+            height=t.height,
+            speed=self._speed(),
+            dt=dt,
+        )
 
     def _offboard(self, s: VehicleState, dt: float) -> AttitudeSetpoint:
         sp = self.offboard_sp

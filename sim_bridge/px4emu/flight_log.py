@@ -122,8 +122,15 @@ class FlightLogger:
     STATUSTEXT. Times are µs of the vehicle's clock (simulation time since boot).
     """
 
-    def __init__(self, log_dir: str | Path, *, sysid: int, origin: GeoOrigin,
-                 params: ParamStore, dynamics: str = "kinematic") -> None:  # fmt: skip
+    def __init__(
+        self,
+        log_dir: str | Path,
+        *,
+        sysid: int,
+        origin: GeoOrigin,
+        params: ParamStore,
+        dynamics: str = "kinematic",
+    ) -> None:
         self.log_dir = Path(log_dir)
         self.sysid = sysid
         self.origin = origin
@@ -147,10 +154,18 @@ class FlightLogger:
         self._params_version = -1
         self._home: tuple[float, float, float] | None = None
         self._home_count = 0
-        self._periodic = [(name, getattr(self, "_" + name)) for name in (
-            "vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_angular_velocity",
-            "vehicle_local_position", "vehicle_global_position", "airspeed",
-            "airspeed_validated")]  # fmt: skip
+        self._periodic = [
+            (name, getattr(self, "_" + name))
+            for name in (
+                "vehicle_attitude",
+                "vehicle_attitude_setpoint",
+                "vehicle_angular_velocity",
+                "vehicle_local_position",
+                "vehicle_global_position",
+                "airspeed",
+                "airspeed_validated",
+            )
+        ]
 
     @property
     def active(self) -> bool:
@@ -204,8 +219,10 @@ class FlightLogger:
         w.info("sys_toolchain_ver", platform.python_version())
         w.info("ver_data_format", 2, unsigned=True)
         w.info("time_ref_utc", 0)
-        w.info("sys_emulator", f"evade sim_bridge.px4emu, {self.dynamics} flight model, "
-                               f"sysid {self.sysid}")  # fmt: skip
+        w.info(
+            "sys_emulator",
+            f"evade sim_bridge.px4emu, {self.dynamics} flight model, sysid {self.sysid}",
+        )
 
     # -- data --------------------------------------------------------------------------------
     def message(self, severity: int, t_us: int, text: str) -> None:
@@ -217,8 +234,16 @@ class FlightLogger:
         """Make the next :meth:`step` look at the vehicle's state (arming, mode changed)."""
         self.next_us = 0
 
-    def step(self, t_us: int, snap, *, armed: bool, mode: FlightMode, in_air: bool,
-             terminated: bool = False) -> None:  # fmt: skip
+    def step(
+        self,
+        t_us: int,
+        snap,
+        *,
+        armed: bool,
+        mode: FlightMode,
+        in_air: bool,
+        terminated: bool = False,
+    ) -> None:
         """Log what is due at ``t_us``; ``snap()`` gives the vehicle's :class:`Snapshot`.
 
         The vehicle calls it when ``t_us >= next_us`` (after a :meth:`poke` at once): vehicle
@@ -272,19 +297,21 @@ class FlightLogger:
 
     def _vehicle_status(self, w: ULogWriter, t: int, armed: bool, nav: int) -> None:
         arming = ARMING_STATE_ARMED if armed else ARMING_STATE_DISARMED
-        w.data(self._ids["vehicle_status"], (
-            t, self._times[0], self._times[1], self._times[2], arming, nav, nav,
-            VEHICLE_TYPE_FIXED_WING, nav == NAV_STATE_TERMINATION,
-            int(self.params["MAV_TYPE"]), self.sysid & 0xFF, 1,
-        ))  # fmt: skip
+        times = (t, *self._times)  # timestamp, armed_time, takeoff_time, nav_state_timestamp
+        ids = (int(self.params["MAV_TYPE"]), self.sysid & 0xFF, 1)  # system_type, _id, component
+        # arming_state, nav_state_user_intention, nav_state, vehicle_type, failsafe
+        state = (arming, nav, nav, VEHICLE_TYPE_FIXED_WING, nav == NAV_STATE_TERMINATION)
+        w.data(self._ids["vehicle_status"], (*times, *state, *ids))
 
     def _home_position(self, w: ULogWriter, t: int, s: Snapshot) -> None:
         self._home = s.home
         self._home_count += 1
         lat, lon, alt = s.home
         x, y, h = s.home_local
-        w.data(self._ids["home_position"], (t, lat, lon, alt, x, y, -h, 0.0, True, True, True,
-                                            False, self._home_count))  # fmt: skip
+        w.data(
+            self._ids["home_position"],
+            (t, lat, lon, alt, x, y, -h, 0.0, True, True, True, False, self._home_count),
+        )
 
     def _vehicle_attitude(self, w: ULogWriter, t: int, s: Snapshot) -> None:
         q = euler_deg_to_quaternion(s.roll, s.pitch, s.yaw)
@@ -293,8 +320,7 @@ class FlightLogger:
     def _vehicle_attitude_setpoint(self, w: ULogWriter, t: int, s: Snapshot) -> None:
         roll, pitch, yaw, thrust = s.target
         q = euler_deg_to_quaternion(roll, pitch, yaw)
-        w.data(self._ids["vehicle_attitude_setpoint"],
-               (t, 0.0, *q, thrust, 0.0, 0.0, False, False))  # fmt: skip
+        w.data(self._ids["vehicle_attitude_setpoint"], (t, 0.0, *q, thrust, 0.0, 0.0, False, False))
 
     def _vehicle_angular_velocity(self, w: ULogWriter, t: int, s: Snapshot) -> None:
         """Body rates p, q, r from the Euler rates (roll and pitch differenced since the last
@@ -322,14 +348,17 @@ class FlightLogger:
         self._prev_vel = (t, s.vn, s.ve, s.vd)
         o = self.origin
         heading = math.radians((s.yaw + 180.0) % 360.0 - 180.0)
-        w.data(self._ids["vehicle_local_position"], (
-            t, t, 0, o.lat, o.lon, s.x, s.y, -s.height, s.vn, s.ve, s.vd, s.vd, ax, ay, az,
-            heading, o.alt, True, True, True, True, True, True,
-        ))  # fmt: skip
+        ref = (t, t, 0, o.lat, o.lon)  # timestamp, timestamp_sample, ref_timestamp, ref_lat/lon
+        # x, y, z; vx, vy, vz; z_deriv; ax, ay, az (NED, m, m/s, m/s²)
+        ned = (s.x, s.y, -s.height, s.vn, s.ve, s.vd, s.vd, ax, ay, az)
+        valid = (True,) * 6  # xy_valid, z_valid, v_xy_valid, v_z_valid, xy_global, z_global
+        w.data(self._ids["vehicle_local_position"], (*ref, *ned, heading, o.alt, *valid))
 
     def _vehicle_global_position(self, w: ULogWriter, t: int, s: Snapshot) -> None:
-        w.data(self._ids["vehicle_global_position"],
-               (t, t, s.lat, s.lon, s.alt_amsl, True, True, False))  # fmt: skip
+        w.data(
+            self._ids["vehicle_global_position"],
+            (t, t, s.lat, s.lon, s.alt_amsl, True, True, False),
+        )
 
     def _airspeed(self, w: ULogWriter, t: int, s: Snapshot) -> None:
         w.data(self._ids["airspeed"], (t, t, s.airspeed, s.airspeed, 1.0))

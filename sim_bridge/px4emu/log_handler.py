@@ -100,8 +100,9 @@ class LogHandler:
         send: sends one message on the link.
     """
 
-    def __init__(self, log_dir: str | Path | None,
-                 send: Callable[[mavlink.MAVLink_message], None]) -> None:  # fmt: skip
+    def __init__(
+        self, log_dir: str | Path | None, send: Callable[[mavlink.MAVLink_message], None]
+    ) -> None:
         self.log_dir = Path(log_dir) if log_dir is not None else None
         self._send = send
         self.state = State.IDLE
@@ -228,8 +229,9 @@ class LogHandler:
                 self.state = State.IDLE
                 return
             n = len(data)
-            self._send(R.MAVLink_log_data_message(self._id, self._offset, n,
-                                                  data + bytes(CHUNK - n)))  # fmt: skip
+            self._send(
+                R.MAVLink_log_data_message(self._id, self._offset, n, data + bytes(CHUNK - n))
+            )
             self.sent_data += 1
             self._offset += n
             self._finished = self._offset >= self._size

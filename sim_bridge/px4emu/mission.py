@@ -5,13 +5,13 @@ MISSION_ACK(ACCEPTED); as PX4's ``_int_mode`` (false at boot, then following the
 item or request type) the request is MISSION_REQUEST until the partner has used the int messages,
 and a MISSION_ACK(UNSUPPORTED) from the partner during an upload (MAVSDK's answer to a
 MISSION_REQUEST) switches the request type and asks again. A stored mission is then checked for
-MIS_TKO_LAND_REQ (:func:`feasibility`): the upload is ACCEPTED either way, as PX4's, but an
-infeasible mission cannot be started. As PX4, while an upload is running the current request is
-re-sent after 250 ms without an answer (``MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT``), and the
-transfer is abandoned after 5 s of silence (``MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT``). An item
-one behind the expected one is taken as a duplicate and ignored; any other wrong sequence number
-ends the transfer with MAV_MISSION_INVALID_SEQUENCE. Items are checked on arrival: unsupported
-commands get MAV_MISSION_UNSUPPORTED, unsupported frames MAV_MISSION_UNSUPPORTED_FRAME,
+MIS_TKO_LAND_REQ (:func:`.mission_control.feasibility`): the upload is ACCEPTED either way, as
+PX4's, but an infeasible mission cannot be started. As PX4, while an upload is running the current
+request is re-sent after 250 ms without an answer (``MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT``), and
+the transfer is abandoned after 5 s of silence (``MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT``). An
+item one behind the expected one is taken as a duplicate and ignored; any other wrong sequence
+number ends the transfer with MAV_MISSION_INVALID_SEQUENCE. Items are checked on arrival:
+unsupported commands get MAV_MISSION_UNSUPPORTED, unsupported frames MAV_MISSION_UNSUPPORTED_FRAME,
 latitude/longitude out of range MAV_MISSION_INVALID_PARAM5_X / 6_Y; the stored mission is replaced
 only when the whole upload succeeds.
 
@@ -82,8 +82,13 @@ SUPPORTED_FRAMES = frozenset(
         mavlink.MAV_FRAME_MISSION,
     }
 )
-_POSITIONLESS = frozenset({mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
-                           mavlink.MAV_CMD_DO_LAND_START})  # fmt: skip
+_POSITIONLESS = frozenset(
+    {
+        mavlink.MAV_CMD_DO_CHANGE_SPEED,
+        mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+        mavlink.MAV_CMD_DO_LAND_START,
+    }
+)
 
 
 @dataclass(frozen=True)
@@ -290,8 +295,11 @@ class MissionManager:
         # false and follows the partner's last MISSION_ITEM(_INT)/MISSION_REQUEST(_INT). MAVSDK
         # answers a MISSION_REQUEST with MISSION_ACK(UNSUPPORTED), on which PX4 toggles
         # _int_mode and asks again (handle_mission_ack, see :meth:`handle`)
-        cls = (mavlink.MAVLink_mission_request_int_message if self.int_mode
-               else mavlink.MAVLink_mission_request_message)  # fmt: skip
+        cls = (
+            mavlink.MAVLink_mission_request_int_message
+            if self.int_mode
+            else mavlink.MAVLink_mission_request_message
+        )
         self._send(cls(*self._partner, self._seq, self._type))
         self._last_sent = now
 
@@ -317,11 +325,20 @@ class MissionManager:
             return False
         self._buffer.append(
             MissionItem(
-                seq, int(msg.frame), int(msg.command), int(msg.autocontinue),
-                float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4),
-                x, y, float(msg.z), self._type,
+                seq=seq,
+                frame=int(msg.frame),
+                command=int(msg.command),
+                autocontinue=int(msg.autocontinue),
+                param1=float(msg.param1),
+                param2=float(msg.param2),
+                param3=float(msg.param3),
+                param4=float(msg.param4),
+                x=x,
+                y=y,
+                z=float(msg.z),
+                mission_type=self._type,
             )
-        )  # fmt: skip
+        )
         self._seq += 1
         if self._seq < self._count:
             self._request(now)
@@ -369,15 +386,26 @@ class MissionManager:
         it = items[seq]
         current = int(mtype == 0 and seq == self.current)
         if as_int:
-            out = mavlink.MAVLink_mission_item_int_message(
-                *partner, seq, it.frame, it.command, current, it.autocontinue,
-                it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mtype,
-            )  # fmt: skip
+            cls, x, y = mavlink.MAVLink_mission_item_int_message, it.x, it.y
         else:
-            out = mavlink.MAVLink_mission_item_message(
-                *partner, seq, it.frame, it.command, current, it.autocontinue,
-                it.param1, it.param2, it.param3, it.param4, it.lat, it.lon, it.z, mtype,
-            )  # fmt: skip
+            cls, x, y = mavlink.MAVLink_mission_item_message, it.lat, it.lon
+        out = cls(
+            target_system=partner[0],
+            target_component=partner[1],
+            seq=seq,
+            frame=it.frame,
+            command=it.command,
+            current=current,
+            autocontinue=it.autocontinue,
+            param1=it.param1,
+            param2=it.param2,
+            param3=it.param3,
+            param4=it.param4,
+            x=x,
+            y=y,
+            z=it.z,
+            mission_type=mtype,
+        )
         send(out)
         return True
 
@@ -416,45 +444,3 @@ def _deg_e7(value: float) -> int:
     if not math.isfinite(v):
         return 2**31  # out of the int32 range on purpose; rejected by _check
     return int(round(v * 1e7))
-
-
-_TAKEOFFS = frozenset({mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_VTOL_TAKEOFF})
-LAND_REQUIRED = "Mission rejected: Landing waypoint/pattern required."
-
-
-def feasibility(items: list[MissionItem], takeoff_land_req: int, landed: bool) -> str | None:
-    """PX4 v1.16's MIS_TKO_LAND_REQ check of a fixed-wing mission, or None if it passes.
-
-    ``navigator/MissionFeasibility/FeasibilityChecker.cpp`` ``checkTakeoffLandAvailable``: 0 no
-    requirement, 1 a takeoff, 2 a landing, 3 both, 4 both or neither, 5 both or neither on the
-    ground and a landing in the air. Returns PX4's STATUSTEXT for a failed check. A takeoff is
-    NAV_TAKEOFF/VTOL_TAKEOFF; a fixed-wing landing is a NAV_LAND whose previous item is a
-    NAV_WAYPOINT (``checkFixedWindLandApproach``: the approach entrance; the glide slope against
-    FW_LND_ANG is not checked here). PX4 runs it when a mission is uploaded and at mission
-    activation, not when the parameter changes.
-    """
-    has_takeoff = any(it.command in _TAKEOFFS for it in items)
-    landing = any(
-        it.command == mavlink.MAV_CMD_NAV_LAND and i > 0
-        and items[i - 1].command == mavlink.MAV_CMD_NAV_WAYPOINT
-        for i, it in enumerate(items)
-    )  # fmt: skip
-
-    def both_or_neither() -> str | None:
-        if has_takeoff == landing:
-            return None
-        if has_takeoff:
-            return "Mission rejected: Add Landing item or remove Takeoff."
-        return "Mission rejected: Add Takeoff item or remove Landing."
-
-    if takeoff_land_req == 1 and not has_takeoff:
-        return "Mission rejected: Takeoff waypoint required."
-    if takeoff_land_req == 2 and not landing:
-        return LAND_REQUIRED
-    if takeoff_land_req == 3 and not (has_takeoff and landing):
-        return "Mission rejected: Takeoff or Landing item missing."
-    if takeoff_land_req == 4 or (takeoff_land_req == 5 and landed):
-        return both_or_neither()
-    if takeoff_land_req == 5 and not landing:
-        return LAND_REQUIRED
-    return None

@@ -5,7 +5,7 @@ The mission protocol and storage are :class:`.mission.MissionManager`'s, flying 
 links where the mission stands:
 
 * Validity: PX4's feasibility check (``MissionBase::check_mission_valid``: MIS_TKO_LAND_REQ,
-  :func:`.mission.feasibility`), cached per mission_id as PX4's ``mission_result.valid``.
+  :func:`feasibility`), cached per mission_id as PX4's ``mission_result.valid``.
 * MISSION_CURRENT on every change of the mission or its current item and at 1 Hz of simulation
   time (``mavlink_mission.cpp``, on PX4's hrt clock); MISSION_ITEM_REACHED for each reached item.
 """
@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from common.px4_modes import FlightMode
 from sim_bridge.px4emu.airframe import Airframe
 from sim_bridge.px4emu.flight import FlightController
-from sim_bridge.px4emu.mission import MissionManager, feasibility
+from sim_bridge.px4emu.mission import MissionItem, MissionManager
 from sim_bridge.px4emu.outbox import Outbox
 from sim_bridge.px4emu.params import ParamStore
 
@@ -126,3 +126,46 @@ class MissionControl:
         if sim_time - self._current_sent >= CURRENT_PERIOD_S:
             self._current_sent = sim_time
             self._outbox.send_all(self.current_msg())
+
+
+_TAKEOFFS = frozenset({mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_VTOL_TAKEOFF})
+LAND_REQUIRED = "Mission rejected: Landing waypoint/pattern required."
+
+
+def feasibility(items: list[MissionItem], takeoff_land_req: int, landed: bool) -> str | None:
+    """PX4 v1.16's MIS_TKO_LAND_REQ check of a fixed-wing mission, or None if it passes.
+
+    ``navigator/MissionFeasibility/FeasibilityChecker.cpp`` ``checkTakeoffLandAvailable``: 0 no
+    requirement, 1 a takeoff, 2 a landing, 3 both, 4 both or neither, 5 both or neither on the
+    ground and a landing in the air. Returns PX4's STATUSTEXT for a failed check. A takeoff is
+    NAV_TAKEOFF/VTOL_TAKEOFF; a fixed-wing landing is a NAV_LAND whose previous item is a
+    NAV_WAYPOINT (``checkFixedWindLandApproach``: the approach entrance; the glide slope against
+    FW_LND_ANG is not checked here). PX4 runs it when a mission is uploaded and at mission
+    activation, not when the parameter changes.
+    """
+    has_takeoff = any(it.command in _TAKEOFFS for it in items)
+    landing = any(
+        it.command == mavlink.MAV_CMD_NAV_LAND
+        and i > 0
+        and items[i - 1].command == mavlink.MAV_CMD_NAV_WAYPOINT
+        for i, it in enumerate(items)
+    )
+
+    def both_or_neither() -> str | None:
+        if has_takeoff == landing:
+            return None
+        if has_takeoff:
+            return "Mission rejected: Add Landing item or remove Takeoff."
+        return "Mission rejected: Add Takeoff item or remove Landing."
+
+    if takeoff_land_req == 1 and not has_takeoff:
+        return "Mission rejected: Takeoff waypoint required."
+    if takeoff_land_req == 2 and not landing:
+        return LAND_REQUIRED
+    if takeoff_land_req == 3 and not (has_takeoff and landing):
+        return "Mission rejected: Takeoff or Landing item missing."
+    if takeoff_land_req == 4 or (takeoff_land_req == 5 and landed):
+        return both_or_neither()
+    if takeoff_land_req == 5 and not landing:
+        return LAND_REQUIRED
+    return None

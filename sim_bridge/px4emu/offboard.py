@@ -126,8 +126,10 @@ def parse_attitude_target(msg: mavlink.MAVLink_message) -> OffboardSetpoint | Re
             return Rejected.OUT_OF_RANGE
         roll, pitch, yaw = quaternion_to_euler_deg(tuple(v / norm for v in q))  # type: ignore[arg-type]
         return OffboardSetpoint(SetpointKind.ATTITUDE, AttitudeSetpoint(roll, pitch, yaw, thrust))
-    if not mask & (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-                   | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE):  # fmt: skip
+    if not mask & (
+        mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+        | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+    ):
         # PX4 v1.16: body rates count only with both roll and pitch rates (yaw may be ignored)
         rates = [
             0.0 if mask & bit else float(v)
@@ -151,9 +153,16 @@ def parse_attitude_target(msg: mavlink.MAVLink_message) -> OffboardSetpoint | Re
 def _with_thrust(msg: mavlink.MAVLink_message, thrust: float) -> mavlink.MAVLink_message:
     """A copy of a SET_ATTITUDE_TARGET with ``thrust``."""
     return mavlink.MAVLink_set_attitude_target_message(
-        msg.time_boot_ms, msg.target_system, msg.target_component, msg.type_mask, msg.q,
-        msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate, thrust,
-    )  # fmt: skip
+        time_boot_ms=msg.time_boot_ms,
+        target_system=msg.target_system,
+        target_component=msg.target_component,
+        type_mask=msg.type_mask,
+        q=msg.q,
+        body_roll_rate=msg.body_roll_rate,
+        body_pitch_rate=msg.body_pitch_rate,
+        body_yaw_rate=msg.body_yaw_rate,
+        thrust=thrust,
+    )
 
 
 def _position_kind(mask: int) -> SetpointKind | Rejected:

@@ -29,7 +29,7 @@ MIS_TKO_LAND_REQ          INT32   2        mission takeoff/landing requirement: 
                                            1 takeoff, 2 landing, 3 both, 4 both or neither,
                                            5 as 4 on the ground, landing in the air; PX4 v1.16
                                            rc.fw_defaults (compiled default 0). Checked on
-                                           upload (:func:`.mission.feasibility`)
+                                           upload (:func:`.mission_control.feasibility`)
 GF_ACTION                 INT32   2        geofence action: 0 None, 1 Warning, 2 Hold mode,
                                            3 Return mode, 4 Terminate, 5 Land mode
                                            (enforced, see :mod:`.geofence`)

@@ -59,8 +59,12 @@ class LinkSigning:
             parameter).
     """
 
-    def __init__(self, key: SigningKey | None, link_id: int,
-                 sign_mode: Callable[[], int] = lambda: PROTO_SIGN_OPTIONAL) -> None:  # fmt: skip
+    def __init__(
+        self,
+        key: SigningKey | None,
+        link_id: int,
+        sign_mode: Callable[[], int] = lambda: PROTO_SIGN_OPTIONAL,
+    ) -> None:
         self.link_id, self.sign_mode = link_id, sign_mode
         self.rejected: Counter[str] = Counter()
         self.setups = 0
@@ -110,8 +114,9 @@ class LinkSigning:
         self._verifier.observe_own(self._signer.timestamp)
         return out
 
-    def setup(self, secret: bytes, initial_timestamp: int, *, signed: bool,
-              from_partner: bool) -> str | None:  # fmt: skip
+    def setup(
+        self, secret: bytes, initial_timestamp: int, *, signed: bool, from_partner: bool
+    ) -> str | None:
         """SETUP_SIGNING on this link: None if obeyed, else why it was refused (counted)."""
         reason = None
         if self.active and not signed:
@@ -126,7 +131,8 @@ class LinkSigning:
             self.rejected[reason] += 1
             return reason
         blank = not any(secret) and initial_timestamp == 0
-        self._set(None if blank else SigningKey(bytes(secret), "SETUP_SIGNING"),
-                  int(initial_timestamp))  # fmt: skip
+        self._set(
+            None if blank else SigningKey(bytes(secret), "SETUP_SIGNING"), int(initial_timestamp)
+        )
         self.setups += 1
         return None

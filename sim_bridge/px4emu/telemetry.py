@@ -118,9 +118,19 @@ def autopilot_version(sysid: int) -> mavlink.MAVLink_autopilot_version_message:
     vendor_id and product_id are 0, as PX4 v1.16 SITL reports them (measured,
     docs/conformance.md: a SITL board has no USB ids; 0x26AC/0x0011 are a Pixhawk's)."""
     return M.MAVLink_autopilot_version_message(
-        CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-        0, 0, 0x4558_0000_0000 + sysid, [0] * 18,
-    )  # fmt: skip
+        capabilities=CAPABILITIES,
+        flight_sw_version=FLIGHT_SW_VERSION,
+        middleware_sw_version=0,
+        os_sw_version=0,
+        board_version=0,
+        flight_custom_version=[0] * 8,
+        middleware_custom_version=[0] * 8,
+        os_custom_version=[0] * 8,
+        vendor_id=0,
+        product_id=0,
+        uid=0x4558_0000_0000 + sysid,
+        uid2=[0] * 18,
+    )
 
 
 _SENSORS = (
@@ -218,9 +228,14 @@ def _build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
     hdg = s.yaw % 360.0
     if name == "ATTITUDE":
         return M.MAVLink_attitude_message(
-            t, r(s.roll), r(s.pitch), r(_wrap180(s.yaw)), r(s.rollspeed), r(s.pitchspeed),
-            r(s.yawspeed),
-        )  # fmt: skip
+            time_boot_ms=t,
+            roll=r(s.roll),
+            pitch=r(s.pitch),
+            yaw=r(_wrap180(s.yaw)),
+            rollspeed=r(s.rollspeed),
+            pitchspeed=r(s.pitchspeed),
+            yawspeed=r(s.yawspeed),
+        )
     if name == "ATTITUDE_QUATERNION":
         q = euler_deg_to_quaternion(s.roll, s.pitch, s.yaw)
         return M.MAVLink_attitude_quaternion_message(
@@ -229,15 +244,26 @@ def _build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
     if name == "ATTITUDE_TARGET":
         roll, pitch, yaw, thrust = s.target
         return M.MAVLink_attitude_target_message(
-            t, M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
-            euler_deg_to_quaternion(roll, pitch, yaw), 0.0, 0.0, 0.0, thrust,
-        )  # fmt: skip
+            time_boot_ms=t,
+            type_mask=M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+            q=euler_deg_to_quaternion(roll, pitch, yaw),
+            body_roll_rate=0.0,
+            body_pitch_rate=0.0,
+            body_yaw_rate=0.0,
+            thrust=thrust,
+        )
     if name == "GLOBAL_POSITION_INT":
         return M.MAVLink_global_position_int_message(
-            t, int(s.lat * 1e7), int(s.lon * 1e7), int(s.alt_amsl * 1000),
-            int((s.alt_amsl - s.home[2]) * 1000), int(s.vn * 100), int(s.ve * 100),
-            int(s.vd * 100), int(hdg * 100) % 36000,
-        )  # fmt: skip
+            time_boot_ms=t,
+            lat=int(s.lat * 1e7),
+            lon=int(s.lon * 1e7),
+            alt=int(s.alt_amsl * 1000),
+            relative_alt=int((s.alt_amsl - s.home[2]) * 1000),
+            vx=int(s.vn * 100),
+            vy=int(s.ve * 100),
+            vz=int(s.vd * 100),
+            hdg=int(hdg * 100) % 36000,
+        )
     if name == "LOCAL_POSITION_NED":
         return M.MAVLink_local_position_ned_message(t, s.x, s.y, -s.height, s.vn, s.ve, s.vd)
     if name == "VFR_HUD":
@@ -251,16 +277,38 @@ def _build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
         )
     if name == "GPS_RAW_INT":
         return M.MAVLink_gps_raw_int_message(
-            t * 1000, s.gps_fix, int(s.lat * 1e7), int(s.lon * 1e7),
-            int(s.alt_amsl * 1000), 80, 120, _u16(gs * 100), _u16(cog * 100), s.satellites,
-        )  # fmt: skip
+            time_usec=t * 1000,
+            fix_type=s.gps_fix,
+            lat=int(s.lat * 1e7),
+            lon=int(s.lon * 1e7),
+            alt=int(s.alt_amsl * 1000),
+            eph=80,
+            epv=120,
+            vel=_u16(gs * 100),
+            cog=_u16(cog * 100),
+            satellites_visible=s.satellites,
+        )
     if name == "SYS_STATUS":
         ext = 0
         health = _SENSORS if s.gps_fix >= M.GPS_FIX_TYPE_3D_FIX else _SENSORS & ~_NO_GPS
         return M.MAVLink_sys_status_message(
-            _SENSORS, _SENSORS, health, 150, 12150, 500 if s.armed else 50,
-            s.battery_remaining, 0, 0, 0, 0, 0, 0, ext, ext, ext,
-        )  # fmt: skip
+            onboard_control_sensors_present=_SENSORS,
+            onboard_control_sensors_enabled=_SENSORS,
+            onboard_control_sensors_health=health,
+            load=150,
+            voltage_battery=12150,
+            current_battery=500 if s.armed else 50,
+            battery_remaining=s.battery_remaining,
+            drop_rate_comm=0,
+            errors_comm=0,
+            errors_count1=0,
+            errors_count2=0,
+            errors_count3=0,
+            errors_count4=0,
+            onboard_control_sensors_present_extended=ext,
+            onboard_control_sensors_enabled_extended=ext,
+            onboard_control_sensors_health_extended=ext,
+        )
     if name == "EXTENDED_SYS_STATE":
         landed = M.MAV_LANDED_STATE_IN_AIR if s.in_air else M.MAV_LANDED_STATE_ON_GROUND
         return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)
@@ -268,15 +316,35 @@ def _build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
         lat, lon, alt = s.home
         hx, hy, hh = s.home_local
         return M.MAVLink_home_position_message(
-            int(lat * 1e7), int(lon * 1e7), int(alt * 1000), hx, hy, -hh, [1.0, 0.0, 0.0, 0.0],
-            0.0, 0.0, 0.0, t * 1000,
-        )  # fmt: skip
+            latitude=int(lat * 1e7),
+            longitude=int(lon * 1e7),
+            altitude=int(alt * 1000),
+            x=hx,
+            y=hy,
+            z=-hh,
+            q=[1.0, 0.0, 0.0, 0.0],
+            approach_x=0.0,
+            approach_y=0.0,
+            approach_z=0.0,
+            time_usec=t * 1000,
+        )
     if name == "BATTERY_STATUS":
         return M.MAVLink_battery_status_message(
-            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500,
-            [4050, 4050, 4050] + [65535] * 7, 500 if s.armed else 50, -1, -1,
-            s.battery_remaining, 0, M.MAV_BATTERY_CHARGE_STATE_OK, [0, 0, 0, 0], 0, 0,
-        )  # fmt: skip
+            id=0,
+            battery_function=M.MAV_BATTERY_FUNCTION_ALL,
+            type=M.MAV_BATTERY_TYPE_LIPO,
+            temperature=2500,
+            voltages=[4050, 4050, 4050] + [65535] * 7,
+            current_battery=500 if s.armed else 50,
+            current_consumed=-1,
+            energy_consumed=-1,
+            battery_remaining=s.battery_remaining,
+            time_remaining=0,
+            charge_state=M.MAV_BATTERY_CHARGE_STATE_OK,
+            voltages_ext=[0, 0, 0, 0],
+            mode=0,
+            fault_bitmask=0,
+        )
     raise KeyError(name)
 
 

@@ -242,8 +242,9 @@ class MavlinkLink:
             except asyncio.QueueFull:
                 self.stats.rx_queue_dropped += 1
 
-    def _setup_signing(self, msg: mavlink.MAVLink_message, signed: bool,
-                       from_partner: bool) -> None:  # fmt: skip
+    def _setup_signing(
+        self, msg: mavlink.MAVLink_message, signed: bool, from_partner: bool
+    ) -> None:
         """SETUP_SIGNING for this link (:meth:`.signing.LinkSigning.setup`); PX4 v1.16 and a
         link built without signing ignore it."""
         if self.signing is None:
@@ -252,8 +253,9 @@ class MavlinkLink:
             self.stats.rx_foreign += 1
             return
         secret = bytes(msg.secret_key)[:32].ljust(32, b"\0")  # pymavlink strips trailing zeros
-        if self.signing.setup(secret, int(msg.initial_timestamp), signed=signed,
-                              from_partner=from_partner) is None:  # fmt: skip
+        timestamp = int(msg.initial_timestamp)
+        refused = self.signing.setup(secret, timestamp, signed=signed, from_partner=from_partner)
+        if refused is None:
             self.stats.rx_setup_signing += 1
         else:
             self.stats.rx_signature_rejected += 1

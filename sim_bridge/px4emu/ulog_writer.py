@@ -107,8 +107,9 @@ class ULogWriter:
         flush_bytes: buffered bytes that trigger a write.
     """
 
-    def __init__(self, stream: BinaryIO, timestamp_us: int, *,
-                 flush_bytes: int = FLUSH_BYTES) -> None:  # fmt: skip
+    def __init__(
+        self, stream: BinaryIO, timestamp_us: int, *, flush_bytes: int = FLUSH_BYTES
+    ) -> None:
         self._stream = stream
         self._buf = bytearray()
         self._flush_bytes = flush_bytes

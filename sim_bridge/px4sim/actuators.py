@@ -86,8 +86,10 @@ class ActuatorMap:
             name, sep, expr = part.partition("=")
             name = name.strip().lower()
             if not sep or name not in SURFACES:
-                raise ValueError(f"bad actuator mapping {part!r}: want SURFACE=TERMS, "
-                                 f"SURFACE one of {', '.join(SURFACES)}")  # fmt: skip
+                raise ValueError(
+                    f"bad actuator mapping {part!r}: want SURFACE=TERMS, "
+                    f"SURFACE one of {', '.join(SURFACES)}"
+                )
             expr = expr.strip()
             if not re.fullmatch(f"(?:{_TERM})+", expr):
                 raise ValueError(f"bad terms {expr!r} in {part!r}: want [±WEIGHT*]CHANNEL±...")

@@ -71,8 +71,9 @@ class GpsModel:
 
     RATE_HZ = 10.0
 
-    def __init__(self, *, noise: GpsNoise | None = None, rng: np.random.Generator,
-                 utc_epoch_usec: int) -> None:  # fmt: skip
+    def __init__(
+        self, *, noise: GpsNoise | None = None, rng: np.random.Generator, utc_epoch_usec: int
+    ) -> None:
         self.noise = noise or GpsNoise()
         self.rng = rng
         self.utc_epoch_usec = int(utc_epoch_usec)

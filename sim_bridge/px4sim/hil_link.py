@@ -109,8 +109,13 @@ class TcpListener:
             return None
         conn, addr = self._sock.accept()
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # as PX4 sets on its side
-        return StreamLink(conn.fileno(), lambda: conn.recv(65536), conn.sendall, conn.close,
-                          f"PX4 at {addr[0]}:{addr[1]}")  # fmt: skip
+        return StreamLink(
+            conn.fileno(),
+            lambda: conn.recv(65536),
+            conn.sendall,
+            conn.close,
+            f"PX4 at {addr[0]}:{addr[1]}",
+        )
 
     def close(self) -> None:
         with contextlib.suppress(OSError):
@@ -141,5 +146,10 @@ def open_serial(device: str, baud: int) -> StreamLink:
             f"cannot open serial device {device} at {baud} baud: {exc} — check permissions "
             f"(the 'dialout' group) and that no other program has it open",
         ) from None
-    return StreamLink(port.fileno(), lambda: port.read(port.in_waiting or 1), port.write,
-                      port.close, f"serial {device}")  # fmt: skip
+    return StreamLink(
+        port.fileno(),
+        lambda: port.read(port.in_waiting or 1),
+        port.write,
+        port.close,
+        f"serial {device}",
+    )

@@ -55,9 +55,14 @@ log = logging.getLogger("sim_bridge.px4sim")
 SIM_SYSID, SIM_COMPID = 1, 200
 """Source ids of the simulator's messages (as PX4's Gazebo and JSBSim bridges use)."""
 
-LOOSE_ENVELOPE = Envelope(min_airspeed_mps=2.0, max_airspeed_mps=60.0, max_abs_roll_deg=180.0,
-                          max_abs_pitch_deg=89.0, max_abs_alpha_deg=45.0,
-                          max_height_change_m=3000.0)  # fmt: skip
+LOOSE_ENVELOPE = Envelope(
+    min_airspeed_mps=2.0,
+    max_airspeed_mps=60.0,
+    max_abs_roll_deg=180.0,
+    max_abs_pitch_deg=89.0,
+    max_abs_alpha_deg=45.0,
+    max_height_change_m=3000.0,
+)
 """PX4 flies the model anywhere it likes; only a numerically broken state respawns it."""
 
 
@@ -85,8 +90,14 @@ class Px4SimInstance:
         listener: the TCP listener (SITL) — or ``serial_link`` for HITL.
     """
 
-    def __init__(self, config: Px4SimConfig, index: int, *, listener: TcpListener | None = None,
-                 serial_link: StreamLink | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        config: Px4SimConfig,
+        index: int,
+        *,
+        listener: TcpListener | None = None,
+        serial_link: StreamLink | None = None,
+    ) -> None:
         self.cfg = config
         self.index = index
         self.listener = listener
@@ -94,16 +105,21 @@ class Px4SimInstance:
         self.dt = 1.0 / config.rate_hz
         self.stats = InstanceStats()
         self.vehicle = JSBSimVehicle(
-            origin_lat_deg=config.origin.lat, origin_lon_deg=config.origin.lon,
-            origin_alt_m=config.origin.alt, fdm_rate_hz=config.rate_hz,
-            weather=config.weather_of(index), envelope=LOOSE_ENVELOPE,
-        )  # fmt: skip
+            origin_lat_deg=config.origin.lat,
+            origin_lon_deg=config.origin.lon,
+            origin_alt_m=config.origin.alt,
+            fdm_rate_hz=config.rate_hz,
+            weather=config.weather_of(index),
+            envelope=LOOSE_ENVELOPE,
+        )
         seq = np.random.SeedSequence([config.seed, index]).spawn(3)
         self._rng_model, rng_sensors, rng_gps = (np.random.default_rng(s) for s in seq)
-        self.sensors = SensorModel(field=config.mag_field, noise=config.sensor_noise,
-                                   rng=rng_sensors)  # fmt: skip
-        self.gps = GpsModel(noise=config.gps_noise, rng=rng_gps,
-                            utc_epoch_usec=int(time.time() * 1e6))  # fmt: skip
+        self.sensors = SensorModel(
+            field=config.mag_field, noise=config.sensor_noise, rng=rng_sensors
+        )
+        self.gps = GpsModel(
+            noise=config.gps_noise, rng=rng_gps, utc_epoch_usec=int(time.time() * 1e6)
+        )
         self.mav = mavlink.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
         self._parser = _robust_parser()
         self.step_index = 0
@@ -156,8 +172,14 @@ class Px4SimInstance:
         if c.prearm == "launcher":
             self._to_rail()
             return
-        self.vehicle.reset(x=x, y=y, height=c.start_height, speed=c.start_speed,
-                           heading=c.start_heading, rng=self._rng_model)  # fmt: skip
+        self.vehicle.reset(
+            x=x,
+            y=y,
+            height=c.start_height,
+            speed=c.start_speed,
+            heading=c.start_heading,
+            rng=self._rng_model,
+        )
         self.phase = LaunchPhase.FLYING
         self._hold.reset()
         self._hold_target = (c.start_speed, c.start_heading, c.start_height)
@@ -166,8 +188,14 @@ class Px4SimInstance:
         """At rest on the catapult rail at home (the model reset there at the release speed)."""
         c, (x, y) = self.cfg, self.home
         lc = c.launcher
-        self.vehicle.reset(x=x, y=y, height=lc.height_m, speed=lc.speed_mps,
-                           heading=c.start_heading, rng=self._rng_model)  # fmt: skip
+        self.vehicle.reset(
+            x=x,
+            y=y,
+            height=lc.height_m,
+            speed=lc.speed_mps,
+            heading=c.start_heading,
+            rng=self._rng_model,
+        )
         self._rail = RailState(self.vehicle, lc, c.start_heading)
         self.phase = LaunchPhase.REST
 
@@ -176,14 +204,23 @@ class Px4SimInstance:
         c, (x, y) = self.cfg, self.home
         lc, psi = c.launcher, math.radians(c.start_heading)
         d = lc.stroke_m
-        self.vehicle.reset(x=x + d * math.cos(psi), y=y + d * math.sin(psi), height=lc.height_m,
-                           speed=lc.speed_mps, heading=c.start_heading,
-                           rng=self._rng_model)  # fmt: skip
+        self.vehicle.reset(
+            x=x + d * math.cos(psi),
+            y=y + d * math.sin(psi),
+            height=lc.height_m,
+            speed=lc.speed_mps,
+            heading=c.start_heading,
+            rng=self._rng_model,
+        )
         self._rail = None
         self.phase = LaunchPhase.FLYING
         self.stats.launches += 1
-        log.info("instance %d: catapult release at %.1f m/s, t = %.3f s", self.index,
-                 lc.speed_mps, self.time_usec / 1e6)  # fmt: skip
+        log.info(
+            "instance %d: catapult release at %.1f m/s, t = %.3f s",
+            self.index,
+            lc.speed_mps,
+            self.time_usec / 1e6,
+        )
 
     @property
     def sensed(self):
@@ -198,10 +235,13 @@ class Px4SimInstance:
         self._armed_last = False
         self.lockstep = Lockstep(enabled=cfg.serial is None, timeout_s=cfg.lockstep_timeout_s)
         self._parser = _robust_parser()  # a new connection starts a new byte stream
-        self.stats = InstanceStats(sessions=self.stats.sessions + 1, connected=True,
-                                   respawns=self.stats.respawns,
-                                   launches=self.stats.launches,
-                                   ground_contacts=self.stats.ground_contacts)  # fmt: skip
+        self.stats = InstanceStats(
+            sessions=self.stats.sessions + 1,
+            connected=True,
+            respawns=self.stats.respawns,
+            launches=self.stats.launches,
+            ground_contacts=self.stats.ground_contacts,
+        )
         pacer = Pacer(cfg.speed_factor, self.dt)
         pacer.start(0)
         while not stop.is_set():
@@ -225,9 +265,14 @@ class Px4SimInstance:
             if remaining <= 0.0:
                 self.stats.lockstep_stalls = ls.count_stall()
                 if ls.stalls == 1 or ls.stalls % 10 == 0:
-                    log.warning("instance %d: no HIL_ACTUATOR_CONTROLS for %.2f s at t = %.3f s "
-                                "(%d stalls); stepping on", self.index, ls.timeout_s,
-                                self.time_usec / 1e6, ls.stalls)  # fmt: skip
+                    log.warning(
+                        "instance %d: no HIL_ACTUATOR_CONTROLS for %.2f s at t = %.3f s "
+                        "(%d stalls); stepping on",
+                        self.index,
+                        ls.timeout_s,
+                        self.time_usec / 1e6,
+                        ls.stalls,
+                    )
                 break
             self._receive(link.recv(min(remaining, 0.2)))
         if not ls.engaged:  # before PX4's first answer (and in HITL) read what is there
@@ -258,8 +303,11 @@ class Px4SimInstance:
             elif kind == "COMMAND_LONG" and self._is_state_interval(msg):
                 us = float(msg.param2)  # -1 off, 0 default, else the interval in microseconds
                 if not math.isfinite(us):
-                    log.warning("instance %d: SET_MESSAGE_INTERVAL with a non-finite interval "
-                                "(%r) ignored", self.index, us)  # fmt: skip
+                    log.warning(
+                        "instance %d: SET_MESSAGE_INTERVAL with a non-finite interval (%r) ignored",
+                        self.index,
+                        us,
+                    )
                 elif us < 0:
                     self._state_every = 0
                 elif us > 0:
@@ -288,9 +336,15 @@ class Px4SimInstance:
         if n % cfg.every(cfg.baro_hz) == 0:
             fields |= sensors.BARO | sensors.DIFF_PRESS
         if n % cfg.every(1.0) == 0:
-            self._pack(self.mav.heartbeat_encode(mavlink.MAV_TYPE_GENERIC,
-                                                 mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                 mavlink.MAV_STATE_ACTIVE))  # fmt: skip
+            self._pack(
+                self.mav.heartbeat_encode(
+                    mavlink.MAV_TYPE_GENERIC,
+                    mavlink.MAV_AUTOPILOT_INVALID,
+                    0,
+                    0,
+                    mavlink.MAV_STATE_ACTIVE,
+                )
+            )
             self._pack(self.mav.system_time_encode(self.gps.utc_epoch_usec + t_us, t_us // 1000))
         self._pack(sensors.hil_sensor_message(self.mav, self.sensors.sample(v), t_us, fields))
         if n % cfg.every(cfg.gps_hz) == 0:
@@ -312,9 +366,12 @@ class Px4SimInstance:
                 throttle = self.command().throttle
                 if self.stats.armed and throttle >= self.cfg.launcher.trigger_throttle:
                     self.phase = LaunchPhase.STROKE
-                    log.info("instance %d: catapult fired (PX4 armed, throttle %.2f), t = %.3f s",
-                             self.index, throttle,
-                             self.time_usec / 1e6)  # fmt: skip
+                    log.info(
+                        "instance %d: catapult fired (PX4 armed, throttle %.2f), t = %.3f s",
+                        self.index,
+                        throttle,
+                        self.time_usec / 1e6,
+                    )
             elif self.phase is LaunchPhase.STROKE:
                 assert self._rail is not None
                 self._rail.advance(self.dt)
@@ -324,8 +381,9 @@ class Px4SimInstance:
                 v.run_actuators(self.command(), self.dt)
             else:
                 speed, heading, height = self._hold_target
-                sp = self._hold.update(v.state(), speed=speed, heading=heading, height=height,
-                                       dt=self.dt)  # fmt: skip
+                sp = self._hold.update(
+                    v.state(), speed=speed, heading=heading, height=height, dt=self.dt
+                )
                 v.step(sp, self.dt)
             if self.cfg.prearm == "launcher" and self.phase is LaunchPhase.FLYING:
                 self._check_ground()
@@ -342,10 +400,16 @@ class Px4SimInstance:
         s = self.vehicle.state()
         if s.height < 0.0:
             self.stats.ground_contacts += 1
-            log.warning("instance %d: ground contact at (%.0f, %.0f) m, %.1f m/s, t = %.3f s "
-                        "(PX4 %s) — back on the launcher, at rest", self.index, s.x, s.y,
-                        s.speed, self.time_usec / 1e6,
-                        "armed" if self.stats.armed else "disarmed")  # fmt: skip
+            log.warning(
+                "instance %d: ground contact at (%.0f, %.0f) m, %.1f m/s, t = %.3f s "
+                "(PX4 %s) — back on the launcher, at rest",
+                self.index,
+                s.x,
+                s.y,
+                s.speed,
+                self.time_usec / 1e6,
+                "armed" if self.stats.armed else "disarmed",
+            )
             self._to_rail()
 
     def _track_arming(self) -> None:
@@ -356,8 +420,12 @@ class Px4SimInstance:
             self._hold.reset()
             self._hold_target = (max(s.speed, 12.0), s.heading, s.height)
         if armed != self._armed_last:
-            log.info("instance %d: PX4 %s at t = %.3f s", self.index,
-                     "armed" if armed else "disarmed", self.time_usec / 1e6)  # fmt: skip
+            log.info(
+                "instance %d: PX4 %s at t = %.3f s",
+                self.index,
+                "armed" if armed else "disarmed",
+                self.time_usec / 1e6,
+            )
         self._armed_last = armed
 
 

@@ -55,8 +55,9 @@ def close_instances(instances: list[Px4SimInstance]) -> None:
             inst.serial_link.close()
 
 
-def serve(config: Px4SimConfig, stop: threading.Event,
-          ready: threading.Event | None = None) -> list[Px4SimInstance]:  # fmt: skip
+def serve(
+    config: Px4SimConfig, stop: threading.Event, ready: threading.Event | None = None
+) -> list[Px4SimInstance]:
     """Run every instance in its own thread until ``stop``; re-raise the first thread error.
 
     ``ready`` is set once every port listens. Returns the instances (for their stats).
@@ -70,15 +71,22 @@ def serve(config: Px4SimConfig, stop: threading.Event,
 
         run_supervised(f"instance {inst.index}", inst.run, stop, errors)
 
-    threads = [threading.Thread(target=body, args=(inst,), name=f"px4sim-{inst.index}",
-                                daemon=True) for inst in instances]  # fmt: skip
+    threads = [
+        threading.Thread(target=body, args=(inst,), name=f"px4sim-{inst.index}", daemon=True)
+        for inst in instances
+    ]
     for th in threads:
         th.start()
     where = config.serial or ", ".join(
         f"{config.host}:{inst.listener.port}" for inst in instances if inst.listener
     )
-    log.info("px4sim ready: %d instance(s) on %s, K = %g, %g Hz", len(instances), where,
-             config.speed_factor, config.rate_hz)  # fmt: skip
+    log.info(
+        "px4sim ready: %d instance(s) on %s, K = %g, %g Hz",
+        len(instances),
+        where,
+        config.speed_factor,
+        config.rate_hz,
+    )
     if ready is not None:
         ready.set()
     try:

@@ -57,13 +57,21 @@ def run_supervised(
             if failures >= max_failures:
                 log.critical(
                     "%s failed %d times, given up (the other instances go on): %s",
-                    name, failures, exc, exc_info=exc,
-                )  # fmt: skip
+                    name,
+                    failures,
+                    exc,
+                    exc_info=exc,
+                )
                 return failures
             log.error(
                 "%s failed (%d of %d), restarting in %.1f s (the other instances go on): %s",
-                name, failures, max_failures, backoff_s, exc, exc_info=exc,
-            )  # fmt: skip
+                name,
+                failures,
+                max_failures,
+                backoff_s,
+                exc,
+                exc_info=exc,
+            )
             stop.wait(backoff_s)
         except BaseException as exc:  # KeyboardInterrupt, SystemExit: stop everything
             errors.append(exc)

@@ -152,6 +152,11 @@ class _RateLoop:
         self.integrator = 0.0
         self.last_output = 0.0
 
+    def reset(self) -> None:
+        """Zero the integrator and the last output."""
+        self.integrator = 0.0
+        self.last_output = 0.0
+
     def update(self, setpoint: float, rate: float, scaler: float, dt: float) -> float:
         error = setpoint - rate
         s2 = scaler * scaler
@@ -193,8 +198,7 @@ class FwAttitudeController:
     def reset(self) -> None:
         """Zero the integrators (a new episode)."""
         for loop in (self._roll, self._pitch, self._yaw):
-            loop.integrator = 0.0
-            loop.last_output = 0.0
+            loop.reset()
 
     def _scaler(self, airspeed: float) -> float:
         pr = self.params

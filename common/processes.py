@@ -52,17 +52,20 @@ def spawn(
     log: Path | None = None,
     stdout: int | IO[Any] | None = None,
     text: bool = False,
+    pdeathsig: bool = True,
 ) -> subprocess.Popen[Any]:
-    """Start ``argv`` in its own process group with PDEATHSIG. Output: appended to ``log`` (stdout
-    and stderr) if given, else to ``stdout`` (e.g. ``subprocess.PIPE``, ``DEVNULL``) with stderr
-    merged into it; stdin is /dev/null."""
+    """Start ``argv`` in its own process group, with PDEATHSIG unless ``pdeathsig`` is False (for
+    a child that watches its parent itself, e.g. the emulator's ``EVADE_PARENT_PID``, and may be
+    started from a short-lived thread). Output: appended to ``log`` (stdout and stderr) if given,
+    else to ``stdout`` (e.g. ``subprocess.PIPE``, ``DEVNULL``) with stderr merged into it; stdin
+    is /dev/null."""
     kwargs: dict[str, Any] = {
         "cwd": cwd,
         "env": dict(env) if env is not None else None,
         "stdin": subprocess.DEVNULL,
         "stderr": subprocess.STDOUT,
         "start_new_session": True,
-        "preexec_fn": child_preexec(os.getpid()),
+        "preexec_fn": child_preexec(os.getpid()) if pdeathsig else None,
         "text": text,
     }
     if log is None:

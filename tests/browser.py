@@ -23,6 +23,8 @@ from typing import Any
 
 import pytest
 
+from common.processes import spawn, terminate
+
 NAMES = ("chromium", "chromium-browser", "google-chrome")
 
 
@@ -110,19 +112,23 @@ class Chromium:
     """A headless Chromium showing ``url``; :meth:`evaluate` and :meth:`screenshot` on it.
 
     Started with its own profile directory and a DevTools port it chooses itself (read back
-    from ``DevToolsActivePort``); stopped by its own pid.
+    from ``DevToolsActivePort``), in its own process group (common/processes.py); stopped with
+    every helper process of that group.
     """
 
     def __init__(self, url: str, *, width: int = 1280, height: int = 560,
                  timeout: float = 60.0) -> None:  # fmt: skip
         self.exe, self.timeout = require_chromium(), timeout
-        self._dir = tempfile.TemporaryDirectory(prefix="evade-chromium-")
-        self.proc = subprocess.Popen(
+        # chromium's helpers (zygote, crashpad) may still write the profile as it goes
+        self._dir = tempfile.TemporaryDirectory(
+            prefix="evade-chromium-", ignore_cleanup_errors=True
+        )
+        self.proc = spawn(  # its own process group: stopping it stops its helpers too
             [self.exe, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
              "--no-first-run", "--disable-extensions", "--mute-audio",
              f"--user-data-dir={self._dir.name}", "--remote-debugging-port=0",
              f"--window-size={width},{height}", url],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
         )  # fmt: skip
         self._id = 0
         try:
@@ -190,13 +196,7 @@ class Chromium:
         ws = getattr(self, "ws", None)
         if ws is not None:
             ws.close()
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
+        terminate(self.proc, grace=10.0)  # the whole group: SIGTERM, then SIGKILL what is left
         self._dir.cleanup()
 
     def __enter__(self) -> Chromium:

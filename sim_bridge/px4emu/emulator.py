@@ -390,7 +390,9 @@ class EmulatorProcess:
         env.pop(SIGNING_KEY_ENV, None)  # a key only when this config has one
         if self.config.signing_key is not None:
             env[SIGNING_KEY_ENV] = self.config.signing_key.secret.hex()
-        self.proc = spawn(cmd, stdout=subprocess.PIPE, text=True, env=env)  # common/processes.py
+        # common/processes.py; no PDEATHSIG: the child watches EVADE_PARENT_PID itself, and an
+        # emulator may be started from a thread that ends before it (PDEATHSIG would fire then)
+        self.proc = spawn(cmd, stdout=subprocess.PIPE, text=True, env=env, pdeathsig=False)
         # one thread reads the child's output from the first line on, so the wait for the
         # ready line is bounded by ``timeout`` even when the child prints nothing
         self._ready.clear()

@@ -9,6 +9,7 @@ runs first).
 
 from __future__ import annotations
 
+import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -17,21 +18,30 @@ from typing import Any
 
 import numpy as np
 
-from agent.mdp import ENDING_NAMES
+from agent.mdp import E_ABORT, E_LINK_LOST, E_NONE, ENDING_NAMES
+from agent.policies import Policy
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from harness.config import EvadeConfig, parse_config
 from harness.experiments.backends import Backend, Chunk, PoolBackend
-from harness.inprocess.batch import BatchResult, run_episodes
+from harness.inprocess.batch import BatchResult, FaultCallback, run_episodes
 from harness.inprocess.checkpoint import TrainCheckpoint, capture, checkpoint_name, prune, restore
 from harness.inprocess.checkpoint import write_checkpoint as _write_checkpoint
 from harness.inprocess.components import POLICIES, make_learner, weights_meta
+from harness.inprocess.user_policy import is_builtin, load_user_policy
 from harness.inprocess.world import EVALUATE, TRAIN, spawn_streams
-from harness.report.stats import BASELINES, paired_comparisons, per_seed_metrics, summarise
+from harness.report.stats import (
+    BASELINES,
+    PAIRS,
+    paired_comparisons,
+    per_seed_metrics,
+    summarise,
+)
 from harness.runs.store import RunStore
 
 Progress = Callable[[str, int], None]  # (task label, episodes just finished)
 _GOAL, _ATTACK = ENDING_NAMES.index("goal"), ENDING_NAMES.index("attack")
+_COUNTED = [k for k in range(len(ENDING_NAMES)) if k not in (E_NONE, E_LINK_LOST, E_ABORT)]
 
 
 def _noop(label: str, n: int) -> None:
@@ -184,7 +194,7 @@ def train(
 def evaluate(
     cfg: EvadeConfig,
     seed: int,
-    policy: str,
+    policy: str | Policy,
     *,
     episodes: int | None = None,
     coder: TileCoder | None = None,
@@ -192,9 +202,21 @@ def evaluate(
     store: EpisodeStore | None = None,
     run_id: str | None = None,
     progress: Progress = _noop,
+    on_fault: FaultCallback | None = None,
 ) -> BatchResult:
-    """Test one policy greedily (no learning) on the evaluation streams of ``seed``."""
+    """Test one policy greedily (no learning) on the evaluation streams of ``seed``.
+
+    ``policy``: a built-in's name, a user policy's ``--policy`` text (loaded here by
+    :func:`harness.inprocess.user_policy.load_user_policy`, its resets seeded by ``seed``) or an
+    already loaded policy object (stored under its ``name``). A user policy runs through the
+    Python world loop; its faults abort episodes (ABORT, not counted; ``on_fault(episode,
+    message)``) and more than ``link.max_aborts`` in a row raise
+    :class:`harness.inprocess.user_policy.PolicyStoppedError`.
+    """
     n = episodes or cfg.evaluate.episodes
+    if isinstance(policy, str) and not is_builtin(policy):
+        policy = load_user_policy(policy, cfg, seed=seed)
+    name = policy if isinstance(policy, str) else policy.name
     if policy == "learned" and learner is not None:  # the IHT grows on encode: test on a copy
         coder = coder.copy()
     learned = policy == "learned"
@@ -205,7 +227,8 @@ def evaluate(
         streams=spawn_streams(seed, EVALUATE),
         coder=coder if learned else None,
         learner=learner if learned else None,
-        on_chunk=_recorder(store, run_id, "test", policy, seed, progress, f"seed {seed} {policy}"),
+        on_chunk=_recorder(store, run_id, "test", name, seed, progress, f"seed {seed} {name}"),
+        on_fault=on_fault,
     )
 
 
@@ -222,6 +245,7 @@ class SeedOutcome:
     weights: str = ""
     weights_npz: bytes = b""  # a job that ships its results: the weights file, for the driver
     point: int = 0  # which config of :func:`compare_many`
+    aborted: dict[str, int] = field(default_factory=dict)  # policy → episodes not counted
 
     @property
     def eval_eps(self) -> float:
@@ -232,6 +256,7 @@ class SeedOutcome:
         """Fold in what another job of the same seed produced."""
         self.metrics |= other.metrics
         self.endings |= other.endings
+        self.aborted |= other.aborted
         self.train_eps = self.train_eps or other.train_eps
         self.weights = self.weights or other.weights
         self.weights_npz = self.weights_npz or other.weights_npz
@@ -302,9 +327,11 @@ def _seed_job(
             store=store,
             run_id=run_id,
             progress=progress,
+            on_fault=_print_fault(seed),
         )
         out.metrics[policy] = per_seed_metrics(res.ending, res.steps)
         out.endings[policy] = np.asarray(res.ending, dtype=np.int8)
+        out.aborted[policy] = int(np.sum(~np.isin(res.ending, _COUNTED)))
         out.eval_episodes, out.eval_wall = len(res), res.wall
         return out
     finally:
@@ -312,9 +339,19 @@ def _seed_job(
             store.close()
 
 
-def seed_jobs(seeds: list[int]) -> list[SeedJob]:
-    """The jobs of a comparison, longest first: every seed's training, then the baselines."""
-    baselines = [p for p in POLICIES if p != "learned"]
+def _print_fault(seed: int) -> Callable[[int, str], None]:
+    """``on_fault`` of a comparison's job: one line on stderr per aborted episode."""
+
+    def on_fault(episode: int, message: str) -> None:
+        print(f"seed {seed}, episode {episode}: {message}; aborted, not counted", file=sys.stderr)
+
+    return on_fault
+
+
+def seed_jobs(seeds: list[int], user: Sequence[str] = ()) -> list[SeedJob]:
+    """The jobs of a comparison, longest first: every seed's training, then the baselines and
+    the user policies ``user`` (``--policy`` texts, loaded in the job)."""
+    baselines = [p for p in POLICIES if p != "learned"] + list(user)
     return [SeedJob(s) for s in seeds] + [SeedJob(s, p) for s in seeds for p in baselines]
 
 
@@ -329,8 +366,13 @@ def compare(
     workers: int = 1,
     backend: Backend | None = None,
     progress: Progress = _noop,
+    user: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Train a learner per seed, test every policy, summarise with 95 % intervals.
+
+    ``user``: user policies (``--policy`` texts, :mod:`harness.inprocess.user_policy`) tested
+    beside the built-ins on the same entries, pooled over seeds like the baselines and paired
+    with every built-in.
 
     Baselines are pooled over seeds (Wilson), the learned policy is summarised over seeds
     (t-interval, min and max seed); ``paired`` holds McNemar's test and Newcombe's paired
@@ -351,6 +393,7 @@ def compare(
         run_ids=[run_id],
         backend=backend or PoolBackend(workers),
         progress=progress,
+        user=user,
     )[0]
 
 
@@ -364,6 +407,7 @@ def compare_many(
     run_ids: Sequence[str | None] | None = None,
     backend: Backend | None = None,
     progress: Progress = _noop,
+    user: Sequence[str] = (),
 ) -> list[dict[str, Any]]:
     """:func:`compare` for several configs (a sweep) in one map of the backend: every config's
     trainings first, then the baselines, so no config waits for another's stragglers.
@@ -377,7 +421,7 @@ def compare_many(
     store_arg = str(store_path) if store_path else None
     ship = not backend.shared_store
     jobs: list[tuple[Any, ...]] = []
-    for j in seed_jobs(seeds):  # longest first, over every config
+    for j in seed_jobs(seeds, user):  # longest first, over every config
         for i, cfg in enumerate(cfgs):
             n_train = train_episodes or cfg.train.episodes
             n_eval = eval_episodes or cfg.evaluate.episodes
@@ -404,7 +448,9 @@ def compare_many(
                         path.write_bytes(o.weights_npz)
                         o.weights, o.weights_npz = str(path), b""
             n_train = train_episodes or cfg.train.episodes
-            results.append(_summary(outcomes, n_train, eval_episodes or cfg.evaluate.episodes))
+            results.append(
+                _summary(outcomes, n_train, eval_episodes or cfg.evaluate.episodes, user)
+            )
         return results
     finally:
         if store is not None:
@@ -418,19 +464,24 @@ def _merge(parts: list[SeedOutcome]) -> list[SeedOutcome]:
     return [by_seed[s] for s in sorted(by_seed)]
 
 
-def _summary(outcomes: list[SeedOutcome], n_train: int, n_eval: int) -> dict[str, Any]:
-    return {
+def _summary(
+    outcomes: list[SeedOutcome], n_train: int, n_eval: int, user: Sequence[str] = ()
+) -> dict[str, Any]:
+    names = (*POLICIES, *user)
+    pooled = (*BASELINES, *user)
+    pairs = PAIRS + tuple((u, p) for u in user for p in POLICIES)
+    out = {
         "policies": {
-            p: summarise([o.metrics[p] for o in outcomes], pooled=p in BASELINES) for p in POLICIES
+            p: summarise([o.metrics[p] for o in outcomes], pooled=p in pooled) for p in names
         },
         "paired": paired_comparisons(
-            {p: [o.endings[p] == _GOAL for o in outcomes] for p in POLICIES}
+            {p: [o.endings[p] == _GOAL for o in outcomes] for p in names}, pairs
         ),
         "paired_attack": paired_comparisons(
             {p: [o.endings[p] == _ATTACK for o in outcomes] for p in POLICIES},
             (("fixed-rule", "random"),),
         ),
-        "per_seed": {p: [o.metrics[p] for o in outcomes] for p in POLICIES},
+        "per_seed": {p: [o.metrics[p] for o in outcomes] for p in names},
         "episodes_per_second": {
             "train": float(np.mean([o.train_eps for o in outcomes])),
             "evaluate": float(np.mean([o.eval_eps for o in outcomes])),
@@ -440,6 +491,9 @@ def _summary(outcomes: list[SeedOutcome], n_train: int, n_eval: int) -> dict[str
         "eval_episodes": n_eval,
         "weights": [o.weights for o in outcomes],
     }
+    if user:
+        out["aborted"] = {p: sum(o.aborted.get(p, 0) for o in outcomes) for p in user}
+    return out
 
 
 # -- the decision period, an open choice ---------------------------------------------------------

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.episode import EpisodeAgent
-from agent.policies import POLICY_IDS, fixed_rule_params
+from agent.policies import POLICY_IDS, Policy, fixed_rule_params
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from harness.config import EvadeConfig
@@ -21,6 +21,7 @@ from harness.inprocess.components import (
     make_vehicles,
 )
 from harness.inprocess.fastloop import run_batch
+from harness.inprocess.user_policy import PolicyStoppedError, stop_message
 from harness.inprocess.world import Streams, Track, World
 
 
@@ -51,6 +52,8 @@ class BatchResult:
 
 
 ChunkCallback = Callable[[int, BatchResult], None]
+FaultCallback = Callable[[int, str], None]
+"""``on_fault(episode, message)``: a user policy's fault ended episode ``episode`` (ABORT)."""
 
 
 def _fast_batch(
@@ -130,6 +133,8 @@ class WorldRunner:
     """Keeps one :class:`World` (and its vehicle models) across batches."""
 
     def __init__(self, cfg: EvadeConfig, streams: Streams) -> None:
+        self.faults_in_a_row = 0  # episodes in a row a user policy's fault aborted
+        self.stopped: str | None = None  # why the last batch stopped early (PolicyStoppedError)
         gf, ge = guidance_params(cfg)
         f, e = make_vehicles(cfg)
         self.cfg = cfg
@@ -147,15 +152,32 @@ class WorldRunner:
     def batch(
         self,
         n: int,
-        policy: str,
+        policy: str | Policy,
         coder: TileCoder | None,
         learner: SarsaLearner | None,
         learning: bool,
         tracks: list[Track] | None = None,
+        *,
+        first: int = 0,
+        on_fault: FaultCallback | None = None,
     ) -> BatchResult:
-        """``n`` episodes; appends each episode's track to ``tracks`` when given."""
+        """``n`` episodes (numbered from ``first``) of a built-in policy's name or a policy
+        object (a user's :class:`agent.user_policy.GuardedPolicy`); appends each episode's track
+        to ``tracks`` when given.
+
+        An episode a user policy's fault ended is ABORT (``on_fault(episode, message)`` is
+        called); after more than ``link.max_aborts`` in a row the batch stops early, returns
+        the episodes run and sets :attr:`stopped` to the one-line reason.
+        """
         cfg = self.cfg
-        pol = None if learning else make_policy(policy, cfg, coder, learner)
+        self.stopped = None
+        builtin = isinstance(policy, str)
+        if learning:
+            pol = None
+        elif isinstance(policy, str):
+            pol = make_policy(policy, cfg, coder, learner)
+        else:
+            pol = policy
         agent = EpisodeAgent(
             cfg.scenario_tuple(),
             self.world.streams.policy,
@@ -167,15 +189,25 @@ class WorldRunner:
         )
         cols: list[list[float]] = [[], [], [], [], []]
         t0 = time.perf_counter()
-        for _ in range(n):
+        for i in range(n):
             track = Track() if tracks is not None else None
-            st = self.world.run_episode(agent, track)
+            st = self.world.run_episode(agent, track, compiled=pol is not None and not builtin)
             if tracks is not None:
                 tracks.append(track)
             for col, v in zip(
                 cols, (int(st.ending), st.steps, st.ret, st.mean_q, st.sim_time), strict=True
             ):
                 col.append(v)
+            fault = self.world.last_fault
+            if fault is None:
+                self.faults_in_a_row = 0
+                continue
+            self.faults_in_a_row += 1
+            if on_fault is not None:
+                on_fault(first + i, fault)
+            if self.faults_in_a_row > cfg.link.max_aborts:
+                self.stopped = stop_message(self.faults_in_a_row, fault)
+                break
         return BatchResult(
             np.array(cols[0], dtype=np.int64),
             np.array(cols[1], dtype=np.int64),
@@ -197,20 +229,28 @@ def run_episodes(
     cfg: EvadeConfig,
     *,
     n: int,
-    policy: str,
+    policy: str | Policy,
     streams: Streams,
     coder: TileCoder | None = None,
     learner: SarsaLearner | None = None,
     learning: bool = False,
     chunk: int = 0,
     on_chunk: ChunkCallback | None = None,
+    on_fault: FaultCallback | None = None,
 ) -> BatchResult:
     """Run ``n`` episodes of ``policy`` (or Sarsa learning) and report them chunk by chunk.
 
-    The kinematic model runs compiled; other models run through :class:`WorldRunner`.
-    ``on_chunk(first_episode_index, result)`` is called after every chunk (store, progress).
+    ``policy``: a built-in policy's name, or a policy object (a user's
+    :class:`agent.user_policy.GuardedPolicy`). Built-in policies on the kinematic model run
+    compiled; everything else runs through :class:`WorldRunner` (the Python world loop).
+    ``on_chunk(first_episode_index, result)`` is called after every chunk (store, progress);
+    ``on_fault(episode, message)`` after every episode a user policy's fault aborted.
+
+    Raises:
+        PolicyStoppedError: more than ``link.max_aborts`` episodes in a row aborted by policy
+            faults; the chunk up to there was reported through ``on_chunk`` first.
     """
-    fast = cfg.dynamics.model == "kinematic"
+    fast = cfg.dynamics.model == "kinematic" and isinstance(policy, str)
     chunk = chunk or (FAST_CHUNK if fast else WORLD_CHUNK)
     runner = None if fast else WorldRunner(cfg, streams)
     parts: list[BatchResult] = []
@@ -218,11 +258,14 @@ def run_episodes(
     while done < n:
         k = min(chunk, n - done)
         if runner is None:
+            assert isinstance(policy, str)  # fast: a built-in's name
             part = _fast_batch(cfg, k, policy, streams, coder, learner, learning)
         else:
-            part = runner.batch(k, policy, coder, learner, learning)
+            part = runner.batch(k, policy, coder, learner, learning, first=done, on_fault=on_fault)
         if on_chunk is not None:
             on_chunk(done, part)
         parts.append(part)
-        done += k
+        done += len(part)
+        if runner is not None and runner.stopped is not None:
+            raise PolicyStoppedError(runner.stopped)
     return BatchResult.concat(parts)

@@ -179,7 +179,13 @@ def compile_decisions(cfg: EvadeConfig, policy: str) -> None:
     step, against 28 and 10 ms when cached). Inside the decision loop that is up to ~50 s of
     autopilot time at K = 10 without telemetry, and the freshness check rightly aborts the
     episode at step 0 (the ``test_groundstation_e2e`` flake of issue 17's sessions).
+
+    ``policy`` not a built-in (a user policy, :mod:`harness.inprocess.user_policy`): the
+    decision kernels are compiled with ``to-goal``; the user's own code is warmed up by its
+    loader.
     """
+    if policy not in POLICIES:
+        policy = "to-goal"
     s = cfg.scenario_tuple()
     f = VehicleState(0.5 * s.width, 1.0, s.height, s.f_speed, 0.0, 0.0)
     e = VehicleState(0.5 * s.width, s.length - 1.0, s.height, s.f_speed, 180.0, 0.0)

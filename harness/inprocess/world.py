@@ -13,14 +13,18 @@ four in the same order.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from agent.episode import EpisodeAgent, EpisodeStats
 from agent.mdp import Ending, Scenario, check_ending, sample_entry
+from agent.user_policy import PolicyFaultError
 from common.types import DesiredAttitude, VehicleState
 from groundstation.guidance import GuidanceParams, guide_function
+from harness.inprocess.fastloop import fly_period
+from sim_bridge.kinematic import KinematicVehicle
 from sim_bridge.vehicle import Vehicle
 
 
@@ -82,6 +86,7 @@ class World:
         self._guide_f = guide_function(guidance_f)
         self._guide_e = guide_function(guidance_e)
         self._check_ending = getattr(check_ending, "py_func", check_ending)
+        self.last_fault: str | None = None  # the last episode's policy fault (run_episode)
 
     def reset(self) -> tuple[VehicleState, VehicleState, DesiredAttitude, DesiredAttitude]:
         """Place both UAVs at a random entry; returns their states and desired attitudes."""
@@ -114,15 +119,70 @@ class World:
                 return Ending(ending)
         return Ending.NONE
 
-    def run_episode(self, agent: EpisodeAgent, track: Track | None = None) -> EpisodeStats:
-        """One whole episode with ``agent`` deciding for f."""
+    def run_episode(
+        self, agent: EpisodeAgent, track: Track | None = None, *, compiled: bool = False
+    ) -> EpisodeStats:
+        """One whole episode with ``agent`` deciding for f.
+
+        ``compiled`` (and no ``track``): each period flown by :func:`compiled_fly` when both
+        UAVs are kinematic — the same sub-steps, draws and endings as :meth:`fly`, ~5× faster
+        (the world loop of a user policy, whose decisions stay in Python).
+
+        A user policy that fails a decision (:class:`agent.user_policy.PolicyFaultError`) ends
+        the episode there as ``Ending.ABORT`` (not counted); the fault's one-line message is
+        left in :attr:`last_fault` (None after an episode without one).
+        """
+        self.last_fault = None
         f, e, _, des_e = self.reset()
         s = self.scenario
-        des_f = agent.start(f, e, DesiredAttitude(s.f_speed, f.heading, s.height))
-        while True:
-            ending = agent.attack_ending()
-            if ending == Ending.NONE:
-                ending = self.fly(des_f, des_e, track)
-            ending, des_f = agent.finish_step(self.f.state(), self.e.state(), ending, des_f)
-            if ending != Ending.NONE:
-                return agent.stats
+        fast = compiled_fly(self) if compiled and track is None else None
+        try:
+            des_f = agent.start(f, e, DesiredAttitude(s.f_speed, f.heading, s.height))
+            while True:
+                ending = agent.attack_ending()
+                if ending == Ending.NONE:
+                    if fast is not None:
+                        ending = fast(des_f, des_e)
+                    else:
+                        ending = self.fly(des_f, des_e, track)
+                ending, des_f = agent.finish_step(self.f.state(), self.e.state(), ending, des_f)
+                if ending != Ending.NONE:
+                    return agent.stats
+        except PolicyFaultError as exc:
+            self.last_fault = str(exc)
+            agent.stats.ending = Ending.ABORT
+            agent.stats.sim_time = self.f.state().time
+            return agent.stats
+
+
+def compiled_fly(w: World) -> Callable[[DesiredAttitude, DesiredAttitude], Ending] | None:
+    """``w.fly`` as one compiled call when both UAVs are kinematic (else None): the same
+    sub-steps, draws and endings (:func:`harness.inprocess.fastloop.fly_period`), ~5× faster."""
+    if not (isinstance(w.f, KinematicVehicle) and isinstance(w.e, KinematicVehicle)):
+        return None
+    f, e, s, n, dt = w.f, w.e, w.scenario, w.n_control, w.control_period
+
+    def fly(des_f: DesiredAttitude, des_e: DesiredAttitude) -> Ending:
+        return Ending(
+            fly_period(
+                f.x,
+                f.params,
+                w.guidance_f,
+                des_f.speed,
+                des_f.heading,
+                des_f.height,
+                e.x,
+                e.params,
+                w.guidance_e,
+                des_e.speed,
+                des_e.heading,
+                des_e.height,
+                n,
+                dt,
+                f.rng,
+                e.rng,
+                s,
+            )
+        )
+
+    return fly

@@ -8,6 +8,10 @@ entries: :class:`harness.rl.gym_env.EvadeEnv` reset once with ``seed=s`` and
 ``options={"purpose": "evaluate"}``, then episode after episode without a seed. The endings it
 returns pair, entry by entry, with ``harness.experiments.compare.evaluate(cfg, s, policy)``'s (a
 test checks bit equality for the baselines played through the env).
+
+:func:`run_policy_on_entries` does the same for any ``--policy`` (a built-in or a user policy,
+:mod:`harness.inprocess.user_policy`): the env gives it the raw 8 state variables, as every other
+path does; a user policy's fault ends that entry as ABORT (not counted).
 """
 
 from __future__ import annotations
@@ -16,8 +20,16 @@ from collections.abc import Callable
 
 import numpy as np
 
-from agent.mdp import ENDING_NAMES
-from harness.config import EvadeConfig
+from agent.mdp import E_ABORT, ENDING_NAMES
+from agent.policies import Policy
+from agent.user_policy import GuardedPolicy, PolicyFaultError
+from harness.config import EvadeConfig, load_config
+from harness.inprocess.user_policy import (
+    PolicyStoppedError,
+    is_builtin,
+    load_user_policy,
+    stop_message,
+)
 from harness.rl.gym_env import EvadeEnv
 
 Act = Callable[[np.ndarray], int]  # observation (as the env returns it) → action 0..5
@@ -58,6 +70,73 @@ def run_on_entries(
             if term or trunc:
                 break
         ending[k], steps[k] = codes[info["ending"]], n
+        if progress is not None:
+            progress(1)
+    return ending, steps
+
+
+def run_policy_on_entries(
+    policy: str | Policy,
+    seed: int,
+    episodes: int,
+    *,
+    cfg: EvadeConfig | None = None,
+    progress: Callable[[int], None] | None = None,
+    on_fault: Callable[[int, str], None] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``episodes`` episodes of ``policy`` (a ``--policy`` text or a loaded policy) on seed
+    ``seed``'s evaluation entries, through the env with raw observations.
+
+    A built-in draws from the env's attack stream as it would in-process (the env's ``policy``
+    Generator). A user policy's fault (:class:`agent.user_policy.PolicyFaultError`) ends the
+    entry as ABORT (``on_fault(episode, message)``); more than ``link.max_aborts`` in a row
+    raise :class:`harness.inprocess.user_policy.PolicyStoppedError`. Returns what
+    :func:`run_on_entries` returns.
+    """
+    from harness.inprocess.components import make_policy
+
+    cfg = cfg if cfg is not None else load_config(None)
+    if isinstance(policy, str):
+        policy = (
+            make_policy(policy, cfg)
+            if is_builtin(policy)
+            else load_user_policy(policy, cfg, seed=seed)
+        )
+    pol = policy
+    env = EvadeEnv(cfg, normalize=False)
+    rng: list[np.random.Generator] = []
+
+    def on_start(e: EvadeEnv) -> None:
+        assert e._world is not None  # reset() made it
+        rng[:] = [e._world.streams.policy]
+        pol.reset()
+
+    guarded = isinstance(pol, GuardedPolicy)
+    ending = np.empty(episodes, dtype=np.int8)
+    steps = np.empty(episodes, dtype=np.int64)
+    codes = {name: i for i, name in enumerate(ENDING_NAMES)}
+    in_a_row = 0
+    obs, _ = env.reset(seed=seed, options={"purpose": "evaluate"})
+    for k in range(episodes):
+        if k:
+            obs, _ = env.reset()
+        on_start(env)
+        n = 0
+        try:
+            while True:
+                obs, _r, term, trunc, info = env.step(int(pol.act(obs, rng[0])))
+                n += 1
+                if term or trunc:
+                    break
+            ending[k], steps[k] = codes[info["ending"]], n
+            in_a_row = 0
+        except PolicyFaultError as exc:
+            ending[k], steps[k] = E_ABORT, n
+            in_a_row += 1
+            if on_fault is not None:
+                on_fault(k, str(exc))
+            if guarded and in_a_row > cfg.link.max_aborts:
+                raise PolicyStoppedError(stop_message(in_a_row, str(exc))) from None
         if progress is not None:
             progress(1)
     return ending, steps

@@ -37,7 +37,6 @@ circles, and the tracks flown this episode (matplotlib's Agg canvas, no display 
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -45,18 +44,17 @@ import gymnasium as gym
 import numpy as np
 
 from agent.decision import begin_decision, end_decision
-from agent.mdp import E_NONE, ENDING_NAMES, N_ACTIONS, Ending, observe, state_bounds
+from agent.mdp import E_NONE, ENDING_NAMES, N_ACTIONS, observe, state_bounds
+from agent.user_policy import normalize_observation
 from common.types import DesiredAttitude
 from harness.config import EvadeConfig, load_config, with_overrides
 from harness.inprocess.components import guidance_params, make_vehicles
-from harness.inprocess.fastloop import fly_period
-from harness.inprocess.world import EVALUATE, TRAIN, World, spawn_streams
-from sim_bridge.kinematic import KinematicVehicle
+from harness.inprocess.world import EVALUATE, TRAIN, World, compiled_fly, spawn_streams
 
-ANGLES = (1, 3, 5, 7)
-SPEEDS = (0, 4)
-DISTANCES = (2, 6)
 PURPOSES = {"train": TRAIN, "evaluate": EVALUATE}  # reset(options={"purpose": ...})
+
+
+_compiled_fly = compiled_fly  # the env's flight of one period (a test swaps it for World.fly)
 
 
 class EvadeEnv(gym.Env):
@@ -205,52 +203,6 @@ class EvadeEnv(gym.Env):
         """Drop the figure."""
         self._fig = None
         super().close()
-
-
-def _compiled_fly(w: World) -> Callable[[DesiredAttitude, DesiredAttitude], Ending] | None:
-    """``w.fly`` as one compiled call when both UAVs are kinematic (else None): the same
-    sub-steps, draws and endings (:func:`harness.inprocess.fastloop.fly_period`), ~5× faster."""
-    if not (isinstance(w.f, KinematicVehicle) and isinstance(w.e, KinematicVehicle)):
-        return None
-    f, e, s, n, dt = w.f, w.e, w.scenario, w.n_control, w.control_period
-
-    def fly(des_f: DesiredAttitude, des_e: DesiredAttitude) -> Ending:
-        return Ending(
-            fly_period(
-                f.x,
-                f.params,
-                w.guidance_f,
-                des_f.speed,
-                des_f.heading,
-                des_f.height,
-                e.x,
-                e.params,
-                w.guidance_e,
-                des_e.speed,
-                des_e.heading,
-                des_e.height,
-                n,
-                dt,
-                f.rng,
-                e.rng,
-                s,
-            )
-        )
-
-    return fly
-
-
-def normalize_observation(raw: np.ndarray, s: Any) -> np.ndarray:
-    """The 8 raw state variables scaled to [−1, 1] (float32; see the module docstring)."""
-    out = np.empty(8, dtype=np.float64)
-    span = s.speed_max - s.speed_min
-    for i in SPEEDS:
-        out[i] = 2.0 * (raw[i] - s.speed_min) / span - 1.0
-    for i in DISTANCES:
-        out[i] = 2.0 * raw[i] / s.diagonal - 1.0
-    for i in ANGLES:
-        out[i] = ((raw[i] + 180.0) % 360.0 - 180.0) / 180.0
-    return np.clip(out, -1.0, 1.0).astype(np.float32)
 
 
 def _draw(

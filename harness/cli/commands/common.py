@@ -138,3 +138,27 @@ def load_learner(cfg: EvadeConfig, weights: str) -> tuple[Any, Any]:
     coder, learner = make_learner(cfg)
     learner.load(weights, weights_meta(cfg), coder)
     return coder, learner
+
+
+POLICY_HELP = (
+    "a built-in (random, fixed-rule, to-goal, learned) or a user policy: PATH.py:NAME, "
+    "package.module:NAME, POLICY.npz (evade export), sb3:MODEL.zip (docs/policies.md)"
+)
+"""What ``--policy`` takes, for every command's help."""
+
+
+def user_policy_arg(text: str, cfg: EvadeConfig, **kwargs: Any) -> Any:
+    """The user policy ``--policy text`` names, loaded (:func:`harness.inprocess.user_policy.
+    load_user_policy` with ``kwargs``); anything wrong with it is a :class:`CliError` (exit 2)."""
+    from harness.inprocess.user_policy import PolicySpecError, load_user_policy
+
+    try:
+        return load_user_policy(text, cfg, **kwargs)
+    except PolicySpecError as exc:
+        raise CliError(f"--policy {text}: {exc}") from None
+
+
+def fault_line(command: str, episode: int, message: str, after: str = "") -> str:
+    """The one line a user policy's fault gets: ``evade CMD: episode K: MESSAGE; aborted, not
+    counted`` (``after`` appended)."""
+    return f"evade {command}: episode {episode}: {message}; aborted, not counted{after}"

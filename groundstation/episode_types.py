@@ -90,6 +90,10 @@ class WireEpisode:
     entry: tuple[float, ...] | None = None
     """The draw this episode starts from (:func:`draw_entry`): as given to
     :meth:`GroundStation.run_episode`, else as drawn there (None if it never got that far)."""
+    policy_fault: str | None = None
+    """The one-line reason when a user policy failed a decision (it raised, answered no action
+    or ran over its budget: :class:`agent.user_policy.PolicyFaultError`); the episode is then
+    ABORT and both vehicles were told to hold."""
 
 
 def draw_entry(rng: np.random.Generator, scenario: Scenario, entry: str) -> tuple[float, ...]:

@@ -18,6 +18,11 @@ Every wait is measured in autopilot time (``phase_timeout``) inside a wall-clock
 scaled by the expected speed factor; a silent link for ``link_timeout`` wall s aborts the
 episode (:class:`LinkLostError`), which is then marked LINK_LOST and not counted in results.
 
+A user policy that fails a decision (:class:`agent.user_policy.PolicyFaultError`: it raised,
+answered no action, or ran over its wall-time budget) ends the episode as ABORT, not counted,
+with the fault's one line as the transition's detail, after both vehicles are told to hold
+(:meth:`GroundStation.hold_both`).
+
 Not counted either (ABORT, the reason in the transition's detail; issue 13, item 4): a state no
 aircraft can reach (:class:`~groundstation.link_types.ImplausibleStateError`, from each link's
 :class:`~groundstation.trust.StateCheck`), and a matched entry that put a UAV more than
@@ -36,6 +41,7 @@ import numpy as np
 
 from agent.episode import EpisodeAgent, EpisodeStats
 from agent.mdp import Ending, Scenario, bearing, check_ending
+from agent.user_policy import PolicyFaultError
 from common.types import DesiredAttitude, VehicleState
 from groundstation.entry_route import EntryRoute
 from groundstation.episode_types import (
@@ -284,6 +290,16 @@ class GroundStation:
         self.agent = agent
         try:
             await self._fly(agent, ep)
+        except PolicyFaultError as exc:  # the user's policy failed a decision: hold, abort
+            stats = getattr(agent, "stats", None)  # set by agent.start, where a fault can be
+            if isinstance(stats, EpisodeStats):
+                stats.sim_time = (self.f.tel.time or 0.0) - ep.start_time
+                ep.stats = stats  # the decisions made so far
+            ep.stats.ending = Ending.ABORT
+            ep.policy_fault = str(exc)
+            self._enter(Phase.ABORT, str(exc))
+            await self.hold_both()
+            self._mode_snapshot(ep, "hold")
         except LinkLostError as exc:
             ep.stats.ending = Ending.LINK_LOST
             self._enter(Phase.ABORT, str(exc))
@@ -299,6 +315,37 @@ class GroundStation:
                 finally:
                     self._episode = None
         return ep
+
+    HOLD_TIMEOUT_S = 5.0
+    """Wall s each vehicle gets to accept Hold after a policy fault."""
+
+    async def hold_both(self) -> None:
+        """Both vehicles to Hold (AUTO.LOITER) now: the setpoint streams stop, a vehicle in
+        OFFBOARD leaves it (MAVSDK's offboard stop commands Hold), any other is commanded Hold.
+        A vehicle that does not accept within :attr:`HOLD_TIMEOUT_S` is logged (phase ABORT)
+        and the other still gets its command."""
+        for stream in (self.stream_f, self.stream_e):
+            await stream.stop()
+        for link in (self.f, self.e):
+            try:
+                async with asyncio.timeout(self.HOLD_TIMEOUT_S):
+                    if link.tel.mode == "OFFBOARD":
+                        await link.stop_offboard()
+                    else:
+                        await link.hold()
+            except Exception as exc:  # best effort: log it, go on with the other vehicle
+                self._enter(
+                    Phase.ABORT,
+                    f"{link.where()}: could not command Hold: {type(exc).__name__}: {exc}",
+                )
+        try:  # both out of OFFBOARD, as their telemetry shows (the modes the episode records)
+            await self._until(
+                lambda: "OFFBOARD" not in (self.f.tel.mode, self.e.tel.mode),
+                "both vehicles out of OFFBOARD",
+                timeout=self.HOLD_TIMEOUT_S * self.settings.speed_factor,
+            )
+        except LinkError as exc:
+            self._enter(Phase.ABORT, str(exc))
 
     def _mode_snapshot(self, ep: WireEpisode, phase: str) -> None:
         ep.modes += [("f", phase, self.f.tel.mode), ("e", phase, self.e.tel.mode)]

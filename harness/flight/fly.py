@@ -20,6 +20,7 @@ import numpy as np
 from agent.episode import EpisodeAgent
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
+from agent.user_policy import GuardedPolicy
 from common.geodesy import GeoOrigin
 from groundstation.episode_types import StationSettings, Transition, draw_entry
 from groundstation.link_types import LinkError, LinkSettings
@@ -37,6 +38,7 @@ from harness.inprocess.components import (
     make_policy,
     weights_meta,
 )
+from harness.inprocess.user_policy import is_builtin, load_user_policy
 from harness.inprocess.world import EVALUATE, TRAIN, spawn_streams
 from harness.runs.store import RunStore
 
@@ -85,7 +87,7 @@ def station_settings(cfg: EvadeConfig) -> StationSettings:
 async def fly(
     cfg: EvadeConfig,
     *,
-    policy: str,
+    policy: str | GuardedPolicy,
     episodes: int,
     store: RunStore,
     train: bool = False,
@@ -99,6 +101,12 @@ async def fly(
 ) -> FlyResult:
     """Fly ``episodes`` episodes of ``policy`` (or Sarsa learning with ``train``).
 
+    ``policy``: a built-in's name, a user policy's ``--policy`` text (loaded here, threaded:
+    :mod:`harness.inprocess.user_policy`) or a loaded :class:`agent.user_policy.GuardedPolicy`.
+    A user policy's fault aborts its episode (ABORT, not counted; both vehicles told to hold by
+    the ground station); the run goes on, and stops as for any abort after more than
+    ``link.max_aborts`` in a row. Its wall time per decision is in ``result.policy``.
+
     ``stop``: asked before every episode; True ends the run as a cancellation does (both
     vehicles told to hold, the run marked interrupted) — the Ctrl-C of ``evade fly``, which
     also cancels the flight, so a cancellation lost on the way still stops it.
@@ -107,17 +115,21 @@ async def fly(
     :func:`px4_sitl_vehicles`); without it they must be running already. ``observer`` is the
     ground station's observer hook (:class:`harness.flight.live_view.LiveView`'s ``observe``).
     """
-    if (train or policy == "learned") and (coder is None or learner is None):
+    if isinstance(policy, str) and not train and not is_builtin(policy):
+        policy = load_user_policy(policy, cfg, threaded=True)
+    user = policy if isinstance(policy, GuardedPolicy) else None
+    name = policy.name if isinstance(policy, GuardedPolicy) else policy
+    if (train or name == "learned") and (coder is None or learner is None):
         coder, learner = make_learner(cfg)
-    compile_decisions(cfg, policy)
+    compile_decisions(cfg, name)
     streams = spawn_streams(cfg.seed, TRAIN if train else EVALUATE)
     agent = EpisodeAgent(
         cfg.scenario_tuple(),
         streams.policy,
         max_steps=cfg.episode.max_steps,
-        policy=None if train else make_policy(policy, cfg, coder, learner),
-        learner=learner if (train or policy == "learned") else None,
-        coder=coder if (train or policy == "learned") else None,
+        policy=None if train else user or make_policy(name, cfg, coder, learner),
+        learner=learner if (train or name == "learned") else None,
+        coder=coder if (train or name == "learned") else None,
         learning=train,
     )
     key = cfg.link.signing.load() if cfg.link.signing else None  # ConfigError before the run
@@ -171,7 +183,7 @@ async def fly(
                         ge,
                         streams,
                         agent,
-                        policy=policy,
+                        policy=name,
                         episodes=episodes,
                         train=train,
                         log=log,
@@ -196,6 +208,8 @@ async def fly(
         result.status = "failed"
         raise
     finally:
+        if user is not None:
+            result.policy = {"name": name, **user.timing.summary(), "faults": len(user.faults)}
         if train and learner is not None:
             path = store.artefact_dir(run_id) / "weights.npz"
             result.weights = str(learner.save(path, weights_meta(cfg), coder))

@@ -25,11 +25,8 @@ from harness.config import EvadeConfig, with_overrides
 from harness.flight.fly import _hold_both, _links, _recover, station_settings
 from harness.flight.provision import _port
 from harness.flight.result import FlyResult, add_episode
-from harness.inprocess.components import (
-    compile_decisions,
-    guidance_params,
-    make_policy,
-)
+from harness.inprocess.components import compile_decisions, guidance_params
+from harness.inprocess.user_policy import resolve_policy
 from harness.inprocess.world import EVALUATE, spawn_streams
 from harness.runs.store import RunStore
 
@@ -77,14 +74,15 @@ def policy_rng(cfg: EvadeConfig, pair: int) -> np.random.Generator:
 def make_agent(
     cfg: EvadeConfig, policy: str, pair: int, coder: TileCoder | None, learner: SarsaLearner | None
 ) -> EpisodeAgent:
-    """A test-policy agent for one pair (no learning: pairs fly test episodes)."""
+    """A test-policy agent for one pair (no learning: pairs fly test episodes); ``policy`` a
+    built-in's name or a user policy's ``--policy`` text (loaded here, threaded)."""
     learned = policy == "learned"
     compile_decisions(cfg, policy)
     return EpisodeAgent(
         cfg.scenario_tuple(),
         policy_rng(cfg, pair),
         max_steps=cfg.episode.max_steps,
-        policy=make_policy(policy, cfg, coder, learner),
+        policy=resolve_policy(policy, cfg, coder, learner, threaded=True),
         learner=learner if learned else None,
         coder=coder if learned else None,
         learning=False,

@@ -43,6 +43,9 @@ class FlyResult:
     router: dict[str, Any] | None = None
     """The link router's final counters per vehicle (groundstation/link_router.py), with
     ``foreign_dropped``: frames of senders other than the latched partner, dropped."""
+    policy: dict[str, Any] | None = None
+    """A user policy's wall time per decision (:meth:`agent.user_policy.DecisionTiming.summary`)
+    with its ``name`` and how many ``faults`` it had; None for the built-ins."""
     cpu_s: dict[str, float] = field(default_factory=dict)
     """CPU seconds spent while the episodes were flown (after setup), by ``ground_stations``
     and ``emulators`` (``evade fly --pairs``; Linux /proc)."""
@@ -115,11 +118,12 @@ def summary(result: FlyResult) -> dict[str, Any]:
         "stations": result.stations,
         "episodes_per_wall_s": result.episodes_per_wall_s,
         "cpu_s": result.cpu_s or None,
+        **({"policy": result.policy} if result.policy else {}),
         "not_counted": [
             {
                 "episode": index[i] if index else i,
                 "ending": ep.stats.ending.name.lower(),
-                "reason": ep.transitions[-1].detail if ep.transitions else "",
+                "reason": ep.policy_fault or (ep.transitions[-1].detail if ep.transitions else ""),
             }
             for i, ep in enumerate(result.episodes)
             if not ep.stats.ending.counted

@@ -14,7 +14,9 @@ from typing import Any
 
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
+from agent.user_policy import timing_text
 from harness.cli.commands.common import (
+    POLICY_HELP,
     CliError,
     Subparsers,
     Terminated,
@@ -22,13 +24,15 @@ from harness.cli.commands.common import (
     add_store,
     config_from_args,
     count,
+    fault_line,
     load_learner,
     port,
     positive,
+    user_policy_arg,
 )
 from harness.cli.commands.common import on_sigterm as raise_terminated
 from harness.config import with_overrides
-from harness.inprocess.components import POLICIES
+from harness.inprocess.user_policy import is_builtin
 from harness.report.terminal import PlainProgress, err, make_progress, out
 from harness.runs.store import RunStore
 
@@ -43,7 +47,12 @@ EXAMPLES = """examples:
 With --tlog a run leaves runs/<run-id>/f.tlog and e.tlog (the MAVLink exchanged with each
 vehicle, as QGroundControl writes tlogs: mavlogdump.py, MAVExplorer). Exit status 1 when more than
 --tolerate episodes were aborted / not counted; without a terminal, progress is printed as
-plain lines (every EVADE_PROGRESS_EVERY s, default 10, and every episode)."""
+plain lines (every EVADE_PROGRESS_EVERY s, default 10, and every episode).
+
+A user policy (--policy PATH.py:NAME, docs/policies.md) that raises, answers no action 0..5 or
+takes longer than the decision period / K of wall time gets one line; its episode is aborted
+(not counted) and both vehicles are told to hold; the run goes on, and stops after more than
+link.max_aborts aborted episodes in a row. Its wall time per decision is in the summary."""
 
 
 def register(sub: Subparsers) -> None:
@@ -58,7 +67,12 @@ def register(sub: Subparsers) -> None:
     p.add_argument("--config", help="YAML config with a link section (configs/emulated.yaml)")
     p.add_argument("--seed", type=count, help="seed (default: the config's)")
     p.add_argument("--episodes", type=positive, default=10, help="episodes (default 10)")
-    p.add_argument("--policy", choices=POLICIES, default="fixed-rule", help="f's policy")
+    p.add_argument(
+        "--policy",
+        default="fixed-rule",
+        metavar="POLICY",
+        help=f"f's policy (default fixed-rule): {POLICY_HELP}",
+    )
     p.add_argument("--weights", help="weights for --policy learned or to continue --train")
     p.add_argument("--train", action="store_true", help="Sarsa learning through the wire")
     p.add_argument("--start-sim", action="store_true", help="start two emulated PX4s")
@@ -196,6 +210,11 @@ def run(args: argparse.Namespace) -> int:
                 "link.e.url": f"udpin://127.0.0.1:{base + 1}",
             },
         )
+    user = None
+    if not is_builtin(args.policy):
+        if args.train:
+            raise CliError("--train learns Sarsa through the wire: --policy picks a test policy")
+        user = user_policy_arg(args.policy, cfg, threaded=True)  # checked before any flight
     coder = learner = None
     if args.weights:
         coder, learner = load_learner(cfg, args.weights)
@@ -215,6 +234,14 @@ def run(args: argparse.Namespace) -> int:
 
     def on_episode(res: Any) -> None:
         last["result"] = res
+        ep = res.episodes[-1] if res.episodes else None
+        if ep is not None and ep.policy_fault:
+            k = res.indices[-1] if res.indices else len(res.episodes) - 1
+            err.print(
+                fault_line("fly", k, ep.policy_fault, "; both vehicles told to hold"),
+                markup=False,
+                highlight=False,
+            )
         ends = " ".join(f"{k} {v}" for k, v in sorted(res.endings().items()))
         bar.update(
             task, completed=len(res.episodes), info=f"{ends} | {res.realtime_factor:.1f}× real time"
@@ -270,7 +297,7 @@ def run(args: argparse.Namespace) -> int:
                     )
                 return await fly(
                     cfg,
-                    policy=args.policy,
+                    policy=user or args.policy,
                     episodes=args.episodes,
                     store=store,
                     train=args.train,
@@ -365,6 +392,9 @@ def run(args: argparse.Namespace) -> int:
         f"({s['counted']} counted), {s['realtime_factor']:.1f}× real time{rate}"
     )
     say("endings: " + ", ".join(f"{k} {v}" for k, v in sorted(s["endings"].items())))
+    if s.get("policy"):
+        pol = s["policy"]
+        say(f"policy {pol['name']}: {timing_text(pol)}; {pol['faults']} faults", markup=False)
     ap = result.autopilot
     if ap.get("kind") == "px4_sitl":
         ulogs = sorted((result.run_dir or Path(".")).glob("ulog/*/**/*.ulg"))

@@ -33,6 +33,7 @@ from scipy import stats as sps
 from scipy.special import logsumexp
 
 from agent.mdp import ENDING_NAMES, Ending
+from harness.config.protocol import load_protocol
 
 _COUNTED = [int(e) for e in Ending if e.counted]  # agent.mdp.is_counted: not link_lost / abort
 REPORTED = ("goal", "collision", "attack", "out", "timeout")  # the counted endings, table order
@@ -40,7 +41,8 @@ _CODES = {name: ENDING_NAMES.index(name) for name in REPORTED}
 assert sorted(_CODES.values()) == _COUNTED, "REPORTED must list exactly the counted endings"
 BASELINES = ("random", "fixed-rule", "to-goal")
 ONE_SEED = "one seed"
-DEFAULT_MARGIN = 0.03  # δ of the fidelity equivalence test, declared before any run
+DEFAULT_MARGIN = load_protocol().margins.wire_fidelity  # δ of the fidelity TOST, declared
+# before any run in configs/protocol.yaml (0.03)
 
 
 def per_seed_metrics(ending: np.ndarray, steps: np.ndarray) -> dict[str, float]:

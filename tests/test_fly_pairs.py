@@ -71,6 +71,23 @@ def test_two_pairs_fly_every_episode_once_from_the_same_entries(single, stations
     # episode k started from entry k, whichever pair flew it
     assert [r["entry"] for r in e2] == [r["entry"] for r in e1]
     assert all(r["entry"] is not None for r in e1)
+    # trust by default for pairs too: each pair's links through its own router, signed
+    assert set(two["router"]) == {"pair0", "pair1"} and two["autopilot"]["signing"] is True
+    assert all(two["router"][p]["f"]["signing"] for p in ("pair0", "pair1"))
+
+
+def test_two_pairs_train_one_learner(tmp_path):
+    """``--pairs 2 --stations loop --train``: both pairs learn into one Sarsa learner; every
+    episode is stored once (phase train, policy sarsa) and the weights are saved."""
+    config = _config(tmp_path)
+    two = _fly(tmp_path, config, "--pairs", "2", "--stations", "loop", "--train")
+    assert two["pairs"] == 2 and two["episodes"] == EPISODES
+    with RunStore(tmp_path / "s.sqlite") as store:
+        rows = store.episodes(two["run_id"])
+    assert sorted(r["episode"] for r in rows) == list(range(EPISODES))
+    assert {(r["phase"], r["policy"]) for r in rows} == {("train", "sarsa")}
+    assert two["weights"] and Path(two["weights"]).stat().st_size > 0
+    assert {r["pair"] for r in _entries(tmp_path, two["run_id"])} == {0, 1}
 
 
 def test_pairs_need_start_sim_and_test_episodes(tmp_path):

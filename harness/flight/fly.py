@@ -98,8 +98,14 @@ async def fly(
     autopilots: Autopilots | None = None,
     observer: Callable[[str, GroundStation], None] | None = None,
     stop: Callable[[], bool] | None = None,
+    pairs: int = 1,
+    stations: str = "loop",
 ) -> FlyResult:
     """Fly ``episodes`` episodes of ``policy`` (or Sarsa learning with ``train``).
+
+    ``pairs`` P > 1: P emulated vehicle pairs share the run (:func:`harness.flight.pairs.
+    fly_pairs`, which starts them itself: ``autopilots`` must be None), with train, observer
+    (pair 0's) and stop as here; each pair's links through a link router of its own.
 
     ``policy``: a built-in's name, a user policy's ``--policy`` text (loaded here, threaded:
     :mod:`harness.inprocess.user_policy`) or a loaded :class:`agent.user_policy.GuardedPolicy`.
@@ -115,6 +121,17 @@ async def fly(
     :func:`px4_sitl_vehicles`); without it they must be running already. ``observer`` is the
     ground station's observer hook (:class:`harness.flight.live_view.LiveView`'s ``observe``).
     """
+    if pairs > 1:
+        from harness.flight.pairs import fly_pairs  # the pairs build on this module's parts
+
+        if autopilots is not None:
+            raise ValueError("pairs > 1 start their own emulated vehicles: autopilots is None")
+        text = policy.name if isinstance(policy, GuardedPolicy) else policy
+        return await fly_pairs(
+            cfg, policy=text, episodes=episodes, store=store, pairs=pairs, stations=stations,
+            coder=coder, learner=learner, on_episode=on_episode, log=log, train=train,
+            observer=observer, stop=stop,
+        )  # fmt: skip
     if isinstance(policy, str) and not train and not is_builtin(policy):
         policy = load_user_policy(policy, cfg, threaded=True)
     user = policy if isinstance(policy, GuardedPolicy) else None

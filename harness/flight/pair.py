@@ -1,6 +1,7 @@
 """One (f, e) vehicle pair of ``evade fly --pairs P``: its config (PX4 conventions inside the pair,
-its own port block), its policy stream and agent, the loop that flies the episodes handed to it,
-and the collector that stores what every pair flew in episode order."""
+its own port block), its policy stream and agent, the loop that flies the episodes handed to it
+(through its own link router, as a single-pair run's links), and the collector that stores what
+every pair flew in episode order."""
 
 from __future__ import annotations
 
@@ -17,17 +18,19 @@ from agent.episode import EpisodeAgent
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from common.ports import free_port_blocks
+from common.signing import SigningKey
 from groundstation.episode_types import Transition, WireEpisode
 from groundstation.link_types import LinkError
+from groundstation.router_client import emergency_hold, routed
 from groundstation.station import GroundStation
 from groundstation.tlog import record_links
 from harness.config import EvadeConfig, with_overrides
-from harness.flight.fly import _hold_both, _links, _recover, station_settings
+from harness.flight.fly import _hold_both, _links, _recover, _watch_router, station_settings
 from harness.flight.provision import _port
 from harness.flight.result import FlyResult, add_episode
 from harness.inprocess.components import compile_decisions, guidance_params
 from harness.inprocess.user_policy import resolve_policy
-from harness.inprocess.world import EVALUATE, spawn_streams
+from harness.inprocess.world import EVALUATE, TRAIN, spawn_streams
 from harness.runs.store import RunStore
 
 NextTask = Callable[[], Awaitable[tuple[int, tuple[float, ...]] | None]]
@@ -64,18 +67,38 @@ def pair_configs(cfg: EvadeConfig, pairs: int) -> list[EvadeConfig]:
     return out
 
 
-def policy_rng(cfg: EvadeConfig, pair: int) -> np.random.Generator:
+def policy_rng(cfg: EvadeConfig, pair: int, purpose: int = EVALUATE) -> np.random.Generator:
     """Pair ``pair``'s policy stream: pair 0 has the single-pair run's, the others their own."""
     if pair == 0:
-        return spawn_streams(cfg.seed, EVALUATE).policy
-    return np.random.default_rng(np.random.SeedSequence([cfg.seed, EVALUATE, 0x9A125, pair]))
+        return spawn_streams(cfg.seed, purpose).policy
+    return np.random.default_rng(np.random.SeedSequence([cfg.seed, purpose, 0x9A125, pair]))
 
 
 def make_agent(
-    cfg: EvadeConfig, policy: str, pair: int, coder: TileCoder | None, learner: SarsaLearner | None
+    cfg: EvadeConfig,
+    policy: str,
+    pair: int,
+    coder: TileCoder | None,
+    learner: SarsaLearner | None,
+    *,
+    train: bool = False,
 ) -> EpisodeAgent:
-    """A test-policy agent for one pair (no learning: pairs fly test episodes); ``policy`` a
-    built-in's name or a user policy's ``--policy`` text (loaded here, threaded)."""
+    """One pair's agent: ``policy`` (a built-in's name or a user policy's ``--policy`` text,
+    loaded here, threaded) tested, or with ``train`` Sarsa learning into ``learner`` — the one
+    learner every pair of the run shares (its updates interleave in the order episodes end)."""
+    if train:
+        if coder is None or learner is None:
+            raise ValueError("train needs the coder and the learner")
+        compile_decisions(cfg, "learned")
+        return EpisodeAgent(
+            cfg.scenario_tuple(),
+            policy_rng(cfg, pair, TRAIN),
+            max_steps=cfg.episode.max_steps,
+            policy=None,
+            learner=learner,
+            coder=coder,
+            learning=True,
+        )
     learned = policy == "learned"
     compile_decisions(cfg, policy)
     return EpisodeAgent(
@@ -99,18 +122,65 @@ async def fly_pair(
     *,
     tlog_dir: Path | None = None,
     log: Callable[[Transition], None] | None = None,
+    run_dir: Path | None = None,
+    key: SigningKey | None = None,
+    observer: Callable[[str, GroundStation], None] | None = None,
+    on_router: Callable[[int, dict[str, Any]], None] | None = None,
 ) -> None:
     """One pair's ground station: connect, set up, then fly episodes until ``next_task`` says
     None. ``done(pair, k, episode, autopilot_s)`` after each (autopilot s since the pair was
     ready); ``ready(pair, monotonic wall s)`` once set up.
 
+    With ``link.router`` (the default) both links go through a link router of the pair's own
+    (``<run_dir>/router-<pair>.log``; signing with ``key``, tlogs into ``tlog_dir``), whose final
+    counters go to ``on_router(pair, stats)``; its death fails both links at once. ``observer``:
+    the ground station's observer hook (the live view's, for one pair).
+
     Raises:
         LinkError: the vehicles cannot be reached, or more than ``link.max_aborts`` episodes
             in a row were aborted. Cancelled: both vehicles are told to hold first.
     """
-    f, e = _links(cfg)
-    if tlog_dir is not None:
-        record_links(tlog_dir, f, e)
+    f, e = _links(cfg, key)
+    if not cfg.link.router:
+        if tlog_dir is not None:
+            record_links(tlog_dir, f, e)
+        await _fly_pair_links(pair, cfg, agent, next_task, done, ready, f, e, log, observer)
+        return
+    log_path = run_dir / f"router-{pair}.log" if run_dir is not None else None
+    rt_cm = routed(
+        [f, e],
+        key=key,
+        log_path=log_path,
+        tlog_dir=tlog_dir,
+        faults=cfg.link.faults.link_faults(cfg.seed) if cfg.link.faults.active else None,
+        speed_factor=cfg.link.speed_factor,
+    )
+    with rt_cm as rt:
+        watch = asyncio.get_running_loop().create_task(_watch_router(rt, f, e))
+        try:
+            await _fly_pair_links(pair, cfg, agent, next_task, done, ready, f, e, log, observer)
+        finally:
+            watch.cancel()
+            if not rt.alive and not rt.final_stats:
+                for link, spec in zip((f, e), rt.routes, strict=True):
+                    emergency_hold(spec.url, link.settings.sysid, key)
+    if on_router is not None:
+        on_router(pair, rt.final_stats)
+
+
+async def _fly_pair_links(
+    pair: int,
+    cfg: EvadeConfig,
+    agent: EpisodeAgent,
+    next_task: NextTask,
+    done: Done,
+    ready: Callable[[int, float], None],
+    f: Any,
+    e: Any,
+    log: Callable[[Transition], None] | None,
+    observer: Callable[[str, GroundStation], None] | None,
+) -> None:
+    """:func:`fly_pair` on its two (possibly routed) links."""
     gf, ge = guidance_params(cfg)
     try:
         await asyncio.gather(f.connect(), e.connect())
@@ -123,6 +193,7 @@ async def fly_pair(
             settings=station_settings(cfg),
             rng=np.random.default_rng(0),  # unused: every entry is given
             log=log,
+            observer=observer,
         )
         for attempt in range(SETUP_TRIES):  # a link lost in setup (a starved machine): again
             try:
@@ -201,6 +272,8 @@ class _Collector:
         import os
 
         self.cfg, self.result, self.store, self.policy = cfg, result, store, policy
+        self.phase = "test"
+        self.routers: dict[str, Any] = {}  # each pair's link router's final counters
         self.on_episode = on_episode
         self.ready_at: dict[int, float] = {}
         self.autopilot: dict[int, float] = {}
@@ -225,7 +298,7 @@ class _Collector:
         add_episode(
             self.store,
             r,
-            phase="test",
+            phase=self.phase,
             policy=self.policy,
             seed=self.cfg.seed,
             k=k,

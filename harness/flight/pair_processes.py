@@ -8,11 +8,13 @@ import contextlib
 import multiprocessing as mp
 import queue
 import signal
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
+from common.signing import SigningKey
 from groundstation.link_types import LinkError
 from harness.config import EvadeConfig
 from harness.flight.pair import _Collector, _tlog_dir, fly_pair, make_agent
@@ -33,9 +35,14 @@ def _pair_process(
     tlog_dir: str | None,
     tasks: Any,
     results: Any,
+    run_dir: str | None = None,
+    key_secret: bytes | None = None,
 ) -> None:
-    """A pair's ground station in a process of its own (multiprocessing, spawn)."""
+    """A pair's ground station in a process of its own (multiprocessing, spawn); with the link
+    router its own router (a child of this process: only this process's sockets reach it), and
+    the run's per-pair signing key as bytes through the spawn pipe (never stored or logged)."""
     cfg = EvadeConfig.model_validate(cfg_dump)
+    key = SigningKey(key_secret, "the run's per-pair key") if key_secret is not None else None
     coder = learner = None
     if weights is not None:
         coder, learner = make_learner(cfg)
@@ -61,6 +68,9 @@ def _pair_process(
             lambda i, k, ep, ap: results.put(("episode", i, k, ep, ap)),
             lambda i, t: results.put(("ready", i, t)),
             tlog_dir=Path(tlog_dir) if tlog_dir else None,
+            run_dir=Path(run_dir) if run_dir else None,
+            key=key,
+            on_router=lambda i, stats: results.put(("router", i, stats)),
         )
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides: it sends SIGTERM
@@ -83,8 +93,13 @@ async def _in_processes(
     learner: SarsaLearner | None,
     collector: _Collector,
     run_dir: Path,
+    *,
+    keys: list[Any] | None = None,
+    stop: Callable[[], bool] | None = None,
+    on_router: Callable[[int, dict[str, Any]], None] | None = None,
 ) -> None:
-    """Every pair's ground station in a process of its own; this process stores."""
+    """Every pair's ground station in a process of its own; this process stores. ``stop`` is
+    asked at every poll of the pairs' results: True cancels the run (each pair holds)."""
     ctx = mp.get_context("spawn")  # MAVSDK's native threads do not survive a fork
     tasks, results = ctx.Queue(), ctx.Queue()
 
@@ -110,6 +125,8 @@ async def _in_processes(
                 str(d) if (d := _tlog_dir(c, run_dir, i)) else None,
                 tasks,
                 results,
+                str(run_dir),
+                keys[i].secret if keys and keys[i] is not None else None,
             ),
         )
         for i, c in enumerate(cfgs)
@@ -123,6 +140,8 @@ async def _in_processes(
     error: str | None = None
     try:
         while len(finished) < len(procs):
+            if stop is not None and stop():
+                raise asyncio.CancelledError  # the finally below stops (SIGTERM) every pair
             try:
                 msg = await loop.run_in_executor(None, results.get, True, _RESULT_POLL_S)
             except queue.Empty:
@@ -167,7 +186,9 @@ def _handle(
 ) -> str | None:
     """One message of a pair process; an error text if the pair failed."""
     kind, pair = msg[0], msg[1]
-    if kind == "ready":
+    if kind == "router":
+        collector.routers[f"pair{pair}"] = msg[2]
+    elif kind == "ready":
         collector.ready(pair, msg[2])
     elif kind == "episode":
         _, _, k, ep, ap = msg

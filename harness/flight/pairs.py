@@ -21,11 +21,13 @@ import asyncio
 import contextlib
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from groundstation.episode_types import Transition
 from groundstation.link_types import LinkError
+from groundstation.station import GroundStation
 from harness.config import EvadeConfig
 from harness.flight.fly import draw_entries
 from harness.flight.pair import (
@@ -38,7 +40,8 @@ from harness.flight.pair import (
 from harness.flight.pair_processes import _in_processes
 from harness.flight.provision import EMULATED_PX4_VERSION, emulated_vehicles
 from harness.flight.result import FlyResult, summary, write_entries
-from harness.inprocess.world import EVALUATE, spawn_streams
+from harness.inprocess.components import make_learner, weights_meta
+from harness.inprocess.world import EVALUATE, TRAIN, spawn_streams
 from harness.runs.store import RunStore
 
 STATIONS = ("loop", "process")
@@ -57,30 +60,53 @@ async def fly_pairs(
     learner: SarsaLearner | None = None,
     on_episode: Callable[[FlyResult], None] | None = None,
     log: Callable[[Transition], None] | None = None,
+    train: bool = False,
+    observer: Callable[[str, GroundStation], None] | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> FlyResult:
-    """Fly ``episodes`` test episodes of ``policy`` with ``pairs`` emulated vehicle pairs.
+    """Fly ``episodes`` episodes of ``policy`` (or Sarsa learning with ``train``) with ``pairs``
+    emulated vehicle pairs.
 
-    Starts every pair's emulator (``<run>/emulator-<i>.log``), then the ground stations
-    (``stations``: :data:`STATIONS`). ``on_episode`` and ``log`` are called in this process
-    (``log`` only for ground stations in this loop).
+    Starts every pair's emulator (``<run>/emulator-<i>.log``; with the link router, the default,
+    each pair with a fresh per-run signing key and a router of its own), then the ground
+    stations (``stations``: :data:`STATIONS`). ``on_episode`` and ``log`` are called in this
+    process (``log`` only for ground stations in this loop). ``train`` (stations in this loop
+    only): every pair learns into the one ``learner``, episodes stored in the order they end
+    under their numbers, the weights saved with the run. ``observer``: pair 0's ground station's
+    observer hook (the live view). ``stop``: asked before every episode is handed out; True
+    ends the run as a cancellation does (each pair holds its vehicles, the run is interrupted).
     """
     if stations not in STATIONS:
         raise ValueError(f"stations must be one of {STATIONS}, got {stations!r}")
     if pairs < 1:
         raise ValueError(f"pairs must be >= 1, got {pairs}")
-    if policy == "learned" and (coder is None or learner is None):
-        raise ValueError("--policy learned needs the coder and learner")
+    if (train or policy == "learned") and (coder is None or learner is None):
+        coder, learner = make_learner(cfg)
+    if train and stations != "loop":
+        raise ValueError("train shares one learner: the pairs' stations must be in this loop")
     cfgs = pair_configs(cfg, pairs)
-    entries = draw_entries(cfg, spawn_streams(cfg.seed, EVALUATE).entry, episodes)
+    purpose = TRAIN if train else EVALUATE
+    entries = draw_entries(cfg, spawn_streams(cfg.seed, purpose).entry, episodes)
     run_id = store.start_run("fly", cfg.model_dump(), cfg.seed, via="mavlink")
     result = FlyResult(run_id, pairs=pairs, stations=stations)
     run_dir = result.run_dir = store.artefact_dir(run_id)
-    collector = _Collector(cfg, result, store, policy, on_episode)
+    collector = _Collector(cfg, result, store, "sarsa" if train else policy, on_episode)
+    collector.phase = "train" if train else "test"
+    keys: list[Any] = []
+
+    def on_router(pair: int, stats: dict[str, Any]) -> None:
+        collector.routers[f"pair{pair}"] = stats
+
     try:
         with contextlib.ExitStack() as vehicles:
             for i, c in enumerate(cfgs):
                 ap = vehicles.enter_context(
-                    emulated_vehicles(c, log_path=str(run_dir / f"emulator-{i}.log"))
+                    emulated_vehicles(
+                        c, log_path=str(run_dir / f"emulator-{i}.log"), sign=cfg.link.router
+                    )
+                )
+                keys.append(
+                    ap.get("signing_key") or (c.link.signing.load() if c.link.signing else None)
                 )
                 if ap.get("pid") is not None:
                     collector.pids["emulators"].append(ap["pid"])
@@ -90,13 +116,21 @@ async def fly_pairs(
                 "dynamics": cfg.dynamics.model,
                 "pairs": pairs,
                 "ports": [c.link.f.url for c in cfgs],
+                "signing": any(k is not None for k in keys),
             }
             store.set_autopilot(run_id, result.autopilot)
             try:
                 if stations == "loop":
-                    await _in_loop(cfgs, entries, policy, coder, learner, collector, log, run_dir)
+                    await _in_loop(
+                        cfgs, entries, policy, coder, learner, collector, log, run_dir,
+                        train=train, keys=keys, observer=observer, stop=stop,
+                        on_router=on_router,
+                    )  # fmt: skip
                 else:
-                    await _in_processes(cfgs, entries, policy, coder, learner, collector, run_dir)
+                    await _in_processes(
+                        cfgs, entries, policy, coder, learner, collector, run_dir, keys=keys,
+                        stop=stop, on_router=on_router,
+                    )  # fmt: skip
             except (asyncio.CancelledError, KeyboardInterrupt):
                 result.status = "interrupted"
                 raise
@@ -104,6 +138,10 @@ async def fly_pairs(
         result.status = "failed"
         raise
     finally:
+        result.router = collector.routers or None
+        if train and learner is not None:
+            path = run_dir / "weights.npz"
+            result.weights = str(learner.save(path, weights_meta(cfg), coder))
         collector.order()
         write_entries(run_dir, result)
         store.finish_run(run_id, result.status, summary(result))
@@ -119,6 +157,12 @@ async def _in_loop(
     collector: _Collector,
     log: Callable[[Transition], None] | None,
     run_dir: Path,
+    *,
+    train: bool = False,
+    keys: list[Any] | None = None,
+    observer: Callable[[str, GroundStation], None] | None = None,
+    stop: Callable[[], bool] | None = None,
+    on_router: Callable[[int, dict[str, Any]], None] | None = None,
 ) -> None:
     """Every pair's ground station as a task of this event loop."""
     todo = iter(range(len(entries)))
@@ -131,6 +175,8 @@ async def _in_loop(
 
     async def next_task() -> tuple[int, tuple[float, ...]] | None:
         await all_ready.wait()  # every pair starts together: each gets the next free episode
+        if stop is not None and stop():
+            raise asyncio.CancelledError  # the pair holds its vehicles; the run is interrupted
         k = next(todo, None)
         return None if k is None else (k, entries[k])
 
@@ -139,12 +185,16 @@ async def _in_loop(
             fly_pair(
                 i,
                 c,
-                make_agent(c, policy, i, coder, learner),
+                make_agent(c, policy, i, coder, learner, train=train),
                 next_task,
                 collector.done,
                 ready,
                 tlog_dir=_tlog_dir(c, run_dir, i),
                 log=log,
+                run_dir=run_dir,
+                key=keys[i] if keys else None,
+                observer=observer if i == 0 else None,
+                on_router=on_router,
             )
         )
         for i, c in enumerate(cfgs)

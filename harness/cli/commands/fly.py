@@ -177,7 +177,6 @@ def run(args: argparse.Namespace) -> int:
 
     from groundstation.link_types import LinkError
     from harness.flight.fly import fly
-    from harness.flight.pairs import fly_pairs
     from harness.flight.provision import emulated_vehicles, px4_sitl_vehicles
     from harness.flight.result import summary
     from sim_bridge.px4emu.emulator import EmulatorStartError
@@ -278,23 +277,9 @@ def run(args: argparse.Namespace) -> int:
         in_main = threading.current_thread() is threading.main_thread()
         if in_main:
             loop.add_signal_handler(signal.SIGTERM, on_sigterm)
-            if args.pairs <= 1:
-                loop.add_signal_handler(signal.SIGINT, on_sigint)
+            loop.add_signal_handler(signal.SIGINT, on_sigint)
         try:
             with RunStore(args.store) as store:
-                if args.pairs > 1:
-                    return await fly_pairs(
-                        cfg,
-                        policy=args.policy,
-                        episodes=args.episodes,
-                        store=store,
-                        pairs=args.pairs,
-                        stations=args.stations,
-                        coder=coder,
-                        learner=learner,
-                        on_episode=on_episode,
-                        log=log,
-                    )
                 return await fly(
                     cfg,
                     policy=user or args.policy,
@@ -305,15 +290,16 @@ def run(args: argparse.Namespace) -> int:
                     learner=learner,
                     on_episode=on_episode,
                     log=log,
-                    autopilots=autopilots,
+                    autopilots=autopilots if args.pairs <= 1 else None,
                     observer=view.observe if view else None,
                     stop=interrupted.is_set,
+                    pairs=args.pairs,
+                    stations=args.stations,
                 )
         finally:
             if in_main:
                 loop.remove_signal_handler(signal.SIGTERM)
-                if args.pairs <= 1:
-                    loop.remove_signal_handler(signal.SIGINT)
+                loop.remove_signal_handler(signal.SIGINT)
                 signal.signal(signal.SIGTERM, raise_terminated)  # back to the CLI's handler
 
     if args.start_sim and args.start_px4:
@@ -324,10 +310,8 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(
             "--pairs P > 1 needs --start-sim (each pair's emulated PX4s get their own port block)"
         )
-    if args.pairs > 1 and args.train:
-        raise CliError(
-            "--pairs P > 1 flies test episodes: --train learns one episode after the other"
-        )
+    if args.pairs > 1 and args.train and args.stations != "loop":
+        raise CliError("--pairs P > 1 --train shares one learner: it needs --stations loop")
     autopilots = None
     if args.start_sim:
         autopilots = lambda run_dir: emulated_vehicles(  # noqa: E731
@@ -394,7 +378,11 @@ def run(args: argparse.Namespace) -> int:
     say("endings: " + ", ".join(f"{k} {v}" for k, v in sorted(s["endings"].items())))
     if s.get("policy"):
         pol = s["policy"]
-        say(f"policy {pol['name']}: {timing_text(pol)}; {pol['faults']} faults", markup=False)
+        say(
+            f"policy {pol['name']}: {timing_text(pol)}; {pol['faults']} faults",
+            markup=False,
+            soft_wrap=True,
+        )
     ap = result.autopilot
     if ap.get("kind") == "px4_sitl":
         ulogs = sorted((result.run_dir or Path(".")).glob("ulog/*/**/*.ulg"))

@@ -230,6 +230,7 @@ class GuardedPolicy:
         if not budget_s > 0:
             raise ValueError(f"budget_s must be > 0, got {budget_s!r}")
         self.name, self.seed, self.threaded = name, seed, threaded
+        self.user: Any = getattr(act, "__self__", act)  # the user's object (or function)
         self._act = act
         self._reset = reset
         self._reset_takes_seed = reset is not None and accepts(reset, 0) is not False

@@ -15,8 +15,9 @@ Forms of ``--policy SPEC`` (:func:`parse_spec`):
 
 ``NAME`` may be an object with ``act(obs)`` (and optionally ``reset(seed)``), a class (made with
 no arguments), or a function ``f(obs)``. Every user policy comes back as an
-:class:`agent.user_policy.GuardedPolicy`, checked once on a typical starting state (which also
-warms it up: a first call that compiles or loads something is not timed). Anything wrong with
+:class:`agent.user_policy.GuardedPolicy`, checked once (``reset``, then ``act`` on a typical
+starting state; this also warms it up: a first call that compiles or loads something is not
+timed). Anything wrong with
 the spec or the object is a :class:`PolicySpecError` with a one-line message (exit status 2 on
 the command line).
 """
@@ -171,7 +172,7 @@ def load_user_policy(
         act, reset = _from_export(spec, s), None
     else:
         act, reset = SB3Policy(load_sb3_model(spec), s, spec.text), None
-    _probe(act, spec, s)
+    _probe(act, reset, spec, s)
     return GuardedPolicy(
         act,
         reset,
@@ -238,6 +239,7 @@ def _from_module(spec: PolicySpec) -> Any:
     cwd = os.getcwd()
     if cwd not in sys.path and "" not in sys.path:
         sys.path.insert(0, cwd)  # as `python -m` would: modules of the current folder
+    importlib.invalidate_caches()  # a module written since the last import is found
     try:
         module = importlib.import_module(spec.where)
     except ModuleNotFoundError as exc:
@@ -294,8 +296,8 @@ def _as_policy(obj: Any, spec: PolicySpec) -> tuple[Callable[[np.ndarray], Any],
         act, reset = obj, None
     else:
         raise PolicySpecError(
-            f"{spec.text}: a {type(obj).__name__} is neither a function nor an object with "
-            f"{ACT_SIGNATURE}"
+            f"{spec.text}: {spec.attr} is neither a function nor an object with "
+            f"{ACT_SIGNATURE} (it is {type(obj).__name__} {_short(obj)})"
         )
     if accepts(act, None) is False:
         raise PolicySpecError(
@@ -303,6 +305,11 @@ def _as_policy(obj: Any, spec: PolicySpec) -> tuple[Callable[[np.ndarray], Any],
             f"signature is {inspect.signature(act)})"
         )
     return act, reset
+
+
+def _short(obj: Any) -> str:
+    text = repr(obj)
+    return text if len(text) <= 40 else text[:39] + "…"
 
 
 def _from_export(spec: PolicySpec, s: Scenario) -> Callable[[np.ndarray], int]:
@@ -323,17 +330,27 @@ def _from_export(spec: PolicySpec, s: Scenario) -> Callable[[np.ndarray], int]:
     return pol.decide
 
 
-def _probe(act: Callable[[np.ndarray], Any], spec: PolicySpec, s: Scenario) -> None:
-    """One call on :func:`probe_state`: the policy must answer an action there."""
+PROBE_SEED = 2**32 - 1
+"""The seed of the check's ``reset`` (no episode's: :func:`agent.user_policy.episode_seed`
+draws 32-bit seeds from the run's seed, and only by chance this one)."""
+
+
+def _probe(act: Callable[[np.ndarray], Any], reset: Any, spec: PolicySpec, s: Scenario) -> None:
+    """The check at load: ``reset(PROBE_SEED)`` (if it has one), then one ``act`` on
+    :func:`probe_state`, which must answer an action."""
     from agent.user_policy import check_action
 
+    what = "reset()"
     try:
+        if reset is not None:
+            reset(PROBE_SEED) if accepts(reset, 0) is not False else reset()
+        what = "act()"
         check_action(act(probe_state(s)))
     except PolicyFaultError as exc:
         raise PolicySpecError(f"{spec.text}: on a starting state, act() {exc}") from None
     except Exception as exc:
         raise PolicySpecError(
-            f"{spec.text}: on a starting state, act() raised {describe_exception(exc)}"
+            f"{spec.text}: on a starting state, {what} raised {describe_exception(exc)}"
         ) from None
 
 

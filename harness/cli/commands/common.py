@@ -155,7 +155,9 @@ def user_policy_arg(text: str, cfg: EvadeConfig, **kwargs: Any) -> Any:
     try:
         return load_user_policy(text, cfg, **kwargs)
     except PolicySpecError as exc:
-        raise CliError(f"--policy {text}: {exc}") from None
+        msg = str(exc)
+        msg = msg[len(text) + 2 :] if msg.startswith(f"{text}: ") else msg
+        raise CliError(f"--policy {text}: {msg}") from None
 
 
 def fault_line(command: str, episode: int, message: str, after: str = "") -> str:

@@ -121,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
                 "aborted",
                 markup=False,
                 highlight=False,
+                soft_wrap=True,  # one line, however long the policy's path
             )
     if aborted > args.tolerate:
         err.print(

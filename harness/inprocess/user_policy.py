@@ -231,7 +231,7 @@ def _exec_file(path: Path) -> Any:
 def _from_file(spec: PolicySpec) -> Any:
     path = Path(spec.where)
     if not path.is_file():
-        raise PolicySpecError(f"{spec.where}: no such file (--policy {spec.text})")
+        raise PolicySpecError(f"{spec.where}: no such file")
     return _attr(_exec_file(path), spec, str(path))
 
 
@@ -388,7 +388,7 @@ def sb3_algo(spec: PolicySpec) -> str:
 def load_sb3_model(spec: PolicySpec) -> Any:
     """The stable-baselines3 model of an ``sb3:`` spec, on the CPU."""
     if not Path(spec.where).is_file():
-        raise PolicySpecError(f"{spec.where}: no such file (--policy {spec.text})")
+        raise PolicySpecError(f"{spec.where}: no such file")
     algo = sb3_algo(spec)
     try:
         import stable_baselines3

@@ -149,6 +149,33 @@ def test_committed_doc_tables_match_what_the_commands_print_for_their_runs():
             assert t == expected[name], f"{name} differs from what its command prints"
 
 
+def test_the_headline_is_measured_on_the_held_out_seeds_only():
+    """docs/results/heldout.json (README's table) was measured on exactly the test seeds of
+    configs/protocol.yaml, and records the split; every other results JSON that records its
+    seeds measured tuning seeds only: nothing was chosen on the test seeds."""
+    from pathlib import Path
+
+    from harness.config.protocol import load_protocol, seed_role
+
+    split = load_protocol().seeds
+    root = Path(__file__).resolve().parent.parent / "docs" / "results"
+    heldout = json.loads((root / "heldout.json").read_text())
+    assert heldout["seeds"] == split.as_dict()
+    assert set(heldout["seeds"]["tuning"]).isdisjoint(heldout["seeds"]["test"])
+    assert heldout["measured_on"] == "test"
+    assert heldout["summary"]["seeds"] == split.test
+    assert sorted(int(s) for s in heldout["test"]["learned"]["seeds"]) == split.test
+    assert heldout["summary"]["profile"] == "heldout"
+    for path in sorted(root.glob("*.json")):
+        if path.name == "heldout.json":
+            continue
+        snap = json.loads(path.read_text())
+        if isinstance(snap, dict) and "measured_on" in snap:
+            assert snap["seeds"] == split.as_dict(), path.name
+            run_seeds = snap.get("run_seeds") or snap["summary"]["seeds"]
+            assert snap["measured_on"] == seed_role(run_seeds) == "tuning", path.name
+
+
 def test_load_weights_restores_joint_tilings_hash_table(tmp_path):
     """reproduce.load_weights gives the same Q as the learner that wrote the file, also with
     joint tilings (whose index hash table lives in the coder; issue 14's bug)."""

@@ -18,14 +18,17 @@ and to-goal (a control) on the seed's evaluation streams. Then:
 * **report** — :func:`harness.report.write_report`.
 
 Profiles: ``quick`` (kinematic, 5 seeds, full episode counts, 20 smoke-check wire episodes at
-K = 25; minutes on two cores) and ``paper`` (JSBSim, 5 seeds in parallel across cores, the
-fidelity test at K = 5; hours).
+K = 25; minutes on two cores), ``paper`` (JSBSim, 5 seeds in parallel across cores, the
+fidelity test at K = 5; hours), ``period-0.2`` (quick at the 0.2 s decision period) and
+``heldout`` (the headline: the default config frozen, on the 10 held-out test seeds of
+``configs/protocol.yaml``, no wire check).
 """
 
 from __future__ import annotations
 
 import asyncio
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -45,6 +48,7 @@ from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from common.ports import free_port_base
 from harness.config import EvadeConfig, with_overrides
+from harness.config.protocol import load_protocol, seed_role
 from harness.experiments.backends import Backend, PoolBackend
 from harness.inprocess.components import POLICIES, make_learner, weights_meta
 from harness.report.stats import DEFAULT_MARGIN, tost_sample_size
@@ -68,7 +72,13 @@ class Profile:
     margin: float = DEFAULT_MARGIN  # δ of the fidelity TOST, declared before the run
     abort_allowance: float = 0.05  # extra wire episodes for aborts (counted as failures too)
     overrides: tuple[tuple[str, Any], ...] = ()  # config keys the profile sets
+    first_seed: int | None = None  # None: the config's seed; heldout: the first test seed
 
+
+_SPLIT = load_protocol().seeds
+assert _SPLIT.test == list(range(_SPLIT.test[0], _SPLIT.test[0] + len(_SPLIT.test))), (
+    "the heldout profile runs consecutive seeds"
+)
 
 PROFILES = {
     "quick": Profile("quick", "kinematic", seeds=5),
@@ -92,6 +102,16 @@ PROFILES = {
         "kinematic",
         seeds=5,
         overrides=(("episode.decision_period", 0.2), ("sarsa.gamma", 0.99**0.2)),
+    ),
+    # the headline, measured once on the held-out test seeds of configs/protocol.yaml with
+    # every choice frozen (the default config): fresh learners and fresh evaluation entries;
+    # in-process only (the wire's fidelity is `evade fidelity`'s)
+    "heldout": Profile(
+        "heldout",
+        "kinematic",
+        seeds=len(_SPLIT.test),
+        wire_episodes=0,
+        first_seed=_SPLIT.test[0],
     ),
 }
 
@@ -313,7 +333,9 @@ def reproduce(
 ) -> Outcome:
     """Run the whole protocol with ``profile``'s budget; returns the run id and report path.
 
-    ``cfg.seed`` is the first seed; seeds are ``cfg.seed … cfg.seed + profile.seeds − 1``.
+    The first seed is ``profile.first_seed`` (else ``cfg.seed``); seeds are ``first … first +
+    profile.seeds − 1``. The summary records the declared split (``configs/protocol.yaml``) and
+    which set the run's seeds are (``measured_on``: tuning, test or other).
     The seeds' jobs run on ``backend`` (default: a process pool of ``workers``; Ray through
     :class:`harness.experiments.backends.RayBackend`). ``port_base``: the wire check's UDP ports
     (:func:`wire_check`).
@@ -322,7 +344,10 @@ def reproduce(
     from harness.report import write_report
 
     console = console or Console(stderr=True)
-    cfg = with_overrides(cfg, {"dynamics.model": profile.dynamics, **dict(profile.overrides)})
+    over = {"dynamics.model": profile.dynamics, **dict(profile.overrides)}
+    if profile.first_seed is not None:
+        over["seed"] = profile.first_seed
+    cfg = with_overrides(cfg, over)
     seeds = [cfg.seed + i for i in range(profile.seeds)]
     p = profile
     times: dict[str, float] = {}
@@ -332,6 +357,8 @@ def reproduce(
             "profile": p.name,
             "dynamics": p.dynamics,
             "seeds": seeds,
+            "split": _SPLIT.as_dict(),
+            "measured_on": seed_role(seeds),
             "train_episodes": p.train_episodes,
             "eval_episodes": p.eval_episodes,
             "command": command,
@@ -356,6 +383,7 @@ def reproduce(
                     advance("train" if label.endswith("train") else "test", n)
 
                 t0 = time.perf_counter()
+                load = {"start": os.getloadavg()[0]}  # the machine's 1-min load beside the times
                 res = compare(
                     cfg,
                     seeds,
@@ -367,6 +395,7 @@ def reproduce(
                     progress=on_seed,
                 )
                 times["seeds"] = time.perf_counter() - t0
+                summary["load_1min"] = load | {"end": os.getloadavg()[0]}
                 summary.update(
                     policies=res["policies"],
                     weights=res["weights"],

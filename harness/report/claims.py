@@ -70,3 +70,49 @@ def _spread(values: list[int]) -> str:
         return "never"
     v = np.array(values)
     return f"median {int(np.median(v)):,} (range {int(v.min()):,}–{int(v.max()):,})"
+
+
+def interval_verdict(lo: float, hi: float, threshold: float) -> str:
+    """``"yes"`` when the interval [lo, hi] lies above ``threshold``, ``"no"`` when below it,
+    else ``"unresolved"`` — verdicts from intervals, never from point estimates."""
+    if lo > threshold:
+        return "yes"
+    if hi < threshold:
+        return "no"
+    return "unresolved"
+
+
+def headline_verdicts(data: RunData) -> list[tuple[str, str, str, str]]:
+    """The headline's claims with the margins of ``configs/protocol.yaml``, each (claim,
+    margin, evidence, verdict): the learned policy beats every baseline by more than δ (the
+    seed-level 95 % t-interval of the per-seed paired differences above δ), and reaches the
+    goal almost always (its 95 % t-interval over seeds at or above the threshold)."""
+    from harness.config.protocol import load_protocol
+    from harness.report.analysis import results
+
+    m = load_protocol().margins
+    pair, table = paired(data), results(data)
+    out: list[tuple[str, str, str, str]] = []
+    for b in BASELINES:
+        c = pair.get(f"learned vs {b}")
+        over = c.get("ci95_over_seeds") if c else None
+        if c is None or not isinstance(over, list):
+            continue
+        evidence = (
+            f"{c['diff']:+.3f}, per-seed t 95 % [{over[0]:+.3f}, {over[1]:+.3f}] "
+            f"({len(c['per_seed_diff'])} seeds, {c['entries']:,} paired entries)"
+        )
+        verdict = interval_verdict(over[0], over[1], m.learned_vs_baseline)
+        out.append((f"learned − {b} goal > δ", f"{m.learned_vs_baseline:g}", evidence, verdict))
+    lrn = table.get("learned")
+    if lrn is not None and isinstance(lrn["ci95"]["goal"], list):
+        lo, hi = lrn["ci95"]["goal"]
+        thr = m.almost_all_goals
+        # "yes" needs the whole interval at or above the threshold
+        verdict = "yes" if lo >= thr else ("no" if hi < thr else "unresolved")
+        evidence = (
+            f"{lrn['goal']:.3f} [{lo:.3f}, {hi:.3f}] (t, {lrn['seeds']} seeds; seeds "
+            f"{lrn['min']['goal']:.3f}–{lrn['max']['goal']:.3f})"
+        )
+        out.append(("learned: almost all goals (Figs. 15–16)", f"≥ {thr:g}", evidence, verdict))
+    return out

@@ -226,3 +226,9 @@ def ablation_table(results: dict[str, list[dict[str, Any]]]) -> str:
             f"| {g:.3f} [{wl:.3f}, {wh:.3f}] |"
         )
     return "\n".join(lines)
+
+
+def verdict_rows(verdicts: list[tuple[str, str, str, str]]) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of :func:`harness.report.claims.headline_verdicts`."""
+    header = ["claim", "δ (configs/protocol.yaml)", "evidence", "verdict"]
+    return header, [list(v) for v in verdicts]

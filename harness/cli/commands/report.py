@@ -19,7 +19,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from harness.cli.commands.common import CliError, Subparsers, add_command, add_store
+from harness.cli.commands.common import CliError, Subparsers, add_command, add_store, open_store
 
 out = Console(width=max(Console().width, 140))  # the results table: one line a row
 err = Console(stderr=True)
@@ -53,7 +53,6 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from harness.report import write_report
-    from harness.runs.store import RunStore
 
     if args.snapshot:
         if not args.docs:
@@ -72,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("report needs a RUN (or --snapshot FILE --docs NAME)")
     if not Path(args.store).exists():
         raise CliError(f"no store at {args.store}")
-    with RunStore(args.store) as store:
+    with open_store(args) as store:
         try:
             info = store.run(args.run)
         except KeyError as exc:
@@ -101,7 +100,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-DOC_FILES = ("README.md", "docs/reproduction.md")
+def doc_files(root: Any) -> list[Any]:
+    """README.md and every docs/*.md under ``root``: the files whose marked blocks
+    ``--docs`` rewrites."""
+    return [root / "README.md", *sorted((root / "docs").glob("*.md"))]
 
 
 def write_docs(
@@ -118,13 +120,13 @@ def write_docs(
         path.write_text(json.dumps(snap, separators=(",", ":")) + "\n")
         err.print(f"snapshot: {path}", markup=False, highlight=False)
     tables = doc_tables(data, name)
-    for rel in DOC_FILES:
-        f = root / rel
+    for f in doc_files(root):
         if not f.exists():
             continue
         text, done = replace_tables(f.read_text(), tables)
         if done:
             f.write_text(text)
+            rel = f.relative_to(root)
             err.print(f"{rel}: rewrote {', '.join(sorted(set(done)))}", markup=False)
 
 

@@ -1,9 +1,9 @@
 """``evade reproduce``: the paper's protocol over seeds, a wire check and the report
 (:func:`harness.experiments.reproduce.reproduce`).
 
-    evade reproduce --profile quick|paper|period-0.2 [--seeds N] [--dynamics kinematic|jsbsim]
-                    [--config C] [--store PATH] [--workers K] [--speed-factor K] [--port-base P]
-                    [--backend pool|ray] [--ray-address ADDR]
+    evade reproduce --profile quick|paper|period-0.2|heldout [--seeds N] [--seed FIRST]
+                    [--dynamics kinematic|jsbsim] [--config C] [--store PATH] [--workers K]
+                    [--speed-factor K] [--port-base P] [--backend pool|ray] [--ray-address ADDR]
 
 Hidden budget options for tests and smoke runs: ``--episodes`` (learning episodes per seed),
 ``--eval-episodes`` (test episodes per policy and seed), ``--wire-episodes`` (0 skips the wire
@@ -35,6 +35,7 @@ err = Console(stderr=True)
 
 EXAMPLES = """examples:
   .venv/bin/evade reproduce --profile quick                   # = make run
+  .venv/bin/evade reproduce --profile heldout --workers 2     # the headline, held-out seeds
   .venv/bin/evade reproduce --profile paper --workers 2       # JSBSim, the fidelity test; hours
   .venv/bin/evade reproduce --profile quick --port-base 30000 # the wire check's UDP ports"""
 
@@ -51,14 +52,17 @@ def register(sub: Subparsers) -> None:
     )
     p.add_argument(
         "--profile",
-        choices=("quick", "paper", "period-0.2"),
+        choices=("quick", "paper", "period-0.2", "heldout"),
         default="quick",
         help="quick: kinematic, minutes; paper: JSBSim, hours, the fidelity test; period-0.2: "
-        "quick at the 0.2 s decision period (default quick)",
+        "quick at the 0.2 s decision period; heldout: the headline on the held-out test seeds "
+        "of configs/protocol.yaml (default quick)",
     )
     p.add_argument("--config", help="YAML config (default: the embedded defaults)")
     p.add_argument("--seeds", type=positive, help="number of seeds (default: the profile's, 5)")
-    p.add_argument("--seed", type=count, help="first seed (default: the config's)")
+    p.add_argument(
+        "--seed", type=count, help="first seed (default: the profile's, else the config's)"
+    )
     p.add_argument(
         "--dynamics", choices=("kinematic", "jsbsim"), help="vehicle model (default: the profile's)"
     )
@@ -87,16 +91,15 @@ def register(sub: Subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """evade reproduce."""
-    from harness.config import load_config, with_overrides
+    from harness.config import load_config
     from harness.experiments.reproduce import PROFILES, profile_with, reproduce
 
     if args.speed_factor is not None and not args.speed_factor > 0:
         raise CliError("--speed-factor must be > 0")
     cfg = load_config(args.config)
-    if args.seed is not None:
-        cfg = with_overrides(cfg, {"seed": args.seed})
     profile = profile_with(
         PROFILES[args.profile],
+        first_seed=args.seed,
         dynamics=args.dynamics,
         seeds=args.seeds,
         train_episodes=args.episodes,

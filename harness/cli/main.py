@@ -22,9 +22,11 @@ from agent.sarsa import ConfigMismatchError
 from common.processes import install_cleanup
 from harness.cli import commands
 from harness.cli.commands.common import CliError, Terminated, sigterm_as_interrupt
+from harness.cli.environment import read_environment
 from harness.config import ConfigError
 from harness.experiments.backends import RayNotInstalledError
 from harness.report.terminal import PlainProgress, err, make_progress, out
+from harness.report.terminal import configure as configure_terminal
 
 __all__ = ["CliError", "PlainProgress", "build_parser", "err", "main", "make_progress", "out"]
 
@@ -76,6 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     elif extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     install_cleanup()  # children still running at exit or on SIGTERM/SIGHUP are stopped
+    env = read_environment()  # every EVADE_* the commands use, read once here
+    configure_terminal(env.progress_every)
+    args.store_busy_timeout = env.store_busy_timeout
     sigterm = sigterm_as_interrupt() if getattr(args, "sigterm", False) else nullcontext()
     try:
         with sigterm:

@@ -17,8 +17,15 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-PROGRESS_EVERY = float(os.environ.get("EVADE_PROGRESS_EVERY", "10"))
-"""Wall seconds between plain progress lines when stderr is not a terminal (CI logs, pipes)."""
+PROGRESS_EVERY = 10.0
+"""Wall seconds between plain progress lines when stderr is not a terminal (CI logs, pipes);
+the command line sets it from ``EVADE_PROGRESS_EVERY`` (:func:`configure`)."""
+
+
+def configure(progress_every: float) -> None:
+    """The interval of every plain progress line made from now on (wall s; the CLI's edge)."""
+    global PROGRESS_EVERY
+    PROGRESS_EVERY = progress_every
 
 
 def make_console(stderr: bool = False, **kwargs: Any) -> Console:
@@ -46,12 +53,13 @@ class PlainProgress(Progress):
         self,
         *columns: Any,
         console: Console,
-        every: float = PROGRESS_EVERY,
+        every: float | None = None,
         disable: bool = False,
         **kwargs: Any,
     ) -> None:
         super().__init__(*columns, console=console, disable=True, **kwargs)
-        self.every, self.quiet = every, disable
+        self.every = PROGRESS_EVERY if every is None else every
+        self.quiet = disable
         self._halt = threading.Event()
         self._ticker: threading.Thread | None = None
         self._t0 = time.monotonic()

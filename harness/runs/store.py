@@ -153,11 +153,8 @@ class RunStore:
         self, path: str | Path = DEFAULT_STORE, *, busy_timeout: float | None = None
     ) -> None:
         self.path = Path(path)
-        if busy_timeout is None:
-            try:
-                busy_timeout = float(os.environ.get("EVADE_STORE_BUSY_TIMEOUT", BUSY_TIMEOUT_S))
-            except ValueError:
-                busy_timeout = BUSY_TIMEOUT_S
+        if busy_timeout is None:  # the command line passes EVADE_STORE_BUSY_TIMEOUT's value
+            busy_timeout = BUSY_TIMEOUT_S
         if not 0.0 <= busy_timeout <= 3600.0:  # also NaN
             busy_timeout = BUSY_TIMEOUT_S
         self.busy_timeout = busy_timeout

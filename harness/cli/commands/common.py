@@ -16,7 +16,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from harness.config import EvadeConfig, load_config, with_overrides
-from harness.runs.store import DEFAULT_STORE
+from harness.runs.store import DEFAULT_STORE, RunStore
 
 Subparsers = Any  # argparse._SubParsersAction: private in the standard library
 Handler = Callable[[argparse.Namespace], int]
@@ -164,3 +164,9 @@ def fault_line(command: str, episode: int, message: str, after: str = "") -> str
     """The one line a user policy's fault gets: ``evade CMD: episode K: MESSAGE; aborted, not
     counted`` (``after`` appended)."""
     return f"evade {command}: episode {episode}: {message}; aborted, not counted{after}"
+
+
+def open_store(args: argparse.Namespace) -> RunStore:
+    """The run store of ``--store``, waiting for another writer's lock as long as
+    ``EVADE_STORE_BUSY_TIMEOUT`` says (read once by the CLI: :mod:`harness.cli.environment`)."""
+    return RunStore(args.store, busy_timeout=getattr(args, "store_busy_timeout", None))

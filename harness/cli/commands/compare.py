@@ -14,6 +14,7 @@ from harness.cli.commands.common import (
     add_command,
     add_run_options,
     config_from_args,
+    open_store,
     positive,
     user_policy_arg,
 )
@@ -21,7 +22,6 @@ from harness.experiments.backends import add_backend_args, backend_from_args
 from harness.inprocess.components import POLICIES
 from harness.inprocess.user_policy import PolicyStoppedError, is_builtin
 from harness.report.terminal import out, phase_bars
-from harness.runs.store import RunStore
 
 EXAMPLES = """examples:
   .venv/bin/evade compare --config configs/default.yaml --seeds 5 --workers 2
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     n_train = args.episodes or cfg.train.episodes
     n_eval = args.eval_episodes or cfg.evaluate.episodes
     backend = backend_from_args(args, workers=min(args.workers, len(seeds)))
-    with RunStore(args.store) as store, backend:
+    with open_store(args) as store, backend:
         run_id = store.start_run("compare", cfg.model_dump(), cfg.seed)
         try:
             n_pol = len(POLICIES) + len(user)

@@ -19,12 +19,12 @@ from harness.cli.commands.common import (
     count,
     fault_line,
     load_learner,
+    open_store,
     user_policy_arg,
 )
 from harness.inprocess.components import POLICIES
 from harness.report.stats import REPORTED, per_seed_metrics, summarise
 from harness.report.terminal import err, out, phase_bars
-from harness.runs.store import RunStore
 
 EXAMPLES = """examples:
   .venv/bin/evade evaluate --weights runs/<run-id>/weights.npz
@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     def on_fault(episode: int, message: str) -> None:
         err.print(fault_line("evaluate", episode, message), markup=False, highlight=False)
 
-    with RunStore(args.store) as store:
+    with open_store(args) as store:
         run_id = store.start_run("evaluate", cfg.model_dump(), cfg.seed)
         warm_up(cfg)
         with phase_bars({"test": n * len(policies)}, args.json) as cb:

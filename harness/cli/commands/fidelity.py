@@ -38,6 +38,7 @@ from harness.cli.commands.common import (
     add_command,
     add_store,
     count,
+    open_store,
     port,
     positive,
 )
@@ -179,7 +180,6 @@ def _fresh(args: argparse.Namespace) -> int:
     from harness.experiments.reproduce import Profile, budget_text, wire_budget, wire_check
     from harness.inprocess.components import weights_meta
     from harness.report.stats import per_seed_metrics
-    from harness.runs.store import RunStore
 
     speed_factor = 25.0 if args.speed_factor is None else args.speed_factor
     margin = DEFAULT_MARGIN if args.margin is None else args.margin
@@ -210,7 +210,7 @@ def _fresh(args: argparse.Namespace) -> int:
         console=err,
         disable=args.quiet,
     )
-    with RunStore(args.store) as store, bar:
+    with open_store(args) as store, bar:
         run_id = store.start_run("fidelity", cfg.model_dump(), seed)
         tasks = {
             "train": bar.add_task("train", total=n_train),

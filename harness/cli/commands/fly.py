@@ -26,6 +26,7 @@ from harness.cli.commands.common import (
     count,
     fault_line,
     load_learner,
+    open_store,
     port,
     positive,
     user_policy_arg,
@@ -34,7 +35,6 @@ from harness.cli.commands.common import on_sigterm as raise_terminated
 from harness.config import with_overrides
 from harness.inprocess.user_policy import is_builtin
 from harness.report.terminal import PlainProgress, err, make_progress, out
-from harness.runs.store import RunStore
 
 EXAMPLES = """examples:
   .venv/bin/evade fly --config configs/emulated.yaml --start-sim --policy fixed-rule --episodes 20
@@ -279,7 +279,7 @@ def run(args: argparse.Namespace) -> int:
             loop.add_signal_handler(signal.SIGTERM, on_sigterm)
             loop.add_signal_handler(signal.SIGINT, on_sigint)
         try:
-            with RunStore(args.store) as store:
+            with open_store(args) as store:
                 return await fly(
                     cfg,
                     policy=user or args.policy,

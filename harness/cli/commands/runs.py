@@ -10,9 +10,15 @@ from typing import Any
 
 from rich.table import Table
 
-from harness.cli.commands.common import CliError, Subparsers, add_command, add_store, positive
+from harness.cli.commands.common import (
+    CliError,
+    Subparsers,
+    add_command,
+    add_store,
+    open_store,
+    positive,
+)
 from harness.report.terminal import out
-from harness.runs.store import RunStore
 
 EXAMPLES = """examples:
   .venv/bin/evade runs
@@ -69,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     """evade runs: the store's runs, newest first."""
     if not Path(args.store).exists():
         raise CliError(f"no store at {args.store}")
-    with RunStore(args.store) as store:
+    with open_store(args) as store:
         runs = [r for r in store.runs() if args.kind in (None, r.kind)][: args.limit]
     rows = []
     for r in runs:

@@ -30,6 +30,7 @@ from harness.cli.commands.common import (
     add_command,
     add_store,
     count,
+    open_store,
     positive,
 )
 from harness.experiments.backends import add_backend_args
@@ -107,7 +108,6 @@ def run(args: argparse.Namespace) -> int:
     from harness.experiments.backends import backend_from_args
     from harness.experiments.compare import compare_many
     from harness.inprocess.components import POLICIES
-    from harness.runs.store import RunStore
 
     cfg = load_config(args.config)
     if args.seed is not None:
@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     n_train = sum(args.episodes or c.train.episodes for c in cfgs) * len(seeds)
     n_test = sum(args.eval_episodes or c.evaluate.episodes for c in cfgs) * len(seeds)
     backend = backend_from_args(args, workers=args.workers)
-    with RunStore(args.store) as store, backend:
+    with open_store(args) as store, backend:
         run_ids = [store.start_run("sweep", c.model_dump(), c.seed) for c in cfgs]
         try:
             with phase_bars({"train": n_train, "test": n_test * len(POLICIES)}, args.json) as cb:

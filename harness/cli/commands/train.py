@@ -13,6 +13,7 @@ from harness.cli.commands.common import (
     add_command,
     add_run_options,
     config_from_args,
+    open_store,
 )
 from harness.config import EvadeConfig, with_overrides
 from harness.inprocess.components import weights_meta
@@ -54,14 +55,14 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(f"--resume continues the run's own config; drop {', '.join(given)}")
         if not Path(args.store).exists():
             raise CliError(f"no store at {args.store}")
-        with RunStore(args.store) as store:
+        with open_store(args) as store:
             cfg, n, ckpt, out_path = _resume_plan(store, args.resume, args.out)
             return _train_run(store, args.resume, cfg, n, out_path, ckpt)
     cfg = config_from_args(args)
     n = args.episodes or cfg.train.episodes
     if n != cfg.train.episodes:  # the stored config holds the episode count a resume runs to
         cfg = with_overrides(cfg, {"train.episodes": n})
-    with RunStore(args.store) as store:
+    with open_store(args) as store:
         run_id = store.start_run("train", cfg.model_dump(), cfg.seed)
         return _train_run(store, run_id, cfg, n, args.out, None)
 

@@ -107,6 +107,7 @@ def cell(level: str, k: float, episodes: int, seed: int = 0,
         "wrong": [v.wrong for v in wrong],
         "max_true_entry_offset_m": max(offsets, default=None),
         "router_cpu_s": router.get("cpu_s"), "faults_counters": s.get("faults"),
+        "lateness_s": s.get("decision_lateness_s"),
         "realtime_factor": res.realtime_factor, "wall_s": wall, "run_stopped": stopped,
     }  # fmt: skip
     return row
@@ -130,16 +131,18 @@ def _short(reason: str) -> str:
 def markdown(rows: list[dict[str, Any]]) -> str:
     """The fault table of docs/faults.md."""
     out = ["| faults | K | flown | counted | aborted: reasons | **wrongly counted** "
-           "| run stopped | router CPU s |",
-           "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+           "| run stopped | lateness mean / p95 (autopilot s) | router CPU s |",
+           "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         reasons = Counter(_short(x) for x in r["abort_reasons"])
         why = ", ".join(f"{n} {k}" for k, n in reasons.most_common())
         cost = r.get("router_cpu_s")
         stop = _short(r["run_stopped"]) if r.get("run_stopped") else "—"
+        late = r.get("lateness_s")
+        lat = f"{late['mean']:.3f} / {late['p95']:.3f}" if late else "—"
         out.append(f"| {r['level']} | {r['k']:g} | {r['flown']} | {r['counted']} | "
                    f"{r['aborted']}{': ' + why if why else ''} | **{r['wrongly_counted']}** | "
-                   f"{stop} | {'—' if cost is None else f'{cost:.2f}'} |")  # fmt: skip
+                   f"{stop} | {lat} | {'—' if cost is None else f'{cost:.2f}'} |")  # fmt: skip
     return "\n".join(out)
 
 

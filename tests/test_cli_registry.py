@@ -181,7 +181,9 @@ def test_ablate_runs_one_group_on_a_tiny_budget(tmp_path: Path, capsys: Any) -> 
     table = capsys.readouterr().out
     assert "| sarsa.q_init = 0 |" in table
     res = json.loads(out.read_text())
-    ((label, per),) = res.items()
+    ((label, per),) = res["arms"].items()
+    assert res["groups"] == {label: "q_init"} and res["run_seeds"] == [0]
+    assert res["measured_on"] == "tuning" and set(res["seeds"]) == {"tuning", "test"}
     assert label == "sarsa.q_init = 0" and per[0]["seed"] == 0
     assert per[0]["learned"]["episodes"] == 20 and per[0]["fixed-rule"]["episodes"] == 20
 

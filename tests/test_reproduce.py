@@ -117,6 +117,7 @@ def test_committed_doc_tables_match_what_the_commands_print_for_their_runs():
 
     from harness.report import (
         ablation_table,
+        ablation_verdict_table,
         doc_tables,
         from_snapshot,
         marked_tables,
@@ -133,6 +134,7 @@ def test_committed_doc_tables_match_what_the_commands_print_for_their_runs():
         snap = json.loads(path.read_text())
         if path.stem == "ablations":
             expected["ablations"] = ablation_table(snap)
+            expected["ablations-verdicts"] = ablation_verdict_table(snap)
         elif "sb3" in snap:  # evade sb3 table: beside the quick profile's Sarsa, same entries
             from harness.experiments.sb3_tables import sb3_tables
 

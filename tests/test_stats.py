@@ -253,3 +253,40 @@ def test_tost_power_matches_a_simulation_of_the_test():
     )
     want = tost_power(p_ref, n_ref, n_test)
     assert abs(hits - want) < 3 * math.sqrt(want * (1 - want) / reps)
+
+
+def test_holm_adjusted_p_values_by_hand_and_in_the_given_order():
+    from harness.report.stats import holm
+
+    # step-down: 0.01·5, max(0.05, 0.02·4), max(0.08, 0.03·3), max(0.09, 0.04·2), …
+    assert holm([0.01, 0.02, 0.03, 0.04, 0.05]) == pytest.approx([0.05, 0.08, 0.09, 0.09, 0.09])
+    assert holm([0.04, 0.01, 0.03, 0.005]) == pytest.approx([0.06, 0.03, 0.06, 0.02])
+    assert holm([0.6, 0.9]) == [1.0, 1.0]
+
+
+def test_seed_paired_matches_scipys_one_sample_t_tests():
+    from scipy import stats as sps
+
+    from harness.report.stats import seed_paired
+
+    d = np.array([-0.03, -0.01, -0.02, 0.005, -0.04])
+    r = seed_paired(d, 0.05)
+    assert r["p_diff"] == pytest.approx(sps.ttest_1samp(d, 0.0).pvalue)
+    lower = sps.ttest_1samp(d, -0.05, alternative="greater").pvalue
+    upper = sps.ttest_1samp(d, 0.05, alternative="less").pvalue
+    assert r["p_tost"] == pytest.approx(max(lower, upper))
+    same = seed_paired(np.zeros(5), 0.02)  # an arm that does not touch the quantity
+    assert same["p_diff"] == 1.0 and same["p_tost"] == 0.0
+    assert seed_paired(np.array([0.1]), 0.02)["p_tost"] == 1.0  # one seed decides nothing
+
+
+def test_holm_verdicts_intervals_agree_with_the_adjusted_p_values():
+    from harness.report.stats import holm_verdicts
+
+    rng = np.random.default_rng(5)
+    diffs = {f"arm {i}": rng.normal(mu, 0.01, 5) for i, mu in enumerate([-0.2, -0.03, 0.0, 0.001])}
+    v = holm_verdicts(diffs, 0.02)
+    for r in v.values():
+        lo, hi = r["ci_holm"]
+        assert (r["p_diff_holm"] < 0.05) == (hi < 0 or lo > 0)
+    assert v["arm 0"]["verdict"] == "worse" and v["arm 3"]["verdict"] == "within ±0.02"

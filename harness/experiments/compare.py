@@ -519,12 +519,20 @@ def period_ablation(
     ``scale_gamma``: γ per decision becomes γ^(period / 1 s), so the discount per second of
     flight — the learner's horizon in time — is the default's at every period.
 
-    Returns ``{"periods": {"0.5": compare-result, ...}, "seeds", "train_episodes",
+    Returns ``{"periods": {"0.5": compare-result, ...}, "seeds" (the declared split of
+    ``configs/protocol.yaml``), "measured_on", "run_seeds", "train_episodes",
     "eval_episodes"}``: every policy's endings and steps per period, with the paired tests.
     """
     from harness.config import with_overrides
+    from harness.config.protocol import load_protocol, seed_role
 
-    out: dict[str, Any] = {"seeds": seeds, "periods": {}, "scale_gamma": scale_gamma}
+    out: dict[str, Any] = {
+        "seeds": load_protocol().seeds.as_dict(),
+        "measured_on": seed_role(seeds),
+        "run_seeds": seeds,
+        "periods": {},
+        "scale_gamma": scale_gamma,
+    }
     cfgs = []
     for period in periods:
         over: dict[str, Any] = {"episode.decision_period": float(period)}

@@ -35,6 +35,8 @@ from harness.report.docs import doc_tables, from_snapshot, marked_tables, replac
 from harness.report.document import wire_text, write_report
 from harness.report.tables import (
     ablation_table,
+    ablation_verdict_table,
+    ablation_verdicts,
     fidelity_rows,
     md_table,
     paired_rows,
@@ -49,6 +51,8 @@ __all__ = [
     "Curves",
     "RunData",
     "ablation_table",
+    "ablation_verdict_table",
+    "ablation_verdicts",
     "claims",
     "curve_metrics",
     "doc_tables",

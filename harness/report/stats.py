@@ -400,3 +400,85 @@ def fidelity_verdict(
         out[name] = res
     out["needed_for_80"] = tost_sample_size(p_ref, ref_n, margin)
     return out
+
+
+# -- seed-level paired differences and multiplicity (ablation arms) ------------------------------
+
+
+def holm(pvalues: list[float]) -> list[float]:
+    """Holm's (1979) step-down adjusted p-values, in the order given: the j-th smallest p
+    becomes max over i ≤ j of min(1, (m − i + 1) p_(i)); reject where the adjusted p < α
+    (controls the family-wise error rate at α for any dependence between the tests)."""
+    m = len(pvalues)
+    order = sorted(range(m), key=lambda i: pvalues[i])
+    out = [1.0] * m
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * pvalues[i]))
+        out[i] = running
+    return out
+
+
+def seed_paired(diffs: np.ndarray, margin: float) -> dict[str, Any]:
+    """Per-seed paired differences (arm − reference on the same seed's streams; the seed is the
+    unit): mean, the two-sided one-sample t p-value of H0 "no difference", and the TOST p-value
+    of H0 "|difference| ≥ margin" (the larger of the two one-sided t p-values). With < 2 seeds
+    nothing is decided (both p = 1); with ≥ 2 seeds all equal (no spread: e.g. an arm that does
+    not touch the quantity) the decisions are exact: p_diff = 0 unless the differences are 0,
+    p_tost = 0 when they lie inside ±margin."""
+    d = np.asarray(diffs, dtype=float)
+    out: dict[str, Any] = {"diff": float(d.mean()), "seeds": int(d.size), "margin": margin}
+    if d.size < 2:
+        out.update(p_diff=1.0, p_tost=1.0, se=0.0, df=0)
+        return out
+    if float(d.std(ddof=1)) == 0.0:
+        mean = out["diff"]
+        p_tost = 0.0 if abs(mean) < margin else 1.0
+        out.update(p_diff=1.0 if mean == 0.0 else 0.0, p_tost=p_tost, se=0.0, df=d.size - 1)
+        return out
+    se = float(d.std(ddof=1)) / math.sqrt(d.size)
+    df = d.size - 1
+    t0 = out["diff"] / se
+    out["p_diff"] = float(2 * sps.t.sf(abs(t0), df))
+    p_low = float(sps.t.sf((out["diff"] + margin) / se, df))  # H0: diff ≤ −margin
+    p_high = float(sps.t.cdf((out["diff"] - margin) / se, df))  # H0: diff ≥ +margin
+    out.update(p_tost=max(p_low, p_high), se=se, df=df)
+    return out
+
+
+def holm_verdicts(
+    diffs: dict[str, np.ndarray], margin: float, alpha: float = 0.05
+) -> dict[str, dict[str, Any]]:
+    """Every arm's per-seed differences against the reference, judged as one family with Holm's
+    correction (:func:`holm`) over the arms, twice: difference (≠ 0) and equivalence (TOST,
+    within ±margin). Each arm's interval is the t-interval at the level of its Holm step
+    (1 − α / (m − j + 1) for the j-th smallest p, the first failed step's level after it), so
+    "the interval excludes 0" is the Holm decision. ``verdict``: "worse" / "better" (Holm
+    rejects no difference), "within ±δ" (Holm rejects non-equivalence), both joined by ", "
+    when both hold, else "unresolved"."""
+    names = list(diffs)
+    res = {k: seed_paired(diffs[k], margin) for k in names}
+    m = len(names)
+    adj_d = holm([res[k]["p_diff"] for k in names])
+    adj_e = holm([res[k]["p_tost"] for k in names])
+    order = sorted(names, key=lambda k: res[k]["p_diff"])
+    level = alpha
+    stopped = False
+    for j, k in enumerate(order):
+        if not stopped:
+            level = alpha / (m - j)
+            stopped = res[k]["p_diff"] > level
+        r = res[k]
+        half = float(sps.t.ppf(1 - level / 2, r["df"])) * r["se"] if r["df"] >= 1 else 0.0
+        r["ci_holm"] = [r["diff"] - half, r["diff"] + half]
+        r["holm_level"] = level
+    for k, pd, pe in zip(names, adj_d, adj_e, strict=True):
+        r = res[k]
+        r.update(p_diff_holm=pd, p_tost_holm=pe)
+        words = []
+        if pd < alpha:
+            words.append("better" if r["diff"] > 0 else "worse")
+        if pe < alpha:
+            words.append(f"within ±{margin:g}")
+        r["verdict"] = ", ".join(words) or "unresolved"
+    return res

@@ -191,18 +191,30 @@ def diff_cell(c: dict[str, Any]) -> str:
     return f"{c['diff']:+.4f} [{lo:+.4f}, {hi:+.4f}]"
 
 
-def ablation_table(results: dict[str, list[dict[str, Any]]]) -> str:
-    """The Markdown table of ``evade ablate``'s arms (:mod:`harness.experiments.ablations`; label →
-    per-seed results, in order): the learned policy over seeds (mean [95 % t-interval], worst seed),
+def ablation_arms(
+    results: dict[str, Any],
+) -> tuple[dict[str, list[dict[str, Any]]], dict[str, str]]:
+    """The arms (label → per-seed results, in order) and their groups (label → group) of
+    ``evade ablate``'s JSON: ``{"arms": ..., "groups": ..., "seeds": split, ...}``, or the
+    older plain ``label → per-seed`` mapping (no groups)."""
+    if "arms" in results:
+        return results["arms"], dict(results.get("groups") or {})
+    return results, {}
+
+
+def ablation_table(results: dict[str, Any]) -> str:
+    """The Markdown table of ``evade ablate``'s arms (:mod:`harness.experiments.ablations`;
+    :func:`ablation_arms`): the learned policy over seeds (mean [95 % t-interval], worst seed),
     the fixed-rule policy pooled over seeds [Wilson]."""
     from harness.report.stats import t_interval
 
+    arms, _ = ablation_arms(results)
     head = (
         "| arm | learned goal [t 95 %] | collision | attack | out | steps | min seed goal "
         "| Q settles at | attack bump | fixed-rule goal [Wilson] |"
     )
     lines = [head, "|" + "---|" * 10]
-    for label, per in results.items():
+    for label, per in arms.items():
         if not per:
             continue
         lm = [p["learned"] for p in per]
@@ -232,3 +244,68 @@ def verdict_rows(verdicts: list[tuple[str, str, str, str]]) -> tuple[list[str], 
     """Header and rows of :func:`harness.report.claims.headline_verdicts`."""
     header = ["claim", "δ (configs/protocol.yaml)", "evidence", "verdict"]
     return header, [list(v) for v in verdicts]
+
+
+FIXED_RULE_GROUP = "fixed_rule"  # arms that change only the fixed-rule policy: judged on it
+
+
+def ablation_verdicts(results: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Every arm against the first (the default), one family with Holm's correction over the
+    arms (:func:`harness.report.stats.holm_verdicts`) at the margin and α of
+    ``configs/protocol.yaml``: per seed the difference arm − default of the goal fraction the
+    arm changes (the learned policy's; the fixed-rule policy's for the ``fixed_rule`` group),
+    the seed being the unit (an arm and the default share each seed's streams)."""
+    from harness.config.protocol import load_protocol
+    from harness.report.stats import holm_verdicts
+
+    arms, groups = ablation_arms(results)
+    labels = [k for k, per in arms.items() if per]
+    ref, rest = labels[0], labels[1:]
+    by_seed = {p["seed"]: p for p in arms[ref]}
+    diffs, what = {}, {}
+    for label in rest:
+        policy = "fixed-rule" if groups.get(label) == FIXED_RULE_GROUP else "learned"
+        per = [p for p in arms[label] if p["seed"] in by_seed]
+        diffs[label] = np.array(
+            [p[policy]["goal"] - by_seed[p["seed"]][policy]["goal"] for p in per]
+        )
+        what[label] = policy
+    m = load_protocol().margins
+    out = holm_verdicts(diffs, m.ablation_equivalence, m.alpha)
+    for label, r in out.items():
+        r["policy"] = what[label]
+    return out
+
+
+def ablation_verdict_table(results: dict[str, Any]) -> str:
+    """The Markdown table of :func:`ablation_verdicts`: per arm the goal difference to the
+    default [t-interval at the arm's Holm level], Holm-adjusted p of "no difference" and of
+    "not within ±δ", and the verdict."""
+    from harness.config.protocol import load_protocol
+
+    v = ablation_verdicts(results)
+    m = load_protocol().margins
+    head = [
+        "arm",
+        "judged on",
+        "goal − default [t, Holm level]",
+        "Holm level",
+        "Holm p: ≠ 0",
+        f"Holm p: within ±{m.ablation_equivalence:g}",
+        f"verdict ({len(v)} arms, family-wise α = {m.alpha:g})",
+    ]
+    rows = []
+    for label, r in v.items():
+        lo, hi = r["ci_holm"]
+        rows.append(
+            [
+                label,
+                f"{r['policy']}, {r['seeds']} seeds",
+                f"{r['diff']:+.3f} [{lo:+.3f}, {hi:+.3f}]",
+                f"{1 - r['holm_level']:.4g}",
+                p_text(r["p_diff_holm"]),
+                p_text(r["p_tost_holm"]),
+                r["verdict"],
+            ]
+        )
+    return md_table(head, rows)

@@ -11,9 +11,11 @@ ADDR]`` spreads them over a Ray cluster (docs/ray.md), the default is a pool of 
 Arms (:data:`harness.experiments.ablations.ARMS`, kinematic, in-process): per arm and seed, Sarsa
 learning for 14,362 episodes from ``configs/default.yaml`` with the arm's overrides, then 1,200
 greedy test episodes of the learned and the fixed-rule policy on the seed's evaluation streams.
-Prints one Markdown table (mean over seeds [95 % t-interval over seeds]; fixed-rule pooled over
-seeds [Wilson]) and writes the per-seed numbers as JSON; ``--docs FILE`` rewrites FILE's
-``ablations`` table from them.
+Prints two Markdown tables — ``ablations`` (mean over seeds [95 % t-interval over seeds];
+fixed-rule pooled over seeds [Wilson]) and ``ablations-verdicts`` (every arm against the default
+on the same seeds, Holm-corrected over the arms at the margin of ``configs/protocol.yaml``) —
+and writes the per-seed numbers as JSON (with the declared seed split); ``--docs FILE`` rewrites
+FILE's tables from them, ``--from JSON`` renders them without a run.
 
 ``--period``: every policy (random, fixed-rule, to-goal, learned) at 0.2, 0.5, 1 and 2 s
 (:func:`harness.experiments.compare.period_ablation`), all endings and steps, paired tests, the
@@ -40,6 +42,7 @@ EXAMPLES = """examples:
   nice -n 10 .venv/bin/evade ablate --only gamma --seeds 3 --episodes 5000
   nice -n 10 .venv/bin/evade ablate --period --seeds 5 --out docs/results/period.json \\
       --docs docs/reproduction.md
+  .venv/bin/evade ablate --from docs/results/ablations.json --docs docs/reproduction.md
   .venv/bin/evade ablate --period --from docs/results/period.json   # the tables, no run"""
 
 
@@ -75,7 +78,7 @@ def register(sub: Subparsers) -> None:
     )
     p.add_argument("--scale-gamma", action="store_true", help="with --period: γ^(period/1 s)")
     p.add_argument("--name", default="period", help="with --period: table name prefix")
-    p.add_argument("--from", dest="from_json", help="with --period: render this JSON, no run")
+    p.add_argument("--from", dest="from_json", help="render the tables of this JSON, no run")
 
 
 def _command() -> str:
@@ -102,35 +105,69 @@ def run(args: argparse.Namespace) -> int:
     """evade ablate."""
     if args.period:
         return _period(args)
-    if args.from_json or args.scale_gamma:
-        raise CliError("--from and --scale-gamma go with --period")
+    if args.scale_gamma:
+        raise CliError("--scale-gamma goes with --period")
+    from harness.report import ablation_table, ablation_verdict_table
+
+    if args.from_json:
+        if args.only:
+            raise CliError("--from renders every arm of the JSON; --only is for a run")
+        result = _read_json(args.from_json)
+    else:
+        result = _run_arms(args)
+        if args.out:
+            _write_json(args.out, result, indent=1)
+    table = ablation_table(result)
+    tables = {"ablations": table}
+    if not args.only:  # the verdicts judge every arm against the default, the first arm
+        tables["ablations-verdicts"] = ablation_verdict_table(result)
+    for name, md in tables.items():
+        print(f"<!-- evade:table {name} -->\n{md}\n<!-- /evade:table -->\n")
+    if args.docs and not args.only:
+        _rewrite(args.docs, tables)
+    return 0
+
+
+def _run_arms(args: argparse.Namespace) -> dict[str, Any]:
+    """Run the arms of ``--only`` (default: all) over ``--seeds`` tuning seeds; the JSON that
+    ``--out`` writes: the declared split, the seeds run, the arms' groups and results."""
+    from harness.config.protocol import load_protocol, seed_role
     from harness.experiments.ablations import ARMS, run_arms
     from harness.experiments.backends import backend_from_args
-    from harness.report import ablation_table
 
     arms = [arm for arm in ARMS if args.only in (None, arm[0])]
     if not arms:
         groups = ", ".join(sorted({a[0] for a in ARMS}))
         raise CliError(f"--only {args.only}: no such group (groups: {groups})")
+    seeds = list(range(args.seeds))
     t0 = time.perf_counter()
     with backend_from_args(args, workers=args.workers) as backend:
         results = run_arms(
             arms,
-            list(range(args.seeds)),
+            seeds,
             train_episodes=args.episodes,
             eval_episodes=args.eval_episodes,
             backend=backend,
             on_message=lambda msg: err.print(msg, markup=False),
         )
-    table = ablation_table(results)
-    print(table)
-    if args.docs and not args.only:
-        _rewrite(args.docs, {"ablations": table})
-    jobs = len(arms) * args.seeds
-    err.print(f"\n{jobs} jobs in {time.perf_counter() - t0:.0f} s", markup=False)
-    if args.out:
-        _write_json(args.out, results, indent=1)
-    return 0
+    wall = time.perf_counter() - t0
+    err.print(f"\n{len(arms) * args.seeds} jobs in {wall:.0f} s", markup=False)
+    return {
+        "seeds": load_protocol().seeds.as_dict(),
+        "measured_on": seed_role(seeds),
+        "run_seeds": seeds,
+        "command": _command() or "evade ablate",
+        "wall_s": wall,
+        "groups": {label: group for group, label, _ in arms},
+        "arms": results,
+    }
+
+
+def _read_json(path: str) -> Any:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise CliError(f"{path}: {exc}") from None
 
 
 def _period(args: argparse.Namespace) -> int:
@@ -138,10 +175,7 @@ def _period(args: argparse.Namespace) -> int:
     from harness.report import period_tables
 
     if args.from_json:
-        try:
-            result = json.loads(Path(args.from_json).read_text())
-        except (OSError, ValueError) as exc:
-            raise CliError(f"{args.from_json}: {exc}") from None
+        result = _read_json(args.from_json)
     else:
         from harness.config import load_config
         from harness.experiments.backends import backend_from_args

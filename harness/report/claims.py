@@ -13,7 +13,8 @@ from harness.report.tables import diff_text
 
 
 def claims(data: RunData, table: dict[str, dict[str, Any]]) -> list[tuple[str, bool | None, str]]:
-    """The paper's claims, each (claim, reproduced?, evidence with numbers)."""
+    """The paper's claims, each (claim, reproduced?, evidence with numbers): True / False when
+    the 95 % intervals resolve the claim either way, None when they do not (unresolved)."""
     out: list[tuple[str, bool | None, str]] = []
     if data.train is not None and data.train.episodes >= 100:
         per = [
@@ -45,24 +46,48 @@ def claims(data: RunData, table: dict[str, dict[str, Any]]) -> list[tuple[str, b
     if {"random", "fixed-rule", "learned"} <= set(table):
         pair = paired(data)
         g = {p: table[p]["goal"] for p in ("random", "fixed-rule", "learned")}
-        vs = [pair.get(f"learned vs {b}") for b in BASELINES if f"learned vs {b}" in pair]
-        ok = all(c["diff"] > 0 and c["p_exact"] < 0.05 for c in vs) and bool(vs)
+        vs = [pair[f"learned vs {b}"] for b in BASELINES if f"learned vs {b}" in pair]
         text = (
             ", ".join(f"{p} {v:.3f}" for p, v in g.items())
             + "; paired: "
             + "; ".join(f"{k} {diff_text(c)}" for k, c in pair.items() if k.startswith("learned"))
         )
-        out.append(("learned reaches the goal most (paired McNemar, p < 0.05)", ok, text))
+        verdict = _tri([interval_verdict(*_unit_ci(c), 0.0) for c in vs]) if vs else None
+        out.append(("learned reaches the goal most (paired 95 % intervals above 0)", verdict, text))
         fr = pair["fixed-rule vs random"]
-        ok2 = fr["diff"] > 0 and fr["p_exact"] < 0.05
         text = f"fixed-rule {g['fixed-rule']:.3f} vs random {g['random']:.3f}: {diff_text(fr)}"
-        out.append(("fixed-rule reaches the goal more often than random (paired)", ok2, text))
+        lo, hi = fr["ci95"]
+        verdict = _tri([interval_verdict(lo, hi, 0.0)])
+        out.append(("fixed-rule reaches the goal more often than random (paired)", verdict, text))
         s = {p: table[p]["mean_steps"] for p in ("random", "fixed-rule", "learned")}
         ci = {p: table[p]["ci95"]["mean_steps"] for p in s}
-        strict = ci["random"][1] < ci["fixed-rule"][0] and ci["fixed-rule"][1] < ci["learned"][0]
+        if any(isinstance(v, str) for v in ci.values()):
+            strict: bool | None = None
+        elif ci["random"][1] < ci["fixed-rule"][0] and ci["fixed-rule"][1] < ci["learned"][0]:
+            strict = True
+        elif ci["fixed-rule"][1] < ci["random"][0] or ci["learned"][1] < ci["fixed-rule"][0]:
+            strict = False
+        else:
+            strict = None
         text = ", ".join(f"{p} {v:.1f} [{ci[p][0]:.1f}, {ci[p][1]:.1f}]" for p, v in s.items())
         out.append(("mean steps random < fixed-rule < learned (CIs apart)", strict, text))
     return out
+
+
+def _unit_ci(c: dict[str, Any]) -> tuple[float, float]:
+    """The interval of a paired comparison at its unit: the per-seed t-interval when a learner
+    is involved and there are ≥ 2 seeds, else the entries' Newcombe interval."""
+    over = c.get("ci95_over_seeds")
+    lo, hi = over if isinstance(over, list) else c["ci95"]
+    return float(lo), float(hi)
+
+
+def _tri(verdicts: list[str]) -> bool | None:
+    """Parts' verdicts as a claim's: True when all are yes, False when any is no, None
+    (unresolved) otherwise."""
+    if "no" in verdicts:
+        return False
+    return True if all(v == "yes" for v in verdicts) else None
 
 
 def _spread(values: list[int]) -> str:

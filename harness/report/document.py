@@ -97,7 +97,7 @@ def claims_section(ctx: ReportContext) -> list[Block]:
     cl = claims(ctx.data, ctx.table)
     if not cl:
         return []
-    rows = [[c, {True: "yes", False: "no", None: "n/a"}[ok], ev] for c, ok, ev in cl]
+    rows = [[c, {True: "yes", False: "no", None: "unresolved"}[ok], ev] for c, ok, ev in cl]
     return [
         Block("h2", "The paper's claims"),
         Block("table", header=["claim", "reproduced", "evidence"], rows=rows),

@@ -177,9 +177,7 @@ def period_tables(result: dict[str, Any], prefix: str = "period") -> dict[str, s
     head = ["claim (paper)", *(f"{p} s" for p in periods)]
     rows = []
     for claim, per in claims_:
-        cells = [
-            f"{'yes' if per[p][0] else 'no'} ({per[p][1]})" if p in per else "" for p in periods
-        ]
+        cells = [f"{per[p][0]} ({per[p][1]})" if p in per else "" for p in periods]
         rows.append([claim, *cells])
     out[f"{prefix}-claims"] = md_table(head, rows)
     return out

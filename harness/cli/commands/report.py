@@ -176,7 +176,7 @@ def print_summary(run_id: str, store_path: str, report: str) -> None:
             t.add_row(*r)
         out.print(t)
     for claim, ok, evidence in claims(data, table):
-        mark = {True: "yes", False: "NO ", None: "n/a"}[ok]
+        mark = {True: "yes", False: "NO ", None: "?? "}[ok]  # ??: the intervals do not decide
         out.print(f"[{mark}] {claim}: {evidence}", markup=False, highlight=False)
     wall = s.get("wall_s") or {}
     if wall:

@@ -42,7 +42,6 @@ from __future__ import annotations
 import asyncio
 import functools
 import logging
-import os
 import time
 
 import numpy as np
@@ -51,7 +50,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from common.px4_modes import FlightMode
 from common.types import VehicleState
 from sim_bridge.px4emu.airframe import Airframe
-from sim_bridge.px4emu.clock import SimClock, speed_factor_from_env
+from sim_bridge.px4emu.clock import SimClock
 from sim_bridge.px4emu.commander import Commander
 from sim_bridge.px4emu.commands import CommandHandler
 from sim_bridge.px4emu.failsafe import Failsafe
@@ -87,13 +86,13 @@ WALL_LOOP_S = 0.05
 """Period of the wall-clock loop (heartbeat floor, offboard-loss check), wall s."""
 
 
-def rcs_speed_factor_params() -> dict[str, float]:
+def rcs_speed_factor_params(speed_factor: float) -> dict[str, float]:
     """What PX4 v1.16's ``ROMFS/px4fmu_common/init.d-posix/rcS`` sets on every boot when
     ``PX4_SIM_SPEED_FACTOR`` = K is in the environment: COM_OF_LOSS_T = K × 1.0 s (of the link
-    loss timeouts it rescales, the only one the emulator has)."""
-    if os.environ.get("PX4_SIM_SPEED_FACTOR") is None:
-        return {}
-    return {"COM_OF_LOSS_T": min(60.0, speed_factor_from_env() * 1.0)}
+    loss timeouts it rescales, the only one the emulator has). PX4 SITL takes K only from that
+    variable, so a vehicle at K (the one K of its config, wherever it came from) has it; at
+    K = 1 it is PX4's default anyway."""
+    return {"COM_OF_LOSS_T": min(60.0, speed_factor * 1.0)}
 
 
 class EmulatedVehicle:
@@ -104,7 +103,7 @@ class EmulatedVehicle:
         self.sysid = sysid = cfg.sysid
         self.geo = geo = cfg.origin
         self.params = params = ParamStore(
-            **{"MAV_SYS_ID": sysid, **rcs_speed_factor_params(), **cfg.params}
+            **{"MAV_SYS_ID": sysid, **rcs_speed_factor_params(cfg.speed_factor), **cfg.params}
         )
         self.clock = clock = SimClock(cfg.speed_factor, cfg.dt)
         self.links = self._make_links(cfg, params)

@@ -216,6 +216,10 @@ class GroundStation:
         await self.f.upload_loiter(s.loiter_f_x, s.loiter_f_y, s.height, s.loiter_radius)
         await self.e.upload_loiter(s.loiter_e_x, s.loiter_e_y, s.height, s.loiter_radius)
         for link in (self.f, self.e):
+            if not link.tel.armed and not link.tel.in_air:
+                # what this PX4 line needs before a takeoff (v1.17: a TECS reset in MANUAL;
+                # groundstation/px4_lines.py), the same call for every line
+                await link.prepare_takeoff()
             if not link.tel.armed:
                 await link.arm()
             if not link.tel.in_air:

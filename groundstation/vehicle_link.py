@@ -36,6 +36,7 @@ from groundstation.mavsdk_system import (
     retry_call,
     uses_tap,
 )
+from groundstation.px4_lines import Px4Line, Version, px4_line
 from groundstation.tlog import UdpTap
 from groundstation.trust import Frame, StateCheck, decode
 
@@ -62,9 +63,14 @@ class VehicleLink:
         self._sdk: Any = None
         self._plugins: list[Any] = []
         self._subscriptions: list[tuple[Any, str, Any]] = []  # (native plugin, stream, handle)
+        self._direct: Any = None  # MAVSDK MavlinkDirect, made when a raw command is needed
         self._closing = False
         self.failure: LinkError | None = None
         """The first failure of a telemetry handler or stream (see :meth:`raise_failure`)."""
+        self.version: Version | None = None
+        """The autopilot's release (AUTOPILOT_VERSION, read by :meth:`connect`), or None."""
+        self.px4: Px4Line = px4_line(None)
+        """What this PX4 line needs (:mod:`groundstation.px4_lines`), from :attr:`version`."""
 
     def where(self) -> str:
         s = self.settings
@@ -121,6 +127,8 @@ class VehicleLink:
         self.offboard = OffboardAsync(system)
         self.mission = MissionRawAsync(system)
         self._plugins = [self.offboard, self.mission, self.action, self.telemetry]
+        self.version = await self._read_version()
+        self.px4 = px4_line(self.version)
         for stream, handler in (
             ("attitude_euler", self._attitude),
             ("position", self._position),
@@ -131,6 +139,24 @@ class VehicleLink:
             ("in_air", self._in_air),
         ):
             self._subscribe(stream, handler)
+
+    async def _read_version(self) -> Version | None:
+        """The autopilot's (major, minor, patch) from AUTOPILOT_VERSION (MAVSDK asks for it on
+        discovery), waited for up to ``command_timeout`` wall s; None if it never came."""
+        from mavsdk.asyncio.plugins.info import InfoAsync
+
+        info = InfoAsync(self.system)
+        self._plugins.append(info)
+        deadline = time.monotonic() + self.settings.command_timeout
+        while True:
+            try:
+                async with asyncio.timeout(max(0.1, deadline - time.monotonic())):
+                    v = await info.get_version()
+                return (v.flight_sw_major, v.flight_sw_minor, v.flight_sw_patch)
+            except Exception:  # InfoError: not received yet; TimeoutError: the deadline
+                if time.monotonic() >= deadline:
+                    return None
+                await asyncio.sleep(0.25)
 
     def _subscribe(self, stream: str, handler: Callable[[Any], None]) -> None:
         """``handler(data)`` on this event loop for every update of MAVSDK's ``stream``.
@@ -237,6 +263,7 @@ class VehicleLink:
         for p in self._plugins:
             p.destroy()
         self._plugins = []
+        self._direct = None
         if self._sdk is not None:
             self._sdk.destroy()
             self._sdk = None
@@ -357,6 +384,65 @@ class VehicleLink:
 
     async def _retry(self, what: str, call: Callable[[], Awaitable[T]]) -> T:
         return await retry_call(self.settings, self.where(), what, call)
+
+    async def prepare_takeoff(self) -> None:
+        """Before a takeoff from the ground, disarmed: what this PX4 line needs
+        (:attr:`px4`, :mod:`groundstation.px4_lines`); nothing on v1.16.
+
+        With ``tecs_reset_s`` > 0 (v1.17): MANUAL (DO_SET_MODE, PX4 custom main mode 1) for
+        that long in autopilot time, then AUTO.LOITER, so PX4's TECS re-initializes its
+        altitude reference at the AMSL altitude. Every wait is bounded in wall time
+        (``command_timeout`` per mode change; the dwell at most ``tecs_reset_s`` wall s more
+        than it takes at K = 1). LinkError if a mode is refused or not reached.
+        """
+        dwell = self.px4.tecs_reset_s
+        if dwell <= 0 or self.tel.armed or self.tel.in_air:
+            return
+        await self._retry("MANUAL (TECS reset before takeoff)", self._set_manual)
+        await self._until_mode("MANUAL", self.settings.command_timeout)
+        t0 = await self.sample_after(None)
+        try:
+            async with asyncio.timeout(self.settings.command_timeout + dwell):
+                await self._wait_for(lambda: (self.tel.time or t0) - t0 >= dwell)
+        except TimeoutError:
+            raise LinkError(
+                f"{self.where()}: no {dwell:g} s of autopilot time in MANUAL within "
+                f"{self.settings.command_timeout + dwell:g} s"
+            ) from None
+        await self.hold()
+        await self._until_mode("HOLD", self.settings.command_timeout)
+
+    async def _set_manual(self) -> None:
+        """DO_SET_MODE MANUAL (base mode CUSTOM_MODE_ENABLED, PX4 main mode 1, sub 0,
+        ``commander/px4_custom_mode.h``) through MAVSDK's MavlinkDirect; raises unless
+        ACCEPTED."""
+        import json
+
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        if self._direct is None:
+            self._direct = MavlinkDirectAsync(self.system)
+            self._plugins.insert(0, self._direct)
+        sysid = self.settings.sysid
+        fields = {"target_system": sysid, "target_component": 1, "command": 176,
+                  "confirmation": 0, "param1": 1.0, "param2": 1.0, "param3": 0.0,
+                  "param4": 0.0, "param5": 0.0, "param6": 0.0, "param7": 0.0}  # fmt: skip
+        cmd = MavlinkMessage("COMMAND_LONG", 0, 0, sysid, 1, json.dumps(fields))
+        ack = await self._direct.send_command(cmd)
+        result = json.loads(ack.fields_json or "{}").get("result")
+        if result != 0:
+            raise LinkError(f"DO_SET_MODE MANUAL: MAV_RESULT {result}")
+
+    async def _until_mode(self, mode: str, timeout: float) -> None:
+        """Until MAVSDK reports flight mode ``mode`` (wall ``timeout`` s), else LinkError."""
+        try:
+            async with asyncio.timeout(timeout):
+                await self._wait_for(lambda: self.tel.mode == mode)
+        except TimeoutError:
+            raise LinkError(
+                f"{self.where()}: not in {mode} within {timeout:g} s (in {self.tel.mode})"
+            ) from None
 
     async def arm(self) -> None:
         """Arm (retried)."""

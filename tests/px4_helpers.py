@@ -19,16 +19,27 @@ from pathlib import Path
 
 import pytest
 
-from harness.autopilots.locate import Px4Build, Px4NotFoundError, Px4VersionError, require_px4
+from harness.autopilots.locate import (
+    KNOWN_VERSIONS,
+    Px4Build,
+    Px4NotFoundError,
+    Px4VersionError,
+    require_px4,
+)
 
 INSTANCE_BASE = int(os.environ.get("EVADE_PX4_INSTANCE_BASE", "0"))
+PX4_VERSIONS = KNOWN_VERSIONS
+"""The PX4 release lines a test parametrized by version runs against (v1.16, v1.17)."""
 
 
-def px4_build_or_skip(request: pytest.FixtureRequest | None = None) -> Px4Build:
-    """The PX4 build :func:`harness.autopilots.locate.require_px4` picks for env
-    ``EVADE_PX4_VERSION``; skip (fail in CI) if none, fail for an unknown version. With ``request``,
-    the test's ``px4_version`` user property is set to the build's version."""
-    version = os.environ.get("EVADE_PX4_VERSION") or None
+def px4_build_or_skip(
+    request: pytest.FixtureRequest | None = None, version: str | None = None
+) -> Px4Build:
+    """The PX4 build :func:`harness.autopilots.locate.require_px4` picks for ``version``
+    (``"1.16"`` | ``"1.17"``: a test parametrized by :data:`PX4_VERSIONS`), else env
+    ``EVADE_PX4_VERSION``; skip (fail in CI) if none, fail for an unknown version. With
+    ``request``, the test's ``px4_version`` user property is set to the build's version."""
+    version = version or os.environ.get("EVADE_PX4_VERSION") or None
     try:
         build = require_px4(version=version)
     except Px4VersionError as exc:

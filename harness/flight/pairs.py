@@ -139,6 +139,10 @@ async def fly_pairs(
         raise
     finally:
         result.router = collector.routers or None
+        routers_cpu = [st.get("cpu_s") for st in collector.routers.values()]
+        if routers_cpu and all(isinstance(c, float | int) for c in routers_cpu):
+            # each router's whole life (its setup included: a little more than the episodes')
+            result.cpu_s["routers"] = round(float(sum(routers_cpu)), 2)
         if train and learner is not None:
             path = run_dir / "weights.npz"
             result.weights = str(learner.save(path, weights_meta(cfg), coder))

@@ -48,7 +48,8 @@ class FlyResult:
     with its ``name`` and how many ``faults`` it had; None for the built-ins."""
     cpu_s: dict[str, float] = field(default_factory=dict)
     """CPU seconds spent while the episodes were flown (after setup), by ``ground_stations``
-    and ``emulators`` (``evade fly --pairs``; Linux /proc)."""
+    and ``emulators``, and ``routers`` over their whole life (``evade fly --pairs``; Linux
+    /proc)."""
 
     @property
     def realtime_factor(self) -> float:

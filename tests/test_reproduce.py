@@ -1,6 +1,7 @@
 """``evade reproduce`` end to end on a tiny budget (wire check included) and ``evade report``."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -80,7 +81,11 @@ def test_reproduce_tiny_end_to_end_then_report(tmp_path, capsys):
         data = load_run(store, run.run_id)
     snap = json.loads(json.dumps(snapshot(data)))
     assert doc_tables(from_snapshot(snap), "tiny") == doc_tables(data, "tiny")
-    assert set(doc_tables(data, "tiny")) == {"tiny-results", "tiny-paired", "tiny-wire"}
+    assert set(doc_tables(data, "tiny")) == {
+        f"tiny-{k}"
+        for k in ("results", "paired", "wire", "verdicts", "summary", "timing", "aborts")
+    }
+    assert snap["measured_on"] == "tuning" and set(snap["seeds"]) == {"tuning", "test"}
     (tmp_path / "README.md").write_text(
         "x\n<!-- evade:table tiny-results -->\nstale\n<!-- /evade:table -->\ny\n"
     )
@@ -108,47 +113,68 @@ def test_report_of_an_unknown_run_is_a_clear_error(tmp_path, capsys):
 
 
 def test_committed_doc_tables_match_what_the_commands_print_for_their_runs():
-    """Every table between ``<!-- evade:table NAME -->`` markers in README.md,
-    docs/reproduction.md and docs/rl_libraries.md is what ``evade report --snapshot
-    docs/results/PREFIX.json --docs PREFIX`` (runs), ``evade ablate --period --from
-    docs/results/PREFIX.json`` (the period ablation) or ``evade sb3 table``
-    (docs/results/sb3.json) prints from the committed JSON beside it."""
+    """Every generated block (``<!-- evade:table NAME -->``) of README.md and every docs/*.md is
+    what its committed JSON renders (``evade report --all-docs``;
+    :func:`harness.cli.commands.report.committed_blocks` names the command of each JSON);
+    a block that no JSON renders fails too."""
     from pathlib import Path
 
-    from harness.report import (
-        ablation_table,
-        ablation_verdict_table,
-        doc_tables,
-        from_snapshot,
-        marked_tables,
-        period_tables,
-    )
+    from harness.cli.commands.report import check_docs, committed_blocks, doc_files
+    from harness.report import marked_tables
 
     root = Path(__file__).resolve().parent.parent
-    committed: dict[str, list[str]] = {}
-    for rel in ("README.md", "docs/reproduction.md", "docs/rl_libraries.md"):
-        for name, table in marked_tables((root / rel).read_text()).items():
-            committed.setdefault(name, []).append(table)
-    expected: dict[str, str] = {}
-    for path in sorted((root / "docs" / "results").glob("*.json")):
-        snap = json.loads(path.read_text())
-        if path.stem == "ablations":
-            expected["ablations"] = ablation_table(snap)
-            expected["ablations-verdicts"] = ablation_verdict_table(snap)
-        elif "sb3" in snap:  # evade sb3 table: beside the quick profile's Sarsa, same entries
-            from harness.experiments.sb3_tables import sb3_tables
+    assert sum(len(marked_tables(f.read_text())) for f in doc_files(root)) > 15
+    assert {"heldout-results", "ablations-verdicts", "period-claims"} <= set(committed_blocks(root))
+    assert check_docs(root, write=False) == []
 
-            quick = json.loads((path.parent / "quick.json").read_text())
-            expected |= sb3_tables(snap, quick)
-        elif "periods" in snap:
-            expected |= period_tables(snap, path.stem)
-        elif "test" in snap:
-            expected |= doc_tables(from_snapshot(snap), path.stem)
-    assert committed, "no marked tables found"
-    for name, tables in committed.items():
-        assert name in expected, f"{name}: no docs/results JSON renders it"
-        for t in tables:
-            assert t == expected[name], f"{name} differs from what its command prints"
+
+def test_the_drift_check_fails_on_a_changed_number_and_an_unknown_block(tmp_path):
+    import shutil
+
+    from harness.cli.commands.report import check_docs
+    from harness.cli.main import main
+
+    root = Path(__file__).resolve().parent.parent
+    shutil.copytree(root / "docs" / "results", tmp_path / "docs" / "results")
+    readme = (root / "README.md").read_text()
+    assert readme.count("| learned | 0.984 [0.970, 0.999]") == 1
+    (tmp_path / "README.md").write_text(readme.replace("| learned | 0.984", "| learned | 0.985"))
+    (tmp_path / "docs" / "x.md").write_text(
+        "<!-- evade:table nosuch -->\nx\n<!-- /evade:table -->\n"
+    )
+    problems = check_docs(tmp_path, write=False)
+    assert problems == [
+        "README.md: block heldout-results differs from what its JSON renders",
+        "docs/x.md: block nosuch: no docs/results JSON renders it",
+    ]
+    assert main(["report", "--all-docs", "--check", "--root", str(tmp_path)]) == 1
+    assert main(["report", "--all-docs", "--root", str(tmp_path)]) == 1  # nosuch stays unknown
+    assert (tmp_path / "README.md").read_text() == readme  # rewritten from the JSON
+
+
+def test_no_result_number_outside_the_generated_blocks():
+    """README.md and docs/reproduction.md (docs/numbers.yaml's ``files``): every number outside
+    a generated block, a code span or a code block is a constant or config value that
+    docs/numbers.yaml names with its reason; and the check fails on a number slipped in."""
+    from harness.report.numbers import load_allowed, stray_numbers
+
+    root = Path(__file__).resolve().parent.parent
+    allowed = load_allowed(root / "docs" / "numbers.yaml")
+    assert {"README.md", "docs/reproduction.md"} <= set(allowed["files"])
+    assert [str(s) for s in stray_numbers(root, allowed)] == []
+
+
+def test_the_number_check_fails_on_a_stray_result(tmp_path):
+    from harness.report.numbers import load_allowed, stray_numbers
+
+    root = Path(__file__).resolve().parent.parent
+    allowed = load_allowed(root / "docs" / "numbers.yaml")
+    allowed["files"] = ["page.md"]
+    (tmp_path / "page.md").write_text(
+        "Learned 0.988 of 1,200 entries (Fig. 15, seed 0, `--seeds 5`).\n"
+        "<!-- evade:table x -->\n| 0.5 |\n<!-- /evade:table -->\n```\nrun 3.7 s\n```\n"
+    )
+    assert [(s.line, s.number) for s in stray_numbers(tmp_path, allowed)] == [(1, "0.988")]
 
 
 def test_the_headline_is_measured_on_the_held_out_seeds_only():

@@ -105,6 +105,9 @@ def doc_tables(data: RunData, prefix: str) -> dict[str, str]:
     timing = timing_text(data.summary)
     if timing:
         out[f"{prefix}-timing"] = timing
+    aborts = aborts_text(data)
+    if aborts:
+        out[f"{prefix}-aborts"] = aborts
     wc = wire_comparison(data)
     if wc and wc.get("fidelity"):
         out[f"{prefix}-wire"] = md_table(*fidelity_rows(wc))
@@ -140,6 +143,27 @@ def summary_text(
         f"McNemar p {p_all}): above the declared δ = {beats[0][1]} against {yes} of "
         f"{len(beats)} baselines."
     )
+
+
+def aborts_text(data: RunData) -> str | None:
+    """Why the wire check's episodes that were not counted ended so (the ground station's own
+    reasons, numbers taken out, counted by kind); None without a wire check."""
+    import re
+
+    wire = data.summary.get("wire") or {}
+    rows = wire.get("not_counted")
+    if not data.wire or rows is None:
+        return None
+    kinds: dict[str, int] = {}
+    for r in rows:
+        reason = re.sub(r"\s*\([^)]*\)", "", str(r.get("reason", "")))
+        reason = re.sub(r"\d+(?:\.\d+)?", "…", reason)
+        kind = f"{r.get('ending')}: {reason}"
+        kinds[kind] = kinds.get(kind, 0) + 1
+    head = f"{len(rows)} of {len(data.wire)} wire episodes not counted"
+    if not kinds:
+        return head + "."
+    return head + ": " + "; ".join(f"{n} × {k}" for k, n in kinds.items()) + "."
 
 
 def timing_text(s: dict[str, Any]) -> str | None:

@@ -180,6 +180,13 @@ def period_tables(result: dict[str, Any], prefix: str = "period") -> dict[str, s
         cells = [f"{per[p][0]} ({per[p][1]})" if p in per else "" for p in periods]
         rows.append([claim, *cells])
     out[f"{prefix}-claims"] = md_table(head, rows)
+    if "wall_s" in result:
+        seeds = result.get("run_seeds") or []
+        out[f"{prefix}-timing"] = (
+            f"{len(periods)} periods × {len(seeds)} seeds × {result['train_episodes']:,} learning "
+            f"episodes and {result['eval_episodes']:,} test episodes per policy and seed: "
+            f"{result['wall_s']:.0f} s of wall time (`{result.get('command', '')}`)."
+        )
     return out
 
 
@@ -307,3 +314,75 @@ def ablation_verdict_table(results: dict[str, Any]) -> str:
             ]
         )
     return md_table(head, rows)
+
+
+def learning_table(results: dict[str, Any]) -> str:
+    """The learning-curve claims of the paper (Figs. 7 and 9) on the arms of ``evade ablate``'s
+    JSON (:func:`ablation_arms`): the default's and the printed parameters' (``configs/paper.yaml``)
+    per-seed curve facts (:func:`harness.report.analysis.curve_metrics`). "Settles" needs the
+    median seed to settle before the last 15 % of the run, as the report's claims do."""
+    arms, _ = ablation_arms(results)
+    head = [
+        "arm",
+        "Q settles (±5 %) at, median (range)",
+        "goal fraction settles (±0.02) at",
+        "of episodes",
+        "learning settles (Fig. 7)",
+        "attack bump (Fig. 9)",
+        "windowed attack fraction: peak, final",
+    ]
+    rows = []
+    for label in list(arms)[:2]:
+        per = arms[label]
+        if not per:
+            continue
+        n = int(results["train_episodes"])
+        qs = [p["curve"]["q_settled"] for p in per if p["curve"]["q_settled"] is not None]
+        gs = [p["curve"]["goal_settled"] for p in per if p["curve"]["goal_settled"] is not None]
+        ok = bool(qs and gs) and np.median(qs) <= 0.85 * n and np.median(gs) <= 0.85 * n
+        bumps = sum(p["curve"]["attack_bump"] for p in per)
+        peak = np.mean([p["curve"]["attack_peak"] for p in per])
+        final = np.mean([p["curve"]["attack_final"] for p in per])
+        rows.append(
+            [
+                label,
+                _median_range(qs, len(per)),
+                _median_range(gs, len(per)),
+                f"{n:,}",
+                "yes" if ok else "no",
+                f"{bumps}/{len(per)} seeds",
+                f"{peak:.3f}, {final:.3f}",
+            ]
+        )
+    return md_table(head, rows)
+
+
+def _median_range(values: list[int], seeds: int) -> str:
+    if not values:
+        return "never"
+    v = np.array(values)
+    text = f"{int(np.median(v)):,} ({int(v.min()):,}–{int(v.max()):,})"
+    return text if len(values) == seeds else f"{text}, {seeds - len(values)} seeds never"
+
+
+def fidelity_block(result: dict[str, Any]) -> str:
+    """The TOST table of an ``evade fidelity`` JSON (``tost``: :func:`harness.report.stats.
+    fidelity_verdict`), aborts excluded and counted as failures, with the wire's endings."""
+    header, rows = fidelity_rows({"fidelity": result["tost"]})
+    header = [*header, "wire endings", "needed for 80 %"]
+    ends = result["mavlink"].get("endings", {})
+    ending_text = ", ".join(f"{v} {k}" for k, v in sorted(ends.items(), key=lambda kv: -kv[1]))
+    needed = result["tost"].get("needed_for_80")
+    for r in rows:
+        r += [ending_text, "—" if needed is None else str(needed)]
+    return md_table(header, rows)
+
+
+def transcribed_block(entry: dict[str, Any]) -> str:
+    """A measurement whose run is not on this machine, as committed in
+    ``docs/results/transcribed.json``: its table, then where it came from (``source``) and how
+    to measure it again (``command``)."""
+    text = md_table(list(entry["header"]), [list(map(str, r)) for r in entry["rows"]])
+    return (
+        f"{text}\n\n*Transcribed, not regenerated:* {entry['source']} Again: `{entry['command']}`."
+    )

@@ -158,6 +158,8 @@ def _run_arms(args: argparse.Namespace) -> dict[str, Any]:
         "run_seeds": seeds,
         "command": _command() or "evade ablate",
         "wall_s": wall,
+        "train_episodes": args.episodes,
+        "eval_episodes": args.eval_episodes,
         "groups": {label: group for group, label, _ in arms},
         "arms": results,
     }

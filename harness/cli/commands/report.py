@@ -4,6 +4,11 @@ autopilots' ULogs in the run folder (:mod:`harness.flight.flight_logs`).
 
     evade report RUN [--store PATH] [--docs NAME]
     evade report --snapshot docs/results/NAME.json --docs NAME
+    evade report --all-docs [--check]
+
+``--all-docs`` rewrites every generated block of README.md and docs/*.md from the committed
+``docs/results/*.json`` (:func:`committed_blocks` says which JSON renders which block);
+``--check`` changes nothing and exits 1 naming each block that differs.
 
 ``--docs NAME`` writes the run's snapshot to ``docs/results/NAME.json`` and rewrites every
 table between ``<!-- evade:table NAME-… -->`` markers in README.md and docs/*.md from it;
@@ -14,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import re
+from pathlib import Path
 from typing import Any
 
 from rich.console import Console
@@ -27,7 +33,8 @@ err = Console(stderr=True)
 EXAMPLES = """examples:
   .venv/bin/evade report RUN                         # runs/RUN/report.md and report.html again
   .venv/bin/evade report RUN --docs quick            # also README's quick-* tables
-  .venv/bin/evade report --snapshot docs/results/quick.json --docs quick"""
+  .venv/bin/evade report --snapshot docs/results/quick.json --docs quick
+  .venv/bin/evade report --all-docs --check           # every block against its JSON"""
 
 
 def register(sub: Subparsers) -> None:
@@ -45,6 +52,16 @@ def register(sub: Subparsers) -> None:
     add_store(p)
     p.add_argument("--docs", metavar="NAME", help="regenerate the NAME-* tables of README/docs")
     p.add_argument("--snapshot", help="a committed docs/results/NAME.json instead of a run")
+    p.add_argument(
+        "--all-docs",
+        action="store_true",
+        help="rewrite every generated block of README.md and docs/*.md from docs/results/*.json",
+    )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="with --all-docs: change nothing, exit 1 when a block differs from its JSON",
+    )
     p.add_argument("--root", default=".", help=hide)
 
 
@@ -54,6 +71,13 @@ def run(args: argparse.Namespace) -> int:
 
     from harness.report import write_report
 
+    if args.all_docs:
+        problems = check_docs(Path(args.root), write=not args.check)
+        for line in problems:
+            err.print(line, markup=False, highlight=False)
+        return 1 if problems else 0
+    if args.check:
+        raise CliError("--check goes with --all-docs")
     if args.snapshot:
         if not args.docs:
             raise CliError("--snapshot needs --docs NAME")
@@ -98,6 +122,82 @@ def run(args: argparse.Namespace) -> int:
             write_docs(data, snapshot(data), args.docs, Path(args.root), write_snapshot=True)
     print_summary(args.run, args.store, str(path))
     return 0
+
+
+def committed_blocks(root: Path) -> dict[str, str]:
+    """Every generated block that the committed JSON of ``root/docs/results`` renders, by
+    marker name — what ``evade report --all-docs`` writes and ``tests/test_reproduce.py``
+    compares with README.md and docs/*.md:
+
+    * a run snapshot (``"test"``: ``evade report RUN --docs NAME``): NAME-results, -paired,
+      -verdicts, -summary, -timing, -wire (:func:`harness.report.doc_tables`);
+    * ``ablations.json`` (``evade ablate``): ablations, ablations-verdicts, ablations-learning;
+    * a period ablation (``"periods"``, ``evade ablate --period``): NAME-endings, -paired,
+      -claims;
+    * ``sb3.json`` (``evade sb3 table``, beside quick.json's Sarsa): the sb3-* tables;
+    * a fidelity test (``"tost"``, ``evade fidelity --out``): NAME, its TOST table;
+    * ``transcribed.json``: measurements whose runs are not on this machine, one block each
+      (``transcribed-KEY``), every one saying so and how to measure it again.
+    """
+    import json
+
+    from harness.report import (
+        ablation_table,
+        ablation_verdict_table,
+        doc_tables,
+        from_snapshot,
+        period_tables,
+    )
+    from harness.report.tables import fidelity_block, learning_table, transcribed_block
+
+    out: dict[str, str] = {}
+    results = root / "docs" / "results"
+    for path in sorted(results.glob("*.json")):
+        snap = json.loads(path.read_text())
+        name = path.stem
+        if name == "ablations":
+            out["ablations"] = ablation_table(snap)
+            out["ablations-verdicts"] = ablation_verdict_table(snap)
+            out["ablations-learning"] = learning_table(snap)
+        elif name == "transcribed":
+            out |= {f"transcribed-{k}": transcribed_block(v) for k, v in snap.items()}
+        elif "sb3" in snap:
+            from harness.experiments.sb3_tables import sb3_tables
+
+            out |= sb3_tables(snap, json.loads((results / "quick.json").read_text()))
+        elif "periods" in snap:
+            out |= period_tables(snap, name)
+        elif "test" in snap:
+            out |= doc_tables(from_snapshot(snap), name)
+        elif "tost" in snap and "mavlink" in snap:
+            out[name] = fidelity_block(snap)
+    return out
+
+
+def check_docs(root: Path, *, write: bool) -> list[str]:
+    """Compare (``write``: rewrite) every marked block of README.md and docs/*.md with
+    :func:`committed_blocks`; the problems, one line each (a block no JSON renders, a block
+    that differs from what its JSON renders)."""
+    from harness.report import marked_tables, replace_tables
+
+    blocks = committed_blocks(root)
+    problems = []
+    for f in doc_files(root):
+        if not f.exists():
+            continue
+        text = f.read_text()
+        rel = f.relative_to(root)
+        for name, block in marked_tables(text).items():
+            if name not in blocks:
+                problems.append(f"{rel}: block {name}: no docs/results JSON renders it")
+            elif block != blocks[name] and not write:
+                problems.append(f"{rel}: block {name} differs from what its JSON renders")
+        if write:
+            new, done = replace_tables(text, blocks)
+            if new != text:
+                f.write_text(new)
+                err.print(f"{rel}: rewrote {', '.join(sorted(set(done)))}", markup=False)
+    return problems
 
 
 def doc_files(root: Any) -> list[Any]:

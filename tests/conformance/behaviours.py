@@ -1,12 +1,14 @@
-"""The behaviours compared between the emulator and PX4 v1.16 SITL, as probes.
+"""The behaviours compared between the emulator, PX4 v1.16 and PX4 v1.17 SITL, as probes.
 
 Each :class:`Behaviour` is one row of ``docs/conformance.md``: a probe run against an autopilot
 (:class:`Autopilot`) that returns a small JSON-able observation, the PX4 v1.16 source that
-defines the behaviour, and — when the emulator differs on purpose — the reason. The probes run
-in list order on one autopilot (the ``ground`` group on a disarmed vehicle on the runway, then
-``flight`` after a real NAV_TAKEOFF + arm), so later probes may rely on the state earlier ones
-left. Observations hold only values that must match (results, types, names, orders, rates
-binned to PX4's configured rate), never raw timings.
+defines the behaviour, when the emulator differs on purpose the reason, and when PX4 v1.17
+differs from v1.16 the PX4 change behind it (:attr:`Behaviour.changed`: file, PR, commit).
+The probes run in list order on one autopilot (the ``ground`` group on a disarmed vehicle on
+the runway, then ``flight`` after a real NAV_TAKEOFF + arm, preceded on v1.17 by the ground
+station's TECS reset: groundstation/px4_lines.py), so later probes may rely on the state
+earlier ones left. Observations hold only values that must match (results, types, names,
+orders, rates binned to PX4's configured rate), never raw timings.
 """
 
 from __future__ import annotations
@@ -20,8 +22,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from groundstation.px4_lines import px4_line
 from tests.conformance.diffclient import DiffClient, M, decode_param
 
+MANUAL = 1 << 16
 HOLD = (4 << 16) | (3 << 24)
 TAKEOFF = (4 << 16) | (2 << 24)
 MISSION = (4 << 16) | (4 << 24)
@@ -119,17 +123,21 @@ class Behaviour:
     group: str = "ground"
     intentional: str | None = None
     """Why the emulator differs on purpose (None: it must match PX4)."""
+    changed: dict[str, str] = field(default_factory=dict)
+    """PX4 line (``"1.17"``) → the PX4 change (file, PR, commit) that makes its observation
+    differ from the previous line's; a line absent here must observe the same."""
 
 
 BEHAVIOURS: list[Behaviour] = []
 
 
 def behaviour(key: str, title: str, source: str, *, group: str = "ground",
-              intentional: str | None = None) -> Callable:  # fmt: skip
+              intentional: str | None = None,
+              changed: dict[str, str] | None = None) -> Callable:  # fmt: skip
     """Register a probe as a behaviour (in definition order)."""
 
     def deco(fn: Callable[[Autopilot], Any]) -> Callable[[Autopilot], Any]:
-        BEHAVIOURS.append(Behaviour(key, title, source, fn, group, intentional))
+        BEHAVIOURS.append(Behaviour(key, title, source, fn, group, intentional, changed or {}))
         return fn
 
     return deco
@@ -182,6 +190,10 @@ def _heartbeat(ap: Autopilot) -> Any:
     "autopilot_version",
     "AUTOPILOT_VERSION: flight_sw_version, capabilities",
     "src/modules/mavlink/streams/AUTOPILOT_VERSION.hpp, mavlink_main.cpp get_capabilities",
+    changed={
+        "1.17": "the release tag: v1.17.0 → flight_sw_version 0x011100FF (0xAABBCCTT, TT 0xFF "
+        "= release; src/lib/version/version.c from the git tag; AUTOPILOT_VERSION.hpp unchanged)"
+    },
 )
 def _autopilot_version(ap: Autopilot) -> Any:
     c = ap.api
@@ -437,6 +449,19 @@ def _param_list(ap: Autopilot) -> dict[str, tuple[int, float]]:
     "main's signing, docs/signing.md), each a PX4 name with PX4's type and SIH boot value (rows "
     "below); evade's ground station and preflight read and set parameters by name only, and a "
     "PX4 parameter it lacks would be stored but do nothing",
+    changed={
+        "1.17": "PX4's parameter set: of the SIH airplane's parameters 29 names are gone and 12 "
+        "are new — RC1..18_DZ (rc_update, 4842c542b8, PR #25502) for MAN_DEADZONE "
+        "(2bf9fce577); NPFG_EN_MIN_GSP, NPFG_GSP_MAX_TK, NPFG_TRACK_KEEP, NPFG_WIND_REG and "
+        "RWTO_NPFG_PERIOD (FW controller rework, 779a55c6dc, PR #24056); RWTO_HDG (3e3f10f5bc); "
+        "COM_POSCTL_NAVL (e0cdcdb436); ASPD_FALLBACK_GW for ASPD_FALLBACK (5842c991ec); "
+        "EKF2_RNG_A_IGATE (6a8eea1df9, PR #25137); FW_AT_SYSID_AMP (614e15d5f4); "
+        "GND_SPEED_THR_SC (e266d1f22f); new: EKF2_AGP_MODE (0b2e4f1ab6), EKF2_GPS_MODE "
+        "(c9206d6bd1), EKF2_REQ_FIX (4812311c6c), FW_AIRSPD_FLP_SC (0ea109ff5d), RC_MAP_TERM_SW "
+        "(52e8a0a0db), RC_PAYLOAD_MIDTH (daa491dc19), SDLOG_BACKEND (8f2c36689d), "
+        "SENS_BAR_AUTOCAL (8d3c94c947); RO_SPEED_LIM and UXRCE_DDS_AG_IP exist in both "
+        "releases' metadata and are active on v1.17's SIH only (etc/extras/parameters.json.xz)"
+    },
 )
 def _param_count(ap: Autopilot) -> Any:
     _param_list(ap)
@@ -587,6 +612,13 @@ def _streams_api(ap: Autopilot) -> Any:
     "emulator has no EKF, sensors or mixer to report; it streams every message MAVSDK's "
     "telemetry and evade's ground station read (rates compared above), and no MAVSDK call "
     "evade makes waits for one of the others",
+    changed={
+        "1.17": "no NAV_CONTROLLER_OUTPUT: its stream sends only while "
+        "position_controller_status is published (src/modules/mavlink/streams/"
+        "NAV_CONTROLLER_OUTPUT.hpp), and the FW controller rework (779a55c6dc, PR #24056) removed "
+        "that publication from the fixed-wing position controller (now src/modules/"
+        "fw_mode_manager/, which still includes the topic but never publishes it)"
+    },
 )
 def _streams_api_extra(ap: Autopilot) -> Any:
     rates = _stream_set(ap, "api")
@@ -799,6 +831,11 @@ def _upload(c: DiffClient, ap: Autopilot, items: list[tuple], *, mtype: int = 0,
     "mission_request_type_first",
     "upload after boot: MISSION_REQUEST_INT or MISSION_REQUEST?",
     "src/modules/mavlink/mavlink_mission.cpp send_mission_request (_int_mode, false at boot)",
+    changed={
+        "1.17": "MISSION_REQUEST_INT from the first item: "
+        "src/modules/mavlink/mavlink_mission.h _int_mode now starts true (947c71e1cb, PR #24992 "
+        "'deprecated usage of MISSION_REQUEST at initial flight plan message')"
+    },
 )
 def _mission_first(ap: Autopilot) -> Any:
     items = [_item(0, M.MAV_CMD_NAV_WAYPOINT, lat=LAT0 + 1e-3),
@@ -994,6 +1031,12 @@ def _mission_dl_range(ap: Autopilot) -> Any:
     "mission_current",
     "MISSION_CURRENT after an upload: seq, total, mission_state",
     "src/modules/mavlink/mavlink_mission.cpp send_mission_current",
+    changed={
+        "1.17": "mission_state is filled in: 1 = MISSION_STATE_NO_MISSION "
+        "(v1.16 left it 0 = unknown): src/modules/mavlink/mavlink_mission.cpp "
+        "update_mission_state (0180ad3a63 'implement extended MISSION_CURRENT'; NO_MISSION while "
+        "the navigator's mission_result is not valid, 1e4d7429e1)"
+    },
 )
 def _mission_current(ap: Autopilot) -> Any:
     m = ap.api.wait("MISSION_CURRENT", ap.wall(3.0))
@@ -1033,6 +1076,34 @@ def _fence(ap: Autopilot) -> Any:
 
 
 # --------------------------------------------------------------------------- flight
+def _version(ap: Autopilot) -> tuple[int, int, int] | None:
+    """The autopilot's (major, minor, patch) from AUTOPILOT_VERSION, as a ground station reads
+    it (asked once, kept in ``ap.state``); None if it does not answer."""
+    if "version" not in ap.state:
+        c = ap.api
+        c.mav.command_long_send(ap.sysid, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)
+        v = c.wait("AUTOPILOT_VERSION", 3.0)
+        sw = None if v is None else int(v.flight_sw_version)
+        ap.state["version"] = (
+            None if sw is None else (sw >> 24, (sw >> 16) & 0xFF, (sw >> 8) & 0xFF)
+        )
+    return ap.state["version"]
+
+
+def _ground_station_takeoff_prelude(ap: Autopilot) -> None:
+    """What evade's ground station does before every takeoff from the ground, disarmed
+    (``VehicleLink.prepare_takeoff``): for the autopilot's line (groundstation/px4_lines.py)
+    ``tecs_reset_s`` > 0 — v1.17 — MANUAL for that long in autopilot time, so TECS
+    re-initializes at the AMSL altitude; nothing on v1.16 and on the emulator (v1.16.0)."""
+    dwell = px4_line(_version(ap)).tecs_reset_s
+    if dwell <= 0:
+        return
+    c = ap.api
+    c.set_mode(1, 0)
+    c.mode_seen({MANUAL}, ap.wall(1.0))
+    c.wait_ap_ms(c.ap_ms + dwell * 1000, ap.wall(dwell))
+
+
 @behaviour(
     "takeoff_command",
     "NAV_TAKEOFF on the runway, disarmed → ACK and mode",
@@ -1041,6 +1112,7 @@ def _fence(ap: Autopilot) -> Any:
 )
 def _takeoff_cmd(ap: Autopilot) -> Any:
     c = ap.api
+    _ground_station_takeoff_prelude(ap)
     c.set_mode(4, 3)
     ack = c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
     mode = mode_name(c.mode_seen({TAKEOFF}, 3.0))
@@ -1209,6 +1281,12 @@ def _off_slow(ap: Autopilot) -> Any:
     "setpoints stop in OFFBOARD: failsafe delay (COM_OF_LOSS_T) and mode",
     "src/modules/commander/failsafe/failsafe.cpp (COM_OBL_RC_ACT), commander_params.c",
     group="flight",
+    changed={
+        "1.17": "with no RC, a Position/Altitude/Stabilized fallback (COM_OBL_RC_ACT "
+        "0 = Position) becomes NAV_RCL_ACT's action (default 2 = Return): src/modules/commander/"
+        "failsafe/failsafe.cpp checkModeFallback (857b48d57d, PR #26391 'Prevent Offboard to "
+        "Position without RC')"
+    },
 )
 def _off_loss(ap: Autopilot) -> Any:
     c = ap.api

@@ -125,8 +125,16 @@ def emulator_only(autopilot: Target) -> None:
 
 # --------------------------------------------------------------------------- differential
 DIFF_SPEED_FACTOR = float(os.environ.get("EVADE_CONFORMANCE_K", "5"))
-"""K of both autopilots in the differential suite (PX4 SIH lockstep; 64 s of cases at K = 5)."""
-AUTOPILOTS = ("emulator", "px4")
+"""K of every autopilot in the differential suite (PX4 SIH lockstep; ~65 s of cases at K = 5)."""
+PX4_LINES = ("1.16", "1.17")
+"""The PX4 releases the suite runs against (harness.autopilots.locate.KNOWN_VERSIONS)."""
+AUTOPILOTS = ("emulator", *(f"px4-{v}" for v in PX4_LINES))
+"""The differential suite's autopilots in turn: the emulator, then one real PX4 per line."""
+
+
+def px4_line_of(name: str) -> str | None:
+    """``"1.17"`` for the autopilot ``"px4-1.17"``; None for the emulator."""
+    return name.removeprefix("px4-") if name.startswith("px4-") else None
 
 
 class DiffResults:
@@ -193,17 +201,19 @@ def diff_ap(
     request: pytest.FixtureRequest, diff_results: DiffResults,
     tmp_path_factory: pytest.TempPathFactory,
 ) -> Iterator[Autopilot]:  # fmt: skip
-    """Each autopilot in turn: the emulator, then a real PX4 v1.16 SITL (SIH airplane, instance
-    ``EVADE_PX4_INSTANCE_BASE``), both at K = :data:`DIFF_SPEED_FACTOR`, booted on the runway."""
+    """Each autopilot in turn: the emulator, then a real PX4 SITL of each line of
+    :data:`PX4_LINES` (v1.16, v1.17; SIH airplane, instance ``EVADE_PX4_INSTANCE_BASE``), all at
+    K = :data:`DIFF_SPEED_FACTOR`, booted on the runway."""
     t0 = time.monotonic()
-    if request.param == "emulator":
+    line = px4_line_of(request.param)
+    if line is None:
         ap, proc = _start_diff_emulator()
         stop = proc.stop
     else:
         from harness.autopilots.sitl import Px4Sitl, Px4SitlConfig
         from tests.px4_helpers import INSTANCE_BASE, px4_build_or_skip
 
-        build = px4_build_or_skip()
+        build = px4_build_or_skip(version=line)
         sitl = Px4Sitl(Px4SitlConfig(
             build=build, run_dir=tmp_path_factory.mktemp("px4"), instances=[INSTANCE_BASE],
             simulator="sih", speed_factor=DIFF_SPEED_FACTOR,
@@ -212,7 +222,7 @@ def diff_ap(
         inst = sitl.instances[0]
         info = {"what": f"PX4 SITL {build.root} ({build.source}), SIH airplane 10041",
                 "version": inst.version, "git_hash": inst.git_hash}  # fmt: skip
-        ap = Autopilot("px4", inst.sysid, 14540 + inst.index, 18570 + inst.index,
+        ap = Autopilot(request.param, inst.sysid, 14540 + inst.index, 18570 + inst.index,
                        DIFF_SPEED_FACTOR, info)  # fmt: skip
         ap.state["build_root"] = str(build.root)
         stop = sitl.stop
@@ -230,7 +240,8 @@ def diff_ap(
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Every conformance case talks to an autopilot process over loopback UDP (tiers:
-    tests/conftest.py); the differential cases against PX4 also need its build."""
+    tests/conftest.py); the differential cases against PX4 (``[px4-1.16-…]``, ``[px4-1.17-…]``)
+    also need its build."""
     here = Path(__file__).parent
     for item in items:
         if here in Path(item.fspath).parents:

@@ -1,14 +1,16 @@
-"""Write docs/conformance.md — the emulator against PX4 v1.16, behaviour by behaviour.
+"""Write docs/conformance.md — the emulator, PX4 v1.16 and PX4 v1.17, behaviour by behaviour.
 
 ``python -m tests.conformance.report`` runs the differential suite
-(``tests/conformance/test_differential.py``, both autopilots) with its observations written to
-a JSON file, then writes the table; ``--json PATH`` builds the table from an earlier run's JSON
-instead. ``--update-expected`` also stores PX4's observations as the suite's expectations
-(``tests/conformance/px4_v1_16.json``).
+(``tests/conformance/test_differential.py``, all three autopilots) with its observations written
+to a JSON file, then writes the table; ``--json PATH`` builds the table from an earlier run's
+JSON instead. ``--update-expected`` also stores each PX4 line's observations as the suite's
+expectations (``tests/conformance/px4_v1_16.json``, ``px4_v1_17.json``).
 
-Each row: behaviour | PX4 v1.16 | emulated | same? | PX4 v1.16 source. "same?" is ``yes``,
-``yes — fixed in <commit>`` (a commit whose message carries ``[conformance: <key>, …]``), or
-``no — intentional: <reason>``; anything else is ``NO — unexplained`` and the command exits 1.
+Each row: behaviour | PX4 v1.16 | PX4 v1.17 | emulated | emulated = v1.16? | v1.17 = v1.16? |
+PX4 v1.16 source. "emulated = v1.16?" is ``yes``, ``yes — fixed in <commit>`` (a commit whose
+message carries ``[conformance: <key>, …]``), or ``no — intentional: <reason>``; "v1.17 =
+v1.16?" is ``same`` or ``differs — <the PX4 change>`` (``Behaviour.changed``). Anything else is
+unexplained and the command exits 1.
 """
 
 from __future__ import annotations
@@ -23,10 +25,11 @@ import sys
 from pathlib import Path
 
 from tests.conformance.behaviours import BEHAVIOURS
+from tests.conformance.conftest import PX4_LINES
+from tests.conformance.test_differential import expected_path
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "docs" / "conformance.md"
-EXPECTED = Path(__file__).with_name("px4_v1_16.json")
 _TAG = re.compile(r"\[conformance: ([^\]]+)\]")
 
 
@@ -75,19 +78,29 @@ def _emulator_version() -> str:
     return f"sim_bridge.px4emu at git {rev or '?'}"
 
 
+def _line_info(aps: dict, name: str) -> str:
+    i = aps.get(name, {})
+    return (
+        f"{i.get('version', '?')} (git {i.get('git_hash', '?')}), {i.get('what', '?')}; boot "
+        f"{i.get('boot_s', '?')} s, cases {i.get('cases_s', '?')} s wall"
+    )
+
+
 def build_table(data: dict) -> tuple[str, int]:
-    """The Markdown document and the number of unexplained differences."""
+    """The Markdown document and the number of unexplained differences (the emulator against
+    PX4 v1.16 without a reason, PX4 v1.17 against v1.16 without a PX4 change named)."""
     obs = data.get("observations", {})
-    px4, emu = obs.get("px4", {}), obs.get("emulator", {})
+    old, new, emu = obs.get("px4-1.16", {}), obs.get("px4-1.17", {}), obs.get("emulator", {})
     aps = data.get("autopilots", {})
     fixed = fixed_commits()
-    rows, unexplained, same_n, fixed_n, intent_n = [], 0, 0, 0, 0
+    rows: list[str] = []
+    unexplained = same_n = fixed_n = intent_n = changed_n = 0
     for b in BEHAVIOURS:
-        if b.key not in px4 and b.key not in emu:
+        if b.key not in old and b.key not in new and b.key not in emu:
             continue
-        p, e = px4.get(b.key), emu.get(b.key)
-        if b.key not in px4:
-            same = "not run on PX4"
+        p, p17, e = old.get(b.key), new.get(b.key), emu.get(b.key)
+        if b.key not in old:
+            same = "not run on PX4 v1.16"
             unexplained += 1
         elif p == e:
             same_n += 1
@@ -99,37 +112,60 @@ def build_table(data: dict) -> tuple[str, int]:
         else:
             unexplained += 1
             same = "**NO — unexplained**"
-        rows.append(f"| {b.title} (`{b.key}`) | {_cell(p)} | {_cell(e)} | {same} | {b.source} |")
-    p_info, e_info = aps.get("px4", {}), aps.get("emulator", {})
+        change = b.changed.get("1.17")
+        if b.key not in new or b.key not in old:
+            v17 = "not run on both"
+            unexplained += 1
+        elif p17 == p:
+            v17 = "same" if change is None else f"**same, but a change is named**: {change}"
+            unexplained += change is not None
+        elif change is not None:
+            changed_n += 1
+            v17 = f"differs — {change}"
+        else:
+            unexplained += 1
+            v17 = "**differs — unexplained**"
+        rows.append(
+            f"| {b.title} (`{b.key}`) | {_cell(p)} | {_cell(p17)} | {_cell(e)} | {same} | {v17} "
+            f"| {b.source} |"
+        )
+    e_info = aps.get("emulator", {})
     k = data.get("k")
     head = [
-        "# The emulator against PX4 v1.16 — differential conformance",
+        "# The emulator against PX4 v1.16 and v1.17 — differential conformance",
         "",
         "Written by `python -m tests.conformance.report` from a run of "
         "`tests/conformance/test_differential.py`: every behaviour below was probed, with the "
-        "same raw-MAVLink client, on a real PX4 v1.16 SITL and on the emulated PX4 "
-        "(`sim_bridge/px4emu`), both started by the suite at the same speed factor. "
-        "Do not edit by hand.",
+        "same raw-MAVLink client, on a real PX4 v1.16 SITL, a real PX4 v1.17 SITL and the "
+        "emulated PX4 (`sim_bridge/px4emu`, which emulates v1.16), all started by the suite at "
+        "the same speed factor. Do not edit by hand.",
         "",
         f"* date: {data.get('date') or dt.date.today().isoformat()}",
-        f"* PX4: {p_info.get('version', '?')} (git {p_info.get('git_hash', '?')}), "
-        f"{p_info.get('what', '?')}; boot {p_info.get('boot_s', '?')} s, cases "
-        f"{p_info.get('cases_s', '?')} s wall",
+        f"* PX4 v1.16: {_line_info(aps, 'px4-1.16')}",
+        f"* PX4 v1.17: {_line_info(aps, 'px4-1.17')}",
         f"* emulator: {data.get('emulator_version', _emulator_version())}, reports "
         f"flight_sw_version {e_info.get('flight_sw_version', '?')}; boot "
         f"{e_info.get('boot_s', '?')} s, cases {e_info.get('cases_s', '?')} s wall",
-        f"* speed factor K = {k} for both (PX4_SIM_SPEED_FACTOR; PX4's rcS then sets "
+        f"* speed factor K = {k} for all three (PX4_SIM_SPEED_FACTOR; PX4's rcS then sets "
         f"COM_OF_LOSS_T = K s, COM_DL_LOSS_T = 10 K s)",
-        f"* {len(rows)} behaviours: {same_n} the same ({fixed_n} of them after a fix in the "
-        f"emulator), {intent_n} intentional differences, {unexplained} unexplained",
+        f"* {len(rows)} behaviours. Emulator against PX4 v1.16: {same_n} the same ({fixed_n} of "
+        f"them after a fix in the emulator), {intent_n} intentional differences. PX4 v1.17 "
+        f"against v1.16: {len(rows) - changed_n} the same, {changed_n} different, each with "
+        f"the PX4 change behind it. {unexplained} unexplained.",
         "",
         "Observations are what the probe saw (ACK results in order, modes, STATUSTEXTs, types, "
         "rates binned to PX4's configured rates); timings are checked against PX4's constants "
         "in autopilot time, never compared raw. Client: sysid 255, compid 190 "
-        "(MAV_COMP_ID_MISSIONPLANNER, for which PX4 prints its mode-rejection STATUSTEXT).",
+        "(MAV_COMP_ID_MISSIONPLANNER, for which PX4 prints its mode-rejection STATUSTEXT). "
+        "Before the takeoff the client does what evade's ground station does "
+        "(`groundstation/px4_lines.py`): on v1.17, 2 s of autopilot time in MANUAL, which "
+        "re-initializes TECS's altitude reference (docs/px4_sitl.md, \"PX4 v1.16 and "
+        'v1.17"); without it a runway takeoff soon after boot dives on v1.17 '
+        "(`tests/test_px4_takeoff.py`).",
         "",
-        "| behaviour | PX4 v1.16 | emulated | same? | PX4 v1.16 source |",
-        "|---|---|---|---|---|",
+        "| behaviour | PX4 v1.16 | PX4 v1.17 | emulated | emulated = v1.16? | v1.17 = v1.16? "
+        "| PX4 v1.16 source |",
+        "|---|---|---|---|---|---|---|",
     ]
     return "\n".join(head + rows) + "\n", unexplained
 
@@ -154,8 +190,12 @@ def main(argv: list[str] | None = None) -> int:
     data = json.loads(path.read_text())
     data.setdefault("date", dt.date.today().isoformat())
     if a.update_expected:
-        px4 = data.get("observations", {}).get("px4", {})
-        EXPECTED.write_text(json.dumps(px4, indent=1, sort_keys=True) + "\n")
+        for line in PX4_LINES:
+            px4 = data.get("observations", {}).get(f"px4-{line}", {})
+            if px4:
+                px4 = {k: v for k, v in px4.items() if "__attempt" not in k}
+                text = json.dumps(px4, indent=1, sort_keys=True) + "\n"
+                expected_path(line).write_text(text)
     text, unexplained = build_table(data)
     a.out.write_text(text)
     print(f"wrote {a.out} ({unexplained} unexplained differences)")

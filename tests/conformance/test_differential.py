@@ -1,11 +1,16 @@
-"""The emulator held to PX4 v1.16: every behaviour of :mod:`.behaviours` against both autopilots.
+"""The emulator held to PX4 v1.16, and PX4 v1.17 to v1.16: every behaviour of :mod:`.behaviours`
+against every autopilot.
 
-Each case runs one probe against the emulator and against a real PX4 v1.16 SITL (SIH airplane,
-``diff_ap`` in conftest), records the observation (``diff_results``: JSON for
+Each case runs one probe against the emulator, a real PX4 v1.16 and a real PX4 v1.17 SITL (SIH
+airplane, ``diff_ap`` in conftest), records the observation (``diff_results``: JSON for
 ``python -m tests.conformance.report``, which writes ``docs/conformance.md``) and checks it
-against PX4 v1.16's observation as recorded in ``px4_v1_16.json`` (refreshed from a run with
-``report --update-expected``). A behaviour the emulator differs in on purpose carries its
-reason (``Behaviour.intentional``) and is recorded, not checked, on the emulator.
+against that line's observation as recorded in ``px4_v1_16.json`` / ``px4_v1_17.json``
+(refreshed from a run with ``report --update-expected``); the emulator is checked against
+v1.16's (the release it emulates, ``harness.flight.provision.EMULATED_PX4_VERSION``). A
+behaviour the emulator differs in on purpose carries its reason (``Behaviour.intentional``) and
+is recorded, not checked, on the emulator. Where v1.17's recorded observation differs from
+v1.16's, the behaviour names the PX4 change behind it (``Behaviour.changed``), which
+:func:`test_every_v1_17_difference_names_its_px4_change` holds to without starting anything.
 """
 
 from __future__ import annotations
@@ -16,10 +21,25 @@ from pathlib import Path
 import pytest
 
 from tests.conformance.behaviours import BEHAVIOURS, Autopilot, Behaviour
-from tests.conformance.conftest import DiffResults
+from tests.conformance.conftest import PX4_LINES, DiffResults, px4_line_of
 
-EXPECTED_PATH = Path(__file__).with_name("px4_v1_16.json")
-EXPECTED: dict = json.loads(EXPECTED_PATH.read_text()) if EXPECTED_PATH.exists() else {}
+HERE = Path(__file__).parent
+EMULATED_LINE = "1.16"
+"""The PX4 line the emulator is held to."""
+
+
+def expected_path(line: str) -> Path:
+    """The recorded PX4 observations of ``line`` (``"1.17"`` → ``px4_v1_17.json``)."""
+    return HERE / f"px4_v{line.replace('.', '_')}.json"
+
+
+def _load(line: str) -> dict:
+    path = expected_path(line)
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+EXPECTED: dict[str, dict] = {line: _load(line) for line in PX4_LINES}
+"""line → behaviour key → PX4's observation of that line."""
 
 
 def _normal(obs: object) -> object:
@@ -34,22 +54,38 @@ def test_behaviour(diff_ap: Autopilot, b: Behaviour, diff_results: DiffResults) 
         and b.key != "takeoff_flight"
     ):
         pytest.skip("the takeoff failed: no flight case can run")
+    line = px4_line_of(diff_ap.name)
+    expected = EXPECTED[line or EMULATED_LINE]
     obs = _normal(b.probe(diff_ap))
-    # PX4 v1.16's arming checks flap for a moment under SIH at K = 5 on a loaded machine (seen
-    # in CI: arm TEMPORARILY_REJECTED with a "... module down" STATUSTEXT): a PX4 probe that
+    # PX4's arming checks flap for a moment under SIH at K = 5 on a loaded machine (seen in CI
+    # on v1.16: arm TEMPORARILY_REJECTED with a "... module down" STATUSTEXT): a PX4 probe that
     # does not match its recorded observation is repeated up to twice, ~2 s of autopilot time
     # apart (the repeats are recorded). Flight cases other than the takeoff are not repeatable.
     repeatable = b.group != "flight" or b.key == "takeoff_flight"
     for attempt in range(2):
-        if not (diff_ap.name == "px4" and repeatable and b.key in EXPECTED
-                and obs != EXPECTED[b.key]):  # fmt: skip
+        if not (line is not None and repeatable and b.key in expected
+                and obs != expected[b.key]):  # fmt: skip
             break
         diff_results.record(diff_ap.name, f"{b.key}__attempt{attempt + 1}", obs)
         diff_ap.api.drain(diff_ap.wall(2.0))
         obs = _normal(b.probe(diff_ap))
     diff_results.record(diff_ap.name, b.key, obs)
-    if b.key not in EXPECTED:
-        pytest.skip(f"no PX4 v1.16 observation recorded for {b.key} yet")
-    if diff_ap.name == "emulator" and b.intentional:
+    if b.key not in expected:
+        pytest.skip(f"no PX4 v{line or EMULATED_LINE} observation recorded for {b.key} yet")
+    if line is None and b.intentional:
         return
-    assert obs == EXPECTED[b.key], f"{diff_ap.name}: {b.title}"
+    assert obs == expected[b.key], f"{diff_ap.name}: {b.title}"
+
+
+def test_every_v1_17_difference_names_its_px4_change() -> None:
+    """Recorded v1.17 observations differ from v1.16's exactly where a behaviour names the PX4
+    change behind it (``Behaviour.changed["1.17"]``: file, PR or commit)."""
+    old, new = EXPECTED["1.16"], EXPECTED["1.17"]
+    if not old or not new:
+        pytest.skip("no recorded observations of both PX4 lines")
+    differ = {
+        b.key for b in BEHAVIOURS if b.key in old and b.key in new and old[b.key] != new[b.key]
+    }
+    named = {b.key for b in BEHAVIOURS if "1.17" in b.changed}
+    assert differ - named == set(), "v1.17 differs from v1.16 with no PX4 change named"
+    assert named - differ == set(), "a PX4 change named where v1.17 observes what v1.16 does"

@@ -7,7 +7,8 @@ check               source (PX4 → MAVLink → MAVSDK)                    expec
 ==================  =================================================  =========================
 autopilot           HEARTBEAT.autopilot → ``System.autopilot_type``    PX4 (FAIL otherwise)
 vehicle type        HEARTBEAT.type → ``System.vehicle_type``           fixed-wing
-firmware            AUTOPILOT_VERSION → ``Info.get_version``           PX4 ≥ v1.14 (else WARN)
+firmware            AUTOPILOT_VERSION → ``Info.get_version``           v1.16 or v1.17 (tested)
+                                                                       (other ≥ v1.14: WARN)
 sysid               HEARTBEAT source system                            ``link.<v>.sysid``
 GPS fix             GPS_RAW_INT.fix_type → ``gps_info``                3D fix or better
 GPS satellites      GPS_RAW_INT.satellites_visible                     ≥ 6 (PX4 EKF2_REQ_NSATS)
@@ -31,6 +32,11 @@ PX4 v1.15; ``commander/commander_params.yaml``, ``failsafe/failsafe.cpp``
 (centred sticks fly a fixed-wing straight on, out of the region), so only Hold passes; Land,
 Terminate and Disarm are failures for a fixed-wing over the test area.
 
+The firmware row knows the PX4 lines evade is tested against (:mod:`groundstation.px4_lines`):
+a release of one of them passes and says what the ground station does differently for it (v1.17:
+the TECS reset in MANUAL before each takeoff from the ground, docs/px4_sitl.md); another
+release from v1.14 on runs with the nearest line's steps and warns, as does anything older.
+
 A parameter row that is not PASS carries the value that fixes it; :func:`apply_fixes` sets
 those after the caller confirmed the diff.
 """
@@ -47,6 +53,7 @@ from typing import Any
 from common.geodesy import GeoOrigin
 from groundstation.link_types import LinkError, LinkSettings
 from groundstation.mavsdk_system import SystemSession
+from groundstation.px4_lines import TESTED, known, px4_line
 
 WAIT_S = 4.0  # wall s to wait for one telemetry stream (HOME_POSITION comes at 0.5 Hz)
 MIN_SATELLITES = 6
@@ -243,6 +250,28 @@ async def observe(session: SystemSession) -> Observed:
     return obs
 
 
+def firmware_check(
+    version: tuple[int, int, int] | None, version_type: str = ""
+) -> tuple[Status, str, str]:
+    """The firmware row's (status, seen, expected) for AUTOPILOT_VERSION's ``version``
+    (major, minor, patch) and its type (``release``, ``rc``, ``dev`` …): PASS for a release of
+    a tested line (v1.16, v1.17; the seen text names the line's step before takeoff, if any),
+    WARN for another version from v1.14 on (flown with the nearest line's steps) and for older
+    ones, FAIL without AUTOPILOT_VERSION."""
+    want = f"PX4 {' or '.join(TESTED)} (tested); ≥ v{'.'.join(map(str, MIN_FIRMWARE))} runs"
+    if version is None:
+        return Status.FAIL, "no AUTOPILOT_VERSION", want
+    line = px4_line(version)
+    seen = "v" + ".".join(map(str, version)) + (f" {version_type}" if version_type else "")
+    if line.tecs_reset_s > 0:
+        seen += f"; before takeoff: TECS reset ({line.tecs_reset_s:g} s in MANUAL)"
+    if known(version):
+        return Status.PASS, seen, want
+    if version >= MIN_FIRMWARE:
+        return Status.WARN, f"{seen}; untested line, flown as {line.name}", want
+    return Status.WARN, f"{seen}; older than v{'.'.join(map(str, MIN_FIRMWARE))}", want
+
+
 def _fmt(v: float) -> str:
     return f"{v:g}"
 
@@ -263,12 +292,7 @@ def evaluate(obs: Observed, exp: Expectations) -> list[Check]:
         str(obs.vehicle_type),
         "FIXED_WING",
     )
-    want = "v" + ".".join(map(str, MIN_FIRMWARE))
-    if obs.version is None:
-        row("firmware", F, "no AUTOPILOT_VERSION", f"PX4 ≥ {want}")
-    else:
-        seen = "v" + ".".join(map(str, obs.version)) + f" {obs.version_type}"
-        row("firmware", P if obs.version >= MIN_FIRMWARE else W, seen, f"PX4 ≥ {want}")
+    row("firmware", *firmware_check(obs.version, obs.version_type))
     row("sysid", P if obs.sysid == exp.sysid else F, str(obs.sysid), str(exp.sysid))
     g = obs.gps
     if g is None:

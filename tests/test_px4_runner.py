@@ -28,7 +28,7 @@ from harness.autopilots.locate import (
     params_metadata,
     require_px4,
 )
-from harness.autopilots.params import evade_params, evade_table
+from harness.autopilots.params import evade_params, evade_table, source_in
 from harness.autopilots.probe import Probe, failure_lines, peer_known, version_string
 from harness.autopilots.sitl import (
     Px4ParamError,
@@ -39,10 +39,12 @@ from harness.autopilots.sitl import (
 from harness.config import EvadeConfig
 from tests.px4_helpers import (
     INSTANCE_BASE,
+    PX4_VERSIONS,
     instance_or_skip,
     pid_alive,
     pids_with_arg,
     px4_build_or_skip,
+    ran_against,
     wait_gone,
 )
 
@@ -140,16 +142,30 @@ def test_locate_refuses_unsafe_tar_members(tmp_path, monkeypatch, member):
 # -- params (metadata of the found build) -------------------------------------------------------
 
 
-def test_evade_params_exist_in_px4_metadata_and_in_range():
-    meta = params_metadata(px4_build_or_skip())
+@pytest.mark.parametrize("version", PX4_VERSIONS)
+def test_evade_params_exist_in_px4_metadata_and_in_range(version, request):
+    """Every parameter evade sets is in that PX4 release's own metadata
+    (``etc/extras/parameters.json.xz``), with evade's type, inside its range, and an enum value
+    PX4 documents; for the enums the value means the same on every release."""
+    build = px4_build_or_skip(request, version)
+    meta = params_metadata(build)
+    where = ran_against(build)
     for name, p in evade_table(EvadeConfig()).items():
-        assert name in meta, f"{name} ({p.source}) is not a PX4 parameter"
+        assert name in meta, f"{name} ({source_in(version, p)}) is not a parameter of {where}"
         m = meta[name]
-        assert isinstance(p.value, int) == (m["type"] == "Int32"), name
+        assert isinstance(p.value, int) == (m["type"] == "Int32"), f"{name}: {where}"
         if "min" in m:
-            assert p.value >= m["min"], name
+            assert p.value >= m["min"], f"{name}: {where}"
         if "max" in m:
-            assert p.value <= m["max"], name
+            assert p.value <= m["max"], f"{name}: {where}"
+        if "values" in m:
+            assert p.value in {v["value"] for v in m["values"]}, f"{name}: {where}"
+    # the enum values evade relies on, by PX4's own description (v1.16 / v1.17 wording)
+    described = {n: {v["value"]: v["description"] for v in meta[n]["values"]}
+                 for n in ("COM_RC_IN_MODE", "COM_OBL_RC_ACT", "NAV_DLL_ACT")}  # fmt: skip
+    assert described["COM_RC_IN_MODE"][4] in {"Stick input disabled", "Disable manual control"}
+    assert described["COM_OBL_RC_ACT"][5] == "Hold mode"
+    assert described["NAV_DLL_ACT"][0] == "Disabled"
 
 
 def test_version_string_and_failure_lines(tmp_path):

@@ -2,11 +2,15 @@
 
 Values follow docs/px4_sitl.md step 4 (``sim_bridge/autopilot.py`` ``FwAttitudeParams``: PX4's
 compiled defaults except four roll/yaw gains, plus trims measured for ``aerosonde_mini``).
-Files are PX4 v1.16.0 paths (git tag ``v1.16.0``); every name is checked against the build's
-``etc/extras/parameters.json.xz`` by ``tests/test_px4_runner.py``. Airframe 1033
-(``ROMFS/px4fmu_common/init.d-posix/airframes/1033_jsbsim_rascal``) sets several of these with
-``param set-default`` (FW_PR_*, FW_RR_*, FW_R_TC, MIS_TAKEOFF_ALT 20, NAV_DLL_ACT 2 = Return,
-RWTO_TKOFF 1), so they are set explicitly.
+Files are PX4 v1.16.0 paths (git tag ``v1.16.0``); two moved in v1.17.0 (:data:`MOVED_IN_V1_17`).
+Every name, type, range and enum value is checked against each shipped build's
+``etc/extras/parameters.json.xz`` — v1.16.0 and v1.17.0 — by ``tests/test_px4_runner.py``; the
+same values mean the same on both (v1.17 relabelled ``COM_RC_IN_MODE`` 4 "Disable manual
+control", acf5766f9c, and added 5..8; it widened ``NAV_LOITER_RAD`` to ±10000 m, negative =
+counter-clockwise, e0a35b21a8; ``NAV_RCL_ACT`` is "manual control loss" in its description).
+Airframe 1033 (``ROMFS/px4fmu_common/init.d-posix/airframes/1033_jsbsim_rascal``, the same in
+v1.16.0 and v1.17.0) sets several of these with ``param set-default`` (FW_PR_*, FW_RR_*,
+FW_R_TC, MIS_TAKEOFF_ALT 20, NAV_DLL_ACT 2 = Return, RWTO_TKOFF 1), so they are set explicitly.
 
 No RC in SITL (PX4 v1.16.0): ``rcS`` sets ``COM_RC_IN_MODE`` 1 (joystick only); with no
 manual-control source ``manual_control_signal_lost`` stays true
@@ -47,8 +51,24 @@ _MIS = "src/modules/navigator/mission_params.c"
 _RWTO = "src/modules/fw_pos_control/runway_takeoff/runway_takeoff_params.c"
 _FWPOS = "src/modules/fw_pos_control/fw_path_navigation_params.c"
 
-# NAV_LOITER_RAD's range in PX4 v1.16.0 (navigator_params.c: @min 25, @max 1000), m
+# NAV_LOITER_RAD's range in PX4 v1.16.0 (navigator_params.c: @min 25, @max 1000), m; v1.17.0's
+# is -10000..10000 (e0a35b21a8: the sign is the direction), so v1.16's holds for both
 LOITER_RAD_RANGE = (25.0, 1000.0)
+
+MOVED_IN_V1_17: dict[str, str] = {
+    _RWTO: "src/modules/fw_mode_manager/runway_takeoff/runway_takeoff_params.c",
+    _FWPOS: "src/modules/fw_mode_manager/fw_mode_manager_params.c",
+}
+"""v1.16.0 file → where v1.17.0 defines the same parameters (the fixed-wing controller rework,
+commit 779a55c6dc, PX4 PR #24056, split fw_pos_control into fw_mode_manager and
+fw_lateral_longitudinal_control); every other file is at the same path in both."""
+
+
+def source_in(version: str, p: Px4Param) -> str:
+    """The PX4 file defining parameter ``p`` in release line ``version`` (``"1.16"``,
+    ``"1.17"``)."""
+    return MOVED_IN_V1_17.get(p.source, p.source) if version != "1.16" else p.source
+
 
 FIXED: dict[str, Px4Param] = {
     "FW_THR_TRIM": Px4Param(0.49, _PERF, "level-flight thrust at 15 m/s (sim_bridge/dynamics.py)"),

@@ -398,7 +398,14 @@ class VehicleLink:
         dwell = self.px4.tecs_reset_s
         if dwell <= 0 or self.tel.armed or self.tel.in_air:
             return
-        await self._retry("MANUAL (TECS reset before takeoff)", self._set_manual)
+        try:
+            await self._retry("MANUAL (TECS reset before takeoff)", self._set_manual)
+        except LinkError as exc:  # e.g. a Pixhawk refusing MANUAL without stick input
+            raise LinkError(
+                f"{exc}. {self.px4.name} needs it before a takeoff soon after boot "
+                "(groundstation/px4_lines.py): give PX4 a manual control source, or wait "
+                "home AMSL / FW_T_CLMB_R_SP s after the home is set and take off by hand"
+            ) from None
         await self._until_mode("MANUAL", self.settings.command_timeout)
         t0 = await self.sample_after(None)
         try:

@@ -23,7 +23,9 @@ pytest.importorskip("mavsdk.asyncio")
 # MIS_TKO_LAND_REQ 0: PX4 v1.16's fixed-wing default (rc.fw_defaults) is 2, under which a
 # loiter-only mission is infeasible and MISSION_START / AUTO.MISSION are refused (measured on
 # PX4 v1.16 SITL, docs/conformance.md); evade's ground station sets 0 on both autopilots
-GOOD = {"NAV_LOITER_RAD": 100.0, "COM_OBL_RC_ACT": 5, "MIS_TKO_LAND_REQ": 0}
+# COM_OF_LOSS_T 1 s: a vehicle configured for the field (PX4's default at K = 1); the emulator
+# here runs at K = 5, where PX4's rcS (and the emulator) would make it 5 s
+GOOD = {"NAV_LOITER_RAD": 100.0, "COM_OBL_RC_ACT": 5, "MIS_TKO_LAND_REQ": 0, "COM_OF_LOSS_T": 1.0}
 
 
 @pytest.fixture(scope="module")

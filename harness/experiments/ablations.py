@@ -7,7 +7,7 @@ Per arm and seed (:func:`arm_job`, a job of :mod:`harness.experiments.backends`)
 the fixed-rule policy on the seed's evaluation streams
 (:func:`harness.experiments.compare.evaluate`). :func:`run_arms` maps every (arm, seed) over a
 backend; :func:`harness.report.tables. ablation_table` renders them. The decision period, the one
-open choice that changes the baselines too, is :func:`harness.experiments.compare.period_ablation`.
+open choice that changes the baselines too, is :func:`harness.experiments.period.period_ablation`.
 """
 
 from __future__ import annotations

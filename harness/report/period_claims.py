@@ -1,5 +1,5 @@
 """The paper's test-phase claims judged at every decision period of
-:func:`harness.experiments.compare.period_ablation` (rendered by :func:`.tables.period_tables`).
+:func:`harness.experiments.period.period_ablation` (rendered by :func:`.tables.period_tables`).
 
 Every verdict comes from 95 % intervals, never from point estimates, and has three values:
 ``yes`` (the intervals resolve the claim's direction), ``no`` (they resolve the opposite) and
@@ -49,7 +49,7 @@ def share_below_half(x: int, y: int) -> tuple[str, float, float]:
 
 def period_claims(result: dict[str, Any]) -> list[tuple[str, dict[str, tuple[str, str]]]]:
     """The paper's test-phase claims judged at every period of
-    :func:`harness.experiments.compare.period_ablation`: per claim, period → (verdict, the
+    :func:`harness.experiments.period.period_ablation`: per claim, period → (verdict, the
     numbers). Goal and attack orderings use the paired 95 % Newcombe interval on the same
     entries (for the learned policy the per-seed t-interval: the seed is the unit); endings of
     one policy against each other the interval of :func:`share_below_half` or

@@ -137,7 +137,7 @@ def md_table(header: list[str], rows: list[list[str]]) -> str:
 
 
 def period_tables(result: dict[str, Any], prefix: str = "period") -> dict[str, str]:
-    """Tables of :func:`harness.experiments.compare.period_ablation`: every policy's endings and
+    """Tables of :func:`harness.experiments.period.period_ablation`: every policy's endings and
     steps per decision period, the paired fixed-rule − random differences, and the claims per
     period."""
     from harness.report.period_claims import period_claims

@@ -18,7 +18,7 @@ and writes the per-seed numbers as JSON (with the declared seed split); ``--docs
 FILE's tables from them, ``--from JSON`` renders them without a run.
 
 ``--period``: every policy (random, fixed-rule, to-goal, learned) at 0.2, 0.5, 1 and 2 s
-(:func:`harness.experiments.compare.period_ablation`), all endings and steps, paired tests, the
+(:func:`harness.experiments.period.period_ablation`), all endings and steps, paired tests, the
 paper's claims per period; ``--docs`` rewrites the ``period-*`` tables of that file from the
 JSON (``--from JSON`` re-renders without running).
 """
@@ -181,7 +181,7 @@ def _period(args: argparse.Namespace) -> int:
     else:
         from harness.config import load_config
         from harness.experiments.backends import backend_from_args
-        from harness.experiments.compare import period_ablation
+        from harness.experiments.period import period_ablation
 
         t0 = time.perf_counter()
         with backend_from_args(args, workers=args.workers) as backend:

@@ -442,7 +442,7 @@ def _param_list(ap: Autopilot) -> dict[str, tuple[int, float]]:
 
 @behaviour(
     "param_count",
-    "PARAM_REQUEST_LIST: param_count",
+    "PARAM_REQUEST_LIST: param_count (to the ten below: the count of used parameters grows)",
     "src/modules/mavlink/mavlink_parameters.cpp",
     intentional="a GCS's full parameter download gets 21 parameters, not PX4's 973: the "
     "emulator has only the ones it acts on (plus SIM_* sensor state and MAV_SIGN_CFG of PX4 "
@@ -464,8 +464,12 @@ def _param_list(ap: Autopilot) -> dict[str, tuple[int, float]]:
     },
 )
 def _param_count(ap: Autopilot) -> Any:
+    """The count PX4 reports, to the ten below: PX4 counts the parameters marked *used*
+    (``param_count_used``, src/lib/parameters/parameters.cpp), and a module that finds one more
+    during the run adds it (v1.17 SIH reported 956 and, in one CI run, 957)."""
     _param_list(ap)
-    return ap.state["param_count"]
+    total = ap.state["param_count"]
+    return total - total % 10 if isinstance(total, int) else total
 
 
 CHECKED_PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "FW_AIRSPD_MIN", "FW_AIRSPD_TRIM",

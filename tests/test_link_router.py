@@ -11,7 +11,7 @@
 * Faults in the router (groundstation/link_faults.py): the bandwidth limit paces the vehicle's
   datagrams in order and drops beyond its queue, counted in the router's own stats; up faults
   act after signing (a duplicate is the signed datagram twice). Asserted on counts, order and
-  the router's stats; the one time check is a lower bound, which load can only make later.
+  the router's stats (the pacing itself on a simulated clock: tests/test_link_faults.py).
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ import os
 import socket
 import subprocess
 import sys
-import time
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
@@ -199,7 +198,6 @@ class _Station:
         self.sock.settimeout(0.05)
         self.buf = bytearray()
         self.frames: list[bytes] = []
-        self.times: list[float] = []  # time.monotonic() each frame was read
 
     def read(self, n: int) -> list[bytes] | None:
         """What has come so far, once there are at least ``n`` frames (else None)."""
@@ -211,7 +209,6 @@ class _Station:
             self.buf += data
             got = stream_frames(self.buf)
             self.frames += got
-            self.times += [time.monotonic()] * len(got)
         return self.frames if len(self.frames) >= n else None
 
     def close(self) -> None:
@@ -240,11 +237,9 @@ def test_the_rate_limit_paces_the_vehicles_datagrams_in_order() -> None:
     vehicle = _vehicle()
     try:
         gs = _Station(router.ports["f"])  # connected before the vehicle's first datagram
-        t_first = time.monotonic()
         for frame in frames:  # one burst: the channel takes them one after the other
             vehicle.sendto(frame, ("127.0.0.1", port))
         got = wait_for(lambda: gs.read(n), 60, f"{n} heartbeats through the rate limit")
-        t_last = gs.times[n - 1]
         gs.close()
     finally:
         stats = router.stop()
@@ -259,9 +254,8 @@ def test_the_rate_limit_paces_the_vehicles_datagrams_in_order() -> None:
     assert len(frames[0]) < down["queued_max_bytes"] <= n * len(frames[0])
     assert f["faults"]["up"] is None and f["faults"]["speed_factor"] == k
     assert f["faults"]["spec"] == f"up none; down rate={rate:g}bps"
-    # a lower bound only (load can only make it later): the channel carried n datagrams of
-    # tx autopilot s each, one after the other, from the first arrival on
-    assert t_last - t_first >= n * tx / k * 0.999
+    # how long the channel holds each datagram is asserted on a simulated clock
+    # (tests/test_link_faults.py); wall-clock timing here would be a bench number
 
 
 @pytest.mark.network

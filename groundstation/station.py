@@ -57,16 +57,14 @@ from groundstation.episode_types import (
 )
 from groundstation.freshness import Freshness
 from groundstation.guidance import GuidanceParams
-from groundstation.link_types import ImplausibleStateError, LinkError
+from groundstation.link_types import LinkError
+from groundstation.link_watch import LinkWatch
 from groundstation.translator import SetpointStream
 from groundstation.vehicle_link import VehicleLink
 
 
-class GroundStation:
-    """Flies episodes with f and e through their links."""
-
-    _launching = False
-    """PX4 is launching a vehicle (setup's takeoff wait): impossible states are logged only."""
+class GroundStation(LinkWatch):
+    """Flies episodes with f and e through their links (its waits: :class:`LinkWatch`)."""
 
     def __init__(
         self,
@@ -112,67 +110,6 @@ class GroundStation:
             self.log(tr)
         if self.observer is not None:
             self.observer("phase", self)
-
-    def acknowledge_reboots(self) -> None:
-        """Accept the reboots seen so far (after a recovery has set the vehicles up again)."""
-        for link in (self.f, self.e):
-            self._reboots[id(link)] = link.reboots
-            link.check.reset()  # the state history before the recovery no longer matters
-
-    def _check_links(self) -> None:
-        """Raise what went wrong on either link: a failed telemetry task or setpoint stream, a
-        reboot, an impossible state, silence. Called at every wait, so nothing is lost."""
-        for link in (self.f, self.e):
-            link.raise_failure()
-        for stream in (self.stream_f, self.stream_e):
-            if stream.error is not None:
-                err, stream.error = stream.error, None
-                raise LinkLostError(
-                    f"{stream.link.where()}: setpoint stream failed: {type(err).__name__}: {err}"
-                ) from err
-        for link in (self.f, self.e):
-            if link.reboots != self._reboots.get(id(link), 0):
-                self._reboots[id(link)] = link.reboots
-                raise LinkLostError(f"{link.where()}: the autopilot rebooted (its clock restarted)")
-            impossible = link.check.take_violation()
-            if impossible is not None and not self._launching:
-                raise ImplausibleStateError(f"{link.where()}: impossible state: {impossible}")
-            if link.silent_for() > self.settings.link_timeout:
-                raise LinkLostError(
-                    f"{link.where()}: no telemetry for {link.silent_for():.1f} s (wall)"
-                )
-
-    async def _until(
-        self,
-        done: Callable[[], bool],
-        what: str,
-        timeout: float | None = None,
-        on_sample: Callable[[], None] | None = None,
-    ) -> None:
-        """Wait until ``done()``, sampling on f's telemetry, within ``timeout`` autopilot s."""
-        limit = timeout or self.settings.phase_timeout
-        wall = limit / self.settings.speed_factor * 2.0 + 15.0
-        t0 = self.f.tel.time or 0.0
-        try:
-            async with asyncio.timeout(wall):
-                while not done():
-                    try:
-                        async with asyncio.timeout(self.settings.link_timeout):
-                            t = await self.f.sample_after(self.f.tel.time)
-                    except TimeoutError:
-                        self._check_links()
-                        continue
-                    self._check_links()
-                    if on_sample is not None:
-                        on_sample()
-                    if self.observer is not None:
-                        self.observer("sample", self)
-                    if t - t0 > limit:
-                        raise PhaseTimeoutError(
-                            f"{what}: not done after {limit:g} s autopilot time"
-                        )
-        except TimeoutError:
-            raise PhaseTimeoutError(f"{what}: not done after {wall:.0f} s wall time") from None
 
     def _on_circle(self, link: VehicleLink, cx: float, cy: float) -> bool:
         if link.tel.mode != "MISSION" or not link.tel.complete:

@@ -4,10 +4,8 @@ Every wait has a wall-clock deadline; commands are retried with exponential back
 fail with a clear :class:`LinkError` naming the vehicle and its URL. Plugins are destroyed
 before the Mavsdk object (:meth:`VehicleLink.close`), or the native library can abort.
 
-Telemetry kept per vehicle (PX4 message → MAVSDK stream):
-    ATTITUDE → ``attitude_euler`` (its ``timestamp_us`` is the autopilot clock, s),
-    GLOBAL_POSITION_INT → ``position`` and ``velocity_ned``, VFR_HUD → ``fixedwing_metrics``
-    (airspeed), HEARTBEAT → ``flight_mode``, ``armed``; EXTENDED_SYS_STATE → ``in_air``.
+Telemetry kept per vehicle: :class:`groundstation.telemetry_picture.TelemetryPicture` (which
+PX4 message feeds which MAVSDK stream, and the waits on the autopilot clock).
 
 Trust (issue 13, item 4): a UDP link goes through :class:`groundstation.tlog.UdpTap`, which
 latches the vehicle's address and passes MAVSDK only CRC-valid frames of the configured sysid's
@@ -23,22 +21,21 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
-import math
 import time
 from collections.abc import Awaitable, Callable
 from typing import Any, TypeVar
 
 from common.geodesy import GeoOrigin
 from common.types import AttitudeSetpoint, VehicleState
-from groundstation.link_types import LinkError, LinkSettings, Telemetry
+from groundstation.link_types import LinkError, LinkSettings
 from groundstation.mavsdk_system import (
     open_system,
     retry_call,
     uses_tap,
 )
 from groundstation.px4_lines import Px4Line, Version, px4_line
+from groundstation.telemetry_picture import TelemetryPicture
 from groundstation.tlog import UdpTap
-from groundstation.trust import Frame, StateCheck, decode
 
 T = TypeVar("T")
 
@@ -46,20 +43,11 @@ T = TypeVar("T")
 class VehicleLink:
     """One autopilot reached through its own MAVSDK instance."""
 
-    @property
-    def _tapped(self) -> bool:
-        """Frames pass the ground station's own socket (:func:`uses_tap`), checked with their
-        own times there."""
-        return uses_tap(self.settings)
-
     def __init__(self, settings: LinkSettings, origin: GeoOrigin) -> None:
         self.settings, self.origin = settings, origin
-        self.tel = Telemetry()
-        self.check = StateCheck()  # impossible states and reboots (GroundStation sets limits)
-        self._epoch = 0  # the check's clock epoch that tel.time belongs to
-        self.samples = 0  # ATTITUDE messages received
-        # waiters for the next ATTITUDE (the autopilot clock): (condition, future)
-        self._waiters: list[tuple[Callable[[], bool], asyncio.Future[None]]] = []
+        self.picture = TelemetryPicture(origin, tapped=uses_tap(settings), where=self.where)
+        self.tel = self.picture.tel  # the newest of each stream (the picture's, shared)
+        self.check = self.picture.check  # impossible states and reboots (GroundStation's limits)
         self._sdk: Any = None
         self._plugins: list[Any] = []
         self._subscriptions: list[tuple[Any, str, Any]] = []  # (native plugin, stream, handle)
@@ -77,6 +65,11 @@ class VehicleLink:
         return f"vehicle {s.name} (sysid {s.sysid}, {s.url}{' via the router' if s.via else ''})"
 
     @property
+    def samples(self) -> int:
+        """ATTITUDE messages received."""
+        return self.picture.samples
+
+    @property
     def reboots(self) -> int:
         """Times the autopilot clock was seen to restart (:meth:`StateCheck.clock`)."""
         return self.check.reboots
@@ -85,22 +78,6 @@ class VehicleLink:
     def tap(self) -> UdpTap | None:
         """The link's UDP socket and partner filter (None: not UDP, or not connected)."""
         return getattr(self._sdk, "tap", None)
-
-    def _observe(self, fr: Frame) -> None:
-        """Each frame the tap passes to MAVSDK (on the tap's thread): into the state check."""
-        got = decode(fr)
-        if got is None:
-            return
-        kind, v = got
-        if kind == "clock":
-            self.check.clock(v[0])
-        elif kind == "position":
-            t, lat, lon, alt, vn, ve = v
-            x, y, h = self.origin.to_local(lat, lon, alt)
-            self.check.position(t, x, y, h)
-            self.check.speed(ground=math.hypot(vn, ve))
-        else:
-            self.check.speed(air=v[0])
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -113,7 +90,7 @@ class VehicleLink:
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
         s = self.settings
-        self._sdk, system = await open_system(s, self.where(), observe=self._observe)
+        self._sdk, system = await open_system(s, self.where(), observe=self.picture.observe)
         sysid = await system.get_system_id()
         if sysid != s.sysid:
             raise LinkError(f"{self.where()}: found sysid {sysid}, configured {s.sysid}")
@@ -130,13 +107,13 @@ class VehicleLink:
         self.version = await self._read_version()
         self.px4 = px4_line(self.version)
         for stream, handler in (
-            ("attitude_euler", self._attitude),
-            ("position", self._position),
-            ("velocity_ned", self._velocity),
-            ("fixedwing_metrics", self._airspeed),
-            ("flight_mode", self._mode),
-            ("armed", self._armed),
-            ("in_air", self._in_air),
+            ("attitude_euler", self.picture.on_attitude),
+            ("position", self.picture.on_position),
+            ("velocity_ned", self.picture.on_velocity),
+            ("fixedwing_metrics", self.picture.on_airspeed),
+            ("flight_mode", self.picture.on_mode),
+            ("armed", self.picture.on_armed),
+            ("in_air", self.picture.on_in_air),
         ):
             self._subscribe(stream, handler)
 
@@ -257,9 +234,7 @@ class VehicleLink:
                     getattr(native, f"unsubscribe_{stream}")(handle)
         self._subscriptions = []
         await asyncio.gather(*tasks, return_exceptions=True)
-        for _, fut in self._waiters:
-            fut.cancel()
-        self._waiters = []
+        self.picture.cancel_waiters()
         for p in self._plugins:
             p.destroy()
         self._plugins = []
@@ -270,90 +245,11 @@ class VehicleLink:
 
     # -- telemetry ---------------------------------------------------------------------------
 
-    def _touch(self) -> None:
-        self.tel.wall = time.monotonic()
-
-    def _attitude(self, a: Any) -> None:
-        t = a.timestamp_us * 1e-6
-        if not self._tapped:
-            self.check.clock(t)
-        self.samples += 1
-        self._touch()
-        epoch = self.check.epoch
-        if not (self.tel.time is not None and t < self.tel.time and epoch == self._epoch):
-            # (older, and not a new clock epoch: late or reordered, or a reboot not yet
-            # confirmed — not news)
-            self.tel.time, self._epoch = t, epoch
-            self.tel.yaw = a.yaw_deg % 360.0
-        self._wake()
-
-    def _wake(self) -> None:
-        """Resolve the waiters whose condition now holds (after each ATTITUDE)."""
-        if not self._waiters:
-            return
-        keep = []
-        for cond, fut in self._waiters:
-            if fut.done():
-                continue
-            if cond():
-                fut.set_result(None)
-            else:
-                keep.append((cond, fut))
-        self._waiters = keep
-
-    async def _wait_for(self, cond: Callable[[], bool]) -> None:
-        """Until ``cond()`` holds, checked now and after each ATTITUDE."""
-        while not cond():
-            fut = asyncio.get_running_loop().create_future()
-            self._waiters.append((cond, fut))
-            await fut
-
-    def _position(self, p: Any) -> None:
-        self.tel.lat, self.tel.lon, self.tel.alt = (
-            p.latitude_deg,
-            p.longitude_deg,
-            p.absolute_altitude_m,
-        )
-        self.tel.pos_time = self.tel.time  # how old it is: groundstation/freshness.py
-        if not self._tapped and self.tel.time is not None:
-            x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
-            self.check.position(self.tel.time, x, y, h, slack=self.check.tolerance)
-        self._touch()
-
-    def _velocity(self, v: Any) -> None:
-        self.tel.vn, self.tel.ve = v.north_m_s, v.east_m_s
-        if not self._tapped:
-            self.check.speed(ground=math.hypot(v.north_m_s, v.east_m_s))
-
-    def _airspeed(self, m: Any) -> None:
-        self.tel.airspeed = m.airspeed_m_s
-        if not self._tapped:
-            self.check.speed(air=m.airspeed_m_s)
-
-    def _mode(self, m: Any) -> None:
-        self.tel.mode = m.name
-
-    def _armed(self, a: Any) -> None:
-        self.tel.armed = bool(a)
-
-    def _in_air(self, a: Any) -> None:
-        self.tel.in_air = bool(a)
-
-    def state(self) -> VehicleState:
-        """The vehicle in the agent's frame; heading is the course over ground (yaw if slow)."""
-        t = self.tel
-        if not t.complete:
-            raise LinkError(f"{self.where()}: no complete telemetry yet")
-        assert t.lat is not None and t.lon is not None and t.alt is not None  # complete
-        assert t.airspeed is not None and t.time is not None
-        x, y, h = self.origin.to_local(t.lat, t.lon, t.alt)
-        gs = math.hypot(t.vn, t.ve)
-        course = math.degrees(math.atan2(t.ve, t.vn)) % 360.0 if gs > 1.0 else t.yaw
-        return VehicleState(x, y, h, t.airspeed, course, t.time)
-
     async def sample_after(self, t: float | None) -> float:
         """Wait for the next ATTITUDE newer than autopilot time ``t`` (None: any); its time."""
-        await self._wait_for(lambda: self.tel.time is not None and (t is None or self.tel.time > t))
+        await self.picture.wait_for(
+            lambda: self.tel.time is not None and (t is None or self.tel.time > t)
+        )
         newest = self.tel.time
         assert newest is not None  # what the wait waited for
         return newest
@@ -363,7 +259,7 @@ class VehicleLink:
         target = self.samples + n
         try:
             async with asyncio.timeout(timeout):
-                await self._wait_for(lambda: self.samples >= target)
+                await self.picture.wait_for(lambda: self.samples >= target)
         except TimeoutError:
             raise LinkError(f"{self.where()}: no telemetry within {timeout:g} s") from None
 
@@ -376,9 +272,13 @@ class VehicleLink:
         except TimeoutError:
             raise LinkError(f"{self.where()}: no telemetry within {timeout:g} s") from None
 
+    def state(self) -> VehicleState:
+        """The vehicle in the agent's frame (:meth:`TelemetryPicture.state`)."""
+        return self.picture.state()
+
     def silent_for(self) -> float:
         """Wall seconds since the last telemetry message."""
-        return time.monotonic() - self.tel.wall if self.tel.wall else math.inf
+        return self.picture.silent_for()
 
     # -- commands ----------------------------------------------------------------------------
 
@@ -410,7 +310,7 @@ class VehicleLink:
         t0 = await self.sample_after(None)
         try:
             async with asyncio.timeout(self.settings.command_timeout + dwell):
-                await self._wait_for(lambda: (self.tel.time or t0) - t0 >= dwell)
+                await self.picture.wait_for(lambda: (self.tel.time or t0) - t0 >= dwell)
         except TimeoutError:
             raise LinkError(
                 f"{self.where()}: no {dwell:g} s of autopilot time in MANUAL within "
@@ -445,7 +345,7 @@ class VehicleLink:
         """Until MAVSDK reports flight mode ``mode`` (wall ``timeout`` s), else LinkError."""
         try:
             async with asyncio.timeout(timeout):
-                await self._wait_for(lambda: self.tel.mode == mode)
+                await self.picture.wait_for(lambda: self.tel.mode == mode)
         except TimeoutError:
             raise LinkError(
                 f"{self.where()}: not in {mode} within {timeout:g} s (in {self.tel.mode})"

@@ -63,13 +63,14 @@ def world_batch(tmp: Path) -> dict[str, str]:
     return {"evaluate": _digest(json.dumps(json.loads(text), sort_keys=True))}
 
 
-def wire(tmp: Path) -> dict[str, str]:
+def wire(tmp: Path, port_base: int | None = None) -> dict[str, str]:
     """``fly --start-sim`` with the fixed rule, 4 episodes: each episode's ending (K = 5: at K = 25
     a loaded machine can change an ending; the decision count may differ by one between runs: the
     wire is paced by the wall clock)."""
     store = tmp / "f.sqlite"
     _run("fly", "--config", "configs/emulated.yaml", "--start-sim", "--policy", "fixed-rule",
-         "--episodes", "4", "--speed-factor", "5", "--store", str(store))  # fmt: skip
+         "--episodes", "4", "--speed-factor", "5", "--store", str(store),
+         *(["--port-base", str(port_base)] if port_base is not None else []))  # fmt: skip
     rows = [(r[3], r[4]) for r in _episode_rows(store, "fly")]
     return {"wire_endings": _digest(repr(rows)), "wire": repr(rows)}
 
@@ -79,12 +80,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", type=Path, help="also write the hashes here")
     ap.add_argument("--skip-wire", action="store_true", help="in-process hashes only")
+    ap.add_argument("--wire-only", action="store_true", help="the wire's hash only")
+    ap.add_argument("--port-base", type=int, help="the wire run's emulator ports (fly --port-base)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        out = learning(tmp) | world_batch(tmp)
+        out = {} if args.wire_only else learning(tmp) | world_batch(tmp)
         if not args.skip_wire:
-            out |= wire(tmp)
+            out |= wire(tmp, args.port_base)
     print(json.dumps(out, indent=2))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,95 @@
+"""The ground station's waits: every wait in autopilot time, with both links watched.
+
+:class:`LinkWatch` is the base of :class:`groundstation.station.GroundStation`. A wait samples
+on f's telemetry (each ATTITUDE is the autopilot clock) until its condition holds, within a
+phase timeout of autopilot time and a wall-clock watchdog scaled by the expected speed factor;
+at every sample (and at every ``link_timeout`` wall s without one) it raises what went wrong on
+either link (:meth:`LinkWatch._check_links`), so nothing is lost between two waits.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Callable
+from typing import Any
+
+from groundstation.episode_types import LinkLostError, PhaseTimeoutError, StationSettings
+from groundstation.link_types import ImplausibleStateError
+from groundstation.translator import SetpointStream
+from groundstation.vehicle_link import VehicleLink
+
+
+class LinkWatch:
+    """Waits on f's autopilot clock that raise every link failure of f and e."""
+
+    f: VehicleLink
+    e: VehicleLink
+    stream_f: SetpointStream
+    stream_e: SetpointStream
+    settings: StationSettings
+    observer: Callable[[str, Any], None] | None
+    _reboots: dict[int, int]
+
+    _launching = False
+    """PX4 is launching a vehicle (setup's takeoff wait): impossible states are logged only."""
+
+    def acknowledge_reboots(self) -> None:
+        """Accept the reboots seen so far (after a recovery has set the vehicles up again)."""
+        for link in (self.f, self.e):
+            self._reboots[id(link)] = link.reboots
+            link.check.reset()  # the state history before the recovery no longer matters
+
+    def _check_links(self) -> None:
+        """Raise what went wrong on either link: a failed telemetry task or setpoint stream, a
+        reboot, an impossible state, silence. Called at every wait, so nothing is lost."""
+        for link in (self.f, self.e):
+            link.raise_failure()
+        for stream in (self.stream_f, self.stream_e):
+            if stream.error is not None:
+                err, stream.error = stream.error, None
+                raise LinkLostError(
+                    f"{stream.link.where()}: setpoint stream failed: {type(err).__name__}: {err}"
+                ) from err
+        for link in (self.f, self.e):
+            if link.reboots != self._reboots.get(id(link), 0):
+                self._reboots[id(link)] = link.reboots
+                raise LinkLostError(f"{link.where()}: the autopilot rebooted (its clock restarted)")
+            impossible = link.check.take_violation()
+            if impossible is not None and not self._launching:
+                raise ImplausibleStateError(f"{link.where()}: impossible state: {impossible}")
+            if link.silent_for() > self.settings.link_timeout:
+                raise LinkLostError(
+                    f"{link.where()}: no telemetry for {link.silent_for():.1f} s (wall)"
+                )
+
+    async def _until(
+        self,
+        done: Callable[[], bool],
+        what: str,
+        timeout: float | None = None,
+        on_sample: Callable[[], None] | None = None,
+    ) -> None:
+        """Wait until ``done()``, sampling on f's telemetry, within ``timeout`` autopilot s."""
+        limit = timeout or self.settings.phase_timeout
+        wall = limit / self.settings.speed_factor * 2.0 + 15.0
+        t0 = self.f.tel.time or 0.0
+        try:
+            async with asyncio.timeout(wall):
+                while not done():
+                    try:
+                        async with asyncio.timeout(self.settings.link_timeout):
+                            t = await self.f.sample_after(self.f.tel.time)
+                    except TimeoutError:
+                        self._check_links()
+                        continue
+                    self._check_links()
+                    if on_sample is not None:
+                        on_sample()
+                    if self.observer is not None:
+                        self.observer("sample", self)
+                    if t - t0 > limit:
+                        raise PhaseTimeoutError(
+                            f"{what}: not done after {limit:g} s autopilot time"
+                        )
+        except TimeoutError:
+            raise PhaseTimeoutError(f"{what}: not done after {wall:.0f} s wall time") from None

@@ -1,0 +1,158 @@
+"""One vehicle's telemetry picture: the newest of each MAVSDK stream, and waits on its clock.
+
+Fed on the ground station's event loop by :class:`groundstation.vehicle_link.VehicleLink`'s
+subscriptions (PX4 message → MAVSDK stream):
+    ATTITUDE → ``attitude_euler`` (its ``timestamp_us`` is the autopilot clock, s),
+    GLOBAL_POSITION_INT → ``position`` and ``velocity_ned``, VFR_HUD → ``fixedwing_metrics``
+    (airspeed), HEARTBEAT → ``flight_mode``, ``armed``; EXTENDED_SYS_STATE → ``in_air``.
+
+Every state it takes is also given to its :class:`groundstation.trust.StateCheck`: from the
+frames themselves with their own autopilot times on a tapped link (:meth:`observe`, the tap's
+thread), else from MAVSDK's streams, stamped with the last ATTITUDE time and the jitter
+tolerance as slack.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+from common.geodesy import GeoOrigin
+from common.types import VehicleState
+from groundstation.link_types import LinkError, Telemetry
+from groundstation.trust import Frame, StateCheck, decode
+
+
+class TelemetryPicture:
+    """The newest telemetry of one vehicle and the waiters for its next ATTITUDE."""
+
+    def __init__(self, origin: GeoOrigin, *, tapped: bool, where: Callable[[], str]) -> None:
+        self.origin, self._tapped, self._where = origin, tapped, where
+        self.tel = Telemetry()
+        self.check = StateCheck()  # impossible states and reboots (GroundStation sets limits)
+        self._epoch = 0  # the check's clock epoch that tel.time belongs to
+        self.samples = 0  # ATTITUDE messages received
+        # waiters for the next ATTITUDE (the autopilot clock): (condition, future)
+        self._waiters: list[tuple[Callable[[], bool], asyncio.Future[None]]] = []
+
+    def observe(self, fr: Frame) -> None:
+        """Each frame the tap passes to MAVSDK (on the tap's thread): into the state check."""
+        got = decode(fr)
+        if got is None:
+            return
+        kind, v = got
+        if kind == "clock":
+            self.check.clock(v[0])
+        elif kind == "position":
+            t, lat, lon, alt, vn, ve = v
+            x, y, h = self.origin.to_local(lat, lon, alt)
+            self.check.position(t, x, y, h)
+            self.check.speed(ground=math.hypot(vn, ve))
+        else:
+            self.check.speed(air=v[0])
+
+    # -- stream handlers (the event loop) ------------------------------------------------------
+
+    def _touch(self) -> None:
+        self.tel.wall = time.monotonic()
+
+    def on_attitude(self, a: Any) -> None:
+        """ATTITUDE: the autopilot clock (s) and the yaw (deg); wakes the waiters."""
+        t = a.timestamp_us * 1e-6
+        if not self._tapped:
+            self.check.clock(t)
+        self.samples += 1
+        self._touch()
+        epoch = self.check.epoch
+        if not (self.tel.time is not None and t < self.tel.time and epoch == self._epoch):
+            # (older, and not a new clock epoch: late or reordered, or a reboot not yet
+            # confirmed — not news)
+            self.tel.time, self._epoch = t, epoch
+            self.tel.yaw = a.yaw_deg % 360.0
+        self._wake()
+
+    def on_position(self, p: Any) -> None:
+        """GLOBAL_POSITION_INT: latitude, longitude (deg), altitude AMSL (m)."""
+        self.tel.lat, self.tel.lon, self.tel.alt = (
+            p.latitude_deg,
+            p.longitude_deg,
+            p.absolute_altitude_m,
+        )
+        self.tel.pos_time = self.tel.time  # how old it is: groundstation/freshness.py
+        if not self._tapped and self.tel.time is not None:
+            x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
+            self.check.position(self.tel.time, x, y, h, slack=self.check.tolerance)
+        self._touch()
+
+    def on_velocity(self, v: Any) -> None:
+        """GLOBAL_POSITION_INT's velocity: north, east (m/s)."""
+        self.tel.vn, self.tel.ve = v.north_m_s, v.east_m_s
+        if not self._tapped:
+            self.check.speed(ground=math.hypot(v.north_m_s, v.east_m_s))
+
+    def on_airspeed(self, m: Any) -> None:
+        """VFR_HUD: airspeed (m/s)."""
+        self.tel.airspeed = m.airspeed_m_s
+        if not self._tapped:
+            self.check.speed(air=m.airspeed_m_s)
+
+    def on_mode(self, m: Any) -> None:
+        """HEARTBEAT: MAVSDK's flight mode name."""
+        self.tel.mode = m.name
+
+    def on_armed(self, a: Any) -> None:
+        """HEARTBEAT: armed."""
+        self.tel.armed = bool(a)
+
+    def on_in_air(self, a: Any) -> None:
+        """EXTENDED_SYS_STATE: in the air."""
+        self.tel.in_air = bool(a)
+
+    # -- reading and waiting -------------------------------------------------------------------
+
+    def state(self) -> VehicleState:
+        """The vehicle in the agent's frame; heading is the course over ground (yaw if slow)."""
+        t = self.tel
+        if not t.complete:
+            raise LinkError(f"{self._where()}: no complete telemetry yet")
+        assert t.lat is not None and t.lon is not None and t.alt is not None  # complete
+        assert t.airspeed is not None and t.time is not None
+        x, y, h = self.origin.to_local(t.lat, t.lon, t.alt)
+        gs = math.hypot(t.vn, t.ve)
+        course = math.degrees(math.atan2(t.ve, t.vn)) % 360.0 if gs > 1.0 else t.yaw
+        return VehicleState(x, y, h, t.airspeed, course, t.time)
+
+    def _wake(self) -> None:
+        """Resolve the waiters whose condition now holds (after each ATTITUDE)."""
+        if not self._waiters:
+            return
+        keep = []
+        for cond, fut in self._waiters:
+            if fut.done():
+                continue
+            if cond():
+                fut.set_result(None)
+            else:
+                keep.append((cond, fut))
+        self._waiters = keep
+
+    async def wait_for(self, cond: Callable[[], bool]) -> None:
+        """Until ``cond()`` holds, checked now and after each ATTITUDE (no deadline: the
+        caller bounds it)."""
+        while not cond():
+            fut = asyncio.get_running_loop().create_future()
+            self._waiters.append((cond, fut))
+            await fut
+
+    def cancel_waiters(self) -> None:
+        """Cancel every wait (the link is closing)."""
+        for _, fut in self._waiters:
+            fut.cancel()
+        self._waiters = []
+
+    def silent_for(self) -> float:
+        """Wall seconds since the last telemetry message."""
+        return time.monotonic() - self.tel.wall if self.tel.wall else math.inf

@@ -10,6 +10,8 @@ Python, two autopilots over MAVLink, a Gymnasium ``step``):
 2. :func:`begin_decision` — at the decision: the desired attitude after a
    (:func:`agent.mdp.apply_action` at f's position) and, when a is ATTACK, the one draw that
    decides the attack (eq. 4, P(d_fe)); a success ends the step before anything moves.
+   Then, if the step goes on, :func:`enemy_decision` for each enemy in turn (a pursuing
+   enemy's new desired attitude; an attacking enemy's draw, whose success ends the step);
 3. the caller flies one decision period, checking :func:`agent.mdp.check_ending` as it goes
    (COLLISION > OUT > GOAL), unless :func:`begin_decision` already ended the step;
 4. :func:`end_decision` — after the flight: the step's reward (eq. 5), the step cap (TIMEOUT),
@@ -33,19 +35,24 @@ fly them).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
 from agent.mdp import (
     ATTACK,
     E_ATTACK,
+    E_COLLISION,
     E_NONE,
     E_TIMEOUT,
+    ENEMY_PURSUIT,
     Scenario,
     apply_action,
     attack_probability,
     is_counted,
     is_terminated,
+    pursue,
     step_reward,
 )
 from agent.policies import NEVER_ATTACKED, NO_FIXED_RULE, P_LEARNED, choose_action
@@ -56,6 +63,7 @@ __all__ = [
     "choose_action",
     "choose_and_begin",
     "end_decision",
+    "enemy_decision",
     "is_counted",
     "is_terminated",
 ]
@@ -84,6 +92,38 @@ def begin_decision(
     if action == ATTACK and rng.random() < attack_probability(obs[6], s.attack_scale):
         ending = E_ATTACK
     return speed, heading, ending
+
+
+@njit(cache=True)
+def enemy_decision(
+    ex: float,
+    ey: float,
+    desired_speed: float,
+    desired_heading: float,
+    fx: float,
+    fy: float,
+    s: Scenario,
+    rng: np.random.Generator,
+) -> tuple[float, float, int]:
+    """One enemy's decision, after f's (:func:`begin_decision`) left the step going on:
+    (its desired speed m/s, desired heading deg, ending).
+
+    ``ex``, ``ey``: the enemy's position, ``fx``, ``fy`` f's (m, X North, Y East). With
+    ``s.enemy_attack`` an enemy closer to f than ``s.enemy_attack_range`` attacks: one draw
+    from ``rng`` (the policy stream, after f's draws), success with eq. 4's
+    P = min(1, exp(1 − d / 30)); a success ends the step as E_COLLISION (f is lost, counted and
+    rewarded as a collision: docs/scenarios.md). With ``s.enemy_mode`` pursuit the desired
+    attitude turns toward f (:func:`agent.mdp.pursue`); straight keeps it. The paper's
+    scenario (straight, no attack) changes nothing and draws nothing.
+    """
+    ending = E_NONE
+    if s.enemy_attack:
+        d = math.hypot(fx - ex, fy - ey)
+        if d < s.enemy_attack_range and rng.random() < attack_probability(d, s.attack_scale):
+            ending = E_COLLISION
+    if s.enemy_mode == ENEMY_PURSUIT:
+        desired_speed, desired_heading = pursue(desired_speed, desired_heading, ex, ey, fx, fy, s)
+    return desired_speed, desired_heading, ending
 
 
 @njit(cache=True)

@@ -179,6 +179,17 @@ class Scenario(NamedTuple):
     loiter_e_y: float = 700.0
     loiter_radius: float = 100.0
     goal_loiter_radius: float = 50.0
+    # -- scenario variants (issue 28, docs/scenarios.md); the defaults are the paper's scenario
+    enemy_mode: int = 0  # ENEMY_STRAIGHT (the paper's simple-fly) or ENEMY_PURSUIT
+    n_enemies: int = 1  # 1 (the paper) or 2 (a second enemy from the North or South edge)
+    enemy_delta_heading: float = 10.0  # pursuit: most e turns its desired heading a decision, deg
+    enemy_delta_speed: float = 1.0  # pursuit: most e changes its desired speed a decision, m/s
+    enemy_pursuit_speed: float = 16.0  # pursuit: the desired speed e steps toward, m/s
+    enemy_attack: bool = False  # e attacks f with eq. 4's law when within enemy_attack_range
+    enemy_attack_range: float = 80.0  # m
+    entry_e2_y: float = 300.0  # second enemy: middle of its entry along its edge (Y), m
+    entry_lateral_e2: float = 80.0  # second enemy: U(±) East offset of its entry, m
+    goal_e2_inset: float = 50.0  # second enemy: its goal lies this far inside the opposite edge, m
 
     @property
     def diagonal(self) -> float:
@@ -186,8 +197,17 @@ class Scenario(NamedTuple):
         return math.hypot(self.length, self.width)
 
     def mdp(self) -> dict[str, float | bool]:
-        """The fields that define Q (:data:`MDP_FIELDS`): the weights' fingerprint."""
-        return {k: getattr(self, k) for k in MDP_FIELDS}
+        """The fields that define Q: the weights' fingerprint.
+
+        Every field of :data:`MDP_FIELDS`, and those of :data:`VARIANT_FIELDS` that differ from
+        the paper's scenario (so the paper's fingerprint, and every weights file learned for it,
+        stays what it was; weights learned for a variant carry its fields and are refused
+        elsewhere)."""
+        out = {k: getattr(self, k) for k in MDP_FIELDS}
+        for k in VARIANT_FIELDS:
+            if getattr(self, k) != Scenario._field_defaults[k]:
+                out[k] = getattr(self, k)
+        return out
 
 
 # Scenario's fields in three groups with one job each (the compiled code takes them as one
@@ -201,6 +221,9 @@ ENTRY_FIELDS = (
     "entry_lead",
     "enemy_speed_min",
     "enemy_speed_max",
+    "entry_e2_y",
+    "entry_lateral_e2",
+    "goal_e2_inset",
 )
 """Entry randomisation (:func:`sample_entry`): where and how fast the episode starts."""
 FIELD_FIELDS = (
@@ -212,8 +235,26 @@ FIELD_FIELDS = (
     "goal_loiter_radius",
 )
 """Field geometry: where the UAVs wait between episodes over the wire (mission loiters)."""
-MDP_FIELDS = tuple(k for k in Scenario._fields if k not in ENTRY_FIELDS + FIELD_FIELDS)
+VARIANT_FIELDS = (
+    "enemy_mode",
+    "n_enemies",
+    "enemy_delta_heading",
+    "enemy_delta_speed",
+    "enemy_pursuit_speed",
+    "enemy_attack",
+    "enemy_attack_range",
+)
+"""The enemies' behaviour beyond the paper (docs/scenarios.md): part of the MDP, fingerprinted
+only where they differ from the paper's values (:meth:`Scenario.mdp`)."""
+MDP_FIELDS = tuple(
+    k for k in Scenario._fields if k not in ENTRY_FIELDS + FIELD_FIELDS + VARIANT_FIELDS
+)
 """Region, goals, radii, attack scale, speed range, action steps, height, rewards, bearings."""
+
+ENEMY_STRAIGHT, ENEMY_PURSUIT = 0, 1
+ENEMY_MODES = ("straight", "pursuit")
+"""``Scenario.enemy_mode``'s values by name (the config's ``scenario.enemy_mode``)."""
+MAX_ENEMIES = 2
 
 
 @njit(cache=True)
@@ -336,6 +377,63 @@ def sample_entry(rng: np.random.Generator, s: Scenario) -> tuple[float, ...]:
     f_heading = bearing(fx, fy, s.goal_f_x, s.goal_f_y)
     e_heading = bearing(ex, ey, s.goal_e_x, s.goal_e_y)
     return fx, fy, f_heading, ex, ey, e_heading, e_speed
+
+
+@njit(cache=True)
+def check_ending2(
+    fx: float, fy: float, ex: float, ey: float, e2x: float, e2y: float, n: int, s: Scenario
+) -> int:
+    """:func:`check_ending` with ``n`` enemies (1 or 2; the second at ``e2x``, ``e2y``): a
+    collision with any enemy first, then OUT > GOAL. With ``n`` = 1 exactly check_ending."""
+    if n > 1:
+        dx, dy = e2x - fx, e2y - fy
+        if dx * dx + dy * dy < s.collision_radius * s.collision_radius:
+            return E_COLLISION
+    return check_ending(fx, fy, ex, ey, s)
+
+
+@njit(cache=True)
+def nearest_enemy(
+    fx: float, fy: float, ex: float, ey: float, e2x: float, e2y: float, n: int
+) -> int:
+    """Index (0 or 1) of the enemy nearest to f; a tie, or ``n`` = 1, gives 0."""
+    if n < 2:
+        return 0
+    d1 = (ex - fx) * (ex - fx) + (ey - fy) * (ey - fy)
+    d2 = (e2x - fx) * (e2x - fx) + (e2y - fy) * (e2y - fy)
+    return 1 if d2 < d1 else 0
+
+
+@njit(cache=True)
+def sample_entry_e2(rng: np.random.Generator, s: Scenario) -> tuple[float, float, float, float]:
+    """The second enemy's start, drawn after :func:`sample_entry`: (x, y, heading, speed).
+
+    Exactly three uniform draws: the edge (North, X = width, or South, X = 0, each with
+    probability 1/2), the East offset U(−entry_lateral_e2, +) of its entry around
+    ``entry_e2_y``, its constant desired speed U(enemy_speed_min, max). Its goal G_e2 lies
+    ``goal_e2_inset`` inside the opposite edge at the same Y, so it crosses f's middle line.
+    """
+    north = rng.random() < 0.5
+    y = s.entry_e2_y + s.entry_lateral_e2 * (2.0 * rng.random() - 1.0)
+    speed = s.enemy_speed_min + (s.enemy_speed_max - s.enemy_speed_min) * rng.random()
+    x = s.width - 1e-6 if north else 1e-6
+    gx = s.goal_e2_inset if north else s.width - s.goal_e2_inset
+    return x, y, bearing(x, y, gx, y), speed
+
+
+@njit(cache=True)
+def pursue(
+    speed: float, heading: float, ex: float, ey: float, fx: float, fy: float, s: Scenario
+) -> tuple[float, float]:
+    """A pursuing enemy's new desired (speed m/s, heading deg) at a decision: its desired
+    heading turned toward the line e → f by at most ``enemy_delta_heading``, its desired speed
+    stepped toward ``enemy_pursuit_speed`` by at most ``enemy_delta_speed``, within
+    [speed_min, speed_max]. The guidance law's turn-rate limit then bounds the actual turn."""
+    turn = wrap180(bearing(ex, ey, fx, fy) - heading)
+    turn = max(-s.enemy_delta_heading, min(s.enemy_delta_heading, turn))
+    dv = max(-s.enemy_delta_speed, min(s.enemy_delta_speed, s.enemy_pursuit_speed - speed))
+    speed = max(s.speed_min, min(s.speed_max, speed + dv))
+    return speed, wrap360(heading + turn)
 
 
 def observe(f: VehicleState, e: VehicleState, scenario: Scenario) -> np.ndarray:

@@ -24,6 +24,7 @@ from typing import Any, TypedDict
 import numpy as np
 from numba import njit
 
+from agent.mdp import VARIANT_FIELDS, Scenario
 from agent.tiles import TileCoder
 
 
@@ -223,7 +224,7 @@ class SarsaLearner:
             "sarsa": {"gamma": stored.get("sarsa", {}).get("gamma")},
             **{k: stored.get(k) for k in meta},
         }
-        diffs = _diff(expected, got)
+        diffs = _diff(expected, got) + variant_diffs(expected.get("scenario"), got.get("scenario"))
         if diffs or w_shape != self.w.shape:
             shape = (
                 [] if w_shape == self.w.shape else [f"weights shape {w_shape} != {self.w.shape}"]
@@ -379,6 +380,19 @@ def read_weights(
         what = f"{bad} non-finite weights (NaN or inf)" if bad >= 0 else f"weights of {w.dtype}"
         raise ConfigMismatchError(f"{path}: {what}; refusing to use them")
     return meta, w
+
+
+def variant_diffs(want: Any, have: Any) -> list[str]:
+    """The scenario variants (:data:`agent.mdp.VARIANT_FIELDS`) a file's MDP has and the
+    config's lacks: :meth:`agent.mdp.Scenario.mdp` names a variant field only where it differs
+    from the paper's, so a field only the file has is a variant the config does not fly."""
+    if not isinstance(want, dict) or not isinstance(have, dict):
+        return []
+    return [
+        f"scenario.{k}: file has {have[k]!r}, config has {Scenario._field_defaults[k]!r}"
+        for k in VARIANT_FIELDS
+        if k in have and k not in want
+    ]
 
 
 def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:

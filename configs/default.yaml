@@ -38,6 +38,18 @@ scenario:
   loiter_e_y: 700.0
   loiter_radius: 100.0
   goal_loiter_radius: 50.0 # f loiters around G_f after reaching it [paper]
+  # scenario variants beyond the paper (docs/scenarios.md; configs/pursuit.yaml,
+  # configs/two_enemies.yaml); these values are the paper's scenario
+  enemy_mode: straight     # straight (simple-fly to G_e) | pursuit (e steers toward f)
+  n_enemies: 1             # 1 | 2 (the second enters from the North or South edge)
+  enemy_delta_heading: 10.0  # pursuit: e's desired heading turns ≤ this a decision, deg
+  enemy_delta_speed: 1.0   # pursuit: e's desired speed changes ≤ this a decision, m/s
+  enemy_pursuit_speed: 16.0  # pursuit: the desired speed e steps toward, m/s
+  enemy_attack: false      # e attacks f within enemy_attack_range, P = min(1, exp(1 - d / 30))
+  enemy_attack_range: 80.0 # m
+  entry_e2_y: 300.0        # second enemy: middle of its entry along its edge, Y m
+  entry_lateral_e2: 80.0   # second enemy: ±80 m East/West of it
+  goal_e2_inset: 50.0      # second enemy: its goal 50 m inside the opposite edge
 
 dynamics:
   model: kinematic         # kinematic (fast surrogate) | jsbsim

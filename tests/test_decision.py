@@ -102,9 +102,9 @@ def test_the_gym_env_truncates_at_the_step_cap():
 
 
 def test_scenario_fields_fall_in_exactly_one_group():
-    from agent.mdp import ENTRY_FIELDS, FIELD_FIELDS, MDP_FIELDS
+    from agent.mdp import ENTRY_FIELDS, FIELD_FIELDS, MDP_FIELDS, VARIANT_FIELDS
 
-    groups = MDP_FIELDS + ENTRY_FIELDS + FIELD_FIELDS
+    groups = MDP_FIELDS + ENTRY_FIELDS + FIELD_FIELDS + VARIANT_FIELDS
     assert sorted(groups) == sorted(Scenario._fields) and len(set(groups)) == len(groups)
 
 

@@ -3,7 +3,9 @@
 A config has the sections below; every key is optional and defaults to the embedded values
 (``configs/default.yaml`` documents each one). Unknown keys are errors.
 
-* ``scenario`` — :class:`agent.mdp.Scenario` (geometry, rewards, entry randomisation).
+* ``scenario`` — :class:`agent.mdp.Scenario` (geometry, rewards, entry randomisation, and the
+  variants of docs/scenarios.md: ``enemy_mode`` straight | pursuit, ``n_enemies`` 1 | 2, the
+  pursuit limits and the enemy's attack).
 * ``dynamics`` — ``model`` (kinematic | jsbsim) and per-UAV model parameters ``f`` / ``e``
   (:class:`sim_bridge.kinematic.KinematicParams`; the enemy's noise is Assumption 1).
 * ``guidance`` — per-UAV :class:`groundstation.guidance.GuidanceParams`.
@@ -24,7 +26,7 @@ from typing import Any, Literal, NamedTuple
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
 
-from agent.mdp import Scenario
+from agent.mdp import ENEMY_MODES, MAX_ENEMIES, Scenario
 from agent.sarsa import SarsaConfig
 from common.px4_defaults import HOME_ALT, HOME_LAT, HOME_LON
 from groundstation.episode_types import StationSettings
@@ -46,11 +48,19 @@ class ConfigError(ValueError):
 
 
 def _ranged(
-    name: str, nt: type[NamedTuple], ranges: dict[str, tuple[float | None, float | None]]
+    name: str,
+    nt: type[NamedTuple],
+    ranges: dict[str, tuple[float | None, float | None]],
+    named: dict[str, tuple[str, ...]] | None = None,
 ) -> type[BaseModel]:
-    """A strict pydantic model with the NamedTuple's fields, defaults and value ranges."""
+    """A strict pydantic model with the NamedTuple's fields, defaults and value ranges;
+    ``named``: integer fields given by name in the config (the names of 0, 1, …)."""
     fields: dict[str, Any] = {}
     for name, default in nt._field_defaults.items():
+        if named and name in named:
+            names = named[name]
+            fields[name] = (Literal[names], Field(names[default]))  # type: ignore[valid-type]
+            continue
         lo, hi = ranges.get(name, (None, None))
         fields[name] = (type(default), Field(default, ge=lo, le=hi))
     return create_model(name, __config__=_STRICT, __module__=__name__, **fields)
@@ -78,7 +88,16 @@ ScenarioConfig = _ranged(
         "enemy_speed_max": (1.0, 100.0),
         "loiter_radius": _POS,
         "goal_loiter_radius": _POS,
+        # scenario variants (issue 28, docs/scenarios.md)
+        "n_enemies": (1, MAX_ENEMIES),
+        "enemy_delta_heading": (0.0, 180.0),
+        "enemy_delta_speed": (0.0, 10.0),
+        "enemy_pursuit_speed": (1.0, 100.0),
+        "enemy_attack_range": (0.0, None),
+        "entry_lateral_e2": (0.0, None),
+        "goal_e2_inset": (0.0, None),
     },
+    named={"enemy_mode": ENEMY_MODES},
 )
 KinematicConfig = _ranged(
     "KinematicConfig",
@@ -349,7 +368,31 @@ class EvadeConfig(BaseModel):
 
     def scenario_tuple(self) -> Scenario:
         """The MDP scenario as the compiled code takes it."""
-        return Scenario(**self.scenario.model_dump())
+        values = self.scenario.model_dump()
+        values["enemy_mode"] = ENEMY_MODES.index(values["enemy_mode"])
+        return Scenario(**values)
+
+
+def wire_scenario_problem(cfg: EvadeConfig) -> str | None:
+    """Why the wire cannot fly ``cfg``'s scenario (one line), or None.
+
+    The ground station and the emulator fly the paper's scenario: one enemy, straight, not
+    attacking. The variants of docs/scenarios.md run in-process (train, compare, evaluate,
+    reproduce, scenarios, the Gymnasium env); what the wire needs for them is written down at
+    the end of docs/scenarios.md."""
+    s = cfg.scenario
+    named = [
+        f"{k} {getattr(s, k)!r}"
+        for k, paper in (("enemy_mode", "straight"), ("n_enemies", 1), ("enemy_attack", False))
+        if getattr(s, k) != paper
+    ]
+    if not named:
+        return None
+    return (
+        f"scenario {', '.join(named)}: scenario variants fly in-process only (train, compare, "
+        "evaluate, scenarios); the ground station flies the paper's one straight enemy "
+        "(docs/scenarios.md, 'The wire side')"
+    )
 
 
 def _format(exc: ValidationError, source: str) -> str:

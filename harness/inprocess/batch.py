@@ -15,6 +15,7 @@ from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
 from harness.config import EvadeConfig
 from harness.inprocess.components import (
+    extra_enemies,
     guidance_params,
     kinematic_params,
     make_policy,
@@ -147,6 +148,7 @@ class WorldRunner:
             guidance_e=ge,
             decision_period=cfg.episode.decision_period,
             control_period=cfg.episode.control_period,
+            extra_enemies=extra_enemies(cfg),
         )
 
     def batch(

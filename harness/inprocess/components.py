@@ -170,6 +170,13 @@ def make_vehicles(cfg: EvadeConfig) -> tuple[Vehicle, Vehicle]:
     return build_model(sf)[0], build_model(se)[0]
 
 
+def extra_enemies(cfg: EvadeConfig) -> list[Vehicle]:
+    """The models of the enemies after the first (``scenario.n_enemies`` − 1 of them, each
+    built like e: :func:`model_specs`), for :class:`harness.inprocess.world.World`."""
+    se = model_specs(cfg)[1]
+    return [build_model(se)[0] for _ in range(cfg.scenario.n_enemies - 1)]
+
+
 def compile_decisions(cfg: EvadeConfig, policy: str) -> None:
     """Run one decision of Sarsa learning and one of ``policy`` on throwaway agents (their own
     learner, weights and Generator: the run's draws are untouched) before any vehicle flies.

@@ -19,8 +19,19 @@ from agent.decision import (
     begin_decision,
     choose_action,
     end_decision,
+    enemy_decision,
 )
-from agent.mdp import E_NONE, N_STATE, check_ending, observe_into, sample_entry
+from agent.mdp import (
+    E_NONE,
+    MAX_ENEMIES,
+    N_STATE,
+    check_ending,
+    check_ending2,
+    nearest_enemy,
+    observe_into,
+    sample_entry,
+    sample_entry_e2,
+)
 from agent.sarsa import q_values_into, sarsa_update
 from agent.tiles import encode_into
 from groundstation.guidance import attitude_setpoint
@@ -44,6 +55,14 @@ def _q_one(w, idx, n_idx, a):
     for i in range(n_idx):
         q += w[idx[i], a]
     return q
+
+
+@njit(cache=True)
+def _observe(obs, f, es, n_en, scen):
+    """The 8 state variables with the nearest of the ``n_en`` enemies (rows of ``es``)."""
+    k = nearest_enemy(f[S_X], f[S_Y], es[0, S_X], es[0, S_Y], es[1, S_X], es[1, S_Y], n_en)
+    e = es[k]
+    observe_into(obs, f[S_X], f[S_Y], f[S_V], f[S_PSI], e[S_X], e[S_Y], e[S_V], e[S_PSI], scen)
 
 
 @njit(cache=True)
@@ -85,7 +104,10 @@ def run_batch(
     :meth:`agent.tiles.TileCoder.kernel_args`.
     """
     f = np.empty(STATE_SIZE)
-    e = np.empty(STATE_SIZE)
+    es = np.zeros((MAX_ENEMIES, STATE_SIZE))  # the enemies' states, row k enemy k
+    e_speed = np.empty(MAX_ENEMIES)  # their desired speeds (m/s) and headings (deg)
+    e_head = np.empty(MAX_ENEMIES)
+    n_en = scen.n_enemies
     obs = np.empty(N_STATE)
     obs2 = np.empty(N_STATE)
     n_act = w.shape[1]
@@ -97,7 +119,12 @@ def run_batch(
     for ep in range(n_episodes):
         fx, fy, fpsi, ex, ey, epsi, ev = sample_entry(rng_entry, scen)
         kinematic_reset(f, fx, fy, scen.height, scen.f_speed, fpsi)
-        kinematic_reset(e, ex, ey, scen.height, ev, epsi)
+        kinematic_reset(es[0], ex, ey, scen.height, ev, epsi)
+        e_speed[0], e_head[0] = ev, epsi
+        if n_en > 1:
+            ex, ey, epsi, ev = sample_entry_e2(rng_entry, scen)
+            kinematic_reset(es[1], ex, ey, scen.height, ev, epsi)
+            e_speed[1], e_head[1] = ev, epsi
         d_speed, d_head = scen.f_speed, fpsi
         if use_traces:
             z[:] = 0.0
@@ -105,7 +132,7 @@ def run_batch(
         ret = 0.0
         qsum = 0.0
         since_attack = NEVER_ATTACKED
-        observe_into(obs, f[S_X], f[S_Y], f[S_V], f[S_PSI], e[S_X], e[S_Y], e[S_V], e[S_PSI], scen)
+        _observe(obs, f, es, n_en, scen)
         n_idx = 0
         if has_q:
             n_idx = encode_into(obs, *tiles, idx)
@@ -118,17 +145,27 @@ def run_batch(
             d_speed, d_head, ending = begin_decision(
                 a, obs, d_speed, d_head, f[S_X], f[S_Y], scen, rng_pol
             )
+            for k in range(n_en):  # the enemies' decisions (agent.decision.enemy_decision)
+                if ending != E_NONE:
+                    break
+                e_speed[k], e_head[k], ending = enemy_decision(
+                    es[k, S_X], es[k, S_Y], e_speed[k], e_head[k], f[S_X], f[S_Y], scen, rng_pol
+                )
             if ending == E_NONE:
                 for _ in range(n_control):
                     r_f, p_f, _y, t_f = attitude_setpoint(
                         gp_f, d_speed, d_head, scen.height, f[S_V], f[S_PSI], f[S_H]
                     )
-                    r_e, p_e, _y, t_e = attitude_setpoint(
-                        gp_e, ev, epsi, scen.height, e[S_V], e[S_PSI], e[S_H]
-                    )
                     kinematic_step(f, kp_f, r_f, p_f, t_f, control_dt, rng_f)
-                    kinematic_step(e, kp_e, r_e, p_e, t_e, control_dt, rng_e)
-                    ending = check_ending(f[S_X], f[S_Y], e[S_X], e[S_Y], scen)
+                    for k in range(n_en):
+                        e = es[k]
+                        r_e, p_e, _y, t_e = attitude_setpoint(
+                            gp_e, e_speed[k], e_head[k], scen.height, e[S_V], e[S_PSI], e[S_H]
+                        )
+                        kinematic_step(e, kp_e, r_e, p_e, t_e, control_dt, rng_e)
+                    ending = check_ending2(
+                        f[S_X], f[S_Y], es[0, S_X], es[0, S_Y], es[1, S_X], es[1, S_Y], n_en, scen
+                    )
                     if ending != E_NONE:
                         break
             steps += 1
@@ -138,9 +175,7 @@ def run_batch(
                 qsum += q_sa
             r, ending, terminated = end_decision(a, ending, steps, max_steps, scen)
             ret += r
-            observe_into(
-                obs2, f[S_X], f[S_Y], f[S_V], f[S_PSI], e[S_X], e[S_Y], e[S_V], e[S_PSI], scen
-            )
+            _observe(obs2, f, es, n_en, scen)
             a2 = -1
             n_idx2 = 0
             if not terminated:

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.mdp import N_ACTIONS, N_STATE, Scenario, observe
+from agent.mdp import N_ACTIONS, N_STATE, VARIANT_FIELDS, Scenario, observe
 from agent.policies import POLICY_NAMES, Policy
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
@@ -321,6 +321,9 @@ def _from_export(spec: PolicySpec, s: Scenario) -> Callable[[np.ndarray], int]:
         raise PolicySpecError(str(exc)) from None
     have, want = pol.meta.get("scenario", {}), s.mdp()
     diff = [k for k in want if k in have and have[k] != want[k]]
+    # a variant only the export names (agent.mdp.Scenario.mdp): the config flies the paper's
+    diff += [k for k in VARIANT_FIELDS if k in have and k not in want]
+    want = {**Scenario._field_defaults, **want}
     if diff:
         k = diff[0]
         raise PolicySpecError(

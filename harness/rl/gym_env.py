@@ -15,7 +15,9 @@ defaults), ``dynamics`` ("kinematic" | "jsbsim", overrides the config's), ``norm
 
 Observation: the 8 state variables of :mod:`agent.mdp`, in its order — f's speed, f's heading,
 distance to f's goal, bearing of the goal, e's speed, e's heading, distance to e, bearing of e
-(bearings and e's heading relative to f's heading unless the config says absolute).
+(bearings and e's heading relative to f's heading unless the config says absolute). With a
+scenario variant of two enemies (docs/scenarios.md) e is the nearest enemy; a pursuing or
+attacking enemy decides before each period's flight, exactly as in ``evade train``.
 
 * ``normalize=True`` (default): Box(−1, 1, (8,), float32), each variable scaled linearly —
   speeds ``2 (v − v_min) / (v_max − v_min) − 1`` (v_min, v_max = scenario speed limits, 10 and
@@ -48,7 +50,7 @@ from agent.mdp import E_NONE, ENDING_NAMES, N_ACTIONS, observe, state_bounds
 from agent.user_policy import normalize_observation
 from common.types import DesiredAttitude
 from harness.config import EvadeConfig, load_config, with_overrides
-from harness.inprocess.components import guidance_params, make_vehicles
+from harness.inprocess.components import extra_enemies, guidance_params, make_vehicles
 from harness.inprocess.world import EVALUATE, TRAIN, World, compiled_fly, spawn_streams
 
 PURPOSES = {"train": TRAIN, "evaluate": EVALUATE}  # reset(options={"purpose": ...})
@@ -123,6 +125,7 @@ class EvadeEnv(gym.Env):
                 guidance_e=ge,
                 decision_period=ep.decision_period,
                 control_period=ep.control_period,
+                extra_enemies=extra_enemies(self.cfg),
             )
         _fs, _es, self._des_f, self._des_e = self._world.reset()
         self._fly = _compiled_fly(self._world) or self._world.fly
@@ -132,7 +135,7 @@ class EvadeEnv(gym.Env):
         return self._scaled(self._obs()), {"ending": "none"}
 
     def _obs(self) -> np.ndarray:
-        return observe(self._world.f.state(), self._world.e.state(), self.scenario)
+        return observe(self._world.f.state(), self._world.nearest(), self.scenario)
 
     def _scaled(self, raw: np.ndarray) -> np.ndarray:
         """The observation as returned: ``raw`` itself or normalised (module docstring)."""
@@ -158,8 +161,10 @@ class EvadeEnv(gym.Env):
             a, obs, d.speed, d.heading, f.x, f.y, self.scenario, w.streams.policy
         )
         self._des_f = DesiredAttitude(float(speed), float(heading), d.height)
+        if end == E_NONE:  # the enemies' decisions (the paper's enemy: none), then the flight
+            end = int(w.enemies_decide())
         if end == E_NONE:
-            end = int(self._fly(self._des_f, DesiredAttitude(*self._des_e)))
+            end = int(self._fly(self._des_f, None))
         self._steps += 1
         self._note()
         reward, end, terminated = end_decision(

@@ -32,7 +32,7 @@ from harness.cli.commands.common import (
     user_policy_arg,
 )
 from harness.cli.commands.common import on_sigterm as raise_terminated
-from harness.config import with_overrides
+from harness.config import wire_scenario_problem, with_overrides
 from harness.inprocess.user_policy import is_builtin
 from harness.report.terminal import PlainProgress, err, make_progress, out
 
@@ -182,6 +182,8 @@ def run(args: argparse.Namespace) -> int:
     from sim_bridge.px4emu.emulator import EmulatorStartError
 
     cfg = config_from_args(args)
+    if (why := wire_scenario_problem(cfg)) is not None:
+        raise CliError(why)
     if args.speed_factor is not None:
         if not args.speed_factor > 0:
             raise CliError("--speed-factor must be > 0")

@@ -1,0 +1,211 @@
+"""Scenario variants beyond the paper (issue 28, docs/scenarios.md): a pursuing enemy that
+attacks, two enemies, and both. Each variant gives the same episodes bit for bit on the compiled
+loop and the Python world loop; the paper's scenario stays the default."""
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agent.decision import enemy_decision
+from agent.mdp import (
+    E_COLLISION,
+    E_NONE,
+    ENEMY_PURSUIT,
+    VARIANT_FIELDS,
+    Scenario,
+    check_ending2,
+    nearest_enemy,
+    pursue,
+    sample_entry,
+    sample_entry_e2,
+)
+from harness.config import ConfigError, load_config, with_overrides
+from harness.inprocess.batch import WorldRunner, _fast_batch
+from harness.inprocess.components import make_learner, weights_meta
+from harness.inprocess.world import Track, spawn_streams
+
+ROOT = Path(__file__).resolve().parents[1]
+CFG = load_config(None)
+PURSUIT = load_config(ROOT / "configs" / "pursuit.yaml")
+TWO = load_config(ROOT / "configs" / "two_enemies.yaml")
+BOTH = with_overrides(PURSUIT, {"scenario.n_enemies": 2})
+VARIANTS = {"pursuit": PURSUIT, "two_enemies": TWO, "pursuit_two": BOTH}
+
+
+def _both(cfg, policy, n, learning=False):
+    coder_a, learner_a = make_learner(cfg)
+    coder_b, learner_b = make_learner(cfg)
+    if policy == "learned" and not learning:  # some structure in the weights
+        rng = np.random.default_rng(5)
+        learner_a.w[:] = rng.normal(size=learner_a.w.shape)
+        learner_b.w[:] = learner_a.w
+    use = policy == "learned"
+    fast = _fast_batch(
+        cfg,
+        n,
+        policy,
+        spawn_streams(11),
+        coder_a if use else None,
+        learner_a if use else None,
+        learning,
+    )
+    slow = WorldRunner(cfg, spawn_streams(11)).batch(
+        n, policy, coder_b if use else None, learner_b if use else None, learning
+    )
+    return fast, slow, learner_a, learner_b
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+@pytest.mark.parametrize("policy", ["random", "fixed-rule", "to-goal", "learned"])
+def test_compiled_and_python_loops_agree_on_every_variant(variant, policy):
+    fast, slow, _, _ = _both(VARIANTS[variant], policy, 12)
+    assert fast.ending.tolist() == slow.ending.tolist()
+    assert fast.steps.tolist() == slow.steps.tolist()
+    assert fast.ret.tolist() == slow.ret.tolist()
+    assert fast.sim_time.tolist() == slow.sim_time.tolist()
+    np.testing.assert_array_equal(fast.mean_q, slow.mean_q)
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_learning_agrees_on_every_variant_including_the_weights(variant):
+    cfg = with_overrides(VARIANTS[variant], {"sarsa.epsilon": 0.2})
+    fast, slow, la, lb = _both(cfg, "learned", 10, learning=True)
+    assert fast.ret.tolist() == slow.ret.tolist()
+    assert np.array_equal(la.w, lb.w)
+
+
+def test_the_default_is_the_papers_scenario():
+    s = CFG.scenario_tuple()
+    assert s == Scenario()
+    assert s.enemy_mode == 0 and s.n_enemies == 1 and not s.enemy_attack
+    assert not set(VARIANT_FIELDS) & set(s.mdp())  # the paper's weights fingerprint
+    assert set(VARIANT_FIELDS) & set(PURSUIT.scenario_tuple().mdp()) == {
+        "enemy_mode",
+        "enemy_attack",
+    }
+
+
+def test_variants_change_the_episodes():
+    base = _fast_batch(CFG, 40, "to-goal", spawn_streams(2), None, None, False)
+    for cfg in VARIANTS.values():
+        other = _fast_batch(cfg, 40, "to-goal", spawn_streams(2), None, None, False)
+        assert other.ret.tolist() != base.ret.tolist()
+
+
+def test_a_pursuing_attacking_enemy_shoots_f_down_counted_as_collisions():
+    """to-goal flies straight at e: against the paper's enemy it collides on some entries;
+    against a pursuing, attacking one it is lost (collision or shot) more often."""
+    base = _fast_batch(CFG, 200, "to-goal", spawn_streams(4), None, None, False)
+    chase = _fast_batch(PURSUIT, 200, "to-goal", spawn_streams(4), None, None, False)
+    assert (chase.ending == E_COLLISION).sum() > (base.ending == E_COLLISION).sum()
+
+
+def test_pursue_turns_toward_f_within_its_limits():
+    s = PURSUIT.scenario_tuple()
+    # e at the East edge heading West (270°), f due North of it: the line e → f is 0°
+    speed, heading = pursue(13.0, 270.0, 200.0, 500.0, 400.0, 500.0, s)
+    assert heading == pytest.approx(280.0)  # +10° toward 0° (the short way, clockwise)
+    assert speed == pytest.approx(14.0)  # +1 m/s toward 16
+    speed, heading = pursue(16.0, 355.0, 200.0, 500.0, 400.0, 500.0, s)
+    assert heading == pytest.approx(0.0) and speed == pytest.approx(16.0)  # reached, no overshoot
+
+
+def test_enemy_decision_draws_only_within_range_and_hits_at_close_range():
+    s = PURSUIT.scenario_tuple()
+    rng = np.random.default_rng(0)
+    state = rng.bit_generator.state
+    *_, end = enemy_decision(225.0, 300.0, 15.0, 270.0, 225.0, 100.0, s, rng)  # 200 m away
+    assert end == E_NONE and rng.bit_generator.state == state
+    *_, end = enemy_decision(225.0, 120.0, 15.0, 270.0, 225.0, 100.0, s, rng)  # 20 m: P = 1
+    assert end == E_COLLISION and rng.bit_generator.state != state
+    paper = Scenario()
+    state = rng.bit_generator.state
+    assert enemy_decision(225.0, 120.0, 15.0, 270.0, 225.0, 100.0, paper, rng) == (
+        15.0,
+        270.0,
+        E_NONE,
+    )
+    assert rng.bit_generator.state == state
+    assert paper.enemy_mode != ENEMY_PURSUIT
+
+
+def test_two_enemies_the_nearest_is_observed_and_either_collides():
+    s = TWO.scenario_tuple()
+    assert nearest_enemy(0.0, 0.0, 100.0, 0.0, 50.0, 0.0, 2) == 1
+    assert nearest_enemy(0.0, 0.0, 100.0, 0.0, 50.0, 0.0, 1) == 0
+    assert nearest_enemy(0.0, 0.0, 50.0, 0.0, 0.0, 50.0, 2) == 0  # a tie: the first
+    # f in the middle, e1 far, e2 within r_c: a collision; with one enemy e2 is not there
+    assert check_ending2(225.0, 100.0, 225.0, 550.0, 245.0, 100.0, 2, s) == E_COLLISION
+    assert check_ending2(225.0, 100.0, 225.0, 550.0, 245.0, 100.0, 1, s) == E_NONE
+
+
+def test_the_second_enemy_enters_from_north_or_south_and_crosses():
+    s = TWO.scenario_tuple()
+    rng = np.random.default_rng(3)
+    sides = set()
+    for _ in range(50):
+        sample_entry(rng, s)
+        x, y, heading, speed = sample_entry_e2(rng, s)
+        sides.add(x > 0.5 * s.width)
+        assert abs(y - s.entry_e2_y) <= s.entry_lateral_e2
+        assert heading == pytest.approx(180.0 if x > 0.5 * s.width else 0.0)
+        assert s.enemy_speed_min <= speed <= s.enemy_speed_max
+    assert sides == {True, False}
+
+
+def test_the_world_tracks_both_enemies():
+    runner = WorldRunner(TWO, spawn_streams(1))
+    tracks: list[Track] = []
+    runner.batch(2, "to-goal", None, None, False, tracks)
+    assert all(len(t.e2) == len(t.e) == len(t.f) > 0 for t in tracks)
+
+
+def test_weights_of_a_variant_are_refused_for_the_paper_and_back(tmp_path):
+    from agent.sarsa import ConfigMismatchError
+
+    coder, learner = make_learner(PURSUIT)
+    path = learner.save(tmp_path / "w.npz", weights_meta(PURSUIT), coder)
+    c2, l2 = make_learner(CFG)
+    with pytest.raises(ConfigMismatchError):
+        l2.load(path, weights_meta(CFG), c2)
+    c3, l3 = make_learner(PURSUIT)
+    l3.load(path, weights_meta(PURSUIT), c3)
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "needle"),
+    [
+        ("scenario.n_enemies", 3, "scenario.n_enemies"),
+        ("scenario.enemy_mode", "chase", "scenario.enemy_mode"),
+        ("scenario.enemy_attack_range", -1.0, "scenario.enemy_attack_range"),
+    ],
+)
+def test_bad_variant_values_are_one_line_errors(key, value, needle):
+    with pytest.raises(ConfigError) as exc:
+        with_overrides(CFG, {key: value})
+    assert needle in str(exc.value) and "\n" not in str(exc.value)
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_the_gymnasium_env_runs_every_variant_the_same_for_the_same_seed(variant):
+    from gymnasium.utils.env_checker import check_env
+
+    import harness.rl.gym_env  # noqa: F401
+
+    env = gym.make("evade/EnemyAvoidance-v0", config=VARIANTS[variant]).unwrapped
+    check_env(env, skip_render_check=True)
+
+    def rollout() -> list[float]:
+        env.reset(seed=9)
+        out = []
+        for k in range(40):
+            _obs, r, term, trunc, _ = env.step(k % 6)
+            out.append(r)
+            if term or trunc:
+                break
+        return out
+
+    assert rollout() == rollout()
+    env.close()

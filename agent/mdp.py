@@ -61,6 +61,14 @@ Starting state (:func:`sample_entry`)
     U(−lead, +lead) metres of one UAV into the region. f's heading points at G_f, e's heading at
     G_e (its constant desired heading); e's constant desired speed is U(enemy_speed_min, max).
 
+Variants (issue 28, docs/scenarios.md)
+    ``enemy_mode`` pursuit: e turns its desired attitude toward f at every decision
+    (:func:`pursue`); ``enemy_attack``: e attacks f with eq. 4's law within
+    ``enemy_attack_range``, a hit ending the step as COLLISION; ``n_enemies`` 2: a second enemy
+    from the North or South edge (:func:`sample_entry_e2`), variables 4–7 then describe the
+    nearest enemy (:func:`nearest_enemy`) and a collision with either ends the episode
+    (:func:`check_ending2`). The defaults are the paper's scenario.
+
 Arguments
     All of the above are fields of :class:`Scenario` (defaults are the paper's values where it
     prints them; the others are documented choices, configurable from ``configs/*.yaml``).

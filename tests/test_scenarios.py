@@ -209,3 +209,37 @@ def test_the_gymnasium_env_runs_every_variant_the_same_for_the_same_seed(variant
 
     assert rollout() == rollout()
     env.close()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fly", "--config", "configs/two_enemies.yaml", "--start-sim", "--episodes", "1"],
+        ["reproduce", "--config", "configs/pursuit.yaml", "--profile", "quick", "--seeds", "1"],
+    ],
+)
+def test_the_wire_refuses_a_variant_in_one_line_before_starting_anything(argv, capsys):
+    from harness.cli.main import main
+
+    assert main(argv) == 2
+    msg = capsys.readouterr().err.strip()
+    assert "fly in-process only" in msg and len(msg.splitlines()) == 1
+
+
+def test_the_scenarios_experiment_pairs_learned_and_baselines_on_the_test_entries(tmp_path):
+    from harness.experiments.scenarios import run_scenarios, scenario_figure, scenario_tables
+
+    snap = run_scenarios(["two_enemies"], train_episodes=60, eval_episodes=15, n_seeds=2)
+    v = snap["scenarios"]["two_enemies"]
+    assert snap["train_seeds"] == [0, 1] and snap["test_seeds"] == [100, 101]
+    assert {len(e) for p in v["endings"] for e in v["endings"][p]} == {15}
+    # the baselines met the test seeds' entries: the same as evaluating them directly
+    from harness.experiments.compare import evaluate
+
+    direct = evaluate(TWO, 101, "to-goal", episodes=15)
+    letters = {1: "c", 2: "g", 3: "a", 4: "o", 5: "t"}
+    assert v["endings"]["to-goal"][1] == "".join(letters[int(c)] for c in direct.ending)
+    tables = scenario_tables(snap)
+    assert "learned vs to-goal" in tables["scenarios-paired"]
+    assert "| two_enemies | learned |" in tables["scenarios-results"]
+    assert scenario_figure(snap, tmp_path / "s.png").stat().st_size > 1000

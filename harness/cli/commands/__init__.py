@@ -32,6 +32,7 @@ COMMANDS: tuple[str, ...] = (
     "sweep",
     "fidelity",
     "ablate",
+    "scenarios",
     # other RL libraries on the Gymnasium env
     "sb3",
 )

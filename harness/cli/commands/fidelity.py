@@ -174,7 +174,7 @@ def _emit(result: dict[str, Any], path: str | None) -> None:
 
 def _fresh(args: argparse.Namespace) -> int:
     """A fresh wire check against the in-process test of the same weights (the TOST)."""
-    from harness.config import load_config, with_overrides
+    from harness.config import load_config, wire_scenario_problem, with_overrides
     from harness.experiments.compare import evaluate, train, warm_up
     from harness.experiments.fidelity import verdict
     from harness.experiments.reproduce import Profile, budget_text, wire_budget, wire_check
@@ -189,6 +189,8 @@ def _fresh(args: argparse.Namespace) -> int:
     if not 0.0 < margin < 1.0:
         raise CliError(f"--margin must be between 0 and 1, got {margin:g}")
     cfg = load_config(args.config)
+    if (why := wire_scenario_problem(cfg)) is not None:
+        raise CliError(why)
     if args.seed is not None:
         cfg = with_overrides(cfg, {"seed": args.seed})
     seed = cfg.seed

@@ -136,6 +136,8 @@ def committed_blocks(root: Path) -> dict[str, str]:
       -claims;
     * ``sb3.json`` (``evade sb3 table``, beside quick.json's Sarsa): the sb3-* tables;
     * a fidelity test (``"tost"``, ``evade fidelity --out``): NAME, its TOST table;
+    * a scenarios result (``"scenarios"``, ``evade scenarios --json``): scenarios-results,
+      scenarios-paired (:func:`harness.experiments.scenarios.scenario_tables`);
     * ``transcribed.json``: measurements whose runs are not on this machine, one block each
       (``transcribed-KEY``), every one saying so and how to measure it again.
     """
@@ -165,6 +167,10 @@ def committed_blocks(root: Path) -> dict[str, str]:
             from harness.experiments.sb3_tables import sb3_tables
 
             out |= sb3_tables(snap, json.loads((results / "quick.json").read_text()))
+        elif "scenarios" in snap:  # `evade scenarios` (docs/scenarios.md)
+            from harness.experiments.scenarios import scenario_tables
+
+            out |= scenario_tables(snap)
         elif "periods" in snap:
             out |= period_tables(snap, name)
         elif "test" in snap:

@@ -91,7 +91,7 @@ def register(sub: Subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """evade reproduce."""
-    from harness.config import load_config
+    from harness.config import load_config, wire_scenario_problem
     from harness.experiments.reproduce import PROFILES, profile_with, reproduce
 
     if args.speed_factor is not None and not args.speed_factor > 0:
@@ -108,6 +108,9 @@ def run(args: argparse.Namespace) -> int:
         track_episodes=args.track_episodes,
         speed_factor=args.speed_factor,
     )
+    why = wire_scenario_problem(cfg)
+    if why is not None and (profile.wire_episodes is None or profile.wire_episodes > 0):
+        raise CliError(f"{why}; the wire check cannot fly it: add --wire-episodes 0")
     command = "evade " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:] else ""
     from harness.experiments.backends import RayNotInstalledError, backend_from_args
     from sim_bridge.px4emu.emulator import EmulatorStartError

@@ -100,8 +100,14 @@ async def fly(
     stop: Callable[[], bool] | None = None,
     pairs: int = 1,
     stations: str = "loop",
+    first: int = 0,
 ) -> FlyResult:
     """Fly ``episodes`` episodes of ``policy`` (or Sarsa learning with ``train``).
+
+    ``first`` > 0 (one pair): fly only episodes ``first`` … ``episodes`` − 1, each from its own
+    drawn entry (all ``episodes`` entries are drawn up front as always, so episode k meets the
+    same entry as in a run from 0) and stored under its number — a resumed run
+    (:mod:`harness.experiments.ladder`).
 
     ``pairs`` P > 1: P emulated vehicle pairs share the run (:func:`harness.flight.pairs.
     fly_pairs`, which starts them itself: ``autopilots`` must be None), with train, observer
@@ -126,6 +132,8 @@ async def fly(
 
         if autopilots is not None:
             raise ValueError("pairs > 1 start their own emulated vehicles: autopilots is None")
+        if first:
+            raise ValueError("first > 0 resumes a one-pair run: pairs is 1")
         text = policy.name if isinstance(policy, GuardedPolicy) else policy
         return await fly_pairs(
             cfg, policy=text, episodes=episodes, store=store, pairs=pairs, stations=stations,
@@ -207,6 +215,7 @@ async def fly(
                         on_episode=on_episode,
                         observer=observer,
                         stop=stop,
+                        first=first,
                     )
                 except (asyncio.CancelledError, KeyboardInterrupt):
                     result.status = "interrupted"
@@ -275,8 +284,10 @@ async def _fly_episodes(
     on_episode: Callable[[FlyResult], None] | None,
     observer: Callable[[str, GroundStation], None] | None = None,
     stop: Callable[[], bool] | None = None,
+    first: int = 0,
 ) -> None:
-    """Connect, set up both vehicles and fly the episodes into ``result`` and the store."""
+    """Connect, set up both vehicles and fly episodes ``first`` … ``episodes`` − 1 into
+    ``result`` and the store."""
     async with asyncio.TaskGroup() as tg:  # both links; the first failure cancels the other
         tg.create_task(f.connect())
         tg.create_task(e.connect())
@@ -297,7 +308,7 @@ async def _fly_episodes(
     phase = "train" if train else "test"
     name = "sarsa" if train else policy
     aborts = 0
-    for i in range(episodes):
+    for i in range(first, episodes):
         if stop is not None and stop():
             raise asyncio.CancelledError  # fly() holds both vehicles, marks the run interrupted
         ep = await gs.run_episode(agent, entries[i])

@@ -31,6 +31,7 @@ COMMANDS: tuple[str, ...] = (
     "report",
     "sweep",
     "fidelity",
+    "ladder",
     "ablate",
     "scenarios",
     # other RL libraries on the Gymnasium env

@@ -47,6 +47,13 @@ def _parser() -> argparse.ArgumentParser:
         help="GCS link's default streams: PX4's rates in simulation time (px4), in wall time "
         "(wall: a human's QGroundControl at K > 1), or none (off)",
     )
+    p.add_argument(
+        "--px4-version",
+        default=None,
+        metavar="V",
+        help="the PX4 release to emulate: 1.16 (default) or 1.17 "
+        "(sim_bridge/px4emu/px4_release.py lists what differs)",
+    )
     p.add_argument("--airborne", action="store_true", help="start armed, loitering")
     p.add_argument("--start-height", type=float, default=100.0)
     p.add_argument(
@@ -305,12 +312,18 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
         p.error("--speed-factor must be > 0")
     origin = _origin(p, a.origin)
     from sim_bridge.px4emu.params import ParamStore
+    from sim_bridge.px4emu.px4_release import release
 
     def fail(message: str) -> None:
         """One line on stderr and exit 2 (no usage block)."""
         print(f"{p.prog}: error: {message}", file=sys.stderr)
         raise SystemExit(2)
 
+    if a.px4_version is not None:
+        try:
+            release(a.px4_version)
+        except ValueError as exc:
+            fail(f"--px4-version: {exc}")
     params = {}
     known = ParamStore()  # every --param is checked as the vehicles will: name, finite, range
     for item in a.param:
@@ -358,6 +371,7 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
         log_dir=a.log_dir,
         signing_key=key,
         gcs_streams=a.gcs_streams,
+        **({"px4_version": a.px4_version} if a.px4_version else {}),
     )
 
 

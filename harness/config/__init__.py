@@ -334,6 +334,9 @@ class LinkConfig(BaseModel):
     # messages a wall second per vehicle, which at K = 100 cost the emulator more CPU than its
     # physics), or nothing ("off")
     sim_gcs_streams: Literal["px4", "wall", "off"] = "wall"
+    # --start-sim: the PX4 release the emulator emulates (sim_bridge/px4emu/px4_release.py; the
+    # ground station reads it from AUTOPILOT_VERSION as from a real PX4)
+    sim_px4_version: Literal["1.16", "1.17"] = "1.16"
     speed_factor: float = Field(1.0, gt=0.0, le=1000.0)  # expected K (and for --start-sim)
     signing: SigningSection | None = None  # MAVLink 2 signing (off: None)
     # faults the link router applies to each vehicle link (harness/config/faults.py,

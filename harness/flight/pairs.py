@@ -38,7 +38,7 @@ from harness.flight.pair import (
     pair_configs,
 )
 from harness.flight.pair_processes import _in_processes
-from harness.flight.provision import EMULATED_PX4_VERSION, emulated_vehicles
+from harness.flight.provision import emulated_vehicles
 from harness.flight.result import FlyResult, summary, write_entries
 from harness.inprocess.components import make_learner, weights_meta
 from harness.inprocess.world import EVALUATE, TRAIN, spawn_streams
@@ -112,7 +112,7 @@ async def fly_pairs(
                     collector.pids["emulators"].append(ap["pid"])
             result.autopilot = {
                 "kind": "emulated",
-                "version": EMULATED_PX4_VERSION,
+                "version": f"v{cfg.link.sim_px4_version}.0",
                 "dynamics": cfg.dynamics.model,
                 "pairs": pairs,
                 "ports": [c.link.f.url for c in cfgs],

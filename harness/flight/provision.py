@@ -32,7 +32,8 @@ as recorded in the store: ``{"kind": "emulated" | "px4_sitl" | "external", "vers
 
 
 EMULATED_PX4_VERSION = "v1.16.0"
-"""The PX4 release the emulator is held to (tests/conformance, docs/conformance.md)."""
+"""The PX4 release the emulator emulates by default (``link.sim_px4_version``; each release it
+can emulate is held to that PX4 by tests/conformance, docs/conformance.md)."""
 
 
 @contextlib.contextmanager
@@ -90,6 +91,7 @@ def emulated_vehicles(
         log_dir=None if run_dir is None else str(emulator_log_dir(run_dir).resolve()),
         signing_key=key,
         gcs_streams=link.sim_gcs_streams,
+        px4_version=link.sim_px4_version,
     )
     if pf != 14540:
         emu = with_ports(emu, pf)
@@ -99,7 +101,7 @@ def emulated_vehicles(
             per_run = {"signing_key": key} if key is not None and not link.signing else {}
             yield {
                 "kind": "emulated",
-                "version": EMULATED_PX4_VERSION,
+                "version": f"v{link.sim_px4_version}.0",
                 "dynamics": emu.dynamics,
                 "pid": pid,
                 **per_run,

@@ -44,6 +44,7 @@ from common.signing import SigningKey
 from sim_bridge.model_spec import ModelSpec
 from sim_bridge.px4emu.clock import speed_factor_from_env
 from sim_bridge.px4emu.geo import GeoOrigin
+from sim_bridge.px4emu.px4_release import DEFAULT_LINE, release
 from sim_bridge.px4emu.udp_link import PortInUseError
 from sim_bridge.px4emu.vehicle_config import GCS_STREAMS, VehicleConfig
 from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
@@ -97,6 +98,8 @@ class EmulatorConfig:
             MAVLink log protocol (:mod:`.log_handler`); None (default) keeps no logs.
         gcs_streams: the GCS link's default streams (``px4``, ``wall``, ``off``:
             :data:`sim_bridge.px4emu.vehicle_config.GCS_STREAMS`).
+        px4_version: the PX4 release every vehicle emulates ("1.16", "1.17":
+            :mod:`sim_bridge.px4emu.px4_release`).
 
     A configuration travels to the child process as one JSON file (:meth:`to_json`,
     ``python -m sim_bridge --config FILE``), not as a flag list.
@@ -125,8 +128,12 @@ class EmulatorConfig:
     log_dir: str | None = None
     signing_key: SigningKey | None = field(default=None, repr=False)
     gcs_streams: str = "px4"
+    px4_version: str = DEFAULT_LINE
 
     def __post_init__(self) -> None:
+        if not isinstance(self.px4_version, str):
+            raise ValueError(f"px4_version must be a string, got {self.px4_version!r}")
+        release(self.px4_version)  # a release the emulator knows, or ValueError
         if self.gcs_streams not in GCS_STREAMS:
             raise ValueError(f"gcs_streams must be one of {GCS_STREAMS}, got {self.gcs_streams!r}")
         if self.models is not None:
@@ -219,6 +226,7 @@ class EmulatorConfig:
                     log_dir=None if self.log_dir is None else os.path.join(self.log_dir, str(i)),
                     signing_key=self.signing_key,
                     gcs_streams=self.gcs_streams,
+                    px4_version=self.px4_version,
                 )
             )
         return out

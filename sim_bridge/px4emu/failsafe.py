@@ -4,7 +4,11 @@
   setpoint for COM_OF_LOSS_T simulation seconds, "Failsafe activated" (CRITICAL) and the
   COM_OBL_RC_ACT action: 0 Position, 1 Altitude, 2 Manual, 3 Return, 7 Disarm (after a hold),
   anything else Hold. No failsafe action while disarmed (``getSelectedAction``). Checked by the
-  vehicle's 20 Hz wall loop.
+  vehicle's 20 Hz wall loop. On PX4 v1.17 (``offboard_loss_no_rc``, :mod:`.px4_release`) a
+  Position, Altitude or Manual action needs RC, which the emulator never has, so it becomes
+  NAV_RCL_ACT's action instead (v1.17 ``failsafe.cpp`` checkModeFallback, PR #26391): 1 Hold,
+  2 Return, 3 Land, 5 flight termination, 6 disarm (lockdown), 0 none, after which the
+  offboard mode cannot run and PX4 returns (its last fallback).
 * Geofence breach (:mod:`.geofence` checks, every physics step, the fence list of the mission
   protocol): the GF_ACTION action with its STATUSTEXT first, as PX4 reports it: 1 a warning,
   2 Hold, 3 Return, 4 flight termination (disarmed, no arming until restart), 5 Land.
@@ -35,6 +39,10 @@ OFFBOARD_LOSS_MODES = {
 }
 """COM_OBL_RC_ACT → the mode it switches to (7: disarm; any other: AUTO.LOITER)."""
 OFFBOARD_LOSS_DISARM = 7
+NEEDS_RC = (0, 1, 2)
+"""COM_OBL_RC_ACT Position, Altitude, Manual (Stabilized): modes that need RC (PX4 v1.17)."""
+RC_LOSS_MODES = {1: FlightMode.AUTO_LOITER, 2: FlightMode.AUTO_RTL, 3: FlightMode.AUTO_LAND}
+"""NAV_RCL_ACT → the mode it switches to (5: terminate; 6: disarm; 0 and any other: Return)."""
 
 
 class Failsafe:
@@ -49,6 +57,8 @@ class Failsafe:
         params: the vehicle's parameters (COM_OF_LOSS_T, COM_OBL_RC_ACT, GF_ACTION).
         clock: its simulation clock.
         outbox: the vehicle's links.
+        offboard_loss_no_rc: PX4 v1.17's fallback for offboard loss without RC (module
+            docstring; also reads NAV_RCL_ACT).
     """
 
     def __init__(
@@ -62,7 +72,9 @@ class Failsafe:
         params: ParamStore,
         clock: SimClock,
         outbox: Outbox,
+        offboard_loss_no_rc: bool = False,
     ) -> None:
+        self._no_rc = offboard_loss_no_rc
         self._commander = commander
         self._fence = fence
         self._mission = mission
@@ -97,6 +109,15 @@ class Failsafe:
         self._outbox.statustext("Failsafe activated", R.MAV_SEVERITY_CRITICAL)  # framework.cpp
         if action == OFFBOARD_LOSS_DISARM:
             self._commander.hold_and_disarm()
+            return
+        if self._no_rc and action in NEEDS_RC:
+            rc_loss = int(self._params["NAV_RCL_ACT"])
+            if rc_loss == 6:
+                self._commander.hold_and_disarm()
+            elif rc_loss == 5:
+                self._commander.terminate()
+            else:
+                self._commander.switch_mode(RC_LOSS_MODES.get(rc_loss, FlightMode.AUTO_RTL))
             return
         self._commander.switch_mode(OFFBOARD_LOSS_MODES.get(action, FlightMode.AUTO_LOITER))
 

@@ -133,7 +133,14 @@ Send = Callable[[mavlink.MAVLink_message], None]
 class MissionManager:
     """Mission storage and the upload/download state machine of one vehicle."""
 
-    def __init__(self, sysid: int, on_mission_changed: Callable[[], None] | None = None) -> None:
+    def __init__(
+        self,
+        sysid: int,
+        on_mission_changed: Callable[[], None] | None = None,
+        *,
+        int_mode: bool = False,
+    ) -> None:
+        """``int_mode``: PX4's ``_int_mode`` at boot (v1.16 false, v1.17 true: .px4_release)."""
         self.sysid = sysid
         self.lists: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
         self.current = 0
@@ -141,7 +148,10 @@ class MissionManager:
         self.retries_sent = 0
         self.mission_id = 0
         """CRC32 of the stored mission's items, 0 for none (PX4's mission_id)."""
-        self.int_mode = False
+        self.int_mode = int_mode
+        self.reported_state = (0, 0)
+        """MISSION_CURRENT's (mission_state, mission_mode), kept by
+        :class:`.mission_control.MissionControl` (0, 0 = UNKNOWN on PX4 v1.16)."""
         """PX4's ``_int_mode``: request items with MISSION_REQUEST_INT (else MISSION_REQUEST)."""
         self._state = "idle"  # idle | getlist | sendlist
         self._send: Send | None = None
@@ -228,10 +238,11 @@ class MissionManager:
 
     def current_msg(self, *, active: bool, finished: bool = False) -> mavlink.MAVLink_message:
         """MISSION_CURRENT with total, mission_state and mission_mode."""
-        # PX4 v1.16 send_mission_current: total = count or UINT16_MAX when there is no mission;
-        # mission_state and mission_mode are not filled in (0, MISSION_STATE_UNKNOWN)
+        # PX4 send_mission_current: total = count or UINT16_MAX when there is no mission;
+        # mission_state and mission_mode: :attr:`reported_state` (v1.16 leaves both 0)
         n = len(self.items)
-        return mavlink.MAVLink_mission_current_message(self.current, n if n else 65535, 0, 0)
+        state, mode = self.reported_state
+        return mavlink.MAVLink_mission_current_message(self.current, n if n else 65535, state, mode)
 
     def tick(self, now: float) -> None:
         """Re-request a lost item after 250 ms; give up after 5 s of silence (simulation s,

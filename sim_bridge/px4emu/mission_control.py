@@ -8,6 +8,11 @@ links where the mission stands:
   :func:`feasibility`), cached per mission_id as PX4's ``mission_result.valid``.
 * MISSION_CURRENT on every change of the mission or its current item and at 1 Hz of simulation
   time (``mavlink_mission.cpp``, on PX4's hrt clock); MISSION_ITEM_REACHED for each reached item.
+  Its mission_state and mission_mode as PX4 v1.17's ``update_mission_state`` fills them in, when
+  the emulated release does (:attr:`.px4_release.Px4Release.mission_state_reported`): the
+  navigator's result of the *previous* check on the message sent at the change itself (PX4's
+  navigator checks a new mission after the MAVLink thread has reported it: NO_MISSION after a
+  first upload), the current check's on every later one.
 """
 
 from __future__ import annotations
@@ -25,6 +30,11 @@ from sim_bridge.px4emu.params import ParamStore
 
 log = logging.getLogger(__name__)
 R = mavlink
+MISSION_STATE_UNKNOWN = 0
+"""MISSION_STATE_UNKNOWN (MAVLink common.xml), what PX4 v1.16 always reports."""
+MISSION_MODE_ACTIVE, MISSION_MODE_SUSPENDED = 1, 2
+"""MISSION_CURRENT.mission_mode: 1 in a mission mode, 2 suspended (common.xml has no enum for
+it; PX4's are mavlink_mission.h's MISSION_MODE)."""
 CURRENT_PERIOD_S = 1.0
 """MISSION_CURRENT period, simulation s (PX4 mavlink_mission.cpp: 1 Hz)."""
 
@@ -39,6 +49,7 @@ class MissionControl:
         params: the vehicle's parameters (MIS_TKO_LAND_REQ).
         outbox: the vehicle's links.
         sysid: the vehicle's MAVLink system id (for log lines).
+        report_state: fill in MISSION_CURRENT's mission_state and mission_mode (PX4 v1.17).
     """
 
     def __init__(
@@ -49,7 +60,12 @@ class MissionControl:
         params: ParamStore,
         outbox: Outbox,
         sysid: int,
+        *,
+        report_state: bool = False,
     ) -> None:
+        self._report_state = report_state
+        self._state = MISSION_STATE_UNKNOWN
+        self._seq_reached = -1  # PX4 mission_result.seq_reached: -1 until an item is reached
         self._mission = mission
         self._flight = flight
         self._airframe = airframe
@@ -87,8 +103,33 @@ class MissionControl:
             self._checked = (mid, why is None)
         return self._checked[1]
 
-    def current_msg(self) -> mavlink.MAVLink_message:
-        """MISSION_CURRENT as it stands."""
+    def _update_state(self, valid: bool) -> None:
+        """PX4 v1.17 ``MavlinkMissionManager::update_mission_state`` (mavlink_mission.cpp):
+        ``valid`` is the navigator's mission_result.valid."""
+        mode = self._flight.mode
+        active = mode in (FlightMode.AUTO_MISSION, FlightMode.AUTO_TAKEOFF, FlightMode.AUTO_LAND)
+        mission_mode = MISSION_MODE_ACTIVE if active else MISSION_MODE_SUSPENDED
+        if not self._mission.items or not valid:
+            self._state = R.MISSION_STATE_NO_MISSION
+        elif self._flight.mission_finished:
+            self._state = R.MISSION_STATE_COMPLETE
+        elif active:
+            self._state = R.MISSION_STATE_ACTIVE
+        elif self._seq_reached >= 0:
+            self._state = R.MISSION_STATE_PAUSED
+        elif self._mission.current < 1:
+            self._state = R.MISSION_STATE_NOT_STARTED
+        self._mission.reported_state = (self._state, mission_mode)
+
+    def _result_valid(self) -> bool:
+        """The last check's result for the mission stored now (PX4's mission_result.valid)."""
+        return self._checked == (self._mission.mission_id, True)
+
+    def current_msg(self, *, valid: bool | None = None) -> mavlink.MAVLink_message:
+        """MISSION_CURRENT as it stands (``valid``: the navigator's result to report, default
+        the last check's for the mission stored now)."""
+        if self._report_state:
+            self._update_state(self._result_valid() if valid is None else valid)
         return self._mission.current_msg(
             active=self._flight.mode is FlightMode.AUTO_MISSION,
             finished=self._flight.mission_finished,
@@ -111,12 +152,16 @@ class MissionControl:
         """A new mission or current item: restart the item, check a new mission at once (PX4
         onMissionUpdate), report it."""
         self._flight.restart_mission_item()
+        was_valid = self._result_valid()  # what the navigator has published so far
+        if self._mission.mission_id != self._checked[0]:
+            self._seq_reached = -1  # a new mission: nothing of it reached yet
         self.check()
-        self._outbox.send_all(self.current_msg())
+        self._outbox.send_all(self.current_msg(valid=was_valid))
 
     def on_item_reached(self, seq: int) -> None:
         """The flight reached item ``seq``: MISSION_ITEM_REACHED, then MISSION_CURRENT."""
         self._outbox.send_all(R.MAVLink_mission_item_reached_message(seq))
+        self._seq_reached = seq
         self._outbox.send_all(self.current_msg())
 
     def tick(self, sim_time: float) -> None:

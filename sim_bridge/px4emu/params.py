@@ -13,6 +13,9 @@ COM_OF_LOSS_T             REAL32  1.0      offboard loss timeout (s)
 COM_OBL_RC_ACT            INT32   0        offboard loss action: 0 Position, 1 Altitude,
                                            2 Stabilized, 3 Return, 4 Land, 5 Hold, 6 Terminate,
                                            7 Disarm (Land and Terminate fall back to Hold)
+NAV_RCL_ACT               INT32   2        RC loss action: 0 none, 1 Hold, 2 Return, 3 Land,
+                                           5 Terminate, 6 Disarm; read on PX4 v1.17 for an
+                                           offboard loss without RC (:mod:`.failsafe`)
 FW_AIRSPD_MIN             REAL32  10.0     minimum airspeed (m/s)
 FW_AIRSPD_TRIM            REAL32  15.0     cruise airspeed (m/s)
 FW_AIRSPD_MAX             REAL32  20.0     maximum airspeed (m/s)
@@ -38,7 +41,8 @@ MAV_TYPE                  INT32   1        MAV_TYPE in HEARTBEAT (1 fixed wing)
 SYS_HITL                  INT32   0        HITL flag; stored only
 MAV_SIGN_CFG              INT32   0        MAVLink signing: 0 unsigned frames accepted,
                                            1 required except on USB, 2 always required
-                                           (PX4 main / v1.17, PR #25284; not in v1.16; the
+                                           (PX4 main, first in v1.18, PR #25284; not in
+                                           v1.16 or v1.17; the
                                            emulator has no USB link, so 1 acts as 2;
                                            :mod:`.signing`)
 SIM_GPS_USED              INT32   10       simulated satellites (PX4 v1.16 sensor_gps_sim
@@ -80,6 +84,7 @@ class ParamSpec:
 PX4_SUBSET: tuple[ParamSpec, ...] = (
     ParamSpec("COM_OF_LOSS_T", REAL32, 1.0, 0.0, 60.0),
     ParamSpec("COM_OBL_RC_ACT", INT32, 0, 0, 7),
+    ParamSpec("NAV_RCL_ACT", INT32, 2, 0, 6),
     ParamSpec("FW_AIRSPD_MIN", REAL32, px4.FW_AIRSPD_MIN, 0.5, 40.0),
     ParamSpec("FW_AIRSPD_TRIM", REAL32, px4.FW_AIRSPD_TRIM, 0.5, 40.0),
     ParamSpec("FW_AIRSPD_MAX", REAL32, px4.FW_AIRSPD_MAX, 0.5, 40.0),

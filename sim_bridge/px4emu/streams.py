@@ -49,6 +49,7 @@ class TelemetryStreams:
         commander: armed, home, the heartbeat.
         flight: the attitude setpoint it flies.
         mission_control: MISSION_CURRENT.
+        flight_sw_version: AUTOPILOT_VERSION's (the emulated release's, :mod:`.px4_release`).
     """
 
     def __init__(
@@ -64,8 +65,10 @@ class TelemetryStreams:
         commander: Commander,
         flight: FlightController,
         mission_control: MissionControl,
+        flight_sw_version: int = telemetry.FLIGHT_SW_VERSION,
     ) -> None:
         self._links = links
+        self._flight_sw_version = flight_sw_version
         self._schedulers = {
             "api": telemetry.StreamScheduler(onboard=True),
             "gcs": telemetry.StreamScheduler(onboard=False, default_scale=gcs_scale),
@@ -146,7 +149,7 @@ class TelemetryStreams:
     def send_once(self, msg_id: int, link: MavlinkLink) -> None:
         """Answer REQUEST_MESSAGE for ``msg_id`` on ``link`` (HEARTBEAT: on every link)."""
         if msg_id == R.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            link.send(telemetry.autopilot_version(self._sysid))
+            link.send(telemetry.autopilot_version(self._sysid, self._flight_sw_version))
         elif msg_id == R.MAVLINK_MSG_ID_HEARTBEAT:
             self._commander.heartbeat.send()
         elif msg_id == R.MAVLINK_MSG_ID_MISSION_CURRENT:

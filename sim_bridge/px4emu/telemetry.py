@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge.px4emu.offboard import euler_deg_to_quaternion
+from sim_bridge.px4emu.px4_release import RELEASES
 
 M = mavlink
 #: stream name → (message id, onboard-mode rate Hz, normal-mode rate Hz)
@@ -107,19 +108,22 @@ CAPABILITIES = (
 )
 """PX4 v1.16 SITL's 0xe8ff (mavlink_main.cpp get_capabilities) without FTP (0x20): the emulator
 has no MAVLink FTP server, and a client that saw the bit would try to use it."""
-FLIGHT_SW_VERSION = (1 << 24) | (16 << 16) | (0 << 8) | 255
-"""0x011000FF: "v1.16.0 release", packed as PX4's src/lib/version/version.h (0xAABBCCTT), the
-version this emulator is held to (docs/conformance.md)."""
+FLIGHT_SW_VERSION = RELEASES["1.16"].flight_sw_version
+"""0x011000FF: "v1.16.0 release", packed as PX4's src/lib/version/version.h (0xAABBCCTT); each
+release's is in :mod:`.px4_release`."""
 
 
-def autopilot_version(sysid: int) -> mavlink.MAVLink_autopilot_version_message:
-    """AUTOPILOT_VERSION as PX4 SITL sends it (capabilities, version; uid from the sysid).
+def autopilot_version(
+    sysid: int, flight_sw_version: int = FLIGHT_SW_VERSION
+) -> mavlink.MAVLink_autopilot_version_message:
+    """AUTOPILOT_VERSION as PX4 SITL sends it (capabilities, the emulated release's version
+    :attr:`.px4_release.Px4Release.flight_sw_version`; uid from the sysid).
 
     vendor_id and product_id are 0, as PX4 v1.16 SITL reports them (measured,
     docs/conformance.md: a SITL board has no USB ids; 0x26AC/0x0011 are a Pixhawk's)."""
     return M.MAVLink_autopilot_version_message(
         capabilities=CAPABILITIES,
-        flight_sw_version=FLIGHT_SW_VERSION,
+        flight_sw_version=flight_sw_version,
         middleware_sw_version=0,
         os_sw_version=0,
         board_version=0,

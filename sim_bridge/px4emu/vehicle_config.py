@@ -16,6 +16,7 @@ from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, GCS_PORT
 from common.signing import SigningKey
 from sim_bridge.model_spec import DYNAMICS, ModelSpec, build_model
 from sim_bridge.px4emu.geo import GeoOrigin
+from sim_bridge.px4emu.px4_release import DEFAULT_LINE, release
 from sim_bridge.vehicle import Vehicle
 
 GCS_STREAMS = ("px4", "wall", "off")
@@ -50,6 +51,7 @@ class VehicleConfig:
         signing_key: the MAVLink 2 signing key the vehicle starts with (None: signing off
             until a SETUP_SIGNING; :mod:`.signing`). Never printed (``repr`` hides it).
         gcs_streams: the GCS link's default streams, one of :data:`GCS_STREAMS`.
+        px4_version: the PX4 release emulated ("1.16", "1.17": :mod:`.px4_release`).
     """
 
     instance: int = 0
@@ -72,8 +74,10 @@ class VehicleConfig:
     model: ModelSpec | None = None
     log_dir: str | None = None
     signing_key: SigningKey | None = field(default=None, repr=False)
+    px4_version: str = DEFAULT_LINE
 
     def __post_init__(self) -> None:
+        release(self.px4_version)  # a release the emulator knows, or ValueError
         if self.model is not None and self.model.dynamics != self.dynamics:
             raise ValueError(
                 f"model.dynamics {self.model.dynamics!r} != dynamics {self.dynamics!r}"

@@ -63,6 +63,7 @@ from sim_bridge.px4emu.mission_control import MissionControl
 from sim_bridge.px4emu.offboard import OffboardMonitor
 from sim_bridge.px4emu.outbox import Outbox
 from sim_bridge.px4emu.params import ParamStore
+from sim_bridge.px4emu.px4_release import release
 from sim_bridge.px4emu.receiver import Receiver
 from sim_bridge.px4emu.recorder import FlightRecorder
 from sim_bridge.px4emu.signing import LinkSigning
@@ -114,7 +115,10 @@ class EmulatedVehicle:
         )
         self.recorder = recorder = FlightRecorder(logger, sysid)
         self.outbox = outbox = Outbox(self.links, clock, recorder)
-        self.mission = mission = MissionManager(sysid, on_mission_changed=self._mission_changed)
+        self.release = rel = release(cfg.px4_version)  # what differs per PX4 release
+        self.mission = mission = MissionManager(
+            sysid, on_mission_changed=self._mission_changed, int_mode=rel.mission_request_int_first
+        )
         self.offboard = offboard = OffboardMonitor()
         model, trim = make_model(cfg)
         home = (cfg.home[0], cfg.home[1], 0.0)
@@ -130,7 +134,9 @@ class EmulatedVehicle:
         rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, cfg.instance]))
         self.airframe = air = Airframe(model, rng, home=home, heading=cfg.home_heading, sysid=sysid)
         self.fence = fence = FenceMonitor(geo, (home[0], home[1]))
-        self.mission_control = mc = MissionControl(mission, flight, air, params, outbox, sysid)
+        self.mission_control = mc = MissionControl(
+            mission, flight, air, params, outbox, sysid, report_state=rel.mission_state_reported
+        )
         self.commander = commander = Commander(
             sysid=sysid,
             params=params,
@@ -153,6 +159,7 @@ class EmulatedVehicle:
             params=params,
             clock=clock,
             outbox=outbox,
+            offboard_loss_no_rc=rel.offboard_loss_no_rc,
         )
         self.telemetry = telemetry = TelemetryStreams(
             self.links,
@@ -165,6 +172,7 @@ class EmulatedVehicle:
             commander=commander,
             flight=flight,
             mission_control=mc,
+            flight_sw_version=rel.flight_sw_version,
         )
         self.logs = logs = LogService(cfg.log_dir, {n: lk.send for n, lk in self.links.items()})
         self.commands = commands = CommandHandler(

@@ -128,13 +128,22 @@ DIFF_SPEED_FACTOR = float(os.environ.get("EVADE_CONFORMANCE_K", "5"))
 """K of every autopilot in the differential suite (PX4 SIH lockstep; ~65 s of cases at K = 5)."""
 PX4_LINES = ("1.16", "1.17")
 """The PX4 releases the suite runs against (harness.autopilots.locate.KNOWN_VERSIONS)."""
-AUTOPILOTS = ("emulator", *(f"px4-{v}" for v in PX4_LINES))
-"""The differential suite's autopilots in turn: the emulator, then one real PX4 per line."""
+EMULATED = {"emulator": "1.16", "emulator-1.17": "1.17"}
+"""The emulator's autopilots → the PX4 release each emulates (``python -m sim_bridge
+--px4-version``, sim_bridge/px4emu/px4_release.py); "emulator" is v1.16, the default."""
+AUTOPILOTS = (*EMULATED, *(f"px4-{v}" for v in PX4_LINES))
+"""The differential suite's autopilots in turn: the emulator as each release, then one real PX4
+per line."""
 
 
 def px4_line_of(name: str) -> str | None:
     """``"1.17"`` for the autopilot ``"px4-1.17"``; None for the emulator."""
     return name.removeprefix("px4-") if name.startswith("px4-") else None
+
+
+def line_held_to(name: str) -> str:
+    """The PX4 line whose recorded observations the autopilot ``name`` is checked against."""
+    return px4_line_of(name) or EMULATED[name]
 
 
 class DiffResults:
@@ -186,14 +195,18 @@ def _env(name: str, value: str) -> Iterator[None]:
             os.environ[name] = old
 
 
-def _start_diff_emulator() -> tuple[Autopilot, EmulatorProcess]:
+def _start_diff_emulator(name: str) -> tuple[Autopilot, EmulatorProcess]:
+    from sim_bridge.px4emu.px4_release import release
+
+    rel = release(EMULATED[name])
     # the emulator reads PX4_SIM_SPEED_FACTOR as PX4's rcS does (link-loss timeouts × K)
     with _env("PX4_SIM_SPEED_FACTOR", f"{DIFF_SPEED_FACTOR:g}"):
-        proc, base = start_emulator(speed_factor=DIFF_SPEED_FACTOR)
-    from sim_bridge.px4emu.telemetry import FLIGHT_SW_VERSION
-
-    info = {"what": "sim_bridge.px4emu (kinematic)", "flight_sw_version": hex(FLIGHT_SW_VERSION)}
-    return Autopilot("emulator", 1, base, base + 60, DIFF_SPEED_FACTOR, info), proc
+        proc, base = start_emulator(speed_factor=DIFF_SPEED_FACTOR, px4_version=rel.line)
+    info = {
+        "what": f"sim_bridge.px4emu (kinematic) emulating {rel.name}",
+        "flight_sw_version": hex(rel.flight_sw_version),
+    }
+    return Autopilot(name, 1, base, base + 60, DIFF_SPEED_FACTOR, info), proc
 
 
 @pytest.fixture(scope="module", params=AUTOPILOTS)  # PX4 gone before other modules
@@ -207,7 +220,7 @@ def diff_ap(
     t0 = time.monotonic()
     line = px4_line_of(request.param)
     if line is None:
-        ap, proc = _start_diff_emulator()
+        ap, proc = _start_diff_emulator(request.param)
         stop = proc.stop
     else:
         from harness.autopilots.sitl import Px4Sitl, Px4SitlConfig

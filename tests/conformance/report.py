@@ -6,11 +6,13 @@ to a JSON file, then writes the table; ``--json PATH`` builds the table from an 
 JSON instead. ``--update-expected`` also stores each PX4 line's observations as the suite's
 expectations (``tests/conformance/px4_v1_16.json``, ``px4_v1_17.json``).
 
-Each row: behaviour | PX4 v1.16 | PX4 v1.17 | emulated | emulated = v1.16? | v1.17 = v1.16? |
-PX4 v1.16 source. "emulated = v1.16?" is ``yes``, ``yes — fixed in <commit>`` (a commit whose
-message carries ``[conformance: <key>, …]``), or ``no — intentional: <reason>``; "v1.17 =
-v1.16?" is ``same`` or ``differs — <the PX4 change>`` (``Behaviour.changed``). Anything else is
-unexplained and the command exits 1.
+Each row: behaviour | PX4 v1.16 | PX4 v1.17 | emulated | emulated = v1.16? | emulated as v1.17 =
+v1.17? | v1.17 = v1.16? | PX4 v1.16 source. "emulated = v1.16?" is ``yes``, ``yes — fixed in
+<commit>`` (a commit whose message carries ``[conformance: <key>, …]``), or ``no — intentional:
+<reason>``; "emulated as v1.17" is the emulator run with ``--px4-version 1.17``
+(sim_bridge/px4emu/px4_release.py), ``yes`` or ``no — intentional``; "v1.17 = v1.16?" is
+``same`` or ``differs — <the PX4 change>`` (``Behaviour.changed``). Anything else is unexplained
+and the command exits 1.
 """
 
 from __future__ import annotations
@@ -91,10 +93,11 @@ def build_table(data: dict) -> tuple[str, int]:
     PX4 v1.16 without a reason, PX4 v1.17 against v1.16 without a PX4 change named)."""
     obs = data.get("observations", {})
     old, new, emu = obs.get("px4-1.16", {}), obs.get("px4-1.17", {}), obs.get("emulator", {})
+    emu17 = obs.get("emulator-1.17", {})
     aps = data.get("autopilots", {})
     fixed = fixed_commits()
     rows: list[str] = []
-    unexplained = same_n = fixed_n = intent_n = changed_n = 0
+    unexplained = same_n = fixed_n = intent_n = changed_n = same17_n = intent17_n = 0
     for b in BEHAVIOURS:
         if b.key not in old and b.key not in new and b.key not in emu:
             continue
@@ -112,6 +115,20 @@ def build_table(data: dict) -> tuple[str, int]:
         else:
             unexplained += 1
             same = "**NO — unexplained**"
+        e17 = emu17.get(b.key)
+        if not emu17:
+            same17 = "not run"
+        elif b.key not in new:
+            same17 = "not run on PX4 v1.17"
+        elif e17 == p17:
+            same17_n += 1
+            same17 = "yes"
+        elif b.intentional:
+            intent17_n += 1
+            same17 = "no — intentional (as emulated v1.16)"
+        else:
+            unexplained += 1
+            same17 = "**NO — unexplained**"
         change = b.changed.get("1.17")
         if b.key not in new or b.key not in old:
             v17 = "not run on both"
@@ -126,10 +143,10 @@ def build_table(data: dict) -> tuple[str, int]:
             unexplained += 1
             v17 = "**differs — unexplained**"
         rows.append(
-            f"| {b.title} (`{b.key}`) | {_cell(p)} | {_cell(p17)} | {_cell(e)} | {same} | {v17} "
-            f"| {b.source} |"
+            f"| {b.title} (`{b.key}`) | {_cell(p)} | {_cell(p17)} | {_cell(e)} | {same} "
+            f"| {_cell(e17)} | {same17} | {v17} | {b.source} |"
         )
-    e_info = aps.get("emulator", {})
+    e_info, e17_info = aps.get("emulator", {}), aps.get("emulator-1.17", {})
     k = data.get("k")
     head = [
         "# The emulator against PX4 v1.16 and v1.17 — differential conformance",
@@ -137,21 +154,24 @@ def build_table(data: dict) -> tuple[str, int]:
         "Written by `python -m tests.conformance.report` from a run of "
         "`tests/conformance/test_differential.py`: every behaviour below was probed, with the "
         "same raw-MAVLink client, on a real PX4 v1.16 SITL, a real PX4 v1.17 SITL and the "
-        "emulated PX4 (`sim_bridge/px4emu`, which emulates v1.16), all started by the suite at "
-        "the same speed factor. Do not edit by hand.",
+        "emulated PX4 (`sim_bridge/px4emu`) as each release (`--px4-version 1.16`, the default, "
+        "and `1.17`: what differs is one table, `sim_bridge/px4emu/px4_release.py`), all "
+        "started by the suite at the same speed factor. Do not edit by hand.",
         "",
         f"* date: {data.get('date') or dt.date.today().isoformat()}",
         f"* PX4 v1.16: {_line_info(aps, 'px4-1.16')}",
         f"* PX4 v1.17: {_line_info(aps, 'px4-1.17')}",
         f"* emulator: {data.get('emulator_version', _emulator_version())}, reports "
         f"flight_sw_version {e_info.get('flight_sw_version', '?')}; boot "
-        f"{e_info.get('boot_s', '?')} s, cases {e_info.get('cases_s', '?')} s wall",
+        f"{e_info.get('boot_s', '?')} s, cases {e_info.get('cases_s', '?')} s wall; as v1.17 "
+        f"it reports {e17_info.get('flight_sw_version', '?')}",
         f"* speed factor K = {k} for all three (PX4_SIM_SPEED_FACTOR; PX4's rcS then sets "
         f"COM_OF_LOSS_T = K s, COM_DL_LOSS_T = 10 K s)",
         f"* {len(rows)} behaviours. Emulator against PX4 v1.16: {same_n} the same ({fixed_n} of "
         f"them after a fix in the emulator), {intent_n} intentional differences. PX4 v1.17 "
         f"against v1.16: {len(rows) - changed_n} the same, {changed_n} different, each with "
-        f"the PX4 change behind it. {unexplained} unexplained.",
+        f"the PX4 change behind it. Emulator as v1.17 against PX4 v1.17: {same17_n} the same, "
+        f"{intent17_n} intentional differences. {unexplained} unexplained.",
         "",
         "Observations are what the probe saw (ACK results in order, modes, STATUSTEXTs, types, "
         "rates binned to PX4's configured rates); timings are checked against PX4's constants "
@@ -163,9 +183,9 @@ def build_table(data: dict) -> tuple[str, int]:
         'v1.17"); without it a runway takeoff soon after boot dives on v1.17 '
         "(`tests/test_px4_takeoff.py`).",
         "",
-        "| behaviour | PX4 v1.16 | PX4 v1.17 | emulated | emulated = v1.16? | v1.17 = v1.16? "
-        "| PX4 v1.16 source |",
-        "|---|---|---|---|---|---|---|",
+        "| behaviour | PX4 v1.16 | PX4 v1.17 | emulated | emulated = v1.16? | emulated as v1.17 "
+        "| emulated as v1.17 = v1.17? | v1.17 = v1.16? | PX4 v1.16 source |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     return "\n".join(head + rows) + "\n", unexplained
 

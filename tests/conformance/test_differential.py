@@ -5,8 +5,9 @@ Each case runs one probe against the emulator, a real PX4 v1.16 and a real PX4 v
 airplane, ``diff_ap`` in conftest), records the observation (``diff_results``: JSON for
 ``python -m tests.conformance.report``, which writes ``docs/conformance.md``) and checks it
 against that line's observation as recorded in ``px4_v1_16.json`` / ``px4_v1_17.json``
-(refreshed from a run with ``report --update-expected``); the emulator is checked against
-v1.16's (the release it emulates, ``harness.flight.provision.EMULATED_PX4_VERSION``). A
+(refreshed from a run with ``report --update-expected``); the emulator runs once as each release
+it emulates (``--px4-version``, sim_bridge/px4emu/px4_release.py) and is checked against that
+release's observations. A
 behaviour the emulator differs in on purpose carries its reason (``Behaviour.intentional``) and
 is recorded, not checked, on the emulator. Where v1.17's recorded observation differs from
 v1.16's, the behaviour names the PX4 change behind it (``Behaviour.changed``), which
@@ -21,11 +22,9 @@ from pathlib import Path
 import pytest
 
 from tests.conformance.behaviours import BEHAVIOURS, Autopilot, Behaviour
-from tests.conformance.conftest import PX4_LINES, DiffResults, px4_line_of
+from tests.conformance.conftest import PX4_LINES, DiffResults, line_held_to, px4_line_of
 
 HERE = Path(__file__).parent
-EMULATED_LINE = "1.16"
-"""The PX4 line the emulator is held to."""
 
 
 def expected_path(line: str) -> Path:
@@ -55,7 +54,8 @@ def test_behaviour(diff_ap: Autopilot, b: Behaviour, diff_results: DiffResults) 
     ):
         pytest.skip("the takeoff failed: no flight case can run")
     line = px4_line_of(diff_ap.name)
-    expected = EXPECTED[line or EMULATED_LINE]
+    held_to = line_held_to(diff_ap.name)  # the emulator: the release it emulates
+    expected = EXPECTED[held_to]
     obs = _normal(b.probe(diff_ap))
     # PX4's arming checks flap for a moment under SIH at K = 5 on a loaded machine (seen in CI
     # on v1.16: arm TEMPORARILY_REJECTED with a "... module down" STATUSTEXT): a PX4 probe that
@@ -71,7 +71,7 @@ def test_behaviour(diff_ap: Autopilot, b: Behaviour, diff_results: DiffResults) 
         obs = _normal(b.probe(diff_ap))
     diff_results.record(diff_ap.name, b.key, obs)
     if b.key not in expected:
-        pytest.skip(f"no PX4 v{line or EMULATED_LINE} observation recorded for {b.key} yet")
+        pytest.skip(f"no PX4 v{held_to} observation recorded for {b.key} yet")
     if line is None and b.intentional:
         return
     assert obs == expected[b.key], f"{diff_ap.name}: {b.title}"

@@ -243,3 +243,16 @@ def test_the_scenarios_experiment_pairs_learned_and_baselines_on_the_test_entrie
     assert "learned vs to-goal" in tables["scenarios-paired"]
     assert "| two_enemies | learned |" in tables["scenarios-results"]
     assert scenario_figure(snap, tmp_path / "s.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_a_policy_object_on_the_compiled_flight_agrees_with_the_python_flight(variant):
+    """A user policy's world loop flies each period compiled (one enemy) or in Python (two):
+    the same episodes as a built-in's Python world loop."""
+    from agent.policies import ToGoalPolicy
+
+    cfg = VARIANTS[variant]
+    obj = WorldRunner(cfg, spawn_streams(5)).batch(8, ToGoalPolicy(), None, None, False)
+    name = WorldRunner(cfg, spawn_streams(5)).batch(8, "to-goal", None, None, False)
+    assert obj.ret.tolist() == name.ret.tolist()
+    assert obj.sim_time.tolist() == name.sim_time.tolist()

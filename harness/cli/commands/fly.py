@@ -101,7 +101,8 @@ def register(sub: Subparsers) -> None:
         default=None,
         metavar="V",
         help="--start-px4: the PX4 release line, 1.16 or 1.17, picked among the builds found "
-        "(default: EVADE_PX4_VERSION, else as --px4-dir says; harness/autopilots/locate.py)",
+        "(default: EVADE_PX4_VERSION, else as --px4-dir says; harness/autopilots/locate.py); "
+        "--start-sim: the release the emulator emulates (default: link.sim_px4_version, 1.16)",
     )
     p.add_argument(
         "--simulator",
@@ -306,8 +307,19 @@ def run(args: argparse.Namespace) -> int:
 
     if args.start_sim and args.start_px4:
         raise CliError("--start-sim and --start-px4 exclude each other")
-    if args.px4_version is not None and not args.start_px4:
-        raise CliError("--px4-version picks the PX4 SITL build of --start-px4")
+    if args.px4_version is not None and not (args.start_px4 or args.start_sim):
+        raise CliError(
+            "--px4-version picks the PX4 SITL build of --start-px4 or the release --start-sim "
+            "emulates"
+        )
+    if args.px4_version is not None and args.start_sim:
+        from sim_bridge.px4emu.px4_release import release
+
+        try:
+            line = release(args.px4_version).line
+        except ValueError as exc:
+            raise CliError(f"--px4-version: {exc}") from None
+        cfg = cfg.model_copy(update={"link": cfg.link.model_copy(update={"sim_px4_version": line})})
     if args.pairs > 1 and not args.start_sim:
         raise CliError(
             "--pairs P > 1 needs --start-sim (each pair's emulated PX4s get their own port block)"

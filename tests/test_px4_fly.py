@@ -1,10 +1,11 @@
-"""Episodes through real PX4 v1.16 SITL: ``evade fly --start-px4`` end to end.
+"""Episodes through real PX4 SITL, v1.16 and v1.17: ``evade fly --start-px4`` end to end.
 
 Two PX4 instances (``INSTANCE_BASE``, ``INSTANCE_BASE + 1``) boot with airframe 1033 and evade's
 JSBSim aircraft (``python -m sim_bridge --px4``), each at rest on its catapult launcher; the
 ground station arms, commands a takeoff (PX4 fires the catapult by running the motor up and
 flies the climb-out), uploads the loiter missions and flies a fixed-rule episode through PX4's
-offboard API. Skips without a PX4 build, fails instead under ``CI=true``.
+offboard API (v1.17 after the ground station's TECS reset in MANUAL, groundstation/px4_lines.py).
+Skips without a PX4 build, fails instead under ``CI=true``.
 """
 
 from __future__ import annotations
@@ -18,13 +19,16 @@ import pytest
 import yaml
 
 from harness.cli.main import main
-from tests.px4_helpers import instance_or_skip, px4_build_or_skip
+from tests.px4_helpers import PX4_VERSIONS, instance_or_skip, px4_build_or_skip
 
 pytestmark = [pytest.mark.network, pytest.mark.process, pytest.mark.px4]  # tiers: tests/conftest.py
 
 
-def test_fly_start_px4_records_px4_and_keeps_ulogs(tmp_path: Path, capsys) -> None:
-    px4_build_or_skip()
+@pytest.mark.parametrize("version", PX4_VERSIONS)
+def test_fly_start_px4_records_px4_and_keeps_ulogs(
+    tmp_path: Path, capsys, request: pytest.FixtureRequest, version: str
+) -> None:
+    build = px4_build_or_skip(request, version=version)
     i = instance_or_skip(0)
     instance_or_skip(1)
     cfg = {
@@ -40,10 +44,11 @@ def test_fly_start_px4_records_px4_and_keeps_ulogs(tmp_path: Path, capsys) -> No
     path.write_text(yaml.safe_dump(cfg))
     store = tmp_path / "s.sqlite"
     rc = main(["fly", "--config", str(path), "--start-px4", "--policy", "fixed-rule",
-               "--episodes", "3", "--tolerate", "2", "--store", str(store)])  # fmt: skip
+               "--episodes", "3", "--tolerate", "2", "--store", str(store),
+               "--px4-version", version])  # fmt: skip
     out = capsys.readouterr().out
     assert rc == 0, out
-    assert "PX4 SITL v1.16.0" in out
+    assert f"PX4 SITL {build.version_hint}" in out and build.version_hint == f"v{version}.0"
     with sqlite3.connect(store) as db:
         ((run_id, autopilot, status, summary),) = db.execute(
             "SELECT run_id, autopilot, status, summary FROM runs"
@@ -51,7 +56,7 @@ def test_fly_start_px4_records_px4_and_keeps_ulogs(tmp_path: Path, capsys) -> No
         endings = [r[0] for r in db.execute("SELECT ending FROM episodes")]
     ap = json.loads(autopilot)
     assert status == "done"
-    assert ap["kind"] == "px4_sitl" and ap["version"] == "v1.16.0"
+    assert ap["kind"] == "px4_sitl" and ap["version"] == f"v{version}.0"
     assert ap["instances"] == [i, i + 1]
     assert len(endings) == 3
     s = json.loads(summary)

@@ -10,7 +10,7 @@ from enum import StrEnum
 import numpy as np
 
 from agent.episode import EpisodeStats
-from agent.mdp import Scenario, sample_entry
+from agent.mdp import Scenario, sample_entry, sample_entry_e2
 from groundstation.link_types import LinkError
 
 
@@ -101,7 +101,12 @@ def draw_entry(rng: np.random.Generator, scenario: Scenario, entry: str) -> tupl
     would: ``matched``: :func:`agent.mdp.sample_entry`'s (fx, fy, f_heading, ex, ey,
     e_heading, e_speed), m / deg / m/s; ``loiter``: two uniforms on [0, 1) (departure delay,
     enemy speed). Drawing episode k's entry up front (k-th draw of one stream) gives episode k
-    the same start whichever vehicle pair flies it (``evade fly --pairs``)."""
+    the same start whichever vehicle pair flies it (``evade fly --pairs``). With two enemies
+    (``scenario.n_enemies`` 2, matched entries only) e2's :func:`agent.mdp.sample_entry_e2`
+    (x, y, heading, speed) follows, drawn after f's and e's as in-process: 11 values."""
     if entry == "matched":
-        return tuple(float(v) for v in sample_entry(rng, scenario))
+        out = tuple(float(v) for v in sample_entry(rng, scenario))
+        if scenario.n_enemies > 1:
+            out += tuple(float(v) for v in sample_entry_e2(rng, scenario))
+        return out
     return (float(rng.random()), float(rng.random()))

@@ -20,12 +20,14 @@ from groundstation.vehicle_link import VehicleLink
 
 
 class LinkWatch:
-    """Waits on f's autopilot clock that raise every link failure of f and e."""
+    """Waits on f's autopilot clock that raise every link failure of every vehicle."""
 
     f: VehicleLink
     e: VehicleLink
+    links: list[VehicleLink]  # every vehicle: f, e, then the enemies after e
     stream_f: SetpointStream
     stream_e: SetpointStream
+    streams: list[SetpointStream]  # every vehicle's setpoint stream, in the order of links
     settings: StationSettings
     observer: Callable[[str, Any], None] | None
     _reboots: dict[int, int]
@@ -35,22 +37,22 @@ class LinkWatch:
 
     def acknowledge_reboots(self) -> None:
         """Accept the reboots seen so far (after a recovery has set the vehicles up again)."""
-        for link in (self.f, self.e):
+        for link in self.links:
             self._reboots[id(link)] = link.reboots
             link.check.reset()  # the state history before the recovery no longer matters
 
     def _check_links(self) -> None:
         """Raise what went wrong on either link: a failed telemetry task or setpoint stream, a
         reboot, an impossible state, silence. Called at every wait, so nothing is lost."""
-        for link in (self.f, self.e):
+        for link in self.links:
             link.raise_failure()
-        for stream in (self.stream_f, self.stream_e):
+        for stream in self.streams:
             if stream.error is not None:
                 err, stream.error = stream.error, None
                 raise LinkLostError(
                     f"{stream.link.where()}: setpoint stream failed: {type(err).__name__}: {err}"
                 ) from err
-        for link in (self.f, self.e):
+        for link in self.links:
             if link.reboots != self._reboots.get(id(link), 0):
                 self._reboots[id(link)] = link.reboots
                 raise LinkLostError(f"{link.where()}: the autopilot rebooted (its clock restarted)")
@@ -93,3 +95,31 @@ class LinkWatch:
                         )
         except TimeoutError:
             raise PhaseTimeoutError(f"{what}: not done after {wall:.0f} s wall time") from None
+
+    MISSION_GRACE_S = 15.0
+    """Autopilot s a vehicle may spend outside AUTO.MISSION after MISSION_START was accepted."""
+
+    def _mission_watch(self) -> Callable[[], None]:
+        """Fail fast when an autopilot accepted MISSION_START but does not fly the mission.
+
+        PX4 v1.16 acknowledges the mode change, then its navigator may refuse the mission (e.g.
+        "Landing waypoint/pattern required" with MIS_TKO_LAND_REQ 2) and hold instead; waiting
+        for the loiter circle would cost the whole phase timeout.
+        """
+        since: dict[int, float] = {}
+
+        def watch() -> None:
+            for link in self.links:
+                t = link.tel.time or 0.0
+                if link.tel.mode == "MISSION":
+                    since.pop(id(link), None)
+                    continue
+                t0 = since.setdefault(id(link), t)
+                if t - t0 > self.MISSION_GRACE_S:
+                    raise PhaseTimeoutError(
+                        f"{link.where()}: in {link.tel.mode}, not AUTO.MISSION, "
+                        f"{t - t0:.0f} s after MISSION_START (did the autopilot refuse the "
+                        "mission? PX4: MIS_TKO_LAND_REQ must be 0 for loiter-only missions)"
+                    )
+
+        return watch

@@ -35,21 +35,21 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from agent.episode import EpisodeAgent, EpisodeStats
-from agent.mdp import Ending, Scenario, bearing, check_ending
+from agent.mdp import Ending, Scenario, bearing
 from agent.user_policy import PolicyFaultError
 from common.types import DesiredAttitude, VehicleState
+from groundstation.enemies import Enemies, e2_loiter
 from groundstation.entry_route import EntryRoute
 from groundstation.episode_types import (
     EntryError,
     FailsafeError,
     LinkLostError,
     Phase,
-    PhaseTimeoutError,
     StationSettings,
     Transition,
     WireEpisode,
@@ -58,13 +58,14 @@ from groundstation.episode_types import (
 from groundstation.freshness import Freshness
 from groundstation.guidance import GuidanceParams
 from groundstation.link_types import LinkError
-from groundstation.link_watch import LinkWatch
 from groundstation.translator import SetpointStream
 from groundstation.vehicle_link import VehicleLink
 
 
-class GroundStation(LinkWatch):
-    """Flies episodes with f and e through their links (its waits: :class:`LinkWatch`)."""
+class GroundStation(Enemies):
+    """Flies episodes with f and e (and ``enemies``: e2, …) through their links (its waits:
+    :class:`~groundstation.link_watch.LinkWatch`, its enemies after e:
+    :class:`~groundstation.enemies.Enemies`)."""
 
     def __init__(
         self,
@@ -78,7 +79,13 @@ class GroundStation(LinkWatch):
         rng: np.random.Generator,
         log: Callable[[Transition], None] | None = None,
         observer: Callable[[str, GroundStation], None] | None = None,
+        enemies: Sequence[VehicleLink] = (),
     ) -> None:
+        if len(enemies) + 1 != scenario.n_enemies:
+            raise ValueError(
+                f"the scenario has {scenario.n_enemies} enemies, the station got "
+                f"{len(enemies) + 1} enemy links"
+            )
         self.s, self.f, self.e, self.settings, self.rng = scenario, f, e, settings, rng
         # live views (harness/flight/live_view.py): called in the loop with "phase" after each
         # transition and "sample" on each of f's telemetry samples; must return at once
@@ -86,6 +93,17 @@ class GroundStation(LinkWatch):
         self.agent: EpisodeAgent | None = None  # the episode's decision module (observers read)
         self.stream_f = SetpointStream(f, guidance_f, settings.setpoint_rate)
         self.stream_e = SetpointStream(e, guidance_e, settings.setpoint_rate)
+        self.es = [e, *enemies]
+        self.links = [f, *self.es]  # every vehicle, f first
+        self.streams_e = [self.stream_e] + [
+            SetpointStream(link, guidance_e, settings.setpoint_rate) for link in enemies
+        ]
+        self.streams = [self.stream_f, *self.streams_e]
+        self.loiters = {id(f): (scenario.loiter_f_x, scenario.loiter_f_y)}
+        self.loiters[id(e)] = (scenario.loiter_e_x, scenario.loiter_e_y)
+        for link in enemies:  # e2: its North loiter until an entry from the South moves it
+            self.loiters[id(link)] = e2_loiter(scenario, True)
+        self.des_e: list[DesiredAttitude] = []
         self.log = log
         self.transitions: list[Transition] = []
 
@@ -93,10 +111,13 @@ class GroundStation(LinkWatch):
         self._routes: dict[int, EntryRoute] = {}  # matched entries: each UAV's way in
         self._drawn: dict[int, tuple[float, float]] = {}  # matched entries: drawn start (x, y)
         top = max(scenario.speed_max, scenario.enemy_speed_max, scenario.f_speed)
-        for link in (f, e):  # what "impossible" means: 3 × the fastest airspeed flown
+        for link in self.links:  # what "impossible" means: 3 × the fastest airspeed flown
             link.check.configure(max_airspeed=top, speed_factor=settings.speed_factor)
         self._episode: WireEpisode | None = None
         self.fresh = Freshness(scenario, settings.max_picture_age)  # can the ending be told?
+        self.freshes = [self.fresh] + [
+            Freshness(scenario, settings.max_picture_age) for _ in enemies
+        ]
         self._next_entry: tuple[float, ...] | None = None
 
     # -- helpers -----------------------------------------------------------------------------
@@ -119,10 +140,8 @@ class GroundStation(LinkWatch):
         return abs(math.hypot(st.x - cx, st.y - cy) - r) <= self.settings.loiter_tolerance * r
 
     def _both_on_circles(self) -> bool:
-        s = self.s
-        return self._on_circle(self.f, s.loiter_f_x, s.loiter_f_y) and self._on_circle(
-            self.e, s.loiter_e_x, s.loiter_e_y
-        )
+        """Every vehicle on its loiter circle (f and e: the paper's two)."""
+        return all(self._on_circle(link, *self.loiters[id(link)]) for link in self.links)
 
     def _entered(self, link: VehicleLink) -> bool:
         """Inside the region — through its entry gate when the entry is matched."""
@@ -144,15 +163,16 @@ class GroundStation(LinkWatch):
         """Loiter missions uploaded, both armed, in the air and in AUTO.MISSION on circles."""
         self._enter(Phase.SETUP)
         s = self.s
-        for link in (self.f, self.e):
+        for link in self.links:
             await link.set_rates(self.settings.telemetry_rate)
             await link.wait_telemetry(30.0)
             # what came before the picture was complete (an estimator still converging, a
             # vehicle just restarted) is the baseline, not a jump; the check logged it
             link.check.take_violation()
-        await self.f.upload_loiter(s.loiter_f_x, s.loiter_f_y, s.height, s.loiter_radius)
-        await self.e.upload_loiter(s.loiter_e_x, s.loiter_e_y, s.height, s.loiter_radius)
-        for link in (self.f, self.e):
+        for link in self.links:
+            x, y = self.loiters[id(link)]
+            await link.upload_loiter(x, y, s.height, s.loiter_radius)
+        for link in self.links:
             if not link.tel.armed and not link.tel.in_air:
                 # what this PX4 line needs before a takeoff (v1.17: a TECS reset in MANUAL;
                 # groundstation/px4_lines.py), the same call for every line
@@ -179,42 +199,14 @@ class GroundStation(LinkWatch):
         await self.return_to_loiter()
 
     async def return_to_loiter(self) -> None:
-        """Both to AUTO.MISSION and onto their loiter circles."""
-        for link in (self.f, self.e):
+        """Every vehicle to AUTO.MISSION and onto its loiter circle."""
+        for link in self.links:
             if link.tel.mode != "MISSION":
                 await link.start_mission()
         self._enter(Phase.RETURN)
         await self._until(
             self._both_on_circles, "return to the loiter circles", on_sample=self._mission_watch()
         )
-
-    MISSION_GRACE_S = 15.0
-    """Autopilot s a vehicle may spend outside AUTO.MISSION after MISSION_START was accepted."""
-
-    def _mission_watch(self) -> Callable[[], None]:
-        """Fail fast when an autopilot accepted MISSION_START but does not fly the mission.
-
-        PX4 v1.16 acknowledges the mode change, then its navigator may refuse the mission (e.g.
-        "Landing waypoint/pattern required" with MIS_TKO_LAND_REQ 2) and hold instead; waiting
-        for the loiter circle would cost the whole phase timeout.
-        """
-        since: dict[int, float] = {}
-
-        def watch() -> None:
-            for link in (self.f, self.e):
-                t = link.tel.time or 0.0
-                if link.tel.mode == "MISSION":
-                    since.pop(id(link), None)
-                    continue
-                t0 = since.setdefault(id(link), t)
-                if t - t0 > self.MISSION_GRACE_S:
-                    raise PhaseTimeoutError(
-                        f"{link.where()}: in {link.tel.mode}, not AUTO.MISSION, "
-                        f"{t - t0:.0f} s after MISSION_START (did the autopilot refuse the "
-                        "mission? PX4: MIS_TKO_LAND_REQ must be 0 for loiter-only missions)"
-                    )
-
-        return watch
 
     # -- one episode -------------------------------------------------------------------------
 
@@ -248,13 +240,17 @@ class GroundStation(LinkWatch):
             ep.stats.ending = Ending.ABORT
             self._enter(Phase.ABORT, str(exc))
         finally:
-            try:  # both streams stop even when a Ctrl-C lands in the first stop
+            try:  # every stream stops even when a Ctrl-C lands in the first stop
                 await self.stream_f.stop()
             finally:
                 try:
                     await self.stream_e.stop()
                 finally:
-                    self._episode = None
+                    try:
+                        for stream in self.streams_e[1:]:
+                            await stream.stop()
+                    finally:
+                        self._episode = None
         return ep
 
     HOLD_TIMEOUT_S = 5.0
@@ -265,9 +261,9 @@ class GroundStation(LinkWatch):
         OFFBOARD leaves it (MAVSDK's offboard stop commands Hold), any other is commanded Hold.
         A vehicle that does not accept within :attr:`HOLD_TIMEOUT_S` is logged (phase ABORT)
         and the other still gets its command."""
-        for stream in (self.stream_f, self.stream_e):
+        for stream in self.streams:
             await stream.stop()
-        for link in (self.f, self.e):
+        for link in self.links:
             try:
                 async with asyncio.timeout(self.HOLD_TIMEOUT_S):
                     if link.tel.mode == "OFFBOARD":
@@ -281,7 +277,7 @@ class GroundStation(LinkWatch):
                 )
         try:  # both out of OFFBOARD, as their telemetry shows (the modes the episode records)
             await self._until(
-                lambda: "OFFBOARD" not in (self.f.tel.mode, self.e.tel.mode),
+                lambda: all(link.tel.mode != "OFFBOARD" for link in self.links),
                 "both vehicles out of OFFBOARD",
                 timeout=self.HOLD_TIMEOUT_S * self.settings.speed_factor,
             )
@@ -290,30 +286,36 @@ class GroundStation(LinkWatch):
 
     def _mode_snapshot(self, ep: WireEpisode, phase: str) -> None:
         ep.modes += [("f", phase, self.f.tel.mode), ("e", phase, self.e.tel.mode)]
+        ep.modes += [(link.settings.name, phase, link.tel.mode) for link in self.es[1:]]
 
     async def _fly(self, agent: EpisodeAgent, ep: WireEpisode) -> None:
         cfg = self.settings
         self._enter(Phase.MISSION_LOITER)
+        entry = self._next_entry
+        if len(self.es) > 1:  # e2 loiters on the side of its drawn edge: the entry first
+            entry = entry or draw_entry(self.rng, self.s, cfg.entry)
+            await self._place_e2(entry)
         await self._until(self._both_on_circles, "mission loiter")
         self._mode_snapshot(ep, "mission_loiter")
-        entry = self._next_entry
         if entry is None:
             entry = draw_entry(self.rng, self.s, cfg.entry)
         ep.entry = entry
-        if cfg.entry == "matched":
+        if cfg.entry == "matched" and len(self.es) > 1:
+            e_speed = await self._matched_departures_n(entry)
+        elif cfg.entry == "matched":
             e_speed = await self._matched_departures(entry)
         else:
             e_speed = await self._loiter_departures(entry)
         self._mode_snapshot(ep, "offboard")
         await self._until(
-            lambda: self._entered(self.f) and self._entered(self.e), "both UAVs inside the region"
+            lambda: all(self._entered(link) for link in self.links), "both UAVs inside the region"
         )
         self._check_entry()
         await self._decide(agent, ep, e_speed)
         self._enter(Phase.END, ep.stats.ending.name.lower())
-        await self.stream_f.stop()
-        await self.stream_e.stop()
-        for link in (self.f, self.e):
+        for stream in self.streams:
+            await stream.stop()
+        for link in self.links:
             await link.stop_offboard()
             await link.start_mission()
         await self.return_to_loiter()
@@ -322,7 +324,7 @@ class GroundStation(LinkWatch):
     def entry_offsets(self) -> dict[str, float]:
         """Each UAV's distance (m) from its drawn start state now (matched entries only)."""
         out = {}
-        for link in (self.f, self.e):
+        for link in self.links:
             drawn = self._drawn.get(id(link))
             if drawn is not None:
                 st = link.state()
@@ -438,18 +440,22 @@ class GroundStation(LinkWatch):
         )
         self._mode_snapshot(ep, "decide")
         ep.start_time = f0.time
-        self.fresh.start(self.f.tel, self.e.tel)
+        for fresh, link in zip(self.freshes, self.es, strict=True):
+            fresh.start(self.f.tel, link.tel)
         e_heading = bearing(e0.x, e0.y, s.goal_e_x, s.goal_e_y)  # constant from now on
         self.stream_e.desired = lambda st: DesiredAttitude(e_speed, e_heading, s.height)
-        des_f = agent.start(f0, e0, DesiredAttitude(s.f_speed, f0.heading, s.height))
+        self.start_enemies(e_speed, e_heading)  # e2 …: straight to their goals
+        des_f = agent.start(f0, self.nearest(), DesiredAttitude(s.f_speed, f0.heading, s.height))
         self.stream_f.desired = lambda st: des_f
         t_next = f0.time
         while True:
             ending = agent.attack_ending()
             t_next += period
+            if ending == Ending.NONE:  # the enemies' decisions (pursuit, attack) after f's
+                ending = self._enemies_decide()
             if ending == Ending.NONE:
                 ending = await self._fly_until(t_next)
-            f, e = self.f.state(), self.e.state()
+            f, e = self.f.state(), self.nearest()
             if ending == Ending.NONE:
                 ep.decision_lateness.append(f.time - t_next)
             ending, des = agent.finish_step(f, e, ending, des_f)
@@ -466,16 +472,14 @@ class GroundStation(LinkWatch):
 
         def watch() -> None:
             nonlocal seen
-            for link in (self.f, self.e):
+            for link in self.links:
                 if link.tel.mode != "OFFBOARD":  # an autopilot failsafe took over
                     raise FailsafeError(
                         f"{link.where()}: left OFFBOARD for {link.tel.mode} during the episode"
                     )
-            if seen == Ending.NONE:
-                f, e = self.f.state(), self.e.state()
-                # too old a picture near a boundary: wait (StalePictureError: ABORT)
-                if self.fresh.check(self.f.tel, self.e.tel, f, e):
-                    seen = Ending(check_ending(f.x, f.y, e.x, e.y, self.s))
+            # too old a picture near a boundary: wait (StalePictureError: ABORT)
+            if seen == Ending.NONE and self.judge_fresh():
+                seen = self.ending_now()  # against every enemy
 
         await self._until(
             lambda: seen != Ending.NONE or (self.f.tel.time or 0.0) >= t_end,

@@ -214,7 +214,8 @@ def test_the_gymnasium_env_runs_every_variant_the_same_for_the_same_seed(variant
 @pytest.mark.parametrize(
     "argv",
     [
-        ["fly", "--config", "configs/two_enemies.yaml", "--start-sim", "--episodes", "1"],
+        # evade fly flies the variants (tests/test_fly_enemies.py); --pairs is refused there
+        ["fidelity", "--config", "configs/two_enemies.yaml"],
         ["reproduce", "--config", "configs/pursuit.yaml", "--profile", "quick", "--seeds", "1"],
     ],
 )

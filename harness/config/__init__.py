@@ -297,6 +297,9 @@ class LinkConfig(BaseModel):
     origin: OriginConfig = OriginConfig()
     f: VehicleLinkConfig = VehicleLinkConfig(url="udpin://127.0.0.1:14540", sysid=1)
     e: VehicleLinkConfig = VehicleLinkConfig(url="udpin://127.0.0.1:14541", sysid=2)
+    # the enemies after e (e2, …: scenario.n_enemies − 1 of them), in order; empty: each
+    # derived from e's as the next PX4 SITL instance (port + k, sysid + k: enemy_links)
+    enemies: list[VehicleLinkConfig] = Field(default_factory=list, max_length=8)
     connect_timeout: float = Field(30.0, gt=0.0, le=600.0)  # wall s
     command_timeout: float = Field(10.0, gt=0.0, le=120.0)  # wall s
     command_retries: int = Field(3, ge=0, le=20)
@@ -336,7 +339,7 @@ class LinkConfig(BaseModel):
     sim_gcs_streams: Literal["px4", "wall", "off"] = "wall"
     # --start-sim: the PX4 release the emulator emulates (sim_bridge/px4emu/px4_release.py; the
     # ground station reads it from AUTOPILOT_VERSION as from a real PX4)
-    sim_px4_version: Literal["1.16", "1.17"] = "1.16"
+    sim_px4_version: Literal["1.16", "1.17"] = "1.17"
     speed_factor: float = Field(1.0, gt=0.0, le=1000.0)  # expected K (and for --start-sim)
     signing: SigningSection | None = None  # MAVLink 2 signing (off: None)
     # faults the link router applies to each vehicle link (harness/config/faults.py,

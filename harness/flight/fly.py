@@ -29,6 +29,7 @@ from groundstation.station import GroundStation
 from groundstation.tlog import record_links
 from groundstation.vehicle_link import VehicleLink
 from harness.config import EvadeConfig
+from harness.flight.enemy_links import enemy_vehicle_links
 from harness.flight.provision import Autopilots
 from harness.flight.result import FlyResult, add_episode, summary, write_entries
 from harness.inprocess.components import (
@@ -161,10 +162,11 @@ async def fly(
     run_id = store.start_run("fly", cfg.model_dump(), cfg.seed, via="mavlink")
     result = FlyResult(run_id)
     f, e = _links(cfg, key, {"f": cfg.link.f.url, "e": cfg.link.e.url})
+    more = enemy_vehicle_links(cfg, key)  # e2 …: a scenario's enemies after e
     gf, ge = guidance_params(cfg)
     result.run_dir = store.artefact_dir(run_id)
     if cfg.link.tlog and not cfg.link.router:  # tlog hook: <run>/f.tlog, e.tlog (tlog.py)
-        record_links(result.run_dir, f, e)
+        record_links(result.run_dir, f, e, *more)
     vehicles = (
         autopilots(result.run_dir)
         if autopilots is not None
@@ -179,7 +181,7 @@ async def fly(
             store.set_autopilot(run_id, autopilot)
             router = (
                 routed(
-                    [f, e],
+                    [f, e, *more],
                     key=key,
                     log_path=result.run_dir / "router.log",
                     tlog_dir=result.run_dir if cfg.link.tlog else None,
@@ -193,7 +195,7 @@ async def fly(
             )
             with router as rt:
                 watch = (
-                    asyncio.get_running_loop().create_task(_watch_router(rt, f, e))
+                    asyncio.get_running_loop().create_task(_watch_router(rt, f, e, *more))
                     if rt is not None
                     else None
                 )
@@ -216,16 +218,17 @@ async def fly(
                         observer=observer,
                         stop=stop,
                         first=first,
+                        more=more,
                     )
                 except (asyncio.CancelledError, KeyboardInterrupt):
                     result.status = "interrupted"
-                    await _hold_both(f, e)  # while the vehicles still run
+                    await _hold_both(f, e, *more)  # while the vehicles still run
                     raise
                 finally:
                     if watch is not None:
                         watch.cancel()
                     if rt is not None and not rt.alive and not rt.final_stats:
-                        for link, spec in zip((f, e), rt.routes, strict=True):
+                        for link, spec in zip((f, e, *more), rt.routes, strict=True):
                             emergency_hold(spec.url, link.settings.sysid, key)
             if rt is not None:
                 result.router = rt.final_stats
@@ -243,6 +246,8 @@ async def fly(
         write_entries(result.run_dir, result)
         await f.close()
         await e.close()
+        for link in more:
+            await link.close()
     return result
 
 
@@ -256,12 +261,12 @@ def _fault_stats(router: dict[str, Any] | None) -> dict[str, Any] | None:
     return out or None
 
 
-async def _watch_router(router: Any, f: VehicleLink, e: VehicleLink) -> None:
-    """When the link router dies mid-run: both links fail with the reason at once (the
+async def _watch_router(router: Any, f: VehicleLink, e: VehicleLink, *more: VehicleLink) -> None:
+    """When the link router dies mid-run: every link fails with the reason at once (the
     episode aborts, not counted; the run stops, and the vehicles are sent to hold)."""
     reason = await router.watch()
     if reason:
-        for link in (f, e):
+        for link in (f, e, *more):
             if link.failure is None:
                 link.failure = LinkError(f"{link.where()}: {reason}")
 
@@ -285,12 +290,14 @@ async def _fly_episodes(
     observer: Callable[[str, GroundStation], None] | None = None,
     stop: Callable[[], bool] | None = None,
     first: int = 0,
+    more: list[VehicleLink] | None = None,
 ) -> None:
-    """Connect, set up both vehicles and fly episodes ``first`` … ``episodes`` − 1 into
-    ``result`` and the store."""
-    async with asyncio.TaskGroup() as tg:  # both links; the first failure cancels the other
-        tg.create_task(f.connect())
-        tg.create_task(e.connect())
+    """Connect, set up every vehicle and fly episodes ``first`` … ``episodes`` − 1 into
+    ``result`` and the store (``more``: the enemies' links after e)."""
+    more = more or []
+    async with asyncio.TaskGroup() as tg:  # every link; the first failure cancels the others
+        for link in (f, e, *more):
+            tg.create_task(link.connect())
     gs = GroundStation(
         cfg.scenario_tuple(),
         f,
@@ -301,6 +308,7 @@ async def _fly_episodes(
         rng=streams.entry,
         log=log,
         observer=observer,
+        enemies=more,
     )
     entries = draw_entries(cfg, streams.entry, episodes)
     await gs.setup()
@@ -319,7 +327,7 @@ async def _fly_episodes(
             on_episode(result)
         if not ep.stats.ending.counted:  # LINK_LOST / ABORT (agent.mdp.is_counted)
             aborts += 1
-            for link in (f, e):  # no link without its router: the run stops here
+            for link in gs.links:  # no link without its router: the run stops here
                 if link.failure is not None and "link router died" in str(link.failure):
                     raise link.failure
             if aborts > cfg.link.max_aborts:
@@ -346,15 +354,15 @@ async def _recover(gs: GroundStation, f: VehicleLink, e: VehicleLink, cfg: Evade
     Setup is idempotent: a vehicle that kept flying just gets its mission re-uploaded and
     goes back to its loiter circle; one that rebooted is armed and launched again.
     """
-    for link in (f, e):  # fresh samples show whether the autopilot clock restarted
+    for link in gs.links:  # fresh samples show whether the autopilot clock restarted
         await link.wait_samples(3, cfg.link.connect_timeout)
     gs.acknowledge_reboots()
     await gs.setup()
 
 
-async def _hold_both(f: VehicleLink, e: VehicleLink) -> None:
-    """Ctrl-C: both vehicles to AUTO.LOITER, each within a few seconds."""
-    for link in (f, e):
+async def _hold_both(f: VehicleLink, e: VehicleLink, *more: VehicleLink) -> None:
+    """Ctrl-C: every vehicle to AUTO.LOITER, each within a few seconds."""
+    for link in (f, e, *more):
         try:
             async with asyncio.timeout(5.0):
                 if link.tel.mode == "OFFBOARD":

@@ -31,7 +31,7 @@ Autopilots = Callable[[Path], AbstractContextManager[dict[str, Any]]]
 as recorded in the store: ``{"kind": "emulated" | "px4_sitl" | "external", "version": …}``."""
 
 
-EMULATED_PX4_VERSION = "v1.16.0"
+EMULATED_PX4_VERSION = "v1.17.0"
 """The PX4 release the emulator emulates by default (``link.sim_px4_version``; each release it
 can emulate is held to that PX4 by tests/conformance, docs/conformance.md)."""
 
@@ -44,7 +44,8 @@ def emulated_vehicles(
     *,
     sign: bool = False,
 ) -> Iterator[dict[str, Any]]:
-    """Start two emulated PX4s loitering at the loiter points on the config's link ports (one
+    """Start the emulated PX4s (f, e and, with a second enemy, e2: ``scenario.n_enemies`` + 1,
+    PX4 SITL instances 0, 1, 2 …) loitering at the loiter points on the config's link ports (one
     ``python -m sim_bridge`` process; ``log_path`` gets its output; the yielded ``pid`` is it).
 
     With ``run_dir`` they keep ULogs, collected into ``<run_dir>/ulog/<i>/`` when they stop as
@@ -54,6 +55,8 @@ def emulated_vehicles(
     import os
 
     from common.signing import SigningKey
+    from groundstation.enemies import e2_loiter
+    from harness.config.enemy_links import enemy_links
     from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
     from sim_bridge.px4emu.emulator import with_ports
 
@@ -63,6 +66,14 @@ def emulated_vehicles(
         raise LinkError("--start-sim needs link.f.url = udpin://HOST:P and link.e.url on P + 1")
     if (link.f.sysid, link.e.sysid) != (1, 2):
         raise LinkError("--start-sim starts vehicles with sysid 1 and 2 (PX4 SITL instances 0, 1)")
+    more = enemy_links(cfg)  # e2 …: instances 2 … (px4-rc.mavlink 14540 + i, rcS sysid i + 1)
+    for k, v in enumerate(more, start=2):
+        if _port(v.url) != pf + k or v.sysid != k + 1 or not v.url.startswith("udpin://"):
+            raise LinkError(
+                f"--start-sim: enemy link {v.url} sysid {v.sysid} is not PX4 SITL instance {k} "
+                f"(udpin://HOST:{pf + k}, sysid {k + 1})"
+            )
+    spec_f, spec_e = model_specs(cfg)
     key = (
         link.signing.load()
         if link.signing
@@ -71,13 +82,17 @@ def emulated_vehicles(
         else None
     )
     emu = EmulatorConfig(
-        vehicles=2,
+        vehicles=2 + len(more),
         dynamics=cfg.dynamics.model,
         speed_factor=link.speed_factor,
-        models=model_specs(cfg),
+        models=(spec_f, spec_e, *(spec_e for _ in more)),  # each enemy built like e
         seed=cfg.seed,  # the in-process vehicles, noise and weather
         origin=GeoOrigin(link.origin.lat, link.origin.lon, link.origin.alt),
-        homes=[(s.loiter_f_x, s.loiter_f_y), (s.loiter_e_x, s.loiter_e_y)],
+        homes=[
+            (s.loiter_f_x, s.loiter_f_y),
+            (s.loiter_e_x, s.loiter_e_y),
+            *(e2_loiter(cfg.scenario_tuple(), True) for _ in more),
+        ],
         airborne=True,
         start_height=s.height,
         # set up as `evade preflight` expects: Hold on offboard loss, the configured loiter radius

@@ -32,7 +32,8 @@ from harness.cli.commands.common import (
     user_policy_arg,
 )
 from harness.cli.commands.common import on_sigterm as raise_terminated
-from harness.config import wire_scenario_problem, with_overrides
+from harness.config import with_overrides
+from harness.config.enemy_links import fly_scenario_problem
 from harness.inprocess.user_policy import is_builtin
 from harness.report.terminal import PlainProgress, err, make_progress, out
 
@@ -102,7 +103,7 @@ def register(sub: Subparsers) -> None:
         metavar="V",
         help="--start-px4: the PX4 release line, 1.16 or 1.17, picked among the builds found "
         "(default: EVADE_PX4_VERSION, else as --px4-dir says; harness/autopilots/locate.py); "
-        "--start-sim: the release the emulator emulates (default: link.sim_px4_version, 1.16)",
+        "--start-sim: the release the emulator emulates (default: link.sim_px4_version, 1.17)",
     )
     p.add_argument(
         "--simulator",
@@ -183,7 +184,8 @@ def run(args: argparse.Namespace) -> int:
     from sim_bridge.px4emu.emulator import EmulatorStartError
 
     cfg = config_from_args(args)
-    if (why := wire_scenario_problem(cfg)) is not None:
+    why = fly_scenario_problem(cfg, pairs=args.pairs, start_px4=bool(args.start_px4))
+    if why is not None:
         raise CliError(why)
     if args.speed_factor is not None:
         if not args.speed_factor > 0:
@@ -210,6 +212,11 @@ def run(args: argparse.Namespace) -> int:
             {
                 "link.f.url": f"udpin://127.0.0.1:{base}",
                 "link.e.url": f"udpin://127.0.0.1:{base + 1}",
+                # named enemy links move with the block too (e2 on P + 2, …)
+                "link.enemies": [
+                    {"url": f"udpin://127.0.0.1:{base + k}", "sysid": v.sysid}
+                    for k, v in enumerate(cfg.link.enemies, start=2)
+                ],
             },
         )
     user = None

@@ -18,6 +18,7 @@ ALL = (
     "view",
     "faults",
     "timing",
+    "cpu",
 )
 
 

@@ -1,0 +1,123 @@
+"""benchmarks/bench_cpu.py: processes named by role, CPU between two marks, the table and its
+blocks in README.md and docs/performance.md."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from benchmarks.bench_cpu import complete
+from benchmarks.bench_cpu_docs import BEGIN, END, DocsError, render, table, write_docs
+from benchmarks.proc_cpu import EMULATOR, GROUND_STATION, EpisodeWindow, role
+
+ROOT = Path(__file__).resolve().parent.parent
+ROW = {
+    "path": "px4-jsbsim", "k_asked": 10.0, "episodes": 3, "counted": 3, "k_achieved": 2.3,
+    "cpu_ms_per_autopilot_s": {"PX4 f": 95.0, "PX4 e": 96.5, "HIL simulator": 142.0,
+                               "ground station": 36.3, "link router": 20.6},
+    "total_ms": 390.4, "px4_share": 0.49, "evade_over_px4": 1.04, "limit_k": 5.1,
+    "px4_only_limit_k": 10.5, "achieved_over_limit": 0.45, "load": [3.5, 7.3],
+}  # fmt: skip
+
+
+def test_roles_from_the_command_lines_evade_starts():
+    py = sys.executable
+    assert role([py, "-m", "sim_bridge", "--config", "/tmp/e.json"]) == EMULATOR
+    assert role([py, "-m", "sim_bridge", "--px4", "--instances", "2"]) == "HIL simulator"
+    assert role([py, "-m", "groundstation.link_router"]) == "link router"
+    assert role(["/c/px4_sitl/bin/px4", "-d", "-i", "3", "-w", "/w", "/c/etc"]) == "PX4 3"
+    assert role(["/bin/sh", "etc/init.d-posix/rcS"]) is None  # counts for its PX4
+    assert role([]) is None
+
+
+@pytest.mark.process
+def test_a_childs_cpu_between_two_marks_is_its_own():
+    """A child named as an emulator burns 0.2 s of its own CPU between the two marks: the
+    window gives it at least that (in /proc's clock ticks), per autopilot s of the marks."""
+    code = (
+        "import sys, time\n"
+        "sys.stdin.readline()\n"
+        "while time.process_time() < 0.2: pass\n"
+        "print('done', flush=True)\n"
+        "sys.stdin.readline()\n"
+    )
+    child = subprocess.Popen(
+        [sys.executable, "-c", code, "sim_bridge"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert child.stdin is not None and child.stdout is not None
+        w = EpisodeWindow()
+
+        class Result:
+            autopilot_s = 10.0
+
+        w.on_episode(Result())
+        assert w.procs is not None and w.procs.names[child.pid] == EMULATOR
+        child.stdin.write("go\n")
+        child.stdin.flush()
+        assert child.stdout.readline().strip() == "done"  # bounded: it ends its loop
+        Result.autopilot_s = 12.0
+        w.on_episode(Result())
+        per_ap = w.per_autopilot_s()
+        assert per_ap is not None and w.autopilot_s() == 2.0
+        assert per_ap[EMULATOR] * 2.0 >= 0.19  # 0.2 CPU s, one tick of rounding
+        assert GROUND_STATION in per_ap
+    finally:
+        child.kill()
+        child.wait(10)
+
+
+def test_the_busiest_python_process_caps_k_on_one_core():
+    row = complete(ROW)
+    assert row["busiest_python"] == "HIL simulator"  # PX4 is not Python: not a candidate
+    assert row["busiest_python_limit_k"] == pytest.approx(1e3 / 142.0, abs=0.05)
+
+
+def test_the_table_has_every_number_in_code_and_the_page_check_passes(tmp_path):
+    """README is held to docs/numbers.yaml: the rendered block leaves no stray number."""
+    from harness.report.numbers import load_allowed, stray_numbers
+
+    rows = [complete(ROW), {"path": "px4-sih", "k_asked": 10.0, "episodes": 2,
+                            "error": "LinkError: PX4 SITL did not start (1 attempt)",
+                            "load": [7.3, 8.4]}]  # fmt: skip
+    md = table(rows)
+    assert "`142.0`" in md and "`0.49`" not in md and "`49 %`" in md
+    assert md.count("\n") == 3 and "no run: `LinkError" in md
+    data = {"command": "python -m benchmarks.bench_cpu", "date": "2026-12-24", "cores": 2,
+            "rows": rows}  # fmt: skip
+    page = tmp_path / "README.md"
+    page.write_text(f"# x\n\n{BEGIN}\nold\n{END}\n\nafter\n")
+    write_docs(data, {page: "## Speed\n\n"})
+    text = page.read_text()
+    assert "old" not in text and text.endswith("after\n") and "## Speed" in text
+    allowed = load_allowed(ROOT / "docs" / "numbers.yaml")
+    allowed["files"] = ["README.md"]
+    assert [str(s) for s in stray_numbers(tmp_path, allowed)] == []
+
+
+def test_a_page_without_the_markers_is_one_line_and_nothing_is_written(tmp_path):
+    good, bad = tmp_path / "a.md", tmp_path / "b.md"
+    good.write_text(f"{BEGIN}\n{END}\n")
+    bad.write_text("no markers\n")
+    data = {"command": "c", "date": "2026-12-24", "cores": 2, "rows": [ROW]}
+    with pytest.raises(DocsError, match="has no"):
+        write_docs(data, {good: "", bad: ""})
+    assert good.read_text() == f"{BEGIN}\n{END}\n"
+    with pytest.raises(DocsError):
+        render("x", data, "x.md")
+
+
+def test_the_committed_results_render_the_committed_pages():
+    """README.md's and docs/performance.md's blocks are what the committed JSON renders."""
+    from benchmarks.bench_cpu_docs import PAGES
+
+    data = json.loads((ROOT / "docs" / "results" / "bench_cpu.json").read_text())
+    data["rows"] = [complete(r) for r in data["rows"]]
+    for page, heading in PAGES.items():
+        text = page.read_text(encoding="utf-8")
+        assert render(text, data, str(page), heading) == text, page

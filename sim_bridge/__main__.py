@@ -51,7 +51,7 @@ def _parser() -> argparse.ArgumentParser:
         "--px4-version",
         default=None,
         metavar="V",
-        help="the PX4 release to emulate: 1.16 (default) or 1.17 "
+        help="the PX4 release to emulate: 1.17 (default) or 1.16 "
         "(sim_bridge/px4emu/px4_release.py lists what differs)",
     )
     p.add_argument("--airborne", action="store_true", help="start armed, loitering")

@@ -29,7 +29,7 @@ R = mavlink
 
 
 def test_release_names_and_refusals() -> None:
-    assert release().line == DEFAULT_LINE == "1.16"
+    assert release().line == DEFAULT_LINE == "1.17"
     assert release("v1.17").line == release("1.17.0").line == release(" 1.17 ").line == "1.17"
     assert release("1.17").name == "PX4 v1.17.0"
     for bad in ("1.18", "1.17.1", "1", "x", "1.16.0.0"):

@@ -46,7 +46,8 @@ from common.px4_modes import FlightMode
 from sim_bridge.px4emu.geo import GeoOrigin
 from sim_bridge.px4emu.offboard import euler_deg_to_quaternion
 from sim_bridge.px4emu.params import INT32, ParamStore
-from sim_bridge.px4emu.telemetry import FLIGHT_SW_VERSION, Snapshot
+from sim_bridge.px4emu.px4_release import DEFAULT_LINE, RELEASES, Px4Release
+from sim_bridge.px4emu.telemetry import Snapshot
 from sim_bridge.px4emu.ulog_writer import Topic, ULogWriter
 
 U64, F32, F64, U8, B = "uint64_t", "float", "double", "uint8_t", "bool"
@@ -130,7 +131,9 @@ class FlightLogger:
         origin: GeoOrigin,
         params: ParamStore,
         dynamics: str = "kinematic",
+        release: Px4Release = RELEASES[DEFAULT_LINE],
     ) -> None:
+        self.release = release  # the PX4 release emulated: ver_sw, ver_sw_release
         self.log_dir = Path(log_dir)
         self.sysid = sysid
         self.origin = origin
@@ -210,8 +213,8 @@ class FlightLogger:
 
     def _write_version(self, w: ULogWriter) -> None:
         """The INFORMATION messages of ``Logger::write_version``, for the emulator."""
-        w.info("ver_sw", "v1.16.0-px4emu")
-        w.info("ver_sw_release", FLIGHT_SW_VERSION, unsigned=True)
+        w.info("ver_sw", f"v{self.release.line}.0-px4emu")
+        w.info("ver_sw_release", self.release.flight_sw_version, unsigned=True)
         w.info("ver_hw", "EVADE_PX4EMU")
         w.info("sys_name", "PX4")
         w.info("sys_os_name", platform.system() or "Linux")

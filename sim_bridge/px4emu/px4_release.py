@@ -1,6 +1,7 @@
 """The PX4 releases the emulator can be, and every behaviour that differs between them: one table.
 
-``python -m sim_bridge --px4-version 1.17`` (``EmulatorConfig.px4_version``) picks a row; each
+``python -m sim_bridge --px4-version 1.16`` (``EmulatorConfig.px4_version``; default
+:data:`DEFAULT_LINE`, v1.17) picks a row; each
 part of the vehicle that behaves differently per release reads its field here, never the version
 string itself. Measured on real PX4 SITL of both releases by the differential conformance suite
 (``tests/conformance/test_differential.py``, docs/conformance.md names the PX4 change behind
@@ -79,8 +80,10 @@ RELEASES: dict[str, Px4Release] = {
 }
 """Every release the emulator can be, by line."""
 
-DEFAULT_LINE = "1.16"
-"""The release emulated unless one is asked for (the one evade's wire results were measured on)."""
+DEFAULT_LINE = "1.17"
+"""The release emulated unless one is asked for: the newest stable release evade ships a PX4 build
+of (``../shared/px4/``). The wire results in docs/ up to 2026-12-24 were measured on the emulator
+as v1.16; no behaviour the episodes use differs between the two rows."""
 
 
 def release(line: str | None = None) -> Px4Release:

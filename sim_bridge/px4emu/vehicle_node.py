@@ -108,14 +108,21 @@ class EmulatedVehicle:
         )
         self.clock = clock = SimClock(cfg.speed_factor, cfg.dt)
         self.links = self._make_links(cfg, params)
+        self.release = rel = release(cfg.px4_version)  # what differs per PX4 release
         logger = (
-            FlightLogger(cfg.log_dir, sysid=sysid, origin=geo, params=params, dynamics=cfg.dynamics)
+            FlightLogger(
+                cfg.log_dir,
+                sysid=sysid,
+                origin=geo,
+                params=params,
+                dynamics=cfg.dynamics,
+                release=rel,
+            )
             if cfg.log_dir is not None
             else None
         )
         self.recorder = recorder = FlightRecorder(logger, sysid)
         self.outbox = outbox = Outbox(self.links, clock, recorder)
-        self.release = rel = release(cfg.px4_version)  # what differs per PX4 release
         self.mission = mission = MissionManager(
             sysid, on_mission_changed=self._mission_changed, int_mode=rel.mission_request_int_first
         )

@@ -130,7 +130,8 @@ PX4_LINES = ("1.16", "1.17")
 """The PX4 releases the suite runs against (harness.autopilots.locate.KNOWN_VERSIONS)."""
 EMULATED = {"emulator": "1.16", "emulator-1.17": "1.17"}
 """The emulator's autopilots → the PX4 release each emulates (``python -m sim_bridge
---px4-version``, sim_bridge/px4emu/px4_release.py); "emulator" is v1.16, the default."""
+--px4-version``, sim_bridge/px4emu/px4_release.py); "emulator" is v1.16, asked for by name (the
+default is v1.17)."""
 AUTOPILOTS = (*EMULATED, *(f"px4-{v}" for v in PX4_LINES))
 """The differential suite's autopilots in turn: the emulator as each release, then one real PX4
 per line."""

@@ -154,8 +154,8 @@ def build_table(data: dict) -> tuple[str, int]:
         "Written by `python -m tests.conformance.report` from a run of "
         "`tests/conformance/test_differential.py`: every behaviour below was probed, with the "
         "same raw-MAVLink client, on a real PX4 v1.16 SITL, a real PX4 v1.17 SITL and the "
-        "emulated PX4 (`sim_bridge/px4emu`) as each release (`--px4-version 1.16`, the default, "
-        "and `1.17`: what differs is one table, `sim_bridge/px4emu/px4_release.py`), all "
+        "emulated PX4 (`sim_bridge/px4emu`) as each release (`--px4-version 1.16`, and `1.17`, "
+        "the default: what differs is one table, `sim_bridge/px4emu/px4_release.py`), all "
         "started by the suite at the same speed factor. Do not edit by hand.",
         "",
         f"* date: {data.get('date') or dt.date.today().isoformat()}",

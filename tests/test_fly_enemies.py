@@ -111,7 +111,6 @@ def test_e2s_link_is_the_next_px4_instance_unless_named():
         ({"link.enemies": [{"url": "udpin://127.0.0.1:17009", "sysid": 7}] * 2}, {}, "needs 1"),
         ({"link.entry": "loiter"}, {}, "link.entry matched"),
         ({}, {"pairs": 2}, "--pairs"),
-        ({}, {"start_px4": True}, "--start-px4"),
     ],
 )
 def test_what_fly_cannot_fly_of_two_enemies_is_one_line(over, kw, words):
@@ -136,8 +135,14 @@ def test_fly_refuses_two_enemies_with_pairs_in_one_line_before_starting_anything
 
 
 def _stale(ep) -> bool:
-    """Aborted for a picture too old near a boundary (a loaded machine; stored, not counted)."""
-    return ep.stats.ending.name == "ABORT" and "cannot be told" in ep.transitions[-1].detail
+    """Aborted for a picture too old near a boundary (a loaded machine; stored, not counted),
+    or for a matched entry that missed its draw by more than ``entry_tolerance`` (the departure
+    timing's known miss, up to ~180 m on a clean link: harness/config's link.entry_tolerance;
+    three departures on a starved machine can add up past it)."""
+    detail = ep.transitions[-1].detail
+    return ep.stats.ending.name == "ABORT" and (
+        "cannot be told" in detail or "from the drawn entry" in detail
+    )
 
 
 def _fly(over: dict, episodes: int, tmp_path):

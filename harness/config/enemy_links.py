@@ -46,15 +46,13 @@ def enemy_links(cfg: EvadeConfig) -> list[VehicleLinkConfig]:
     return out
 
 
-def fly_scenario_problem(
-    cfg: EvadeConfig, *, pairs: int = 1, start_px4: bool = False
-) -> str | None:
+def fly_scenario_problem(cfg: EvadeConfig, *, pairs: int = 1) -> str | None:
     """Why ``evade fly`` cannot fly ``cfg``'s scenario (one line), or None.
 
     The ground station flies every variant of docs/scenarios.md with one vehicle pair (f and
     its enemies): the pursuing, attacking enemy's decisions on the ground station, a second
     enemy as a third vehicle (matched entries only: its start is drawn with f's and e's).
-    Not yet: ``--pairs`` > 1 with a variant, and a second enemy with ``--start-px4``."""
+    Not yet: ``--pairs`` > 1 with a variant."""
     if wire_scenario_problem(cfg) is None:
         return None
     s = cfg.scenario_tuple()
@@ -62,8 +60,6 @@ def fly_scenario_problem(
         return "--pairs > 1 flies the paper's scenario only: fly a scenario variant with --pairs 1"
     if s.n_enemies > 1 and cfg.link.entry != "matched":
         return "a second enemy needs link.entry matched (its start is drawn with f's and e's)"
-    if s.n_enemies > 1 and start_px4:
-        return "--start-px4 starts two PX4 instances: fly a second enemy with --start-sim"
     try:
         enemy_links(cfg)
     except ConfigError as exc:

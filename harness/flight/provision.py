@@ -164,7 +164,11 @@ def simulator_config_file(cfg: EvadeConfig, path: Path) -> Path:
     sim = Px4SimConfig(
         origin=GeoOrigin(o.lat, o.lon, o.alt),
         seed=cfg.seed,
-        instance_weather={0: spec_f.weather, 1: spec_e.weather},
+        # every enemy after e flies e's weather (instance 2 …, as the emulator builds it)
+        instance_weather={
+            i: spec_f.weather if i == 0 else spec_e.weather
+            for i in range(1 + cfg.scenario_tuple().n_enemies)
+        },
     )
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(to_plain(sim), indent=1, allow_nan=False), encoding="utf-8")
@@ -185,8 +189,16 @@ def px4_sitl_vehicles(
     from harness.autopilots.locate import Px4NotFoundError, require_px4
     from harness.autopilots.params import evade_params
     from harness.autopilots.sitl import Px4Sitl, Px4SitlConfig, Px4SitlError
+    from harness.config.enemy_links import enemy_links
 
     first, _ = px4_instances(cfg)
+    more = enemy_links(cfg)  # e2 …: PX4 instances first + 2 … (14540 + i, sysid i + 1)
+    for k, v in enumerate(more, start=first + 2):
+        if _port(v.url) != 14540 + k or v.sysid != k + 1:
+            raise LinkError(
+                f"--start-px4: enemy link {v.url} sysid {v.sysid} is not PX4 SITL instance {k} "
+                f"(udpin://127.0.0.1:{14540 + k}, sysid {k + 1}; px4-rc.mavlink, rcS)"
+            )
     try:
         build = require_px4(px4_dir)
     except Px4NotFoundError as exc:
@@ -197,7 +209,7 @@ def px4_sitl_vehicles(
         sitl_cfg = Px4SitlConfig(
             build=build,
             run_dir=run_dir,
-            instances=(first, first + 1),
+            instances=tuple(range(first, first + 2 + len(more))),
             simulator=simulator,
             speed_factor=cfg.link.speed_factor,
             params=evade_params(cfg),

@@ -184,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
     from sim_bridge.px4emu.emulator import EmulatorStartError
 
     cfg = config_from_args(args)
-    why = fly_scenario_problem(cfg, pairs=args.pairs, start_px4=bool(args.start_px4))
+    why = fly_scenario_problem(cfg, pairs=args.pairs)
     if why is not None:
         raise CliError(why)
     if args.speed_factor is not None:

@@ -1,6 +1,8 @@
 """CPU seconds per autopilot second for each process of a run, on the wire and with real PX4
 (issue 29 item 1): ``python -m benchmarks cpu``, or with options
-``python -m benchmarks.bench_cpu [--quick] [--write-docs] [--json PATH] [--no-px4]``.
+``python -m benchmarks.bench_cpu [--quick] [--write-docs] [--json PATH] [--no-px4]
+[--paths wire,px4-jsbsim,px4-sih]`` (``--paths``: run only those, the other rows of the JSON
+written to are kept).
 
 Each row is one ``fly`` run as the command line starts it: the wire path is ``evade fly
 --start-sim`` (one pair: two emulated PX4s in one process, the ground station in this process,
@@ -43,6 +45,10 @@ from benchmarks.proc_cpu import PX4, EpisodeWindow
 LATENESS_LIMIT_S = 0.1
 WIRE_KS = (25.0, 50.0, 100.0)
 PX4_KS = (5.0, 10.0, 20.0)
+SIH_KS = (2.0, 5.0, 10.0)
+"""SIH from K = 2: at 5 and above two SIH PX4s failed the ground station's setup on a loaded
+2-core machine (mission upload and SET_MESSAGE_INTERVAL timeouts)."""
+PATHS = ("wire", "px4-jsbsim", "px4-sih")
 RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results" / "bench_cpu.json"
 COMMAND = "python -m benchmarks.bench_cpu --write-docs"
 
@@ -53,6 +59,10 @@ def cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
+
+
+def _utc() -> str:
+    return time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime())
 
 
 def _load() -> float:
@@ -193,26 +203,34 @@ def complete(row: dict[str, Any]) -> dict[str, Any]:
     return {**row, "busiest_python": busiest, "busiest_python_limit_k": limit}
 
 
-def run(quick: bool = False, px4: bool = True, wire_episodes: int | None = None,
-        px4_episodes: int | None = None) -> dict[str, Any]:  # fmt: skip
-    """Every row (printed to stderr as it comes) and the markdown table; ``quick``: fewer K and
-    episodes (a few minutes)."""
-    wire_ks, px4_ks = ((25.0, 100.0), (10.0,)) if quick else (WIRE_KS, PX4_KS)
+def run(
+    quick: bool = False,
+    px4: bool = True,
+    wire_episodes: int | None = None,
+    px4_episodes: int | None = None,
+    paths: tuple[str, ...] = PATHS,
+) -> dict[str, Any]:
+    """Every row of ``paths`` (printed to stderr as it comes) and the markdown table;
+    ``quick``: fewer K and episodes (a few minutes)."""
+    quick_ks = ((25.0, 100.0), (10.0,), (2.0,))
+    wire_ks, px4_ks, sih_ks = quick_ks if quick else (WIRE_KS, PX4_KS, SIH_KS)
     we = wire_episodes or (3 if quick else 6)
     pe = px4_episodes or (2 if quick else 3)
-    plan = [("wire", k, we, "jsbsim") for k in wire_ks]
-    if px4:
+    plan = [("wire", k, we, "jsbsim") for k in wire_ks] if "wire" in paths else []
+    if px4 and any(p.startswith("px4") for p in paths):
         from harness.autopilots.locate import Px4NotFoundError, require_px4
 
         try:
             require_px4()
-            plan += [("px4", k, pe, "jsbsim") for k in px4_ks]
-            plan += [("px4", k, pe, "sih") for k in px4_ks]
+            if "px4-jsbsim" in paths:
+                plan += [("px4", k, pe, "jsbsim") for k in px4_ks]
+            if "px4-sih" in paths:
+                plan += [("px4", k, pe, "sih") for k in sih_ks]
         except Px4NotFoundError as exc:
             print(f"px4: skipped ({exc})", file=sys.stderr)
     rows = []
     for path, k, episodes, sim in plan:
-        rows.append(fly_row(path, k, episodes, sim))
+        rows.append({**fly_row(path, k, episodes, sim), "measured": _utc()})
         print(json.dumps(rows[-1], default=str), file=sys.stderr, flush=True)
     from benchmarks.bench_cpu_docs import table
 
@@ -225,11 +243,28 @@ def run(quick: bool = False, px4: bool = True, wire_episodes: int | None = None,
     }
 
 
+def merge(old: dict[str, Any], new: dict[str, Any], paths: tuple[str, ...]) -> dict[str, Any]:
+    """``new``'s rows (of ``paths``) beside ``old``'s rows of the other paths, in path order
+    (a path's rows in the order they were run), and the table of them all."""
+    from benchmarks.bench_cpu_docs import table
+
+    rows = [r for r in old.get("rows", []) if r.get("path") not in paths] + new["rows"]
+    rows = sorted(rows, key=lambda r: PATHS.index(r["path"]))  # stable: K order kept
+    command = COMMAND + " --paths " + ",".join(sorted({r["path"] for r in rows}, key=PATHS.index))
+    return {**new, "rows": rows, "table": table(rows), "command": command}
+
+
 def main(argv: list[str] | None = None) -> int:
     """The command line: run, print the table, optionally write the JSON and the docs."""
     p = argparse.ArgumentParser(prog="python -m benchmarks.bench_cpu", description=__doc__)
     p.add_argument("--quick", action="store_true", help="fewer K and episodes (minutes)")
     p.add_argument("--no-px4", action="store_true", help="the wire path only")
+    p.add_argument(
+        "--paths",
+        default=",".join(PATHS),
+        help=f"comma-separated, of {', '.join(PATHS)}: run only these (rows of the others in "
+        "the JSON written to are kept)",
+    )
     p.add_argument("--json", type=Path, default=None, help=f"write the results (default with "
                    f"--write-docs: {RESULTS.relative_to(RESULTS.parents[2])})")  # fmt: skip
     p.add_argument(
@@ -244,6 +279,10 @@ def main(argv: list[str] | None = None) -> int:
         help="no runs: render the docs from this results JSON (with --write-docs)",
     )
     a = p.parse_args(argv)
+    paths = tuple(x.strip() for x in a.paths.split(",") if x.strip())
+    if not paths or any(x not in PATHS for x in paths):
+        print(f"error: --paths takes {', '.join(PATHS)}, got {a.paths!r}", file=sys.stderr)
+        return 2
     from benchmarks.bench_cpu_docs import DocsError, write_docs
 
     if a.from_json is not None:
@@ -259,15 +298,17 @@ def main(argv: list[str] | None = None) -> int:
         if a.json is not None:
             a.json.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
     else:
-        data = run(quick=a.quick, px4=not a.no_px4)
+        data = run(quick=a.quick, px4=not a.no_px4, paths=paths)
         out = a.json or (RESULTS if a.write_docs else None)
         if out is not None:
             try:  # the profile (benchmarks/profile_wire.py --into) is kept
-                kept = json.loads(out.read_text()).get("profile") if out.exists() else None
+                old = json.loads(out.read_text()) if out.exists() else {}
             except ValueError:
-                kept = None
-            if kept is not None:
-                data["profile"] = kept
+                old = {}
+            if old.get("profile") is not None:
+                data["profile"] = old["profile"]
+            if set(paths) != set(PATHS):
+                data = merge(old, data, paths)
             out.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
             print(f"wrote {out}", file=sys.stderr)
     print(data["table"])

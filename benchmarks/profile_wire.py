@@ -165,7 +165,7 @@ def profile(k: float, episodes: int, rate: int, out_dir: Path, top: int) -> dict
         by_thread: Counter[str] = Counter()
         for tid, (name, ticks) in last[n].items():
             if tid in first[n]:
-                label = "main" if tid == pids[n] else name
+                label = "main" if tid == pids[n] else f"other ({name})"
                 by_thread[label] += (ticks - first[n][tid][1]) / _TICK
         self_s, incl, total = parse_raw(out_dir / f"k{k:g}-{n.replace(' ', '_')}.txt")
         cpu = sum(by_thread.values())

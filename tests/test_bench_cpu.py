@@ -121,3 +121,17 @@ def test_the_committed_results_render_the_committed_pages():
     for page, heading in PAGES.items():
         text = page.read_text(encoding="utf-8")
         assert render(text, data, str(page), heading) == text, page
+
+
+def test_a_path_run_again_replaces_only_its_rows():
+    from benchmarks.bench_cpu import merge
+
+    old = {"rows": [dict(ROW, path="wire", k_asked=25.0), dict(ROW, k_asked=5.0),
+                    {"path": "px4-sih", "k_asked": 5.0, "error": "timeout", "load": [1, 2]}],
+           "profile": {"runs": []}}  # fmt: skip
+    sih = [dict(ROW, path="px4-sih", k_asked=2.0), dict(ROW, path="px4-sih", k_asked=5.0)]
+    new = {"command": "x", "date": "2026-12-24", "cores": 2, "rows": sih}
+    out = merge(old, new, ("px4-sih",))
+    assert [(r["path"], r["k_asked"]) for r in out["rows"]] == [
+        ("wire", 25.0), ("px4-jsbsim", 5.0), ("px4-sih", 2.0), ("px4-sih", 5.0)]  # fmt: skip
+    assert "timeout" not in out["table"] and out["table"].count("\n") == 5

@@ -224,7 +224,7 @@ def test_the_wire_refuses_a_variant_in_one_line_before_starting_anything(argv, c
 
     assert main(argv) == 2
     msg = capsys.readouterr().err.strip()
-    assert "fly in-process only" in msg and len(msg.splitlines()) == 1
+    assert "paper's scenario only" in msg and len(msg.splitlines()) == 1
 
 
 def test_the_scenarios_experiment_pairs_learned_and_baselines_on_the_test_entries(tmp_path):

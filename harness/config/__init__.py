@@ -380,12 +380,10 @@ class EvadeConfig(BaseModel):
 
 
 def wire_scenario_problem(cfg: EvadeConfig) -> str | None:
-    """Why the wire cannot fly ``cfg``'s scenario (one line), or None.
-
-    The ground station and the emulator fly the paper's scenario: one enemy, straight, not
-    attacking. The variants of docs/scenarios.md run in-process (train, compare, evaluate,
-    reproduce, scenarios, the Gymnasium env); what the wire needs for them is written down at
-    the end of docs/scenarios.md."""
+    """Why the wire checks (``reproduce``'s, ``fidelity``) cannot fly ``cfg``'s scenario (one
+    line), or None: they compare the paper's scenario only (one enemy, straight, not attacking).
+    ``evade fly`` flies the variants of docs/scenarios.md with one vehicle pair
+    (:func:`harness.config.enemy_links.fly_scenario_problem` says what it cannot fly yet)."""
     s = cfg.scenario
     named = [
         f"{k} {getattr(s, k)!r}"
@@ -395,9 +393,9 @@ def wire_scenario_problem(cfg: EvadeConfig) -> str | None:
     if not named:
         return None
     return (
-        f"scenario {', '.join(named)}: scenario variants fly in-process only (train, compare, "
-        "evaluate, scenarios); the ground station flies the paper's one straight enemy "
-        "(docs/scenarios.md, 'The wire side')"
+        f"scenario {', '.join(named)}: a scenario variant; the wire checks of reproduce and "
+        "fidelity fly the paper's scenario only (evade fly flies the variants: "
+        "docs/scenarios.md, 'The wire side')"
     )
 
 

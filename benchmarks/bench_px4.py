@@ -60,10 +60,10 @@ def _one(k: float, episodes: int, base: int) -> dict[str, Any]:
 
 def run(ks: tuple[float, ...] = (2.0, 5.0, 10.0, 20.0), episodes: int = 3) -> dict[str, Any]:
     """Each K in turn; the highest K up to which every K held, and its episode rate."""
-    from harness.autopilots.locate import Px4NotFoundError, require_px4
+    from harness.autopilots.locate import Px4NotFoundError, Px4Places, require_px4
 
     try:
-        require_px4()
+        require_px4(places=Px4Places.from_environ(os.environ))
     except Px4NotFoundError as exc:
         return {"skipped": str(exc)}
     base = int(os.environ.get("EVADE_PX4_INSTANCE_BASE", "0"))

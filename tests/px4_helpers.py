@@ -23,6 +23,7 @@ from harness.autopilots.locate import (
     KNOWN_VERSIONS,
     Px4Build,
     Px4NotFoundError,
+    Px4Places,
     Px4VersionError,
     require_px4,
 )
@@ -30,6 +31,12 @@ from harness.autopilots.locate import (
 INSTANCE_BASE = int(os.environ.get("EVADE_PX4_INSTANCE_BASE", "0"))
 PX4_VERSIONS = KNOWN_VERSIONS
 """The PX4 release lines a test parametrized by version runs against (v1.16, v1.17)."""
+
+
+def env_places() -> Px4Places:
+    """The ``EVADE_PX4_*`` of this process's environment now, as the ``evade`` command line reads
+    them (:class:`harness.autopilots.locate.Px4Places`; tests set them with monkeypatch)."""
+    return Px4Places.from_environ(os.environ)
 
 
 def px4_build_or_skip(
@@ -41,7 +48,7 @@ def px4_build_or_skip(
     ``request``, the test's ``px4_version`` user property is set to the build's version."""
     version = version or os.environ.get("EVADE_PX4_VERSION") or None
     try:
-        build = require_px4(version=version)
+        build = require_px4(version=version, places=env_places())
     except Px4VersionError as exc:
         pytest.fail(f"EVADE_PX4_VERSION: {exc}", pytrace=False)
     except Px4NotFoundError as exc:

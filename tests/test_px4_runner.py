@@ -40,6 +40,7 @@ from harness.config import EvadeConfig
 from tests.px4_helpers import (
     INSTANCE_BASE,
     PX4_VERSIONS,
+    env_places,
     instance_or_skip,
     pid_alive,
     pids_with_arg,
@@ -71,12 +72,12 @@ def test_locate_unpacks_tarball_once(tmp_path, monkeypatch):
     monkeypatch.delenv("EVADE_PX4_DIR", raising=False)
     monkeypatch.setenv("EVADE_PX4_TARBALL", str(tarball))
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    b = require_px4()
+    b = require_px4(places=env_places())
     assert b.px4_bin.is_file() and (b.etc_dir / "init.d-posix" / "rcS").is_file()
     assert b.root.is_relative_to(tmp_path / "cache" / "evade" / "px4")
     assert b.version_hint == "v1.16.0" and b.source.startswith("EVADE_PX4_TARBALL")
     stamp = b.px4_bin.stat().st_mtime_ns
-    again = find_px4()
+    again = find_px4(places=env_places())
     assert again == b and again.px4_bin.stat().st_mtime_ns == stamp  # reused, not re-unpacked
     assert [p.name for p in (tmp_path / "cache" / "evade" / "px4").iterdir()] == [
         b.root.parent.name
@@ -88,7 +89,10 @@ def test_locate_two_processes_unpack_at_once(tmp_path):
     tarball = _tarball()
     env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path), "EVADE_PX4_TARBALL": str(tarball)}
     env.pop("EVADE_PX4_DIR", None)
-    code = "from harness.autopilots.locate import require_px4; print(require_px4().root)"
+    code = (
+        "import os; from harness.autopilots.locate import Px4Places, require_px4; "
+        "print(require_px4(places=Px4Places.from_environ(os.environ)).root)"
+    )
     procs = [
         subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env=env, stdout=subprocess.PIPE)
         for _ in range(2)
@@ -109,9 +113,9 @@ def test_locate_bad_dir_gives_one_line_reason(tmp_path, kind):
         (d / "bin").mkdir()
         (d / "bin" / "px4").write_text("#!/bin/sh\n")
         (d / "bin" / "px4").chmod(0o755)
-    assert find_px4(d) is None
+    assert find_px4(d, places=env_places()) is None
     with pytest.raises(Px4NotFoundError) as exc:
-        require_px4(d)
+        require_px4(d, places=env_places())
     msg = str(exc.value)
     assert "\n" not in msg and str(d) in msg and "--px4-dir" in msg
 
@@ -120,7 +124,7 @@ def test_locate_missing_tarball_names_where_it_looked(tmp_path, monkeypatch):
     monkeypatch.delenv("EVADE_PX4_DIR", raising=False)
     monkeypatch.setenv("EVADE_PX4_TARBALL", str(tmp_path / "nope.tar.gz"))
     with pytest.raises(Px4NotFoundError, match=r"EVADE_PX4_DIR unset; EVADE_PX4_TARBALL .*nope"):
-        require_px4()
+        require_px4(places=env_places())
 
 
 @pytest.mark.parametrize("member", ["../evil", "/abs/evil"])
@@ -134,7 +138,7 @@ def test_locate_refuses_unsafe_tar_members(tmp_path, monkeypatch, member):
     monkeypatch.setenv("EVADE_PX4_TARBALL", str(bad))
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     with pytest.raises(Px4NotFoundError, match="unsafe member path"):
-        require_px4()
+        require_px4(places=env_places())
     assert not (tmp_path / "evil").exists()
     assert not any((tmp_path / "cache" / "evade" / "px4").iterdir())  # temp dir removed
 
@@ -280,14 +284,16 @@ def test_stop_leaves_no_process_and_copies_ulog(sih):
 
 _PARENT = textwrap.dedent(
     """
+    import os
     import sys
     from pathlib import Path
-    from harness.autopilots.locate import require_px4
+    from harness.autopilots.locate import Px4Places, require_px4
     from harness.autopilots.sitl import Px4Sitl, Px4SitlConfig
     from common.processes import install_cleanup
     install_cleanup()  # the program's entry point stops registered children on SIGTERM
     # NAV_DLL_ACT 2 (as airframe 1033): ready only if PX4 takes the probe's GCS heartbeat
-    cfg = Px4SitlConfig(build=require_px4(), run_dir=Path(sys.argv[1]),
+    places = Px4Places.from_environ(os.environ)  # the entry point reads EVADE_PX4_*
+    cfg = Px4SitlConfig(build=require_px4(places=places), run_dir=Path(sys.argv[1]),
                         instances=[int(sys.argv[2])], simulator="sih",
                         boot_params={"NAV_DLL_ACT": 2})
     s = Px4Sitl(cfg)

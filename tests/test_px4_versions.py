@@ -25,7 +25,7 @@ from harness.autopilots.locate import (
     shared_tarballs,
 )
 from harness.cli.main import main
-from tests.px4_helpers import px4_build_or_skip, ran_against
+from tests.px4_helpers import env_places, px4_build_or_skip, ran_against
 
 pytestmark = [pytest.mark.px4]  # tiers: tests/conftest.py (no socket, no process)
 
@@ -56,7 +56,7 @@ def _no_more_unpacking(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_every_build_found_with_its_version_each_unpacked_once(cache, monkeypatch):
-    builds, problems = find_builds()
+    builds, problems = find_builds(places=env_places())
     assert problems == []
     assert {b.version_hint for b in builds} == BOTH
     assert sorted(p.name.split("-")[0] for p in cache.iterdir()) == sorted(BOTH)  # by version
@@ -66,7 +66,7 @@ def test_every_build_found_with_its_version_each_unpacked_once(cache, monkeypatc
         assert len(locate.params_metadata(b)) > 900
     stamps = {b.root: b.px4_bin.stat().st_mtime_ns for b in builds}
     _no_more_unpacking(monkeypatch)
-    again, _ = find_builds()
+    again, _ = find_builds(places=env_places())
     assert again == builds and {b.root: b.px4_bin.stat().st_mtime_ns for b in again} == stamps
     assert len(list(cache.iterdir())) == 2  # no temp folder left behind
 
@@ -75,49 +75,59 @@ def test_every_build_found_with_its_version_each_unpacked_once(cache, monkeypatc
     ("asked", "want"), [("1.16", "v1.16.0"), ("1.17", "v1.17.0"), ("v1.17.0", "v1.17.0")]
 )
 def test_px4_version_picks_and_unpacks_only_that_build_once(cache, monkeypatch, asked, want):
-    b = require_px4(version=asked)
+    b = require_px4(version=asked, places=env_places())
     assert (
         b.version_hint == want and b.source == f"tarball {locate.SHARED_DIR}/px4_sitl_{want}.tar.gz"
     )
     assert [p.name.split("-")[0] for p in cache.iterdir()] == [want]  # the other one untouched
     _no_more_unpacking(monkeypatch)
-    assert require_px4(version=asked) == b == find_px4(version=asked)
+    assert (
+        require_px4(version=asked, places=env_places())
+        == b
+        == find_px4(version=asked, places=env_places())
+    )
 
 
 def test_default_stays_v116_and_env_version_picks(cache, monkeypatch):
     assert locate.DEFAULT_VERSION == "1.16"
-    assert require_px4().version_hint == "v1.16.0"
+    assert require_px4(places=env_places()).version_hint == "v1.16.0"
     monkeypatch.setenv("EVADE_PX4_VERSION", "1.17")
-    assert require_px4().version_hint == "v1.17.0"
-    assert require_px4(version="1.16").version_hint == "v1.16.0"  # the argument wins
+    assert require_px4(places=env_places()).version_hint == "v1.17.0"
+    assert (
+        require_px4(version="1.16", places=env_places()).version_hint == "v1.16.0"
+    )  # the argument wins
 
 
 def test_px4_dir_and_env_dir_with_a_version(cache, tmp_path, monkeypatch):
-    v17 = require_px4(version="1.17")
+    v17 = require_px4(version="1.17", places=env_places())
     # a source-tree-like folder: no version in its name, so the binary's tag tells it
     src = tmp_path / "build" / "px4_sitl_default"
     (src / "bin").mkdir(parents=True)
     (src / "bin" / "px4").symlink_to(v17.px4_bin)
     (src / "etc").symlink_to(v17.etc_dir)
-    b = require_px4(src, version="1.17")
+    b = require_px4(src, version="1.17", places=env_places())
     assert b.source == "--px4-dir" and b.version_hint == "v1.17.0"
     with pytest.raises(Px4NotFoundError) as exc:
-        require_px4(src, version="1.16")
+        require_px4(src, version="1.16", places=env_places())
     msg = str(exc.value)
     assert "\n" not in msg and str(src) in msg and "v1.17.0, not 1.16" in msg
     monkeypatch.setenv("EVADE_PX4_DIR", str(src))
-    assert require_px4().root == src.resolve()  # no version asked: EVADE_PX4_DIR, as before
-    b16 = require_px4(version="1.16")  # asked: picked among the builds found
+    assert (
+        require_px4(places=env_places()).root == src.resolve()
+    )  # no version asked: EVADE_PX4_DIR, as before
+    b16 = require_px4(version="1.16", places=env_places())  # asked: picked among the builds found
     assert b16.version_hint == "v1.16.0" and b16.source.startswith("tarball ")
     monkeypatch.setenv("EVADE_PX4_DIR", str(tmp_path / "nothing"))
     with pytest.raises(Px4NotFoundError, match=r"EVADE_PX4_DIR .*nothing: does not exist"):
-        require_px4(version="1.16")  # a given place without PX4: an error, no fall-through
+        require_px4(
+            version="1.16", places=env_places()
+        )  # a given place without PX4: an error, no fall-through
 
 
 @pytest.mark.parametrize("bad", ["1.15", "2", "latest", "1.18"])
 def test_an_unknown_version_is_one_line(cache, bad):
     with pytest.raises(Px4VersionError) as exc:
-        require_px4(version=bad)
+        require_px4(version=bad, places=env_places())
     msg = str(exc.value)
     assert "\n" not in msg and repr(bad) in msg and "1.16, 1.17" in msg
     assert not cache.exists()  # refused before anything was unpacked
@@ -125,7 +135,7 @@ def test_an_unknown_version_is_one_line(cache, bad):
 
 def test_a_missing_patch_release_names_where_it_looked(cache):
     with pytest.raises(Px4NotFoundError) as exc:
-        require_px4(version="1.17.9")
+        require_px4(version="1.17.9", places=env_places())
     assert "\n" not in str(exc.value) and "px4_sitl_v1.17.9" in str(exc.value)
 
 
@@ -174,6 +184,6 @@ def test_no_shared_tarball_of_the_line_names_it(cache, tmp_path, monkeypatch):
     shared.mkdir()
     shutil.copy(locate.DEFAULT_TARBALL, shared / locate.TARBALL_NAME)
     monkeypatch.setattr(locate, "SHARED_DIR", shared)
-    assert require_px4().version_hint == "v1.16.0"
+    assert require_px4(places=env_places()).version_hint == "v1.16.0"
     with pytest.raises(Px4NotFoundError, match=r"no PX4 SITL 1\.17 build found: .*px4_sitl_v1\.17"):
-        require_px4(version="1.17")
+        require_px4(version="1.17", places=env_places())

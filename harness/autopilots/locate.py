@@ -21,6 +21,11 @@ tarball of :data:`DEFAULT_VERSION` (v1.16, as before v1.17 was shipped beside it
 that holds no PX4 is an error naming it, never a silent fall-through to the next rule; an unknown
 version is one line (:class:`Px4VersionError`). Only the build picked is unpacked.
 
+The three ``EVADE_PX4_*`` variables are not read here: the entry point (the ``evade`` command
+line, :mod:`harness.cli.environment`; the test helpers; ``make bench``) reads them once into a
+:class:`Px4Places` and passes it down (``places=``). Without one, only ``--px4-dir`` and the
+shared tarballs count.
+
 A directory is a PX4 build if it has ``bin/px4`` and ``etc/`` (PX4-Autopilot's
 ``build/px4_sitl_default``, or an unpacked tarball root), or if its one sub-folder has them
 (the tarball's top folder ``px4_sitl_v1.16.0/``).
@@ -37,6 +42,7 @@ import re
 import shutil
 import tarfile
 import tempfile
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
@@ -257,10 +263,37 @@ def _tarball_build(tarball: Path, label: str, cache: Path | None) -> Px4Build:
     return replace(b, source=f"{label} {tarball}", version_hint=hint)
 
 
-def asked_version(version: str | None = None) -> str | None:
-    """The version asked for: ``version`` (``--px4-version``), else env ``EVADE_PX4_VERSION``,
-    else None; parsed by :func:`parse_version` (raises :class:`Px4VersionError`)."""
-    text = version if version not in (None, "") else os.environ.get("EVADE_PX4_VERSION")
+@dataclass(frozen=True)
+class Px4Places:
+    """Where the user's environment points evade for PX4, read once by the entry point.
+
+    dir: ``EVADE_PX4_DIR`` (a build folder); tarball: ``EVADE_PX4_TARBALL``; version:
+    ``EVADE_PX4_VERSION`` (a release line). None: unset.
+    """
+
+    dir: str | None = None
+    tarball: str | None = None
+    version: str | None = None
+
+    @classmethod
+    def from_environ(cls, environ: Mapping[str, str]) -> Px4Places:
+        """The three ``EVADE_PX4_*`` of ``environ`` (empty values count as unset)."""
+        return cls(
+            environ.get("EVADE_PX4_DIR") or None,
+            environ.get("EVADE_PX4_TARBALL") or None,
+            environ.get("EVADE_PX4_VERSION") or None,
+        )
+
+
+NOWHERE = Px4Places()
+"""No ``EVADE_PX4_*`` set: ``--px4-dir`` and the shared tarballs only."""
+
+
+def asked_version(version: str | None = None, places: Px4Places = NOWHERE) -> str | None:
+    """The version asked for: ``version`` (``--px4-version``), else ``EVADE_PX4_VERSION``
+    (``places.version``), else None; parsed by :func:`parse_version` (raises
+    :class:`Px4VersionError`)."""
+    text = version if version not in (None, "") else places.version
     return parse_version(text) if text else None
 
 
@@ -269,7 +302,7 @@ def _what(b: Px4Build) -> str:
 
 
 def _pick(
-    px4_dir: str | Path | None, asked: str | None, cache: Path | None
+    px4_dir: str | Path | None, asked: str | None, cache: Path | None, places: Px4Places
 ) -> tuple[Px4Build | None, list[str]]:
     if px4_dir is not None and str(px4_dir) != "":
         b, why = _dir_build(Path(px4_dir).expanduser(), "--px4-dir")
@@ -277,7 +310,7 @@ def _pick(
             return None, [f"--px4-dir {px4_dir} holds {_what(b)}, not {asked}"]
         return b, [why]
     tried: list[str] = []
-    env_dir = os.environ.get("EVADE_PX4_DIR")
+    env_dir = places.dir
     if env_dir:
         b, why = _dir_build(Path(env_dir).expanduser(), "EVADE_PX4_DIR")
         if b is None:
@@ -287,7 +320,7 @@ def _pick(
         tried.append(f"EVADE_PX4_DIR {env_dir} holds {_what(b)}")
     else:
         tried.append("no --px4-dir, EVADE_PX4_DIR unset")
-    env_tar = os.environ.get("EVADE_PX4_TARBALL")
+    env_tar = places.tarball
     if env_tar:
         tarball = Path(env_tar).expanduser()
         if not tarball.is_file():
@@ -319,25 +352,33 @@ def _pick(
 
 
 def find_px4(
-    px4_dir: str | Path | None = None, *, version: str | None = None, cache: Path | None = None
+    px4_dir: str | Path | None = None,
+    *,
+    version: str | None = None,
+    cache: Path | None = None,
+    places: Px4Places = NOWHERE,
 ) -> Px4Build | None:
     """The PX4 build the rules of this module pick, or None (see :func:`require_px4`); an
     unknown version still raises :class:`Px4VersionError`."""
-    return _pick(px4_dir, asked_version(version), cache)[0]
+    return _pick(px4_dir, asked_version(version, places), cache, places)[0]
 
 
 def require_px4(
-    px4_dir: str | Path | None = None, *, version: str | None = None, cache: Path | None = None
+    px4_dir: str | Path | None = None,
+    *,
+    version: str | None = None,
+    cache: Path | None = None,
+    places: Px4Places = NOWHERE,
 ) -> Px4Build:
     """The PX4 build the rules of this module pick; raises Px4NotFoundError with one line: where
     it looked, why not.
 
     px4_dir: the ``--px4-dir`` argument (None: not given); version: ``--px4-version`` (None:
-    env ``EVADE_PX4_VERSION``, else the default rules); cache: the unpack folder (default
-    :func:`cache_root`).
+    ``EVADE_PX4_VERSION``, else the default rules); cache: the unpack folder (default
+    :func:`cache_root`); places: the ``EVADE_PX4_*`` the entry point read (:class:`Px4Places`).
     """
-    asked = asked_version(version)
-    build, tried = _pick(px4_dir, asked, cache)
+    asked = asked_version(version, places)
+    build, tried = _pick(px4_dir, asked, cache, places)
     if build is None:
         what = f"PX4 SITL {asked} build" if asked else "PX4 SITL build"
         raise Px4NotFoundError(f"no {what} found: " + "; ".join(t for t in tried if t))
@@ -345,22 +386,22 @@ def require_px4(
 
 
 def find_builds(
-    px4_dir: str | Path | None = None, *, cache: Path | None = None
+    px4_dir: str | Path | None = None, *, cache: Path | None = None, places: Px4Places = NOWHERE
 ) -> tuple[list[Px4Build], list[str]]:
     """Every PX4 build found (``--px4-dir``, ``EVADE_PX4_DIR``, ``EVADE_PX4_TARBALL``, each
     shared tarball, unpacked once), each once, with the places that held none (one line each)."""
     builds: list[Px4Build] = []
     problems: list[str] = []
-    places: list[tuple[str, str | None]] = [
+    folders: list[tuple[str, str | None]] = [
         ("--px4-dir", str(px4_dir) if px4_dir not in (None, "") else None),
-        ("EVADE_PX4_DIR", os.environ.get("EVADE_PX4_DIR") or None),
+        ("EVADE_PX4_DIR", places.dir),
     ]
-    for label, d in places:
+    for label, d in folders:
         if d is not None:
             b, why = _dir_build(Path(d).expanduser(), label)
             builds.extend([b] if b else [])
             problems.extend([] if b else [why])
-    env_tar = os.environ.get("EVADE_PX4_TARBALL")
+    env_tar = places.tarball
     tarballs = [("EVADE_PX4_TARBALL", Path(env_tar).expanduser())] if env_tar else []
     tarballs += [("tarball", t) for t in shared_tarballs()]
     for label, t in tarballs:

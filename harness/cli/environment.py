@@ -11,8 +11,9 @@ EVADE_PX4_TARBALL          a PX4 SITL tarball to unpack into the cache          
 EVADE_PX4_VERSION          the PX4 release line of ``--start-px4`` (``--px4-version`` wins)  newest
 ========================== ============================================================== =========
 
-The three ``EVADE_PX4_*`` are still read by :mod:`harness.autopilots.locate` itself (its callers,
-the tests among them, share one lookup); the process-level variables of the children
+The three ``EVADE_PX4_*`` become one :class:`harness.autopilots.locate.Px4Places`, handed to the
+commands that look for a PX4 build (``fly --start-px4``, ``doctor``); the process-level
+variables of the children
 (``EVADE_PARENT_PID``, ``EVADE_EMULATOR_SIGNING_KEY``, ``EVADE_EMU_STATE_LOG``,
 ``PX4_SIM_SPEED_FACTOR``) are set by evade for its own children, not by users.
 """
@@ -24,6 +25,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from harness.autopilots.locate import NOWHERE, Px4Places
 from harness.runs.store import BUSY_TIMEOUT_S
 
 
@@ -35,6 +37,8 @@ class Environment:
     """Wall s between plain progress lines when stderr is not a terminal."""
     store_busy_timeout: float = BUSY_TIMEOUT_S
     """Wall s a store write waits for another writer's lock before it fails."""
+    px4: Px4Places = NOWHERE
+    """EVADE_PX4_DIR, EVADE_PX4_TARBALL, EVADE_PX4_VERSION (where to find PX4 SITL builds)."""
 
 
 def _seconds(environ: Mapping[str, str], name: str, default: float, top: float) -> float:
@@ -53,4 +57,5 @@ def read_environment(environ: Mapping[str, str] | None = None) -> Environment:
     return Environment(
         progress_every=_seconds(env, "EVADE_PROGRESS_EVERY", 10.0, 86_400.0),
         store_busy_timeout=_seconds(env, "EVADE_STORE_BUSY_TIMEOUT", BUSY_TIMEOUT_S, 3600.0),
+        px4=Px4Places.from_environ(env),
     )

@@ -81,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     env = read_environment()  # every EVADE_* the commands use, read once here
     configure_terminal(env.progress_every)
     args.store_busy_timeout = env.store_busy_timeout
+    args.px4_places = env.px4
     sigterm = sigterm_as_interrupt() if getattr(args, "sigterm", False) else nullcontext()
     try:
         with sigterm:

@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from harness.autopilots.locate import NOWHERE, Px4Places
 from harness.config import EvadeConfig, load_config, with_overrides
 from harness.runs.store import DEFAULT_STORE, RunStore
 
@@ -164,6 +165,13 @@ def fault_line(command: str, episode: int, message: str, after: str = "") -> str
     """The one line a user policy's fault gets: ``evade CMD: episode K: MESSAGE; aborted, not
     counted`` (``after`` appended)."""
     return f"evade {command}: episode {episode}: {message}; aborted, not counted{after}"
+
+
+def px4_places(args: argparse.Namespace) -> Px4Places:
+    """The ``EVADE_PX4_*`` settings the CLI read once (:mod:`harness.cli.environment`); none when
+    a command was called without going through :func:`harness.cli.main.main`."""
+    places = getattr(args, "px4_places", None)
+    return places if isinstance(places, Px4Places) else NOWHERE
 
 
 def open_store(args: argparse.Namespace) -> RunStore:

@@ -29,7 +29,7 @@ from rich.console import Console
 from rich.table import Table
 
 from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, GCS_PORT, SIM_PORT, free_port_base
-from harness.cli.commands.common import CliError, Subparsers, add_command, port
+from harness.cli.commands.common import CliError, Subparsers, add_command, port, px4_places
 from harness.config import EvadeConfig, load_config
 
 out = Console()
@@ -306,7 +306,7 @@ def run(args: argparse.Namespace) -> int:
     from harness.autopilots.locate import Px4VersionError, asked_version
 
     try:  # an unknown --px4-version (or EVADE_PX4_VERSION): one line, exit 2, before any check
-        asked_version(args.px4_version)
+        asked_version(args.px4_version, px4_places(args))
     except Px4VersionError as exc:
         raise CliError(str(exc)) from None
     ok = True
@@ -367,10 +367,10 @@ def _doctor_px4(args: argparse.Namespace) -> bool:
 
     build, picked_error = None, ""
     try:
-        build = require_px4(args.px4_dir, version=args.px4_version)
+        build = require_px4(args.px4_dir, version=args.px4_version, places=px4_places(args))
     except Px4NotFoundError as exc:  # an unknown version was refused in run()
         picked_error = str(exc)
-    builds, problems = find_builds(args.px4_dir)
+    builds, problems = find_builds(args.px4_dir, places=px4_places(args))
     out.print(f"px4 sitl builds found: {len(builds)}", markup=False, soft_wrap=True)
     for b in builds:
         mark = " (picked)" if build is not None and b.root == build.root else ""

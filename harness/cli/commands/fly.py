@@ -15,6 +15,7 @@ from typing import Any
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
 from agent.user_policy import timing_text
+from harness.autopilots.locate import Px4Places
 from harness.cli.commands.common import (
     POLICY_HELP,
     CliError,
@@ -29,6 +30,7 @@ from harness.cli.commands.common import (
     open_store,
     port,
     positive,
+    px4_places,
     user_policy_arg,
 )
 from harness.cli.commands.common import on_sigterm as raise_terminated
@@ -341,7 +343,9 @@ def run(args: argparse.Namespace) -> int:
     elif args.start_px4:
         try:
             autopilots = px4_sitl_vehicles(
-                cfg, px4_dir=_px4_dir(args.px4_dir, args.px4_version), simulator=args.simulator
+                cfg,
+                px4_dir=_px4_dir(args.px4_dir, args.px4_version, px4_places(args)),
+                simulator=args.simulator,
             )
         except LinkError as exc:
             raise CliError(str(exc)) from None
@@ -444,18 +448,16 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _px4_dir(px4_dir: str | None, version: str | None) -> str | None:
-    """The build folder ``--px4-dir`` / ``--px4-version`` pick (:func:`harness.autopilots.locate.
-    require_px4`), named on stderr; None (today's rules, in :func:`harness.flight.fly.
-    px4_sitl_vehicles`) when neither is given and EVADE_PX4_VERSION is unset."""
-    import os
+def _px4_dir(px4_dir: str | None, version: str | None, places: Px4Places) -> str | None:
+    """The build folder ``--px4-dir`` / ``--px4-version`` / the ``EVADE_PX4_*`` pick
+    (:func:`harness.autopilots.locate.require_px4`), named on stderr; None (the shared tarball's
+    rules, in :func:`harness.flight.provision.px4_sitl_vehicles`) when none of them is given."""
+    from harness.autopilots.locate import NOWHERE, Px4NotFoundError, require_px4
 
-    from harness.autopilots.locate import Px4NotFoundError, require_px4
-
-    if px4_dir is None and version is None and not os.environ.get("EVADE_PX4_VERSION"):
+    if px4_dir is None and version is None and places == NOWHERE:
         return None
     try:
-        build = require_px4(px4_dir, version=version)
+        build = require_px4(px4_dir, version=version, places=places)
     except Px4NotFoundError as exc:  # Px4VersionError too: one line, exit 2
         raise CliError(str(exc)) from None
     err.print(

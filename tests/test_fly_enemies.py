@@ -205,3 +205,17 @@ def test_the_pursuing_attacking_enemy_flies_through_the_station(tmp_path):
     for ep in flown:
         assert ep.stats.ending.counted, ep.transitions[-1].detail
         assert [t.phase for t in ep.transitions][-3:] == [Phase.DECIDE, Phase.END, Phase.RETURN]
+
+
+def test_start_sim_refuses_an_enemy_link_off_the_px4_layout_before_starting_anything():
+    from groundstation.link_types import LinkError
+    from harness.flight.provision import emulated_vehicles
+
+    cfg = with_overrides(
+        emulated_evade_config(17000),
+        {**TWO, "link.enemies": [{"url": "udpin://127.0.0.1:17009", "sysid": 3}]},
+    )
+    with pytest.raises(LinkError) as err, emulated_vehicles(cfg):
+        pass
+    msg = str(err.value)
+    assert "not PX4 SITL instance 2" in msg and "17002" in msg and len(msg.splitlines()) == 1

@@ -19,6 +19,7 @@ ALL = (
     "faults",
     "timing",
     "cpu",
+    "learning",
 )
 
 

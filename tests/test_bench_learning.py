@@ -1,0 +1,51 @@
+"""benchmarks.bench_learning: the yardstick learns, the table renders between its markers."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from benchmarks import bench_learning, yardstick_sarsa
+from harness.config import load_config
+from harness.inprocess.components import make_learner
+
+
+def test_yardstick_has_evades_tile_coding_size_and_is_seeded() -> None:
+    _, learner = make_learner(load_config(None))
+    assert yardstick_sarsa.tile_layout()[2] == learner.w.shape[0]
+    a, b = yardstick_sarsa.run(50, seed=3), yardstick_sarsa.run(50, seed=3)
+    assert np.array_equal(a, b)
+    assert (a >= 1).all() and (a <= 300).all()
+
+
+def _result() -> dict:
+    k = {"episodes": 10, "repeats": 1, "yardstick_cpu_ms_per_episode": 0.1,
+         "evade_cpu_ms_per_episode": 0.2, "yardstick_cpu_us_per_decision": 5.0,
+         "evade_cpu_us_per_decision": 9.0, "ratio_per_episode": 0.5, "ratio_per_decision": 0.55,
+         "yardstick_decisions_per_episode": 20.0, "evade_decisions_per_episode": 18.0,
+         "ratios_per_episode_each_repeat": [0.5]}  # fmt: skip
+    j = {"bare_steps_per_cpu_s": 1000, "world_steps_per_cpu_s": 400, "ratio": 0.4,
+         "ratios_each_repeat": [0.4]}  # fmt: skip
+    return {"measured_utc": "x", "cpus": 2, "load_1min_before": 1.0, "load_1min_after": 2.0,
+            "kinematic": k, "jsbsim": j}  # fmt: skip
+
+
+def test_write_docs_replaces_only_between_markers(tmp_path: Path) -> None:
+    doc = tmp_path / "p.md"
+    doc.write_text(f"head\n{bench_learning.BEGIN}\nold\n{bench_learning.END}\ntail\n")
+    bench_learning.write_docs(_result(), doc)
+    text = doc.read_text()
+    assert text.startswith("head\n") and text.endswith("tail\n") and "old" not in text
+    assert "**0.50**" in text and "**0.40**" in text
+
+
+def test_write_docs_without_json_is_one_line(tmp_path: Path) -> None:
+    with pytest.raises(SystemExit, match="no result yet"):
+        bench_learning.main(["--write-docs", "--json", str(tmp_path / "none.json")])
+    doc = tmp_path / "p.md"
+    doc.write_text("no markers\n")
+    with pytest.raises(SystemExit, match="markers"):
+        bench_learning.write_docs(json.loads(json.dumps(_result())), doc)

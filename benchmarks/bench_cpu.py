@@ -305,8 +305,9 @@ def main(argv: list[str] | None = None) -> int:
                 old = json.loads(out.read_text()) if out.exists() else {}
             except ValueError:
                 old = {}
-            if old.get("profile") is not None:
-                data["profile"] = old["profile"]
+            for key in ("profile", "profile_px4"):
+                if old.get(key) is not None:
+                    data[key] = old[key]
             if set(paths) != set(PATHS):
                 data = merge(old, data, paths)
             out.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")

@@ -14,7 +14,15 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- bench_cpu:begin -->", "<!-- bench_cpu:end -->"
-PROFILE_BEGIN, PROFILE_END = "<!-- bench_cpu:profile:begin -->", "<!-- bench_cpu:profile:end -->"
+PROFILES = ("profile", "profile_px4")
+"""The results JSON's profiles (benchmarks/profile_wire.py: the wire's, ``--px4``'s)."""
+
+
+def _markers(key: str) -> tuple[str, str]:
+    """A profile's block markers, e.g. ``<!-- bench_cpu:profile:begin -->``."""
+    return f"<!-- bench_cpu:{key}:begin -->", f"<!-- bench_cpu:{key}:end -->"
+
+
 PAGES = {
     ROOT / "README.md": "## Speed: CPU per autopilot second\n\n",
     ROOT / "docs" / "performance.md": "",
@@ -98,11 +106,11 @@ def render(text: str, data: dict[str, Any], where: str, heading: str = "") -> st
     return pat.sub(lambda _m: block(data, heading), text, count=1)
 
 
-def profile_block(profile: dict[str, Any], top: int = 8) -> str:
+def profile_block(profile: dict[str, Any], top: int = 8, key: str = "profile") -> str:
     """The profile (:mod:`benchmarks.profile_wire`): per K and process, its CPU over the
     sampled span by thread, then its top functions by self and by inclusive samples."""
     out = [
-        PROFILE_BEGIN,
+        _markers(key)[0],
         f"Generated from `docs/results/bench_cpu.json` (`{profile['command'].strip()}`, "
         f"{profile['date']}):",
         "",
@@ -133,7 +141,7 @@ def profile_block(profile: dict[str, Any], top: int = 8) -> str:
                 f"{_c(p.get('ms_per_autopilot_s'))} | {selfs} | {incl} |"
             )
         out.append("")
-    out.append(PROFILE_END)
+    out.append(_markers(key)[1])
     return "\n".join(out)
 
 
@@ -146,10 +154,13 @@ def write_docs(data: dict[str, Any], pages: dict[Path, str] | None = None) -> li
     """Render the block into every page (all checked before any is written)."""
     pages = PAGES if pages is None else pages
     new = [render(p.read_text(encoding="utf-8"), data, str(p), h) for p, h in pages.items()]
-    prof = data.get("profile")
-    pat = re.compile(re.escape(PROFILE_BEGIN) + r".*?" + re.escape(PROFILE_END), re.S)
-    if prof is not None:  # only the pages that have the profile's markers
-        new = [pat.sub(lambda _m: profile_block(prof), t, count=1) for t in new]
+    for key in PROFILES:  # only the pages that have a profile's markers
+        prof = data.get(key)
+        if prof is None:
+            continue
+        begin, end = _markers(key)
+        pat = re.compile(re.escape(begin) + r".*?" + re.escape(end), re.S)
+        new = [pat.sub(lambda _m, p=prof, k=key: profile_block(p, key=k), t, count=1) for t in new]
     for p, text in zip(pages, new, strict=True):
         p.write_text(text, encoding="utf-8")
     return list(pages)

@@ -5,7 +5,8 @@
 
 For each K: the run is started as the command line starts it (fixed-rule, a free port block);
 when its progress shows the first episode ended, one ``py-spy record --nonblocking`` per process
-(:mod:`benchmarks.proc_cpu` names them) samples its Python stacks until the run ends; beside it
+(:mod:`benchmarks.proc_cpu` names them) samples its Python stacks until the progress shows the
+last one ended (the teardown — ULog copies, stopping PX4 — is left out); beside it
 each process's threads' CPU (``/proc/<pid>/task/<tid>/stat``, thread names: MAVSDK's native
 threads have no Python stack for py-spy to see). Reported per process: its CPU seconds over the
 sampled span and how it splits between threads, then the top functions by *self* samples and by
@@ -17,10 +18,12 @@ py-spy`` (it reads the processes' memory: root, or ptrace allowed).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -30,11 +33,11 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from benchmarks.proc_cpu import EMULATOR, GROUND_STATION, ROUTER, ProcessSet
+from benchmarks.proc_cpu import EMULATOR, GROUND_STATION, HIL, ROUTER, ProcessSet
 
 ROOT = Path(__file__).resolve().parents[1]
 OWN = ("groundstation/", "sim_bridge/", "harness/", "agent/", "common/")
-PROFILED = (GROUND_STATION, EMULATOR, ROUTER)
+PROFILED = (GROUND_STATION, EMULATOR, ROUTER, HIL)
 _TICK = os.sysconf("SC_CLK_TCK")
 
 
@@ -97,22 +100,43 @@ def _wait_for(proc: subprocess.Popen[bytes], text: bytes, timeout: float, buf: b
     return seen.wait(timeout) and text in buf
 
 
-def profile(k: float, episodes: int, rate: int, out_dir: Path, top: int) -> dict[str, Any]:
-    """One profiled run at K = ``k``; its summary."""
+def _command(k: float, episodes: int, out_dir: Path, px4: bool) -> list[str]:
+    """``evade fly`` as a user runs it: ``--start-sim`` on a free port block, or ``--start-px4``
+    (JSBSim HIL) on the first free pair of PX4 instances (a config written for them)."""
     from common.ports import free_port_base
 
+    evade = str(Path(sys.executable).with_name("evade"))
+    common = ["--policy", "fixed-rule", "--episodes", str(episodes), "--speed-factor", f"{k:g}",
+              "--store", str(out_dir / f"k{k:g}.sqlite")]  # fmt: skip
+    if not px4:
+        cfg = ["--config", "configs/emulated.yaml", "--start-sim"]
+        return [evade, "fly", *cfg, *common, "--port-base", str(free_port_base())]
+    import yaml
+
+    from benchmarks.bench_cpu import _px4_config, px4_instance_base
+
+    base = px4_instance_base()
+    if base is None:
+        raise SystemExit("error: no two free PX4 SITL instances (0..9) on this machine")
+    path = out_dir / f"px4-k{k:g}.yaml"
+    path.write_text(yaml.safe_dump(_px4_config(k, episodes, base).model_dump(mode="json")))
+    return [evade, "fly", "--config", str(path), "--start-px4", *common]
+
+
+def profile(
+    k: float, episodes: int, rate: int, out_dir: Path, top: int, px4: bool = False
+) -> dict[str, Any]:
+    """One profiled run at K = ``k`` (``px4``: PX4 SITL with the JSBSim HIL simulator, whose
+    Python process is profiled beside the ground station and the router); its summary."""
     spy = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
     if not Path(spy).exists():
         raise SystemExit("error: py-spy is not installed (pip install py-spy)")
-    evade = str(Path(sys.executable).with_name("evade"))
-    cmd = [evade, "fly", "--config", "configs/emulated.yaml", "--start-sim"]
-    cmd += ["--policy", "fixed-rule", "--episodes", str(episodes), "--speed-factor", f"{k:g}"]
-    cmd += ["--port-base", str(free_port_base()), "--store", str(out_dir / f"k{k:g}.sqlite")]
+    cmd = _command(k, episodes, out_dir, px4)
     load0 = round(os.getloadavg()[0], 2)
     run = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:
         output = bytearray()
-        if not _wait_for(run, b"fly 1/", 300.0, output):
+        if not _wait_for(run, b"fly 1/", 900.0 if px4 else 300.0, output):
             raise SystemExit(f"error: the K = {k:g} run ended before its first episode did")
         procs = ProcessSet.find(run.pid)
         pids = {n: p for p, n in procs.names.items() if n in PROFILED}
@@ -141,14 +165,20 @@ def profile(k: float, episodes: int, rate: int, out_dir: Path, top: int) -> dict
         last = dict(first)
         whole0 = whole = procs.sample()
         t0 = t1 = time.monotonic()
-        while run.poll() is None:  # the last look before each process ends
+        done = f"fly {episodes}/{episodes}".encode()  # the last episode's progress line
+        while run.poll() is None and done not in output:  # the teardown is not sampled
             for n, p in pids.items():  # per thread: one that ended keeps its last look
                 last[n] = {**last[n], **threads(p)}
             whole = {**whole, **procs.sample()}
             t1 = time.monotonic()
             time.sleep(0.25)
+        for s in spies.values():  # py-spy writes what it has on SIGINT
+            if s.poll() is None:
+                s.send_signal(signal.SIGINT)
         for s in spies.values():
             s.wait(30)
+        with contextlib.suppress(subprocess.TimeoutExpired):  # its own teardown, then its summary
+            run.wait(600)
     finally:
         if run.poll() is None:
             run.terminate()
@@ -190,6 +220,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=8)
     p.add_argument("--rate", type=int, default=50, help="py-spy samples per wall s")
     p.add_argument("--top", type=int, default=12)
+    p.add_argument("--px4", action="store_true",
+                   help="PX4 SITL with evade's JSBSim HIL instead of the wire (its key: "
+                   "'profile_px4')")  # fmt: skip
     p.add_argument("--into", type=Path, default=None,
                    help="a results JSON to store the profile in (its 'profile' key)")  # fmt: skip
     a = p.parse_args(argv)
@@ -197,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --episodes must be >= 2 and every --k > 0", file=sys.stderr)
         return 2
     with tempfile.TemporaryDirectory() as d:
-        runs = [profile(k, a.episodes, a.rate, Path(d), a.top) for k in a.k]
+        runs = [profile(k, a.episodes, a.rate, Path(d), a.top, a.px4) for k in a.k]
     data = {"command": "python -m benchmarks.profile_wire " + " ".join(argv or sys.argv[1:]),
             "date": time.strftime("%Y-%m-%d", time.gmtime()), "runs": runs}  # fmt: skip
     print(json.dumps(data, indent=1))
@@ -207,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             print(f"error: {a.into} is not JSON: {exc}", file=sys.stderr)
             return 2
-        results["profile"] = data
+        results["profile_px4" if a.px4 else "profile"] = data
         a.into.write_text(json.dumps(results, indent=1, allow_nan=False) + "\n")
         print(f"wrote {a.into}", file=sys.stderr)
     return 0

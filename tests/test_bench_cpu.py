@@ -135,3 +135,35 @@ def test_a_path_run_again_replaces_only_its_rows():
     assert [(r["path"], r["k_asked"]) for r in out["rows"]] == [
         ("wire", 25.0), ("px4-jsbsim", 5.0), ("px4-sih", 2.0), ("px4-sih", 5.0)]  # fmt: skip
     assert "timeout" not in out["table"] and out["table"].count("\n") == 5
+
+
+def test_a_profile_renders_only_into_its_own_markers(tmp_path):
+    from benchmarks.profile_wire import parse_raw
+
+    raw = tmp_path / "raw.txt"
+    raw.write_text(
+        'process 1:"python -m sim_bridge";thread (1);main (sim_bridge/__main__.py:1);'
+        "EmulatedVehicle._step (sim_bridge/px4emu/vehicle_node.py:368) 3\n"
+        'process 1:"python -m sim_bridge";thread (1);main (sim_bridge/__main__.py:1);'
+        "EpollSelector.select (selectors.py:451) 1\n"
+    )
+    self_s, incl, total = parse_raw(raw)
+    assert total == 4 and self_s.most_common(1)[0] == (
+        "EmulatedVehicle._step (sim_bridge/px4emu/vehicle_node.py:368)", 3)  # fmt: skip
+    assert incl["main (sim_bridge/__main__.py:1)"] == 4 and "EpollSelector" not in str(incl)
+    run = {"k": 10.0, "episodes": 3, "sampled_wall_s": 60.0, "rate_hz": 50, "load": [1, 2],
+           "k_achieved_run": 2.0, "processes": {"HIL simulator": {
+               "cpu_s": 9.0, "ms_per_autopilot_s": 75.0, "threads_cpu_s": {"main": 9.0},
+               "self": [[f, c / total] for f, c in self_s.most_common()],
+               "inclusive": [[f, c / total] for f, c in incl.most_common()]}}}  # fmt: skip
+    data = {"command": "c", "date": "2026-12-24", "cores": 2, "rows": [ROW],
+            "profile_px4": {"command": "p --px4", "date": "2026-12-24", "runs": [run]}}  # fmt: skip
+    page = tmp_path / "p.md"
+    page.write_text(
+        f"{BEGIN}\n{END}\n<!-- bench_cpu:profile:begin -->\nwire\n<!-- bench_cpu:profile:end -->\n"
+        "<!-- bench_cpu:profile_px4:begin -->\n<!-- bench_cpu:profile_px4:end -->\n"
+    )
+    write_docs(data, {page: ""})
+    text = page.read_text()
+    assert "\nwire\n" in text  # no wire profile in the data: its block is left as it was
+    assert "| HIL simulator | `9.00` (main `9.00`) | `75.0` | `75 %` `EmulatedVehicle._step" in text

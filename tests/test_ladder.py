@@ -89,7 +89,8 @@ def test_inprocess_and_wire_rungs_interrupted_then_resumed_on_the_same_entries(t
     for r in runs:
         for row in json.loads((tmp_path / r / "entries.json").read_text()):
             got[row["episode"]] = row["entry"]
-    assert [got[i] for i in range(N)] == pytest.approx(expected)
+    flat = [x for i in range(N) for x in got[i]]
+    assert flat == pytest.approx([x for row in expected for x in row])
 
 
 def test_the_margin_is_in_the_record_before_any_episode(tmp_path: Path, monkeypatch):
@@ -198,3 +199,22 @@ def test_write_doc_replaces_only_the_block(tmp_path: Path):
     text = doc.read_text()
     assert text.startswith("before\n") and text.endswith("after\n") and "old" not in text
     assert "| kinematic | excluded | 3 | −0.333" in text
+
+
+def test_two_ladders_on_disjoint_rungs_of_one_record_keep_each_others_episodes(tmp_path: Path):
+    """The wire and a PX4 rung flown at once by two processes into one record: each save
+    replaces only its own rungs (under a lock), so neither undoes the other's episodes."""
+    path = tmp_path / "l.json"
+    say = lambda s: None  # noqa: E731
+    a = ladder_mod.open_record(path, _plan(None, rungs=("wire",)), resume=True, command="", say=say)
+    b = ladder_mod.open_record(path, _plan(None, rungs=("px4",)), resume=True, command="", say=say)
+    a["rungs"]["wire"]["endings"][0] = "goal"
+    ladder_mod.save(path, a, own=("wire",))
+    b["rungs"]["px4"]["endings"][:2] = ["goal", "out"]
+    ladder_mod.save(path, b, own=("px4",))  # b's stale copy of the wire rung is not written
+    a["rungs"]["wire"]["endings"][1] = "collision"
+    ladder_mod.save(path, a, own=("wire",))
+    disk = json.loads(path.read_text())
+    assert disk["rungs"]["wire"]["endings"] == ["goal", "collision", None]
+    assert disk["rungs"]["px4"]["endings"] == ["goal", "out", None]
+    assert disk["plan"]["rungs"] == ["wire", "px4"]

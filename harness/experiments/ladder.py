@@ -111,6 +111,8 @@ class RungOutcome:
     status: str = "done"
     note: str | None = None
     facts: dict[str, Any] = field(default_factory=dict)
+    aborts: dict[str, str] = field(default_factory=dict)
+    """Entry → why its episode was aborted (the ground station's last phase detail)."""
 
 
 def _sha256(path: str | None) -> str | None:
@@ -130,18 +132,35 @@ def _load_1min() -> float | None:
         return None
 
 
-def save(path: Path, record: dict[str, Any]) -> None:
+def save(path: Path, record: dict[str, Any], own: tuple[str, ...] | None = None) -> None:
     """Write ``record`` (with its numbers recomputed) to ``path`` atomically: a reader or a kill
-    sees the old file or the new one, never half of one."""
-    record["results"] = results(record)
+    sees the old file or the new one, never half of one.
+
+    ``own``: the rungs this process flies. Then the file is read again under a lock
+    (``fcntl.flock`` on ``.NAME.lock`` beside it) and only those rungs are replaced; the others
+    come from the file (into ``record`` too) — two ladders on disjoint rungs of one record, e.g.
+    the wire and a PX4 rung at once, do not undo each other's episodes."""
+    import fcntl
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with tmp.open("w", encoding="utf-8") as fh:
-        json.dump(record, fh, indent=1, allow_nan=False)
-        fh.write("\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    with (path.parent / f".{path.name}.lock").open("a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if own is not None and path.exists():
+            disk = json.loads(path.read_text(encoding="utf-8"))
+            for name, rung in disk["rungs"].items():
+                if name not in own:
+                    record["rungs"][name] = rung
+            record["plan"]["entries"] = max(record["plan"]["entries"], disk["plan"]["entries"])
+            record["rungs"] = {r: record["rungs"][r] for r in RUNGS if r in record["rungs"]}
+            record["plan"]["rungs"] = list(record["rungs"])
+        record["results"] = results(record)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        with tmp.open("w", encoding="utf-8") as fh:
+            json.dump(record, fh, indent=1, allow_nan=False)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
 
 
 def results(record: dict[str, Any]) -> dict[str, Any]:
@@ -220,8 +239,7 @@ def open_record(path: Path, plan: LadderPlan, *, resume: bool, command: str, say
         rung = record["rungs"].setdefault(name, _empty_rung(plan.entries))
         rung["endings"] += [None] * (plan.entries - len(rung["endings"]))
     record["plan"]["entries"] = max(was["entries"], plan.entries)
-    record["plan"]["rungs"] = [r for r in RUNGS if r in record["rungs"]]
-    save(path, record)
+    save(path, record, own=plan.rungs)
     return record
 
 
@@ -331,6 +349,7 @@ def fly_wire(
     say: Say,
     store: RunStore,
     stop: Callable[[], bool] | None = None,
+    aborts: dict[str, str] | None = None,
 ) -> RungOutcome:
     """A wire rung: the entries from its first unflown one to the end through
     :func:`harness.flight.fly.fly` (one fly run), each ending written into ``endings`` and the
@@ -357,7 +376,7 @@ def fly_wire(
         except LinkError as exc:
             return RungOutcome(status="unavailable", note=str(exc))
     n = len(endings)
-    outcome = RungOutcome()
+    outcome = RungOutcome(aborts=aborts if aborts is not None else {})
 
     def on_episode(res: Any) -> None:
         k, ep = res.indices[-1], res.episodes[-1]
@@ -367,6 +386,8 @@ def fly_wire(
         on_done()
         if ep.policy_fault:
             say(f"ladder {rung}: episode {k}: {ep.policy_fault}; aborted, not counted")
+        if not ep.stats.ending.counted and ep.transitions:  # why, for the record's notes
+            outcome.aborts[str(k)] = str(ep.transitions[-1].detail)
         flown = sum(e is not None for e in endings)
         say(
             f"ladder {rung}: {flown}/{n} entries, episode {k} {endings[k]}, "
@@ -449,17 +470,18 @@ def run_ladder(
 
         def on_done(rung: dict[str, Any] = rung, endings: list[str | None] = endings) -> None:
             rung["endings"][: len(endings)] = endings
-            save(path, record)
+            save(path, record, own=plan.rungs)
 
         try:
             if name in IN_PROCESS:
                 say(f"ladder {name}: {plan.entries} entries in-process")
                 out = fly_inprocess(plan, name, endings, on_done, say)
             else:
-                out = fly_wire(plan, name, endings, on_done, say, store, stop)
+                aborts = rung.setdefault("aborts", {})  # written as they happen (on_done)
+                out = fly_wire(plan, name, endings, on_done, say, store, stop, aborts)
         except (KeyboardInterrupt, asyncio.CancelledError) as exc:
             rung["status"] = "interrupted"
-            save(path, record)
+            save(path, record, own=plan.rungs)
             if isinstance(exc, KeyboardInterrupt):
                 raise
             raise KeyboardInterrupt from None
@@ -482,7 +504,7 @@ def run_ladder(
                 "load_1min": [load0, _load_1min()],
             }
         )
-        save(path, record)
+        save(path, record, own=plan.rungs)
         counts = record["results"][name]["counts"]
         say(
             f"ladder {name}: {counts['flown']} flown: "

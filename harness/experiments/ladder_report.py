@@ -73,12 +73,18 @@ def markdown(record: dict[str, Any]) -> str:
             v = vs[how]
             t = v["tost"]
             lines.append(
-                f"| {r} | {text} | {v['pairs']} | {_f(v['diff'], True)} "
-                f"{_ci(v['diff_ci95'], True)} | {v['b']}, {v['c']}, {v['p_exact']:.3g} | "
+                f"| {r} | {text} | {v['pairs']} | "
+                + (f"{_f(v['diff'], True)} {_ci(v['diff_ci95'], True)}" if v["pairs"] else "—")
+                + f" | {v['b']}, {v['c']}, {v['p_exact']:.3g} | "
                 f"{_ci(t['ci90'], True)} | {'yes' if t['equivalent'] else 'no'} | "
                 f"{t['power']:.2f} |"
             )
     notes = [f"* {r}: {n}" for r in names for n in rungs[r].get("notes", [])]
+    notes += [
+        f"* {r}: entry {k} aborted: {why[:200]}"
+        for r in names
+        for k, why in sorted(rungs[r].get("aborts", {}).items(), key=lambda kv: int(kv[0]))
+    ]
     if notes:
         lines += ["", "Notes from the run:", "", *notes]
     return "\n".join(lines) + "\n"

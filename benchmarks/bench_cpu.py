@@ -305,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
                 old = json.loads(out.read_text()) if out.exists() else {}
             except ValueError:
                 old = {}
-            for key in ("profile", "profile_px4"):
+            for key in ("profile", "profile_px4", "profile_gil", "profile_px4_gil"):
                 if old.get(key) is not None:
                     data[key] = old[key]
             if set(paths) != set(PATHS):

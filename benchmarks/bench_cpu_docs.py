@@ -14,7 +14,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 BEGIN, END = "<!-- bench_cpu:begin -->", "<!-- bench_cpu:end -->"
-PROFILES = ("profile", "profile_px4")
+PROFILES = ("profile", "profile_px4", "profile_gil", "profile_px4_gil")
 """The results JSON's profiles (benchmarks/profile_wire.py: the wire's, ``--px4``'s)."""
 
 

@@ -124,8 +124,9 @@ def _command(k: float, episodes: int, out_dir: Path, px4: bool) -> list[str]:
 
 
 def profile(
-    k: float, episodes: int, rate: int, out_dir: Path, top: int, px4: bool = False
-) -> dict[str, Any]:
+    k: float, episodes: int, rate: int, out_dir: Path, top: int, px4: bool = False,
+    gil: bool = False,
+) -> dict[str, Any]:  # fmt: skip
     """One profiled run at K = ``k`` (``px4``: PX4 SITL with the JSBSim HIL simulator, whose
     Python process is profiled beside the ground station and the router); its summary."""
     spy = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
@@ -149,6 +150,7 @@ def profile(
                     str(p),
                     "-F",
                     "--nonblocking",
+                    *(["--gil"] if gil else []),
                     "-r",
                     str(rate),
                     "-f",
@@ -223,6 +225,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--px4", action="store_true",
                    help="PX4 SITL with evade's JSBSim HIL instead of the wire (its key: "
                    "'profile_px4')")  # fmt: skip
+    p.add_argument("--gil", action="store_true",
+                   help="only samples that hold the GIL (Python's own work, no waits in C); "
+                   "key 'profile_px4_gil' with --px4, else 'profile_gil'")  # fmt: skip
     p.add_argument("--into", type=Path, default=None,
                    help="a results JSON to store the profile in (its 'profile' key)")  # fmt: skip
     a = p.parse_args(argv)
@@ -230,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         print("error: --episodes must be >= 2 and every --k > 0", file=sys.stderr)
         return 2
     with tempfile.TemporaryDirectory() as d:
-        runs = [profile(k, a.episodes, a.rate, Path(d), a.top, a.px4) for k in a.k]
+        runs = [profile(k, a.episodes, a.rate, Path(d), a.top, a.px4, a.gil) for k in a.k]
     data = {"command": "python -m benchmarks.profile_wire " + " ".join(argv or sys.argv[1:]),
             "date": time.strftime("%Y-%m-%d", time.gmtime()), "runs": runs}  # fmt: skip
     print(json.dumps(data, indent=1))
@@ -240,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             print(f"error: {a.into} is not JSON: {exc}", file=sys.stderr)
             return 2
-        results["profile_px4" if a.px4 else "profile"] = data
+        results[("profile_px4" if a.px4 else "profile") + ("_gil" if a.gil else "")] = data
         a.into.write_text(json.dumps(results, indent=1, allow_nan=False) + "\n")
         print(f"wrote {a.into}", file=sys.stderr)
     return 0

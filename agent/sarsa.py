@@ -68,6 +68,18 @@ def q_values_into(w: np.ndarray, idx: np.ndarray, n_idx: int, out: np.ndarray) -
     """out[a] = Σ_i w[idx[i], a] for every action a (features × actions layout: one cache
     line a feature)."""
     n_act = w.shape[1]
+    if n_act == 6:  # the paper's six actions: sums in registers (out may alias w for LLVM)
+        q0 = q1 = q2 = q3 = q4 = q5 = 0.0
+        for i in range(n_idx):
+            row = idx[i]
+            q0 += w[row, 0]
+            q1 += w[row, 1]
+            q2 += w[row, 2]
+            q3 += w[row, 3]
+            q4 += w[row, 4]
+            q5 += w[row, 5]
+        out[0], out[1], out[2], out[3], out[4], out[5] = q0, q1, q2, q3, q4, q5
+        return
     for a in range(n_act):
         out[a] = 0.0
     for i in range(n_idx):

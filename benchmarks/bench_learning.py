@@ -89,23 +89,27 @@ def kinematic(repeats: int = 5, episodes: int = EPISODES, seed: int = 0) -> dict
 
 def jsbsim(repeats: int = 5, episodes: int = 5) -> dict:
     """Interleaved repeats of bare FDM steps/s and the world loop's steps/s; median ratio."""
-    from benchmarks.bench_jsbsim import bare_steps_per_s, world_steps_per_s
+    from benchmarks.bench_jsbsim import bare_steps_per_s, reset_ms, world_steps_per_s
 
     world_steps_per_s("jsbsim", episodes=1)  # numba caches of guidance and the MDP
     rows = []
     for r in range(repeats):
         bare = bare_steps_per_s()
+        bare_fcs = bare_steps_per_s(fcs_inner_loops=True)
         world = world_steps_per_s("jsbsim", episodes=episodes)
-        rows.append((bare, world))
-        print(f"jsbsim repeat {r + 1}/{repeats}: bare {bare:.0f}, world {world:.0f} steps/s, "
-              f"load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
+        rows.append((bare, world, bare_fcs, reset_ms(10)))
+        print(f"jsbsim repeat {r + 1}/{repeats}: bare {bare:.0f}, with FCS {bare_fcs:.0f}, "
+              f"world {world:.0f} steps/s, load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
     med = statistics.median
     return {
         "repeats": repeats,
         "world_episodes_per_repeat": episodes,
         "bare_steps_per_cpu_s": round(med(r[0] for r in rows)),
+        "bare_fcs_steps_per_cpu_s": round(med(r[2] for r in rows)),
         "world_steps_per_cpu_s": round(med(r[1] for r in rows)),
+        "reset_cpu_ms_per_vehicle": round(med(r[3] for r in rows), 2),
         "ratio": round(med(r[1] / r[0] for r in rows), 3),
+        "ratio_to_bare_fcs": round(med(r[1] / r[2] for r in rows), 3),
         "ratios_each_repeat": [round(r[1] / r[0], 3) for r in rows],
     }
 
@@ -144,11 +148,16 @@ def render(res: dict) -> str:
             f"| JSBSim, FDM steps per CPU s (bare `FGFDMExec.run()` / world loop) | "
             f"{j['bare_steps_per_cpu_s']:,} | {j['world_steps_per_cpu_s']:,} | "
             f"**{j['ratio']:.2f}** | ≥ 0.6 |",
+            f"| JSBSim, the same against `run()` with the FCS inner loops engaged | "
+            f"{j['bare_fcs_steps_per_cpu_s']:,} | {j['world_steps_per_cpu_s']:,} | "
+            f"{j['ratio_to_bare_fcs']:.2f} | |",
             "",
             f"Decision steps per episode: yardstick {k['yardstick_decisions_per_episode']}, "
             f"evade {k['evade_decisions_per_episode']} (their policies differ, so the per-step "
             "row is the like-for-like one). Per-repeat ratios: kinematic "
-            f"{k['ratios_per_episode_each_repeat']}, JSBSim {j['ratios_each_repeat']}.",
+            f"{k['ratios_per_episode_each_repeat']}, JSBSim {j['ratios_each_repeat']}. "
+            f"A JSBSim episode's reset (new FGFDMExec, model load, RunIC) costs "
+            f"{j['reset_cpu_ms_per_vehicle']} ms of CPU per vehicle.",
         ]
     )
 

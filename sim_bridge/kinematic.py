@@ -75,16 +75,42 @@ def kinematic_step(
     rng: np.random.Generator,
 ) -> None:
     """Advance ``state`` by ``dt`` seconds holding the attitude setpoint (deg, deg, 0..1)."""
+    n, h, a, b = step_constants(p, dt)
+    kinematic_step_with(state, p, roll_sp, pitch_sp, thrust, n, h, a, b, rng)
+
+
+@njit(cache=True)
+def step_constants(p: KinematicParams, dt: float) -> tuple[int, float, float, float]:
+    """What a ``dt``-s :func:`kinematic_step` derives from ``p`` alone: (sub-steps n, their
+    length h s, the disturbances' AR(1) factors a = exp(-h / noise_tau), b = sqrt(1 - a²); a
+    and b 0 without disturbances). A loop of equal steps computes them once."""
     n = max(1, int(math.ceil(dt / p.dt_max - 1e-9)))
     h = dt / n
+    a = b = 0.0
+    if p.heading_noise > 0.0 or p.speed_noise > 0.0:
+        a = math.exp(-h / p.noise_tau)
+        b = math.sqrt(1.0 - a * a)
+    return n, h, a, b
+
+
+@njit(cache=True)
+def kinematic_step_with(
+    state: np.ndarray,
+    p: KinematicParams,
+    roll_sp: float,
+    pitch_sp: float,
+    thrust: float,
+    n: int,
+    h: float,
+    a: float,
+    b: float,
+    rng: np.random.Generator,
+) -> None:
+    """:func:`kinematic_step` with its :func:`step_constants` given (bit for bit the same)."""
     roll_sp = min(max(roll_sp, -p.roll_limit), p.roll_limit)
     pitch_sp = min(max(pitch_sp, p.pitch_min), p.pitch_max)
     v_ss = p.speed_min + (p.speed_max - p.speed_min) * min(max(thrust, 0.0), 1.0)
     noisy = p.heading_noise > 0.0 or p.speed_noise > 0.0
-    a = b = 0.0
-    if noisy:
-        a = math.exp(-h / p.noise_tau)
-        b = math.sqrt(1.0 - a * a)
     for _ in range(n):
         if noisy:
             state[S_NPSI] = a * state[S_NPSI] + p.heading_noise * b * rng.normal()
@@ -127,9 +153,13 @@ def _substep(
     psi_dot = math.degrees(G * math.tan(math.radians(state[S_PHI])) / v) + state[S_NPSI]
     theta = math.radians(state[S_THETA])
     psi = math.radians(state[S_PSI])
-    state[S_X] += v * math.cos(theta) * math.cos(psi) * h
-    state[S_Y] += v * math.cos(theta) * math.sin(psi) * h
-    state[S_H] += v * math.sin(theta) * h
+    # level flight holds theta at exactly ±0 (height held, no pitch command): cos(±0) = 1 and
+    # sin(±0) = ±0 exactly, so skipping the two calls there gives the same bits
+    cos_theta = 1.0 if theta == 0.0 else math.cos(theta)
+    sin_theta = theta if theta == 0.0 else math.sin(theta)
+    state[S_X] += v * cos_theta * math.cos(psi) * h
+    state[S_Y] += v * cos_theta * math.sin(psi) * h
+    state[S_H] += v * sin_theta * h
     psi_new = state[S_PSI] + psi_dot * h
     if psi_new < 0.0 or psi_new >= 360.0:
         psi_new %= 360.0

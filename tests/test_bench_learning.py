@@ -28,7 +28,8 @@ def _result() -> dict:
          "yardstick_decisions_per_episode": 20.0, "evade_decisions_per_episode": 18.0,
          "ratios_per_episode_each_repeat": [0.5]}  # fmt: skip
     j = {"bare_steps_per_cpu_s": 1000, "world_steps_per_cpu_s": 400, "ratio": 0.4,
-         "ratios_each_repeat": [0.4]}  # fmt: skip
+         "ratios_each_repeat": [0.4], "bare_fcs_steps_per_cpu_s": 800, "ratio_to_bare_fcs": 0.5,
+         "reset_cpu_ms_per_vehicle": 10.0}  # fmt: skip
     return {"measured_utc": "x", "cpus": 2, "load_1min_before": 1.0, "load_1min_after": 2.0,
             "kinematic": k, "jsbsim": j}  # fmt: skip
 

@@ -45,6 +45,8 @@ from sim_bridge.kinematic import (
     STATE_SIZE,
     kinematic_reset,
     kinematic_step,
+    kinematic_step_with,
+    step_constants,
 )
 
 
@@ -116,6 +118,8 @@ def run_batch(
     idx = np.empty(n_idx_max, dtype=np.int64)
     idx2 = np.empty(n_idx_max, dtype=np.int64)
     use_traces = lam > 0.0
+    n_f, h_f, a_f, b_f = step_constants(kp_f, control_dt)  # once, not at every control step
+    n_e, h_e, a_e, b_e = step_constants(kp_e, control_dt)
     for ep in range(n_episodes):
         fx, fy, fpsi, ex, ey, epsi, ev = sample_entry(rng_entry, scen)
         kinematic_reset(f, fx, fy, scen.height, scen.f_speed, fpsi)
@@ -132,6 +136,7 @@ def run_batch(
         ret = 0.0
         qsum = 0.0
         since_attack = NEVER_ATTACKED
+        last_a = -1  # the column of w updated since q was computed (none yet)
         _observe(obs, f, es, n_en, scen)
         n_idx = 0
         if has_q:
@@ -156,13 +161,13 @@ def run_batch(
                     r_f, p_f, _y, t_f = attitude_setpoint(
                         gp_f, d_speed, d_head, scen.height, f[S_V], f[S_PSI], f[S_H]
                     )
-                    kinematic_step(f, kp_f, r_f, p_f, t_f, control_dt, rng_f)
+                    kinematic_step_with(f, kp_f, r_f, p_f, t_f, n_f, h_f, a_f, b_f, rng_f)
                     for k in range(n_en):
                         e = es[k]
                         r_e, p_e, _y, t_e = attitude_setpoint(
                             gp_e, e_speed[k], e_head[k], scen.height, e[S_V], e[S_PSI], e[S_H]
                         )
-                        kinematic_step(e, kp_e, r_e, p_e, t_e, control_dt, rng_e)
+                        kinematic_step_with(e, kp_e, r_e, p_e, t_e, n_e, h_e, a_e, b_e, rng_e)
                     ending = check_ending2(
                         f[S_X], f[S_Y], es[0, S_X], es[0, S_Y], es[1, S_X], es[1, S_Y], n_en, scen
                     )
@@ -171,7 +176,11 @@ def run_batch(
             steps += 1
             q_sa = 0.0
             if has_q:
-                q_sa = _q_one(w, idx, n_idx, a)
+                # q holds Q(s, ·) from before the last update, which moved column last_a only
+                # (every column with traces): where it did not, q[a] is Q(s, a) bit for bit
+                # (the same sum in the same order)
+                moved = last_a != -1 and (use_traces or a == last_a)
+                q_sa = _q_one(w, idx, n_idx, a) if moved else q[a]
                 qsum += q_sa
             r, ending, terminated = end_decision(a, ending, steps, max_steps, scen)
             ret += r
@@ -188,9 +197,10 @@ def run_batch(
                     )
             if learning:
                 target = r
-                if not terminated:
-                    target += gamma * _q_one(w, idx2, n_idx2, a2)
+                if not terminated:  # q[a2] is Q(s', a2): nothing moved w since q_values_into
+                    target += gamma * (q[a2] if has_q else 0.0)
                 sarsa_update(w, z, idx, n_idx, a, target - q_sa, alpha_eff, gamma * lam, use_traces)
+                last_a = a
             if ending != E_NONE:
                 break
             obs[:] = obs2

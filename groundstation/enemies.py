@@ -25,7 +25,7 @@ Frame: X North, Y East, metres; headings degrees clockwise from North; speeds m/
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from agent.decision import enemy_decision
 from agent.mdp import (
@@ -67,11 +67,10 @@ class Enemies(LinkWatch):
     """The N-enemy parts of the episode process (see the module doc)."""
 
     s: Scenario
-    es: list[VehicleLink]  # every enemy: e, then e2, …
-    streams_e: list[SetpointStream]
-    freshes: list[Freshness]  # one per enemy: f's picture against that enemy's
+    fresh: Freshness  # f's picture against e's
+    _more_fresh: Sequence[Freshness] = ()  # against each enemy's after e
     des_e: list[DesiredAttitude]  # the enemies' desired attitudes in the decision phase
-    loiters: dict[int, tuple[float, float]]  # each link's loiter centre, by id
+    loiters: dict[int, tuple[float, float]]  # the loiter centre of each enemy after e, by id
     _routes: dict[int, EntryRoute]
     _drawn: dict[int, tuple[float, float]]
     _episode: WireEpisode | None
@@ -89,6 +88,30 @@ class Enemies(LinkWatch):
 
     async def _depart(self, link: VehicleLink, stream: SetpointStream, at: float) -> None:
         raise NotImplementedError  # GroundStation's
+
+    @property
+    def es(self) -> list[VehicleLink]:
+        """Every enemy's link: e, then e2, …"""
+        return [self.e, *self._more]
+
+    @property
+    def streams_e(self) -> list[SetpointStream]:
+        """Every enemy's setpoint stream, in the order of :attr:`es`."""
+        return [self.stream_e, *self._more_streams]
+
+    @property
+    def freshes(self) -> list[Freshness]:
+        """One :class:`Freshness` per enemy: f's picture against that enemy's."""
+        return [self.fresh, *self._more_fresh]
+
+    def _loiter_of(self, link: VehicleLink) -> tuple[float, float]:
+        """The loiter centre (x, y) m of ``link``'s vehicle."""
+        s = self.s
+        if link is self.f:
+            return s.loiter_f_x, s.loiter_f_y
+        if link is self.e:
+            return s.loiter_e_x, s.loiter_e_y
+        return self.loiters[id(link)]
 
     # -- the picture -------------------------------------------------------------------------
 

@@ -10,7 +10,7 @@ either link (:meth:`LinkWatch._check_links`), so nothing is lost between two wai
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from groundstation.episode_types import LinkLostError, PhaseTimeoutError, StationSettings
@@ -24,13 +24,23 @@ class LinkWatch:
 
     f: VehicleLink
     e: VehicleLink
-    links: list[VehicleLink]  # every vehicle: f, e, then the enemies after e
     stream_f: SetpointStream
     stream_e: SetpointStream
-    streams: list[SetpointStream]  # every vehicle's setpoint stream, in the order of links
+    _more: Sequence[VehicleLink] = ()  # the enemies' links after e (e2, …)
+    _more_streams: Sequence[SetpointStream] = ()  # their setpoint streams
     settings: StationSettings
     observer: Callable[[str, Any], None] | None
     _reboots: dict[int, int]
+
+    @property
+    def links(self) -> list[VehicleLink]:
+        """Every vehicle's link: f, e, then the enemies after e."""
+        return [self.f, self.e, *self._more]
+
+    @property
+    def streams(self) -> list[SetpointStream]:
+        """Every vehicle's setpoint stream, in the order of :attr:`links`."""
+        return [self.stream_f, self.stream_e, *self._more_streams]
 
     _launching = False
     """PX4 is launching a vehicle (setup's takeoff wait): impossible states are logged only."""

@@ -93,16 +93,12 @@ class GroundStation(Enemies):
         self.agent: EpisodeAgent | None = None  # the episode's decision module (observers read)
         self.stream_f = SetpointStream(f, guidance_f, settings.setpoint_rate)
         self.stream_e = SetpointStream(e, guidance_e, settings.setpoint_rate)
-        self.es = [e, *enemies]
-        self.links = [f, *self.es]  # every vehicle, f first
-        self.streams_e = [self.stream_e] + [
+        self._more = list(enemies)  # e2 …: links, streams, loiters (groundstation/enemies.py)
+        self._more_streams = [
             SetpointStream(link, guidance_e, settings.setpoint_rate) for link in enemies
         ]
-        self.streams = [self.stream_f, *self.streams_e]
-        self.loiters = {id(f): (scenario.loiter_f_x, scenario.loiter_f_y)}
-        self.loiters[id(e)] = (scenario.loiter_e_x, scenario.loiter_e_y)
-        for link in enemies:  # e2: its North loiter until an entry from the South moves it
-            self.loiters[id(link)] = e2_loiter(scenario, True)
+        # e2: its North loiter until an entry from the South moves it
+        self.loiters = {id(link): e2_loiter(scenario, True) for link in enemies}
         self.des_e: list[DesiredAttitude] = []
         self.log = log
         self.transitions: list[Transition] = []
@@ -115,9 +111,7 @@ class GroundStation(Enemies):
             link.check.configure(max_airspeed=top, speed_factor=settings.speed_factor)
         self._episode: WireEpisode | None = None
         self.fresh = Freshness(scenario, settings.max_picture_age)  # can the ending be told?
-        self.freshes = [self.fresh] + [
-            Freshness(scenario, settings.max_picture_age) for _ in enemies
-        ]
+        self._more_fresh = [Freshness(scenario, settings.max_picture_age) for _ in enemies]
         self._next_entry: tuple[float, ...] | None = None
 
     # -- helpers -----------------------------------------------------------------------------
@@ -141,7 +135,7 @@ class GroundStation(Enemies):
 
     def _both_on_circles(self) -> bool:
         """Every vehicle on its loiter circle (f and e: the paper's two)."""
-        return all(self._on_circle(link, *self.loiters[id(link)]) for link in self.links)
+        return all(self._on_circle(link, *self._loiter_of(link)) for link in self.links)
 
     def _entered(self, link: VehicleLink) -> bool:
         """Inside the region — through its entry gate when the entry is matched."""
@@ -170,7 +164,7 @@ class GroundStation(Enemies):
             # vehicle just restarted) is the baseline, not a jump; the check logged it
             link.check.take_violation()
         for link in self.links:
-            x, y = self.loiters[id(link)]
+            x, y = self._loiter_of(link)
             await link.upload_loiter(x, y, s.height, s.loiter_radius)
         for link in self.links:
             if not link.tel.armed and not link.tel.in_air:

@@ -53,9 +53,10 @@ def _enemies(s: Scenario, f: tuple[float, float], *es: tuple[float, float]) -> E
     gs = Enemies.__new__(Enemies)
     gs.s = s
     gs.f = _Link("f", *f)
-    gs.es = [_Link("e" if k == 0 else f"e{k + 1}", *p) for k, p in enumerate(es)]
-    gs.e = gs.es[0]
-    gs.streams_e = [SimpleNamespace(desired=None) for _ in es]
+    links = [_Link("e" if k == 0 else f"e{k + 1}", *p) for k, p in enumerate(es)]
+    gs.e, gs._more = links[0], links[1:]
+    streams = [SimpleNamespace(desired=None) for _ in es]
+    gs.stream_e, gs._more_streams = streams[0], streams[1:]
     gs.des_e = [DesiredAttitude(15.0, 270.0, 100.0) for _ in es]
     gs.agent = SimpleNamespace(rng=np.random.default_rng(3))
     return gs

@@ -50,3 +50,10 @@ def test_write_docs_without_json_is_one_line(tmp_path: Path) -> None:
     doc.write_text("no markers\n")
     with pytest.raises(SystemExit, match="markers"):
         bench_learning.write_docs(json.loads(json.dumps(_result())), doc)
+
+
+def test_committed_table_is_what_the_committed_json_renders() -> None:
+    res = json.loads(bench_learning.JSON_PATH.read_text())
+    text = bench_learning.DOC_PATH.read_text()
+    block = text.split(bench_learning.BEGIN, 1)[1].split(bench_learning.END, 1)[0]
+    assert block.strip() == bench_learning.render(res).strip()

@@ -41,7 +41,8 @@ def test_a_childs_cpu_between_two_marks_is_its_own():
     code = (
         "import sys, time\n"
         "sys.stdin.readline()\n"
-        "while time.process_time() < 0.2: pass\n"
+        "t0 = time.process_time()\n"  # its start-up CPU came before the window's first mark
+        "while time.process_time() - t0 < 0.2: pass\n"
         "print('done', flush=True)\n"
         "sys.stdin.readline()\n"
     )

@@ -15,6 +15,7 @@ from harness.flight.fly import fly
 from harness.flight.provision import emulated_vehicles
 from harness.runs.store import RunStore
 from tests.emulated_config import emulated_evade_config
+from tests.load_aborts import is_load_abort
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
 
@@ -40,7 +41,7 @@ def _stale(ep) -> bool:
     """Aborted because the ground station fell behind its own telemetry near an ending's
     boundary (groundstation/freshness.py): what a machine whose cores are busy gets, stored as
     ABORT with its reason and never counted."""
-    return ep.stats.ending.name == "ABORT" and "cannot be told" in ep.transitions[-1].detail
+    return is_load_abort(ep.stats.ending.name, ep.transitions[-1].detail)
 
 
 def _check(result, store, phase, policy):

@@ -13,6 +13,7 @@ from harness.flight.provision import emulated_vehicles
 from harness.flight.result import summary
 from harness.runs.store import RunStore
 from tests.emulated_config import emulated_evade_config
+from tests.load_aborts import is_load_abort
 from tests.store_poll import EPISODES_SQL, poll_store
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
@@ -60,8 +61,8 @@ def test_link_loss_aborts_the_episode_and_the_run_goes_on(tmp_path):
     # the run went on; its next episode counted, or aborted because the ground station fell
     # behind its own telemetry on a loaded machine (groundstation/freshness.py)
     last = res.episodes[1].transitions[-1].detail
-    assert endings[1] in ("GOAL", "COLLISION", "ATTACK", "OUT", "TIMEOUT") or (
-        endings[1] == "ABORT" and "cannot be told" in last
+    assert endings[1] in ("GOAL", "COLLISION", "ATTACK", "OUT", "TIMEOUT") or is_load_abort(
+        endings[1], last
     ), last
     assert rows[0]["ending"] == "link_lost"
     s = summary(res)

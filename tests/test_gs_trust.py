@@ -35,6 +35,7 @@ from groundstation.episode_types import (
 from groundstation.link_types import ImplausibleStateError, LinkError
 from groundstation.station import GroundStation
 from groundstation.trust import Frame, PartnerFilter, StateCheck, check_frame, decode
+from tests.load_aborts import is_load_abort
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
 
@@ -363,8 +364,8 @@ def test_forged_telemetry_from_another_port_changes_nothing(
         )
     assert res.status == "done"
     for ep in res.episodes:  # every episode flown as without the forger
-        if ep.stats.ending is Ending.ABORT and "cannot be told" in ep.transitions[-1].detail:
-            continue  # the tapped ground station fell behind (a loaded machine): not counted
+        if is_load_abort(ep.stats.ending.name, ep.transitions[-1].detail):
+            continue  # the ground station fell behind (a loaded machine): not counted
         assert [t.phase for t in ep.transitions] == PHASES, ep.transitions
         assert ep.stats.ending.name in ("GOAL", "COLLISION", "ATTACK", "OUT", "TIMEOUT")
         assert not (ep.stats.ending is Ending.GOAL and ep.stats.steps <= 3)  # the forged goal

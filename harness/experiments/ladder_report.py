@@ -57,7 +57,9 @@ def markdown(record: dict[str, Any]) -> str:
         lines.append(
             f"| {LABELS[r]}{_k(record, r)} | {c['flown']} | "
             + " | ".join(str(c[k]) for k in ROWS)
-            + f" | {_f(c['goal_fraction'])} {_ci(c['goal_ci95'])} | {rungs[r]['status']} |"
+            + " | "
+            + (f"{_f(c['goal_fraction'])} {_ci(c['goal_ci95'])}" if c["goal_ci95"] else "—")
+            + f" | {rungs[r]['status']} |"
         )
     lines += [
         "",

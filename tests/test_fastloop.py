@@ -11,7 +11,7 @@ from harness.inprocess.world import spawn_streams
 CFG = load_config(None)
 
 
-def _both(cfg, policy, n, learning=False):
+def _both(cfg, policy, n, learning=False, seed=7):
     coder_a, learner_a = make_learner(cfg)
     coder_b, learner_b = make_learner(cfg)
     if policy == "learned" and not learning:  # some structure in the weights
@@ -23,12 +23,12 @@ def _both(cfg, policy, n, learning=False):
         cfg,
         n,
         policy,
-        spawn_streams(7),
+        spawn_streams(seed),
         coder_a if use else None,
         learner_a if use else None,
         learning,
     )
-    slow = WorldRunner(cfg, spawn_streams(7)).batch(
+    slow = WorldRunner(cfg, spawn_streams(seed)).batch(
         n, policy, coder_b if use else None, learner_b if use else None, learning
     )
     return fast, slow, learner_a, learner_b

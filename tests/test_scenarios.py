@@ -25,6 +25,7 @@ from harness.config import ConfigError, load_config, with_overrides
 from harness.inprocess.batch import WorldRunner, _fast_batch
 from harness.inprocess.components import make_learner, weights_meta
 from harness.inprocess.world import Track, spawn_streams
+from tests.test_fastloop import _both as _fastloop_both
 
 ROOT = Path(__file__).resolve().parents[1]
 CFG = load_config(None)
@@ -35,26 +36,8 @@ VARIANTS = {"pursuit": PURSUIT, "two_enemies": TWO, "pursuit_two": BOTH}
 
 
 def _both(cfg, policy, n, learning=False):
-    coder_a, learner_a = make_learner(cfg)
-    coder_b, learner_b = make_learner(cfg)
-    if policy == "learned" and not learning:  # some structure in the weights
-        rng = np.random.default_rng(5)
-        learner_a.w[:] = rng.normal(size=learner_a.w.shape)
-        learner_b.w[:] = learner_a.w
-    use = policy == "learned"
-    fast = _fast_batch(
-        cfg,
-        n,
-        policy,
-        spawn_streams(11),
-        coder_a if use else None,
-        learner_a if use else None,
-        learning,
-    )
-    slow = WorldRunner(cfg, spawn_streams(11)).batch(
-        n, policy, coder_b if use else None, learner_b if use else None, learning
-    )
-    return fast, slow, learner_a, learner_b
+    """The compiled and the Python loop on the same streams (seed 11): test_fastloop's."""
+    return _fastloop_both(cfg, policy, n, learning, seed=11)
 
 
 @pytest.mark.parametrize("variant", sorted(VARIANTS))

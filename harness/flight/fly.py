@@ -29,7 +29,7 @@ from groundstation.station import GroundStation
 from groundstation.tlog import record_links
 from groundstation.vehicle_link import VehicleLink
 from harness.config import EvadeConfig
-from harness.flight.enemy_links import enemy_vehicle_links
+from harness.flight.enemy_links import enemy_vehicle_links, link_settings
 from harness.flight.provision import Autopilots
 from harness.flight.result import FlyResult, add_episode, summary, write_entries
 from harness.inprocess.components import (
@@ -52,16 +52,7 @@ def _links(
     origin = GeoOrigin(lk.origin.lat, lk.origin.lon, lk.origin.alt)
 
     def settings(name: str, v: Any) -> LinkSettings:
-        return LinkSettings(
-            name,
-            urls[name],
-            v.sysid,
-            connect_timeout=lk.connect_timeout,
-            command_timeout=lk.command_timeout,
-            retries=lk.command_retries,
-            link_timeout=lk.link_timeout,
-            signing=key,
-        )
+        return link_settings(cfg, name, urls[name], v.sysid, key)
 
     return VehicleLink(settings("f", lk.f), origin), VehicleLink(settings("e", lk.e), origin)
 

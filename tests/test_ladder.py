@@ -117,6 +117,7 @@ def test_the_margin_is_in_the_record_before_any_episode(tmp_path: Path, monkeypa
             run_ladder(_plan(None, margin=0.05, seed=8), path, store, resume=True)
 
 
+@pytest.mark.network  # picks the first free PX4 instance pair by binding its ports on 127.0.0.1
 def test_a_rung_without_a_px4_build_is_one_line_and_unavailable(tmp_path: Path):
     said, say = _lines()
     plan = _plan(None, rungs=("px4",), px4_dir=str(tmp_path / "no-px4"))

@@ -21,6 +21,7 @@ from agent.mdp import Ending, sample_entry
 from harness.cli.main import main
 from harness.config import load_config, with_overrides
 from harness.experiments import ladder as ladder_mod
+from harness.experiments import ladder_record
 from harness.experiments.compare import evaluate
 from harness.experiments.ladder import LadderError, LadderPlan, run_ladder
 from harness.experiments.ladder_report import markdown, write_doc
@@ -184,7 +185,7 @@ def test_the_committed_ladder_table_is_what_render_prints():
     if not rec_path.exists():
         pytest.skip("no committed ladder record yet")
     rec = json.loads(rec_path.read_text())
-    rec["results"] = ladder_mod.results(rec)
+    rec["results"] = ladder_record.results(rec)
     text = doc.read_text()
     assert markdown(rec) in text
 
@@ -192,10 +193,10 @@ def test_the_committed_ladder_table_is_what_render_prints():
 def test_write_doc_replaces_only_the_block(tmp_path: Path):
     doc = tmp_path / "d.md"
     doc.write_text("before\n<!-- evade:ladder -->\nold\n<!-- /evade:ladder -->\nafter\n")
-    rec = ladder_mod.declare(_plan(None), "evade ladder")
+    rec = ladder_record.declare(_plan(None), "evade ladder")
     rec["rungs"]["kinematic"]["endings"] = ["goal", "out", "goal"]
     rec["rungs"]["jsbsim"]["endings"] = ["goal", "goal", "goal"]
-    rec["results"] = ladder_mod.results(rec)
+    rec["results"] = ladder_record.results(rec)
     assert write_doc(doc, rec)
     text = doc.read_text()
     assert text.startswith("before\n") and text.endswith("after\n") and "old" not in text

@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-from harness.experiments.ladder import REFERENCE, RUNGS
+from harness.experiments.ladder_record import REFERENCE, RUNGS
 from harness.experiments.ladder_stats import ROWS
 
 BEGIN, END = "<!-- evade:ladder -->", "<!-- /evade:ladder -->"

@@ -93,7 +93,7 @@ def register(sub: Subparsers) -> None:
 
 
 def _rungs(text: str) -> tuple[str, ...]:
-    from harness.experiments.ladder import RUNGS
+    from harness.experiments.ladder_record import RUNGS
 
     names = [r.strip() for r in text.split(",") if r.strip()]
     bad = [r for r in names if r not in RUNGS]
@@ -189,7 +189,7 @@ def _render(args: argparse.Namespace, path: Path, plot_path: Path) -> int:
     """``--render``: the table (stdout) and the plot of an existing record; ``--doc``'s block."""
     import json
 
-    from harness.experiments.ladder import results
+    from harness.experiments.ladder_record import results
     from harness.experiments.ladder_report import markdown, plot, write_doc
 
     if args.resume or args.policy:

@@ -36,7 +36,7 @@ def test_every_command_comes_from_the_one_table() -> None:
     assert list(subs)[:3] == ["train", "evaluate", "compare"]  # the table's order is --help's
     for name, p in subs.items():
         assert callable(p.get_default("func")), name
-    assert {n for n, p in subs.items() if p.get_default("sigterm")} == {"train", "fly"}
+    assert {n for n, p in subs.items() if p.get_default("sigterm")} == {"train", "fly", "ladder"}
     assert not list((ROOT / "harness").glob("cmd_*.py"))  # no second way of registering
 
 

@@ -60,8 +60,11 @@ def test_behaviour(diff_ap: Autopilot, b: Behaviour, diff_results: DiffResults) 
     # PX4's arming checks flap for a moment under SIH at K = 5 on a loaded machine (seen in CI
     # on v1.16: arm TEMPORARILY_REJECTED with a "... module down" STATUSTEXT): a PX4 probe that
     # does not match its recorded observation is repeated up to twice, ~2 s of autopilot time
-    # apart (the repeats are recorded). Flight cases other than the takeoff are not repeatable.
-    repeatable = b.group != "flight" or b.key == "takeoff_flight"
+    # apart (the repeats are recorded). Flight cases other than the takeoff and the offboard loss
+    # (which starts from Hold and ends in Hold) are not repeatable. The offboard loss's delay is
+    # measured in autopilot time from the client's last-read clock, which a loaded client reads
+    # late (v1.17 in a CI run at load ~4: past COM_OF_LOSS_T + 1 s once, within it on its repeat).
+    repeatable = b.group != "flight" or b.key in ("takeoff_flight", "offboard_loss")
     for attempt in range(2):
         if not (line is not None and repeatable and b.key in expected
                 and obs != expected[b.key]):  # fmt: skip

@@ -43,9 +43,12 @@ def rung_counts(endings: list[str | None]) -> dict[str, Any]:
     return out
 
 
-def paired_tost(a: int, b: int, c: int, d: int, margin: float, alpha: float = 0.05) -> bool:
-    """True when Newcombe's paired (1 − 2α) interval of the table lies inside (−margin, +margin)."""
-    _, lo, hi = newcombe_paired(a, b, c, d, z_quantile(1 - alpha))
+def paired_tost(
+    a: int, b: int, c: int, d: int, margin: float, alpha: float = 0.05, *, z: float | None = None
+) -> bool:
+    """True when Newcombe's paired (1 − 2α) interval of the table lies inside (−margin, +margin).
+    ``z``: the normal quantile 1 − α, when the caller has it already (a loop over tables)."""
+    _, lo, hi = newcombe_paired(a, b, c, d, z_quantile(1 - alpha) if z is None else z)
     return bool(-margin < lo and hi < margin)
 
 
@@ -71,7 +74,16 @@ def paired_tost_power(
     probs = np.array([pa, half, half, max(1.0 - pd - pa, 0.0)])
     probs = probs / probs.sum()
     tables = np.random.default_rng(seed).multinomial(n, probs, size=draws)
-    hits = sum(paired_tost(*(int(x) for x in t), margin, alpha) for t in tables)
+    # Each distinct table is tested once and weighted by how often it was drawn: the same count
+    # of hits as testing all draws, in milliseconds rather than seconds (the ladder recomputes
+    # this after every wire episode, on the ground station's event loop).
+    distinct, times = np.unique(tables, axis=0, return_counts=True)
+    z = z_quantile(1 - alpha)
+    hits = sum(
+        int(k)
+        for t, k in zip(distinct, times, strict=True)
+        if paired_tost(*(int(x) for x in t), margin, alpha, z=z)
+    )
     return hits / draws
 
 

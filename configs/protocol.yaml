@@ -30,5 +30,12 @@ margins:
   ablation_equivalence: 0.02
   # "fixed-rule: goals ≈ collisions" (Figs. 13–14): |goal − collision| within δ
   goals_approx_collisions: 0.1
+  # PPO (stable-baselines3, `tuned` preset, 50,000 env steps) vs Sarsa (evade train), held-out
+  # test seeds, seed-level paired goal differences PPO − Sarsa on the same evaluation entries
+  # (declared 2026-12-24 before the 10-seed run, docs/rl_libraries.md): "as good as Sarsa" when
+  # TOST puts the mean difference inside ±δ (90 % t interval), "below" when the 95 % t interval
+  # lies below 0, "above" when above 0, else unresolved. 0.03 as for wire fidelity: three goals
+  # in a hundred entries is the smallest gap this project calls a different learner.
+  ppo_vs_sarsa: 0.03
   # family-wise error rate of every set of verdicts (Holm over the ablation arms)
   alpha: 0.05

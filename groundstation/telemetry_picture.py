@@ -8,8 +8,8 @@ subscriptions (PX4 message → MAVSDK stream):
 
 Every state it takes is also given to its :class:`groundstation.trust.StateCheck`: from the
 frames themselves with their own autopilot times on a tapped link (:meth:`observe`, the tap's
-thread), else from MAVSDK's streams, stamped with the last ATTITUDE time and the jitter
-tolerance as slack.
+thread), else from MAVSDK's streams, stamped with the last ATTITUDE time and
+:data:`groundstation.trust.STAMP_SLACK_S` (autopilot s, whatever the speed factor K) as slack.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Any
 from common.geodesy import GeoOrigin
 from common.types import VehicleState
 from groundstation.link_types import LinkError, Telemetry
-from groundstation.trust import Frame, StateCheck, decode
+from groundstation.trust import STAMP_SLACK_S, Frame, StateCheck, decode
 
 
 class TelemetryPicture:
@@ -84,7 +84,7 @@ class TelemetryPicture:
         self.tel.pos_time = self.tel.time  # how old it is: groundstation/freshness.py
         if not self._tapped and self.tel.time is not None:
             x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
-            self.check.position(self.tel.time, x, y, h, slack=self.check.tolerance)
+            self.check.position(self.tel.time, x, y, h, slack=STAMP_SLACK_S)
         self._touch()
 
     def on_velocity(self, v: Any) -> None:

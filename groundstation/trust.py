@@ -36,10 +36,13 @@ signature``, ...), can latch nothing and never reaches MAVSDK — MAVSDK 4.1 its
 (its Configuration and its C API have no signing; the MAVLink C library it embeds accepts signed
 frames without checking them when no key is set up).
 
-:class:`StateCheck` — which states are physically possible: position jumps beyond the fastest
-ground speed times the autopilot time between the samples plus a margin, ground or airspeed above
-3 × the scenario's maximum airspeed, height jumps, and the autopilot clock going back by more
-than a jitter tolerance (scaled by the speed factor K). A reboot is the clock restarting near
+:class:`StateCheck` — which states are physically possible: position jumps beyond what the
+aircraft can fly in the gap of autopilot time between the two samples (docs/link_router.md, "The
+jump allowance": the fastest ground speed, 3 × the fastest airspeed, times the gap plus the
+stamp's uncertainty, plus a margin; never scaled by the speed factor K or by wall time), ground
+or airspeed above 3 × the scenario's maximum airspeed, height jumps, and the autopilot clock
+going back by more than a jitter tolerance (scaled by the speed factor K: a datagram delayed by
+wall seconds). A reboot is the clock restarting near
 zero (below ``reboot_below`` s) after having been well above it, seen on 2 consecutive samples,
 so neither jitter nor reordering at any K looks like one.
 """
@@ -62,6 +65,16 @@ from common.signing import UNSIGNED, Verifier
 log = logging.getLogger("evade.trust")
 
 AUTOPILOT_COMPID = 1  # MAV_COMP_ID_AUTOPILOT1
+GROUND_SPEED_FACTOR = 3.0
+"""The fastest ground speed, as a multiple of the fastest airspeed flown: the airspeed plus a
+tailwind of up to twice it (40 m/s in the paper's scenario: more than a small fixed-wing flies
+in). docs/link_router.md, "The jump allowance"."""
+JUMP_MARGIN_M = 50.0
+"""Metres added to every position step's allowance (GPS noise and a position reset of PX4's EKF)."""
+STAMP_SLACK_S = 1.0
+"""Autopilot s of uncertainty of a position's time when it is not the frame's own
+``time_boot_ms`` (MAVSDK's position stream has none: the picture stamps it with the newest
+ATTITUDE time, both streams at the same rate of autopilot time, in the link's order)."""
 HEARTBEAT, ATTITUDE, GLOBAL_POSITION_INT, VFR_HUD = 0, 30, 33, 74
 _MAGIC_V1, _MAGIC_V2 = 0xFE, 0xFD
 _SIGNED = 0x01  # MAVLink 2 incompat flag: a 13-byte signature follows the checksum
@@ -344,7 +357,9 @@ class StateCheck:
     Fed autopilot-time samples (:meth:`clock`), positions (:meth:`position`) and speeds
     (:meth:`speed`); the first impossible one is kept in :attr:`violation` until
     :meth:`take_violation`. Limits: ground speed and airspeed ≤ 3 × ``max_airspeed``; a
-    position step ≤ 3 × ``max_airspeed`` × (dt + slack) + ``margin``; a height step ≤
+    position step ≤ 3 × ``max_airspeed`` × (dt + slack) + ``margin``, dt being the autopilot
+    time between the two samples and slack the uncertainty of their times (autopilot s; both
+    independent of K and wall time); a height step ≤
     ``max_climb`` × (dt + slack) + ``height_margin``; the clock back by ≤ ``tolerance`` =
     ``jitter_wall`` × K + 1 s (the age in autopilot time of a datagram delayed or reordered by
     up to ``jitter_wall`` wall s), more only as a reboot (restart below ``reboot_below`` s,
@@ -356,7 +371,7 @@ class StateCheck:
         max_airspeed: float = 30.0,
         speed_factor: float = 1.0,
         jitter_wall: float = 0.5,
-        margin: float = 50.0,
+        margin: float = JUMP_MARGIN_M,
         max_climb: float = 30.0,
         height_margin: float = 30.0,
         reboot_below: float = 5.0,
@@ -426,7 +441,10 @@ class StateCheck:
             return True
 
     def position(self, t: float, x: float, y: float, h: float, slack: float = 0.0) -> None:
-        """A position (local m) at autopilot time ``t``; ``slack``: uncertainty of ``t``, s."""
+        """A position (local m: X North, Y East, height up) at autopilot time ``t`` (s);
+        ``slack``: the uncertainty of ``t`` in autopilot s (0 for a frame's own time_boot_ms,
+        :data:`STAMP_SLACK_S` for MAVSDK's stream). The allowance of a step depends on the gap
+        of autopilot time and the limits only, never on the speed factor K."""
         if not all(math.isfinite(v) for v in (t, x, y, h)):
             return
         with self._lock:
@@ -438,7 +456,7 @@ class StateCheck:
             if last is not None:
                 dt = t - last[0] + slack
                 step = math.hypot(x - last[1], y - last[2])
-                limit = 3.0 * self.max_airspeed * dt + self.margin
+                limit = GROUND_SPEED_FACTOR * self.max_airspeed * dt + self.margin
                 if step > limit:
                     self._flag(
                         f"position jumped {step:.0f} m in {dt:.2f} s of autopilot time "

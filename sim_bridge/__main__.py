@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import json
 import math
 import signal
 import sys
 
+from common.loop_signals import on_signals
 from sim_bridge.px4emu.emulator import EmulatorConfig, PortInUseError, serve
 from sim_bridge.px4emu.geo import GeoOrigin
 
@@ -378,9 +378,7 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
 async def _main(config: EmulatorConfig) -> None:
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(NotImplementedError):
-            loop.add_signal_handler(sig, stop.set)
+    on_signals(loop, {signal.SIGINT: stop.set, signal.SIGTERM: stop.set})
     watchdog = loop.create_task(_stop_when_orphaned(stop))
     try:
         await serve(config, stop)

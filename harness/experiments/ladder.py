@@ -29,12 +29,14 @@ from __future__ import annotations
 
 import asyncio
 import datetime as dt
+import functools
 import signal
 import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from common.loop_signals import on_signals
 from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, SIM_PORT
 from harness.config import EvadeConfig, load_config, with_overrides
 from harness.config.shipped import shipped_config
@@ -218,9 +220,13 @@ def fly_wire(
                 signalled.append(sig)
                 task.cancel()
 
-        if in_main:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                loop.add_signal_handler(sig, on_signal, sig)
+        restore = (
+            on_signals(
+                loop, {s: functools.partial(on_signal, s) for s in (signal.SIGINT, signal.SIGTERM)}
+            )
+            if in_main
+            else None
+        )
         try:
             return await fly(
                 cfg, policy=plan.policy, episodes=n, first=first, store=store, coder=coder,
@@ -228,9 +234,8 @@ def fly_wire(
                 stop=lambda: bool(signalled) or (stop is not None and stop()),
             )  # fmt: skip
         finally:
-            if in_main:
-                for sig in (signal.SIGINT, signal.SIGTERM):
-                    loop.remove_signal_handler(sig)
+            if restore is not None:
+                restore()
 
     try:
         result = asyncio.run(go())

@@ -14,6 +14,7 @@ from typing import Any
 
 from agent.sarsa import SarsaLearner
 from agent.tiles import TileCoder
+from common.loop_signals import on_signals
 from common.signing import SigningKey
 from groundstation.link_types import LinkError
 from harness.config import EvadeConfig
@@ -53,7 +54,7 @@ def _pair_process(
         loop = asyncio.get_running_loop()
         me = asyncio.current_task()
         if me is not None:
-            loop.add_signal_handler(signal.SIGTERM, me.cancel)
+            on_signals(loop, {signal.SIGTERM: me.cancel})
 
         async def next_task() -> tuple[int, tuple[float, ...]] | None:
             while True:  # short waits: a cancelled pair's thread never blocks the exit

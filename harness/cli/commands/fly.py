@@ -15,6 +15,7 @@ from typing import Any
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
 from agent.user_policy import timing_text
+from common.loop_signals import on_signals
 from harness.autopilots.locate import Px4Places
 from harness.cli.commands.common import (
     POLICY_HELP,
@@ -287,9 +288,11 @@ def run(args: argparse.Namespace) -> int:
                 main_task.cancel()
 
         in_main = threading.current_thread() is threading.main_thread()
-        if in_main:
-            loop.add_signal_handler(signal.SIGTERM, on_sigterm)
-            loop.add_signal_handler(signal.SIGINT, on_sigint)
+        restore = (
+            on_signals(loop, {signal.SIGTERM: on_sigterm, signal.SIGINT: on_sigint})
+            if in_main
+            else None
+        )
         try:
             with open_store(args) as store:
                 return await fly(
@@ -309,9 +312,8 @@ def run(args: argparse.Namespace) -> int:
                     stations=args.stations,
                 )
         finally:
-            if in_main:
-                loop.remove_signal_handler(signal.SIGTERM)
-                loop.remove_signal_handler(signal.SIGINT)
+            if restore is not None:
+                restore()
                 signal.signal(signal.SIGTERM, raise_terminated)  # back to the CLI's handler
 
     if args.start_sim and args.start_px4:

@@ -53,17 +53,20 @@ def spawn(
     stdout: int | IO[Any] | None = None,
     text: bool = False,
     pdeathsig: bool = True,
+    stdin: int | IO[Any] | None = subprocess.DEVNULL,
+    stderr: int | IO[Any] | None = subprocess.STDOUT,
 ) -> subprocess.Popen[Any]:
     """Start ``argv`` in its own process group, with PDEATHSIG unless ``pdeathsig`` is False (for
-    a child that watches its parent itself, e.g. the emulator's ``EVADE_PARENT_PID``, and may be
-    started from a short-lived thread). Output: appended to ``log`` (stdout and stderr) if given,
-    else to ``stdout`` (e.g. ``subprocess.PIPE``, ``DEVNULL``) with stderr merged into it; stdin
-    is /dev/null."""
+    a child that watches its parent itself, e.g. the emulator's ``EVADE_PARENT_PID`` or the link
+    router's stdin, and may be started from a short-lived thread). Output: appended to ``log``
+    (stdout and stderr) if given, else to ``stdout`` (e.g. ``subprocess.PIPE``, ``DEVNULL``) with
+    stderr merged into it unless ``stderr`` says otherwise; stdin is /dev/null unless ``stdin``
+    says otherwise (the link router's is a pipe)."""
     kwargs: dict[str, Any] = {
         "cwd": cwd,
         "env": dict(env) if env is not None else None,
-        "stdin": subprocess.DEVNULL,
-        "stderr": subprocess.STDOUT,
+        "stdin": stdin,
+        "stderr": subprocess.STDOUT if log is not None else stderr,
         "start_new_session": True,
         "preexec_fn": child_preexec(os.getpid()) if pdeathsig else None,
         "text": text,

@@ -1,6 +1,6 @@
-"""MAVSDK underneath a vehicle link: opening a ``System`` (through the link router, MAVSDK's own
-socket or the UDP tap), MAVSDK's log routing, retried calls and a session that destroys every
-plugin before the ``Mavsdk`` object (MAVSDK 4.x's rule)."""
+"""MAVSDK underneath a vehicle link: opening a ``System`` (through the link router, or MAVSDK's
+own socket with ``--no-router``), MAVSDK's log routing, retried calls and a session that
+destroys every plugin before the ``Mavsdk`` object (MAVSDK 4.x's rule)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,6 @@ from collections.abc import Awaitable, Callable
 from typing import Any, TypeVar
 
 from groundstation.link_types import LinkError, LinkSettings
-from groundstation.tlog import tapped_mavsdk, taps
-from groundstation.trust import Frame
 
 T = TypeVar("T")
 log = logging.getLogger("evade.mavsdk")
@@ -37,43 +35,26 @@ def route_mavsdk_logs() -> None:
     _ROUTED = True
 
 
-async def open_system(
-    s: LinkSettings,
-    where: str,
-    *,
-    trust_sysid: bool = True,
-    observe: Callable[[Frame], None] | None = None,
-) -> tuple[Any, Any]:
-    """A MAVSDK instance (ground-station component) and the first autopilot on ``s.url``.
+async def open_system(s: LinkSettings, where: str) -> tuple[Any, Any]:
+    """A MAVSDK instance (ground-station component) and the first autopilot on its link.
 
-    A UDP URL's socket is the ground station's own (:class:`groundstation.tlog.UdpTap`): the
-    partner is latched on the first valid frame of ``s.sysid``'s autopilot (any sysid's
-    without ``trust_sysid``, for tools that report what they find); ``observe`` sees each frame
-    passed to MAVSDK. LinkError, naming ``where``, if the URL cannot be opened or no autopilot
-    appears within ``s.connect_timeout`` wall seconds; the instance is destroyed then.
+    With ``s.via`` (the link router's endpoint, :mod:`groundstation.router_client`) MAVSDK
+    connects there and the router owns ``s.url`` (partner latch, signing, tlog); without it
+    MAVSDK opens ``s.url`` itself, which takes any local sender, and a tlog or signing is
+    refused (MAVSDK 4.1 can do neither; they are the router's). LinkError, naming ``where``, if
+    the URL cannot be opened or no autopilot appears within ``s.connect_timeout`` wall seconds;
+    the instance is destroyed then.
     """
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
     route_mavsdk_logs()
-    conf = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-    # tlog hook (groundstation/tlog.py): with s.tlog, the UDP link is recorded to that file
     url, hint = s.url, "is the emulator, PX4 SITL or the Pixhawk sending to this port?"
-    if s.via is not None:  # the link router owns the vehicle side (latch, signing, tlog)
-        sdk = Mavsdk(conf)
+    if s.via is not None:
         url, hint = s.via, "through the link router: is the vehicle sending to its port?"
-    elif uses_tap(s):
-        sdk = tapped_mavsdk(
-            conf,
-            s.tlog,
-            sysid=s.sysid if trust_sysid else None,
-            silence=s.link_timeout,
-            observe=observe,
-            signing=s.signing,
-        )
-    elif s.signing is not None:  # MAVSDK 4.1 cannot sign: only the tap's UDP links can
-        raise LinkError(f"{where}: MAVLink signing needs a udpin:// or udpout:// URL")
-    else:
-        sdk = Mavsdk(conf)
+    elif s.tlog is not None or s.signing is not None:
+        what = "a tlog" if s.tlog is not None else "MAVLink signing"
+        raise LinkError(f"{where}: {what} needs the link router (not --no-router)")
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
         await sdk.add_any_connection(url)
     except Exception as exc:  # the binding raises its own error types
@@ -84,20 +65,6 @@ async def open_system(
         sdk.destroy()
         raise LinkError(f"{where}: no autopilot appeared within {s.connect_timeout:g} s ({hint})")
     return sdk, system
-
-
-def uses_tap(s: LinkSettings) -> bool:
-    """Whether link ``s`` goes through the ground station's own UDP socket (groundstation/
-    tlog.py: tlog recording, partner latch, frame checks, signing) rather than MAVSDK's native
-    UDP.
-
-    Only when a tlog or signing is asked for (``link.tlog``, ``fly --tlog``, ``link.signing``):
-    measured through two real PX4 v1.16 instances at K = 5, feeding MAVSDK 4.1's ``raw://``
-    connection from Python made decisions late by up to 0.3 s of autopilot time (mean 0.06 s)
-    against ≤ 0.1 s (mean 0.01 s) with MAVSDK's own socket (docs/px4_sitl.md,
-    Speed).
-    """
-    return s.via is None and (s.tlog is not None or s.signing is not None) and taps(s.url)
 
 
 async def retry_call(s: LinkSettings, where: str, what: str, call: Callable[[], Awaitable[T]]) -> T:
@@ -136,10 +103,10 @@ class SystemSession:
 
     def where(self) -> str:
         s = self.settings
-        return f"vehicle {s.name} ({s.url})"
+        return f"vehicle {s.name} ({s.url}{' via the link router' if s.via else ''})"
 
     async def __aenter__(self) -> SystemSession:
-        self._sdk, self.system = await open_system(self.settings, self.where(), trust_sysid=False)
+        self._sdk, self.system = await open_system(self.settings, self.where())
         return self
 
     async def __aexit__(self, *exc: object) -> None:

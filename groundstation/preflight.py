@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import AsyncGenerator, Callable
+from collections.abc import AsyncGenerator, Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any
@@ -429,12 +429,19 @@ def settings_for(cfg: Any, vehicle: str) -> LinkSettings:
 Confirm = Callable[[list[Check]], bool]
 
 
-async def check_vehicle(cfg: Any, vehicle: str, *, confirm: Confirm | None = None) -> list[Check]:
-    """Connect to one vehicle, run the checks; with ``confirm`` (the fix mode) show the rows
-    to fix to it and, if it agrees, set them and re-check the parameters."""
+async def check_vehicle(
+    cfg: Any,
+    vehicle: str,
+    *,
+    confirm: Confirm | None = None,
+    settings: LinkSettings | None = None,
+) -> list[Check]:
+    """Connect to one vehicle (through ``settings``, e.g. the link router's; default: the
+    config's own URL, :func:`settings_for`), run the checks; with ``confirm`` (the fix mode)
+    show the rows to fix to it and, if it agrees, set them and re-check the parameters."""
     exp = Expectations.from_config(cfg, vehicle)
     try:
-        async with SystemSession(settings_for(cfg, vehicle)) as session:
+        async with SystemSession(settings or settings_for(cfg, vehicle)) as session:
             obs = await observe(session)
             rows = evaluate(obs, exp)
             todo = [r for r in rows if r.fix is not None]
@@ -448,11 +455,21 @@ async def check_vehicle(cfg: Any, vehicle: str, *, confirm: Confirm | None = Non
 
 
 async def preflight(
-    cfg: Any, vehicles: list[str], *, confirm: Confirm | None = None
+    cfg: Any,
+    vehicles: list[str],
+    *,
+    confirm: Confirm | None = None,
+    settings: Mapping[str, LinkSettings] | None = None,
 ) -> list[Check]:
-    """The checks of every named vehicle ("f", "e"), run side by side."""
+    """The checks of every named vehicle ("f", "e"), run side by side; ``settings``: each
+    vehicle's link (``evade preflight`` gives the link router's, ``harness/cli/commands/
+    vehicles.py``; a vehicle not in it: the config's own URL)."""
+    links = settings or {}
     async with asyncio.TaskGroup() as tg:
-        tasks = [tg.create_task(check_vehicle(cfg, v, confirm=confirm)) for v in vehicles]
+        tasks = [
+            tg.create_task(check_vehicle(cfg, v, confirm=confirm, settings=links.get(v)))
+            for v in vehicles
+        ]
     return [row for t in tasks for row in t.result()]
 
 

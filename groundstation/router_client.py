@@ -5,7 +5,14 @@ router, waits for its endpoints, and ``router.url("f")`` is what MAVSDK connects
 (``tcpout://127.0.0.1:P``). The key of a signed route goes to the router on its stdin only.
 :meth:`LinkRouter.watch` resolves when the router dies (its stdout closes: at once, no polling),
 so a run aborts its episode with the reason; :meth:`LinkRouter.stop` closes its stdin, reads
-its final counters and waits for it (bounded), killing it if it does not go.
+its final counters and waits for it (bounded), killing its process group if it does not go.
+It is started with :func:`common.processes.spawn` (its own process group; no PDEATHSIG: it
+ends when its stdin closes, which the parent's death does too).
+
+Every ``fly`` path uses :func:`routed` (links of a run); the field tools (``preflight``,
+``mission``, ``fence``, ``doctor``'s emulator check) use :func:`routed_settings` (the link
+settings of one tool run), so tlogs, signing and the partner latch are the router's for them
+too, and :func:`foreign_dropped` gives the count their summary line prints.
 """
 
 from __future__ import annotations
@@ -18,13 +25,16 @@ import os
 import subprocess
 import sys
 import threading
-from dataclasses import dataclass
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+from common.processes import spawn, terminate
 from common.signing import SigningKey
 from groundstation.link_faults import LinkFaults
+from groundstation.link_types import LinkSettings
 
 
 class RouterError(RuntimeError):
@@ -39,7 +49,9 @@ class RouteSpec:
         name: the vehicle's name ("f", "e").
         url: its vehicle-side URL (``udpin://HOST:PORT``, ``udpout://HOST:PORT``,
             ``serial:///dev/DEV:BAUD``).
-        sysid: the autopilot's MAVLink system id (the partner latch's).
+        sysid: the autopilot's MAVLink system id (the partner latch's); None: the first
+            autopilot (component 1) of any sysid, then kept to it (for tools that report the
+            sysid they find, ``evade preflight``).
         silence: wall seconds a latched UDP partner must be silent before a re-latch.
         tlog: record both directions to this file (None: no tlog).
         key: MAVLink 2 signing key (None: no signing).
@@ -52,7 +64,7 @@ class RouteSpec:
 
     name: str
     url: str
-    sysid: int
+    sysid: int | None
     silence: float = 3.0
     tlog: str | None = None
     key: SigningKey | None = None
@@ -95,10 +107,10 @@ class LinkRouter:
         """Start the router; each route's MAVSDK URL. RouterError if it cannot."""
         self._log = open(self.log_path, "ab") if self.log_path else None  # noqa: SIM115
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "groundstation.link_router"],
+        self.proc = spawn(
+            [sys.executable, "-m", "groundstation.link_router"], env=env, pdeathsig=False,
             stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-            stderr=self._log if self._log is not None else subprocess.DEVNULL, env=env,
+            stderr=self._log if self._log is not None else subprocess.DEVNULL,
         )  # fmt: skip
         assert self.proc.stdin is not None
         spec = {"parent_pid": os.getpid(), "routes": [r.plain() for r in self.routes]}
@@ -165,8 +177,7 @@ class LinkRouter:
         try:
             self.proc.wait(timeout)
         except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(timeout)
+            terminate(self.proc, grace=timeout)  # the group: SIGTERM, then SIGKILL
         if self._reader is not None:
             self._reader.join(timeout)
         for line in self._lines:
@@ -191,6 +202,51 @@ class LinkRouter:
         self.stop()
 
 
+def route_specs(
+    settings: Sequence[LinkSettings], *, key: SigningKey | None = None,
+    tlog_dir: Path | None = None, faults: LinkFaults | None = None, speed_factor: float = 1.0,
+    any_sysid: bool = False,
+) -> list[RouteSpec]:  # fmt: skip
+    """One route per link: its URL, sysid (None with ``any_sysid``), re-latch silence
+    (``link_timeout``), key (``key``, else the link's own ``signing``), tlog
+    ``<tlog_dir>/<name>.tlog`` and ``faults`` (each link its own random streams, by its name)."""
+    return [
+        RouteSpec(
+            s.name, s.url, None if any_sysid else s.sysid, silence=s.link_timeout,
+            key=key if key is not None else s.signing,
+            tlog=str(tlog_dir / f"{s.name}.tlog") if tlog_dir is not None else None,
+            faults=faults if faults is not None and faults.active else None,
+            speed_factor=speed_factor,
+        )
+        for s in settings
+    ]  # fmt: skip
+
+
+def _through(s: LinkSettings, url: str) -> LinkSettings:
+    """``s`` with MAVSDK pointed at the router's endpoint ``url``; signing and the tlog are the
+    router's now (a link with ``via`` never opens its own socket)."""
+    return replace(s, via=url, signing=None, tlog=None)
+
+
+@contextlib.contextmanager
+def routed_settings(
+    settings: Sequence[LinkSettings], *, key: SigningKey | None = None,
+    tlog_dir: Path | None = None, log_path: str | Path | None = None, any_sysid: bool = False,
+) -> Iterator[tuple[dict[str, LinkSettings], LinkRouter]]:  # fmt: skip
+    """One router for the links ``settings`` of a tool run (:func:`route_specs`): yields each
+    link's settings through it (by name) and the router; stops it on exit (its final counters
+    in ``router.final_stats``, :func:`foreign_dropped`). RouterError if it cannot start."""
+    router = LinkRouter(
+        route_specs(settings, key=key, tlog_dir=tlog_dir, any_sysid=any_sysid),
+        log_path=log_path,
+    )
+    urls = router.start()
+    try:
+        yield {s.name: _through(s, urls[s.name]) for s in settings}, router
+    finally:
+        router.stop()
+
+
 @contextlib.contextmanager
 def routed(links: list[Any], *, key: SigningKey | None = None, tlog_dir: Path | None = None,
            log_path: str | Path | None = None, faults: LinkFaults | None = None,
@@ -198,32 +254,24 @@ def routed(links: list[Any], *, key: SigningKey | None = None, tlog_dir: Path | 
     """Start one router for ``links`` (:class:`~groundstation.vehicle_link.VehicleLink`, not
     yet connected) and point each link's MAVSDK at it (``settings.via``); the router then owns
     their URLs, signs with ``key``, records ``<tlog_dir>/<name>.tlog`` and applies ``faults``
-    to every link (each link its own random streams, by its name) at speed factor
-    ``speed_factor``. Yields the router; stops it on exit (its final counters in
-    ``router.final_stats``)."""
-    import dataclasses
-
-    specs = [
-        RouteSpec(
-            link.settings.name, link.settings.url, link.settings.sysid,
-            silence=link.settings.link_timeout,
-            key=key if key is not None else link.settings.signing,
-            tlog=str(tlog_dir / f"{link.settings.name}.tlog") if tlog_dir is not None else None,
-            faults=faults if faults is not None and faults.active else None,
-            speed_factor=speed_factor,
-        )
-        for link in links
-    ]  # fmt: skip
+    to every link (:func:`route_specs`) at speed factor ``speed_factor``. Yields the router;
+    stops it on exit (its final counters in ``router.final_stats``)."""
+    specs = route_specs([link.settings for link in links], key=key, tlog_dir=tlog_dir,
+                        faults=faults, speed_factor=speed_factor)  # fmt: skip
     router = LinkRouter(specs, log_path=log_path)
     urls = router.start()
     try:
         for link in links:
-            link.settings = dataclasses.replace(
-                link.settings, via=urls[link.settings.name], signing=None, tlog=None
-            )
+            link.settings = _through(link.settings, urls[link.settings.name])
         yield router
     finally:
         router.stop()
+
+
+def foreign_dropped(stats: dict[str, Any]) -> dict[str, int]:
+    """Per link, the frames and datagrams of senders other than the latched partner that the
+    router dropped (``foreign_dropped`` of its final counters; the ``cpu_s`` entry skipped)."""
+    return {n: int(st.get("foreign_dropped", 0)) for n, st in stats.items() if isinstance(st, dict)}
 
 
 def emergency_hold(

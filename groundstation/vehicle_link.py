@@ -7,13 +7,13 @@ before the Mavsdk object (:meth:`VehicleLink.close`), or the native library can 
 Telemetry kept per vehicle: :class:`groundstation.telemetry_picture.TelemetryPicture` (which
 PX4 message feeds which MAVSDK stream, and the waits on the autopilot clock).
 
-Trust (issue 13, item 4): a UDP link goes through :class:`groundstation.tlog.UdpTap`, which
-latches the vehicle's address and passes MAVSDK only CRC-valid frames of the configured sysid's
-autopilot (:class:`groundstation.trust.PartnerFilter`). Every ATTITUDE, GLOBAL_POSITION_INT and
-VFR_HUD it passes is checked with its own autopilot timestamp by a
-:class:`groundstation.trust.StateCheck` (other URLs: fed from MAVSDK's streams, stamped with
-the last ATTITUDE time and the jitter tolerance as slack); an impossible state is raised by the
-ground station as :class:`ImplausibleStateError`, and the reboot count comes from there too.
+Trust (issue 23): a link goes through the link router process (``settings.via``,
+:mod:`groundstation.router_client`), which latches the vehicle's address and passes MAVSDK only
+frames of the configured sysid's autopilot (:class:`groundstation.trust.PartnerFilter`), signs
+and verifies, and writes the tlog. The telemetry MAVSDK's streams deliver is checked by a
+:class:`groundstation.trust.StateCheck` (stamped with the last ATTITUDE time); an impossible
+state is raised by the ground station as :class:`ImplausibleStateError`, and the reboot count
+comes from there too.
 """
 
 from __future__ import annotations
@@ -28,14 +28,9 @@ from typing import Any, TypeVar
 from common.geodesy import GeoOrigin
 from common.types import AttitudeSetpoint, VehicleState
 from groundstation.link_types import LinkError, LinkSettings
-from groundstation.mavsdk_system import (
-    open_system,
-    retry_call,
-    uses_tap,
-)
+from groundstation.mavsdk_system import open_system, retry_call
 from groundstation.px4_lines import Px4Line, Version, px4_line
 from groundstation.telemetry_picture import TelemetryPicture
-from groundstation.tlog import UdpTap
 
 T = TypeVar("T")
 
@@ -45,7 +40,7 @@ class VehicleLink:
 
     def __init__(self, settings: LinkSettings, origin: GeoOrigin) -> None:
         self.settings, self.origin = settings, origin
-        self.picture = TelemetryPicture(origin, tapped=uses_tap(settings), where=self.where)
+        self.picture = TelemetryPicture(origin, tapped=False, where=self.where)
         self.tel = self.picture.tel  # the newest of each stream (the picture's, shared)
         self.check = self.picture.check  # impossible states and reboots (GroundStation's limits)
         self._sdk: Any = None
@@ -74,11 +69,6 @@ class VehicleLink:
         """Times the autopilot clock was seen to restart (:meth:`StateCheck.clock`)."""
         return self.check.reboots
 
-    @property
-    def tap(self) -> UdpTap | None:
-        """The link's UDP socket and partner filter (None: not UDP, or not connected)."""
-        return getattr(self._sdk, "tap", None)
-
     # -- lifecycle ---------------------------------------------------------------------------
 
     async def connect(self) -> None:
@@ -90,7 +80,7 @@ class VehicleLink:
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
         s = self.settings
-        self._sdk, system = await open_system(s, self.where(), observe=self.picture.observe)
+        self._sdk, system = await open_system(s, self.where())
         sysid = await system.get_system_id()
         if sysid != s.sysid:
             raise LinkError(f"{self.where()}: found sysid {sysid}, configured {s.sysid}")

@@ -7,6 +7,7 @@ with signing: nothing) is in ``tests/test_px4_signing.py``.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import os
 import socket
@@ -293,50 +294,69 @@ def test_partner_filter_drops_unsigned_and_wrongly_signed_telemetry() -> None:
     assert len(pf.accept(good.sign(gpi(7)), addr)) == 1
 
 
-def test_the_tap_signs_what_mavsdk_sends_and_passes_only_signed_frames() -> None:
-    from groundstation.tlog import UdpTap
+def test_the_router_signs_what_mavsdk_sends_and_passes_only_signed_frames() -> None:
+    """The link router (the ground station's side of signing since the in-process tap went):
+    the vehicle's signed frames reach MAVSDK's TCP end; an unsigned frame and one signed with
+    another key, from the latched partner's own address, do not (counted); MAVSDK's frames go
+    out signed, and a MAVLink 1 frame, which cannot be signed, is dropped and counted."""
+    from groundstation.link_router import stream_frames
+    from groundstation.router_client import LinkRouter, RouteSpec
+    from tests.waiting import wait_for
 
-    got: list[bytes] = []
     port = free_port_block()
-    tap = UdpTap(f"udpin://127.0.0.1:{port}", None, got.append, sysid=1, signing=KEY)
+    router = LinkRouter([RouteSpec("f", f"udpin://127.0.0.1:{port}", 1, key=KEY)])
+    router.start()
     vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     vehicle_sock.bind(("127.0.0.1", 0))
-    vehicle_sock.settimeout(2.0)
+    vehicle_sock.settimeout(30.0)
     vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     signer = Signer(KEY, link_id=1)
-    try:
-        tap.start()
-        dest = ("127.0.0.1", port)
+    dest = ("127.0.0.1", port)
+    station = socket.create_connection(("127.0.0.1", router.ports["f"]), timeout=5)
+    station.settimeout(0.05)
+    buf, got = bytearray(), []
+
+    def station_has(n: int) -> bool:
+        with contextlib.suppress(TimeoutError):
+            buf.extend(station.recv(65536))
+        got.extend(stream_frames(buf))
+        return len(got) >= n
+
+    def types(frames: list[bytes]) -> list[str]:
+        return [mavlink.MAVLink(None).parse_buffer(fr)[0].get_type() for fr in frames]
+
+    def heard() -> bool:  # sent again until the router has accepted the station
         vehicle_sock.sendto(signer.sign(_hb(vehicle)), dest)
-        for _ in range(200):
-            if got:
-                break
-            time.sleep(0.01)
-        assert len(got) == 1 and is_signed(got[0])
+        return station_has(1)
+
+    try:
+        wait_for(heard, 60, "the vehicle's signed HEARTBEAT at MAVSDK's end", 0.1)
+        assert is_signed(got[0])
         forged = mavlink.MAVLink_global_position_int_message(9, 1, 2, 3, 4, 0, 0, 0, 4242)
         vehicle_sock.sendto(forged.pack(vehicle), dest)  # unsigned, from the partner itself
         vehicle_sock.sendto(Signer(OTHER, 1).sign(forged.pack(vehicle)), dest)
-        vehicle_sock.sendto(signer.sign(_hb(vehicle)), dest)  # a good one after them
-        for _ in range(200):
-            if len(got) >= 2:
-                break
-            time.sleep(0.01)
-        # one socket, in order: the good frame sent last arrived second, so both forged ones
-        # before it were dropped (no wait for "nothing else came")
-        assert len(got) >= 2 and mavlink.MAVLink(None).parse_buffer(got[1])[0].get_type() == (
-            "HEARTBEAT"
-        )
-        tap.send(_hb(GCS))  # what MAVSDK would send: goes out signed
+        mark = mavlink.MAVLink_system_time_message(77, 77).pack(vehicle)
+        vehicle_sock.sendto(signer.sign(mark), dest)  # a good frame after them
+        wait_for(lambda: station_has(1) and "SYSTEM_TIME" in types(got), 60, "the good frame")
+        # one socket, in order: everything sent before the good frame has come by now, and
+        # neither forged one is among it (no wait for "nothing else came")
+        assert "GLOBAL_POSITION_INT" not in types(got)
+        station.sendall(_hb(GCS))  # what MAVSDK would send: goes out signed
         data, _ = vehicle_sock.recvfrom(65536)
         assert is_signed(data) and Verifier(KEY).check(data) is None
-        tap.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(GCS, force_mavlink1=True))
-        with pytest.raises(TimeoutError):  # MAVLink 1 cannot be signed: not sent at all
-            vehicle_sock.settimeout(0.3)
-            vehicle_sock.recvfrom(65536)
-        assert tap.unsignable == 1
+        v1 = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(GCS, force_mavlink1=True)
+        station.sendall(v1)  # MAVLink 1 cannot be signed: never sent
+        station.sendall(mavlink.MAVLink_ping_message(1, 2, 0, 0).pack(GCS))  # then a v2 frame
+        data, _ = vehicle_sock.recvfrom(65536)  # the next datagram out is the signed PING
+        assert is_signed(data) and Verifier(KEY).check(data) is None
+        assert types([data]) == ["PING"]
     finally:
-        tap.close()
+        stats = router.stop()
+        station.close()
         vehicle_sock.close()
+    f = stats["f"]
+    assert f["signing"] and f["frames MAVSDK sent that cannot be signed (dropped)"] == 1
+    assert f["dropped"] == {"frames with no signature": 1, "frames with bad signature": 1}
 
 
 def test_signing_config_needs_one_key_source_and_never_stores_the_key(tmp_path: Path) -> None:

@@ -322,8 +322,7 @@ class LinkConfig(BaseModel):
     # judged, past 4 × it the episode is aborted (groundstation/freshness.py); 0.25 = 2.5
     # telemetry periods at 10 Hz
     max_picture_age: float = Field(0.25, gt=0.0, le=60.0)
-    # record f.tlog / e.tlog (in the link router with `router`, else through the ground
-    # station's own UDP socket, groundstation/tlog.py)
+    # record f.tlog / e.tlog (in the link router: needs `router`)
     tlog: bool = False
     # one link router process between MAVSDK and the vehicle links (groundstation/
     # link_router.py: partner latch, foreign frames dropped and counted, signing, tlogs); on by
@@ -347,12 +346,17 @@ class LinkConfig(BaseModel):
     faults: FaultsConfig = FaultsConfig()
 
     @model_validator(mode="after")
-    def _faults_need_the_router(self) -> LinkConfig:
-        if self.faults.active and not self.router:
-            raise ValueError(
-                "link.faults are applied by the link router: set link.router true "
-                "(drop --no-router) or remove the faults"
-            )
+    def _features_need_the_router(self) -> LinkConfig:
+        if self.router:
+            return self
+        for what, asked in (("link.faults are applied", self.faults.active),
+                            ("link.tlog is recorded", self.tlog),
+                            ("link.signing is done", self.signing is not None)):  # fmt: skip
+            if asked:
+                raise ValueError(
+                    f"{what} by the link router: set link.router true (drop --no-router) "
+                    "or remove it"
+                )
         return self
 
 

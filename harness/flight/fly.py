@@ -26,7 +26,6 @@ from groundstation.episode_types import StationSettings, Transition, draw_entry
 from groundstation.link_types import LinkError, LinkSettings
 from groundstation.router_client import emergency_hold, routed
 from groundstation.station import GroundStation
-from groundstation.tlog import record_links
 from groundstation.vehicle_link import VehicleLink
 from harness.config import EvadeConfig
 from harness.flight.enemy_links import enemy_vehicle_links, link_settings
@@ -156,8 +155,6 @@ async def fly(
     more = enemy_vehicle_links(cfg, key)  # e2 …: a scenario's enemies after e
     gf, ge = guidance_params(cfg)
     result.run_dir = store.artefact_dir(run_id)
-    if cfg.link.tlog and not cfg.link.router:  # tlog hook: <run>/f.tlog, e.tlog (tlog.py)
-        record_links(result.run_dir, f, e, *more)
     vehicles = (
         autopilots(result.run_dir)
         if autopilots is not None

@@ -23,7 +23,6 @@ from groundstation.episode_types import Transition, WireEpisode
 from groundstation.link_types import LinkError
 from groundstation.router_client import emergency_hold, routed
 from groundstation.station import GroundStation
-from groundstation.tlog import record_links
 from harness.config import EvadeConfig, with_overrides
 from harness.flight.fly import _hold_both, _links, _recover, _watch_router, station_settings
 from harness.flight.provision import _port
@@ -141,9 +140,7 @@ async def fly_pair(
             in a row were aborted. Cancelled: both vehicles are told to hold first.
     """
     f, e = _links(cfg, key)
-    if not cfg.link.router:
-        if tlog_dir is not None:
-            record_links(tlog_dir, f, e)
+    if not cfg.link.router:  # then no tlog_dir (link.tlog is the router's: harness/config)
         await _fly_pair_links(pair, cfg, agent, next_task, done, ready, f, e, log, observer)
         return
     log_path = run_dir / f"router-{pair}.log" if run_dir is not None else None

@@ -1,6 +1,7 @@
 """``evade doctor``: installed versions, the ports a run needs, serial devices, a test flight of
-the emulator's handshake, every PX4 SITL build found (with its version) and which one would be
-used (``--px4-dir``, ``--px4-version``: :mod:`harness.autopilots.locate`).
+the emulator's handshake (MAVSDK through one link router process, as ``evade fly``'s: the line
+says how many foreign frames it dropped), every PX4 SITL build found (with its version) and
+which one would be used (``--px4-dir``, ``--px4-version``: :mod:`harness.autopilots.locate`).
 
 Ports are read from the kernel's socket tables (``/proc/net/udp``, ``/proc/net/tcp`` and their
 IPv6 twins), so a port some process holds — a running PX4, emulator or ground station — is
@@ -279,26 +280,34 @@ def _versions() -> list[tuple[str, str]]:
 
 
 async def _emulator_answers(base: int, timeout: float = 20.0) -> list[tuple[str, str]]:
-    """Start two emulated PX4s on the port block at ``base``; each one's sysid over MAVSDK."""
+    """Start two emulated PX4s on the port block at ``base``; each one's sysid over MAVSDK,
+    through one link router (the foreign frames it dropped on that link, too)."""
     from common.geodesy import GeoOrigin
     from groundstation.link_types import LinkSettings
     from groundstation.mavsdk_system import SystemSession
+    from groundstation.router_client import foreign_dropped, routed_settings
     from sim_bridge.px4emu import EmulatorConfig, EmulatorProcess
     from sim_bridge.px4emu.emulator import with_ports
 
     emu = with_ports(EmulatorConfig(vehicles=2, origin=GeoOrigin(), speed_factor=1.0), base)
-    results = []
-    with EmulatorProcess(emu, timeout=timeout):
-        for i in range(2):
-            s = LinkSettings(
-                f"emulated {i}", f"udpin://127.0.0.1:{base + i}", i + 1, connect_timeout=timeout
-            )
-            async with SystemSession(s) as session:
-                sysid = await session.system.get_system_id()
-                results.append(
-                    (f"emulated vehicle {i} (udp {base + i})", f"answers, sysid {sysid}")
-                )
-    return results
+    links = [
+        LinkSettings(f"emulated {i}", f"udpin://127.0.0.1:{p}", i + 1, connect_timeout=timeout)
+        for i, p in enumerate((base, base + 1))
+    ]
+    sysids = []
+    with EmulatorProcess(emu, timeout=timeout), routed_settings(links) as (through, router):
+        for s in links:
+            async with SystemSession(through[s.name]) as session:
+                sysids.append(await session.system.get_system_id())
+    dropped = foreign_dropped(router.final_stats)
+    return [
+        (
+            f"emulated vehicle {i} (udp {base + i})",
+            f"answers, sysid {sysid} (through the link router; "
+            f"{dropped.get(s.name, 0)} foreign frames dropped)",
+        )
+        for i, (s, sysid) in enumerate(zip(links, sysids, strict=True))
+    ]
 
 
 def run(args: argparse.Namespace) -> int:

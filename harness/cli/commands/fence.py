@@ -1,6 +1,7 @@
 """``evade fence upload|show|clear``: the region (and the loiters) as a PX4 inclusion geofence on
-each vehicle, checked as PX4's navigator/geofence.cpp would load it. Exit status 0 the fence
-matches the config, 1 it differs, 2 bad input or an unreachable vehicle."""
+each vehicle, checked as PX4's navigator/geofence.cpp would load it, through one link router
+process (as ``evade fly``'s; the last line says how many foreign frames it dropped). Exit status
+0 the fence matches the config, 1 it differs, 2 bad input or an unreachable vehicle."""
 
 from __future__ import annotations
 
@@ -10,7 +11,15 @@ from typing import Any
 from rich.table import Table
 
 from harness.cli.commands.common import Subparsers, add_command
-from harness.cli.commands.vehicles import add_vehicle_options, chosen, each_session, out, run_async
+from harness.cli.commands.vehicles import (
+    add_vehicle_options,
+    chosen,
+    each_session,
+    field_links,
+    out,
+    router_line,
+    run_async,
+)
 from harness.config import load_config
 
 
@@ -88,4 +97,7 @@ def run(args: argparse.Namespace) -> int:
             out.print(f"vehicle {v}: [bold red]{p}[/]")
         return same and not problems
 
-    return run_async(each_session(cfg, chosen(args), act))
+    with field_links(cfg, chosen(args), args) as (settings, router):
+        code = run_async(each_session(settings, act))
+    out.print(f"fence {args.action}: " + router_line(router), markup=False)
+    return code

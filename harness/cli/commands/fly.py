@@ -35,6 +35,7 @@ from harness.cli.commands.common import (
     user_policy_arg,
 )
 from harness.cli.commands.common import on_sigterm as raise_terminated
+from harness.cli.commands.vehicles import refuse_without_router
 from harness.config import with_overrides
 from harness.config.enemy_links import fly_scenario_problem
 from harness.inprocess.user_policy import is_builtin
@@ -194,6 +195,8 @@ def run(args: argparse.Namespace) -> int:
         if not args.speed_factor > 0:
             raise CliError("--speed-factor must be > 0")
         cfg = with_overrides(cfg, {"link.speed_factor": args.speed_factor})
+    if getattr(args, "no_router", False) or not cfg.link.router:  # before the overrides
+        refuse_without_router(cfg, tlog=bool(args.tlog), faults=args.faults is not None)
     if getattr(args, "tlog", False):
         cfg = with_overrides(cfg, {"link.tlog": True})
     if getattr(args, "no_router", False):

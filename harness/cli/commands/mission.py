@@ -1,6 +1,7 @@
 """``evade mission upload|show``: each vehicle's loiter mission (the config's loiter point,
-height and radius). Exit status 0 the mission matches the config, 1 it differs, 2 bad input or
-an unreachable vehicle."""
+height and radius), through one link router process (as ``evade fly``'s: partner latch,
+signing, ``--tlog DIR``); the last line says how many foreign frames it dropped. Exit status 0
+the mission matches the config, 1 it differs, 2 bad input or an unreachable vehicle."""
 
 from __future__ import annotations
 
@@ -10,7 +11,15 @@ from typing import Any
 from rich.table import Table
 
 from harness.cli.commands.common import Subparsers, add_command
-from harness.cli.commands.vehicles import add_vehicle_options, chosen, each_link, out, run_async
+from harness.cli.commands.vehicles import (
+    add_vehicle_options,
+    chosen,
+    each_link,
+    field_links,
+    out,
+    router_line,
+    run_async,
+)
 from harness.config import load_config
 
 
@@ -67,4 +76,7 @@ def run(args: argparse.Namespace) -> int:
         )
         return same
 
-    return run_async(each_link(cfg, chosen(args), act))
+    with field_links(cfg, chosen(args), args) as (settings, router):
+        code = run_async(each_link(cfg, settings, act))
+    out.print(f"mission {args.action}: " + router_line(router), markup=False)
+    return code

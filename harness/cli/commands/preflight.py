@@ -1,6 +1,8 @@
 """``evade preflight``: check the vehicles' setup against the config before a flight
-(``groundstation/preflight.py``); ``--fix`` sets the parameters that are off. Exit status 0 ready,
-1 a check failed, 2 bad input or an unreachable vehicle."""
+(``groundstation/preflight.py``); ``--fix`` sets the parameters that are off. Both vehicles go
+through one link router process (as ``evade fly``'s: partner latch, signing, ``--tlog DIR``);
+the summary line says how many foreign frames it dropped. Exit status 0 ready, 1 a check
+failed, 2 bad input or an unreachable vehicle."""
 
 from __future__ import annotations
 
@@ -13,7 +15,14 @@ from rich.prompt import Confirm
 from rich.table import Table
 
 from harness.cli.commands.common import CliError, Subparsers, add_command
-from harness.cli.commands.vehicles import STATUS_STYLE, add_vehicle_options, chosen, out
+from harness.cli.commands.vehicles import (
+    STATUS_STYLE,
+    add_vehicle_options,
+    chosen,
+    field_links,
+    out,
+    router_line,
+)
 from harness.config import load_config
 
 
@@ -55,12 +64,18 @@ def run(args: argparse.Namespace) -> int:
         except EOFError:
             return False
 
-    rows = asyncio.run(preflight(cfg, chosen(args), confirm=confirm if args.fix else None))
+    vehicles = chosen(args)
+    # the sysid row reports what answers: the router latches the first autopilot of any sysid
+    with field_links(cfg, vehicles, args, any_sysid=True) as (settings, router):
+        fix = confirm if args.fix else None
+        rows = asyncio.run(preflight(cfg, vehicles, confirm=fix, settings=settings))
     out.print(_check_table(rows, "preflight"))
     ok = passed(rows)
     n = {s: sum(r.status.value == s for r in rows) for s in STATUS_STYLE}
     out.print(
-        f"{n['PASS']} pass, {n['WARN']} warn, {n['FAIL']} fail: {'ready' if ok else 'NOT ready'}"
+        f"{n['PASS']} pass, {n['WARN']} warn, {n['FAIL']} fail: {'ready' if ok else 'NOT ready'}; "
+        + router_line(router),
+        markup=False,
     )
     unreachable = [r.vehicle for r in rows if r.name == "connection" and r.status.value == "FAIL"]
     if unreachable:  # exit 2 as the module docstring says: an unreachable vehicle

@@ -9,25 +9,26 @@ are pymavlink's (every message id of its ``all`` dialect).
 
 from __future__ import annotations
 
+import binascii
 
-def _crc_table() -> list[int]:
-    table = []
-    for i in range(256):
-        t = (i ^ (i << 4)) & 0xFF
-        table.append(((t << 8) ^ (t << 3) ^ (t >> 4)) & 0xFFFF)
-    return table
-
-
-_CRC_TABLE = _crc_table()
+_REFLECT = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+"""Each byte with its bits in reverse order (bit 0 ↔ bit 7)."""
 _CRC_EXTRA: dict[int, int] | None = None
 
 
+def _reflect16(x: int) -> int:
+    return (_REFLECT[x & 0xFF] << 8) | _REFLECT[x >> 8]
+
+
 def crc_x25(data: bytes, crc: int = 0xFFFF) -> int:
-    """MAVLink's checksum (CRC-16/MCRF4XX, X.25) of ``data``, continuing from ``crc``."""
-    table = _CRC_TABLE
-    for b in data:
-        crc = (crc >> 8) ^ table[(crc ^ b) & 0xFF]
-    return crc
+    """MAVLink's checksum (CRC-16/MCRF4XX, X.25) of ``data``, continuing from ``crc``.
+
+    MCRF4XX is the bit-reflected form of CRC-16/CCITT (polynomial 0x1021, no final XOR), which
+    :func:`binascii.crc_hqx` computes in C: reflecting every input byte, the starting value
+    and the result gives the same checksum as the C library's bytewise ``crc_accumulate``
+    (``checksum.h``), about ten times faster than a Python loop over the bytes.
+    """
+    return _reflect16(binascii.crc_hqx(bytes(data).translate(_REFLECT), _reflect16(crc)))
 
 
 def crc_extras() -> dict[int, int]:
@@ -43,4 +44,4 @@ def crc_extras() -> dict[int, int]:
 def frame_crc(covered: bytes, extra: int) -> int:
     """The checksum of a frame whose ``covered`` bytes run from after the magic to the end of
     the payload, for a message with CRC_EXTRA ``extra``."""
-    return crc_x25(bytes((extra,)), crc_x25(covered))
+    return crc_x25(bytes(covered) + bytes((extra,)))

@@ -6,7 +6,7 @@ and once directly. Reported: the abort rate of each arm and their paired differe
 direct, Newcombe's paired 95 % interval), mean and p99 decision lateness in autopilot seconds,
 and the router process's CPU seconds per datagram and per autopilot second.
 
-``python -m benchmarks.bench_router [--episodes N] [--k K] [--json PATH]``; ``run()`` is
+``python -m benchmarks.bench_router [--episodes N] [--k K] [--json PATH] [--px4]``; ``run()`` is
 ``make bench``'s short version (20 episodes an arm).
 """
 
@@ -25,22 +25,46 @@ from typing import Any
 import numpy as np
 
 
-def _arm(router: bool, episodes: int, k: float, seed: int) -> dict[str, Any]:
+def _px4_config(router: bool, k: float, seed: int) -> Any:
+    """configs/px4_sitl.yaml on the first free PX4 instance pair (i, i + 1): offboard API on
+    UDP 14540 + i, MAV_SYS_ID i + 1 (PX4's ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink and
+    rcS), at K = ``k``, the router on or off. PX4 v1.16 has no MAVLink signing: the router arm is
+    its partner latch and foreign-frame filter only."""
+    from common.ports import API_PORT
+    from harness.config import load_config, with_overrides
+    from harness.experiments.ladder import free_px4_instances
+
+    i = free_px4_instances()
+    return with_overrides(load_config("configs/px4_sitl.yaml"), {
+        "seed": seed, "link.router": router, "link.speed_factor": k, "link.max_aborts": 1000,
+        "link.f.url": f"udpin://127.0.0.1:{API_PORT + i}", "link.f.sysid": i + 1,
+        "link.e.url": f"udpin://127.0.0.1:{API_PORT + i + 1}", "link.e.sysid": i + 2,
+    })  # fmt: skip
+
+
+def _arm(router: bool, episodes: int, k: float, seed: int, px4: bool = False) -> dict[str, Any]:
     from harness.config import with_overrides
     from harness.flight.fly import fly
-    from harness.flight.provision import emulated_vehicles
+    from harness.flight.provision import emulated_vehicles, px4_sitl_vehicles
     from harness.flight.result import summary
     from harness.runs.store import RunStore
     from tests.emulated_config import emulated_evade_config
 
-    cfg = emulated_evade_config(speed_factor=k, connect_timeout=30.0, router=router,
-                                max_aborts=1000)  # fmt: skip
-    cfg = with_overrides(cfg, {"seed": seed})
+    if px4:
+        cfg = _px4_config(router, k, seed)
+        autopilots: Any = px4_sitl_vehicles(cfg)
+    else:
+        cfg = emulated_evade_config(speed_factor=k, connect_timeout=30.0, router=router,
+                                    max_aborts=1000)  # fmt: skip
+        cfg = with_overrides(cfg, {"seed": seed})
+
+        def autopilots(d: Path) -> Any:
+            return emulated_vehicles(cfg, run_dir=d, sign=router)
+
     with tempfile.TemporaryDirectory() as tmp, RunStore(Path(tmp) / "s.sqlite") as store:
         t0 = time.monotonic()
         res = asyncio.run(fly(
-            cfg, policy="fixed-rule", episodes=episodes, store=store,
-            autopilots=lambda d: emulated_vehicles(cfg, run_dir=d, sign=router),
+            cfg, policy="fixed-rule", episodes=episodes, store=store, autopilots=autopilots,
         ))  # fmt: skip
         wall = time.monotonic() - t0
         s = summary(res)
@@ -74,16 +98,19 @@ def _arm(router: bool, episodes: int, k: float, seed: int) -> dict[str, Any]:
     return out
 
 
-def compare(episodes: int, k: float, seed: int = 0, chunk: int = 10) -> dict[str, Any]:
+def compare(
+    episodes: int, k: float, seed: int = 0, chunk: int = 10, px4: bool = False
+) -> dict[str, Any]:
     """Both arms on the same entries and their paired abort comparison. The arms alternate
     chunk by chunk (chunk j: seed ``seed + j``, ``chunk`` episodes, router then direct), so a
-    change of the machine's load during the run falls on both alike."""
+    change of the machine's load during the run falls on both alike. ``px4``: two real PX4 SITL
+    instances flying evade's JSBSim aircraft (``fly --start-px4``) instead of the emulator."""
     from harness.report.stats import newcombe_paired, paired_table
 
     chunks: list[dict[str, Any]] = []
     for j in range(max(1, episodes // chunk)):
-        chunks.append({"seed": seed + j, "router": _arm(True, chunk, k, seed + j),
-                       "direct": _arm(False, chunk, k, seed + j)})  # fmt: skip
+        chunks.append({"seed": seed + j, "router": _arm(True, chunk, k, seed + j, px4),
+                       "direct": _arm(False, chunk, k, seed + j, px4)})  # fmt: skip
         print(
             f"chunk {j}: router {sum(chunks[-1]['router']['aborted'])} aborted, direct "
             f"{sum(chunks[-1]['direct']['aborted'])} aborted",
@@ -105,6 +132,7 @@ def compare(episodes: int, k: float, seed: int = 0, chunk: int = 10) -> dict[str
     ap = sum(c["router"]["autopilot_s"] for c in chunks)
     return {
         "episodes": len(ra), "k": k, "seeds": [c["seed"] for c in chunks], "policy": "fixed-rule",
+        "autopilot": "px4_sitl v1.16 (JSBSim HIL)" if px4 else "emulated",
         "abort_rate": {"router": float(ra.mean()), "direct": float(da.mean()),
                        "diff_router_minus_direct": diff, "ci95": [lo, hi],
                        "table_aborted": [a, b, c, d]},
@@ -128,8 +156,10 @@ def main(argv: list[str]) -> int:
     p.add_argument("--k", type=float, default=25.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=Path)
+    p.add_argument("--chunk", type=int, default=10, help="episodes per arm and chunk")
+    p.add_argument("--px4", action="store_true", help="real PX4 SITL (fly --start-px4)")
     args = p.parse_args(argv)
-    out = compare(args.episodes, args.k, args.seed)
+    out = compare(args.episodes, args.k, args.seed, args.chunk, args.px4)
     text = json.dumps(out, indent=1)
     if args.json:
         args.json.write_text(text)

@@ -81,3 +81,32 @@ def test_run_collect_table_end_to_end(tmp_path, capsys):
     snap = json.loads((tmp_path / "snap.json").read_text())
     assert [r["seed"] for r in snap["sb3"]["dqn tuned"]] == [0]
     assert np.isfinite(res["goal"])
+
+
+HELDOUT = json.loads(open("docs/results/heldout.json").read())  # noqa: SIM115
+
+
+def test_heldout_seeds_pair_with_heldout_json_and_get_the_seed_level_verdict():
+    t = HELDOUT["test"]
+    seeds = t["learned"]["seeds"]  # the protocol's test seeds 100-109
+
+    def like(policy):
+        return [_fake_run("ppo", s, t[policy]["endings"][t[policy]["seeds"].index(s)])
+                for s in seeds]  # fmt: skip
+
+    snap = snapshot(like("learned"))
+    assert snap["sarsa_snapshot"] == "heldout.json"
+    assert snapshot([_fake_run("ppo", 0, "g")])["sarsa_snapshot"] == "quick.json"
+    same = sb3_tables(snap, HELDOUT)
+    assert set(same) == {"sb3-heldout-results", "sb3-heldout-paired", "sb3-heldout-verdicts"}
+    row = same["sb3-heldout-verdicts"].splitlines()[2].split(" | ")
+    assert row[1] == "10" and row[-1].strip(" |") == "within ±0.03"  # PPO = Sarsa entry for entry
+    worse = sb3_tables(snapshot(like("to-goal")), HELDOUT)["sb3-heldout-verdicts"]
+    assert worse.splitlines()[2].split(" | ")[-1].strip(" |") == "below Sarsa"
+    # a learner equal to Sarsa on nine seeds and 0.2 below on one: neither below nor within
+    runs = like("learned")
+    e = runs[0]["endings"]
+    k = round(0.2 * len(e))
+    runs[0] = {**runs[0], "endings": "c" * k + e[k:]}
+    mixed = sb3_tables(snapshot(runs), HELDOUT)["sb3-heldout-verdicts"]
+    assert mixed.splitlines()[2].split(" | ")[-1].strip(" |") == "unresolved"

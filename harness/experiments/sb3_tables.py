@@ -9,19 +9,28 @@ import numpy as np
 
 from agent.mdp import ENDING_NAMES
 from harness.config import EvadeConfig
+from harness.config.protocol import load_protocol, seed_role
 from harness.experiments.sb3_baselines import CHAR, TUNING_SEED
 
 LABELS = {"ppo": "PPO", "dqn": "DQN"}
 
 
+def sarsa_snapshot(seeds: list[int]) -> str:
+    """The committed run snapshot (docs/results/NAME) whose Sarsa and baselines the SB3 runs of
+    ``seeds`` are paired with: ``heldout.json`` (``evade reproduce --profile heldout``) for the
+    held-out test seeds of configs/protocol.yaml, else ``quick.json`` (``--profile quick``)."""
+    return "heldout.json" if seed_role(seeds) == "test" else "quick.json"
+
+
 def snapshot(results: list[dict[str, Any]], sarsa: dict[str, Any] | None = None) -> dict[str, Any]:
     """docs/results/sb3.json from the per-seed JSONs of :func:`run_seed`: ``{"sb3": {"<algo>
-    <preset>": [seed results, by seed]}, "sarsa_curve": {seed: curve}}`` (the curves of
-    :func:`sarsa_curve`, when given)."""
+    <preset>": [seed results, by seed]}, "sarsa_curve": {seed: curve}, "sarsa_snapshot":
+    NAME}`` (the curves of :func:`sarsa_curve`, when given; NAME from :func:`sarsa_snapshot`)."""
     runs: dict[str, list[dict[str, Any]]] = {}
     for r in sorted(results, key=lambda r: (r["algo"], r["preset"], r["seed"])):
         runs.setdefault(f"{r['algo']} {r['preset']}", []).append(r)
-    return {"sb3": runs, "sarsa_curve": sarsa or {}}
+    seeds = sorted({int(r["seed"]) for r in results})
+    return {"sb3": runs, "sarsa_curve": sarsa or {}, "sarsa_snapshot": sarsa_snapshot(seeds)}
 
 
 def curve_table(
@@ -69,10 +78,13 @@ def _p(p: float) -> str:
 
 
 def sb3_tables(snap: dict[str, Any], quick: dict[str, Any]) -> dict[str, str]:
-    """The docs/rl_libraries.md tables ``sb3-results`` and ``sb3-paired`` from the SB3 snapshot and
-    the ``evade reproduce --profile quick`` snapshot (docs/results/quick.json), restricted to the
-    seeds the SB3 runs have and to the first n entries of each seed (n = the shortest test of
-    any row): the same evaluation entries for every row."""
+    """The docs/rl_libraries.md tables ``sb3-results``, ``sb3-paired`` and ``sb3-curves`` from
+    the SB3 snapshot and the run snapshot with Sarsa's and the baselines' endings of the same
+    seeds (``quick``: docs/results/quick.json or heldout.json, :func:`sarsa_snapshot`),
+    restricted to the seeds the SB3 runs have and to the first n entries of each seed (n = the
+    shortest test of any row): the same evaluation entries for every row. On the held-out test
+    seeds the tables are ``sb3-heldout-results``, ``-paired`` and ``-verdicts``
+    (:func:`seed_verdicts`: the seed-level test at configs/protocol.yaml's ``ppo_vs_sarsa``)."""
     from harness.report.stats import (
         BASELINES,
         REPORTED,
@@ -159,11 +171,64 @@ def sb3_tables(snap: dict[str, Any], quick: dict[str, Any]) -> dict[str, str]:
         "McNemar exact p",
         "per-seed diffs, t 95 %",
     ]
+    if seed_role(seeds) == "test":
+        return {
+            "sb3-heldout-results": _md_table(head, rows),
+            "sb3-heldout-paired": _md_table(phead, prow),
+            "sb3-heldout-verdicts": seed_verdicts(ga, learners),
+        }
     return {
         "sb3-results": _md_table(head, rows),
         "sb3-paired": _md_table(phead, prow),
         "sb3-curves": curve_table(snap),
     }
+
+
+SARSA = "Sarsa (evade train)"
+
+
+def seed_verdicts(goals: dict[str, list[np.ndarray]], learners: list[str]) -> str:
+    """Each SB3 learner against Sarsa at the seed level (the seed is the unit: one learner of
+    each kind per seed, both tested on that seed's entries), at the margin declared before the
+    run (configs/protocol.yaml ``ppo_vs_sarsa``): the per-seed goal differences A − Sarsa, their
+    95 % t interval ("below" / "above" Sarsa when it excludes 0) and the TOST at ±δ (its 90 %
+    t interval; "within ±δ" when the TOST p < α). ``goals``: per policy the per-seed boolean
+    goal arrays over the same entries."""
+    from harness.report.stats import seed_paired, t_interval
+    from harness.report.tables import md_table as _md_table
+    from harness.report.tables import p_text
+
+    m = load_protocol().margins
+    rows = []
+    for name in learners:
+        d = np.array([a.mean() - b.mean() for a, b in zip(goals[name], goals[SARSA], strict=True)])
+        r = seed_paired(d, m.ppo_vs_sarsa)
+        lo, hi = t_interval(d, 0.95)
+        lo90, hi90 = t_interval(d, 1 - 2 * m.alpha)
+        words = ["below Sarsa"] if hi < 0 else (["above Sarsa"] if lo > 0 else [])
+        if r["p_tost"] < m.alpha:
+            words.append(f"within ±{m.ppo_vs_sarsa:g}")
+        rows.append(
+            [
+                f"{name} vs {SARSA}",
+                str(d.size),
+                f"{r['diff']:+.4f} [{lo:+.4f}, {hi:+.4f}]",
+                f"[{lo90:+.4f}, {hi90:+.4f}]",
+                p_text(r["p_tost"]),
+                f"{m.ppo_vs_sarsa:g}",
+                ", ".join(words) or "unresolved",
+            ]
+        )
+    head = [
+        "A vs B",
+        "seeds",
+        "mean per-seed goal A − B [95 % t]",
+        f"{1 - 2 * m.alpha:.0%} t (TOST)".replace("%", " %"),
+        "TOST p",
+        "δ (configs/protocol.yaml)",
+        "verdict",
+    ]
+    return _md_table(head, rows)
 
 
 def sarsa_curve(
@@ -185,20 +250,18 @@ def sarsa_curve(
 
     cfg = cfg or load_config(None)
     n = episodes or cfg.train.episodes
-    coder, learner = make_learner(cfg)
+    learner = make_learner(cfg)
     streams = spawn_streams(seed, TRAIN)
     done = steps = 0
     curve = []
     while done < n:
         k = min(every, n - done)
         part = run_episodes(
-            cfg, n=k, policy="learned", streams=streams, coder=coder, learner=learner, learning=True
+            cfg, n=k, policy="learned", streams=streams, learner=learner, learning=True
         )
         done += k
         steps += int(part.steps.sum())
-        res = evaluate(
-            cfg, TUNING_SEED, "learned", episodes=curve_entries, coder=coder, learner=learner
-        )
+        res = evaluate(cfg, TUNING_SEED, "learned", episodes=curve_entries, learner=learner)
         goal = float(np.mean(res.ending == ENDING_NAMES.index("goal")))
         curve.append({"episodes": done, "timesteps": steps, "goal": goal})
     return curve

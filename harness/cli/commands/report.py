@@ -134,7 +134,8 @@ def committed_blocks(root: Path) -> dict[str, str]:
     * ``ablations.json`` (``evade ablate``): ablations, ablations-verdicts, ablations-learning;
     * a period ablation (``"periods"``, ``evade ablate --period``): NAME-endings, -paired,
       -claims;
-    * ``sb3.json`` (``evade sb3 table``, beside quick.json's Sarsa): the sb3-* tables;
+    * ``sb3.json`` / ``sb3_heldout.json`` (``evade sb3 table``, beside the Sarsa of quick.json /
+      heldout.json that the snapshot names): the sb3-* / sb3-heldout-* tables;
     * a fidelity test (``"tost"``, ``evade fidelity --out``): NAME, its TOST table;
     * a scenarios result (``"scenarios"``, ``evade scenarios --json``): scenarios-results,
       scenarios-paired (:func:`harness.experiments.scenarios.scenario_tables`);
@@ -166,7 +167,8 @@ def committed_blocks(root: Path) -> dict[str, str]:
         elif "sb3" in snap:
             from harness.experiments.sb3_tables import sb3_tables
 
-            out |= sb3_tables(snap, json.loads((results / "quick.json").read_text()))
+            sarsa = results / snap.get("sarsa_snapshot", "quick.json")
+            out |= sb3_tables(snap, json.loads(sarsa.read_text()))
         elif "scenarios" in snap:  # `evade scenarios` (docs/scenarios.md)
             from harness.experiments.scenarios import scenario_tables
 

@@ -4,8 +4,8 @@
                   [--episodes 1200] [--out runs/sb3]
     evade sb3 sarsa-curve --seed 0 [--seed 1 ...] [--out runs/sb3]
     evade sb3 collect runs/sb3 --out docs/results/sb3.json
-    evade sb3 table [--snapshot docs/results/sb3.json] [--quick docs/results/quick.json]
-                    [--docs docs/rl_libraries.md]
+    evade sb3 table [--snapshot docs/results/sb3.json] [--docs docs/rl_libraries.md]
+                    [--quick docs/results/quick.json | docs/results/heldout.json]
 
 ``run`` trains one model per seed and tests it on that seed's evaluation entries (the entries
 ``evade reproduce`` tests every policy on; :mod:`harness.experiments.sb3_baselines`), writing one
@@ -95,8 +95,9 @@ def register(sub: Subparsers) -> None:
     t.add_argument("--snapshot", default="docs/results/sb3.json")
     t.add_argument(
         "--quick",
-        default="docs/results/quick.json",
-        help="the reproduce --profile quick snapshot with Sarsa's test endings",
+        default=None,
+        help="the reproduce snapshot with Sarsa's test endings (default: the one the snapshot "
+        "names, docs/results/quick.json, or heldout.json for the held-out test seeds)",
     )
     t.add_argument("--docs", metavar="FILE", help="rewrite the marked tables in FILE")
     t.set_defaults(func=cmd_table)
@@ -207,7 +208,8 @@ def cmd_table(args: argparse.Namespace) -> int:
 
     try:
         snap = json.loads(Path(args.snapshot).read_text())
-        quick = json.loads(Path(args.quick).read_text())
+        name = snap.get("sarsa_snapshot", "quick.json")
+        quick = json.loads(Path(args.quick or f"docs/results/{name}").read_text())
         tables = sb3_tables(snap, quick)
     except (OSError, ValueError, KeyError) as exc:
         raise CliError(f"cannot build the tables: {exc}") from None

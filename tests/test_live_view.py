@@ -1,7 +1,8 @@
 """The live view (`evade fly --view`, harness/flight/live_view.py): what the ground station sees, in
 a browser.
 
-Unit tests drive the view's observer hook with a stand-in station; the end-to-end tests fly
+Unit tests drive the view's observer hook with a stand-in station (the model in this process, or
+the view's own process through its update socket); the end-to-end tests fly
 emulated episodes with the view on, load the page in headless Chromium (tests/browser.py,
 DevTools protocol), check the screenshot's pixels against the positions the page shows, and
 the page's tracks against the ground station's own picture, sample by sample.
@@ -14,6 +15,7 @@ import http.client
 import io
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -31,7 +33,8 @@ import yaml
 from agent.mdp import ACTION_NAMES, Scenario
 from common.types import VehicleState
 from groundstation.episode_types import Phase, Transition
-from harness.flight.live_view import INBOX_CAP, NOT_COUNTED, LiveView, LiveViewError
+from harness.flight.live_view import NOT_COUNTED, LiveView, LiveViewError, attack_radii, encode
+from harness.flight.live_view_model import ViewModel, static_of
 from tests.browser import Chromium, require_chromium
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
@@ -49,10 +52,25 @@ class _Link:
         return self.st
 
 
+class LocalView:
+    """The hook's encoding applied to the view's model in this process (no view process)."""
+
+    def __init__(self, scn: Scenario) -> None:
+        self.model = ViewModel(static_of(scn, attack_radii(scn.attack_scale)))
+
+    def observe(self, kind: str, gs: Any) -> None:
+        msg = encode(kind, gs)
+        if msg is not None:
+            self.model.apply(json.loads(msg))
+
+    def snapshot(self) -> dict[str, Any]:
+        return self.model.snapshot()
+
+
 class FakeStation:
     """What the view reads of a GroundStation: f, e (tel, state()), transitions, agent."""
 
-    def __init__(self, view: LiveView) -> None:
+    def __init__(self, view: Any) -> None:
         self.view, self.f, self.e = view, _Link(), _Link()
         self.transitions: list[Transition] = []
         self.agent: Any = None
@@ -74,7 +92,7 @@ class FakeStation:
 
 
 def test_the_model_follows_the_station_phases_samples_and_decisions() -> None:
-    view = LiveView(Scenario())
+    view = LocalView(Scenario())
     gs = FakeStation(view)
     gs.phase(Phase.SETUP)
     gs.sample(1.0, (225.0, -100.0), (225.0, 700.0))  # before the first episode: episode 0
@@ -112,23 +130,34 @@ def test_the_model_follows_the_station_phases_samples_and_decisions() -> None:
 
 
 def test_the_hook_drops_samples_rather_than_wait_and_never_raises() -> None:
-    view = LiveView(Scenario())  # not started: nothing drains the inbox
-    gs = FakeStation(view)
-    gs.phase(Phase.MISSION_LOITER)
-    for i in range(INBOX_CAP + 50):
-        gs.sample(0.1 * i, (100.0, 100.0), (200.0, 200.0))
-    assert view.dropped == 51  # the first sample after the phase filled the inbox to the cap
-    gs.phase(Phase.END, "out")  # phases are never dropped
-    snap = view.snapshot()
-    assert snap["tally"] == {"out": 1} and len(snap["track"]["f"]) == INBOX_CAP - 1
-    assert snap["dropped"] == 51
-    broken = types.SimpleNamespace(f=None, e=None, transitions=[], agent=None)
-    view.observe("sample", broken)  # type: ignore[arg-type]
-    view.observe("phase", broken)  # type: ignore[arg-type]
-    assert view.errors == 2
-    gs.f.tel.complete = False  # an incomplete picture is skipped, not an error
-    view.observe("sample", gs)  # type: ignore[arg-type]
-    assert view.errors == 2
+    with LiveView(Scenario()) as view:
+        assert view.pid is not None and view.pid != os.getpid()
+        gs = FakeStation(view)
+        gs.phase(Phase.MISSION_LOITER)
+        os.kill(view.pid, signal.SIGSTOP)  # the view stops reading: its socket fills
+        try:
+            n = 0
+            while not view.dropped:  # bounded: the socket's buffer holds < 10,000 updates
+                assert n < 10_000, "the update socket never filled"
+                gs.sample(0.1 * n, (100.0, 100.0), (200.0, 200.0))
+                n += 1
+            for _ in range(500):  # every call returns at once: dropped, not waited for
+                gs.sample(0.1 * n, (100.0, 100.0), (200.0, 200.0))
+                n += 1
+            assert view.dropped == 501
+            gs.phase(Phase.END, "out")  # a phase is kept, and sent before the next sample
+        finally:
+            os.kill(view.pid, signal.SIGCONT)
+        snap = view.snapshot()
+        assert snap["tally"] == {"out": 1} and len(snap["track"]["f"]) == n - 501
+        assert snap["dropped"] == 501
+        broken = types.SimpleNamespace(f=None, e=None, transitions=[], agent=None)
+        view.observe("sample", broken)  # type: ignore[arg-type]
+        view.observe("phase", broken)  # type: ignore[arg-type]
+        assert view.errors == 2
+        gs.f.tel.complete = gs.e.tel.complete = False  # an incomplete picture: skipped
+        view.observe("sample", gs)  # type: ignore[arg-type]
+        assert view.errors == 2 and not view.dead
 
 
 def _sse(conn: http.client.HTTPConnection) -> Any:
@@ -143,8 +172,8 @@ def _sse(conn: http.client.HTTPConnection) -> Any:
 
 def test_the_event_stream_adds_up_to_the_state_and_serves_only_the_loopback() -> None:
     with LiveView(Scenario()) as view:
-        host, port = view._server.server_address[:2]  # type: ignore[union-attr]
-        assert host == "127.0.0.1" and view.url == f"http://127.0.0.1:{port}/"
+        port = view.port
+        assert view.url == f"http://127.0.0.1:{port}/" and view.status()["pid"] == view.pid
         gs = FakeStation(view)
         gs.phase(Phase.MISSION_LOITER)
         conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)

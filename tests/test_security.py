@@ -682,3 +682,85 @@ def test_set_message_interval_failures_as_px4() -> None:
     acks.clear()
     v.commands.handle(link, _command(cmd, att - 0.4, 100_000.0, 0.4, 0.4, 0, 0, 0.4))
     assert acks == [mavlink.MAV_RESULT_ACCEPTED] and sched.interval["ATTITUDE"] == 0.1
+
+
+# -- issue 23: the live view's clients cannot hold up the ground station (helper "liveview") --
+
+
+def test_live_view_clients_cannot_hold_up_the_ground_station() -> None:
+    """100 slow connections and 200 never-reading /events clients against the view process
+    (harness/flight/live_view_server.py, default limits): the slow ones are cut by the header
+    deadline, those over the cap of 64 get 503, the never-reading ones are dropped once their
+    queue is full; meanwhile the ground station's hook goes on (every update taken or dropped,
+    none waited for) and a reading page keeps getting events. Bounded waits on counters only."""
+    import http.client
+
+    from agent.mdp import Scenario
+    from harness.flight.live_view import LiveView
+    from tests.test_live_view import FakeStation
+
+    def until(what: str, cond, timeout: float = 120.0) -> None:  # bounded, on events
+        deadline = time.monotonic() + timeout
+        while not cond():
+            assert time.monotonic() < deadline, f"{what}: {view.status()}"
+            time.sleep(0.2)
+
+    def attackers(n: int, request: bytes) -> list[socket.socket]:
+        out = []
+        for _ in range(n):
+            s = socket.create_connection(("127.0.0.1", view.port), timeout=30)
+            s.sendall(request)
+            out.append(s)
+        return out
+
+    with LiveView(Scenario()) as view:
+        gs = FakeStation(view)
+        calls, stop = [0], threading.Event()
+
+        def ground_station() -> None:  # the hook at ~1,000 samples a wall second
+            from groundstation.episode_types import Phase
+
+            gs.phase(Phase.MISSION_LOITER)
+            while not stop.is_set():
+                i = calls[0]
+                gs.sample(0.1 * i, (float(i % 600), 1.0), (2.0, float(i % 450)))
+                calls[0] += 1
+                time.sleep(0.001)
+
+        got: list[int] = []  # seq of each message a reading page got
+
+        def page() -> None:
+            conn = http.client.HTTPConnection("127.0.0.1", view.port, timeout=30)
+            conn.request("GET", "/events")
+            for raw in conn.getresponse():
+                if raw.startswith(b"data: "):
+                    got.append(json.loads(raw[6:])["seq"])
+                if stop.is_set():
+                    return
+
+        feeder = threading.Thread(target=ground_station, daemon=True)
+        reader = threading.Thread(target=page, daemon=True)
+        feeder.start()
+        reader.start()
+        until("the page's first events", lambda: len(got) >= 3)
+        slow = attackers(100, b"GET / HTTP/1.1\r\nHo")  # never finish their headers
+        until("the header deadline", lambda: view.status().get("timed_out", 0) >= 63)
+        assert view.status().get("refused", 0) >= 37  # 1 page + 63 slow: the cap is 64
+        mark = len(got)
+        dumb = attackers(200, b"GET /events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+        until("the never-reading clients dropped", lambda: (
+            view.status().get("slow_dropped", 0) + view.status().get("write_dropped", 0) >= 63
+        ))  # fmt: skip
+        st = view.status()
+        assert st.get("refused", 0) >= 37 + 200 - 63 and st["open"] <= 64
+        until("the page's events during the attack", lambda: len(got) >= mark + 20)
+        assert reader.is_alive() and got == sorted(got)  # the page was never dropped
+        fresh = http.client.HTTPConnection("127.0.0.1", view.port, timeout=30)
+        fresh.request("GET", "/state.json")  # a new page gets in, the attack over
+        assert fresh.getresponse().status == 200
+        stop.set()
+        feeder.join(timeout=30)
+        assert not feeder.is_alive() and calls[0] > 0
+        assert view.sent + view.dropped >= calls[0] and view.errors == 0 and not view.dead
+        for s in slow + dumb:
+            s.close()

@@ -7,69 +7,98 @@ scenario frame: X North, Y East, metres; heading in degrees from North), each ph
 transition, and f's decisions (the action its :class:`agent.episode.EpisodeAgent` chose) —
 so it works the same against the emulator, PX4 SITL or a Pixhawk.
 
-Costs to the episode loop: the hook runs in the event loop and only converts the two
-telemetry pictures (what the station does on every sample anyway) and appends one tuple to a
-deque. Everything else — the model, JSON, HTTP — runs in the server's own threads. When more
-than :data:`INBOX_CAP` samples wait for the server thread, new samples are dropped (counted
-in ``dropped``), never waited for; phase transitions are never dropped.
+The page's server runs in a process of its own (:mod:`harness.flight.live_view_server`, started
+and stopped by :func:`common.processes.spawn` / :func:`common.processes.terminate`): its clients
+share neither the process nor the event loop (nor the GIL) of the ground station (issue 23).
+The hook encodes the sample as one JSON message (:mod:`harness.flight.live_view_model`) and
+sends it with one non-blocking ``send`` on a unix SOCK_SEQPACKET socket: when the socket is
+full (the view lags) the sample is dropped and counted (:attr:`LiveView.dropped`, shown on the
+page), never waited for. Phase transitions are kept (at most :data:`PENDING_CAP`) and sent
+before the next sample. If the view process dies, the run goes on: the hook says so once
+(``say``) and does nothing more.
 
-Open point (``python -m benchmarks view``, docs/live_view.md): the server's threads take the
-GIL about 10 times per wall second (draining the inbox, one SSE message per client). On a
-saturated machine a thread that holds the GIL and is then descheduled by the OS stalls the
-event loop until it runs again; measured at load averages of 20–38 on 2 cores the view with
-no page open was not distinguishable from no view, with a reader on ``/events`` the lateness
-estimates were worse but their intervals held 0. If a quiet machine shows the stream costing
-the loop, the next step is the server in its own process fed through a non-blocking pipe
-(the hook: one ``os.write``, EAGAIN counted as a dropped sample).
-
-The server (``http.server`` in a thread) binds 127.0.0.1 only and answers requests whose
-``Host`` header names the loopback (no DNS rebinding):
+The view binds 127.0.0.1 only and answers requests whose ``Host`` header names the loopback
+(no DNS rebinding), at most 64 connections at a time, each with deadlines (docs/live_view.md):
 
 * ``/`` — one self-contained HTML page (inline SVG and script, nothing from a CDN): the
   region, both goal circles, both loiter circles, both UAVs with heading and track, e's
   collision circle and attack circles (eq. 4: attack probability 1 and 0.5), f's decision
   points, the phase, f's last action, the tally of endings;
-* ``/events`` — Server-Sent Events, at most one message per :data:`PUMP_S` wall s: the
-  state plus the track points and decisions new since the previous message (``reset`` when
-  a new episode began);
+* ``/events`` — Server-Sent Events, at most one message per 0.1 wall s: the state plus the
+  track points and decisions new since the previous message (``reset`` when a new episode
+  began);
 * ``/state.json`` — the whole state now (the current episode's tracks in full).
 """
 
 from __future__ import annotations
 
+import contextlib
+import http.client
 import json
 import math
-import threading
+import os
+import select
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
 import time
-from collections import Counter, deque
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from agent.mdp import ACTION_NAMES, Scenario
-from groundstation.episode_types import Phase, Transition
+from agent.mdp import Scenario
+from common.processes import REGISTRY, spawn, terminate
 from groundstation.station import GroundStation
+from harness.flight.live_view_model import NOT_COUNTED, static_of
+
+__all__ = ["HOST", "NOT_COUNTED", "LiveView", "LiveViewError", "attack_radii", "encode"]
 
 HOST = "127.0.0.1"
-INBOX_CAP = 4096
-"""Samples that may wait for the server thread; further samples are dropped until it drains."""
-TRACK_CAP = 20_000
-"""Track points kept per vehicle and episode (10 Hz of autopilot time: > 30 min)."""
-PUMP_S = 0.1
-"""Wall s between the server thread's drains of the inbox (and SSE messages)."""
-LOG_LINES = 12
-"""Phase transitions shown on the page."""
-NOT_COUNTED = "not counted"
-"""The tally's name for aborted / link-lost episodes (ABORT transitions)."""
+PENDING_CAP = 256
+"""Phase transitions kept while the view's socket is full; beyond it they are dropped too."""
+SNDBUF = 1 << 20
+"""The update socket's send buffer asked for (bytes; the kernel caps it at wmem_max)."""
+START_TIMEOUT_S = 60.0
+"""Wall s the view process may take to bind and say its port (a loaded machine)."""
+DETAIL_CAP = 1000
+"""Characters of a transition's detail sent to the view."""
 
 
 class LiveViewError(RuntimeError):
-    """The view could not start (the port is taken or not allowed)."""
+    """The view could not start (the port is taken or not allowed) or does not answer."""
 
 
 def attack_radii(scale: float) -> list[tuple[float, float]]:
     """(probability, distance m) of eq. 4, P = min(1, exp(1 − d / scale)), for P = 1 and 0.5."""
     return [(1.0, scale), (0.5, scale * (1.0 + math.log(2.0)))]
+
+
+def _st(link: Any) -> list[float] | None:
+    if not link.tel.complete:
+        return None
+    st = link.state()
+    return [st.time, round(st.x, 2), round(st.y, 2), round(st.height, 2), round(st.speed, 2),
+            round(st.heading, 1)]  # fmt: skip
+
+
+def encode(kind: str, gs: GroundStation, dropped: int = 0) -> bytes | None:
+    """The station's picture as one update (:mod:`harness.flight.live_view_model`'s format);
+    None for a sample without f's or e's picture complete."""
+    if kind == "phase":
+        tr = gs.transitions[-1]
+        return json.dumps({"k": "p", "phase": tr.phase.value, "detail": tr.detail[:DETAIL_CAP],
+                           "time": tr.time, "n": dropped}).encode()  # fmt: skip
+    f, e = _st(gs.f), _st(gs.e)
+    if f is None and e is None:
+        return None
+    agent = gs.agent
+    stats = getattr(agent, "stats", None)
+    decision = [stats.steps, agent.action] if agent is not None and stats is not None else None
+    return json.dumps({"k": "s", "f": f, "e": e, "mf": gs.f.tel.mode, "me": gs.e.tel.mode,
+                       "d": decision, "n": dropped}).encode()  # fmt: skip
 
 
 class LiveView:
@@ -78,57 +107,80 @@ class LiveView:
     Args:
         scenario: the scenario the station flies (region, goals, loiter points; metres).
         port: TCP port on 127.0.0.1; 0 lets the system choose (see :attr:`url`).
+        say: called once, with one line, if the view process dies during the run (default:
+            stderr).
+        options: more options of the view process (``--max-connections``, ``--header-timeout``,
+            ``--write-timeout``, ``--client-queue``, ``--linger``: :mod:`.live_view_server`).
     """
 
-    def __init__(self, scenario: Scenario, port: int = 0) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        port: int = 0,
+        say: Callable[[str], None] | None = None,
+        options: list[str] | None = None,
+    ) -> None:
         self.scenario, self.port = scenario, port
-        self.dropped = 0  # samples dropped because the server thread lagged
+        self.say = say or (lambda line: print(line, file=sys.stderr, flush=True))
+        self.options = list(options or [])
+        self.dropped = 0  # samples dropped because the view's socket was full
+        self.sent = 0  # updates the view's socket took
         self.errors = 0  # observer calls that failed (never raised into the episode loop)
-        self._inbox: deque[tuple[Any, ...]] = deque()
-        self._lock = threading.Lock()
-        self._cond = threading.Condition(self._lock)
-        self._closing = False
-        self._server: ThreadingHTTPServer | None = None
-        self._thread: threading.Thread | None = None
-        self._clients = 0
-        # the model (server side, under _lock)
-        self._seq = 0
-        self._episode = 0  # MISSION_LOITER transitions seen (0: before the first episode)
-        self._phase: dict[str, Any] = {"name": "waiting", "detail": "", "time": None}
-        self._tracks: dict[str, list[list[float]]] = {"f": [], "e": []}
-        self._decisions: list[list[float]] = []  # [t, x, y, action] at f, this episode
-        self._last_decision: tuple[int, int] | None = None
-        self._action: dict[str, Any] | None = None
-        self._now: dict[str, dict[str, Any] | None] = {"f": None, "e": None}
-        self._tally: Counter[str] = Counter()
-        self._log: deque[dict[str, Any]] = deque(maxlen=LOG_LINES)
-        self._static = {
-            **scenario._asdict(),
-            "attack_radii": attack_radii(scenario.attack_scale),
-            "actions": list(ACTION_NAMES),
-        }
+        self.dead = False  # the view process ended during the run (said once)
+        self.pid: int | None = None  # the view process
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._sock: socket.socket | None = None
+        self._pending: deque[bytes] = deque()  # phases waiting for room on the socket
+        self._sync = 0
 
     # -- the station's hook (event loop) -----------------------------------------------------
 
     def observe(self, kind: str, gs: GroundStation) -> None:
         """The ground station's observer: never blocks, never raises into the episode loop."""
+        if self._sock is None:
+            return
         try:
-            if kind == "phase":
-                self._inbox.append(("phase", gs.transitions[-1]))
-                return
-            if len(self._inbox) >= INBOX_CAP:
-                self.dropped += 1
-                return
-            f = gs.f.state() if gs.f.tel.complete else None
-            e = gs.e.state() if gs.e.tel.complete else None
-            agent = gs.agent
-            stats = getattr(agent, "stats", None)
-            decision = (stats.steps, agent.action) if stats is not None else None
-            self._inbox.append(("sample", f, e, gs.f.tel.mode, gs.e.tel.mode, decision))
+            msg = encode(kind, gs, self.dropped)
         except Exception:  # a view must never end an episode
             self.errors += 1
+            return
+        if msg is not None:
+            self._send(msg, keep=kind == "phase")
 
-    # -- server lifecycle --------------------------------------------------------------------
+    def _send(self, msg: bytes, keep: bool) -> bool:
+        """One non-blocking send after the pending phases; False if dropped (or kept)."""
+        sock = self._sock
+        if sock is None:
+            return False
+        try:
+            while self._pending:
+                sock.send(self._pending[0])
+                self._pending.popleft()
+                self.sent += 1
+            sock.send(msg)
+            self.sent += 1
+            return True
+        except BlockingIOError:  # full: the view lags; the flight does not wait for it
+            if keep and len(self._pending) < PENDING_CAP:
+                self._pending.append(msg)
+            else:
+                self.dropped += 1
+        except OSError:  # EPIPE, ECONNRESET: the view process is gone
+            self._died()
+        return False
+
+    def _died(self) -> None:
+        if self.dead:
+            return
+        self.dead = True
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+        rc = self._proc.poll() if self._proc is not None else None
+        status = f"exit status {rc}" if rc is not None else "its socket closed"
+        self.say(f"live view: the view process ended ({status}); the run goes on without it")
+
+    # -- lifecycle ---------------------------------------------------------------------------
 
     @property
     def url(self) -> str:
@@ -136,54 +188,88 @@ class LiveView:
         return f"http://{HOST}:{self.port}/"
 
     def start(self) -> str:
-        """Bind and serve in a daemon thread; the page's URL.
+        """Start the view process, connect its update socket; the page's URL.
 
         Raises:
-            LiveViewError: the port cannot be bound (one line saying which and why).
+            LiveViewError: the port cannot be bound (one line saying which and why), or the
+                view process did not start.
         """
-        view = self
-
-        class Server(ThreadingHTTPServer):
-            daemon_threads = True
-            block_on_close = False
-
-            def service_actions(self) -> None:
-                view._pump()
-
+        if not 0 <= self.port <= 65535:
+            raise LiveViewError(f"--view-port {self.port}: not a TCP port (0-65535)")
+        folder = Path(tempfile.mkdtemp(prefix="evade-view-"))  # 0700: this user only
+        ipc = folder / "updates"
+        static = static_of(self.scenario, attack_radii(self.scenario.attack_scale))
+        argv = [sys.executable, "-m", "harness.flight.live_view_server", "--port", str(self.port),
+                "--ipc", str(ipc), "--static", json.dumps(static), *self.options]  # fmt: skip
         try:
-            self._server = Server((HOST, self.port), _handler(self))
-        except (OSError, OverflowError) as exc:
-            raise LiveViewError(
-                f"--view-port {self.port}: cannot serve on {HOST}: "
-                f"{getattr(exc, 'strerror', None) or exc}"
-            ) from None
-        self.port = self._server.server_address[1]
-        self._thread = threading.Thread(
-            target=self._server.serve_forever,
-            kwargs={"poll_interval": PUMP_S},
-            name="evade-live-view",
-            daemon=True,
-        )
-        self._thread.start()
+            self._proc = spawn(argv, stdout=subprocess.PIPE, env={**os.environ})
+            REGISTRY.add(self)
+            first = self._first_line()
+            if "error" in first:
+                raise LiveViewError(str(first["error"]))
+            self.port, self.pid = int(first["port"]), int(first["pid"])
+            sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SNDBUF)
+            sock.connect(str(ipc))
+            sock.setblocking(False)
+            self._sock = sock
+        except BaseException:
+            self.close(linger=0.0)
+            raise
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
         return self.url
 
+    def _first_line(self) -> dict[str, Any]:
+        proc = self._proc
+        assert proc is not None and proc.stdout is not None
+        deadline = time.monotonic() + START_TIMEOUT_S
+        buf = b""
+        while b"\n" not in buf:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([proc.stdout], [], [], left)[0]:
+                raise LiveViewError(f"the live view did not start within {START_TIMEOUT_S:g} s")
+            chunk = os.read(proc.stdout.fileno(), 4096)
+            if not chunk:
+                raise LiveViewError(
+                    f"the live view process ended at its start: {buf.decode(errors='replace')}"
+                )
+            buf += chunk
+        for line in buf.decode(errors="replace").splitlines():
+            with contextlib.suppress(ValueError):
+                got = json.loads(line)
+                if isinstance(got, dict):
+                    return got
+        raise LiveViewError(f"the live view said {buf[:200]!r}, not its port")
+
     def close(self, linger: float = 1.0) -> None:
-        """Stop serving; open pages get a last message saying the run ended (≤ ``linger`` s)."""
-        if self._server is None:
-            return
-        self._pump()
-        with self._cond:
-            self._closing = True
-            self._seq += 1
-            self._cond.notify_all()
-        deadline = time.monotonic() + linger
-        while self._clients and time.monotonic() < deadline:
-            time.sleep(0.02)
-        self._server.shutdown()
-        self._server.server_close()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-        self._server = None
+        """End the updates: open pages get a last message saying the run ended (≤ ``linger``
+        wall s), then the view process exits (or is stopped)."""
+        sock, self._sock = self._sock, None
+        if sock is not None:
+            deadline = time.monotonic() + linger
+            while self._pending and time.monotonic() < deadline:  # the last phases, bounded
+                try:
+                    sock.send(self._pending[0])
+                    self._pending.popleft()
+                except BlockingIOError:
+                    time.sleep(0.01)
+                except OSError:
+                    break
+            sock.close()  # EOF: the view sends "closed" and exits
+        proc, self._proc = self._proc, None
+        if proc is not None:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(linger + 5.0)
+            terminate(proc, grace=2.0)
+            if proc.stdout is not None:
+                proc.stdout.close()
+        REGISTRY.discard(self)
+
+    def stop(self) -> None:
+        """:class:`common.processes.Stoppable`: stop the view process (idempotent)."""
+        self.close(linger=0.0)
 
     def __enter__(self) -> LiveView:
         self.start()
@@ -192,174 +278,74 @@ class LiveView:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # -- the model (server threads) ----------------------------------------------------------
+    # -- reading the view back (tests, benchmarks) -------------------------------------------
 
-    def _pump(self) -> None:
-        """Move what the hook queued into the model (in order)."""
-        with self._cond:
-            changed = False
-            while True:
-                try:
-                    item = self._inbox.popleft()
-                except IndexError:
-                    break
-                changed = True
-                if item[0] == "phase":
-                    self._on_phase(item[1])
-                else:
-                    self._on_sample(*item[1:])
-            if changed:
-                self._seq += 1
-                self._cond.notify_all()
+    def get(self, path: str, timeout: float = 10.0) -> Any:
+        """GET ``path`` of the view (JSON), as a client on the loopback would."""
+        conn = http.client.HTTPConnection(HOST, self.port, timeout=timeout)
+        try:
+            conn.request("GET", path)
+            resp = conn.getresponse()
+            body = resp.read()
+            if resp.status != 200:
+                raise LiveViewError(f"{path}: HTTP {resp.status}")
+            return json.loads(body)
+        finally:
+            conn.close()
 
-    def _on_phase(self, tr: Transition) -> None:
-        self._phase = {"name": tr.phase.value, "detail": tr.detail, "time": tr.time}
-        self._log.append({"time": tr.time, "phase": tr.phase.value, "detail": tr.detail})
-        if tr.phase == Phase.MISSION_LOITER:  # a new episode
-            self._episode += 1
-            self._tracks = {"f": [], "e": []}
-            self._decisions, self._last_decision, self._action = [], None, None
-        elif tr.phase == Phase.END:
-            self._tally[tr.detail] += 1
-        elif tr.phase == Phase.ABORT:
-            self._tally[NOT_COUNTED] += 1
+    def status(self, timeout: float = 10.0) -> dict[str, Any]:
+        """The view process's counters (connections, open, clients, refused, timed_out,
+        slow_dropped, write_dropped, ...), asked for on the update socket: no HTTP connection,
+        so a full connection cap cannot hide them (tests, benchmarks; not the hook).
 
-    def _on_sample(
-        self, f: Any, e: Any, mode_f: str, mode_e: str, decision: tuple[int, int] | None
-    ) -> None:
-        for name, st, mode in (("f", f, mode_f), ("e", e, mode_e)):
-            if st is None:
-                continue
-            self._now[name] = {
-                "time": st.time,
-                "x": round(st.x, 2),
-                "y": round(st.y, 2),
-                "height": round(st.height, 2),
-                "speed": round(st.speed, 2),
-                "heading": round(st.heading, 1),
-                "mode": mode,
-            }
-            track = self._tracks[name]
-            if len(track) < TRACK_CAP:
-                track.append([st.time, round(st.x, 2), round(st.y, 2)])
-        if (
-            self._phase["name"] == Phase.DECIDE.value
-            and decision is not None
-            and f is not None
-            and decision != self._last_decision
-        ):
-            self._last_decision = decision
-            steps, action = decision
-            name = ACTION_NAMES[action] if 0 <= action < len(ACTION_NAMES) else "none"
-            self._action = {"name": name, "index": action, "decision": steps + 1, "time": f.time}
-            self._decisions.append([f.time, round(f.x, 2), round(f.y, 2), action])
-
-    def _message(self, cur: dict[str, int]) -> dict[str, Any]:
-        """The state, with the points new since cursor ``cur`` (updated); under the lock."""
-        reset = cur.get("episode") != self._episode
-        nf, ne, nd = (0, 0, 0) if reset else (cur["f"], cur["e"], cur["d"])
-        tf, te = self._tracks["f"], self._tracks["e"]
-        msg = {
-            "seq": self._seq,
-            "episode": self._episode,
-            "reset": reset,
-            "phase": self._phase,
-            "action": self._action,
-            "now": self._now,
-            "tally": dict(self._tally),
-            "ended": sum(self._tally.values()),
-            "log": list(self._log),
-            "dropped": self.dropped,
-            "closed": self._closing,
-            "track": {"f": tf[nf:], "e": te[ne:]},
-            "decisions": self._decisions[nd:],
-        }
-        if reset:
-            msg["scenario"] = self._static
-        cur.update(
-            seq=self._seq, episode=self._episode, f=len(tf), e=len(te), d=len(self._decisions)
-        )
-        return msg
-
-    def snapshot(self) -> dict[str, Any]:
-        """The whole state now (as ``/state.json`` serves it)."""
-        self._pump()
-        with self._cond:
-            return self._message({})
-
-    def _next(self, cur: dict[str, int], timeout: float) -> dict[str, Any] | None:
-        """The next message for an SSE client at ``cur``, or None after ``timeout`` wall s."""
-        with self._cond:
-            if cur.get("seq") == self._seq:
-                self._cond.wait(timeout)
-            if cur.get("seq") == self._seq:
-                return None
-            return self._message(cur)
-
-
-PAGE = Path(__file__).with_name("live_view.html")
-"""The page: one self-contained HTML file (inline CSS, SVG and script)."""
-
-
-def _handler(view: LiveView) -> type[BaseHTTPRequestHandler]:
-    page = PAGE.read_bytes()
-
-    class Handler(BaseHTTPRequestHandler):
-        server_version = "evade-live-view"
-
-        def log_message(self, format: str, *args: Any) -> None:
-            return  # quiet: fly's console is the progress bar
-
-        def _send(self, code: int, body: bytes, ctype: str) -> None:
-            self.send_response(code)
-            self.send_header("Content-Type", ctype)
-            self.send_header("Content-Length", str(len(body)))
-            self.send_header("Cache-Control", "no-store")
-            self.end_headers()
-            self.wfile.write(body)
-
-        def do_GET(self) -> None:  # http.server's name
-            host = (self.headers.get("Host") or "").rsplit(":", 1)[0]
-            if host not in ("127.0.0.1", "localhost"):  # DNS rebinding: only loopback names
-                self._send(403, b"loopback only\n", "text/plain")
-                return
-            path = self.path.split("?", 1)[0]
-            if path in ("/", "/index.html"):
-                self._send(200, page, "text/html; charset=utf-8")
-            elif path == "/state.json":
-                self._send(200, json.dumps(view.snapshot()).encode(), "application/json")
-            elif path == "/events":
-                self._events()
-            else:
-                self._send(404, b"not found\n", "text/plain")
-
-        def _events(self) -> None:
-            self.send_response(200)
-            self.send_header("Content-Type", "text/event-stream")
-            self.send_header("Cache-Control", "no-store")
-            self.end_headers()
-            cur: dict[str, int] = {}
-            view._pump()
-            with view._cond:
-                view._clients += 1
+        Raises:
+            LiveViewError: the view is not running or did not answer within ``timeout`` s.
+        """
+        sock = self._sock
+        if sock is None:
+            raise LiveViewError("the live view is not running")
+        deadline = time.monotonic() + timeout
+        ask = json.dumps({"k": "status"}).encode()
+        while True:
             try:
-                quiet = time.monotonic()
-                while True:
-                    msg = view._next(cur, timeout=1.0)
-                    if msg is not None:
-                        self.wfile.write(b"data: " + json.dumps(msg).encode() + b"\n\n")
-                        quiet = time.monotonic()
-                        if msg["closed"]:
-                            break
-                    elif time.monotonic() - quiet > 15.0:
-                        self.wfile.write(b": keep-alive\n\n")
-                        quiet = time.monotonic()
-                    self.wfile.flush()
-                    time.sleep(PUMP_S)  # at most one message per PUMP_S wall s per client
-            except (BrokenPipeError, ConnectionResetError):
-                pass
-            finally:
-                with view._cond:
-                    view._clients -= 1
+                sock.send(ask)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise LiveViewError("the live view's socket stayed full") from None
+                time.sleep(0.01)
+        while (left := deadline - time.monotonic()) > 0:
+            if not select.select([sock], [], [], left)[0]:
+                break
+            data = sock.recv(1 << 16)
+            if not data:
+                raise LiveViewError("the live view process ended")
+            got = json.loads(data)
+            if "status" in got:
+                return dict(got["status"])
+        raise LiveViewError(f"the live view did not answer within {timeout:g} s")
 
-    return Handler
+    def snapshot(self, timeout: float = 30.0) -> dict[str, Any]:
+        """The whole state (``/state.json``) once every update sent before this call is in.
+
+        Raises:
+            LiveViewError: the view is not running, or did not catch up within ``timeout`` s.
+        """
+        self._sync += 1
+        marker = json.dumps({"k": "sync", "id": self._sync}).encode()
+        deadline = time.monotonic() + timeout
+        while not self._send(marker, keep=True):  # kept: sent with the next try
+            if self._sock is None:
+                raise LiveViewError("the live view is not running")
+            if self._pending and self._pending[-1] == marker:
+                self._pending.pop()
+            if time.monotonic() > deadline:
+                raise LiveViewError("the live view's socket stayed full")
+            time.sleep(0.01)
+        while True:
+            state = dict(self.get("/state.json"))
+            if state.get("sync", 0) >= self._sync:
+                return state
+            if time.monotonic() > deadline:
+                raise LiveViewError(f"the live view did not catch up within {timeout:g} s")
+            time.sleep(0.01)

@@ -365,7 +365,11 @@ def run(args: argparse.Namespace) -> int:
     if args.view or args.view_port is not None:  # harness/flight/live_view.py
         from harness.flight.live_view import LiveView, LiveViewError
 
-        view = LiveView(cfg.scenario_tuple(), args.view_port or 0)
+        view = LiveView(  # its own process; if it dies, the run goes on and says so once
+            cfg.scenario_tuple(),
+            args.view_port or 0,
+            say=lambda line: err.print(line, markup=False, highlight=False),
+        )
         try:
             err.print(f"live view: {view.start()}", markup=False, highlight=False)
         except LiveViewError as exc:

@@ -16,6 +16,7 @@ ALL = (
     "px4",
     "backends",
     "view",
+    "router",
     "faults",
     "timing",
     "cpu",

@@ -7,9 +7,10 @@ another process (curl), the view with a headless Chromium showing the page the w
 ``rounds`` times, so slow drifts of the machine's load hit every arm alike. Reported per arm:
 decision lateness (f's autopilot time at the decision minus the time it was due, s; one
 telemetry period, 0.1 s, is the resolution), real-time factor, CPU time of this process (the
-ground station and the view; unlike lateness it hardly depends on the machine's load) per
-autopilot second; for the view its hook's own cost in the event loop (µs of wall time per
-call, calls per wall s), the samples it dropped, and the CPU the browser used (cores).
+ground station; unlike lateness it hardly depends on the machine's load) per autopilot second;
+for the view its hook's own cost in the event loop (µs of wall time per call, calls per wall
+s), the samples it dropped, the CPU of the view's own process (harness/flight/live_view_server.py,
+per autopilot second) and the CPU the browser used (cores).
 
 ``python -m benchmarks view`` (``EVADE_BENCH_VIEW_EPISODES``, ``EVADE_BENCH_VIEW_ROUNDS``).
 """
@@ -114,7 +115,8 @@ def run(episodes: int | None = None, rounds: int | None = None, k: float = 25.0)
     arms: dict[str, dict[str, list[float]]] = {
         a: {"late": [], "ep": [], "rtf": [], "cpu": [], "ap": []} for a in ARMS
     }
-    hook = {"calls": 0, "s": 0.0, "wall": 0.0, "dropped": 0, "errors": 0}
+    hook = {"calls": 0, "s": 0.0, "wall": 0.0, "dropped": 0, "errors": 0, "view_cpu": 0.0,
+            "view_ap": 0.0}  # fmt: skip
     browser_cpu = {"cpu_s": 0.0, "wall_s": 0.0, "clients": 0}
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as d, emulated_vehicles(cfg), \
@@ -133,11 +135,13 @@ def run(episodes: int | None = None, rounds: int | None = None, k: float = 25.0)
                     browser = (_browser(view.url, tempfile.mkdtemp(dir=d)) if arm == "view+browser"
                                else _stream_reader(view.url))  # fmt: skip
                     deadline = time.monotonic() + 60.0
-                    while browser is not None and not view._clients:  # bounded: page connects
+                    clients = 0
+                    while browser is not None and not clients:  # bounded: the page connects
                         if time.monotonic() > deadline:
                             raise TimeoutError("the headless browser did not open the page")
                         time.sleep(0.1)
-                    browser_cpu["clients"] = max(browser_cpu["clients"], view._clients)
+                        clients = view.status()["clients"]
+                    browser_cpu["clients"] = max(browser_cpu["clients"], clients)
                 if view is not None:
 
                     def observer(kind: str, gs: Any, v: LiveView = view) -> None:
@@ -147,6 +151,7 @@ def run(episodes: int | None = None, rounds: int | None = None, k: float = 25.0)
                         hook["calls"] += 1
 
                 t0, own0 = time.monotonic(), time.process_time()
+                view_cpu0 = _tree_cpu_s(view.pid) if view is not None and view.pid else 0.0
                 cpu0 = _tree_cpu_s(browser.pid) if browser is not None else 0.0
                 try:
                     res = asyncio.run(fly(cfg, policy="fixed-rule", episodes=episodes,
@@ -162,9 +167,13 @@ def run(episodes: int | None = None, rounds: int | None = None, k: float = 25.0)
                         _stop(browser)
                         hook["dropped"] += view.dropped
                         hook["errors"] += view.errors
+                        if view.pid:  # the view's own process (before close() ends it)
+                            hook["view_cpu"] += _tree_cpu_s(view.pid) - view_cpu0
                         view.close()
+                if view is not None:
+                    hook["view_ap"] += res.autopilot_s
                 a = arms[arm]
-                a["cpu"].append(time.process_time() - own0)  # this process: station + view
+                a["cpu"].append(time.process_time() - own0)  # this process: the station
                 a["ap"].append(res.autopilot_s)
                 for ep in res.episodes:
                     if ep.decision_lateness:
@@ -193,6 +202,7 @@ def run(episodes: int | None = None, rounds: int | None = None, k: float = 25.0)
         "hook_calls_per_wall_s": hook["calls"] / max(hook["wall"], 1e-9),
         "hook_share_of_wall": hook["s"] / max(hook["wall"], 1e-9),
         "dropped_samples": hook["dropped"], "hook_errors": hook["errors"],
+        "view_process_cpu_ms_per_autopilot_s": 1e3 * hook["view_cpu"] / max(hook["view_ap"], 1e-9),
         "browser_cores": browser_cpu["cpu_s"] / max(browser_cpu["wall_s"], 1e-9),
         "browser_connected": browser_cpu["clients"] > 0,
         "loadavg_before": load0, "loadavg_after": os.getloadavg(),

@@ -425,6 +425,110 @@ def test_preflight_unreachable_vehicle_exits_2(tmp_path: Path) -> None:
     assert "Traceback" not in r.stderr and "no autopilot answering" in r.stderr
 
 
+# -- issue 23: the field tools through the link router (helper "router-field") ---------------
+
+
+def _field_config(tmp_path: Path, base: int, **link: object) -> Path:
+    cfg = tmp_path / "field.yaml"
+    cfg.write_text(json.dumps({"link": {
+        "f": {"url": f"udpin://127.0.0.1:{base}", "sysid": 1},
+        "e": {"url": f"udpin://127.0.0.1:{base + 1}", "sysid": 2},
+        "connect_timeout": 15.0, "command_timeout": 5.0, **link,
+    }}))  # fmt: skip
+    return cfg
+
+
+def _forged_vehicle_frames() -> list[bytes]:
+    """What a local forger with f's own sysid/compid (1, 1) would send to make preflight fail
+    if it got through: a multicopter HEARTBEAT of another autopilot, no GPS fix, an empty
+    battery, and COM_OBL_RC_ACT 0 (a pilot's sticks) as a parameter answer."""
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    msgs = [
+        mavlink.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3),  # QUADROTOR, ArduPilot
+        mavlink.MAVLink_gps_raw_int_message(0, 0, 0, 0, 0, 0, 0, 0, 0, 0),  # no fix
+        mavlink.MAVLink_sys_status_message(0, 0, 0, 0, 10_000, -1, 3, 0, 0, 0, 0, 0, 0),
+        mavlink.MAVLink_param_value_message(b"COM_OBL_RC_ACT", 0.0, 6, 1000, 0),
+    ]
+    return [m.pack(mav) for m in msgs]
+
+
+def test_a_forger_against_preflight_is_dropped_and_counted_by_its_router(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    """``evade preflight`` goes through a link router of its own: a local forger sending f's
+    own sysid/compid from another port, at a high rate while the checks run, changes no row
+    (the vehicle is ready), and the summary line counts its datagrams as dropped."""
+    pytest.importorskip("mavsdk.asyncio")
+    import re
+
+    from groundstation import preflight as gp
+    from harness.cli.main import main
+
+    good = {"NAV_LOITER_RAD": 100.0, "COM_OBL_RC_ACT": 5, "MIS_TKO_LAND_REQ": 0,
+            "COM_OF_LOSS_T": 1.0}  # fmt: skip
+    proc, base = start_emulator(vehicles=2, speed_factor=5.0, airborne=True, params=good)
+    checking, stop, sent = threading.Event(), threading.Event(), [0]
+    real_observe = gp.observe
+
+    async def observe(session):  # the checks start: MAVSDK found the autopilot (latched)
+        checking.set()
+        return await real_observe(session)
+
+    def forge() -> None:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))  # not the emulator's address
+        frames = _forged_vehicle_frames()
+        try:
+            if not checking.wait(120):
+                return
+            while not stop.is_set() and sent[0] < 200_000:
+                for fr in frames:
+                    sock.sendto(fr, ("127.0.0.1", base))  # the router's vehicle side
+                    sent[0] += 1
+                time.sleep(0.001)
+        finally:
+            sock.close()
+
+    monkeypatch.setattr(gp, "observe", observe)
+    forger = threading.Thread(target=forge, name="forger", daemon=True)
+    cfg = _field_config(tmp_path, base)
+    try:
+        forger.start()
+        code = main(["preflight", "--config", str(cfg), "--vehicle", "f"])
+    finally:
+        stop.set()
+        forger.join(30)
+        proc.stop()
+    out = capsys.readouterr().out
+    assert checking.is_set() and sent[0] > 0
+    assert code == 0, out[-3000:]  # ready: no forged row got through
+    m = re.search(r"0 fail: ready; link router: (\d+) foreign frames dropped \(f (\d+)\)", out)
+    assert m is not None, out[-2000:]
+    assert 1 <= int(m.group(1)) == int(m.group(2)) <= sent[0]
+
+
+@pytest.mark.parametrize(
+    "command",
+    [["fly"], ["preflight"], ["mission", "show"], ["fence", "show"]],
+    ids=["fly", "preflight", "mission", "fence"],
+)
+def test_a_tlog_or_signing_without_the_router_is_refused_in_one_line(
+    tmp_path: Path, command: list[str]
+) -> None:
+    """``--tlog`` (and a config's ``link.signing``) with ``--no-router``: one line, exit 2,
+    before any vehicle or socket (a tlog and signing are the link router's features)."""
+    cfg = _field_config(tmp_path, free_port_block())
+    store = ["--store", str(tmp_path / "s.sqlite")] if command == ["fly"] else []
+    tlog = ["--tlog"] if command == ["fly"] else ["--tlog", str(tmp_path / "tlogs")]
+    r = _evade(*command, "--config", str(cfg), *tlog, "--no-router", *store)
+    _one_line_exit_2(r, "--tlog without the link router")
+    (tmp_path / "key").write_bytes(bytes(range(32)))
+    signed = _field_config(tmp_path, free_port_block(), signing={"key_file": str(tmp_path / "key")})
+    r = _evade(*command, "--config", str(signed), "--no-router", *store)
+    _one_line_exit_2(r, "signing (link.signing) without the link router")
+    assert not (tmp_path / "tlogs").exists()
+
+
 # -- issue 23, found beside it --------------------------------------------------------------
 
 

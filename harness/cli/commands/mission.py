@@ -78,5 +78,5 @@ def run(args: argparse.Namespace) -> int:
 
     with field_links(cfg, chosen(args), args) as (settings, router):
         code = run_async(each_link(cfg, settings, act))
-    out.print(f"mission {args.action}: " + router_line(router), markup=False)
+    out.print(f"mission {args.action}: " + router_line(router), markup=False, soft_wrap=True)
     return code

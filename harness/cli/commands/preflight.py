@@ -76,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         f"{n['PASS']} pass, {n['WARN']} warn, {n['FAIL']} fail: {'ready' if ok else 'NOT ready'}; "
         + router_line(router),
         markup=False,
+        soft_wrap=True,  # one line, whatever the terminal's width
     )
     unreachable = [r.vehicle for r in rows if r.name == "connection" and r.status.value == "FAIL"]
     if unreachable:  # exit 2 as the module docstring says: an unreachable vehicle

@@ -6,9 +6,8 @@ subscriptions (PX4 message → MAVSDK stream):
     GLOBAL_POSITION_INT → ``position`` and ``velocity_ned``, VFR_HUD → ``fixedwing_metrics``
     (airspeed), HEARTBEAT → ``flight_mode``, ``armed``; EXTENDED_SYS_STATE → ``in_air``.
 
-Every state it takes is also given to its :class:`groundstation.trust.StateCheck`: from the
-frames themselves with their own autopilot times on a tapped link (:meth:`observe`, the tap's
-thread), else from MAVSDK's streams, stamped with the last ATTITUDE time and
+Every state it takes is also given to its :class:`groundstation.trust.StateCheck`, from
+MAVSDK's streams, stamped with the last ATTITUDE time and
 :data:`groundstation.trust.STAMP_SLACK_S` (autopilot s, whatever the speed factor K) as slack.
 """
 
@@ -23,36 +22,20 @@ from typing import Any
 from common.geodesy import GeoOrigin
 from common.types import VehicleState
 from groundstation.link_types import LinkError, Telemetry
-from groundstation.trust import STAMP_SLACK_S, Frame, StateCheck, decode
+from groundstation.trust import STAMP_SLACK_S, StateCheck
 
 
 class TelemetryPicture:
     """The newest telemetry of one vehicle and the waiters for its next ATTITUDE."""
 
-    def __init__(self, origin: GeoOrigin, *, tapped: bool, where: Callable[[], str]) -> None:
-        self.origin, self._tapped, self._where = origin, tapped, where
+    def __init__(self, origin: GeoOrigin, *, where: Callable[[], str]) -> None:
+        self.origin, self._where = origin, where
         self.tel = Telemetry()
         self.check = StateCheck()  # impossible states and reboots (GroundStation sets limits)
         self._epoch = 0  # the check's clock epoch that tel.time belongs to
         self.samples = 0  # ATTITUDE messages received
         # waiters for the next ATTITUDE (the autopilot clock): (condition, future)
         self._waiters: list[tuple[Callable[[], bool], asyncio.Future[None]]] = []
-
-    def observe(self, fr: Frame) -> None:
-        """Each frame the tap passes to MAVSDK (on the tap's thread): into the state check."""
-        got = decode(fr)
-        if got is None:
-            return
-        kind, v = got
-        if kind == "clock":
-            self.check.clock(v[0])
-        elif kind == "position":
-            t, lat, lon, alt, vn, ve = v
-            x, y, h = self.origin.to_local(lat, lon, alt)
-            self.check.position(t, x, y, h)
-            self.check.speed(ground=math.hypot(vn, ve))
-        else:
-            self.check.speed(air=v[0])
 
     # -- stream handlers (the event loop) ------------------------------------------------------
 
@@ -62,8 +45,7 @@ class TelemetryPicture:
     def on_attitude(self, a: Any) -> None:
         """ATTITUDE: the autopilot clock (s) and the yaw (deg); wakes the waiters."""
         t = a.timestamp_us * 1e-6
-        if not self._tapped:
-            self.check.clock(t)
+        self.check.clock(t)
         self.samples += 1
         self._touch()
         epoch = self.check.epoch
@@ -82,7 +64,7 @@ class TelemetryPicture:
             p.absolute_altitude_m,
         )
         self.tel.pos_time = self.tel.time  # how old it is: groundstation/freshness.py
-        if not self._tapped and self.tel.time is not None:
+        if self.tel.time is not None:
             x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
             self.check.position(self.tel.time, x, y, h, slack=STAMP_SLACK_S)
         self._touch()
@@ -90,14 +72,12 @@ class TelemetryPicture:
     def on_velocity(self, v: Any) -> None:
         """GLOBAL_POSITION_INT's velocity: north, east (m/s)."""
         self.tel.vn, self.tel.ve = v.north_m_s, v.east_m_s
-        if not self._tapped:
-            self.check.speed(ground=math.hypot(v.north_m_s, v.east_m_s))
+        self.check.speed(ground=math.hypot(v.north_m_s, v.east_m_s))
 
     def on_airspeed(self, m: Any) -> None:
         """VFR_HUD: airspeed (m/s)."""
         self.tel.airspeed = m.airspeed_m_s
-        if not self._tapped:
-            self.check.speed(air=m.airspeed_m_s)
+        self.check.speed(air=m.airspeed_m_s)
 
     def on_mode(self, m: Any) -> None:
         """HEARTBEAT: MAVSDK's flight mode name."""

@@ -40,7 +40,7 @@ class VehicleLink:
 
     def __init__(self, settings: LinkSettings, origin: GeoOrigin) -> None:
         self.settings, self.origin = settings, origin
-        self.picture = TelemetryPicture(origin, tapped=False, where=self.where)
+        self.picture = TelemetryPicture(origin, where=self.where)
         self.tel = self.picture.tel  # the newest of each stream (the picture's, shared)
         self.check = self.picture.check  # impossible states and reboots (GroundStation's limits)
         self._sdk: Any = None

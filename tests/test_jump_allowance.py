@@ -3,8 +3,8 @@
 The allowance of a position step is what the aircraft can fly in the gap of autopilot time
 between the two samples: 3 × the fastest airspeed × (gap + the stamp's slack) + 50 m. It depends
 on the vehicle's own clock and the limits only, never on the speed factor K: the same telemetry
-gives the same verdicts at K = 1 and K = 25, through the frames' own times (the tap) and through
-MAVSDK's streams (the picture's ATTITUDE stamp) alike. Pure unit tests (fast tier).
+gives the same verdicts at K = 1 and K = 25, through the frames' own times (a bare check) and
+through MAVSDK's streams (the picture's ATTITUDE stamp) alike. Pure unit tests (fast tier).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def _verdicts_from_frames(k: float) -> list[str | None]:
 
 
 def _verdicts_from_streams(k: float) -> list[str | None]:
-    pic = TelemetryPicture(ORIGIN, tapped=False, where=lambda: "vehicle f")
+    pic = TelemetryPicture(ORIGIN, where=lambda: "vehicle f")
     pic.check.configure(max_airspeed=20.0, speed_factor=k)
     out = []
     for t, x, y in TRACK:

@@ -25,10 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.decision import begin_decision, choose_action, choose_and_begin, end_decision
+from agent.learner import Learner
 from agent.mdp import Ending, Scenario, observe
 from agent.policies import NO_FIXED_RULE, P_LEARNED, Policy
-from agent.sarsa import SarsaLearner, q_values_into
-from agent.tiles import TileCoder
+from agent.sarsa import q_values_into
 from common.types import DesiredAttitude, VehicleState
 
 
@@ -58,16 +58,15 @@ class EpisodeAgent:
         *,
         max_steps: int,
         policy: Policy | None = None,
-        learner: SarsaLearner | None = None,
-        coder: TileCoder | None = None,
+        learner: Learner | None = None,
         learning: bool = False,
     ) -> None:
-        if learning and (learner is None or coder is None):
-            raise ValueError("learning needs a learner and a tile coder")
+        if learning and learner is None:
+            raise ValueError("learning needs a learner")
         if not learning and policy is None:
             raise ValueError("a non-learning agent needs a policy")
         self.scenario, self.rng, self.max_steps = scenario, rng, max_steps
-        self.policy, self.learner, self.coder, self.learning = policy, learner, coder, learning
+        self.policy, self.learner, self.learning = policy, learner, learning
         self._q = np.empty(6)
 
     # -- episode ---------------------------------------------------------------------------
@@ -75,15 +74,15 @@ class EpisodeAgent:
     def start(self, f: VehicleState, e: VehicleState, desired: DesiredAttitude) -> DesiredAttitude:
         """Begin an episode from the entry states; returns the desired attitude to fly."""
         self.stats = EpisodeStats()
-        if self.learner is None or self.coder is None:
+        if self.learner is None:
             self.stats.q_sum = float("nan")  # no Q to report
         if self.policy is not None:
             self.policy.reset()
         if self.learning:
-            assert self.learner is not None  # learning: __init__ checked learner and coder
+            assert self.learner is not None  # learning: __init__ checked the learner
             self.learner.start_episode()
         self.obs = observe(f, e, self.scenario)
-        self.idx = self.coder.encode(self.obs) if self.coder is not None else None
+        self.idx = self.learner.encode(self.obs) if self.learner is not None else None
         if self.learning:
             assert self.idx is not None
             return self._choose_and_decide(self.obs, self.idx, f, desired)
@@ -114,12 +113,12 @@ class EpisodeAgent:
         a2 = -1
         next_desired = None
         if not terminated:
-            idx2 = self.coder.encode(obs2) if self.coder is not None else None
+            idx2 = self.learner.encode(obs2) if self.learner is not None else None
             if ending == Ending.NONE and self.learning:
                 # the next decision now, before the update (it reads neither w nor z): the
                 # same draws in the same order, one crossing into numba
                 prev = self.idx, self.action
-                assert idx2 is not None  # learning: there is a coder
+                assert idx2 is not None  # learning: there is a learner
                 next_desired = self._choose_and_decide(obs2, idx2, f, desired)
                 a2 = self.action
                 self.idx, self.action = prev

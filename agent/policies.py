@@ -22,9 +22,9 @@ from typing import Protocol
 import numpy as np
 from numba import njit
 
+from agent.learner import Learner
 from agent.mdp import ATTACK, LEFT, N_ACTIONS, RIGHT, TO_GOAL, wrap180
-from agent.sarsa import SarsaLearner, argmax_random_tie, epsilon_greedy, q_values_into
-from agent.tiles import TileCoder
+from agent.sarsa import argmax_random_tie, epsilon_greedy, q_values_into
 
 P_RANDOM, P_FIXED_RULE, P_LEARNED, P_TO_GOAL = range(4)
 POLICY_IDS = {
@@ -226,8 +226,8 @@ class LearnedPolicy:
 
     name = "learned"
 
-    def __init__(self, coder: TileCoder, learner: SarsaLearner) -> None:
-        self.coder, self.learner = coder, learner
+    def __init__(self, learner: Learner) -> None:
+        self.learner = learner
         self._q = np.empty(learner.n_actions)
 
     def reset(self) -> None:
@@ -235,6 +235,6 @@ class LearnedPolicy:
 
     def act(self, obs: np.ndarray, rng: np.random.Generator) -> int:
         """argmax_a Q(obs, a)."""
-        idx = self.coder.encode(obs)
+        idx = self.learner.encode(obs)
         q_values_into(self.learner.w, idx, idx.shape[0], self._q)
         return int(choose_action(P_LEARNED, False, 0.0, _NO_OBS, self._q, 0, NO_FIXED_RULE, rng)[0])

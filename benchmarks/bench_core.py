@@ -49,10 +49,10 @@ def _states(n: int) -> np.ndarray:
 def run() -> dict[str, float]:
     """Measure and return the core speeds."""
     cfg = load_config(None)
-    coder, learner = make_learner(cfg)
-    args = coder.kernel_args()
+    learner = make_learner(cfg)
+    args = learner.coder.kernel_args()
     xs = _states(200_000)
-    out = np.empty(coder.n_active, dtype=np.int64)
+    out = np.empty(learner.coder.n_active, dtype=np.int64)
     _encode_many(xs[:10], args, out)
     t = time.perf_counter()
     _encode_many(xs, args, out)
@@ -63,13 +63,12 @@ def run() -> dict[str, float]:
     learn = len(xs) / (time.perf_counter() - t)
 
     warm_up(cfg)
-    coder, learner = make_learner(cfg)
+    learner = make_learner(cfg)
     tr = run_episodes(
         cfg,
         n=cfg.train.episodes,
         policy="learned",
         streams=spawn_streams(0),
-        coder=coder,
         learner=learner,
         learning=True,
     )
@@ -78,7 +77,6 @@ def run() -> dict[str, float]:
         n=cfg.evaluate.episodes,
         policy="learned",
         streams=spawn_streams(0, 1),
-        coder=coder,
         learner=learner,
     )
     return {

@@ -99,7 +99,7 @@ def world_steps_per_s(inner_loops: str = "jsbsim", episodes: int = 20) -> float:
     for veh in (runner.world.f, runner.world.e):
         veh.inner_loops = inner_loops  # type: ignore[attr-defined]
     t0 = time.process_time()
-    res = runner.batch(episodes, "to-goal", None, None, False)
+    res = runner.batch(episodes, "to-goal", None, False)
     cpu = time.process_time() - t0
     return 2.0 * float(res.sim_time.sum()) * cfg.dynamics.jsbsim.fdm_rate / cpu
 
@@ -325,12 +325,12 @@ def train_slice(
     for _ in range(rounds):
         for rate in rates:
             cfg = with_overrides(base, {"dynamics.jsbsim.fdm_rate": rate})
-            coder, learner = make_learner(cfg)
+            learner = make_learner(cfg)
             streams = spawn_streams(seed, TRAIN)
             if ckpt is not None:
-                restore(ckpt, coder, learner, streams)
+                restore(ckpt, learner, streams)
             t0 = time.process_time()
-            res = run_episodes(cfg, n=episodes, policy="learned", streams=streams, coder=coder,
+            res = run_episodes(cfg, n=episodes, policy="learned", streams=streams,
                                learner=learner, learning=True)  # fmt: skip
             cpu = time.process_time() - t0
             if rate not in best or cpu < best[rate][0]:

@@ -53,7 +53,7 @@ def track_distances(
     for m in MODELS:
         tracks[m] = []
         results[m] = WorldRunner(cfgs[m], spawn_streams(seed, EVALUATE)).batch(
-            n, policy, None, None, False, tracks=tracks[m]
+            n, policy, None, False, tracks=tracks[m]
         )
     means, maxes, finals = [], [], []
     for a, b in zip(tracks["kinematic"], tracks["jsbsim"], strict=True):
@@ -89,7 +89,7 @@ def success_rates(
     cfgs: dict[str, EvadeConfig], seed: int, episodes: int
 ) -> dict[str, dict[str, dict[str, float]]]:
     """Ending fractions of every policy on both models; learned = trained on kinematic."""
-    coder, learner, tr = train(cfgs["kinematic"], seed)
+    learner, tr = train(cfgs["kinematic"], seed)
     out: dict[str, dict[str, dict[str, float]]] = {}
     for policy in ("random", "fixed-rule", "to-goal", "learned"):
         out[policy] = {}
@@ -100,7 +100,6 @@ def success_rates(
                 seed,
                 policy,
                 episodes=episodes,
-                coder=coder if learned else None,
                 learner=learner if learned else None,
             )
             out[policy][m] = _fractions(res.ending) | {

@@ -57,12 +57,12 @@ def _config(base: str | None, rate: float) -> EvadeConfig:
 def _evaluate(args: tuple[str | None, float, str, int, int]) -> dict:
     base, rate, weights, seed, episodes = args
     cfg = _config(base, rate)
-    coder, learner = make_learner(cfg)
+    learner = make_learner(cfg)
     try:  # a training checkpoint (runs/<run-id>/checkpoint_*.npz) is accepted too
-        restore(read_checkpoint(weights), coder, learner, spawn_streams(seed))
+        restore(read_checkpoint(weights), learner, spawn_streams(seed))
     except CheckpointError:
-        learner.load(weights, weights_meta(cfg), coder)
-    res = evaluate(cfg, seed, "learned", episodes=episodes, coder=coder, learner=learner)
+        learner.load(weights, weights_meta(cfg))
+    res = evaluate(cfg, seed, "learned", episodes=episodes, learner=learner)
     return {"ending": res.ending.tolist(), "steps": res.steps.tolist(), "wall": res.wall}
 
 
@@ -74,13 +74,13 @@ def continue_training(
     meet) and write the result as a checkpoint ``out``."""
     cfg = _config(base, rate)
     ckpt = read_checkpoint(checkpoint)
-    coder, learner = make_learner(cfg)
+    learner = make_learner(cfg)
     streams = spawn_streams(ckpt.seed, TRAIN)
-    restore(ckpt, coder, learner, streams)
-    run_episodes(cfg, n=episodes, policy="learned", streams=streams, coder=coder,
+    restore(ckpt, learner, streams)
+    run_episodes(cfg, n=episodes, policy="learned", streams=streams,
                  learner=learner, learning=True)  # fmt: skip
     done = ckpt.episodes + episodes
-    write_checkpoint(out, capture(coder, learner, streams, episodes=done, total=ckpt.total,
+    write_checkpoint(out, capture(learner, streams, episodes=done, total=ckpt.total,
                                   seed=ckpt.seed, meta=ckpt.meta))  # fmt: skip
 
 

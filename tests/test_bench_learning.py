@@ -14,7 +14,7 @@ from harness.inprocess.components import make_learner
 
 
 def test_yardstick_has_evades_tile_coding_size_and_is_seeded() -> None:
-    _, learner = make_learner(load_config(None))
+    learner = make_learner(load_config(None))
     assert yardstick_sarsa.tile_layout()[2] == learner.w.shape[0]
     a, b = yardstick_sarsa.run(50, seed=3), yardstick_sarsa.run(50, seed=3)
     assert np.array_equal(a, b)

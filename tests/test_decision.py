@@ -62,12 +62,12 @@ def _one_learning_step(path: str, gamma: float, q_init: float):
             "sarsa.lam": 0.0,
         },
     )
-    coder, learner = make_learner(cfg)
+    learner = make_learner(cfg)
     before = learner.w.copy()
     if path == "fast":
-        res = _fast_batch(cfg, 1, "learned", spawn_streams(3), coder, learner, True)
+        res = _fast_batch(cfg, 1, "learned", spawn_streams(3), learner, True)
     else:
-        res = WorldRunner(cfg, spawn_streams(3)).batch(1, "learned", coder, learner, True)
+        res = WorldRunner(cfg, spawn_streams(3)).batch(1, "learned", learner, True)
     change = learner.w - before
     moved = change[change != 0.0]
     return res, moved / learner.alpha_eff
@@ -112,12 +112,12 @@ def test_weights_survive_a_moved_loiter_circle_and_a_wider_entry_but_not_a_new_m
     from agent.sarsa import ConfigMismatchError
     from harness.inprocess.components import weights_meta
 
-    coder, learner = make_learner(CFG)
-    path = learner.save(tmp_path / "w.npz", weights_meta(CFG), coder)
+    learner = make_learner(CFG)
+    path = learner.save(tmp_path / "w.npz", weights_meta(CFG))
     field = with_overrides(CFG, {"scenario.loiter_f_y": -150.0, "scenario.entry_lead": 100.0})
-    c2, l2 = make_learner(field)
-    l2.load(path, weights_meta(field), c2)  # no error: not part of what Q means
+    l2 = make_learner(field)
+    l2.load(path, weights_meta(field))  # no error: not part of what Q means
     other = with_overrides(CFG, {"scenario.goal_radius": 80.0})
-    c3, l3 = make_learner(other)
+    l3 = make_learner(other)
     with pytest.raises(ConfigMismatchError, match="goal_radius"):
-        l3.load(path, weights_meta(other), c3)
+        l3.load(path, weights_meta(other))

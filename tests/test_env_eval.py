@@ -15,12 +15,12 @@ from harness.rl.gym_env import EvadeEnv
 def test_env_on_evaluation_entries_equals_evaluate(policy):
     cfg = load_config(None)
     seed, n = 3, 40
-    coder = learner = None
+    learner = None
     if policy == "learned":
-        coder, learner, _ = train(cfg, seed, episodes=150)
-    ref = evaluate(cfg, seed, policy, episodes=n, coder=coder, learner=learner)
+        learner, _ = train(cfg, seed, episodes=150)
+    ref = evaluate(cfg, seed, policy, episodes=n, learner=learner)
     env = EvadeEnv(cfg, normalize=False)  # the baselines read the raw variables
-    pol = make_policy(policy, cfg, coder.copy() if coder else None, learner)
+    pol = make_policy(policy, cfg, learner.with_coder_copy() if learner else None)
 
     def act(obs):  # the agent's generator for the policy is the env's policy stream
         return pol.act(obs, env._world.streams.policy)

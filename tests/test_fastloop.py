@@ -12,8 +12,8 @@ CFG = load_config(None)
 
 
 def _both(cfg, policy, n, learning=False, seed=7):
-    coder_a, learner_a = make_learner(cfg)
-    coder_b, learner_b = make_learner(cfg)
+    learner_a = make_learner(cfg)
+    learner_b = make_learner(cfg)
     if policy == "learned" and not learning:  # some structure in the weights
         rng = np.random.default_rng(5)
         learner_a.w[:] = rng.normal(size=learner_a.w.shape)
@@ -24,12 +24,11 @@ def _both(cfg, policy, n, learning=False, seed=7):
         n,
         policy,
         spawn_streams(seed),
-        coder_a if use else None,
         learner_a if use else None,
         learning,
     )
     slow = WorldRunner(cfg, spawn_streams(seed)).batch(
-        n, policy, coder_b if use else None, learner_b if use else None, learning
+        n, policy, learner_b if use else None, learning
     )
     return fast, slow, learner_a, learner_b
 
@@ -61,15 +60,15 @@ def test_traces_agree_too():
 
 
 def test_same_seed_same_episodes_other_seed_other_episodes():
-    a = _fast_batch(CFG, 50, "random", spawn_streams(3), None, None, False)
-    b = _fast_batch(CFG, 50, "random", spawn_streams(3), None, None, False)
-    c = _fast_batch(CFG, 50, "random", spawn_streams(4), None, None, False)
+    a = _fast_batch(CFG, 50, "random", spawn_streams(3), None, False)
+    b = _fast_batch(CFG, 50, "random", spawn_streams(3), None, False)
+    c = _fast_batch(CFG, 50, "random", spawn_streams(4), None, False)
     assert a.ret.tolist() == b.ret.tolist() and a.sim_time.tolist() == b.sim_time.tolist()
     assert a.ret.tolist() != c.ret.tolist()
 
 
 def test_step_cap_truncates():
     cfg = with_overrides(CFG, {"episode.max_steps": 3})
-    r = _fast_batch(cfg, 20, "to-goal", spawn_streams(1), None, None, False)
+    r = _fast_batch(cfg, 20, "to-goal", spawn_streams(1), None, False)
     assert (r.steps <= 3).all()
     assert (r.ending == 5).sum() > 0  # timeout

@@ -31,14 +31,14 @@ N_STATES = 10_000
 def learned(tmp_path_factory):
     """A learner with random (tie-free) weights, saved as evade train saves them."""
     cfg = load_config(None)
-    coder, learner = make_learner(cfg)
+    learner = make_learner(cfg)
     rng = np.random.default_rng(7)
     learner.w[:] = rng.normal(0.0, 10.0, learner.w.shape)
     d = tmp_path_factory.mktemp("policy")
     weights = learner.save(d / "weights.npz", weights_meta(cfg))
     out = d / "policy.npz"
     assert main(["export", str(weights), "--out", str(out)]) == 0
-    return cfg, coder, learner, weights, out
+    return cfg, learner, weights, out
 
 
 def _states(cfg, n, rng):
@@ -48,17 +48,17 @@ def _states(cfg, n, rng):
 
 
 def test_exported_policy_decides_as_the_learned_policy(learned):
-    cfg, coder, learner, _, out = learned
+    cfg, learner, _, out = learned
     policy = load_policy(out)
-    inproc = LearnedPolicy(coder, learner)
+    inproc = LearnedPolicy(learner)
     rng = np.random.default_rng(1)
     tie_rng = np.random.default_rng(2)
     states = _states(cfg, N_STATES, rng)
     for k, s in enumerate(states):
         if k < 1000:  # features and Q values too, on the first thousand
-            idx = coder.encode(s)
+            idx = learner.encode(s)
             np.testing.assert_array_equal(policy.features(s), idx)
-            q_ref = learner.q_values(idx)
+            q_ref = learner.q_values(s)
             np.testing.assert_allclose(policy.q_values(s), q_ref, rtol=0, atol=1e-9)
             assert np.sum(q_ref == q_ref.max()) == 1  # no ties: the random tie-break is moot
         assert policy.decide(s) == inproc.act(s, tie_rng)
@@ -151,7 +151,7 @@ def test_policy_check_detects_corruption(learned, tmp_path, capsys):
 
 
 def test_export_checks_the_config_and_refuses_joint_tilings(learned, tmp_path, capsys):
-    cfg, _, _, weights, _ = learned
+    cfg, _, weights, _ = learned
     other = tmp_path / "other.yaml"
     other.write_text("tiles: {n_tilings: 16}\n")
     assert (
@@ -160,7 +160,7 @@ def test_export_checks_the_config_and_refuses_joint_tilings(learned, tmp_path, c
     )
     assert "another configuration" in " ".join(capsys.readouterr().err.split())
     joint = with_overrides(cfg, {"tiles.joint": [["d_fe", "om_e"]]})
-    _, learner = make_learner(joint)
+    learner = make_learner(joint)
     jw = learner.save(tmp_path / "joint.npz", weights_meta(joint))
     assert main(["export", str(jw), "--out", str(tmp_path / "j.npz")]) == 2
     assert "joint tilings cannot be exported" in " ".join(capsys.readouterr().err.split())

@@ -216,10 +216,10 @@ def test_load_weights_restores_joint_tilings_hash_table(tmp_path):
 
     cfg = with_overrides(load_config(None), {"tiles.joint": [["d_fg", "om_g"]],
                                              "train.episodes": 300})  # fmt: skip
-    coder, learner, _ = train(cfg, 0)
-    path = learner.save(tmp_path / "w.npz", weights_meta(cfg), coder)
-    coder2, _ = load_weights(cfg, str(path))
-    fresh, _ = make_learner(cfg)
+    learner, _ = train(cfg, 0)
+    path = learner.save(tmp_path / "w.npz", weights_meta(cfg))
+    loaded = load_weights(cfg, str(path))
+    fresh = make_learner(cfg)
     x = np.array([15.0, 10.0, 300.0, 20.0, 15.0, 200.0, 30.0, 40.0])
-    assert np.array_equal(coder2.encode(x), coder.encode(x))
-    assert not np.array_equal(fresh.encode(x), coder.encode(x))  # the table was restored
+    assert np.array_equal(loaded.encode(x), learner.encode(x))
+    assert not np.array_equal(fresh.encode(x), learner.encode(x))  # the table was restored

@@ -66,8 +66,8 @@ def test_checkpoint_resume_in_process_is_bit_identical(tmp_path: Path) -> None:
                                              "train.episodes": 2000})  # fmt: skip
     with RunStore(tmp_path / "s.sqlite") as store:
         ref_id = store.start_run("train", cfg.model_dump(), 5)
-        c_ref, l_ref, _ = train(cfg, 5, store=store, run_id=ref_id,
-                                checkpoint_dir=store.artefact_dir(ref_id))  # fmt: skip
+        l_ref, _ = train(cfg, 5, store=store, run_id=ref_id,
+                         checkpoint_dir=store.artefact_dir(ref_id))  # fmt: skip
         run_id = store.start_run("train", cfg.model_dump(), 5)
         folder = store.artefact_dir(run_id)
         real_add = store.add_episodes
@@ -89,13 +89,13 @@ def test_checkpoint_resume_in_process_is_bit_identical(tmp_path: Path) -> None:
         assert (folder / "checkpoint_000001500.npz").exists()  # the orphan
         ckpt = read_checkpoint(folder / info.checkpoint["file"])
         assert ckpt.episodes == 1000 and len(ckpt.iht_keys) > 0
-        coder, learner, res = train(cfg, 5, store=store, run_id=run_id, checkpoint_dir=folder,
-                                    resume=ckpt)  # fmt: skip
+        learner, res = train(cfg, 5, store=store, run_id=run_id, checkpoint_dir=folder,
+                             resume=ckpt)  # fmt: skip
         assert len(res) == 1000
         assert np.array_equal(learner.w, l_ref.w) and learner.w.tobytes() == l_ref.w.tobytes()
-        for mine, ref in zip(coder.iht_arrays(), c_ref.iht_arrays(), strict=True):
+        for mine, ref in zip(learner.coder.iht_arrays(), l_ref.coder.iht_arrays(), strict=True):
             assert np.array_equal(mine, ref)
-        assert np.array_equal(coder.stats, c_ref.stats)
+        assert np.array_equal(learner.coder.stats, l_ref.coder.stats)
         assert _rows(store, run_id) == _rows(store, ref_id)
         assert sorted(p.name for p in folder.glob("checkpoint_*")) == ["checkpoint_000002000.npz"]
 
@@ -115,16 +115,16 @@ def test_resume_on_jsbsim_is_bit_identical(tmp_path: Path) -> None:
 
     with RunStore(tmp_path / "s.sqlite") as store:
         ref = store.start_run("train", cfg.model_dump(), 2)
-        _, l_ref, _ = train(cfg, 2, store=store, run_id=ref,
-                            checkpoint_dir=store.artefact_dir(ref))  # fmt: skip
+        l_ref, _ = train(cfg, 2, store=store, run_id=ref,
+                         checkpoint_dir=store.artefact_dir(ref))  # fmt: skip
         rid = store.start_run("train", cfg.model_dump(), 2)
         folder = store.artefact_dir(rid)
         with pytest.raises(KeyboardInterrupt):
             train(cfg, 2, store=store, run_id=rid, checkpoint_dir=folder, progress=stop)
         ckpt = read_checkpoint(folder / store.run(rid).checkpoint["file"])
         assert ckpt.episodes == WORLD_CHUNK
-        _, learner, _ = train(cfg, 2, store=store, run_id=rid, checkpoint_dir=folder,
-                              resume=ckpt)  # fmt: skip
+        learner, _ = train(cfg, 2, store=store, run_id=rid, checkpoint_dir=folder,
+                           resume=ckpt)  # fmt: skip
         assert learner.w.tobytes() == l_ref.w.tobytes()
         assert _rows(store, rid) == _rows(store, ref)
 

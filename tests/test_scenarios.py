@@ -71,17 +71,17 @@ def test_the_default_is_the_papers_scenario():
 
 
 def test_variants_change_the_episodes():
-    base = _fast_batch(CFG, 40, "to-goal", spawn_streams(2), None, None, False)
+    base = _fast_batch(CFG, 40, "to-goal", spawn_streams(2), None, False)
     for cfg in VARIANTS.values():
-        other = _fast_batch(cfg, 40, "to-goal", spawn_streams(2), None, None, False)
+        other = _fast_batch(cfg, 40, "to-goal", spawn_streams(2), None, False)
         assert other.ret.tolist() != base.ret.tolist()
 
 
 def test_a_pursuing_attacking_enemy_shoots_f_down_counted_as_collisions():
     """to-goal flies straight at e: against the paper's enemy it collides on some entries;
     against a pursuing, attacking one it is lost (collision or shot) more often."""
-    base = _fast_batch(CFG, 200, "to-goal", spawn_streams(4), None, None, False)
-    chase = _fast_batch(PURSUIT, 200, "to-goal", spawn_streams(4), None, None, False)
+    base = _fast_batch(CFG, 200, "to-goal", spawn_streams(4), None, False)
+    chase = _fast_batch(PURSUIT, 200, "to-goal", spawn_streams(4), None, False)
     assert (chase.ending == E_COLLISION).sum() > (base.ending == E_COLLISION).sum()
 
 
@@ -141,20 +141,20 @@ def test_the_second_enemy_enters_from_north_or_south_and_crosses():
 def test_the_world_tracks_both_enemies():
     runner = WorldRunner(TWO, spawn_streams(1))
     tracks: list[Track] = []
-    runner.batch(2, "to-goal", None, None, False, tracks)
+    runner.batch(2, "to-goal", None, False, tracks)
     assert all(len(t.e2) == len(t.e) == len(t.f) > 0 for t in tracks)
 
 
 def test_weights_of_a_variant_are_refused_for_the_paper_and_back(tmp_path):
     from agent.sarsa import ConfigMismatchError
 
-    coder, learner = make_learner(PURSUIT)
-    path = learner.save(tmp_path / "w.npz", weights_meta(PURSUIT), coder)
-    c2, l2 = make_learner(CFG)
+    learner = make_learner(PURSUIT)
+    path = learner.save(tmp_path / "w.npz", weights_meta(PURSUIT))
+    l2 = make_learner(CFG)
     with pytest.raises(ConfigMismatchError):
-        l2.load(path, weights_meta(CFG), c2)
-    c3, l3 = make_learner(PURSUIT)
-    l3.load(path, weights_meta(PURSUIT), c3)
+        l2.load(path, weights_meta(CFG))
+    l3 = make_learner(PURSUIT)
+    l3.load(path, weights_meta(PURSUIT))
 
 
 @pytest.mark.parametrize(
@@ -236,7 +236,7 @@ def test_a_policy_object_on_the_compiled_flight_agrees_with_the_python_flight(va
     from agent.policies import ToGoalPolicy
 
     cfg = VARIANTS[variant]
-    obj = WorldRunner(cfg, spawn_streams(5)).batch(8, ToGoalPolicy(), None, None, False)
-    name = WorldRunner(cfg, spawn_streams(5)).batch(8, "to-goal", None, None, False)
+    obj = WorldRunner(cfg, spawn_streams(5)).batch(8, ToGoalPolicy(), None, False)
+    name = WorldRunner(cfg, spawn_streams(5)).batch(8, "to-goal", None, False)
     assert obj.ret.tolist() == name.ret.tolist()
     assert obj.sim_time.tolist() == name.sim_time.tolist()

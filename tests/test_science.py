@@ -46,10 +46,10 @@ GOAL = ENDING_NAMES.index("goal")
 
 def test_learned_beats_every_baseline_on_the_same_entries():
     """Seed 0, 4,000 learning episodes (about a second), 400 test entries per policy."""
-    coder, learner, _ = train(CFG, 0, episodes=4000)
+    learner, _ = train(CFG, 0, episodes=4000)
     goals = {}
     for policy in ("random", "fixed-rule", "to-goal", "learned"):
-        res = evaluate(CFG, 0, policy, episodes=400, coder=coder, learner=learner)
+        res = evaluate(CFG, 0, policy, episodes=400, learner=learner)
         goals[policy] = res.ending == GOAL
     for baseline in ("random", "fixed-rule", "to-goal"):
         c = paired_comparison([goals["learned"]], [goals[baseline]], over_seeds=False)
@@ -141,8 +141,8 @@ def scenario(monkeypatch: pytest.MonkeyPatch) -> Iterator[list[Scenario]]:
 
 
 def _both_loops(cfg: EvadeConfig, policy: str, n: int) -> tuple[np.ndarray, np.ndarray]:
-    fast = _fast_batch(cfg, n, policy, spawn_streams(2), None, None, False)
-    slow = WorldRunner(cfg, spawn_streams(2)).batch(n, policy, None, None, False)
+    fast = _fast_batch(cfg, n, policy, spawn_streams(2), None, False)
+    slow = WorldRunner(cfg, spawn_streams(2)).batch(n, policy, None, False)
     assert fast.ending.tolist() == slow.ending.tolist()
     assert fast.steps.tolist() == slow.steps.tolist()
     return fast.ending, fast.steps
@@ -176,11 +176,11 @@ def test_both_loops_end_at_the_step_cap_with_timeout(cap):
 
 
 def _learn_with_cap(cfg: EvadeConfig, fast: bool) -> np.ndarray:
-    coder, learner = make_learner(cfg)
+    learner = make_learner(cfg)
     if fast:
-        res = _fast_batch(cfg, 150, "learned", spawn_streams(4), coder, learner, True)
+        res = _fast_batch(cfg, 150, "learned", spawn_streams(4), learner, True)
     else:
-        res = WorldRunner(cfg, spawn_streams(4)).batch(150, "learned", coder, learner, True)
+        res = WorldRunner(cfg, spawn_streams(4)).batch(150, "learned", learner, True)
     assert set(res.ending.tolist()) == {E_TIMEOUT}
     return res.mean_q
 

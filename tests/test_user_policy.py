@@ -185,9 +185,9 @@ def test_an_exported_policy_file(tmp_path: Path, capsys: Any) -> None:
     from agent.policy_file import load_policy, reference_states
     from harness.inprocess.components import make_learner, weights_meta
 
-    coder, learner = make_learner(CFG)
+    learner = make_learner(CFG)
     learner.w[:] = np.random.default_rng(3).normal(size=learner.w.shape)
-    weights = learner.save(tmp_path / "w.npz", weights_meta(CFG), coder)
+    weights = learner.save(tmp_path / "w.npz", weights_meta(CFG))
     exported = tmp_path / "policy.npz"
     assert main(["export", str(weights), "--out", str(exported)]) == 0
     pol = load_user_policy(str(exported), CFG)

@@ -116,11 +116,11 @@ def arm_job(cfg_data: dict[str, Any], seed: int, n_train: int, n_eval: int) -> d
     cfg = parse_config(cfg_data, "<arm>")
     warm_up(cfg)
     t0 = time.perf_counter()
-    coder, learner, tr = train(cfg, seed, episodes=n_train)
+    learner, tr = train(cfg, seed, episodes=n_train)
     curve = curve_metrics(np.array(ENDING_NAMES, dtype=object)[tr.ending], tr.mean_q)
     out: dict[str, Any] = {"seed": seed, "curve": curve}
     for policy in ("learned", "fixed-rule"):
-        res = evaluate(cfg, seed, policy, episodes=n_eval, coder=coder, learner=learner)
+        res = evaluate(cfg, seed, policy, episodes=n_eval, learner=learner)
         out[policy] = per_seed_metrics(res.ending, res.steps)
     out["wall_s"] = time.perf_counter() - t0
     return out

@@ -18,10 +18,9 @@ from typing import Any
 
 import numpy as np
 
+from agent.learner import Learner
 from agent.mdp import E_ABORT, E_LINK_LOST, E_NONE, ENDING_NAMES
 from agent.policies import Policy
-from agent.sarsa import SarsaLearner
-from agent.tiles import TileCoder
 from harness.config import EvadeConfig, parse_config
 from harness.experiments.backends import Backend, Chunk, PoolBackend
 from harness.inprocess.batch import BatchResult, FaultCallback, run_episodes
@@ -52,13 +51,12 @@ def warm_up(cfg: EvadeConfig) -> None:
     """Compile (or load from cache) the kernels so that timings exclude the JIT."""
     if cfg.dynamics.model != "kinematic":
         return
-    coder, learner = make_learner(cfg)
+    learner = make_learner(cfg)
     run_episodes(
         cfg,
         n=1,
         policy="learned",
         streams=spawn_streams(0),
-        coder=coder,
         learner=learner,
         learning=True,
     )
@@ -68,7 +66,6 @@ def warm_up(cfg: EvadeConfig) -> None:
             n=1,
             policy=policy,
             streams=spawn_streams(0),
-            coder=coder,
             learner=learner if policy == "learned" else None,
         )
 
@@ -127,7 +124,7 @@ def train(
     checkpoint_dir: Path | None = None,
     resume: TrainCheckpoint | None = None,
     checkpoint_meta: dict[str, Any] | None = None,
-) -> tuple[TileCoder, SarsaLearner, BatchResult]:
+) -> tuple[Learner, BatchResult]:
     """Sarsa learning from zero weights for ``episodes`` (default: the config's count).
 
     ``checkpoint_dir`` (with a :class:`RunStore` and ``run_id``): after every chunk a checkpoint
@@ -137,7 +134,7 @@ def train(
     and generator states; the result then holds only the episodes run here, and the run ends
     bit-identical to one never interrupted. ``checkpoint_meta`` is stored in every checkpoint.
     """
-    coder, learner = make_learner(cfg)
+    learner = make_learner(cfg)
     n = episodes or cfg.train.episodes
     streams = spawn_streams(seed, TRAIN)
     start = 0
@@ -147,7 +144,7 @@ def train(
                 f"checkpoint of seed {resume.seed}, {resume.total} episodes; asked for seed "
                 f"{seed}, {n} episodes"
             )
-        restore(resume, coder, learner, streams)
+        restore(resume, learner, streams)
         start = resume.episodes
     record = _recorder(store, run_id, "train", "sarsa", seed, progress, f"seed {seed} train")
     ckpt_dir = checkpoint_dir if isinstance(store, RunStore) and run_id is not None else None
@@ -158,9 +155,7 @@ def train(
             return
         done = start + first + len(part)
         name = checkpoint_name(done)
-        ckpt = capture(
-            coder, learner, streams, episodes=done, total=n, seed=seed, meta=checkpoint_meta
-        )
+        ckpt = capture(learner, streams, episodes=done, total=n, seed=seed, meta=checkpoint_meta)
         _write_checkpoint(ckpt_dir / name, ckpt)  # before the transaction that names it
         store.add_episodes(
             run_id,
@@ -183,12 +178,11 @@ def train(
         n=n - start,
         policy="learned",
         streams=streams,
-        coder=coder,
         learner=learner,
         learning=True,
         on_chunk=on_chunk,
     )
-    return coder, learner, res
+    return learner, res
 
 
 def evaluate(
@@ -197,8 +191,7 @@ def evaluate(
     policy: str | Policy,
     *,
     episodes: int | None = None,
-    coder: TileCoder | None = None,
-    learner: SarsaLearner | None = None,
+    learner: Learner | None = None,
     store: EpisodeStore | None = None,
     run_id: str | None = None,
     progress: Progress = _noop,
@@ -218,14 +211,13 @@ def evaluate(
         policy = load_user_policy(policy, cfg, seed=seed)
     name = policy if isinstance(policy, str) else policy.name
     if policy == "learned" and learner is not None:  # the IHT grows on encode: test on a copy
-        coder = coder.copy()
+        learner = learner.with_coder_copy()
     learned = policy == "learned"
     return run_episodes(
         cfg,
         n=n,
         policy=policy,
         streams=spawn_streams(seed, EVALUATE),
-        coder=coder if learned else None,
         learner=learner if learned else None,
         on_chunk=_recorder(store, run_id, "test", name, seed, progress, f"seed {seed} {name}"),
         on_fault=on_fault,
@@ -303,18 +295,18 @@ def _seed_job(
     seed = job.seed
     out = SeedOutcome(seed, point=point)
     try:
-        coder = learner = None
+        learner = None
         if job.policy is None:
-            coder, learner, tr = train(
+            learner, tr = train(
                 cfg, seed, episodes=train_episodes, store=store, run_id=run_id, progress=progress
             )
             out.train_eps = len(tr) / max(tr.wall, 1e-9)
             if isinstance(store, RunStore) and run_id is not None:
                 path = store.artefact_dir(run_id) / f"weights_seed{seed}.npz"
-                out.weights = str(learner.save(path, weights_meta(cfg), coder))
+                out.weights = str(learner.save(path, weights_meta(cfg)))
             elif store is not None:
                 with tempfile.TemporaryDirectory(prefix="evade-weights-") as tmp:
-                    saved = learner.save(Path(tmp) / "w.npz", weights_meta(cfg), coder)
+                    saved = learner.save(Path(tmp) / "w.npz", weights_meta(cfg))
                     out.weights_npz = saved.read_bytes()
         policy = job.policy or "learned"
         res = evaluate(
@@ -322,7 +314,6 @@ def _seed_job(
             seed,
             policy,
             episodes=eval_episodes,
-            coder=coder,
             learner=learner,
             store=store,
             run_id=run_id,

@@ -106,13 +106,13 @@ def paired_with_inprocess(
         cfg = with_overrides(cfg, {"dynamics.model": dynamics})
     policy = rows[0]["policy"]
     wire = [r["ending"] for r in sorted(rows, key=lambda r: r["episode"])]
-    coder = learner = None
+    learner = None
     if policy == "learned":
         if not weights:
             raise FidelityError("the run flew the learned policy: give its --weights")
-        coder, learner = make_learner(cfg)
-        learner.load(weights, weights_meta(cfg), coder)  # ConfigMismatchError: exit 2
-    res = evaluate(cfg, info.seed or 0, policy, episodes=len(wire), coder=coder, learner=learner)
+        learner = make_learner(cfg)
+        learner.load(weights, weights_meta(cfg))  # ConfigMismatchError: exit 2
+    res = evaluate(cfg, info.seed or 0, policy, episodes=len(wire), learner=learner)
     inproc = [str(_name(e)) for e in res.ending]
     counted = np.array([w not in NOT_COUNTED for w in wire])
     goal_w = np.array([w == "goal" for w in wire])

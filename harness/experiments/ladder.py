@@ -112,16 +112,16 @@ def free_px4_instances(*, sih: bool = False) -> int:
     return 0
 
 
-def _learner(cfg: EvadeConfig, plan: LadderPlan) -> tuple[Any, Any]:
+def _learner(cfg: EvadeConfig, plan: LadderPlan) -> Any:
     if plan.policy != "learned":
-        return None, None
+        return None
     from harness.inprocess.components import make_learner, weights_meta
 
     if not plan.weights:
         raise LadderError("--policy learned needs --weights W (from `evade train`)")
-    coder, learner = make_learner(cfg)
-    learner.load(plan.weights, weights_meta(cfg), coder)  # ConfigMismatchError: exit 2
-    return coder, learner
+    learner = make_learner(cfg)
+    learner.load(plan.weights, weights_meta(cfg))  # ConfigMismatchError: exit 2
+    return learner
 
 
 def fly_inprocess(
@@ -134,14 +134,14 @@ def fly_inprocess(
     from harness.inprocess.user_policy import PolicyStoppedError
 
     cfg = rung_config(plan, rung)
-    coder, learner = _learner(cfg, plan)
+    learner = _learner(cfg, plan)
 
     def fault(k: int, msg: str) -> None:
         say(f"ladder {rung}: episode {k}: {msg}; aborted, not counted")
 
     try:
         res = evaluate(
-            cfg, plan.seed, plan.policy, episodes=len(endings), coder=coder, learner=learner,
+            cfg, plan.seed, plan.policy, episodes=len(endings), learner=learner,
             on_fault=fault,
         )  # fmt: skip
     except PolicyStoppedError as exc:
@@ -175,7 +175,7 @@ def fly_wire(
     if first == len(endings):
         return RungOutcome()
     cfg = rung_config(plan, rung)
-    coder, learner = _learner(cfg, plan)
+    learner = _learner(cfg, plan)
     if rung == "wire":
         autopilots = lambda run_dir: emulated_vehicles(  # noqa: E731
             cfg, run_dir=run_dir, sign=cfg.link.router
@@ -229,7 +229,7 @@ def fly_wire(
         )
         try:
             return await fly(
-                cfg, policy=plan.policy, episodes=n, first=first, store=store, coder=coder,
+                cfg, policy=plan.policy, episodes=n, first=first, store=store,
                 learner=learner, on_episode=on_episode, autopilots=autopilots,
                 stop=lambda: bool(signalled) or (stop is not None and stop()),
             )  # fmt: skip

@@ -44,8 +44,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-from agent.sarsa import SarsaLearner
-from agent.tiles import TileCoder
+from agent.learner import Learner
 from common.ports import free_port_base
 from harness.config import EvadeConfig, with_overrides
 from harness.config.protocol import load_protocol, seed_role
@@ -147,18 +146,17 @@ class Outcome:
 Advance = Callable[[str, int], None]  # (bar name, episodes just finished)
 
 
-def load_weights(cfg: EvadeConfig, path: str) -> tuple[TileCoder, SarsaLearner]:
-    """A coder and learner with the weights of ``path`` (written by the seed's training)."""
-    coder, learner = make_learner(cfg)
-    learner.load(path, weights_meta(cfg), coder)  # joint tilings: restore the index hash table
-    return coder, learner
+def load_weights(cfg: EvadeConfig, path: str) -> Learner:
+    """A learner with the weights of ``path`` (written by the seed's training)."""
+    learner = make_learner(cfg)
+    learner.load(path, weights_meta(cfg))  # joint tilings: restore the index hash table
+    return learner
 
 
 def record_tracks(
     cfg: EvadeConfig,
     seed: int,
-    coder: TileCoder,
-    learner: SarsaLearner,
+    learner: Learner,
     *,
     max_episodes: int,
     stored: dict[str, list[str]] | None = None,
@@ -179,13 +177,13 @@ def record_tracks(
     chunk = 10 if cfg.dynamics.model == "kinematic" else 2
     for policy in POLICIES:
         runner = WorldRunner(cfg, spawn_streams(seed, EVALUATE))
-        c = coder.copy() if policy == "learned" else None
+        c = learner.with_coder_copy() if policy == "learned" else None
         seen: set[str] = set()
         done = 0
         while done < max_episodes and len(seen) < 4:
             tracks: list[Track] = []
             k = min(chunk, max_episodes - done)
-            res = runner.batch(k, policy, c, learner if c is not None else None, False, tracks)
+            res = runner.batch(k, policy, c, False, tracks)
             for j, (code, tr) in enumerate(zip(res.ending, tracks, strict=True)):
                 name = ENDING_NAMES[int(code)]
                 if name in seen:
@@ -216,8 +214,7 @@ def record_tracks(
 def wire_check(
     cfg: EvadeConfig,
     seed: int,
-    coder: TileCoder,
-    learner: SarsaLearner,
+    learner: Learner,
     store: RunStore,
     *,
     episodes: int,
@@ -274,8 +271,7 @@ def wire_check(
                         policy="learned",
                         episodes=episodes,
                         store=store,
-                        coder=coder.copy(),
-                        learner=learner,
+                        learner=learner.with_coder_copy(),
                         on_episode=on_episode,
                     ),
                     watchdog,
@@ -401,7 +397,7 @@ def reproduce(
                     weights=res["weights"],
                     episodes_per_second=res["episodes_per_second"],
                 )
-                coder, learner = load_weights(cfg, res["weights"][0])
+                learner = load_weights(cfg, res["weights"][0])
                 t0 = time.perf_counter()
                 if p.track_episodes > 0:
                     stored = {
@@ -415,7 +411,6 @@ def reproduce(
                     tracks = record_tracks(
                         cfg,
                         seeds[0],
-                        coder,
                         learner,
                         max_episodes=p.track_episodes,
                         stored=stored,
@@ -441,7 +436,6 @@ def reproduce(
                     summary["wire"] = wire_check(
                         cfg,
                         seeds[0],
-                        coder,
                         learner,
                         store,
                         episodes=budget["episodes"],

@@ -81,15 +81,13 @@ def _job(
     def progress(what: str, n: int) -> None:
         sink.put((f"{label} {what}", n))
 
-    coder = learner = None
+    learner = None
     train_eps = 0.0
     if policy is None:
-        coder, learner, tr = train(cfg, train_seed, episodes=n_train, progress=progress)
+        learner, tr = train(cfg, train_seed, episodes=n_train, progress=progress)
         train_eps = len(tr) / max(tr.wall, 1e-9)
     name = policy or "learned"
-    res = evaluate(
-        cfg, test_seed, name, episodes=n_eval, coder=coder, learner=learner, progress=progress
-    )
+    res = evaluate(cfg, test_seed, name, episodes=n_eval, learner=learner, progress=progress)
     return {
         "variant": variant,
         "policy": name,

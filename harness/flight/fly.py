@@ -18,8 +18,7 @@ from typing import Any
 import numpy as np
 
 from agent.episode import EpisodeAgent
-from agent.sarsa import SarsaLearner
-from agent.tiles import TileCoder
+from agent.learner import Learner
 from agent.user_policy import GuardedPolicy
 from common.geodesy import GeoOrigin
 from groundstation.episode_types import StationSettings, Transition, draw_entry
@@ -82,8 +81,7 @@ async def fly(
     episodes: int,
     store: RunStore,
     train: bool = False,
-    coder: TileCoder | None = None,
-    learner: SarsaLearner | None = None,
+    learner: Learner | None = None,
     on_episode: Callable[[FlyResult], None] | None = None,
     log: Callable[[Transition], None] | None = None,
     autopilots: Autopilots | None = None,
@@ -128,24 +126,23 @@ async def fly(
         text = policy.name if isinstance(policy, GuardedPolicy) else policy
         return await fly_pairs(
             cfg, policy=text, episodes=episodes, store=store, pairs=pairs, stations=stations,
-            coder=coder, learner=learner, on_episode=on_episode, log=log, train=train,
+            learner=learner, on_episode=on_episode, log=log, train=train,
             observer=observer, stop=stop,
         )  # fmt: skip
     if isinstance(policy, str) and not train and not is_builtin(policy):
         policy = load_user_policy(policy, cfg, threaded=True)
     user = policy if isinstance(policy, GuardedPolicy) else None
     name = policy.name if isinstance(policy, GuardedPolicy) else policy
-    if (train or name == "learned") and (coder is None or learner is None):
-        coder, learner = make_learner(cfg)
+    if (train or name == "learned") and learner is None:
+        learner = make_learner(cfg)
     compile_decisions(cfg, name)
     streams = spawn_streams(cfg.seed, TRAIN if train else EVALUATE)
     agent = EpisodeAgent(
         cfg.scenario_tuple(),
         streams.policy,
         max_steps=cfg.episode.max_steps,
-        policy=None if train else user or make_policy(name, cfg, coder, learner),
+        policy=None if train else user or make_policy(name, cfg, learner),
         learner=learner if (train or name == "learned") else None,
-        coder=coder if (train or name == "learned") else None,
         learning=train,
     )
     key = cfg.link.signing.load() if cfg.link.signing else None  # ConfigError before the run
@@ -229,7 +226,7 @@ async def fly(
             result.policy = {"name": name, **user.timing.summary(), "faults": len(user.faults)}
         if train and learner is not None:
             path = store.artefact_dir(run_id) / "weights.npz"
-            result.weights = str(learner.save(path, weights_meta(cfg), coder))
+            result.weights = str(learner.save(path, weights_meta(cfg)))
         store.finish_run(run_id, result.status, summary(result))
         write_entries(result.run_dir, result)
         await f.close()

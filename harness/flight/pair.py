@@ -15,8 +15,7 @@ from typing import Any
 import numpy as np
 
 from agent.episode import EpisodeAgent
-from agent.sarsa import SarsaLearner
-from agent.tiles import TileCoder
+from agent.learner import Learner
 from common.ports import free_port_blocks
 from common.signing import SigningKey
 from groundstation.episode_types import Transition, WireEpisode
@@ -77,8 +76,7 @@ def make_agent(
     cfg: EvadeConfig,
     policy: str,
     pair: int,
-    coder: TileCoder | None,
-    learner: SarsaLearner | None,
+    learner: Learner | None,
     *,
     train: bool = False,
 ) -> EpisodeAgent:
@@ -86,8 +84,8 @@ def make_agent(
     loaded here, threaded) tested, or with ``train`` Sarsa learning into ``learner`` — the one
     learner every pair of the run shares (its updates interleave in the order episodes end)."""
     if train:
-        if coder is None or learner is None:
-            raise ValueError("train needs the coder and the learner")
+        if learner is None:
+            raise ValueError("train needs the learner")
         compile_decisions(cfg, "learned")
         return EpisodeAgent(
             cfg.scenario_tuple(),
@@ -95,7 +93,6 @@ def make_agent(
             max_steps=cfg.episode.max_steps,
             policy=None,
             learner=learner,
-            coder=coder,
             learning=True,
         )
     learned = policy == "learned"
@@ -104,9 +101,8 @@ def make_agent(
         cfg.scenario_tuple(),
         policy_rng(cfg, pair),
         max_steps=cfg.episode.max_steps,
-        policy=resolve_policy(policy, cfg, coder, learner, threaded=True),
+        policy=resolve_policy(policy, cfg, learner, threaded=True),
         learner=learner if learned else None,
-        coder=coder if learned else None,
         learning=False,
     )
 

@@ -12,8 +12,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from agent.sarsa import SarsaLearner
-from agent.tiles import TileCoder
+from agent.learner import Learner
 from common.loop_signals import on_signals
 from common.signing import SigningKey
 from groundstation.link_types import LinkError
@@ -44,11 +43,11 @@ def _pair_process(
     the run's per-pair signing key as bytes through the spawn pipe (never stored or logged)."""
     cfg = EvadeConfig.model_validate(cfg_dump)
     key = SigningKey(key_secret, "the run's per-pair key") if key_secret is not None else None
-    coder = learner = None
+    learner = None
     if weights is not None:
-        coder, learner = make_learner(cfg)
-        learner.load(weights, weights_meta(cfg), coder)
-    agent = make_agent(cfg, policy, pair, coder, learner)
+        learner = make_learner(cfg)
+        learner.load(weights, weights_meta(cfg))
+    agent = make_agent(cfg, policy, pair, learner)
 
     async def main() -> None:
         loop = asyncio.get_running_loop()
@@ -90,8 +89,7 @@ async def _in_processes(
     cfgs: list[EvadeConfig],
     entries: list[tuple[float, ...]],
     policy: str,
-    coder: TileCoder | None,
-    learner: SarsaLearner | None,
+    learner: Learner | None,
     collector: _Collector,
     run_dir: Path,
     *,
@@ -112,7 +110,7 @@ async def _in_processes(
 
     weights = None
     if policy == "learned" and learner is not None:
-        weights = str(learner.save(run_dir / "pairs-weights.npz", weights_meta(cfgs[0]), coder))
+        weights = str(learner.save(run_dir / "pairs-weights.npz", weights_meta(cfgs[0])))
     procs = [
         ctx.Process(
             target=_pair_process,

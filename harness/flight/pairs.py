@@ -23,8 +23,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from agent.sarsa import SarsaLearner
-from agent.tiles import TileCoder
+from agent.learner import Learner
 from groundstation.episode_types import Transition
 from groundstation.link_types import LinkError
 from groundstation.station import GroundStation
@@ -56,8 +55,7 @@ async def fly_pairs(
     store: RunStore,
     pairs: int,
     stations: str = "process",
-    coder: TileCoder | None = None,
-    learner: SarsaLearner | None = None,
+    learner: Learner | None = None,
     on_episode: Callable[[FlyResult], None] | None = None,
     log: Callable[[Transition], None] | None = None,
     train: bool = False,
@@ -80,8 +78,8 @@ async def fly_pairs(
         raise ValueError(f"stations must be one of {STATIONS}, got {stations!r}")
     if pairs < 1:
         raise ValueError(f"pairs must be >= 1, got {pairs}")
-    if (train or policy == "learned") and (coder is None or learner is None):
-        coder, learner = make_learner(cfg)
+    if (train or policy == "learned") and learner is None:
+        learner = make_learner(cfg)
     if train and stations != "loop":
         raise ValueError("train shares one learner: the pairs' stations must be in this loop")
     cfgs = pair_configs(cfg, pairs)
@@ -122,13 +120,13 @@ async def fly_pairs(
             try:
                 if stations == "loop":
                     await _in_loop(
-                        cfgs, entries, policy, coder, learner, collector, log, run_dir,
+                        cfgs, entries, policy, learner, collector, log, run_dir,
                         train=train, keys=keys, observer=observer, stop=stop,
                         on_router=on_router,
                     )  # fmt: skip
                 else:
                     await _in_processes(
-                        cfgs, entries, policy, coder, learner, collector, run_dir, keys=keys,
+                        cfgs, entries, policy, learner, collector, run_dir, keys=keys,
                         stop=stop, on_router=on_router,
                     )  # fmt: skip
             except (asyncio.CancelledError, KeyboardInterrupt):
@@ -145,7 +143,7 @@ async def fly_pairs(
             result.cpu_s["routers"] = round(float(sum(routers_cpu)), 2)
         if train and learner is not None:
             path = run_dir / "weights.npz"
-            result.weights = str(learner.save(path, weights_meta(cfg), coder))
+            result.weights = str(learner.save(path, weights_meta(cfg)))
         collector.order()
         write_entries(run_dir, result)
         store.finish_run(run_id, result.status, summary(result))
@@ -156,8 +154,7 @@ async def _in_loop(
     cfgs: list[EvadeConfig],
     entries: list[tuple[float, ...]],
     policy: str,
-    coder: TileCoder | None,
-    learner: SarsaLearner | None,
+    learner: Learner | None,
     collector: _Collector,
     log: Callable[[Transition], None] | None,
     run_dir: Path,
@@ -189,7 +186,7 @@ async def _in_loop(
             fly_pair(
                 i,
                 c,
-                make_agent(c, policy, i, coder, learner, train=train),
+                make_agent(c, policy, i, learner, train=train),
                 next_task,
                 collector.done,
                 ready,

@@ -1,2 +1,3 @@
 """The in-process engine: the world (:mod:`.world`), the compiled fast loop, batches of episodes,
-the (coder, learner) components built from a config and training checkpoints."""
+the components built from a config (one :class:`agent.learner.Learner`, policies, vehicles) and
+training checkpoints."""

@@ -10,9 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from agent.episode import EpisodeAgent
+from agent.learner import Learner
 from agent.policies import POLICY_IDS, Policy, fixed_rule_params
-from agent.sarsa import SarsaLearner
-from agent.tiles import TileCoder
 from harness.config import EvadeConfig
 from harness.inprocess.components import (
     extra_enemies,
@@ -62,8 +61,7 @@ def _fast_batch(
     n: int,
     policy: str,
     streams: Streams,
-    coder: TileCoder | None,
-    learner: SarsaLearner | None,
+    learner: Learner | None,
     learning: bool,
 ) -> BatchResult:
     s = cfg.scenario_tuple()
@@ -71,11 +69,11 @@ def _fast_batch(
     gf, ge = guidance_params(cfg)
     ep, fr = cfg.episode, cfg.fixed_rule
     n_control = round(ep.decision_period / ep.control_period)
-    has_q = coder is not None and learner is not None
+    has_q = learner is not None
     if not has_q:  # placeholders of the right types; never read
         from harness.inprocess.components import make_learner
 
-        coder, learner = make_learner(
+        learner = make_learner(
             cfg.model_copy(update={"tiles": cfg.tiles.model_copy(update={"n_tilings": 1})})
         )
     frv = fixed_rule_params(
@@ -114,7 +112,7 @@ def _fast_batch(
         frv,
         learner.w,
         learner.z,
-        coder.kernel_args(),
+        learner.coder.kernel_args(),
         streams.entry,
         streams.f,
         streams.e,
@@ -155,8 +153,7 @@ class WorldRunner:
         self,
         n: int,
         policy: str | Policy,
-        coder: TileCoder | None,
-        learner: SarsaLearner | None,
+        learner: Learner | None,
         learning: bool,
         tracks: list[Track] | None = None,
         *,
@@ -177,7 +174,7 @@ class WorldRunner:
         if learning:
             pol = None
         elif isinstance(policy, str):
-            pol = make_policy(policy, cfg, coder, learner)
+            pol = make_policy(policy, cfg, learner)
         else:
             pol = policy
         agent = EpisodeAgent(
@@ -186,7 +183,6 @@ class WorldRunner:
             max_steps=cfg.episode.max_steps,
             policy=pol,
             learner=learner,
-            coder=coder,
             learning=learning,
         )
         cols: list[list[float]] = [[], [], [], [], []]
@@ -233,8 +229,7 @@ def run_episodes(
     n: int,
     policy: str | Policy,
     streams: Streams,
-    coder: TileCoder | None = None,
-    learner: SarsaLearner | None = None,
+    learner: Learner | None = None,
     learning: bool = False,
     chunk: int = 0,
     on_chunk: ChunkCallback | None = None,
@@ -261,9 +256,9 @@ def run_episodes(
         k = min(chunk, n - done)
         if runner is None:
             assert isinstance(policy, str)  # fast: a built-in's name
-            part = _fast_batch(cfg, k, policy, streams, coder, learner, learning)
+            part = _fast_batch(cfg, k, policy, streams, learner, learning)
         else:
-            part = runner.batch(k, policy, coder, learner, learning, first=done, on_fault=on_fault)
+            part = runner.batch(k, policy, learner, learning, first=done, on_fault=on_fault)
         if on_chunk is not None:
             on_chunk(done, part)
         parts.append(part)

@@ -32,8 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.sarsa import SarsaLearner
-from agent.tiles import TileCoder
+from agent.learner import Learner
 from harness.config import ConfigError
 from harness.inprocess.world import Streams
 
@@ -71,8 +70,7 @@ def checkpoint_name(episodes: int) -> str:
 
 
 def capture(
-    coder: TileCoder,
-    learner: SarsaLearner,
+    learner: Learner,
     streams: Streams,
     *,
     episodes: int,
@@ -81,7 +79,7 @@ def capture(
     meta: dict[str, Any] | None = None,
 ) -> TrainCheckpoint:
     """A checkpoint of the current state (copies: later learning does not change it)."""
-    keys, values = coder.iht_arrays()
+    keys, values = learner.coder.iht_arrays()
     return TrainCheckpoint(
         episodes=episodes,
         total=total,
@@ -90,17 +88,15 @@ def capture(
         z=learner.z.copy(),
         iht_keys=keys,
         iht_values=values,
-        iht_stats=coder.stats.copy(),
+        iht_stats=learner.coder.stats.copy(),
         streams={name: getattr(streams, name).bit_generator.state for name in STREAMS},
         meta=dict(meta or {}),
     )
 
 
-def restore(
-    ckpt: TrainCheckpoint, coder: TileCoder, learner: SarsaLearner, streams: Streams
-) -> None:
-    """Put the checkpoint's state into ``coder``, ``learner`` and ``streams`` (in place: the
-    compiled loop keeps using the same arrays and Generators).
+def restore(ckpt: TrainCheckpoint, learner: Learner, streams: Streams) -> None:
+    """Put the checkpoint's state into ``learner`` (weights, traces, its coder's index hash
+    table) and ``streams`` (in place: the compiled loop keeps using the same arrays and Generators).
 
     Raises:
         CheckpointError: the arrays do not fit this learner (another configuration).
@@ -112,8 +108,8 @@ def restore(
         )
     learner.w[:] = ckpt.w
     learner.z[:] = ckpt.z
-    coder.restore_iht(ckpt.iht_keys, ckpt.iht_values)
-    coder.stats[:] = ckpt.iht_stats
+    learner.coder.restore_iht(ckpt.iht_keys, ckpt.iht_values)
+    learner.coder.stats[:] = ckpt.iht_stats
     for name in STREAMS:
         getattr(streams, name).bit_generator.state = ckpt.streams[name]
 

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from agent.episode import EpisodeAgent
+from agent.learner import Learner
 from agent.mdp import ANGLE_VARIABLES, N_ACTIONS, Ending, state_bounds
 from agent.policies import (
     POLICY_NAMES,
@@ -16,8 +17,8 @@ from agent.policies import (
     RandomPolicy,
     ToGoalPolicy,
 )
-from agent.sarsa import SarsaConfig, SarsaLearner
-from agent.tiles import TileCoder, TileCoderConfig
+from agent.sarsa import SarsaConfig
+from agent.tiles import TileCoderConfig
 from common.types import DesiredAttitude, VehicleState
 from groundstation.guidance import GuidanceParams
 from harness.config import STATE_NAMES, EvadeConfig
@@ -65,22 +66,13 @@ def weights_meta(cfg: EvadeConfig) -> dict[str, Any]:
     }
 
 
-def make_learner(cfg: EvadeConfig) -> tuple[TileCoder, SarsaLearner]:
-    """A fresh tile coder and learner (Q = ``sarsa.q_init`` everywhere)."""
-    coder = TileCoder(tile_config(cfg))
-    learner = SarsaLearner(
-        SarsaConfig(**cfg.sarsa.model_dump()),
-        N_ACTIONS,
-        coder.n_features,
-        coder.n_active,
-    )
-    return coder, learner
+def make_learner(cfg: EvadeConfig) -> Learner:
+    """A fresh learner, its tile coder over ``cfg``'s layout (Q = ``sarsa.q_init`` everywhere)."""
+    return Learner.fresh(tile_config(cfg), SarsaConfig(**cfg.sarsa.model_dump()), N_ACTIONS)
 
 
-def make_policy(
-    name: str, cfg: EvadeConfig, coder: TileCoder | None = None, learner: SarsaLearner | None = None
-) -> Policy:
-    """The named policy; ``learned`` needs the coder and learner."""
+def make_policy(name: str, cfg: EvadeConfig, learner: Learner | None = None) -> Policy:
+    """The named policy; ``learned`` needs the learner."""
     fr = cfg.fixed_rule
     if name == "random":
         return RandomPolicy()
@@ -95,9 +87,9 @@ def make_policy(
             turn=fr.turn,
         )
     if name == "learned":
-        if coder is None or learner is None:
+        if learner is None:
             raise ValueError("the learned policy needs weights")
-        return LearnedPolicy(coder, learner)
+        return LearnedPolicy(learner)
     raise ValueError(f"unknown policy {name!r}; choose from {', '.join(POLICIES)}")
 
 
@@ -196,14 +188,13 @@ def compile_decisions(cfg: EvadeConfig, policy: str) -> None:
     s = cfg.scenario_tuple()
     f = VehicleState(0.5 * s.width, 1.0, s.height, s.f_speed, 0.0, 0.0)
     e = VehicleState(0.5 * s.width, s.length - 1.0, s.height, s.f_speed, 180.0, 0.0)
-    coder, learner = make_learner(cfg)
+    learner = make_learner(cfg)
     agents = [
         EpisodeAgent(
             s,
             np.random.default_rng(0),
             max_steps=cfg.episode.max_steps,
             learner=learner,
-            coder=coder,
             learning=True,
         )
     ]
@@ -212,7 +203,7 @@ def compile_decisions(cfg: EvadeConfig, policy: str) -> None:
             s,
             np.random.default_rng(0),
             max_steps=cfg.episode.max_steps,
-            policy=make_policy(policy, cfg, coder, learner),
+            policy=make_policy(policy, cfg, learner),
         )
     )
     for agent in agents:

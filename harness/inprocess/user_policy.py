@@ -40,10 +40,9 @@ from typing import Any
 
 import numpy as np
 
+from agent.learner import Learner
 from agent.mdp import N_ACTIONS, N_STATE, VARIANT_FIELDS, Scenario, observe
 from agent.policies import POLICY_NAMES, Policy
-from agent.sarsa import SarsaLearner
-from agent.tiles import TileCoder
 from agent.user_policy import (
     ACT_SIGNATURE,
     GuardedPolicy,
@@ -186,16 +185,15 @@ def load_user_policy(
 def resolve_policy(
     text: str,
     cfg: EvadeConfig,
-    coder: TileCoder | None = None,
-    learner: SarsaLearner | None = None,
+    learner: Learner | None = None,
     **user: Any,
 ) -> Policy:
-    """The policy ``text`` names: a built-in by :func:`make_policy` (``learned`` needs the coder
-    and learner), else :func:`load_user_policy` with the keyword arguments ``user``."""
+    """The policy ``text`` names: a built-in by :func:`make_policy` (``learned`` needs the
+    learner), else :func:`load_user_policy` with the keyword arguments ``user``."""
     if is_builtin(text):
         from harness.inprocess.components import make_policy
 
-        return make_policy(text, cfg, coder, learner)
+        return make_policy(text, cfg, learner)
     return load_user_policy(text, cfg, **user)
 
 

@@ -131,14 +131,15 @@ def config_from_args(args: argparse.Namespace) -> EvadeConfig:
     return with_overrides(cfg, over) if over else cfg
 
 
-def load_learner(cfg: EvadeConfig, weights: str) -> tuple[Any, Any]:
-    """The tile coder and learner of ``cfg`` with the weights of ``weights`` (checked against
-    the config: a mismatch raises :class:`agent.sarsa.ConfigMismatchError`, exit 2)."""
+def load_learner(cfg: EvadeConfig, weights: str) -> Any:
+    """The learner (:class:`agent.learner.Learner`) of ``cfg`` with the weights of ``weights``
+    (checked against the config: a mismatch raises :class:`agent.sarsa.ConfigMismatchError`,
+    exit 2)."""
     from harness.inprocess.components import make_learner, weights_meta
 
-    coder, learner = make_learner(cfg)
-    learner.load(weights, weights_meta(cfg), coder)
-    return coder, learner
+    learner = make_learner(cfg)
+    learner.load(weights, weights_meta(cfg))
+    return learner
 
 
 POLICY_HELP = (

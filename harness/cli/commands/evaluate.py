@@ -67,9 +67,9 @@ def run(args: argparse.Namespace) -> int:
     from harness.inprocess.user_policy import PolicyStoppedError, is_builtin
 
     cfg = config_from_args(args)
-    coder = learner = None
+    learner = None
     if args.weights:
-        coder, learner = load_learner(cfg, args.weights)
+        learner = load_learner(cfg, args.weights)
     policies = args.policy or [p for p in POLICIES if p != "learned" or learner is not None]
     if "learned" in policies and learner is None:
         raise CliError("--policy learned needs --weights W (from `evade train`)")
@@ -93,7 +93,6 @@ def run(args: argparse.Namespace) -> int:
                         cfg.seed,
                         pol,
                         episodes=n,
-                        coder=coder,
                         learner=learner,
                         store=store,
                         run_id=run_id,

@@ -38,8 +38,8 @@ def run(args: argparse.Namespace) -> int:
         from harness.inprocess.components import make_learner, weights_meta
 
         cfg = load_config(args.config)
-        coder, learner = make_learner(cfg)
-        learner.load(src, weights_meta(cfg), coder)  # ConfigMismatchError names the difference
+        learner = make_learner(cfg)
+        learner.load(src, weights_meta(cfg))  # ConfigMismatchError names the difference
     if "tiles" not in meta or "scenario" not in meta:
         raise CliError(f"{src}: the weights file does not describe its tile coder and MDP")
     prov = {

@@ -226,7 +226,7 @@ def _fresh(args: argparse.Namespace) -> int:
 
         try:
             warm_up(cfg)
-            coder, learner, _ = train(
+            learner, _ = train(
                 cfg, seed, episodes=n_train, store=store, run_id=run_id, progress=advance
             )
             res = evaluate(
@@ -234,16 +234,13 @@ def _fresh(args: argparse.Namespace) -> int:
                 seed,
                 "learned",
                 episodes=n_in,
-                coder=coder,
                 learner=learner,
                 store=store,
                 run_id=run_id,
                 progress=advance,
             )
             inproc = per_seed_metrics(res.ending, res.steps)
-            weights = learner.save(
-                store.artefact_dir(run_id) / "weights.npz", weights_meta(cfg), coder
-            )
+            weights = learner.save(store.artefact_dir(run_id) / "weights.npz", weights_meta(cfg))
             n_ref = int(inproc["episodes"])
             budget = wire_budget(profile, round(inproc["goal"] * n_ref), n_ref)
             bar.update(tasks["wire"], total=budget["episodes"])
@@ -256,7 +253,6 @@ def _fresh(args: argparse.Namespace) -> int:
             wire = wire_check(
                 cfg,
                 seed,
-                coder,
                 learner,
                 store,
                 episodes=budget["episodes"],

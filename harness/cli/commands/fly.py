@@ -230,9 +230,9 @@ def run(args: argparse.Namespace) -> int:
         if args.train:
             raise CliError("--train learns Sarsa through the wire: --policy picks a test policy")
         user = user_policy_arg(args.policy, cfg, threaded=True)  # checked before any flight
-    coder = learner = None
+    learner = None
     if args.weights:
-        coder, learner = load_learner(cfg, args.weights)
+        learner = load_learner(cfg, args.weights)
     elif args.policy == "learned" and not args.train:
         raise CliError("--policy learned needs --weights W (from `evade train`)")
     bar = make_progress(
@@ -304,7 +304,6 @@ def run(args: argparse.Namespace) -> int:
                     episodes=args.episodes,
                     store=store,
                     train=args.train,
-                    coder=coder,
                     learner=learner,
                     on_episode=on_episode,
                     log=log,

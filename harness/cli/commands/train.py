@@ -132,7 +132,7 @@ def _train_run(
         with phase_bars({"train": n}) as cb:
             if start:
                 cb("train", start)
-            coder, learner, res = train(
+            learner, res = train(
                 cfg,
                 cfg.seed,
                 episodes=n,
@@ -146,9 +146,7 @@ def _train_run(
     except KeyboardInterrupt:
         store.finish_run(run_id, "interrupted")
         raise
-    path = learner.save(
-        out_arg or store.artefact_dir(run_id) / "weights.npz", weights_meta(cfg), coder
-    )
+    path = learner.save(out_arg or store.artefact_dir(run_id) / "weights.npz", weights_meta(cfg))
     ending, steps = res.ending, res.steps
     if start:  # the whole run's last 1000 episodes, as stored
         rows = store.episodes(run_id, phase="train")[-1000:]

@@ -272,8 +272,8 @@ class SigningSection(BaseModel):
     variable's name is in the config (and so in the run store); the key is read when the run
     starts and never written anywhere. The ground station signs every frame it sends and drops
     every frame that is not validly signed; ``--start-sim`` starts the emulated vehicles with
-    the same key and ``MAV_SIGN_CFG`` 2. Needs ``udpin://``/``udpout://`` URLs (MAVSDK 4.1
-    cannot sign: the ground station's own UDP socket does it). PX4 v1.16 has no signing.
+    the same key and ``MAV_SIGN_CFG`` 2. Done by the link router (MAVSDK 4.1 cannot sign), so
+    it needs ``link.router`` (refused with ``--no-router``). PX4 v1.16 has no signing.
     """
 
     model_config = _STRICT

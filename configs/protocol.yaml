@@ -37,5 +37,11 @@ margins:
   # lies below 0, "above" when above 0, else unresolved. 0.03 as for wire fidelity: three goals
   # in a hundred entries is the smallest gap this project calls a different learner.
   ppo_vs_sarsa: 0.03
+  # JSBSim FDM rate, the aircraft alone: the same learned policy (each held-out test seed's
+  # `reproduce --profile heldout` weights) flown in-process on JSBSim at 50 Hz and at 100 Hz on
+  # the same evaluation entries; seed-level paired goal differences 50 − 100 Hz (declared
+  # 2026-12-24 before the 10-seed run, docs/dynamics.md): "no rate effect" when TOST puts the
+  # mean inside ±δ (90 % t interval). 0.02 as for the ablations' "as good as the default".
+  jsbsim_fdm_rate: 0.02
   # family-wise error rate of every set of verdicts (Holm over the ablation arms)
   alpha: 0.05

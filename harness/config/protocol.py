@@ -50,6 +50,7 @@ class Margins(BaseModel):
     ablation_equivalence: float = Field(gt=0.0, lt=1.0)
     goals_approx_collisions: float = Field(ge=0.0, le=1.0)
     ppo_vs_sarsa: float = Field(gt=0.0, lt=1.0)
+    jsbsim_fdm_rate: float = Field(gt=0.0, lt=1.0)
     alpha: float = Field(gt=0.0, lt=1.0)
 
 

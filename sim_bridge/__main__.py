@@ -15,6 +15,7 @@ import argparse
 import asyncio
 import json
 import math
+import os
 import signal
 import sys
 
@@ -217,13 +218,25 @@ def _px4_config_file(p: argparse.ArgumentParser, argv: list[str]):
         p.error(f"--config {path}: {exc}")
 
 
+def speed_factor_from_env(default: float = 1.0) -> float:
+    """``PX4_SIM_SPEED_FACTOR`` if set and a positive number, else ``default``: K when the
+    command line gives no ``--speed-factor`` (read here, at the edge, as PX4 SITL reads it)."""
+    raw = os.environ.get("PX4_SIM_SPEED_FACTOR")
+    if raw is None:
+        return default
+    try:
+        value = float(raw)
+    except ValueError:
+        return default
+    return value if math.isfinite(value) and value > 0 else default
+
+
 def parse_px4_args(argv: list[str] | None = None):
     """The ``--px4`` command line as a :class:`~sim_bridge.px4sim.config.Px4SimConfig`."""
     argv = sys.argv[1:] if argv is None else list(argv)
     if any(a.split("=")[0] == "--config" for a in argv):
         return _px4_config_file(_parser(), argv)
     from sim_bridge.dynamics import Weather
-    from sim_bridge.px4emu.clock import speed_factor_from_env
     from sim_bridge.px4sim import ActuatorMap, Px4SimConfig
     from sim_bridge.px4sim.gps import GpsNoise
     from sim_bridge.px4sim.sensors import MagneticField, SensorNoise
@@ -356,7 +369,7 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
     return EmulatorConfig(
         vehicles=a.vehicles,
         dynamics=a.dynamics,
-        speed_factor=a.speed_factor,
+        speed_factor=a.speed_factor if a.speed_factor is not None else speed_factor_from_env(),
         origin=origin,
         bind_host=a.bind,
         remote_host=a.remote,

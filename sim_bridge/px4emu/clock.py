@@ -7,28 +7,16 @@ as PX4 SITL in lockstep reports it. Heartbeats, command acks, mission-protocol r
 offboard link-liveness timers run on the wall clock instead, so MAVSDK's wall-clock timers
 (3 s heartbeat timeout, 0.5 s command retries) hold at any K.
 
-K comes from the caller, else from the ``PX4_SIM_SPEED_FACTOR`` environment variable (as PX4
-SITL reads it), else 1.
+K comes from the caller (the emulator's configuration); this module reads no environment.
+``python -m sim_bridge`` reads ``PX4_SIM_SPEED_FACTOR`` at its command line when no
+``--speed-factor`` is given, as PX4 SITL does.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Callable
-
-
-def speed_factor_from_env(default: float = 1.0) -> float:
-    """``PX4_SIM_SPEED_FACTOR`` if set and a positive number, else ``default``."""
-    raw = os.environ.get("PX4_SIM_SPEED_FACTOR")
-    if raw is None:
-        return default
-    try:
-        value = float(raw)
-    except ValueError:
-        return default
-    return value if math.isfinite(value) and value > 0 else default
 
 
 class SimClock:

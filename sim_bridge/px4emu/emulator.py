@@ -37,16 +37,12 @@ from common.ports import (
     BLOCK_GCS,
     BLOCK_GCS_BIND,
     GCS_BIND_PORT,
-    GCS_PORT,
 )
 from common.processes import spawn, terminate
-from common.signing import SigningKey
 from sim_bridge.model_spec import ModelSpec
-from sim_bridge.px4emu.clock import speed_factor_from_env
 from sim_bridge.px4emu.geo import GeoOrigin
-from sim_bridge.px4emu.px4_release import DEFAULT_LINE, release
 from sim_bridge.px4emu.udp_link import PortInUseError
-from sim_bridge.px4emu.vehicle_config import GCS_STREAMS, VehicleConfig
+from sim_bridge.px4emu.vehicle_config import VehicleConfig, VehicleSettings
 from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
 
 __all__ = ["EmulatorConfig", "EmulatorProcess", "PortInUseError", "Swarm", "run_vehicles", "serve"]
@@ -70,21 +66,20 @@ class EmulatorStartError(RuntimeError):
 
 
 @dataclass(frozen=True)
-class EmulatorConfig:
-    """N vehicles and their shared settings (ports as PX4 SITL by default).
+class EmulatorConfig(VehicleSettings):
+    """N vehicles (ports as PX4 SITL by default); the settings they share are the fields of
+    :class:`sim_bridge.px4emu.vehicle_config.VehicleSettings` (origin, dynamics, speed factor
+    K, dt, hosts, GCS port, airborne and start height, seed, signing key, GCS streams, PX4
+    release), written there once and handed to every :class:`VehicleConfig` as they are.
 
     Attributes:
         vehicles: N ≥ 1.
-        dynamics: "kinematic" or "jsbsim".
-        speed_factor: K (None: PX4_SIM_SPEED_FACTOR or 1).
-        origin: local frame origin.
         homes: home (x North, y East) m per instance (default: 30 m apart eastwards).
-        bind_host, remote_host: where to bind, where to send.
-        airborne: start every vehicle armed and loitering at ``start_height`` m.
+        api_port, api_bind_port, gcs_bind_port: vehicle 0's UDP ports; vehicle i's are + i.
         params: PX4 parameter overrides for every vehicle.
-        signing_key: the MAVLink 2 signing key every vehicle starts with (None: off). A child
-            process gets it in the environment variable :data:`SIGNING_KEY_ENV`, never on its
-            command line (which ``ps`` shows to every user).
+        signing_key (shared): a child process gets it in the environment variable
+            :data:`SIGNING_KEY_ENV`, never on its command line (which ``ps`` shows to every
+            user).
         gps_fix, gps_satellites, battery_remaining: the sensor state every vehicle reports
             (GPS_FIX_TYPE, satellites, percent), to provoke failing checks; they become the
             simulator parameters SIM_GPS_FIX, SIM_GPS_USED and SIM_BAT_PCT (:mod:`.params`),
@@ -96,46 +91,25 @@ class EmulatorConfig:
         log_dir: where the vehicles keep their ULogs: vehicle i in ``<log_dir>/<i>/<date>/
             <time>.ulg``, one file per arming (:mod:`.flight_log`), downloadable with the
             MAVLink log protocol (:mod:`.log_handler`); None (default) keeps no logs.
-        gcs_streams: the GCS link's default streams (``px4``, ``wall``, ``off``:
-            :data:`sim_bridge.px4emu.vehicle_config.GCS_STREAMS`).
-        px4_version: the PX4 release every vehicle emulates ("1.16", "1.17":
-            :mod:`sim_bridge.px4emu.px4_release`).
 
     A configuration travels to the child process as one JSON file (:meth:`to_json`,
     ``python -m sim_bridge --config FILE``), not as a flag list.
     """
 
     vehicles: int = 2
-    dynamics: str = "kinematic"
-    speed_factor: float | None = None
-    origin: GeoOrigin = field(default_factory=GeoOrigin)
     homes: Sequence[tuple[float, float]] | None = None
-    bind_host: str = "127.0.0.1"
-    remote_host: str = "127.0.0.1"
     api_port: int = API_PORT
     api_bind_port: int = API_BIND_PORT
-    gcs_port: int = GCS_PORT
     gcs_bind_port: int = GCS_BIND_PORT
-    airborne: bool = False
-    start_height: float = 100.0
-    dt: float = 0.01
     params: dict[str, float] = field(default_factory=dict)
     gps_fix: int = 3
     gps_satellites: int = 10
     battery_remaining: int = 100
     models: Sequence[ModelSpec] | None = None
-    seed: int = 0
     log_dir: str | None = None
-    signing_key: SigningKey | None = field(default=None, repr=False)
-    gcs_streams: str = "px4"
-    px4_version: str = DEFAULT_LINE
 
     def __post_init__(self) -> None:
-        if not isinstance(self.px4_version, str):
-            raise ValueError(f"px4_version must be a string, got {self.px4_version!r}")
-        release(self.px4_version)  # a release the emulator knows, or ValueError
-        if self.gcs_streams not in GCS_STREAMS:
-            raise ValueError(f"gcs_streams must be one of {GCS_STREAMS}, got {self.gcs_streams!r}")
+        super().__post_init__()
         if self.models is not None:
             if len(self.models) != self.vehicles:
                 raise ValueError(f"{len(self.models)} models for {self.vehicles} vehicles")
@@ -200,33 +174,20 @@ class EmulatorConfig:
 
     def vehicle_configs(self) -> list[VehicleConfig]:
         """The per-instance configurations."""
-        k = self.speed_factor if self.speed_factor is not None else speed_factor_from_env()
         out = []
         for i in range(self.vehicles):
             home = self.homes[i] if self.homes else (0.0, 30.0 * i)
             out.append(
                 VehicleConfig(
                     instance=i,
-                    origin=self.origin,
                     home=home,
-                    dynamics=self.dynamics,
-                    speed_factor=k,
-                    dt=self.dt,
-                    bind_host=self.bind_host,
-                    remote_host=self.remote_host,
                     api_port=self.api_port + i,
                     api_bind_port=self.api_bind_port + i,
-                    gcs_port=self.gcs_port,
                     gcs_bind_port=self.gcs_bind_port + i,
-                    airborne=self.airborne,
-                    start_height=self.start_height,
-                    seed=self.seed,
                     params={**self._sensor_params(), **self.params},
                     model=self.models[i] if self.models is not None else None,
                     log_dir=None if self.log_dir is None else os.path.join(self.log_dir, str(i)),
-                    signing_key=self.signing_key,
-                    gcs_streams=self.gcs_streams,
-                    px4_version=self.px4_version,
+                    **self.shared(),
                 )
             )
         return out
@@ -246,8 +207,7 @@ class EmulatorConfig:
             ("--gcs-bind-port", str(self.gcs_bind_port)),
         ]
         args = [arg for flag in flags for arg in flag]
-        if self.speed_factor is not None:
-            args += ["--speed-factor", str(self.speed_factor)]
+        args += ["--speed-factor", str(self.speed_factor)]
         if self.gcs_streams != "px4":
             args += ["--gcs-streams", self.gcs_streams]
         if self.airborne:

@@ -139,10 +139,10 @@ def training_wall(episodes: int = 300, seed: int = 0) -> dict[str, float]:
 
     base = load_config(None)
     warm_up(base)
-    _, _, kin = train(base, seed)
+    _, kin = train(base, seed)
     cfg = with_overrides(base, {"dynamics.model": "jsbsim"})
     t0, c0 = time.perf_counter(), time.process_time()
-    _, _, res = train(cfg, seed, episodes=episodes)
+    _, res = train(cfg, seed, episodes=episodes)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     sim = float(res.sim_time.sum())
     reset_s = 2.0 * reset_ms(20) / 1000.0  # f and e

@@ -43,7 +43,7 @@ def _evade_train(episodes: int, seed: int) -> tuple[float, int]:
 
     cfg = load_config(None)
     t0 = time.process_time()
-    _, _, res = train(cfg, seed, episodes=episodes)
+    _, res = train(cfg, seed, episodes=episodes)
     return time.process_time() - t0, int(res.steps.sum())
 
 

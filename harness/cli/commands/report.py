@@ -136,6 +136,7 @@ def committed_blocks(root: Path) -> dict[str, str]:
       -claims;
     * ``sb3.json`` / ``sb3_heldout.json`` (``evade sb3 table``, beside the Sarsa of quick.json /
       heldout.json that the snapshot names): the sb3-* / sb3-heldout-* tables;
+    * ``fdm_rate_seeds.json`` (``python -m harness.experiments.fdm_rate merge``): fdm-rate-seeds;
     * a fidelity test (``"tost"``, ``evade fidelity --out``): NAME, its TOST table;
     * a scenarios result (``"scenarios"``, ``evade scenarios --json``): scenarios-results,
       scenarios-paired (:func:`harness.experiments.scenarios.scenario_tables`);
@@ -169,6 +170,10 @@ def committed_blocks(root: Path) -> dict[str, str]:
 
             sarsa = results / snap.get("sarsa_snapshot", "quick.json")
             out |= sb3_tables(snap, json.loads(sarsa.read_text()))
+        elif "fdm_rate_seeds" in snap:  # 50 vs 100 Hz, seed level (docs/dynamics.md)
+            from harness.experiments.fdm_rate import fdm_rate_table
+
+            out["fdm-rate-seeds"] = fdm_rate_table(snap)
         elif "scenarios" in snap:  # `evade scenarios` (docs/scenarios.md)
             from harness.experiments.scenarios import scenario_tables
 

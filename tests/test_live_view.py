@@ -141,16 +141,18 @@ def test_the_hook_drops_samples_rather_than_wait_and_never_raises() -> None:
                 assert n < 10_000, "the update socket never filled"
                 gs.sample(0.1 * n, (100.0, 100.0), (200.0, 200.0))
                 n += 1
+                view.flush()
             for _ in range(500):  # every call returns at once: dropped, not waited for
                 gs.sample(0.1 * n, (100.0, 100.0), (200.0, 200.0))
                 n += 1
-            assert view.dropped == 501
+            assert not view.flush() and view.dropped >= 501
             gs.phase(Phase.END, "out")  # a phase is kept, and sent before the next sample
         finally:
             os.kill(view.pid, signal.SIGCONT)
         snap = view.snapshot()
-        assert snap["tally"] == {"out": 1} and len(snap["track"]["f"]) == n - 501
-        assert snap["dropped"] == 501
+        assert snap["tally"] == {"out": 1}
+        assert len(snap["track"]["f"]) == n - view.dropped  # each sample shown or counted
+        assert snap["dropped"] == view.dropped
         broken = types.SimpleNamespace(f=None, e=None, transitions=[], agent=None)
         view.observe("sample", broken)  # type: ignore[arg-type]
         view.observe("phase", broken)  # type: ignore[arg-type]
@@ -187,6 +189,7 @@ def test_the_event_stream_adds_up_to_the_state_and_serves_only_the_loopback() ->
             for _ in range(20):
                 gs.sample(0.1 * sent, (sent * 1.0, 2.0 * sent), (3.0, -float(sent)))
                 sent += 1
+            view.flush()  # no event loop here to time the batch's send
             while sum(len(v) for v in got.values()) < 2 * sent:
                 m = next(stream)
                 assert not m["reset"] and m["episode"] == 1, batch

@@ -865,6 +865,7 @@ def test_live_view_clients_cannot_hold_up_the_ground_station() -> None:
         stop.set()
         feeder.join(timeout=30)
         assert not feeder.is_alive() and calls[0] > 0
-        assert view.sent + view.dropped >= calls[0] and view.errors == 0 and not view.dead
+        assert view.flush()  # what the hook gathered last: every update taken or dropped
+        assert view.sent + view.dropped == calls[0] + 1 and view.errors == 0 and not view.dead
         for s in slow + dumb:
             s.close()

@@ -10,12 +10,12 @@ so it works the same against the emulator, PX4 SITL or a Pixhawk.
 The page's server runs in a process of its own (:mod:`harness.flight.live_view_server`, started
 and stopped by :func:`common.processes.spawn` / :func:`common.processes.terminate`): its clients
 share neither the process nor the event loop (nor the GIL) of the ground station (issue 23).
-The hook encodes the sample as one JSON message (:mod:`harness.flight.live_view_model`) and
-sends it with one non-blocking ``send`` on a unix SOCK_SEQPACKET socket: when the socket is
-full (the view lags) the sample is dropped and counted (:attr:`LiveView.dropped`, shown on the
-page), never waited for. Phase transitions are kept (at most :data:`PENDING_CAP`) and sent
-before the next sample. If the view process dies, the run goes on: the hook says so once
-(``say``) and does nothing more.
+The hook encodes the sample as one JSON line (:mod:`harness.flight.live_view_model`); every
+:data:`BATCH_S` wall s (and at each phase) the lines gathered go with one non-blocking ``send``
+on a unix SOCK_SEQPACKET socket: when the socket is full (the view lags) the samples are
+dropped and counted (:attr:`LiveView.dropped`, shown on the page), never waited for. Phase
+transitions are kept (at most :data:`PENDING_CAP`) and sent, in order, with the next send. If
+the view process dies, the run goes on: the hook says so once (``say``) and does nothing more.
 
 The view binds 127.0.0.1 only and answers requests whose ``Host`` header names the loopback
 (no DNS rebinding), at most 64 connections at a time, each with deadlines (docs/live_view.md):
@@ -32,6 +32,7 @@ The view binds 127.0.0.1 only and answers requests whose ``Host`` header names t
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import http.client
 import json
@@ -59,6 +60,11 @@ __all__ = ["HOST", "NOT_COUNTED", "LiveView", "LiveViewError", "attack_radii", "
 HOST = "127.0.0.1"
 PENDING_CAP = 256
 """Phase transitions kept while the view's socket is full; beyond it they are dropped too."""
+BATCH_S = 0.05
+"""Wall s the hook gathers samples before one send (a phase is sent at once): fewer system calls
+and wake-ups of the view process, each of which can hand the core to it."""
+BATCH_MAX = 64
+"""Updates per message on the socket at most."""
 SNDBUF = 1 << 20
 """The update socket's send buffer asked for (bytes; the kernel caps it at wmem_max)."""
 START_TIMEOUT_S = 60.0
@@ -130,7 +136,9 @@ class LiveView:
         self.pid: int | None = None  # the view process
         self._proc: subprocess.Popen[bytes] | None = None
         self._sock: socket.socket | None = None
-        self._pending: deque[bytes] = deque()  # phases waiting for room on the socket
+        self._out: deque[tuple[bytes, bool]] = deque()  # (update, kept?) not sent yet, in order
+        self._last = 0.0  # wall s (monotonic) of the last send
+        self._timer = False  # a flush is scheduled on the event loop
         self._sync = 0
 
     # -- the station's hook (event loop) -----------------------------------------------------
@@ -144,27 +152,45 @@ class LiveView:
         except Exception:  # a view must never end an episode
             self.errors += 1
             return
-        if msg is not None:
-            self._send(msg, keep=kind == "phase")
+        if msg is None:
+            return
+        self._out.append((msg, kind == "phase"))
+        due = time.monotonic() - self._last >= BATCH_S
+        if kind == "phase" or due or len(self._out) >= BATCH_MAX:
+            self.flush()
+        elif not self._timer:  # the last samples before a pause go BATCH_S later at most
+            with contextlib.suppress(RuntimeError):  # no event loop: the next call sends
+                asyncio.get_running_loop().call_later(BATCH_S, self._timed_flush)
+                self._timer = True
 
-    def _send(self, msg: bytes, keep: bool) -> bool:
-        """One non-blocking send after the pending phases; False if dropped (or kept)."""
+    def _timed_flush(self) -> None:
+        self._timer = False
+        if self._out:
+            self.flush()
+
+    def flush(self) -> bool:
+        """Send what waits, in order, in messages of up to :data:`BATCH_MAX` updates, each with
+        one non-blocking ``send``. On a full socket the samples are dropped (counted in
+        :attr:`dropped`) and the phases kept (at most :data:`PENDING_CAP`); True if all went."""
         sock = self._sock
         if sock is None:
             return False
+        self._last = time.monotonic()
         try:
-            while self._pending:
-                sock.send(self._pending[0])
-                self._pending.popleft()
-                self.sent += 1
-            sock.send(msg)
-            self.sent += 1
+            while self._out:
+                n = min(len(self._out), BATCH_MAX)
+                sock.send(b"\n".join(self._out[i][0] for i in range(n)))
+                for _ in range(n):
+                    self._out.popleft()
+                self.sent += n
             return True
         except BlockingIOError:  # full: the view lags; the flight does not wait for it
-            if keep and len(self._pending) < PENDING_CAP:
-                self._pending.append(msg)
-            else:
+            kept = deque(item for item in self._out if item[1])
+            self.dropped += len(self._out) - len(kept)
+            while len(kept) > PENDING_CAP:
+                kept.popleft()
                 self.dropped += 1
+            self._out = kept
         except OSError:  # EPIPE, ECONNRESET: the view process is gone
             self._died()
         return False
@@ -246,17 +272,12 @@ class LiveView:
     def close(self, linger: float = 1.0) -> None:
         """End the updates: open pages get a last message saying the run ended (≤ ``linger``
         wall s), then the view process exits (or is stopped)."""
+        if self._sock is not None:
+            deadline = time.monotonic() + linger
+            while not self.flush() and self._sock and self._out and time.monotonic() < deadline:
+                time.sleep(0.01)  # the last phases, bounded
         sock, self._sock = self._sock, None
         if sock is not None:
-            deadline = time.monotonic() + linger
-            while self._pending and time.monotonic() < deadline:  # the last phases, bounded
-                try:
-                    sock.send(self._pending[0])
-                    self._pending.popleft()
-                except BlockingIOError:
-                    time.sleep(0.01)
-                except OSError:
-                    break
             sock.close()  # EOF: the view sends "closed" and exits
         proc, self._proc = self._proc, None
         if proc is not None:
@@ -334,11 +355,10 @@ class LiveView:
         self._sync += 1
         marker = json.dumps({"k": "sync", "id": self._sync}).encode()
         deadline = time.monotonic() + timeout
-        while not self._send(marker, keep=True):  # kept: sent with the next try
+        self._out.append((marker, True))  # after every update before it
+        while not self.flush():
             if self._sock is None:
                 raise LiveViewError("the live view is not running")
-            if self._pending and self._pending[-1] == marker:
-                self._pending.pop()
             if time.monotonic() > deadline:
                 raise LiveViewError("the live view's socket stayed full")
             time.sleep(0.01)

@@ -1,13 +1,14 @@
 """The live view's process: ``python -m harness.flight.live_view_server`` (docs/live_view.md).
 
-Started by :class:`harness.flight.live_view.LiveView` through :func:`common.processes.spawn`,
-so the page's clients share neither the process nor the event loop of the ground station. It
-serves HTTP on 127.0.0.1 only, from one asyncio loop of its own, and takes the ground station's
-updates from a unix SOCK_SEQPACKET socket (one JSON object per message,
-:mod:`harness.flight.live_view_model`): it listens on ``--ipc PATH`` (a 0700 folder of the
-ground station's), accepts one connection, and only from its parent's pid (SO_PEERCRED). The
-end of that connection (the run ended, or the ground station died) ends the view: open pages
-get a last message (``closed``), up to ``--linger`` wall s, and the process exits.
+Started by :class:`harness.flight.live_view.LiveView` through :func:`common.processes.spawn`, so
+the page's clients share neither the process nor the event loop of the ground station. It serves
+HTTP on 127.0.0.1 only, from one asyncio loop of its own, and takes the ground station's updates
+from a unix SOCK_SEQPACKET socket (JSON objects, one per line, up to 64 per message:
+:mod:`harness.flight.live_view_model`), :data:`NICE` levels nicer than the ground station: it
+listens on ``--ipc PATH`` (a 0700 folder of the ground station's), accepts one connection, and
+only from its parent's pid (SO_PEERCRED). The end of that connection (the run ended, or the
+ground station died) ends the view: open pages get a last message (``closed``), up to
+``--linger`` wall s, and the process exits.
 
 Protection against its clients (all in wall seconds, the view being a wall-clock thing):
 
@@ -49,6 +50,8 @@ HEAD_LIMIT = 16 * 1024
 SNDBUF = 64 * 1024
 """Send buffer of each client socket (bytes): what the kernel holds for a client that does not
 read, before the client's queue starts to fill."""
+NICE = 5
+"""Nice levels the view process adds to its own (the ground station's) at its start."""
 PAGE = Path(__file__).with_name("live_view.html")
 """The page: one self-contained HTML file (inline CSS, SVG and script)."""
 
@@ -92,17 +95,18 @@ class ViewServer:
                 self.model.close()
                 self.done.set()
                 return
-            self.count["updates"] += 1
-            try:
-                item = json.loads(data)
-            except ValueError:
-                self.model.bad += 1
-                continue
-            if isinstance(item, dict) and item.get("k") == "status":  # the parent asks
-                with contextlib.suppress(OSError):  # full: it asks again
-                    conn.send(json.dumps({"status": self.status()}).encode())
-                continue
-            self.model.apply(item if isinstance(item, dict) else {})
+            for line in data.split(b"\n"):  # one message: up to 64 updates, one per line
+                self.count["updates"] += 1
+                try:
+                    item = json.loads(line)
+                except ValueError:
+                    self.model.bad += 1
+                    continue
+                if isinstance(item, dict) and item.get("k") == "status":  # the parent asks
+                    with contextlib.suppress(OSError):  # full: it asks again
+                        conn.send(json.dumps({"status": self.status()}).encode())
+                    continue
+                self.model.apply(item if isinstance(item, dict) else {})
 
     async def pump(self) -> None:
         """Every PUMP_S: a message into each event client's queue when the picture changed."""
@@ -272,6 +276,8 @@ def _peer_pid(conn: socket.socket) -> int:
 
 async def serve(args: argparse.Namespace) -> int:
     """Bind, say the port, take the parent's updates, serve until they end (+ linger)."""
+    with contextlib.suppress(OSError):  # the flight first: the view yields the cores to it
+        os.nice(NICE)
     model = ViewModel(json.loads(args.static))
     view = ViewServer(model, args)
     try:

@@ -23,7 +23,7 @@ shared by :class:`KinematicVehicle` and the in-process fast loop.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -176,6 +176,8 @@ class KinematicVehicle:
         self.params = params or KinematicParams()
         self.x = np.zeros(STATE_SIZE)
         self._rng = np.random.default_rng(0)
+        self._noisy_for: KinematicParams | None = None
+        self._noisy: Any = None
 
     def reset(
         self,
@@ -201,9 +203,24 @@ class KinematicVehicle:
         """Hold ``setpoint`` for ``dt`` s of simulation time."""
         p = self.params
         if p.heading_noise > 0.0 or p.speed_noise > 0.0:
-            kinematic_step(self.x, p, setpoint.roll, setpoint.pitch, setpoint.thrust, dt, self._rng)
+            step = self._noisy if p is self._noisy_for else self._noisy_step(p)
+            step(self.x, p, float(setpoint.roll), float(setpoint.pitch), float(setpoint.thrust),
+                 float(dt), self._rng)  # fmt: skip
         else:
             kinematic_step_calm(self.x, p, setpoint.roll, setpoint.pitch, setpoint.thrust, dt)
+
+    def _noisy_step(self, p: KinematicParams) -> Any:
+        """:func:`kinematic_step`'s compiled entry point for ``p``'s types (float64 state and
+        setpoints, a Generator): the same machine code the dispatcher calls, without its type
+        look-up of every argument on every call (the Generator's through ctypes; about half
+        of a 16 µs call). Found, or compiled, once per ``params`` object."""
+        args = (self.x, p, 0.0, 0.0, 0.0, 0.0, self._rng)
+        sig = tuple(kinematic_step.typeof_pyval(a) for a in args)
+        if sig not in kinematic_step.overloads:
+            kinematic_step.compile(sig)
+        self._noisy = kinematic_step.overloads[sig].entry_point
+        self._noisy_for = p
+        return self._noisy
 
     def state(self) -> VehicleState:
         """Position, height, airspeed, heading and time in the agent's frame."""

@@ -122,7 +122,8 @@ class Airframe:
     def sample(self, sim_time: float, dt: float) -> bool:
         """Take the model's state after a step of ``dt`` s (time ``sim_time`` s) and the yaw
         rate; False for a state that is not finite (a crash, counted; the state is kept)."""
-        state = self._model_state(sim_time)
+        model = self._model.state()
+        state = model._replace(time=sim_time)
         # one sum is finite exactly when every term is (a NaN or ±inf anywhere spreads; no
         # state component comes near overflowing a double)
         if not math.isfinite(state.x + state.y + state.height + state.speed + state.heading):
@@ -131,7 +132,7 @@ class Airframe:
             return False
         self._state = state
         self._ticks += 1
-        model_time = self._model.state().time
+        model_time = model.time
         if model_time != self._model_time:
             d = (state.heading - self._prev_heading + 180.0) % 360.0 - 180.0
             self._yawspeed = d / dt if self._ticks == 1 else d / (dt * self._ticks)

@@ -81,6 +81,8 @@ class TelemetryStreams:
         self._commander = commander
         self._flight = flight
         self._mission = mission_control
+        self._home_local: tuple[float, float, float] | None = None
+        self._home_global = (0.0, 0.0, 0.0)
 
     def scheduler(self, link_name: str) -> telemetry.StreamScheduler:
         """The stream scheduler of link ``link_name``."""
@@ -109,7 +111,9 @@ class TelemetryStreams:
         psi = math.radians(s.heading)
         lat, lon, alt = self._geo.to_global(s.x, s.y, s.height)
         home = self._commander.home
-        home_g = self._geo.to_global(*home)
+        if home != self._home_local:  # home moves at arming only: its lat/lon/alt once a move
+            self._home_local, self._home_global = home, self._geo.to_global(*home)
+        home_g = self._home_global
         sp = self._flight.last_setpoint
         p = self._params
         return telemetry.Snapshot(

@@ -40,9 +40,9 @@ finite is a crash (as a JSBSim envelope error): STATUSTEXT EMERGENCY and the veh
 from __future__ import annotations
 
 import asyncio
-import functools
 import logging
 import time
+from collections.abc import Callable
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -62,13 +62,14 @@ from sim_bridge.px4emu.mission import MissionManager
 from sim_bridge.px4emu.mission_control import MissionControl
 from sim_bridge.px4emu.offboard import OffboardMonitor
 from sim_bridge.px4emu.outbox import Outbox
-from sim_bridge.px4emu.params import ParamStore
+from sim_bridge.px4emu.params import ParamStore, px4_params
 from sim_bridge.px4emu.px4_release import release
 from sim_bridge.px4emu.receiver import Receiver
 from sim_bridge.px4emu.recorder import FlightRecorder
 from sim_bridge.px4emu.signing import LinkSigning
 from sim_bridge.px4emu.state_log import StateLog
 from sim_bridge.px4emu.streams import TelemetryStreams
+from sim_bridge.px4emu.telemetry import Snapshot
 from sim_bridge.px4emu.udp_link import MavlinkLink
 from sim_bridge.px4emu.vehicle_config import VehicleConfig, make_model
 
@@ -87,6 +88,29 @@ WALL_LOOP_S = 0.05
 """Period of the wall-clock loop (heartbeat floor, offboard-loss check), wall s."""
 
 
+class _OncePerStep:
+    """``snapshot()`` made at most once between two :meth:`clear` calls (one physics step): the
+    streams and the flight log of a step report the same snapshot, and a step where nothing is
+    due makes none. (A ``functools.cache`` made anew every step did the same at ~3 % of the
+    emulator's CPU, docs/performance.md.)"""
+
+    __slots__ = ("_make", "_value")
+
+    def __init__(self, make: Callable[[], Snapshot]) -> None:
+        self._make = make
+        self._value: Snapshot | None = None
+
+    def clear(self) -> None:
+        """Forget the snapshot: the next call makes a new one."""
+        self._value = None
+
+    def __call__(self) -> Snapshot:
+        value = self._value
+        if value is None:
+            value = self._value = self._make()
+        return value
+
+
 def rcs_speed_factor_params(speed_factor: float) -> dict[str, float]:
     """What PX4 v1.16's ``ROMFS/px4fmu_common/init.d-posix/rcS`` sets on every boot when
     ``PX4_SIM_SPEED_FACTOR`` = K is in the environment: COM_OF_LOSS_T = K × 1.0 s (of the link
@@ -103,12 +127,13 @@ class EmulatedVehicle:
         self.cfg = cfg
         self.sysid = sysid = cfg.sysid
         self.geo = geo = cfg.origin
-        self.params = params = ParamStore(
-            **{"MAV_SYS_ID": sysid, **rcs_speed_factor_params(cfg.speed_factor), **cfg.params}
+        self.release = rel = release(cfg.px4_version)  # what differs per PX4 release
+        self.params = params = ParamStore(  # the release's whole PX4 parameter set
+            px4_params(rel.line),
+            **{"MAV_SYS_ID": sysid, **rcs_speed_factor_params(cfg.speed_factor), **cfg.params},
         )
         self.clock = clock = SimClock(cfg.speed_factor, cfg.dt)
         self.links = self._make_links(cfg, params)
-        self.release = rel = release(cfg.px4_version)  # what differs per PX4 release
         logger = (
             FlightLogger(
                 cfg.log_dir,
@@ -181,6 +206,7 @@ class EmulatedVehicle:
             mission_control=mc,
             flight_sw_version=rel.flight_sw_version,
         )
+        self._snapshot = _OncePerStep(telemetry.snapshot)
         self.logs = logs = LogService(cfg.log_dir, {n: lk.send for n, lk in self.links.items()})
         self.commands = commands = CommandHandler(
             commander=commander,
@@ -402,7 +428,8 @@ class EmulatedVehicle:
         self.mission_control.tick(t)
         self.failsafe.check_geofence(t)
         commander.check_landed()
-        snapshot = functools.cache(self.telemetry.snapshot)  # one per step, only if needed
+        snapshot = self._snapshot
+        snapshot.clear()  # one per step, made only if something is due
         self.telemetry.send_due(t, snapshot)
         t_us = clock.time_usec
         if self.recorder.due(t_us):

@@ -138,7 +138,7 @@ class LiveView:
         self._sock: socket.socket | None = None
         self._out: deque[tuple[bytes, bool]] = deque()  # (update, kept?) not sent yet, in order
         self._last = 0.0  # wall s (monotonic) of the last send
-        self._timer = False  # a flush is scheduled on the event loop
+        self._timer_at = 0.0  # a flush is scheduled on the event loop until then (wall s)
         self._sync = 0
 
     # -- the station's hook (event loop) -----------------------------------------------------
@@ -158,13 +158,13 @@ class LiveView:
         due = time.monotonic() - self._last >= BATCH_S
         if kind == "phase" or due or len(self._out) >= BATCH_MAX:
             self.flush()
-        elif not self._timer:  # the last samples before a pause go BATCH_S later at most
+        elif time.monotonic() > self._timer_at:  # the last samples before a pause: BATCH_S later
             with contextlib.suppress(RuntimeError):  # no event loop: the next call sends
                 asyncio.get_running_loop().call_later(BATCH_S, self._timed_flush)
-                self._timer = True
+                self._timer_at = time.monotonic() + BATCH_S + 1.0  # (a closed loop's never ran)
 
     def _timed_flush(self) -> None:
-        self._timer = False
+        self._timer_at = 0.0
         if self._out:
             self.flush()
 

@@ -97,6 +97,8 @@ def test_a_dead_router_is_seen_at_once() -> None:
     async def main() -> str:
         watch = asyncio.get_running_loop().create_task(router.watch())
         assert router.proc is not None
+        # started by common.processes.spawn: a process group of its own (a stop reaches it all)
+        assert os.getpgid(router.proc.pid) == router.proc.pid != os.getpgid(0)
         router.proc.kill()
         return await asyncio.wait_for(watch, 60)
 

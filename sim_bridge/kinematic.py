@@ -176,8 +176,8 @@ class KinematicVehicle:
         self.params = params or KinematicParams()
         self.x = np.zeros(STATE_SIZE)
         self._rng = np.random.default_rng(0)
-        self._noisy_for: KinematicParams | None = None
-        self._noisy: Any = None
+        self._compiled_for: KinematicParams | None = None
+        self._compiled: Any = None
 
     def reset(
         self,
@@ -202,25 +202,29 @@ class KinematicVehicle:
     def step(self, setpoint: AttitudeSetpoint, dt: float) -> None:
         """Hold ``setpoint`` for ``dt`` s of simulation time."""
         p = self.params
+        step = self._compiled if p is self._compiled_for else self._entry_point(p)
+        roll, pitch, thrust = float(setpoint.roll), float(setpoint.pitch), float(setpoint.thrust)
         if p.heading_noise > 0.0 or p.speed_noise > 0.0:
-            step = self._noisy if p is self._noisy_for else self._noisy_step(p)
-            step(self.x, p, float(setpoint.roll), float(setpoint.pitch), float(setpoint.thrust),
-                 float(dt), self._rng)  # fmt: skip
+            step(self.x, p, roll, pitch, thrust, float(dt), self._rng)
         else:
-            kinematic_step_calm(self.x, p, setpoint.roll, setpoint.pitch, setpoint.thrust, dt)
+            step(self.x, p, roll, pitch, thrust, float(dt))
 
-    def _noisy_step(self, p: KinematicParams) -> Any:
-        """:func:`kinematic_step`'s compiled entry point for ``p``'s types (float64 state and
-        setpoints, a Generator): the same machine code the dispatcher calls, without its type
-        look-up of every argument on every call (the Generator's through ctypes; about half
-        of a 16 µs call). Found, or compiled, once per ``params`` object."""
-        args = (self.x, p, 0.0, 0.0, 0.0, 0.0, self._rng)
-        sig = tuple(kinematic_step.typeof_pyval(a) for a in args)
-        if sig not in kinematic_step.overloads:
-            kinematic_step.compile(sig)
-        self._noisy = kinematic_step.overloads[sig].entry_point
-        self._noisy_for = p
-        return self._noisy
+    def _entry_point(self, p: KinematicParams) -> Any:
+        """The compiled entry point of :func:`kinematic_step` (``p`` with disturbances) or
+        :func:`kinematic_step_calm` for ``p``'s types (float64 state and setpoints, a
+        Generator): the machine code numba's dispatcher would call, without its type look-up
+        of every argument on every call (the Generator's through ctypes: about half of a 16 µs
+        call; the 13-float ``p``'s a few µs). Found, or compiled, once per ``params`` object."""
+        if p.heading_noise > 0.0 or p.speed_noise > 0.0:
+            fn: Any = kinematic_step
+            args: tuple[Any, ...] = (self.x, p, 0.0, 0.0, 0.0, 0.0, self._rng)
+        else:
+            fn, args = kinematic_step_calm, (self.x, p, 0.0, 0.0, 0.0, 0.0)
+        sig = tuple(fn.typeof_pyval(a) for a in args)
+        if sig not in fn.overloads:
+            fn.compile(sig)
+        self._compiled, self._compiled_for = fn.overloads[sig].entry_point, p
+        return self._compiled
 
     def state(self) -> VehicleState:
         """Position, height, airspeed, heading and time in the agent's frame."""

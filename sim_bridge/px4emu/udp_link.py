@@ -177,14 +177,16 @@ class MavlinkLink:
         if self._transport is None:
             return
         try:
+            signing = self.signing
+            signed = signing is not None and signing.arm_packer(self._mav.signing)
             try:
                 data = msg.pack(self._mav)
             except (ValueError, TypeError, OverflowError, struct_error):
                 clamp_fields(msg)
                 data = msg.pack(self._mav)
                 self.stats.tx_clamped += 1
-            if self.signing is not None:
-                data = self.signing.sign(data)
+            if signed:
+                signing.packed()  # type: ignore[union-attr]
             self._transport.sendto(data, self.remote)
             self.stats.tx_frames += 1
         except (OSError, ValueError, TypeError, OverflowError, struct_error):

@@ -1,0 +1,102 @@
+"""The emulator's CPU per autopilot second of its physics steps, unpaced (issue 29 item 2).
+
+``python -m benchmarks.bench_emulator_step [--steps 3000] [--blocks 4] [--json PATH]``
+
+Two emulated vehicles in this process (one ``run_vehicles``, as ``python -m sim_bridge`` runs a
+pair): f with the calm kinematic model, e with heading and speed noise, both airborne
+(loitering), MAVLink 2 signing on, ULogs kept, the GCS link's streams at ``wall`` rates and the
+API link's as the ground station sets them (``groundstation.vehicle_link.VehicleLink.set_rates``
+at 10 Hz: ATTITUDE and GLOBAL_POSITION_INT 10 Hz, VFR_HUD 5 Hz, EXTENDED_SYS_STATE 1 Hz,
+ATTITUDE_QUATERNION, LOCAL_POSITION_NED, ALTITUDE and GPS_RAW_INT off). After start, each
+block calls both vehicles' physics step ``steps`` times in a tight loop (no pacing, no event
+loop between steps: the per-step work alone, not the wake-ups of a paced run) and reports this
+process's CPU (``time.process_time``: user + system) per simulated second of the pair, ms. The
+smallest block is the least disturbed by other work on the machine; the 1-minute load is
+beside it. Datagrams go to loopback ports nobody reads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+M = mavlink
+API_RATES_US = {
+    M.MAVLINK_MSG_ID_ATTITUDE: 1e5,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1e5,
+    M.MAVLINK_MSG_ID_VFR_HUD: 2e5,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1e6,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: -1,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: -1,
+    M.MAVLINK_MSG_ID_ALTITUDE: -1,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: -1,
+}
+"""SET_MESSAGE_INTERVAL µs per message id on the API link (-1 off), as the ground station asks."""
+
+
+async def measure(steps: int, blocks: int, speed_factor: float = 25.0) -> dict[str, Any]:
+    """Run the blocks (see the module docstring); ms of CPU per autopilot s of each."""
+    from common.ports import free_port_base
+    from common.signing import SigningKey
+    from sim_bridge.kinematic import KinematicParams
+    from sim_bridge.model_spec import ModelSpec
+    from sim_bridge.px4emu.emulator import EmulatorConfig, run_vehicles, with_ports
+
+    noisy = ModelSpec(kinematic=KinematicParams(heading_noise=1.0, speed_noise=0.3))
+    with tempfile.TemporaryDirectory() as d:
+        cfg = EmulatorConfig(vehicles=2, speed_factor=speed_factor, gcs_streams="wall",
+                             airborne=True, start_height=80.0, log_dir=d,
+                             signing_key=SigningKey(bytes(range(32))),
+                             models=(ModelSpec(), noisy))  # fmt: skip
+        async with run_vehicles(with_ports(cfg, free_port_base())) as swarm:
+            await asyncio.sleep(0.5)
+            vehicles = swarm.vehicles
+            for v in vehicles:
+                for msg_id, us in API_RATES_US.items():
+                    v.telemetry.set_message_interval(v.links["api"], msg_id, us)
+            dt = vehicles[0].clock.dt
+            ms = []
+            for _ in range(blocks):
+                c0 = time.process_time()
+                for _ in range(steps):
+                    for v in vehicles:
+                        v._step(dt)
+                ms.append(round((time.process_time() - c0) / (steps * dt) * 1e3, 2))
+            frames = sum(lk.stats.tx_frames for v in vehicles for lk in v.links.values())
+    return {"steps_per_block": steps, "ms_per_autopilot_s": ms, "min_ms": min(ms),
+            "frames_sent": frames, "load": round(os.getloadavg()[0], 2)}  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line: measure, print the JSON line, optionally append it to ``--json``."""
+    p = argparse.ArgumentParser(
+        prog="python -m benchmarks.bench_emulator_step", description=__doc__
+    )
+    p.add_argument("--steps", type=int, default=3000, help="physics steps per block (each vehicle)")
+    p.add_argument("--blocks", type=int, default=4)
+    p.add_argument("--label", default="", help="a name for the tree measured (kept in the JSON)")
+    p.add_argument("--json", type=Path, default=None, help="append the result to this JSON list")
+    a = p.parse_args(argv)
+    if a.steps < 1 or a.blocks < 1:
+        print("error: --steps and --blocks must be at least 1", file=sys.stderr)
+        return 2
+    row = {"label": a.label, "measured": time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime()),
+           **asyncio.run(measure(a.steps, a.blocks))}  # fmt: skip
+    print(json.dumps(row))
+    if a.json is not None:
+        rows = json.loads(a.json.read_text()) if a.json.exists() else []
+        a.json.write_text(json.dumps([*rows, row], indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

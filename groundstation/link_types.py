@@ -51,9 +51,9 @@ class LinkSettings:
     command_timeout: float = 10.0
     retries: int = 3
     backoff: float = 0.5
-    tlog: str | None = None  # record the link's MAVLink to this .tlog (groundstation/tlog.py)
+    tlog: str | None = None  # record the link's MAVLink to this .tlog (the link router's)
     link_timeout: float = 3.0  # wall s a latched UDP partner must be silent before a re-latch
-    signing: SigningKey | None = field(default=None, repr=False)  # sign and verify (tlog.py)
+    signing: SigningKey | None = field(default=None, repr=False)  # sign, verify (the router)
     # MAVSDK connects here instead of ``url``: the link router's endpoint for this vehicle
     # (``tcpout://127.0.0.1:P``, groundstation/link_router.py), which owns ``url``
     via: str | None = None

@@ -128,8 +128,8 @@ def register(sub: Subparsers) -> None:
     p.add_argument(
         "--no-router",
         action="store_true",
-        help="MAVSDK's own UDP socket instead of the link router (takes any local sender: "
-        "for comparisons only; docs/link_router.md)",
+        help="MAVSDK's own UDP socket instead of the link router (takes any local sender; no "
+        "tlog, signing or faults: for comparisons only; docs/link_router.md)",
     )
     p.add_argument(
         "--faults",

@@ -324,7 +324,7 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
     if a.speed_factor is not None and not a.speed_factor > 0:
         p.error("--speed-factor must be > 0")
     origin = _origin(p, a.origin)
-    from sim_bridge.px4emu.params import ParamStore
+    from sim_bridge.px4emu.params import EMULATOR_ONLY, ParamStore, px4_params
     from sim_bridge.px4emu.px4_release import release
 
     def fail(message: str) -> None:
@@ -338,7 +338,8 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
         except ValueError as exc:
             fail(f"--px4-version: {exc}")
     params = {}
-    known = ParamStore()  # every --param is checked as the vehicles will: name, finite, range
+    # every --param is checked as the vehicles will: name (the release's PX4 set), finite, range
+    known = ParamStore(px4_params(a.px4_version))
     for item in a.param:
         name, _, value = item.partition("=")
         name = name.strip().upper()
@@ -349,8 +350,8 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
         spec = known.spec(name)
         if spec is None:
             fail(
-                f"--param {name}: not a parameter of the emulator (known: "
-                f"{', '.join(known.names())})"
+                f"--param {name}: not a parameter of the emulated {release(a.px4_version).name} "
+                f"(its {len(known)} PX4 parameters, and {', '.join(sorted(EMULATOR_ONLY))})"
             )
         if not known.set(name, params[name]):
             fail(f"--param {item}: must be a finite number in {spec.min:g}..{spec.max:g}")

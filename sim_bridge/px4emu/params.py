@@ -1,10 +1,22 @@
-"""The PX4 parameter subset the emulator really uses, typed as PX4 types it.
+"""The emulated PX4 release's whole parameter set, with the values evade's emulator boots with.
 
-Names, types, defaults and units follow PX4's parameter definitions (``commander_params.c``,
-``fw_pos_control_params.c``, ``navigator_params.c``, ``geofence_params.c``,
-``mavlink_params.c``). INT32 values travel in PARAM_VALUE.param_value bytewise (the int's bytes
-in the float field), as PX4 sends them and as MAVSDK decodes them for PX4
-(``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``).
+:func:`px4_params` is the set PX4 SITL of a release reports on PARAM_REQUEST_LIST when booted
+as the SIH airplane (973 parameters in v1.16.0, 956 in v1.17.0): names, MAVLink types and
+compiled defaults from the committed table ``px4_params/v<line>.json.gz`` (derived from the
+build's ``etc/extras/parameters.json.xz`` by ``scripts/px4_param_table.py``; the file names its
+source and PX4's BSD-3 licence), in PX4's index order. The parameters the emulator acts on
+(:data:`PX4_SUBSET`, table below) replace PX4's compiled defaults with the SIH airplane's boot
+values (rc.fw_defaults, airframe 10041; measured by the conformance suite) and carry ranges;
+every other parameter has PX4's compiled default, is stored and echoed and does nothing. Three
+emulator parameters are no PX4 v1.16/v1.17 parameters (SIM_GPS_FIX, SIM_BAT_PCT, MAV_SIGN_CFG):
+they are *unlisted*, as a PX4 parameter that no module uses: read and set by name, in no
+PARAM_REQUEST_LIST, not counted in param_count, param_index -1 (65535 on the wire).
+
+Names, types, defaults and units of the subset follow PX4's parameter definitions
+(``commander_params.c``, ``fw_pos_control_params.c``, ``navigator_params.c``,
+``geofence_params.c``, ``mavlink_params.c``). INT32 values travel in PARAM_VALUE.param_value
+bytewise (the int's bytes in the float field), as PX4 sends them and as MAVSDK decodes them for
+PX4 (``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``).
 
 ========================  ======  =======  ====================================================
 name                      type    default  meaning (unit)
@@ -58,9 +70,14 @@ provoked (``EmulatorConfig(gps_fix=...)``, ``--param SIM_GPS_FIX=1`` or PARAM_SE
 
 from __future__ import annotations
 
+import functools
+import gzip
+import json
 import math
 import struct
-from dataclasses import dataclass
+import zlib
+from dataclasses import dataclass, replace
+from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -68,17 +85,30 @@ from common import px4_defaults as px4
 
 INT32 = mavlink.MAV_PARAM_TYPE_INT32
 REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
+UINT32 = mavlink.MAV_PARAM_TYPE_UINT32
+TABLE_DIR = Path(__file__).with_name("px4_params")
+"""The committed per-release tables (``v1.16.json.gz``, ``v1.17.json.gz``)."""
+UNLISTED_INDEX = 65535
+"""PARAM_VALUE.param_index of an unlisted parameter: PX4's -1 (``param_get_used_index``) as
+the uint16 field carries it."""
+HASH_PARAM = "_HASH_CHECK"
+"""Name of the PARAM_VALUE that opens PX4's list (``mavlink_parameters.cpp`` HASH_PARAM)."""
+EMULATOR_ONLY = frozenset({"SIM_GPS_FIX", "SIM_BAT_PCT", "MAV_SIGN_CFG"})
+"""Emulator parameters that PX4 v1.16 and v1.17 lack (unlisted, see the module docstring)."""
 
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One parameter's definition: name (≤ 16 chars), MAV_PARAM_TYPE, default, bounds."""
+    """One parameter's definition: name (≤ 16 chars), MAV_PARAM_TYPE, default, bounds; listed
+    (in PARAM_REQUEST_LIST and param_count) and volatile (left out of PX4's hash) flags."""
 
     name: str
     type: int
     default: float
     min: float = -math.inf
     max: float = math.inf
+    listed: bool = True
+    volatile: bool = False
 
 
 PX4_SUBSET: tuple[ParamSpec, ...] = (
@@ -121,12 +151,68 @@ def decode_value(wire: float, param_type: int) -> float:
     return float(wire)
 
 
-class ParamStore:
-    """Typed parameter values in a fixed order (the PARAM_VALUE.param_index order)."""
+@functools.cache
+def px4_table(filename: str) -> tuple[ParamSpec, ...]:
+    """PX4's own parameter set from the committed table ``filename`` in :data:`TABLE_DIR`
+    (a release's :attr:`.Px4Release.params_table`): name, type, compiled default, volatile
+    flag, in PX4's index order; no bounds (PX4 takes any value over MAVLink).
 
-    def __init__(self, specs: tuple[ParamSpec, ...] = PX4_SUBSET, **overrides: float) -> None:
+    Raises:
+        ValueError: no such table.
+    """
+    path = TABLE_DIR / filename
+    if not path.is_file():
+        raise ValueError(f"no PX4 parameter table {path}")
+    data = json.loads(gzip.decompress(path.read_bytes()))
+    return tuple(
+        ParamSpec(name, int(t), float(default), volatile=bool(vol))
+        for name, t, default, vol in data["params"]
+    )
+
+
+@functools.cache
+def px4_params(line: str | None = None) -> tuple[ParamSpec, ...]:
+    """What an emulated PX4 of release ``line`` carries (None: the default release): PX4's set
+    (:func:`px4_table`) with :data:`PX4_SUBSET`'s boot values and ranges in place of PX4's
+    compiled defaults, and the :data:`EMULATOR_ONLY` parameters unlisted at the end.
+
+    Raises:
+        ValueError: a release the emulator does not know; a subset parameter PX4 lacks or types
+            differently (a table or subset error).
+    """
+    from sim_bridge.px4emu.px4_release import release
+
+    rel = release(line)
+    ours = {s.name: s for s in PX4_SUBSET}
+    specs = []
+    for spec in px4_table(rel.params_table):
+        mine = ours.pop(spec.name, None)
+        if mine is not None and mine.type != spec.type:
+            raise ValueError(f"{spec.name}: PX4 v{rel.line} types it {spec.type}, not {mine.type}")
+        specs.append(spec if mine is None else replace(mine, volatile=spec.volatile))
+    lacking = sorted(set(ours) - EMULATOR_ONLY)
+    if lacking:
+        raise ValueError(f"PX4 v{rel.line} reports no {', '.join(lacking)}")
+    specs.extend(replace(s, listed=False) for s in PX4_SUBSET if s.name in ours)
+    return tuple(specs)
+
+
+def crc32part(data: bytes, crc: int) -> int:
+    """PX4's ``crc32part`` (platforms/posix/src/px4/common/lib_crc32.c): the reflected CRC-32
+    table walk without zlib's initial and final inversion."""
+    return zlib.crc32(data, crc ^ 0xFFFFFFFF) ^ 0xFFFFFFFF
+
+
+class ParamStore:
+    """Typed parameter values; the listed ones in a fixed order (the PARAM_VALUE.param_index
+    order). ``specs`` None: the default release's set (:func:`px4_params`)."""
+
+    def __init__(self, specs: tuple[ParamSpec, ...] | None = None, **overrides: float) -> None:
+        if specs is None:
+            specs = px4_params()
         self._specs = {s.name: s for s in specs}
-        self._names = [s.name for s in specs]
+        self._names = [s.name for s in specs if s.listed]
+        self._index = {name: i for i, name in enumerate(self._names)}
         self._values = {s.name: float(s.default) for s in specs}
         self.version = 0
         """Incremented on every accepted :meth:`set` (lets readers cache derived values)."""
@@ -135,18 +221,30 @@ class ParamStore:
                 raise ValueError(f"bad parameter override {name}={value}")
 
     def __len__(self) -> int:
+        """The listed count (PARAM_VALUE.param_count)."""
         return len(self._names)
 
     def __getitem__(self, name: str) -> float:
         return self._values[name]
 
     def names(self) -> list[str]:
-        """Names in index order."""
+        """Listed names in index order (unlisted ones: :meth:`all_names`)."""
         return list(self._names)
 
+    def name_at(self, index: int) -> str | None:
+        """The listed name at param_index ``index``, or None."""
+        return self._names[index] if 0 <= index < len(self._names) else None
+
+    def all_names(self) -> list[str]:
+        """Every name, listed first in index order, then the unlisted."""
+        return list(self._specs)
+
     def index(self, name: str) -> int:
-        """param_index of ``name`` (ValueError if unknown)."""
-        return self._names.index(name)
+        """param_index of ``name``: :data:`UNLISTED_INDEX` if unlisted (ValueError if
+        unknown)."""
+        if name not in self._specs:
+            raise ValueError(f"unknown parameter {name!r}")
+        return self._index.get(name, UNLISTED_INDEX)
 
     def spec(self, name: str) -> ParamSpec | None:
         """The definition of ``name``, or None."""
@@ -166,12 +264,32 @@ class ParamStore:
         return True
 
     def param_value_msg(self, name: str) -> mavlink.MAVLink_param_value_message:
-        """PARAM_VALUE for ``name``."""
+        """PARAM_VALUE for ``name`` (``mavlink_parameters.cpp`` send_param)."""
         spec = self._specs[name]
         return mavlink.MAVLink_param_value_message(
             name.encode("ascii"),
             encode_value(self._values[name], spec.type),
             spec.type,
             len(self._names),
-            self._names.index(name),
+            self._index.get(name, UNLISTED_INDEX),
+        )
+
+    def hash_check(self) -> int:
+        """PX4's ``param_hash_check`` (src/lib/parameters/parameters.cpp): CRC-32 over each
+        listed, non-volatile parameter's name and 4-byte value, in index order."""
+        crc = 0
+        for name in self._names:
+            spec = self._specs[name]
+            if spec.volatile:
+                continue
+            value = self._values[name]
+            raw = struct.pack("<i", int(value)) if spec.type == INT32 else struct.pack("<f", value)
+            crc = crc32part(raw, crc32part(name.encode("ascii"), crc))
+        return crc
+
+    def hash_msg(self) -> mavlink.MAVLink_param_value_message:
+        """The ``_HASH_CHECK`` PARAM_VALUE that opens a list (UINT32 bytewise, index -1)."""
+        wire = struct.unpack("<f", struct.pack("<I", self.hash_check()))[0]
+        return mavlink.MAVLink_param_value_message(
+            HASH_PARAM.encode("ascii"), wire, UINT32, len(self._names), UNLISTED_INDEX
         )

@@ -22,6 +22,8 @@ offboard_loss_no_rc         False: COM_OBL_RC_ACT 0/1/2     True: without RC the
                             switch to POSCTL/ALTCTL/MANUAL  NAV_RCL_ACT's action (default 2,
                             even without RC                 Return): failsafe.cpp
                                                             checkModeFallback (PR #26391)
+params_table                px4_params/v1.16.json.gz: 973   px4_params/v1.17.json.gz: 956
+                            parameters                      (29 gone, 12 new: docs/conformance.md)
 =========================== =============================== ===================================
 
 Not emulated (what a user of the emulator does not get, and why):
@@ -29,8 +31,11 @@ Not emulated (what a user of the emulator does not get, and why):
 * v1.17's TECS needs a reset before a takeoff soon after boot (the ground station dwells in
   MANUAL, ``groundstation/px4_lines.py``); the emulator's takeoff climbs on either row, so the
   dwell costs the station time but changes nothing here.
-* The parameter set: the emulator carries the parameters it acts on (:mod:`.params`), not
-  PX4's 973 (v1.16) or 956 (v1.17); the release changes no name or default among them.
+* The parameter set is PX4's (names, types, compiled defaults; :mod:`.params`), but only the
+  parameters the emulator acts on do anything, and only those carry the SIH airplane's boot
+  values; the others have PX4's compiled defaults, where PX4 SITL's rcS, rc.fw_defaults and
+  airframe 10041 change about 80 at boot (a v1.16 SIH ULog differs from the emulator's
+  values in 78 of 973: calibration ids, control allocation, SIH_*, EKF2_REQ_*, ...).
 * NAV_CONTROLLER_OUTPUT, which v1.16 streams and v1.17 no longer does, is not streamed by the
   emulator on either row (no MAVSDK call evade makes reads it).
 """
@@ -55,6 +60,9 @@ class Px4Release:
     offboard_loss_no_rc: bool
     """Offboard loss with no RC: a Position/Altitude/Stabilized COM_OBL_RC_ACT becomes
     NAV_RCL_ACT's action (else the fallback mode itself)."""
+    params_table: str
+    """The release's parameter set: a file in ``sim_bridge/px4emu/px4_params/``
+    (:func:`.params.px4_params`)."""
 
     @property
     def name(self) -> str:
@@ -69,6 +77,7 @@ RELEASES: dict[str, Px4Release] = {
         mission_request_int_first=False,
         mission_state_reported=False,
         offboard_loss_no_rc=False,
+        params_table="v1.16.json.gz",
     ),
     "1.17": Px4Release(
         line="1.17",
@@ -76,6 +85,7 @@ RELEASES: dict[str, Px4Release] = {
         mission_request_int_first=True,
         mission_state_reported=True,
         offboard_loss_no_rc=True,
+        params_table="v1.17.json.gz",
     ),
 }
 """Every release the emulator can be, by line."""

@@ -4,9 +4,10 @@ Routing as ``src/modules/mavlink/mavlink_receiver.cpp``: COMMAND_LONG/COMMAND_IN
 :mod:`.commands`; MISSION_* to the mission manager (``mavlink_mission.cpp``); SET_ATTITUDE_TARGET
 and SET_POSITION_TARGET_LOCAL_NED/GLOBAL_INT to the offboard monitor; PARAM_REQUEST_LIST/READ/SET
 to the parameter store (``mavlink_parameters.cpp``: a PARAM_SET is echoed as PARAM_VALUE on every
-link); LOG_REQUEST_LIST/DATA/END and LOG_ERASE to the link's log handler
-(``mavlink_log_handler.cpp``, :mod:`.log_handler`); PING answered when addressed to all;
-TIMESYNC requests answered with simulation time.
+link; a list streams at PX4's bounded rate, :mod:`.param_list`; PARAM_REQUEST_READ by index
+counts listed parameters only, by name any); LOG_REQUEST_LIST/DATA/END and LOG_ERASE to the
+link's log handler (``mavlink_log_handler.cpp``, :mod:`.log_handler`); PING answered when
+addressed to all; TIMESYNC requests answered with simulation time.
 Frames for an unknown parameter, a bad index or an out-of-range value are counted on the link
 as out of range and otherwise dropped. Setpoints are validated before they reach the vehicle:
 finite, |x|, |y| ≤ :data:`LOCAL_MAX_M` and a height within the commands' altitude range
@@ -31,7 +32,8 @@ from sim_bridge.px4emu.mission import MissionManager
 from sim_bridge.px4emu.mission_control import MissionControl
 from sim_bridge.px4emu.offboard import OffboardMonitor, OffboardSetpoint, Rejected
 from sim_bridge.px4emu.outbox import Outbox
-from sim_bridge.px4emu.params import ParamStore, decode_value
+from sim_bridge.px4emu.param_list import ParamLists
+from sim_bridge.px4emu.params import HASH_PARAM, ParamStore, decode_value
 from sim_bridge.px4emu.udp_link import MavlinkLink
 
 R = mavlink
@@ -89,6 +91,8 @@ class Receiver:
         self._offboard = offboard
         self._flight = flight
         self._params = params
+        self.param_lists = ParamLists(params, clock.speed_factor)
+        """The PARAM_REQUEST_LIST downloads (one per link)."""
         self._logs = logs
         self._outbox = outbox
         self._clock = clock
@@ -140,16 +144,17 @@ class Receiver:
     def _param(self, msg: mavlink.MAVLink_message, kind: str, link: MavlinkLink) -> None:
         params = self._params
         if kind == "PARAM_REQUEST_LIST":
-            for name in params.names():
-                link.send(params.param_value_msg(name))
+            self.param_lists.request(link)
             return
         raw = msg.param_id
         name = raw.decode("ascii", "replace") if isinstance(raw, bytes) else str(raw)
         name = name.rstrip("\x00")
         if kind == "PARAM_REQUEST_READ":
-            names = params.names()
-            if 0 <= msg.param_index < len(names):
-                name = names[msg.param_index]
+            if msg.param_index >= 0:  # PX4: param_for_used_index; by name only when < 0
+                name = params.name_at(msg.param_index) or ""
+            elif name == HASH_PARAM:
+                link.send(params.hash_msg())
+                return
             if params.spec(name) is None:
                 link.count_out_of_range()
                 return

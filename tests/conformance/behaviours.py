@@ -444,11 +444,6 @@ def _param_list(ap: Autopilot) -> dict[str, tuple[int, float]]:
     "param_count",
     "PARAM_REQUEST_LIST: param_count (to the ten below: the count of used parameters grows)",
     "src/modules/mavlink/mavlink_parameters.cpp",
-    intentional="a GCS's full parameter download gets 21 parameters, not PX4's 973: the "
-    "emulator has only the ones it acts on (plus SIM_* sensor state and MAV_SIGN_CFG of PX4 "
-    "main's signing, docs/signing.md), each a PX4 name with PX4's type and SIH boot value (rows "
-    "below); evade's ground station and preflight read and set parameters by name only, and a "
-    "PX4 parameter it lacks would be stored but do nothing",
     changed={
         "1.17": "PX4's parameter set: of the SIH airplane's parameters 29 names are gone and 12 "
         "are new — RC1..18_DZ (rc_update, 4842c542b8, PR #25502) for MAN_DEADZONE "

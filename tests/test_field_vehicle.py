@@ -145,14 +145,15 @@ def test_mission_round_trips(cfg_path, capsys):
     assert text.count("matches the configured loiter") == 2
 
 
-def test_mission_show_through_the_router_records_tlogs(cfg_path, tmp_path, capsys):
+def test_mission_through_the_router_records_tlogs(cfg_path, tmp_path, capsys):
     """``--tlog DIR``: the field tool's link router records each vehicle's MAVLink, both
-    directions (the vehicle's HEARTBEAT, the ground station's MISSION_REQUEST_LIST)."""
+    directions (the vehicle's HEARTBEAT, the ground station's MISSION_COUNT and
+    MISSION_REQUEST_LIST: upload, then the read-back)."""
     from pymavlink import mavutil
 
     tlogs = tmp_path / "tlogs"
-    assert main(["mission", "show", "--config", cfg_path, "--tlog", str(tlogs)]) == 0
-    assert "mission show: link router: 0 foreign frames dropped (f 0, e 0)" in (
+    assert main(["mission", "upload", "--config", cfg_path, "--tlog", str(tlogs)]) == 0
+    assert "mission upload: link router: 0 foreign frames dropped (f 0, e 0)" in (
         capsys.readouterr().out
     )
     for v, sysid in (("f", 1), ("e", 2)):
@@ -161,7 +162,8 @@ def test_mission_show_through_the_router_records_tlogs(cfg_path, tmp_path, capsy
         while (m := log.recv_match()) is not None:
             seen.add((m.get_type(), m.get_srcSystem()))
         assert ("HEARTBEAT", sysid) in seen, seen  # the vehicle's, to MAVSDK
-        assert any(t == "MISSION_REQUEST_LIST" for t, _ in seen), seen  # MAVSDK's, out
+        sent = {t for t, _ in seen}
+        assert {"MISSION_COUNT", "MISSION_REQUEST_LIST"} <= sent, seen  # MAVSDK's, out
 
 
 def test_geofence_breach_triggers_gf_action(cfg_path):

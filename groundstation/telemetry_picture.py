@@ -34,6 +34,7 @@ class TelemetryPicture:
         self.check = StateCheck()  # impossible states and reboots (GroundStation sets limits)
         self._epoch = 0  # the check's clock epoch that tel.time belongs to
         self.samples = 0  # ATTITUDE messages received
+        self._pos_at = -1  # self.samples when the last position was judged
         # waiters for the next ATTITUDE (the autopilot clock): (condition, future)
         self._waiters: list[tuple[Callable[[], bool], asyncio.Future[None]]] = []
 
@@ -64,7 +65,11 @@ class TelemetryPicture:
             p.absolute_altitude_m,
         )
         self.tel.pos_time = self.tel.time  # how old it is: groundstation/freshness.py
-        if self.tel.time is not None:
+        if self.tel.time is not None and self.samples != self._pos_at:
+            # judged only on a fresh stamp: with no ATTITUDE since the last position (both
+            # streams lost for a while) the stamp says nothing of the gap, so this position is
+            # not compared; the next one with a fresh stamp is, against the last judged one
+            self._pos_at = self.samples
             x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
             self.check.position(self.tel.time, x, y, h, slack=STAMP_SLACK_S)
         self._touch()

@@ -80,3 +80,27 @@ def test_the_allowance_is_the_fastest_ground_speed_times_the_gap_plus_the_margin
         check.position(15.0, x + 3.0 * 20.0 * (1.0 + STAMP_SLACK_S) + JUMP_MARGIN_M, 0.0, 100.0,
                        slack=STAMP_SLACK_S)  # fmt: skip
         assert check.take_violation() is None
+
+
+def test_a_position_without_a_fresh_attitude_stamp_is_not_judged_on_it() -> None:
+    """Both streams lost for 6 s, the position back first: its stamp (the last ATTITUDE, 6 s old)
+    would give a gap of 0 s and flag 120 m as a jump; it is compared at the next fresh stamp."""
+    pic = TelemetryPicture(ORIGIN, where=lambda: "vehicle f")
+    pic.check.configure(max_airspeed=20.0, speed_factor=25.0)
+
+    def position(x: float) -> None:
+        lat, lon, alt = ORIGIN.to_global(x, 0.0, 100.0)
+        pic.on_position(
+            SimpleNamespace(latitude_deg=lat, longitude_deg=lon, absolute_altitude_m=alt)
+        )
+
+    pic.on_attitude(SimpleNamespace(timestamp_us=100_000_000, yaw_deg=0.0))
+    position(0.0)
+    position(120.0)  # 6 s later at 20 m/s, no ATTITUDE in between: not judged
+    assert pic.check.take_violation() is None
+    pic.on_attitude(SimpleNamespace(timestamp_us=106_100_000, yaw_deg=0.0))
+    position(122.0)  # judged against x = 0 over 6.1 s (+ the slack): possible
+    assert pic.check.take_violation() is None
+    pic.on_attitude(SimpleNamespace(timestamp_us=106_200_000, yaw_deg=0.0))
+    position(1122.0)  # 1 km in 0.1 s: impossible
+    assert "position jumped 1000 m" in (pic.check.take_violation() or "")

@@ -215,6 +215,10 @@ async def fly(
                     if rt is not None and not rt.alive and not rt.final_stats:
                         for link, spec in zip((f, e, *more), rt.routes, strict=True):
                             emergency_hold(spec.url, link.settings.sysid, key)
+                    # MAVSDK lets go of its router connections before the router stops, so it
+                    # never reports "Connect error: Connection refused" at the end of a run
+                    for link in (f, e, *more):
+                        await link.close()
             if rt is not None:
                 result.router = rt.final_stats
                 result.faults = _fault_stats(rt.final_stats)

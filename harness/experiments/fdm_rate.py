@@ -12,7 +12,7 @@ It does not ask whether *learning* at 50 Hz reaches the same policies (that need
 trainings at both rates, ~10–20 min a seed each on a quiet core).
 
     python -m harness.experiments.fdm_rate run --rate 50 --weights-dir runs/<heldout-run> \
-        --episodes 200 --out runs/fdm-rate/rate50.json      # one process per rate
+        --episodes 80 --out runs/fdm-rate/rate50.json       # one process per rate
     python -m harness.experiments.fdm_rate merge runs/fdm-rate/rate50.json \
         runs/fdm-rate/rate100.json --out docs/results/fdm_rate_seeds.json
     evade report --all-docs                                 # the fdm-rate-seeds block
@@ -135,7 +135,7 @@ def fdm_rate_table(snap: dict[str, Any]) -> str:
         rows.append(
             [
                 f"{r} Hz",
-                f"{np.mean(per):.4f} [{a:.4f}, {b:.4f}]",
+                f"{np.mean(per):.4f} [{max(a, 0.0):.4f}, {min(b, 1.0):.4f}]",
                 f"{min(per):.3f}–{max(per):.3f}",
                 "",
                 "",

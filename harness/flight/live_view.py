@@ -60,9 +60,10 @@ __all__ = ["HOST", "NOT_COUNTED", "LiveView", "LiveViewError", "attack_radii", "
 HOST = "127.0.0.1"
 PENDING_CAP = 256
 """Phase transitions kept while the view's socket is full; beyond it they are dropped too."""
-BATCH_S = 0.05
-"""Wall s the hook gathers samples before one send (a phase is sent at once): fewer system calls
-and wake-ups of the view process, each of which can hand the core to it."""
+BATCH_S = 0.1
+"""Wall s the hook gathers samples before one send (a phase is sent at once): the view sends at
+most one message per 0.1 wall s anyway; fewer system calls and wake-ups of the view process,
+each of which can hand the core to it."""
 BATCH_MAX = 64
 """Updates per message on the socket at most."""
 SNDBUF = 1 << 20

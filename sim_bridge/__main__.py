@@ -465,6 +465,18 @@ def _config_file(argv: list[str]) -> EmulatorConfig:
         raise SystemExit(2) from None
 
 
+def _with_state_log(config: EmulatorConfig) -> EmulatorConfig:
+    """The ground-truth log folder from ``EVADE_EMU_STATE_LOG``
+    (:mod:`sim_bridge.px4emu.state_log`), read here, at the command line, and passed down."""
+    import os
+    from dataclasses import replace
+
+    from sim_bridge.px4emu.state_log import ENV
+
+    folder = os.environ.get(ENV)
+    return replace(config, state_log_dir=folder) if folder else config
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -475,6 +487,7 @@ def main(argv: list[str] | None = None) -> int:
     config = _config_file(argv) if any(a.split("=")[0] == "--config" for a in argv) else None
     if config is None:
         config = parse_args(argv)
+    config = _with_state_log(config)
     try:
         asyncio.run(_main(config))
     except PortInUseError as exc:

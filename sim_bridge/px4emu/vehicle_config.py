@@ -49,6 +49,9 @@ class VehicleSettings:
             until a SETUP_SIGNING; :mod:`.signing`). Never printed (``repr`` hides it).
         gcs_streams: the GCS link's default streams, one of :data:`GCS_STREAMS`.
         px4_version: the PX4 release emulated ("1.16", "1.17": :mod:`.px4_release`).
+        state_log_dir: the folder of each vehicle's ground-truth log (:mod:`.state_log`;
+            None: none). The emulator's command line fills it from ``EVADE_EMU_STATE_LOG``;
+            nothing below it reads the environment.
     """
 
     origin: GeoOrigin = field(default_factory=GeoOrigin)
@@ -64,6 +67,7 @@ class VehicleSettings:
     signing_key: SigningKey | None = field(default=None, repr=False)
     gcs_streams: str = "px4"
     px4_version: str = DEFAULT_LINE
+    state_log_dir: str | None = None
 
     def __post_init__(self) -> None:
         k = self.speed_factor

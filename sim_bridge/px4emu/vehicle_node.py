@@ -67,7 +67,7 @@ from sim_bridge.px4emu.px4_release import release
 from sim_bridge.px4emu.receiver import Receiver
 from sim_bridge.px4emu.recorder import FlightRecorder
 from sim_bridge.px4emu.signing import LinkSigning
-from sim_bridge.px4emu.state_log import StateLog
+from sim_bridge.px4emu.state_log import StateLog, log_path
 from sim_bridge.px4emu.streams import TelemetryStreams
 from sim_bridge.px4emu.telemetry import Snapshot
 from sim_bridge.px4emu.udp_link import MavlinkLink
@@ -231,7 +231,9 @@ class EmulatedVehicle:
             geo=geo,
             home=commander,
         )
-        self.state_log = StateLog.from_env(sysid)  # ground truth, EVADE_EMU_STATE_LOG
+        self.state_log = (  # ground truth (VehicleSettings.state_log_dir)
+            StateLog(log_path(cfg.state_log_dir, sysid)) if cfg.state_log_dir else None
+        )
         flight.enter(FlightMode.AUTO_LOITER, None)
         self._tasks: list[asyncio.Task] = []
         self.failed = asyncio.Event()

@@ -20,6 +20,7 @@ import signal
 import sys
 
 from common.loop_signals import on_signals
+from sim_bridge import environment
 from sim_bridge.px4emu.emulator import EmulatorConfig, PortInUseError, serve
 from sim_bridge.px4emu.geo import GeoOrigin
 
@@ -218,19 +219,6 @@ def _px4_config_file(p: argparse.ArgumentParser, argv: list[str]):
         p.error(f"--config {path}: {exc}")
 
 
-def speed_factor_from_env(default: float = 1.0) -> float:
-    """``PX4_SIM_SPEED_FACTOR`` if set and a positive number, else ``default``: K when the
-    command line gives no ``--speed-factor`` (read here, at the edge, as PX4 SITL reads it)."""
-    raw = os.environ.get("PX4_SIM_SPEED_FACTOR")
-    if raw is None:
-        return default
-    try:
-        value = float(raw)
-    except ValueError:
-        return default
-    return value if math.isfinite(value) and value > 0 else default
-
-
 def parse_px4_args(argv: list[str] | None = None):
     """The ``--px4`` command line as a :class:`~sim_bridge.px4sim.config.Px4SimConfig`."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -245,7 +233,7 @@ def parse_px4_args(argv: list[str] | None = None):
     a = p.parse_args(argv)
     k = a.speed_factor
     if k is None:
-        k = 1.0 if a.serial else speed_factor_from_env()
+        k = 1.0 if a.serial else environment.speed_factor()
     if not k >= 0:
         p.error("--speed-factor must be >= 0 with --px4 (0: free-running)")
     if a.instances < 1:
@@ -370,7 +358,7 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
     return EmulatorConfig(
         vehicles=a.vehicles,
         dynamics=a.dynamics,
-        speed_factor=a.speed_factor if a.speed_factor is not None else speed_factor_from_env(),
+        speed_factor=a.speed_factor if a.speed_factor is not None else environment.speed_factor(),
         origin=origin,
         bind_host=a.bind,
         remote_host=a.remote,
@@ -403,7 +391,6 @@ async def _main(config: EmulatorConfig) -> None:
 async def _stop_when_orphaned(stop: asyncio.Event) -> None:
     """Stop when the process that started us (``EVADE_PARENT_PID``) is gone, so a killed test
     or ground station never leaves emulated vehicles holding their ports."""
-    import os
 
     parent = int(os.environ.get("EVADE_PARENT_PID", "0") or 0)
     while parent:
@@ -448,7 +435,6 @@ def _config_file(argv: list[str]) -> EmulatorConfig:
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         print(f"error: --config {rest[0]}: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
-    import os
 
     from sim_bridge.px4emu.emulator import SIGNING_KEY_ENV
 
@@ -465,18 +451,6 @@ def _config_file(argv: list[str]) -> EmulatorConfig:
         raise SystemExit(2) from None
 
 
-def _with_state_log(config: EmulatorConfig) -> EmulatorConfig:
-    """The ground-truth log folder from ``EVADE_EMU_STATE_LOG``
-    (:mod:`sim_bridge.px4emu.state_log`), read here, at the command line, and passed down."""
-    import os
-    from dataclasses import replace
-
-    from sim_bridge.px4emu.state_log import ENV
-
-    folder = os.environ.get(ENV)
-    return replace(config, state_log_dir=folder) if folder else config
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -487,7 +461,7 @@ def main(argv: list[str] | None = None) -> int:
     config = _config_file(argv) if any(a.split("=")[0] == "--config" for a in argv) else None
     if config is None:
         config = parse_args(argv)
-    config = _with_state_log(config)
+    config = environment.with_state_log(config)
     try:
         asyncio.run(_main(config))
     except PortInUseError as exc:

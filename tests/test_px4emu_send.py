@@ -58,7 +58,10 @@ def test_signed_frames_equal_pack_then_sign() -> None:
     reference = Signer(KEY, link_id=3, wall=lambda: T0)
     reference.timestamp = start
     mav = M.MAVLink(None, srcSystem=2, srcComponent=1)
-    expected = [reference.sign(m.pack(mav)) for m in msgs]
+    expected = []
+    for m in msgs:
+        expected.append(reference.sign(m.pack(mav)))
+        mav.seq = (mav.seq + 1) % 256  # as pymavlink's send() and PX4 (one counter per link)
     assert tr.sent == expected
     assert link.stats.tx_frames == len(msgs)
     assert signing._signer.signed == len(msgs)
@@ -85,3 +88,16 @@ def test_unsigned_link_and_blank_key_send_unsigned() -> None:
         link.send(M.MAVLink_heartbeat_message(1, 12, 0, 0, 3, 3))
         mav = M.MAVLink(None, srcSystem=2, srcComponent=1)
         assert tr.sent == [M.MAVLink_heartbeat_message(1, 12, 0, 0, 3, 3).pack(mav)]
+
+
+def test_each_link_numbers_its_frames_in_sequence() -> None:
+    """MAVLink's packet sequence (byte 4 of a v2 frame) counts up per link and wraps at 256, as
+    PX4's ``mavlink_finalize_message_chan`` numbers each channel's frames (a ground station
+    counts lost frames by it); it stood at 0 on every frame before."""
+    link, tr = _link(None)
+    other, tr2 = _link(None)
+    for _ in range(300):
+        link.send(M.MAVLink_heartbeat_message(1, 12, 0, 0, 4, 3))
+    other.send(M.MAVLink_heartbeat_message(1, 12, 0, 0, 4, 3))
+    assert [f[4] for f in tr.sent] == [i % 256 for i in range(300)]
+    assert tr2.sent[0][4] == 0

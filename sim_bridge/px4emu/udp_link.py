@@ -187,6 +187,9 @@ class MavlinkLink:
                 self.stats.tx_clamped += 1
             if signed:
                 signing.packed()  # type: ignore[union-attr]
+            # pack() uses the link's sequence number without advancing it (pymavlink's send()
+            # does): one counter per link, as PX4's mavlink_finalize_message_chan per channel
+            self._mav.seq = (self._mav.seq + 1) % 256
             self._transport.sendto(data, self.remote)
             self.stats.tx_frames += 1
         except (OSError, ValueError, TypeError, OverflowError, struct_error):

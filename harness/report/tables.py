@@ -386,3 +386,39 @@ def transcribed_block(entry: dict[str, Any]) -> str:
     return (
         f"{text}\n\n*Transcribed, not regenerated:* {entry['source']} Again: `{entry['command']}`."
     )
+
+
+def router_block(result: dict[str, Any]) -> str:
+    """The link router (signing on where the autopilot signs) against MAVSDK's own UDP socket,
+    paired on the same entries (``python -m benchmarks.bench_router --json``): aborts per arm,
+    their paired difference (router − direct, Newcombe's paired 95 % interval), decision
+    lateness (autopilot s) and the router process's CPU."""
+    a, late, cpu = result["abort_rate"], result["lateness_s"], result["router_cpu"]
+    n = result["episodes"]
+    lo, hi = a["ci95"]
+
+    def lateness(arm: str) -> str:
+        x = late[arm]
+        return f"{x['mean']:.3f} / {x['p99']:.2f} / {x['max']:.2f}"
+
+    header = [
+        "autopilot",
+        "K asked",
+        "entries",
+        "aborted: router / direct",
+        "router − direct [95 %]",
+        "lateness mean / p99 / max (router)",
+        "lateness mean / p99 / max (direct)",
+        "router CPU: µs a datagram, ms an autopilot s",
+    ]
+    row = [
+        result.get("autopilot", "emulated"),
+        f"{result['k']:g}",
+        str(n),
+        f"{round(a['router'] * n)} / {round(a['direct'] * n)}",
+        f"{a['diff_router_minus_direct']:+.3f} [{lo:+.3f}, {hi:+.3f}]",
+        lateness("router"),
+        lateness("direct"),
+        f"{cpu['us_per_datagram']:.0f}, {cpu['ms_per_autopilot_s']:.1f}",
+    ]
+    return md_table(header, [row])

@@ -140,6 +140,8 @@ def committed_blocks(root: Path) -> dict[str, str]:
     * a fidelity test (``"tost"``, ``evade fidelity --out``): NAME, its TOST table;
     * a scenarios result (``"scenarios"``, ``evade scenarios --json``): scenarios-results,
       scenarios-paired (:func:`harness.experiments.scenarios.scenario_tables`);
+    * a router comparison (``"abort_rate"`` and ``"router_cpu"``, ``python -m
+      benchmarks.bench_router --json``): NAME, its table;
     * ``transcribed.json``: measurements whose runs are not on this machine, one block each
       (``transcribed-KEY``), every one saying so and how to measure it again.
     """
@@ -152,7 +154,12 @@ def committed_blocks(root: Path) -> dict[str, str]:
         from_snapshot,
         period_tables,
     )
-    from harness.report.tables import fidelity_block, learning_table, transcribed_block
+    from harness.report.tables import (
+        fidelity_block,
+        learning_table,
+        router_block,
+        transcribed_block,
+    )
 
     out: dict[str, str] = {}
     results = root / "docs" / "results"
@@ -184,6 +191,8 @@ def committed_blocks(root: Path) -> dict[str, str]:
             out |= doc_tables(from_snapshot(snap), name)
         elif "tost" in snap and "mavlink" in snap:
             out[name] = fidelity_block(snap)
+        elif "abort_rate" in snap and "router_cpu" in snap:  # benchmarks.bench_router --json
+            out[name] = router_block(snap)
     return out
 
 

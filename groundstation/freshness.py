@@ -14,7 +14,10 @@ collision can be seen that never happened, or one that did can pass unseen betwe
 * ``gap`` — f's clock since the previous sample checked (a gap in the samples).
 
 Up to ``max_age`` (autopilot s; 0.25 s by default, 2.5 telemetry periods at 10 Hz) the picture
-is taken as it is. Beyond it, the positions are uncertain by ``u = speed × age`` (f's and e's
+is taken as it is. Each boundary is weighed with the ages it depends on: the collision radius
+with f's and e's, the goal radius and the region's edge with f's alone (so e's clock falling
+behind f's, as two PX4 instances stepping at different paces do, never hides f reaching the
+goal). Beyond it, the positions are uncertain by ``u = speed × age`` (f's and e's
 airspeeds; the relative position by the sum). Far from every ending's boundary — the collision
 radius around e, the goal radius, the region's edge — an old picture changes no ending: the
 sample is judged. Within ``u`` of one, the sample is not judged and the next one is waited for
@@ -80,17 +83,25 @@ class Freshness:
     def check(self, f: _Tel, e: _Tel, fs: VehicleState, es: VehicleState) -> bool:
         """Whether the ending may be judged on this sample (False: wait for a fresher one).
 
+        Each boundary is weighed with the ages it depends on: the collision radius with f's
+        and e's, the goal radius and the region's edge with f's alone — e's clock falling
+        behind f's (two PX4 instances stepping at different paces) leaves f's reaching the
+        goal as plain to see as before.
+
         Raises:
             StalePictureError: the picture is older than ``max_defer`` near a boundary.
         """
         age_f, age_e = self.ages(f, e)
-        age = max(age_f, age_e)
-        self.worst = max(self.worst, age)
-        near = self.near(fs, es, age_f, age_e) if age > self.max_age else []
+        self.worst = max(self.worst, age_f, age_e)
+        near = self.near(fs, es, age_f, age_e)
         if not near:
             self._prev = f.time  # judged: the next gap counts from here
             return True
-        if age <= self.max_defer and max(self.lags(f, e)[:2]) <= self.max_age:
+        needs_e = any(text.startswith("collision") for text in near)
+        age = max(age_f, age_e) if needs_e else age_f
+        lag_f, lag_e, _ = self.lags(f, e)
+        lag = max(lag_f, lag_e) if needs_e else lag_f
+        if age <= self.max_defer and lag <= self.max_age:
             # only the gap since the last judged sample is long (a late decision): a fresher
             # sample cannot shorten it, waiting would only let it grow; judge this one
             self._prev = f.time
@@ -106,18 +117,22 @@ class Freshness:
         return False
 
     def near(self, fs: VehicleState, es: VehicleState, age_f: float, age_e: float) -> list[str]:
-        """The ending boundaries within the positions' uncertainty (speed × age)."""
+        """The ending boundaries within the positions' uncertainty (speed × age), each only
+        when an age it depends on is past ``max_age`` (the collision radius: f's or e's; the
+        goal radius and the region's edge: f's)."""
         s = self.s
-        u_f = fs.speed * age_f
-        u_fe = u_f + es.speed * age_e
         near = []
-        d_fe = math.hypot(fs.x - es.x, fs.y - es.y)
-        if abs(d_fe - s.collision_radius) <= u_fe:
-            near.append(f"collision radius (f–e {d_fe:.0f} m ± {u_fe:.0f} m)")
-        d_fg = math.hypot(fs.x - s.goal_f_x, fs.y - s.goal_f_y)
-        if abs(d_fg - s.goal_radius) <= u_f:
-            near.append(f"goal radius (f–goal {d_fg:.0f} m ± {u_f:.0f} m)")
-        edge = min(fs.x, s.width - fs.x, fs.y, s.length - fs.y)
-        if abs(edge) <= u_f:
-            near.append(f"region edge (f {edge:.0f} m from it ± {u_f:.0f} m)")
+        if max(age_f, age_e) > self.max_age:
+            u_fe = fs.speed * age_f + es.speed * age_e
+            d_fe = math.hypot(fs.x - es.x, fs.y - es.y)
+            if abs(d_fe - s.collision_radius) <= u_fe:
+                near.append(f"collision radius (f–e {d_fe:.0f} m ± {u_fe:.0f} m)")
+        if age_f > self.max_age:
+            u_f = fs.speed * age_f
+            d_fg = math.hypot(fs.x - s.goal_f_x, fs.y - s.goal_f_y)
+            if abs(d_fg - s.goal_radius) <= u_f:
+                near.append(f"goal radius (f–goal {d_fg:.0f} m ± {u_f:.0f} m)")
+            edge = min(fs.x, s.width - fs.x, fs.y, s.length - fs.y)
+            if abs(edge) <= u_f:
+                near.append(f"region edge (f {edge:.0f} m from it ± {u_f:.0f} m)")
         return near

@@ -120,6 +120,26 @@ def test_an_old_picture_is_not_judged_near_an_ending_boundary() -> None:
         fr.check(Tel(12.0, 12.0), Tel(52.0, 52.0), _st(gx - 105, gy), _st(0, 0))
 
 
+def test_e_clock_behind_does_not_hide_f_reaching_the_goal() -> None:
+    """Issue 26's PX4 finding: two PX4 instances stepping at different paces put e's clock
+    0.5 s behind f's. f's own picture is fresh, so the goal radius (which depends on f alone)
+    is judged on every sample; the collision radius (f's and e's) still waits."""
+    s = Scenario()
+    gx, gy = s.goal_f_x, s.goal_f_y
+    fr = Freshness(s, max_age=0.25)
+    fr.start(Tel(10.0, 10.0), Tel(50.0, 50.0))
+    far_e = _st(gx - 900, gy - 900)
+    for k in range(1, 30):  # f flies 2 m a sample through the goal radius, e lags 0.5 s
+        x = gx - s.goal_radius - 30 + 2 * k
+        t = 10.0 + 0.1 * k
+        assert fr.check(Tel(t, t), Tel(50.0 + 0.1 * k - 0.5, 50.0 + 0.1 * k - 0.5), _st(x, gy),
+                        far_e)  # fmt: skip
+    assert fr.deferred == 0
+    # the same lag near the collision radius is waited for
+    fr.start(Tel(10.0, 10.0), Tel(50.0, 50.0))
+    assert not fr.check(Tel(10.1, 10.1), Tel(49.6, 49.6), _st(200, 300), _st(200, 345))
+
+
 # -- truth ---------------------------------------------------------------------------------------
 
 

@@ -30,7 +30,11 @@ class Px4SimConfig:
         serial, baud: HITL on a serial device instead of TCP (one instance, real time).
         speed_factor: K ≥ 0 (0 = free-running); HITL needs 1.
         rate_hz: physics and HIL_SENSOR rate.
-        lockstep_timeout_s: wall seconds to wait for PX4's next actuator message.
+        lockstep_timeout_s: wall seconds to wait for PX4's next actuator message (and for
+            the slowest instance, :mod:`.world_clock`).
+        world_lead_s: how far, in simulation seconds, an instance may run ahead of the
+            slowest one (:mod:`.world_clock`; 0.04 s, well inside the ground station's
+            0.25 s picture-age bound).
         origin, homes_spacing_m: local frame; instance i starts ``i * homes_spacing_m`` east.
         start_height, start_speed, start_heading: start condition (m, m/s, deg).
         weather: steady wind and turbulence (the in-process :class:`Weather`).
@@ -52,6 +56,7 @@ class Px4SimConfig:
     speed_factor: float = 1.0
     rate_hz: float = 250.0
     lockstep_timeout_s: float = 1.0
+    world_lead_s: float = 0.04
     origin: GeoOrigin = field(default_factory=GeoOrigin)
     homes_spacing_m: float = 30.0
     start_height: float = 100.0
@@ -80,6 +85,8 @@ class Px4SimConfig:
             raise ValueError("HITL runs in real time: the speed factor must be 1")
         if not (math.isfinite(self.speed_factor) and self.speed_factor >= 0.0):
             raise ValueError(f"speed factor must be >= 0, got {self.speed_factor}")
+        if not (math.isfinite(self.world_lead_s) and self.world_lead_s > 0.0):
+            raise ValueError(f"world_lead_s must be > 0, got {self.world_lead_s}")
         if not 20.0 <= self.rate_hz <= 2000.0:
             raise ValueError(f"rate_hz must be in [20, 2000], got {self.rate_hz}")
         if self.prearm not in ("launcher", "hold", "free"):

@@ -49,6 +49,7 @@ from sim_bridge.px4sim.hil_link import StreamLink, TcpListener
 from sim_bridge.px4sim.launcher import LaunchPhase, RailState
 from sim_bridge.px4sim.lockstep import Lockstep, Pacer
 from sim_bridge.px4sim.sensors import SensorModel
+from sim_bridge.px4sim.world_clock import WorldClock
 
 log = logging.getLogger("sim_bridge.px4sim")
 
@@ -88,6 +89,8 @@ class Px4SimInstance:
         config: the shared settings.
         index: instance number i.
         listener: the TCP listener (SITL) — or ``serial_link`` for HITL.
+        world: the world clock shared with the other instances (:mod:`.world_clock`); None
+            steps this instance on its own.
     """
 
     def __init__(
@@ -97,8 +100,10 @@ class Px4SimInstance:
         *,
         listener: TcpListener | None = None,
         serial_link: StreamLink | None = None,
+        world: WorldClock | None = None,
     ) -> None:
         self.cfg = config
+        self.world = world
         self.index = index
         self.listener = listener
         self.serial_link = serial_link
@@ -244,10 +249,20 @@ class Px4SimInstance:
         )
         pacer = Pacer(cfg.speed_factor, self.dt)
         pacer.start(0)
-        while not stop.is_set():
-            self._emit(link)
-            self._wait(link, pacer, stop)
-            self._step()
+        if self.world is not None:
+            self.world.join(self.index)
+        try:
+            while not stop.is_set():
+                self._emit(link)
+                self._wait(link, pacer, stop)
+                if self.world is not None and not self.world.wait_turn(self.index, stop):
+                    self._world_stall()
+                self._step()
+                if self.world is not None:
+                    self.world.stepped(self.index)
+        finally:
+            if self.world is not None:
+                self.world.leave(self.index)
 
     def _wait(self, link: StreamLink, pacer: Pacer, stop: threading.Event) -> None:
         """Read PX4 until lockstep allows step n+1 and it is due (or the lockstep timeout)."""
@@ -278,6 +293,20 @@ class Px4SimInstance:
         if not ls.engaged:  # before PX4's first answer (and in HITL) read what is there
             self._receive(link.recv(0.0))
         ls.stepped()
+
+    def _world_stall(self) -> None:
+        """The slowest instance did not step within the timeout: step on, and say so."""
+        assert self.world is not None
+        n = self.world.stalls
+        if n == 1 or n % 10 == 0:
+            log.warning(
+                "instance %d: the slowest instance has not stepped for %.2f s at t = %.3f s "
+                "(%d world stalls); stepping on",
+                self.index,
+                self.world.timeout_s,
+                self.time_usec / 1e6,
+                n,
+            )
 
     def _receive(self, data: bytes) -> None:
         """Handle PX4's bytes: HIL_ACTUATOR_CONTROLS and SET_MESSAGE_INTERVAL of

@@ -15,6 +15,7 @@ import threading
 from sim_bridge.px4sim.config import Px4SimConfig
 from sim_bridge.px4sim.hil_link import TcpListener, open_serial
 from sim_bridge.px4sim.instance import InstanceStats, Px4SimInstance
+from sim_bridge.px4sim.world_clock import WorldClock
 
 __all__ = [
     "InstanceStats",
@@ -44,7 +45,12 @@ def open_instances(config: Px4SimConfig) -> list[Px4SimInstance]:
         for lst in listeners:
             lst.close()
         raise
-    return [Px4SimInstance(config, i, listener=lst) for i, lst in enumerate(listeners)]
+    world = WorldClock(
+        config.instances,
+        lead_steps=max(1, round(config.world_lead_s * config.rate_hz)),
+        timeout_s=config.lockstep_timeout_s,
+    )
+    return [Px4SimInstance(config, i, listener=lst, world=world) for i, lst in enumerate(listeners)]
 
 
 def close_instances(instances: list[Px4SimInstance]) -> None:
@@ -97,6 +103,15 @@ def serve(
         for th in threads:
             th.join(timeout=5.0)
         close_instances(instances)
+        world = instances[0].world if instances else None
+        if world is not None and len(instances) > 1:
+            log.info(
+                "world clock: %d steps waited for the slowest instance, %d stalls, largest lead"
+                " %.3f s of simulation time",
+                world.waits,
+                world.stalls,
+                world.max_spread / config.rate_hz,
+            )
     if errors:
         raise errors[0]
     return instances

@@ -10,7 +10,9 @@ Tiers (markers, registered in pyproject.toml; docs/testing.md):
   anyway fails with a line that names the marker it lacks: the tier cannot silently rot.
 
 Under pytest-xdist each worker ``gwN`` gets its own PX4 instance numbers
-(``EVADE_PX4_INSTANCE_BASE`` = 2N unless set; two instances a worker, PX4 allows 0..9) and
+(``EVADE_PX4_INSTANCE_BASE`` = B + 2N, B = the variable's value when set, else 0; two
+instances a worker, PX4 allows 0..9: with B = 4, two workers take 4..7 and leave 0..3 to a
+measurement running beside the tests) and
 picks its UDP port blocks at random (``common.ports.free_port_base``), so workers never share
 a port. ``--autopilot URL`` runs tests/conformance against a real PX4 SITL.
 """
@@ -25,9 +27,10 @@ import subprocess
 import pytest
 
 _WORKER = os.environ.get("PYTEST_XDIST_WORKER", "")
-if _WORKER.startswith("gw") and "EVADE_PX4_INSTANCE_BASE" not in os.environ:
+if _WORKER.startswith("gw"):
     # before any test module imports tests.px4_helpers (which reads it once)
-    os.environ["EVADE_PX4_INSTANCE_BASE"] = str(2 * int(_WORKER[2:]))
+    _base = int(os.environ.get("EVADE_PX4_INSTANCE_BASE") or 0)
+    os.environ["EVADE_PX4_INSTANCE_BASE"] = str(_base + 2 * int(_WORKER[2:]))
 
 if _WORKER:
     # an xdist worker inherits the controller's terminal width (COLUMNS); evade's own output

@@ -8,6 +8,7 @@
 files:  # the pages held to this; the rest of docs/ is still to do (docs/reproduction.md says which)
   - README.md
   - docs/reproduction.md
+  - docs/conformance.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation

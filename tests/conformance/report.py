@@ -2,7 +2,8 @@
 
 ``python -m tests.conformance.report`` runs the differential suite
 (``tests/conformance/test_differential.py``, all three autopilots) with its observations written
-to a JSON file, then writes the table; ``--json PATH`` builds the table from an earlier run's
+to a JSON file, then writes the table and its rows as ``docs/results/conformance.json`` (whose
+blocks ``evade report --all-docs`` renders again); ``--json PATH`` builds both from an earlier run's
 JSON instead. ``--update-expected`` also stores each PX4 line's observations as the suite's
 expectations (``tests/conformance/px4_v1_16.json``, ``px4_v1_17.json``).
 
@@ -32,6 +33,7 @@ from tests.conformance.test_differential import expected_path
 
 ROOT = Path(__file__).resolve().parents[2]
 OUT = ROOT / "docs" / "conformance.md"
+SNAPSHOT = ROOT / "docs" / "results" / "conformance.json"
 _TAG = re.compile(r"\[conformance: ([^\]]+)\]")
 
 
@@ -64,13 +66,6 @@ def fixed_commits() -> dict[str, str]:
     return out
 
 
-def _cell(obs: object) -> str:
-    if obs is None:
-        return "—"
-    text = obs if isinstance(obs, str) else json.dumps(obs, sort_keys=False, ensure_ascii=False)
-    return text.replace("|", "\\|").replace("\n", " ")
-
-
 def _emulator_version() -> str:
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
@@ -80,24 +75,17 @@ def _emulator_version() -> str:
     return f"sim_bridge.px4emu at git {rev or '?'}"
 
 
-def _line_info(aps: dict, name: str) -> str:
-    i = aps.get(name, {})
-    return (
-        f"{i.get('version', '?')} (git {i.get('git_hash', '?')}), {i.get('what', '?')}; boot "
-        f"{i.get('boot_s', '?')} s, cases {i.get('cases_s', '?')} s wall"
-    )
-
-
-def build_table(data: dict) -> tuple[str, int]:
-    """The Markdown document and the number of unexplained differences (the emulator against
-    PX4 v1.16 without a reason, PX4 v1.17 against v1.16 without a PX4 change named)."""
+def build_snapshot(data: dict) -> dict:
+    """A run's JSON as ``docs/results/conformance.json``: per behaviour its observations on the
+    four autopilots and the three verdicts, the run's autopilots, and the number of unexplained
+    differences (the emulator against PX4 v1.16 without a reason, PX4 v1.17 against v1.16
+    without a PX4 change named). :func:`harness.report.px4_pages.conformance_blocks` renders it."""
     obs = data.get("observations", {})
     old, new, emu = obs.get("px4-1.16", {}), obs.get("px4-1.17", {}), obs.get("emulator", {})
     emu17 = obs.get("emulator-1.17", {})
-    aps = data.get("autopilots", {})
     fixed = fixed_commits()
-    rows: list[str] = []
-    unexplained = same_n = fixed_n = intent_n = changed_n = same17_n = intent17_n = 0
+    rows: list[dict] = []
+    unexplained = 0
     for b in BEHAVIOURS:
         if b.key not in old and b.key not in new and b.key not in emu:
             continue
@@ -106,11 +94,8 @@ def build_table(data: dict) -> tuple[str, int]:
             same = "not run on PX4 v1.16"
             unexplained += 1
         elif p == e:
-            same_n += 1
             same = f"yes — fixed in {fixed[b.key]}" if b.key in fixed else "yes"
-            fixed_n += b.key in fixed
         elif b.intentional:
-            intent_n += 1
             same = f"no — intentional: {b.intentional}"
         else:
             unexplained += 1
@@ -121,10 +106,8 @@ def build_table(data: dict) -> tuple[str, int]:
         elif b.key not in new:
             same17 = "not run on PX4 v1.17"
         elif e17 == p17:
-            same17_n += 1
             same17 = "yes"
         elif b.intentional:
-            intent17_n += 1
             same17 = "no — intentional (as emulated v1.16)"
         else:
             unexplained += 1
@@ -137,17 +120,37 @@ def build_table(data: dict) -> tuple[str, int]:
             v17 = "same" if change is None else f"**same, but a change is named**: {change}"
             unexplained += change is not None
         elif change is not None:
-            changed_n += 1
             v17 = f"differs — {change}"
         else:
             unexplained += 1
             v17 = "**differs — unexplained**"
-        rows.append(
-            f"| {b.title} (`{b.key}`) | {_cell(p)} | {_cell(p17)} | {_cell(e)} | {same} "
-            f"| {_cell(e17)} | {same17} | {v17} | {b.source} |"
-        )
-    e_info, e17_info = aps.get("emulator", {}), aps.get("emulator-1.17", {})
-    k = data.get("k")
+        rows.append({"key": b.key, "title": b.title, "px4-1.16": p, "px4-1.17": p17,
+                     "emulator": e, "emulator-1.17": e17, "same": same, "same17": same17,
+                     "v17": v17, "source": b.source})  # fmt: skip
+    return {
+        "conformance": {
+            "date": data.get("date") or dt.date.today().isoformat(),
+            "k": data.get("k"),
+            "autopilots": data.get("autopilots", {}),
+            "emulator_version": data.get("emulator_version", _emulator_version()),
+            "unexplained": unexplained,
+            "rows": rows,
+        }
+    }
+
+
+def build_table(data: dict) -> tuple[str, int]:
+    """The Markdown document (its two blocks rendered from :func:`build_snapshot`) and the
+    number of unexplained differences."""
+    from harness.report.docs import END_MARKER, MARKER
+    from harness.report.px4_pages import conformance_blocks
+
+    snap = build_snapshot(data)
+    blocks = conformance_blocks(snap)
+
+    def block(name: str) -> list[str]:
+        return [MARKER.format(name=name), blocks[name], END_MARKER]
+
     head = [
         "# The emulator against PX4 v1.16 and v1.17 — differential conformance",
         "",
@@ -156,38 +159,26 @@ def build_table(data: dict) -> tuple[str, int]:
         "same raw-MAVLink client, on a real PX4 v1.16 SITL, a real PX4 v1.17 SITL and the "
         "emulated PX4 (`sim_bridge/px4emu`) as each release (`--px4-version 1.16`, and `1.17`, "
         "the default: what differs is one table, `sim_bridge/px4emu/px4_release.py`), all "
-        "started by the suite at the same speed factor. Do not edit by hand.",
+        "started by the suite at the same speed factor. Do not edit by hand: the two blocks "
+        "below are rendered from `docs/results/conformance.json`, which the same command writes "
+        "(`evade report --all-docs` renders them again).",
         "",
-        f"* date: {data.get('date') or dt.date.today().isoformat()}",
-        f"* PX4 v1.16: {_line_info(aps, 'px4-1.16')}",
-        f"* PX4 v1.17: {_line_info(aps, 'px4-1.17')}",
-        f"* emulator: {data.get('emulator_version', _emulator_version())}, reports "
-        f"flight_sw_version {e_info.get('flight_sw_version', '?')}; boot "
-        f"{e_info.get('boot_s', '?')} s, cases {e_info.get('cases_s', '?')} s wall; as v1.17 "
-        f"it reports {e17_info.get('flight_sw_version', '?')}",
-        f"* speed factor K = {k} for all three (PX4_SIM_SPEED_FACTOR; PX4's rcS then sets "
-        f"COM_OF_LOSS_T = K s, COM_DL_LOSS_T = 10 K s)",
-        f"* {len(rows)} behaviours. Emulator against PX4 v1.16: {same_n} the same ({fixed_n} of "
-        f"them after a fix in the emulator), {intent_n} intentional differences. PX4 v1.17 "
-        f"against v1.16: {len(rows) - changed_n} the same, {changed_n} different, each with "
-        f"the PX4 change behind it. Emulator as v1.17 against PX4 v1.17: {same17_n} the same, "
-        f"{intent17_n} intentional differences. {unexplained} unexplained.",
+        *block("conformance-run"),
         "",
         "Observations are what the probe saw (ACK results in order, modes, STATUSTEXTs, types, "
         "rates binned to PX4's configured rates); timings are checked against PX4's constants "
-        "in autopilot time, never compared raw. Client: sysid 255, compid 190 "
+        "in autopilot time, never compared raw. Client: `sysid 255`, `compid 190` "
         "(MAV_COMP_ID_MISSIONPLANNER, for which PX4 prints its mode-rejection STATUSTEXT). "
         "Before the takeoff the client does what evade's ground station does "
-        "(`groundstation/px4_lines.py`): on v1.17, 2 s of autopilot time in MANUAL, which "
-        "re-initializes TECS's altitude reference (docs/px4_sitl.md, \"PX4 v1.16 and "
-        'v1.17"); without it a runway takeoff soon after boot dives on v1.17 '
+        "(`groundstation/px4_lines.py`): on v1.17, `2 s` of autopilot time in MANUAL "
+        "(`Px4Line.tecs_reset_s`), which re-initializes TECS's altitude reference "
+        '(docs/px4_sitl.md, "PX4 v1.16 and v1.17"); without it a runway takeoff soon after boot '
+        "dives on v1.17 "
         "(`tests/test_px4_takeoff.py`).",
         "",
-        "| behaviour | PX4 v1.16 | PX4 v1.17 | emulated | emulated = v1.16? | emulated as v1.17 "
-        "| emulated as v1.17 = v1.17? | v1.17 = v1.16? | PX4 v1.16 source |",
-        "|---|---|---|---|---|---|---|---|---|",
+        *block("conformance-table"),
     ]
-    return "\n".join(head + rows) + "\n", unexplained
+    return "\n".join(head) + "\n", snap["conformance"]["unexplained"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -195,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tests.conformance.report", description=__doc__)
     ap.add_argument("--json", type=Path, help="build from this run's JSON (default: run it)")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--snapshot", type=Path, default=SNAPSHOT,
+                    help="the rows as JSON (evade report --all-docs renders them)")  # fmt: skip
     ap.add_argument("--update-expected", action="store_true",
                     help="store PX4's observations as the suite's expectations")  # fmt: skip
     a = ap.parse_args(argv)
@@ -218,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
                 expected_path(line).write_text(text)
     text, unexplained = build_table(data)
     a.out.write_text(text)
+    a.snapshot.write_text(json.dumps(build_snapshot(data), indent=1, ensure_ascii=False) + "\n")
     print(f"wrote {a.out} ({unexplained} unexplained differences)")
     return 1 if unexplained else 0
 

@@ -142,6 +142,8 @@ def committed_blocks(root: Path) -> dict[str, str]:
       scenarios-paired (:func:`harness.experiments.scenarios.scenario_tables`);
     * a router comparison (``"abort_rate"`` and ``"router_cpu"``, ``python -m
       benchmarks.bench_router --json``): NAME, its table;
+    * ``conformance.json``, ``px4_learned_vs_*.json``: the conformance-* and px4-fidelity
+      blocks of docs/conformance.md and docs/px4_sitl.md (:mod:`harness.report.px4_pages`);
     * ``transcribed.json``: measurements whose runs are not on this machine, one block each
       (``transcribed-KEY``), every one saying so and how to measure it again.
     """
@@ -193,7 +195,9 @@ def committed_blocks(root: Path) -> dict[str, str]:
             out[name] = fidelity_block(snap)
         elif "abort_rate" in snap and "router_cpu" in snap:  # benchmarks.bench_router --json
             out[name] = router_block(snap)
-    return out
+    from harness.report.px4_pages import page_blocks
+
+    return out | page_blocks(results)  # conformance-*, px4-fidelity
 
 
 def check_docs(root: Path, *, write: bool) -> list[str]:

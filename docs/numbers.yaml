@@ -9,6 +9,7 @@ files:  # the pages held to this; the rest of docs/ is still to do (docs/reprodu
   - README.md
   - docs/reproduction.md
   - docs/conformance.md
+  - docs/px4_sitl.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation
@@ -36,7 +37,20 @@ patterns:  # a number inside a match of one of these is allowed
   '\d+ state variables': the MDP's state (agent/mdp.py)
   '\d+ Hz': a simulation rate, a config value
   'δ = 0\.03': the declared wire margin (configs/protocol.yaml)
+  'PR #\d+': a PX4 pull request
+  '^\s*\d+\. |\bsteps? \d+\b': a numbered step of a how-to, or a reference to one
+  '(?i)\bsysid \d+|\bexit code \d+': a MAVLink system id (PX4's instance i is i+1), a process's exit code
 
 values:  # config values and constants, anywhere in the files above
+  "1033": PX4's SITL airframe 1033_jsbsim_rascal (ROMFS/px4fmu_common/init.d-posix/airframes), whose output layout evade follows
+  "10041": PX4's SIH airplane airframe 10041_sihsim_airplane
+  "4560": PX4's simulator TCP port, 4560+i (px4-rc.simulator)
+  "4561": PX4's simulator TCP port of instance 1
+  "14540": PX4's offboard MAVLink UDP port, 14540+i (rcS)
+  "14541": PX4's offboard MAVLink UDP port of instance 1
+  "14549": PX4's offboard UDP port of instances 10 and above (rcS)
+  "14550": PX4's GCS MAVLink UDP port (rcS)
+  "14580": PX4's offboard link's own port, 14580+i (rcS)
+  "18570": PX4's GCS link's own port, 18570+i (rcS)
   "14,362": train.episodes (the paper's learning episodes)
   "1,200": evaluate.episodes (test episodes per policy and seed)

@@ -18,8 +18,8 @@ from typing import Any
 import yaml
 
 _BLOCK = re.compile(r"<!-- evade:table (\S+) -->\n.*?<!-- /evade:table -->", re.S)
-_FENCE = re.compile(r"^```.*?^```", re.S | re.M)
-_CODE = re.compile(r"`[^`\n]*`")
+_FENCE = re.compile(r"^[ \t]*```.*?^[ \t]*```", re.S | re.M)  # also in a list item, indented
+_CODE = re.compile(r"`(?:[^`\n]|\n(?!\s*\n))*`")  # a code span may wrap, not over a blank line
 _LINK = re.compile(r"\]\([^)]*\)")
 NUMBER = re.compile(r"(?<![\w.])[−+\-]?\d(?:[\d,]*\d)?(?:\.\d+)?(?:e-?\d+)?(?![\w])")
 

@@ -120,13 +120,14 @@ def px4_fidelity_block(kin: dict[str, Any], jsb: dict[str, Any]) -> str:
 
     ex = kin["excluded"]
     ap = kin.get("autopilot", {})
+    simulator = {"jsbsim": "JSBSim", "sih": "PX4 SIH"}.get(ap.get("simulator"), "?")
     n = int(kin["entries"])
     wire_goal = int(kin["wire_endings"].get("goal", 0))
     head = [f"{kin['policy']} policy, {n} entries", "goal", "other endings", "aborted"]
     rows = [
         [
-            f"through 2 × PX4 {ap.get('version', '?')} SITL ({ap.get('simulator', '?')} "
-            f"aircraft, K = {kin['speed_factor']:g})",
+            f"through 2 × PX4 {ap.get('version', '?')} SITL ({simulator} aircraft, "
+            f"K = {kin['speed_factor']:g})",
             f"**{_count(wire_goal, n, *ex['wire_ci95'])}**",
             _others(kin["wire_endings"]),
             str(kin["aborted"]),

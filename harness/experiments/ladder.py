@@ -12,7 +12,12 @@ from the same stream, as :func:`harness.experiments.fidelity.paired_with_inproce
 * ``px4`` — two real PX4 SITL instances flying evade's JSBSim aircraft as PX4's HIL simulator
   (``fly --start-px4``, ``configs/px4_sitl.yaml``'s link: ports 14540 + i, sysid i + 1) at
   K = ``px4_k``;
-* ``sih`` — the same with PX4's own SIH airplane (``fly --start-px4 --simulator sih``).
+* ``sih`` — the same with PX4's own SIH airplane (``fly --start-px4 --simulator sih``);
+* ``px4-v1.16``, ``px4-v1.17``, ``sih-v1.16``, ``sih-v1.17`` — the same on the build of that
+  PX4 release line (``fly --start-px4 --px4-version 1.17``), while ``px4`` and ``sih`` fly the
+  build ``fly --start-px4`` picks (:mod:`harness.experiments.ladder_versions`). The version each
+  run flew (AUTOPILOT_VERSION) is in the record's ``autopilots``; a resumed unversioned rung
+  must pick the same release line it flew before.
 
 The record (one JSON file, :func:`save` writes it atomically: a temporary file, fsync, rename)
 holds the declared test — margin δ, α, the reference rung — written **before any episode is
@@ -38,6 +43,7 @@ from typing import Any
 
 from common.loop_signals import on_signals
 from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, SIM_PORT
+from harness.autopilots.locate import NOWHERE, Px4NotFoundError, Px4Places
 from harness.config import EvadeConfig, load_config, with_overrides
 from harness.config.shipped import shipped_config
 from harness.experiments.ladder_record import (
@@ -52,14 +58,22 @@ from harness.experiments.ladder_record import (
     open_record,
     save,
 )
+from harness.experiments.ladder_versions import (
+    family,
+    is_px4,
+    line_of,
+    pick_build,
+    rung_line,
+    rung_version,
+)
 from harness.runs.store import RunStore
 
 
 def rung_config(plan: LadderPlan, rung: str) -> EvadeConfig:
     """The config rung ``rung`` flies with: the base config (``plan.config``, default
     configs/emulated.yaml) at the plan's seed; JSBSim vehicles except on ``kinematic``; the wire
-    at K = ``k`` on a free port block; the PX4 rungs with configs/px4_sitl.yaml's link section
-    (PX4 SITL's ports) at K = ``px4_k``."""
+    at K = ``k`` on a free port block; the PX4 rungs (either family, versioned or not) with
+    configs/px4_sitl.yaml's link section (PX4 SITL's ports) at K = ``px4_k``."""
     base = load_config(plan.config or str(shipped_config("emulated.yaml")))
     over: dict[str, Any] = {"seed": plan.seed, "dynamics.model": "jsbsim"}
     if rung == "kinematic":
@@ -75,9 +89,9 @@ def rung_config(plan: LadderPlan, rung: str) -> EvadeConfig:
                 "link.e.url": f"udpin://127.0.0.1:{port + 1}",
             }
         )
-    elif rung in ("px4", "sih"):
+    elif is_px4(rung):
         px4 = load_config(str(shipped_config("px4_sitl.yaml")))
-        i = free_px4_instances(sih=rung == "sih")
+        i = free_px4_instances(sih=family(rung) == "sih")
         link = px4.link.model_dump()
         link["f"].update(url=f"udpin://127.0.0.1:{API_PORT + i}", sysid=i + 1)
         link["e"].update(url=f"udpin://127.0.0.1:{API_PORT + i + 1}", sysid=i + 2)
@@ -162,11 +176,21 @@ def fly_wire(
     store: RunStore,
     stop: Callable[[], bool] | None = None,
     aborts: dict[str, str] | None = None,
+    *,
+    runs: list[str] | None = None,
+    autopilots: dict[str, Any] | None = None,
+    places: Px4Places = NOWHERE,
 ) -> RungOutcome:
     """A wire rung: the entries from its first unflown one to the end through
     :func:`harness.flight.fly.fly` (one fly run), each ending written into ``endings`` and the
     record saved (``on_done``) as it lands. A run that stops (a lost link, too many aborts in a
-    row, PX4 not starting) keeps what it flew; the rung is ``partial`` and a resume goes on."""
+    row, PX4 not starting) keeps what it flew; the rung is ``partial`` and a resume goes on.
+
+    ``runs`` (the rung's fly runs) and ``autopilots`` (run id → the autopilot that flew it:
+    kind, version, build) are filled as the first episode of a run lands, so an interrupted or
+    stopped attempt keeps them too. A PX4 rung flies :func:`ladder_versions.pick_build`'s build
+    (``plan.px4_dir`` and ``places``: the ``EVADE_PX4_*`` the command line read); none found:
+    ``unavailable`` with one line."""
     from groundstation.link_types import LinkError
     from harness.flight.fly import fly
     from harness.flight.provision import emulated_vehicles, px4_sitl_vehicles
@@ -174,27 +198,43 @@ def fly_wire(
     first = next((i for i, e in enumerate(endings) if e is None), len(endings))
     if first == len(endings):
         return RungOutcome()
+    n = len(endings)
+    outcome = RungOutcome(
+        aborts=aborts if aborts is not None else {}, runs=runs if runs is not None else []
+    )
+    if is_px4(rung):  # the build first: none, and no port is probed
+        try:
+            build = pick_build(rung, plan.px4_dir, places)
+        except Px4NotFoundError as exc:
+            return RungOutcome(status="unavailable", note=str(exc))
     cfg = rung_config(plan, rung)
     learner = _learner(cfg, plan)
-    if rung == "wire":
-        autopilots = lambda run_dir: emulated_vehicles(  # noqa: E731
-            cfg, run_dir=run_dir, sign=cfg.link.router
-        )
-    else:
+    vehicles: Any = lambda run_dir: emulated_vehicles(  # noqa: E731
+        cfg, run_dir=run_dir, sign=cfg.link.router
+    )
+    if is_px4(rung):
         try:
-            autopilots = px4_sitl_vehicles(
-                cfg, px4_dir=plan.px4_dir, simulator="sih" if rung == "sih" else "jsbsim"
+            vehicles = px4_sitl_vehicles(
+                cfg, px4_dir=str(build.root), simulator="sih" if family(rung) == "sih" else "jsbsim"
             )
         except LinkError as exc:
             return RungOutcome(status="unavailable", note=str(exc))
-    n = len(endings)
-    outcome = RungOutcome(aborts=aborts if aborts is not None else {})
+        outcome.facts["px4_build"] = {
+            "asked": rung_line(rung) or places.version,
+            "version": build.version_hint,
+            "root": str(build.root),
+            "found_by": build.source,
+        }
+        say(f"ladder {rung}: PX4 {build.version_hint or '(unknown version)'} at {build.root}")
+    flew = autopilots if autopilots is not None else {}
 
     def on_episode(res: Any) -> None:
         k, ep = res.indices[-1], res.episodes[-1]
         endings[k] = ep.stats.ending.name.lower()
         if res.run_id not in outcome.runs:
             outcome.runs.append(res.run_id)
+        if res.run_id not in flew and res.autopilot:
+            flew[res.run_id] = {"rung": rung, **res.autopilot}
         on_done()
         if ep.policy_fault:
             say(f"ladder {rung}: episode {k}: {ep.policy_fault}; aborted, not counted")
@@ -230,7 +270,8 @@ def fly_wire(
         try:
             return await fly(
                 cfg, policy=plan.policy, episodes=n, first=first, store=store,
-                learner=learner, on_episode=on_episode, autopilots=autopilots,
+                learner=learner, on_episode=on_episode,
+                autopilots=vehicles,
                 stop=lambda: bool(signalled) or (stop is not None and stop()),
             )  # fmt: skip
         finally:
@@ -246,8 +287,10 @@ def fly_wire(
     except LinkError as exc:
         outcome.status, outcome.note = "partial", str(exc)
         return outcome
-    outcome.runs = outcome.runs or [result.run_id]
+    if result.run_id not in outcome.runs:
+        outcome.runs.append(result.run_id)
     outcome.facts = {
+        **outcome.facts,
         "run": result.run_id,
         "first": first,
         "autopilot": result.autopilot,
@@ -268,13 +311,24 @@ def run_ladder(
     command: str = "",
     say: Say = print,
     stop: Callable[[], bool] | None = None,
+    places: Px4Places = NOWHERE,
 ) -> dict[str, Any]:
     """Fly ``plan`` into the record at ``path`` (module docstring) and return the record.
 
     ``stop``: asked before every wire episode; True interrupts the ladder as Ctrl-C does (the
     vehicles are told to hold; the record keeps every episode flown; ``KeyboardInterrupt``).
+    ``places``: the ``EVADE_PX4_*`` the command line read (the PX4 rungs' builds, as ``fly``'s).
+
+    Raises:
+        LadderError: as :func:`open_record`; an unversioned PX4 rung resumed on a build of
+            another release line than it flew (``EVADE_PX4_VERSION`` or ``--px4-dir`` changed).
     """
-    record = open_record(path, plan, resume=resume, command=command, say=say)
+
+    def check(record: dict[str, Any]) -> None:
+        _backfill_autopilots(record, store)
+        _same_line_as_flown(record, plan, places)
+
+    record = open_record(path, plan, resume=resume, command=command, say=say, check=check)
     for name in plan.rungs:
         rung = record["rungs"][name]
         endings = rung["endings"][: plan.entries]
@@ -293,7 +347,10 @@ def run_ladder(
                 out = fly_inprocess(plan, name, endings, on_done, say)
             else:
                 aborts = rung.setdefault("aborts", {})  # written as they happen (on_done)
-                out = fly_wire(plan, name, endings, on_done, say, store, stop, aborts)
+                out = fly_wire(
+                    plan, name, endings, on_done, say, store, stop, aborts, runs=rung["runs"],
+                    autopilots=record.setdefault("autopilots", {}), places=places,
+                )  # fmt: skip
         except (KeyboardInterrupt, asyncio.CancelledError) as exc:
             rung["status"] = "interrupted"
             save(path, record, own=plan.rungs)
@@ -327,3 +384,38 @@ def run_ladder(
             + f", timeout {counts['timeout']}, aborted {counts['aborted']}"
         )
     return record
+
+
+def _backfill_autopilots(record: dict[str, Any], store: RunStore) -> None:
+    """Fill the record's ``autopilots`` from ``store`` for the rungs' fly runs it lacks (runs
+    flown by a ladder from before the versions were kept); runs not in ``store``: left out."""
+    known = record.setdefault("autopilots", {})
+    for name, rung in record["rungs"].items():
+        for run in rung.get("runs", []):
+            if run in known:
+                continue
+            try:
+                ap = store.run(run).autopilot
+            except KeyError:
+                continue
+            if ap:
+                known[run] = {"rung": name, **ap}
+
+
+def _same_line_as_flown(record: dict[str, Any], plan: LadderPlan, places: Px4Places) -> None:
+    """Refuse (one line) to resume an unversioned PX4 rung on a build of another release line
+    than the one its entries were flown on: one rung, one PX4 version."""
+    for name in plan.rungs:
+        was = rung_version(record, name) if is_px4(name) and not rung_line(name) else None
+        if was is None:
+            continue
+        try:
+            now = line_of(pick_build(name, plan.px4_dir, places).version_hint)
+        except Px4NotFoundError:
+            continue  # flown as unavailable, one line, by fly_wire
+        if now is not None and now != was:
+            raise LadderError(
+                f"ladder {name}: its entries were flown on PX4 v{was}, the build picked now is "
+                f"v{now}: fly rung {family(name)}-v{now} for that version (or pick v{was} "
+                f"again: EVADE_PX4_VERSION, --px4-dir)"
+            )

@@ -15,13 +15,16 @@ from pathlib import Path
 from typing import Any
 
 from harness.experiments.ladder_stats import paired, rung_counts
+from harness.experiments.ladder_versions import PX4_RUNGS, version_pairs
 
-RUNGS = ("kinematic", "jsbsim", "wire", "px4", "sih")
+IN_PROCESS = ("kinematic", "jsbsim")
+WIRE = ("wire", *PX4_RUNGS)
+"""The rungs flown over MAVLink: the emulated wire, then each real-PX4 family (``px4``, its
+versioned rungs ``px4-v1.16``, ``px4-v1.17``; ``sih``, …: :mod:`ladder_versions`)."""
+RUNGS = (*IN_PROCESS, *WIRE)
 """The ladder's rungs, from simulation to real PX4."""
 REFERENCE = "jsbsim"
 """The rung the paired differences are taken to."""
-IN_PROCESS = ("kinematic", "jsbsim")
-WIRE = ("wire", "px4", "sih")
 FORMAT = "evade-ladder/1"
 
 Say = Callable[[str], None]
@@ -122,6 +125,10 @@ def save(path: Path, record: dict[str, Any], own: tuple[str, ...] | None = None)
                 if name not in own:
                     record["rungs"][name] = rung
             record["plan"]["entries"] = max(record["plan"]["entries"], disk["plan"]["entries"])
+            record["autopilots"] = {**disk.get("autopilots", {}), **record.get("autopilots", {})}
+            mine = [x for x in record.get("resumed", []) if x not in disk.get("resumed", [])]
+            if disk.get("resumed") or mine:
+                record["resumed"] = [*disk.get("resumed", []), *mine]
             record["rungs"] = {r: record["rungs"][r] for r in RUNGS if r in record["rungs"]}
             record["plan"]["rungs"] = list(record["rungs"])
         record["results"] = results(record)
@@ -135,7 +142,9 @@ def save(path: Path, record: dict[str, Any], own: tuple[str, ...] | None = None)
 
 
 def results(record: dict[str, Any]) -> dict[str, Any]:
-    """Every rung's counts and, beside the reference, its paired comparison with it."""
+    """Every rung's counts and, beside the reference, its paired comparison with it; a real-PX4
+    rung also against each rung of its family that flew another PX4 version
+    (``vs_versions``: other rung → the same numbers, on the entries both flew)."""
     rungs = record["rungs"]
     margin, alpha = record["declared"]["margin"], record["declared"]["alpha"]
     ref = rungs.get(REFERENCE, {}).get("endings")
@@ -145,6 +154,9 @@ def results(record: dict[str, Any]) -> dict[str, Any]:
         if ref is not None and name != REFERENCE:
             row["vs_reference"] = paired(r["endings"], ref, margin, alpha)
         out[name] = row
+    for name, other in version_pairs(record):
+        vs = paired(rungs[name]["endings"], rungs[other]["endings"], margin, alpha)
+        out[name].setdefault("vs_versions", {})[other] = vs
     return out
 
 
@@ -171,9 +183,21 @@ def _empty_rung(n: int) -> dict[str, Any]:
     return {"endings": [None] * n, "status": "pending", "runs": [], "notes": [], "facts": []}
 
 
-def open_record(path: Path, plan: LadderPlan, *, resume: bool, command: str, say: Say) -> dict:
+def open_record(
+    path: Path,
+    plan: LadderPlan,
+    *,
+    resume: bool,
+    command: str,
+    say: Say,
+    check: Callable[[dict[str, Any]], None] | None = None,
+) -> dict:
     """The record at ``path``: a new one (written at once, before any episode), or with
-    ``resume`` the existing one, checked against ``plan`` and grown to its entries and rungs.
+    ``resume`` the existing one, checked against ``plan`` and grown to its entries and rungs:
+    a rung the record lacks is added (``plan.rungs`` then lists it; the declared margin stays),
+    and the resume is appended to the record's ``resumed`` (when, the command, the rungs it
+    flies, the rungs it added, its ``--entries``). ``check`` sees a resumed record first and
+    may refuse it (raise :class:`LadderError`).
 
     Raises:
         LadderError: ``path`` exists without ``resume``; an unreadable record; a resumed plan
@@ -206,9 +230,21 @@ def open_record(path: Path, plan: LadderPlan, *, resume: bool, command: str, say
             raise LadderError(
                 f"{path}: the ladder was started with {key} = {was.get(key)!r}, not {value!r}"
             )
+    if check is not None:
+        check(record)  # before the record is changed: a refused resume leaves no trace
+    added = [name for name in plan.rungs if name not in record["rungs"]]
     for name in plan.rungs:
         rung = record["rungs"].setdefault(name, _empty_rung(plan.entries))
         rung["endings"] += [None] * (plan.entries - len(rung["endings"]))
     record["plan"]["entries"] = max(was["entries"], plan.entries)
+    record.setdefault("resumed", []).append(
+        {"at": _now(), "command": command, "rungs": list(plan.rungs), "added": added,
+         "entries": plan.entries}
+    )  # fmt: skip
+    if added:
+        say(
+            f"ladder: adding rung {', '.join(added)} to {path} (declared δ = "
+            f"{declared['margin']:g} kept)"
+        )
     save(path, record, own=plan.rungs)
     return record

@@ -9,6 +9,7 @@ from typing import Any
 
 from harness.experiments.ladder_record import REFERENCE, RUNGS
 from harness.experiments.ladder_stats import ROWS
+from harness.experiments.ladder_versions import VERSIONED, family, is_px4, rung_line, version_label
 
 BEGIN, END = "<!-- evade:ladder -->", "<!-- /evade:ladder -->"
 LABELS = {
@@ -17,6 +18,10 @@ LABELS = {
     "wire": "emulated PX4s (wire, JSBSim)",
     "px4": "PX4 SITL, JSBSim HIL",
     "sih": "PX4 SITL, SIH airplane",
+}
+LABELS |= {
+    r: f"PX4 v{rung_line(r)} SITL, {'JSBSim HIL' if family(r) == 'px4' else 'SIH airplane'}"
+    for r in VERSIONED
 }
 
 
@@ -32,14 +37,54 @@ def _ci(ci: list[float] | None, signed: bool = False) -> str:
 
 def _k(record: dict[str, Any], rung: str) -> str:
     plan = record["plan"]
-    return {"wire": f", K = {plan['k']:g}", "px4": f", K = {plan['px4_k']:g}"}.get(
-        rung, f", K = {plan['px4_k']:g}" if rung == "sih" else ""
-    )
+    return f", K = {plan['k']:g}" if rung == "wire" else (
+        f", K = {plan['px4_k']:g}" if is_px4(rung) else ""
+    )  # fmt: skip
+
+
+def _paired_rows(label: str, vs: dict[str, Any]) -> list[str]:
+    """The two rows (aborts excluded, as failures) of one paired comparison."""
+    rows = []
+    for how, text in (("excluded", "excluded"), ("as_failures", "as failures")):
+        v = vs[how]
+        t = v["tost"]
+        rows.append(
+            f"| {label} | {text} | {v['pairs']} | "
+            + (f"{_f(v['diff'], True)} {_ci(v['diff_ci95'], True)}" if v["pairs"] else "—")
+            + f" | {v['b']}, {v['c']}, {v['p_exact']:.3g} | "
+            f"{_ci(t['ci90'], True)} | {'yes' if t['equivalent'] else 'no'} | "
+            f"{t['power']:.2f} |"
+        )
+    return rows
+
+
+def _version_table(record: dict[str, Any], names: list[str]) -> list[str]:
+    """The PX4-version rungs against each other (empty when the record has no such pair)."""
+    res = record["results"]
+    pairs = [(r, o, vs) for r in names for o, vs in res[r].get("vs_versions", {}).items()]
+    if not pairs:
+        return []
+    added = [x["at"] for x in record.get("resumed", []) if x.get("added")]
+    lines = [
+        "",
+        "PX4 version against PX4 version, same family, on the entries both flew (entry i of "
+        "one is entry i of the other), at the same declared δ"
+        + (f" (rungs added on resume: {', '.join(added)})" if added else "")
+        + ":",
+        "",
+        "| newer − older PX4 (goal) | aborts | pairs | diff [Newcombe 95 %] | McNemar b, c, "
+        "exact p | TOST 90 % interval | equivalent at δ | power |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r, o, vs in pairs:
+        lines += _paired_rows(f"{version_label(record, r)} − {version_label(record, o)}", vs)
+    return lines
 
 
 def markdown(record: dict[str, Any]) -> str:
-    """The ladder's two tables (endings per rung; paired differences to the reference) and the
-    declared test, as Markdown."""
+    """The ladder's tables (endings per rung; paired differences to the reference; with PX4
+    version rungs, each against the other version's rung of its family) and the declared test,
+    as Markdown."""
     res, rungs = record["results"], record["rungs"]
     plan, dec = record["plan"], record["declared"]
     names = [r for r in RUNGS if r in res]
@@ -69,18 +114,9 @@ def markdown(record: dict[str, Any]) -> str:
     ]
     for r in names:
         vs = res[r].get("vs_reference")
-        if not vs:
-            continue
-        for how, text in (("excluded", "excluded"), ("as_failures", "as failures")):
-            v = vs[how]
-            t = v["tost"]
-            lines.append(
-                f"| {r} | {text} | {v['pairs']} | "
-                + (f"{_f(v['diff'], True)} {_ci(v['diff_ci95'], True)}" if v["pairs"] else "—")
-                + f" | {v['b']}, {v['c']}, {v['p_exact']:.3g} | "
-                f"{_ci(t['ci90'], True)} | {'yes' if t['equivalent'] else 'no'} | "
-                f"{t['power']:.2f} |"
-            )
+        if vs:
+            lines += _paired_rows(r, vs)
+    lines += _version_table(record, names)
     notes = [f"* {r}: {n}" for r in names for n in rungs[r].get("notes", [])]
     notes += [
         f"* {r}: entry {k} aborted: {why[:200]}"

@@ -3,6 +3,7 @@
 
     evade ladder --policy P [--weights W] [--entries N] [--rungs kinematic,jsbsim,wire,px4,sih]
                  [--seed S] [--k K] [--px4-k K] [--margin δ] [--json PATH] [--resume]
+    evade ladder --resume --json PATH --rungs px4-v1.17 [--entries N]   # add a rung
     evade ladder --render [--json PATH] [--doc docs/ladder.md] [--plot PNG]
 """
 
@@ -24,21 +25,31 @@ from harness.cli.commands.common import (
     count,
     open_store,
     positive,
+    px4_places,
     user_policy_arg,
 )
+from harness.experiments.ladder_versions import PX4_RUNGS
 from harness.report.stats import DEFAULT_MARGIN
 from harness.report.terminal import err, out
+
+DEFAULT_RUNGS = "kinematic,jsbsim,wire,px4,sih"
 
 EXAMPLES = """examples:
   .venv/bin/evade ladder --policy learned --weights W --seed 100 --entries 300 \\
       --rungs kinematic,jsbsim,wire --k 25 --json runs/ladder.json
   .venv/bin/evade ladder --policy my_policy.py:act --entries 20 --rungs jsbsim,wire,px4
   .venv/bin/evade ladder --policy learned --weights W --seed 100 --json runs/ladder.json --resume
+  .venv/bin/evade ladder --resume --json runs/ladder.json --rungs px4-v1.17 --entries 300
   .venv/bin/evade ladder --render --json docs/results/ladder.json --doc docs/ladder.md
 
 Entry i of every rung is the same drawn start. The margin δ is written into the JSON before any
 episode is flown; --resume goes on with a killed ladder (entries flown are not flown again) and
-keeps its declared margin. A rung without a PX4 build gets one line and is marked unavailable."""
+keeps its declared margin; it may add rungs (the record says when and by which command). On a
+resume, --policy, --weights, --seed, --k, --px4-k, --margin, --config, --px4-dir and
+--link-timeout not given are the record's. px4 and sih fly the PX4 build `fly --start-px4`
+picks (v1.16 unless EVADE_PX4_VERSION); px4-v1.16, px4-v1.17, sih-v1.16, sih-v1.17 fly that
+release line's build, and are paired with the other version's rung of their family. A rung
+without a PX4 build gets one line and is marked unavailable."""
 
 
 def register(sub: Subparsers) -> None:
@@ -55,13 +66,14 @@ def register(sub: Subparsers) -> None:
     p.add_argument("--entries", type=positive, default=300, help="entries per rung (default 300)")
     p.add_argument(
         "--rungs",
-        default="kinematic,jsbsim,wire,px4,sih",
-        help="comma-separated rungs, of kinematic, jsbsim, wire, px4, sih (default all)",
+        default=DEFAULT_RUNGS,
+        help=f"comma-separated rungs, of kinematic, jsbsim, wire, {', '.join(PX4_RUNGS)} "
+        f"(default {DEFAULT_RUNGS}; px4-v1.17 and the like: that PX4 release line's build)",
     )
     p.add_argument("--seed", type=count, help="seed of the entries (default: the config's)")
     p.add_argument("--k", type=float, help="K of the wire rung's emulated PX4s (default 25)")
     p.add_argument(
-        "--px4-k", type=float, help="K of the px4 and sih rungs (PX4_SIM_SPEED_FACTOR, default 5)"
+        "--px4-k", type=float, help="K of the PX4 rungs (PX4_SIM_SPEED_FACTOR, default 5)"
     )
     p.add_argument(
         "--margin",
@@ -72,7 +84,12 @@ def register(sub: Subparsers) -> None:
         "--config", help="base YAML config (default configs/emulated.yaml; PX4 rungs take "
         "configs/px4_sitl.yaml's link section)",
     )  # fmt: skip
-    p.add_argument("--px4-dir", metavar="DIR", help="PX4 SITL build (default: as fly's)")
+    p.add_argument(
+        "--px4-dir",
+        metavar="DIR",
+        help="PX4 SITL build of the px4 and sih rungs (default: as fly's); the versioned rungs "
+        "(px4-v1.17, …) ignore it and take their release line's build",
+    )
     p.add_argument(
         "--link-timeout",
         type=float,
@@ -120,6 +137,8 @@ def run(args: argparse.Namespace) -> int:
         return _render(args, path, plot_path)
     if args.doc:
         raise CliError("--doc goes with --render")
+    if args.resume and path.exists():
+        _from_record(args, path)
     if not args.policy:
         raise CliError("--policy is required (or --render to draw an existing record)")
     from harness.config import load_config, with_overrides
@@ -166,10 +185,13 @@ def run(args: argparse.Namespace) -> int:
     def say(line: str) -> None:
         err.print(line, markup=False, highlight=False, soft_wrap=True)
 
-    command = "evade " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    command = "evade " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     try:
         with open_store(args) as store:
-            record = run_ladder(plan, path, store, resume=args.resume, command=command, say=say)
+            record = run_ladder(
+                plan, path, store, resume=args.resume, command=command, say=say,
+                places=px4_places(args),
+            )  # fmt: skip
     except LadderError as exc:
         raise CliError(str(exc)) from None
     except KeyboardInterrupt as exc:
@@ -183,6 +205,27 @@ def run(args: argparse.Namespace) -> int:
     out.print(markdown(record), markup=False, highlight=False, soft_wrap=True)
     say(f"record {path}, plot {plot_path}")
     return 0
+
+
+_FROM_RECORD = ("policy", "weights", "seed", "k", "px4_k", "margin", "config", "px4_dir",
+                "link_timeout")  # fmt: skip
+
+
+def _from_record(args: argparse.Namespace, path: Path) -> None:
+    """``--resume``: each of :data:`_FROM_RECORD` not given on the command line is the
+    record's (its plan; the margin its declared one); an unreadable record is left to
+    :func:`harness.experiments.ladder_record.open_record` to refuse with one line."""
+    import json
+
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+        plan, margin = dict(record["plan"]), record["declared"]["margin"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    plan["margin"] = margin
+    for key in _FROM_RECORD:
+        if getattr(args, key, None) is None and plan.get(key) is not None:
+            setattr(args, key, plan[key])
 
 
 def _render(args: argparse.Namespace, path: Path, plot_path: Path) -> int:

@@ -273,3 +273,28 @@ def test_a_rung_that_cannot_start_px4_is_unavailable(tmp_path, builds, monkeypat
     assert rec["rungs"]["px4-v1.17"]["notes"] == [
         "unavailable: --start-px4: enemy link is not PX4 SITL instance 2"
     ]
+
+
+def test_a_resume_reads_the_version_of_runs_the_record_does_not_name(tmp_path, builds, fake_px4):
+    """A ladder from before the runs were written as they flew, interrupted: its PX4 rung names
+    no run, so the version is read from the run store's run that flew those very endings."""
+    import numpy as np
+
+    path = tmp_path / "l.json"
+    rec = ladder_record.declare(_plan(), "evade ladder …")
+    rec["rungs"]["px4"]["endings"] = ["goal", "out", None, None]
+    ladder_record.save(path, rec)
+    with RunStore(tmp_path / "s.sqlite") as store:
+        run = store.start_run("fly", {}, 7, via="mavlink")
+        store.set_autopilot(run, {"kind": "px4_sitl", "version": "v1.16.0", "simulator": "jsbsim"})
+        z, goal_out = np.zeros(2), np.array([2, 4])  # agent.mdp.ENDING_NAMES
+        store.add_episodes(run, phase="fly", policy="fixed-rule", seed=7, first=0,
+                           ending=goal_out, steps=z, ret=z, mean_q=z, sim_time=z)  # fmt: skip
+        plan = _plan(px4_dir=str(builds["1.17.0"]))
+        with pytest.raises(LadderError, match=r"flown on PX4 v1\.16"):
+            run_ladder(plan, path, store, resume=True, say=lambda s: None)
+        plan = _plan(px4_dir=str(builds["1.16.0"]))
+        rec = run_ladder(plan, path, store, resume=True, say=lambda s: None)
+    assert rec["autopilots"][run]["rung"] == "px4"
+    assert rec["rungs"]["px4"]["endings"] == ["goal", "out", "goal", "goal"]
+    assert "resumed" in rec and len(rec["resumed"]) == 1  # the refused resume left no trace

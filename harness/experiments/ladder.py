@@ -59,12 +59,15 @@ from harness.experiments.ladder_record import (
     save,
 )
 from harness.experiments.ladder_versions import (
+    claimed_runs,
     family,
+    flown_versions,
     is_px4,
     line_of,
     pick_build,
     rung_line,
     rung_version,
+    runs_in_store,
 )
 from harness.runs.store import RunStore
 
@@ -388,9 +391,14 @@ def run_ladder(
 
 def _backfill_autopilots(record: dict[str, Any], store: RunStore) -> None:
     """Fill the record's ``autopilots`` from ``store`` for the rungs' fly runs it lacks (runs
-    flown by a ladder from before the versions were kept); runs not in ``store``: left out."""
+    flown by a ladder from before the versions were kept; a PX4 rung interrupted before its
+    runs were written: :func:`ladder_versions.runs_in_store`); runs not in ``store``: left
+    out."""
     known = record.setdefault("autopilots", {})
     for name, rung in record["rungs"].items():
+        if is_px4(name) and not rung.get("runs") and not flown_versions(record, name):
+            found = runs_in_store(rung["endings"], family(name), store, claimed_runs(record))
+            known.update({run: {"rung": name, **ap} for run, ap in found.items()})
         for run in rung.get("runs", []):
             if run in known:
                 continue

@@ -113,7 +113,8 @@ def save(path: Path, record: dict[str, Any], own: tuple[str, ...] | None = None)
     ``own``: the rungs this process flies. Then the file is read again under a lock
     (``fcntl.flock`` on ``.NAME.lock`` beside it) and only those rungs are replaced; the others
     come from the file (into ``record`` too) — two ladders on disjoint rungs of one record, e.g.
-    the wire and a PX4 rung at once, do not undo each other's episodes."""
+    the wire and a PX4 rung at once, do not undo each other's episodes; the record's
+    ``autopilots``, ``resumed`` and ``grafted`` are the union of the file's and ``record``'s."""
     import fcntl
 
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -126,9 +127,10 @@ def save(path: Path, record: dict[str, Any], own: tuple[str, ...] | None = None)
                     record["rungs"][name] = rung
             record["plan"]["entries"] = max(record["plan"]["entries"], disk["plan"]["entries"])
             record["autopilots"] = {**disk.get("autopilots", {}), **record.get("autopilots", {})}
-            mine = [x for x in record.get("resumed", []) if x not in disk.get("resumed", [])]
-            if disk.get("resumed") or mine:
-                record["resumed"] = [*disk.get("resumed", []), *mine]
+            for key in ("resumed", "grafted"):  # lists of what was done to the record
+                mine = [x for x in record.get(key, []) if x not in disk.get(key, [])]
+                if disk.get(key) or mine:
+                    record[key] = [*disk.get(key, []), *mine]
             record["rungs"] = {r: record["rungs"][r] for r in RUNGS if r in record["rungs"]}
             record["plan"]["rungs"] = list(record["rungs"])
         record["results"] = results(record)

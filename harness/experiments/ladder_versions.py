@@ -20,9 +20,13 @@ its family that flew another version, on the entries both flew.
 from __future__ import annotations
 
 import re
-from typing import Any
+from collections.abc import Collection
+from typing import TYPE_CHECKING, Any
 
 from harness.autopilots.locate import KNOWN_VERSIONS, NOWHERE, Px4Build, Px4Places, require_px4
+
+if TYPE_CHECKING:
+    from harness.runs.store import RunStore
 
 FAMILIES = ("px4", "sih")
 """The real-PX4 rung families: JSBSim HIL and PX4's SIH airplane."""
@@ -68,11 +72,13 @@ def pick_build(rung: str, px4_dir: str | None, places: Px4Places = NOWHERE) -> P
 
 
 def flown_versions(record: dict[str, Any], rung: str) -> list[str]:
-    """The PX4 versions rung ``rung`` flew (AUTOPILOT_VERSION of its runs, e.g. ``v1.16.0``),
-    sorted; empty when none was recorded (a record from before the versions were kept)."""
+    """The PX4 versions rung ``rung`` flew (AUTOPILOT_VERSION of its runs, or of the record's
+    ``autopilots`` that name the rung, e.g. ``v1.16.0``), sorted; empty when none was recorded
+    (a record from before the versions were kept)."""
     r = record["rungs"][rung]
     known = record.get("autopilots", {})
     seen = {known[run].get("version") for run in r.get("runs", []) if run in known}
+    seen |= {a.get("version") for a in known.values() if a.get("rung") == rung}
     seen |= {f["autopilot"].get("version") for f in r.get("facts", []) if "autopilot" in f}
     return sorted(v for v in seen if v)
 
@@ -119,3 +125,34 @@ def version_label(record: dict[str, Any], rung: str) -> str:
     if flown:
         return f"{rung} ({', '.join(flown)})"
     return f"{rung} (v{line})" if line else f"{rung} (version not recorded)"
+
+
+def claimed_runs(record: dict[str, Any]) -> set[str]:
+    """Every fly run the record gives to a rung (its ``runs``, its ``autopilots``)."""
+    runs = {r for rung in record["rungs"].values() for r in rung.get("runs", [])}
+    return runs | set(record.get("autopilots", {}))
+
+
+def runs_in_store(
+    endings: list[str | None], fam: str, store: RunStore, claimed: Collection[str] = ()
+) -> dict[str, Any]:
+    """The fly runs of ``store`` that flew a PX4 rung of family ``fam`` whose endings are
+    ``endings`` (run id → autopilot), for a rung whose record names none (a ladder from before
+    the runs were written as they flew, interrupted): PX4 SITL runs with that simulator, not in
+    ``claimed`` (runs the record gives to other rungs), whose every stored episode k ended as
+    ``endings[k]``, together covering every flown entry; none when they do not."""
+    sim = "sih" if fam == "sih" else "jsbsim"
+    found: dict[str, Any] = {}
+    covered: set[int] = set()
+    for info in store.runs():
+        ap = info.autopilot or {}
+        if info.kind != "fly" or ap.get("kind") != "px4_sitl" or ap.get("simulator") != sim:
+            continue
+        if info.run_id in claimed:
+            continue
+        eps = {int(e["episode"]): e["ending"] for e in store.episodes(info.run_id)}
+        if eps and all(k < len(endings) and endings[k] == v for k, v in eps.items()):
+            found[info.run_id] = ap
+            covered |= set(eps)
+    flown = {k for k, e in enumerate(endings) if e is not None}
+    return found if flown <= covered else {}

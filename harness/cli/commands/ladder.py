@@ -5,6 +5,7 @@
                  [--seed S] [--k K] [--px4-k K] [--margin δ] [--json PATH] [--resume]
     evade ladder --resume --json PATH --rungs px4-v1.17 [--entries N]   # add a rung
     evade ladder --render [--json PATH] [--doc docs/ladder.md] [--plot PNG]
+    evade ladder --graft OTHER.json:RUNG[=AS] --json PATH [--store OTHER.sqlite]
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ EXAMPLES = """examples:
   .venv/bin/evade ladder --policy learned --weights W --seed 100 --json runs/ladder.json --resume
   .venv/bin/evade ladder --resume --json runs/ladder.json --rungs px4-v1.17 --entries 300
   .venv/bin/evade ladder --render --json docs/results/ladder.json --doc docs/ladder.md
+  .venv/bin/evade ladder --graft runs/v117/ladder.json:px4=px4-v1.17 --json runs/ladder.json \
+      --store runs/v117/ladder.sqlite
 
 Entry i of every rung is the same drawn start. The margin δ is written into the JSON before any
 episode is flown; --resume goes on with a killed ladder (entries flown are not flown again) and
@@ -105,6 +108,13 @@ def register(sub: Subparsers) -> None:
         "--render", action="store_true", help="fly nothing: the table and plot of --json"
     )
     p.add_argument("--doc", help="--render: rewrite this Markdown file's ladder block")
+    p.add_argument(
+        "--graft",
+        metavar="OTHER.json:RUNG[=AS]",
+        help="fly nothing: copy rung RUNG of another record of the same plan and declared test "
+        "into --json as rung AS (e.g. px4=px4-v1.17); --store: the other record's run store, "
+        "for the PX4 version its runs flew",
+    )
     add_store(p)
     p.set_defaults(sigterm=True)
 
@@ -135,6 +145,8 @@ def run(args: argparse.Namespace) -> int:
     plot_path = Path(args.plot) if args.plot else path.with_suffix(".png")
     if args.render:
         return _render(args, path, plot_path)
+    if args.graft:
+        return _graft(args, path)
     if args.doc:
         raise CliError("--doc goes with --render")
     if args.resume and path.exists():
@@ -228,6 +240,30 @@ def _from_record(args: argparse.Namespace, path: Path) -> None:
             setattr(args, key, plan[key])
 
 
+def _graft(args: argparse.Namespace, path: Path) -> int:
+    """``--graft``: one rung of another record into ``path`` (harness/experiments/ladder_graft.py),
+    then the table."""
+    from harness.experiments.ladder_graft import graft, parse_graft
+    from harness.experiments.ladder_record import LadderError
+    from harness.experiments.ladder_report import markdown
+
+    if args.resume or args.policy or args.doc:
+        raise CliError("--graft flies nothing: no --policy, --resume or --doc")
+    command = "evade " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    try:
+        source, rung, new = parse_graft(args.graft)
+        if Path(args.store).is_file():
+            with open_store(args) as store:
+                record = graft(path, source, rung, new, command=command, store=store)
+        else:
+            record = graft(path, source, rung, new, command=command)
+    except LadderError as exc:
+        raise CliError(str(exc)) from None
+    out.print(markdown(record), markup=False, highlight=False, soft_wrap=True)
+    err.print(f"{path}: rung {rung} of {source} grafted as {new}", markup=False)
+    return 0
+
+
 def _render(args: argparse.Namespace, path: Path, plot_path: Path) -> int:
     """``--render``: the table (stdout) and the plot of an existing record; ``--doc``'s block."""
     import json
@@ -235,8 +271,8 @@ def _render(args: argparse.Namespace, path: Path, plot_path: Path) -> int:
     from harness.experiments.ladder_record import results
     from harness.experiments.ladder_report import markdown, plot, write_doc
 
-    if args.resume or args.policy:
-        raise CliError("--render flies nothing: no --policy or --resume")
+    if args.resume or args.policy or args.graft:
+        raise CliError("--render flies nothing: no --policy, --resume or --graft")
     try:
         record = json.loads(path.read_text(encoding="utf-8"))
         record["results"] = results(record)

@@ -169,8 +169,11 @@ def px4_fidelity_block(kin: dict[str, Any], jsb: dict[str, Any]) -> str:
 
 
 def page_blocks(results: Path) -> dict[str, str]:
-    """The blocks above that ``results`` (``docs/results``) renders, by marker name."""
-    out: dict[str, str] = {}
+    """The blocks above that ``results`` (``docs/results``) renders, by marker name, and
+    docs/dynamics.md's (:func:`harness.report.dynamics_pages.dynamics_blocks`)."""
+    from harness.report.dynamics_pages import dynamics_blocks
+
+    out: dict[str, str] = dynamics_blocks(results)
     conf = results / "conformance.json"
     if conf.exists():
         out |= conformance_blocks(json.loads(conf.read_text()))

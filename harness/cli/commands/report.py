@@ -197,7 +197,7 @@ def committed_blocks(root: Path) -> dict[str, str]:
             out[name] = router_block(snap)
     from harness.report.px4_pages import page_blocks
 
-    return out | page_blocks(results)  # conformance-*, px4-fidelity
+    return out | page_blocks(results)  # conformance-*, px4-fidelity, dynamics-*
 
 
 def check_docs(root: Path, *, write: bool) -> list[str]:

@@ -1,0 +1,116 @@
+"""The number rule on the PX4, conformance and dynamics pages (issue 27 item 2): their result
+numbers live in generated blocks rendered from committed JSON (harness/report/px4_pages.py,
+harness/report/dynamics_pages.py), the rest is in docs/numbers.yaml's allow-list; the checks
+fail on a number slipped in, an indented code block and a wrapped code span are not prose."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PAGES = ("docs/px4_sitl.md", "docs/dynamics.md", "docs/conformance.md")
+
+
+def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
+    from harness.cli.commands.report import committed_blocks
+    from harness.report import marked_tables
+    from harness.report.numbers import load_allowed
+
+    allowed = load_allowed(ROOT / "docs" / "numbers.yaml")
+    assert set(PAGES) <= set(allowed["files"])
+    blocks = committed_blocks(ROOT)
+    dynamics = ["thrust", "settling", "trajectories", "margin", "compare-tracks", "compare-endings"]
+    pages = {
+        "docs/conformance.md": {"conformance-run", "conformance-table"},
+        "docs/px4_sitl.md": {"px4-fidelity"},
+        "docs/dynamics.md": {"fdm-rate-seeds", *(f"dynamics-{d}" for d in dynamics)},
+    }
+    for page, names in pages.items():
+        marked = marked_tables((ROOT / page).read_text())
+        assert names <= set(marked), page
+        assert all(marked[n] == blocks[n] for n in names), page
+
+
+def test_a_number_slipped_into_one_of_the_pages_fails_the_check(tmp_path):
+    """Each page as committed, plus one unbacked figure in its prose: the check names it (the
+    committed pages themselves pass: tests/test_reproduce.py)."""
+    from harness.report.numbers import load_allowed, stray_numbers
+
+    allowed = load_allowed(ROOT / "docs" / "numbers.yaml")
+    for page in PAGES:
+        dst = tmp_path / page
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(ROOT / page, dst)
+        assert stray_numbers(tmp_path, allowed | {"files": [page]}) == [], page
+        dst.write_text(dst.read_text() + "\nThe achieved speed was 3.3× real time.\n")
+        strays = stray_numbers(tmp_path, allowed | {"files": [page]})
+        assert [s.number for s in strays] == ["3.3"], page
+
+
+def test_indented_code_blocks_and_wrapped_code_spans_are_not_prose(tmp_path):
+    from harness.report.numbers import load_allowed, stray_numbers
+
+    allowed = load_allowed(ROOT / "docs" / "numbers.yaml") | {"files": ["p.md"]}
+    (tmp_path / "p.md").write_text(
+        "1. **Step**:\n\n   ```sh\n   param set FW_THR_TRIM 0.49\n   ```\n\n"
+        "See `simulator_mavlink start -h\n<host> 4560+i` and 0.7 here.\n\n"
+        "`a blank line\n\nends a span` 0.8\n"
+    )
+    found = [(s.line, s.number) for s in stray_numbers(tmp_path, allowed)]
+    assert found == [(8, "0.7"), (12, "0.8")]
+
+
+def test_conformance_counts_are_the_verdicts_counted():
+    from harness.report.px4_pages import conformance_blocks
+
+    def row(key: str, same: str, same17: str, v17: str) -> dict:
+        obs = {"px4-1.16": 1, "px4-1.17": {"a": 2}, "emulator": None, "emulator-1.17": "x|y"}
+        verdicts = {"same": same, "same17": same17, "v17": v17}
+        return {"key": key, "title": key, **obs, **verdicts, "source": "src"}
+
+    rows = [
+        row("a", "yes", "yes", "same"),
+        row("b", "yes — fixed in abc", "yes", "differs — PR"),
+        row("c", "no — intentional: why", "no — intentional (as emulated v1.16)", "same"),
+    ]
+    snap = {
+        "conformance": {
+            "date": "d",
+            "k": 5.0,
+            "autopilots": {},
+            "unexplained": 0,
+            "emulator_version": "emu",
+            "rows": rows,
+        }
+    }
+    blocks = conformance_blocks(snap)
+    assert (
+        "* 3 behaviours. Emulator against PX4 v1.16: 2 the same (1 of them after a fix in the "
+        "emulator), 1 intentional differences. PX4 v1.17 against v1.16: 2 the same, 1 different"
+        in blocks["conformance-run"]
+    )
+    assert (
+        "Emulator as v1.17 against PX4 v1.17: 2 the same, 1 intentional"
+        in (blocks["conformance-run"])
+    )
+    first = blocks["conformance-table"].splitlines()[2]
+    assert first == '| a (`a`) | 1 | {"a": 2} | — | yes | x\\|y | yes | same | src |'
+
+
+def test_the_px4_fidelity_block_follows_its_json(tmp_path):
+    """A changed ending in the committed JSON changes the rendered block."""
+    from harness.report.px4_pages import page_blocks
+
+    res = tmp_path / "results"
+    res.mkdir()
+    for name in ("px4_learned_vs_kinematic.json", "px4_learned_vs_jsbsim.json"):
+        shutil.copy(ROOT / "docs" / "results" / name, res / name)
+    before = page_blocks(res)["px4-fidelity"]
+    assert "**40/40 = 1.000 [0.912, 1.000]**" in before
+    snap = json.loads((res / "px4_learned_vs_kinematic.json").read_text())
+    snap["wire_endings"] = {"goal": 39, "collision": 1}
+    (res / "px4_learned_vs_kinematic.json").write_text(json.dumps(snap))
+    after = page_blocks(res)["px4-fidelity"]
+    assert "**39/40 = 0.975" in after and "| 1 collision | 0 |" in after

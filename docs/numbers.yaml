@@ -11,6 +11,7 @@ files:  # the pages held to this; the rest of docs/ is still to do (issue 27 ite
   - docs/conformance.md
   - docs/px4_sitl.md
   - docs/dynamics.md
+  - docs/link_router.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation
@@ -30,7 +31,7 @@ patterns:  # a number inside a match of one of these is allowed
   '1/6': random draws one of the six actions
   'n − 1': a t-interval's degrees of freedom
   '(?:γ|α_Q|α_w|cone|q_init) = \d+(?:\.\d+)?': an ablation arm's setting (its config value)
-  '≠ 0|excludes 0': the null of a difference
+  '≠ 0|excludes 0|hold 0|across 0': the null of a difference
   '0\.1 s sample': the control period (episode.control_period)
   'first [\d,]+(?: evaluation)?(?: entries)?': the entries of a measurement, its design
   '\d[\d,]*-episode': a window's length (harness/report/analysis.py)

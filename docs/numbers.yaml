@@ -12,6 +12,7 @@ files:  # the pages held to this; the rest of docs/ is still to do (issue 27 ite
   - docs/px4_sitl.md
   - docs/dynamics.md
   - docs/link_router.md
+  - docs/policies.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation
@@ -41,6 +42,7 @@ patterns:  # a number inside a match of one of these is allowed
   '\d+ Hz': a simulation rate, a config value
   'δ = 0\.0\d': a margin declared before the run (configs/protocol.yaml)
   'PR #\d+': a PX4 pull request
+  '\binstances? \d+(?:(?:–| and |, )\d+)*': PX4 SITL instance numbers are names (px4 -i i, ports 14540+i)
   '^\s*\d+\. |\bsteps? \d+\b': a numbered step of a how-to, or a reference to one
   '(?i)\bsysid \d+|\bexit code \d+': a MAVLink system id (PX4's instance i is i+1), a process's exit code
 

@@ -1,7 +1,8 @@
-"""The number rule on the PX4, conformance and dynamics pages (issue 27 item 2): their result
-numbers live in generated blocks rendered from committed JSON (harness/report/px4_pages.py,
-harness/report/dynamics_pages.py), the rest is in docs/numbers.yaml's allow-list; the checks
-fail on a number slipped in, an indented code block and a wrapped code span are not prose."""
+"""The number rule on the PX4, conformance, dynamics, link-router and policy pages (issue 27
+item 2): their result numbers live in generated blocks rendered from committed JSON
+(harness/report/px4_pages.py, harness/report/dynamics_pages.py), the rest is in
+docs/numbers.yaml's allow-list; the checks fail on a number slipped in, an indented code block
+and a wrapped code span are not prose."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ import shutil
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-PAGES = ("docs/px4_sitl.md", "docs/dynamics.md", "docs/conformance.md")
+PAGES = ("docs/px4_sitl.md", "docs/dynamics.md", "docs/conformance.md", "docs/link_router.md",
+         "docs/policies.md")  # fmt: skip
 
 
 def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
@@ -25,6 +27,7 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
     pages = {
         "docs/conformance.md": {"conformance-run", "conformance-table"},
         "docs/px4_sitl.md": {"px4-fidelity"},
+        "docs/policies.md": {"ppo_px4_v116"},
         "docs/dynamics.md": {"fdm-rate-seeds", *(f"dynamics-{d}" for d in dynamics)},
     }
     for page, names in pages.items():

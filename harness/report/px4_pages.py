@@ -7,7 +7,9 @@
   behaviour);
 * ``docs/results/px4_learned_vs_kinematic.json`` and ``px4_learned_vs_jsbsim.json`` (``evade
   fidelity --run RUN --weights W [--dynamics jsbsim]``) → ``px4-fidelity`` (the learned policy
-  through real PX4 against in-process, paired on the same 40 entries).
+  through real PX4 against in-process, paired on the same 40 entries);
+* an ``evade fly --json`` output of :data:`FLY_SNAPSHOTS` → a block named as its file (one run:
+  endings, aborts, decision time against the budget).
 """
 
 from __future__ import annotations
@@ -168,6 +170,35 @@ def px4_fidelity_block(kin: dict[str, Any], jsb: dict[str, Any]) -> str:
     )
 
 
+FLY_SNAPSHOTS = ("ppo_px4_v116",)
+"""``evade fly --json`` outputs committed in docs/results whose block (named as the file) a page
+shows: ``ppo_px4_v116`` in docs/policies.md."""
+
+
+def fly_block(snap: dict[str, Any]) -> str:
+    """One ``evade fly --json`` run as a table row: the autopilot, K asked and achieved
+    (autopilot s / wall s), episodes flown and counted, the endings, aborts, and the policy's
+    wall time per decision (ms: mean / p95 / max) against its budget, and its faults."""
+    ap = snap.get("autopilot", {})
+    sim = {"jsbsim": "JSBSim", "sih": "PX4 SIH"}.get(ap.get("simulator"), "?")
+    ends = {k: v for k, v in sorted(snap["endings"].items()) if k != "abort"}
+    pol = snap.get("policy", {})
+    head = ["autopilot", "K asked / achieved", "flown", "counted", "endings", "aborted",
+            "decision ms: mean / p95 / max", "budget ms", "faults"]  # fmt: skip
+    row = [
+        f"2 × PX4 {ap.get('version', '?')} SITL ({sim} aircraft)",
+        f"{ap.get('speed_factor', 0):g} / {snap['realtime_factor']:.1f}",
+        str(snap["episodes"]),
+        str(snap["counted"]),
+        ", ".join(f"{k} {v}" for k, v in ends.items()),
+        str(snap["endings"].get("abort", 0)),
+        f"{pol['mean_ms']:.1f} / {pol['p95_ms']:.0f} / {pol['max_ms']:.0f}",
+        f"{pol['budget_ms']:.0f}",
+        str(pol.get("faults", 0)),
+    ]
+    return md_table(head, [row])
+
+
 def page_blocks(results: Path) -> dict[str, str]:
     """The blocks above that ``results`` (``docs/results``) renders, by marker name, and
     docs/dynamics.md's (:func:`harness.report.dynamics_pages.dynamics_blocks`)."""
@@ -177,6 +208,9 @@ def page_blocks(results: Path) -> dict[str, str]:
     conf = results / "conformance.json"
     if conf.exists():
         out |= conformance_blocks(json.loads(conf.read_text()))
+    for name in FLY_SNAPSHOTS:
+        if (results / f"{name}.json").exists():
+            out[name] = fly_block(json.loads((results / f"{name}.json").read_text()))
     kin, jsb = results / "px4_learned_vs_kinematic.json", results / "px4_learned_vs_jsbsim.json"
     if kin.exists() and jsb.exists():
         out["px4-fidelity"] = px4_fidelity_block(

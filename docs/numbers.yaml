@@ -13,6 +13,7 @@ files:  # the pages held to this; the rest of docs/ is still to do (issue 27 ite
   - docs/dynamics.md
   - docs/link_router.md
   - docs/policies.md
+  - docs/wire.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation
@@ -24,7 +25,7 @@ patterns:  # a number inside a match of one of these is allowed
   'MAVLink \d': the protocol's version
   '\d+-core|\d+ cores': the machine the measurements ran on
   '(?:95|90) %': an interval's level
-  'K = \d+(?:[–-]\d+)?': the speed factor, a run's setting
+  'K (?:=|≥) \d+(?:[–-]\d+)?|P = \d+|\bpair \d+': the speed factor, the number of vehicle pairs or a pair's index (a run's setting)
   '(?i)\bseeds? \d+(?:[–-]\d+)?(?:(?:,| and) \d+)*': seed numbers are names, not results
   '\b\d+(?:-seed| seeds)\b': how many seeds a run has is its design, not a result
   '\d+ % power': the power a wire check is sized for (harness/experiments/reproduce.py)

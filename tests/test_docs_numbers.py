@@ -1,5 +1,5 @@
-"""The number rule on the PX4, conformance, dynamics, link-router and policy pages (issue 27
-item 2): their result numbers live in generated blocks rendered from committed JSON
+"""The number rule on the PX4, conformance, dynamics, link-router, policy and wire pages (issue
+27 item 2): their result numbers live in generated blocks rendered from committed JSON
 (harness/report/px4_pages.py, harness/report/dynamics_pages.py), the rest is in
 docs/numbers.yaml's allow-list; the checks fail on a number slipped in, an indented code block
 and a wrapped code span are not prose."""
@@ -12,7 +12,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = ("docs/px4_sitl.md", "docs/dynamics.md", "docs/conformance.md", "docs/link_router.md",
-         "docs/policies.md")  # fmt: skip
+         "docs/policies.md", "docs/wire.md")  # fmt: skip
 
 
 def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():

@@ -14,8 +14,9 @@ fly the
 
 Usage::
 
-    nice -n 10 .venv/bin/python -m scripts.compare_dynamics --seeds 0 1 --episodes 300 \\
-        --track-episodes 100 --json /tmp/compare_dynamics.json
+    nice -n 19 .venv/bin/python -m scripts.compare_dynamics --seeds 0 1 --episodes 300 \\
+        --track-episodes 100 --json docs/results/compare_dynamics.json
+    .venv/bin/evade report --all-docs   # docs/dynamics.md's dynamics-compare-* blocks
 """
 
 from __future__ import annotations

@@ -153,7 +153,8 @@ def test_the_drift_check_fails_on_a_changed_number_and_an_unknown_block(tmp_path
 
 
 def test_no_result_number_outside_the_generated_blocks():
-    """README.md and docs/reproduction.md (docs/numbers.yaml's ``files``): every number outside
+    """README.md, docs/reproduction.md and the pages docs/numbers.yaml's ``files`` adds (the PX4,
+    conformance, dynamics, link-router, policy and wire pages): every number outside
     a generated block, a code span or a code block is a constant or config value that
     docs/numbers.yaml names with its reason; and the check fails on a number slipped in."""
     from harness.report.numbers import load_allowed, stray_numbers

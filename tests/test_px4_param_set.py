@@ -1,13 +1,17 @@
 """The emulator carries the emulated PX4 release's whole parameter set (issue 25, item 3).
 
 Fast tier: the committed tables (sim_bridge/px4emu/px4_params/) have PX4 SITL SIH's count,
-names, types and defaults; the store's list order, hash and lists. ``network``: the PARAM_*
-protocol over UDP against the in-process emulator (loopback, ports from 30000 up).
+names, types and defaults, and its values at boot (``v<line>.boot.json``, from
+scripts/px4_boot_params.py, whose ``param`` stub is tested here); the store's list order, hash
+and lists. With a PX4 build: the tables are the build's metadata, the boot values its rcS's
+(``slow``). ``network``: the PARAM_* protocol over UDP against the in-process emulator
+(loopback, ports from 30000 up), a PARAM_SET of the wrong type as PX4 answers it (not at all).
 """
 
 from __future__ import annotations
 
 import asyncio
+import json
 import random
 import struct
 
@@ -15,6 +19,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from harness.autopilots.locate import params_metadata
+from scripts import px4_boot_params as boot_script
 from sim_bridge.px4emu.emulator import EmulatorConfig, run_vehicles, with_ports
 from sim_bridge.px4emu.param_list import ParamLists
 from sim_bridge.px4emu.params import (
@@ -25,8 +30,10 @@ from sim_bridge.px4emu.params import (
     UINT32,
     UNLISTED_INDEX,
     ParamStore,
+    boot_overrides,
     crc32part,
     decode_value,
+    px4_boot,
     px4_params,
     px4_table,
 )
@@ -37,6 +44,10 @@ from tests.px4_helpers import PX4_VERSIONS, px4_build_or_skip
 PX4_COUNT = {"1.16": 973, "1.17": 956}
 """PARAM_VALUE.param_count of PX4 SITL SIH (airframe 10041) per release (issue 25; the
 conformance suite's param_count)."""
+BOOT_CHANGED = {"1.16": 87, "1.17": 94}
+"""Listed parameters whose value after PX4 SITL SIH's boot at K = 5, instance > 0 is not the
+compiled default: scripts/px4_boot_params.py's rcS values (78, 85), the 6 of K and the instance,
+and the modules' 3. As many as in the ULogs of 19 v1.16 and 10 v1.17 SIH boots (2026-12-24)."""
 
 
 @pytest.mark.parametrize("line", sorted(RELEASES))
@@ -53,32 +64,122 @@ def test_the_store_lists_px4s_count_and_names(line: str) -> None:
 
 
 def test_releases_differ_as_pxs_builds_do() -> None:
-    """Parameters whose type or default v1.17 changed, and names it removed or added."""
-    v16, v17 = (ParamStore(px4_params(line)) for line in ("1.16", "1.17"))
+    """Parameters whose type or compiled default v1.17 changed, and names it removed or added."""
+    v16, v17 = ({s.name: s for s in px4_table(RELEASES[ln].params_table)} for ln in RELEASES)
     for name, kind, old, new in (
         ("ASPD_WERR_THR", REAL32, 0.55, 2.0),
         ("COM_FLTT_LOW_ACT", INT32, 3, 0),
         ("EKF2_GPS_CHECK", INT32, 1023, 2047),
         ("MAV_PROTO_VER", INT32, 0, 2),
     ):
-        assert v16.spec(name).type == v17.spec(name).type == kind
-        assert (v16[name], v17[name]) == pytest.approx((old, new))
-    assert v16.spec("RC1_DZ") is not None and v17.spec("RC1_DZ") is None  # PR #25502
-    assert v16.spec("MAN_DEADZONE") is None and v17.spec("MAN_DEADZONE") is not None
-    assert v17.spec("EKF2_GPS_MODE").type == INT32
+        assert v16[name].type == v17[name].type == kind
+        assert (v16[name].default, v17[name].default) == pytest.approx((old, new))
+    assert "RC1_DZ" in v16 and "RC1_DZ" not in v17  # PR #25502
+    assert "MAN_DEADZONE" not in v16 and v17["MAN_DEADZONE"] is not None
+    assert v17["EKF2_GPS_MODE"].type == INT32
+    boot16, boot17 = (ParamStore(px4_params(line)) for line in RELEASES)
+    assert boot16["MAV_PROTO_VER"] == boot17["MAV_PROTO_VER"] == 2  # v1.16: rcS sets it
+    assert (boot16["FW_PR_I"], boot17["FW_PR_I"]) == pytest.approx((0.1, 2.5))  # rc.fw_defaults
+
+
+def _at_boot(line: str, speed_factor: float, instance: int) -> dict[str, float]:
+    """Every listed parameter's value after PX4 SITL's boot, from the committed files alone."""
+    rel = RELEASES[line]
+    boot = px4_boot(rel.boot_table)
+    out = {s.name: s.default for s in px4_table(rel.params_table)}
+    out |= boot.values | boot.set_by_modules | boot_overrides(line, speed_factor, instance)
+    return out
 
 
 @pytest.mark.parametrize("line", sorted(RELEASES))
-def test_evades_values_where_it_sets_them_and_pxs_defaults_elsewhere(line: str) -> None:
-    store = ParamStore(px4_params(line))
+def test_every_parameter_starts_as_px4_sitl_boots_the_sih_airplane(line: str) -> None:
+    """rcS's values (at K and the instance), the modules' ones, compiled defaults elsewhere."""
+    k, instance = 5.0, 4
+    store = ParamStore(px4_params(line), **boot_overrides(line, k, instance))
     pxs = {s.name: s for s in px4_table(RELEASES[line].params_table)}
-    for spec in PX4_SUBSET:
-        assert store[spec.name] == spec.default
-        if spec.name not in EMULATOR_ONLY:
-            assert pxs[spec.name].type == spec.type, spec.name
-    assert pxs["MIS_TAKEOFF_ALT"].default == 2.5 and store["MIS_TAKEOFF_ALT"] == 25.0  # SIH boot
-    assert store["FW_PR_P"] == pytest.approx(pxs["FW_PR_P"].default)
+    want = _at_boot(line, k, instance)
+    for name in store.names():
+        got, kind = store[name], pxs[name].type
+        assert got == (want[name] if kind == INT32 else pytest.approx(want[name])), name
+    assert store["SYS_AUTOSTART"] == 10041 and store["MIS_TAKEOFF_ALT"] == 25.0
+    assert pxs["MIS_TAKEOFF_ALT"].default == 2.5  # compiled: a multicopter's
+    assert (store["MAV_SYS_ID"], store["UXRCE_DDS_KEY"]) == (5, 5)  # instance + 1
+    assert (store["COM_OF_LOSS_T"], store["COM_RC_LOSS_T"]) == (5.0, 5.0)  # K s
+    assert (store["COM_DL_LOSS_T"], store["COM_OBC_LOSS_T"]) == (50, 25.0)  # 10 K, 5 K
+    assert store["SIH_VEHICLE_TYPE"] == 1 and store["CA_SV_CS_COUNT"] == 3  # airframe 10041
+    assert store["CAL_BARO0_ID"] == 6620172  # the sensors module's, from PX4's ULog
+    changed = {n for n in store.names() if store[n] != pytest.approx(pxs[n].default)}
+    assert len(changed) == BOOT_CHANGED[line]
     assert ParamStore(px4_params(line), FW_PR_P=0.2)["FW_PR_P"] == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize("line", sorted(RELEASES))
+def test_evades_parameters_keep_the_boot_values_px4_reports(line: str) -> None:
+    """The values the emulator acts on are PX4 SITL's at K = 1, instance 0 (and typed as PX4)."""
+    pxs = {s.name: s for s in px4_table(RELEASES[line].params_table)}
+    want = _at_boot(line, 1.0, 0)
+    for spec in PX4_SUBSET:
+        if spec.name in EMULATOR_ONLY:
+            continue
+        assert pxs[spec.name].type == spec.type, spec.name
+        assert spec.default == pytest.approx(want[spec.name]), spec.name
+
+
+def test_rcs_k_and_instance_values_as_bc_and_strtol_make_them() -> None:
+    o = boot_overrides("1.16", 2.5, 3)
+    assert o["COM_DL_LOSS_T"] == 25 and o["COM_OBC_LOSS_T"] == 12.5 and o["UXRCE_DDS_KEY"] == 4
+    assert boot_overrides("1.17", 0.25, 0)["COM_DL_LOSS_T"] == 2  # bc "2.50", strtol 2
+    assert boot_overrides("1.17", 100.0, 0)["COM_OF_LOSS_T"] == 60.0  # the emulator's range
+    assert boot_overrides("1.17", 100.0, 0)["COM_RC_LOSS_T"] == 100.0  # PX4 has no bound
+
+
+def test_the_param_stub_keeps_pxs_layers(tmp_path) -> None:
+    """scripts/px4_boot_params.py's ``param``: set, set-default, reset_all, compare as PX4."""
+    state = tmp_path / "p.json"
+    state.write_text(
+        json.dumps(
+            {
+                "types": {"A": "Int32", "B_X": "Float", "C": "Float"},
+                "fw": {"A": 0.0, "B_X": 1.0, "C": 2.0},
+                "rt": {},
+                "user": {},
+            }
+        )
+    )
+
+    def param(*args: str) -> int:
+        return boot_script._stub_param(state, ["--instance", "0", *args])
+
+    def values() -> dict[str, float]:
+        st = json.loads(state.read_text())
+        return {n: st["user"].get(n, st["rt"].get(n, st["fw"][n])) for n in st["types"]}
+
+    assert param("set", "A", "7") == 0 and param("set-default", "A", "3") == 0
+    assert values()["A"] == 7  # a set value stays over a later default
+    assert param("set-default", "B_X", "0.3") == 0 and param("set-default", "C", "2") == 0
+    runtime_defaults = json.loads(state.read_text())["rt"]  # C's 2 is its compiled default
+    assert runtime_defaults == {"A": 3.0, "B_X": pytest.approx(0.3)}
+    assert param("compare", "B_X", "0.3") == 0 and param("compare", "A", "6", "7") == 0
+    assert param("greater", "A", "7") == 1 and param("compare", "-s", "NOPE", "1") == 1
+    assert param("set", "NOPE", "1") == 0 and param("set", "NOPE", "1", "fail") == 1
+    assert param("set", "B_X", "5") == 0 and param("reset_all", "B_*") == 0
+    assert values() == {"A": 3, "B_X": 5.0, "C": 2.0}  # A back to its runtime default
+    assert boot_script.c_strtol("25.0") == 25 and boot_script.c_strtod(".5") == 0.5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("version", PX4_VERSIONS)
+def test_the_boot_values_are_those_the_builds_rcs_sets(version: str, request) -> None:
+    """The build's own rcS, run with stubbed modules at K = 5, instance 4, gives the committed
+    values (scripts/px4_boot_params.py; the modules' values need a running PX4: not checked)."""
+    build = px4_build_or_skip(request, version)
+    meta = boot_script.load_metadata(build.root)
+    got = boot_script.run_rcs(build.root, meta, airframe=10041, instance=4, speed_factor=5.0)
+    want = _at_boot(version, 5.0, 4)
+    modules = px4_boot(RELEASES[version].boot_table).set_by_modules
+    for name, value in want.items():
+        if name not in modules:
+            assert got[name] == pytest.approx(value), name
 
 
 @pytest.mark.parametrize("version", PX4_VERSIONS)
@@ -218,5 +319,55 @@ async def test_list_read_and_unknown_set_over_udp(line: str) -> None:
             assert [m.param_id for m in got] == ["NAV_LOITER_RAD"]
             assert st.rx_out_of_range == out_of_range + 1
             assert v.params.spec("NO_SUCH_PARAM") is None
+    finally:
+        sock.close()
+
+
+def _set(mav, name: str, value: float, ptype: int) -> bytes:
+    return mavlink.MAVLink_param_set_message(1, 1, name.encode(), value, ptype).pack(mav)
+
+
+@pytest.mark.network
+@pytest.mark.parametrize("line", ["1.16", "1.17"])
+async def test_a_param_set_of_the_wrong_type_sets_nothing_and_gets_no_reply(line: str) -> None:
+    """PX4 mavlink_parameters.cpp PARAM_SET: the param_type must be the parameter's own
+    (INT32 for an INT32, REAL32 for a float), else "param types mismatch" and no PARAM_VALUE."""
+    base = free_port_block()
+    cfg = with_ports(EmulatorConfig(vehicles=1, speed_factor=1.0, px4_version=line), base)
+    sock, dest = api_partner(base)
+    mav = mavlink.MAVLink(None, 250, 190)
+    try:
+        async with run_vehicles(cfg) as swarm:
+            v = swarm.vehicles[0]
+            st = v.links["api"].stats
+            before = st.rx_out_of_range
+            loiter, action = v.params["NAV_LOITER_RAD"], v.params["GF_ACTION"]
+            int_bytes = struct.unpack("<f", struct.pack("<i", 120))[0]
+            for msg in (
+                _set(mav, "NAV_LOITER_RAD", int_bytes, INT32),  # a float sent as an INT32
+                _set(mav, "NAV_LOITER_RAD", 120.0, mavlink.MAV_PARAM_TYPE_REAL64),
+                _set(mav, "GF_ACTION", 3.0, REAL32),  # an INT32 sent as a float
+                _set(mav, "GF_ACTION", int_bytes, mavlink.MAV_PARAM_TYPE_UINT32),
+                _set(mav, "SIM_GPS_FIX", 1.0, REAL32),  # the emulator's own, INT32 too
+            ):
+                sock.sendto(msg, dest)
+            sock.sendto(_read(mav, "MIS_TAKEOFF_ALT"), dest)  # handled after them, in order
+            got = await _replies(sock, mav, _has("MIS_TAKEOFF_ALT"))
+            assert [m.param_id for m in got] == ["MIS_TAKEOFF_ALT"]  # no echo of any of them
+            assert st.rx_out_of_range == before + 5
+            assert (v.params["NAV_LOITER_RAD"], v.params["GF_ACTION"]) == (loiter, action)
+            assert v.params["SIM_GPS_FIX"] == 3
+
+            sock.sendto(_set(mav, "NAV_LOITER_RAD", 120.0, REAL32), dest)  # the right types
+            sock.sendto(_set(mav, "GF_ACTION", struct.unpack("<f", struct.pack("<i", 3))[0],
+                             INT32), dest)  # fmt: skip
+            got = await _replies(sock, mav, lambda g: _has("NAV_LOITER_RAD")(g) and _has(
+                "GF_ACTION")(g))  # fmt: skip
+            echo = {m.param_id: m for m in got}
+            assert echo["NAV_LOITER_RAD"].param_type == REAL32
+            assert echo["NAV_LOITER_RAD"].param_value == 120.0
+            assert decode_value(echo["GF_ACTION"].param_value, INT32) == 3
+            assert (v.params["NAV_LOITER_RAD"], v.params["GF_ACTION"]) == (120.0, 3)
+            assert st.rx_out_of_range == before + 5
     finally:
         sock.close()

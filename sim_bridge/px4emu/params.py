@@ -1,16 +1,28 @@
-"""The emulated PX4 release's whole parameter set, with the values evade's emulator boots with.
+"""The emulated PX4 release's whole parameter set, with the values PX4 SITL boots with.
 
 :func:`px4_params` is the set PX4 SITL of a release reports on PARAM_REQUEST_LIST when booted
 as the SIH airplane (973 parameters in v1.16.0, 956 in v1.17.0): names, MAVLink types and
 compiled defaults from the committed table ``px4_params/v<line>.json.gz`` (derived from the
 build's ``etc/extras/parameters.json.xz`` by ``scripts/px4_param_table.py``; the file names its
-source and PX4's BSD-3 licence), in PX4's index order. The parameters the emulator acts on
-(:data:`PX4_SUBSET`, table below) replace PX4's compiled defaults with the SIH airplane's boot
-values (rc.fw_defaults, airframe 10041; measured by the conformance suite) and carry ranges;
-every other parameter has PX4's compiled default, is stored and echoed and does nothing. Three
-emulator parameters are no PX4 v1.16/v1.17 parameters (SIM_GPS_FIX, SIM_BAT_PCT, MAV_SIGN_CFG):
-they are *unlisted*, as a PX4 parameter that no module uses: read and set by name, in no
-PARAM_REQUEST_LIST, not counted in param_count, param_index -1 (65535 on the wire).
+source and PX4's BSD-3 licence), in PX4's index order. The emulator is airframe 10041
+``sihsim_airplane`` (evade's SIH path, ``harness/autopilots/sitl.py``; its JSBSim HIL path is
+1033 ``jsbsim_rascal``, which the emulator is not), and every parameter starts with the value
+that PX4 SITL reports after booting it: the committed ``px4_params/v<line>.boot.json``
+(:func:`px4_boot`), derived by ``scripts/px4_boot_params.py``, which runs the build's own
+``etc/init.d-posix/rcS`` (with the airframe file, rc.fw_defaults, px4-rc.simulator, ...) under
+``/bin/sh`` with PX4's parameter layers and stubbed modules. That is 78 values in v1.16 (calibration
+ids, control allocation, SIH_*, EKF2_REQ_*, SYS_AUTOSTART 10041, ...), 3 that PX4 modules set at
+run time (read from a ULog: CAL_BARO0_ID, CAL_BARO0_PRIO, EKF2_MAG_DECL), and those rcS derives
+from the start (:func:`boot_overrides`: MAV_SYS_ID and UXRCE_DDS_KEY = instance + 1;
+COM_DL_LOSS_T, COM_RC_LOSS_T, COM_OF_LOSS_T, COM_OBC_LOSS_T scaled by K). A PX4 SITL SIH ULog
+has these values in 970 of 973 (the 3 set by modules are taken from it).
+
+The parameters the emulator acts on (:data:`PX4_SUBSET`, table below) carry evade's values
+(the same as those boot values; a test holds them to it) and ranges; every other parameter is
+stored and echoed and does nothing. Three emulator parameters are no PX4 v1.16/v1.17 parameters
+(SIM_GPS_FIX, SIM_BAT_PCT, MAV_SIGN_CFG): they are *unlisted*, as a PX4 parameter that no module
+uses: read and set by name, in no PARAM_REQUEST_LIST, not counted in param_count, param_index -1
+(65535 on the wire).
 
 Names, types, defaults and units of the subset follow PX4's parameter definitions
 (``commander_params.c``, ``fw_pos_control_params.c``, ``navigator_params.c``,
@@ -99,8 +111,10 @@ EMULATOR_ONLY = frozenset({"SIM_GPS_FIX", "SIM_BAT_PCT", "MAV_SIGN_CFG"})
 
 @dataclass(frozen=True)
 class ParamSpec:
-    """One parameter's definition: name (≤ 16 chars), MAV_PARAM_TYPE, default, bounds; listed
-    (in PARAM_REQUEST_LIST and param_count) and volatile (left out of PX4's hash) flags."""
+    """One parameter's definition: name (≤ 16 chars), MAV_PARAM_TYPE, default (the value a
+    store starts with: in :func:`px4_table` PX4's compiled default, in :func:`px4_params` the
+    value at boot), bounds; listed (in PARAM_REQUEST_LIST and param_count) and volatile (left
+    out of PX4's hash) flags."""
 
     name: str
     type: int
@@ -170,26 +184,96 @@ def px4_table(filename: str) -> tuple[ParamSpec, ...]:
     )
 
 
+@dataclass(frozen=True)
+class BootValues:
+    """What PX4 SITL of a release reports after booting the SIH airplane, where it is not the
+    compiled default (one ``px4_params/v<line>.boot.json``, see the module docstring)."""
+
+    values: dict[str, float]
+    """Set by rcS and the scripts it sources, at K = 1 and instance 0 (by name)."""
+    per_speed_factor: dict[str, float]
+    """rcS's K-scaled values: value = coefficient × K (K = ``PX4_SIM_SPEED_FACTOR``)."""
+    per_instance: dict[str, float]
+    """rcS's per-instance values: value = offset + instance (``px4_instance``)."""
+    set_by_modules: dict[str, float]
+    """Set by PX4 modules at run time (the values of the ULog the file names)."""
+
+
+@functools.cache
+def px4_boot(filename: str) -> BootValues:
+    """The committed boot values ``filename`` in :data:`TABLE_DIR` (a release's
+    :attr:`.Px4Release.boot_table`).
+
+    Raises:
+        ValueError: no such file.
+    """
+    path = TABLE_DIR / filename
+    if not path.is_file():
+        raise ValueError(f"no PX4 boot values {path}")
+    data = json.loads(path.read_text())
+
+    def rows(key: str) -> dict[str, float]:
+        return {str(row[0]): float(row[1]) for row in data[key]}
+
+    return BootValues(
+        rows("values"), rows("per_speed_factor"), rows("per_instance"), rows("set_by_modules")
+    )
+
+
+def boot_overrides(line: str | None, speed_factor: float, instance: int) -> dict[str, float]:
+    """The boot values rcS derives from the start of release ``line``'s PX4 SITL instance
+    ``instance`` at K = ``speed_factor`` (``PX4_SIM_SPEED_FACTOR``, which evade always sets):
+    MAV_SYS_ID, UXRCE_DDS_KEY = instance + 1; COM_DL_LOSS_T = 10 K (INT32: ``bc``'s product
+    cut to its integer part, as PX4's ``strtol`` reads it), COM_RC_LOSS_T = K, COM_OF_LOSS_T =
+    K, COM_OBC_LOSS_T = 5 K. A parameter with a range in :data:`PX4_SUBSET` is kept in it
+    (COM_OF_LOSS_T ≤ 60 s)."""
+    from sim_bridge.px4emu.px4_release import release
+
+    rel = release(line)
+    boot = px4_boot(rel.boot_table)
+    specs = {s.name: s for s in px4_table(rel.params_table)}
+    ours = {s.name: s for s in PX4_SUBSET}
+    out: dict[str, float] = {}
+    for name, coef in boot.per_speed_factor.items():
+        value = coef * speed_factor
+        out[name] = float(math.trunc(value)) if specs[name].type == INT32 else value
+    for name, offset in boot.per_instance.items():
+        out[name] = offset + instance
+    for name, value in out.items():
+        if name in ours:
+            out[name] = min(max(value, ours[name].min), ours[name].max)
+    return out
+
+
 @functools.cache
 def px4_params(line: str | None = None) -> tuple[ParamSpec, ...]:
     """What an emulated PX4 of release ``line`` carries (None: the default release): PX4's set
-    (:func:`px4_table`) with :data:`PX4_SUBSET`'s boot values and ranges in place of PX4's
-    compiled defaults, and the :data:`EMULATOR_ONLY` parameters unlisted at the end.
+    (:func:`px4_table`) with its boot values (:func:`px4_boot`; those that depend on K and the
+    instance: :func:`boot_overrides`) in place of the compiled defaults, :data:`PX4_SUBSET`'s
+    values and ranges for the parameters the emulator acts on, and the :data:`EMULATOR_ONLY`
+    parameters unlisted at the end.
 
     Raises:
         ValueError: a release the emulator does not know; a subset parameter PX4 lacks or types
-            differently (a table or subset error).
+            differently (a table or subset error); a boot value for a parameter PX4 lacks.
     """
     from sim_bridge.px4emu.px4_release import release
 
     rel = release(line)
+    boot = px4_boot(rel.boot_table)
+    at_boot = boot.values | boot.set_by_modules
     ours = {s.name: s for s in PX4_SUBSET}
     specs = []
     for spec in px4_table(rel.params_table):
         mine = ours.pop(spec.name, None)
         if mine is not None and mine.type != spec.type:
             raise ValueError(f"{spec.name}: PX4 v{rel.line} types it {spec.type}, not {mine.type}")
-        specs.append(spec if mine is None else replace(mine, volatile=spec.volatile))
+        value = at_boot.pop(spec.name, spec.default)  # a subset parameter keeps evade's value
+        specs.append(
+            replace(spec, default=value) if mine is None else replace(mine, volatile=spec.volatile)
+        )
+    if at_boot:
+        raise ValueError(f"{rel.boot_table}: PX4 v{rel.line} lists no {', '.join(sorted(at_boot))}")
     lacking = sorted(set(ours) - EMULATOR_ONLY)
     if lacking:
         raise ValueError(f"PX4 v{rel.line} reports no {', '.join(lacking)}")

@@ -24,6 +24,12 @@ offboard_loss_no_rc         False: COM_OBL_RC_ACT 0/1/2     True: without RC the
                                                             checkModeFallback (PR #26391)
 params_table                px4_params/v1.16.json.gz: 973   px4_params/v1.17.json.gz: 956
                             parameters                      (29 gone, 12 new: docs/conformance.md)
+boot_table                  px4_params/v1.16.boot.json:     px4_params/v1.17.boot.json: 85;
+                            the SIH airplane's values at    v1.17's rcS and rc.fw_defaults no
+                            boot that are not the compiled  longer set MAV_PROTO_VER and
+                            defaults: 78 from the scripts,  COM_POS_FS_EPH (compiled 2 and 5
+                            3 from modules, 6 from K and    now), rc.fw_defaults sets FW_RR_*,
+                            the instance                    FW_PR_*, FW_YR_* rate gains
 =========================== =============================== ===================================
 
 Not emulated (what a user of the emulator does not get, and why):
@@ -31,11 +37,8 @@ Not emulated (what a user of the emulator does not get, and why):
 * v1.17's TECS needs a reset before a takeoff soon after boot (the ground station dwells in
   MANUAL, ``groundstation/px4_lines.py``); the emulator's takeoff climbs on either row, so the
   dwell costs the station time but changes nothing here.
-* The parameter set is PX4's (names, types, compiled defaults; :mod:`.params`), but only the
-  parameters the emulator acts on do anything, and only those carry the SIH airplane's boot
-  values; the others have PX4's compiled defaults, where PX4 SITL's rcS, rc.fw_defaults and
-  airframe 10041 change about 80 at boot (a v1.16 SIH ULog differs from the emulator's
-  values in 78 of 973: calibration ids, control allocation, SIH_*, EKF2_REQ_*, ...).
+* The parameter set is PX4's (names, types, values at boot; :mod:`.params`), but only the
+  parameters the emulator acts on do anything.
 * NAV_CONTROLLER_OUTPUT, which v1.16 streams and v1.17 no longer does, is not streamed by the
   emulator on either row (no MAVSDK call evade makes reads it).
 """
@@ -63,6 +66,8 @@ class Px4Release:
     params_table: str
     """The release's parameter set: a file in ``sim_bridge/px4emu/px4_params/``
     (:func:`.params.px4_params`)."""
+    boot_table: str
+    """Its values at boot as the SIH airplane: a file beside it (:func:`.params.px4_boot`)."""
 
     @property
     def name(self) -> str:
@@ -78,6 +83,7 @@ RELEASES: dict[str, Px4Release] = {
         mission_state_reported=False,
         offboard_loss_no_rc=False,
         params_table="v1.16.json.gz",
+        boot_table="v1.16.boot.json",
     ),
     "1.17": Px4Release(
         line="1.17",
@@ -86,6 +92,7 @@ RELEASES: dict[str, Px4Release] = {
         mission_state_reported=True,
         offboard_loss_no_rc=True,
         params_table="v1.17.json.gz",
+        boot_table="v1.17.boot.json",
     ),
 }
 """Every release the emulator can be, by line."""

@@ -8,7 +8,8 @@ link; a list streams at PX4's bounded rate, :mod:`.param_list`; PARAM_REQUEST_RE
 counts listed parameters only, by name any); LOG_REQUEST_LIST/DATA/END and LOG_ERASE to the
 link's log handler (``mavlink_log_handler.cpp``, :mod:`.log_handler`); PING answered when
 addressed to all; TIMESYNC requests answered with simulation time.
-Frames for an unknown parameter, a bad index or an out-of-range value are counted on the link
+Frames for an unknown parameter, a PARAM_SET whose param_type is not the parameter's (PX4:
+"param types mismatch", no reply), a bad index or an out-of-range value are counted on the link
 as out of range and otherwise dropped. Setpoints are validated before they reach the vehicle:
 finite, |x|, |y| ≤ :data:`LOCAL_MAX_M` and a height within the commands' altitude range
 (:func:`.commands.alt_ok`); anything else is counted as out of range and is no
@@ -160,8 +161,14 @@ class Receiver:
                 return
             link.send(params.param_value_msg(name))
         elif kind == "PARAM_SET":
+            # PX4 v1.16.0 / v1.17.0 src/modules/mavlink/mavlink_parameters.cpp handle_message
+            # PARAM_SET (v1.16.0 lines 122-136, v1.17.0 lines 123-137): an unknown name is
+            # PX4_ERR "unknown param", and a param_type other than the parameter's own
+            # (MAV_PARAM_TYPE_INT32 for an INT32, MAV_PARAM_TYPE_REAL32 for a float; no other
+            # type and no conversion) is PX4_ERR "param types mismatch param": nothing is set
+            # and nothing is sent (PX4_ERR goes to the console, not out as STATUSTEXT).
             spec = params.spec(name)
-            if spec is None:
+            if spec is None or int(msg.param_type) != spec.type:
                 link.count_out_of_range()
                 return
             if not params.set(name, decode_value(float(msg.param_value), spec.type)):

@@ -62,7 +62,7 @@ from sim_bridge.px4emu.mission import MissionManager
 from sim_bridge.px4emu.mission_control import MissionControl
 from sim_bridge.px4emu.offboard import OffboardMonitor
 from sim_bridge.px4emu.outbox import Outbox
-from sim_bridge.px4emu.params import ParamStore, px4_params
+from sim_bridge.px4emu.params import ParamStore, boot_overrides, px4_params
 from sim_bridge.px4emu.px4_release import release
 from sim_bridge.px4emu.receiver import Receiver
 from sim_bridge.px4emu.recorder import FlightRecorder
@@ -111,15 +111,6 @@ class _OncePerStep:
         return value
 
 
-def rcs_speed_factor_params(speed_factor: float) -> dict[str, float]:
-    """What PX4 v1.16's ``ROMFS/px4fmu_common/init.d-posix/rcS`` sets on every boot when
-    ``PX4_SIM_SPEED_FACTOR`` = K is in the environment: COM_OF_LOSS_T = K × 1.0 s (of the link
-    loss timeouts it rescales, the only one the emulator has). PX4 SITL takes K only from that
-    variable, so a vehicle at K (the one K of its config, wherever it came from) has it; at
-    K = 1 it is PX4's default anyway."""
-    return {"COM_OF_LOSS_T": min(60.0, speed_factor * 1.0)}
-
-
 class EmulatedVehicle:
     """One emulated PX4 fixed-wing (see module docstring). Use :meth:`start` / :meth:`stop`."""
 
@@ -128,9 +119,13 @@ class EmulatedVehicle:
         self.sysid = sysid = cfg.sysid
         self.geo = geo = cfg.origin
         self.release = rel = release(cfg.px4_version)  # what differs per PX4 release
-        self.params = params = ParamStore(  # the release's whole PX4 parameter set
+        self.params = params = ParamStore(  # the release's whole PX4 parameter set, as booted
             px4_params(rel.line),
-            **{"MAV_SYS_ID": sysid, **rcs_speed_factor_params(cfg.speed_factor), **cfg.params},
+            **{
+                **boot_overrides(rel.line, cfg.speed_factor, cfg.instance),  # rcS: K, instance
+                "MAV_SYS_ID": sysid,
+                **cfg.params,
+            },
         )
         self.clock = clock = SimClock(cfg.speed_factor, cfg.dt)
         self.links = self._make_links(cfg, params)

@@ -10,12 +10,13 @@ source and PX4's BSD-3 licence), in PX4's index order. The emulator is airframe 
 that PX4 SITL reports after booting it: the committed ``px4_params/v<line>.boot.json``
 (:func:`px4_boot`), derived by ``scripts/px4_boot_params.py``, which runs the build's own
 ``etc/init.d-posix/rcS`` (with the airframe file, rc.fw_defaults, px4-rc.simulator, ...) under
-``/bin/sh`` with PX4's parameter layers and stubbed modules. That is 78 values in v1.16 (calibration
-ids, control allocation, SIH_*, EKF2_REQ_*, SYS_AUTOSTART 10041, ...), 3 that PX4 modules set at
-run time (read from a ULog: CAL_BARO0_ID, CAL_BARO0_PRIO, EKF2_MAG_DECL), and those rcS derives
-from the start (:func:`boot_overrides`: MAV_SYS_ID and UXRCE_DDS_KEY = instance + 1;
-COM_DL_LOSS_T, COM_RC_LOSS_T, COM_OF_LOSS_T, COM_OBC_LOSS_T scaled by K). A PX4 SITL SIH ULog
-has these values in 970 of 973 (the 3 set by modules are taken from it).
+``/bin/sh`` with PX4's parameter layers and stubbed modules. That is 78 values in v1.16, 85 in
+v1.17 (calibration ids, control allocation, SIH_*, EKF2_REQ_*, SYS_AUTOSTART 10041, ...), 3 that
+PX4 modules set at run time (read from a ULog: CAL_BARO0_ID, CAL_BARO0_PRIO, EKF2_MAG_DECL), and
+6 that rcS derives from the start (:func:`boot_overrides`: MAV_SYS_ID and UXRCE_DDS_KEY =
+instance + 1; COM_DL_LOSS_T, COM_RC_LOSS_T, COM_OF_LOSS_T, COM_OBC_LOSS_T scaled by K). A PX4
+SITL SIH ULog has the derived values in 970 of 973 (v1.17: 953 of 956); the other 3 are the
+modules' ones, taken from it.
 
 The parameters the emulator acts on (:data:`PX4_SUBSET`, table below) carry evade's values
 (the same as those boot values; a test holds them to it) and ranges; every other parameter is

@@ -6,7 +6,9 @@ whose value after boot is not PX4's compiled default, that value, as evade start
 (``harness/autopilots/sitl.py``: a fresh work dir, env ``PX4_SYS_AUTOSTART`` = the airframe,
 ``PX4_SIM_SPEED_FACTOR`` = K, instance ``-i i``). Default airframe 10041 ``sihsim_airplane``,
 the one the emulator is (its SIH path); evade's JSBSim HIL path boots 1033 ``jsbsim_rascal``
-(``--airframe 1033 --sim-model jsbsim_rascal``, not committed: the emulator is not that one).
+(``--airframe 1033 --sim-model jsbsim_rascal --out FILE``, not committed: the emulator is not
+that one; its values are then given for the SIH set's names only, and v1.16's are 90, with 3
+set by modules: CAL_BARO0_ID, CAL_BARO0_PRIO, CAL_BARO1_ID).
 
 How: the build's ``etc/init.d-posix/rcS`` is run by ``/bin/sh`` as PX4 runs it (``px4 -i i``:
 ``sh etc/init.d-posix/rcS i`` in the work dir, the build's ``bin/px4-alias.sh`` on PATH), with
@@ -379,10 +381,10 @@ def expected_at(boot: dict[str, Any], meta: dict[str, tuple[str, float]], name: 
 def compare_ulog(
     boot: dict[str, Any], meta: dict[str, tuple[str, float]], listed: list[str], ulog: Path,
     line: str, airframe: int,
-) -> tuple[list[list[Any]], str, int]:  # fmt: skip
+) -> tuple[list[list[Any]], str, int, int]:  # fmt: skip
     """Rows ``[name, value]`` where the ULog differs from the derivation at its K and instance
-    (set by a module at run time), the ULog named (its release, instance and K), and how many
-    listed parameters agree.
+    (set by a module at run time), the ULog named (its release, instance and K), how many
+    listed parameters agree, and how many the ULog has.
 
     Raises:
         ValueError: the ULog is not of that release and airframe.
@@ -401,8 +403,11 @@ def compare_ulog(
     coefs = dict((n, float(c)) for n, c in boot["per_speed_factor"])
     k = float(got["COM_OF_LOSS_T"]) / coefs["COM_OF_LOSS_T"] if "COM_OF_LOSS_T" in coefs else 1.0
     git = str(log.msg_info_dict.get("ver_sw", ""))[:10]
-    rows, same = [], 0
+    rows, same, compared = [], 0, 0
     for name in listed:
+        if name not in got:  # another airframe lists another set (1033: 949 in v1.16)
+            continue
+        compared += 1
         have = float(got[name]) if meta[name][0] == "Int32" else f32(float(got[name]))
         if have == expected_at(boot, meta, name, k, instance):
             same += 1
@@ -411,7 +416,7 @@ def compare_ulog(
     source = (
         f"{ulog.name}: PX4 v{line}.0 ({git}), airframe {airframe}, instance {instance}, K {k:g}"
     )
-    return rows, source, same
+    return rows, source, same, compared
 
 
 def encode(boot: dict[str, Any]) -> str:
@@ -450,12 +455,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         boot, meta, listed = derive(args.px4_dir, args.line, args.airframe, args.sim_model)
         if args.ulog:
-            rows, source, same = compare_ulog(
+            rows, source, same, compared = compare_ulog(
                 boot, meta, listed, args.ulog, args.line, args.airframe
             )
             boot["set_by_modules"], boot["modules_source"] = rows, source
             print(
-                f"{source}: {same} of {len(listed)} as derived; {len(rows)} set by modules: "
+                f"{source}: {same} of {compared} as derived (of {len(listed)} listed); "
+                f"{len(rows)} set by modules: "
                 f"{', '.join(r[0] for r in rows)}"
             )
         elif out.is_file():

@@ -3,7 +3,9 @@
 Writes ``sim_bridge/px4emu/px4_params/v<line>.json.gz``: for every parameter that the PX4 build
 reports on PARAM_REQUEST_LIST when booted as the SIH airplane (airframe 10041), its name, MAVLink
 type (6 INT32, 9 REAL32), compiled default and volatile flag, in PX4's index order (sorted by
-name, ``src/lib/parameters/px_generate_params.py``). Data only, no PX4 code.
+name, ``src/lib/parameters/px_generate_params.py``). Data only, no PX4 code. The values PX4
+SITL reports after booting (not the compiled defaults) come from ``scripts/px4_boot_params.py``,
+written beside the table as ``v<line>.boot.json``.
 
 Sources (both from the same build):
 

@@ -81,19 +81,12 @@ def _version_table(record: dict[str, Any], names: list[str]) -> list[str]:
     return lines
 
 
-def markdown(record: dict[str, Any]) -> str:
-    """The ladder's tables (endings per rung; paired differences to the reference; with PX4
-    version rungs, each against the other version's rung of its family) and the declared test,
-    as Markdown."""
+def rung_tables(record: dict[str, Any]) -> list[str]:
+    """The endings per rung, the paired differences to the reference and (with PX4 version
+    rungs) the version-against-version table, as Markdown lines."""
     res, rungs = record["results"], record["rungs"]
-    plan, dec = record["plan"], record["declared"]
     names = [r for r in RUNGS if r in res]
     lines = [
-        f"Policy `{plan['policy']}`, seed {plan['seed']}, up to {plan['entries']} entries per "
-        f"rung (entry i of every rung is the same drawn start). Declared before any episode "
-        f"({dec['declared_at']}): TOST margin δ = {dec['margin']:g}, α = {dec['alpha']:g}, "
-        f"reference {REFERENCE}.",
-        "",
         "| rung | flown | " + " | ".join(ROWS) + " | goal fraction (counted) [95 %] | status |",
         "|---|---|" + "---|" * len(ROWS) + "---|---|",
     ]
@@ -116,7 +109,33 @@ def markdown(record: dict[str, Any]) -> str:
         vs = res[r].get("vs_reference")
         if vs:
             lines += _paired_rows(r, vs)
-    lines += _version_table(record, names)
+    return lines + _version_table(record, names)
+
+
+def declared_line(record: dict[str, Any]) -> str:
+    """One sentence: the policy, the seed, the entries and the test declared before the run."""
+    plan, dec = record["plan"], record["declared"]
+    return (
+        f"Policy `{plan['policy']}`, seed {plan['seed']}, up to {plan['entries']} entries per "
+        f"rung (entry i of every rung is the same drawn start). Declared before any episode "
+        f"({dec['declared_at']}): TOST margin δ = {dec['margin']:g}, α = {dec['alpha']:g}, "
+        f"reference {REFERENCE}."
+    )
+
+
+def summary_block(record: dict[str, Any]) -> str:
+    """README's ``ladder-summary`` block: the declared test and the tables, without the notes
+    (docs/ladder.md's block has them)."""
+    return "\n".join([declared_line(record), "", *rung_tables(record)]) + "\n"
+
+
+def markdown(record: dict[str, Any]) -> str:
+    """The ladder's tables (endings per rung; paired differences to the reference; with PX4
+    version rungs, each against the other version's rung of its family), the declared test
+    and the notes of the run, as Markdown."""
+    res, rungs = record["results"], record["rungs"]
+    names = [r for r in RUNGS if r in res]
+    lines = [declared_line(record), "", *rung_tables(record)]
     notes = [f"* {r}: {n}" for r in names for n in rungs[r].get("notes", [])]
     notes += [
         f"* {r}: entry {k} aborted: {why[:200]}"

@@ -142,6 +142,7 @@ def committed_blocks(root: Path) -> dict[str, str]:
       scenarios-paired (:func:`harness.experiments.scenarios.scenario_tables`);
     * a router comparison (``"abort_rate"`` and ``"router_cpu"``, ``python -m
       benchmarks.bench_router --json``): NAME, its table;
+    * a ladder record (``evade ladder --json``): NAME-summary, its tables without the notes;
     * ``conformance.json``, ``px4_learned_vs_*.json``: the conformance-* and px4-fidelity
       blocks of docs/conformance.md and docs/px4_sitl.md (:mod:`harness.report.px4_pages`);
     * ``transcribed.json``: measurements whose runs are not on this machine, one block each
@@ -195,6 +196,10 @@ def committed_blocks(root: Path) -> dict[str, str]:
             out[name] = fidelity_block(snap)
         elif "abort_rate" in snap and "router_cpu" in snap:  # benchmarks.bench_router --json
             out[name] = router_block(snap)
+        elif isinstance(snap, dict) and snap.get("format") == "evade-ladder/1":  # `evade ladder --json` (docs/ladder.md)
+            from harness.experiments.ladder_report import summary_block
+
+            out[f"{name}-summary"] = summary_block(snap)
     from harness.report.px4_pages import page_blocks
 
     return out | page_blocks(results)  # conformance-*, px4-fidelity, dynamics-*

@@ -126,7 +126,7 @@ def declared_line(record: dict[str, Any]) -> str:
 def summary_block(record: dict[str, Any]) -> str:
     """README's ``ladder-summary`` block: the declared test and the tables, without the notes
     (docs/ladder.md's block has them)."""
-    return "\n".join([declared_line(record), "", *rung_tables(record)]) + "\n"
+    return "\n".join([declared_line(record), "", *rung_tables(record)])
 
 
 def markdown(record: dict[str, Any]) -> str:

@@ -196,7 +196,8 @@ def committed_blocks(root: Path) -> dict[str, str]:
             out[name] = fidelity_block(snap)
         elif "abort_rate" in snap and "router_cpu" in snap:  # benchmarks.bench_router --json
             out[name] = router_block(snap)
-        elif isinstance(snap, dict) and snap.get("format") == "evade-ladder/1":  # `evade ladder --json` (docs/ladder.md)
+        elif isinstance(snap, dict) and snap.get("format") == "evade-ladder/1":
+            # `evade ladder --json` (docs/ladder.md)
             from harness.experiments.ladder_report import summary_block
 
             out[f"{name}-summary"] = summary_block(snap)

@@ -159,7 +159,7 @@ class Px4Sitl:
     """PX4 SITL instances (and the simulator) as a context manager.
 
     ``with Px4Sitl(cfg) as sitl: sitl.instances[0].api_url`` — started and ready on entry, stopped
-    on exit; :meth:`ulogs` lists the flight logs copied into ``run_dir/ulog/<i>/`` after stop.
+    on exit; :meth:`ulogs` lists the flight logs moved into ``run_dir/ulog/<i>/`` after stop.
     Raises Px4SitlError (Px4ParamError for parameters) with each failed attempt's reason.
     """
 
@@ -233,7 +233,7 @@ class Px4Sitl:
         REGISTRY.discard(self)
 
     def ulogs(self) -> list[Path]:
-        """ULog files copied into ``run_dir/ulog/<i>/`` by :meth:`stop` (sorted)."""
+        """ULog files moved into ``run_dir/ulog/<i>/`` by :meth:`stop` (sorted)."""
         return list(self._ulogs)
 
     def pids(self) -> list[int]:
@@ -492,6 +492,9 @@ class Px4Sitl:
                 dst = dst_root / src.relative_to(src_root)
                 dst.parent.mkdir(parents=True, exist_ok=True)
                 with contextlib.suppress(OSError):
-                    shutil.copy2(src, dst)
+                    try:  # moved, not copied: a long run's ULog is gigabytes (PX4 has stopped)
+                        os.replace(src, dst)
+                    except OSError:  # another file system
+                        shutil.copy2(src, dst)
                     out.append(dst)
         self._ulogs = sorted(out)

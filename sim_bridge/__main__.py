@@ -419,6 +419,10 @@ def _main_px4(argv: list[str] | None) -> int:
     except SimLinkError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:  # an instance failed during the run (logged with its traceback)
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"error: an instance failed during the run ({first}); see the log", file=sys.stderr)
+        return 1
     return 0
 
 

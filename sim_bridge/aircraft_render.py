@@ -29,8 +29,10 @@ from __future__ import annotations
 import atexit
 import copy
 import hashlib
+import os
 import shutil
 import tempfile
+import threading
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from pathlib import Path
@@ -54,10 +56,15 @@ Python controller skips it), so the rendered model drops it and its terms in the
 
 _cache: dict[tuple, Path] = {}
 _tmp: list[Path] = []
+_lock = threading.Lock()
 
 
 def rendered_root(aircraft: str, params: Mapping[str, float], fdm_rate_hz: float) -> Path:
     """A JSBSim root folder with ``aircraft/<aircraft>/`` rendered for ``params`` at the rate.
+
+    Thread-safe: the HIL simulator's instances (one thread each) start their models at once,
+    and one must never read the file while another writes it (seen: "XML parse error: no
+    element found"); the file is written under a lock and renamed into place.
 
     Args:
         aircraft: the model's folder name under ``sim_bridge/aircraft``.
@@ -68,6 +75,11 @@ def rendered_root(aircraft: str, params: Mapping[str, float], fdm_rate_hz: float
     Raises:
         KeyError: a parameter the system declares is missing from ``params``.
     """
+    with _lock:
+        return _rendered_root(aircraft, params, fdm_rate_hz)
+
+
+def _rendered_root(aircraft: str, params: Mapping[str, float], fdm_rate_hz: float) -> Path:
     dt = 1.0 / fdm_rate_hz
     key = (aircraft, tuple(sorted(params.items())), dt, _source_digest(aircraft))
     root = _cache.get(key)
@@ -90,7 +102,9 @@ def rendered_root(aircraft: str, params: Mapping[str, float], fdm_rate_hz: float
     _strip(main)
     out = root / "aircraft" / aircraft / f"{aircraft}.xml"
     out.parent.mkdir(parents=True, exist_ok=True)
-    ET.ElementTree(main).write(out, encoding="utf-8", xml_declaration=True)
+    part = out.with_name(out.name + ".part")
+    ET.ElementTree(main).write(part, encoding="utf-8", xml_declaration=True)
+    os.replace(part, out)  # whole or absent, never half-written
     _cache[key] = root
     return root
 

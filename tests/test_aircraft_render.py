@@ -83,3 +83,39 @@ def test_rendering_is_cached_per_parameter_set_and_rate() -> None:
     assert rendered_root(AIRCRAFT, p, 50.0) != rendered_root(AIRCRAFT, q, 50.0)
     with pytest.raises(KeyError):
         rendered_root(AIRCRAFT, {k: v for k, v in p.items() if k != "FW_R_TC"}, 50.0)
+
+
+def test_threads_rendering_at_once_write_the_model_once_and_whole(monkeypatch) -> None:
+    """The HIL simulator's instance threads start their models at once: one renders, the
+    others wait and get the same folder (not a file half-written by another thread)."""
+    import threading
+    import xml.etree.ElementTree as ET
+
+    from sim_bridge import aircraft_render
+
+    monkeypatch.setattr(aircraft_render, "_cache", {})
+    writes: list[str] = []
+    real_write = ET.ElementTree.write
+
+    def counted(self, *args, **kwargs):
+        writes.append(str(args[0]))
+        return real_write(self, *args, **kwargs)
+
+    monkeypatch.setattr(ET.ElementTree, "write", counted)
+    params = asdict(FwAttitudeParams()) | {"FW_R_TC": 0.41}  # a key no other test renders
+    start = threading.Barrier(6)
+    roots: list[object] = []
+
+    def render() -> None:
+        start.wait(30.0)
+        roots.append(rendered_root(AIRCRAFT, params, 50.0))
+
+    threads = [threading.Thread(target=render) for _ in range(6)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(60.0)
+    assert len(roots) == 6 and len(set(roots)) == 1
+    assert len(writes) == 1
+    model = roots[0] / "aircraft" / AIRCRAFT / f"{AIRCRAFT}.xml"  # type: ignore[operator]
+    assert ET.parse(model).getroot().tag == "fdm_config"

@@ -58,7 +58,9 @@ def test_a_childs_cpu_between_two_marks_is_its_own():
             autopilot_s = 10.0
 
         w.on_episode(Result())
-        assert w.procs is not None and w.procs.names[child.pid] == EMULATOR
+        assert w.procs is not None
+        name = w.procs.names[child.pid]  # "emulator", or "emulator N" beside another test's
+        assert name.startswith(EMULATOR)
         child.stdin.write("go\n")
         child.stdin.flush()
         assert child.stdout.readline().strip() == "done"  # bounded: it ends its loop
@@ -66,7 +68,7 @@ def test_a_childs_cpu_between_two_marks_is_its_own():
         w.on_episode(Result())
         per_ap = w.per_autopilot_s()
         assert per_ap is not None and w.autopilot_s() == 2.0
-        assert per_ap[EMULATOR] * 2.0 >= 0.19  # 0.2 CPU s, one tick of rounding
+        assert per_ap[name] * 2.0 >= 0.19  # 0.2 CPU s, one tick of rounding
         assert GROUND_STATION in per_ap
     finally:
         child.kill()

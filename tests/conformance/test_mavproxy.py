@@ -118,9 +118,11 @@ def test_mavproxy_reads_mode_and_params_of_each_vehicle(emulator_only, tmp_path)
             mode, radius = expected[sysid]
             con.send(f"vehicle {sysid}")
             assert con.expect(rf"Mode {mode}\b", 10.0), f"no mode of {sysid}:\n{con.transcript()}"
-            m = con.ask("param show MAV_SYS_ID", r"MAV_SYS_ID\s+(\d+)")
+            # `param show` answers once MAVProxy has fetched the vehicle's whole list (PX4's
+            # 973 / 956 parameters): up to 60 s on a loaded machine
+            m = con.ask("param show MAV_SYS_ID", r"MAV_SYS_ID\s+(\d+)", attempts=60)
             assert m is not None and int(m.group(1)) == sysid, con.transcript()
-            m = con.ask("param show NAV_LOITER_RAD", r"NAV_LOITER_RAD\s+([-\d.]+)")
+            m = con.ask("param show NAV_LOITER_RAD", r"NAV_LOITER_RAD\s+([-\d.]+)", attempts=60)
             assert m is not None and float(m.group(1)) == pytest.approx(radius), con.transcript()
     finally:
         if mp is not None:  # MAVProxy ignores "exit" and SIGTERM for seconds: kill it

@@ -281,6 +281,47 @@ def test_launcher_ground_contact_back_on_the_rail(server, instance_of):
         px4.close()
 
 
+def test_launcher_ground_contact_armed_is_not_relaunched(server, instance_of):
+    """Flown into the ground while PX4 stays armed (offboard or a mission at throttle): the
+    wreck lies at rest where it hit and the catapult does not fire again however long PX4
+    commands throttle; once PX4 disarms it is back on the launcher at home, and arming with
+    throttle launches it again. The old code put it back on the rail at once and, PX4 still
+    armed at throttle, fired the catapult: a jump home the ground station flagged, then the
+    next crash (three in 7 s on the PX4 ladder rung)."""
+    cfg = server(speed_factor=0.0, prearm="launcher")
+    inst = instance_of[0]
+    px4 = FakePx4(cfg.base_port)
+    hx, hy = inst.home
+    try:
+        for _ in range(250 * 60):  # armed at 0.8 throttle, zero surfaces: into the ground
+            assert px4.next_sensor() is not None
+            px4.actuate(_throttle_controls(0.8), armed=True)
+            if inst.stats.ground_contacts:
+                break
+        assert inst.stats.launches == 1 and inst.stats.ground_contacts == 1
+        s = inst.vehicle.state()
+        assert math.hypot(s.x - hx, s.y - hy) > 2 * cfg.launcher.stroke_m  # where it hit
+        for _ in range(250 * 5):  # 5 s more, armed at throttle: stays a wreck at rest
+            msg = px4.next_sensor()
+            px4.actuate(_throttle_controls(0.8), armed=True)
+        assert inst.stats.launches == 1 and inst.stats.ground_contacts == 1
+        assert max(abs(msg.xgyro), abs(msg.ygyro), abs(msg.zgyro)) < 0.01
+        assert math.hypot(inst.vehicle.state().x - s.x, inst.vehicle.state().y - s.y) < 1.0
+        for _ in range(10):  # PX4 disarms: the crew carries it back to the launcher
+            px4.next_sensor()
+            px4.actuate(armed=False)
+        r = inst.vehicle.state()
+        assert math.hypot(r.x - hx, r.y - hy) < 1.0 and inst.stats.launches == 1
+        for _ in range(250):  # armed again, Takeoff's throttle: a new launch
+            px4.next_sensor()
+            px4.actuate(_throttle_controls(0.8), armed=True)
+            if inst.stats.launches == 2:
+                break
+        assert inst.stats.launches == 2
+    finally:
+        px4.close()
+
+
 def test_fields_updated_bits_and_rates(server):
     cfg = server(speed_factor=0.0)
     px4 = FakePx4(cfg.base_port)

@@ -138,6 +138,7 @@ class Px4SimInstance:
         self._armed_last = False
         self.phase = LaunchPhase.FLYING
         self._rail: RailState | None = None
+        self._wrecked = False
 
     # -- session ------------------------------------------------------------------------------
     @property
@@ -174,6 +175,7 @@ class Px4SimInstance:
     def _reset(self) -> None:
         c = self.cfg
         x, y = self.home
+        self._wrecked = False
         if c.prearm == "launcher":
             self._to_rail()
             return
@@ -189,19 +191,22 @@ class Px4SimInstance:
         self._hold.reset()
         self._hold_target = (c.start_speed, c.start_heading, c.start_height)
 
-    def _to_rail(self) -> None:
-        """At rest on the catapult rail at home (the model reset there at the release speed)."""
-        c, (x, y) = self.cfg, self.home
+    def _to_rail(self, at: tuple[float, float, float] | None = None) -> None:
+        """At rest on the catapult rail at home (the model reset there at the release speed);
+        ``at`` = (x m North, y m East, heading deg): at rest there instead (a wreck where it hit
+        the ground, :meth:`_check_ground`)."""
+        c = self.cfg
+        x, y, heading = at if at is not None else (*self.home, c.start_heading)
         lc = c.launcher
         self.vehicle.reset(
             x=x,
             y=y,
             height=lc.height_m,
             speed=lc.speed_mps,
-            heading=c.start_heading,
+            heading=heading,
             rng=self._rng_model,
         )
-        self._rail = RailState(self.vehicle, lc, c.start_heading)
+        self._rail = RailState(self.vehicle, lc, heading)
         self.phase = LaunchPhase.REST
 
     def _release(self) -> None:
@@ -393,7 +398,11 @@ class Px4SimInstance:
         try:
             if self.phase is LaunchPhase.REST:
                 throttle = self.command().throttle
-                if self.stats.armed and throttle >= self.cfg.launcher.trigger_throttle:
+                if (
+                    self.stats.armed
+                    and not self._wrecked
+                    and throttle >= self.cfg.launcher.trigger_throttle
+                ):
                     self.phase = LaunchPhase.STROKE
                     log.info(
                         "instance %d: catapult fired (PX4 armed, throttle %.2f), t = %.3f s",
@@ -425,21 +434,34 @@ class Px4SimInstance:
         self.stats.steps = self.step_index
 
     def _check_ground(self) -> None:
-        """Below the ground (the origin's altitude): ground contact, back on the rail at rest."""
+        """Below the ground (the origin's altitude): a ground contact. The aircraft lies at rest
+        where it hit, and the catapult stays locked until PX4 disarms (then the crew carries it
+        back to the launcher, :meth:`_track_arming`): an aircraft PX4 still flies armed, in
+        offboard or a mission, is never launched again behind its back — a launch would put it
+        back at home at the release speed, a position jump the ground station sees as
+        impossible, and PX4 would fly it into the ground again (seen on the PX4 ladder rung:
+        three contacts in 7 s of an armed, offboard PX4)."""
         s = self.vehicle.state()
         if s.height < 0.0:
             self.stats.ground_contacts += 1
+            armed = self.stats.armed
             log.warning(
-                "instance %d: ground contact at (%.0f, %.0f) m, %.1f m/s, t = %.3f s "
-                "(PX4 %s) — back on the launcher, at rest",
+                "instance %d: ground contact at (%.0f, %.0f) m, %.1f m/s, t = %.3f s (PX4 %s) — %s",
                 self.index,
                 s.x,
                 s.y,
                 s.speed,
                 self.time_usec / 1e6,
-                "armed" if self.stats.armed else "disarmed",
+                "armed" if armed else "disarmed",
+                "at rest where it hit; the launcher waits for PX4 to disarm"
+                if armed
+                else "back on the launcher, at rest",
             )
-            self._to_rail()
+            if armed:
+                self._wrecked = True
+                self._to_rail(at=(s.x, s.y, s.heading))
+            else:
+                self._to_rail()
 
     def _track_arming(self) -> None:
         armed = self.stats.armed
@@ -448,6 +470,13 @@ class Px4SimInstance:
             s = self.vehicle.state()
             self._hold.reset()
             self._hold_target = (max(s.speed, 12.0), s.heading, s.height)
+        if self._armed_last and not armed and self._wrecked:
+            self._wrecked = False
+            self._to_rail()
+            log.info(
+                "instance %d: PX4 disarmed after a ground contact: back on the launcher, at rest",
+                self.index,
+            )
         if armed != self._armed_last:
             log.info(
                 "instance %d: PX4 %s at t = %.3f s",

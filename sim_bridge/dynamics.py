@@ -414,6 +414,12 @@ class JSBSimVehicle:
         """Any JSBSim property of the running episode (for diagnostics and tests)."""
         return float(self._require()[name])
 
+    @property
+    def fdm(self):
+        """The running episode's JSBSim ``FGFDMExec`` (a new one after every :meth:`reset`):
+        its property nodes read without :meth:`property`'s name lookup (the HIL simulator)."""
+        return self._require()
+
     # -- internals --------------------------------------------------------------------------
     def _require(self):
         if self._fdm is None:

@@ -410,15 +410,15 @@ class JSBSimVehicle:
         """Attitude, body rates, air/ground speed, lat/lon/alt and more (see :class:`FullState`)."""
         return read_full_state(self._require(), self.state())
 
-    def property(self, name: str) -> float:
-        """Any JSBSim property of the running episode (for diagnostics and tests)."""
-        return float(self._require()[name])
-
-    @property
+    @property  # before def property below, which shadows the builtin in this class body
     def fdm(self):
         """The running episode's JSBSim ``FGFDMExec`` (a new one after every :meth:`reset`):
         its property nodes read without :meth:`property`'s name lookup (the HIL simulator)."""
         return self._require()
+
+    def property(self, name: str) -> float:
+        """Any JSBSim property of the running episode (for diagnostics and tests)."""
+        return float(self._require()[name])
 
     # -- internals --------------------------------------------------------------------------
     def _require(self):

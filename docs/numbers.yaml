@@ -14,6 +14,7 @@ files:  # the pages held to this; the rest of docs/ is still to do (issue 27 ite
   - docs/link_router.md
   - docs/policies.md
   - docs/wire.md
+  - docs/faults.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation

@@ -12,7 +12,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = ("docs/px4_sitl.md", "docs/dynamics.md", "docs/conformance.md", "docs/link_router.md",
-         "docs/policies.md", "docs/wire.md")  # fmt: skip
+         "docs/policies.md", "docs/wire.md", "docs/faults.md")  # fmt: skip
 
 
 def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
@@ -29,6 +29,14 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
         "docs/px4_sitl.md": {"px4-fidelity"},
         "docs/policies.md": {"ppo_px4_v116"},
         "docs/dynamics.md": {"fdm-rate-seeds", *(f"dynamics-{d}" for d in dynamics)},
+        "docs/faults.md": {
+            "faults-summary",
+            "faults-table",
+            "faults-total",
+            "faults-run",
+            "faults-radio",
+            "faults-radio-queue",
+        },
     }
     for page, names in pages.items():
         marked = marked_tables((ROOT / page).read_text())
@@ -117,3 +125,25 @@ def test_the_px4_fidelity_block_follows_its_json(tmp_path):
     (res / "px4_learned_vs_kinematic.json").write_text(json.dumps(snap))
     after = page_blocks(res)["px4-fidelity"]
     assert "**39/40 = 0.975" in after and "| 1 collision | 0 |" in after
+
+
+def test_the_fault_blocks_follow_their_json_and_bound_the_wrong_counts(tmp_path):
+    """One wrongly counted episode more in faults.json changes the table, the totals and the
+    Clopper–Pearson bound (k = 0: 1 − 0.05^(1/n))."""
+    from harness.report.fault_pages import faults_page_blocks, upper_bound
+
+    assert abs(upper_bound(0, 56) - (1 - 0.05 ** (1 / 56))) < 1e-12
+    assert upper_bound(3, 3) == 1.0 and upper_bound(0, 0) == 1.0
+    res = tmp_path / "results"
+    res.mkdir()
+    shutil.copy(ROOT / "docs" / "results" / "faults.json", res / "faults.json")
+    before = faults_page_blocks(res)
+    assert "**0 wrongly counted**" in before["faults-total"]
+    snap = json.loads((res / "faults.json").read_text())
+    snap["rows"][0]["wrongly_counted"] = 1
+    (res / "faults.json").write_text(json.dumps(snap))
+    after = faults_page_blocks(res)
+    counted = sum(r["counted"] for r in snap["rows"])
+    bound = f"{100 * upper_bound(1, counted):.1f} %"
+    assert "**1 wrongly counted**" in after["faults-total"] and bound in after["faults-total"]
+    assert after["faults-table"] != before["faults-table"] and "faults-radio" not in after

@@ -201,10 +201,12 @@ def fly_block(snap: dict[str, Any]) -> str:
 
 def page_blocks(results: Path) -> dict[str, str]:
     """The blocks above that ``results`` (``docs/results``) renders, by marker name, and
-    docs/dynamics.md's (:func:`harness.report.dynamics_pages.dynamics_blocks`)."""
+    docs/dynamics.md's (:func:`harness.report.dynamics_pages.dynamics_blocks`) and
+    docs/faults.md's (:func:`harness.report.fault_pages.faults_page_blocks`)."""
     from harness.report.dynamics_pages import dynamics_blocks
+    from harness.report.fault_pages import faults_page_blocks
 
-    out: dict[str, str] = dynamics_blocks(results)
+    out: dict[str, str] = dynamics_blocks(results) | faults_page_blocks(results)
     conf = results / "conformance.json"
     if conf.exists():
         out |= conformance_blocks(json.loads(conf.read_text()))

@@ -123,3 +123,24 @@ def test_a_rung_flown_already_is_not_overwritten(tmp_path: Path):
     with pytest.raises(LadderError, match=r"flown entries on rung px4-v1\.17 already"):
         graft(main_path, other_path, "px4", "px4-v1.17", command="c")
     assert parse_graft("a/b.json:px4") == (Path("a/b.json"), "px4", "px4")
+
+
+def test_replace_puts_a_rung_flown_again_in_place_and_keeps_the_old_one(tmp_path: Path):
+    """--replace: the wire rung flown again in a record of its own takes the place of the old
+    one; the old rung is kept whole in ``replaced``, and the new one pairs entry by entry."""
+    main_path, other_path = tmp_path / "main.json", tmp_path / "wire.json"
+    old = ["goal", "abort", "goal", "abort", "goal", "goal"]
+    new = ["goal", "out", "goal", "collision", "goal", "out"]
+    _record(main_path, {"jsbsim": MAIN, "wire": old})
+    _record(other_path, {"wire": new})
+    with pytest.raises(LadderError, match="--replace replaces it"):
+        graft(main_path, other_path, "wire", "wire", command="c")
+    rec = graft(main_path, other_path, "wire", "wire", command="c2", replace=True)
+    assert rec["rungs"]["wire"]["endings"] == new
+    assert [r["rung"] for r in rec["replaced"]] == ["wire"]
+    assert rec["replaced"][0]["old"]["endings"] == old and rec["replaced"][0]["command"] == "c2"
+    saved = json.loads(main_path.read_text())
+    assert (
+        saved["rungs"]["wire"]["endings"] == new and saved["replaced"][0]["old"]["endings"] == old
+    )
+    assert any("replaced" in n for n in saved["rungs"]["wire"]["notes"])

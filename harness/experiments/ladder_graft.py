@@ -76,16 +76,21 @@ def graft(
     *,
     command: str,
     store: RunStore | None = None,
+    replace: bool = False,
 ) -> dict[str, Any]:
     """Copy rung ``rung`` of the record at ``source`` into the record at ``target`` as ``new``
     (module docstring) and return the target record, saved.
 
     ``store``: the run store of the source's runs, to read the autopilot (PX4 version) of runs
     the source record does not name one for (a ladder from before the versions were kept).
+    ``replace``: a rung ``new`` flown already in the target is replaced (a rung flown again on
+    fixed code, in a record of its own); the old rung is kept whole in the target's
+    ``replaced`` list (when, the command, the rung), so the record still says what was flown.
 
     Raises:
         LadderError: a record unreadable; plans or declared tests that differ; ``rung`` not in
-            the source or nothing flown on it; ``new`` already flown in the target; a versioned
+            the source or nothing flown on it; ``new`` already flown in the target (unless
+            ``replace``); a versioned
             ``new`` whose source runs flew another PX4 line, or no recorded version at all.
     """
     into, src = _read(target), _read(source)
@@ -103,8 +108,12 @@ def graft(
             )
     if rung not in src["rungs"] or all(e is None for e in src["rungs"][rung]["endings"]):
         raise LadderError(f"--graft: {source} has no flown entry on rung {rung}")
-    if new in into["rungs"] and any(e is not None for e in into["rungs"][new]["endings"]):
-        raise LadderError(f"--graft: {target} has flown entries on rung {new} already")
+    old = into["rungs"].get(new)
+    flown_already = old is not None and any(e is not None for e in old["endings"])
+    if flown_already and not replace:
+        raise LadderError(
+            f"--graft: {target} has flown entries on rung {new} already (--replace replaces it)"
+        )
     aps = src.setdefault("autopilots", {})
     moved = copy.deepcopy(src["rungs"][rung])
     moved.setdefault("runs", [])
@@ -145,6 +154,11 @@ def graft(
         f"grafted: rung {rung} of {source} (sha256 {sha[:12]}) at {at}"
         + (f", PX4 {', '.join(versions)}" if versions else ""),
     ]
+    if flown_already:
+        into.setdefault("replaced", []).append(
+            {"at": at, "command": command, "rung": new, "by": str(source), "old": old}
+        )
+        moved["notes"].append(f"replaced at {at}: the rung flown before is in `replaced`")
     into["rungs"][new] = moved
     into["plan"]["entries"] = n
     into.setdefault("autopilots", {}).update(

@@ -115,6 +115,12 @@ def register(sub: Subparsers) -> None:
         "into --json as rung AS (e.g. px4=px4-v1.17); --store: the other record's run store, "
         "for the PX4 version its runs flew",
     )
+    p.add_argument(
+        "--replace",
+        action="store_true",
+        help="--graft: replace a rung flown already in --json (the old rung is kept in the "
+        "record's `replaced` list)",
+    )
     add_store(p)
     p.set_defaults(sigterm=True)
 
@@ -254,9 +260,11 @@ def _graft(args: argparse.Namespace, path: Path) -> int:
         source, rung, new = parse_graft(args.graft)
         if Path(args.store).is_file():
             with open_store(args) as store:
-                record = graft(path, source, rung, new, command=command, store=store)
+                record = graft(
+                    path, source, rung, new, command=command, store=store, replace=args.replace
+                )
         else:
-            record = graft(path, source, rung, new, command=command)
+            record = graft(path, source, rung, new, command=command, replace=args.replace)
     except LadderError as exc:
         raise CliError(str(exc)) from None
     out.print(markdown(record), markup=False, highlight=False, soft_wrap=True)

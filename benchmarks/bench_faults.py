@@ -7,7 +7,11 @@ judged by :mod:`harness.flight.truth`: flown, counted, aborted (with the reasons
 counted** (see :mod:`harness.flight.truth`), and the router's CPU seconds. Also alone::
 
     python -m benchmarks.bench_faults [--k 5 25] [--episodes 6] [--levels none loss5 ...]
-        [--json runs/faults.json] [--markdown]
+        [--policies fixed-rule learned --weights W] [--json runs/faults.json] [--markdown]
+
+``--policies``: every cell is flown once per policy, on the same entries (the run's seed):
+the built-ins or a user policy's ``--policy`` text; ``learned`` needs ``--weights`` (from
+``evade train``).
 """
 
 from __future__ import annotations
@@ -50,12 +54,25 @@ after the router starts, so every run of a few episodes meets some. The radio is
 bytes per autopilot second with a 2 s queue (a SiK radio at 57600 baud)."""
 
 
+def _learner(cfg: Any, weights: str | None) -> Any:
+    """The Sarsa learner with ``weights`` loaded, for ``policy="learned"``."""
+    from harness.inprocess.components import make_learner, weights_meta
+
+    if not weights:
+        raise SystemExit("bench_faults: --policies learned needs --weights W (from evade train)")
+    learner = make_learner(cfg)
+    learner.load(weights, weights_meta(cfg))
+    return learner
+
+
 def cell(level: str, k: float, episodes: int, seed: int = 0,
-         keep: list[Any] | None = None, max_picture_age: float | None = None
+         keep: list[Any] | None = None, max_picture_age: float | None = None,
+         policy: str = "fixed-rule", weights: str | None = None,
          ) -> dict[str, Any]:  # fmt: skip
-    """Fly ``episodes`` fixed-rule episodes at K = ``k`` through the faults of ``level``
+    """Fly ``episodes`` episodes of ``policy`` at K = ``k`` through the faults of ``level``
     (``keep``: gets the episodes, the tracks and the verdicts appended, for inspection;
-    ``max_picture_age``: ``link.max_picture_age``, 60 = the picture-age check off)."""
+    ``max_picture_age``: ``link.max_picture_age``, 60 = the picture-age check off;
+    ``weights``: the learner's weights for ``policy="learned"``)."""
     spec = LEVELS[level]
     base = free_port_base()
     cfg = with_overrides(load_config("configs/emulated.yaml"), {
@@ -76,8 +93,9 @@ def cell(level: str, k: float, episodes: int, seed: int = 0,
             t = time.monotonic()
             with emulated_vehicles(cfg), RunStore(Path(d) / "s.sqlite") as store:
                 try:
-                    res = asyncio.run(fly(cfg, policy="fixed-rule", episodes=episodes,
-                                          store=store, on_episode=seen.append))  # fmt: skip
+                    learner = _learner(cfg, weights) if policy == "learned" else None
+                    res = asyncio.run(fly(cfg, policy=policy, episodes=episodes, store=store,
+                                          learner=learner, on_episode=seen.append))  # fmt: skip
                 except LinkError as exc:  # the run itself stopped (a recovery failed)
                     if not seen:
                         raise
@@ -100,7 +118,8 @@ def cell(level: str, k: float, episodes: int, seed: int = 0,
     router = s.get("router") or {}
     offsets = [d for v in counted for d in v.entry_offsets.values()]
     row = {
-        "level": level, "faults": spec or "none", "k": k, "flown": len(verdicts),
+        "level": level, "faults": spec or "none", "k": k, "policy": policy, "seed": seed,
+        "flown": len(verdicts),
         "counted": len(counted), "aborted": len(aborted), "wrongly_counted": len(wrong),
         "endings": dict(Counter(v.ending.lower() for v in verdicts)),
         "abort_reasons": [v.reason for v in aborted],
@@ -149,24 +168,33 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 def run(ks: tuple[float, ...] = (5.0, 25.0), episodes: int = 6,
         levels: tuple[str, ...] = tuple(LEVELS),
         max_picture_age: float | None = None,
-        out: str | None = None) -> dict[str, Any]:  # fmt: skip
-    """Every level at every K; rows and the load average before and after (``out``: the JSON
-    is rewritten there after every cell, so a stopped benchmark keeps what it measured)."""
+        out: str | None = None, policies: tuple[str, ...] = ("fixed-rule",),
+        weights: str | None = None, seed: int = 0,
+        command: str | None = None) -> dict[str, Any]:  # fmt: skip
+    """Every level at every K for every policy; rows and the load average before and after
+    (``out``: the JSON is rewritten there after every cell, so a stopped benchmark keeps what
+    it measured)."""
     load0 = os.getloadavg()
     rows: list[dict[str, Any]] = []
+    n, done = len(ks) * len(levels) * len(policies), 0
     for k in ks:
         for level in levels:
-            row = cell(level, k, episodes, max_picture_age=max_picture_age)
-            row["loadavg"] = os.getloadavg()
-            rows.append(row)
-            if out:
-                Path(out).parent.mkdir(parents=True, exist_ok=True)
-                Path(out).write_text(json.dumps({"rows": rows}, indent=2, default=str))
-            print(f"faults {level} K={k:g}: {row['flown']} flown, {row['counted']} counted, "
-                  f"{row['aborted']} aborted, {row['wrongly_counted']} wrongly counted "
-                  f"({row['wall_s']:.0f} s wall)", file=sys.stderr, flush=True)  # fmt: skip
-    return {"rows": rows, "loadavg_before": load0,
-            "loadavg_after": os.getloadavg(),
+            for policy in policies:
+                row = cell(level, k, episodes, seed=seed, max_picture_age=max_picture_age,
+                           policy=policy, weights=weights)  # fmt: skip
+                row["loadavg"] = os.getloadavg()
+                rows.append(row)
+                done += 1
+                if out:
+                    Path(out).parent.mkdir(parents=True, exist_ok=True)
+                    Path(out).write_text(json.dumps(
+                        {"rows": rows, "command": command}, indent=2, default=str))  # fmt: skip
+                print(f"faults {done}/{n} {level} K={k:g} {policy}: {row['flown']} flown, "
+                      f"{row['counted']} counted, {row['aborted']} aborted, "
+                      f"{row['wrongly_counted']} wrongly counted ({row['wall_s']:.0f} s wall)",
+                      file=sys.stderr, flush=True)  # fmt: skip
+    return {"rows": rows, "loadavg_before": load0, "command": command,
+            "loadavg_after": os.getloadavg(), "policies": list(policies), "weights": weights,
             "wrongly_counted": sum(r["wrongly_counted"] for r in rows)}  # fmt: skip
 
 
@@ -177,10 +205,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--levels", nargs="+", choices=list(LEVELS), default=list(LEVELS))
     p.add_argument("--max-picture-age", type=float, default=None,
                    help="link.max_picture_age (autopilot s); 60 turns the check off")  # fmt: skip
+    p.add_argument(
+        "--policies",
+        nargs="+",
+        default=["fixed-rule"],
+        help="policies flown in every cell, on the same entries (default fixed-rule)",
+    )
+    p.add_argument("--weights", help="weights of --policies learned (from evade train)")
+    p.add_argument("--seed", type=int, default=0, help="the run's seed (its entries)")
     p.add_argument("--json", help="write the result here")
     p.add_argument("--markdown", action="store_true", help="print the table of docs/faults.md")
     a = p.parse_args(argv)
-    res = run(tuple(a.k), a.episodes, tuple(a.levels), a.max_picture_age, a.json)
+    if "learned" in a.policies and not a.weights:
+        p.error("--policies learned needs --weights W (from evade train)")
+    command = "python -m benchmarks.bench_faults " + " ".join(argv if argv is not None
+                                                               else sys.argv[1:])  # fmt: skip
+    res = run(tuple(a.k), a.episodes, tuple(a.levels), a.max_picture_age, a.json,
+              tuple(a.policies), a.weights, a.seed, command)  # fmt: skip
     if a.json:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)
         Path(a.json).write_text(json.dumps(res, indent=2, default=str))

@@ -15,6 +15,11 @@ files:  # the pages held to this; the rest of docs/ is still to do (issue 27 ite
   - docs/policies.md
   - docs/wire.md
   - docs/faults.md
+  - docs/README.md
+  - docs/architecture.md
+  - docs/cli.md
+  - docs/field.md
+  - docs/signing.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation
@@ -22,7 +27,7 @@ patterns:  # a number inside a match of one of these is allowed
   'Cheng et al\. 2019': the paper's citation
   '(?:Figs?\.|eq\.|eqs\.|Algorithm|[Ii]ssue|method|Table|item) \d+(?:[–-]\d+)?(?:(?:,| and) \d+)*': a figure, equation, algorithm or table of the paper, a method of Newcombe's, a project issue or one of its items
   '\d{4}-\d{2}-\d{2}': a date
-  '(?:Python|JSBSim) \d+\.\d+': a version
+  '(?:Python|JSBSim|MAVSDK|pymavlink) \d+\.\d+': a version
   'MAVLink \d': the protocol's version
   '\d+-core|\d+ cores': the machine the measurements ran on
   '(?:95|90) %': an interval's level
@@ -41,9 +46,11 @@ patterns:  # a number inside a match of one of these is allowed
   '\b\d+ til(?:es|ings?)\b': the tile coding's configuration (tiles.*)
   '~\d[\d,]*(?: to ~\d[\d,]*)?': the paper's own approximate numbers, quoted in its claims
   '\d+ state variables': the MDP's state (agent/mdp.py)
+  '\b\d+ actions\b|[Vv]ariables \d+–\d+': the MDP's actions (agent/mdp.py N_ACTIONS) and the state's variables that describe the enemy
+  '\benemy \d+': an enemy's index, a name (enemy 0 is e, enemy 1 is e2; agent.mdp.Scenario.n_enemies)
   '\d+ Hz': a simulation rate, a config value
   'δ = 0\.0\d': a margin declared before the run (configs/protocol.yaml)
-  'PR #\d+': a PX4 pull request
+  '(?:PR|issue) #\d+': a pull request or an issue upstream (PX4, MAVSDK)
   '\binstances? \d+(?:(?:–| and |, )\d+)*': PX4 SITL instance numbers are names (px4 -i i, ports 14540+i)
   '^\s*\d+\. |\bsteps? \d+\b': a numbered step of a how-to, or a reference to one
   '(?i)\bsysid \d+|\bexit code \d+': a MAVLink system id (PX4's instance i is i+1), a process's exit code

@@ -14,6 +14,7 @@ ALL = (
     "ulog",
     "wire",
     "px4",
+    "hil_step",
     "backends",
     "view",
     "router",

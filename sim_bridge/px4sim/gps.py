@@ -90,8 +90,9 @@ class GpsModel:
             self._err = a * self._err + sigma * math.sqrt(1.0 - a * a) * self.rng.standard_normal(3)
         self._last_t = t
 
-    def message(self, mav, vehicle, sim_time_s: float):
-        """The HIL_GPS message (pymavlink) for the vehicle's current state at ``sim_time_s``."""
+    def values(self, vehicle, sim_time_s: float) -> tuple[int, ...]:
+        """HIL_GPS's fields (``hil_gps_encode``'s order) for the vehicle's current state at
+        ``sim_time_s``; advances the error model (call once per fix)."""
         prop = vehicle.property
         self._advance_error(sim_time_s)
         lat = prop("position/lat-geod-deg")
@@ -113,7 +114,7 @@ class GpsModel:
         def cm(v: float) -> int:
             return int(max(-32767, min(32767, round(v * 100.0))))
 
-        return mav.hil_gps_encode(
+        return (
             self.utc_epoch_usec + int(round(sim_time_s * 1e6)),
             3,
             int(round(lat * 1e7)),
@@ -130,3 +131,7 @@ class GpsModel:
             0,
             0,
         )
+
+    def message(self, mav, vehicle, sim_time_s: float):
+        """The HIL_GPS message (pymavlink) of :meth:`values`."""
+        return mav.hil_gps_encode(*self.values(vehicle, sim_time_s))

@@ -41,14 +41,15 @@ from pymavlink.dialects.v20 import common as mavlink
 from sim_bridge.autopilot import ActuatorCommand
 from sim_bridge.dynamics import Envelope, FlightEnvelopeError, JSBSimVehicle
 from sim_bridge.navigation import HoldController
-from sim_bridge.px4sim import sensors
 from sim_bridge.px4sim.actuators import ARMED_FLAG, LOCKSTEP_FLAG
 from sim_bridge.px4sim.config import Px4SimConfig
+from sim_bridge.px4sim.frames import ActuatorReader
 from sim_bridge.px4sim.gps import GpsModel
 from sim_bridge.px4sim.hil_link import StreamLink, TcpListener
 from sim_bridge.px4sim.launcher import LaunchPhase, RailState
 from sim_bridge.px4sim.lockstep import Lockstep, Pacer
 from sim_bridge.px4sim.sensors import SensorModel
+from sim_bridge.px4sim.step_frames import StepFrames
 from sim_bridge.px4sim.world_clock import WorldClock
 
 log = logging.getLogger("sim_bridge.px4sim")
@@ -125,8 +126,8 @@ class Px4SimInstance:
         self.gps = GpsModel(
             noise=config.gps_noise, rng=rng_gps, utc_epoch_usec=int(time.time() * 1e6)
         )
-        self.mav = mavlink.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
-        self._parser = _robust_parser()
+        self._frames = StepFrames(config, self.sensors, self.gps, SIM_SYSID, SIM_COMPID)
+        self._parser = ActuatorReader()
         self.step_index = 0
         self.lockstep = Lockstep()
         self._hold = HoldController()
@@ -134,7 +135,6 @@ class Px4SimInstance:
         self._controls: list[float] = [0.0] * 16
         # HITL: HIL_STATE_QUATERNION would override PX4's estimate (see the module docstring).
         self._state_every = 0 if config.serial is not None else config.every(config.state_hz)
-        self._out = bytearray()
         self._armed_last = False
         self.phase = LaunchPhase.FLYING
         self._rail: RailState | None = None
@@ -244,7 +244,7 @@ class Px4SimInstance:
         self._controls = [0.0] * 16
         self._armed_last = False
         self.lockstep = Lockstep(enabled=cfg.serial is None, timeout_s=cfg.lockstep_timeout_s)
-        self._parser = _robust_parser()  # a new connection starts a new byte stream
+        self._parser = ActuatorReader()  # a new connection starts a new byte stream
         self.stats = InstanceStats(
             sessions=self.stats.sessions + 1,
             connected=True,
@@ -321,10 +321,10 @@ class Px4SimInstance:
         if not data:
             return
         try:
-            msgs = self._parser.parse_buffer(data) or []
+            msgs = self._parser.parse(data)
         except Exception as exc:  # robust mode returns BAD_DATA instead; anything else: resync
             log.debug("instance %d: bad frame: %s", self.index, exc)
-            self._parser = _robust_parser()
+            self._parser = ActuatorReader()
             return
         for msg in msgs:
             kind = msg.get_type()
@@ -358,35 +358,10 @@ class Px4SimInstance:
         return math.isfinite(p1) and int(p1 + 0.5) == mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
 
     # -- messages -----------------------------------------------------------------------------
-    def _pack(self, msg) -> None:
-        self._out += msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
-
     def _emit(self, link: StreamLink) -> None:
-        cfg, n, v, t_us = self.cfg, self.step_index, self.sensed, self.time_usec
-        fields = sensors.ACCEL | sensors.GYRO
-        if n % cfg.every(cfg.mag_hz) == 0:
-            fields |= sensors.MAG
-        if n % cfg.every(cfg.baro_hz) == 0:
-            fields |= sensors.BARO | sensors.DIFF_PRESS
-        if n % cfg.every(1.0) == 0:
-            self._pack(
-                self.mav.heartbeat_encode(
-                    mavlink.MAV_TYPE_GENERIC,
-                    mavlink.MAV_AUTOPILOT_INVALID,
-                    0,
-                    0,
-                    mavlink.MAV_STATE_ACTIVE,
-                )
-            )
-            self._pack(self.mav.system_time_encode(self.gps.utc_epoch_usec + t_us, t_us // 1000))
-        self._pack(sensors.hil_sensor_message(self.mav, self.sensors.sample(v), t_us, fields))
-        if n % cfg.every(cfg.gps_hz) == 0:
-            self._pack(self.gps.message(self.mav, v, t_us * 1e-6))
-        if self._state_every and n % self._state_every == 0:
-            self._pack(sensors.hil_state_quaternion_message(self.mav, v, t_us))
-        link.send(bytes(self._out))
-        self._out.clear()
+        """Step n's frames to PX4 in one send (:mod:`.step_frames`)."""
+        v = self.sensed
+        link.send(self._frames.step(v, self.step_index, self.time_usec, self._state_every))
 
     # -- physics ------------------------------------------------------------------------------
     def command(self) -> ActuatorCommand:
@@ -485,18 +460,3 @@ class Px4SimInstance:
                 self.time_usec / 1e6,
             )
         self._armed_last = armed
-
-
-def _robust_parser() -> mavlink.MAVLink:
-    """A parser of PX4's byte stream that never falls behind it.
-
-    In robust mode pymavlink returns garbage as BAD_DATA and goes on with the next byte, so
-    one ``parse_buffer`` call consumes all it was given. Without it (as this module had it, on
-    the object that also packs the simulator's messages) the first bad prefix raises, and after
-    it each call consumes one byte and returns: under garbage the buffer grew by every read
-    while the parser advanced a byte a read, the HIL_ACTUATOR_CONTROLS behind it were never
-    parsed, and lockstep stepped once per timeout (``make fuzz``: 0.32 s of physics in 117 s).
-    """
-    parser = mavlink.MAVLink(None)
-    parser.robust_parsing = True
-    return parser

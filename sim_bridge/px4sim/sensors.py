@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from operator import call
 
 import numpy as np
 
@@ -145,13 +146,75 @@ class SensorSample:
     temperature: float
 
 
+PROPS = (
+    "inertia/mass-slugs",
+    "forces/fbx-total-lbs",
+    "forces/fby-total-lbs",
+    "forces/fbz-total-lbs",
+    "velocities/pi-rad_sec",
+    "velocities/qi-rad_sec",
+    "velocities/ri-rad_sec",
+    "attitude/phi-rad",
+    "attitude/theta-rad",
+    "attitude/psi-rad",
+    "atmosphere/P-psf",
+    "aero/qbar-psf",
+    "atmosphere/T-R",
+    "velocities/p-rad_sec",
+    "velocities/q-rad_sec",
+    "velocities/r-rad_sec",
+    "position/lat-geod-deg",
+    "position/long-gc-deg",
+    "position/h-sl-meters",
+    "velocities/v-north-fps",
+    "velocities/v-east-fps",
+    "velocities/v-down-fps",
+    "velocities/vt-fps",
+)
+"""The JSBSim properties of one step's HIL_SENSOR and HIL_STATE_QUATERNION, in the order
+:meth:`PropertyReader.read` returns them."""
+
+
+class PropertyReader:
+    """Reads :data:`PROPS` of a vehicle, once per step.
+
+    A :class:`~sim_bridge.dynamics.JSBSimVehicle` is read through its FDM's property nodes
+    (``get_double_value``: the value its ``property(name)`` returns, without the name lookup;
+    bound again when a reset made a new FDM); anything else — the vehicle on the launcher
+    rail, :class:`~sim_bridge.px4sim.launcher.RailState` — through its ``property(name)``.
+    """
+
+    def __init__(self) -> None:
+        self._fdm: object | None = None
+        self._getters: list = []
+
+    def read(self, vehicle) -> list[float]:
+        """The values of :data:`PROPS` (JSBSim's units, as the property names say)."""
+        fdm = getattr(vehicle, "fdm", None)
+        if fdm is None:
+            prop = vehicle.property
+            return [prop(name) for name in PROPS]
+        if fdm is not self._fdm:
+            pm = fdm.get_property_manager()
+            self._getters = [pm.get_node(name, False).get_double_value for name in PROPS]
+            self._fdm = fdm
+        return list(map(call, self._getters))
+
+
+NOISE_BLOCK = 250
+"""Samples whose normal deviates are drawn from the rng in one call (one call a simulated
+second at 250 Hz); NumPy's Generator gives the same numbers in the same order as one
+``standard_normal(11)`` per sample, so a seed gives the same bits either way."""
+
+
 class SensorModel:
     """Reads one :class:`~sim_bridge.dynamics.JSBSimVehicle` and produces sensor samples.
 
     Args:
         field: the magnetic field model.
         noise: per-sample noise.
-        rng: the instance's random generator (noise only).
+        rng: the instance's random generator (noise only: 11 standard normal deviates a
+            sample, in the order accel x y z, gyro x y z, mag x y z, baro, diff pressure).
     """
 
     def __init__(
@@ -164,57 +227,92 @@ class SensorModel:
         self.field = field or MagneticField()
         self.noise = noise or SensorNoise()
         self.rng = rng
-        self._mag_ned = np.array([self.field.north, self.field.east, self.field.down])
+        self.reader = PropertyReader()
+        self._block: list[float] = []
+        self._at = 0
+
+    def truth_values(self, p: list[float]) -> tuple[float, ...]:
+        """The noise-free sample of one :meth:`PropertyReader.read`, in HIL_SENSOR's order:
+        accel x y z (m/s²), gyro x y z (rad/s), mag x y z (gauss), abs pressure (hPa), diff
+        pressure (hPa), pressure altitude (m), temperature (°C)."""
+        k = LBF / (p[0] * SLUG)
+        cr, sr = math.cos(p[7]), math.sin(p[7])
+        cp, sp = math.cos(p[8]), math.sin(p[8])
+        cy, sy = math.cos(p[9]), math.sin(p[9])
+        f = self.field
+        # euler_to_dcm(...).T @ (N, E, D): the same products summed in the same order as NumPy's
+        # 3×3 product (equal bits: tests/test_px4sim_frames.py)
+        mx = cp * cy * f.north + cp * sy * f.east + -sp * f.down
+        my = (
+            (sr * sp * cy - cr * sy) * f.north
+            + (sr * sp * sy + cr * cy) * f.east
+            + sr * cp * f.down
+        )
+        mz = (
+            (cr * sp * cy + sr * sy) * f.north
+            + (cr * sp * sy - sr * cy) * f.east
+            + cr * cp * f.down
+        )
+        p_hpa = p[10] * PSF / 100.0
+        return (
+            p[1] * k,
+            p[2] * k,
+            p[3] * k,
+            p[4],
+            p[5],
+            p[6],
+            mx,
+            my,
+            mz,
+            p_hpa,
+            p[11] * PSF / 100.0,
+            pressure_altitude_m(p_hpa),
+            p[12] * 5.0 / 9.0 - 273.15,
+        )
+
+    def _deviates(self) -> tuple[list[float], int]:
+        """The block of deviates and where this sample's 11 start."""
+        i = self._at
+        if i + 11 > len(self._block):
+            self._block = self.rng.standard_normal(11 * NOISE_BLOCK).tolist()
+            i = 0
+        self._at = i + 11
+        return self._block, i
+
+    def sample_values(self, p: list[float]) -> tuple[float, ...]:
+        """:meth:`truth_values` plus noise (the same order)."""
+        ax, ay, az, gx, gy, gz, mx, my, mz, p_hpa, q_hpa, _, temp = self.truth_values(p)
+        n = self.noise
+        g, i = self._deviates()
+        sa, sg, sm = n.accel_mps2, n.gyro_rps, n.mag_gauss
+        baro = p_hpa + n.baro_hpa * g[i + 9]
+        return (
+            ax + sa * g[i],
+            ay + sa * g[i + 1],
+            az + sa * g[i + 2],
+            gx + sg * g[i + 3],
+            gy + sg * g[i + 4],
+            gz + sg * g[i + 5],
+            mx + sm * g[i + 6],
+            my + sm * g[i + 7],
+            mz + sm * g[i + 8],
+            baro,
+            max(0.0, q_hpa + n.diff_pressure_hpa * g[i + 10]),
+            pressure_altitude_m(baro),
+            temp,
+        )
 
     def truth(self, vehicle) -> SensorSample:
         """The noise-free sample of the vehicle's current state."""
-        prop = vehicle.property
-        mass = prop("inertia/mass-slugs") * SLUG
-        k = LBF / mass
-        accel = (
-            prop("forces/fbx-total-lbs") * k,
-            prop("forces/fby-total-lbs") * k,
-            prop("forces/fbz-total-lbs") * k,
-        )
-        gyro = (
-            prop("velocities/pi-rad_sec"),
-            prop("velocities/qi-rad_sec"),
-            prop("velocities/ri-rad_sec"),
-        )
-        dcm = euler_to_dcm(
-            prop("attitude/phi-rad"), prop("attitude/theta-rad"), prop("attitude/psi-rad")
-        )
-        mx, my, mz = (float(v) for v in dcm.T @ self._mag_ned)
-        p_hpa = prop("atmosphere/P-psf") * PSF / 100.0
-        return SensorSample(
-            accel=accel,
-            gyro=gyro,
-            mag=(mx, my, mz),
-            abs_pressure=p_hpa,
-            diff_pressure=prop("aero/qbar-psf") * PSF / 100.0,
-            pressure_alt=pressure_altitude_m(p_hpa),
-            temperature=prop("atmosphere/T-R") * 5.0 / 9.0 - 273.15,
-        )
+        return _as_sample(self.truth_values(self.reader.read(vehicle)))
 
     def sample(self, vehicle) -> SensorSample:
         """:meth:`truth` plus noise."""
-        s = self.truth(vehicle)
-        n = self.noise
-        g = self.rng.standard_normal(11)
-        p = s.abs_pressure + n.baro_hpa * g[9]
+        return _as_sample(self.sample_values(self.reader.read(vehicle)))
 
-        def noisy(v: tuple[float, float, float], sd: float, i: int) -> tuple[float, float, float]:
-            return (v[0] + sd * g[i], v[1] + sd * g[i + 1], v[2] + sd * g[i + 2])
 
-        return SensorSample(
-            accel=noisy(s.accel, n.accel_mps2, 0),
-            gyro=noisy(s.gyro, n.gyro_rps, 3),
-            mag=noisy(s.mag, n.mag_gauss, 6),
-            abs_pressure=p,
-            diff_pressure=max(0.0, s.diff_pressure + n.diff_pressure_hpa * g[10]),
-            pressure_alt=pressure_altitude_m(p),
-            temperature=s.temperature,
-        )
+def _as_sample(v: tuple[float, ...]) -> SensorSample:
+    return SensorSample(v[0:3], v[3:6], v[6:9], v[9], v[10], v[11], v[12])  # type: ignore[arg-type]
 
 
 def hil_sensor_message(mav, sample: SensorSample, time_usec: int, fields: int):
@@ -233,39 +331,41 @@ def hil_sensor_message(mav, sample: SensorSample, time_usec: int, fields: int):
     )
 
 
-def hil_state_quaternion_message(mav, vehicle, time_usec: int):
-    """Ground truth (HIL_STATE_QUATERNION) of the vehicle's current state.
+def hil_state_quaternion_values(p: list[float], time_usec: int) -> tuple:
+    """HIL_STATE_QUATERNION's fields (``hil_state_quaternion_encode``'s order, the quaternion
+    as four floats) of one :meth:`PropertyReader.read`: ground truth of the vehicle's state.
 
     Quaternion body→NED (w, x, y, z); rates rad/s; lat/lon degE7; alt mm AMSL; NED ground velocity
     cm/s; indicated (from dynamic pressure) and true airspeed cm/s; specific force in mG.
     """
-    prop = vehicle.property
-    q = euler_to_quaternion(
-        prop("attitude/phi-rad"), prop("attitude/theta-rad"), prop("attitude/psi-rad")
-    )
-    mass = prop("inertia/mass-slugs") * SLUG
-    mg = LBF / mass / GRAVITY * 1000.0
-    qbar = prop("aero/qbar-psf") * PSF
-    ias = math.sqrt(2.0 * max(qbar, 0.0) / 1.225)
-
-    def i16(v: float) -> int:
-        return int(max(-32767, min(32767, round(v))))
-
-    return mav.hil_state_quaternion_encode(
+    qw, qx, qy, qz = euler_to_quaternion(p[7], p[8], p[9])
+    mg = LBF / (p[0] * SLUG) / GRAVITY * 1000.0
+    ias = math.sqrt(2.0 * max(p[11] * PSF, 0.0) / 1.225)
+    return (
         time_usec,
-        q,
-        prop("velocities/p-rad_sec"),
-        prop("velocities/q-rad_sec"),
-        prop("velocities/r-rad_sec"),
-        int(round(prop("position/lat-geod-deg") * 1e7)),
-        int(round(prop("position/long-gc-deg") * 1e7)),
-        int(round(prop("position/h-sl-meters") * 1000.0)),
-        i16(prop("velocities/v-north-fps") * FT * 100.0),
-        i16(prop("velocities/v-east-fps") * FT * 100.0),
-        i16(prop("velocities/v-down-fps") * FT * 100.0),
-        int(max(0, min(65535, round(ias * 100.0)))),
-        int(max(0, min(65535, round(prop("velocities/vt-fps") * FT * 100.0)))),
-        i16(prop("forces/fbx-total-lbs") * mg),
-        i16(prop("forces/fby-total-lbs") * mg),
-        i16(prop("forces/fbz-total-lbs") * mg),
+        qw,
+        qx,
+        qy,
+        qz,
+        p[13],
+        p[14],
+        p[15],
+        round(p[16] * 1e7),
+        round(p[17] * 1e7),
+        round(p[18] * 1000.0),
+        max(-32767, min(32767, round(p[19] * FT * 100.0))),
+        max(-32767, min(32767, round(p[20] * FT * 100.0))),
+        max(-32767, min(32767, round(p[21] * FT * 100.0))),
+        max(0, min(65535, round(ias * 100.0))),
+        max(0, min(65535, round(p[22] * FT * 100.0))),
+        max(-32767, min(32767, round(p[1] * mg))),
+        max(-32767, min(32767, round(p[2] * mg))),
+        max(-32767, min(32767, round(p[3] * mg))),
     )
+
+
+def hil_state_quaternion_message(mav, vehicle, time_usec: int):
+    """Ground truth (HIL_STATE_QUATERNION, pymavlink) of the vehicle's current state
+    (:func:`hil_state_quaternion_values`)."""
+    v = hil_state_quaternion_values(PropertyReader().read(vehicle), time_usec)
+    return mav.hil_state_quaternion_encode(v[0], v[1:5], *v[5:])

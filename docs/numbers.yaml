@@ -5,7 +5,7 @@
 # Not prose, so not checked: code blocks, `inline code` (commands, config keys and values
 # written as code), link targets. What may stand in prose is below, each with its reason.
 
-files:  # the pages held to this; the rest of docs/ is still to do (issue 27 item 2)
+files:  # the pages held to this (issue 27 item 2)
   - README.md
   - docs/reproduction.md
   - docs/conformance.md
@@ -20,6 +20,7 @@ files:  # the pages held to this; the rest of docs/ is still to do (issue 27 ite
   - docs/cli.md
   - docs/field.md
   - docs/signing.md
+  - docs/scenarios.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation

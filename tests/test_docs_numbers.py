@@ -1,6 +1,6 @@
-"""The number rule on the PX4, conformance, dynamics, link-router, policy and wire pages (issue
+"""The number rule on the pages of docs/numbers.yaml's `files` (issue
 27 item 2): their result numbers live in generated blocks rendered from committed JSON
-(harness/report/px4_pages.py, harness/report/dynamics_pages.py), the rest is in
+(harness/report/px4_pages.py, dynamics_pages.py, fault_pages.py, fly_run_pages.py), the rest is in
 docs/numbers.yaml's allow-list; the checks fail on a number slipped in, an indented code block
 and a wrapped code span are not prose."""
 
@@ -12,7 +12,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = ("docs/px4_sitl.md", "docs/dynamics.md", "docs/conformance.md", "docs/link_router.md",
-         "docs/policies.md", "docs/wire.md", "docs/faults.md")  # fmt: skip
+         "docs/policies.md", "docs/wire.md", "docs/faults.md", "docs/scenarios.md",
+         "docs/README.md", "docs/architecture.md", "docs/cli.md", "docs/field.md",
+         "docs/signing.md")  # fmt: skip
 
 
 def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
@@ -29,6 +31,7 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
         "docs/px4_sitl.md": {"px4-fidelity"},
         "docs/policies.md": {"ppo_px4_v116"},
         "docs/dynamics.md": {"fdm-rate-seeds", *(f"dynamics-{d}" for d in dynamics)},
+        "docs/scenarios.md": {"scenarios-results", "scenarios-paired", "scenarios-fly"},
         "docs/faults.md": {
             "faults-summary",
             "faults-table",
@@ -147,3 +150,23 @@ def test_the_fault_blocks_follow_their_json_and_bound_the_wrong_counts(tmp_path)
     bound = f"{100 * upper_bound(1, counted):.1f} %"
     assert "**1 wrongly counted**" in after["faults-total"] and bound in after["faults-total"]
     assert after["faults-table"] != before["faults-table"] and "faults-radio" not in after
+
+
+def test_the_scenario_fly_block_follows_its_json(tmp_path):
+    """A changed ending of a committed fly run, or a changed in-process fraction, changes the
+    rendered scenarios-fly row."""
+    from harness.report.fly_run_pages import fly_run_blocks
+
+    res = tmp_path / "results"
+    res.mkdir()
+    for name in ("scenarios_fly.json", "scenarios.json"):
+        shutil.copy(ROOT / "docs" / "results" / name, res / name)
+    before = fly_run_blocks(res)["scenarios-fly"]
+    snap = json.loads((res / "scenarios_fly.json").read_text())
+    run = snap["runs"][0]
+    run["fly"]["endings"] = {"goal": run["fly"]["episodes"]}
+    (res / "scenarios_fly.json").write_text(json.dumps(snap))
+    after = fly_run_blocks(res)["scenarios-fly"]
+    assert after != before and f"| goal {run['fly']['episodes']} |" in after
+    (res / "scenarios.json").unlink()
+    assert "| — |" in fly_run_blocks(res)["scenarios-fly"]  # no in-process reference: said so

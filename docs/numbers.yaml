@@ -21,6 +21,7 @@ files:  # the pages held to this (issue 27 item 2)
   - docs/field.md
   - docs/signing.md
   - docs/scenarios.md
+  - docs/ray.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation
@@ -28,7 +29,7 @@ patterns:  # a number inside a match of one of these is allowed
   'Cheng et al\. 2019': the paper's citation
   '(?:Figs?\.|eq\.|eqs\.|Algorithm|[Ii]ssue|method|Table|item) \d+(?:[–-]\d+)?(?:(?:,| and) \d+)*': a figure, equation, algorithm or table of the paper, a method of Newcombe's, a project issue or one of its items
   '\d{4}-\d{2}-\d{2}': a date
-  '(?:Python|JSBSim|MAVSDK|pymavlink) \d+\.\d+': a version
+  '(?:Python|JSBSim|MAVSDK|pymavlink|Ray) \d+\.\d+': a version
   'MAVLink \d': the protocol's version
   '\d+-core|\d+ cores': the machine the measurements ran on
   '(?:95|90) %': an interval's level

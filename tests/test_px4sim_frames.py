@@ -253,3 +253,27 @@ def test_noise_stream_is_the_per_sample_stream():
     for _ in range(2 * NOISE_BLOCK + 5):
         block, i = model._deviates()
         assert block[i : i + 11] == plain.standard_normal(11).tolist()
+
+
+def test_actuator_command_is_the_weighted_sum_clamped():
+    """``ActuatorMap.command`` gives what ``sum(w * c[i])`` clamped gives, to the sign of a
+    zero, for NaN and infinite outputs too, on the default map and a parsed one."""
+
+    def by_sum(amap: ActuatorMap, c: list[float]) -> list[float]:
+        out = []
+        for name, low in (("aileron", -1.0), ("elevator", -1.0), ("rudder", -1.0),
+                          ("throttle", 0.0)):  # fmt: skip
+            v = sum(w * c[i] for w, i in getattr(amap, name))
+            out.append(max(low, min(1.0, v)) if v == v else 0.0)
+        return out
+
+    rng = random.Random(11)
+    special = [0.0, -0.0, math.nan, math.inf, -math.inf]
+    maps = [ActuatorMap(), ActuatorMap.parse("aileron=-1*5;elevator=-0.5*7+0.5*1;rudder=2+3")]
+    for _ in range(3000):
+        c = [rng.choice(special) if rng.random() < 0.3 else rng.uniform(-2, 2) for _ in range(16)]
+        for amap in maps:
+            got = list(amap.command(c))
+            want = by_sum(amap, c)
+            assert [math.copysign(1.0, v) for v in got] == [math.copysign(1.0, v) for v in want]
+            assert got == want

@@ -105,20 +105,17 @@ class ActuatorMap:
         return cls(**values)
 
     def command(self, controls: Sequence[float]) -> ActuatorCommand:
-        """The model's command of one ``controls`` array; surfaces clamped to ±1, throttle 0..1."""
-
-        def total(terms: Terms) -> float:
-            return sum(w * controls[i] for w, i in terms)
-
-        def clamp(v: float, low: float) -> float:
-            return max(low, min(1.0, v)) if v == v else 0.0  # NaN -> 0
-
-        return ActuatorCommand(
-            clamp(total(self.aileron), -1.0),
-            clamp(total(self.elevator), -1.0),
-            clamp(total(self.rudder), -1.0),
-            clamp(total(self.throttle), 0.0),
-        )
+        """The model's command of one ``controls`` array; surfaces clamped to ±1, throttle 0..1
+        (NaN: 0). Each surface is ``sum(w * controls[i] for w, i in terms)``, summed in the
+        terms' order from 0 as ``sum`` does it."""
+        out = []
+        for terms, low in ((self.aileron, -1.0), (self.elevator, -1.0), (self.rudder, -1.0),
+                           (self.throttle, 0.0)):  # fmt: skip
+            v = 0
+            for w, i in terms:
+                v += w * controls[i]
+            out.append(max(low, min(1.0, v)) if v == v else 0.0)
+        return ActuatorCommand(*out)
 
     def controls_for(self, command: ActuatorCommand) -> list[float]:
         """A ``controls`` array that maps back to ``command`` (single-channel or split terms).

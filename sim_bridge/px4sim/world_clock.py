@@ -46,6 +46,7 @@ class WorldClock:
         """Waits that ran out (the slower instance did not step within ``timeout_s``)."""
         self.max_spread = 0
         """The largest lead over the slowest instance seen when a step was taken, steps."""
+        self._waiting = 0  # instances inside wait_turn's wait: only then does a step notify
 
     def join(self, index: int) -> None:
         """Instance ``index`` starts a session, level with the slowest instance in session."""
@@ -78,17 +79,21 @@ class WorldClock:
                 return True
             self.waits += 1
             deadline = time.monotonic() + self.timeout_s
-            while True:
-                if stop is not None and stop.is_set():
-                    return True  # the session ends: nothing to wait for
-                remaining = deadline - time.monotonic()
-                if remaining <= 0.0:
-                    self.stalls += 1
-                    return False
-                self._cond.wait(min(remaining, 0.1))
-                mine, slowest = self._steps[index], self._slowest()
-                if mine is None or slowest is None or mine - slowest < self.lead_steps:
-                    return True
+            self._waiting += 1
+            try:
+                while True:
+                    if stop is not None and stop.is_set():
+                        return True  # the session ends: nothing to wait for
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0.0:
+                        self.stalls += 1
+                        return False
+                    self._cond.wait(min(remaining, 0.1))
+                    mine, slowest = self._steps[index], self._slowest()
+                    if mine is None or slowest is None or mine - slowest < self.lead_steps:
+                        return True
+            finally:
+                self._waiting -= 1
 
     def stepped(self, index: int) -> None:
         """Instance ``index`` took a step."""
@@ -96,10 +101,11 @@ class WorldClock:
             s = self._steps[index]
             if s is None:
                 return
-            slowest = self._slowest()
+            # it was (one of) the slowest and someone waits: the waiter may go on
+            wake = self._waiting > 0 and s == self._slowest()
             self._steps[index] = s + 1
-            if s == slowest:
-                self._cond.notify_all()  # it was (one of) the slowest: a waiter may go on
+            if wake:
+                self._cond.notify_all()
 
     def spread(self) -> int:
         """The fastest instance's lead over the slowest now, steps (0 with fewer than two)."""

@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PAGES = ("docs/px4_sitl.md", "docs/dynamics.md", "docs/conformance.md", "docs/link_router.md",
          "docs/policies.md", "docs/wire.md", "docs/faults.md", "docs/scenarios.md",
          "docs/README.md", "docs/architecture.md", "docs/cli.md", "docs/field.md",
-         "docs/signing.md", "docs/ray.md")  # fmt: skip
+         "docs/signing.md", "docs/ray.md", "docs/testing.md")  # fmt: skip
 
 
 def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():

@@ -29,8 +29,8 @@ ROUNDS = 5
 
 def _airborne(log_dir: str | None) -> EmulatedVehicle:
     v = EmulatedVehicle(VehicleConfig(log_dir=log_dir))
-    v.try_arm()
-    v.try_set_mode(FlightMode.AUTO_TAKEOFF)
+    v.commander.try_arm()
+    v.commander.try_set_mode(FlightMode.AUTO_TAKEOFF)
     for _ in range(1_000):  # climb-out, then loiter
         v._step(v.clock.dt)
     return v
@@ -44,9 +44,10 @@ def _per_step_us(log_dir: str | None) -> tuple[float, int]:
         v._step(dt)
     elapsed = time.process_time() - t0
     size = 0
-    if v.flight_log is not None:
-        path = v.flight_log.path
-        v._stop_flight_log()
+    logger = v.recorder.logger
+    if logger is not None:
+        path = logger.path
+        v.recorder.stop()
         size = path.stat().st_size if path is not None else 0
     return elapsed / STEPS * 1e6, size
 

@@ -23,6 +23,8 @@ files:  # the pages held to this (issue 27 item 2)
   - docs/scenarios.md
   - docs/ray.md
   - docs/testing.md
+  - docs/flight_logs.md
+  - docs/live_view.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation

@@ -14,7 +14,8 @@ ROOT = Path(__file__).resolve().parent.parent
 PAGES = ("docs/px4_sitl.md", "docs/dynamics.md", "docs/conformance.md", "docs/link_router.md",
          "docs/policies.md", "docs/wire.md", "docs/faults.md", "docs/scenarios.md",
          "docs/README.md", "docs/architecture.md", "docs/cli.md", "docs/field.md",
-         "docs/signing.md", "docs/ray.md", "docs/testing.md")  # fmt: skip
+         "docs/signing.md", "docs/ray.md", "docs/testing.md",
+         "docs/flight_logs.md", "docs/live_view.md")  # fmt: skip
 
 
 def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
@@ -31,6 +32,8 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
         "docs/px4_sitl.md": {"px4-fidelity"},
         "docs/policies.md": {"ppo_px4_v116"},
         "docs/dynamics.md": {"fdm-rate-seeds", *(f"dynamics-{d}" for d in dynamics)},
+        "docs/flight_logs.md": {"ulog-cost"},
+        "docs/live_view.md": {"live-view-cost"},
         "docs/scenarios.md": {"scenarios-results", "scenarios-paired", "scenarios-fly"},
         "docs/faults.md": {
             "faults-summary",
@@ -170,3 +173,22 @@ def test_the_scenario_fly_block_follows_its_json(tmp_path):
     assert after != before and f"| goal {run['fly']['episodes']} |" in after
     (res / "scenarios.json").unlink()
     assert "| — |" in fly_run_blocks(res)["scenarios-fly"]  # no in-process reference: said so
+
+
+def test_the_benchmark_blocks_follow_their_json(tmp_path):
+    """The ULog cost and the live view's lateness table change with their committed JSON."""
+    from harness.report.bench_pages import bench_page_blocks
+
+    res = tmp_path / "results"
+    res.mkdir()
+    for name in ("ulog_cost.json", "live_view_process.json"):
+        shutil.copy(ROOT / "docs" / "results" / name, res / name)
+    ulog = json.loads((res / "ulog_cost.json").read_text())
+    ulog["result"]["log_cost_us_per_step_best"] = 1.5
+    (res / "ulog_cost.json").write_text(json.dumps(ulog))
+    view = json.loads((res / "live_view_process.json").read_text())
+    view["vs_without"]["view"] = {"mean_lateness_minus_without_s": 0.5, "welch_95ci_s": [0.1, 0.9]}
+    (res / "live_view_process.json").write_text(json.dumps(view))
+    blocks = bench_page_blocks(res)
+    assert "**+1.5 µs per step" in blocks["ulog-cost"]
+    assert "| +0.500 [+0.100, +0.900] |" in blocks["live-view-cost"]

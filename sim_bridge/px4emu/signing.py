@@ -31,7 +31,6 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable
-from typing import Any
 
 from common.signing import (
     MAX_TIMESTAMP,
@@ -115,26 +114,19 @@ class LinkSigning:
         self._verifier.observe_own(self._signer.timestamp)
         return out
 
-    def arm_packer(self, signing: Any) -> bool:
-        """Make pymavlink sign the next frame it packs (``signing``: its ``MAVLink.signing``)
-        exactly as :meth:`sign` would sign that frame packed unsigned: this link's key and link
-        id, the next timestamp. One pass instead of two (pack, then unpack, re-checksum and
-        sign: ~10 % of the emulator's CPU, docs/performance.md); the same bytes
-        (``MAVLink_message.sign_packet``: SHA-256 of key, header with the signed flag, payload,
-        CRC, link id and 48-bit timestamp; ``tests/test_px4emu_send.py``). False, and
-        pymavlink signs nothing, without an active key; after a signed frame, call
-        :meth:`packed`."""
+    def next_signature(self) -> tuple[bytes, int, int] | None:
+        """(secret key, link id, timestamp) to sign the next frame sent with
+        (:func:`.frame_pack.frame`), exactly as :meth:`sign` would sign that frame packed
+        unsigned: this link's key and link id, the next timestamp. One pass instead of two
+        (pack, then unpack, re-checksum and sign: ~10 % of the emulator's CPU,
+        docs/performance.md); the same bytes (``tests/test_px4emu_send.py``). None without an
+        active key; after a signed frame, call :meth:`packed`."""
         if self._signer is None or self.key is None:
-            signing.sign_outgoing = False
-            return False
-        signing.secret_key = self.key.secret
-        signing.link_id = self.link_id
-        signing.timestamp = self._signer.next_timestamp()
-        signing.sign_outgoing = True
-        return True
+            return None
+        return self.key.secret, self.link_id, self._signer.next_timestamp()
 
     def packed(self) -> None:
-        """Count a frame signed by :meth:`arm_packer`'s pymavlink (as :meth:`sign` counts)."""
+        """Count a frame signed with :meth:`next_signature` (as :meth:`sign` counts)."""
         if self._signer is not None and self._verifier is not None:
             self._signer.signed += 1
             self._verifier.observe_own(self._signer.timestamp)

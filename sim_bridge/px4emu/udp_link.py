@@ -45,6 +45,7 @@ from struct import error as struct_error
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sim_bridge.px4emu.frame_pack import frame, payload_of
 from sim_bridge.px4emu.signing import LinkSigning
 
 QUEUE_SIZE = 512
@@ -174,23 +175,26 @@ class MavlinkLink:
         NaN in an integer) is clamped to the type's range (NaN → 0) and the frame sent anyway,
         counted as ``tx_clamped``: no value can silence a stream.
         """
-        if self._transport is None:
+        transport = self._transport
+        if transport is None:
             return
         try:
-            signing = self.signing
-            signed = signing is not None and signing.arm_packer(self._mav.signing)
             try:
-                data = msg.pack(self._mav)
+                payload, crc_extra = payload_of(msg)
             except (ValueError, TypeError, OverflowError, struct_error):
                 clamp_fields(msg)
-                data = msg.pack(self._mav)
+                payload, crc_extra = payload_of(msg)
                 self.stats.tx_clamped += 1
-            if signed:
+            signing = self.signing
+            signature = signing.next_signature() if signing is not None else None
+            mav = self._mav
+            data = frame(msg.get_msgId(), payload, crc_extra, seq=mav.seq, sysid=self.sysid,
+                         compid=self.compid, signature=signature)  # fmt: skip
+            if signature is not None:
                 signing.packed()  # type: ignore[union-attr]
-            # pack() uses the link's sequence number without advancing it (pymavlink's send()
-            # does): one counter per link, as PX4's mavlink_finalize_message_chan per channel
-            self._mav.seq = (self._mav.seq + 1) % 256
-            self._transport.sendto(data, self.remote)
+            # one sequence counter per link, as PX4's mavlink_finalize_message_chan per channel
+            mav.seq = (mav.seq + 1) % 256
+            transport.sendto(data, self.remote)
             self.stats.tx_frames += 1
         except (OSError, ValueError, TypeError, OverflowError, struct_error):
             self.stats.tx_errors += 1

@@ -1,6 +1,7 @@
 """The emulator's CPU per autopilot second of its physics steps, unpaced (issue 29 item 2).
 
 ``python -m benchmarks.bench_emulator_step [--steps 3000] [--blocks 4] [--json PATH]``
+``python -m benchmarks.bench_emulator_step --paced K [--seconds 5] [--blocks 4]``
 
 Two emulated vehicles in this process (one ``run_vehicles``, as ``python -m sim_bridge`` runs a
 pair): f with the calm kinematic model, e with heading and speed noise, both airborne
@@ -76,6 +77,42 @@ async def measure(steps: int, blocks: int, speed_factor: float = 25.0) -> dict[s
             "frames_sent": frames, "load": round(os.getloadavg()[0], 2)}  # fmt: skip
 
 
+async def measure_paced(
+    speed_factor: float, seconds: float, blocks: int, vehicles: int = 2
+) -> dict[str, Any]:
+    """The same vehicles flying paced at K = ``speed_factor`` (their own physics loops, as in
+    ``python -m sim_bridge``), ``blocks`` windows of ``seconds`` wall s: this process's CPU per
+    simulated s of one vehicle (the pair's per autopilot s), the K each window achieved, and the
+    physics loops' wake-ups per simulated s (summed over the vehicles)."""
+    from common.ports import free_port_base
+    from common.signing import SigningKey
+    from sim_bridge.kinematic import KinematicParams
+    from sim_bridge.model_spec import ModelSpec
+    from sim_bridge.px4emu.emulator import EmulatorConfig, run_vehicles, with_ports
+
+    noisy = ModelSpec(kinematic=KinematicParams(heading_noise=1.0, speed_noise=0.3))
+    models = (ModelSpec(), noisy, *(ModelSpec(),) * (vehicles - 2))[:vehicles]
+    with tempfile.TemporaryDirectory() as d:
+        cfg = EmulatorConfig(vehicles=vehicles, speed_factor=speed_factor, gcs_streams="wall",
+                             airborne=True, start_height=80.0, log_dir=d,
+                             signing_key=SigningKey(bytes(range(32))), models=models)  # fmt: skip
+        async with run_vehicles(with_ports(cfg, free_port_base())) as swarm:
+            vs = swarm.vehicles
+            for v in vs:
+                for msg_id, us in API_RATES_US.items():
+                    v.telemetry.set_message_interval(v.links["api"], msg_id, us)
+            await asyncio.sleep(1.0)
+            ms, ks = [], []
+            for _ in range(blocks):
+                c0, w0, s0 = time.process_time(), time.monotonic(), vs[0].clock.steps
+                await asyncio.sleep(seconds)
+                sim = (vs[0].clock.steps - s0) * vs[0].clock.dt
+                ms.append(round((time.process_time() - c0) / sim * 1e3, 2) if sim else None)
+                ks.append(round(sim / (time.monotonic() - w0), 1))
+    return {"paced_k": speed_factor, "seconds_per_block": seconds, "ms_per_autopilot_s": ms,
+            "k_achieved": ks, "load": round(os.getloadavg()[0], 2)}  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     """The command line: measure, print the JSON line, optionally append it to ``--json``."""
     p = argparse.ArgumentParser(
@@ -85,12 +122,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--blocks", type=int, default=4)
     p.add_argument("--label", default="", help="a name for the tree measured (kept in the JSON)")
     p.add_argument("--json", type=Path, default=None, help="append the result to this JSON list")
+    p.add_argument(
+        "--paced",
+        type=float,
+        default=None,
+        metavar="K",
+        help="fly paced at K instead (the physics loops' own pacing and wake-ups)",
+    )
+    p.add_argument("--seconds", type=float, default=5.0, help="wall s per block with --paced")
     a = p.parse_args(argv)
-    if a.steps < 1 or a.blocks < 1:
-        print("error: --steps and --blocks must be at least 1", file=sys.stderr)
+    if a.steps < 1 or a.blocks < 1 or a.seconds <= 0 or (a.paced is not None and a.paced <= 0):
+        print("error: --steps, --blocks, --seconds and --paced must be positive", file=sys.stderr)
         return 2
+    result = (measure(a.steps, a.blocks) if a.paced is None
+              else measure_paced(a.paced, a.seconds, a.blocks))  # fmt: skip
     row = {"label": a.label, "measured": time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime()),
-           **asyncio.run(measure(a.steps, a.blocks))}  # fmt: skip
+           **asyncio.run(result)}  # fmt: skip
     print(json.dumps(row))
     if a.json is not None:
         rows = json.loads(a.json.read_text()) if a.json.exists() else []

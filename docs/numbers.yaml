@@ -25,6 +25,7 @@ files:  # the pages held to this (issue 27 item 2)
   - docs/testing.md
   - docs/flight_logs.md
   - docs/live_view.md
+  - docs/rl_libraries.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation
@@ -44,7 +45,7 @@ patterns:  # a number inside a match of one of these is allowed
   '1/6': random draws one of the six actions
   'n − 1': a t-interval's degrees of freedom
   '(?:γ|α_Q|α_w|cone|q_init) = \d+(?:\.\d+)?': an ablation arm's setting (its config value)
-  '≠ 0|excludes 0|hold 0|across 0': the null of a difference
+  '≠ 0|excludes 0|hold 0|across 0|spans 0|below 0': the null of a difference
   '0\.1 s sample': the control period (episode.control_period)
   'first [\d,]+(?: evaluation)?(?: entries)?': the entries of a measurement, its design
   '\d[\d,]*-episode': a window's length (harness/report/analysis.py)
@@ -73,3 +74,5 @@ values:  # config values and constants, anywhere in the files above
   "18570": PX4's GCS link's own port, 18570+i (rcS)
   "14,362": train.episodes (the paper's learning episodes)
   "1,200": evaluate.episodes (test episodes per policy and seed)
+  "12,000": the held-out test entries, 1,200 on each of the ten test seeds (configs/protocol.yaml)
+  "50,000": PPO's env-step budget (`evade sb3 run --steps 50000`), fixed on the tuning seeds before the held-out run

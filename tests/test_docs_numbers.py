@@ -15,7 +15,7 @@ PAGES = ("docs/px4_sitl.md", "docs/dynamics.md", "docs/conformance.md", "docs/li
          "docs/policies.md", "docs/wire.md", "docs/faults.md", "docs/scenarios.md",
          "docs/README.md", "docs/architecture.md", "docs/cli.md", "docs/field.md",
          "docs/signing.md", "docs/ray.md", "docs/testing.md",
-         "docs/flight_logs.md", "docs/live_view.md")  # fmt: skip
+         "docs/flight_logs.md", "docs/live_view.md", "docs/rl_libraries.md")  # fmt: skip
 
 
 def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
@@ -34,6 +34,7 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
         "docs/dynamics.md": {"fdm-rate-seeds", *(f"dynamics-{d}" for d in dynamics)},
         "docs/flight_logs.md": {"ulog-cost"},
         "docs/live_view.md": {"live-view-cost"},
+        "docs/rl_libraries.md": {"sb3-results", "sb3-heldout-verdicts", "sb3-heldout-spread"},
         "docs/scenarios.md": {"scenarios-results", "scenarios-paired", "scenarios-fly"},
         "docs/faults.md": {
             "faults-summary",
@@ -192,3 +193,23 @@ def test_the_benchmark_blocks_follow_their_json(tmp_path):
     blocks = bench_page_blocks(res)
     assert "**+1.5 µs per step" in blocks["ulog-cost"]
     assert "| +0.500 [+0.100, +0.900] |" in blocks["live-view-cost"]
+
+
+def test_the_heldout_spread_block_follows_its_json(tmp_path):
+    """A PPO learner made perfect in sb3_heldout.json leaves one weak seed fewer in the block."""
+    from harness.report.sb3_pages import sb3_page_blocks
+
+    res = tmp_path / "results"
+    res.mkdir()
+    for name in ("sb3_heldout.json", "heldout.json"):
+        shutil.copy(ROOT / "docs" / "results" / name, res / name)
+    before = sb3_page_blocks(res)["sb3-heldout-spread"]
+    snap = json.loads((res / "sb3_heldout.json").read_text())
+    worst = min(snap["sb3"]["ppo tuned"], key=lambda r: r["endings"].count("g"))
+    worst["endings"] = "g" * len(worst["endings"])
+    (res / "sb3_heldout.json").write_text(json.dumps(snap))
+    after = sb3_page_blocks(res)["sb3-heldout-spread"]
+    runs = snap["sb3"]["ppo tuned"]
+    good = sum(r["endings"][:1200].count("g") >= 0.98 * 1200 for r in runs)
+    assert f"{good - 1} of {len(runs)} reach" in before and f"{good} of {len(runs)} reach" in after
+    assert f"{worst['seed']}:" not in after.replace(", ", ":")

@@ -213,3 +213,29 @@ def test_the_heldout_spread_block_follows_its_json(tmp_path):
     good = sum(r["endings"][:1200].count("g") >= 0.98 * 1200 for r in runs)
     assert f"{good - 1} of {len(runs)} reach" in before and f"{good} of {len(runs)} reach" in after
     assert f"{worst['seed']}:" not in after.replace(", ", ":")
+
+
+def test_a_fault_run_with_two_policies_gets_a_policy_column_and_a_bound_per_policy():
+    """bench_faults --policies fixed-rule learned: rows through the router, one per policy."""
+    from harness.report.fault_pages import fault_blocks, upper_bound
+
+    def row(policy: str, counted: int, wrong: int) -> dict:
+        return {"level": "none", "faults": "none", "k": 5.0, "policy": policy, "flown": counted,
+                "counted": counted, "aborted": 0, "wrongly_counted": wrong, "abort_reasons": [],
+                "run_stopped": None, "lateness_s": {"mean": 0.01, "p95": 0.1},
+                "router_cpu_s": 2.5, "wall_s": 120.0, "loadavg": [3.0, 2.0, 1.0]}  # fmt: skip
+
+    snap = {"rows": [row("fixed-rule", 150, 0), row("learned", 160, 1)], "command": "c",
+            "loadavg_before": [2.0, 1.0, 1.0], "loadavg_after": [4.0, 1.0, 1.0]}  # fmt: skip
+    b = fault_blocks(snap)
+    assert b["faults-table"].splitlines()[0].startswith("| faults | K | policy | flown |")
+    assert (
+        "| none | 5 | learned | 160 | 160 | 0 | **1** | — | 0.010 / 0.100 | 2.50 |"
+        in (b["faults-table"])
+    )
+    assert "policies fixed-rule and learned" in b["faults-summary"]
+    assert (
+        f"learned 1 of 160, exact one-sided 95 % upper bound {100 * upper_bound(1, 160):.1f} %"
+        in (b["faults-total"])
+    )
+    assert "router process's CPU per cell: 2.50–2.50 s" in b["faults-run"]

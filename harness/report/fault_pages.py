@@ -60,32 +60,36 @@ def _stopped(row: dict[str, Any]) -> str:
     return short_reason(row["run_stopped"]) if row.get("run_stopped") else "—"
 
 
-def fault_table(rows: list[dict[str, Any]]) -> str:
-    """The proxy's fault table: per level and K the episodes flown, counted, aborted (their
-    reasons grouped), wrongly counted, why the run stopped, the proxy's CPU µs per datagram."""
-    head = ["faults", "K", "flown", "counted", "aborted: reasons", "**wrongly counted**",
-            "run stopped", "proxy CPU µs / datagram"]  # fmt: skip
-    body = []
-    for r in rows:
-        us = r.get("proxy_cpu_us_per_datagram")
-        body.append([r["level"], f"{r['k']:g}", str(r["flown"]), str(r["counted"]), _why(r),
-                     f"**{r['wrongly_counted']}**", _stopped(r),
-                     "—" if us is None else f"{us:.0f}"])  # fmt: skip
-    return md_table(head, body)
+def _policies(rows: list[dict[str, Any]]) -> list[str]:
+    """The policies the rows flew, in order of appearance (rows of older runs, which flew the
+    fixed-rule policy only, have no ``policy``)."""
+    return list(dict.fromkeys(str(r.get("policy", "fixed-rule")) for r in rows))
 
 
-def radio_table(rows: list[dict[str, Any]]) -> str:
-    """The router's table: as :func:`fault_table`, with the decisions' lateness (autopilot s,
-    mean / p95) and the router process's CPU s instead of the proxy's cost."""
-    head = ["faults", "K", "flown", "counted", "aborted: reasons", "**wrongly counted**",
-            "run stopped", "lateness mean / p95 (autopilot s)", "router CPU s"]  # fmt: skip
+def cell_table(rows: list[dict[str, Any]]) -> str:
+    """The fault table: per level, K (and policy, when the run flew more than one) the episodes
+    flown, counted, aborted (their reasons grouped), wrongly counted and why the run stopped;
+    then the cost: the proxy's CPU µs per datagram for runs through the thread-based proxy,
+    else the decisions' lateness (autopilot s, mean / p95) and the router process's CPU s."""
+    by_policy = len(_policies(rows)) > 1
+    proxy = any("proxy_cpu_us_per_datagram" in r for r in rows)
+    head = ["faults", "K", *(["policy"] if by_policy else []), "flown", "counted",
+            "aborted: reasons", "**wrongly counted**", "run stopped"]  # fmt: skip
+    head += (["proxy CPU µs / datagram"] if proxy
+             else ["lateness mean / p95 (autopilot s)", "router CPU s"])  # fmt: skip
     body = []
     for r in rows:
-        late, cpu = r.get("lateness_s"), r.get("router_cpu_s")
-        lat = f"{late['mean']:.3f} / {late['p95']:.3f}" if late else "—"
-        body.append([r["level"], f"{r['k']:g}", str(r["flown"]), str(r["counted"]), _why(r),
-                     f"**{r['wrongly_counted']}**", _stopped(r), lat,
-                     "—" if cpu is None else f"{cpu:.2f}"])  # fmt: skip
+        row = [r["level"], f"{r['k']:g}", *([str(r.get("policy", "fixed-rule"))] if by_policy
+               else []), str(r["flown"]), str(r["counted"]), _why(r),
+               f"**{r['wrongly_counted']}**", _stopped(r)]  # fmt: skip
+        if proxy:
+            us = r.get("proxy_cpu_us_per_datagram")
+            row.append("—" if us is None else f"{us:.0f}")
+        else:
+            late, cpu = r.get("lateness_s"), r.get("router_cpu_s")
+            row.append(f"{late['mean']:.3f} / {late['p95']:.3f}" if late else "—")
+            row.append("—" if cpu is None else f"{cpu:.2f}")
+        body.append(row)
     return md_table(head, body)
 
 
@@ -107,10 +111,12 @@ def fault_blocks(snap: dict[str, Any]) -> dict[str, str]:
     rows = snap["rows"]
     flown, counted, aborted, wrong = _totals(rows)
     per_cell = max(r["flown"] for r in rows)
+    pols = _policies(rows)
+    which = f"the {pols[0]} policy only" if len(pols) == 1 else "policies " + " and ".join(pols)
     summary = (
         f"Under the faults below, {flown} episodes through two emulated PX4s, {counted} of them "
         f'counted: **{wrong} wrongly counted** ("The fault table") — {_bound_text(wrong, counted)} '
-        f"(at most {per_cell} episodes per cell, the fixed-rule policy only): evidence that the "
+        f"(at most {per_cell} episodes per cell, {which}): evidence that the "
         "judging works under these faults, not a measured rate below 1 %."
     )
     total = (
@@ -118,25 +124,42 @@ def fault_blocks(snap: dict[str, Any]) -> dict[str, str]:
         f"**{wrong} wrongly counted** (`docs/results/faults.json`, every reason in full): "
         f"{_bound_text(wrong, counted)} (Clopper–Pearson)."
     )
+    if len(pols) > 1:
+        per = []
+        for pol in pols:
+            _, c, _, w = _totals([r for r in rows if r.get("policy", "fixed-rule") == pol])
+            per.append(f"{pol} {_bound_text(w, c)}")
+        total = total[:-1] + "; per policy: " + "; ".join(per) + "."
     ks = sorted({r["k"] for r in rows})
     walls = ", ".join(
         f"K = {k:g}: {sum(r['wall_s'] for r in rows if r['k'] == k) / 60:.0f} min" for k in ks
     )
-    loads = [x[0] for pair in (snap.get("loadavg") or {}).values() for x in pair]
+    load = snap.get("loadavg")
+    loads = [x[0] for pair in load.values() for x in pair] if isinstance(load, dict) else []
+    loads += [snap[k][0] for k in ("loadavg_before", "loadavg_after") if snap.get(k)]
     loads += [r["loadavg"][0] for r in rows if r.get("loadavg")]
+    run = f"Wall time of the cells summed: {walls}"
+    if loads:
+        run += (
+            f"; 1-min load average {min(loads):.0f}–{max(loads):.0f} from other jobs while they "
+            "ran (on an overloaded machine most aborts are the ground station starved)"
+        )
     share = [r["proxy_cpu_share"] for r in rows if r.get("proxy_cpu_share") is not None]
     us = [r["proxy_cpu_us_per_datagram"] for r in rows if r.get("proxy_cpu_us_per_datagram")]
     alone = (snap.get("proxy_alone") or {}).get("cpu_us_per_datagram")
-    run = (
-        f"Wall time of the cells summed: {walls}; 1-min load average {min(loads):.0f}–"
-        f"{max(loads):.0f} from other jobs while they ran (the machine far overloaded, which is "
-        f"what most aborts are). The proxy's cost: {alone:.0f} µs of CPU per datagram alone, "
-        f"{min(us):.0f}–{max(us):.0f} µs in the fly runs, {100 * min(share):.1f}–"
-        f"{100 * max(share):.1f} % of one core. Command: `{snap.get('command', '?')}`."
-    )
+    cpu = [r["router_cpu_s"] for r in rows if r.get("router_cpu_s") is not None]
+    if us and share and alone is not None:
+        run += (
+            f". The proxy's cost: {alone:.0f} µs of CPU per datagram alone, {min(us):.0f}–"
+            f"{max(us):.0f} µs in the fly runs, {100 * min(share):.1f}–{100 * max(share):.1f} % "
+            "of one core"
+        )
+    elif cpu:
+        run += f". The router process's CPU per cell: {min(cpu):.2f}–{max(cpu):.2f} s"
+    run += f". Command: `{snap.get('command', '?')}`."
     return {
         "faults-summary": summary,
-        "faults-table": fault_table(rows),
+        "faults-table": cell_table(rows),
         "faults-total": total,
         "faults-run": run,
     }
@@ -165,7 +188,7 @@ def radio_blocks(snap: dict[str, Any]) -> dict[str, str]:
         + f". Wrongly counted: {_bound_text(wrong, counted)} (a small table, not a proof). "
         f"1-min load {lo:.1f} before, {hi:.1f} after."
     )
-    return {"faults-radio": radio_table(rows), "faults-radio-queue": queue}
+    return {"faults-radio": cell_table(rows), "faults-radio-queue": queue}
 
 
 def faults_page_blocks(results: Path) -> dict[str, str]:

@@ -145,6 +145,10 @@ def committed_blocks(root: Path) -> dict[str, str]:
     * a ladder record (``evade ladder --json``): NAME-summary, its tables without the notes;
     * ``conformance.json``, ``px4_learned_vs_*.json``: the conformance-* and px4-fidelity
       blocks of docs/conformance.md and docs/px4_sitl.md (:mod:`harness.report.px4_pages`);
+    * ``faults.json`` / ``faults_radio.json`` (faults-*, :mod:`harness.report.fault_pages`),
+      ``*_fly.json`` (scenarios-fly, :mod:`harness.report.fly_run_pages`), ``ulog_cost.json``
+      / ``live_view_process.json`` (:mod:`harness.report.bench_pages`), ``sb3_heldout.json``
+      (sb3-heldout-spread, :mod:`harness.report.sb3_pages`), through the same ``page_blocks``;
     * ``transcribed.json``: measurements whose runs are not on this machine, one block each
       (``transcribed-KEY``), every one saying so and how to measure it again.
     """

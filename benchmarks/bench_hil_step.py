@@ -118,10 +118,16 @@ class _Peer:
 
 
 def measure(
-    *, instances: int = 2, steps: int = 5000, tree: Path | None = None, nice: int = 0
+    *,
+    instances: int = 2,
+    steps: int = 5000,
+    tree: Path | None = None,
+    nice: int = 0,
+    warmup: int = WARMUP,
 ) -> dict[str, Any]:
     """One run: the simulator of ``tree`` (default this one) for ``steps`` HIL steps per
-    instance; its CPU per simulated second (ms, the whole process and per aircraft)."""
+    instance, counted from step ``warmup``; its CPU per simulated second (ms, the whole
+    process and per aircraft)."""
     tree = (tree or ROOT).resolve()
     base = _free_port_base(instances)
     env = {**os.environ, "PYTHONPATH": str(tree)}
@@ -147,7 +153,7 @@ def measure(
                 raise TimeoutError("the HIL simulator sent nothing for 10 s")
             for fd in ready:
                 by_fd[fd].on_readable()
-            if mark is None and min(p.sensors for p in peers) >= WARMUP:
+            if mark is None and min(p.sensors for p in peers) >= warmup:
                 sensors0 = sum(p.sensors for p in peers)
                 mark = (time.monotonic(), _cpu_s(proc.pid), sensors0, time.process_time())
         wall1, cpu1 = time.monotonic(), _cpu_s(proc.pid)
@@ -221,6 +227,12 @@ def main(argv: list[str] | None = None) -> int:
         "runs": runs,
     }
     if a.into is not None:
+        try:  # the py-spy profiles recorded beside the runs (docs/performance.md) are kept
+            old = json.loads(a.into.read_text()) if a.into.exists() else {}
+        except ValueError:
+            old = {}
+        if "profiles" in old:
+            out["profiles"] = old["profiles"]
         a.into.write_text(json.dumps(out, indent=2) + "\n")
         print(f"wrote {a.into}", file=sys.stderr)
     return 0

@@ -87,23 +87,31 @@ def kinematic(repeats: int = 5, episodes: int = EPISODES, seed: int = 0) -> dict
     }
 
 
-def jsbsim(repeats: int = 5, episodes: int = 5) -> dict:
-    """Interleaved repeats of bare FDM steps/s and the world loop's steps/s; median ratio."""
+def jsbsim(repeats: int = 5, episodes: int = 10, bare_seconds: float = 300.0) -> dict:
+    """Interleaved repeats of bare FDM steps/s and the world loop's steps/s; median ratio; and
+    the world loop's CPU per FDM step by part (:func:`benchmarks.jsbsim_split.split`)."""
     from benchmarks.bench_jsbsim import bare_steps_per_s, reset_ms, world_steps_per_s
+    from benchmarks.jsbsim_split import split
 
     world_steps_per_s("jsbsim", episodes=1)  # numba caches of guidance and the MDP
-    rows = []
+    rows, parts = [], []
     for r in range(repeats):
-        bare = bare_steps_per_s()
-        bare_fcs = bare_steps_per_s(fcs_inner_loops=True)
+        bare = bare_steps_per_s(bare_seconds)
+        bare_fcs = bare_steps_per_s(bare_seconds, fcs_inner_loops=True)
         world = world_steps_per_s("jsbsim", episodes=episodes)
         rows.append((bare, world, bare_fcs, reset_ms(10)))
+        parts.append(split(episodes))
         print(f"jsbsim repeat {r + 1}/{repeats}: bare {bare:.0f}, with FCS {bare_fcs:.0f}, "
-              f"world {world:.0f} steps/s, load {os.getloadavg()[0]:.1f}", flush=True)  # fmt: skip
+              f"world {world:.0f} steps/s, split {parts[-1]}, load {os.getloadavg()[0]:.1f}",
+              flush=True)  # fmt: skip
     med = statistics.median
+    bare_us = med(1e6 / r[0] for r in rows)
+    split_us = {k: round(med(p[k] for p in parts), 2) for k in parts[0] if k.endswith("_step")}
+    no_python = split_us["fdm_us_per_fdm_step"] + split_us["reset_us_per_fdm_step"]
     return {
         "repeats": repeats,
         "world_episodes_per_repeat": episodes,
+        "bare_seconds_per_repeat": bare_seconds,
         "bare_steps_per_cpu_s": round(med(r[0] for r in rows)),
         "bare_fcs_steps_per_cpu_s": round(med(r[2] for r in rows)),
         "world_steps_per_cpu_s": round(med(r[1] for r in rows)),
@@ -111,6 +119,10 @@ def jsbsim(repeats: int = 5, episodes: int = 5) -> dict:
         "ratio": round(med(r[1] / r[0] for r in rows), 3),
         "ratio_to_bare_fcs": round(med(r[1] / r[2] for r in rows), 3),
         "ratios_each_repeat": [round(r[1] / r[0], 3) for r in rows],
+        "bare_us_per_fdm_step": round(bare_us, 2),
+        "split_us_per_fdm_step": split_us,
+        "ceiling_without_python": round(bare_us / no_python, 3),
+        "ceiling_without_python_or_resets": round(bare_us / split_us["fdm_us_per_fdm_step"], 3),
     }
 
 
@@ -158,8 +170,40 @@ def render(res: dict) -> str:
             f"{k['ratios_per_episode_each_repeat']}, JSBSim {j['ratios_each_repeat']}. "
             f"A JSBSim episode's reset (new FGFDMExec, model load, RunIC) costs "
             f"{j['reset_cpu_ms_per_vehicle']} ms of CPU per vehicle.",
+            *_split_lines(j),
         ]
     )
+
+
+_SPLIT_ROWS = (
+    ("the FDM with its FCS inner loops, on the world's own setpoints", "fdm_us_per_fdm_step"),
+    ("the resets (new `FGFDMExec`, model load, RunIC)", "reset_us_per_fdm_step"),
+    ("the envelope check and state read after each control step", "check_us_per_fdm_step"),
+    ("the rest: guidance, world loop, endings, decisions, policy", "rest_python_us_per_fdm_step"),
+    ("the world loop", "world_us_per_fdm_step"),
+)
+
+
+def _split_lines(j: dict) -> list[str]:
+    """The world loop's CPU per FDM step by part (:mod:`benchmarks.jsbsim_split`), if measured."""
+    sp = j.get("split_us_per_fdm_step")
+    if not sp:
+        return []
+    total = sp["world_us_per_fdm_step"]
+    return [
+        "",
+        "| JSBSim world loop, CPU µs per FDM step (medians) | µs | share |",
+        "|---|---|---|",
+        *(
+            f"| {label} | {sp[key]:.2f} | {100 * sp[key] / total:.0f} % |"
+            for label, key in _SPLIT_ROWS
+        ),
+        "",
+        f"Bare `run()` costs {j['bare_us_per_fdm_step']:.2f} µs a step, so with no Python at "
+        f"all the world loop would run at most at **{j['ceiling_without_python']:.2f}** of bare "
+        f"(FDM + resets), and at {j['ceiling_without_python_or_resets']:.2f} without the resets "
+        "as well (`benchmarks/jsbsim_split.py`: the world's resets and setpoints replayed).",
+    ]
 
 
 def write_docs(res: dict, doc: Path = DOC_PATH) -> None:

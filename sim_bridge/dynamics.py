@@ -70,6 +70,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
 from typing import Literal
@@ -78,7 +79,7 @@ import numpy as np
 
 from common.geodesy import radii_of_curvature
 from common.px4_defaults import HOME_ALT, HOME_LAT, HOME_LON
-from common.types import AttitudeSetpoint, VehicleState
+from common.types import AttitudeSetpoint, DesiredAttitude, VehicleState
 from sim_bridge.aircraft_render import rendered_root
 from sim_bridge.autopilot import (
     ActuatorCommand,
@@ -306,10 +307,51 @@ class JSBSimVehicle:
         """
         if self._fdm is None:
             self._require()
+        self._hold(setpoint.roll, setpoint.pitch, setpoint.thrust, setpoint, dt)
+
+    def step_guided(
+        self,
+        law: Callable[..., tuple[float, float, float, float]],
+        params: object,
+        desired: DesiredAttitude,
+        dt: float,
+    ) -> None:
+        """:meth:`step` on the attitude setpoint ``law`` gives for ``desired`` and this
+        vehicle's state, in one call (the world loop's control step).
+
+        ``law(params, desired speed m/s, heading deg, height m, speed, heading, height)`` returns
+        (roll deg, pitch deg, yaw deg, thrust 0..1): the guidance law of
+        :func:`groundstation.guidance.guide_function` as plain Python, with the same arguments
+        in the same order, so the flight is bit for bit that of ``step(guide(desired,
+        state()), dt)``; only the setpoint tuple and two calls are saved.
+
+        Raises:
+            FlightEnvelopeError: as :meth:`step`.
+        """
+        s = self._state
+        if s is None:
+            raise RuntimeError("JSBSimVehicle.reset() must be called before use")
+        roll, pitch, yaw, thrust = law(
+            params, desired.speed, desired.heading, desired.height, s.speed, s.heading, s.height
+        )
+        if self._fcs:
+            self._hold(roll, pitch, thrust, None, dt)
+        else:  # the Python loops take the whole setpoint (the yaw too)
+            self._hold(roll, pitch, thrust, AttitudeSetpoint(roll, pitch, yaw, thrust), dt)
+
+    def _hold(
+        self,
+        roll: float,
+        pitch: float,
+        thrust: float,
+        setpoint: AttitudeSetpoint | None,
+        dt: float,
+    ) -> None:
+        """Hold roll and pitch (deg) and thrust (0..1) for ``dt`` s, then check the envelope;
+        ``setpoint`` is those as one tuple (read by the Python inner loops only)."""
         # A whole number of frames with nothing owed (the harness's 0.1 s: 5 frames) is the
         # common case: its count is cached; anything else goes through _frames.
         n = self._whole_n if dt == self._whole_dt else self._frames(dt)
-        roll, pitch, thrust = setpoint.roll, setpoint.pitch, setpoint.thrust
         total = roll + pitch + thrust
         if total - total != 0.0:  # NaN or +-inf in any of the three (or an overflowing sum)
             self._bad_setpoint(roll, pitch, thrust)
@@ -325,6 +367,7 @@ class JSBSimVehicle:
             for _ in range(n):
                 run()
         else:
+            assert setpoint is not None  # step_guided builds it for the Python loops
             self._step_python(setpoint, n)
         if n:
             self._check()

@@ -57,3 +57,28 @@ def test_committed_table_is_what_the_committed_json_renders() -> None:
     text = bench_learning.DOC_PATH.read_text()
     block = text.split(bench_learning.BEGIN, 1)[1].split(bench_learning.END, 1)[0]
     assert block.strip() == bench_learning.render(res).strip()
+
+
+def test_jsbsim_split_parts_add_up_to_the_world_loop() -> None:
+    pytest.importorskip("jsbsim")
+    from benchmarks.jsbsim_split import split
+
+    sp = split(episodes=1)
+    assert sp["frames"] == sp["world_frames"] > 0  # the replay flew the world's own frames
+    parts = ("fdm", "check", "reset", "rest_python")
+    total = sum(sp[f"{p}_us_per_fdm_step"] for p in parts)
+    assert total == pytest.approx(sp["world_us_per_fdm_step"], abs=0.01)
+    assert sp["fdm_us_per_fdm_step"] > 0.0 and sp["reset_us_per_fdm_step"] > 0.0
+
+
+def test_render_shows_the_split_when_measured() -> None:
+    res = _result()
+    res["jsbsim"].update(
+        bare_us_per_fdm_step=5.0, ceiling_without_python=0.5, ceiling_without_python_or_resets=0.7,
+        split_us_per_fdm_step={"world_us_per_fdm_step": 16.0, "fdm_us_per_fdm_step": 8.0,
+                               "check_us_per_fdm_step": 1.0, "reset_us_per_fdm_step": 3.0,
+                               "rest_python_us_per_fdm_step": 4.0})  # fmt: skip
+    text = bench_learning.render(res)
+    assert "| the resets (new `FGFDMExec`, model load, RunIC) | 3.00 | 19 % |" in text
+    assert "**0.50**" in text and "bench_learning.render" not in text
+    assert "µs per FDM step" not in bench_learning.render(_result())  # older JSON: no split

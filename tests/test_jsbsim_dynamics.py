@@ -279,3 +279,31 @@ def test_emulator_flies_the_default_rate_under_its_0_01_s_steps() -> None:
     assert model.state().time == pytest.approx(node.clock.sim_time, abs=0.011)
     assert 5.0 < np.mean(rates) < 20.0  # a loiter turn, deg/s
     assert np.ptp(rates) < 0.5  # no 0 / 2x flicker between frames
+
+
+@INNER_LOOPS
+def test_step_guided_flies_step_of_the_guidance_setpoint_bit_for_bit(inner_loops: str) -> None:
+    from common.types import DesiredAttitude
+    from groundstation.guidance import GuidanceParams, attitude_setpoint, guide_function
+
+    params = GuidanceParams()
+    law, guide = attitude_setpoint.py_func, guide_function(params)
+    a, b = JSBSimVehicle(inner_loops=inner_loops), JSBSimVehicle(inner_loops=inner_loops)
+    for v in (a, b):
+        v.reset(x=5.0, y=7.0, height=100.0, speed=15.0, heading=20.0, rng=np.random.default_rng(4))
+    rows_a, rows_b = [], []
+    for i in range(60):  # turns, a climb and a speed change: every term of the law moves
+        speed, heading, height = (
+            12.0 + (i // 20) * 3.0,
+            20.0 + 70.0 * (i >= 10),
+            100.0 + 5.0 * (i >= 30),
+        )
+        des = DesiredAttitude(speed, heading, height)
+        a.step(guide(des, a.state()), DT)
+        b.step_guided(law, params, des, DT)
+        rows_a.append(tuple(a.full_state().__dict__.values()))
+        rows_b.append(tuple(b.full_state().__dict__.values()))
+    assert rows_a == rows_b
+    assert rows_a[-1] != rows_a[0]
+    with pytest.raises(FlightEnvelopeError, match="roll-sp"):  # a bad setpoint as in step
+        b.step_guided(lambda *args: (math.nan, 0.0, 0.0, 0.5), params, des, DT)

@@ -34,7 +34,7 @@ from agent.mdp import (
 )
 from agent.user_policy import PolicyFaultError
 from common.types import DesiredAttitude, VehicleState
-from groundstation.guidance import GuidanceParams, guide_function
+from groundstation.guidance import GuidanceParams, attitude_setpoint, guide_function
 from harness.inprocess.fastloop import fly_period
 from sim_bridge.kinematic import KinematicVehicle
 from sim_bridge.vehicle import Vehicle
@@ -109,6 +109,10 @@ class World:
         self._guide_e = guide_function(guidance_e)
         self._check_ending = getattr(check_ending, "py_func", check_ending)
         self._nearest = getattr(nearest_enemy, "py_func", nearest_enemy)
+        # Models with step_guided (JSBSim) take the law and the desired attitude in one call:
+        # the same law on the same arguments, without the setpoint tuple between (bit for bit)
+        self._law = getattr(attitude_setpoint, "py_func", attitude_setpoint)
+        self._guided = all(hasattr(v, "step_guided") for v in (f, *self.enemies))
         self.last_fault: str | None = None  # the last episode's policy fault (run_episode)
 
     def reset(self) -> tuple[VehicleState, VehicleState, DesiredAttitude, DesiredAttitude]:
@@ -176,10 +180,16 @@ class World:
         n = len(pairs)
         last = self.enemies[-1]
         rc2 = scenario.collision_radius * scenario.collision_radius
+        guided, law, gf, ge = self._guided, self._law, self.guidance_f, self.guidance_e
         for _ in range(self.n_control):
-            f.step(guide_f(des_f, f.state()), dt)
-            for e, d in pairs:
-                e.step(guide_e(d, e.state()), dt)
+            if guided:
+                f.step_guided(law, gf, des_f, dt)  # type: ignore[attr-defined]
+                for e, d in pairs:
+                    e.step_guided(law, ge, d, dt)  # type: ignore[attr-defined]
+            else:
+                f.step(guide_f(des_f, f.state()), dt)
+                for e, d in pairs:
+                    e.step(guide_e(d, e.state()), dt)
             sf, se, s2 = f.state(), self.e.state(), last.state()
             if track is not None:
                 track.f.append((sf.x, sf.y))

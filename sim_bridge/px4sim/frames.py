@@ -31,12 +31,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from common.mavlink_crc import crc_x25
-
 MAGIC_V2 = 0xFD
 HEADER_LEN = 10
 CHECKSUM_LEN = 2
-SIGNATURE_LEN = 13
 IFLAG_SIGNED = 0x01
 
 
@@ -46,12 +43,10 @@ turn ``binascii.crc_hqx``'s CRC-16/CCITT into MAVLink's bit-reflected X.25)."""
 
 
 class MessageFormat:
-    """The wire layout of one pymavlink message class.
-
-    ``pack_payload(*values)`` takes the values in the order of the class's ``*_encode``
-    arguments (``fieldnames``), array fields flattened in place (HIL_STATE_QUATERNION's
-    quaternion as four floats), and returns the untruncated payload.
-    """
+    """The wire layout of one pymavlink message class: ``reorder`` takes the values in the
+    order of the class's ``*_encode`` arguments (``fieldnames``, array fields flattened in
+    place: HIL_STATE_QUATERNION's quaternion as four floats) to wire order (None: the same
+    order), ``pack`` packs them in wire order into the untruncated payload."""
 
     def __init__(self, cls: type) -> None:
         self.name: str = cls.msgname
@@ -67,17 +62,10 @@ class MessageFormat:
             flat[name] = list(range(start, start + width))
             start += width
         order = [i for name in cls.ordered_fieldnames for i in flat[name]]
-        self.arity = start
         self.pack = self._struct.pack
         self.reorder: Callable[[tuple[Any, ...]], tuple[Any, ...]] | None = (
             None if order == list(range(start)) else itemgetter(*order)
         )
-
-    def pack_payload(self, *values: Any) -> bytes:
-        """The full payload (not yet truncated) of ``values`` in ``fieldnames`` order."""
-        if self.reorder is not None:
-            values = self.reorder(values)
-        return self.pack(*values)
 
 
 HIL_SENSOR = MessageFormat(mavlink.MAVLink_hil_sensor_message)
@@ -116,7 +104,7 @@ class FrameWriter:
 
 
 _ACT_ID = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
-_ACT_EXTRA = mavlink.MAVLink_hil_actuator_controls_message.crc_extra
+_ACT_TAIL = bytes((mavlink.MAVLink_hil_actuator_controls_message.crc_extra,))
 _ACT = struct.Struct(mavlink.MAVLink_hil_actuator_controls_message.unpacker.format)
 _ACT_LEN = _ACT.size
 
@@ -176,9 +164,9 @@ class ActuatorReader:
                     or end > n
                 ):
                     break
-                crc = crc_x25(data[i + 1 : end - 2] + bytes((_ACT_EXTRA,)))
-                if crc != data[end - 2] | (data[end - 1] << 8):
-                    break
+                c = crc_hqx((data[i + 1 : end - 2] + _ACT_TAIL).translate(_REFLECT), 0xFFFF)
+                if data[end - 2] != _REFLECT[c >> 8] or data[end - 1] != _REFLECT[c & 0xFF]:
+                    break  # a bad checksum: pymavlink's to report and resynchronise
                 payload = data[i + HEADER_LEN : end - 2]
                 if plen < _ACT_LEN:
                     payload += bytes(_ACT_LEN - plen)  # MAVLink 2 dropped trailing zeros

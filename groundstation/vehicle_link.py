@@ -30,9 +30,13 @@ from common.types import AttitudeSetpoint, VehicleState
 from groundstation.link_types import LinkError, LinkSettings
 from groundstation.mavsdk_system import open_system, retry_call
 from groundstation.px4_lines import Px4Line, Version, px4_line
+from groundstation.telemetry_inbox import TelemetryInbox
 from groundstation.telemetry_picture import TelemetryPicture
 
 T = TypeVar("T")
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MSG_ID_ATTITUDE_TARGET = 83
 
 
 class VehicleLink:
@@ -48,6 +52,7 @@ class VehicleLink:
         self._subscriptions: list[tuple[Any, str, Any]] = []  # (native plugin, stream, handle)
         self._direct: Any = None  # MAVSDK MavlinkDirect, made when a raw command is needed
         self._closing = False
+        self._inbox = TelemetryInbox(self._on_update)
         self.failure: LinkError | None = None
         """The first failure of a telemetry handler or stream (see :meth:`raise_failure`)."""
         self.version: Version | None = None
@@ -129,13 +134,16 @@ class VehicleLink:
         """``handler(data)`` on this event loop for every update of MAVSDK's ``stream``.
 
         Straight from the native plugin (``TelemetryAsync._plugin``, mavsdk 4.x's ctypes
-        binding): MAVSDK's callback thread hands each update to the loop with one
-        ``call_soon_threadsafe``. The binding's own async generators put every update through
-        an asyncio.Queue and a task switch as well, which at K = 100 (~4,000 updates a wall
-        second per vehicle) cost the ground station about as much CPU as the emulator.
+        binding): MAVSDK's callback thread puts each update into the link's
+        :class:`~groundstation.telemetry_inbox.TelemetryInbox`, which wakes the loop once per
+        burst of updates, not once per update. The binding's own async generators put every
+        update through an asyncio.Queue and a task switch as well, which at K = 100 (~4,000
+        updates a wall second per vehicle) cost the ground station about as much CPU as the
+        emulator.
         """
         native = getattr(self.telemetry, "_plugin", None)
         loop = asyncio.get_running_loop()
+        self._inbox.bind(loop)
         if native is None:  # another binding: its async generator, in a task
             gen = getattr(self.telemetry, f"subscribe_{stream}")
 
@@ -148,20 +156,23 @@ class VehicleLink:
             self._subscriptions.append((None, stream, task))
             return
 
-        def on_loop(data: Any) -> None:
-            if self._closing:
-                return
-            try:
-                handler(data)
-            except Exception as exc:  # kept and raised to the station, never dropped
-                self._fail(stream, exc)
+        inbox = self._inbox
 
         def callback(data: Any, _user_data: Any) -> None:
-            with contextlib.suppress(RuntimeError):  # the loop closed under a late update
-                loop.call_soon_threadsafe(on_loop, data)
+            inbox.put(stream, handler, data)
 
         handle = getattr(native, f"subscribe_{stream}")(callback)
         self._subscriptions.append((native, stream, handle))
+
+    def _on_update(self, stream: str, handler: Callable[[Any], None], data: Any) -> None:
+        """One telemetry update on the loop (:attr:`_inbox`): ``handler(data)``; a handler's
+        exception is kept (:meth:`raise_failure`), never dropped."""
+        if self._closing:
+            return
+        try:
+            handler(data)
+        except Exception as exc:
+            self._fail(stream, exc)
 
     def _fail(self, stream: str, exc: BaseException | None) -> None:
         """Keep the first telemetry failure (:attr:`failure`), raised by :meth:`raise_failure`."""
@@ -210,6 +221,13 @@ class VehicleLink:
             with contextlib.suppress(Exception):  # best effort: not every autopilot has all
                 async with asyncio.timeout(self.settings.command_timeout):
                     await setter(rate)
+        # ATTITUDE_TARGET (onboard default 10 Hz, PX4 mavlink_main.cpp configure_streams): the
+        # picture does not read it and MAVSDK's Telemetry has no rate for it; a fifth of this
+        # link's frames at the rates above. Stopped with SET_MESSAGE_INTERVAL −1 as the others
+        # (best effort: an autopilot that refuses keeps sending it, nothing else changes).
+        with contextlib.suppress(Exception):
+            async with asyncio.timeout(self.settings.command_timeout):
+                await self._command_long(MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID_ATTITUDE_TARGET, -1.0)
 
     async def close(self) -> None:
         """Stop telemetry, destroy plugins, then the Mavsdk object."""
@@ -313,6 +331,13 @@ class VehicleLink:
         """DO_SET_MODE MANUAL (base mode CUSTOM_MODE_ENABLED, PX4 main mode 1, sub 0,
         ``commander/px4_custom_mode.h``) through MAVSDK's MavlinkDirect; raises unless
         ACCEPTED."""
+        result = await self._command_long(MAV_CMD_DO_SET_MODE, 1.0, 1.0)
+        if result != 0:
+            raise LinkError(f"DO_SET_MODE MANUAL: MAV_RESULT {result}")
+
+    async def _command_long(self, command: int, *params: float) -> int | None:
+        """COMMAND_LONG ``command`` (param1, param2, ... as given, the rest 0) to the autopilot
+        through MAVSDK's MavlinkDirect (made on first use); the ACK's MAV_RESULT."""
         import json
 
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
@@ -322,14 +347,14 @@ class VehicleLink:
             self._direct = MavlinkDirectAsync(self.system)
             self._plugins.insert(0, self._direct)
         sysid = self.settings.sysid
-        fields = {"target_system": sysid, "target_component": 1, "command": 176,
-                  "confirmation": 0, "param1": 1.0, "param2": 1.0, "param3": 0.0,
-                  "param4": 0.0, "param5": 0.0, "param6": 0.0, "param7": 0.0}  # fmt: skip
+        values = [*params, *(0.0,) * (7 - len(params))]
+        fields: dict[str, float | int] = {
+            "target_system": sysid, "target_component": 1, "command": command, "confirmation": 0
+        }  # fmt: skip
+        fields.update({f"param{i + 1}": float(v) for i, v in enumerate(values)})
         cmd = MavlinkMessage("COMMAND_LONG", 0, 0, sysid, 1, json.dumps(fields))
         ack = await self._direct.send_command(cmd)
-        result = json.loads(ack.fields_json or "{}").get("result")
-        if result != 0:
-            raise LinkError(f"DO_SET_MODE MANUAL: MAV_RESULT {result}")
+        return json.loads(ack.fields_json or "{}").get("result")
 
     async def _until_mode(self, mode: str, timeout: float) -> None:
         """Until MAVSDK reports flight mode ``mode`` (wall ``timeout`` s), else LinkError."""

@@ -1,0 +1,65 @@
+"""groundstation/telemetry_inbox.py: updates from another thread run on the loop, in order, one
+wake-up per burst; none lost when the putter races the drain."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+
+from groundstation.telemetry_inbox import TelemetryInbox
+
+
+def test_a_burst_from_another_thread_runs_in_order_with_one_wakeup() -> None:
+    async def main() -> tuple[list[tuple[str, int]], TelemetryInbox]:
+        seen: list[tuple[str, int]] = []
+        done = asyncio.get_running_loop().create_future()
+
+        def run(stream: str, handler, data: int) -> None:
+            handler(data)
+            seen.append((stream, data))
+            if data == 99 and not done.done():
+                done.set_result(None)
+
+        inbox = TelemetryInbox(run)
+        inbox.bind(asyncio.get_running_loop())
+        puts = [(("attitude", "position")[i % 2], i) for i in range(100)]
+        handled: list[int] = []
+        t = threading.Thread(target=lambda: [inbox.put(s, handled.append, i) for s, i in puts])
+        t.start()
+        t.join()  # the loop is blocked here: all 100 arrive before it can drain
+        await asyncio.wait_for(done, 10.0)
+        assert handled == list(range(100))
+        return seen, inbox
+
+    seen, inbox = asyncio.run(main())
+    assert seen == [(("attitude", "position")[i % 2], i) for i in range(100)]
+    assert inbox.updates == 100
+    assert inbox.wakeups == 1  # call_soon_threadsafe per update would have woken it 100 times
+
+
+def test_no_update_is_lost_while_a_thread_puts_during_drains() -> None:
+    n = 20_000
+
+    async def main() -> TelemetryInbox:
+        got: list[int] = []
+        done = asyncio.get_running_loop().create_future()
+
+        def run(stream: str, handler, data: int) -> None:
+            got.append(data)
+            if len(got) == n and not done.done():
+                done.set_result(None)
+
+        inbox = TelemetryInbox(run)
+        inbox.bind(asyncio.get_running_loop())
+        t = threading.Thread(target=lambda: [inbox.put("attitude", None, i) for i in range(n)])
+        t.start()
+        while t.is_alive():  # let the loop drain while the thread is still putting
+            await asyncio.sleep(0)
+        await asyncio.wait_for(done, 30.0)
+        t.join()
+        assert got == list(range(n))
+        return inbox
+
+    inbox = asyncio.run(main())
+    assert inbox.updates == n
+    assert 1 <= inbox.wakeups <= n

@@ -47,6 +47,7 @@ def _px4_run(store: RunStore, version: str, endings: list[str | None]) -> str:
     return run
 
 
+@pytest.mark.process  # a run store's start_run asks git for the revision
 def test_a_v117_record_grafted_beside_v116_is_paired_entry_by_entry(tmp_path: Path):
     main_path, other_path = tmp_path / "main.json", tmp_path / "v117.json"
     with RunStore(tmp_path / "v117.sqlite") as store:
@@ -74,6 +75,7 @@ def test_a_v117_record_grafted_beside_v116_is_paired_entry_by_entry(tmp_path: Pa
     assert json.loads(main_path.read_text())["rungs"]["px4"]["endings"] == MAIN  # untouched
 
 
+@pytest.mark.process  # a run store's start_run asks git for the revision
 def test_the_store_fallback_needs_runs_that_flew_those_very_endings(tmp_path: Path):
     main_path, other_path = tmp_path / "main.json", tmp_path / "v117.json"
     with RunStore(tmp_path / "v117.sqlite") as store:

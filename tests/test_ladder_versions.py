@@ -275,6 +275,7 @@ def test_a_rung_that_cannot_start_px4_is_unavailable(tmp_path, builds, monkeypat
     ]
 
 
+@pytest.mark.process  # a run store's start_run asks git for the revision
 def test_a_resume_reads_the_version_of_runs_the_record_does_not_name(tmp_path, builds, fake_px4):
     """A ladder from before the runs were written as they flew, interrupted: its PX4 rung names
     no run, so the version is read from the run store's run that flew those very endings."""

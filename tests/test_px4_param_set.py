@@ -167,6 +167,7 @@ def test_the_param_stub_keeps_pxs_layers(tmp_path) -> None:
     assert boot_script.c_strtol("25.0") == 25 and boot_script.c_strtod(".5") == 0.5
 
 
+@pytest.mark.process  # starts a child process
 @pytest.mark.slow
 @pytest.mark.parametrize("version", PX4_VERSIONS)
 def test_the_boot_values_are_those_the_builds_rcs_sets(version: str, request) -> None:

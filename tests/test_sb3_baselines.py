@@ -54,6 +54,7 @@ def test_a_seed_missing_from_quick_is_a_clear_error(tmp_path, capsys):
     assert "seeds [99]" in capsys.readouterr().err
 
 
+@pytest.mark.process  # starts a child process
 def test_run_collect_table_end_to_end(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
     out = tmp_path / "sb3"

@@ -495,6 +495,7 @@ def test_sb3_algorithm_and_a_missing_extra(tmp_path: Path, monkeypatch: pytest.M
     assert main(["evaluate", "--policy", f"sb3:{dqn}", "--store", str(tmp_path / "s")]) == 2
 
 
+@pytest.mark.process  # starts a child process
 def test_a_real_sb3_model_plays_as_the_env_played_it(tmp_path: Path) -> None:
     """With the extra installed: an (untrained) PPO saved and loaded through ``sb3:`` ends every
     entry as ``play_model`` (the env's own normalised observations) does."""

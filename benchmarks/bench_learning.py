@@ -13,7 +13,8 @@
   interleaved, median of the per-repeat ratios.
 
 ``python -m benchmarks.bench_learning [--repeats N] [--json PATH] [--write-docs]``: measures,
-prints, writes ``docs/results/bench_learning.json``; ``--write-docs`` alone renders the table
+prints, writes ``docs/results/bench_learning.json`` (keys it does not measure, such as the
+notes of earlier measurements and profiles, carry over); ``--write-docs`` alone renders the table
 from that JSON into ``docs/performance.md`` between ``<!-- bench_learning:begin -->`` and
 ``<!-- bench_learning:end -->``.
 """
@@ -231,6 +232,9 @@ def main(argv: list[str] | None = None) -> int:
         write_docs(json.loads(args.json.read_text()))
         return 0
     res = run(args.repeats)
+    if args.json.exists():  # notes the bench does not measure (before, profiles) carry over
+        old = json.loads(args.json.read_text())
+        res.update({k: v for k, v in old.items() if k not in res})
     args.json.write_text(json.dumps(res, indent=2) + "\n")
     print(render(res))
     return 0

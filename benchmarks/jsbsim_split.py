@@ -3,7 +3,8 @@
 :func:`split` runs the world loop (:class:`harness.inprocess.batch.WorldRunner`, two JSBSim
 UAVs, the to-goal policy, as :func:`benchmarks.bench_jsbsim.world_steps_per_s`) once while
 recording every reset's arguments and every control step's attitude setpoint, then replays
-exactly those into fresh vehicles, three ways:
+exactly those into fresh vehicles, three ways (the world loop's own CPU is that of the same
+episodes flown again, not recorded, interleaved with their replays episode by episode):
 
 * the FDM alone: the three setpoint writes and the frames' ``fdm.run()`` calls, no reset
   timed (what the FDM with its FCS inner loops costs on the world's own trajectories);
@@ -88,15 +89,36 @@ def _replay(log: list, *, resets: bool, check: bool) -> tuple[float, int]:
 
 
 def split(episodes: int = 5, seed: int = 0) -> dict[str, float]:
-    """µs of CPU per FDM step of the world loop, by part (module docstring)."""
-    log, world_cpu, world_frames = _record(episodes, seed)
-    fdm_cpu, frames = _replay(log, resets=False, check=False)
-    chk_cpu, _ = _replay(log, resets=False, check=True)
-    all_cpu, _ = _replay(log, resets=True, check=True)
+    """µs of CPU per FDM step of the world loop, by part (module docstring).
+
+    Interleaved episode by episode (a machine's load moves CPU time per unit of work by up to
+    2x within a minute): world episode k, then its recorded vehicles replayed the three ways.
+    """
+    from harness.config import load_config, with_overrides
+    from harness.inprocess.batch import WorldRunner
+    from harness.inprocess.world import spawn_streams
+
+    log, _, recorded_frames = _record(episodes, seed)
+    per_episode = len(log) // episodes  # f and every enemy reset at each episode's start
+    cfg = with_overrides(load_config(None), {"dynamics.model": "jsbsim"})
+    runner = WorldRunner(cfg, spawn_streams(seed, 1))
+    world_cpu = fdm_cpu = chk_cpu = all_cpu = 0.0
+    frames = sim = 0
+    for k in range(episodes):
+        t0 = time.process_time()
+        res = runner.batch(1, "to-goal", None, False)  # the streams go on: the same episodes
+        world_cpu += time.process_time() - t0
+        sim += float(res.sim_time.sum())
+        part = log[k * per_episode : (k + 1) * per_episode]
+        cpu, n = _replay(part, resets=False, check=False)
+        fdm_cpu, frames = fdm_cpu + cpu, frames + n
+        chk_cpu += _replay(part, resets=False, check=True)[0]
+        all_cpu += _replay(part, resets=True, check=True)[0]
+    assert frames == recorded_frames == round(2.0 * sim * cfg.dynamics.jsbsim.fdm_rate)
     us = 1e6 / frames
     return {
         "frames": frames,
-        "world_frames": world_frames,
+        "world_frames": recorded_frames,
         "world_us_per_fdm_step": round(world_cpu * us, 3),
         "fdm_us_per_fdm_step": round(fdm_cpu * us, 3),
         "check_us_per_fdm_step": round((chk_cpu - fdm_cpu) * us, 3),

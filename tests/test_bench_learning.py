@@ -63,7 +63,7 @@ def test_jsbsim_split_parts_add_up_to_the_world_loop() -> None:
     pytest.importorskip("jsbsim")
     from benchmarks.jsbsim_split import split
 
-    sp = split(episodes=1)
+    sp = split(episodes=2)
     assert sp["frames"] == sp["world_frames"] > 0  # the replay flew the world's own frames
     parts = ("fdm", "check", "reset", "rest_python")
     total = sum(sp[f"{p}_us_per_fdm_step"] for p in parts)

@@ -2,6 +2,7 @@
 
 ``python -m benchmarks.bench_emulator_step [--steps 3000] [--blocks 4] [--json PATH]``
 ``python -m benchmarks.bench_emulator_step --paced K [--seconds 5] [--blocks 4]``
+``python -m benchmarks.bench_emulator_step --wakeups N`` (one bare event-loop wake-up's CPU)
 
 Two emulated vehicles in this process (one ``run_vehicles``, as ``python -m sim_bridge`` runs a
 pair): f with the calm kinematic model, e with heading and speed noise, both airborne
@@ -113,6 +114,31 @@ async def measure_paced(
             "k_achieved": ks, "load": round(os.getloadavg()[0], 2)}  # fmt: skip
 
 
+async def measure_wakeups(n: int, delay_s: float = 1e-4) -> dict[str, Any]:
+    """What one wake-up of a physics loop costs by itself: ``n`` times ``asyncio.sleep(delay_s)``
+    on a loop with four bound UDP sockets (two vehicles' links), nothing else to do; CPU µs
+    (``time.process_time``) and wall µs per wake-up."""
+    loop = asyncio.get_running_loop()
+    endpoint = loop.create_datagram_endpoint
+    local = ("127.0.0.1", 0)
+    transports = [(await endpoint(asyncio.DatagramProtocol, local_addr=local))[0] for _ in range(4)]
+    try:
+        c0, w0 = time.process_time(), time.monotonic()
+        for _ in range(n):
+            await asyncio.sleep(delay_s)
+        cpu, wall = time.process_time() - c0, time.monotonic() - w0
+    finally:
+        for t in transports:
+            t.close()
+    return {
+        "wakeups": n,
+        "delay_s": delay_s,
+        "cpu_us_per_wakeup": round(cpu / n * 1e6, 1),
+        "wall_us_per_wakeup": round(wall / n * 1e6, 1),
+        "load": round(os.getloadavg()[0], 2),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     """The command line: measure, print the JSON line, optionally append it to ``--json``."""
     p = argparse.ArgumentParser(
@@ -130,11 +156,22 @@ def main(argv: list[str] | None = None) -> int:
         help="fly paced at K instead (the physics loops' own pacing and wake-ups)",
     )
     p.add_argument("--seconds", type=float, default=5.0, help="wall s per block with --paced")
+    p.add_argument(
+        "--wakeups",
+        type=int,
+        default=None,
+        metavar="N",
+        help="instead: the CPU of N bare wake-ups of an event loop (asyncio.sleep)",
+    )
     a = p.parse_args(argv)
     if a.steps < 1 or a.blocks < 1 or a.seconds <= 0 or (a.paced is not None and a.paced <= 0):
         print("error: --steps, --blocks, --seconds and --paced must be positive", file=sys.stderr)
         return 2
-    result = (measure(a.steps, a.blocks) if a.paced is None
+    if a.wakeups is not None and a.wakeups < 1:
+        print("error: --wakeups must be at least 1", file=sys.stderr)
+        return 2
+    result = (measure_wakeups(a.wakeups) if a.wakeups is not None
+              else measure(a.steps, a.blocks) if a.paced is None
               else measure_paced(a.paced, a.seconds, a.blocks))  # fmt: skip
     row = {"label": a.label, "measured": time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime()),
            **asyncio.run(result)}  # fmt: skip

@@ -36,7 +36,8 @@ from groundstation.telemetry_picture import TelemetryPicture
 T = TypeVar("T")
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MSG_ID_ATTITUDE_TARGET = 83
+MSG_IDS_OFF = (83, 24)
+"""ATTITUDE_TARGET, GPS_RAW_INT: streams :meth:`VehicleLink.set_rates` turns off itself."""
 
 
 class VehicleLink:
@@ -215,19 +216,21 @@ class VehicleLink:
             (t.set_rate_attitude_quaternion, -1.0),
             (t.set_rate_position_velocity_ned, -1.0),
             (t.set_rate_altitude, -1.0),
-            (t.set_rate_raw_gps, -1.0),
             (t.set_rate_in_air, 1.0),
         ):
             with contextlib.suppress(Exception):  # best effort: not every autopilot has all
                 async with asyncio.timeout(self.settings.command_timeout):
                     await setter(rate)
-        # ATTITUDE_TARGET (onboard default 10 Hz, PX4 mavlink_main.cpp configure_streams): the
-        # picture does not read it and MAVSDK's Telemetry has no rate for it; a fifth of this
-        # link's frames at the rates above. Stopped with SET_MESSAGE_INTERVAL −1 as the others
-        # (best effort: an autopilot that refuses keeps sending it, nothing else changes).
-        with contextlib.suppress(Exception):
-            async with asyncio.timeout(self.settings.command_timeout):
-                await self._command_long(MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID_ATTITUDE_TARGET, -1.0)
+        # Stopped with SET_MESSAGE_INTERVAL −1 of our own (best effort: an autopilot that
+        # refuses keeps sending, nothing else changes): ATTITUDE_TARGET (onboard default 10 Hz,
+        # PX4 mavlink_main.cpp configure_streams), for which MAVSDK's Telemetry has no rate, and
+        # GPS_RAW_INT, whose set_rate_raw_gps(-1) MAVSDK sends as interval 0, which MAVLink
+        # defines as "the default rate" (seen: 10 Hz kept on the API link). Neither is read by
+        # the picture; together they were 20 of ~58 frames per autopilot s on this link.
+        for msg_id in MSG_IDS_OFF:
+            with contextlib.suppress(Exception):
+                async with asyncio.timeout(self.settings.command_timeout):
+                    await self._command_long(MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1.0)
 
     async def close(self) -> None:
         """Stop telemetry, destroy plugins, then the Mavsdk object."""

@@ -1,6 +1,7 @@
 """groundstation/vehicle_link.py ``set_rates``: the streams the picture reads at their rates, the
-ones it does not read stopped — ATTITUDE_TARGET with SET_MESSAGE_INTERVAL −1 through
-MavlinkDirect (MAVSDK's Telemetry has no rate for it), best effort. Fakes of MAVSDK's plugins:
+ones it does not read stopped — ATTITUDE_TARGET and GPS_RAW_INT with SET_MESSAGE_INTERVAL −1
+through MavlinkDirect (MAVSDK's Telemetry has no rate for the first and sends −1 Hz as
+"default" for the second), best effort. Fakes of MAVSDK's plugins:
 no socket, no process."""
 
 from __future__ import annotations
@@ -60,15 +61,17 @@ def test_set_rates_stops_attitude_target_on_the_link() -> None:
     assert tel.rates["attitude_euler"] == 10.0 and tel.rates["position"] == 10.0
     assert tel.rates["fixedwing_metrics"] == 5.0 and tel.rates["in_air"] == 1.0
     assert tel.rates["attitude_quaternion"] == -1.0
-    (cmd,) = direct.sent
-    assert cmd["name"] == "COMMAND_LONG" and cmd["command"] == 511  # MAV_CMD_SET_MESSAGE_INTERVAL
-    assert (cmd["param1"], cmd["param2"]) == (83, -1.0)  # ATTITUDE_TARGET, off
-    assert cmd["target_system"] == 1 and cmd["target_component"] == 1
-    assert all(cmd[f"param{i}"] == 0.0 for i in range(3, 8))
+    # MAVSDK sends set_rate_raw_gps(-1) as interval 0 ("default rate"): not used
+    assert "raw_gps" not in tel.rates
+    assert [(c["param1"], c["param2"]) for c in direct.sent] == [(83, -1.0), (24, -1.0)]
+    for cmd in direct.sent:  # ATTITUDE_TARGET and GPS_RAW_INT off
+        assert cmd["name"] == "COMMAND_LONG" and cmd["command"] == 511  # SET_MESSAGE_INTERVAL
+        assert cmd["target_system"] == 1 and cmd["target_component"] == 1
+        assert all(cmd[f"param{i}"] == 0.0 for i in range(3, 8))
 
 
 def test_an_autopilot_that_refuses_keeps_the_rates_that_were_set() -> None:
     direct = _Direct(fail=True)
     link, tel = _link(direct)
     asyncio.run(link.set_rates(10.0))  # no exception: best effort
-    assert len(direct.sent) == 1 and tel.rates["attitude_euler"] == 10.0
+    assert len(direct.sent) == 2 and tel.rates["attitude_euler"] == 10.0

@@ -97,23 +97,10 @@ class SimClock:
         """How many steps should have been taken by now (floor of K * wall / dt)."""
         return int(math.floor(self.wall_elapsed() * self.speed_factor / self.dt + 1e-9))
 
-    def wall_delay_to_next(self, ahead: int = 1) -> float:
-        """Wall seconds until step ``steps + ahead`` is due (≤ 0 when late)."""
-        due = self._t0 + (self.steps + ahead) * self.dt / self.speed_factor
+    def wall_delay_to_next(self) -> float:
+        """Wall seconds until step ``steps + 1`` is due (≤ 0 when late)."""
+        due = self._t0 + (self.steps + 1) * self.dt / self.speed_factor
         return due - self._wall()
-
-    def batch_steps(self, min_wall_s: float, max_sim_s: float) -> int:
-        """Steps to run per wake-up of the physics loop: enough that a batch spans at least
-        ``min_wall_s`` wall seconds, at most ``max_sim_s`` simulated seconds, at least 1.
-
-        One step per wake-up costs the event loop a timer and a ``select`` per step: at K = 100
-        (0.1 ms wall per 10 ms step) that is 10,000 wake-ups a wall second per vehicle. A batch
-        turns that per-wall-second cost into one per simulated second without moving any step
-        in simulation time (each step is still ``dt``, streams still go out at their simulated
-        times); what moves is the wall time a step runs at, by less than ``min_wall_s``."""
-        per_wall = math.ceil(min_wall_s * self.speed_factor / self.dt - 1e-9)
-        cap = math.floor(max_sim_s / self.dt + 1e-9)
-        return max(1, min(per_wall, cap))
 
     def note_lag(self) -> float:
         """Record and return how far simulation time trails the schedule, s."""

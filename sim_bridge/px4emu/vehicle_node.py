@@ -84,12 +84,6 @@ simulated time at K = 25: the setpoint stream looked broken and OFFBOARD was ref
 MAX_LAG_WALL_S = 0.5
 """Wall seconds behind schedule after which the schedule is rebased (as the PX4-simulator
 mode's Pacer does): a machine that cannot keep K runs slower instead of racing later."""
-BATCH_MIN_WALL_S = 0.0005
-"""The physics loop wakes up at most once per this many wall s (0.5 ms)…"""
-BATCH_MAX_SIM_S = 0.05
-"""…running at most this many simulated s of steps per wake-up (5 steps of 10 ms): at K ≤ 20
-one step per wake-up as before, at K = 25 two, at K = 100 five (:meth:`SimClock.batch_steps`:
-100 wake-ups per simulated s per vehicle become 20 at K = 100)."""
 WALL_LOOP_S = 0.05
 """Period of the wall-clock loop (heartbeat floor, offboard-loss check), wall s."""
 
@@ -390,16 +384,20 @@ class EmulatedVehicle:
                 log.exception("vehicle %d: error handling %s", self.sysid, msg.get_type())
 
     async def _physics(self) -> None:
+        """The steps due, then a sleep until the next one. asyncio's sleep waits at least 1 ms
+        under Linux's epoll (``selectors.EpollSelector.select`` rounds its timeout up to whole
+        ms), so above K = 10 a wake-up runs the steps that came due meanwhile (at most
+        MAX_CATCHUP_STEPS before the loop runs again) and the loop wakes at most ~1,000 times a
+        wall second whatever K: a cost per wall second (docs/performance.md, "Cuts made")."""
         clock = self.clock
         dt = clock.dt
-        batch = clock.batch_steps(BATCH_MIN_WALL_S, BATCH_MAX_SIM_S)
         while True:
             clock.rebase_if_behind(MAX_LAG_WALL_S)
             todo = min(clock.steps_due() - clock.steps, MAX_CATCHUP_STEPS)
             for _ in range(max(0, todo)):
                 self._step(dt)
             clock.note_lag()
-            delay = clock.wall_delay_to_next(batch)  # sleep until a batch of steps is due
+            delay = clock.wall_delay_to_next()
             await asyncio.sleep(delay if delay > 0 else 0)
 
     def _step(self, dt: float) -> None:

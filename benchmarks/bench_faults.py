@@ -132,37 +132,13 @@ def cell(level: str, k: float, episodes: int, seed: int = 0,
     return row
 
 
-def _short(reason: str) -> str:
-    """An abort reason as a short class, to group them."""
-    if "the ending cannot be told" in reason:
-        near = [k for k, w in (("collision", "collision radius"), ("goal", "goal radius"),
-                               ("edge", "region edge")) if w in reason]  # fmt: skip
-        return "stale picture near " + "/".join(near)
-    for words, label in (("no telemetry for", "link lost"), ("left OFFBOARD", "failsafe"),
-                         ("not done after", "phase timeout"), ("failed after", "command failed"),
-                         ("rebooted", "reboot"), ("impossible state", "impossible state"),
-                         ("from the drawn entry", "off the drawn entry")):  # fmt: skip
-        if words in reason:
-            return label
-    return reason[:40]
-
-
 def markdown(rows: list[dict[str, Any]]) -> str:
-    """The fault table of docs/faults.md."""
-    out = ["| faults | K | flown | counted | aborted: reasons | **wrongly counted** "
-           "| run stopped | lateness mean / p95 (autopilot s) | router CPU s |",
-           "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
-    for r in rows:
-        reasons = Counter(_short(x) for x in r["abort_reasons"])
-        why = ", ".join(f"{n} {k}" for k, n in reasons.most_common())
-        cost = r.get("router_cpu_s")
-        stop = _short(r["run_stopped"]) if r.get("run_stopped") else "—"
-        late = r.get("lateness_s")
-        lat = f"{late['mean']:.3f} / {late['p95']:.3f}" if late else "—"
-        out.append(f"| {r['level']} | {r['k']:g} | {r['flown']} | {r['counted']} | "
-                   f"{r['aborted']}{': ' + why if why else ''} | **{r['wrongly_counted']}** | "
-                   f"{stop} | {lat} | {'—' if cost is None else f'{cost:.2f}'} |")  # fmt: skip
-    return "\n".join(out)
+    """The fault table of docs/faults.md (:func:`harness.report.fault_pages.cell_table`: per
+    level, K and policy the episodes flown, counted, aborted with their reasons grouped, wrongly
+    counted, why the run stopped, the decisions' lateness and the router's CPU)."""
+    from harness.report.fault_pages import cell_table
+
+    return cell_table(rows)
 
 
 def run(ks: tuple[float, ...] = (5.0, 25.0), episodes: int = 6,

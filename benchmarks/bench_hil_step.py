@@ -34,6 +34,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.ports import connect_tcp
+
 ROOT = Path(__file__).resolve().parent.parent
 RATE_HZ = 250.0
 WARMUP = 500
@@ -72,16 +74,7 @@ class _Peer:
     """PX4's side of one instance's TCP link, reduced to the lockstep answer."""
 
     def __init__(self, port: int, timeout_s: float = 20.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while True:
-            try:
-                self.sock = socket.create_connection(("127.0.0.1", port), timeout=1.0)
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.05)
-        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock = connect_tcp(port, timeout_s=timeout_s)
         mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         controls = [0.0] * 16
         controls[MOTOR] = THROTTLE

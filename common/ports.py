@@ -77,3 +77,23 @@ def free_port_blocks(
         taken.append(base)
         out.append(base)
     return out
+
+
+def connect_tcp(port: int, host: str = "127.0.0.1", timeout_s: float = 5.0) -> socket.socket:
+    """A TCP connection to ``host:port``, retried every 50 ms until ``timeout_s`` s (a server
+    that is still starting), with TCP_NODELAY set (lockstep peers answer small frames at once).
+
+    Raises:
+        OSError: still refused after ``timeout_s`` s.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            sock = socket.create_connection((host, port), timeout=1.0)
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    return sock

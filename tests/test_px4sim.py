@@ -23,6 +23,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from common.geodesy import GeoOrigin
+from common.ports import connect_tcp
 from sim_bridge.__main__ import main as sim_main
 from sim_bridge.px4sim import (
     ActuatorMap,
@@ -50,16 +51,7 @@ class FakePx4:
     """PX4 SITL's side of simulator_mavlink, reduced to what the tests need."""
 
     def __init__(self, port: int, timeout: float = 5.0) -> None:
-        deadline = time.monotonic() + timeout
-        while True:
-            try:
-                self.sock = socket.create_connection(("127.0.0.1", port), timeout=1.0)
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.05)
-        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock = connect_tcp(port, timeout_s=timeout)
         self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.pending: list = []
         self.last: dict[str, object] = {}

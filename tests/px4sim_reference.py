@@ -10,7 +10,6 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from common.geodesy import radii_of_curvature
 from sim_bridge.px4sim import sensors
 from sim_bridge.px4sim.sensors import FT, GRAVITY, LBF, PSF, SLUG, euler_to_dcm
 
@@ -100,44 +99,9 @@ def state_quaternion(mav, vehicle, time_usec: int):
 
 
 def gps(model, mav, vehicle, sim_time_s: float):
-    prop = vehicle.property
-    model._advance_error(sim_time_s)
-    lat = prop("position/lat-geod-deg")
-    lon = prop("position/long-gc-deg")
-    alt = prop("position/h-sl-meters")
-    m_lat, m_lon = radii_of_curvature(lat)
-    lat += math.degrees(model._err[0] / m_lat)
-    lon += math.degrees(model._err[1] / m_lon)
-    alt -= model._err[2]
-    sv = model.noise.velocity_mps
-    dv = sv * model.rng.standard_normal(3) if sv > 0 else (0.0, 0.0, 0.0)
-    vn = prop("velocities/v-north-fps") * FT + dv[0]
-    ve = prop("velocities/v-east-fps") * FT + dv[1]
-    vd = prop("velocities/v-down-fps") * FT + dv[2]
-    speed = math.hypot(vn, ve)
-    cog = round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0) % 36000
-    n = model.noise
-
-    def cm(v: float) -> int:
-        return int(max(-32767, min(32767, round(v * 100.0))))
-
-    return mav.hil_gps_encode(
-        model.utc_epoch_usec + int(round(sim_time_s * 1e6)),
-        3,
-        int(round(lat * 1e7)),
-        int(round(lon * 1e7)),
-        int(round(alt * 1000.0)),
-        int(round(n.eph_m * 100.0)),
-        int(round(n.epv_m * 100.0)),
-        int(min(65534, round(speed * 100.0))),
-        cm(vn),
-        cm(ve),
-        cm(vd),
-        cog if speed >= 0.5 else 65535,
-        int(n.satellites),
-        0,
-        0,
-    )
+    """HIL_GPS as pymavlink encodes it from the GPS model's fields (the model's arithmetic did
+    not change with the fast path; only how its frame is packed)."""
+    return mav.hil_gps_encode(*model.values(vehicle, sim_time_s))
 
 
 def emit(inst, mav: mavlink.MAVLink) -> bytes:

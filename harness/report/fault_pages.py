@@ -116,8 +116,13 @@ def fault_blocks(snap: dict[str, Any]) -> dict[str, str]:
     summary = (
         f"Under the faults below, {flown} episodes through two emulated PX4s, {counted} of them "
         f'counted: **{wrong} wrongly counted** ("The fault table") — {_bound_text(wrong, counted)} '
-        f"(at most {per_cell} episodes per cell, {which}): evidence that the "
-        "judging works under these faults, not a measured rate below 1 %."
+        f"(at most {per_cell} episodes per cell, {which}): "
+        + (
+            "the wrongly-counted rate is below 1 % at 95 % confidence (issue 27 item 5's goal)."
+            if upper_bound(wrong, counted) < 0.01
+            else "evidence that the judging works under these faults, not a measured rate "
+            "below 1 %."
+        )
     )
     total = (
         f"All {flown} episodes: {counted} counted, {aborted} aborted with a reason, "

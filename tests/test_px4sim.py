@@ -33,6 +33,7 @@ from sim_bridge.px4sim import (
     serve,
 )
 from sim_bridge.px4sim.hil_link import TcpListener
+from sim_bridge.px4sim.launcher import Launcher
 from sim_bridge.px4sim.server import open_instances
 from tests.waiting import wait_for
 
@@ -279,8 +280,10 @@ def test_launcher_ground_contact_armed_is_not_relaunched(server, instance_of):
     commands throttle; once PX4 disarms it is back on the launcher at home, and arming with
     throttle launches it again. The old code put it back on the rail at once and, PX4 still
     armed at throttle, fired the catapult: a jump home the ground station flagged, then the
-    next crash (three in 7 s on the PX4 ladder rung)."""
-    cfg = server(speed_factor=0.0, prearm="launcher")
+    next crash (three in 7 s on the PX4 ladder rung). (A contact within
+    ``retry_within_s`` of the release is a failed launch, retried: 0 here, so this dive counts
+    as a crash; the next test has the retry.)"""
+    cfg = server(speed_factor=0.0, prearm="launcher", launcher=Launcher(retry_within_s=0.0))
     inst = instance_of[0]
     px4 = FakePx4(cfg.base_port)
     hx, hy = inst.home
@@ -310,6 +313,24 @@ def test_launcher_ground_contact_armed_is_not_relaunched(server, instance_of):
             if inst.stats.launches == 2:
                 break
         assert inst.stats.launches == 2
+    finally:
+        px4.close()
+
+
+def test_launcher_failed_launch_is_retried(server, instance_of):
+    """A ground contact right after the release (PX4 armed at takeoff throttle, the zero
+    surfaces dive it in ~1.5 s, inside the default ``retry_within_s``) is a failed launch: back
+    on the rail, and the catapult fires again at PX4's throttle."""
+    cfg = server(speed_factor=0.0, prearm="launcher")
+    inst = instance_of[0]
+    px4 = FakePx4(cfg.base_port)
+    try:
+        for _ in range(250 * 30):
+            assert px4.next_sensor() is not None
+            px4.actuate(_throttle_controls(0.8), armed=True)
+            if inst.stats.launches == 2:
+                break
+        assert inst.stats.ground_contacts >= 1 and inst.stats.launches == 2
     finally:
         px4.close()
 

@@ -238,7 +238,7 @@ def test_step_bytes_equal_the_pymavlink_path(prearm):
     assert new._state_every == 1
     if prearm == "launcher":
         assert {LaunchPhase.REST, LaunchPhase.STROKE, LaunchPhase.FLYING} <= phases
-        assert new.stats.launches == 1
+        assert new.stats.launches >= 1  # a dive right after the release is retried
 
 
 def test_noise_stream_is_the_per_sample_stream():

@@ -139,6 +139,7 @@ class Px4SimInstance:
         self.phase = LaunchPhase.FLYING
         self._rail: RailState | None = None
         self._wrecked = False
+        self._released_us = 0  # simulation time of the last catapult release, µs
 
     # -- session ------------------------------------------------------------------------------
     @property
@@ -224,6 +225,7 @@ class Px4SimInstance:
         )
         self._rail = None
         self.phase = LaunchPhase.FLYING
+        self._released_us = self.time_usec
         self.stats.launches += 1
         log.info(
             "instance %d: catapult release at %.1f m/s, t = %.3f s",
@@ -409,8 +411,11 @@ class Px4SimInstance:
         self.stats.steps = self.step_index
 
     def _check_ground(self) -> None:
-        """Below the ground (the origin's altitude): a ground contact. The aircraft lies at rest
-        where it hit, and the catapult stays locked until PX4 disarms (then the crew carries it
+        """Below the ground (the origin's altitude): a ground contact. Within
+        ``launcher.retry_within_s`` of the release it is a failed launch: back on the rail, and
+        the catapult fires again at PX4's takeoff throttle (the crew's retry). Later, with PX4
+        still armed, the aircraft lies at rest where it hit, and the catapult stays locked until
+        PX4 disarms (then the crew carries it
         back to the launcher, :meth:`_track_arming`): an aircraft PX4 still flies armed, in
         offboard or a mission, is never launched again behind its back — a launch would put it
         back at home at the release speed, a position jump the ground station sees as
@@ -419,7 +424,8 @@ class Px4SimInstance:
         s = self.vehicle.state()
         if s.height < 0.0:
             self.stats.ground_contacts += 1
-            armed = self.stats.armed
+            flown_s = (self.time_usec - self._released_us) / 1e6
+            armed = self.stats.armed and flown_s >= self.cfg.launcher.retry_within_s
             log.warning(
                 "instance %d: ground contact at (%.0f, %.0f) m, %.1f m/s, t = %.3f s (PX4 %s) — %s",
                 self.index,
@@ -427,10 +433,15 @@ class Px4SimInstance:
                 s.y,
                 s.speed,
                 self.time_usec / 1e6,
-                "armed" if armed else "disarmed",
+                "armed" if self.stats.armed else "disarmed",
                 "at rest where it hit; the launcher waits for PX4 to disarm"
                 if armed
-                else "back on the launcher, at rest",
+                else "back on the launcher, at rest"
+                + (
+                    f" (a failed launch, {flown_s:.1f} s after the release)"
+                    if self.stats.armed
+                    else ""
+                ),
             )
             if armed:
                 self._wrecked = True

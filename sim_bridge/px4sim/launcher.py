@@ -60,18 +60,27 @@ class Launcher:
         accel_mps2: carriage acceleration along the rail (3 g by default).
         height_m: rail height above the local origin (the ground), m.
         trigger_throttle: PX4 throttle output (0..1) at which the crew fires the catapult.
+        retry_within_s: a ground contact less than this long (s of simulation time) after the
+            release is a failed launch: the crew puts the aircraft back on the rail and the
+            catapult fires again at PX4's takeoff throttle. Later, with PX4 still armed, it is a
+            crash: the wreck lies where it hit until PX4 disarms (:mod:`.instance`).
     """
 
     speed_mps: float = 16.0
     accel_mps2: float = 30.0
     height_m: float = 2.0
     trigger_throttle: float = 0.5
+    retry_within_s: float = 5.0
 
     def __post_init__(self) -> None:
         for name in ("speed_mps", "accel_mps2", "height_m", "trigger_throttle"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"launcher {name} must be finite and > 0, got {v}")
+        if not (math.isfinite(self.retry_within_s) and self.retry_within_s >= 0.0):
+            raise ValueError(
+                f"launcher retry_within_s must be finite and >= 0, got {self.retry_within_s}"
+            )
         if self.trigger_throttle > 1.0:
             raise ValueError(f"launcher trigger_throttle must be <= 1, got {self.trigger_throttle}")
 

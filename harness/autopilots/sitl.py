@@ -444,7 +444,8 @@ class Px4Sitl:
         return (": " + " | ".join(fails)) if fails else " (no 'Preflight Fail' in px4.log)"
 
     def _set_param(self, probe: Probe, name: str, value: float | int, deadline: float) -> None:
-        """PARAM_SET until PX4's PARAM_VALUE echoes ``value`` (5 tries of 1 s)."""
+        """PARAM_SET until PX4's PARAM_VALUE echoes ``value`` (5 tries of 1 s). Raises Px4SitlError
+        when no echo came (the start attempt is retried), Px4ParamError when PX4 refused it."""
         is_int = self._param_types.get(name)
         pid = name.encode()
         if is_int is None:  # no metadata: ask PX4 for the type
@@ -471,10 +472,9 @@ class Px4Sitl:
                 raise Px4ParamError(f"PARAM_SET {name}={value}: {fails[-1]}")
             if time.monotonic() >= deadline:
                 break
-        raise Px4ParamError(
-            f"PARAM_SET {name}={value}: "
-            + ("no PARAM_VALUE echo" if got is None else f"PX4 echoed {got}")
-        )
+        if got is None:  # a timeout, not PX4's answer (a loaded machine): the attempt is retried
+            raise Px4SitlError(f"PARAM_SET {name}={value}: no PARAM_VALUE echo")
+        raise Px4ParamError(f"PARAM_SET {name}={value}: PX4 echoed {got}")
 
     @staticmethod
     def _param_value(probe: Probe, name: str, until: float) -> Any | None:

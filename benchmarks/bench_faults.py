@@ -29,6 +29,7 @@ from typing import Any
 
 from common.ports import free_port_base
 from groundstation.link_types import LinkError
+from harness.cli.commands.common import load_learner
 from harness.config import load_config, with_overrides
 from harness.config.faults import FaultsConfig, merge_spec
 from harness.flight.fly import fly
@@ -52,17 +53,6 @@ LEVELS: dict[str, str] = {
 """Fault level → ``--faults`` text (both directions). The cut repeats every 40 s wall from 20 s
 after the router starts, so every run of a few episodes meets some. The radio is serialised
 bytes per autopilot second with a 2 s queue (a SiK radio at 57600 baud)."""
-
-
-def _learner(cfg: Any, weights: str | None) -> Any:
-    """The Sarsa learner with ``weights`` loaded, for ``policy="learned"``."""
-    from harness.inprocess.components import make_learner, weights_meta
-
-    if not weights:
-        raise SystemExit("bench_faults: --policies learned needs --weights W (from evade train)")
-    learner = make_learner(cfg)
-    learner.load(weights, weights_meta(cfg))
-    return learner
 
 
 def cell(level: str, k: float, episodes: int, seed: int = 0,
@@ -93,7 +83,7 @@ def cell(level: str, k: float, episodes: int, seed: int = 0,
             t = time.monotonic()
             with emulated_vehicles(cfg), RunStore(Path(d) / "s.sqlite") as store:
                 try:
-                    learner = _learner(cfg, weights) if policy == "learned" else None
+                    learner = load_learner(cfg, weights) if policy == "learned" else None
                     res = asyncio.run(fly(cfg, policy=policy, episodes=episodes, store=store,
                                           learner=learner, on_episode=seen.append))  # fmt: skip
                 except LinkError as exc:  # the run itself stopped (a recovery failed)

@@ -425,7 +425,7 @@ class Px4SimInstance:
         if s.height < 0.0:
             self.stats.ground_contacts += 1
             flown_s = (self.time_usec - self._released_us) / 1e6
-            armed = self.stats.armed and flown_s >= self.cfg.launcher.retry_within_s
+            crashed = self.stats.armed and flown_s >= self.cfg.launcher.retry_within_s
             log.warning(
                 "instance %d: ground contact at (%.0f, %.0f) m, %.1f m/s, t = %.3f s (PX4 %s) — %s",
                 self.index,
@@ -435,7 +435,7 @@ class Px4SimInstance:
                 self.time_usec / 1e6,
                 "armed" if self.stats.armed else "disarmed",
                 "at rest where it hit; the launcher waits for PX4 to disarm"
-                if armed
+                if crashed
                 else "back on the launcher, at rest"
                 + (
                     f" (a failed launch, {flown_s:.1f} s after the release)"
@@ -443,7 +443,7 @@ class Px4SimInstance:
                     else ""
                 ),
             )
-            if armed:
+            if crashed:
                 self._wrecked = True
                 self._to_rail(at=(s.x, s.y, s.heading))
             else:

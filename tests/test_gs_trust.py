@@ -316,7 +316,10 @@ def forger() -> Iterator[socket.socket]:
     sock.close()
 
 
-FORGED_HDG = 4242  # a heading no emulated frame has: marks the forged frames in the tlog
+# Marks the forged frames in the tlog: a heading no autopilot sends (PX4 and the emulator send
+# 0..35999 cdeg, UINT16_MAX when unknown). The first marker, 4242, is a real heading (42.42 deg):
+# a loaded run's long loiters crossed it and the check failed on a genuine frame (CI, stop 35).
+FORGED_HDG = 54321
 
 
 def test_forged_telemetry_from_another_port_changes_nothing(

@@ -43,7 +43,8 @@ class LinkWatch:
         return [self.stream_f, self.stream_e, *self._more_streams]
 
     _launching = False
-    """PX4 is launching a vehicle (setup's takeoff wait): impossible states are logged only."""
+    """Setup is under way (PX4 launching, its estimator settling): impossible states are logged
+    only; the picture at the end of setup is the baseline the episodes are judged against."""
 
     def acknowledge_reboots(self) -> None:
         """Accept the reboots seen so far (after a recovery has set the vehicles up again)."""

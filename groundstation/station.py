@@ -166,6 +166,24 @@ class GroundStation(Enemies):
         for link in self.links:
             x, y = self._loiter_of(link)
             await link.upload_loiter(x, y, s.height, s.loiter_radius)
+        # From the arming to the loiter circles no decision is made: what PX4's estimator does
+        # meanwhile (GPS fusion, a launch detected, a failed catapult launch the HIL simulator's
+        # crew retried on the rail — a position step once its GPS is fused again, 7 s of
+        # simulation later: EKF2's reset_timeout_max) is logged by the check (trust.py), not
+        # raised; the picture once on the circles is the baseline. Seen: a 304 m step in 3.6 s
+        # through real PX4 v1.16 SITL on a loaded machine, 201-206 m in 1.1 s after a failed
+        # PX4 v1.17 launch, after the takeoff wait had ended (CI, stop 35).
+        self._launching = True
+        try:
+            await self._launch_all()
+            await self.return_to_loiter()
+        finally:
+            self._launching = False
+            for link in self.links:
+                link.check.take_violation()
+
+    async def _launch_all(self) -> None:
+        """Every vehicle armed, launched and in AUTO.MISSION (setup's part after the uploads)."""
         for link in self.links:
             if not link.tel.armed and not link.tel.in_air:
                 # what this PX4 line needs before a takeoff (v1.17: a TECS reset in MANUAL;
@@ -179,18 +197,8 @@ class GroundStation(Enemies):
                 def launched(lk: VehicleLink = link) -> bool:
                     return lk.tel.in_air and lk.tel.mode == "HOLD"
 
-                # PX4 launching the aircraft: its estimator may reset the position (GPS fusion,
-                # a launch detected), seen once as a 304 m step in 3.6 s through real PX4
-                # v1.16 SITL on a loaded machine; no decision is made on it, so the check logs
-                # it (trust.py) and the picture after the takeoff is the new baseline
-                self._launching = True
-                try:
-                    await self._until(launched, f"takeoff of {link.settings.name}")
-                finally:
-                    self._launching = False
-                    link.check.take_violation()
+                await self._until(launched, f"takeoff of {link.settings.name}")
             await link.start_mission()
-        await self.return_to_loiter()
 
     async def return_to_loiter(self) -> None:
         """Every vehicle to AUTO.MISSION and onto its loiter circle."""

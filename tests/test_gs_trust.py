@@ -278,6 +278,38 @@ def test_an_impossible_state_aborts_the_episode_with_its_reason() -> None:
     gs._check_links()  # reported once
 
 
+def test_a_position_step_during_setup_is_the_baseline_and_one_after_it_aborts() -> None:
+    """From the arming to the loiter circles PX4's estimator may step (a failed catapult launch
+    retried on the rail: EKF2 resets to GPS 7 s later, after the takeoff wait): logged, not
+    raised, and the picture at the end of setup is the baseline. A step after setup is raised."""
+    gs = _station()
+    gs.s = SimpleNamespace(height=100.0, loiter_radius=80.0)
+
+    async def nothing(*args: object) -> None:
+        return None
+
+    for link in gs.links:
+        link.set_rates = link.wait_telemetry = link.upload_loiter = nothing
+    gs._loiter_of = lambda link: (0.0, 0.0)  # type: ignore[method-assign]
+    check = gs.f.check
+    check.position(1.0, 0.0, 0.0, 100.0)
+
+    async def launch_all() -> None:  # the takeoff done; PX4's estimate then steps 206 m
+        check.position(2.1, 206.0, 0.0, 100.0)
+        gs._check_links()
+
+    async def to_loiter() -> None:
+        gs._check_links()  # the return to the circles samples the links too
+        check.position(3.0, 210.0, 0.0, 100.0)
+
+    gs._launch_all, gs.return_to_loiter = launch_all, to_loiter  # type: ignore[method-assign]
+    asyncio.run(gs.setup())  # no ImplausibleStateError
+    assert check.violation is None and not gs._launching
+    check.position(4.1, 416.0, 0.0, 100.0)  # in an episode: the same step is impossible
+    with pytest.raises(ImplausibleStateError, match="position jumped 206 m"):
+        gs._check_links()
+
+
 def test_a_failed_setpoint_stream_or_telemetry_task_aborts_the_episode_with_its_cause() -> None:
     """Errors are routed, never dropped: the station raises them at its next wait."""
     gs = _station()

@@ -218,7 +218,7 @@ def test_sigterm_train_marks_interrupted_and_exits_143(
         got = poll_store(store, CKPT_SQL, 500, 120, proc)
         assert got >= 500, "no checkpoint in time"
         proc.send_signal(sig)
-        _, stderr = proc.communicate(timeout=60)
+        _, stderr = proc.communicate(timeout=120)  # a bound for a hang: 2 s here, >60 s once in CI
     finally:
         if proc.poll() is None:
             proc.kill()

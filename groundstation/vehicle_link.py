@@ -36,8 +36,31 @@ from groundstation.telemetry_picture import TelemetryPicture
 T = TypeVar("T")
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MSG_IDS_OFF = (83, 24)
-"""ATTITUDE_TARGET, GPS_RAW_INT: streams :meth:`VehicleLink.set_rates` turns off itself."""
+STREAMS_OFF: dict[str, int] = {
+    "ATTITUDE_TARGET": 83,  # onboard default 10 Hz; MAVSDK's Telemetry has no rate for it
+    "GPS_RAW_INT": 24,  # MAVSDK sends set_rate_raw_gps(-1) as interval 0: "the default rate"
+    # what real PX4 v1.16 / v1.17 SITL streams on its onboard-mode API link and the picture
+    # never reads (PX4 src/modules/mavlink/mavlink_main.cpp, configure_streams, case
+    # MAVLINK_MODE_ONBOARD; counted in a tlog of `evade fly --start-px4 --tlog`, rates per
+    # autopilot s): 168 of 219 frames and 15.9 of 17.7 kB of every autopilot second on a link
+    "HIGHRES_IMU": 105,  # 50 Hz
+    "ODOMETRY": 331,  # 30 Hz, 244 bytes each: half of the link's bytes
+    "ESC_INFO": 290,  # 20 Hz
+    "ESC_STATUS": 291,  # 20 Hz
+    "SERVO_OUTPUT_RAW": 36,  # 10 Hz
+    "WIND_COV": 231,  # 10 Hz
+    "NAV_CONTROLLER_OUTPUT": 62,  # 7 Hz
+    "POSITION_TARGET_LOCAL_NED": 85,  # 7 Hz
+    "POSITION_TARGET_GLOBAL_INT": 87,  # 7 Hz
+    "ORBIT_EXECUTION_STATUS": 360,  # 3 Hz
+    "ESTIMATOR_STATUS": 230,  # 1 Hz
+    "SCALED_PRESSURE": 29,  # 1 Hz
+    "OPEN_DRONE_ID_LOCATION": 12901,  # 1 Hz
+    "OPEN_DRONE_ID_SYSTEM": 12904,  # 1 Hz
+    "VIBRATION": 241,  # 0.5 Hz
+}
+"""Streams :meth:`VehicleLink.set_rates` turns off itself with SET_MESSAGE_INTERVAL −1."""
+MSG_IDS_OFF = tuple(STREAMS_OFF.values())
 
 
 class VehicleLink:
@@ -222,11 +245,10 @@ class VehicleLink:
                 async with asyncio.timeout(self.settings.command_timeout):
                     await setter(rate)
         # Stopped with SET_MESSAGE_INTERVAL −1 of our own (best effort: an autopilot that
-        # refuses keeps sending, nothing else changes): ATTITUDE_TARGET (onboard default 10 Hz,
-        # PX4 mavlink_main.cpp configure_streams), for which MAVSDK's Telemetry has no rate, and
-        # GPS_RAW_INT, whose set_rate_raw_gps(-1) MAVSDK sends as interval 0, which MAVLink
-        # defines as "the default rate" (seen: 10 Hz kept on the API link). Neither is read by
-        # the picture; together they were 20 of ~58 frames per autopilot s on this link.
+        # refuses, or has no such stream — the emulator streams only what the picture and
+        # MAVSDK use — keeps sending what it sends, nothing else changes): STREAMS_OFF, none
+        # read by the picture. ATTITUDE_TARGET and GPS_RAW_INT were 20 of ~58 frames per
+        # autopilot s on the emulated link; real PX4's onboard mode adds 12 streams more.
         for msg_id in MSG_IDS_OFF:
             with contextlib.suppress(Exception):
                 async with asyncio.timeout(self.settings.command_timeout):

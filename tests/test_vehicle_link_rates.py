@@ -12,7 +12,7 @@ from typing import Any
 
 from common.geodesy import GeoOrigin
 from groundstation.link_types import LinkSettings
-from groundstation.vehicle_link import VehicleLink
+from groundstation.vehicle_link import MSG_IDS_OFF, VehicleLink
 
 
 class _Telemetry:
@@ -63,8 +63,12 @@ def test_set_rates_stops_attitude_target_on_the_link() -> None:
     assert tel.rates["attitude_quaternion"] == -1.0
     # MAVSDK sends set_rate_raw_gps(-1) as interval 0 ("default rate"): not used
     assert "raw_gps" not in tel.rates
-    assert [(c["param1"], c["param2"]) for c in direct.sent] == [(83, -1.0), (24, -1.0)]
-    for cmd in direct.sent:  # ATTITUDE_TARGET and GPS_RAW_INT off
+    sent = [(c["param1"], c["param2"]) for c in direct.sent]
+    assert sent[:2] == [(83, -1.0), (24, -1.0)]  # ATTITUDE_TARGET and GPS_RAW_INT
+    # real PX4's onboard streams the picture never reads, the largest first among them
+    assert (105, -1.0) in sent and (331, -1.0) in sent  # HIGHRES_IMU 50 Hz, ODOMETRY 30 Hz
+    assert {i for i, _ in sent}.isdisjoint({0, 30, 33, 74})  # HEARTBEAT, ATTITUDE, GPI, VFR_HUD
+    for cmd in direct.sent:
         assert cmd["name"] == "COMMAND_LONG" and cmd["command"] == 511  # SET_MESSAGE_INTERVAL
         assert cmd["target_system"] == 1 and cmd["target_component"] == 1
         assert all(cmd[f"param{i}"] == 0.0 for i in range(3, 8))
@@ -74,4 +78,4 @@ def test_an_autopilot_that_refuses_keeps_the_rates_that_were_set() -> None:
     direct = _Direct(fail=True)
     link, tel = _link(direct)
     asyncio.run(link.set_rates(10.0))  # no exception: best effort
-    assert len(direct.sent) == 2 and tel.rates["attitude_euler"] == 10.0
+    assert len(direct.sent) == len(MSG_IDS_OFF) and tel.rates["attitude_euler"] == 10.0

@@ -26,6 +26,7 @@ files:  # the pages held to this (issue 27 item 2)
   - docs/flight_logs.md
   - docs/live_view.md
   - docs/rl_libraries.md
+  - docs/ladder.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation
@@ -60,6 +61,10 @@ patterns:  # a number inside a match of one of these is allowed
   '\binstances? \d+(?:(?:–| and |, )\d+)*': PX4 SITL instance numbers are names (px4 -i i, ports 14540+i)
   '^\s*\d+\. |\bsteps? \d+\b': a numbered step of a how-to, or a reference to one
   '(?i)\bsysid \d+|\bexit code \d+': a MAVLink system id (PX4's instance i is i+1), a process's exit code
+  'SHA-256': a hash function's name
+  '\b1-min(?:ute)? load': the load average's window (/proc/loadavg's first field)
+  'α = 0\.05': the declared test's level (the ladder's `alpha`, harness/experiments/ladder_record.py)
+  '\b20 ft\b': MIL-F-8785C's reference height of the wind speed that sets the turbulence (W20)
 
 values:  # config values and constants, anywhere in the files above
   "1033": PX4's SITL airframe 1033_jsbsim_rascal (ROMFS/px4fmu_common/init.d-posix/airframes), whose output layout evade follows

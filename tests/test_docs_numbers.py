@@ -15,7 +15,8 @@ PAGES = ("docs/px4_sitl.md", "docs/dynamics.md", "docs/conformance.md", "docs/li
          "docs/policies.md", "docs/wire.md", "docs/faults.md", "docs/scenarios.md",
          "docs/README.md", "docs/architecture.md", "docs/cli.md", "docs/field.md",
          "docs/signing.md", "docs/ray.md", "docs/testing.md",
-         "docs/flight_logs.md", "docs/live_view.md", "docs/rl_libraries.md")  # fmt: skip
+         "docs/flight_logs.md", "docs/live_view.md", "docs/rl_libraries.md",
+         "docs/ladder.md")  # fmt: skip
 
 
 def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
@@ -36,6 +37,7 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
         "docs/live_view.md": {"live-view-cost"},
         "docs/rl_libraries.md": {"sb3-results", "sb3-heldout-verdicts", "sb3-heldout-spread"},
         "docs/scenarios.md": {"scenarios-results", "scenarios-paired", "scenarios-fly"},
+        "docs/ladder.md": {"ladder-run"},
         "docs/faults.md": {
             "faults-summary",
             "faults-table",
@@ -239,3 +241,50 @@ def test_a_fault_run_with_two_policies_gets_a_policy_column_and_a_bound_per_poli
         in (b["faults-total"])
     )
     assert "router process's CPU per cell: 2.50–2.50 s" in b["faults-run"]
+
+
+def test_the_other_generated_markers_are_blocks_to_the_number_check(tmp_path):
+    """bench_cpu, bench_cpu:KEY, bench_learning and evade:ladder blocks are rendered and compared
+    by their own commands and tests, so their numbers are not prose; one outside them is."""
+    from harness.report.numbers import load_allowed, stray_numbers
+
+    allowed = load_allowed(ROOT / "docs" / "numbers.yaml") | {"files": ["p.md"]}
+    (tmp_path / "p.md").write_text(
+        "<!-- bench_cpu:begin -->\n0.1\n<!-- bench_cpu:end -->\n"
+        "<!-- bench_cpu:profile_px4:begin -->\n0.2\n<!-- bench_cpu:profile_px4:end -->\n"
+        "<!-- bench_learning:begin -->\n0.3\n<!-- bench_learning:end -->\n"
+        "<!-- evade:ladder -->\n0.4\n<!-- /evade:ladder -->\n"
+        "<!-- bench_cpu:begin -->\n0.5\n<!-- bench_learning:end -->\n"
+    )
+    assert [(s.line, s.number) for s in stray_numbers(tmp_path, allowed)] == [(14, "0.5")]
+
+
+def test_the_committed_learning_block_is_what_its_json_renders():
+    """docs/performance.md's bench_learning block is ``python -m benchmarks.bench_learning
+    --write-docs`` of docs/results/bench_learning.json."""
+    from benchmarks.bench_learning import BEGIN, END, render
+
+    text = (ROOT / "docs" / "performance.md").read_text()
+    block = text.split(BEGIN, 1)[1].split(END, 1)[0]
+    snap = json.loads((ROOT / "docs" / "results" / "bench_learning.json").read_text())
+    assert block.strip("\n") == render(snap)
+    snap["kinematic"]["ratio_per_episode"] = 0.5
+    assert block.strip("\n") != render(snap)
+
+
+def test_the_ladder_run_block_follows_its_json(tmp_path):
+    """One more aborted entry in ladder.json changes the abort counts of ladder-run."""
+    from harness.report.ladder_pages import ladder_page_blocks
+
+    res = tmp_path / "results"
+    res.mkdir()
+    shutil.copy(ROOT / "docs" / "results" / "ladder.json", res / "ladder.json")
+    before = ladder_page_blocks(res)["ladder-run"]
+    rec = json.loads((res / "ladder.json").read_text())
+    n = len(rec["rungs"]["px4"]["aborts"])
+    assert f"* px4: {n} of 300 aborted — {n} × the trust check's impossible state" in before
+    rec["rungs"]["px4"]["aborts"]["3"] = "f entered 300 m from the drawn entry (tolerance 250 m)"
+    (res / "ladder.json").write_text(json.dumps(rec))
+    after = ladder_page_blocks(res)["ladder-run"]
+    assert f"* px4: {n + 1} of 300 aborted" in after
+    assert "1 × f entered off the drawn entry" in after

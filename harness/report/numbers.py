@@ -1,7 +1,8 @@
 """Numbers in prose: every result number of README.md and docs/*.md lives in a generated block
-(``<!-- evade:table NAME -->`` … ``<!-- /evade:table -->``, rendered from a committed JSON by a
-command); a number outside the blocks must be in ``docs/numbers.yaml``'s short allow-list of
-constants and config values, each with its reason. ``tests/test_reproduce.py`` runs
+(``<!-- evade:table NAME -->`` … ``<!-- /evade:table -->``, or the other markers of
+:data:`_BLOCK`, rendered from a committed JSON by a command); a number outside the blocks must
+be in ``docs/numbers.yaml``'s short allow-list of constants and config values, each with its
+reason. ``tests/test_reproduce.py`` runs
 :func:`stray_numbers` over the files that list names.
 
 Not prose, so not checked: fenced code blocks, inline code spans (commands, config keys and
@@ -17,7 +18,17 @@ from typing import Any
 
 import yaml
 
-_BLOCK = re.compile(r"<!-- evade:table (\S+) -->\n.*?<!-- /evade:table -->", re.S)
+_BLOCK = re.compile(
+    r"<!-- evade:table (\S+) -->\n.*?<!-- /evade:table -->"
+    r"|<!-- (bench_\w+(?::\w+)?):begin -->\n.*?<!-- \2:end -->"
+    r"|<!-- evade:ladder -->\n.*?<!-- /evade:ladder -->",
+    re.S,
+)
+"""A generated block: ``evade:table NAME`` (``evade report --all-docs [--check]``), or one whose
+own command renders and whose own test compares it with the committed JSON: ``bench_cpu`` and
+``bench_cpu:KEY`` (``python -m benchmarks.bench_cpu --write-docs``, tests/test_bench_cpu.py),
+``bench_learning`` (``python -m benchmarks.bench_learning --write-docs``,
+tests/test_docs_numbers.py), ``evade:ladder`` (``evade ladder --render``, tests/test_ladder.py)."""
 _FENCE = re.compile(r"^[ \t]*```.*?^[ \t]*```", re.S | re.M)  # also in a list item, indented
 _CODE = re.compile(r"`(?:[^`\n]|\n(?!\s*\n))*`")  # a code span may wrap, not over a blank line
 _LINK = re.compile(r"\]\([^)]*\)")

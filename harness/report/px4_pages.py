@@ -205,17 +205,20 @@ def page_blocks(results: Path) -> dict[str, str]:
     docs/faults.md's (:func:`harness.report.fault_pages.faults_page_blocks`) and the fly-runs
     files' (:func:`harness.report.fly_run_pages.fly_run_blocks`) and the small benchmarks'
     (:func:`harness.report.bench_pages.bench_page_blocks`, and
-    :func:`harness.report.sb3_pages.sb3_page_blocks`)."""
+    :func:`harness.report.sb3_pages.sb3_page_blocks`), and docs/ladder.md's and
+    docs/performance.md's (:mod:`harness.report.ladder_pages`, :mod:`harness.report.perf_pages`)."""
     from harness.report.bench_pages import bench_page_blocks
     from harness.report.dynamics_pages import dynamics_blocks
     from harness.report.fault_pages import faults_page_blocks
     from harness.report.fly_run_pages import fly_run_blocks
+    from harness.report.ladder_pages import ladder_page_blocks
     from harness.report.sb3_pages import sb3_page_blocks
 
     out: dict[str, str] = dynamics_blocks(results) | faults_page_blocks(results)
     out |= fly_run_blocks(results)  # docs/scenarios.md's scenarios-fly
     out |= bench_page_blocks(results)  # docs/flight_logs.md's and docs/live_view.md's
     out |= sb3_page_blocks(results)  # docs/rl_libraries.md's sb3-heldout-spread
+    out |= ladder_page_blocks(results)  # docs/ladder.md's ladder-run
     conf = results / "conformance.json"
     if conf.exists():
         out |= conformance_blocks(json.loads(conf.read_text()))

@@ -27,12 +27,13 @@ files:  # the pages held to this (issue 27 item 2)
   - docs/live_view.md
   - docs/rl_libraries.md
   - docs/ladder.md
+  - docs/performance.md
 
 patterns:  # a number inside a match of one of these is allowed
   'Appl\. Sci\. 2019, 9, 669': the paper's citation
   'Press, (?:19|20)\d\d': a cited book's year
   'Cheng et al\. 2019': the paper's citation
-  '(?:Figs?\.|eq\.|eqs\.|Algorithm|[Ii]ssue|method|Table|item) \d+(?:[–-]\d+)?(?:(?:,| and) \d+)*': a figure, equation, algorithm or table of the paper, a method of Newcombe's, a project issue or one of its items
+  '(?:Figs?\.|eq\.|eqs\.|Algorithm|[Ii]ssue|method|Table|items?) \d+(?:[–-]\d+)?(?:(?:,| and) \d+)*': a figure, equation, algorithm or table of the paper, a method of Newcombe's, a project issue or one of its items
   '\d{4}-\d{2}-\d{2}': a date
   '(?:Python|JSBSim|MAVSDK|pymavlink|Ray) \d+\.\d+': a version
   'MAVLink \d': the protocol's version
@@ -65,6 +66,7 @@ patterns:  # a number inside a match of one of these is allowed
   '\b1-min(?:ute)? load': the load average's window (/proc/loadavg's first field)
   'α = 0\.05': the declared test's level (the ladder's `alpha`, harness/experiments/ladder_record.py)
   '\b20 ft\b': MIL-F-8785C's reference height of the wind speed that sets the turbulence (W20)
+  '(?:≤ 0\.3|≤ 20 ms|≥ 1\.0|≥ 0\.6|≤ 10 min)\b': issue 29's targets (items 2–5), set in the issue before any measurement
 
 values:  # config values and constants, anywhere in the files above
   "1033": PX4's SITL airframe 1033_jsbsim_rascal (ROMFS/px4fmu_common/init.d-posix/airframes), whose output layout evade follows

@@ -16,7 +16,7 @@ PAGES = ("docs/px4_sitl.md", "docs/dynamics.md", "docs/conformance.md", "docs/li
          "docs/README.md", "docs/architecture.md", "docs/cli.md", "docs/field.md",
          "docs/signing.md", "docs/ray.md", "docs/testing.md",
          "docs/flight_logs.md", "docs/live_view.md", "docs/rl_libraries.md",
-         "docs/ladder.md")  # fmt: skip
+         "docs/ladder.md", "docs/performance.md")  # fmt: skip
 
 
 def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
@@ -38,6 +38,19 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
         "docs/rl_libraries.md": {"sb3-results", "sb3-heldout-verdicts", "sb3-heldout-spread"},
         "docs/scenarios.md": {"scenarios-results", "scenarios-paired", "scenarios-fly"},
         "docs/ladder.md": {"ladder-run"},
+        "docs/performance.md": {
+            "perf-table-reading",
+            "perf-profiles",
+            "perf-profile-round2",
+            "perf-emulator-step",
+            "perf-wire-ab",
+            "perf-wire-ab-round2",
+            "perf-hil-step",
+            "perf-learning-history",
+            "perf-learning-timer-split",
+            "perf-learning-world-loop",
+            "perf-learning-training",
+        },
         "docs/faults.md": {
             "faults-summary",
             "faults-table",
@@ -288,3 +301,43 @@ def test_the_ladder_run_block_follows_its_json(tmp_path):
     after = ladder_page_blocks(res)["ladder-run"]
     assert f"* px4: {n + 1} of 300 aborted" in after
     assert "1 × f entered off the drawn entry" in after
+
+
+def test_the_performance_blocks_follow_their_json(tmp_path):
+    """A changed number in each of docs/performance.md's JSON changes its block: the wire's
+    emulator in bench_cpu.json, a best block of emulator_step.json, an after row of the wire
+    A/B, the HIL simulator's round, the learning history and the timer split."""
+    from harness.report.perf_pages import perf_page_blocks
+
+    res = tmp_path / "results"
+    res.mkdir()
+    names = ("bench_cpu.json", "emulator_step.json", "wire_ab.json", "wire_ab_round2.json",
+             "profile_wire_round2.json", "bench_hil_step.json", "bench_learning.json")  # fmt: skip
+    for name in names:
+        shutil.copy(ROOT / "docs" / "results" / name, res / name)
+    before = perf_page_blocks(res)
+
+    def edit(name: str, change) -> None:
+        snap = json.loads((res / name).read_text())
+        change(snap)
+        (res / name).write_text(json.dumps(snap))
+
+    edit("bench_cpu.json", lambda s: s["rows"][0]["cpu_ms_per_autopilot_s"].update(emulator=99.0))
+    edit("emulator_step.json", lambda s: s[1].update(min_ms=1.0))
+    edit("wire_ab.json", lambda s: s["runs"][1]["rows"][0].update(total_ms=999.0))
+    edit("wire_ab_round2.json", lambda s: s["rows"][1].update(counted=0))
+    edit("bench_hil_step.json", lambda s: s["runs"][1].update(ms_per_simulated_s=1.5))
+    edit("bench_learning.json", lambda s: s["before"]["kinematic"].update(ratio_per_episode=2.5))
+    edit("bench_learning.json", lambda s: s["timer_split_us_per_decision"]["after"].update(total=9))
+    after = perf_page_blocks(res)
+    assert "emulator 20.6–99.0" in after["perf-table-reading"]
+    assert "→ 1.0 / " in after["perf-emulator-step"]
+    assert "Σ fell in 4 of the 6 pairs" in after["perf-wire-ab"]
+    assert "counted 14 of 16 before, 12 of 16 after" in after["perf-wire-ab-round2"]
+    assert "this: 1.5 / 101.5 / 115.7 ms" in after["perf-hil-step"]
+    assert "kinematic **2.50** per episode" in after["perf-learning-history"]
+    assert "| total | 5.17 | 9.00 |" in after["perf-learning-timer-split"]
+    changed = {k for k in before if before[k] != after[k]}
+    assert changed >= {"perf-table-reading", "perf-emulator-step", "perf-wire-ab",
+                       "perf-wire-ab-round2", "perf-hil-step", "perf-learning-history",
+                       "perf-learning-timer-split"}  # fmt: skip

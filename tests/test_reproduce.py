@@ -153,17 +153,16 @@ def test_the_drift_check_fails_on_a_changed_number_and_an_unknown_block(tmp_path
 
 
 def test_no_result_number_outside_the_generated_blocks():
-    """README.md and every page docs/numbers.yaml's ``files`` lists (all of docs/ but
-    performance.md, rewritten elsewhere): every number outside a generated block,
-    a code span or a code block is a constant or config value that docs/numbers.yaml names with
-    its reason; and the check fails on a number slipped in."""
+    """README.md and every page docs/numbers.yaml's ``files`` lists (all of docs/): every number
+    outside a generated block, a code span or a code block is a constant or config value that
+    docs/numbers.yaml names with its reason; and the check fails on a number slipped in."""
     from harness.report.numbers import load_allowed, stray_numbers
 
     root = Path(__file__).resolve().parent.parent
     allowed = load_allowed(root / "docs" / "numbers.yaml")
     assert {"README.md", "docs/reproduction.md"} <= set(allowed["files"])
     pages = {f"docs/{p.name}" for p in (root / "docs").glob("*.md")}
-    assert pages - set(allowed["files"]) <= {"docs/performance.md"}
+    assert pages <= set(allowed["files"])
     assert [str(s) for s in stray_numbers(root, allowed)] == []
 
 

@@ -212,6 +212,7 @@ def page_blocks(results: Path) -> dict[str, str]:
     from harness.report.fault_pages import faults_page_blocks
     from harness.report.fly_run_pages import fly_run_blocks
     from harness.report.ladder_pages import ladder_page_blocks
+    from harness.report.perf_pages import perf_page_blocks
     from harness.report.sb3_pages import sb3_page_blocks
 
     out: dict[str, str] = dynamics_blocks(results) | faults_page_blocks(results)
@@ -219,6 +220,7 @@ def page_blocks(results: Path) -> dict[str, str]:
     out |= bench_page_blocks(results)  # docs/flight_logs.md's and docs/live_view.md's
     out |= sb3_page_blocks(results)  # docs/rl_libraries.md's sb3-heldout-spread
     out |= ladder_page_blocks(results)  # docs/ladder.md's ladder-run
+    out |= perf_page_blocks(results)  # docs/performance.md's perf-*
     conf = results / "conformance.json"
     if conf.exists():
         out |= conformance_blocks(json.loads(conf.read_text()))

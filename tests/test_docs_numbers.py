@@ -1,7 +1,8 @@
 """The number rule on the pages of docs/numbers.yaml's `files` (issue
 27 item 2): their result numbers live in generated blocks rendered from committed JSON
-(harness/report/px4_pages.py, dynamics_pages.py, fault_pages.py, fly_run_pages.py), the rest is in
-docs/numbers.yaml's allow-list; the checks fail on a number slipped in, an indented code block
+(harness/report/px4_pages.py, dynamics_pages.py, fault_pages.py, fly_run_pages.py,
+ladder_pages.py, perf_pages.py, perf_learning_pages.py), the rest is in docs/numbers.yaml's
+allow-list; the checks fail on a number slipped in, an indented code block
 and a wrapped code span are not prose."""
 
 from __future__ import annotations

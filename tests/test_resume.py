@@ -201,6 +201,10 @@ def test_a_resumed_run_killed_again_still_ends_bit_identical(tmp_path: Path) -> 
     _assert_same_weights(w_res, w_ref)
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize(
     ("sig", "code", "says"), [(signal.SIGTERM, 143, "SIGTERM"), (signal.SIGINT, 130, "interrupted")]
 )
@@ -213,12 +217,16 @@ def test_sigterm_train_marks_interrupted_and_exits_143(
         [sys.executable, "-m", "harness.cli", "train", "--episodes", "5000000", "--store",
          str(store)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # SIGINT as a terminal sends it: a suite started in the background (`make test &`, a
+        # CI runner without job control) passes SIGINT on ignored, and Python then installs
+        # no KeyboardInterrupt handler — the child would train on, as any program would
+        preexec_fn=_default_sigint,
     )  # fmt: skip
     try:
         got = poll_store(store, CKPT_SQL, 500, 120, proc)
         assert got >= 500, "no checkpoint in time"
         proc.send_signal(sig)
-        _, stderr = proc.communicate(timeout=120)  # a bound for a hang: 2 s here, >60 s once in CI
+        _, stderr = proc.communicate(timeout=60)  # a bound for a hang (2 s here)
     finally:
         if proc.poll() is None:
             proc.kill()

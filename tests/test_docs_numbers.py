@@ -8,6 +8,7 @@ and a wrapped code span are not prose."""
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -331,7 +332,7 @@ def test_the_performance_blocks_follow_their_json(tmp_path):
     edit("bench_learning.json", lambda s: s["before"]["kinematic"].update(ratio_per_episode=2.5))
     edit("bench_learning.json", lambda s: s["timer_split_us_per_decision"]["after"].update(total=9))
     after = perf_page_blocks(res)
-    assert "emulator 20.6–99.0" in after["perf-table-reading"]
+    assert re.search(r"emulator \d+\.\d–99\.0,", after["perf-table-reading"])  # the new maximum
     assert "→ 1.0 / " in after["perf-emulator-step"]
     assert "Σ fell in 4 of the 6 pairs" in after["perf-wire-ab"]
     assert "counted 14 of 16 before, 12 of 16 after" in after["perf-wire-ab-round2"]

@@ -1,4 +1,4 @@
-"""groundstation/station.py ``_launched``: the takeoff wait ends in Hold only after the takeoff
+"""groundstation/takeoff_wait.py ``launched``: the takeoff wait ends in Hold only after the takeoff
 was seen under way — the mode left Hold, or the vehicle climbed — never on the Hold that was
 there before the command (v1.17's TECS reset ends in it; the stale Hold cut a PX4 v1.17
 catapult launch short in CI). No socket, no process."""
@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from groundstation.station import TAKEOFF_CLIMB_M, _launched
+from groundstation.takeoff_wait import TAKEOFF_CLIMB_M, launched
 
 
 def _link(mode: str = "HOLD", in_air: bool = False, alt: float = 488.0) -> SimpleNamespace:
@@ -16,7 +16,7 @@ def _link(mode: str = "HOLD", in_air: bool = False, alt: float = 488.0) -> Simpl
 
 def test_the_hold_before_the_takeoff_does_not_end_the_wait() -> None:
     link = _link("HOLD")
-    done = _launched(link)  # the command was just acknowledged; the HEARTBEAT still says Hold
+    done = launched(link)  # the command was just acknowledged; the HEARTBEAT still says Hold
     link.tel.in_air = True  # a catapult launch reports in air at once
     assert not done()
     link.tel.mode = "TAKEOFF"  # the next HEARTBEAT
@@ -28,7 +28,7 @@ def test_the_hold_before_the_takeoff_does_not_end_the_wait() -> None:
 
 def test_a_climb_shows_the_takeoff_when_its_mode_was_never_seen() -> None:
     link = _link("HOLD")
-    done = _launched(link)
+    done = launched(link)
     link.tel.in_air = True
     link.tel.alt += TAKEOFF_CLIMB_M - 0.5
     assert not done()
@@ -36,9 +36,9 @@ def test_a_climb_shows_the_takeoff_when_its_mode_was_never_seen() -> None:
     assert done()
 
 
-def test_in_hold_but_not_in_the_air_is_not_launched() -> None:
+def test_in_hold_but_not_in_the_air_is_notlaunched() -> None:
     link = _link("MANUAL")
-    done = _launched(link)
+    done = launched(link)
     link.tel.mode = "HOLD"
     assert not done()  # left Hold (Manual) but on the ground
     link.tel.in_air = True

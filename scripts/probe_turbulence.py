@@ -35,11 +35,13 @@ from sim_bridge.weather import Weather
 E_WEATHER = Weather(turbulence="dryden", severity=3)
 
 
-def gusts(seeds: int) -> dict[str, float]:
-    """Statistics of the vertical gust in level flight at 100 m, 15 m/s (m/s; autocorrelation)."""
+def gusts(seeds: int, origin_alt_m: float | None = None) -> dict[str, float]:
+    """Statistics of the vertical gust in level flight at 100 m, 15 m/s (m/s; autocorrelation),
+    over the vehicle's default origin (PX4's home, 488 m AMSL) or one ``origin_alt_m`` AMSL."""
     ws, agl = [], []
+    where = {} if origin_alt_m is None else {"origin_alt_m": origin_alt_m}
     for seed in range(seeds):
-        v = JSBSimVehicle(weather=E_WEATHER)
+        v = JSBSimVehicle(weather=E_WEATHER, **where)
         v.reset(x=0, y=0, height=100, speed=15, heading=0, rng=np.random.default_rng(seed))
         d = DesiredAttitude(15.0, 0.0, 100.0)
         for _ in range(3000):
@@ -81,12 +83,31 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seeds", type=int, default=4)
     p.add_argument("--json", default="runs/probe_turbulence.json")
+    p.add_argument(
+        "--origins",
+        type=float,
+        nargs="+",
+        metavar="M",
+        help="only the gusts, at 100 m over origins this many m AMSL each (JSBSim "
+        "1.3's Milspec turbulence takes its intensity at the altitude above "
+        "sea level, src/models/FGWinds.cpp Run: Turbulence(in.AltitudeASL))",
+    )
     a = p.parse_args(argv)
-    res = {"command": "python scripts/probe_turbulence.py " + " ".join(argv or sys.argv[1:]),
-           "gusts": gusts(a.seeds), "guided": guided(a.seeds)}  # fmt: skip
+    res: dict[str, object] = {
+        "command": "python scripts/probe_turbulence.py " + " ".join(argv or sys.argv[1:])
+    }
+    if a.origins:
+        res["gusts_by_origin_alt_m"] = {}
+        for alt in a.origins:
+            g = gusts(a.seeds, alt)
+            res["gusts_by_origin_alt_m"][f"{alt:g}"] = g  # type: ignore[index]
+            print(f"origin {alt:g} m AMSL: vertical gust SD {g['sd_mps']:.2f} m/s", flush=True)
+    else:
+        res.update(gusts=gusts(a.seeds), guided=guided(a.seeds))
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(res, indent=2))
-    print(json.dumps(res["gusts"], indent=2))
+    if "gusts" in res:
+        print(json.dumps(res["gusts"], indent=2))
     return 0
 
 

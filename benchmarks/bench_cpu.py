@@ -48,7 +48,7 @@ PX4_KS = (5.0, 10.0, 20.0)
 SIH_KS = (2.0, 5.0, 10.0)
 """SIH from K = 2: at 5 and above two SIH PX4s failed the ground station's setup on a loaded
 2-core machine (mission upload and SET_MESSAGE_INTERVAL timeouts)."""
-PATHS = ("wire", "px4-jsbsim", "px4-sih")
+PATHS = ("wire", "wire-split", "px4-jsbsim", "px4-sih")
 RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results" / "bench_cpu.json"
 COMMAND = "python -m benchmarks.bench_cpu --write-docs"
 
@@ -115,24 +115,35 @@ def _px4_config(k: float, episodes: int, base: int) -> Any:
 
 
 def _names(cpu: dict[str, float]) -> dict[str, float]:
-    """PX4 instances as ``PX4 f`` and ``PX4 e`` (the lower instance number is f's)."""
+    """PX4 instances as ``PX4 f`` and ``PX4 e`` (the lower instance number is f's), and one
+    emulator process per vehicle (``link.sim_processes: vehicle``) as ``emulator f`` and
+    ``emulator e`` (:class:`~benchmarks.proc_cpu.ProcessSet` numbers them in pid order, and
+    f's is started first)."""
     px4 = sorted((n for n in cpu if n.startswith(PX4 + " ")), key=lambda n: int(n.split()[1]))
     rename = dict(zip(px4, (f"{PX4} f", f"{PX4} e"), strict=False))
+    emus = sorted((n for n in cpu if n.startswith("emulator ")), key=lambda n: int(n.split()[1]))
+    if len(emus) == 2:
+        rename |= dict(zip(emus, ("emulator f", "emulator e"), strict=True))
     return {rename.get(n, n): v for n, v in cpu.items()}
 
 
 def fly_row(path: str, k: float, episodes: int, simulator: str = "jsbsim") -> dict[str, Any]:
     """One run (``path``: ``wire`` or ``px4``) of ``episodes`` fixed-rule episodes at K = ``k``;
     its row. A run that fails is a row with ``error``."""
+    from benchmarks.host_speed import probe_ms
+    from harness.config import with_overrides
     from harness.flight.fly import fly
     from harness.flight.provision import emulated_vehicles, px4_sitl_vehicles
     from harness.flight.result import summary
     from harness.runs.store import RunStore
 
-    name = "wire" if path == "wire" else f"px4-{simulator}"
+    name = path if path.startswith("wire") else f"px4-{simulator}"
     row: dict[str, Any] = {"path": name, "k_asked": k, "episodes": episodes}
-    if path == "wire":
+    row["host_probe_ms"] = probe_ms()  # how fast the host runs Python now (host_speed.py)
+    if path.startswith("wire"):
         cfg = _wire_config(k, episodes)
+        if path == "wire-split":  # one emulator process per vehicle, on shared steps
+            cfg = with_overrides(cfg, {"link.sim_processes": "vehicle"})
         autopilots: Any = lambda run_dir: emulated_vehicles(  # noqa: E731 (as harness/cli/commands/fly.py)
             cfg, run_dir=run_dir, sign=cfg.link.router
         )
@@ -172,6 +183,7 @@ def fly_row(path: str, k: float, episodes: int, simulator: str = "jsbsim") -> di
         "window": {"episodes": window.episodes - 1, "autopilot_s": round(ap, 1),
                    "wall_s": round(wall, 1)},
         "cpu_ms_per_autopilot_s": ms,
+        "emulator_processes": sum(1 for k in ms if k == "emulator" or k.startswith("emulator ")),
         "total_ms": round(total, 2),
         "px4_ms": round(px4, 2) if px4 else None,
         "px4_share": round(px4 / total, 3) if px4 else None,
@@ -216,7 +228,7 @@ def run(
     wire_ks, px4_ks, sih_ks = quick_ks if quick else (WIRE_KS, PX4_KS, SIH_KS)
     we = wire_episodes or (3 if quick else 6)
     pe = px4_episodes or (2 if quick else 3)
-    plan = [("wire", k, we, "jsbsim") for k in wire_ks] if "wire" in paths else []
+    plan = [(w, k, we, "jsbsim") for w in ("wire", "wire-split") if w in paths for k in wire_ks]
     if px4 and any(p.startswith("px4") for p in paths):
         from harness.autopilots.locate import Px4NotFoundError, require_px4
 

@@ -28,6 +28,14 @@ from sim_bridge.px4emu.geo import GeoOrigin
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m sim_bridge", description=__doc__.split("\n")[0])
     p.add_argument("--vehicles", type=int, default=2)
+    p.add_argument(
+        "--instance",
+        type=int,
+        default=0,
+        metavar="I",
+        help="PX4 SITL instance number of the first vehicle (px4 -i I): ports 14540 + I …, "
+        "sysid I + 1 (default 0)",
+    )
     p.add_argument("--dynamics", choices=["kinematic", "jsbsim"], default="kinematic")
     p.add_argument(
         "--speed-factor",
@@ -309,6 +317,8 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
     a = p.parse_args(argv)
     if a.vehicles < 1:
         p.error("--vehicles must be >= 1")
+    if a.instance < 0:
+        p.error("--instance must be >= 0")
     if a.speed_factor is not None and not a.speed_factor > 0:
         p.error("--speed-factor must be > 0")
     origin = _origin(p, a.origin)
@@ -357,6 +367,7 @@ def parse_args(argv: list[str] | None = None) -> EmulatorConfig:
         p.error(f"--home given {len(homes)} times for {a.vehicles} vehicles (once per vehicle)")
     return EmulatorConfig(
         vehicles=a.vehicles,
+        first_instance=a.instance,
         dynamics=a.dynamics,
         speed_factor=a.speed_factor if a.speed_factor is not None else environment.speed_factor(),
         origin=origin,

@@ -339,6 +339,13 @@ class LinkConfig(BaseModel):
     # --start-sim: the PX4 release the emulator emulates (sim_bridge/px4emu/px4_release.py; the
     # ground station reads it from AUTOPILOT_VERSION as from a real PX4)
     sim_px4_version: Literal["1.16", "1.17"] = "1.17"
+    # --start-sim: every vehicle in one emulator process ("one": they step by turns on one
+    # event loop, so their clocks keep together), or one process per vehicle ("vehicle", as
+    # PX4 SITL runs one px4 per instance: each vehicle gets a core of its own, their clocks held
+    # within 0.25 autopilot s of each other through shared step counts, sim_bridge/px4emu/
+    # lockstep.py); "vehicle" reaches a higher K only where one core caps the emulator
+    # (docs/performance.md)
+    sim_processes: Literal["one", "vehicle"] = "one"
     speed_factor: float = Field(1.0, gt=0.0, le=1000.0)  # expected K (and for --start-sim)
     signing: SigningSection | None = None  # MAVLink 2 signing (off: None)
     # faults the link router applies to each vehicle link (harness/config/faults.py,

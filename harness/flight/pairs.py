@@ -106,8 +106,7 @@ async def fly_pairs(
                 keys.append(
                     ap.get("signing_key") or (c.link.signing.load() if c.link.signing else None)
                 )
-                if ap.get("pid") is not None:
-                    collector.pids["emulators"].append(ap["pid"])
+                collector.pids["emulators"].extend(ap.get("pids", ()))
             result.autopilot = {
                 "kind": "emulated",
                 "version": f"v{cfg.link.sim_px4_version}.0",

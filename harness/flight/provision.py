@@ -45,8 +45,10 @@ def emulated_vehicles(
     sign: bool = False,
 ) -> Iterator[dict[str, Any]]:
     """Start the emulated PX4s (f, e and, with a second enemy, e2: ``scenario.n_enemies`` + 1,
-    PX4 SITL instances 0, 1, 2 …) loitering at the loiter points on the config's link ports (one
-    ``python -m sim_bridge`` process; ``log_path`` gets its output; the yielded ``pid`` is it).
+    PX4 SITL instances 0, 1, 2 …) loitering at the loiter points on the config's link ports: one
+    ``python -m sim_bridge --instance i`` process per vehicle, as PX4 SITL runs one ``px4 -i
+    i`` per instance (``link.sim_processes: one``: all in one process). ``log_path`` gets their
+    output; the yielded ``pids`` are theirs (``pid`` the first).
 
     With ``run_dir`` they keep ULogs, collected into ``<run_dir>/ulog/<i>/`` when they stop as
     PX4 SITL's are (:mod:`harness.flight.flight_logs`). With ``sign`` and no ``link.signing`` they
@@ -111,19 +113,73 @@ def emulated_vehicles(
     if pf != 14540:
         emu = with_ports(emu, pf)
     try:
-        with EmulatorProcess(emu, timeout=60.0, log_path=log_path) as proc:
-            pid = proc.proc.pid if proc.proc is not None else None
+        with contextlib.ExitStack() as stack:
+            steps = None
+            if link.sim_processes == "vehicle" and emu.vehicles > 1:
+                steps = stack.enter_context(_lockstep_file(emu.vehicles))
+            procs = [
+                EmulatorProcess(c, timeout=60.0, log_path=log_path)
+                for c in _processes(emu, link.sim_processes, steps)
+            ]
+            for proc in procs:  # every child boots at once, then each is waited for
+                stack.callback(proc.stop)
+                proc.launch()
+            for proc in procs:
+                proc.wait_ready()
+            pids = [proc.proc.pid for proc in procs if proc.proc is not None]
             per_run = {"signing_key": key} if key is not None and not link.signing else {}
             yield {
                 "kind": "emulated",
                 "version": f"v{link.sim_px4_version}.0",
                 "dynamics": emu.dynamics,
-                "pid": pid,
+                "pid": pids[0] if pids else None,
+                "pids": pids,
                 **per_run,
             }
     finally:
         if run_dir is not None:
             collect_emulator_ulogs(run_dir)
+
+
+@contextlib.contextmanager
+def _lockstep_file(instances: int) -> Iterator[str]:
+    """The shared step counts of emulators in separate processes (:mod:`sim_bridge.px4emu.
+    lockstep`), in memory (``/dev/shm``) where the machine has it; removed afterwards."""
+    import os
+    import tempfile
+
+    from sim_bridge.px4emu.lockstep import create
+
+    where = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
+    fd, path = tempfile.mkstemp(prefix="evade-lockstep-", suffix=".bin", dir=where)
+    os.close(fd)
+    try:
+        create(path, instances)
+        yield path
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+
+
+def _processes(emu: Any, how: str, lockstep_path: str | None = None) -> list[Any]:
+    """The emulator processes' configurations: ``emu`` itself (``how`` = "one"), or one per
+    vehicle ("vehicle"): instance i alone, with its home and model (PX4 SITL's ``px4 -i i``),
+    all on the shared step counts at ``lockstep_path`` (:mod:`sim_bridge.px4emu.lockstep`)."""
+    from dataclasses import replace
+
+    if how == "one" or emu.vehicles == 1:
+        return [emu]
+    return [
+        replace(
+            emu,
+            vehicles=1,
+            first_instance=emu.first_instance + j,
+            homes=None if emu.homes is None else [emu.homes[j]],
+            models=None if emu.models is None else (emu.models[j],),
+            lockstep_path=lockstep_path,
+        )
+        for j in range(emu.vehicles)
+    ]
 
 
 def px4_instances(cfg: EvadeConfig) -> tuple[int, int]:

@@ -42,7 +42,13 @@ def _loads(rows: list[dict[str, Any]]) -> str:
 
 
 def _ms(r: dict[str, Any], proc: str) -> float | None:
-    return (r.get("cpu_ms_per_autopilot_s") or {}).get(proc)
+    """A row's ms per autopilot s of ``proc``; ``emulator``: the one process's, or the sum of
+    one per vehicle (``emulator f``, ``emulator e``)."""
+    ms = r.get("cpu_ms_per_autopilot_s") or {}
+    if proc == "emulator" and proc not in ms:
+        parts = [v for n, v in ms.items() if n.startswith("emulator ")]
+        return round(sum(parts), 2) if parts else None
+    return ms.get(proc)
 
 
 def _path_line(path: str, rows: list[dict[str, Any]]) -> str:

@@ -11,7 +11,11 @@ Subprocess (conformance tests, the ground station's tests)::
         ...  # connect MAVSDK to udpin://127.0.0.1:24540
 
 Ports of instance i, as PX4 SITL: offboard-API link to ``api_port + i`` bound on
-``api_bind_port + i``; GCS link to ``gcs_port`` bound on ``gcs_bind_port + i``.
+``api_bind_port + i``; GCS link to ``gcs_port`` bound on ``gcs_bind_port + i``. One process may
+run instances ``first_instance`` … ``first_instance + vehicles - 1`` (``python -m sim_bridge
+--instance I``, as PX4 SITL's ``px4 -i I``): ``evade fly --start-sim`` runs one process per
+vehicle, as PX4 SITL runs one ``px4`` per instance, so each vehicle has a core of its own
+(:func:`harness.flight.provision.emulated_vehicles`).
 """
 
 from __future__ import annotations
@@ -74,8 +78,12 @@ class EmulatorConfig(VehicleSettings):
 
     Attributes:
         vehicles: N ≥ 1.
-        homes: home (x North, y East) m per instance (default: 30 m apart eastwards).
-        api_port, api_bind_port, gcs_bind_port: vehicle 0's UDP ports; vehicle i's are + i.
+        first_instance: the PX4 SITL instance number of this process's first vehicle (≥ 0;
+            PX4's ``px4 -i``): vehicle j is instance ``first_instance + j``, with that
+            instance's ports, sysid, random generator and ULog folder.
+        homes: home (x North, y East) m per vehicle of this process (default: instance i at
+            30·i m east).
+        api_port, api_bind_port, gcs_bind_port: instance 0's UDP ports; instance i's are + i.
         params: PX4 parameter overrides for every vehicle.
         signing_key (shared): a child process gets it in the environment variable
             :data:`SIGNING_KEY_ENV`, never on its command line (which ``ps`` shows to every
@@ -97,6 +105,7 @@ class EmulatorConfig(VehicleSettings):
     """
 
     vehicles: int = 2
+    first_instance: int = 0
     homes: Sequence[tuple[float, float]] | None = None
     api_port: int = API_PORT
     api_bind_port: int = API_BIND_PORT
@@ -110,6 +119,8 @@ class EmulatorConfig(VehicleSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.first_instance < 0:
+            raise ValueError(f"first_instance must be >= 0, got {self.first_instance}")
         if self.models is not None:
             if len(self.models) != self.vehicles:
                 raise ValueError(f"{len(self.models)} models for {self.vehicles} vehicles")
@@ -154,6 +165,7 @@ class EmulatorConfig(VehicleSettings):
             out["models"] = tuple(ModelSpec.from_dict(m) for m in data["models"])
         for name in (
             "vehicles",
+            "first_instance",
             "api_port",
             "api_bind_port",
             "gcs_port",
@@ -175,8 +187,9 @@ class EmulatorConfig(VehicleSettings):
     def vehicle_configs(self) -> list[VehicleConfig]:
         """The per-instance configurations."""
         out = []
-        for i in range(self.vehicles):
-            home = self.homes[i] if self.homes else (0.0, 30.0 * i)
+        for j in range(self.vehicles):
+            i = self.first_instance + j
+            home = self.homes[j] if self.homes else (0.0, 30.0 * i)
             out.append(
                 VehicleConfig(
                     instance=i,
@@ -185,7 +198,7 @@ class EmulatorConfig(VehicleSettings):
                     api_bind_port=self.api_bind_port + i,
                     gcs_bind_port=self.gcs_bind_port + i,
                     params={**self._sensor_params(), **self.params},
-                    model=self.models[i] if self.models is not None else None,
+                    model=self.models[j] if self.models is not None else None,
                     log_dir=None if self.log_dir is None else os.path.join(self.log_dir, str(i)),
                     **self.shared(),
                 )
@@ -197,6 +210,7 @@ class EmulatorConfig(VehicleSettings):
         o = self.origin
         flags = [
             ("--vehicles", str(self.vehicles)),
+            ("--instance", str(self.first_instance)),
             ("--dynamics", self.dynamics),
             ("--origin", f"{o.lat},{o.lon},{o.alt}"),
             ("--bind", self.bind_host),
@@ -335,6 +349,7 @@ class EmulatorProcess:
         self._drain: threading.Thread | None = None
         self._config_path: str | None = None
         self._ready = threading.Event()
+        self._deadline = 0.0
 
     def __enter__(self) -> EmulatorProcess:
         self.start()
@@ -349,6 +364,12 @@ class EmulatorProcess:
         The child reads its whole configuration from one JSON file (:meth:`EmulatorConfig.
         to_json`), removed when the child stops.
         """
+        self.launch()
+        self.wait_ready()
+
+    def launch(self) -> None:
+        """Start the child without waiting for it (:meth:`wait_ready` waits): several
+        children boot side by side."""
         fd, self._config_path = tempfile.mkstemp(prefix="evade-emulator-", suffix=".json")
         with os.fdopen(fd, "w") as fh:
             fh.write(self.config.to_json())
@@ -368,8 +389,13 @@ class EmulatorProcess:
             target=self._drain_output, daemon=True, name="emulator-output"
         )
         self._drain.start()
-        deadline = time.monotonic() + self.timeout
-        while time.monotonic() < deadline and self._drain.is_alive():
+        self._deadline = time.monotonic() + self.timeout
+
+    def wait_ready(self) -> None:
+        """Wait until the launched child is ready, at most ``timeout`` wall s from its launch
+        (:class:`EmulatorStartError` with its output, the child stopped, if not)."""
+        drain, deadline = self._drain, self._deadline
+        while drain is not None and time.monotonic() < deadline and drain.is_alive():
             if self._ready.wait(min(0.1, max(0.0, deadline - time.monotonic()))):
                 return
         if self._ready.is_set():

@@ -52,6 +52,9 @@ class VehicleSettings:
         state_log_dir: the folder of each vehicle's ground-truth log (:mod:`.state_log`;
             None: none). The emulator's command line fills it from ``EVADE_EMU_STATE_LOG``;
             nothing below it reads the environment.
+        lockstep_path: the shared step-count file of vehicles in separate processes
+            (:mod:`.lockstep`: none runs more than ``AHEAD_STEPS`` ahead of another); None:
+            each paced on its own (vehicles of one process keep together by themselves).
     """
 
     origin: GeoOrigin = field(default_factory=GeoOrigin)
@@ -68,8 +71,11 @@ class VehicleSettings:
     gcs_streams: str = "px4"
     px4_version: str = DEFAULT_LINE
     state_log_dir: str | None = None
+    lockstep_path: str | None = None
 
     def __post_init__(self) -> None:
+        if self.lockstep_path is not None and not isinstance(self.lockstep_path, str):
+            raise ValueError(f"lockstep_path must be a path or null, got {self.lockstep_path!r}")
         k = self.speed_factor
         number = isinstance(k, int | float) and not isinstance(k, bool)
         if not (number and math.isfinite(k) and k > 0):

@@ -57,6 +57,7 @@ from sim_bridge.px4emu.failsafe import Failsafe
 from sim_bridge.px4emu.flight import FlightController
 from sim_bridge.px4emu.flight_log import FlightLogger
 from sim_bridge.px4emu.geofence import FenceMonitor
+from sim_bridge.px4emu.lockstep import SharedSteps
 from sim_bridge.px4emu.log_handler import LogService
 from sim_bridge.px4emu.mission import MissionManager
 from sim_bridge.px4emu.mission_control import MissionControl
@@ -86,6 +87,9 @@ MAX_LAG_WALL_S = 0.5
 mode's Pacer does): a machine that cannot keep K runs slower instead of racing later."""
 WALL_LOOP_S = 0.05
 """Period of the wall-clock loop (heartbeat floor, offboard-loss check), wall s."""
+HELD_POLL_S = 0.0005
+"""Wall s the physics loop sleeps while a partner in another process holds it back
+(:mod:`.lockstep`; epoll makes it about 1 ms)."""
 
 
 class _OncePerStep:
@@ -229,6 +233,9 @@ class EmulatedVehicle:
         self.state_log = (  # ground truth (VehicleSettings.state_log_dir)
             StateLog(log_path(cfg.state_log_dir, sysid)) if cfg.state_log_dir else None
         )
+        self.lockstep = (  # partners in other processes (VehicleSettings.lockstep_path)
+            SharedSteps(cfg.lockstep_path, cfg.instance) if cfg.lockstep_path else None
+        )
         flight.enter(FlightMode.AUTO_LOITER, None)
         self._tasks: list[asyncio.Task] = []
         self.failed = asyncio.Event()
@@ -336,6 +343,8 @@ class EmulatedVehicle:
             link.close()
         if self.state_log is not None:
             self.state_log.close()
+        if self.lockstep is not None:
+            self.lockstep.close()
         await asyncio.sleep(0)  # let the transports finish closing, so the ports are free
 
     # -- public state ---------------------------------------------------------------------
@@ -360,6 +369,7 @@ class EmulatedVehicle:
             "offboard_accepted": self.offboard.accepted,
             "offboard_ignored": self.offboard.ignored,
             "crashes": self.airframe.crashes,
+            "lockstep_waits": self.lockstep.waits if self.lockstep is not None else 0,
         }
         return out
 
@@ -391,13 +401,23 @@ class EmulatedVehicle:
         wall second whatever K: a cost per wall second (docs/performance.md, "Cuts made")."""
         clock = self.clock
         dt = clock.dt
+        lockstep = self.lockstep
         while True:
             clock.rebase_if_behind(MAX_LAG_WALL_S)
             todo = min(clock.steps_due() - clock.steps, MAX_CATCHUP_STEPS)
+            held = False
+            if lockstep is not None:
+                room = lockstep.allowed(clock.steps) if todo > 0 else None
+                if room is not None and room < todo:  # a partner is behind: wait for it
+                    todo, held = room, True
             for _ in range(max(0, todo)):
                 self._step(dt)
+            if lockstep is not None:
+                lockstep.publish(clock.steps)
             clock.note_lag()
             delay = clock.wall_delay_to_next()
+            if held:
+                delay = max(delay, HELD_POLL_S)
             await asyncio.sleep(delay if delay > 0 else 0)
 
     def _step(self, dt: float) -> None:

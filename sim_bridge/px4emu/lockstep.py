@@ -1,0 +1,122 @@
+"""Vehicles in separate emulator processes kept at one simulation time.
+
+Vehicles in one process step by turns on one event loop, so their clocks never differ by more
+than a chunk of catch-up steps. Vehicles in separate processes (one per vehicle, as PX4 SITL runs
+one ``px4 -i I`` per instance) are paced by the wall clock each on its own: on a loaded machine
+one is descheduled while the other runs on, and their simulation times drift apart. The ground
+station takes e falling behind f as an older picture (groundstation/freshness.py), and aborts an
+episode whose picture is too old near an ending's boundary. PX4 SITL's lockstep keeps each
+instance with its simulator, and evade's HIL simulator keeps every instance on one world clock;
+:class:`SharedSteps` does that here.
+
+One small shared file holds each instance's physics steps taken (one little-endian int64 per
+instance, -1 before it starts). A vehicle publishes its count after every chunk of steps and
+takes at most ``ahead`` steps beyond the slowest partner's count. A partner whose count has not
+moved for :data:`PARTNER_STALL_WALL_S` wall seconds (stopped, failed or killed) holds no one
+back until it moves again: a vehicle never waits for a dead one. Every wait is the physics
+loop's own sleep (:meth:`sim_bridge.px4emu.vehicle_node.EmulatedVehicle._physics`), so the
+vehicle keeps receiving, sending heartbeats and answering meanwhile.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+SLOT = 8
+"""Bytes per instance (int64)."""
+NOT_STARTED = -1
+PARTNER_STALL_WALL_S = 2.0
+"""Wall seconds a partner's count may stand still before it holds no one back."""
+AHEAD_STEPS = 25
+"""Steps a vehicle may run ahead of its slowest partner: 0.25 s of simulation at dt = 0.01, the
+ground station's default ``link.max_picture_age`` (within it a picture is judged as it is). At
+K = 100 a wake-up of the physics loop covers about 10 steps (1 ms of wall time), so a bound of
+one wake-up (10) made the two processes wait on each other by turns: 36× achieved against 47×
+at 25–30 and 50× unbound, on one host in one session (``python -m benchmarks.bench_cpu --paths
+wire-split``)."""
+
+
+def create(path: str | os.PathLike[str], instances: int) -> Path:
+    """Write the shared file for ``instances`` vehicles (every count :data:`NOT_STARTED`)."""
+    if instances < 1:
+        raise ValueError(f"instances must be >= 1, got {instances}")
+    p = Path(path)
+    p.write_bytes(NOT_STARTED.to_bytes(SLOT, "little", signed=True) * instances)
+    return p
+
+
+class SharedSteps:
+    """One vehicle's view of the shared step counts.
+
+    Args:
+        path: the file made by :func:`create`.
+        instance: this vehicle's slot (its PX4 SITL instance number).
+        ahead: steps it may run ahead of the slowest live partner.
+        wall: monotonic wall clock, s (injectable for tests).
+
+    Raises:
+        ValueError: the file is not a whole number of slots, or has no slot ``instance``.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        instance: int,
+        *,
+        ahead: int = AHEAD_STEPS,
+        wall: Callable[[], float] = time.monotonic,
+    ) -> None:
+        with open(path, "r+b") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            if size == 0 or size % SLOT:
+                raise ValueError(f"{path}: {size} bytes is not a whole number of step slots")
+            self._map = mmap.mmap(fh.fileno(), size)
+        self._counts = memoryview(self._map).cast("q")
+        if not 0 <= instance < len(self._counts):
+            self.close()
+            raise ValueError(f"{path} has {size // SLOT} slots, none for instance {instance}")
+        self.instance = instance
+        self.ahead = ahead
+        self._wall = wall
+        now = wall()
+        self._seen = [(int(c), now) for c in self._counts]  # partner: (count, when it moved)
+        self.waits = 0
+        """Chunks this vehicle cut short because a partner was behind."""
+
+    def publish(self, steps: int) -> None:
+        """This vehicle has taken ``steps`` physics steps."""
+        self._counts[self.instance] = steps
+
+    def allowed(self, steps: int) -> int | None:
+        """How many steps beyond ``steps`` this vehicle may take now (≥ 0), None when no live
+        partner holds it back."""
+        now = self._wall()
+        slowest = None
+        for i, c in enumerate(self._counts):
+            if i == self.instance:
+                continue
+            last, since = self._seen[i]
+            if c != last:
+                self._seen[i] = (c, now)
+            elif now - since > PARTNER_STALL_WALL_S:
+                continue  # stopped or gone: holds no one back
+            if c == NOT_STARTED:
+                continue
+            slowest = c if slowest is None else min(slowest, c)
+        if slowest is None:
+            return None
+        room = max(0, slowest + self.ahead - steps)
+        if room == 0:
+            self.waits += 1
+        return room
+
+    def close(self) -> None:
+        """Unmap the file (idempotent)."""
+        if self._map.closed:
+            return
+        self._counts.release()
+        self._map.close()

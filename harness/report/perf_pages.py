@@ -363,4 +363,8 @@ def perf_page_blocks(results: Path) -> dict[str, str]:
         out["perf-wire-ab"] = wire_ab_block(ab)
     if (ab2 := load("wire_ab_round2.json")) is not None:
         out["perf-wire-ab-round2"] = wire_ab_round2_block(ab2)
+    if (split := load("wire_split_ab.json")) is not None:
+        from harness.report.perf_split_pages import wire_split_block
+
+        out["perf-wire-split"] = wire_split_block(split)
     return out

@@ -10,8 +10,8 @@ instance with its simulator, and evade's HIL simulator keeps every instance on o
 :class:`SharedSteps` does that here.
 
 One small shared file holds each instance's physics steps taken (one little-endian int64 per
-instance, -1 before it starts). A vehicle publishes its count after every chunk of steps and
-takes at most ``ahead`` steps beyond the slowest partner's count. A partner whose count has not
+instance, -1 before it starts). A vehicle publishes its count after every step and takes at
+most ``ahead`` steps beyond the slowest partner's count. A partner whose count has not
 moved for :data:`PARTNER_STALL_WALL_S` wall seconds (stopped, failed or killed) holds no one
 back until it moves again: a vehicle never waits for a dead one. Every wait is the physics
 loop's own sleep (:meth:`sim_bridge.px4emu.vehicle_node.EmulatedVehicle._physics`), so the
@@ -31,13 +31,11 @@ SLOT = 8
 NOT_STARTED = -1
 PARTNER_STALL_WALL_S = 2.0
 """Wall seconds a partner's count may stand still before it holds no one back."""
-AHEAD_STEPS = 25
-"""Steps a vehicle may run ahead of its slowest partner: 0.25 s of simulation at dt = 0.01, the
-ground station's default ``link.max_picture_age`` (within it a picture is judged as it is). At
-K = 100 a wake-up of the physics loop covers about 10 steps (1 ms of wall time), so a bound of
-one wake-up (10) made the two processes wait on each other by turns: 36× achieved against 47×
-at 25–30 and 50× unbound, on one host in one session (``python -m benchmarks.bench_cpu --paths
-wire-split``)."""
+AHEAD_STEPS = 10
+"""Steps a vehicle may run ahead of its slowest partner: 0.1 s of simulation at dt = 0.01, as
+far as two vehicles of one process can differ (they step by turns, ``MAX_CATCHUP_STEPS`` at a
+time). Each step is published as it is taken, so a partner running on the other core is seen
+moving step by step, not a chunk late."""
 
 
 def create(path: str | os.PathLike[str], instances: int) -> Path:

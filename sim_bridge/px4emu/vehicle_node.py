@@ -89,7 +89,11 @@ WALL_LOOP_S = 0.05
 """Period of the wall-clock loop (heartbeat floor, offboard-loss check), wall s."""
 HELD_POLL_S = 0.0005
 """Wall s the physics loop sleeps while a partner in another process holds it back
-(:mod:`.lockstep`; epoll makes it about 1 ms)."""
+(:mod:`.lockstep`; epoll makes it about 1 ms), after HELD_SPINS passes of the event loop."""
+HELD_SPINS = 8
+"""Passes of the event loop (``asyncio.sleep(0)``: I/O handled, tens of µs each) a held vehicle
+waits before it sleeps: a partner running on the other core publishes its next step within
+them, and a sleep of a whole wake-up (10 steps at K = 100) would cost K."""
 
 
 class _OncePerStep:
@@ -402,22 +406,33 @@ class EmulatedVehicle:
         clock = self.clock
         dt = clock.dt
         lockstep = self.lockstep
+        spins = 0
         while True:
             clock.rebase_if_behind(MAX_LAG_WALL_S)
             todo = min(clock.steps_due() - clock.steps, MAX_CATCHUP_STEPS)
             held = False
-            if lockstep is not None:
-                room = lockstep.allowed(clock.steps) if todo > 0 else None
-                if room is not None and room < todo:  # a partner is behind: wait for it
-                    todo, held = room, True
-            for _ in range(max(0, todo)):
-                self._step(dt)
-            if lockstep is not None:
-                lockstep.publish(clock.steps)
+            if lockstep is None:
+                for _ in range(max(0, todo)):
+                    self._step(dt)
+            elif todo > 0:  # step by step, each published: a partner on the other core sees it
+                room = lockstep.allowed(clock.steps)
+                for _ in range(todo):
+                    if room is not None and room <= 0:
+                        room = lockstep.allowed(clock.steps)  # the partner may have moved on
+                        if room is not None and room <= 0:
+                            held = True  # a partner is behind: wait for it
+                            break
+                    self._step(dt)
+                    lockstep.publish(clock.steps)
+                    if room is not None:
+                        room -= 1
             clock.note_lag()
             delay = clock.wall_delay_to_next()
-            if held:
-                delay = max(delay, HELD_POLL_S)
+            if held:  # yield a few times (a running partner moves within µs), then sleep
+                spins += 1
+                delay = 0.0 if spins <= HELD_SPINS else max(delay, HELD_POLL_S)
+            else:
+                spins = 0
             await asyncio.sleep(delay if delay > 0 else 0)
 
     def _step(self, dt: float) -> None:

@@ -228,7 +228,7 @@ class KinematicVehicle:
 
     def state(self) -> VehicleState:
         """Position, height, airspeed, heading and time in the agent's frame."""
-        s = self.x
+        s = self.x.tolist()  # Python floats: the guidance's arithmetic on them is cheaper
         return VehicleState(s[S_X], s[S_Y], s[S_H], s[S_V], s[S_PSI], s[S_T])
 
     @property

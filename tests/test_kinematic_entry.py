@@ -50,3 +50,17 @@ def test_a_new_params_object_is_picked_up() -> None:
     for _ in range(300):
         v.step(AttitudeSetpoint(0.0, 0.0, 0.0, 1.0), 0.01)
     assert v.x[3] > 30.0  # airspeed, m/s: the new limits are flown
+
+
+def test_the_state_is_python_floats_with_the_models_bits() -> None:
+    """state() hands the guidance Python floats (cheaper arithmetic than NumPy scalars, same
+    IEEE doubles): the same bits as the state vector, NumPy's float64 nowhere."""
+    v = KinematicVehicle(KinematicParams(heading_noise=1.5, speed_noise=0.4))
+    v.reset(x=10.0, y=-5.0, height=100.0, speed=18.0, heading=350.0,
+            rng=np.random.default_rng(3))  # fmt: skip
+    for _ in range(50):
+        v.step(AttitudeSetpoint(20.0, 3.0, 0.0, 0.6), 0.01)
+    s = v.state()
+    assert all(type(c) is float for c in s)
+    want = v.x[[0, 1, 2, 3, 4, 9]]  # x, y, height, speed, heading, time
+    assert np.array(s, dtype=np.float64).tobytes() == want.tobytes()

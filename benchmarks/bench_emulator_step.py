@@ -74,8 +74,11 @@ async def measure(steps: int, blocks: int, speed_factor: float = 25.0) -> dict[s
                         v._step(dt)
                 ms.append(round((time.process_time() - c0) / (steps * dt) * 1e3, 2))
             frames = sum(lk.stats.tx_frames for v in vehicles for lk in v.links.values())
+    from benchmarks.host_speed import probe_ms
+
     return {"steps_per_block": steps, "ms_per_autopilot_s": ms, "min_ms": min(ms),
-            "frames_sent": frames, "load": round(os.getloadavg()[0], 2)}  # fmt: skip
+            "frames_sent": frames, "load": round(os.getloadavg()[0], 2),
+            "host_probe_ms": probe_ms()}  # fmt: skip
 
 
 async def measure_paced(

@@ -234,12 +234,13 @@ def emulator_step_block(runs: list[dict[str, Any]]) -> str:
         + _step_round(runs, "before:", "after:")
         + ".",
     ]
-    if any(r["label"].startswith("before-round2") for r in runs):
-        lines.append(
-            "* second round (before-round2 → after-round2): "
-            + _step_round(runs, "before-round2", "after-round2")
-            + "."
-        )
+    for n, name in ((2, "second"), (3, "third")):
+        if any(r["label"].startswith(f"before-round{n}") for r in runs):
+            lines.append(
+                f"* {name} round (before-round{n} → after-round{n}): "
+                + _step_round(runs, f"before-round{n}", f"after-round{n}")
+                + "."
+            )
     for w in (r for r in runs if r["label"] == "wakeups"):
         per_wall_s = 2 * 1000 * w["cpu_us_per_wakeup"] / 1e6  # two vehicles, one wake a ms
         lines.append(

@@ -260,6 +260,8 @@ def _c(x: Any, fmt: str = "{:g}") -> str:
 def _ab_table(rows: list[dict[str, Any]], with_run: bool) -> str:
     head = ["tree", *(["run"] if with_run else []), "K asked", "K achieved", *PROCESSES, "Σ"]
     head += ["counted", "lateness p95 s", "load before → after"]
+    probe = any("host_probe_ms" in r for r in rows)  # rows since the probe (host_speed.py)
+    head += ["host probe ms"] if probe else []
     out = []
     for r in rows:
         ms = r["cpu_ms_per_autopilot_s"]
@@ -275,6 +277,7 @@ def _ab_table(rows: list[dict[str, Any]], with_run: bool) -> str:
                 f"{_c(r['counted'])} of {_c(r['episodes'])}",
                 _c(r.get("lateness_p95_s")),
                 f"{_c(load[0])} → {_c(load[1])}",
+                *([_c(r.get("host_probe_ms"))] if probe else []),
             ]
         )
     return md_table(head, out)
@@ -343,6 +346,21 @@ def wire_ab_round2_block(snap: dict[str, Any]) -> str:
     )
 
 
+def wire_trees_ab_block(snap: dict[str, Any], name: str) -> str:
+    """A :mod:`benchmarks.wire_trees_ab` JSON: its rows tree by tree, run by run, and their
+    summary."""
+    rows = [r for r in snap["rows"] if "error" not in r]
+    failed = len(snap["rows"]) - len(rows)
+    return "\n\n".join(
+        [
+            f"From `docs/results/{name}` (`{snap['command']}`, {snap['date']}; CPU ms per "
+            "autopilot s" + (f"; {failed} runs failed, left out" if failed else "") + "):",
+            _ab_table(rows, with_run=True),
+            _ab_summary(rows),
+        ]
+    )
+
+
 def perf_page_blocks(results: Path) -> dict[str, str]:
     """The blocks above that ``results`` (``docs/results``) renders, by marker name."""
     from harness.report.perf_learning_pages import learning_page_blocks
@@ -364,6 +382,8 @@ def perf_page_blocks(results: Path) -> dict[str, str]:
         out["perf-wire-ab"] = wire_ab_block(ab)
     if (ab2 := load("wire_ab_round2.json")) is not None:
         out["perf-wire-ab-round2"] = wire_ab_round2_block(ab2)
+    if (ab3 := load("wire_ab_round3.json")) is not None:
+        out["perf-wire-ab-round3"] = wire_trees_ab_block(ab3, "wire_ab_round3.json")
     if (split := load("wire_split_ab.json")) is not None:
         from harness.report.perf_split_pages import wire_split_block
 

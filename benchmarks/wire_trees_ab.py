@@ -1,0 +1,87 @@
+"""The wire's CPU in two trees of this repository, alternately (a cut's effect on the wire).
+
+``python -m benchmarks.wire_trees_ab BEFORE_DIR AFTER_DIR [--ks 100] [--reps 3] [--episodes 6]
+[--json PATH]``
+
+Each repetition runs, for each K, :func:`benchmarks.bench_cpu.fly_row` (``wire``: the fixed
+rule, the config's seed) in the tree at ``BEFORE_DIR`` and then in the tree at ``AFTER_DIR``
+(each in a child ``python`` with that tree as its working directory, so each runs its own
+code), the order swapped on odd repetitions. Every row names its tree (``before (<commit>)`` /
+``after (<commit>)``, from ``git rev-parse``) and carries the host probe
+(:mod:`benchmarks.host_speed`, run in the same child). A tree made with ``git worktree add DIR
+COMMIT`` needs the project's virtual environment (``ln -s $PWD/.venv DIR/.venv``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+CHILD = (
+    "import json, sys\n"
+    "from benchmarks.bench_cpu import fly_row\n"
+    "from benchmarks.host_speed import probe_ms\n"
+    "probe = probe_ms()\n"
+    "row = fly_row('wire', float(sys.argv[1]), int(sys.argv[2]))\n"
+    "row.setdefault('host_probe_ms', probe)\n"
+    "print('ROW ' + json.dumps(row))\n"
+)
+
+
+def _commit(tree: Path) -> str:
+    out = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
+                         capture_output=True, text=True, check=True)  # fmt: skip
+    return out.stdout.strip()
+
+
+def _row(tree: Path, k: float, episodes: int) -> dict[str, Any]:
+    proc = subprocess.run([sys.executable, "-c", CHILD, str(k), str(episodes)], cwd=tree,
+                          capture_output=True, text=True, timeout=900)  # fmt: skip
+    for line in proc.stdout.splitlines():
+        if line.startswith("ROW "):
+            return json.loads(line[4:])
+    tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+    return {"path": "wire", "k_asked": k, "episodes": episodes, "error": tail[:200]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line."""
+    p = argparse.ArgumentParser(prog="python -m benchmarks.wire_trees_ab", description=__doc__)
+    p.add_argument("before", type=Path)
+    p.add_argument("after", type=Path)
+    p.add_argument("--ks", type=float, nargs="+", default=[100.0])
+    p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--episodes", type=int, default=6)
+    p.add_argument("--json", type=Path, required=True)
+    a = p.parse_args(argv)
+    trees = {"before": a.before.resolve(), "after": a.after.resolve()}
+    for name, tree in trees.items():
+        if not (tree / "benchmarks" / "bench_cpu.py").exists():
+            print(f"error: {name} tree {tree} has no benchmarks/bench_cpu.py", file=sys.stderr)
+            return 2
+    label = {name: f"{name} ({_commit(tree)})" for name, tree in trees.items()}
+    rows = []
+    for rep in range(a.reps):
+        for k in a.ks:
+            order = ("before", "after") if rep % 2 == 0 else ("after", "before")
+            for name in order:
+                row = {**_row(trees[name], k, a.episodes), "tree": label[name], "rep": rep,
+                       "measured": time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime())}  # fmt: skip
+                rows.append(row)
+                print(json.dumps(row), file=sys.stderr, flush=True)
+    command = (f"python -m benchmarks.wire_trees_ab BEFORE AFTER --ks "
+               f"{' '.join(f'{k:g}' for k in a.ks)} --reps {a.reps} --episodes {a.episodes}, "
+               f"BEFORE at {label['before']}, AFTER at {label['after']}")  # fmt: skip
+    data = {"command": command, "date": time.strftime("%Y-%m-%d", time.gmtime()), "rows": rows}
+    a.json.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
+    print(f"wrote {a.json}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -216,3 +216,21 @@ def test_a_stopped_vehicle_process_holds_its_partner_then_is_left_behind(tmp_pat
         finally:
             os.kill(e_pid, signal.SIGCONT)
         _wait(lambda: read()[1] > e_count, 30.0, "e stepping again")
+
+
+def test_the_split_summary_pairs_rows_by_repetition_and_k():
+    from harness.report.perf_split_pages import split_summary
+
+    def row(rep, path, k_ach, total, late, counted=6):
+        ms = {"emulator": 12.0} if path == "wire" else {"emulator f": 6.0, "emulator e": 6.5}
+        return {"rep": rep, "path": path, "k_asked": 100.0, "k_achieved": k_ach,
+                "total_ms": total, "lateness_p95_s": late, "counted": counted, "episodes": 6,
+                "cpu_ms_per_autopilot_s": ms}  # fmt: skip
+
+    rows = [row(0, "wire", 80.0, 21.0, 0.1), row(0, "wire-split", 90.0, 23.0, 0.3),
+            row(1, "wire-split", 70.0, 25.0, 0.4, counted=5), row(1, "wire", 75.0, 22.0, 0.0),
+            row(2, "wire", 60.0, 30.0, 0.1)]  # rep 2 has no split row: not a pair  # fmt: skip
+    text = split_summary(rows)
+    assert "2 pairs: the split achieved the higher K in 1 and had the higher Σ in 2" in text
+    assert "median achieved K 77.5× in one process, 80.0× split" in text
+    assert "counted 12 of 12 and 11 of 12" in text

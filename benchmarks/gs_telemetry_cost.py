@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from benchmarks.results_file import write_results
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results" / "gs_telemetry_cost.json"
 
@@ -98,9 +100,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(rows[-1]), flush=True)
     command = (f"python -m benchmarks.gs_telemetry_cost --ks {' '.join(f'{k:g}' for k in a.ks)} "
                f"--reps {a.reps} --seconds {a.seconds:g}")  # fmt: skip
-    data = {"command": command, "date": time.strftime("%Y-%m-%d", time.gmtime()), "rows": rows}
-    a.json.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
-    print(f"wrote {a.json}", file=sys.stderr)
+    write_results(a.json, command, rows)
     return 0
 
 

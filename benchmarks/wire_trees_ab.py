@@ -22,6 +22,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from benchmarks.results_file import write_results
+
 CHILD = (
     "import json, sys\n"
     "from benchmarks.bench_cpu import fly_row\n"
@@ -77,9 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     command = (f"python -m benchmarks.wire_trees_ab BEFORE AFTER --ks "
                f"{' '.join(f'{k:g}' for k in a.ks)} --reps {a.reps} --episodes {a.episodes}, "
                f"BEFORE at {label['before']}, AFTER at {label['after']}")  # fmt: skip
-    data = {"command": command, "date": time.strftime("%Y-%m-%d", time.gmtime()), "rows": rows}
-    a.json.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
-    print(f"wrote {a.json}", file=sys.stderr)
+    write_results(a.json, command, rows)
     return 0
 
 

@@ -45,10 +45,11 @@ def emulated_vehicles(
     sign: bool = False,
 ) -> Iterator[dict[str, Any]]:
     """Start the emulated PX4s (f, e and, with a second enemy, e2: ``scenario.n_enemies`` + 1,
-    PX4 SITL instances 0, 1, 2 …) loitering at the loiter points on the config's link ports: one
-    ``python -m sim_bridge --instance i`` process per vehicle, as PX4 SITL runs one ``px4 -i
-    i`` per instance (``link.sim_processes: one``: all in one process). ``log_path`` gets their
-    output; the yielded ``pids`` are theirs (``pid`` the first).
+    PX4 SITL instances 0, 1, 2 …) loitering at the loiter points on the config's link ports:
+    all in one ``python -m sim_bridge`` process (``link.sim_processes: one``, the default), or one
+    ``python -m sim_bridge --instance i`` per vehicle (``vehicle``), as PX4 SITL runs one ``px4
+    -i i`` per instance. ``log_path`` gets their output; the yielded ``pids`` are theirs
+    (``pid`` the first).
 
     With ``run_dir`` they keep ULogs, collected into ``<run_dir>/ulog/<i>/`` when they stop as
     PX4 SITL's are (:mod:`harness.flight.flight_logs`). With ``sign`` and no ``link.signing`` they

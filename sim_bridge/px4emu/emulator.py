@@ -13,9 +13,10 @@ Subprocess (conformance tests, the ground station's tests)::
 Ports of instance i, as PX4 SITL: offboard-API link to ``api_port + i`` bound on
 ``api_bind_port + i``; GCS link to ``gcs_port`` bound on ``gcs_bind_port + i``. One process may
 run instances ``first_instance`` … ``first_instance + vehicles - 1`` (``python -m sim_bridge
---instance I``, as PX4 SITL's ``px4 -i I``): ``evade fly --start-sim`` runs one process per
-vehicle, as PX4 SITL runs one ``px4`` per instance, so each vehicle has a core of its own
-(:func:`harness.flight.provision.emulated_vehicles`).
+--instance I``, as PX4 SITL's ``px4 -i I``): ``evade fly --start-sim`` with
+``link.sim_processes: vehicle`` runs one process per vehicle, as PX4 SITL runs one ``px4`` per
+instance, so each vehicle has a core of its own (:func:`harness.flight.provision.
+emulated_vehicles`; the default is one process for all).
 """
 
 from __future__ import annotations

@@ -9,9 +9,9 @@ episode whose picture is too old near an ending's boundary. PX4 SITL's lockstep 
 instance with its simulator, and evade's HIL simulator keeps every instance on one world clock;
 :class:`SharedSteps` does that here.
 
-One small shared file holds each instance's physics steps taken (one little-endian int64 per
-instance, -1 before it starts). A vehicle publishes its count after every step and takes at
-most ``ahead`` steps beyond the slowest partner's count. A partner whose count has not
+One small shared file holds each instance's physics steps taken (one int64 per instance in the
+machine's byte order, -1 before it starts). A vehicle publishes its count after every step and
+takes at most ``ahead`` steps beyond the slowest partner's count. A partner whose count has not
 moved for :data:`PARTNER_STALL_WALL_S` wall seconds (stopped, failed or killed) holds no one
 back until it moves again: a vehicle never waits for a dead one. Every wait is the physics
 loop's own sleep (:meth:`sim_bridge.px4emu.vehicle_node.EmulatedVehicle._physics`), so the
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import mmap
 import os
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -43,7 +44,7 @@ def create(path: str | os.PathLike[str], instances: int) -> Path:
     if instances < 1:
         raise ValueError(f"instances must be >= 1, got {instances}")
     p = Path(path)
-    p.write_bytes(NOT_STARTED.to_bytes(SLOT, "little", signed=True) * instances)
+    p.write_bytes(NOT_STARTED.to_bytes(SLOT, sys.byteorder, signed=True) * instances)
     return p
 
 

@@ -414,18 +414,8 @@ class EmulatedVehicle:
             if lockstep is None:
                 for _ in range(max(0, todo)):
                     self._step(dt)
-            elif todo > 0:  # step by step, each published: a partner on the other core sees it
-                room = lockstep.allowed(clock.steps)
-                for _ in range(todo):
-                    if room is not None and room <= 0:
-                        room = lockstep.allowed(clock.steps)  # the partner may have moved on
-                        if room is not None and room <= 0:
-                            held = True  # a partner is behind: wait for it
-                            break
-                    self._step(dt)
-                    lockstep.publish(clock.steps)
-                    if room is not None:
-                        room -= 1
+            elif todo > 0:
+                held = self._steps_in_lockstep(lockstep, todo, dt)
             clock.note_lag()
             delay = clock.wall_delay_to_next()
             if held:  # yield a few times (a running partner moves within µs), then sleep
@@ -434,6 +424,22 @@ class EmulatedVehicle:
             else:
                 spins = 0
             await asyncio.sleep(delay if delay > 0 else 0)
+
+    def _steps_in_lockstep(self, lockstep: SharedSteps, todo: int, dt: float) -> bool:
+        """Up to ``todo`` steps, each published as it is taken (a partner on the other core sees
+        it), none beyond what ``lockstep`` allows; True when a partner held this vehicle back."""
+        clock = self.clock
+        room = lockstep.allowed(clock.steps)
+        for _ in range(todo):
+            if room is not None and room <= 0:
+                room = lockstep.allowed(clock.steps)  # the partner may have moved on
+                if room is not None and room <= 0:
+                    return True
+            self._step(dt)
+            lockstep.publish(clock.steps)
+            if room is not None:
+                room -= 1
+        return False
 
     def _step(self, dt: float) -> None:
         """One physics step of ``dt`` simulation s: guidance and the model, then everything

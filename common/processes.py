@@ -16,6 +16,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import ctypes
+import faulthandler
 import os
 import signal
 import subprocess
@@ -161,3 +162,13 @@ def install_cleanup() -> None:
         for sig in (signal.SIGTERM, signal.SIGHUP):
             if signal.getsignal(sig) == signal.SIG_DFL:
                 signal.signal(sig, _on_signal)
+
+
+def enable_crash_traces() -> None:
+    """For a program's entry point: a crash in compiled code (numba, JSBSim, MAVSDK) prints
+    every thread's Python stack on stderr (:mod:`faulthandler`) instead of dying silently.
+    Nothing if it is on already (pytest, ``-X faulthandler``) or stderr has no file."""
+    if faulthandler.is_enabled():
+        return
+    with contextlib.suppress(AttributeError, ValueError, OSError):  # io.UnsupportedOperation
+        faulthandler.enable(all_threads=True)

@@ -59,6 +59,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from common.processes import enable_crash_traces
 from common.signing import Signer, SigningKey, Verifier
 from groundstation.link_faults import FaultEngine, LinkFaults, engines
 from groundstation.tlog import TlogWriter
@@ -452,6 +453,7 @@ def _say(obj: dict[str, Any]) -> None:
 
 def main() -> int:
     """Read the routes from stdin, route until stdin closes, report the stats (module doc)."""
+    enable_crash_traces()
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
                         format="router %(levelname)s %(message)s")  # fmt: skip
     line = sys.stdin.readline()

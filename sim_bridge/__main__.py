@@ -20,6 +20,7 @@ import signal
 import sys
 
 from common.loop_signals import on_signals
+from common.processes import enable_crash_traces
 from sim_bridge import environment
 from sim_bridge.px4emu.emulator import EmulatorConfig, PortInUseError, serve
 from sim_bridge.px4emu.geo import GeoOrigin
@@ -468,6 +469,7 @@ def _config_file(argv: list[str]) -> EmulatorConfig:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
+    enable_crash_traces()
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["--"]:  # `evade sim -- --px4 ...` forwards the separator too
         argv = argv[1:]

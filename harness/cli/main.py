@@ -19,7 +19,7 @@ import sys
 from contextlib import nullcontext
 
 from agent.sarsa import ConfigMismatchError
-from common.processes import install_cleanup
+from common.processes import enable_crash_traces, install_cleanup
 from harness.cli import commands
 from harness.cli.commands.common import CliError, Terminated, sigterm_as_interrupt
 from harness.cli.environment import read_environment
@@ -70,6 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``evade`` console script."""
+    enable_crash_traces()
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)

@@ -17,6 +17,13 @@ simulated seconds are the HIL_SENSOR steps seen over that window / ``rate_hz``.
 ``python -m benchmarks.bench_hil_step [--instances 2] [--steps 5000] [--rounds 3] [--compare DIR]
 [--into docs/results/bench_hil_step.json]``; ``make bench`` runs :func:`run` (one round, this
 tree). Numbers go with the load (``os.getloadavg``) they were taken under.
+
+``--instances 1 2`` alternates the counts within each round: what a second instance in the
+same simulator process costs each aircraft (its thread beside the first, one GIL).
+``--fdm`` adds to each run the bare JSBSim step of the same model at the same rate, measured
+in this process right after it (:func:`benchmarks.bench_jsbsim.bare_steps_per_s`: ``run()``
+alone, no Python between), and its share of the simulator's step: the floor a simulator that
+only stepped JSBSim would have.
 """
 
 from __future__ import annotations
@@ -186,6 +193,13 @@ def measure(
     }
 
 
+def fdm_us_per_step(seconds: float = 40.0) -> float:
+    """The bare JSBSim step of the HIL's model at :data:`RATE_HZ`, µs of CPU (this process)."""
+    from benchmarks.bench_jsbsim import bare_steps_per_s
+
+    return 1e6 / bare_steps_per_s(seconds, RATE_HZ)
+
+
 def run(instances: int = 2, steps: int = 5000) -> dict[str, Any]:
     """``make bench``: one run of this tree."""
     return measure(instances=instances, steps=steps)
@@ -193,26 +207,33 @@ def run(instances: int = 2, steps: int = 5000) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.bench_hil_step", description=__doc__)
-    p.add_argument("--instances", type=int, default=2)
+    p.add_argument("--instances", type=int, nargs="+", default=[2],
+                   help="instances per run; several alternate within each round")  # fmt: skip
+    p.add_argument("--fdm", action="store_true", help="the bare JSBSim step beside each run")
     p.add_argument("--steps", type=int, default=5000, help="HIL steps per instance and run")
     p.add_argument("--rounds", type=int, default=1)
     p.add_argument("--compare", type=Path, default=None, metavar="DIR", help="another tree")
     p.add_argument("--label", default=None, help="the compared tree's name (e.g. a commit)")
     p.add_argument("--into", type=Path, default=None, help="write the results to this JSON")
     a = p.parse_args(argv)
-    if a.instances < 1 or a.steps <= WARMUP or a.rounds < 1:
+    if min(a.instances) < 1 or a.steps <= WARMUP or a.rounds < 1:
         p.error(f"--instances >= 1, --steps > {WARMUP}, --rounds >= 1")
     if a.compare is not None and not (a.compare / "sim_bridge" / "__main__.py").is_file():
         p.error(f"--compare {a.compare}: no sim_bridge/__main__.py there")
     runs = []
     for r in range(a.rounds):
-        for tree in [None] if a.compare is None else [a.compare, None]:
-            res = measure(instances=a.instances, steps=a.steps, tree=tree)
-            res["round"] = r
-            if tree is not None and a.label:
-                res["tree"] = a.label
-            print(json.dumps(res), flush=True)
-            runs.append(res)
+        for n in a.instances:
+            for tree in [None] if a.compare is None else [a.compare, None]:
+                res = measure(instances=n, steps=a.steps, tree=tree)
+                res["round"] = r
+                if tree is not None and a.label:
+                    res["tree"] = a.label
+                if a.fdm:
+                    fdm = fdm_us_per_step()
+                    res["fdm_us_per_step"] = round(fdm, 2)
+                    res["fdm_share"] = round(fdm / res["us_per_step_per_aircraft"], 3)
+                print(json.dumps(res), flush=True)
+                runs.append(res)
     out = {
         "command": "python -m benchmarks.bench_hil_step " + " ".join(argv or sys.argv[1:]),
         "date": time.strftime("%Y-%m-%d", time.gmtime()),

@@ -25,3 +25,8 @@ def test_bad_arguments_are_one_line(capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("python -m benchmarks.bench_hil_step: error: --instances >= 1")
+
+
+def test_the_bare_fdm_step_is_measured() -> None:
+    us = bench_hil_step.fdm_us_per_step(seconds=0.4)
+    assert 0.0 < us < 1e5

@@ -3,6 +3,7 @@ every message of the common dialect (random field values, zero payloads), signed
 
 from __future__ import annotations
 
+import math
 import random
 import struct
 from typing import Any
@@ -95,3 +96,45 @@ def test_a_field_that_does_not_fit_raises_as_pymavlink_and_leaves_the_message_as
     assert "_pack" not in vars(msg)  # pymavlink's own pack still works on it
     msg.time_boot_ms = 5
     assert _ours(msg, 0, None) == _pymavlink(msg, 0, None)
+
+
+def test_every_stream_packs_without_its_message_as_with_it() -> None:
+    """telemetry.build_payload: the payload of build()'s message, field for field, for random
+    snapshots of every stream; None (the message path) where a value must be mended."""
+    rnd = random.Random(5)
+    for _ in range(200):
+        snap = telemetry.Snapshot(
+            rnd.randrange(2**31), rnd.uniform(-89, 89), rnd.uniform(-179, 179),
+            rnd.uniform(-100, 4000), *(rnd.uniform(-5e3, 5e3) for _ in range(3)),
+            *(rnd.uniform(-40, 40) for _ in range(3)), rnd.uniform(0, 40),
+            rnd.uniform(-180, 180), rnd.uniform(-90, 90), rnd.uniform(0, 720),
+            *(rnd.uniform(-3, 3) for _ in range(3)), rnd.random(), rnd.random() < 0.5,
+            rnd.random() < 0.5, (rnd.uniform(-89, 89), rnd.uniform(-179, 179), 400.0),
+            (rnd.uniform(-50, 50), rnd.uniform(-50, 50), 0.0),
+            (rnd.uniform(-40, 40), rnd.uniform(-20, 20), rnd.uniform(0, 360), rnd.random()),
+        )  # fmt: skip
+        for name in telemetry.STREAMS:
+            msg = telemetry.build(name, snap)
+            payload, extra = payload_of(msg)
+            assert telemetry.build_payload(name, snap) == (type(msg).id, payload, extra), name
+    bad = telemetry.Snapshot(**{**vars(snap), "lat": math.nan})
+    assert telemetry.build_payload("GLOBAL_POSITION_INT", bad) is None  # int(nan): mended
+    far = telemetry.Snapshot(**{**vars(snap), "time_boot_ms": 2**40})
+    assert telemetry.build_payload("ATTITUDE", far) is None  # uint32 overflow: clamped
+
+
+def test_a_packer_matches_pymavlink_for_every_common_message_without_strings() -> None:
+    from sim_bridge.px4emu.frame_pack import payload_packer
+
+    rnd = random.Random(7)
+    packed = 0
+    for cls in CLASSES:
+        pack = payload_packer(cls)
+        if pack is None:
+            assert "char" in cls.fieldtypes, cls.msgname
+            continue
+        msg = _message(cls, rnd, False)
+        args = [getattr(msg, f) for f in cls.fieldnames]
+        assert pack(*args) == payload_of(msg)[0], cls.msgname
+        packed += 1
+    assert packed > 150

@@ -24,7 +24,9 @@ and unsigned.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import struct
+from collections.abc import Callable
 from typing import Any
 
 from common.mavlink_crc import crc_x25
@@ -53,6 +55,45 @@ class _Capture:
 
 
 _CAPTURE = _Capture()
+_PACKERS: dict[type, Callable[..., bytes] | None] = {}
+
+
+def payload_packer(cls: type) -> Callable[..., bytes] | None:
+    """A function with the signature of ``cls``'s constructor (a pymavlink message class) that
+    returns the untruncated payload ``cls(*args, **kwargs).pack`` would frame: the fields in
+    wire order (``ordered_fieldnames``, arrays element by element) through the class's own
+    ``unpacker`` (``struct.Struct``), as pymavlink's generated ``pack`` passes them, without
+    making the message object. Raises what that ``pack`` raises for a field that does not fit.
+    None for a class with a ``char`` field (pymavlink encodes strings first). Made once per
+    class."""
+    if cls in _PACKERS:
+        return _PACKERS[cls]
+    fn: Callable[..., bytes] | None = None
+    if "char" not in cls.fieldtypes:  # type: ignore[attr-defined]
+        sig = inspect.signature(cls.__init__)  # type: ignore[misc]
+        params = [p for p in sig.parameters.values() if p.name != "self"]
+        names = [p.name for p in params]
+        if names == list(cls.fieldnames):  # type: ignore[attr-defined]
+            lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))  # type: ignore[attr-defined]
+            wire = []
+            for name in cls.ordered_fieldnames:  # type: ignore[attr-defined]
+                n = lengths[name]
+                wire += [f"{name}[{k}]" for k in range(n)] if n else [name]
+            env: dict[str, Any] = {"_pack": cls.unpacker.pack}  # type: ignore[attr-defined]
+            for p in params:
+                if p.default is not inspect.Parameter.empty:
+                    env[f"_d_{p.name}"] = p.default
+            head = ", ".join(
+                p.name if p.default is inspect.Parameter.empty else f"{p.name}=_d_{p.name}"
+                for p in params
+            )
+            try:  # the names are pymavlink's fields; one that is a Python keyword cannot be
+                exec(f"def pack({head}):\n    return _pack({', '.join(wire)})\n", env)
+                fn = env["pack"]
+            except SyntaxError:
+                fn = None
+    _PACKERS[cls] = fn
+    return fn
 
 
 def payload_of(msg: Any) -> tuple[bytes, int]:

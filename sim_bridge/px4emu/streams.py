@@ -96,7 +96,12 @@ class TelemetryStreams:
             link = self._links[name]
 
             def emit(stream: str, link: MavlinkLink = link) -> None:
-                link.send(telemetry.build(stream, snapshot()))
+                s = snapshot()
+                packed = telemetry.build_payload(stream, s)
+                if packed is None:  # a value to mend or clamp: the message path does both
+                    link.send(telemetry.build(stream, s))
+                else:
+                    link.send_payload(*packed)
 
             sched.due(sim_time, emit)
 

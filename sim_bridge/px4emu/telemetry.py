@@ -16,9 +16,11 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sim_bridge.px4emu.frame_pack import payload_of, payload_packer
 from sim_bridge.px4emu.offboard import euler_deg_to_quaternion
 from sim_bridge.px4emu.px4_release import RELEASES
 
@@ -197,6 +199,33 @@ def _u16(v: float) -> int:
     return int(min(65535, max(0, v)))
 
 
+def _construct(cls: type, *args: Any, **kwargs: Any) -> Any:
+    """The pymavlink message ``cls(*args, **kwargs)``."""
+    return cls(*args, **kwargs)
+
+
+def _payload(cls: type, *args: Any, **kwargs: Any) -> tuple[int, bytes, int]:
+    """(message id, untruncated payload, CRC_EXTRA) of ``cls(*args, **kwargs)``, without the
+    message object (:func:`sim_bridge.px4emu.frame_pack.payload_packer`)."""
+    pack = payload_packer(cls)
+    if pack is None:
+        payload, extra = payload_of(cls(*args, **kwargs))
+        return cls.id, payload, extra  # type: ignore[attr-defined]
+    return cls.id, pack(*args, **kwargs), cls.crc_extra  # type: ignore[attr-defined]
+
+
+def build_payload(name: str, s: Snapshot) -> tuple[int, bytes, int] | None:
+    """(message id, payload, CRC_EXTRA) of stream ``name`` for ``s``: the bytes
+    ``payload_of(build(name, s))`` gives, without the message object (the streams' path:
+    :meth:`~sim_bridge.px4emu.udp_link.MavlinkLink.send_payload`). None where :func:`build`
+    has to mend a value (non-finite) or the link would clamp a field: send :func:`build`'s
+    message then."""
+    try:
+        return _build(name, s, _payload)
+    except (ValueError, OverflowError, TypeError, struct.error):
+        return None
+
+
 def build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
     """The message of stream ``name`` for snapshot ``s``.
 
@@ -224,14 +253,17 @@ def _finite_snapshot(s: Snapshot) -> Snapshot:
     return Snapshot(**{k: fix(v) for k, v in vars(s).items()})
 
 
-def _build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
+def _build(name: str, s: Snapshot, make: Callable[..., Any] = _construct) -> Any:
+    """Stream ``name``'s message for ``s``, made by ``make(message class, *fields,
+    **fields)``: the message object (:func:`build`) or its payload (:func:`build_payload`)."""
     r = math.radians
     t = s.time_boot_ms
     gs = math.hypot(s.vn, s.ve)
     cog = math.degrees(math.atan2(s.ve, s.vn)) % 360.0
     hdg = s.yaw % 360.0
     if name == "ATTITUDE":
-        return M.MAVLink_attitude_message(
+        return make(
+            M.MAVLink_attitude_message,
             time_boot_ms=t,
             roll=r(s.roll),
             pitch=r(s.pitch),
@@ -242,12 +274,19 @@ def _build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
         )
     if name == "ATTITUDE_QUATERNION":
         q = euler_deg_to_quaternion(s.roll, s.pitch, s.yaw)
-        return M.MAVLink_attitude_quaternion_message(
-            t, *q, r(s.rollspeed), r(s.pitchspeed), r(s.yawspeed), [0.0, 0.0, 0.0, 0.0]
+        return make(
+            M.MAVLink_attitude_quaternion_message,
+            t,
+            *q,
+            r(s.rollspeed),
+            r(s.pitchspeed),
+            r(s.yawspeed),
+            [0.0, 0.0, 0.0, 0.0],
         )
     if name == "ATTITUDE_TARGET":
         roll, pitch, yaw, thrust = s.target
-        return M.MAVLink_attitude_target_message(
+        return make(
+            M.MAVLink_attitude_target_message,
             time_boot_ms=t,
             type_mask=M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
             q=euler_deg_to_quaternion(roll, pitch, yaw),
@@ -257,7 +296,8 @@ def _build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
             thrust=thrust,
         )
     if name == "GLOBAL_POSITION_INT":
-        return M.MAVLink_global_position_int_message(
+        return make(
+            M.MAVLink_global_position_int_message,
             time_boot_ms=t,
             lat=int(s.lat * 1e7),
             lon=int(s.lon * 1e7),
@@ -269,18 +309,32 @@ def _build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
             hdg=int(hdg * 100) % 36000,
         )
     if name == "LOCAL_POSITION_NED":
-        return M.MAVLink_local_position_ned_message(t, s.x, s.y, -s.height, s.vn, s.ve, s.vd)
+        return make(M.MAVLink_local_position_ned_message, t, s.x, s.y, -s.height, s.vn, s.ve, s.vd)
     if name == "VFR_HUD":
-        return M.MAVLink_vfr_hud_message(
-            s.airspeed, gs, int(round(hdg)) % 360, int(round(s.throttle * 100)), s.alt_amsl, -s.vd
+        return make(
+            M.MAVLink_vfr_hud_message,
+            s.airspeed,
+            gs,
+            int(round(hdg)) % 360,
+            int(round(s.throttle * 100)),
+            s.alt_amsl,
+            -s.vd,
         )
     if name == "ALTITUDE":
         rel = s.alt_amsl - s.home[2]
-        return M.MAVLink_altitude_message(
-            t * 1000, s.alt_amsl, s.alt_amsl, s.height, rel, math.nan, rel
+        return make(
+            M.MAVLink_altitude_message,
+            t * 1000,
+            s.alt_amsl,
+            s.alt_amsl,
+            s.height,
+            rel,
+            math.nan,
+            rel,
         )
     if name == "GPS_RAW_INT":
-        return M.MAVLink_gps_raw_int_message(
+        return make(
+            M.MAVLink_gps_raw_int_message,
             time_usec=t * 1000,
             fix_type=s.gps_fix,
             lat=int(s.lat * 1e7),
@@ -295,7 +349,8 @@ def _build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
     if name == "SYS_STATUS":
         ext = 0
         health = _SENSORS if s.gps_fix >= M.GPS_FIX_TYPE_3D_FIX else _SENSORS & ~_NO_GPS
-        return M.MAVLink_sys_status_message(
+        return make(
+            M.MAVLink_sys_status_message,
             onboard_control_sensors_present=_SENSORS,
             onboard_control_sensors_enabled=_SENSORS,
             onboard_control_sensors_health=health,
@@ -315,11 +370,12 @@ def _build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
         )
     if name == "EXTENDED_SYS_STATE":
         landed = M.MAV_LANDED_STATE_IN_AIR if s.in_air else M.MAV_LANDED_STATE_ON_GROUND
-        return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)
+        return make(M.MAVLink_extended_sys_state_message, M.MAV_VTOL_STATE_UNDEFINED, landed)
     if name == "HOME_POSITION":
         lat, lon, alt = s.home
         hx, hy, hh = s.home_local
-        return M.MAVLink_home_position_message(
+        return make(
+            M.MAVLink_home_position_message,
             latitude=int(lat * 1e7),
             longitude=int(lon * 1e7),
             altitude=int(alt * 1000),
@@ -333,7 +389,8 @@ def _build(name: str, s: Snapshot) -> mavlink.MAVLink_message:
             time_usec=t * 1000,
         )
     if name == "BATTERY_STATUS":
-        return M.MAVLink_battery_status_message(
+        return make(
+            M.MAVLink_battery_status_message,
             id=0,
             battery_function=M.MAV_BATTERY_FUNCTION_ALL,
             type=M.MAV_BATTERY_TYPE_LIPO,

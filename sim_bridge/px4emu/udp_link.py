@@ -42,6 +42,7 @@ import ipaddress
 import math
 from dataclasses import dataclass
 from struct import error as struct_error
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -185,19 +186,35 @@ class MavlinkLink:
                 clamp_fields(msg)
                 payload, crc_extra = payload_of(msg)
                 self.stats.tx_clamped += 1
-            signing = self.signing
-            signature = signing.next_signature() if signing is not None else None
-            mav = self._mav
-            data = frame(msg.get_msgId(), payload, crc_extra, seq=mav.seq, sysid=self.sysid,
-                         compid=self.compid, signature=signature)  # fmt: skip
-            if signature is not None:
-                signing.packed()  # type: ignore[union-attr]
-            # one sequence counter per link, as PX4's mavlink_finalize_message_chan per channel
-            mav.seq = (mav.seq + 1) % 256
-            transport.sendto(data, self.remote)
-            self.stats.tx_frames += 1
+            self._send_frame(transport, msg.get_msgId(), payload, crc_extra)
         except (OSError, ValueError, TypeError, OverflowError, struct_error):
             self.stats.tx_errors += 1
+
+    def send_payload(self, msgid: int, payload: bytes, crc_extra: int) -> None:
+        """Frame and send a message given as its payload (what :meth:`send` does after packing;
+        :func:`sim_bridge.px4emu.telemetry.build_payload`), with our ids and the next sequence
+        number."""
+        transport = self._transport
+        if transport is None:
+            return
+        try:
+            self._send_frame(transport, msgid, payload, crc_extra)
+        except (OSError, ValueError, TypeError, OverflowError, struct_error):
+            self.stats.tx_errors += 1
+
+    def _send_frame(self, transport: Any, msgid: int, payload: bytes, crc_extra: int) -> None:
+        """Frame ``payload`` (signed if the link signs), send it, count it."""
+        signing = self.signing
+        signature = signing.next_signature() if signing is not None else None
+        mav = self._mav
+        data = frame(msgid, payload, crc_extra, seq=mav.seq, sysid=self.sysid,
+                     compid=self.compid, signature=signature)  # fmt: skip
+        if signature is not None:
+            signing.packed()  # type: ignore[union-attr]
+        # one sequence counter per link, as PX4's mavlink_finalize_message_chan per channel
+        mav.seq = (mav.seq + 1) % 256
+        transport.sendto(data, self.remote)
+        self.stats.tx_frames += 1
 
     async def recv(self) -> mavlink.MAVLink_message:
         """The next accepted frame (waits)."""

@@ -23,7 +23,11 @@ same simulator process costs each aircraft (its thread beside the first, one GIL
 ``--fdm`` adds to each run the bare JSBSim step of the same model at the same rate, measured
 in this process right after it (:func:`benchmarks.bench_jsbsim.bare_steps_per_s`: ``run()``
 alone, no Python between), and its share of the simulator's step: the floor a simulator that
-only stepped JSBSim would have.
+only stepped JSBSim would have. ``--phases`` runs the simulator with
+:mod:`benchmarks.hil_phases_site` as its ``sitecustomize`` and adds each phase's thread CPU per
+step (µs, every instance's steps): where the step's time goes, measured inside the process (the
+wrappers cost about a µs a call: read the shares; the run's own µs per step is then not
+comparable with an unwrapped one).
 """
 
 from __future__ import annotations
@@ -32,9 +36,11 @@ import argparse
 import json
 import os
 import select
+import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -124,6 +130,7 @@ def measure(
     tree: Path | None = None,
     nice: int = 0,
     warmup: int = WARMUP,
+    phases: bool = False,
 ) -> dict[str, Any]:
     """One run: the simulator of ``tree`` (default this one) for ``steps`` HIL steps per
     instance, counted from step ``warmup``; its CPU per simulated second (ms, the whole
@@ -131,6 +138,12 @@ def measure(
     tree = (tree or ROOT).resolve()
     base = _free_port_base(instances)
     env = {**os.environ, "PYTHONPATH": str(tree)}
+    site = tempfile.TemporaryDirectory(prefix="evade-hil-phases-") if phases else None
+    if site is not None:
+        shutil.copy(Path(__file__).with_name("hil_phases_site.py"),
+                    Path(site.name) / "sitecustomize.py")  # fmt: skip
+        env["PYTHONPATH"] = os.pathsep.join((site.name, str(tree)))
+        env["EVADE_HIL_PHASES"] = str(Path(site.name) / "phases.json")
     cmd = [sys.executable, "-m", "sim_bridge", "--px4", "--instances", str(instances)]
     cmd += ["--sim-port", str(base), "--speed-factor", "0", "--prearm", "free"]
     proc = subprocess.Popen(
@@ -174,6 +187,14 @@ def measure(
     cpu = user + system
     stalls = err.count("no HIL_ACTUATOR_CONTROLS")
     respawns = err.count("respawning")
+    extra: dict[str, Any] = {}
+    if site is not None:
+        with site:
+            split = json.loads((Path(site.name) / "phases.json").read_text())
+        steps_all = max(1, split.get("step", [0.0, 1])[1])
+        extra["phases_us_per_step"] = {
+            k: round(1e6 * v[0] / steps_all, 1) for k, v in split.items()
+        }
     return {
         "tree": "this" if tree == ROOT else str(tree),
         "instances": instances,
@@ -190,6 +211,7 @@ def measure(
         "respawns": respawns,
         "load": [round(load0, 2), round(os.getloadavg()[0], 2)],
         "self_cpu_s": round(time.process_time() - self_cpu0, 3),
+        **extra,
     }
 
 
@@ -210,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--instances", type=int, nargs="+", default=[2],
                    help="instances per run; several alternate within each round")  # fmt: skip
     p.add_argument("--fdm", action="store_true", help="the bare JSBSim step beside each run")
+    p.add_argument("--phases", action="store_true", help="each phase's CPU per step (wrapped)")
     p.add_argument("--steps", type=int, default=5000, help="HIL steps per instance and run")
     p.add_argument("--rounds", type=int, default=1)
     p.add_argument("--compare", type=Path, default=None, metavar="DIR", help="another tree")
@@ -224,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in range(a.rounds):
         for n in a.instances:
             for tree in [None] if a.compare is None else [a.compare, None]:
-                res = measure(instances=n, steps=a.steps, tree=tree)
+                res = measure(instances=n, steps=a.steps, tree=tree, phases=a.phases)
                 res["round"] = r
                 if tree is not None and a.label:
                     res["tree"] = a.label

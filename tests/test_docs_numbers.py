@@ -48,6 +48,8 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
             "perf-wire-ab",
             "perf-wire-ab-round2",
             "perf-hil-step",
+            "perf-hil-breakdown",
+            "perf-wire-ab-round4",
             "perf-learning-history",
             "perf-learning-timer-split",
             "perf-learning-world-loop",
@@ -314,7 +316,8 @@ def test_the_performance_blocks_follow_their_json(tmp_path):
     res = tmp_path / "results"
     res.mkdir()
     names = ("bench_cpu.json", "emulator_step.json", "wire_ab.json", "wire_ab_round2.json",
-             "profile_wire_round2.json", "bench_hil_step.json", "bench_learning.json")  # fmt: skip
+             "profile_wire_round2.json", "bench_hil_step.json", "bench_learning.json",
+             "hil_step_breakdown.json", "hil_step_phases.json", "wire_ab_round4.json")  # fmt: skip
     for name in names:
         shutil.copy(ROOT / "docs" / "results" / name, res / name)
     before = perf_page_blocks(res)
@@ -331,6 +334,9 @@ def test_the_performance_blocks_follow_their_json(tmp_path):
     edit("bench_hil_step.json", lambda s: s["runs"][1].update(ms_per_simulated_s=1.5))
     edit("bench_learning.json", lambda s: s["before"]["kinematic"].update(ratio_per_episode=2.5))
     edit("bench_learning.json", lambda s: s["timer_split_us_per_decision"]["after"].update(total=9))
+    edit("hil_step_breakdown.json", lambda s: s["runs"][0].update(fdm_us_per_step=77.7))
+    edit("hil_step_phases.json", lambda s: s["runs"][0]["phases_us_per_step"].update(emit=999.9))
+    edit("wire_ab_round4.json", lambda s: s["rows"][0].update(counted=0))
     after = perf_page_blocks(res)
     assert re.search(r"emulator \d+\.\d–99\.0,", after["perf-table-reading"])  # the new maximum
     assert "→ 1.0 / " in after["perf-emulator-step"]
@@ -339,7 +345,11 @@ def test_the_performance_blocks_follow_their_json(tmp_path):
     assert "this: 1.5 / 101.5 / 115.7 ms" in after["perf-hil-step"]
     assert "kinematic **2.50** per episode" in after["perf-learning-history"]
     assert "| total | 5.17 | 9.00 |" in after["perf-learning-timer-split"]
+    assert "| 0 | 1 | 158 | 77.7 |" in after["perf-hil-breakdown"]
+    assert "| `emit` | 80.8–999.9 |" in after["perf-hil-breakdown"]
+    assert "counted 18 of 24 before" in after["perf-wire-ab-round4"]
     changed = {k for k in before if before[k] != after[k]}
     assert changed >= {"perf-table-reading", "perf-emulator-step", "perf-wire-ab",
                        "perf-wire-ab-round2", "perf-hil-step", "perf-learning-history",
-                       "perf-learning-timer-split"}  # fmt: skip
+                       "perf-learning-timer-split", "perf-hil-breakdown",
+                       "perf-wire-ab-round4"}  # fmt: skip

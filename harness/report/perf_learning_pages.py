@@ -2,6 +2,9 @@
 blocks rendered from committed JSON (through :func:`harness.report.perf_pages.perf_page_blocks`;
 ``tests/test_reproduce.py`` compares). CPU time throughout; load is the 1-minute load average.
 
+* ``docs/results/hil_step_breakdown.json`` (``bench_hil_step --instances 1 2 --fdm``) and
+  ``docs/results/hil_step_phases.json`` (``bench_hil_step --phases``) → ``perf-hil-breakdown``:
+  JSBSim's bare step beside the simulator's, and the step's phases;
 * ``docs/results/bench_hil_step.json`` (``python -m benchmarks.bench_hil_step``) →
   ``perf-hil-step``: the two aircraft's CPU per simulated s in the old and new tree, round by
   round, and the ``py-spy --gil`` profiles before and after the cuts;
@@ -53,6 +56,51 @@ def hil_step_block(snap: dict[str, Any]) -> str:
             rows.append([f"`{key}`", p["what"], str(p["samples"]), top])
         lines.append(md_table(["profile", "what", "samples", "inclusive"], rows))
     return "\n".join(lines)
+
+
+def hil_breakdown_block(fdm: dict[str, Any] | None, phases: dict[str, Any] | None) -> str:
+    """Where the HIL simulator's step goes: JSBSim's bare step against the whole step per
+    aircraft (one instance and two, alternating), and each phase's thread CPU per step."""
+    parts: list[str] = []
+    if fdm is not None:
+        runs = fdm["runs"]
+        rows = [
+            [str(r["round"]), str(r["instances"]), f"{r['us_per_step_per_aircraft']:.0f}",
+             f"{r['fdm_us_per_step']:.1f}", f"{100 * r['fdm_share']:.0f} %",
+             span(r["load"], "{:.2f}")]
+            for r in runs
+        ]  # fmt: skip
+        by_n: dict[int, list[float]] = {}
+        for r in runs:
+            by_n.setdefault(r["instances"], []).append(r["us_per_step_per_aircraft"])
+        per_n = "; ".join(f"{n} in the process: {span(v, '{:.0f}')} µs" for n, v in by_n.items())
+        share = span((r["fdm_share"] for r in runs), "{:.2f}")
+        head = (
+            f"From `docs/results/hil_step_breakdown.json` (`{fdm['command']}`, {fdm['date']}): "
+            f"the simulator's CPU per step per aircraft ({per_n}) beside JSBSim's bare `run()` "
+            "of the same model at the same rate (airborne and trimmed, in a loop with no Python "
+            f"between), a share of {share}."
+        )
+        table = md_table(
+            ["round", "instances", "µs per step per aircraft", "bare JSBSim µs", "share", "load"],
+            rows,
+        )
+        parts += [head, table]
+    if phases is not None:
+        runs = phases["runs"]
+        labels = sorted({k for r in runs for k in r.get("phases_us_per_step", {})})
+        rows = [
+            [f"`{k}`", span((r["phases_us_per_step"].get(k) for r in runs), "{:.1f}")]
+            for k in labels
+        ]
+        load = span((x for r in runs for x in r["load"]), "{:.2f}")
+        head = (
+            f"From `docs/results/hil_step_phases.json` (`{phases['command']}`, {phases['date']}; "
+            f"{len(runs)} runs, load {load}): each phase's thread CPU per step, µs (a phase's "
+            "inner calls are listed under its name; every call is wrapped, so read the shares)."
+        )
+        parts += [head, md_table(["phase", "µs per step"], rows)]
+    return "\n\n".join(parts)
 
 
 def _run_line(label: str, r: dict[str, Any]) -> str:
@@ -194,6 +242,12 @@ def learning_page_blocks(results: Path) -> dict[str, str]:
     hil = results / "bench_hil_step.json"
     if hil.exists():
         out["perf-hil-step"] = hil_step_block(json.loads(hil.read_text()))
+    fdm, phases = results / "hil_step_breakdown.json", results / "hil_step_phases.json"
+    if fdm.exists() or phases.exists():
+        out["perf-hil-breakdown"] = hil_breakdown_block(
+            json.loads(fdm.read_text()) if fdm.exists() else None,
+            json.loads(phases.read_text()) if phases.exists() else None,
+        )
     learn = results / "bench_learning.json"
     if learn.exists():
         snap = json.loads(learn.read_text())

@@ -384,6 +384,8 @@ def perf_page_blocks(results: Path) -> dict[str, str]:
         out["perf-wire-ab-round2"] = wire_ab_round2_block(ab2)
     if (ab3 := load("wire_ab_round3.json")) is not None:
         out["perf-wire-ab-round3"] = wire_trees_ab_block(ab3, "wire_ab_round3.json")
+    if (ab4 := load("wire_ab_round4.json")) is not None:
+        out["perf-wire-ab-round4"] = wire_trees_ab_block(ab4, "wire_ab_round4.json")
     if (split := load("wire_split_ab.json")) is not None:
         from harness.report.perf_split_pages import wire_split_block
 

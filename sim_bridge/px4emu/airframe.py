@@ -123,7 +123,9 @@ class Airframe:
         """Take the model's state after a step of ``dt`` s (time ``sim_time`` s) and the yaw
         rate; False for a state that is not finite (a crash, counted; the state is kept)."""
         model = self._model.state()
-        state = model._replace(time=sim_time)
+        # the model's state at the clock's time (as ``_replace(time=...)``, without its
+        # keyword machinery: this runs every physics step)
+        state = VehicleState(model.x, model.y, model.height, model.speed, model.heading, sim_time)
         # one sum is finite exactly when every term is (a NaN or ±inf anywhere spreads; no
         # state component comes near overflowing a double)
         if not math.isfinite(state.x + state.y + state.height + state.speed + state.heading):

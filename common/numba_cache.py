@@ -24,6 +24,7 @@ router, never imports numba).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.abc
 import importlib.machinery
@@ -80,7 +81,8 @@ def configure() -> None:
 @contextmanager
 def cache_file_lock(index_path: str, exclusive: bool) -> Iterator[None]:
     """Hold an ``flock`` on ``index_path + ".lock"`` (exclusive or shared) while inside; no lock
-    where the file cannot be opened (a read-only cache) or ``fcntl`` is missing."""
+    where the file cannot be opened (a read-only cache), the file system has no ``flock`` or
+    ``fcntl`` is missing."""
     fd = -1
     if fcntl is not None:
         try:
@@ -89,7 +91,9 @@ def cache_file_lock(index_path: str, exclusive: bool) -> Iterator[None]:
             fd = -1
     try:
         if fd >= 0:
-            fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+            # a file system without flock (ENOLCK on some NFS): unlocked, as numba's own
+            with contextlib.suppress(OSError):
+                fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
         yield
     finally:
         if fd >= 0:

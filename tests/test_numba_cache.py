@@ -83,3 +83,21 @@ def test_two_saves_of_one_function_at_once_keep_both_signatures(tmp_path):
     assert not t.is_alive()
     fresh = caching.IndexDataCacheFile(str(tmp_path), base, stamp)
     assert (fresh.load("sig-a"), fresh.load("sig-b")) == ("code-a", "code-b")
+
+
+def test_a_cache_where_no_lock_can_be_taken_still_saves_and_loads(tmp_path, monkeypatch):
+    """A file system without flock (ENOLCK): the cache works unlocked, as numba's own."""
+    import errno
+
+    import numba.core.caching as caching
+
+    import common.numba_cache as nc
+
+    def no_flock(fd: int, op: int) -> None:
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(nc.fcntl, "flock", no_flock)
+    f = caching.IndexDataCacheFile(str(tmp_path), "g-1.py311", ("stamp", 2))
+    f.save("sig", "code")
+    again = caching.IndexDataCacheFile(str(tmp_path), "g-1.py311", ("stamp", 2))
+    assert again.load("sig") == "code"

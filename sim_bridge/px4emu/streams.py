@@ -83,6 +83,8 @@ class TelemetryStreams:
         self._mission = mission_control
         self._home_local: tuple[float, float, float] | None = None
         self._home_global = (0.0, 0.0, 0.0)
+        self._sim_params_version = -1  # ParamStore.version of _sim_params
+        self._sim_params = (100, 3, 10)  # SIM_BAT_PCT, SIM_GPS_FIX, SIM_GPS_USED
 
     def scheduler(self, link_name: str) -> telemetry.StreamScheduler:
         """The stream scheduler of link ``link_name``."""
@@ -121,6 +123,11 @@ class TelemetryStreams:
         home_g = self._home_global
         sp = self._flight.last_setpoint
         p = self._params
+        if p.version != self._sim_params_version:  # re-read only after a parameter changed
+            self._sim_params = (int(p["SIM_BAT_PCT"]), int(p["SIM_GPS_FIX"]),
+                                int(p["SIM_GPS_USED"]))  # fmt: skip
+            self._sim_params_version = p.version
+        battery, gps_fix, satellites = self._sim_params
         return telemetry.Snapshot(
             self._clock.time_boot_ms,
             lat,
@@ -145,9 +152,9 @@ class TelemetryStreams:
             home_g,
             home,
             (sp.roll, sp.pitch, sp.yaw, sp.thrust),
-            int(p["SIM_BAT_PCT"]),
-            int(p["SIM_GPS_FIX"]),
-            int(p["SIM_GPS_USED"]),
+            battery,
+            gps_fix,
+            satellites,
         )
 
     # -- requests -------------------------------------------------------------------------

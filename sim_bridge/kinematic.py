@@ -28,6 +28,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numba import njit
 
+from common import interrupts
 from common import px4_defaults as px4
 from common.types import AttitudeSetpoint, VehicleState
 
@@ -205,7 +206,11 @@ class KinematicVehicle:
         step = self._compiled if p is self._compiled_for else self._entry_point(p)
         roll, pitch, thrust = float(setpoint.roll), float(setpoint.pitch), float(setpoint.thrust)
         if p.heading_noise > 0.0 or p.speed_noise > 0.0:
-            step(self.x, p, roll, pitch, thrust, float(dt), self._rng)
+            interrupts.hold()  # the Generator's unboxing runs Python: common/interrupts.py
+            try:
+                step(self.x, p, roll, pitch, thrust, float(dt), self._rng)
+            finally:
+                interrupts.release()
         else:
             step(self.x, p, roll, pitch, thrust, float(dt))
 

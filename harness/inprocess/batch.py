@@ -12,6 +12,7 @@ import numpy as np
 from agent.episode import EpisodeAgent
 from agent.learner import Learner
 from agent.policies import POLICY_IDS, Policy, fixed_rule_params
+from common import interrupts
 from harness.config import EvadeConfig
 from harness.inprocess.components import (
     extra_enemies,
@@ -92,33 +93,37 @@ def _fast_batch(
     ]
     c = learner.config
     t0 = time.perf_counter()
-    run_batch(
-        n,
-        s,
-        kf,
-        ke,
-        gf,
-        ge,
-        n_control,
-        ep.control_period,
-        ep.max_steps,
-        POLICY_IDS[policy],
-        learning,
-        has_q,
-        c.gamma,
-        c.epsilon,
-        learner.alpha_eff,
-        c.lam,
-        frv,
-        learner.w,
-        learner.z,
-        learner.coder.kernel_args(),
-        streams.entry,
-        streams.f,
-        streams.e,
-        streams.policy,
-        *out,
-    )
+    interrupts.hold()  # a Ctrl-C or SIGTERM raised inside numba's unboxing crashes it
+    try:
+        run_batch(
+            n,
+            s,
+            kf,
+            ke,
+            gf,
+            ge,
+            n_control,
+            ep.control_period,
+            ep.max_steps,
+            POLICY_IDS[policy],
+            learning,
+            has_q,
+            c.gamma,
+            c.epsilon,
+            learner.alpha_eff,
+            c.lam,
+            frv,
+            learner.w,
+            learner.z,
+            learner.coder.kernel_args(),
+            streams.entry,
+            streams.f,
+            streams.e,
+            streams.policy,
+            *out,
+        )
+    finally:
+        interrupts.release()  # raises what arrived meanwhile
     wall = time.perf_counter() - t0
     mean_q = (
         np.where(out[1] > 0, out[3] / np.maximum(out[1], 1), np.nan)

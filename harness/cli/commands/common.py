@@ -15,6 +15,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from common import interrupts
 from harness.autopilots.locate import NOWHERE, Px4Places
 from harness.config import EvadeConfig, load_config, with_overrides
 from harness.runs.store import DEFAULT_STORE, RunStore
@@ -39,21 +40,30 @@ def on_sigterm(signum: int, frame: Any) -> None:
     if _SIGTERM_SEEN.is_set():
         return
     _SIGTERM_SEEN.set()
-    raise Terminated()
+    interrupts.raise_or_defer(Terminated)  # not inside a compiled call's unboxing
 
 
 @contextmanager
 def sigterm_as_interrupt() -> Iterator[None]:
-    """SIGTERM raises :class:`Terminated` in the main thread while inside (restored after)."""
+    """SIGTERM raises :class:`Terminated` and SIGINT ``KeyboardInterrupt`` in the main thread
+    while inside (restored after), both held while compiled code takes its arguments
+    (:mod:`common.interrupts`)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     _SIGTERM_SEEN.clear()
     previous = signal.signal(signal.SIGTERM, on_sigterm)
+    # Ctrl-C as Python's own handler, held while compiled code takes its arguments (not where
+    # SIGINT is ignored, and not over a handler someone else set)
+    own_sigint = signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    if own_sigint:
+        signal.signal(signal.SIGINT, interrupts.on_sigint)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if own_sigint:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def add_command(

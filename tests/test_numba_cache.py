@@ -4,7 +4,6 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -63,10 +62,9 @@ def test_two_saves_of_one_function_at_once_keep_both_signatures(tmp_path):
     def a_reads_then_waits() -> dict:
         got = read_index()
         a_read.set()
-        for _ in range(2000):  # 20 s at most
-            if b_done.is_set() or _blocked_on(lock):
+        for _ in range(2000):  # 20 s at most: B done, or B waiting for A's lock
+            if b_done.wait(0.01) or _blocked_on(lock):
                 break
-            time.sleep(0.01)
         return got
 
     a._load_index = a_reads_then_waits

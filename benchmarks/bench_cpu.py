@@ -131,6 +131,7 @@ def fly_row(path: str, k: float, episodes: int, simulator: str = "jsbsim") -> di
     """One run (``path``: ``wire`` or ``px4``) of ``episodes`` fixed-rule episodes at K = ``k``;
     its row. A run that fails is a row with ``error``."""
     from benchmarks.host_speed import probe_ms
+    from common import gc_pauses
     from harness.config import with_overrides
     from harness.flight.fly import fly
     from harness.flight.provision import emulated_vehicles, px4_sitl_vehicles
@@ -138,6 +139,7 @@ def fly_row(path: str, k: float, episodes: int, simulator: str = "jsbsim") -> di
     from harness.runs.store import RunStore
 
     name = path if path.startswith("wire") else f"px4-{simulator}"
+    gc_pauses.enable()  # as the `evade` command does in its own process (this one is the bench's)
     row: dict[str, Any] = {"path": name, "k_asked": k, "episodes": episodes}
     row["host_probe_ms"] = probe_ms()  # how fast the host runs Python now (host_speed.py)
     if path.startswith("wire"):

@@ -59,6 +59,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from common import gc_pauses
+from common.gc_pauses import freeze_heap
 from common.processes import enable_crash_traces
 from common.signing import Signer, SigningKey, Verifier
 from groundstation.link_faults import FaultEngine, LinkFaults, engines
@@ -454,6 +456,7 @@ def _say(obj: dict[str, Any]) -> None:
 def main() -> int:
     """Read the routes from stdin, route until stdin closes, report the stats (module doc)."""
     enable_crash_traces()
+    gc_pauses.enable()  # its own process: the heap is frozen before it routes
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
                         format="router %(levelname)s %(message)s")  # fmt: skip
     line = sys.stdin.readline()
@@ -464,6 +467,7 @@ def main() -> int:
         _say({"error": f"{type(exc).__name__}: {exc}"})
         return 2
     router = Router(routes, int(spec.get("parent_pid") or os.getppid()))
+    freeze_heap()  # no full collection holds the frames from here on (common/gc_pauses.py)
     _say({"ready": {r.name: r.port for r in routes}, "t": time.time()})
     try:
         router.run()

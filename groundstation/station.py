@@ -42,6 +42,7 @@ import numpy as np
 from agent.episode import EpisodeAgent, EpisodeStats
 from agent.mdp import Ending, Scenario, bearing
 from agent.user_policy import PolicyFaultError
+from common.gc_pauses import freeze_heap
 from common.types import DesiredAttitude, VehicleState
 from groundstation.enemies import Enemies, e2_loiter
 from groundstation.entry_route import EntryRoute
@@ -217,6 +218,11 @@ class GroundStation(Enemies):
         ``entry``: the episode's start from :func:`draw_entry` (None: drawn from the station's
         rng when the departures begin, as before).
         """
+        # the last episode's objects are garbage now, the vehicles on their loiter circles:
+        # collect once and freeze the rest, so no full collection pauses this episode's
+        # decisions (common/gc_pauses.py: at K = 100 a pause of the old heap dropped MAVSDK's
+        # telemetry callbacks and aborted episodes)
+        freeze_heap()
         ep = self._episode = WireEpisode(EpisodeStats(), entry=entry)
         self._next_entry = entry
         self.agent = agent

@@ -25,6 +25,7 @@ import time
 from collections.abc import Awaitable, Callable
 from typing import Any, TypeVar
 
+from common.gc_pauses import freeze_heap
 from common.geodesy import GeoOrigin
 from common.types import AttitudeSetpoint, VehicleState
 from groundstation.link_types import LinkError, LinkSettings
@@ -108,6 +109,10 @@ class VehicleLink:
         from mavsdk.asyncio.plugins.offboard import OffboardAsync
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
+        # before any telemetry flows: collect and freeze what the imports made (~150,000
+        # objects), so no later full collection holds the GIL long enough to overflow
+        # MAVSDK's callback queue (common/gc_pauses.py); a second link's call is cheap
+        freeze_heap()
         s = self.settings
         self._sdk, system = await open_system(s, self.where())
         sysid = await system.get_system_id()

@@ -19,6 +19,7 @@ import os
 import signal
 import sys
 
+from common import gc_pauses
 from common.loop_signals import on_signals
 from common.processes import enable_crash_traces
 from sim_bridge import environment
@@ -470,6 +471,7 @@ def _config_file(argv: list[str]) -> EmulatorConfig:
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     enable_crash_traces()
+    gc_pauses.enable()  # its own process: the heap is frozen once the vehicles run
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["--"]:  # `evade sim -- --px4 ...` forwards the separator too
         argv = argv[1:]

@@ -2,6 +2,6 @@
 command (:mod:`.commands`). The top layer of the harness: nothing below imports it (pyproject.toml,
 the layers contract)."""
 
-from harness.cli.main import main
+from harness.cli.main import console, main
 
-__all__ = ["main"]
+__all__ = ["console", "main"]

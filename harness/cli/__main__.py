@@ -1,5 +1,5 @@
 """``python -m harness.cli``: the ``evade`` command."""
 
-from harness.cli.main import main
+from harness.cli.main import console
 
-raise SystemExit(main())
+raise SystemExit(console())

@@ -19,6 +19,7 @@ import sys
 from contextlib import nullcontext
 
 from agent.sarsa import ConfigMismatchError
+from common import gc_pauses
 from common.processes import enable_crash_traces, install_cleanup
 from harness.cli import commands
 from harness.cli.commands.common import CliError, Terminated, sigterm_as_interrupt
@@ -110,5 +111,13 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def console() -> int:
+    """The ``evade`` console script and ``python -m harness.cli``: :func:`main` in a process of
+    its own, which may freeze its heap against full-collection pauses (common/gc_pauses.py;
+    a test that calls :func:`main` in its own process does not)."""
+    gc_pauses.enable()
+    return main()
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console())

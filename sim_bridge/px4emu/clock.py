@@ -75,6 +75,17 @@ class SimClock:
         self.rebases, self.slipped = 0, 0.0
 
     @property
+    def start_wall(self) -> float:
+        """Wall time (monotonic s) at which step 0 of the schedule was due."""
+        return self._t0
+
+    def align(self, start_wall: float) -> None:
+        """Due step 0 at wall time ``start_wall`` instead: the schedule a swarm's vehicles
+        share (:func:`sim_bridge.px4emu.emulator.run_vehicles`). The steps already taken stand;
+        a clock moved later waits for its next step to come due."""
+        self._t0 = float(start_wall)
+
+    @property
     def sim_time(self) -> float:
         """Simulation time reached, s (``steps * dt``)."""
         return self.steps * self.dt

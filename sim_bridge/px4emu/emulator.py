@@ -34,6 +34,7 @@ from collections import deque
 from collections.abc import AsyncIterator, Sequence
 from dataclasses import dataclass, field, fields, replace
 
+from common.gc_pauses import freeze_heap
 from common.ports import (
     API_BIND_PORT,
     API_PORT,
@@ -46,6 +47,7 @@ from common.ports import (
 from common.processes import spawn, terminate
 from sim_bridge.model_spec import ModelSpec
 from sim_bridge.px4emu.geo import GeoOrigin
+from sim_bridge.px4emu.lockstep import local_group
 from sim_bridge.px4emu.udp_link import PortInUseError
 from sim_bridge.px4emu.vehicle_config import VehicleConfig, VehicleSettings
 from sim_bridge.px4emu.vehicle_node import EmulatedVehicle
@@ -279,12 +281,21 @@ async def run_vehicles(config: EmulatorConfig | None = None) -> AsyncIterator[Sw
     Raises :class:`PortInUseError` (naming the port) before anything runs if a port is taken.
     """
     config = config or EmulatorConfig()
-    vehicles = [EmulatedVehicle(c) for c in config.vehicle_configs()]
+    configs = config.vehicle_configs()
+    # the vehicles of this process on one simulation time (lockstep.py); the ones of a
+    # process per vehicle share a file instead (VehicleSettings.lockstep_path)
+    local = len(configs) > 1 and not any(c.lockstep_path for c in configs)
+    steps = local_group(len(configs)) if local else [None] * len(configs)
+    vehicles = [EmulatedVehicle(c, lockstep=s) for c, s in zip(configs, steps, strict=True)]
     started: list[EmulatedVehicle] = []
     try:
         for v in vehicles:
             await v.start()
             started.append(v)
+        if local:  # one schedule: the last vehicle's start (the others wait for it)
+            start = max(v.clock.start_wall for v in vehicles)
+            for v in vehicles:
+                v.clock.align(start)
         yield Swarm(vehicles, config)
     finally:
         for v in started:
@@ -314,6 +325,7 @@ async def serve(config: EmulatorConfig, stop: asyncio.Event) -> None:
                 f"vehicle {c.sysid} model: {json.dumps(c.model_spec.to_dict())} seed {c.seed}",
                 flush=True,
             )
+        freeze_heap()  # no full collection pauses the physics loops from here on (gc_pauses)
         print(
             f"{READY_LINE}: {len(swarm.vehicles)} vehicles, {config.dynamics}, K={k:g}", flush=True
         )

@@ -1,21 +1,28 @@
-"""Vehicles in separate emulator processes kept at one simulation time.
+"""Vehicles of one swarm kept at one simulation time, in one process or in several.
 
-Vehicles in one process step by turns on one event loop, so their clocks never differ by more
-than a chunk of catch-up steps. Vehicles in separate processes (one per vehicle, as PX4 SITL runs
-one ``px4 -i I`` per instance) are paced by the wall clock each on its own: on a loaded machine
-one is descheduled while the other runs on, and their simulation times drift apart. The ground
-station takes e falling behind f as an older picture (groundstation/freshness.py), and aborts an
-episode whose picture is too old near an ending's boundary. PX4 SITL's lockstep keeps each
-instance with its simulator, and evade's HIL simulator keeps every instance on one world clock;
-:class:`SharedSteps` does that here.
+Each vehicle's physics loop is paced by the wall clock on its own (``SimClock``). Vehicles in
+separate processes (one per vehicle, as PX4 SITL runs one ``px4 -i I`` per instance) drift
+apart on a loaded machine: one is descheduled while the other runs on. Vehicles in one process
+step by turns on one event loop, and drift apart all the same: each clock's schedule starts when
+its vehicle starts (the second one some wall ms later: at K = 100 each ms is 0.1 s of
+simulation), each is moved on its own when its vehicle falls too far behind
+(``SimClock.rebase_if_behind``), and a vehicle behind its schedule catches up in chunks no
+larger than its partner's. Measured at K = 100 in one process, from the router's tlog: e's clock
+2 s behind f's at the start of a decision phase and 8.7 s behind at its end, and the episode
+aborted. The ground station takes e falling behind f as an older picture
+(groundstation/freshness.py), and aborts an episode whose picture is too old near an ending's
+boundary. PX4 SITL's lockstep keeps each instance with its simulator, and evade's HIL simulator
+keeps every instance on one world clock; :class:`SharedSteps` (processes) and
+:class:`LocalSteps` (one process) do that here.
 
-One small shared file holds each instance's physics steps taken (one int64 per instance in the
-machine's byte order, -1 before it starts). A vehicle publishes its count after every step and
-takes at most ``ahead`` steps beyond the slowest partner's count. A partner whose count has not
-moved for :data:`PARTNER_STALL_WALL_S` wall seconds (stopped, failed or killed) holds no one
-back until it moves again: a vehicle never waits for a dead one. Every wait is the physics
-loop's own sleep (:meth:`sim_bridge.px4emu.vehicle_node.EmulatedVehicle._physics`), so the
-vehicle keeps receiving, sending heartbeats and answering meanwhile.
+Each vehicle publishes its physics steps taken after every step and takes at most ``ahead``
+steps beyond the slowest partner's count: across processes through one small shared file (one
+int64 per instance in the machine's byte order, -1 before it starts), in one process through a
+list. A partner whose count has not moved for :data:`PARTNER_STALL_WALL_S` wall seconds
+(stopped, failed or killed) holds no one back until it moves again: a vehicle never waits for a
+dead one. Every wait is the physics loop's own sleep
+(:meth:`sim_bridge.px4emu.vehicle_node.EmulatedVehicle._physics`), so the vehicle keeps
+receiving, sending heartbeats and answering meanwhile.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 SLOT = 8
 """Bytes per instance (int64)."""
@@ -33,10 +41,10 @@ NOT_STARTED = -1
 PARTNER_STALL_WALL_S = 2.0
 """Wall seconds a partner's count may stand still before it holds no one back."""
 AHEAD_STEPS = 10
-"""Steps a vehicle may run ahead of its slowest partner: 0.1 s of simulation at dt = 0.01, as
-far as two vehicles of one process can differ (they step by turns, ``MAX_CATCHUP_STEPS`` at a
-time). Each step is published as it is taken, so a partner running on the other core is seen
-moving step by step, not a chunk late."""
+"""Steps a vehicle may run ahead of its slowest partner: 0.1 s of simulation at dt = 0.01, one
+chunk of catch-up steps (``MAX_CATCHUP_STEPS``), one telemetry period at 10 Hz. Each step is
+published as it is taken, so a partner running on the other core is seen moving step by step,
+not a chunk late."""
 
 
 def create(path: str | os.PathLike[str], instances: int) -> Path:
@@ -73,8 +81,8 @@ class SharedSteps:
             size = os.fstat(fh.fileno()).st_size
             if size == 0 or size % SLOT:
                 raise ValueError(f"{path}: {size} bytes is not a whole number of step slots")
-            self._map = mmap.mmap(fh.fileno(), size)
-        self._counts = memoryview(self._map).cast("q")
+            self._map: mmap.mmap | None = mmap.mmap(fh.fileno(), size)
+        self._counts: Any = memoryview(self._map).cast("q")
         if not 0 <= instance < len(self._counts):
             self.close()
             raise ValueError(f"{path} has {size // SLOT} slots, none for instance {instance}")
@@ -115,7 +123,42 @@ class SharedSteps:
 
     def close(self) -> None:
         """Unmap the file (idempotent)."""
-        if self._map.closed:
+        if self._map is None or self._map.closed:
             return
         self._counts.release()
         self._map.close()
+
+
+class LocalSteps(SharedSteps):
+    """:class:`SharedSteps` for the vehicles of one process: the counts in a list shared by
+    every vehicle of the swarm (:func:`local_group`), the same rules."""
+
+    def __init__(
+        self,
+        counts: list[int],
+        instance: int,
+        *,
+        ahead: int = AHEAD_STEPS,
+        wall: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if not 0 <= instance < len(counts):
+            raise ValueError(f"{len(counts)} step slots, none for instance {instance}")
+        self._map = None
+        self._counts = counts
+        self.instance = instance
+        self.ahead = ahead
+        self._wall = wall
+        now = wall()
+        self._seen = [(int(c), now) for c in counts]
+        self.waits = 0
+
+    def close(self) -> None:
+        """Nothing to release (a list)."""
+
+
+def local_group(instances: int, *, ahead: int = AHEAD_STEPS) -> list[LocalSteps]:
+    """One :class:`LocalSteps` per vehicle of a process's swarm, over one list of counts."""
+    if instances < 1:
+        raise ValueError(f"instances must be >= 1, got {instances}")
+    counts = [NOT_STARTED] * instances
+    return [LocalSteps(counts, i, ahead=ahead) for i in range(instances)]

@@ -122,7 +122,7 @@ class _OncePerStep:
 class EmulatedVehicle:
     """One emulated PX4 fixed-wing (see module docstring). Use :meth:`start` / :meth:`stop`."""
 
-    def __init__(self, cfg: VehicleConfig) -> None:
+    def __init__(self, cfg: VehicleConfig, lockstep: SharedSteps | None = None) -> None:
         self.cfg = cfg
         self.sysid = sysid = cfg.sysid
         self.geo = geo = cfg.origin
@@ -237,9 +237,11 @@ class EmulatedVehicle:
         self.state_log = (  # ground truth (VehicleSettings.state_log_dir)
             StateLog(log_path(cfg.state_log_dir, sysid)) if cfg.state_log_dir else None
         )
-        self.lockstep = (  # partners in other processes (VehicleSettings.lockstep_path)
-            SharedSteps(cfg.lockstep_path, cfg.instance) if cfg.lockstep_path else None
-        )
+        # its partners' steps: in this process (``lockstep``, a LocalSteps of the swarm) or in
+        # other processes (VehicleSettings.lockstep_path); :mod:`.lockstep`
+        self.lockstep = lockstep
+        if lockstep is None and cfg.lockstep_path:
+            self.lockstep = SharedSteps(cfg.lockstep_path, cfg.instance)
         flight.enter(FlightMode.AUTO_LOITER, None)
         self._tasks: list[asyncio.Task] = []
         self.failed = asyncio.Event()

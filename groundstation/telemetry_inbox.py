@@ -13,6 +13,15 @@ Why no update is lost: :meth:`TelemetryInbox.put` appends *before* it looks at t
 :meth:`TelemetryInbox._drain` clears the flag *before* it empties the deque; so an update is
 either seen by a drain already running or makes its putter schedule a new one (at worst an
 extra drain that finds the deque empty).
+
+Why every sample is seen: an update that resolves a waiter (f's ATTITUDE, the sample the
+ending is judged on: groundstation/link_watch.py ``_until``) calls :meth:`TelemetryInbox.
+yield_now`; the drain then stops after that update and goes on in a new callback, queued
+behind the waiter's task, so the task sees the picture as it was at that sample. Without it a
+burst of updates (the loop woke late, or MAVSDK's callback thread caught up) ran in one drain
+and the task saw only the burst's last sample: at K = 100 a burst of ten wall ms is a second of
+autopilot time between two judged samples, and near a boundary the episode was aborted as a
+stale picture (groundstation/freshness.py).
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ class TelemetryInbox:
     Attributes:
         updates: updates run so far.
         wakeups: drains the loop ran (each one wake-up of the loop from another thread).
+        yields: drains cut short so that a woken waiter ran first (:meth:`yield_now`).
     """
 
     def __init__(self, run: Callable[[str, Handler, Any], None]) -> None:
@@ -39,8 +49,10 @@ class TelemetryInbox:
         self._queue: deque[tuple[str, Handler, Any]] = deque()
         self._scheduled = False
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._yield = False
         self.updates = 0
         self.wakeups = 0
+        self.yields = 0
 
     def bind(self, loop: asyncio.AbstractEventLoop) -> None:
         """The loop the updates run on (the ground station's; before the first :meth:`put`)."""
@@ -54,8 +66,13 @@ class TelemetryInbox:
             with contextlib.suppress(RuntimeError):  # the loop closed under a late update
                 self._loop.call_soon_threadsafe(self._drain)
 
+    def yield_now(self) -> None:
+        """On the loop, from an update's handler: stop the drain after this update and run the
+        rest in a new callback, after what the update woke (see the module doc)."""
+        self._yield = True
+
     def _drain(self) -> None:
-        """On the loop: run every queued update, oldest first."""
+        """On the loop: run the queued updates, oldest first, until one asks to yield."""
         self._scheduled = False
         self.wakeups += 1
         queue, run = self._queue, self._run
@@ -63,3 +80,10 @@ class TelemetryInbox:
             stream, handler, data = queue.popleft()
             self.updates += 1
             run(stream, handler, data)
+            if self._yield:
+                self._yield = False
+                if queue and not self._scheduled and self._loop is not None:
+                    self._scheduled = True
+                    self.yields += 1
+                    self._loop.call_soon(self._drain)
+                return

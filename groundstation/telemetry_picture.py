@@ -37,6 +37,9 @@ class TelemetryPicture:
         self._pos_at = -1  # self.samples when the last position was judged
         # waiters for the next ATTITUDE (the autopilot clock): (condition, future)
         self._waiters: list[tuple[Callable[[], bool], asyncio.Future[None]]] = []
+        self.on_woken: Callable[[], None] | None = None
+        """Called when an ATTITUDE resolved a waiter (VehicleLink: the inbox yields, so the
+        waiter sees this sample before the next update; groundstation/telemetry_inbox.py)."""
 
     # -- stream handlers (the event loop) ------------------------------------------------------
 
@@ -115,14 +118,18 @@ class TelemetryPicture:
         if not self._waiters:
             return
         keep = []
+        woke = False
         for cond, fut in self._waiters:
             if fut.done():
                 continue
             if cond():
                 fut.set_result(None)
+                woke = True
             else:
                 keep.append((cond, fut))
         self._waiters = keep
+        if woke and self.on_woken is not None:
+            self.on_woken()
 
     async def wait_for(self, cond: Callable[[], bool]) -> None:
         """Until ``cond()`` holds, checked now and after each ATTITUDE (no deadline: the

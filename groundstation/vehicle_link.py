@@ -78,6 +78,7 @@ class VehicleLink:
         self._direct: Any = None  # MAVSDK MavlinkDirect, made when a raw command is needed
         self._closing = False
         self._inbox = TelemetryInbox(self._on_update)
+        self.picture.on_woken = self._inbox.yield_now  # every sample judged, bursts or not
         self.failure: LinkError | None = None
         """The first failure of a telemetry handler or stream (see :meth:`raise_failure`)."""
         self.version: Version | None = None

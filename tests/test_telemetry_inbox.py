@@ -63,3 +63,43 @@ def test_no_update_is_lost_while_a_thread_puts_during_drains() -> None:
     inbox = asyncio.run(main())
     assert inbox.updates == n
     assert 1 <= inbox.wakeups <= n
+
+
+def test_a_waiter_woken_in_a_burst_sees_every_sample_it_waits_for() -> None:
+    """A burst of f's ATTITUDE samples in one drain: a task waiting sample by sample (as
+    LinkWatch._until does) runs after each one, never after the burst's last only."""
+    from common.geodesy import GeoOrigin
+    from groundstation.telemetry_picture import TelemetryPicture
+
+    class Att:
+        def __init__(self, t_s: float) -> None:
+            self.timestamp_us, self.yaw_deg = int(t_s * 1e6), 0.0
+
+    async def main() -> tuple[list[float], TelemetryInbox]:
+        picture = TelemetryPicture(GeoOrigin(), where=lambda: "f")
+        inbox = TelemetryInbox(lambda stream, handler, data: handler(data))
+        inbox.bind(asyncio.get_running_loop())
+        picture.on_woken = inbox.yield_now
+        seen: list[float] = []
+
+        async def watcher() -> None:
+            last = None
+            while len(seen) < 50:
+                await picture.wait_for(lambda last=last: picture.tel.time != last)
+                last = picture.tel.time
+                seen.append(last)
+
+        task = asyncio.create_task(watcher())
+        await asyncio.sleep(0)  # the watcher waits for the first sample
+        samples = [Att(0.1 * i) for i in range(1, 51)]
+        t = threading.Thread(
+            target=lambda: [inbox.put("attitude_euler", picture.on_attitude, a) for a in samples]
+        )
+        t.start()
+        t.join()  # all fifty queued before the loop runs: one burst
+        await asyncio.wait_for(task, 10.0)
+        return seen, inbox
+
+    seen, inbox = asyncio.run(main())
+    assert seen == [int(0.1 * i * 1e6) * 1e-6 for i in range(1, 51)]
+    assert inbox.yields >= 49  # the drain stepped aside after each sample that woke it

@@ -386,6 +386,12 @@ def perf_page_blocks(results: Path) -> dict[str, str]:
         out["perf-wire-ab-round3"] = wire_trees_ab_block(ab3, "wire_ab_round3.json")
     if (ab4 := load("wire_ab_round4.json")) is not None:
         out["perf-wire-ab-round4"] = wire_trees_ab_block(ab4, "wire_ab_round4.json")
+    if (ab5 := load("wire_ab_round5.json")) is not None:
+        out["perf-wire-ab-round5"] = wire_trees_ab_block(ab5, "wire_ab_round5.json")
+    if (gcp := load("wire_gc_pauses.json")) is not None:
+        from harness.report.perf_gc_pages import gc_pauses_block
+
+        out["perf-wire-gc"] = gc_pauses_block(gcp)
     if (split := load("wire_split_ab.json")) is not None:
         from harness.report.perf_split_pages import wire_split_block
 

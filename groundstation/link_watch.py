@@ -81,8 +81,11 @@ class LinkWatch:
         what: str,
         timeout: float | None = None,
         on_sample: Callable[[], None] | None = None,
+        also: Sequence[VehicleLink] = (),
     ) -> None:
-        """Wait until ``done()``, sampling on f's telemetry, within ``timeout`` autopilot s."""
+        """Wait until ``done()``, sampling on f's telemetry (and on each sample of the links in
+        ``also``: an enemy's sample may be what makes a deferred picture fresh enough to judge,
+        groundstation/freshness.py), within ``timeout`` autopilot s of f's clock."""
         limit = timeout or self.settings.phase_timeout
         wall = limit / self.settings.speed_factor * 2.0 + 15.0
         t0 = self.f.tel.time or 0.0
@@ -91,7 +94,7 @@ class LinkWatch:
                 while not done():
                     try:
                         async with asyncio.timeout(self.settings.link_timeout):
-                            t = await self.f.sample_after(self.f.tel.time)
+                            t = await self._next_sample(also)
                     except TimeoutError:
                         self._check_links()
                         continue
@@ -106,6 +109,28 @@ class LinkWatch:
                         )
         except TimeoutError:
             raise PhaseTimeoutError(f"{what}: not done after {wall:.0f} s wall time") from None
+
+    async def _next_sample(self, also: Sequence[VehicleLink]) -> float:
+        """f's next ATTITUDE, or the next of any link in ``also``, whichever comes first; f's
+        clock then (autopilot s)."""
+        if not also:
+            return await self.f.sample_after(self.f.tel.time)
+        futures = []
+        for link in (self.f, *also):
+            t0 = link.tel.time
+            futures.append(
+                link.picture.waiter(
+                    lambda link=link, t0=t0: (
+                        link.tel.time is not None and (t0 is None or link.tel.time > t0)
+                    )
+                )
+            )
+        try:
+            await asyncio.wait(futures, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            for fut in futures:
+                fut.cancel()
+        return self.f.tel.time or 0.0
 
     MISSION_GRACE_S = 15.0
     """Autopilot s a vehicle may spend outside AUTO.MISSION after MISSION_START was accepted."""

@@ -490,5 +490,6 @@ class GroundStation(Enemies):
             lambda: seen != Ending.NONE or (self.f.tel.time or 0.0) >= t_end,
             "decision period",
             on_sample=watch,
+            also=self.es,  # an enemy's sample can end a deferral (e's clock caught up)
         )
         return seen

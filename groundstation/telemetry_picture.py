@@ -131,6 +131,16 @@ class TelemetryPicture:
         if woke and self.on_woken is not None:
             self.on_woken()
 
+    def waiter(self, cond: Callable[[], bool]) -> asyncio.Future[None]:
+        """A future that resolves at the first ATTITUDE after which ``cond()`` holds (done
+        now if it holds now); cancel it to stop waiting (a cancelled waiter is dropped)."""
+        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        if cond():
+            fut.set_result(None)
+        else:
+            self._waiters.append((cond, fut))
+        return fut
+
     async def wait_for(self, cond: Callable[[], bool]) -> None:
         """Until ``cond()`` holds, checked now and after each ATTITUDE (no deadline: the
         caller bounds it)."""

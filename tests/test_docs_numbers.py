@@ -50,6 +50,8 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
             "perf-hil-step",
             "perf-hil-breakdown",
             "perf-wire-ab-round4",
+            "perf-wire-ab-round5",
+            "perf-wire-gc",
             "perf-learning-history",
             "perf-learning-timer-split",
             "perf-learning-world-loop",

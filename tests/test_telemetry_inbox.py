@@ -103,3 +103,26 @@ def test_a_waiter_woken_in_a_burst_sees_every_sample_it_waits_for() -> None:
     seen, inbox = asyncio.run(main())
     assert seen == [int(0.1 * i * 1e6) * 1e-6 for i in range(1, 51)]
     assert inbox.yields >= 49  # the drain stepped aside after each sample that woke it
+
+
+def test_a_waiter_future_resolves_on_the_next_sample_and_a_cancelled_one_is_dropped() -> None:
+    """TelemetryPicture.waiter (LinkWatch._next_sample waits on f's and the enemies' at once)."""
+    from common.geodesy import GeoOrigin
+    from groundstation.telemetry_picture import TelemetryPicture
+
+    class Att:
+        def __init__(self, t_s: float) -> None:
+            self.timestamp_us, self.yaw_deg = int(t_s * 1e6), 0.0
+
+    async def main() -> None:
+        p = TelemetryPicture(GeoOrigin(), where=lambda: "e")
+        now = p.waiter(lambda: True)
+        assert now.done()  # holds already
+        nxt = p.waiter(lambda: p.tel.time is not None)
+        gone = p.waiter(lambda: p.tel.time is not None)
+        gone.cancel()
+        assert not nxt.done()
+        p.on_attitude(Att(1.0))
+        assert nxt.done() and not p._waiters  # resolved; the cancelled one dropped
+
+    asyncio.run(main())

@@ -43,7 +43,8 @@ from typing import Any
 from benchmarks.proc_cpu import PX4, EpisodeWindow
 
 LATENESS_LIMIT_S = 0.1
-WIRE_KS = (25.0, 50.0, 100.0)
+WIRE_KS = (25.0, 50.0, 100.0, 200.0)
+"""K asked on the wire: 200 shows what one pair achieves past 100 (issue 29 item 2)."""
 PX4_KS = (5.0, 10.0, 20.0)
 SIH_KS = (2.0, 5.0, 10.0)
 """SIH from K = 2: at 5 and above two SIH PX4s failed the ground station's setup on a loaded

@@ -43,20 +43,21 @@ def _c(x: Any, fmt: str = "{:.1f}") -> str:
 
 def table(rows: list[dict[str, Any]]) -> str:
     """The rows as a markdown table: ms of CPU per autopilot s for each process, Σ, PX4's
-    share, the limits (K), K asked and achieved and their ratio to the limit."""
+    share, the limits (K), K asked and achieved and their ratio to the limit, the episodes
+    counted and the decision lateness's p95 (autopilot s; item 2 asks ≤ 0.1 at K = 100)."""
     head = (
         "| path | K asked | K achieved | "
         + " | ".join(COLUMNS)
         + " | Σ | PX4 share | evade / PX4 | limit K = cores / Σ | busiest Python process: "
         "one-core limit K | PX4-only limit K "
-        "| achieved / limit | counted | load before → after |"
+        "| achieved / limit | counted | decision lateness p95 s | load before → after |"
     )
     out = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         load = r.get("load") or [None, None]
         loads = f"{_c(load[0], '{:.2f}')} → {_c(load[1], '{:.2f}')}"
         if "error" in r:
-            blanks = " | ".join("" for _ in range(len(COLUMNS) + 8))
+            blanks = " | ".join("" for _ in range(len(COLUMNS) + 9))
             out.append(
                 f"| {r['path']} | {_c(r['k_asked'], '{:g}')} | no run: `{r['error'][:120]}` | "
                 f"{blanks} | {loads} |"
@@ -83,7 +84,8 @@ def table(rows: list[dict[str, Any]]) -> str:
             f"{_c(r.get('evade_over_px4'), '{:.2f}')} | {_c(r['limit_k'])} | "
             f"{r.get('busiest_python') or '—'} {_c(r.get('busiest_python_limit_k'))} | "
             f"{_c(r.get('px4_only_limit_k'))} | {_c(r['achieved_over_limit'], '{:.2f}')} | "
-            f"{_c(r['counted'], '{:d}')} of {_c(r['episodes'], '{:d}')} | {loads} |"
+            f"{_c(r['counted'], '{:d}')} of {_c(r['episodes'], '{:d}')} | "
+            f"{_c(r.get('lateness_p95_s'), '{:.2f}')} | {loads} |"
         )
     return "\n".join(out)
 

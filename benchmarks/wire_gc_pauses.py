@@ -7,8 +7,8 @@ port block, ``COM_OF_LOSS_T`` at 0.4 wall s as :func:`benchmarks.bench_cpu._wire
 with ``EVADE_GC_FREEZE=0`` and as it is (frozen), the order swapped on odd repetitions. Every
 Python process of the run loads :mod:`benchmarks.gc_probe_site`, which logs each full
 (generation 2) collection's pause. A row per run and process role (ground station, emulator,
-link router): the full collections while episodes were flown (from the end of the first episode
-to the end of the last, by the run's progress lines), the longest pause and their sum (wall
+link router): the full collections while episodes were flown (from the start of the first
+episode to the end of the last, by the run's own lines), the longest pause and their sum (wall
 ms), and the run's counted episodes and real-time factor (its summary line).
 """
 
@@ -47,8 +47,9 @@ _RUN = re.compile(rb"\((\d+) counted\), ([0-9.]+)\xc3\x97 real time")
 
 def run_once(k: float, episodes: int, frozen: bool) -> list[dict[str, Any]]:
     """One ``evade fly --start-sim`` run; one row per Python process of it. The span counted:
-    from the end of the first episode to the end of the last (the progress lines' wall times,
-    ``time.monotonic`` as the probe's), so start-up and the freeze itself are left out."""
+    from the start of the first episode (its first ``mission_loiter`` line) to the end of the
+    last (the progress line), wall times by ``time.monotonic`` as the probe's: the vehicles'
+    start-up and the set-up are left out."""
     import yaml
 
     from benchmarks.bench_cpu import _wire_config
@@ -75,11 +76,10 @@ def run_once(k: float, episodes: int, frozen: bool) -> list[dict[str, Any]]:
         deadline = time.monotonic() + 900.0
         for line in proc.stdout:  # bounded: the run ends (its own timeouts) or is killed below
             output += line
-            if (m := _DONE.search(line)) is not None:
-                now = time.monotonic()
-                first = now if first is None else first
-                if m.group(1) == m.group(2):
-                    last = last or now
+            if first is None and b"  mission_loiter" in line:  # the first episode begins
+                first = time.monotonic()
+            if (m := _DONE.search(line)) is not None and m.group(1) == m.group(2):
+                last = last or time.monotonic()
             if time.monotonic() > deadline:
                 proc.kill()
                 break

@@ -19,6 +19,16 @@ from groundstation.translator import SetpointStream
 from groundstation.vehicle_link import VehicleLink
 
 
+def _newer_than(link: VehicleLink, t0: float | None) -> Callable[[], bool]:
+    """Whether ``link`` has an ATTITUDE newer than autopilot time ``t0`` (None: any)."""
+
+    def newer() -> bool:
+        t = link.tel.time
+        return t is not None and (t0 is None or t > t0)
+
+    return newer
+
+
 class LinkWatch:
     """Waits on f's autopilot clock that raise every link failure of every vehicle."""
 
@@ -117,14 +127,7 @@ class LinkWatch:
             return await self.f.sample_after(self.f.tel.time)
         futures = []
         for link in (self.f, *also):
-            t0 = link.tel.time
-            futures.append(
-                link.picture.waiter(
-                    lambda link=link, t0=t0: (
-                        link.tel.time is not None and (t0 is None or link.tel.time > t0)
-                    )
-                )
-            )
+            futures.append(link.picture.waiter(_newer_than(link, link.tel.time)))
         try:
             await asyncio.wait(futures, return_when=asyncio.FIRST_COMPLETED)
         finally:

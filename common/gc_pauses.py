@@ -3,13 +3,13 @@ milliseconds of wall time (the ground station, the emulator, the link router at 
 
 A full (generation 2) collection traverses every object the collector tracks while it holds
 the GIL. With numba, pymavlink and MAVSDK's bindings imported, that is about 150,000 objects
-and 50–120 ms of wall time in the ground station, about 20–60 ms in the emulator (measured with
-a ``gc.callbacks`` probe in each process of ``evade fly --start-sim`` at K = 100; the numbers
-are in docs/performance.md, "Full collections"). At K = 100 one wall ms is 0.1 s of autopilot
-time, so such a pause is 5–12 autopilot seconds:
+and 50–140 ms of wall time in the ground station, about 20–130 ms in the emulator (measured with
+a ``gc.callbacks`` probe in each process of ``evade fly --start-sim`` at K = 100: the probe is
+:mod:`benchmarks.gc_probe_site`, docs/performance.md "Episodes counted at K = 100"). At K = 100
+one wall ms is 0.1 s of autopilot time, so such a pause is many autopilot seconds:
 
 * in the ground station, MAVSDK's callback thread waits for the GIL, its user-callback queue
-  (100 entries in mavsdk 4.x's ``MavsdkImpl::enqueue_user_callback``) overflows and the oldest
+  (100 entries in mavsdk 4.1's ``MavsdkImpl::enqueue_user_callback``) overflows and the oldest
   telemetry updates are dropped: the picture goes stale near a boundary and the episode is
   aborted (groundstation/freshness.py), or a position seems to jump (groundstation/trust.py);
 * in the emulator, the physics loop stops and then sends a burst of frames;
@@ -21,8 +21,8 @@ a few thousand, so a full collection costs well under a millisecond. Called at t
 a process has made its long-lived objects (after start-up; the ground station also after each
 episode, when the episode's own objects are garbage). The price: a reference cycle that was
 alive at a freeze and dies later is not reclaimed (objects freed by reference counting are, as
-always); the ground station's per-episode freeze is measured at a bounded number of objects
-per episode (docs/performance.md).
+always); the ground station's per-episode freeze added about a dozen objects an episode to the
+permanent generation in the probed runs.
 
 A process opts in with :func:`enable` (the ``evade`` command line, ``python -m sim_bridge``, the
 link router, the benchmarks that run a flight in their own process); in any other process —

@@ -60,7 +60,6 @@ from pathlib import Path
 from typing import Any
 
 from common import gc_pauses
-from common.gc_pauses import freeze_heap
 from common.processes import enable_crash_traces
 from common.signing import Signer, SigningKey, Verifier
 from groundstation.link_faults import FaultEngine, LinkFaults, engines
@@ -467,7 +466,7 @@ def main() -> int:
         _say({"error": f"{type(exc).__name__}: {exc}"})
         return 2
     router = Router(routes, int(spec.get("parent_pid") or os.getppid()))
-    freeze_heap()  # no full collection holds the frames from here on (common/gc_pauses.py)
+    gc_pauses.freeze_heap()  # no full collection holds the frames from here on
     _say({"ready": {r.name: r.port for r in routes}, "t": time.time()})
     try:
         router.run()

@@ -86,9 +86,12 @@ async def test_a_slow_vehicle_holds_its_partner_in_one_process():
             fast(dt)
             worst = max(worst, f.clock.steps - e.clock.steps)
 
+        deadline = time.monotonic() + 60.0
+        while e.clock.steps == 0 or f.clock.steps == 0:  # both stepping (published): bounded
+            assert time.monotonic() < deadline, "the vehicles never started stepping"
+            await asyncio.sleep(0.01)
         e._step, f._step = slow_step, watched_step
         target = e.clock.steps + 300
-        deadline = time.monotonic() + 60.0
         while e.clock.steps < target:  # bounded: 300 slow steps take ~0.3 wall s unloaded
             assert time.monotonic() < deadline, f"e reached {e.clock.steps} of {target} steps"
             await asyncio.sleep(0.01)

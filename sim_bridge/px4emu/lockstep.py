@@ -86,6 +86,11 @@ class SharedSteps:
         if not 0 <= instance < len(self._counts):
             self.close()
             raise ValueError(f"{path} has {size // SLOT} slots, none for instance {instance}")
+        self._follow(instance, ahead, wall)
+
+    def _follow(self, instance: int, ahead: int, wall: Callable[[], float]) -> None:
+        """This vehicle's slot, bound and clock; every partner's count seen now (``_counts``
+        set by the constructor)."""
         self.instance = instance
         self.ahead = ahead
         self._wall = wall
@@ -145,12 +150,7 @@ class LocalSteps(SharedSteps):
             raise ValueError(f"{len(counts)} step slots, none for instance {instance}")
         self._map = None
         self._counts = counts
-        self.instance = instance
-        self.ahead = ahead
-        self._wall = wall
-        now = wall()
-        self._seen = [(int(c), now) for c in counts]
-        self.waits = 0
+        self._follow(instance, ahead, wall)
 
     def close(self) -> None:
         """Nothing to release (a list)."""

@@ -1,7 +1,7 @@
 """The wire's CPU in two trees of this repository, alternately (a cut's effect on the wire).
 
 ``python -m benchmarks.wire_trees_ab BEFORE_DIR AFTER_DIR [--ks 100] [--reps 3] [--episodes 6]
-[--json PATH]``
+[--truth] --json PATH``
 
 Each repetition runs, for each K, :func:`benchmarks.bench_cpu.fly_row` (``wire``: the fixed
 rule, the config's seed) in the tree at ``BEFORE_DIR`` and then in the tree at ``AFTER_DIR``
@@ -34,6 +34,41 @@ CHILD = (
     "print('ROW ' + json.dumps(row))\n"
 )
 
+CHILD_TRUTH = (
+    "import asyncio, json, os, sys, tempfile\n"
+    "from pathlib import Path\n"
+    "import harness.flight.fly as flight\n"
+    "from benchmarks.bench_cpu import fly_row\n"
+    "from benchmarks.host_speed import probe_ms\n"
+    "from harness.flight.truth import judge, tracks\n"
+    "from sim_bridge.px4emu.state_log import ENV\n"
+    "got = []\n"
+    "_fly = flight.fly\n"
+    "async def fly(cfg, **kw):\n"
+    "    res = await _fly(cfg, **kw)\n"
+    "    got.append((cfg, res))\n"
+    "    return res\n"
+    "flight.fly = fly\n"
+    "probe = probe_ms()\n"
+    "with tempfile.TemporaryDirectory() as d:\n"
+    "    os.environ[ENV] = str(Path(d) / 'truth')\n"
+    "    row = fly_row('wire', float(sys.argv[1]), int(sys.argv[2]))\n"
+    "    if got:\n"
+    "        cfg, res = got[-1]\n"
+    "        f, e = tracks(Path(d) / 'truth')\n"
+    "        vs = judge(res.episodes, f, e, cfg.scenario_tuple(),\n"
+    "                   entry_tolerance=cfg.link.entry_tolerance)\n"
+    "        row['wrongly_counted'] = sum(1 for v in vs if v.counted and v.wrong)\n"
+    "        row['wrong'] = [v.wrong for v in vs if v.counted and v.wrong]\n"
+    "        row['abort_reasons'] = [v.reason for v in vs if not v.counted]\n"
+    "        row['endings'] = [v.ending.lower() for v in vs]\n"
+    "row.setdefault('host_probe_ms', probe)\n"
+    "print('ROW ' + json.dumps(row))\n"
+)
+"""The child with the truth (``--truth``): the emulator's state log (sim_bridge/px4emu/
+state_log.py) judged by :mod:`harness.flight.truth` — wrongly counted episodes and the abort
+reasons beside the row. The log costs the emulator CPU in both trees alike."""
+
 
 def _commit(tree: Path) -> str:
     out = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
@@ -41,8 +76,9 @@ def _commit(tree: Path) -> str:
     return out.stdout.strip()
 
 
-def _row(tree: Path, k: float, episodes: int) -> dict[str, Any]:
-    proc = subprocess.run([sys.executable, "-c", CHILD, str(k), str(episodes)], cwd=tree,
+def _row(tree: Path, k: float, episodes: int, truth: bool = False) -> dict[str, Any]:
+    child = CHILD_TRUTH if truth else CHILD
+    proc = subprocess.run([sys.executable, "-c", child, str(k), str(episodes)], cwd=tree,
                           capture_output=True, text=True, timeout=900)  # fmt: skip
     for line in proc.stdout.splitlines():
         if line.startswith("ROW "):
@@ -60,6 +96,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--episodes", type=int, default=6)
     p.add_argument("--json", type=Path, required=True)
+    p.add_argument(
+        "--truth",
+        action="store_true",
+        help="judge every episode against the emulator's truth (CHILD_TRUTH)",
+    )
     a = p.parse_args(argv)
     trees = {"before": a.before.resolve(), "after": a.after.resolve()}
     for name, tree in trees.items():
@@ -72,12 +113,13 @@ def main(argv: list[str] | None = None) -> int:
         for k in a.ks:
             order = ("before", "after") if rep % 2 == 0 else ("after", "before")
             for name in order:
-                row = {**_row(trees[name], k, a.episodes), "tree": label[name], "rep": rep,
+                row = {**_row(trees[name], k, a.episodes, a.truth), "tree": label[name], "rep": rep,
                        "measured": time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime())}  # fmt: skip
                 rows.append(row)
                 print(json.dumps(row), file=sys.stderr, flush=True)
     command = (f"python -m benchmarks.wire_trees_ab BEFORE AFTER --ks "
-               f"{' '.join(f'{k:g}' for k in a.ks)} --reps {a.reps} --episodes {a.episodes}, "
+               f"{' '.join(f'{k:g}' for k in a.ks)} --reps {a.reps} --episodes {a.episodes}"
+               f"{' --truth' if a.truth else ''}, "
                f"BEFORE at {label['before']}, AFTER at {label['after']}")  # fmt: skip
     write_results(a.json, command, rows)
     return 0

@@ -40,7 +40,8 @@ from agent.mdp import (
 from common.types import DesiredAttitude, VehicleState
 from groundstation.entry_route import EntryRoute
 from groundstation.episode_types import Phase, WireEpisode
-from groundstation.freshness import Freshness
+from groundstation.freshness import Freshness, StalePictureError
+from groundstation.gap_sweep import MAX_HOLE_S, clock_offset, first_ending, largest_hole
 from groundstation.link_watch import LinkWatch
 from groundstation.translator import SetpointStream
 from groundstation.vehicle_link import VehicleLink
@@ -74,6 +75,7 @@ class Enemies(LinkWatch):
     _routes: dict[int, EntryRoute]
     _drawn: dict[int, tuple[float, float]]
     _episode: WireEpisode | None
+    _swept: tuple[Ending, float] | None = None  # an ending found inside a gap, at f's clock
 
     def _enter(self, phase: Phase, detail: str = "") -> None:  # GroundStation's
         raise NotImplementedError
@@ -125,22 +127,69 @@ class Enemies(LinkWatch):
         return states[int(k)]
 
     def ending_now(self) -> Ending:
-        """The ending the picture shows now against every enemy (COLLISION > OUT > GOAL)."""
+        """The ending the picture shows now against every enemy (COLLISION > OUT > GOAL); an
+        ending found inside the gap before it (:meth:`judge_fresh`) comes first."""
+        if self._swept is not None:
+            return self._swept[0]
         f, e = self.f.state(), self.e.state()
         if len(self.es) == 1:
             return Ending(check_ending(f.x, f.y, e.x, e.y, self.s))
         e2 = self.es[-1].state()
         return Ending(check_ending2(f.x, f.y, e.x, e.y, e2.x, e2.y, len(self.es), self.s))
 
+    def start_freshness(self) -> None:
+        """The decision phase begins: each enemy's clock against f's by the clocks' offset
+        over the recent arrivals (groundstation/gap_sweep.py ``clock_offset``)."""
+        self._swept = None
+        for fr, link in zip(self.freshes, self.es, strict=True):
+            fr.start(self.f.tel, link.tel, clock_offset(self.f.tel.clock_log, link.tel.clock_log))
+
     def judge_fresh(self) -> bool:
         """Whether every enemy's picture with f's may be judged on this sample (each
-        :class:`Freshness` checked, so each keeps its own gap; StalePictureError: ABORT)."""
+        :class:`Freshness` checked; StalePictureError: ABORT). When the gap since the last
+        judged sample is longer than the picture's ``max_age`` and a boundary is near, every
+        position sample inside it is judged first (groundstation/gap_sweep.py): the first
+        ending there is the episode's (:meth:`ending_now`)."""
         f = self.f.state()
+        freshes = self.freshes
         oks = [
-            fr.check(self.f.tel, link.tel, f, link.state())
-            for fr, link in zip(self.freshes, self.es, strict=True)
+            fr.check(self.f.tel, link.tel, f, link.state(), commit=False)
+            for fr, link in zip(freshes, self.es, strict=True)
         ]
-        return all(oks)
+        if not all(oks):
+            return False
+        t0 = freshes[0].judged_at
+        if (
+            t0 is not None
+            and f.time - t0 > freshes[0].max_age
+            and any(fr.near_now for fr in freshes)
+        ):
+            found = self._sweep(t0, f.time)
+            if self._swept is None:  # the first one found is the episode's
+                self._swept = found
+        for fr in freshes:
+            fr.commit(f.time)
+        return True
+
+    def _sweep(self, t0: float, t1: float) -> tuple[Ending, float] | None:
+        """The first ending in the gap (t0, t1] of f's clock (autopilot s) on the tracks.
+
+        Raises:
+            StalePictureError: a vehicle's track has a hole longer than ``MAX_HOLE_S`` in it.
+        """
+        tracks = [self.f.tel.track, *(link.tel.track for link in self.es)]
+        offsets = [0.0, *(fr.offset for fr in self.freshes)]
+        limit = MAX_HOLE_S
+        for link, track, off in zip([self.f, *self.es], tracks, offsets, strict=True):
+            newest = track[-1][0] + off if track else t0
+            hole = largest_hole(track, t0 - off, min(t1, newest) - off)
+            if hole > limit:
+                raise StalePictureError(
+                    f"{link.settings.name}'s positions have a hole of {hole:.2f} s of autopilot"
+                    f" time (more than {limit:g} s) in a gap near an ending's boundary: the"
+                    " ending cannot be told"
+                )
+        return first_ending(tracks[0], tracks[1:], offsets[1:], t0, t1, self.s)
 
     # -- the second enemy's loiter -----------------------------------------------------------
 

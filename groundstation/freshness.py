@@ -23,18 +23,37 @@ radius around e, the goal radius, the region's edge — an old picture changes n
 sample is judged. Within ``u`` of one, the sample is not judged and the next one is waited for
 (the gap since the last judged sample is part of the age, so no ending can slip by unseen:
 if the next picture is more than ``u`` from every boundary, no boundary was crossed in
-between). Still near a boundary with the age past ``max_defer`` (4 × ``max_age``) the ending
-cannot be told and the episode is aborted with the reason (:class:`StalePictureError`).
+between). When a fresh picture comes after a gap longer than ``max_age`` (deferred samples,
+or samples that did not come) near a boundary, the caller judges every position sample inside
+the gap (groundstation/gap_sweep.py): an ending entered and left inside it is not missed.
+
+Still near a boundary with the age past ``max_defer`` (4 × ``max_age``) *and* the wait past
+``max_defer_wall`` wall seconds, the ending cannot be told and the episode is aborted with the
+reason (:class:`StalePictureError`). The wall term is for high speed factors: at K = 100 one
+autopilot second is 10 wall ms, a stall of a busy host's scheduler; a link that is gone does
+not come back within :data:`DEFER_WALL_S`, one that was late does. At K ≤ 20 one autopilot
+second is at least that long, so there the autopilot bound alone decides.
+
+The reference of e's clock against f's is the clocks' offset at the phase's start, the median
+of the recent arrivals (:func:`groundstation.gap_sweep.clock_offset`): one arrival's readings
+are off by up to 0.2 s of autopilot time at K = 100, and an offset read off by that much
+made every sample of the phase look that much older.
 """
 
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from typing import Protocol
 
 from agent.mdp import Scenario
 from common.types import VehicleState
 from groundstation.link_types import LinkError
+
+DEFER_WALL_S = 0.05
+"""Wall s a deferral near a boundary may last past ``max_defer`` before the abort (see the
+module doc: 5 autopilot s at K = 100; at K ≤ 20, ``max_defer``'s one autopilot s is longer)."""
 
 
 class StalePictureError(LinkError):
@@ -50,21 +69,49 @@ class Freshness:
     """The age bound of one decision phase (see the module doc)."""
 
     def __init__(
-        self, scenario: Scenario, max_age: float = 0.25, max_defer: float | None = None
+        self,
+        scenario: Scenario,
+        max_age: float = 0.25,
+        max_defer: float | None = None,
+        *,
+        max_defer_wall: float = DEFER_WALL_S,
+        wall: Callable[[], float] = time.monotonic,
     ) -> None:
         self.s, self.max_age = scenario, max_age
         self.max_defer = 4.0 * max_age if max_defer is None else max_defer
+        self.max_defer_wall, self._wall = max_defer_wall, wall
         self.deferred = 0  # samples not judged this phase (too old near a boundary)
+        self.near_now = False  # whether the last sample checked was near a boundary
         self._f0 = self._e0 = 0.0
         self._prev: float | None = None
+        self._waiting_since: float | None = None  # wall s the current deferral began
         self.worst = 0.0  # the largest age seen this phase, autopilot s
 
-    def start(self, f: _Tel, e: _Tel) -> None:
-        """The decision phase begins: both clocks' readings now are the reference."""
-        self._f0, self._e0 = f.time or 0.0, e.time or 0.0
+    @property
+    def offset(self) -> float:
+        """f's clock minus e's this phase, autopilot s (the reference of ``behind``)."""
+        return self._f0 - self._e0
+
+    @property
+    def judged_at(self) -> float | None:
+        """f's clock at the last judged sample, autopilot s (None before the phase)."""
+        return self._prev
+
+    def start(self, f: _Tel, e: _Tel, offset: float | None = None) -> None:
+        """The decision phase begins: f's clock now, and e's against it by ``offset`` (f's
+        minus e's, autopilot s; :func:`groundstation.gap_sweep.clock_offset`), else by e's
+        reading now."""
+        self._f0 = f.time or 0.0
+        self._e0 = self._f0 - offset if offset is not None else e.time or 0.0
         self._prev = f.time
+        self._waiting_since = None
         self.worst = 0.0
         self.deferred = 0
+
+    def commit(self, t: float | None) -> None:
+        """The sample at f's clock ``t`` (autopilot s) was judged: the next gap counts from it."""
+        self._prev = t
+        self._waiting_since = None
 
     def lags(self, f: _Tel, e: _Tel) -> tuple[float, float, float]:
         """(f's position lag, e's position lag, gap since the last judged sample), autopilot s."""
@@ -80,33 +127,45 @@ class Freshness:
         lag_f, lag_e, gap = self.lags(f, e)
         return max(lag_f, gap), max(lag_e, gap)
 
-    def check(self, f: _Tel, e: _Tel, fs: VehicleState, es: VehicleState) -> bool:
+    def check(
+        self, f: _Tel, e: _Tel, fs: VehicleState, es: VehicleState, *, commit: bool = True
+    ) -> bool:
         """Whether the ending may be judged on this sample (False: wait for a fresher one).
 
         Each boundary is weighed with the ages it depends on: the collision radius with f's
         and e's, the goal radius and the region's edge with f's alone — e's clock falling
         behind f's (two PX4 instances stepping at different paces) leaves f's reaching the
-        goal as plain to see as before.
+        goal as plain to see as before. A fresh picture after a long gap is judged: the
+        caller sweeps the gap (groundstation/gap_sweep.py). With ``commit`` False a judged
+        sample is not yet taken as the last judged one (:meth:`commit`: the ground station
+        judges f against every enemy at once).
 
         Raises:
-            StalePictureError: the picture is older than ``max_defer`` near a boundary.
+            StalePictureError: the picture is older than ``max_defer`` near a boundary, and
+                has been for ``max_defer_wall`` wall s.
         """
         age_f, age_e = self.ages(f, e)
         self.worst = max(self.worst, age_f, age_e)
         near = self.near(fs, es, age_f, age_e)
+        self.near_now = bool(near)
         if not near:
-            self._prev = f.time  # judged: the next gap counts from here
+            if commit:
+                self.commit(f.time)
             return True
         needs_e = any(text.startswith("collision") for text in near)
         age = max(age_f, age_e) if needs_e else age_f
         lag_f, lag_e, _ = self.lags(f, e)
         lag = max(lag_f, lag_e) if needs_e else lag_f
-        if age <= self.max_defer and lag <= self.max_age:
-            # only the gap since the last judged sample is long (a late decision): a fresher
-            # sample cannot shorten it, waiting would only let it grow; judge this one
-            self._prev = f.time
+        if lag <= self.max_age:
+            # only the gap since the last judged sample is long (deferred samples, or a late
+            # decision): a fresher sample cannot shorten it; judge this one, the gap swept
+            if commit:
+                self.commit(f.time)
             return True
-        if age > self.max_defer:
+        now = self._wall()
+        if self._waiting_since is None:
+            self._waiting_since = now
+        if age > self.max_defer and now - self._waiting_since >= self.max_defer_wall:
             raise StalePictureError(
                 f"telemetry {age:.2f} s of autopilot time old (f {age_f:.2f} s, e {age_e:.2f} s;"
                 f" more than {self.max_defer:g} s) near the "

@@ -3,6 +3,7 @@ signing, tlog), the telemetry picture it keeps, and its errors."""
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 from common.signing import SigningKey
@@ -14,6 +15,12 @@ class LinkError(RuntimeError):
 
 class ImplausibleStateError(LinkError):
     """Telemetry no aircraft can produce (a jump in position, height, speed or time)."""
+
+
+CLOCK_LOG_LEN = 32
+"""ATTITUDE arrivals kept per vehicle for the clocks' offset (3.2 autopilot s at PX4's 10 Hz)."""
+TRACK_LEN = 256
+"""Positions kept per vehicle for a deferred gap's sweep (25.6 autopilot s at 10 Hz)."""
 
 
 @dataclass
@@ -33,6 +40,12 @@ class Telemetry:
     in_air: bool = False
     wall: float = 0.0  # time.monotonic() of the last message
     pos_time: float | None = None  # autopilot time (``time``) when the newest position came, s
+    clock_log: deque[tuple[float, float]] = field(
+        default_factory=lambda: deque(maxlen=CLOCK_LOG_LEN)
+    )  # (time.monotonic() s, autopilot s) of the newest ATTITUDEs: groundstation/gap_sweep.py
+    track: deque[tuple[float, float, float]] = field(
+        default_factory=lambda: deque(maxlen=TRACK_LEN)
+    )  # (autopilot s, x North m, y East m) of the newest judged positions: gap_sweep.py
 
     @property
     def complete(self) -> bool:

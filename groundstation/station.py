@@ -317,7 +317,12 @@ class GroundStation(Enemies):
         )
         self._check_entry()
         await self._decide(agent, ep, e_speed)
-        self._enter(Phase.END, ep.stats.ending.name.lower())
+        swept = self._swept
+        self._enter(
+            Phase.END,
+            ep.stats.ending.name.lower()
+            + (f" (in a deferred gap, at f's clock {swept[1]:.2f} s)" if swept else ""),
+        )
         for stream in self.streams:
             await stream.stop()
         for link in self.links:
@@ -445,8 +450,7 @@ class GroundStation(Enemies):
         )
         self._mode_snapshot(ep, "decide")
         ep.start_time = f0.time
-        for fresh, link in zip(self.freshes, self.es, strict=True):
-            fresh.start(self.f.tel, link.tel)
+        self.start_freshness()
         e_heading = bearing(e0.x, e0.y, s.goal_e_x, s.goal_e_y)  # constant from now on
         self.stream_e.desired = lambda st: DesiredAttitude(e_speed, e_heading, s.height)
         self.start_enemies(e_speed, e_heading)  # e2 …: straight to their goals
@@ -464,8 +468,9 @@ class GroundStation(Enemies):
             if ending == Ending.NONE:
                 ep.decision_lateness.append(f.time - t_next)
             ending, des = agent.finish_step(f, e, ending, des_f)
-            if ending != Ending.NONE:
-                agent.stats.sim_time = f.time - ep.start_time
+            if ending != Ending.NONE:  # an ending found inside a deferred gap: its own time
+                t_end = self._swept[1] if self._swept and ending == self._swept[0] else f.time
+                agent.stats.sim_time = t_end - ep.start_time
                 ep.stats = agent.stats
                 return
             des_f = des

@@ -58,6 +58,7 @@ class TelemetryPicture:
             # confirmed — not news)
             self.tel.time, self._epoch = t, epoch
             self.tel.yaw = a.yaw_deg % 360.0
+        self.tel.clock_log.append((self.tel.wall, self.tel.time or t))  # the newest reading
         self._wake()
 
     def on_position(self, p: Any) -> None:
@@ -75,6 +76,7 @@ class TelemetryPicture:
             self._pos_at = self.samples
             x, y, h = self.origin.to_local(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
             self.check.position(self.tel.time, x, y, h, slack=STAMP_SLACK_S)
+            self.tel.track.append((self.tel.time, x, y))
         self._touch()
 
     def on_velocity(self, v: Any) -> None:

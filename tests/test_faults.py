@@ -92,9 +92,20 @@ def _st(x: float, y: float) -> VehicleState:
     return VehicleState(x, y, 100.0, 20.0, 0.0, 0.0)
 
 
+class Wall:
+    """A wall clock for :class:`Freshness` that advances ``step`` s each time it is read."""
+
+    def __init__(self, step: float) -> None:
+        self.t, self.step = 0.0, step
+
+    def __call__(self) -> float:
+        self.t += self.step
+        return self.t
+
+
 def test_an_old_picture_is_not_judged_near_an_ending_boundary() -> None:
     s = Scenario()
-    fr = Freshness(s, max_age=0.25)  # max_defer 1.0 s
+    fr = Freshness(s, max_age=0.25, wall=Wall(0.1))  # max_defer 1.0 s; K = 1: 0.1 wall s a sample
     fr.start(Tel(10.0, 10.0), Tel(50.0, 50.0))
     assert fr.check(Tel(10.1, 10.1), Tel(50.1, 50.1), _st(200, 300), _st(200, 345))  # fresh
     # e's position 0.6 s old (its clock went on, its positions did not): u = 20 × 0.1 + 20 × 0.6
@@ -113,11 +124,57 @@ def test_an_old_picture_is_not_judged_near_an_ending_boundary() -> None:
             fr.check(Tel(10.0 + 0.1 * k, 10.0 + 0.1 * k), Tel(50.0, 50.0), _st(200, 300),
                      _st(200, 345))  # fmt: skip
     assert fr.deferred >= 5
-    # a 2 s gap in f's samples, near the goal radius
+    # f's samples did not come for 2 s, near the goal radius, and f's picture is fresh again:
+    # judged here, the gap swept by the ground station (tests/test_gap_sweep.py)
     fr.start(Tel(10.0, 10.0), Tel(50.0, 50.0))
     gx, gy = s.goal_f_x, s.goal_f_y
-    with pytest.raises(StalePictureError, match="goal radius"):
-        fr.check(Tel(12.0, 12.0), Tel(52.0, 52.0), _st(gx - 105, gy), _st(0, 0))
+    assert fr.check(Tel(12.0, 12.0), Tel(52.0, 52.0), _st(gx - 105, gy), _st(0, 0))
+    assert fr.near_now and fr.judged_at == 12.0
+
+
+def test_a_late_enemy_at_a_high_speed_factor_is_waited_for_not_aborted() -> None:
+    """At K = 100 one autopilot second is 10 wall ms, a stall of a busy host: past max_defer
+    the deferral goes on while the wait is shorter than ``max_defer_wall`` wall s, and the
+    episode is aborted only past both."""
+    s = Scenario()
+    fr = Freshness(s, max_age=0.25, max_defer_wall=0.05, wall=Wall(0.001))  # 1 wall ms a sample
+    fr.start(Tel(10.0, 10.0), Tel(50.0, 50.0))
+    for k in range(1, 40):  # e stuck 3.9 s of autopilot time (37 samples deferred, 37 wall ms)
+        judged = fr.check(Tel(10.0 + 0.1 * k, 10.0 + 0.1 * k), Tel(50.0, 50.0), _st(200, 300),
+                          _st(200, 345))  # fmt: skip
+        assert judged == (k <= 2)  # 0.1 and 0.2 s behind: fresh; then deferred
+    # e catches up: its picture fresh again, judged (the gap swept by the ground station)
+    assert fr.check(Tel(14.0, 14.0), Tel(54.0, 54.0), _st(200, 300), _st(200, 345))
+    assert fr.judged_at == 14.0
+    # stuck for longer than the wait: aborted
+    fr.start(Tel(20.0, 20.0), Tel(60.0, 60.0))
+    with pytest.raises(StalePictureError, match="collision radius"):
+        for k in range(1, 100):
+            fr.check(Tel(20.0 + 0.1 * k, 20.0 + 0.1 * k), Tel(60.0, 60.0), _st(200, 300),
+                     _st(200, 345))  # fmt: skip
+    assert fr.deferred == 50  # the wait: 50 samples of 1 wall ms, e 5 s of autopilot time old
+
+
+def test_the_clocks_offset_is_the_median_of_recent_arrivals() -> None:
+    """One arrival's readings at the phase's start are off by the streams' phase and the
+    moment's delay; the reference is the median over the recent arrivals."""
+    from groundstation.gap_sweep import clock_offset
+
+    # f's clock 5 s ahead of e's; e's arrivals each 0.05 wall s after f's, but the last one
+    # (the phase starts there) came 0.6 s late
+    f_log = [(0.1 * k, 105.0 + 0.1 * k) for k in range(30)]
+    e_log = [(0.1 * k + 0.05, 100.0 + 0.1 * k) for k in range(29)] + [(2.95, 103.5)]
+    off = clock_offset(f_log, e_log)
+    assert off is not None and abs(off - 5.0) <= 0.1
+    newest_now = f_log[-1][1] - e_log[-1][1]
+    assert abs(newest_now - 5.0) > 0.5  # what one reading would have taken
+    assert clock_offset(f_log, []) is None
+    fr = Freshness(Scenario(), max_age=0.25)
+    fr.start(Tel(107.9, 107.9), Tel(103.5, 103.5), off)
+    assert fr.offset == off
+    # e's sample 0.1 s after: a fresh picture with the median, 0.7 s old with the one reading
+    lag_e = fr.lags(Tel(108.0, 108.0), Tel(103.0, 103.0))[1]
+    assert lag_e <= 0.15
 
 
 def test_e_clock_behind_does_not_hide_f_reaching_the_goal() -> None:

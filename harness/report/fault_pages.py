@@ -37,6 +37,8 @@ def upper_bound(wrong: int, counted: int, level: float = 0.95) -> float:
 
 def short_reason(reason: str) -> str:
     """An abort reason as a short class, to group them (as ``benchmarks.bench_faults``)."""
+    if "have a hole" in reason:
+        return "a hole in a track"
     if "the ending cannot be told" in reason:
         near = [k for k, w in (("collision", "collision radius"), ("goal", "goal radius"),
                                ("edge", "region edge")) if w in reason]  # fmt: skip

@@ -346,19 +346,60 @@ def wire_ab_round2_block(snap: dict[str, Any]) -> str:
     )
 
 
-def wire_trees_ab_block(snap: dict[str, Any], name: str) -> str:
-    """A :mod:`benchmarks.wire_trees_ab` JSON: its rows tree by tree, run by run, and their
-    summary."""
+def wire_trees_ab_block(snap: dict[str, Any], name: str, *, table: bool = True) -> str:
+    """A :mod:`benchmarks.wire_trees_ab` JSON: its rows tree by tree, run by run (``table``),
+    and their summary."""
     rows = [r for r in snap["rows"] if "error" not in r]
     failed = len(snap["rows"]) - len(rows)
-    return "\n\n".join(
-        [
-            f"From `docs/results/{name}` (`{snap['command']}`, {snap['date']}; CPU ms per "
-            "autopilot s" + (f"; {failed} runs failed, left out" if failed else "") + "):",
-            _ab_table(rows, with_run=True),
-            _ab_summary(rows),
+    parts = [
+        f"From `docs/results/{name}` (`{snap['command']}`, {snap['date']}; CPU ms per "
+        "autopilot s" + (f"; {failed} runs failed, left out" if failed else "") + "):",
+        *([_ab_table(rows, with_run=True)] if table else []),
+        _ab_summary(rows),
+    ]
+    if any("wrongly_counted" in r for r in rows):
+        parts.append(_truth_summary(rows))
+    return "\n\n".join(parts)
+
+
+def _truth_summary(rows: list[dict[str, Any]]) -> str:
+    """Each tree's episodes against the emulator's truth (``wire_trees_ab --truth``): counted,
+    wrongly counted, the aborts by reason, the decision lateness p95 (median and worst run)."""
+    from collections import Counter
+
+    from harness.report.fault_pages import short_reason
+
+    out = []
+    for tree in ("before", "after"):
+        mine = [r for r in rows if r["tree"].startswith(tree) and "wrongly_counted" in r]
+        if not mine:
+            continue
+        flown = sum(r["episodes"] for r in mine)
+        counted = sum(r["counted"] for r in mine)
+        wrong = sum(r["wrongly_counted"] for r in mine)
+        why = Counter(short_reason(x) for r in mine for x in r.get("abort_reasons") or [])
+        reasons = ", ".join(f"{n} {k}" for k, n in why.most_common()) or "none"
+        late = [r["lateness_p95_s"] for r in mine if r.get("lateness_p95_s") is not None]
+        p95 = f"; lateness p95 median {median(late):.2f}, worst {max(late):.2f} s" if late else ""
+        out.append(
+            f"**{mine[0]['tree']}**: {counted} of {flown} counted, **{wrong} wrongly counted**; "
+            f"aborted: {reasons}{p95}"
+        )
+    text = "Against the emulator's truth (harness/flight/truth.py): " + "; ".join(out) + "."
+    arms = [[r for r in rows if r["tree"].startswith(t)] for t in ("before", "after")]
+    if all(arms):
+        from scipy.stats import fisher_exact
+
+        table = [
+            [sum(r["episodes"] - r["counted"] for r in arm), sum(r["counted"] for r in arm)]
+            for arm in arms
         ]
-    )
+        p = fisher_exact(table, alternative="greater").pvalue
+        text += (
+            f" Aborted {table[0][0]} before against {table[1][0]} after: one-sided Fisher's "
+            f"exact test (fewer aborted after), p = {p:.2f}."
+        )
+    return text
 
 
 def perf_page_blocks(results: Path) -> dict[str, str]:
@@ -388,6 +429,8 @@ def perf_page_blocks(results: Path) -> dict[str, str]:
         out["perf-wire-ab-round4"] = wire_trees_ab_block(ab4, "wire_ab_round4.json")
     if (ab5 := load("wire_ab_round5.json")) is not None:
         out["perf-wire-ab-round5"] = wire_trees_ab_block(ab5, "wire_ab_round5.json")
+    if (ab6 := load("wire_ab_round6.json")) is not None:
+        out["perf-wire-ab-round6"] = wire_trees_ab_block(ab6, "wire_ab_round6.json", table=False)
     if (gcp := load("wire_gc_pauses.json")) is not None:
         from harness.report.perf_gc_pages import gc_pauses_block
 

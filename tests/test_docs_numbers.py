@@ -65,6 +65,7 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
             "faults-run",
             "faults-radio",
             "faults-radio-queue",
+            "faults-gap-sweep",
         },
     }
     for page, names in pages.items():

@@ -205,4 +205,20 @@ def faults_page_blocks(results: Path) -> dict[str, str]:
         out |= fault_blocks(json.loads((results / "faults.json").read_text()))
     if (results / "faults_radio.json").exists():
         out |= radio_blocks(json.loads((results / "faults_radio.json").read_text()))
+    if (results / "faults_gap_sweep.json").exists():
+        out |= gap_sweep_blocks(json.loads((results / "faults_gap_sweep.json").read_text()))
     return out
+
+
+def gap_sweep_blocks(snap: dict[str, Any]) -> dict[str, str]:
+    """``faults-gap-sweep``: the fault table again in the tree with the gap sweep (issue 29:
+    groundstation/gap_sweep.py), the same seed and so the same entries as ``faults.json``."""
+    rows = snap["rows"]
+    flown, counted, aborted, wrong = _totals(rows)
+    return {
+        "faults-gap-sweep": f"From `docs/results/faults_gap_sweep.json` (`{snap['command']}`):"
+        + "\n\n"
+        + cell_table(rows)
+        + f"\n\nAll {flown} episodes: {counted} counted, {aborted} aborted with a reason, "
+        f"**{wrong} wrongly counted** ({_bound_text(wrong, counted)})."
+    }

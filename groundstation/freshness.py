@@ -31,8 +31,11 @@ Still near a boundary with the age past ``max_defer`` (4 × ``max_age``) *and* t
 ``max_defer_wall`` wall seconds, the ending cannot be told and the episode is aborted with the
 reason (:class:`StalePictureError`). The wall term is for high speed factors: at K = 100 one
 autopilot second is 10 wall ms, a stall of a busy host's scheduler; a link that is gone does
-not come back within :data:`DEFER_WALL_S`, one that was late does. At K ≤ 20 one autopilot
-second is at least that long, so there the autopilot bound alone decides.
+not come back within :data:`DEFER_WALL_S`, one that was late does. The wait counts from the
+first deferred sample (an age past ``max_age``), so where the age grows from ``max_age`` to
+``max_defer`` in more than :data:`DEFER_WALL_S` of wall time (K ≤ 7.5 with the defaults) the
+autopilot bound alone decides, as before; at K = 10 the abort comes up to 0.25 autopilot s
+later.
 
 The reference of e's clock against f's is the clocks' offset at the phase's start, the median
 of the recent arrivals (:func:`groundstation.gap_sweep.clock_offset`): one arrival's readings
@@ -51,9 +54,11 @@ from agent.mdp import Scenario
 from common.types import VehicleState
 from groundstation.link_types import LinkError
 
-DEFER_WALL_S = 0.05
+DEFER_WALL_S = 0.1
 """Wall s a deferral near a boundary may last past ``max_defer`` before the abort (see the
-module doc: 5 autopilot s at K = 100; at K ≤ 20, ``max_defer``'s one autopilot s is longer)."""
+module doc: 10 autopilot s at K = 100; at K ≤ 7.5 the autopilot bound alone decides). Chosen
+from the stalls of e's telemetry at K = 100 (docs/performance.md, the round-6 A/B: aborts of
+4–9 autopilot s, 40–90 wall ms)."""
 
 
 class StalePictureError(LinkError):

@@ -63,6 +63,18 @@ def test_a_pass_through_inside_the_gap_is_found() -> None:
     assert first_ending(f, [e], [-40.0], 11.0, 12.0, s) is None
 
 
+def test_a_second_enemy_s_pass_inside_the_gap_is_found() -> None:
+    """Two enemies: e far away, e2 passing through f inside the gap; the collision with e2
+    is found (check_ending2), e2's samples through its own clock."""
+    s = Scenario()
+    f, e2 = _tracks(10.0, 17.0, e_clock=3.0)  # e2 on a clock 3 s behind f's
+    e = [(t, 400.0, 500.0) for t, _, _ in f]  # e loitering far off, on f's clock
+    found = first_ending(f, [e, e2], [0.0, 3.0], 13.9, 16.1, s)
+    assert found is not None and found[0] == Ending.COLLISION
+    assert 14.0 <= found[1] <= 15.0
+    assert first_ending(f, [e, e2], [0.0, 3.0], 10.0, 12.0, s) is None
+
+
 def test_largest_hole() -> None:
     track = [(1.0, 0, 0), (1.1, 0, 0), (1.9, 0, 0), (2.0, 0, 0)]
     assert largest_hole(track, 1.0, 2.0) == pytest.approx(0.8)

@@ -60,6 +60,7 @@ class StationSettings:
     speed_factor: float = 1.0  # expected K, scales the wall-clock watchdogs
     link_timeout: float = 3.0  # wall s without telemetry = link lost
     entry_tolerance: float = 250.0  # m from the drawn start state at which DECIDE may begin
+    entry_attempts: int = 3  # matched entries: approaches flown before a miss aborts
     max_picture_age: float = 0.25  # autopilot s; older near an ending's boundary: ABORT
 
 

@@ -198,12 +198,13 @@ class GroundStation(Enemies):
                 await self._until(launched(link), f"takeoff of {link.settings.name}")
             await link.start_mission()
 
-    async def return_to_loiter(self) -> None:
-        """Every vehicle to AUTO.MISSION and onto its loiter circle."""
+    async def return_to_loiter(self, why: str = "") -> None:
+        """Every vehicle to AUTO.MISSION and onto its loiter circle (``why``: the transition's
+        detail)."""
         for link in self.links:
             if link.tel.mode != "MISSION":
                 await link.start_mission()
-        self._enter(Phase.RETURN)
+        self._enter(Phase.RETURN, why)
         await self._until(
             self._both_on_circles, "return to the loiter circles", on_sample=self._mission_watch()
         )
@@ -305,17 +306,7 @@ class GroundStation(Enemies):
         if entry is None:
             entry = draw_entry(self.rng, self.s, cfg.entry)
         ep.entry = entry
-        if cfg.entry == "matched" and len(self.es) > 1:
-            e_speed = await self._matched_departures_n(entry)
-        elif cfg.entry == "matched":
-            e_speed = await self._matched_departures(entry)
-        else:
-            e_speed = await self._loiter_departures(entry)
-        self._mode_snapshot(ep, "offboard")
-        await self._until(
-            lambda: all(self._entered(link) for link in self.links), "both UAVs inside the region"
-        )
-        self._check_entry()
+        e_speed = await self._approach(ep, entry)
         await self._decide(agent, ep, e_speed)
         swept = self._swept
         self._enter(
@@ -330,6 +321,50 @@ class GroundStation(Enemies):
             await link.start_mission()
         await self.return_to_loiter()
         self._mode_snapshot(ep, "return")
+
+    async def _approach(self, ep: WireEpisode, entry: tuple[float, ...]) -> float:
+        """The departures until both UAVs are inside the region; returns e's speed, m/s.
+
+        A matched entry that misses its draw by more than ``entry_tolerance``
+        (:meth:`_check_entry`) is flown again: both UAVs back to their loiter circles, the
+        same draw, up to ``entry_attempts`` approaches (a go-around, as a pilot who is not
+        where the approach needs him goes around rather than lands). The episode has not begun
+        (its decision phase starts after the approach), so nothing of the MDP is drawn or seen
+        twice; the last miss is an :class:`EntryError` (ABORT, not counted), as before.
+        """
+        cfg = self.settings
+        attempts = max(1, cfg.entry_attempts)
+        for attempt in range(1, attempts + 1):
+            if cfg.entry == "matched" and len(self.es) > 1:
+                e_speed = await self._matched_departures_n(entry)
+            elif cfg.entry == "matched":
+                e_speed = await self._matched_departures(entry)
+            else:
+                e_speed = await self._loiter_departures(entry)
+            self._mode_snapshot(ep, "offboard")
+            await self._until(
+                lambda: all(self._entered(link) for link in self.links),
+                "both UAVs inside the region",
+            )
+            try:
+                self._check_entry()
+                return e_speed
+            except EntryError as exc:
+                if attempt == attempts:
+                    raise
+                await self._go_around(f"{exc}: go-around, approach {attempt + 1} of {attempts}")
+        raise AssertionError("unreachable")  # the loop returns or raises
+
+    async def _go_around(self, why: str) -> None:
+        """After a missed entry: every stream stopped, every UAV back on its loiter circle."""
+        for stream in self.streams:
+            await stream.stop()
+        for link in self.links:
+            await link.stop_offboard()
+            await link.start_mission()
+        await self.return_to_loiter(why)
+        self._enter(Phase.MISSION_LOITER)
+        await self._until(self._both_on_circles, "mission loiter")
 
     def entry_offsets(self) -> dict[str, float]:
         """Each UAV's distance (m) from its drawn start state now (matched entries only)."""

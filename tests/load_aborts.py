@@ -11,9 +11,27 @@ timing. Tests that fly through the wire tolerate exactly these, by their reason'
 
 from __future__ import annotations
 
+from typing import Any
+
 LOAD_ABORT_REASONS = ("cannot be told", "from the drawn entry")
 
 
 def is_load_abort(ending: str, reason: str) -> bool:
     """True for an ABORT whose reason is one of :data:`LOAD_ABORT_REASONS`."""
     return ending.upper() == "ABORT" and any(r in reason for r in LOAD_ABORT_REASONS)
+
+
+def without_go_arounds(transitions: list[Any]) -> list[Any]:
+    """An episode's transitions without its go-arounds: each missed matched entry's OFFBOARD,
+    its RETURN ("… go-around …", groundstation/station.py ``_approach``) and the MISSION_LOITER
+    after it. A busy machine's late pictures can cost an approach; the episode flown after it
+    has the phases of one flown at the first approach."""
+    out: list[Any] = []
+    for tr in transitions:
+        if str(tr.phase) == "mission_loiter" and out and "go-around" in out[-1].detail:
+            out.pop()  # the go-around's RETURN
+            if out and str(out[-1].phase) == "offboard":
+                out.pop()  # the missed approach
+            continue
+        out.append(tr)
+    return out

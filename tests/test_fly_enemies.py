@@ -19,6 +19,7 @@ from groundstation.episode_types import Phase, draw_entry
 from harness.config import ConfigError, with_overrides
 from harness.config.enemy_links import enemy_links, fly_scenario_problem
 from tests.emulated_config import emulated_evade_config
+from tests.load_aborts import without_go_arounds
 
 TWO = {"scenario.n_enemies": 2}
 PURSUIT = {"scenario.enemy_mode": "pursuit", "scenario.enemy_attack": True}
@@ -184,7 +185,8 @@ def test_two_enemies_fly_as_three_emulated_px4s_through_the_station(tmp_path):
     s = cfg.scenario_tuple()
     for ep in flown:
         assert ep.stats.ending.counted, ep.transitions[-1].detail
-        phases = [t.phase for t in ep.transitions if t.phase != Phase.MISSION_LOITER]
+        flown_tr = without_go_arounds(ep.transitions)
+        phases = [t.phase for t in flown_tr if t.phase != Phase.MISSION_LOITER]
         assert phases == [Phase.OFFBOARD, Phase.DECIDE, Phase.END, Phase.RETURN]
         assert {v for v, _, _ in ep.modes} == {"f", "e", "e2"}  # every vehicle's modes
         for vehicle, ph, mode in ep.modes:

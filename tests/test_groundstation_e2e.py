@@ -15,7 +15,7 @@ from harness.flight.fly import fly
 from harness.flight.provision import emulated_vehicles
 from harness.runs.store import RunStore
 from tests.emulated_config import emulated_evade_config
-from tests.load_aborts import is_load_abort
+from tests.load_aborts import is_load_abort, without_go_arounds
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
 
@@ -52,7 +52,7 @@ def _check(result, store, phase, policy):
         assert ep.stats.ending.name in ("GOAL", "COLLISION", "ATTACK", "OUT", "TIMEOUT"), (
             ep.transitions
         )
-        assert [t.phase for t in ep.transitions] == PHASES
+        assert [t.phase for t in without_go_arounds(ep.transitions)] == PHASES
         times = [t.time for t in ep.transitions]
         assert times == sorted(times)  # autopilot time, monotonic
         assert ep.stats.steps >= 1 and ep.stats.sim_time > 0
@@ -80,6 +80,30 @@ def test_fixed_rule_and_learning_through_mavsdk(cfg, tmp_path):
         assert res.weights and (tmp_path / res.run_id / "weights.npz").exists()
         flown = [ep for ep in res.episodes if not _stale(ep)]
         assert all(ep.stats.mean_q == ep.stats.mean_q for ep in flown)  # Q recorded
+
+
+def test_a_missed_entry_goes_around_through_mavsdk_and_the_last_miss_is_not_counted(cfg, tmp_path):
+    """Every approach misses a 1 m tolerance: the first flies both UAVs back to their loiter
+    circles in AUTO.MISSION and the second approach leaves them in OFFBOARD again; the second
+    miss is the episode's ABORT, and the next episode starts from the circles as usual."""
+    from harness.config import with_overrides
+
+    tight = with_overrides(cfg, {"link.entry_tolerance": 1.0, "link.entry_attempts": 2})
+    with RunStore(tmp_path / "s.sqlite") as store:
+        res = asyncio.run(
+            asyncio.wait_for(fly(tight, policy="fixed-rule", episodes=1, store=store), 300)
+        )
+        rows = store.episodes(res.run_id)
+    (ep,) = res.episodes
+    assert ep.stats.ending.name == "ABORT" and [r["ending"] for r in rows] == ["abort"]
+    phases = [t.phase for t in ep.transitions]
+    assert phases == [Phase.MISSION_LOITER, Phase.OFFBOARD, Phase.RETURN, Phase.MISSION_LOITER,
+                      Phase.OFFBOARD, Phase.ABORT], ep.transitions  # fmt: skip
+    assert "go-around, approach 2 of 2" in ep.transitions[2].detail
+    assert "from the drawn entry (tolerance 1 m)" in ep.transitions[-1].detail
+    # each approach's snapshot: both in OFFBOARD (the go-around's MISSION came in between)
+    assert [m for _, ph, m in ep.modes if ph == "offboard"] == ["OFFBOARD"] * 4
+    assert without_go_arounds(ep.transitions)[1].phase is Phase.OFFBOARD
 
 
 def test_a_vehicle_that_does_not_appear_names_its_url():

@@ -35,7 +35,7 @@ from groundstation.episode_types import (
 from groundstation.link_types import ImplausibleStateError, LinkError
 from groundstation.station import GroundStation
 from groundstation.trust import Frame, PartnerFilter, StateCheck, check_frame, decode
-from tests.load_aborts import is_load_abort
+from tests.load_aborts import is_load_abort, without_go_arounds
 
 pytestmark = [pytest.mark.network, pytest.mark.process]  # tiers: tests/conftest.py
 
@@ -401,10 +401,12 @@ def test_forged_telemetry_from_another_port_changes_nothing(
     for ep in res.episodes:  # every episode flown as without the forger
         if is_load_abort(ep.stats.ending.name, ep.transitions[-1].detail):
             continue  # the ground station fell behind (a loaded machine): not counted
-        assert [t.phase for t in ep.transitions] == PHASES, ep.transitions
+        assert [t.phase for t in without_go_arounds(ep.transitions)] == PHASES, ep.transitions
         assert ep.stats.ending.name in ("GOAL", "COLLISION", "ATTACK", "OUT", "TIMEOUT")
         assert not (ep.stats.ending is Ending.GOAL and ep.stats.steps <= 3)  # the forged goal
-    assert sent["n"] == len(res.episodes) * 2 * 2 * len(forged)
+    phases = [t.phase for ep in res.episodes for t in ep.transitions]
+    both = sum(ph in (Phase.OFFBOARD, Phase.DECIDE) for ph in phases)
+    assert sent["n"] == both * 2 * len(forged) and both >= 2 * len(res.episodes) - 1
     assert res.router is not None and res.router["f"]["relatches"] == 0  # never went quiet
     # MAVSDK was never given a forged frame: the tlog holds what it was given
     mavutil = pytest.importorskip("pymavlink.mavutil")

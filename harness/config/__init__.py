@@ -318,6 +318,10 @@ class LinkConfig(BaseModel):
     # 250: the matched entry's departure timing misses the drawn lead by up to ~180 m on a
     # clean emulated link (36 episodes, K = 10, issue 13); 30 needs a more precise entry
     entry_tolerance: float = Field(250.0, gt=0.0, le=10_000.0)
+    # approaches of one matched entry: a miss past entry_tolerance flies both UAVs back to
+    # their loiter circles and tries the same draw again (a go-around); the last miss aborts.
+    # (docs/wire.md "Entries: the go-around")
+    entry_attempts: int = Field(3, ge=1, le=10)
     # autopilot s: a decision-phase picture older than this near an ending's boundary is not
     # judged, past 4 × it the episode is aborted (groundstation/freshness.py); 0.25 = 2.5
     # telemetry periods at 10 Hz

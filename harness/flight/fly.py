@@ -70,6 +70,7 @@ def station_settings(cfg: EvadeConfig) -> StationSettings:
         speed_factor=lk.speed_factor,
         link_timeout=lk.link_timeout,
         entry_tolerance=lk.entry_tolerance,
+        entry_attempts=lk.entry_attempts,
         max_picture_age=lk.max_picture_age,
     )
 

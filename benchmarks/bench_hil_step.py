@@ -27,7 +27,9 @@ only stepped JSBSim would have. ``--phases`` runs the simulator with
 :mod:`benchmarks.hil_phases_site` as its ``sitecustomize`` and adds each phase's thread CPU per
 step (µs, every instance's steps): where the step's time goes, measured inside the process (the
 wrappers cost about a µs a call: read the shares; the run's own µs per step is then not
-comparable with an unwrapped one).
+comparable with an unwrapped one). ``--floor`` adds, beside each run, :mod:`benchmarks.hil_floor`
+in the simulator's place (``floor (threads)``, ``floor (select)``): one send and one answer per
+step and JSBSim's step, nothing else — a lower bound for any simulator of this lockstep here.
 """
 
 from __future__ import annotations
@@ -131,6 +133,7 @@ def measure(
     nice: int = 0,
     warmup: int = WARMUP,
     phases: bool = False,
+    floor: str | None = None,
 ) -> dict[str, Any]:
     """One run: the simulator of ``tree`` (default this one) for ``steps`` HIL steps per
     instance, counted from step ``warmup``; its CPU per simulated second (ms, the whole
@@ -146,6 +149,9 @@ def measure(
         env["EVADE_HIL_PHASES"] = str(Path(site.name) / "phases.json")
     cmd = [sys.executable, "-m", "sim_bridge", "--px4", "--instances", str(instances)]
     cmd += ["--sim-port", str(base), "--speed-factor", "0", "--prearm", "free"]
+    if floor is not None:  # the stand-in: the exchange and JSBSim's step only
+        cmd = [sys.executable, "-m", "benchmarks.hil_floor", "--instances", str(instances)]
+        cmd += ["--port-base", str(base), "--mode", floor, "--fdm"]
     proc = subprocess.Popen(
         ["nice", "-n", str(nice), *cmd] if nice else cmd,
         cwd=tree,
@@ -196,7 +202,7 @@ def measure(
             k: round(1e6 * v[0] / steps_all, 1) for k, v in split.items()
         }
     return {
-        "tree": "this" if tree == ROOT else str(tree),
+        "tree": f"floor ({floor})" if floor else "this" if tree == ROOT else str(tree),
         "instances": instances,
         "steps": steps,
         "simulated_s": round(sim_s, 2),
@@ -233,6 +239,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="instances per run; several alternate within each round")  # fmt: skip
     p.add_argument("--fdm", action="store_true", help="the bare JSBSim step beside each run")
     p.add_argument("--phases", action="store_true", help="each phase's CPU per step (wrapped)")
+    p.add_argument("--floor", action="store_true",
+                   help="beside each run: benchmarks.hil_floor, threads and select")  # fmt: skip
     p.add_argument("--steps", type=int, default=5000, help="HIL steps per instance and run")
     p.add_argument("--rounds", type=int, default=1)
     p.add_argument("--compare", type=Path, default=None, metavar="DIR", help="another tree")
@@ -255,6 +263,11 @@ def main(argv: list[str] | None = None) -> int:
                     fdm = fdm_us_per_step()
                     res["fdm_us_per_step"] = round(fdm, 2)
                     res["fdm_share"] = round(fdm / res["us_per_step_per_aircraft"], 3)
+                print(json.dumps(res), flush=True)
+                runs.append(res)
+            for mode in ("threads", "select") if a.floor else ():
+                res = measure(instances=n, steps=a.steps, floor=mode)
+                res["round"] = r
                 print(json.dumps(res), flush=True)
                 runs.append(res)
     out = {

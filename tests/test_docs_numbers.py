@@ -49,6 +49,7 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
             "perf-wire-ab-round2",
             "perf-hil-step",
             "perf-hil-breakdown",
+            "perf-hil-floor",
             "perf-wire-ab-round4",
             "perf-wire-ab-round5",
             "perf-wire-ab-round6",
@@ -322,7 +323,8 @@ def test_the_performance_blocks_follow_their_json(tmp_path):
     res.mkdir()
     names = ("bench_cpu.json", "emulator_step.json", "wire_ab.json", "wire_ab_round2.json",
              "profile_wire_round2.json", "bench_hil_step.json", "bench_learning.json",
-             "hil_step_breakdown.json", "hil_step_phases.json", "wire_ab_round4.json")  # fmt: skip
+             "hil_step_breakdown.json", "hil_step_phases.json", "wire_ab_round4.json",
+             "hil_floor.json")  # fmt: skip
     for name in names:
         shutil.copy(ROOT / "docs" / "results" / name, res / name)
     before = perf_page_blocks(res)
@@ -342,12 +344,14 @@ def test_the_performance_blocks_follow_their_json(tmp_path):
     edit("hil_step_breakdown.json", lambda s: s["runs"][0].update(fdm_us_per_step=77.7))
     edit("hil_step_phases.json", lambda s: s["runs"][0]["phases_us_per_step"].update(emit=999.9))
     edit("wire_ab_round4.json", lambda s: s["rows"][0].update(counted=0))
+    edit("hil_floor.json", lambda s: s["runs"][1].update(ms_per_simulated_s=1.25))
     after = perf_page_blocks(res)
     assert re.search(r"emulator \d+\.\d–99\.0,", after["perf-table-reading"])  # the new maximum
     assert "→ 1.0 / " in after["perf-emulator-step"]
     assert "Σ fell in 4 of the 6 pairs" in after["perf-wire-ab"]
     assert "counted 14 of 16 before, 12 of 16 after" in after["perf-wire-ab-round2"]
     assert "this: 1.5 / 101.5 / 115.7 ms" in after["perf-hil-step"]
+    assert "The floor here is 1.2–" in after["perf-hil-floor"]  # the floor run's new minimum
     assert "kinematic **2.50** per episode" in after["perf-learning-history"]
     assert "| total | 5.17 | 9.00 |" in after["perf-learning-timer-split"]
     assert "| 0 | 1 | 158 | 77.7 |" in after["perf-hil-breakdown"]

@@ -30,3 +30,30 @@ def test_bad_arguments_are_one_line(capsys):
 def test_the_bare_fdm_step_is_measured() -> None:
     us = bench_hil_step.fdm_us_per_step(seconds=0.4)
     assert 0.0 < us < 1e5
+
+
+@pytest.mark.parametrize("mode", ["threads", "select"])
+def test_the_floor_stand_in_answers_the_same_lockstep(mode: str) -> None:
+    res = bench_hil_step.measure(instances=2, steps=400, warmup=150, floor=mode)
+    assert res["tree"] == f"floor ({mode})"
+    assert 0.9 <= res["simulated_s"] * bench_hil_step.RATE_HZ / 250 <= 1.1  # steps 150..400
+    assert res["cpu_s"] >= 0 and res["ms_per_simulated_s"] >= 0
+
+
+def test_the_floor_counts_whole_answers_however_the_stream_is_split() -> None:
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from benchmarks.hil_floor import _Answers, step_bytes
+
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    answer = mav.hil_actuator_controls_encode(0, [0.0] * 16, 129, 1).pack(mav)
+    beat = mav.heartbeat_encode(1, 12, 0, 0, 0).pack(mav)
+    stream = (beat + answer) * 5 + answer
+    for cut in (1, 7, 13, len(answer) - 1, 64):
+        a = _Answers()
+        got = sum(a.feed(stream[i : i + cut]) for i in range(0, len(stream), cut))
+        assert got == 6, cut
+    plain, with_gps = step_bytes()
+    msgs = mavlink.MAVLink(None).parse_buffer(with_gps)
+    assert [m.get_type() for m in msgs] == ["HIL_SENSOR", "HIL_STATE_QUATERNION", "HIL_GPS"]
+    assert with_gps.startswith(plain)

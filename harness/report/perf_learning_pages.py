@@ -103,6 +103,71 @@ def hil_breakdown_block(fdm: dict[str, Any] | None, phases: dict[str, Any] | Non
     return "\n\n".join(parts)
 
 
+ITEM3_SHARE = 0.3
+"""Issue 29 item 3's bound: evade's CPU per autopilot s at most this share of the two PX4s'."""
+
+
+def hil_floor_block(floor: dict[str, Any], cpu: dict[str, Any] | None) -> str:
+    """The HIL simulator against the floor of its lockstep (:mod:`benchmarks.hil_floor`: one
+    send, one answer and JSBSim's step per step, nothing else), and item 3's arithmetic with
+    the px4-jsbsim rows of ``bench_cpu.json``: what the bound leaves the HIL simulator once the
+    ground station and link router are paid."""
+    runs = floor["runs"]
+    by: dict[str, list[dict[str, Any]]] = {}
+    for r in runs:
+        by.setdefault(r["tree"], []).append(r)
+    names = {"this": "the simulator (`python -m sim_bridge --px4`)",
+             "floor (threads)": "floor, one thread per instance (the simulator's layout)",
+             "floor (select)": "floor, one thread for both (`select`)"}  # fmt: skip
+    rows = []
+    for tree, rs in by.items():
+        rows.append([
+            names.get(tree, f"`{tree}`"), str(len(rs)),
+            span((r["ms_per_simulated_s"] for r in rs), "{:.1f}"),
+            span((r["us_per_step_per_aircraft"] for r in rs), "{:.0f}"),
+            span((1e3 * r["system_cpu_s"] / r["simulated_s"] for r in rs), "{:.1f}"),
+        ])  # fmt: skip
+    load = span((x for r in runs for x in r["load"]), "{:.2f}")
+    parts = [
+        f"From `docs/results/hil_floor.json` (`{floor['command']}`, {floor['date']}; rounds "
+        f"alternating, load {load}): {runs[0]['instances']} aircraft, the fake lockstep PX4 "
+        "of the table above.",
+        md_table(
+            [
+                "what serves PX4's link",
+                "runs",
+                "ms CPU per simulated s",
+                "µs per step per aircraft",
+                "of which system, ms per simulated s",
+            ],
+            rows,
+        ),
+    ]
+    px4 = [r for r in (cpu or {}).get("rows", []) if r["path"] == "px4-jsbsim" and r["px4_ms"]]
+    sim, low = by.get("this", []), by.get("floor (threads)", []) + by.get("floor (select)", [])
+    if px4 and sim and low:
+        lines = []
+        for r in px4:
+            c = r["cpu_ms_per_autopilot_s"]
+            paid = c["ground station"] + c["link router"]
+            left = ITEM3_SHARE * r["px4_ms"] - paid
+            lines.append(
+                f"K = {r['k_asked']:g} asked: {ITEM3_SHARE:g} × PX4's {r['px4_ms']:.1f} − "
+                f"(ground station + router {paid:.1f}) = **{left:.1f}** ms for the HIL "
+                f"simulator (it took {c['HIL simulator']:.1f} in that run)"
+            )
+        fl = min(r["ms_per_simulated_s"] for r in low)
+        fh = max(r["ms_per_simulated_s"] for r in low)
+        sl = min(r["ms_per_simulated_s"] for r in sim)
+        parts.append(
+            "Item 3's arithmetic with the px4-jsbsim rows of `docs/results/bench_cpu.json`: "
+            + "; ".join(lines)
+            + f". The floor here is {fl:.1f}–{fh:.1f} "
+            f"ms and the simulator at least {sl:.1f} (both without PX4, at K = 0)."
+        )
+    return "\n\n".join(parts)
+
+
 def _run_line(label: str, r: dict[str, Any]) -> str:
     k, j = r["kinematic"], r["jsbsim"]
     return (
@@ -247,6 +312,11 @@ def learning_page_blocks(results: Path) -> dict[str, str]:
         out["perf-hil-breakdown"] = hil_breakdown_block(
             json.loads(fdm.read_text()) if fdm.exists() else None,
             json.loads(phases.read_text()) if phases.exists() else None,
+        )
+    floor, cpu = results / "hil_floor.json", results / "bench_cpu.json"
+    if floor.exists():
+        out["perf-hil-floor"] = hil_floor_block(
+            json.loads(floor.read_text()), json.loads(cpu.read_text()) if cpu.exists() else None
         )
     learn = results / "bench_learning.json"
     if learn.exists():

@@ -11,6 +11,7 @@ import numpy as np
 
 from agent.episode import EpisodeStats
 from agent.mdp import Scenario, sample_entry, sample_entry_e2
+from groundstation.freshness import DEFER_WALL_S
 from groundstation.link_types import LinkError
 
 
@@ -62,6 +63,7 @@ class StationSettings:
     entry_tolerance: float = 250.0  # m from the drawn start state at which DECIDE may begin
     entry_attempts: int = 3  # matched entries: approaches flown before a miss aborts
     max_picture_age: float = 0.25  # autopilot s; older near an ending's boundary: ABORT
+    max_defer_wall: float = DEFER_WALL_S  # wall s past 4 × max_picture_age before that ABORT
 
 
 @dataclass(frozen=True)

@@ -112,8 +112,9 @@ class GroundStation(Enemies):
         for link in self.links:  # what "impossible" means: 3 × the fastest airspeed flown
             link.check.configure(max_airspeed=top, speed_factor=settings.speed_factor)
         self._episode: WireEpisode | None = None
-        self.fresh = Freshness(scenario, settings.max_picture_age)  # can the ending be told?
-        self._more_fresh = [Freshness(scenario, settings.max_picture_age) for _ in enemies]
+        age, wall = settings.max_picture_age, settings.max_defer_wall
+        self.fresh = Freshness(scenario, age, max_defer_wall=wall)  # can the ending be told?
+        self._more_fresh = [Freshness(scenario, age, max_defer_wall=wall) for _ in enemies]
         self._next_entry: tuple[float, ...] | None = None
 
     # -- helpers -----------------------------------------------------------------------------

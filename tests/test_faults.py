@@ -272,3 +272,27 @@ def test_an_emulated_run_through_faults_counts_rightly_or_aborts_with_a_reason(
         assert px[name]["down"]["lost"] > 0 and px[name]["down"]["reordered"] > 0
         assert px[name]["up"]["received"] > 0
         assert "loss=0.1" in px[name]["spec"] and "jitter=20ms" in px[name]["spec"]
+
+
+def test_the_wall_wait_is_the_configs_and_reaches_every_enemys_freshness() -> None:
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from groundstation.freshness import DEFER_WALL_S
+    from groundstation.guidance import GuidanceParams
+    from groundstation.station import GroundStation
+    from groundstation.trust import StateCheck
+    from harness.config import ConfigError, load_config, with_overrides
+    from harness.flight.fly import station_settings
+
+    cfg = load_config(None)
+    assert cfg.link.max_defer_wall == DEFER_WALL_S == station_settings(cfg).max_defer_wall
+    settings = station_settings(with_overrides(cfg, {"link.max_defer_wall": 0.4}))
+    links = [SimpleNamespace(check=StateCheck()) for _ in range(3)]
+    gs = GroundStation(Scenario(n_enemies=2), links[0], links[1], enemies=[links[2]],  # type: ignore[arg-type]
+                       guidance_f=GuidanceParams(), guidance_e=GuidanceParams(),
+                       settings=settings, rng=np.random.default_rng(0))  # fmt: skip
+    assert [fr.max_defer_wall for fr in gs.freshes] == [0.4, 0.4]
+    with pytest.raises(ConfigError, match="max_defer_wall"):
+        with_overrides(cfg, {"link.max_defer_wall": -1.0})

@@ -326,6 +326,9 @@ class LinkConfig(BaseModel):
     # judged, past 4 × it the episode is aborted (groundstation/freshness.py); 0.25 = 2.5
     # telemetry periods at 10 Hz
     max_picture_age: float = Field(0.25, gt=0.0, le=60.0)
+    # wall s a deferral near a boundary may last past 4 × max_picture_age before the abort (a
+    # busy host's stall at K = 100 is 10 autopilot s a wall 0.1 s; groundstation/freshness.py)
+    max_defer_wall: float = Field(0.1, ge=0.0, le=10.0)
     # record f.tlog / e.tlog (in the link router: needs `router`)
     tlog: bool = False
     # one link router process between MAVSDK and the vehicle links (groundstation/

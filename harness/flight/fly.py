@@ -72,6 +72,7 @@ def station_settings(cfg: EvadeConfig) -> StationSettings:
         entry_tolerance=lk.entry_tolerance,
         entry_attempts=lk.entry_attempts,
         max_picture_age=lk.max_picture_age,
+        max_defer_wall=lk.max_defer_wall,
     )
 
 

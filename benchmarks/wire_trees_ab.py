@@ -62,12 +62,15 @@ CHILD_TRUTH = (
     "        row['wrong'] = [v.wrong for v in vs if v.counted and v.wrong]\n"
     "        row['abort_reasons'] = [v.reason for v in vs if not v.counted]\n"
     "        row['endings'] = [v.ending.lower() for v in vs]\n"
+    "        row['go_arounds'] = [sum('go-around' in t.detail for t in ep.transitions)\n"
+    "                             for ep in res.episodes]\n"
     "row.setdefault('host_probe_ms', probe)\n"
     "print('ROW ' + json.dumps(row))\n"
 )
 """The child with the truth (``--truth``): the emulator's state log (sim_bridge/px4emu/
 state_log.py) judged by :mod:`harness.flight.truth` — wrongly counted episodes and the abort
-reasons beside the row. The log costs the emulator CPU in both trees alike."""
+reasons beside the row, and each episode's go-arounds (a missed matched entry flown again,
+groundstation/station.py ``_approach``). The log costs the emulator CPU in both trees alike."""
 
 
 def _commit(tree: Path) -> str:

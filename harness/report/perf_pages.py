@@ -381,9 +381,24 @@ def _truth_summary(rows: list[dict[str, Any]]) -> str:
         reasons = ", ".join(f"{n} {k}" for k, n in why.most_common()) or "none"
         late = [r["lateness_p95_s"] for r in mine if r.get("lateness_p95_s") is not None]
         p95 = f"; lateness p95 median {median(late):.2f}, worst {max(late):.2f} s" if late else ""
+        went = ""
+        if any("go_arounds" in r for r in mine):
+            from harness.flight.truth import COUNTED
+
+            eps = [
+                (n, end)
+                for r in mine
+                for n, end in zip(r.get("go_arounds", []), r["endings"], strict=False)
+                if n
+            ]
+            ok = sum(1 for _, end in eps if end.upper() in COUNTED)
+            went = (
+                f"; {sum(n for n, _ in eps)} go-arounds in {len(eps)} episodes, {ok} of them "
+                "counted"
+            )
         out.append(
             f"**{mine[0]['tree']}**: {counted} of {flown} counted, **{wrong} wrongly counted**; "
-            f"aborted: {reasons}{p95}"
+            f"aborted: {reasons}{went}{p95}"
         )
     text = "Against the emulator's truth (harness/flight/truth.py): " + "; ".join(out) + "."
     arms = [[r for r in rows if r["tree"].startswith(t)] for t in ("before", "after")]

@@ -54,6 +54,7 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
             "perf-wire-ab-round5",
             "perf-wire-ab-round6",
             "perf-wire-ab-round7",
+            "perf-wire-ab-round8",
             "perf-wire-gc",
             "perf-learning-history",
             "perf-learning-timer-split",

@@ -448,6 +448,8 @@ def perf_page_blocks(results: Path) -> dict[str, str]:
         out["perf-wire-ab-round6"] = wire_trees_ab_block(ab6, "wire_ab_round6.json", table=False)
     if (ab7 := load("wire_ab_round7.json")) is not None:
         out["perf-wire-ab-round7"] = wire_trees_ab_block(ab7, "wire_ab_round7.json", table=False)
+    if (ab8 := load("wire_ab_round8.json")) is not None:
+        out["perf-wire-ab-round8"] = wire_trees_ab_block(ab8, "wire_ab_round8.json", table=False)
     if (gcp := load("wire_gc_pauses.json")) is not None:
         from harness.report.perf_gc_pages import gc_pauses_block
 

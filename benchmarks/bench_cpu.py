@@ -128,9 +128,16 @@ def _names(cpu: dict[str, float]) -> dict[str, float]:
     return {rename.get(n, n): v for n, v in cpu.items()}
 
 
-def fly_row(path: str, k: float, episodes: int, simulator: str = "jsbsim") -> dict[str, Any]:
+def fly_row(
+    path: str,
+    k: float,
+    episodes: int,
+    simulator: str = "jsbsim",
+    overrides: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """One run (``path``: ``wire`` or ``px4``) of ``episodes`` fixed-rule episodes at K = ``k``;
-    its row. A run that fails is a row with ``error``."""
+    its row. ``overrides``: dotted config keys on top of the path's config (e.g.
+    ``{"link.px4_pin_cores": False}``). A run that fails is a row with ``error``."""
     from benchmarks.host_speed import probe_ms
     from common import gc_pauses
     from harness.config import with_overrides
@@ -155,6 +162,8 @@ def fly_row(path: str, k: float, episodes: int, simulator: str = "jsbsim") -> di
         if base is None:
             return {**row, "error": "no two free PX4 SITL instances (0..9) on this machine"}
         cfg = _px4_config(k, episodes, base)
+        if overrides:
+            cfg = with_overrides(cfg, overrides)
         autopilots = px4_sitl_vehicles(cfg, simulator=simulator)
     window = EpisodeWindow()
     load0, t0 = _load(), time.monotonic()

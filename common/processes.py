@@ -32,13 +32,17 @@ except (OSError, AttributeError):  # not Linux
     _prctl = None
 
 
-def child_preexec(parent_pid: int) -> Callable[[], None]:
-    """preexec_fn: SIGTERM when the parent dies; exit if it already has (fork → prctl race).
-    Takes no lock (prctl only), so it is safe in a threaded parent."""
+def child_preexec(parent_pid: int, core: int | None = None) -> Callable[[], None]:
+    """preexec_fn: SIGTERM when the parent dies; exit if it already has (fork → prctl race);
+    with ``core``, the child (and every thread it starts) on that core only. Takes no lock
+    (prctl and sched_setaffinity only), so it is safe in a threaded parent."""
 
     def setup() -> None:
         if _prctl is not None:
             _prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        if core is not None:
+            with contextlib.suppress(OSError):  # not allowed here: the scheduler's choice
+                os.sched_setaffinity(0, {core})
         if os.getppid() != parent_pid:
             os._exit(1)
 
@@ -56,20 +60,22 @@ def spawn(
     pdeathsig: bool = True,
     stdin: int | IO[Any] | None = subprocess.DEVNULL,
     stderr: int | IO[Any] | None = subprocess.STDOUT,
+    core: int | None = None,
 ) -> subprocess.Popen[Any]:
     """Start ``argv`` in its own process group, with PDEATHSIG unless ``pdeathsig`` is False (for
     a child that watches its parent itself, e.g. the emulator's ``EVADE_PARENT_PID`` or the link
     router's stdin, and may be started from a short-lived thread). Output: appended to ``log``
     (stdout and stderr) if given, else to ``stdout`` (e.g. ``subprocess.PIPE``, ``DEVNULL``) with
     stderr merged into it unless ``stderr`` says otherwise; stdin is /dev/null unless ``stdin``
-    says otherwise (the link router's is a pipe)."""
+    says otherwise (the link router's is a pipe). ``core``: the child runs on that core only
+    (:mod:`common.cpu_pinning`; needs ``pdeathsig``'s preexec)."""
     kwargs: dict[str, Any] = {
         "cwd": cwd,
         "env": dict(env) if env is not None else None,
         "stdin": stdin,
         "stderr": subprocess.STDOUT if log is not None else stderr,
         "start_new_session": True,
-        "preexec_fn": child_preexec(os.getpid()) if pdeathsig else None,
+        "preexec_fn": child_preexec(os.getpid(), core) if pdeathsig else None,
         "text": text,
     }
     if log is None:

@@ -113,6 +113,11 @@ def _px4_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--px4", action="store_true", help="be PX4's simulator over HIL MAVLink")
     g.add_argument("--instances", type=int, default=1, help="PX4 instances, TCP 4560+i")
     g.add_argument("--sim-port", type=int, default=4560, help="TCP port of instance 0")
+    g.add_argument(
+        "--pin-cores",
+        action="store_true",
+        help="instance k's thread on the k-th core, as its PX4 (common/cpu_pinning.py)",
+    )
     g.add_argument("--serial", default=None, metavar="DEV", help="HITL on a serial device")
     g.add_argument("--baud", type=int, default=921600)
     g.add_argument("--rate", type=float, default=250.0, help="physics / HIL_SENSOR Hz")
@@ -181,7 +186,8 @@ def _floats(p: argparse.ArgumentParser, flag: str, raw: str, n: int) -> list[flo
     return values
 
 
-_WIRING = ("--instances", "--sim-port", "--speed-factor", "--serial", "--baud", "--bind")
+_WIRING = ("--instances", "--sim-port", "--speed-factor", "--serial", "--baud", "--bind",
+           "--pin-cores")  # fmt: skip
 """What may be given beside ``--px4 --config FILE``: how the process is wired, not what it flies."""
 
 
@@ -202,6 +208,9 @@ def _px4_config_file(p: argparse.ArgumentParser, argv: list[str]):
     k = 0
     while k < len(others):
         flag, _, value = others[k].partition("=")
+        if flag == "--pin-cores":  # a switch: no value
+            wiring[flag], k = "1", k + 1
+            continue
         if flag not in _WIRING:
             p.error(
                 f"--px4 --config FILE: {flag} belongs in the file (only {', '.join(_WIRING)} "
@@ -223,6 +232,7 @@ def _px4_config_file(p: argparse.ArgumentParser, argv: list[str]):
             "--serial": ("serial", str),
             "--baud": ("baud", int),
             "--bind": ("host", str),
+            "--pin-cores": ("pin_cores", bool),
         }
         return replace(cfg, **{conv[f][0]: conv[f][1](v) for f, v in wiring.items()})
     except (OSError, UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError is a ValueError
@@ -289,6 +299,7 @@ def parse_px4_args(argv: list[str] | None = None):
             speed_factor=k,
             rate_hz=a.rate,
             lockstep_timeout_s=a.lockstep_timeout,
+            pin_cores=a.pin_cores,
             origin=_origin(p, a.origin),
             start_height=a.start_height,
             start_speed=a.start_speed,

@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from common.cpu_pinning import core_for
 from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, SIM_PORT
 from common.processes import REGISTRY, spawn, terminate
 from harness.autopilots.locate import PROJECT_ROOT, Px4Build, params_metadata
@@ -93,7 +94,9 @@ class Px4SitlConfig:
     arguments for ``python -m sim_bridge --px4``; params: set over MAVLink after boot (name →
     value); boot_params: set by ``rcS`` at boot from env ``PX4_PARAM_<name>`` (for parameters
     that need a reboot); boot_timeout: wall seconds per start attempt, boot to ready;
-    attempts: start attempts per instance; sim_timeout: wall seconds for the simulator's ports.
+    attempts: start attempts per instance; sim_timeout: wall seconds for the simulator's ports;
+    pin_cores: the k-th instance (and the simulator's thread for it) on the k-th core
+    (:mod:`common.cpu_pinning`: the lockstep hand-over stays on one core).
     """
 
     build: Px4Build
@@ -108,6 +111,7 @@ class Px4SitlConfig:
     attempts: int = 3
     sim_model: str = "jsbsim_rascal"
     sim_timeout: float = 30.0
+    pin_cores: bool = False
 
 
 @dataclass
@@ -297,6 +301,7 @@ class Px4Sitl:
             "--speed-factor",
             f"{cfg.speed_factor:g}",
             *cfg.sim_args,
+            *(["--pin-cores"] if cfg.pin_cores else []),
         ]
         self.sim_log.unlink(missing_ok=True)
         self.sim_proc = spawn(argv, log=self.sim_log, cwd=PROJECT_ROOT)
@@ -349,7 +354,8 @@ class Px4Sitl:
         ]
         inst.attempts += 1
         inst.t_spawn = time.monotonic()
-        inst.proc = spawn(argv, log=inst.log_path, cwd=inst.workdir, env=self._env())
+        core = core_for(self.instances.index(inst)) if self.config.pin_cores else None
+        inst.proc = spawn(argv, log=inst.log_path, cwd=inst.workdir, env=self._env(), core=core)
         inst.pid = inst.proc.pid
         inst.all_pids.append(inst.proc.pid)
 

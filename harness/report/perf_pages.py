@@ -383,7 +383,7 @@ def _truth_summary(rows: list[dict[str, Any]]) -> str:
         p95 = f"; lateness p95 median {median(late):.2f}, worst {max(late):.2f} s" if late else ""
         went = ""
         if any("go_arounds" in r for r in mine):
-            from harness.flight.truth import COUNTED
+            from agent.mdp import Ending
 
             eps = [
                 (n, end)
@@ -391,7 +391,7 @@ def _truth_summary(rows: list[dict[str, Any]]) -> str:
                 for n, end in zip(r.get("go_arounds", []), r["endings"], strict=False)
                 if n
             ]
-            ok = sum(1 for _, end in eps if end.upper() in COUNTED)
+            ok = sum(1 for _, end in eps if Ending[end.upper()].counted)
             went = (
                 f"; {sum(n for n, _ in eps)} go-arounds in {len(eps)} episodes, {ok} of them "
                 "counted"

@@ -221,6 +221,11 @@ def page_blocks(results: Path) -> dict[str, str]:
     out |= sb3_page_blocks(results)  # docs/rl_libraries.md's sb3-heldout-spread
     out |= ladder_page_blocks(results)  # docs/ladder.md's ladder-run
     out |= perf_page_blocks(results)  # docs/performance.md's perf-*
+    pin = results / "px4_pin_ab.json"
+    if pin.exists():
+        from harness.report.px4_pin_pages import px4_pin_block
+
+        out["px4-pin"] = px4_pin_block(json.loads(pin.read_text()))
     conf = results / "conformance.json"
     if conf.exists():
         out |= conformance_blocks(json.loads(conf.read_text()))

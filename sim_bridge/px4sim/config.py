@@ -35,6 +35,8 @@ class Px4SimConfig:
         world_lead_s: how far, in simulation seconds, an instance may run ahead of the
             slowest one (:mod:`.world_clock`; 0.04 s, well inside the ground station's
             0.25 s picture-age bound).
+        pin_cores: instance i's thread on the i-th core its process may use, as evade's
+            launcher pins PX4 instance i (:mod:`common.cpu_pinning`).
         origin, homes_spacing_m: local frame; instance i starts ``i * homes_spacing_m`` east.
         start_height, start_speed, start_heading: start condition (m, m/s, deg).
         weather: steady wind and turbulence (the in-process :class:`Weather`).
@@ -56,6 +58,7 @@ class Px4SimConfig:
     speed_factor: float = 1.0
     rate_hz: float = 250.0
     lockstep_timeout_s: float = 1.0
+    pin_cores: bool = False
     world_lead_s: float = 0.04
     origin: GeoOrigin = field(default_factory=GeoOrigin)
     homes_spacing_m: float = 30.0

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from common.cpu_pinning import pin_this_thread
 from sim_bridge.autopilot import ActuatorCommand
 from sim_bridge.dynamics import Envelope, FlightEnvelopeError, JSBSimVehicle
 from sim_bridge.navigation import HoldController
@@ -148,7 +149,10 @@ class Px4SimInstance:
         return int(round(self.step_index * self.dt * 1e6))
 
     def run(self, stop: threading.Event) -> None:
-        """Serve PX4 sessions until ``stop`` is set."""
+        """Serve PX4 sessions until ``stop`` is set (on the core of its PX4 with
+        ``pin_cores``: :mod:`common.cpu_pinning`)."""
+        if self.cfg.pin_cores:
+            pin_this_thread(self.index)
         while not stop.is_set():
             link = self.serial_link
             if link is None:

@@ -30,6 +30,8 @@ wrappers cost about a µs a call: read the shares; the run's own µs per step is
 comparable with an unwrapped one). ``--floor`` adds, beside each run, :mod:`benchmarks.hil_floor`
 in the simulator's place (``floor (threads)``, ``floor (select)``): one send and one answer per
 step and JSBSim's step, nothing else — a lower bound for any simulator of this lockstep here.
+``--same-core`` adds the simulator with every thread on this peer's core (``this, one core with
+its peer``): the cost of the lockstep's hand-overs across cores (docs/px4_sitl.md).
 """
 
 from __future__ import annotations
@@ -134,6 +136,7 @@ def measure(
     warmup: int = WARMUP,
     phases: bool = False,
     floor: str | None = None,
+    same_core: bool = False,
 ) -> dict[str, Any]:
     """One run: the simulator of ``tree`` (default this one) for ``steps`` HIL steps per
     instance, counted from step ``warmup``; its CPU per simulated second (ms, the whole
@@ -152,6 +155,13 @@ def measure(
     if floor is not None:  # the stand-in: the exchange and JSBSim's step only
         cmd = [sys.executable, "-m", "benchmarks.hil_floor", "--instances", str(instances)]
         cmd += ["--port-base", str(base), "--mode", floor, "--fdm"]
+    mine = os.sched_getaffinity(0)
+    core = min(mine) if same_core else None  # the simulator and this peer on one core
+
+    def on_core() -> None:
+        if core is not None:
+            os.sched_setaffinity(0, {core})
+
     proc = subprocess.Popen(
         ["nice", "-n", str(nice), *cmd] if nice else cmd,
         cwd=tree,
@@ -159,7 +169,9 @@ def measure(
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=on_core if core is not None else None,
     )
+    on_core()
     try:
         peers = [_Peer(base + i) for i in range(instances)]
         by_fd = {p.sock.fileno(): p for p in peers}
@@ -180,6 +192,7 @@ def measure(
         for p in peers:
             p.sock.close()
     finally:
+        os.sched_setaffinity(0, mine)
         proc.terminate()
         try:
             _, err = proc.communicate(timeout=10)
@@ -202,7 +215,8 @@ def measure(
             k: round(1e6 * v[0] / steps_all, 1) for k, v in split.items()
         }
     return {
-        "tree": f"floor ({floor})" if floor else "this" if tree == ROOT else str(tree),
+        "tree": (f"floor ({floor})" if floor else "this" if tree == ROOT else str(tree))
+        + (", one core with its peer" if same_core else ""),
         "instances": instances,
         "steps": steps,
         "simulated_s": round(sim_s, 2),
@@ -241,6 +255,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--phases", action="store_true", help="each phase's CPU per step (wrapped)")
     p.add_argument("--floor", action="store_true",
                    help="beside each run: benchmarks.hil_floor, threads and select")  # fmt: skip
+    p.add_argument("--same-core", action="store_true",
+                   help="beside each run: the simulator on this peer's core")  # fmt: skip
     p.add_argument("--steps", type=int, default=5000, help="HIL steps per instance and run")
     p.add_argument("--rounds", type=int, default=1)
     p.add_argument("--compare", type=Path, default=None, metavar="DIR", help="another tree")
@@ -263,6 +279,11 @@ def main(argv: list[str] | None = None) -> int:
                     fdm = fdm_us_per_step()
                     res["fdm_us_per_step"] = round(fdm, 2)
                     res["fdm_share"] = round(fdm / res["us_per_step_per_aircraft"], 3)
+                print(json.dumps(res), flush=True)
+                runs.append(res)
+            if a.same_core:
+                res = measure(instances=n, steps=a.steps, same_core=True)
+                res["round"] = r
                 print(json.dumps(res), flush=True)
                 runs.append(res)
             for mode in ("threads", "select") if a.floor else ():

@@ -345,7 +345,8 @@ def test_the_performance_blocks_follow_their_json(tmp_path):
     edit("hil_step_breakdown.json", lambda s: s["runs"][0].update(fdm_us_per_step=77.7))
     edit("hil_step_phases.json", lambda s: s["runs"][0]["phases_us_per_step"].update(emit=999.9))
     edit("wire_ab_round4.json", lambda s: s["rows"][0].update(counted=0))
-    edit("hil_floor.json", lambda s: s["runs"][1].update(ms_per_simulated_s=1.25))
+    edit("hil_floor.json", lambda s: next(r for r in s["runs"] if r["tree"] == "floor (threads)")
+         .update(ms_per_simulated_s=1.25))  # fmt: skip
     after = perf_page_blocks(res)
     assert re.search(r"emulator \d+\.\d–99\.0,", after["perf-table-reading"])  # the new maximum
     assert "→ 1.0 / " in after["perf-emulator-step"]

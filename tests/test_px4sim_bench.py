@@ -57,3 +57,12 @@ def test_the_floor_counts_whole_answers_however_the_stream_is_split() -> None:
     msgs = mavlink.MAVLink(None).parse_buffer(with_gps)
     assert [m.get_type() for m in msgs] == ["HIL_SENSOR", "HIL_STATE_QUATERNION", "HIL_GPS"]
     assert with_gps.startswith(plain)
+
+
+def test_the_simulator_on_its_peers_core_is_measured_and_this_process_gets_its_cores_back():
+    import os
+
+    before = os.sched_getaffinity(0)
+    res = bench_hil_step.measure(instances=1, steps=400, warmup=150, same_core=True)
+    assert res["tree"] == "this, one core with its peer" and res["lockstep_stalls"] == 0
+    assert res["ms_per_simulated_s"] > 0 and os.sched_getaffinity(0) == before

@@ -118,6 +118,7 @@ def hil_floor_block(floor: dict[str, Any], cpu: dict[str, Any] | None) -> str:
         by.setdefault(r["tree"], []).append(r)
     names = {"this": "the simulator (`python -m sim_bridge --px4`)",
              "floor (threads)": "floor, one thread per instance (the simulator's layout)",
+             "this, one core with its peer": "the simulator, on the fake PX4's core",
              "floor (select)": "floor, one thread for both (`select`)"}  # fmt: skip
     rows = []
     for tree, rs in by.items():
@@ -159,11 +160,18 @@ def hil_floor_block(floor: dict[str, Any], cpu: dict[str, Any] | None) -> str:
         fl = min(r["ms_per_simulated_s"] for r in low)
         fh = max(r["ms_per_simulated_s"] for r in low)
         sl = min(r["ms_per_simulated_s"] for r in sim)
+        same = by.get("this, one core with its peer", [])
         parts.append(
             "Item 3's arithmetic with the px4-jsbsim rows of `docs/results/bench_cpu.json`: "
             + "; ".join(lines)
             + f". The floor here is {fl:.1f}–{fh:.1f} "
-            f"ms and the simulator at least {sl:.1f} (both without PX4, at K = 0)."
+            f"ms and the simulator at least {sl:.1f} where the scheduler puts it"
+            + (
+                f", {min(r['ms_per_simulated_s'] for r in same):.1f} on the fake PX4's core"
+                if same
+                else ""
+            )
+            + " (without PX4, at K = 0)."
         )
     return "\n\n".join(parts)
 

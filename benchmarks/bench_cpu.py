@@ -137,7 +137,7 @@ def fly_row(
 ) -> dict[str, Any]:
     """One run (``path``: ``wire`` or ``px4``) of ``episodes`` fixed-rule episodes at K = ``k``;
     its row. ``overrides``: dotted config keys on top of the path's config (e.g.
-    ``{"link.px4_pin_cores": False}``). A run that fails is a row with ``error``."""
+    ``{"link.px4_pin_cores": "off"}``). A run that fails is a row with ``error``."""
     from benchmarks.host_speed import probe_ms
     from common import gc_pauses
     from harness.config import with_overrides

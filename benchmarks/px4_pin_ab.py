@@ -1,7 +1,7 @@
 """Real PX4 with and without one core per lockstep pair (``link.px4_pin_cores``), alternately.
 
 Each repetition flies :func:`benchmarks.bench_cpu.fly_row` on real PX4 (v1.16 SITL, the fixed
-rule) for each simulator and K, once with ``link.px4_pin_cores: true`` and once false, the
+rule) for each simulator and K, once with ``link.px4_pin_cores: all`` and once ``off``, the
 order swapped on odd repetitions so both see the same machine: every process's CPU per
 autopilot second, the K achieved, the PX4-only limit (``cores / Σ PX4``), evade's share beside
 PX4's (issue 29 item 3). Rendered by ``evade report --all-docs`` (block ``perf-px4-pin``).
@@ -37,7 +37,9 @@ def main(argv: list[str] | None = None) -> int:
         for sim in a.simulators:
             for k in a.ks:
                 for pin in (True, False) if rep % 2 else (False, True):
-                    row = fly_row("px4", k, a.episodes, sim, {"link.px4_pin_cores": pin})
+                    row = fly_row(
+                        "px4", k, a.episodes, sim, {"link.px4_pin_cores": "all" if pin else "off"}
+                    )
                     at = time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime())
                     row |= {"pinned": pin, "rep": rep, "measured": at}
                     print(json.dumps(row), flush=True)

@@ -72,8 +72,10 @@ def test_the_simulator_takes_pin_cores_beside_its_config_file_and_alone(tmp_path
 
 
 def test_start_px4_pins_by_default_and_the_config_turns_it_off() -> None:
-    from harness.config import load_config, with_overrides
+    from harness.config import ConfigError, load_config, with_overrides
 
     cfg = load_config(None)
-    assert cfg.link.px4_pin_cores is True
-    assert with_overrides(cfg, {"link.px4_pin_cores": False}).link.px4_pin_cores is False
+    assert cfg.link.px4_pin_cores == "hil"
+    assert with_overrides(cfg, {"link.px4_pin_cores": "off"}).link.px4_pin_cores == "off"
+    with pytest.raises(ConfigError, match="px4_pin_cores"):
+        with_overrides(cfg, {"link.px4_pin_cores": "yes"})

@@ -271,9 +271,9 @@ def px4_sitl_vehicles(
             speed_factor=cfg.link.speed_factor,
             params=evade_params(cfg),
             sim_args=("--config", str(simulator_config_file(cfg, run_dir / "simulator.json"))),
-            # the HIL lockstep pair on one core; SIH has no such pair (and a pinned SIH at
-            # K = 20 failed to boot once: docs/px4_sitl.md), so it is left to the scheduler
-            pin_cores=cfg.link.px4_pin_cores and simulator == "jsbsim",
+            # the HIL lockstep pair on one core ("hil"); SIH only with "all" (docs/px4_sitl.md)
+            pin_cores=cfg.link.px4_pin_cores == "all"
+            or (cfg.link.px4_pin_cores == "hil" and simulator == "jsbsim"),
         )
         sitl = Px4Sitl(sitl_cfg)
         try:

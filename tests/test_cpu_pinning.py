@@ -75,7 +75,7 @@ def test_start_px4_pins_by_default_and_the_config_turns_it_off() -> None:
     from harness.config import ConfigError, load_config, with_overrides
 
     cfg = load_config(None)
-    assert cfg.link.px4_pin_cores == "hil"
+    assert cfg.link.px4_pin_cores == "all"
     assert with_overrides(cfg, {"link.px4_pin_cores": "off"}).link.px4_pin_cores == "off"
     with pytest.raises(ConfigError, match="px4_pin_cores"):
         with_overrides(cfg, {"link.px4_pin_cores": "yes"})

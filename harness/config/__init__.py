@@ -355,10 +355,10 @@ class LinkConfig(BaseModel):
     sim_processes: Literal["one", "vehicle"] = "one"
     speed_factor: float = Field(1.0, gt=0.0, le=1000.0)  # expected K (and for --start-sim)
     # --start-px4: PX4 instance k of the run (and the HIL simulator's thread for it) on the k-th
-    # core (common/cpu_pinning.py), so every lockstep hand-over stays on one core: "hil" with
-    # the JSBSim HIL simulator only, "all" with SIH too, "off" the scheduler's choice
+    # core (common/cpu_pinning.py), so every lockstep hand-over stays on one core: "all" (SIH
+    # too), "hil" with the JSBSim HIL simulator only, "off" the scheduler's choice
     # (docs/px4_sitl.md "Speed: one core per PX4 instance")
-    px4_pin_cores: Literal["hil", "all", "off"] = "hil"
+    px4_pin_cores: Literal["hil", "all", "off"] = "all"
     signing: SigningSection | None = None  # MAVLink 2 signing (off: None)
     # faults the link router applies to each vehicle link (harness/config/faults.py,
     # groundstation/link_faults.py): needs the router

@@ -271,7 +271,7 @@ def px4_sitl_vehicles(
             speed_factor=cfg.link.speed_factor,
             params=evade_params(cfg),
             sim_args=("--config", str(simulator_config_file(cfg, run_dir / "simulator.json"))),
-            # the HIL lockstep pair on one core ("hil"); SIH only with "all" (docs/px4_sitl.md)
+            # the HIL lockstep pair on one core ("hil", "all"); SIH's too with "all" (default)
             pin_cores=cfg.link.px4_pin_cores == "all"
             or (cfg.link.px4_pin_cores == "hil" and simulator == "jsbsim"),
         )

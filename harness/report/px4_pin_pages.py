@@ -41,9 +41,9 @@ def px4_pin_block(snap: dict[str, Any]) -> str:
         rows,
     )  # fmt: skip
     lines = []
-    for path in sorted({r["path"] for r in ok}):
+    for path, k in sorted({(r["path"], r["k_asked"]) for r in ok}):
         arms = {
-            pin: [r for r in ok if r["path"] == path and r["pinned"] is pin]
+            pin: [r for r in ok if (r["path"], r["k_asked"]) == (path, k) and r["pinned"] is pin]
             for pin in (False, True)
         }
         if not all(arms.values()):
@@ -59,7 +59,8 @@ def px4_pin_block(snap: dict[str, Any]) -> str:
 
         no, yes = arms[False], arms[True]
         lines.append(
-            f"* {path}: the two PX4s {px4(no):.1f} → **{px4(yes):.1f}** ms per autopilot s, "
+            f"* {path}, K = {k:g} asked: the two PX4s {px4(no):.1f} → **{px4(yes):.1f}** ms "
+            "per autopilot s, "
             f"K achieved {med(no, 'k_achieved'):.1f} → **{med(yes, 'k_achieved'):.1f}**, "
             f"achieved / PX4-only limit {med(no, 'achieved_over_px4_limit'):.2f} → "
             f"{med(yes, 'achieved_over_px4_limit'):.2f} (medians, not pinned → pinned)"

@@ -34,14 +34,19 @@ def core_for(k: int) -> int | None:
     return cores[k % len(cores)] if cores else None
 
 
-def pin_this_thread(k: int) -> int | None:
-    """Run the calling thread (and the threads it starts) on :func:`core_for` ``k``; the core,
-    or None when nothing could be pinned (then it runs where the scheduler puts it)."""
-    core = core_for(k)
-    if core is None:
-        return None
+def pin_to(core: int) -> bool:
+    """Run the calling thread (and the threads or processes it starts) on ``core`` only; False
+    when that is not allowed here (then it runs where the scheduler puts it). No lock taken:
+    safe in a forked child before exec."""
     try:
         os.sched_setaffinity(0, {core})  # pid 0: the calling thread
-    except OSError:
-        return None
-    return core
+    except (OSError, AttributeError):
+        return False
+    return True
+
+
+def pin_this_thread(k: int) -> int | None:
+    """Run the calling thread (and the threads it starts) on :func:`core_for` ``k``; the core,
+    or None when nothing could be pinned."""
+    core = core_for(k)
+    return core if core is not None and pin_to(core) else None

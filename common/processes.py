@@ -25,6 +25,8 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any, Protocol
 
+from common.cpu_pinning import pin_to
+
 _PR_SET_PDEATHSIG = 1
 try:
     _prctl: Callable[..., int] | None = ctypes.CDLL(None, use_errno=True).prctl
@@ -41,8 +43,7 @@ def child_preexec(parent_pid: int, core: int | None = None) -> Callable[[], None
         if _prctl is not None:
             _prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
         if core is not None:
-            with contextlib.suppress(OSError):  # not allowed here: the scheduler's choice
-                os.sched_setaffinity(0, {core})
+            pin_to(core)  # not allowed here: the scheduler's choice, as without it
         if os.getppid() != parent_pid:
             os._exit(1)
 

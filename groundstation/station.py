@@ -315,12 +315,7 @@ class GroundStation(Enemies):
             ep.stats.ending.name.lower()
             + (f" (in a deferred gap, at f's clock {swept[1]:.2f} s)" if swept else ""),
         )
-        for stream in self.streams:
-            await stream.stop()
-        for link in self.links:
-            await link.stop_offboard()
-            await link.start_mission()
-        await self.return_to_loiter()
+        await self._out_of_offboard_to_loiter()
         self._mode_snapshot(ep, "return")
 
     async def _approach(self, ep: WireEpisode, entry: tuple[float, ...]) -> float:
@@ -356,14 +351,19 @@ class GroundStation(Enemies):
                 await self._go_around(f"{exc}: go-around, approach {attempt + 1} of {attempts}")
         raise AssertionError("unreachable")  # the loop returns or raises
 
-    async def _go_around(self, why: str) -> None:
-        """After a missed entry: every stream stopped, every UAV back on its loiter circle."""
+    async def _out_of_offboard_to_loiter(self, why: str = "") -> None:
+        """Every stream stopped, every UAV out of OFFBOARD into AUTO.MISSION and back on its
+        loiter circle (after an episode's END, and in a go-around; ``why``: RETURN's detail)."""
         for stream in self.streams:
             await stream.stop()
         for link in self.links:
             await link.stop_offboard()
             await link.start_mission()
         await self.return_to_loiter(why)
+
+    async def _go_around(self, why: str) -> None:
+        """After a missed entry: back on the loiter circles, then the next approach's loiter."""
+        await self._out_of_offboard_to_loiter(why)
         self._enter(Phase.MISSION_LOITER)
         await self._until(self._both_on_circles, "mission loiter")
 

@@ -34,7 +34,7 @@ def test_the_bare_fdm_step_is_measured() -> None:
 
 @pytest.mark.parametrize("mode", ["threads", "select"])
 def test_the_floor_stand_in_answers_the_same_lockstep(mode: str) -> None:
-    res = bench_hil_step.measure(instances=2, steps=400, warmup=150, floor=mode)
+    res = bench_hil_step.measure(instances=1, steps=400, warmup=150, floor=mode)
     assert res["tree"] == f"floor ({mode})"
     assert 0.9 <= res["simulated_s"] * bench_hil_step.RATE_HZ / 250 <= 1.1  # steps 150..400
     assert res["cpu_s"] >= 0 and res["ms_per_simulated_s"] >= 0

@@ -126,3 +126,63 @@ def test_a_waiter_future_resolves_on_the_next_sample_and_a_cancelled_one_is_drop
         assert nxt.done() and not p._waiters  # resolved; the cancelled one dropped
 
     asyncio.run(main())
+
+
+def test_updates_of_other_streams_wait_for_the_clock_and_run_before_it_in_order() -> None:
+    """``wakes``: position updates alone schedule no drain; the next ATTITUDE's drain runs them
+    first, in the order they came, with one wake-up."""
+
+    async def main() -> tuple[list[tuple[str, int]], TelemetryInbox]:
+        seen: list[tuple[str, int]] = []
+        done = asyncio.get_running_loop().create_future()
+
+        def run(stream: str, handler, data: int) -> None:
+            seen.append((stream, data))
+            if stream == "attitude_euler" and not done.done():
+                done.set_result(None)
+
+        inbox = TelemetryInbox(run, wakes=frozenset({"attitude_euler"}))
+        inbox.bind(asyncio.get_running_loop())
+        for i in range(5):
+            inbox.put("position", None, i)
+        assert inbox.held == 5 and not inbox.scheduled  # no wake-up asked for
+        inbox.put("attitude_euler", None, 5)
+        assert inbox.scheduled
+        await asyncio.wait_for(done, 10.0)
+        return seen, inbox
+
+    seen, inbox = asyncio.run(main())
+    assert seen == [("position", i) for i in range(5)] + [("attitude_euler", 5)]
+    assert inbox.wakeups == 1 and inbox.held == 0
+
+
+def test_an_update_held_past_the_bound_wakes_the_loop_itself(monkeypatch) -> None:
+    """With the clock's stream silent, the first update that finds the oldest held one more
+    than HOLD_S wall s old schedules the drain."""
+    import groundstation.telemetry_inbox as ti
+
+    now = [100.0]
+    monkeypatch.setattr(ti.time, "monotonic", lambda: now[0])
+
+    async def main() -> list[int]:
+        got: list[int] = []
+        done = asyncio.get_running_loop().create_future()
+
+        def run(stream: str, handler, data: int) -> None:
+            got.append(data)
+            if data == 2 and not done.done():
+                done.set_result(None)
+
+        inbox = TelemetryInbox(run, wakes=frozenset({"attitude_euler"}))
+        inbox.bind(asyncio.get_running_loop())
+        inbox.put("position", None, 0)
+        now[0] += ti.HOLD_S / 2
+        inbox.put("armed", None, 1)
+        assert not inbox.scheduled
+        now[0] += ti.HOLD_S  # the first is now older than the bound
+        inbox.put("position", None, 2)
+        assert inbox.scheduled
+        await asyncio.wait_for(done, 10.0)
+        return got
+
+    assert asyncio.run(main()) == [0, 1, 2]

@@ -1,7 +1,10 @@
 """The wire's CPU in two trees of this repository, alternately (a cut's effect on the wire).
 
 ``python -m benchmarks.wire_trees_ab BEFORE_DIR AFTER_DIR [--ks 100] [--reps 3] [--episodes 6]
-[--truth] --json PATH``
+[--truth] [--path wire|px4-sih|px4-jsbsim] --json PATH``
+
+``--path px4-sih`` / ``px4-jsbsim``: the same on real PX4 SITL (the bench's px4 rows: v1.16, the
+simulator named; no ``--truth``, real PX4 has no emulator truth).
 
 Each repetition runs, for each K, :func:`benchmarks.bench_cpu.fly_row` (``wire``: the fixed
 rule, the config's seed) in the tree at ``BEFORE_DIR`` and then in the tree at ``AFTER_DIR``
@@ -29,7 +32,10 @@ CHILD = (
     "from benchmarks.bench_cpu import fly_row\n"
     "from benchmarks.host_speed import probe_ms\n"
     "probe = probe_ms()\n"
-    "row = fly_row('wire', float(sys.argv[1]), int(sys.argv[2]))\n"
+    "path = sys.argv[3]\n"
+    "sim = path.split('-', 1)[1] if path.startswith('px4-') else 'jsbsim'\n"
+    "row = fly_row('px4' if path.startswith('px4-') else path, float(sys.argv[1]),\n"
+    "              int(sys.argv[2]), sim)\n"
     "row.setdefault('host_probe_ms', probe)\n"
     "print('ROW ' + json.dumps(row))\n"
 )
@@ -79,15 +85,17 @@ def _commit(tree: Path) -> str:
     return out.stdout.strip()
 
 
-def _row(tree: Path, k: float, episodes: int, truth: bool = False) -> dict[str, Any]:
+def _row(
+    tree: Path, k: float, episodes: int, truth: bool = False, path: str = "wire"
+) -> dict[str, Any]:
     child = CHILD_TRUTH if truth else CHILD
-    proc = subprocess.run([sys.executable, "-c", child, str(k), str(episodes)], cwd=tree,
-                          capture_output=True, text=True, timeout=900)  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", child, str(k), str(episodes), path], cwd=tree,
+                          capture_output=True, text=True, timeout=1800)  # fmt: skip
     for line in proc.stdout.splitlines():
         if line.startswith("ROW "):
             return json.loads(line[4:])
     tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-    return {"path": "wire", "k_asked": k, "episodes": episodes, "error": tail[:200]}
+    return {"path": path, "k_asked": k, "episodes": episodes, "error": tail[:200]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -104,7 +112,10 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="judge every episode against the emulator's truth (CHILD_TRUTH)",
     )
+    p.add_argument("--path", choices=("wire", "px4-sih", "px4-jsbsim"), default="wire")
     a = p.parse_args(argv)
+    if a.truth and a.path != "wire":
+        p.error("--truth is the emulator's: --path wire only")
     trees = {"before": a.before.resolve(), "after": a.after.resolve()}
     for name, tree in trees.items():
         if not (tree / "benchmarks" / "bench_cpu.py").exists():
@@ -116,13 +127,15 @@ def main(argv: list[str] | None = None) -> int:
         for k in a.ks:
             order = ("before", "after") if rep % 2 == 0 else ("after", "before")
             for name in order:
-                row = {**_row(trees[name], k, a.episodes, a.truth), "tree": label[name], "rep": rep,
-                       "measured": time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime())}  # fmt: skip
+                at = time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime())
+                row = {**_row(trees[name], k, a.episodes, a.truth, a.path), "tree": label[name],
+                       "rep": rep, "measured": at}  # fmt: skip
                 rows.append(row)
                 print(json.dumps(row), file=sys.stderr, flush=True)
     command = (f"python -m benchmarks.wire_trees_ab BEFORE AFTER --ks "
                f"{' '.join(f'{k:g}' for k in a.ks)} --reps {a.reps} --episodes {a.episodes}"
-               f"{' --truth' if a.truth else ''}, "
+               f"{' --truth' if a.truth else ''}"
+               f"{f' --path {a.path}' if a.path != 'wire' else ''}, "
                f"BEFORE at {label['before']}, AFTER at {label['after']}")  # fmt: skip
     write_results(a.json, command, rows)
     return 0

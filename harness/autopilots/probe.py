@@ -73,6 +73,25 @@ def failure_lines(path: Path, extra: Sequence[str] = (), n: int = 4) -> list[str
     return seen[-n:]
 
 
+def frame_msgid(frame: bytes) -> int | None:
+    """The message id in a MAVLink 1/2 frame's header (None: too short or no magic)."""
+    if len(frame) >= 10 and frame[0] == 0xFD:
+        return frame[7] | frame[8] << 8 | frame[9] << 16
+    if len(frame) >= 6 and frame[0] == 0xFE:
+        return frame[5]
+    return None
+
+
+def keep_frames(data: bytes, wanted: frozenset[int]) -> bytes:
+    """The frames of ``data`` (one datagram) whose message id is in ``wanted``, in order; a
+    frame whose id cannot be read is kept (pymavlink judges it)."""
+    from groundstation.trust import split_frames
+
+    return b"".join(
+        fr for fr in split_frames(data) if (mid := frame_msgid(fr)) is None or mid in wanted
+    )
+
+
 def peer_known(conn: Any) -> bool:
     """Whether a pymavlink ``udpin`` link has heard its peer (so it has somewhere to send)."""
     return bool(getattr(conn, "clients", None) or getattr(conn, "last_address", None))
@@ -83,8 +102,10 @@ class Probe:
 
     def __init__(self, inst: Px4Instance, cancel: threading.Event) -> None:
         from pymavlink import mavutil
+        from pymavlink.dialects.v20 import common
 
         self.mavutil = mavutil
+        self._ids = common
         self.inst = inst
         self.cancel = cancel
         self.statustext: list[str] = []
@@ -99,6 +120,17 @@ class Probe:
             raise Px4SitlError(f"cannot bind udp 127.0.0.1:{inst.api_port}: {exc}") from exc
         self.m = self.conn.mav
         self._next_hb = 0.0
+        # Only the frames a wait asks for are parsed: at K = 20 a booting PX4 streams thousands
+        # of frames a wall second on this link (ATTITUDE at 100 Hz of autopilot time, …), and
+        # pymavlink parsing each of them, for two instances in one process beside the booting
+        # PX4s, fell seconds behind: a PARAM_VALUE echo came after its 1 s wait, five times.
+        self._want: frozenset[int] = frozenset()
+        self._raw_recv = self.conn.recv
+        self.conn.recv = self._recv_wanted
+
+    def _recv_wanted(self, n: int | None = None) -> bytes:
+        data = self._raw_recv(n)
+        return keep_frames(data, self._want) if data else data
 
     def close(self) -> None:
         with contextlib.suppress(Exception):
@@ -111,7 +143,11 @@ class Probe:
             self.m.heartbeat_send(6, 8, 0, 0, 4)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, ACTIVE
 
     def recv(self, types: Sequence[str], deadline: float) -> Any | None:
-        """The next message of ``types`` from PX4 (sysid i+1) before ``deadline``, or None."""
+        """The next message of ``types`` from PX4 (sysid i+1) before ``deadline``, or None
+        (frames of other messages are dropped unparsed, STATUSTEXT is kept for the log)."""
+        self._want = frozenset(
+            getattr(self._ids, f"MAVLINK_MSG_ID_{t}") for t in (*types, "STATUSTEXT")
+        )
         while time.monotonic() < deadline:
             if self.cancel.is_set():
                 raise CancelledError

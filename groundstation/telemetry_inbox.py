@@ -28,11 +28,11 @@ sample, that is after an ATTITUDE (a waiter of :class:`~groundstation.telemetry_
 TelemetryPicture`, the setpoint stream's ``sample_after``), and a drain runs every update queued
 before that ATTITUDE first, in order. So an update of a stream whose value changes little in
 one telemetry period (VFR_HUD's airspeed, HEARTBEAT's mode and armed, EXTENDED_SYS_STATE's
-in_air) is queued without a wake-up and runs in the drain of the next ATTITUDE or position.
-Positions wake (groundstation/vehicle_link.py ``WAKING_STREAMS``): the friend's samples read the
-enemy's position too, and its age weighs in the freshness rule (groundstation/freshness.py). So
-that no update is held without bound when the waking streams stop, an update that finds the
-oldest held one more than :data:`HOLD_S` wall s old wakes the loop itself.
+in_air) is queued without a wake-up and runs in the drain of the next ATTITUDE or position. Positions wake
+(groundstation/vehicle_link.py ``WAKING_STREAMS``): the friend's samples read the enemy's
+position too, and its age weighs in the freshness rule (groundstation/freshness.py). So that no
+update is held without bound when the waking streams stop, an update that finds the oldest held
+one more than :data:`HOLD_S` wall s old wakes the loop itself.
 """
 
 from __future__ import annotations

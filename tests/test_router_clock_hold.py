@@ -1,8 +1,8 @@
 """The router holds periodic telemetry for the clock (groundstation/link_router.py ClockHold).
 
 * Pure, on a simulated clock: frames that are all HOLDABLE wait; the next batch with anything
-  else (an ATTITUDE, a GLOBAL_POSITION_INT, a COMMAND_ACK) takes them along first, in order;
-  once the oldest is ``hold_s`` old they go alone; ``hold_s`` 0 holds nothing.
+  else (an ATTITUDE, a GLOBAL_POSITION_INT, a COMMAND_ACK) takes them along first, in order; once the oldest is
+  ``hold_s`` old they go alone; ``hold_s`` 0 holds nothing.
 * Through the router process: a vehicle's HEARTBEATs and ATTITUDEs reach the ground station's
   end whole and in order, and HEARTBEATs alone (no clock) still get there.
 """

@@ -24,13 +24,14 @@ every received frame is verified before MAVSDK sees it. With a tlog path both di
 recorded as QGroundControl does (:class:`groundstation.tlog.TlogWriter`).
 
 Frames to MAVSDK are held for the clock (``hold_s``, :data:`HOLDABLE`): a batch from the vehicle
-made only of periodic telemetry that no protocol waits for and the picture reads slowly
-(VFR_HUD, SYS_STATUS, HEARTBEAT, EXTENDED_SYS_STATE, …) is kept, and goes to MAVSDK in one write
-with the next batch that has anything else — the vehicle's next ATTITUDE or GLOBAL_POSITION_INT,
-or a protocol frame (COMMAND_ACK, MISSION_*, PARAM_VALUE, …) — in the order they came; or alone
-once the oldest held frame is ``hold_s`` wall s old. MAVSDK's receive and callback threads wake
-for fewer batches (docs/performance.md: each wake-up is a thread hand-over that costs more than
-the frame); the picture's clock and positions are never held.
+made only of periodic telemetry that no protocol waits for (GLOBAL_POSITION_INT, VFR_HUD,
+SYS_STATUS, HEARTBEAT, …) is kept, and goes to MAVSDK in one write with the next batch that has
+anything else — the vehicle's next ATTITUDE, the ground station's clock and sample, or a
+protocol frame (COMMAND_ACK, MISSION_*, PARAM_VALUE, …) — in the order they came; or alone once
+the oldest held frame is ``hold_s`` wall s old. The ground station reads its picture only at an
+ATTITUDE sample (groundstation/telemetry_inbox.py), so it sees the same picture at every sample;
+MAVSDK's receive and callback threads wake once per ATTITUDE instead of once per PX4 send
+(docs/performance.md: each wake-up is a thread hand-over that costs more than the frame).
 
 With faults (:class:`groundstation.link_faults.LinkFaults`: loss, delay, jitter, dup, reorder,
 cut, and a bandwidth limit in autopilot time at the route's speed factor) the router is the
@@ -87,7 +88,6 @@ BATCH_WAIT_S = 0.0005
 (at most this much latency, 2.5 ms of autopilot time at K = 5, for far fewer system calls)."""
 BATCH_DATAGRAMS = 16
 MAX_BUFFER = 1 << 20
-"""Bytes of MAVSDK's stream kept waiting for the rest of a frame (beyond: resynchronised)."""
 HOLD_S = 0.02
 """Wall s a held frame waits at most for the next frame that is not held (RouteSpec.hold_s)."""
 HOLDABLE = frozenset(
@@ -99,6 +99,7 @@ HOLDABLE = frozenset(
         29,  # SCALED_PRESSURE
         31,  # ATTITUDE_QUATERNION
         32,  # LOCAL_POSITION_NED
+        33,  # GLOBAL_POSITION_INT
         42,  # MISSION_CURRENT
         74,  # VFR_HUD
         105,  # HIGHRES_IMU
@@ -111,9 +112,8 @@ HOLDABLE = frozenset(
     }
 )
 """Message ids held for the next ATTITUDE or protocol frame: periodic telemetry only (PX4
-src/modules/mavlink/streams/), none a reply that MAVSDK waits for. GLOBAL_POSITION_INT is not
-held: the enemy's position is read at the friend's samples (groundstation/freshness.py weighs
-its age), and held for the enemy's own next ATTITUDE it would be up to a period older there."""
+src/modules/mavlink/streams/), none a reply that MAVSDK waits for."""
+"""Bytes of MAVSDK's stream kept waiting for the rest of a frame (beyond: resynchronised)."""
 
 
 def stream_frames(buf: bytearray) -> list[bytes]:

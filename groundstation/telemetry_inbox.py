@@ -23,16 +23,15 @@ and the task saw only the burst's last sample: at K = 100 a burst of ten wall ms
 autopilot time between two judged samples, and near a boundary the episode was aborted as a
 stale picture (groundstation/freshness.py).
 
-Why only some streams wake the loop (``wakes``): every reader of a vehicle's picture runs at a
+Why only the clock's stream wakes the loop (``wakes``): every reader of the picture runs at a
 sample, that is after an ATTITUDE (a waiter of :class:`~groundstation.telemetry_picture.
 TelemetryPicture`, the setpoint stream's ``sample_after``), and a drain runs every update queued
-before that ATTITUDE first, in order. So an update of a stream whose value changes little in
-one telemetry period (VFR_HUD's airspeed, HEARTBEAT's mode and armed, EXTENDED_SYS_STATE's
-in_air) is queued without a wake-up and runs in the drain of the next ATTITUDE or position. Positions wake
-(groundstation/vehicle_link.py ``WAKING_STREAMS``): the friend's samples read the enemy's
-position too, and its age weighs in the freshness rule (groundstation/freshness.py). So that no
-update is held without bound when the waking streams stop, an update that finds the oldest held
-one more than :data:`HOLD_S` wall s old wakes the loop itself.
+before that ATTITUDE first, in order. So an update of another stream (GLOBAL_POSITION_INT,
+VFR_HUD, HEARTBEAT, …) is queued without a wake-up and runs in the drain of the next ATTITUDE:
+the picture every reader sees is the one it saw before, for a third of the loop's wake-ups (each
+one a thread hand-over; docs/performance.md). So that no update is held without bound when the
+clock's stream stops, an update that finds the oldest held one more than :data:`HOLD_S` wall s
+old wakes the loop itself.
 """
 
 from __future__ import annotations

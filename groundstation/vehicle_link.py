@@ -62,9 +62,8 @@ STREAMS_OFF: dict[str, int] = {
 }
 """Streams :meth:`VehicleLink.set_rates` turns off itself with SET_MESSAGE_INTERVAL −1."""
 MSG_IDS_OFF = tuple(STREAMS_OFF.values())
-WAKING_STREAMS = frozenset({"attitude_euler", "position", "velocity_ned"})
-"""The MAVSDK streams whose update wakes the event loop (groundstation/telemetry_inbox.py): the
-clock and GLOBAL_POSITION_INT's two, which the friend's samples read of the enemy too."""
+WAKING_STREAMS = frozenset({"attitude_euler"})
+"""The MAVSDK streams whose update wakes the event loop (groundstation/telemetry_inbox.py)."""
 
 
 class VehicleLink:
@@ -80,7 +79,7 @@ class VehicleLink:
         self._subscriptions: list[tuple[Any, str, Any]] = []  # (native plugin, stream, handle)
         self._direct: Any = None  # MAVSDK MavlinkDirect, made when a raw command is needed
         self._closing = False
-        # the clock and the position wake the loop; airspeed, mode, armed, in_air wait for them
+        # only ATTITUDE, the picture's clock, wakes the loop: every reader runs at a sample
         self._inbox = TelemetryInbox(self._on_update, wakes=WAKING_STREAMS)
         self.picture.on_woken = self._inbox.yield_now  # every sample judged, bursts or not
         self.failure: LinkError | None = None

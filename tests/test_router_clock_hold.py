@@ -1,7 +1,7 @@
 """The router holds periodic telemetry for the clock (groundstation/link_router.py ClockHold).
 
 * Pure, on a simulated clock: frames that are all HOLDABLE wait; the next batch with anything
-  else (an ATTITUDE, a GLOBAL_POSITION_INT, a COMMAND_ACK) takes them along first, in order; once the oldest is
+  else (an ATTITUDE, a COMMAND_ACK) takes them along first, in order; once the oldest is
   ``hold_s`` old they go alone; ``hold_s`` 0 holds nothing.
 * Through the router process: a vehicle's HEARTBEATs and ATTITUDEs reach the ground station's
   end whole and in order, and HEARTBEATs alone (no clock) still get there.
@@ -22,42 +22,41 @@ def _frame(msgid: int, mark: int = 0) -> Frame:
     return Frame(1, 1, msgid, b"", bytes([mark]))
 
 
-ATTITUDE, GPI, VFR_HUD, HEARTBEAT, SYS_STATUS = 30, 33, 74, 0, 1
-COMMAND_ACK, MISSION_REQUEST_INT = 77, 51
+ATTITUDE, GPI, VFR_HUD, HEARTBEAT, COMMAND_ACK, MISSION_REQUEST_INT = 30, 33, 74, 0, 77, 51
 
 
 def test_holdable_frames_wait_for_the_next_attitude_and_go_first() -> None:
     hold = ClockHold(0.02)
-    assert hold.offer([_frame(VFR_HUD, 1)], now=10.0) == []
-    assert hold.offer([_frame(SYS_STATUS, 2), _frame(HEARTBEAT, 3)], now=10.005) == []
+    assert hold.offer([_frame(GPI, 1)], now=10.0) == []
+    assert hold.offer([_frame(VFR_HUD, 2), _frame(HEARTBEAT, 3)], now=10.005) == []
     assert hold.due() == pytest.approx(10.02)  # from the oldest held frame
-    out = hold.offer([_frame(ATTITUDE, 4), _frame(VFR_HUD, 5)], now=10.01)
+    out = hold.offer([_frame(ATTITUDE, 4), _frame(GPI, 5)], now=10.01)
     assert [f.raw[0] for f in out] == [1, 2, 3, 4, 5]
     assert hold.due() is None and hold.frames == []
 
 
-@pytest.mark.parametrize("msgid", [GPI, COMMAND_ACK, MISSION_REQUEST_INT, 22, 111])
-def test_positions_and_protocol_frames_are_never_held_and_take_the_held_along(msgid: int) -> None:
-    assert msgid not in HOLDABLE  # GPI, COMMAND_ACK, MISSION_REQUEST_INT, PARAM_VALUE, TIMESYNC
+@pytest.mark.parametrize("msgid", [COMMAND_ACK, MISSION_REQUEST_INT, 22, 111])
+def test_a_protocol_frame_is_never_held_and_takes_the_held_along(msgid: int) -> None:
+    assert msgid not in HOLDABLE  # COMMAND_ACK, MISSION_REQUEST_INT, PARAM_VALUE, TIMESYNC
     hold = ClockHold(0.02)
-    hold.offer([_frame(VFR_HUD, 1)], now=0.0)
+    hold.offer([_frame(GPI, 1)], now=0.0)
     assert [f.raw[0] for f in hold.offer([_frame(msgid, 2)], now=0.001)] == [1, 2]
 
 
 def test_held_frames_go_alone_once_the_oldest_is_due() -> None:
     hold = ClockHold(0.02)
-    hold.offer([_frame(VFR_HUD, 1)], now=5.0)
+    hold.offer([_frame(GPI, 1)], now=5.0)
     hold.offer([_frame(HEARTBEAT, 2)], now=5.015)
     assert hold.release(now=5.019) == []
     assert [f.raw[0] for f in hold.release(now=5.02)] == [1, 2]
     assert hold.due() is None
-    assert hold.offer([_frame(SYS_STATUS, 3)], now=6.0) == []  # counts from its own frame
+    assert hold.offer([_frame(GPI, 3)], now=6.0) == []  # a new hold counts from its own frame
     assert hold.due() == pytest.approx(6.02)
 
 
 def test_no_hold_passes_everything_at_once() -> None:
     hold = ClockHold(0.0)
-    assert [f.raw[0] for f in hold.offer([_frame(VFR_HUD, 1)], now=0.0)] == [1]
+    assert [f.raw[0] for f in hold.offer([_frame(GPI, 1)], now=0.0)] == [1]
     assert hold.due() is None
 
 

@@ -23,16 +23,6 @@ signed — MAVLink 1, an id without CRC_EXTRA — is dropped and counted, never 
 every received frame is verified before MAVSDK sees it. With a tlog path both directions are
 recorded as QGroundControl does (:class:`groundstation.tlog.TlogWriter`).
 
-Frames to MAVSDK are held for the clock (``hold_s``, :data:`HOLDABLE`): a batch from the vehicle
-made only of periodic telemetry that no protocol waits for (GLOBAL_POSITION_INT, VFR_HUD,
-SYS_STATUS, HEARTBEAT, …) is kept, and goes to MAVSDK in one write with the next batch that has
-anything else — the vehicle's next ATTITUDE, the ground station's clock and sample, or a
-protocol frame (COMMAND_ACK, MISSION_*, PARAM_VALUE, …) — in the order they came; or alone once
-the oldest held frame is ``hold_s`` wall s old. The ground station reads its picture only at an
-ATTITUDE sample (groundstation/telemetry_inbox.py), so it sees the same picture at every sample;
-MAVSDK's receive and callback threads wake once per ATTITUDE instead of once per PX4 send
-(docs/performance.md: each wake-up is a thread hand-over that costs more than the frame).
-
 With faults (:class:`groundstation.link_faults.LinkFaults`: loss, delay, jitter, dup, reorder,
 cut, and a bandwidth limit in autopilot time at the route's speed factor) the router is the
 radio: faults act on the wire, outermost. *Down* faults take each datagram from the vehicle
@@ -88,31 +78,6 @@ BATCH_WAIT_S = 0.0005
 (at most this much latency, 2.5 ms of autopilot time at K = 5, for far fewer system calls)."""
 BATCH_DATAGRAMS = 16
 MAX_BUFFER = 1 << 20
-HOLD_S = 0.02
-"""Wall s a held frame waits at most for the next frame that is not held (RouteSpec.hold_s)."""
-HOLDABLE = frozenset(
-    {
-        0,  # HEARTBEAT (MAVSDK's link timeout is seconds of wall time)
-        1,  # SYS_STATUS
-        2,  # SYSTEM_TIME
-        24,  # GPS_RAW_INT
-        29,  # SCALED_PRESSURE
-        31,  # ATTITUDE_QUATERNION
-        32,  # LOCAL_POSITION_NED
-        33,  # GLOBAL_POSITION_INT
-        42,  # MISSION_CURRENT
-        74,  # VFR_HUD
-        105,  # HIGHRES_IMU
-        141,  # ALTITUDE
-        147,  # BATTERY_STATUS
-        230,  # ESTIMATOR_STATUS
-        241,  # VIBRATION
-        242,  # HOME_POSITION
-        245,  # EXTENDED_SYS_STATE
-    }
-)
-"""Message ids held for the next ATTITUDE or protocol frame: periodic telemetry only (PX4
-src/modules/mavlink/streams/), none a reply that MAVSDK waits for."""
 """Bytes of MAVSDK's stream kept waiting for the rest of a frame (beyond: resynchronised)."""
 
 
@@ -167,43 +132,6 @@ def _is_link(path: Path) -> bool:
 
 
 @dataclass
-class ClockHold:
-    """Frames for MAVSDK held for the vehicle's next ATTITUDE or protocol frame (module doc).
-
-    Args:
-        hold_s: the longest wall wait of a held frame, s (0: nothing is held).
-    """
-
-    hold_s: float
-    frames: list[Frame] = field(default_factory=list)
-    since: float = 0.0
-    """Monotonic s the oldest held frame came."""
-
-    def offer(self, frames: list[Frame], now: float) -> list[Frame]:
-        """What goes to MAVSDK now, oldest first: nothing while every frame so far is
-        :data:`HOLDABLE`, else what was held and ``frames``."""
-        if self.hold_s > 0.0 and all(fr.msgid in HOLDABLE for fr in frames):
-            if not self.frames:
-                self.since = now
-            self.frames += frames
-            return []
-        out, self.frames = self.frames + frames, []
-        return out
-
-    def due(self) -> float | None:
-        """Monotonic s the held frames must go at, None when none is held."""
-        return self.since + self.hold_s if self.frames else None
-
-    def release(self, now: float) -> list[Frame]:
-        """The held frames once they are due (the clock's stream stopped), else nothing."""
-        due = self.due()
-        if due is None or now < due:
-            return []
-        out, self.frames = self.frames, []
-        return out
-
-
-@dataclass
 class Route:
     """One vehicle link: its vehicle-side channel, MAVSDK's TCP endpoint, filter and signer."""
 
@@ -223,7 +151,6 @@ class Route:
     speed_factor: float = 1.0  # K: autopilot s per wall s (the faults' rate limit)
     up: FaultEngine[None] | None = None  # None: no up faults (the plain path)
     down: FaultEngine[tuple[str, int]] | None = None  # None: no down faults
-    hold: ClockHold = field(default_factory=lambda: ClockHold(HOLD_S))  # module doc
 
     @property
     def port(self) -> int:
@@ -253,9 +180,6 @@ def open_route(spec: dict[str, Any]) -> Route:
     verifier = Verifier(key) if key is not None else None
     sysid = spec.get("sysid")
     silence = float(spec.get("silence", 3.0))
-    hold_s = float(spec.get("hold_s", HOLD_S))
-    if not (math.isfinite(hold_s) and 0.0 <= hold_s <= 1.0):
-        raise ValueError(f"{name}: hold_s must be 0..1 wall s, got {hold_s}")
     listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     listener.bind(("127.0.0.1", 0))
     listener.listen(4)
@@ -285,7 +209,6 @@ def open_route(spec: dict[str, Any]) -> Route:
     route.signer = Signer(key) if key is not None else None
     route.tlog = TlogWriter(spec["tlog"]) if spec.get("tlog") else None
     route.faults, route.speed_factor = faults, speed_factor
-    route.hold = ClockHold(hold_s)
     return route
 
 
@@ -312,10 +235,7 @@ class Router:
         """Route until the parent closes stdin."""
         while True:
             moved = 0
-            timeout = self._timeout() if self.faulty else 0.2
-            if self.holding:
-                timeout = min(timeout, self._hold_timeout())
-            for sk, _ in self.sel.select(timeout=timeout):
+            for sk, _ in self.sel.select(timeout=self._timeout() if self.faulty else 0.2):
                 what, route = sk.data
                 if what == "parent":
                     if not os.read(sys.stdin.fileno(), 4096):
@@ -328,29 +248,10 @@ class Router:
                     self._from_mavsdk(route)
             if self.faulty:
                 self._release()
-            if self.holding:
-                self._release_held()
             if 0 < moved < BATCH_DATAGRAMS:
                 # a few datagrams a wake: wait a moment so that the next wake takes more (one
                 # select, one write to MAVSDK per batch instead of per datagram)
                 time.sleep(BATCH_WAIT_S)
-
-    @property
-    def holding(self) -> bool:
-        """Some route holds frames for MAVSDK."""
-        return any(r.hold.frames for r in self.routes)
-
-    def _hold_timeout(self) -> float:
-        """Wall s until the first route's held frames are due."""
-        dues = [d for r in self.routes if (d := r.hold.due()) is not None]
-        return max(0.0, min(dues) - time.monotonic()) if dues else 0.2
-
-    def _release_held(self) -> None:
-        """Pass on what was held past ``hold_s`` (the clock's stream stopped)."""
-        now = time.monotonic()
-        for r in self.routes:
-            if out := r.hold.release(now):
-                self._send_to_mavsdk(r, out)
 
     def _timeout(self) -> float:
         """Wall s until the first delayed or queued datagram is due (at most 0.2)."""
@@ -440,18 +341,9 @@ class Router:
         return taken
 
     def _to_mavsdk(self, r: Route, frames: list[Frame]) -> None:
-        """``frames`` (the partner filter's) for MAVSDK: held if each is :data:`HOLDABLE`
-        (module doc), else written with what was held, in one write."""
+        """Write ``frames`` (the partner filter's) to MAVSDK in one write, and to the tlog."""
         if not frames:
             return
-        out = r.hold.offer(frames, time.monotonic())
-        if out:
-            self._send_to_mavsdk(r, out)
-        else:
-            r.stats["frames held for the clock"] += len(frames)
-
-    def _send_to_mavsdk(self, r: Route, frames: list[Frame]) -> None:
-        """Write ``frames`` to MAVSDK in one write, and to the tlog."""
         raw = b"".join(fr.raw for fr in frames)
         if r.tlog is not None:
             r.tlog.write(raw)
@@ -461,7 +353,6 @@ class Router:
         try:
             r.client.sendall(raw)
             r.stats["frames to MAVSDK"] += len(frames)
-            r.stats["writes to MAVSDK"] += 1
         except OSError:
             r.stats["frames lost: MAVSDK not reading"] += len(frames)
 

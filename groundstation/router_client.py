@@ -34,7 +34,6 @@ from typing import IO, Any
 from common.processes import spawn, terminate
 from common.signing import SigningKey
 from groundstation.link_faults import LinkFaults
-from groundstation.link_router import HOLD_S
 from groundstation.link_types import LinkSettings
 
 
@@ -61,8 +60,6 @@ class RouteSpec:
             partner filter.
         speed_factor: K, autopilot seconds per wall second of the run: the faults'
             ``rate_bps`` and ``queue_s`` are autopilot time (the others wall time).
-        hold_s: wall s periodic telemetry for MAVSDK is held at most for the vehicle's next
-            ATTITUDE or protocol frame (0: none held; groundstation/link_router.py).
     """
 
     name: str
@@ -73,13 +70,10 @@ class RouteSpec:
     key: SigningKey | None = None
     faults: LinkFaults | None = None
     speed_factor: float = 1.0
-    hold_s: float = HOLD_S
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed_factor) and self.speed_factor > 0):
             raise ValueError(f"{self.name}: speed_factor must be > 0, got {self.speed_factor}")
-        if not (math.isfinite(self.hold_s) and 0.0 <= self.hold_s <= 1.0):
-            raise ValueError(f"{self.name}: hold_s must be 0..1 wall s, got {self.hold_s}")
 
     def plain(self) -> dict[str, Any]:
         """The route as the router's stdin takes it (the key as hex, for that pipe only)."""
@@ -87,7 +81,7 @@ class RouteSpec:
                 "silence": self.silence, "tlog": self.tlog,
                 "key": None if self.key is None else self.key.secret.hex(),
                 "faults": None if self.faults is None else self.faults.to_dict(),
-                "speed_factor": self.speed_factor, "hold_s": self.hold_s}  # fmt: skip
+                "speed_factor": self.speed_factor}  # fmt: skip
 
 
 class LinkRouter:

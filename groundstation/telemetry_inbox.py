@@ -22,38 +22,21 @@ burst of updates (the loop woke late, or MAVSDK's callback thread caught up) ran
 and the task saw only the burst's last sample: at K = 100 a burst of ten wall ms is a second of
 autopilot time between two judged samples, and near a boundary the episode was aborted as a
 stale picture (groundstation/freshness.py).
-
-Why only the clock's stream wakes the loop (``wakes``): every reader of the picture runs at a
-sample, that is after an ATTITUDE (a waiter of :class:`~groundstation.telemetry_picture.
-TelemetryPicture`, the setpoint stream's ``sample_after``), and a drain runs every update queued
-before that ATTITUDE first, in order. So an update of another stream (GLOBAL_POSITION_INT,
-VFR_HUD, HEARTBEAT, …) is queued without a wake-up and runs in the drain of the next ATTITUDE:
-the picture every reader sees is the one it saw before, for a third of the loop's wake-ups (each
-one a thread hand-over; docs/performance.md). So that no update is held without bound when the
-clock's stream stops, an update that finds the oldest held one more than :data:`HOLD_S` wall s
-old wakes the loop itself.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import time
 from collections import deque
 from collections.abc import Callable
 from typing import Any
 
 Handler = Callable[[Any], None]
-HOLD_S = 0.25
-"""Wall s an update of a stream that does not wake the loop waits at most for a drain, while
-updates keep coming (the clock's stream, ten a second of autopilot time, drains far sooner)."""
 
 
 class TelemetryInbox:
     """Updates put from any thread, run on one loop by ``run(stream, handler, data)``.
-
-    ``wakes``: the streams whose update wakes the loop (None: every stream); an update of
-    another stream runs in the next drain (see the module doc).
 
     Attributes:
         updates: updates run so far.
@@ -61,12 +44,8 @@ class TelemetryInbox:
         yields: drains cut short so that a woken waiter ran first (:meth:`yield_now`).
     """
 
-    def __init__(
-        self, run: Callable[[str, Handler, Any], None], *, wakes: frozenset[str] | None = None
-    ) -> None:
+    def __init__(self, run: Callable[[str, Handler, Any], None]) -> None:
         self._run = run
-        self._wakes = wakes
-        self._held_since: float | None = None  # monotonic s of the oldest update not woken for
         self._queue: deque[tuple[str, Handler, Any]] = deque()
         self._scheduled = False
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -75,16 +54,6 @@ class TelemetryInbox:
         self.wakeups = 0
         self.yields = 0
 
-    @property
-    def held(self) -> int:
-        """Updates queued and not run yet."""
-        return len(self._queue)
-
-    @property
-    def scheduled(self) -> bool:
-        """A drain is asked for (the loop was woken, or will run one soon)."""
-        return self._scheduled
-
     def bind(self, loop: asyncio.AbstractEventLoop) -> None:
         """The loop the updates run on (the ground station's; before the first :meth:`put`)."""
         self._loop = loop
@@ -92,18 +61,10 @@ class TelemetryInbox:
     def put(self, stream: str, handler: Handler, data: Any) -> None:
         """From any thread: run ``handler(data)`` (via ``run``) on the loop soon."""
         self._queue.append((stream, handler, data))
-        if self._scheduled or self._loop is None:
-            return
-        if self._wakes is not None and stream not in self._wakes:
-            now = time.monotonic()
-            if self._held_since is None:
-                self._held_since = now
-                return
-            if now - self._held_since < HOLD_S:
-                return
-        self._scheduled = True
-        with contextlib.suppress(RuntimeError):  # the loop closed under a late update
-            self._loop.call_soon_threadsafe(self._drain)
+        if not self._scheduled and self._loop is not None:
+            self._scheduled = True
+            with contextlib.suppress(RuntimeError):  # the loop closed under a late update
+                self._loop.call_soon_threadsafe(self._drain)
 
     def yield_now(self) -> None:
         """On the loop, from an update's handler: stop the drain after this update and run the
@@ -113,7 +74,6 @@ class TelemetryInbox:
     def _drain(self) -> None:
         """On the loop: run the queued updates, oldest first, until one asks to yield."""
         self._scheduled = False
-        self._held_since = None
         self.wakeups += 1
         queue, run = self._queue, self._run
         while queue:

@@ -62,8 +62,6 @@ STREAMS_OFF: dict[str, int] = {
 }
 """Streams :meth:`VehicleLink.set_rates` turns off itself with SET_MESSAGE_INTERVAL −1."""
 MSG_IDS_OFF = tuple(STREAMS_OFF.values())
-WAKING_STREAMS = frozenset({"attitude_euler"})
-"""The MAVSDK streams whose update wakes the event loop (groundstation/telemetry_inbox.py)."""
 
 
 class VehicleLink:
@@ -79,8 +77,7 @@ class VehicleLink:
         self._subscriptions: list[tuple[Any, str, Any]] = []  # (native plugin, stream, handle)
         self._direct: Any = None  # MAVSDK MavlinkDirect, made when a raw command is needed
         self._closing = False
-        # only ATTITUDE, the picture's clock, wakes the loop: every reader runs at a sample
-        self._inbox = TelemetryInbox(self._on_update, wakes=WAKING_STREAMS)
+        self._inbox = TelemetryInbox(self._on_update)
         self.picture.on_woken = self._inbox.yield_now  # every sample judged, bursts or not
         self.failure: LinkError | None = None
         """The first failure of a telemetry handler or stream (see :meth:`raise_failure`)."""

@@ -114,6 +114,26 @@ def _px4_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--instances", type=int, default=1, help="PX4 instances, TCP 4560+i")
     g.add_argument("--sim-port", type=int, default=4560, help="TCP port of instance 0")
     g.add_argument(
+        "--first-index",
+        type=int,
+        default=0,
+        metavar="I",
+        help="this process's first instance is PX4 instance I (its home, seed, weather)",
+    )
+    g.add_argument(
+        "--world-file",
+        default=None,
+        metavar="FILE",
+        help="the world clock shared with the simulator processes of the other instances",
+    )
+    g.add_argument(
+        "--world-size",
+        type=int,
+        default=0,
+        metavar="N",
+        help="instances of the world in all processes (with --world-file)",
+    )
+    g.add_argument(
         "--pin-cores",
         action="store_true",
         help="instance k's thread on the k-th core, as its PX4 (common/cpu_pinning.py)",
@@ -187,7 +207,7 @@ def _floats(p: argparse.ArgumentParser, flag: str, raw: str, n: int) -> list[flo
 
 
 _WIRING = ("--instances", "--sim-port", "--speed-factor", "--serial", "--baud", "--bind",
-           "--pin-cores")  # fmt: skip
+           "--pin-cores", "--first-index", "--world-file", "--world-size")  # fmt: skip
 """What may be given beside ``--px4 --config FILE``: how the process is wired, not what it flies."""
 
 
@@ -233,6 +253,9 @@ def _px4_config_file(p: argparse.ArgumentParser, argv: list[str]):
             "--baud": ("baud", int),
             "--bind": ("host", str),
             "--pin-cores": ("pin_cores", bool),
+            "--first-index": ("first_index", int),
+            "--world-file": ("world_file", str),
+            "--world-size": ("world_size", int),
         }
         return replace(cfg, **{conv[f][0]: conv[f][1](v) for f, v in wiring.items()})
     except (OSError, UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError is a ValueError
@@ -279,8 +302,13 @@ def parse_px4_args(argv: list[str] | None = None):
             p.error(f"--instance-weather must be I:N,E,TURB,SEV, got {raw!r}")
         if turb not in ("none", "dryden", "tustin") or not 0 <= sev <= 7:
             p.error(f"--instance-weather {raw!r}: TURB none|dryden|tustin, SEV 0..7")
-        if not (0 <= i < a.instances and math.isfinite(wn) and math.isfinite(we)):
-            p.error(f"--instance-weather {raw!r}: instance 0..{a.instances - 1}, finite wind")
+        if not (
+            a.first_index <= i < a.first_index + a.instances
+            and math.isfinite(wn)
+            and math.isfinite(we)
+        ):
+            last = a.first_index + a.instances - 1
+            p.error(f"--instance-weather {raw!r}: instance {a.first_index}..{last}, finite wind")
         per_instance[i] = Weather(
             wind_north_mps=wn,
             wind_east_mps=we,
@@ -292,6 +320,9 @@ def parse_px4_args(argv: list[str] | None = None):
         launcher = Launcher(speed_mps=a.launch_speed, height_m=a.launch_height)
         return Px4SimConfig(
             instances=a.instances,
+            first_index=a.first_index,
+            world_file=a.world_file,
+            world_size=a.world_size,
             host=a.bind,
             base_port=a.sim_port,
             serial=a.serial,

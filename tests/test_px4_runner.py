@@ -354,20 +354,25 @@ def test_preflight_failure_is_reported(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-def test_jsbsim_1033_with_sim_bridge_boots_ready(tmp_path):
-    """Airframe 1033 flown by ``python -m sim_bridge --px4``: ready, version, both stopped."""
+@pytest.mark.parametrize("sim_processes", ["instance", "one"])
+def test_jsbsim_1033_with_sim_bridge_boots_ready(tmp_path, sim_processes):
+    """Airframe 1033 flown by ``python -m sim_bridge --px4`` (a process per instance, with its
+    world clock's file; or one process): ready, version, everything stopped."""
     cfg = Px4SitlConfig(
         build=px4_build_or_skip(),
         run_dir=tmp_path,
         instances=[instance_or_skip(0)],
         simulator="jsbsim",
         params=evade_params(EvadeConfig()),
+        sim_processes=sim_processes,
     )
     with Px4Sitl(cfg) as sitl:
         (inst,) = sitl.instances
         assert inst.version == "v1.16.0"
         sim_log = sitl.sim_log.read_text()
         assert "px4sim ready" in sim_log and "connected" in sim_log  # PX4 is its TCP client
+        assert len(sitl.sim_procs) == 1
+        assert (tmp_path / "world.steps").exists() is (sim_processes == "instance")
         pids = sitl.pids()
     assert wait_gone(pids, 1.0) == []
     assert sitl.ulogs()

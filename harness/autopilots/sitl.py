@@ -96,7 +96,10 @@ class Px4SitlConfig:
     that need a reboot); boot_timeout: wall seconds per start attempt, boot to ready;
     attempts: start attempts per instance; sim_timeout: wall seconds for the simulator's ports;
     pin_cores: the k-th instance (and the simulator's thread for it) on the k-th core
-    (:mod:`common.cpu_pinning`: the lockstep hand-over stays on one core).
+    (:mod:`common.cpu_pinning`: the lockstep hand-over stays on one core); sim_processes:
+    ``instance`` (one simulator process per PX4 instance, their world clock in a shared file:
+    no GIL shared between two lockstep pairs on two cores) or ``one`` (one process, a thread
+    per instance).
     """
 
     build: Px4Build
@@ -112,6 +115,7 @@ class Px4SitlConfig:
     sim_model: str = "jsbsim_rascal"
     sim_timeout: float = 30.0
     pin_cores: bool = False
+    sim_processes: Literal["instance", "one"] = "instance"
 
 
 @dataclass
@@ -175,7 +179,8 @@ class Px4Sitl:
             for i in config.instances
         ]
         self.sim_log = self.run_dir / "sim.log"
-        self.sim_proc: subprocess.Popen[bytes] | None = None
+        self.sim_proc: subprocess.Popen[bytes] | None = None  # the first of sim_procs
+        self.sim_procs: list[subprocess.Popen[bytes]] = []
         self._cancel = threading.Event()
         self._param_types: dict[str, bool] = {}
         self._ulogs: list[Path] = []
@@ -232,7 +237,8 @@ class Px4Sitl:
                     os.killpg(inst.proc.pid, signal.SIGTERM)
         for inst in self.instances:
             terminate(inst.proc)
-        terminate(self.sim_proc)
+        for proc in self.sim_procs:
+            terminate(proc)
         self._collect_ulogs()
         REGISTRY.discard(self)
 
@@ -243,8 +249,7 @@ class Px4Sitl:
     def pids(self) -> list[int]:
         """PIDs of every child started so far (PX4s of all attempts, the simulator)."""
         out = [p for inst in self.instances for p in inst.all_pids]
-        if self.sim_proc is not None:
-            out.append(self.sim_proc.pid)
+        out += [proc.pid for proc in self.sim_procs]
         return out
 
     # -- steps ----------------------------------------------------------------------------------
@@ -287,33 +292,39 @@ class Px4Sitl:
             )
 
     def _start_sim(self) -> None:
+        """The HIL simulator: one process per PX4 instance (``sim_processes`` "instance", each
+        on its PX4's core with ``pin_cores``, their world clock in ``run_dir/world.steps``), or
+        one process for all (``one``); every process logs into ``sim.log``."""
         cfg = self.config
         first = self.instances[0]
-        argv = [
-            sys.executable,
-            "-m",
-            "sim_bridge",
-            "--px4",
-            "--instances",
-            str(len(self.instances)),
-            "--sim-port",
-            str(first.sim_port),
-            "--speed-factor",
-            f"{cfg.speed_factor:g}",
-            *cfg.sim_args,
-            *(["--pin-cores"] if cfg.pin_cores else []),
-        ]
+        base = [sys.executable, "-m", "sim_bridge", "--px4", "--speed-factor",
+                f"{cfg.speed_factor:g}", *cfg.sim_args]  # fmt: skip
         self.sim_log.unlink(missing_ok=True)
-        self.sim_proc = spawn(argv, log=self.sim_log, cwd=PROJECT_ROOT)
+        self.sim_procs = []
+        if cfg.sim_processes == "instance":
+            from sim_bridge.px4emu.lockstep import create
+
+            world = create(self.run_dir / "world.steps", len(self.instances))
+            for k, inst in enumerate(self.instances):
+                argv = [*base, "--instances", "1", "--first-index", str(k), "--sim-port",
+                        str(inst.sim_port), "--world-file", str(world), "--world-size",
+                        str(len(self.instances))]  # fmt: skip
+                core = core_for(k) if cfg.pin_cores else None  # with its PX4 (_spawn)
+                self.sim_procs.append(spawn(argv, log=self.sim_log, cwd=PROJECT_ROOT, core=core))
+        else:
+            argv = [*base, "--instances", str(len(self.instances)), "--sim-port",
+                    str(first.sim_port), *(["--pin-cores"] if cfg.pin_cores else [])]  # fmt: skip
+            self.sim_procs.append(spawn(argv, log=self.sim_log, cwd=PROJECT_ROOT))
+        self.sim_proc = self.sim_procs[0]
         deadline = time.monotonic() + cfg.sim_timeout
         ports = [x.sim_port for x in self.instances]
         while not all(tcp_listening(p) for p in ports):
-            if self.sim_proc.poll() is not None:
-                tail = " | ".join(log_lines(self.sim_log)[-3:])
-                raise Px4SitlError(
-                    f"simulator exited with code {self.sim_proc.returncode}: {tail} "
-                    f"({self.sim_log})"
-                )
+            for proc in self.sim_procs:
+                if proc.poll() is not None:
+                    tail = " | ".join(log_lines(self.sim_log)[-3:])
+                    raise Px4SitlError(
+                        f"simulator exited with code {proc.returncode}: {tail} ({self.sim_log})"
+                    )
             if time.monotonic() > deadline:
                 raise Px4SitlError(
                     f"simulator: TCP {ports} not listening after {cfg.sim_timeout:g} s "

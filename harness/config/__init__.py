@@ -359,6 +359,9 @@ class LinkConfig(BaseModel):
     # too), "hil" with the JSBSim HIL simulator only, "off" the scheduler's choice
     # (docs/px4_sitl.md "Speed: one core per PX4 instance")
     px4_pin_cores: Literal["hil", "all", "off"] = "all"
+    # --start-px4 with the JSBSim HIL simulator: one simulator process per PX4 instance (each
+    # on its PX4's core, the world clock in a shared file), or one process for all
+    hil_processes: Literal["instance", "one"] = "instance"
     signing: SigningSection | None = None  # MAVLink 2 signing (off: None)
     # faults the link router applies to each vehicle link (harness/config/faults.py,
     # groundstation/link_faults.py): needs the router

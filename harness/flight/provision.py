@@ -274,6 +274,7 @@ def px4_sitl_vehicles(
             # the HIL lockstep pair on one core ("hil", "all"); SIH's too with "all" (default)
             pin_cores=cfg.link.px4_pin_cores == "all"
             or (cfg.link.px4_pin_cores == "hil" and simulator == "jsbsim"),
+            sim_processes=cfg.link.hil_processes,
         )
         sitl = Px4Sitl(sitl_cfg)
         try:

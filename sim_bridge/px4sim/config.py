@@ -25,6 +25,13 @@ class Px4SimConfig:
 
     Attributes:
         instances: N ≥ 1; instance i listens on ``base_port + i``.
+        first_index: the index of this process's first instance (its home, seed, weather and
+            world slot; a process per PX4 instance serves one, ``first_index`` = its PX4's i).
+        world_file: the world clock's shared file when the instances of one world run in
+            several processes (:class:`~.world_clock.SharedWorldClock`; None: this process's
+            instances share an in-process :class:`~.world_clock.WorldClock`).
+        world_size: the world's instances in all processes (the file's slots; with
+            ``world_file``).
         host: listen address (loopback by default; PX4_SIM_HOSTNAME on another machine needs
             "0.0.0.0").
         serial, baud: HITL on a serial device instead of TCP (one instance, real time).
@@ -51,6 +58,9 @@ class Px4SimConfig:
     """
 
     instances: int = 1
+    first_index: int = 0
+    world_file: str | None = None
+    world_size: int = 0
     host: str = "127.0.0.1"
     base_port: int = 4560
     serial: str | None = None
@@ -82,6 +92,13 @@ class Px4SimConfig:
     def __post_init__(self) -> None:
         if self.instances < 1:
             raise ValueError("instances must be >= 1")
+        if self.first_index < 0:
+            raise ValueError(f"first_index must be >= 0, got {self.first_index}")
+        if self.world_file is not None and self.world_size < self.first_index + self.instances:
+            raise ValueError(
+                f"world_size {self.world_size} has no slot for instances {self.first_index}.."
+                f"{self.first_index + self.instances - 1}"
+            )
         if self.serial is not None and self.instances != 1:
             raise ValueError("HITL (--serial) drives one flight controller: instances must be 1")
         if self.serial is not None and self.speed_factor != 1.0:

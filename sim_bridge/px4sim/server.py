@@ -15,7 +15,7 @@ import threading
 from sim_bridge.px4sim.config import Px4SimConfig
 from sim_bridge.px4sim.hil_link import TcpListener, open_serial
 from sim_bridge.px4sim.instance import InstanceStats, Px4SimInstance
-from sim_bridge.px4sim.world_clock import WorldClock
+from sim_bridge.px4sim.world_clock import SharedWorldClock, WorldClock
 
 __all__ = [
     "InstanceStats",
@@ -45,12 +45,20 @@ def open_instances(config: Px4SimConfig) -> list[Px4SimInstance]:
         for lst in listeners:
             lst.close()
         raise
-    world = WorldClock(
-        config.instances,
-        lead_steps=max(1, round(config.world_lead_s * config.rate_hz)),
-        timeout_s=config.lockstep_timeout_s,
-    )
-    return [Px4SimInstance(config, i, listener=lst, world=world) for i, lst in enumerate(listeners)]
+    lead = max(1, round(config.world_lead_s * config.rate_hz))
+    world: WorldClock | SharedWorldClock
+    if config.world_file is not None:  # one process per instance: the world in a shared file
+        world = SharedWorldClock(
+            config.world_file, config.world_size, lead, timeout_s=config.lockstep_timeout_s
+        )
+    else:
+        slots = config.first_index + config.instances
+        world = WorldClock(slots, lead_steps=lead, timeout_s=config.lockstep_timeout_s)
+    first = config.first_index
+    return [
+        Px4SimInstance(config, first + k, listener=lst, world=world)
+        for k, lst in enumerate(listeners)
+    ]
 
 
 def close_instances(instances: list[Px4SimInstance]) -> None:
@@ -104,7 +112,16 @@ def serve(
             th.join(timeout=5.0)
         close_instances(instances)
         world = instances[0].world if instances else None
-        if world is not None and len(instances) > 1:
+        if isinstance(world, SharedWorldClock):
+            log.info(
+                "world clock (shared): %d steps waited for the slowest instance, %d stalls, "
+                "largest lead %.3f s of simulation time",
+                world.waits,
+                world.stalls,
+                world.max_spread / config.rate_hz,
+            )
+            world.close()
+        elif world is not None and len(instances) > 1:
             log.info(
                 "world clock: %d steps waited for the slowest instance, %d stalls, largest lead"
                 " %.3f s of simulation time",

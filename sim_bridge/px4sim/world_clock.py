@@ -20,8 +20,11 @@ does.
 
 from __future__ import annotations
 
+import mmap
+import os
 import threading
 import time
+from typing import Any
 
 
 class WorldClock:
@@ -112,3 +115,122 @@ class WorldClock:
         with self._cond:
             live = [s for s in self._steps if s is not None]
             return max(live) - min(live) if len(live) > 1 else 0
+
+
+class SharedWorldClock:
+    """:class:`WorldClock` for instances in separate processes (one simulator process per PX4
+    instance, each on its PX4's core: ``python -m sim_bridge --px4 --first-index I
+    --world-file F``): the step counts in a small shared file, one int64 per instance in the
+    machine's byte order (-1 out of session; :func:`sim_bridge.px4emu.lockstep.create` makes
+    it), the same rules. A wait polls the file (a cross-process condition variable would need
+    a lock a dead process could leave held). A partner in session whose count has stood still
+    for twice ``timeout_s`` wall s (its process stopped or was killed, and could not leave)
+    holds no one back until it moves again: before that, each wait for it runs out after
+    ``timeout_s``, counted as a stall, and the instance steps on.
+
+    Args:
+        path: the shared file.
+        instances: N, the file's slots (the instance indices are 0..N-1).
+        lead_steps: how many steps an instance may run ahead of the slowest one (≥ 1).
+        timeout_s: the longest wall wait for the slowest one, s.
+        poll_s: wall s between two looks at the file while waiting.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        instances: int,
+        lead_steps: int,
+        timeout_s: float = 1.0,
+        poll_s: float = 2e-4,
+    ) -> None:
+        if instances < 1 or lead_steps < 1:
+            raise ValueError("a world needs >= 1 instance and a lead of >= 1 step")
+        with open(path, "r+b") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            if size != instances * 8:
+                raise ValueError(f"{path}: {size} bytes, not {instances} step slots")
+            self._map: mmap.mmap | None = mmap.mmap(fh.fileno(), size)
+        self._steps: Any = memoryview(self._map).cast("q")
+        self.lead_steps, self.timeout_s, self.poll_s = int(lead_steps), float(timeout_s), poll_s
+        now = time.monotonic()
+        self._seen = [(int(s), now) for s in self._steps]  # (count, wall s it last moved)
+        self.waits = 0
+        """Steps that had to wait for a slower instance."""
+        self.stalls = 0
+        """Waits that ran out (the slower instance did not step within ``timeout_s``)."""
+        self.max_spread = 0
+        """The largest lead over the slowest instance seen when a step was taken, steps."""
+
+    def _live(self, index: int, now: float) -> list[int]:
+        """The counts of the instances in session, a partner that stood still for twice
+        ``timeout_s`` left out."""
+        out = []
+        for i, s in enumerate(self._steps):
+            if s < 0:
+                continue
+            if i != index:
+                last, since = self._seen[i]
+                if s != last:
+                    self._seen[i] = (s, now)
+                elif now - since > 2.0 * self.timeout_s:
+                    continue
+            out.append(s)
+        return out
+
+    def join(self, index: int) -> None:
+        """Instance ``index`` starts a session, level with the slowest instance in session."""
+        self._steps[index] = -1  # not in session while the others are looked at
+        live = self._live(index, time.monotonic())
+        self._steps[index] = min(live) if live else 0
+
+    def leave(self, index: int) -> None:
+        """Instance ``index``'s session ended: it no longer holds the others back."""
+        self._steps[index] = -1
+
+    def _ok(self, index: int, now: float) -> bool:
+        mine = self._steps[index]
+        if mine < 0:
+            return True
+        live = self._live(index, now)
+        slowest = min(live) if live else mine
+        if mine - slowest < self.lead_steps:
+            self.max_spread = max(self.max_spread, mine - slowest)
+            return True
+        return False
+
+    def wait_turn(self, index: int, stop: threading.Event | None = None) -> bool:
+        """Block until instance ``index`` may step; False when the wait ran out (a stall)."""
+        now = time.monotonic()
+        if self._ok(index, now):
+            return True
+        self.waits += 1
+        deadline = now + self.timeout_s
+        while True:
+            if stop is not None and stop.is_set():
+                return True  # the session ends: nothing to wait for
+            time.sleep(self.poll_s)
+            now = time.monotonic()
+            if self._ok(index, now):
+                return True
+            if now >= deadline:
+                self.stalls += 1
+                return False
+
+    def stepped(self, index: int) -> None:
+        """Instance ``index`` took a step."""
+        s = self._steps[index]
+        if s >= 0:
+            self._steps[index] = s + 1
+
+    def spread(self) -> int:
+        """The fastest instance's lead over the slowest now, steps (0 with fewer than two)."""
+        live = [s for s in self._steps if s >= 0]
+        return max(live) - min(live) if len(live) > 1 else 0
+
+    def close(self) -> None:
+        """Unmap the file (idempotent)."""
+        if self._map is None or self._map.closed:
+            return
+        self._steps.release()
+        self._map.close()

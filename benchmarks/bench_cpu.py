@@ -46,9 +46,10 @@ LATENESS_LIMIT_S = 0.1
 WIRE_KS = (25.0, 50.0, 100.0, 200.0)
 """K asked on the wire: 200 shows what one pair achieves past 100 (issue 29 item 2)."""
 PX4_KS = (5.0, 10.0, 20.0)
-SIH_KS = (2.0, 5.0, 10.0)
-"""SIH from K = 2: at 5 and above two SIH PX4s failed the ground station's setup on a loaded
-2-core machine (mission upload and SET_MESSAGE_INTERVAL timeouts)."""
+SIH_KS = (5.0, 10.0, 20.0)
+"""SIH as the JSBSim HIL path: pinned (``link.px4_pin_cores: all``), two SIH PX4s fly K = 20
+here (unpinned, at 5 and above they failed the ground station's setup on a loaded 2-core
+machine: mission upload and SET_MESSAGE_INTERVAL timeouts)."""
 PATHS = ("wire", "wire-split", "px4-jsbsim", "px4-sih")
 RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results" / "bench_cpu.json"
 COMMAND = "python -m benchmarks.bench_cpu --write-docs"
@@ -116,15 +117,22 @@ def _px4_config(k: float, episodes: int, base: int) -> Any:
 
 
 def _names(cpu: dict[str, float]) -> dict[str, float]:
-    """PX4 instances as ``PX4 f`` and ``PX4 e`` (the lower instance number is f's), and one
+    """PX4 instances as ``PX4 f`` and ``PX4 e`` (the lower instance number is f's), one
     emulator process per vehicle (``link.sim_processes: vehicle``) as ``emulator f`` and
-    ``emulator e`` (:class:`~benchmarks.proc_cpu.ProcessSet` numbers them in pid order, and
-    f's is started first)."""
+    ``emulator e``, one HIL simulator process per PX4 instance (``link.hil_processes:
+    instance``) as ``HIL simulator f`` and ``HIL simulator e``
+    (:class:`~benchmarks.proc_cpu.ProcessSet` numbers them in pid order, and f's is started
+    first)."""
     px4 = sorted((n for n in cpu if n.startswith(PX4 + " ")), key=lambda n: int(n.split()[1]))
     rename = dict(zip(px4, (f"{PX4} f", f"{PX4} e"), strict=False))
     emus = sorted((n for n in cpu if n.startswith("emulator ")), key=lambda n: int(n.split()[1]))
     if len(emus) == 2:
         rename |= dict(zip(emus, ("emulator f", "emulator e"), strict=True))
+    hils = sorted(
+        (n for n in cpu if n.startswith("HIL simulator ")), key=lambda n: int(n.split()[2])
+    )
+    if len(hils) == 2:
+        rename |= dict(zip(hils, ("HIL simulator f", "HIL simulator e"), strict=True))
     return {rename.get(n, n): v for n, v in cpu.items()}
 
 
@@ -236,7 +244,7 @@ def run(
 ) -> dict[str, Any]:
     """Every row of ``paths`` (printed to stderr as it comes) and the markdown table;
     ``quick``: fewer K and episodes (a few minutes)."""
-    quick_ks = ((25.0, 100.0), (10.0,), (2.0,))
+    quick_ks = ((25.0, 100.0), (10.0,), (10.0,))
     wire_ks, px4_ks, sih_ks = quick_ks if quick else (WIRE_KS, PX4_KS, SIH_KS)
     we = wire_episodes or (3 if quick else 6)
     pe = px4_episodes or (2 if quick else 3)

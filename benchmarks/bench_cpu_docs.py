@@ -65,14 +65,17 @@ def table(rows: list[dict[str, Any]]) -> str:
             continue
         ms = r["cpu_ms_per_autopilot_s"]
         cells = [_c(ms.get(c)) for c in COLUMNS]
-        per_vehicle = [n for n in ("emulator f", "emulator e") if n in ms]
-        if per_vehicle and "emulator" not in ms:  # one emulator process per vehicle: Σ (f, e)
-            cells[COLUMNS.index("emulator")] = (
-                _c(sum(ms[n] for n in per_vehicle))
-                + " ("
-                + ", ".join(f"{n.split()[1]} {_c(ms[n])}" for n in per_vehicle)
-                + ")"
-            )
+        per_vehicle: list[str] = []
+        for col in ("emulator", "HIL simulator"):  # one process per vehicle: Σ (f, e)
+            split = [n for n in (f"{col} f", f"{col} e") if n in ms]
+            if split and col not in ms:
+                cells[COLUMNS.index(col)] = (
+                    _c(sum(ms[n] for n in split))
+                    + " ("
+                    + ", ".join(f"{n.split()[-1]} {_c(ms[n])}" for n in split)
+                    + ")"
+                )
+                per_vehicle += split
         others = sorted(n for n in ms if n not in COLUMNS and n not in per_vehicle)
         if others:  # e.g. several emulators (pairs): named in the last process column
             cells[-1] += " (" + ", ".join(f"{n} {_c(ms[n])}" for n in others) + ")"

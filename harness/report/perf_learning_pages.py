@@ -23,7 +23,7 @@ from pathlib import Path
 from statistics import median
 from typing import Any
 
-from harness.report.perf_pages import span
+from harness.report.perf_pages import proc_ms, span
 from harness.report.tables import md_table
 
 
@@ -155,7 +155,7 @@ def hil_floor_block(floor: dict[str, Any], cpu: dict[str, Any] | None) -> str:
             lines.append(
                 f"K = {r['k_asked']:g} asked: {ITEM3_SHARE:g} × PX4's {r['px4_ms']:.1f} − "
                 f"(ground station + router {paid:.1f}) = **{left:.1f}** ms for the HIL "
-                f"simulator (it took {c['HIL simulator']:.1f} in that run)"
+                f"simulator (it took {proc_ms(r, 'HIL simulator') or 0.0:.1f} in that run)"
             )
         fl = min(r["ms_per_simulated_s"] for r in low)
         fh = max(r["ms_per_simulated_s"] for r in low)

@@ -42,13 +42,17 @@ def _loads(rows: list[dict[str, Any]]) -> str:
 
 
 def _ms(r: dict[str, Any], proc: str) -> float | None:
-    """A row's ms per autopilot s of ``proc``; ``emulator``: the one process's, or the sum of
-    one per vehicle (``emulator f``, ``emulator e``)."""
+    """A row's ms per autopilot s of ``proc``; ``emulator`` and ``HIL simulator``: the one
+    process's, or the sum of one per vehicle (``emulator f``, ``emulator e``; ``HIL simulator
+    f``, ``HIL simulator e``)."""
     ms = r.get("cpu_ms_per_autopilot_s") or {}
-    if proc == "emulator" and proc not in ms:
-        parts = [v for n, v in ms.items() if n.startswith("emulator ")]
+    if proc in ("emulator", "HIL simulator") and proc not in ms:
+        parts = [v for n, v in ms.items() if n.startswith(proc + " ")]
         return round(sum(parts), 2) if parts else None
     return ms.get(proc)
+
+
+proc_ms = _ms  # for the other report pages
 
 
 def _path_line(path: str, rows: list[dict[str, Any]]) -> str:
@@ -77,7 +81,7 @@ def _path_line(path: str, rows: list[dict[str, Any]]) -> str:
                 f"{span((r.get('evade_over_px4') for r in ok), '{:.2f}')}"
             )
         px4 = [r for r in ok if r.get("px4_ms")]
-        if px4 and any("HIL simulator" in r["cpu_ms_per_autopilot_s"] for r in px4):
+        if px4 and any(_ms(r, "HIL simulator") is not None for r in px4):
             parts.append(item3_arithmetic(px4))
         counted = sum(r["counted"] for r in ok)
         parts.append(

@@ -226,6 +226,11 @@ def page_blocks(results: Path) -> dict[str, str]:
         from harness.report.px4_pin_pages import px4_pin_block
 
         out["px4-pin"] = px4_pin_block(json.loads(pin.read_text()))
+    hilp = results / "px4_hil_processes_ab.json"
+    if hilp.exists():
+        from harness.report.px4_pin_pages import px4_config_block
+
+        out["px4-hil-processes"] = px4_config_block(json.loads(hilp.read_text()), hilp.name)
     conf = results / "conformance.json"
     if conf.exists():
         out |= conformance_blocks(json.loads(conf.read_text()))

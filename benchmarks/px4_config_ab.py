@@ -1,0 +1,61 @@
+"""Real PX4 with one config key set two ways, alternately (a setting's effect on real PX4).
+
+Each repetition flies :func:`benchmarks.bench_cpu.fly_row` on real PX4 (v1.16 SITL, the fixed
+rule) for each simulator and K, once with ``KEY: A`` and once with ``KEY: B``, the order swapped
+on odd repetitions so both see the same machine: every process's CPU per autopilot second, the
+K achieved, the PX4-only limit (``cores / Σ PX4``), evade's share beside PX4's (issue 29
+item 3). Rendered by ``evade report --all-docs`` (:mod:`harness.report.px4_pin_pages`).
+
+``python -m benchmarks.px4_config_ab --key link.hil_processes --values one instance
+[--simulators jsbsim] [--ks 20 10] [--reps 2] [--episodes 3] --json PATH``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line."""
+    p = argparse.ArgumentParser(prog="python -m benchmarks.px4_config_ab", description=__doc__)
+    p.add_argument("--key", required=True, help="a dotted config key, e.g. link.hil_processes")
+    p.add_argument("--values", nargs=2, required=True, metavar=("A", "B"))
+    p.add_argument("--simulators", nargs="+", choices=("jsbsim", "sih"), default=["jsbsim"])
+    p.add_argument("--ks", type=float, nargs="+", default=[20.0])
+    p.add_argument("--reps", type=int, default=2)
+    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--json", type=Path, required=True)
+    a = p.parse_args(argv)
+    if a.reps < 1 or a.episodes < 2 or min(a.ks) <= 0:
+        p.error("--reps >= 1, --episodes >= 2 (the first is setup), --ks > 0")
+    from benchmarks.bench_cpu import fly_row
+
+    rows: list[dict[str, Any]] = []
+    for rep in range(a.reps):
+        for sim in a.simulators:
+            for k in a.ks:
+                for value in a.values if rep % 2 == 0 else a.values[::-1]:
+                    row = fly_row("px4", k, a.episodes, sim, {a.key: value})
+                    at = time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime())
+                    row |= {"key": a.key, "value": value, "rep": rep, "measured": at}
+                    print(json.dumps(row), flush=True)
+                    rows.append(row)
+    out = {
+        "command": "python -m benchmarks.px4_config_ab " + " ".join(argv or sys.argv[1:]),
+        "date": time.strftime("%Y-%m-%d", time.gmtime()),
+        "key": a.key,
+        "values": list(a.values),
+        "rows": rows,
+    }
+    a.json.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {a.json}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

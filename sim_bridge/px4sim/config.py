@@ -39,6 +39,8 @@ class Px4SimConfig:
         rate_hz: physics and HIL_SENSOR rate.
         lockstep_timeout_s: wall seconds to wait for PX4's next actuator message (and for
             the slowest instance, :mod:`.world_clock`).
+        pace_slack_s: wall seconds a step may be taken before the speed factor's schedule has
+            it due (:class:`~.lockstep.Pacer`; steps in bursts, fewer wake-ups).
         world_lead_s: how far, in simulation seconds, an instance may run ahead of the
             slowest one (:mod:`.world_clock`; 0.04 s, well inside the ground station's
             0.25 s picture-age bound).
@@ -70,6 +72,7 @@ class Px4SimConfig:
     lockstep_timeout_s: float = 1.0
     pin_cores: bool = False
     world_lead_s: float = 0.04
+    pace_slack_s: float = 0.002
     origin: GeoOrigin = field(default_factory=GeoOrigin)
     homes_spacing_m: float = 30.0
     start_height: float = 100.0
@@ -107,6 +110,8 @@ class Px4SimConfig:
             raise ValueError(f"speed factor must be >= 0, got {self.speed_factor}")
         if not (math.isfinite(self.world_lead_s) and self.world_lead_s > 0.0):
             raise ValueError(f"world_lead_s must be > 0, got {self.world_lead_s}")
+        if not (math.isfinite(self.pace_slack_s) and 0.0 <= self.pace_slack_s <= 0.1):
+            raise ValueError(f"pace_slack_s must be 0..0.1 wall s, got {self.pace_slack_s}")
         if not 20.0 <= self.rate_hz <= 2000.0:
             raise ValueError(f"rate_hz must be in [20, 2000], got {self.rate_hz}")
         if self.prearm not in ("launcher", "hold", "free"):

@@ -258,7 +258,7 @@ class Px4SimInstance:
             launches=self.stats.launches,
             ground_contacts=self.stats.ground_contacts,
         )
-        pacer = Pacer(cfg.speed_factor, self.dt)
+        pacer = Pacer(cfg.speed_factor, self.dt, slack_s=cfg.pace_slack_s)
         pacer.start(0)
         if self.world is not None:
             self.world.join(self.index)

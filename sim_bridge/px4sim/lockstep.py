@@ -42,6 +42,13 @@ class Pacer:
         speed_factor: K ≥ 0, simulated seconds per wall second.
         dt: simulation step, s.
         max_lag_s: wall seconds behind schedule after which the schedule is rebased.
+        slack_s: wall seconds a step may be taken before it is due: a step due within it goes
+            now, one due later is waited for until it is due. So steps go in bursts of about
+            ``slack_s`` of schedule between two waits, not one wait per step: in lockstep below
+            its CPU limit the simulator would otherwise sleep and wake every step (2,500 a
+            wall second per instance at K = 10), and each wake-up costs more than the step's
+            own work here (docs/px4_sitl.md). Simulation time is untouched: only when, in wall
+            time, a step is taken.
         wall: the monotonic wall clock (injectable).
     """
 
@@ -51,6 +58,7 @@ class Pacer:
         dt: float,
         *,
         max_lag_s: float = 0.5,
+        slack_s: float = 0.0,
         wall: Callable[[], float] = time.monotonic,
     ) -> None:
         if not (math.isfinite(speed_factor) and speed_factor >= 0.0):
@@ -60,6 +68,9 @@ class Pacer:
         self.speed_factor = float(speed_factor)
         self.dt = float(dt)
         self.max_lag_s = float(max_lag_s)
+        if not (math.isfinite(slack_s) and 0.0 <= slack_s <= 0.1):
+            raise ValueError(f"slack must be 0..0.1 wall s, got {slack_s}")
+        self.slack_s = float(slack_s)
         self._wall = wall
         self._t0 = wall()
         self._n0 = 0
@@ -77,7 +88,8 @@ class Pacer:
         return self._t0 + (step - self._n0) * self.dt / self.speed_factor
 
     def delay(self, step: int) -> float:
-        """Wall seconds until ``step`` is due (≤ 0: due or late); rebases on a long stall."""
+        """Wall seconds to wait before ``step`` (0: take it now — due, late, or due within
+        ``slack_s``); rebases on a long stall."""
         if self.speed_factor == 0.0:
             return 0.0
         now = self._wall()
@@ -86,7 +98,7 @@ class Pacer:
             self._t0, self._n0 = now, step
             self.rebases += 1
             return 0.0
-        return d
+        return 0.0 if d <= self.slack_s else d
 
 
 @dataclass

@@ -200,6 +200,7 @@ def fly_row(
     return {
         **row,
         "counted": s["counted"],
+        "not_counted": [f"{x['ending']}: {x['reason'][:160]}" for x in s["not_counted"]],
         "window": {"episodes": window.episodes - 1, "autopilot_s": round(ap, 1),
                    "wall_s": round(wall, 1)},
         "cpu_ms_per_autopilot_s": ms,

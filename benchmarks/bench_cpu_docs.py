@@ -44,18 +44,21 @@ def _c(x: Any, fmt: str = "{:.1f}") -> str:
 def table(rows: list[dict[str, Any]]) -> str:
     """The rows as a markdown table: ms of CPU per autopilot s for each process, Σ, PX4's
     share, the limits (K), K asked and achieved and their ratio to the limit, the episodes
-    counted and the decision lateness's p95 (autopilot s; item 2 asks ≤ 0.1 at K = 100)."""
+    counted and the decision lateness's p95 (autopilot s; item 2 asks ≤ 0.1 at K = 100), the
+    load and the host probe (:mod:`benchmarks.host_speed`: ms of a fixed Python loop, higher on
+    a slower host hour; this virtual machine's neighbours vary it by two)."""
     head = (
         "| path | K asked | K achieved | "
         + " | ".join(COLUMNS)
         + " | Σ | PX4 share | evade / PX4 | limit K = cores / Σ | busiest Python process: "
         "one-core limit K | PX4-only limit K "
-        "| achieved / limit | counted | decision lateness p95 s | load before → after |"
+        "| achieved / limit | counted | decision lateness p95 s | load before → after "
+        "| host probe ms |"
     )
     out = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in rows:
         load = r.get("load") or [None, None]
-        loads = f"{_c(load[0], '{:.2f}')} → {_c(load[1], '{:.2f}')}"
+        loads = f"{_c(load[0], '{:.2f}')} → {_c(load[1], '{:.2f}')} | {_c(r.get('host_probe_ms'))}"
         if "error" in r:
             blanks = " | ".join("" for _ in range(len(COLUMNS) + 9))
             out.append(

@@ -42,6 +42,7 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
         "docs/ladder.md": {"ladder-run"},
         "docs/performance.md": {
             "perf-table-reading",
+            "perf-px4-pacer-ab",
             "perf-profiles",
             "perf-profile-round2",
             "perf-emulator-step",

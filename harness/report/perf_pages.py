@@ -261,14 +261,23 @@ def _c(x: Any, fmt: str = "{:g}") -> str:
     return "—" if x is None else f"`{fmt.format(x)}`"
 
 
+def _procs(rows: list[dict[str, Any]]) -> tuple[str, ...]:
+    """The process columns of A/B rows: the wire's, or real PX4's with its HIL simulator."""
+    if any(r.get("px4_ms") for r in rows):
+        hil = any(_ms(r, "HIL simulator") is not None for r in rows)
+        return ("PX4 f", "PX4 e", *(["HIL simulator"] if hil else []), "ground station",
+                "link router")  # fmt: skip
+    return PROCESSES
+
+
 def _ab_table(rows: list[dict[str, Any]], with_run: bool) -> str:
-    head = ["tree", *(["run"] if with_run else []), "K asked", "K achieved", *PROCESSES, "Σ"]
+    procs = _procs(rows)
+    head = ["tree", *(["run"] if with_run else []), "K asked", "K achieved", *procs, "Σ"]
     head += ["counted", "lateness p95 s", "load before → after"]
     probe = any("host_probe_ms" in r for r in rows)  # rows since the probe (host_speed.py)
     head += ["host probe ms"] if probe else []
     out = []
     for r in rows:
-        ms = r["cpu_ms_per_autopilot_s"]
         load = r.get("load") or [None, None]
         out.append(
             [
@@ -276,7 +285,7 @@ def _ab_table(rows: list[dict[str, Any]], with_run: bool) -> str:
                 *([str(r["rep"])] if with_run else []),
                 _c(r["k_asked"]),
                 _c(r["k_achieved"]),
-                *(_c(ms.get(p)) for p in PROCESSES),
+                *(_c(_ms(r, p)) for p in procs),
                 _c(r["total_ms"]),
                 f"{_c(r['counted'])} of {_c(r['episodes'])}",
                 _c(r.get("lateness_p95_s")),
@@ -308,7 +317,8 @@ def _ab_summary(rows: list[dict[str, Any]]) -> str:
         vals = [r["total_ms"] if key == "Σ" else _ms(r, key) for r in by[t]]
         return f"{median(v for v in vals if v is not None):.1f}"
 
-    medians = ", ".join(f"{p} {med('before', p)} → {med('after', p)}" for p in (*PROCESSES, "Σ"))
+    procs = _procs(rows)
+    medians = ", ".join(f"{p} {med('before', p)} → {med('after', p)}" for p in (*procs, "Σ"))
     k_med = [median(r["k_achieved"] for r in by[t]) for t in trees]
     counted = [(sum(r["counted"] for r in by[t]), sum(r["episodes"] for r in by[t])) for t in trees]
     return (
@@ -454,6 +464,8 @@ def perf_page_blocks(results: Path) -> dict[str, str]:
         out["perf-wire-ab-round7"] = wire_trees_ab_block(ab7, "wire_ab_round7.json", table=False)
     if (ab8 := load("wire_ab_round8.json")) is not None:
         out["perf-wire-ab-round8"] = wire_trees_ab_block(ab8, "wire_ab_round8.json", table=False)
+    if (pacer := load("px4_pacer_ab.json")) is not None:
+        out["perf-px4-pacer-ab"] = wire_trees_ab_block(pacer, "px4_pacer_ab.json")
     if (gcp := load("wire_gc_pauses.json")) is not None:
         from harness.report.perf_gc_pages import gc_pauses_block
 

@@ -140,3 +140,18 @@ def test_bad_settings_are_refused(tmp_path: Path) -> None:
         SharedWorldClock(path, 3, 1)
     with pytest.raises(ValueError):
         SharedWorldClock(path, 2, 0)
+
+
+def test_the_first_process_makes_the_shared_file(tmp_path: Path) -> None:
+    """Started by hand, each simulator process opens the world's file; the first makes it."""
+    path = tmp_path / "world.steps"
+    a = SharedWorldClock(path, 2, 2)
+    a.join(0)
+    b = SharedWorldClock(path, 2, 2)  # the file is there now: b does not reset a's count
+    try:
+        b.join(1)
+        a.stepped(0)
+        assert a.spread() == b.spread() == 1
+    finally:
+        a.close()
+        b.close()

@@ -22,8 +22,10 @@ from __future__ import annotations
 
 import mmap
 import os
+import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 
@@ -117,16 +119,33 @@ class WorldClock:
             return max(live) - min(live) if len(live) > 1 else 0
 
 
+def _ensure(path: Path, instances: int) -> None:
+    """Make the shared file (every count -1) unless it is there: written aside and linked into
+    place, so that of two processes starting at once one makes it and neither sees it half
+    written."""
+    if path.exists():
+        return
+    tmp = path.with_name(f".{path.name}.{os.getpid()}")
+    tmp.write_bytes((-1).to_bytes(8, sys.byteorder, signed=True) * instances)
+    try:
+        os.link(tmp, path)
+    except FileExistsError:
+        pass  # the other process made it first
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 class SharedWorldClock:
     """:class:`WorldClock` for instances in separate processes (one simulator process per PX4
     instance, each on its PX4's core: ``python -m sim_bridge --px4 --first-index I
     --world-file F``): the step counts in a small shared file, one int64 per instance in the
-    machine's byte order (-1 out of session; :func:`sim_bridge.px4emu.lockstep.create` makes
-    it), the same rules. A wait polls the file (a cross-process condition variable would need
-    a lock a dead process could leave held). A partner in session whose count has stood still
-    for twice ``timeout_s`` wall s (its process stopped or was killed, and could not leave)
-    holds no one back until it moves again: before that, each wait for it runs out after
-    ``timeout_s``, counted as a stall, and the instance steps on.
+    machine's byte order (-1 out of session; made by the first process that opens it, or
+    beforehand by :func:`sim_bridge.px4emu.lockstep.create`), the same rules. A wait polls the
+    file (a cross-process condition variable would need a lock a dead process could leave
+    held). A partner in session whose count has stood still for twice ``timeout_s`` wall s
+    (its process stopped or was killed, and could not leave) holds no one back until it moves
+    again: before that, each wait for it runs out after ``timeout_s``, counted as a stall, and
+    the instance steps on.
 
     Args:
         path: the shared file.
@@ -146,6 +165,7 @@ class SharedWorldClock:
     ) -> None:
         if instances < 1 or lead_steps < 1:
             raise ValueError("a world needs >= 1 instance and a lead of >= 1 step")
+        _ensure(Path(path), instances)
         with open(path, "r+b") as fh:
             size = os.fstat(fh.fileno()).st_size
             if size != instances * 8:

@@ -13,44 +13,18 @@ PX4's (issue 29 item 3). Rendered by ``evade report --all-docs`` (block ``perf-p
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import time
-from pathlib import Path
-from typing import Any
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.px4_pin_ab", description=__doc__)
-    p.add_argument("--simulators", nargs="+", choices=("jsbsim", "sih"), default=["jsbsim", "sih"])
-    p.add_argument("--ks", type=float, nargs="+", default=[20.0])
-    p.add_argument("--reps", type=int, default=2)
-    p.add_argument("--episodes", type=int, default=3)
-    p.add_argument("--json", type=Path, required=True)
-    a = p.parse_args(argv)
-    if a.reps < 1 or a.episodes < 2 or min(a.ks) <= 0:
-        p.error("--reps >= 1, --episodes >= 2 (the first is setup), --ks > 0")
-    from benchmarks.bench_cpu import fly_row
+    """The command line."""
+    from benchmarks.px4_config_ab import fly_alternately, parse_ab, write_ab
 
-    rows: list[dict[str, Any]] = []
-    for rep in range(a.reps):
-        for sim in a.simulators:
-            for k in a.ks:
-                for pin in (True, False) if rep % 2 else (False, True):
-                    row = fly_row(
-                        "px4", k, a.episodes, sim, {"link.px4_pin_cores": "all" if pin else "off"}
-                    )
-                    at = time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime())
-                    row |= {"pinned": pin, "rep": rep, "measured": at}
-                    print(json.dumps(row), flush=True)
-                    rows.append(row)
-    out = {
-        "command": "python -m benchmarks.px4_pin_ab " + " ".join(argv or sys.argv[1:]),
-        "date": time.strftime("%Y-%m-%d", time.gmtime()),
-        "rows": rows,
-    }
-    a.json.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"wrote {a.json}", file=sys.stderr)
+    p = argparse.ArgumentParser(prog="python -m benchmarks.px4_pin_ab", description=__doc__)
+    a = parse_ab(p, argv, ["jsbsim", "sih"])
+    rows = fly_alternately("link.px4_pin_cores", ("off", "all"), a.simulators, a.ks, a.reps,
+                           a.episodes, tag=lambda value: {"pinned": value == "all"})  # fmt: skip
+    write_ab(a.json, "python -m benchmarks.px4_pin_ab", argv, rows)
     return 0
 
 

@@ -27,17 +27,33 @@ def test_an_interrupt_while_held_is_raised_at_the_release() -> None:
 
 
 def test_the_sigterm_and_sigint_handlers_wait_for_the_release() -> None:
-    with sigterm_as_interrupt():
-        assert signal.getsignal(signal.SIGINT) is interrupts.on_sigint
-        interrupts.hold()
-        on_sigterm(signal.SIGTERM, None)
-        with pytest.raises(Terminated):
-            interrupts.release()
-        interrupts.hold()
-        interrupts.on_sigint(signal.SIGINT, None)
-        with pytest.raises(KeyboardInterrupt):
-            interrupts.release()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # as an interactive run has it: a job started in the background of a non-interactive shell
+    # inherits SIGINT ignored, and sigterm_as_interrupt leaves an ignored SIGINT ignored
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with sigterm_as_interrupt():
+            assert signal.getsignal(signal.SIGINT) is interrupts.on_sigint
+            interrupts.hold()
+            on_sigterm(signal.SIGTERM, None)
+            with pytest.raises(Terminated):
+                interrupts.release()
+            interrupts.hold()
+            interrupts.on_sigint(signal.SIGINT, None)
+            with pytest.raises(KeyboardInterrupt):
+                interrupts.release()
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, inherited)
+
+
+def test_an_ignored_sigint_stays_ignored() -> None:
+    """A run started with SIGINT ignored (nohup, a background job) is not made interruptible."""
+    inherited = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with sigterm_as_interrupt():
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, inherited)
 
 
 def test_the_compiled_batch_and_the_noisy_model_step_hold_interrupts(monkeypatch) -> None:

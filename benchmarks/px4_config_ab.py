@@ -21,6 +21,17 @@ from pathlib import Path
 from typing import Any
 
 
+def _scalar(value: str) -> int | float | str:
+    """A config value from the command line: an int or a float if it reads as one (not YAML's
+    rules, where ``off`` would be false), else the string."""
+    for kind in (int, float):
+        try:
+            return kind(value)
+        except ValueError:
+            pass
+    return value
+
+
 def fly_alternately(
     key: str,
     values: tuple[str, str],
@@ -31,8 +42,9 @@ def fly_alternately(
     tag: Callable[[str], dict[str, Any]] | None = None,
 ) -> list[dict[str, Any]]:
     """Each repetition: for each simulator and K, :func:`benchmarks.bench_cpu.fly_row` with
-    ``key`` set to each of ``values`` (swapped on odd repetitions); the rows, printed as they
-    come, each with ``key``, ``value``, ``rep``, ``measured`` and ``tag(value)``."""
+    ``key`` set to each of ``values`` (swapped on odd repetitions; ``5`` is an int, ``0.5`` a
+    float, anything else a string: :func:`_scalar`); the rows, printed as they come, each with
+    ``key``, ``value``, ``rep``, ``measured`` and ``tag(value)``."""
     from benchmarks.bench_cpu import fly_row
 
     rows: list[dict[str, Any]] = []
@@ -40,7 +52,7 @@ def fly_alternately(
         for sim in simulators:
             for k in ks:
                 for value in values if rep % 2 == 0 else values[::-1]:
-                    row = fly_row("px4", k, episodes, sim, {key: value})
+                    row = fly_row("px4", k, episodes, sim, {key: _scalar(value)})
                     at = time.strftime("%Y-%m-%dT%H:%MZ", time.gmtime())
                     row |= {"key": key, "value": value, "rep": rep, "measured": at}
                     row |= tag(value) if tag is not None else {}

@@ -34,16 +34,20 @@ except (OSError, AttributeError):  # not Linux
     _prctl = None
 
 
-def child_preexec(parent_pid: int, core: int | None = None) -> Callable[[], None]:
+def child_preexec(parent_pid: int, core: int | None = None, nice: int = 0) -> Callable[[], None]:
     """preexec_fn: SIGTERM when the parent dies; exit if it already has (fork → prctl race);
-    with ``core``, the child (and every thread it starts) on that core only. Takes no lock
-    (prctl and sched_setaffinity only), so it is safe in a threaded parent."""
+    with ``core``, the child (and every thread it starts) on that core only; with ``nice`` > 0,
+    that much lower a CPU priority. Takes no lock (prctl, sched_setaffinity and nice only), so
+    it is safe in a threaded parent."""
 
     def setup() -> None:
         if _prctl is not None:
             _prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
         if core is not None:
             pin_to(core)  # not allowed here: the scheduler's choice, as without it
+        if nice > 0:
+            with contextlib.suppress(OSError):
+                os.nice(nice)
         if os.getppid() != parent_pid:
             os._exit(1)
 
@@ -62,6 +66,7 @@ def spawn(
     stdin: int | IO[Any] | None = subprocess.DEVNULL,
     stderr: int | IO[Any] | None = subprocess.STDOUT,
     core: int | None = None,
+    nice: int = 0,
 ) -> subprocess.Popen[Any]:
     """Start ``argv`` in its own process group, with PDEATHSIG unless ``pdeathsig`` is False (for
     a child that watches its parent itself, e.g. the emulator's ``EVADE_PARENT_PID`` or the link
@@ -69,14 +74,15 @@ def spawn(
     (stdout and stderr) if given, else to ``stdout`` (e.g. ``subprocess.PIPE``, ``DEVNULL``) with
     stderr merged into it unless ``stderr`` says otherwise; stdin is /dev/null unless ``stdin``
     says otherwise (the link router's is a pipe). ``core``: the child runs on that core only
-    (:mod:`common.cpu_pinning`; needs ``pdeathsig``'s preexec)."""
+    (:mod:`common.cpu_pinning`; needs ``pdeathsig``'s preexec); ``nice``: its CPU priority
+    that much lower (the same preexec)."""
     kwargs: dict[str, Any] = {
         "cwd": cwd,
         "env": dict(env) if env is not None else None,
         "stdin": stdin,
         "stderr": subprocess.STDOUT if log is not None else stderr,
         "start_new_session": True,
-        "preexec_fn": child_preexec(os.getpid(), core) if pdeathsig else None,
+        "preexec_fn": child_preexec(os.getpid(), core, nice) if pdeathsig else None,
         "text": text,
     }
     if log is None:

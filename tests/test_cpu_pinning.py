@@ -54,6 +54,21 @@ def test_a_spawned_child_runs_on_the_core_it_was_given() -> None:
     assert out.strip() == str(allowed_cores())  # without: every core allowed
 
 
+@pytest.mark.process
+def test_a_spawned_child_runs_at_the_lower_priority_it_was_given() -> None:
+    """``spawn(nice=n)``: the child (PX4, the HIL simulator: link.px4_nice) runs n below."""
+    from common.processes import spawn
+
+    code = "import os; print(os.nice(0))"
+    mine = os.nice(0)
+    proc = spawn([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, nice=3)
+    out, _ = proc.communicate(timeout=60)
+    assert int(out) == min(19, mine + 3)
+    proc = spawn([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    out, _ = proc.communicate(timeout=60)
+    assert int(out) == mine
+
+
 def test_the_simulator_takes_pin_cores_beside_its_config_file_and_alone(tmp_path) -> None:
     import json
 

@@ -99,7 +99,9 @@ class Px4SitlConfig:
     (:mod:`common.cpu_pinning`: the lockstep hand-over stays on one core); sim_processes:
     ``instance`` (one simulator process per PX4 instance, their world clock in a shared file:
     no GIL shared between two lockstep pairs on two cores) or ``one`` (one process, a thread
-    per instance).
+    per instance); nice: PX4's and the HIL simulator's CPU priority this much below the
+    ground station's (in lockstep a slower autopilot only slows simulated time; a starved
+    ground station misses MAVSDK's wall-clock timeouts).
     """
 
     build: Px4Build
@@ -116,6 +118,7 @@ class Px4SitlConfig:
     sim_timeout: float = 30.0
     pin_cores: bool = False
     sim_processes: Literal["instance", "one"] = "instance"
+    nice: int = 0
 
 
 @dataclass
@@ -310,11 +313,13 @@ class Px4Sitl:
                         str(inst.sim_port), "--world-file", str(world), "--world-size",
                         str(len(self.instances))]  # fmt: skip
                 core = core_for(k) if cfg.pin_cores else None  # with its PX4 (_spawn)
-                self.sim_procs.append(spawn(argv, log=self.sim_log, cwd=PROJECT_ROOT, core=core))
+                self.sim_procs.append(
+                    spawn(argv, log=self.sim_log, cwd=PROJECT_ROOT, core=core, nice=cfg.nice)
+                )
         else:
             argv = [*base, "--instances", str(len(self.instances)), "--sim-port",
                     str(first.sim_port), *(["--pin-cores"] if cfg.pin_cores else [])]  # fmt: skip
-            self.sim_procs.append(spawn(argv, log=self.sim_log, cwd=PROJECT_ROOT))
+            self.sim_procs.append(spawn(argv, log=self.sim_log, cwd=PROJECT_ROOT, nice=cfg.nice))
         self.sim_proc = self.sim_procs[0]
         deadline = time.monotonic() + cfg.sim_timeout
         ports = [x.sim_port for x in self.instances]
@@ -366,7 +371,14 @@ class Px4Sitl:
         inst.attempts += 1
         inst.t_spawn = time.monotonic()
         core = core_for(self.instances.index(inst)) if self.config.pin_cores else None
-        inst.proc = spawn(argv, log=inst.log_path, cwd=inst.workdir, env=self._env(), core=core)
+        inst.proc = spawn(
+            argv,
+            log=inst.log_path,
+            cwd=inst.workdir,
+            env=self._env(),
+            core=core,
+            nice=self.config.nice,
+        )
         inst.pid = inst.proc.pid
         inst.all_pids.append(inst.proc.pid)
 

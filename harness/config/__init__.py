@@ -362,6 +362,9 @@ class LinkConfig(BaseModel):
     # --start-px4 with the JSBSim HIL simulator: one simulator process per PX4 instance (each
     # on its PX4's core, the world clock in a shared file), or one process for all
     hil_processes: Literal["instance", "one"] = "instance"
+    # --start-px4: PX4's and the HIL simulator's CPU priority this much below the ground
+    # station's and router's (lockstep: a slower autopilot slows simulated time only)
+    px4_nice: int = Field(0, ge=0, le=19)
     signing: SigningSection | None = None  # MAVLink 2 signing (off: None)
     # faults the link router applies to each vehicle link (harness/config/faults.py,
     # groundstation/link_faults.py): needs the router

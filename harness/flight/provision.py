@@ -275,6 +275,7 @@ def px4_sitl_vehicles(
             pin_cores=cfg.link.px4_pin_cores == "all"
             or (cfg.link.px4_pin_cores == "hil" and simulator == "jsbsim"),
             sim_processes=cfg.link.hil_processes,
+            nice=cfg.link.px4_nice,
         )
         sitl = Px4Sitl(sitl_cfg)
         try:

@@ -182,7 +182,6 @@ class Px4Sitl:
             for i in config.instances
         ]
         self.sim_log = self.run_dir / "sim.log"
-        self.sim_proc: subprocess.Popen[bytes] | None = None  # the first of sim_procs
         self.sim_procs: list[subprocess.Popen[bytes]] = []
         self._cancel = threading.Event()
         self._param_types: dict[str, bool] = {}
@@ -320,7 +319,6 @@ class Px4Sitl:
             argv = [*base, "--instances", str(len(self.instances)), "--sim-port",
                     str(first.sim_port), *(["--pin-cores"] if cfg.pin_cores else [])]  # fmt: skip
             self.sim_procs.append(spawn(argv, log=self.sim_log, cwd=PROJECT_ROOT, nice=cfg.nice))
-        self.sim_proc = self.sim_procs[0]
         deadline = time.monotonic() + cfg.sim_timeout
         ports = [x.sim_port for x in self.instances]
         while not all(tcp_listening(p) for p in ports):

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import mmap
 import os
-import sys
 import threading
 import time
 from pathlib import Path
@@ -123,10 +122,11 @@ def _ensure(path: Path, instances: int) -> None:
     """Make the shared file (every count -1) unless it is there: written aside and linked into
     place, so that of two processes starting at once one makes it and neither sees it half
     written."""
+    from sim_bridge.px4emu.lockstep import create
+
     if path.exists():
         return
-    tmp = path.with_name(f".{path.name}.{os.getpid()}")
-    tmp.write_bytes((-1).to_bytes(8, sys.byteorder, signed=True) * instances)
+    tmp = create(path.with_name(f".{path.name}.{os.getpid()}"), instances)
     try:
         os.link(tmp, path)
     except FileExistsError:

@@ -365,6 +365,9 @@ class LinkConfig(BaseModel):
     # --start-px4: PX4's and the HIL simulator's CPU priority this much below the ground
     # station's and router's (lockstep: a slower autopilot slows simulated time only)
     px4_nice: int = Field(0, ge=0, le=19)
+    # the ground station process's GIL switch interval, wall ms (Python's default: 5): MAVSDK's
+    # callback threads take the GIL for each telemetry update (common/gil_switch.py)
+    gil_switch_ms: float = Field(0.5, gt=0.0, le=100.0)
     signing: SigningSection | None = None  # MAVLink 2 signing (off: None)
     # faults the link router applies to each vehicle link (harness/config/faults.py,
     # groundstation/link_faults.py): needs the router

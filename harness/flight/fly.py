@@ -21,6 +21,7 @@ from agent.episode import EpisodeAgent
 from agent.learner import Learner
 from agent.user_policy import GuardedPolicy
 from common.geodesy import GeoOrigin
+from common.gil_switch import switch_interval
 from groundstation.episode_types import StationSettings, Transition, draw_entry
 from groundstation.link_types import LinkError, LinkSettings
 from groundstation.router_client import emergency_hold, routed
@@ -118,6 +119,33 @@ async def fly(
     :func:`px4_sitl_vehicles`); without it they must be running already. ``observer`` is the
     ground station's observer hook (:class:`harness.flight.live_view.LiveView`'s ``observe``).
     """
+    # MAVSDK calls back on threads of its own that must take the GIL: common/gil_switch.py
+    with switch_interval(cfg.link.gil_switch_ms):
+        return await _fly(
+            cfg, policy=policy, episodes=episodes, store=store, train=train, learner=learner,
+            on_episode=on_episode, log=log, autopilots=autopilots, observer=observer, stop=stop,
+            pairs=pairs, stations=stations, first=first,
+        )  # fmt: skip
+
+
+async def _fly(
+    cfg: EvadeConfig,
+    *,
+    policy: str | GuardedPolicy,
+    episodes: int,
+    store: RunStore,
+    train: bool = False,
+    learner: Learner | None = None,
+    on_episode: Callable[[FlyResult], None] | None = None,
+    log: Callable[[Transition], None] | None = None,
+    autopilots: Autopilots | None = None,
+    observer: Callable[[str, GroundStation], None] | None = None,
+    stop: Callable[[], bool] | None = None,
+    pairs: int = 1,
+    stations: str = "loop",
+    first: int = 0,
+) -> FlyResult:
+    """:func:`fly` under its GIL switch interval."""
     if pairs > 1:
         from harness.flight.pairs import fly_pairs  # the pairs build on this module's parts
 

@@ -21,9 +21,11 @@ from pathlib import Path
 from typing import Any
 
 
-def _scalar(value: str) -> int | float | str:
-    """A config value from the command line: an int or a float if it reads as one (not YAML's
-    rules, where ``off`` would be false), else the string."""
+def _scalar(value: str) -> bool | int | float | str:
+    """A config value from the command line: ``true``/``false`` a bool, an int or a float if
+    it reads as one (not YAML's rules, where ``off`` would be false), else the string."""
+    if value in ("true", "false"):
+        return value == "true"
     for kind in (int, float):
         try:
             return kind(value)

@@ -22,6 +22,7 @@ from agent.learner import Learner
 from agent.user_policy import GuardedPolicy
 from common.geodesy import GeoOrigin
 from common.gil_switch import switch_interval
+from common.rt_threads import promote_threads, realtime_threads
 from groundstation.episode_types import StationSettings, Transition, draw_entry
 from groundstation.link_types import LinkError, LinkSettings
 from groundstation.router_client import emergency_hold, routed
@@ -120,7 +121,7 @@ async def fly(
     ground station's observer hook (:class:`harness.flight.live_view.LiveView`'s ``observe``).
     """
     # MAVSDK calls back on threads of its own that must take the GIL: common/gil_switch.py
-    with switch_interval(cfg.link.gil_switch_ms):
+    with switch_interval(cfg.link.gil_switch_ms), realtime_threads(cfg.link.gs_realtime):
         return await _fly(
             cfg, policy=policy, episodes=episodes, store=store, train=train, learner=learner,
             on_episode=on_episode, log=log, autopilots=autopilots, observer=observer, stop=stop,
@@ -329,6 +330,7 @@ async def _fly_episodes(
         observer=observer,
         enemies=more,
     )
+    promote_threads()  # MAVSDK's threads exist now (common/rt_threads.py)
     entries = draw_entries(cfg, streams.entry, episodes)
     await gs.setup()
     t_wall, t_ap = time.monotonic(), f.tel.time or 0.0

@@ -17,6 +17,7 @@ import numpy as np
 from agent.episode import EpisodeAgent
 from agent.learner import Learner
 from common.ports import free_port_blocks
+from common.rt_threads import promote_threads
 from common.signing import SigningKey
 from groundstation.episode_types import Transition, WireEpisode
 from groundstation.link_types import LinkError
@@ -177,6 +178,7 @@ async def _fly_pair_links(
     gf, ge = guidance_params(cfg)
     try:
         await asyncio.gather(f.connect(), e.connect())
+        promote_threads()  # MAVSDK's threads exist now (common/rt_threads.py)
         gs = GroundStation(
             cfg.scenario_tuple(),
             f,

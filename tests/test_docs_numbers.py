@@ -32,7 +32,14 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
     dynamics = ["thrust", "settling", "trajectories", "margin", "compare-tracks", "compare-endings"]
     pages = {
         "docs/conformance.md": {"conformance-run", "conformance-table"},
-        "docs/px4_sitl.md": {"px4-fidelity", "px4-pin", "px4-hil-processes"},
+        "docs/px4_sitl.md": {
+            "px4-fidelity",
+            "px4-pin",
+            "px4-hil-processes",
+            "px4-nice",
+            "px4-gil-switch",
+            "px4-gs-realtime",
+        },
         "docs/policies.md": {"ppo_px4_v116"},
         "docs/dynamics.md": {"fdm-rate-seeds", *(f"dynamics-{d}" for d in dynamics)},
         "docs/flight_logs.md": {"ulog-cost"},

@@ -370,7 +370,7 @@ class LinkConfig(BaseModel):
     gil_switch_ms: float = Field(0.5, gt=0.0, le=100.0)
     # the ground station's threads at SCHED_RR while it flies, ahead of PX4's (common/
     # rt_threads.py; needs root or CAP_SYS_NICE, else one log line and the normal policy)
-    gs_realtime: bool = False
+    gs_realtime: bool = True
     signing: SigningSection | None = None  # MAVLink 2 signing (off: None)
     # faults the link router applies to each vehicle link (harness/config/faults.py,
     # groundstation/link_faults.py): needs the router

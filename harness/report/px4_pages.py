@@ -171,6 +171,13 @@ def px4_fidelity_block(kin: dict[str, Any], jsb: dict[str, Any]) -> str:
 
 
 FLY_SNAPSHOTS = ("ppo_px4_v116",)
+CONFIG_AB_BLOCKS = {
+    "px4-hil-processes": "px4_hil_processes_ab.json",
+    "px4-nice": "px4_nice_ab.json",
+    "px4-gil-switch": "px4_gil_switch_ab.json",
+    "px4-gs-realtime": "px4_gs_realtime_ab.json",
+}
+"""docs/px4_sitl.md's blocks of ``benchmarks.px4_config_ab`` runs, by their JSON in docs/results."""
 """``evade fly --json`` outputs committed in docs/results whose block (named as the file) a page
 shows: ``ppo_px4_v116`` in docs/policies.md."""
 
@@ -226,11 +233,11 @@ def page_blocks(results: Path) -> dict[str, str]:
         from harness.report.px4_pin_pages import px4_pin_block
 
         out["px4-pin"] = px4_pin_block(json.loads(pin.read_text()))
-    hilp = results / "px4_hil_processes_ab.json"
-    if hilp.exists():
-        from harness.report.px4_pin_pages import px4_config_block
+    for block, file in CONFIG_AB_BLOCKS.items():  # benchmarks.px4_config_ab's A/Bs
+        if (results / file).exists():
+            from harness.report.px4_pin_pages import px4_config_block
 
-        out["px4-hil-processes"] = px4_config_block(json.loads(hilp.read_text()), hilp.name)
+            out[block] = px4_config_block(json.loads((results / file).read_text()), file)
     conf = results / "conformance.json"
     if conf.exists():
         out |= conformance_blocks(json.loads(conf.read_text()))

@@ -17,13 +17,16 @@ def _ms(r: dict[str, Any], name: str) -> float | None:
 
 def _med(rs: list[dict[str, Any]], what: str) -> float:
     """The median over runs ``rs`` of a row key, or of: ``achieved_over_px4_limit``, ``PX4``
-    (the two PX4s), ``HIL simulator`` (its processes summed), ``evade`` (all but PX4)."""
+    (the two PX4s), ``HIL simulator`` (its processes summed), ``GS`` (the ground station),
+    ``evade`` (all but PX4)."""
     if what == "achieved_over_px4_limit":
         return median(r["k_achieved"] / r["px4_only_limit_k"] for r in rs)
     if what == "PX4":
         return median((_ms(r, "PX4 f") or 0.0) + (_ms(r, "PX4 e") or 0.0) for r in rs)
     if what == "HIL simulator":
         return median(_ms(r, "HIL simulator") or 0.0 for r in rs)
+    if what == "GS":
+        return median(_ms(r, "ground station") or 0.0 for r in rs)
     if what == "evade":
         return median(r["total_ms"] - r["px4_ms"] for r in rs)
     return median(float(r[what]) for r in rs)
@@ -117,14 +120,32 @@ def px4_config_block(snap: dict[str, Any], name: str) -> str:
         "on odd ones):"
     )
     table = _runs_table(ok, key, lambda r: f"`{r['value']}`")
+
+    def counted(path: str, k: float, value: str) -> str:
+        mine = [
+            r for r in snap["rows"] if (r["path"], r["k_asked"], r["value"]) == (path, k, value)
+        ]
+        flown = [r for r in mine if "error" not in r]
+        text = f"{sum(r['counted'] for r in flown)} of {sum(r['episodes'] for r in flown)}"
+        lost = len(mine) - len(flown)
+        return text + (
+            f" (and {lost} run{'s' if lost > 1 else ''} that did not fly)" if lost else ""
+        )
+
     lines = [
-        f"* {path}, K = {k:g} asked, `{va}` → `{vb}` (medians): HIL simulator "
-        f"{_med(a, 'HIL simulator'):.1f} → **{_med(b, 'HIL simulator'):.1f}** ms per "
-        f"autopilot s, evade {_med(a, 'evade'):.1f} → {_med(b, 'evade'):.1f}, K achieved "
+        f"* {path}, K = {k:g} asked, `{va}` → `{vb}` (medians, ms per autopilot s): "
+        + (
+            f"HIL simulator {_med(a, 'HIL simulator'):.1f} → **{_med(b, 'HIL simulator'):.1f}**, "
+            if path != "px4-sih"
+            else ""
+        )
+        + f"ground station {_med(a, 'GS'):.1f} → {_med(b, 'GS'):.1f}, evade "
+        f"{_med(a, 'evade'):.1f} → {_med(b, 'evade'):.1f}, K achieved "
         f"{_med(a, 'k_achieved'):.1f} → **{_med(b, 'k_achieved'):.1f}**, achieved / PX4-only "
         f"limit {_med(a, 'achieved_over_px4_limit'):.2f} → "
         f"{_med(b, 'achieved_over_px4_limit'):.2f}, evade / PX4 "
-        f"{_med(a, 'evade_over_px4'):.2f} → {_med(b, 'evade_over_px4'):.2f}"
+        f"{_med(a, 'evade_over_px4'):.2f} → {_med(b, 'evade_over_px4'):.2f}; episodes counted "
+        f"{counted(path, k, va)} → **{counted(path, k, vb)}**"
         for path, k, a, b in _arms(ok, lambda r: r["value"], (va, vb))
     ]
     failed = _failed(snap, lambda r: f"`{r['value']}`")

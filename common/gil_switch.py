@@ -10,7 +10,7 @@ that it drops them ("Dropping subscription callbacks … a subscriber is not kee
 real PX4 SIH at K = 20 asked, with both cores busy, that was more updates dropped than
 delivered, and each lost position made the picture older: episodes aborted as stale near a
 boundary (groundstation/freshness.py). A shorter interval hands the GIL over sooner; the
-measurement is in docs/performance.md ("The GIL switch interval").
+measurement is in docs/px4_sitl.md ("Speed at saturation: the ground station first").
 """
 
 from __future__ import annotations

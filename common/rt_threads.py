@@ -13,8 +13,9 @@ keeps the rest. Every thread of the process is promoted once MAVSDK has started 
 process or thread started later (PX4, the HIL simulator, a thread pool) starts at the normal
 policy. It needs root or ``CAP_SYS_NICE`` (or an ``RLIMIT_RTPRIO``); without, one log line
 says so and the flight goes on at the normal policy. Leaving :func:`realtime_threads` puts
-every promoted thread back to ``SCHED_OTHER``. Measured in docs/performance.md ("The ground
-station at a real-time priority").
+every promoted thread back to ``SCHED_OTHER``. Measured in docs/px4_sitl.md ("Speed at
+saturation: the ground station first"); on the wire it halved the K achieved at K = 100
+(docs/performance.md), so ``link.gs_realtime``'s default promotes only runs that start PX4 SITL.
 """
 
 from __future__ import annotations

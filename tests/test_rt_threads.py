@@ -79,3 +79,21 @@ def test_refused_promotion_warns_once_and_flies_on(
         assert promote_threads() == 0  # refused once: not asked again
     assert len(calls) == 1
     assert [r.message for r in caplog.records if "gs_realtime" in r.message]
+
+
+@pytest.mark.parametrize(
+    ("setting", "kind", "want"),
+    [
+        ("px4", "px4_sitl", True),  # the default: evade started PX4 SITL on this machine
+        ("px4", "emulated", False),  # the wire: an RR ground station halved the K achieved
+        ("px4", "external", False),
+        (True, "emulated", True),
+        (False, "px4_sitl", False),
+    ],
+)
+def test_which_runs_promote(setting: object, kind: str, want: bool) -> None:
+    from harness.config import EvadeConfig, with_overrides
+    from harness.flight.fly import realtime_wanted
+
+    cfg = with_overrides(EvadeConfig(), {"link.gs_realtime": setting})
+    assert realtime_wanted(cfg, kind) is want

@@ -368,9 +368,11 @@ class LinkConfig(BaseModel):
     # the ground station process's GIL switch interval, wall ms (Python's default: 5): MAVSDK's
     # callback threads take the GIL for each telemetry update (common/gil_switch.py)
     gil_switch_ms: float = Field(0.5, gt=0.0, le=100.0)
-    # the ground station's threads at SCHED_RR while it flies, ahead of PX4's (common/
-    # rt_threads.py; needs root or CAP_SYS_NICE, else one log line and the normal policy)
-    gs_realtime: bool = True
+    # the ground station's threads at SCHED_RR while it flies (common/rt_threads.py; needs root
+    # or CAP_SYS_NICE, else one log line and the normal policy): "px4" when the run starts PX4
+    # SITL on this machine (ahead of PX4's threads), true always, false never (the wire: an RR
+    # ground station woke for every datagram and halved the K achieved at K = 100)
+    gs_realtime: bool | Literal["px4"] = "px4"
     signing: SigningSection | None = None  # MAVLink 2 signing (off: None)
     # faults the link router applies to each vehicle link (harness/config/faults.py,
     # groundstation/link_faults.py): needs the router

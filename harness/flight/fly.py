@@ -57,6 +57,13 @@ def _links(
     return VehicleLink(settings("f", lk.f), origin), VehicleLink(settings("e", lk.e), origin)
 
 
+def realtime_wanted(cfg: EvadeConfig, kind: str | None) -> bool:
+    """Whether the ground station's threads go to SCHED_RR for this run (``link.gs_realtime``:
+    ``"px4"`` when the run started PX4 SITL itself, autopilot ``kind`` ``px4_sitl``)."""
+    want = cfg.link.gs_realtime
+    return want is True or (want == "px4" and kind == "px4_sitl")
+
+
 def station_settings(cfg: EvadeConfig) -> StationSettings:
     """The ground station's timing from the config."""
     lk = cfg.link
@@ -121,7 +128,10 @@ async def fly(
     ground station's observer hook (:class:`harness.flight.live_view.LiveView`'s ``observe``).
     """
     # MAVSDK calls back on threads of its own that must take the GIL: common/gil_switch.py
-    with switch_interval(cfg.link.gil_switch_ms), realtime_threads(cfg.link.gs_realtime):
+    with (
+        switch_interval(cfg.link.gil_switch_ms),
+        realtime_threads(cfg.link.gs_realtime is not False),
+    ):
         return await _fly(
             cfg, policy=policy, episodes=episodes, store=store, train=train, learner=learner,
             on_episode=on_episode, log=log, autopilots=autopilots, observer=observer, stop=stop,
@@ -330,7 +340,8 @@ async def _fly_episodes(
         observer=observer,
         enemies=more,
     )
-    promote_threads()  # MAVSDK's threads exist now (common/rt_threads.py)
+    if realtime_wanted(cfg, result.autopilot.get("kind")):  # MAVSDK's threads exist now
+        promote_threads()  # common/rt_threads.py
     entries = draw_entries(cfg, streams.entry, episodes)
     await gs.setup()
     t_wall, t_ap = time.monotonic(), f.tel.time or 0.0

@@ -178,7 +178,8 @@ async def _fly_pair_links(
     gf, ge = guidance_params(cfg)
     try:
         await asyncio.gather(f.connect(), e.connect())
-        promote_threads()  # MAVSDK's threads exist now (common/rt_threads.py)
+        if cfg.link.gs_realtime is True:  # emulated pairs: only when asked for
+            promote_threads()  # MAVSDK's threads exist now (common/rt_threads.py)
         gs = GroundStation(
             cfg.scenario_tuple(),
             f,

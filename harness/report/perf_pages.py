@@ -464,6 +464,8 @@ def perf_page_blocks(results: Path) -> dict[str, str]:
         out["perf-wire-ab-round7"] = wire_trees_ab_block(ab7, "wire_ab_round7.json", table=False)
     if (ab8 := load("wire_ab_round8.json")) is not None:
         out["perf-wire-ab-round8"] = wire_trees_ab_block(ab8, "wire_ab_round8.json", table=False)
+    if (gsrt := load("wire_gs_realtime_ab.json")) is not None:
+        out["perf-wire-gs-realtime"] = wire_trees_ab_block(gsrt, "wire_gs_realtime_ab.json")
     if (pacer := load("px4_pacer_ab.json")) is not None:
         out["perf-px4-pacer-ab"] = wire_trees_ab_block(pacer, "px4_pacer_ab.json")
     if (gcp := load("wire_gc_pauses.json")) is not None:

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import sys
 import time
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Coroutine
+from typing import Any, ParamSpec
 
 import numpy as np
 
@@ -42,6 +43,8 @@ from harness.inprocess.components import (
 from harness.inprocess.user_policy import is_builtin, load_user_policy
 from harness.inprocess.world import EVALUATE, TRAIN, spawn_streams
 from harness.runs.store import RunStore
+
+P = ParamSpec("P")
 
 
 def _links(
@@ -85,6 +88,26 @@ def station_settings(cfg: EvadeConfig) -> StationSettings:
     )
 
 
+def _flight_process(
+    run: Callable[P, Coroutine[Any, Any, FlyResult]],
+) -> Callable[P, Coroutine[Any, Any, FlyResult]]:
+    """``run`` (:func:`fly`, whose first argument is the config) under the flight's process
+    settings: the ground station's GIL switch interval (``link.gil_switch_ms``; MAVSDK calls
+    back on threads of its own that must take the GIL: common/gil_switch.py) and, where
+    ``link.gs_realtime`` allows, its threads at SCHED_RR (common/rt_threads.py)."""
+
+    @functools.wraps(run)
+    async def flight(*args: P.args, **kwargs: P.kwargs) -> FlyResult:
+        cfg = args[0] if args else kwargs["cfg"]
+        assert isinstance(cfg, EvadeConfig)
+        link = cfg.link
+        with switch_interval(link.gil_switch_ms), realtime_threads(link.gs_realtime is not False):
+            return await run(*args, **kwargs)
+
+    return flight
+
+
+@_flight_process
 async def fly(
     cfg: EvadeConfig,
     *,
@@ -127,36 +150,6 @@ async def fly(
     :func:`px4_sitl_vehicles`); without it they must be running already. ``observer`` is the
     ground station's observer hook (:class:`harness.flight.live_view.LiveView`'s ``observe``).
     """
-    # MAVSDK calls back on threads of its own that must take the GIL: common/gil_switch.py
-    with (
-        switch_interval(cfg.link.gil_switch_ms),
-        realtime_threads(cfg.link.gs_realtime is not False),
-    ):
-        return await _fly(
-            cfg, policy=policy, episodes=episodes, store=store, train=train, learner=learner,
-            on_episode=on_episode, log=log, autopilots=autopilots, observer=observer, stop=stop,
-            pairs=pairs, stations=stations, first=first,
-        )  # fmt: skip
-
-
-async def _fly(
-    cfg: EvadeConfig,
-    *,
-    policy: str | GuardedPolicy,
-    episodes: int,
-    store: RunStore,
-    train: bool = False,
-    learner: Learner | None = None,
-    on_episode: Callable[[FlyResult], None] | None = None,
-    log: Callable[[Transition], None] | None = None,
-    autopilots: Autopilots | None = None,
-    observer: Callable[[str, GroundStation], None] | None = None,
-    stop: Callable[[], bool] | None = None,
-    pairs: int = 1,
-    stations: str = "loop",
-    first: int = 0,
-) -> FlyResult:
-    """:func:`fly` under its GIL switch interval."""
     if pairs > 1:
         from harness.flight.pairs import fly_pairs  # the pairs build on this module's parts
 

@@ -176,6 +176,7 @@ CONFIG_AB_BLOCKS = {
     "px4-nice": "px4_nice_ab.json",
     "px4-gil-switch": "px4_gil_switch_ab.json",
     "px4-gs-realtime": "px4_gs_realtime_ab.json",
+    "px4-gs-realtime-sih": "px4_gs_realtime_sih_ab.json",
 }
 """docs/px4_sitl.md's blocks of ``benchmarks.px4_config_ab`` runs, by their JSON in docs/results."""
 """``evade fly --json`` outputs committed in docs/results whose block (named as the file) a page

@@ -53,6 +53,7 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
             "perf-px4-pacer-ab",
             "perf-wire-gs-realtime",
             "perf-wire-gil-switch",
+            "perf-px4-router-rt",
             "perf-profiles",
             "perf-profile-round2",
             "perf-emulator-step",

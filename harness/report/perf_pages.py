@@ -468,6 +468,8 @@ def perf_page_blocks(results: Path) -> dict[str, str]:
         out["perf-wire-gs-realtime"] = wire_trees_ab_block(gsrt, "wire_gs_realtime_ab.json")
     if (gil := load("wire_gil_switch_ab.json")) is not None:
         out["perf-wire-gil-switch"] = wire_trees_ab_block(gil, "wire_gil_switch_ab.json")
+    if (rrt := load("px4_router_rt_ab.json")) is not None:
+        out["perf-px4-router-rt"] = wire_trees_ab_block(rrt, "px4_router_rt_ab.json")
     if (pacer := load("px4_pacer_ab.json")) is not None:
         out["perf-px4-pacer-ab"] = wire_trees_ab_block(pacer, "px4_pacer_ab.json")
     if (gcp := load("wire_gc_pauses.json")) is not None:

@@ -360,6 +360,22 @@ def wire_ab_round2_block(snap: dict[str, Any]) -> str:
     )
 
 
+TREES_AB_BLOCKS: dict[str, tuple[str, bool]] = {
+    "perf-wire-ab-round3": ("wire_ab_round3.json", True),
+    "perf-wire-ab-round4": ("wire_ab_round4.json", True),
+    "perf-wire-ab-round5": ("wire_ab_round5.json", True),
+    "perf-wire-ab-round6": ("wire_ab_round6.json", False),
+    "perf-wire-ab-round7": ("wire_ab_round7.json", False),
+    "perf-wire-ab-round8": ("wire_ab_round8.json", False),
+    "perf-wire-gs-realtime": ("wire_gs_realtime_ab.json", True),
+    "perf-wire-gil-switch": ("wire_gil_switch_ab.json", True),
+    "perf-px4-router-rt": ("px4_router_rt_ab.json", True),
+    "perf-px4-pacer-ab": ("px4_pacer_ab.json", True),
+}
+"""docs/performance.md's blocks of :mod:`benchmarks.wire_trees_ab` runs: (JSON in docs/results,
+whether the block has the run-by-run table)."""
+
+
 def wire_trees_ab_block(snap: dict[str, Any], name: str, *, table: bool = True) -> str:
     """A :mod:`benchmarks.wire_trees_ab` JSON: its rows tree by tree, run by run (``table``),
     and their summary."""
@@ -452,26 +468,9 @@ def perf_page_blocks(results: Path) -> dict[str, str]:
         out["perf-wire-ab"] = wire_ab_block(ab)
     if (ab2 := load("wire_ab_round2.json")) is not None:
         out["perf-wire-ab-round2"] = wire_ab_round2_block(ab2)
-    if (ab3 := load("wire_ab_round3.json")) is not None:
-        out["perf-wire-ab-round3"] = wire_trees_ab_block(ab3, "wire_ab_round3.json")
-    if (ab4 := load("wire_ab_round4.json")) is not None:
-        out["perf-wire-ab-round4"] = wire_trees_ab_block(ab4, "wire_ab_round4.json")
-    if (ab5 := load("wire_ab_round5.json")) is not None:
-        out["perf-wire-ab-round5"] = wire_trees_ab_block(ab5, "wire_ab_round5.json")
-    if (ab6 := load("wire_ab_round6.json")) is not None:
-        out["perf-wire-ab-round6"] = wire_trees_ab_block(ab6, "wire_ab_round6.json", table=False)
-    if (ab7 := load("wire_ab_round7.json")) is not None:
-        out["perf-wire-ab-round7"] = wire_trees_ab_block(ab7, "wire_ab_round7.json", table=False)
-    if (ab8 := load("wire_ab_round8.json")) is not None:
-        out["perf-wire-ab-round8"] = wire_trees_ab_block(ab8, "wire_ab_round8.json", table=False)
-    if (gsrt := load("wire_gs_realtime_ab.json")) is not None:
-        out["perf-wire-gs-realtime"] = wire_trees_ab_block(gsrt, "wire_gs_realtime_ab.json")
-    if (gil := load("wire_gil_switch_ab.json")) is not None:
-        out["perf-wire-gil-switch"] = wire_trees_ab_block(gil, "wire_gil_switch_ab.json")
-    if (rrt := load("px4_router_rt_ab.json")) is not None:
-        out["perf-px4-router-rt"] = wire_trees_ab_block(rrt, "px4_router_rt_ab.json")
-    if (pacer := load("px4_pacer_ab.json")) is not None:
-        out["perf-px4-pacer-ab"] = wire_trees_ab_block(pacer, "px4_pacer_ab.json")
+    for block, (file, table) in TREES_AB_BLOCKS.items():  # benchmarks.wire_trees_ab's A/Bs
+        if (snap := load(file)) is not None:
+            out[block] = wire_trees_ab_block(snap, file, table=table)
     if (gcp := load("wire_gc_pauses.json")) is not None:
         from harness.report.perf_gc_pages import gc_pauses_block
 

@@ -36,7 +36,7 @@ class _State:
     def __init__(self) -> None:
         self.active = False
         self.promoted: set[int] = set()
-        self.refused: str | None = None
+        self.refused = False
 
 
 _STATE = _State()
@@ -54,7 +54,7 @@ def promote_threads() -> int:
     ``SCHED_RR`` (with reset-on-fork); the number promoted now. Outside it, or after a
     refusal: 0, nothing changed."""
     st = _STATE
-    if not st.active or st.refused is not None or not hasattr(os, "SCHED_RR"):
+    if not st.active or st.refused or not hasattr(os, "SCHED_RR"):
         return 0
     policy = os.SCHED_RR | getattr(os, "SCHED_RESET_ON_FORK", 0)
     n = 0
@@ -64,7 +64,7 @@ def promote_threads() -> int:
         try:
             os.sched_setscheduler(tid, policy, os.sched_param(PRIORITY))
         except PermissionError as exc:
-            st.refused = str(exc)
+            st.refused = True
             log.warning(
                 "link.gs_realtime: the ground station stays at the normal priority (%s; needs "
                 "root, CAP_SYS_NICE or an RLIMIT_RTPRIO)",
@@ -86,7 +86,7 @@ def realtime_threads(enabled: bool) -> Iterator[None]:
     if not enabled or st.active:
         yield
         return
-    st.active, st.refused = True, None
+    st.active, st.refused = True, False
     try:
         yield
     finally:

@@ -24,7 +24,14 @@ from groundstation.link_types import LinkError
 from groundstation.router_client import emergency_hold, routed
 from groundstation.station import GroundStation
 from harness.config import EvadeConfig, with_overrides
-from harness.flight.fly import _hold_both, _links, _recover, _watch_router, station_settings
+from harness.flight.fly import (
+    _hold_both,
+    _links,
+    _recover,
+    _watch_router,
+    realtime_wanted,
+    station_settings,
+)
 from harness.flight.provision import _port
 from harness.flight.result import FlyResult, add_episode
 from harness.inprocess.components import compile_decisions, guidance_params
@@ -178,8 +185,8 @@ async def _fly_pair_links(
     gf, ge = guidance_params(cfg)
     try:
         await asyncio.gather(f.connect(), e.connect())
-        if cfg.link.gs_realtime is True:  # emulated pairs: only when asked for
-            promote_threads()  # MAVSDK's threads exist now (common/rt_threads.py)
+        if realtime_wanted(cfg, "emulated"):  # MAVSDK's threads exist now
+            promote_threads()  # common/rt_threads.py
         gs = GroundStation(
             cfg.scenario_tuple(),
             f,

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import re
+import socket
 import struct
 import threading
 import time
@@ -20,10 +21,16 @@ if TYPE_CHECKING:
 _FW_TYPES = {0: "dev", 64: "alpha", 128: "beta", 192: "rc"}  # version.h FIRMWARE_TYPE, 255 release
 _FAIL_RE = re.compile(r"Preflight Fail|Arming denied|unknown param|param types mismatch")
 POLL = 0.05  # s between polls of logs and sockets
+PARAM_WAIT_S = (1.0, 1.0, 2.0, 2.0, 4.0)  # wall s for PX4's echo of each PARAM_SET, then the last
+RCVBUF_BYTES = 4 << 20  # the probe socket's receive buffer asked (the kernel caps it: rmem_max)
 
 
 class Px4SitlError(RuntimeError):
     """PX4 SITL could not be started or driven; the message says which instance and why."""
+
+
+class Px4ParamError(Px4SitlError):
+    """A parameter PX4 does not know, or one it did not take."""
 
 
 class CancelledError(Exception):
@@ -119,6 +126,10 @@ class Probe:
         except OSError as exc:
             raise Px4SitlError(f"cannot bind udp 127.0.0.1:{inst.api_port}: {exc}") from exc
         self.m = self.conn.mav
+        # PX4 at a high K floods this link while it boots; a wait the host delayed must find
+        # PX4's answer still queued, not dropped by a full buffer (the default is ~200 KB).
+        with contextlib.suppress(OSError, AttributeError):
+            self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         self._next_hb = 0.0
         # Only the frames a wait asks for are parsed: at K = 20 a booting PX4 streams thousands
         # of frames a wall second on this link (ATTITUDE at 100 Hz of autopilot time, …), and
@@ -166,3 +177,44 @@ class Probe:
             if t in types:
                 return msg
         return None
+
+
+def param_value(probe: Probe, name: str, until: float) -> Any | None:
+    """The next PARAM_VALUE of ``name`` from PX4 before ``until`` (monotonic s), or None."""
+    while True:
+        msg = probe.recv(["PARAM_VALUE"], until)
+        if msg is None or msg.param_id.rstrip("\x00") == name:
+            return msg
+
+
+def set_param(probe: Probe, name: str, value: float | int, is_int: bool, deadline: float) -> None:
+    """PARAM_SET ``name`` until PX4's PARAM_VALUE echoes ``value``, as a ground station does
+    (PX4 answers every PARAM_SET with the value it holds: ``MavlinkParametersManager``,
+    src/modules/mavlink/mavlink_parameters.cpp). The waits for the echo grow (``PARAM_WAIT_S``)
+    and the tries go on until ``deadline`` (monotonic s, the start attempt's): on a host whose
+    cores are busy a booting PX4 at a high K answers late, not never. Raises Px4SitlError when
+    no echo came (the start attempt is retried), Px4ParamError when PX4 refused the value."""
+    ptype = 6 if is_int else 9  # MAV_PARAM_TYPE_INT32 / REAL32
+    want: float | int = int(value) if is_int else f32(value)
+    got: float | int | None = None
+    pid = name.encode()
+    tries = 0
+    while True:
+        wait_s = PARAM_WAIT_S[min(tries, len(PARAM_WAIT_S) - 1)]
+        tries += 1
+        probe.m.param_set_send(probe.inst.sysid, 1, pid, encode_param(value, is_int), ptype)
+        msg = param_value(probe, name, min(deadline, time.monotonic() + wait_s))
+        if msg is not None:
+            got = decode_param(msg.param_value, msg.param_type)
+            if got == want:
+                return
+        fails = [ln for ln in failure_lines(probe.inst.log_path) if name in ln]
+        if fails:
+            raise Px4ParamError(f"PARAM_SET {name}={value}: {fails[-1]}")
+        if got is not None and tries >= len(PARAM_WAIT_S):
+            break  # PX4 answered, with another value, every time
+        if time.monotonic() >= deadline:
+            break
+    if got is None:  # a timeout, not PX4's answer (a loaded machine): the attempt is retried
+        raise Px4SitlError(f"PARAM_SET {name}={value}: no PARAM_VALUE echo in {tries} tries")
+    raise Px4ParamError(f"PARAM_SET {name}={value}: PX4 echoed {got}")

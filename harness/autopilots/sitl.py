@@ -48,7 +48,7 @@ from collections.abc import Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 from common.cpu_pinning import core_for
 from common.ports import API_BIND_PORT, API_PORT, GCS_BIND_PORT, SIM_PORT
@@ -59,12 +59,12 @@ from harness.autopilots.probe import (
     POLL,
     CancelledError,
     Probe,
+    Px4ParamError,
     Px4SitlError,
-    decode_param,
-    encode_param,
-    f32,
     failure_lines,
     log_lines,
+    param_value,
+    set_param,
     version_string,
 )
 
@@ -72,10 +72,6 @@ Simulator = Literal["jsbsim", "sih"]
 AUTOSTART = {"jsbsim": 1033, "sih": 10041}
 READY_LINE = "Startup script returned successfully"
 PREARM_CHECK = 0x10000000  # MAV_SYS_STATUS_PREARM_CHECK (bit 28)
-
-
-class Px4ParamError(Px4SitlError):
-    """A parameter PX4 does not know, or one it did not take."""
 
 
 # -- configuration and instances ----------------------------------------------------------------
@@ -471,44 +467,21 @@ class Px4Sitl:
         return (": " + " | ".join(fails)) if fails else " (no 'Preflight Fail' in px4.log)"
 
     def _set_param(self, probe: Probe, name: str, value: float | int, deadline: float) -> None:
-        """PARAM_SET until PX4's PARAM_VALUE echoes ``value`` (5 tries of 1 s). Raises Px4SitlError
-        when no echo came (the start attempt is retried), Px4ParamError when PX4 refused it."""
+        """``value`` set in PX4 (:func:`harness.autopilots.probe.set_param`), its type from PX4's
+        parameter metadata, else asked of PX4. Raises Px4SitlError when no echo came before
+        ``deadline`` (the start attempt is retried), Px4ParamError when PX4 refused it."""
         is_int = self._param_types.get(name)
         pid = name.encode()
         if is_int is None:  # no metadata: ask PX4 for the type
             for _ in range(3):
                 probe.m.param_request_read_send(probe.inst.sysid, 1, pid, -1)
-                msg = self._param_value(probe, name, min(deadline, time.monotonic() + 1.0))
+                msg = param_value(probe, name, min(deadline, time.monotonic() + 1.0))
                 if msg is not None:
                     is_int = msg.param_type == 6
                     break
             if is_int is None:
                 raise Px4ParamError(f"PX4 does not answer for parameter {name} (unknown to it?)")
-        ptype = 6 if is_int else 9  # MAV_PARAM_TYPE_INT32 / REAL32
-        want: float | int = int(value) if is_int else f32(value)
-        got: float | int | None = None
-        for _ in range(5):
-            probe.m.param_set_send(probe.inst.sysid, 1, pid, encode_param(value, is_int), ptype)
-            msg = self._param_value(probe, name, min(deadline, time.monotonic() + 1.0))
-            if msg is not None:
-                got = decode_param(msg.param_value, msg.param_type)
-                if got == want:
-                    return
-            fails = [ln for ln in failure_lines(probe.inst.log_path) if name in ln]
-            if fails:
-                raise Px4ParamError(f"PARAM_SET {name}={value}: {fails[-1]}")
-            if time.monotonic() >= deadline:
-                break
-        if got is None:  # a timeout, not PX4's answer (a loaded machine): the attempt is retried
-            raise Px4SitlError(f"PARAM_SET {name}={value}: no PARAM_VALUE echo")
-        raise Px4ParamError(f"PARAM_SET {name}={value}: PX4 echoed {got}")
-
-    @staticmethod
-    def _param_value(probe: Probe, name: str, until: float) -> Any | None:
-        while True:
-            msg = probe.recv(["PARAM_VALUE"], until)
-            if msg is None or msg.param_id.rstrip("\x00") == name:
-                return msg
+        set_param(probe, name, value, is_int, deadline)
 
     def _collect_ulogs(self) -> None:
         out: list[Path] = []

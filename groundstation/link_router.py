@@ -32,8 +32,13 @@ records what the ground station sent), each as its own datagram. Frames a fault 
 queues are released by the select loop's timeout (the next release time; no busy wait). A
 direction without faults costs nothing: the route takes the code path it takes without.
 
+With a clock hold (``hold``: PX4 SITL instances with SIH that the run started, each route's
+``hold_pid``) the router keeps their clocks together: it reads each one's ``time_boot_ms`` off
+the frames it routes and stops the instance that leads (:mod:`groundstation.clock_hold`).
+
 Protocol with the parent: one JSON line on stdin (``{"parent_pid": int, "routes": [{"name",
-"url", "sysid", "silence", "tlog", "key", "faults", "speed_factor"}]}``; ``faults`` as
+"url", "sysid", "silence", "tlog", "key", "faults", "speed_factor", "hold_pid"}], "hold":
+{"lead_s", "resume_s", "max_hold_wall_s"} or null}``; ``faults`` as
 :meth:`LinkFaults.to_dict` gives it or null; the key as hex, only there — never in argv, the
 environment, a file or a log line); the router answers one line ``{"ready": {name: port}}`` (or
 ``{"error": "..."}`` and exit 2). It runs until stdin closes (the parent stopped it, or died),
@@ -50,6 +55,7 @@ import math
 import os
 import re
 import selectors
+import signal
 import socket
 import sys
 import termios
@@ -62,6 +68,7 @@ from typing import Any
 from common import gc_pauses
 from common.processes import enable_crash_traces
 from common.signing import Signer, SigningKey, Verifier
+from groundstation.clock_hold import TIME_BOOT_MS_IDS, ClockHold, frame_clock
 from groundstation.link_faults import FaultEngine, LinkFaults, engines
 from groundstation.tlog import TlogWriter
 from groundstation.trust import Frame, PartnerFilter, resolve
@@ -151,6 +158,7 @@ class Route:
     speed_factor: float = 1.0  # K: autopilot s per wall s (the faults' rate limit)
     up: FaultEngine[None] | None = None  # None: no up faults (the plain path)
     down: FaultEngine[tuple[str, int]] | None = None  # None: no down faults
+    hold_pid: int | None = None  # the SITL process the clock hold may stop (None: never)
 
     @property
     def port(self) -> int:
@@ -209,14 +217,27 @@ def open_route(spec: dict[str, Any]) -> Route:
     route.signer = Signer(key) if key is not None else None
     route.tlog = TlogWriter(spec["tlog"]) if spec.get("tlog") else None
     route.faults, route.speed_factor = faults, speed_factor
+    route.hold_pid = int(spec["hold_pid"]) if spec.get("hold_pid") is not None else None
     return route
 
 
 class Router:
     """The routes and their select loop (one thread: nothing here is shared)."""
 
-    def __init__(self, routes: list[Route], parent_pid: int) -> None:
+    def __init__(
+        self, routes: list[Route], parent_pid: int, hold: dict[str, float] | None = None
+    ) -> None:
         self.routes, self.parent_pid = routes, parent_pid
+        self.hold: ClockHold | None = None
+        self._pidfds: dict[str, int] = {}  # route → its SITL process (pidfd: no pid reuse)
+        held = [r for r in routes if r.hold_pid is not None]
+        if hold is not None and len(held) >= 2:
+            for r in held:
+                assert r.hold_pid is not None
+                with contextlib.suppress(OSError):  # gone already: nothing to hold
+                    self._pidfds[r.name] = os.pidfd_open(r.hold_pid)
+            if len(self._pidfds) >= 2:
+                self.hold = ClockHold(list(self._pidfds), **hold)
         t0 = time.monotonic()  # the faults' cut schedules count from here
         for r in routes:
             if r.faults is not None:
@@ -235,7 +256,7 @@ class Router:
         """Route until the parent closes stdin."""
         while True:
             moved = 0
-            for sk, _ in self.sel.select(timeout=self._timeout() if self.faulty else 0.2):
+            for sk, _ in self.sel.select(timeout=self._timeout()):
                 what, route = sk.data
                 if what == "parent":
                     if not os.read(sys.stdin.fileno(), 4096):
@@ -248,14 +269,19 @@ class Router:
                     self._from_mavsdk(route)
             if self.faulty:
                 self._release()
+            if self.hold is not None:
+                self._signal(self.hold.tick(time.monotonic()))
             if 0 < moved < BATCH_DATAGRAMS:
                 # a few datagrams a wake: wait a moment so that the next wake takes more (one
                 # select, one write to MAVSDK per batch instead of per datagram)
                 time.sleep(BATCH_WAIT_S)
 
     def _timeout(self) -> float:
-        """Wall s until the first delayed or queued datagram is due (at most 0.2)."""
+        """Wall s until the first delayed or queued datagram, or a hold's bound, is due (at
+        most 0.2)."""
         first = 0.2 + time.monotonic()
+        if self.hold is not None and (due := self.hold.due(first)) is not None:
+            first = min(first, due)
         for r in self.faulty:
             for engine in (r.up, r.down):
                 t = engine.next_time() if engine is not None else None
@@ -340,10 +366,30 @@ class Router:
             self._to_mavsdk(r, frames)
         return taken
 
+    def _clock(self, r: Route, frames: list[Frame]) -> None:
+        """The clock hold reads the newest ``time_boot_ms`` of ``frames`` (the partner's)."""
+        assert self.hold is not None
+        for fr in reversed(frames):
+            if fr.msgid in TIME_BOOT_MS_IDS and fr.compid == 1:
+                t = frame_clock(fr.msgid, fr.payload)
+                if t is not None:
+                    self._signal(self.hold.observe(r.name, t, time.monotonic()))
+                return
+
+    def _signal(self, actions: list[tuple[str, bool]]) -> None:
+        """Stop (SIGSTOP) or let go (SIGCONT) the SITL processes the hold names."""
+        for name, stop in actions:
+            with contextlib.suppress(OSError):  # it has exited: PX4's stop reaps it
+                signal.pidfd_send_signal(
+                    self._pidfds[name], signal.SIGSTOP if stop else signal.SIGCONT
+                )
+
     def _to_mavsdk(self, r: Route, frames: list[Frame]) -> None:
         """Write ``frames`` (the partner filter's) to MAVSDK in one write, and to the tlog."""
         if not frames:
             return
+        if self.hold is not None and r.name in self._pidfds:
+            self._clock(r, frames)
         raw = b"".join(fr.raw for fr in frames)
         if r.tlog is not None:
             r.tlog.write(raw)
@@ -433,10 +479,20 @@ class Router:
                 for d, engine in (("up", r.up), ("down", r.down)):
                     faults[d] = engine.stats() if engine is not None else None
                 out[r.name]["faults"] = faults
+            if self.hold is not None and r.name in self._pidfds:
+                out[r.name]["clock_hold"] = {
+                    "holds": self.hold.holds[r.name],
+                    "held_wall_s": round(self.hold.held_wall_s[r.name], 4),
+                    "rebases": self.hold.rebases, "lead_s": self.hold.lead_s,
+                }  # fmt: skip
         return out
 
     def close(self) -> None:
-        """Close every socket, device and tlog."""
+        """Let every held process go; close every socket, device, pidfd and tlog."""
+        if self.hold is not None:
+            self._signal(self.hold.release_all(time.monotonic()))
+        for fd in self._pidfds.values():
+            os.close(fd)
         for r in self.routes:
             for s in (r.client, r.udp, r.listener):
                 if s is not None:
@@ -462,10 +518,15 @@ def main() -> int:
     try:
         spec = json.loads(line)
         routes = [open_route(r) for r in spec["routes"]]
+        if spec.get("hold") is not None:
+            h = spec["hold"]
+            spec["hold"] = {k: float(h[k]) for k in ("lead_s", "resume_s", "max_hold_wall_s")}
+            ClockHold(["a", "b"], **spec["hold"])  # a bad hold is refused here
     except (ValueError, KeyError, TypeError, OSError) as exc:
         _say({"error": f"{type(exc).__name__}: {exc}"})
         return 2
-    router = Router(routes, int(spec.get("parent_pid") or os.getppid()))
+    hold = spec.get("hold")
+    router = Router(routes, int(spec.get("parent_pid") or os.getppid()), hold)
     gc_pauses.freeze_heap()  # no full collection holds the frames from here on
     _say({"ready": {r.name: r.port for r in routes}, "t": time.time()})
     try:

@@ -60,6 +60,8 @@ class RouteSpec:
             partner filter.
         speed_factor: K, autopilot seconds per wall second of the run: the faults'
             ``rate_bps`` and ``queue_s`` are autopilot time (the others wall time).
+        hold_pid: the PX4 SITL process (SIH) behind this link that the router's clock hold
+            may stop while its clock leads (:mod:`groundstation.clock_hold`); None: never.
     """
 
     name: str
@@ -70,6 +72,7 @@ class RouteSpec:
     key: SigningKey | None = None
     faults: LinkFaults | None = None
     speed_factor: float = 1.0
+    hold_pid: int | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed_factor) and self.speed_factor > 0):
@@ -81,15 +84,34 @@ class RouteSpec:
                 "silence": self.silence, "tlog": self.tlog,
                 "key": None if self.key is None else self.key.secret.hex(),
                 "faults": None if self.faults is None else self.faults.to_dict(),
-                "speed_factor": self.speed_factor}  # fmt: skip
+                "speed_factor": self.speed_factor, "hold_pid": self.hold_pid}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ClockHoldSpec:
+    """The router's clock hold for the routes with a ``hold_pid`` (groundstation/clock_hold.py):
+    the leader is stopped past ``lead_s`` autopilot s of lead, let go at ``resume_s``, and no
+    hold lasts more than ``max_hold_wall_s`` wall s."""
+
+    lead_s: float
+    resume_s: float
+    max_hold_wall_s: float = 0.5
+
+    def plain(self) -> dict[str, float]:
+        """As the router's stdin takes it."""
+        return {"lead_s": self.lead_s, "resume_s": self.resume_s,
+                "max_hold_wall_s": self.max_hold_wall_s}  # fmt: skip
 
 
 class LinkRouter:
     """A running router; a context manager (started on entry, stopped on exit)."""
 
-    def __init__(self, routes: list[RouteSpec], log_path: str | Path | None = None,
-                 start_timeout: float = 30.0) -> None:  # fmt: skip
+    def __init__(
+        self, routes: list[RouteSpec], log_path: str | Path | None = None,
+        start_timeout: float = 30.0, hold: ClockHoldSpec | None = None,
+    ) -> None:  # fmt: skip
         self.routes = routes
+        self.hold = hold
         self.log_path = log_path
         self.start_timeout = start_timeout
         self.proc: subprocess.Popen[bytes] | None = None
@@ -113,7 +135,8 @@ class LinkRouter:
             stderr=self._log if self._log is not None else subprocess.DEVNULL,
         )  # fmt: skip
         assert self.proc.stdin is not None
-        spec = {"parent_pid": os.getpid(), "routes": [r.plain() for r in self.routes]}
+        spec = {"parent_pid": os.getpid(), "routes": [r.plain() for r in self.routes],
+                "hold": None if self.hold is None else self.hold.plain()}  # fmt: skip
         self.proc.stdin.write((json.dumps(spec) + "\n").encode())
         self.proc.stdin.flush()
         self._reader = threading.Thread(target=self._read, name="router stdout", daemon=True)
@@ -250,15 +273,20 @@ def routed_settings(
 @contextlib.contextmanager
 def routed(links: list[Any], *, key: SigningKey | None = None, tlog_dir: Path | None = None,
            log_path: str | Path | None = None, faults: LinkFaults | None = None,
-           speed_factor: float = 1.0) -> Any:  # fmt: skip
+           speed_factor: float = 1.0, hold_pids: Sequence[int] | None = None,
+           hold: ClockHoldSpec | None = None) -> Any:  # fmt: skip
     """Start one router for ``links`` (:class:`~groundstation.vehicle_link.VehicleLink`, not
     yet connected) and point each link's MAVSDK at it (``settings.via``); the router then owns
     their URLs, signs with ``key``, records ``<tlog_dir>/<name>.tlog`` and applies ``faults``
-    to every link (:func:`route_specs`) at speed factor ``speed_factor``. Yields the router;
-    stops it on exit (its final counters in ``router.final_stats``)."""
+    to every link (:func:`route_specs`) at speed factor ``speed_factor``; with ``hold`` and
+    ``hold_pids`` (one SITL process per link, in order) it keeps their clocks together
+    (:mod:`groundstation.clock_hold`). Yields the router; stops it on exit (its final counters
+    in ``router.final_stats``)."""
     specs = route_specs([link.settings for link in links], key=key, tlog_dir=tlog_dir,
                         faults=faults, speed_factor=speed_factor)  # fmt: skip
-    router = LinkRouter(specs, log_path=log_path)
+    if hold is not None and hold_pids is not None:
+        specs = [replace(s, hold_pid=pid) for s, pid in zip(specs, hold_pids, strict=True)]
+    router = LinkRouter(specs, log_path=log_path, hold=hold if hold_pids else None)
     urls = router.start()
     try:
         for link in links:

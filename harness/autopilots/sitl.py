@@ -232,6 +232,9 @@ class Px4Sitl:
         for inst in self.instances:  # SIGTERM all first, so the graces overlap
             if inst.proc is not None and inst.proc.poll() is None:
                 with contextlib.suppress(ProcessLookupError, PermissionError):
+                    # a PX4 the router's clock hold left stopped (it was killed) takes its
+                    # SIGTERM only once running again (groundstation/clock_hold.py)
+                    os.killpg(inst.proc.pid, signal.SIGCONT)
                     os.killpg(inst.proc.pid, signal.SIGTERM)
         for inst in self.instances:
             terminate(inst.proc)

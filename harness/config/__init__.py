@@ -362,6 +362,11 @@ class LinkConfig(BaseModel):
     # --start-px4 with the JSBSim HIL simulator: one simulator process per PX4 instance (each
     # on its PX4's core, the world clock in a shared file), or one process for all
     hil_processes: Literal["instance", "one"] = "instance"
+    # --start-px4 with SIH: the link router keeps the PX4 instances' clocks together, as one
+    # world: it stops (SIGSTOP) the instance whose clock leads the slowest's by more than this
+    # many autopilot s, until it leads by a quarter of it (groundstation/clock_hold.py; SIH has
+    # no world clock of its own, the JSBSim HIL simulator has world_lead_s); 0: off
+    sih_world_lead: float = Field(0.2, ge=0.0, le=10.0)
     # --start-px4: PX4's and the HIL simulator's CPU priority this much below the ground
     # station's and router's (lockstep: a slower autopilot slows simulated time only)
     px4_nice: int = Field(0, ge=0, le=19)

@@ -26,7 +26,7 @@ from common.gil_switch import switch_interval
 from common.rt_threads import promote_threads, realtime_threads
 from groundstation.episode_types import StationSettings, Transition, draw_entry
 from groundstation.link_types import LinkError, LinkSettings
-from groundstation.router_client import emergency_hold, routed
+from groundstation.router_client import ClockHoldSpec, emergency_hold, routed
 from groundstation.station import GroundStation
 from groundstation.vehicle_link import VehicleLink
 from harness.config import EvadeConfig
@@ -194,7 +194,10 @@ async def fly(
     try:
         with vehicles as autopilot:
             key = autopilot.get("signing_key") or key  # --start-sim's per-run key
-            autopilot = {k: v for k, v in autopilot.items() if k not in ("pid", "signing_key")}
+            hold_pids = autopilot.get("hold_pids")  # --start-px4 with SIH (clock_hold)
+            autopilot = {
+                k: v for k, v in autopilot.items() if k not in ("pid", "signing_key", "hold_pids")
+            }
             autopilot["signing"] = key is not None
             result.autopilot = autopilot
             store.set_autopilot(run_id, autopilot)
@@ -208,6 +211,7 @@ async def fly(
                     if cfg.link.faults.active
                     else None,
                     speed_factor=cfg.link.speed_factor,
+                    **_clock_hold(cfg, hold_pids),
                 )
                 if cfg.link.router
                 else contextlib.nullcontext(None)
@@ -282,6 +286,15 @@ def _fault_stats(router: dict[str, Any] | None) -> dict[str, Any] | None:
         if isinstance(st, dict) and st.get("faults")
     }
     return out or None
+
+
+def _clock_hold(cfg: EvadeConfig, pids: list[int] | None) -> dict[str, Any]:
+    """The router's clock hold for PX4 SITL with SIH that the run started (``pids``: one per
+    link, f, e, e2 …), ``link.sih_world_lead`` autopilot s of lead (0: none)."""
+    lead = cfg.link.sih_world_lead
+    if not pids or lead <= 0:
+        return {}
+    return {"hold_pids": pids, "hold": ClockHoldSpec(lead_s=lead, resume_s=lead / 4)}
 
 
 async def _watch_router(router: Any, f: VehicleLink, e: VehicleLink, *more: VehicleLink) -> None:

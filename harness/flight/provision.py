@@ -292,6 +292,8 @@ def px4_sitl_vehicles(
                 "simulator": simulator,
                 "instances": [i.index for i in instances],
                 "speed_factor": cfg.link.speed_factor,
+                # SIH: each instance its own world clock, held together by the router
+                "hold_pids": [i.pid for i in instances] if simulator == "sih" else None,
             }
         finally:
             sitl.stop()

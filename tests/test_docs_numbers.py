@@ -40,6 +40,8 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
             "px4-gil-switch",
             "px4-gs-realtime",
             "px4-gs-realtime-sih",
+            "px4-max-defer-wall",
+            "px4-sih-world-lead",
         },
         "docs/policies.md": {"ppo_px4_v116"},
         "docs/dynamics.md": {"fdm-rate-seeds", *(f"dynamics-{d}" for d in dynamics)},

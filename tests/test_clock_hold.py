@@ -154,6 +154,8 @@ def _router(ports: list[int], procs: list[subprocess.Popen[bytes]], tmp_path: Pa
     return LinkRouter(routes, log_path=tmp_path / "router.log", hold=hold)
 
 
+@pytest.mark.network
+@pytest.mark.process
 def test_the_router_keeps_two_worlds_clocks_together(worlds, tmp_path: Path) -> None:
     ports, procs = worlds
     router = _router(ports, procs, tmp_path)
@@ -184,6 +186,8 @@ def test_the_router_keeps_two_worlds_clocks_together(worlds, tmp_path: Path) -> 
     assert all(_state(p.pid) != "T" for p in procs)  # never left stopped
 
 
+@pytest.mark.network
+@pytest.mark.process
 def test_a_world_that_stops_does_not_stop_the_other_past_the_bound(worlds, tmp_path) -> None:
     ports, procs = worlds
     router = _router(ports, procs, tmp_path)

@@ -16,6 +16,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from harness.autopilots import probe as probe_mod
 from harness.autopilots.probe import Probe, Px4ParamError, Px4SitlError, f32, set_param
 
+pytestmark = pytest.mark.network
+
 SYSID = 3
 WAIT = 20.0  # wall s: a bound, never reached when the code is right
 

@@ -79,3 +79,51 @@ def test_fly_start_px4_records_px4_and_keeps_ulogs(
     # both launched from rest by PX4's takeoff (a recovery after an abort may launch one again)
     for i in (0, 1):
         assert f"instance {i}: catapult release" in sim_log
+
+
+@pytest.mark.slow
+def test_fly_start_px4_sih_holds_both_instances_on_one_clock(
+    tmp_path: Path, capsys, request: pytest.FixtureRequest
+) -> None:
+    """SIH: each PX4 its own world clock, kept together by the link router's clock hold
+    (groundstation/clock_hold.py): its counters are in the run's router stats, the PX4
+    processes it may stop are not in the stored autopilot, and none is left stopped."""
+    px4_build_or_skip(request)
+    i = instance_or_skip(0)
+    instance_or_skip(1)
+    cfg = {
+        "link": {
+            "f": {"url": f"udpin://127.0.0.1:{14540 + i}", "sysid": i + 1},
+            "e": {"url": f"udpin://127.0.0.1:{14541 + i}", "sysid": i + 2},
+            "speed_factor": 10.0,
+            "connect_timeout": 60.0,
+            "phase_timeout": 300.0,
+        }
+    }
+    path = tmp_path / "px4.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    store = tmp_path / "s.sqlite"
+    rc = main(["fly", "--config", str(path), "--start-px4", "--simulator", "sih", "--policy",
+               "fixed-rule", "--episodes", "1", "--tolerate", "1", "--store", str(store)])  # fmt: skip
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    with sqlite3.connect(store) as db:
+        ((autopilot, status, summary),) = db.execute(
+            "SELECT autopilot, status, summary FROM runs"
+        ).fetchall()
+    ap, s = json.loads(autopilot), json.loads(summary)
+    assert status == "done" and ap["simulator"] == "sih" and "hold_pids" not in ap
+    for name in ("f", "e"):
+        hold = s["router"][name]["clock_hold"]
+        assert hold["lead_s"] == 0.2 and hold["holds"] >= 0 and hold["held_wall_s"] >= 0.0
+    # the run stopped its PX4s: none is left (held or not)
+    left = [p for p in Path("/proc").glob("[0-9]*") if _px4_of(p, tmp_path)]
+    assert left == []
+
+
+def _px4_of(proc: Path, run_root: Path) -> bool:
+    """Whether /proc/<pid> is a PX4 SITL process working under ``run_root``."""
+    try:
+        return str(run_root) in (proc / "cmdline").read_bytes().decode(errors="replace")
+    except OSError:
+        return False

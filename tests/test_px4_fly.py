@@ -24,24 +24,29 @@ from tests.px4_helpers import PX4_VERSIONS, instance_or_skip, px4_build_or_skip
 pytestmark = [pytest.mark.network, pytest.mark.process, pytest.mark.px4]  # tiers: tests/conftest.py
 
 
+def _two_instances(tmp_path: Path, k: float) -> tuple[int, Path]:
+    """PX4 instances i and i + 1 (skipped when their ports are taken) and a config flying them
+    at K = ``k``: (i, the config's path)."""
+    i = instance_or_skip(0)
+    instance_or_skip(1)
+    link = {
+        "f": {"url": f"udpin://127.0.0.1:{14540 + i}", "sysid": i + 1},
+        "e": {"url": f"udpin://127.0.0.1:{14541 + i}", "sysid": i + 2},
+        "speed_factor": k,
+        "connect_timeout": 60.0,
+        "phase_timeout": 300.0,
+    }
+    path = tmp_path / "px4.yaml"
+    path.write_text(yaml.safe_dump({"link": link}))
+    return i, path
+
+
 @pytest.mark.parametrize("version", PX4_VERSIONS)
 def test_fly_start_px4_records_px4_and_keeps_ulogs(
     tmp_path: Path, capsys, request: pytest.FixtureRequest, version: str
 ) -> None:
     build = px4_build_or_skip(request, version=version)
-    i = instance_or_skip(0)
-    instance_or_skip(1)
-    cfg = {
-        "link": {
-            "f": {"url": f"udpin://127.0.0.1:{14540 + i}", "sysid": i + 1},
-            "e": {"url": f"udpin://127.0.0.1:{14541 + i}", "sysid": i + 2},
-            "speed_factor": 5.0,
-            "connect_timeout": 60.0,
-            "phase_timeout": 300.0,
-        }
-    }
-    path = tmp_path / "px4.yaml"
-    path.write_text(yaml.safe_dump(cfg))
+    i, path = _two_instances(tmp_path, 5.0)
     store = tmp_path / "s.sqlite"
     rc = main(["fly", "--config", str(path), "--start-px4", "--policy", "fixed-rule",
                "--episodes", "3", "--tolerate", "2", "--store", str(store),
@@ -89,22 +94,11 @@ def test_fly_start_px4_sih_holds_both_instances_on_one_clock(
     (groundstation/clock_hold.py): its counters are in the run's router stats, the PX4
     processes it may stop are not in the stored autopilot, and none is left stopped."""
     px4_build_or_skip(request)
-    i = instance_or_skip(0)
-    instance_or_skip(1)
-    cfg = {
-        "link": {
-            "f": {"url": f"udpin://127.0.0.1:{14540 + i}", "sysid": i + 1},
-            "e": {"url": f"udpin://127.0.0.1:{14541 + i}", "sysid": i + 2},
-            "speed_factor": 10.0,
-            "connect_timeout": 60.0,
-            "phase_timeout": 300.0,
-        }
-    }
-    path = tmp_path / "px4.yaml"
-    path.write_text(yaml.safe_dump(cfg))
+    _, path = _two_instances(tmp_path, 10.0)
     store = tmp_path / "s.sqlite"
-    rc = main(["fly", "--config", str(path), "--start-px4", "--simulator", "sih", "--policy",
-               "fixed-rule", "--episodes", "1", "--tolerate", "1", "--store", str(store)])  # fmt: skip
+    rc = main(["fly", "--config", str(path), "--start-px4", "--simulator", "sih",
+               "--policy", "fixed-rule", "--episodes", "1", "--tolerate", "1",
+               "--store", str(store)])  # fmt: skip
     out = capsys.readouterr().out
     assert rc == 0, out
     with sqlite3.connect(store) as db:

@@ -42,6 +42,7 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
             "px4-gs-realtime-sih",
             "px4-max-defer-wall",
             "px4-sih-world-lead",
+            "px4-sih-world-lead-long",
         },
         "docs/policies.md": {"ppo_px4_v116"},
         "docs/dynamics.md": {"fdm-rate-seeds", *(f"dynamics-{d}" for d in dynamics)},

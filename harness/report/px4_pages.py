@@ -179,6 +179,7 @@ CONFIG_AB_BLOCKS = {
     "px4-gs-realtime-sih": "px4_gs_realtime_sih_ab.json",
     "px4-max-defer-wall": "px4_max_defer_wall_ab.json",
     "px4-sih-world-lead": "px4_sih_world_lead_ab.json",
+    "px4-sih-world-lead-long": "px4_sih_world_lead_long_ab.json",
 }
 """docs/px4_sitl.md's blocks of ``benchmarks.px4_config_ab`` runs, by their JSON in docs/results."""
 """``evade fly --json`` outputs committed in docs/results whose block (named as the file) a page

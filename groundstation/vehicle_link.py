@@ -59,6 +59,11 @@ STREAMS_OFF: dict[str, int] = {
     "OPEN_DRONE_ID_LOCATION": 12901,  # 1 Hz
     "OPEN_DRONE_ID_SYSTEM": 12904,  # 1 Hz
     "VIBRATION": 241,  # 0.5 Hz
+    # 10 Hz: PX4's own timesync requests (streams/TIMESYNC.hpp), each answered by MAVSDK, so
+    # 10 frames up too; PX4's offset only converts the stamps of vision, mocap, odometry and
+    # landing-target messages (mavlink_receiver.cpp sync_stamp), none of which evade sends.
+    # MAVSDK's own requests are still answered (MavlinkReceiver → Timesync::handle_message)
+    "TIMESYNC": 111,
 }
 """Streams :meth:`VehicleLink.set_rates` turns off itself with SET_MESSAGE_INTERVAL −1."""
 MSG_IDS_OFF = tuple(STREAMS_OFF.values())

@@ -57,6 +57,8 @@ def test_the_pages_are_held_to_the_rule_and_their_blocks_come_from_json():
             "perf-wire-gs-realtime",
             "perf-wire-gil-switch",
             "perf-px4-router-rt",
+            "perf-px4-timesync-sih",
+            "perf-px4-timesync-jsbsim",
             "perf-profiles",
             "perf-profile-round2",
             "perf-emulator-step",

@@ -371,6 +371,8 @@ TREES_AB_BLOCKS: dict[str, tuple[str, bool]] = {
     "perf-wire-gil-switch": ("wire_gil_switch_ab.json", True),
     "perf-px4-router-rt": ("px4_router_rt_ab.json", True),
     "perf-px4-pacer-ab": ("px4_pacer_ab.json", True),
+    "perf-px4-timesync-sih": ("px4_timesync_sih_ab.json", False),
+    "perf-px4-timesync-jsbsim": ("px4_timesync_jsbsim_ab.json", False),
 }
 """docs/performance.md's blocks of :mod:`benchmarks.wire_trees_ab` runs: (JSON in docs/results,
 whether the block has the run-by-run table)."""

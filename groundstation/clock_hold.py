@@ -114,14 +114,14 @@ class ClockHold:
             x.base = x.now
             x.proven = x.proven and keep_proven
 
-    def due(self, wall: float) -> float | None:
+    def due(self) -> float | None:
         """Wall s by which :meth:`tick` must run (a hold's bound), None with nothing held."""
         starts = [c.held_since for c in self._clocks.values() if c.held_since is not None]
         return min(starts) + self.max_hold_wall_s if starts else None
 
     def tick(self, wall: float) -> list[tuple[str, bool]]:
         """The actions at ``wall`` with no new reading: a hold past its bound is let go."""
-        due = self.due(wall)
+        due = self.due()
         return self._rebase(wall) if due is not None and wall >= due else []
 
     def release_all(self, wall: float) -> list[tuple[str, bool]]:

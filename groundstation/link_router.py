@@ -280,7 +280,7 @@ class Router:
         """Wall s until the first delayed or queued datagram, or a hold's bound, is due (at
         most 0.2)."""
         first = 0.2 + time.monotonic()
-        if self.hold is not None and (due := self.hold.due(first)) is not None:
+        if self.hold is not None and (due := self.hold.due()) is not None:
             first = min(first, due)
         for r in self.faulty:
             for engine in (r.up, r.down):

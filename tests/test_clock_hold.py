@@ -49,7 +49,7 @@ def test_a_hold_past_its_wall_bound_lets_go_and_waits_for_the_partner() -> None:
     h = ClockHold(["f", "e"], lead_s=0.2, resume_s=0.05, max_hold_wall_s=0.5)
     _running(h)
     assert h.observe("f", 11.0, 0.1) == [("f", True)]
-    assert h.due(0.2) == pytest.approx(0.6)
+    assert h.due() == pytest.approx(0.6)
     assert h.tick(0.5) == []
     assert h.tick(0.6) == [("f", False)]  # e's clock never came: f goes on
     assert h.rebases == 1 and h.held() == []
@@ -136,8 +136,8 @@ def worlds():
     """A fast and a slow fake SITL world (4× apart), each sending ATTITUDE to its port."""
     ports = [_free_udp(), _free_udp()]
     procs = [
-        subprocess.Popen([sys.executable, "-c", FAKE, str(ports[0]), "1", "0.001"]),
-        subprocess.Popen([sys.executable, "-c", FAKE, str(ports[1]), "2", "0.004"]),
+        subprocess.Popen([sys.executable, "-c", FAKE, str(ports[0]), "1", "0.005"]),
+        subprocess.Popen([sys.executable, "-c", FAKE, str(ports[1]), "2", "0.02"]),
     ]
     yield ports, procs
     for p in procs:
@@ -165,7 +165,7 @@ def test_the_router_keeps_two_worlds_clocks_together(worlds, tmp_path: Path) -> 
         base: tuple[float, float] | None = None
         drift: list[float] = []
         deadline = time.monotonic() + WAIT
-        while len(drift) < 2000 and time.monotonic() < deadline:
+        while time.monotonic() < deadline:  # until e's world has run 3 s of its clock
             f.poll()
             e.poll()
             if f.clock is None or e.clock is None:
@@ -173,10 +173,13 @@ def test_the_router_keeps_two_worlds_clocks_together(worlds, tmp_path: Path) -> 
             if base is None:
                 base = (f.clock, e.clock)
             drift.append((f.clock - base[0]) - (e.clock - base[1]))
+            if e.clock - base[1] >= 3.0:
+                break
             time.sleep(0.001)
         assert base is not None, "no clock came through the router"
-        # without the hold f's world runs about 4× e's: seconds apart within a wall second
-        assert e.clock is not None and e.clock - base[1] > 1.0  # e's world went on
+        assert e.clock is not None and e.clock - base[1] >= 3.0  # e's world went on
+        # without the hold f's world runs 4× e's: 9 s ahead by now; a 4-frame-per-lead world
+        # stays within the lead but for what a descheduled router lets through meanwhile
         assert max(drift) < 1.5, f"f's clock led e's by {max(drift):.2f} s"
     finally:
         router.stop()

@@ -172,6 +172,7 @@ def measure(
         preexec_fn=on_core if core is not None else None,
     )
     on_core()
+    failed: Exception | None = None
     try:
         peers = [_Peer(base + i) for i in range(instances)]
         by_fd = {p.sock.fileno(): p for p in peers}
@@ -191,6 +192,8 @@ def measure(
         sensors1, peer1 = sum(p.sensors for p in peers), time.process_time()
         for p in peers:
             p.sock.close()
+    except (OSError, ValueError) as exc:  # the link broke: say why, with the simulator's words
+        failed = exc
     finally:
         os.sched_setaffinity(0, mine)
         proc.terminate()
@@ -199,6 +202,10 @@ def measure(
         except subprocess.TimeoutExpired:
             proc.kill()
             _, err = proc.communicate()
+    if failed is not None:
+        tail = " | ".join(err.strip().splitlines()[-8:]) or "(nothing on its stderr)"
+        why = f"{type(failed).__name__}: {failed}"
+        raise RuntimeError(f"{why}; the HIL simulator: {tail}") from failed
     assert mark is not None
     wall0, cpu0, sensors0, peer0 = mark
     sim_s = (sensors1 - sensors0) / RATE_HZ / instances  # simulated s of the world
